@@ -1,0 +1,5 @@
+import sys
+
+from evsort.inspection.cli.main import main
+
+sys.exit(main())

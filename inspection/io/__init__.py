@@ -1,0 +1,40 @@
+"""Readers and writers of event recordings, one module per format.
+
+Importing this package registers every built-in format. Use
+:func:`open_recording` and :func:`open_writer`.
+"""
+
+from importlib import import_module
+
+from evsort.inspection.io.base import (
+    READERS,
+    WRITERS,
+    Reader,
+    StreamInfo,
+    Writer,
+    detect_format,
+    open_recording,
+    open_writer,
+    register_reader,
+    register_writer,
+)
+
+# One module per format; each registers its reader and/or writer on import.
+_BUILTIN_MODULES: tuple[str, ...] = (
+)
+
+for _m in _BUILTIN_MODULES:
+    import_module(f"evsort.inspection.io.{_m}")
+
+__all__ = [
+    "READERS",
+    "WRITERS",
+    "Reader",
+    "StreamInfo",
+    "Writer",
+    "detect_format",
+    "open_recording",
+    "open_writer",
+    "register_reader",
+    "register_writer",
+]

@@ -1,0 +1,297 @@
+"""Reader and writer protocols, the format registry and format detection.
+
+A reader streams a recording as :class:`~evsort.inspection.events.RecordingChunk`
+objects of bounded size (never the whole file). The base class checks every
+chunk against the event model (time non-decreasing across chunks, pixels inside
+the sensor, polarity ±1) and either raises a :class:`FormatError` naming the file
+and offset, or — with ``repair=True`` — drops the bad events and counts them in
+:attr:`Reader.repaired`.
+"""
+
+from __future__ import annotations
+
+import os
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar, Iterator
+
+import numpy as np
+
+from evsort.inspection.errors import FormatError
+from evsort.inspection.events import Events, RecordingChunk
+
+#: Upper bound on events per chunk a reader should yield (bounded memory).
+MAX_CHUNK_EVENTS = 1 << 20
+#: Bytes a reader reads to sniff the format.
+SNIFF_BYTES = 1 << 16
+
+
+@dataclass
+class StreamInfo:
+    """What a reader knows about a recording before streaming it.
+
+    ``streams`` names what the file carries: ``"events"``, ``"frames"``, ``"imu"``,
+    ``"triggers"``. ``event_count`` and ``duration_us`` are filled when the header
+    tells them cheaply, else None.
+    """
+
+    path: str
+    format: str
+    width: int
+    height: int
+    streams: list[str] = field(default_factory=lambda: ["events"])
+    metadata: dict = field(default_factory=dict)
+    event_count: int | None = None
+    duration_us: int | None = None
+
+
+class Reader(ABC):
+    """Base of every recording reader.
+
+    Subclasses set :attr:`format`, :attr:`extensions`, :attr:`description`,
+    implement :meth:`sniff` (magic bytes; return False for formats that have
+    none), fill ``self.info`` in ``__init__`` and implement :meth:`_chunks`.
+
+    A chunk's ``extra`` may hold ``"byte_offset"`` (where its data starts in the
+    file), ``"bytes_per_event"`` (fixed-size formats) or ``"line"`` (text formats,
+    line of its first event) so errors can point at the exact place.
+    """
+
+    format: ClassVar[str] = ""
+    extensions: ClassVar[tuple[str, ...]] = ()
+    description: ClassVar[str] = ""
+    #: True when the format has magic bytes / a header that :meth:`sniff` checks.
+    has_magic: ClassVar[bool] = True
+
+    def __init__(self, path, *, repair: bool = False):
+        self.path = Path(path)
+        self.repair = repair
+        self.repaired: dict[str, int] = {}
+        self.info: StreamInfo
+        if not self.path.exists():
+            raise FormatError(self.path, "no such file")
+        if self.path.is_dir():
+            raise FormatError(self.path, "is a directory, not a recording")
+
+    @classmethod
+    def sniff(cls, head: bytes, path: Path) -> bool:
+        """Whether ``head`` (the file's first bytes) identifies this format."""
+        return False
+
+    @abstractmethod
+    def _chunks(self) -> Iterator[RecordingChunk]:
+        """Yield the file's content in order, in chunks of at most ~MAX_CHUNK_EVENTS events."""
+
+    # public API ---------------------------------------------------------------
+    @property
+    def width(self) -> int:
+        return self.info.width
+
+    @property
+    def height(self) -> int:
+        return self.info.height
+
+    def chunks(self) -> Iterator[RecordingChunk]:
+        """Stream the recording as checked chunks."""
+        t_prev = np.iinfo(np.int64).min
+        for chunk in self._chunks():
+            ev = chunk.events
+            if len(ev):
+                prob = ev.first_problem(t_prev)
+                if prob is not None:
+                    if not self.repair:
+                        self._raise_at(chunk, *prob)
+                    keep = ev.valid_mask(t_prev)
+                    self._count_dropped(ev, keep, t_prev)
+                    ev = ev[keep]
+                    chunk.events = ev
+                if len(ev):
+                    t_prev = int(ev.t[-1])
+            yield chunk
+
+    def events(self, *, every_us: int | None = None, every_n: int | None = None) -> Iterator[Events]:
+        """Stream events only, re-cut into packets of ``every_us`` µs or ``every_n`` events when given."""
+        if every_us is None and every_n is None:
+            for c in self.chunks():
+                if len(c.events):
+                    yield c.events
+            return
+        from evsort.inspection.packets import packetize
+
+        for pkt in packetize(self.chunks(), span_us=every_us, count=every_n, emit_empty=False):
+            yield pkt.events
+
+    def read_all(self) -> RecordingChunk:
+        """The whole recording in memory: for small files and tests only."""
+        from evsort.inspection.events import Frames, Imu, Triggers
+
+        parts = list(self.chunks())
+        return RecordingChunk(
+            events=Events.concatenate([c.events for c in parts], self.width, self.height),
+            frames=Frames.concatenate(c.frames for c in parts),
+            imu=Imu.concatenate(c.imu for c in parts),
+            triggers=Triggers.concatenate(c.triggers for c in parts),
+        )
+
+    def close(self) -> None:
+        """Release the file; readers holding handles override this."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    # helpers for subclasses ------------------------------------------------------
+    def error(self, reason: str, *, offset: int | None = None, line: int | None = None) -> FormatError:
+        return FormatError(self.path, reason, offset=offset, line=line)
+
+    def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
+        ex = chunk.extra
+        ev = chunk.events
+        detail = f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, sensor {ev.width}x{ev.height}); use --repair to drop such events"
+        if "line" in ex and ex.get("line_per_event", True):
+            raise self.error(detail, line=int(ex["line"]) + index)
+        if "byte_offset" in ex:
+            bpe = ex.get("bytes_per_event")
+            off = int(ex["byte_offset"]) + (index * int(bpe) if bpe else 0)
+            if not bpe:
+                detail = f"event {index} of the block: " + detail
+            raise self.error(detail, offset=off)
+        raise self.error(detail)
+
+    def _count_dropped(self, ev: Events, keep: np.ndarray, t_prev: int) -> None:
+        bad = ~keep
+        outside = int(np.count_nonzero(bad & ((ev.x >= ev.width) | (ev.y >= ev.height))))
+        badp = int(np.count_nonzero(bad & (ev.p != 1) & (ev.p != -1)))
+        back = int(np.count_nonzero(bad)) - outside - badp
+        for k, v in (("pixel outside the sensor", outside), ("bad polarity", badp), ("timestamp goes backwards", back)):
+            if v > 0:
+                self.repaired[k] = self.repaired.get(k, 0) + v
+
+
+class Writer(ABC):
+    """Base of every recording writer.
+
+    Writers are context managers; leaving the ``with`` block — also through an
+    exception — closes the file in a readable state, so nothing written before
+    an input error is lost.
+    """
+
+    format: ClassVar[str] = ""
+    extensions: ClassVar[tuple[str, ...]] = ()
+    description: ClassVar[str] = ""
+    #: streams this writer can store besides events
+    streams: ClassVar[tuple[str, ...]] = ("events",)
+
+    def __init__(self, path, width: int, height: int, *, metadata: dict | None = None):
+        self.path = Path(path)
+        self.width = int(width)
+        self.height = int(height)
+        self.metadata = dict(metadata or {})
+        if self.path.is_dir():
+            raise FormatError(self.path, "is a directory; give an output file name")
+        parent = self.path.parent
+        if not parent.exists():
+            raise FormatError(self.path, f"output folder {parent} does not exist")
+
+    @abstractmethod
+    def write(self, chunk: RecordingChunk | Events) -> None:
+        """Append events (and the chunk's other streams where the format stores them)."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Finish the file; safe to call twice."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+# registry -----------------------------------------------------------------------
+READERS: dict[str, type[Reader]] = {}
+WRITERS: dict[str, type[Writer]] = {}
+
+
+def register_reader(cls: type[Reader]) -> type[Reader]:
+    READERS[cls.format] = cls
+    return cls
+
+
+def register_writer(cls: type[Writer]) -> type[Writer]:
+    WRITERS[cls.format] = cls
+    return cls
+
+
+def _suffix(path: Path) -> str:
+    name = path.name.lower()
+    for ext in sorted({e for c in [*READERS.values(), *WRITERS.values()] for e in c.extensions}, key=len, reverse=True):
+        if name.endswith(ext):
+            return ext
+    return path.suffix.lower()
+
+
+def detect_format(path) -> str:
+    """Name of the reader for ``path``: by magic bytes first, then by extension for formats without magic."""
+    path = Path(path)
+    if not path.exists():
+        raise FormatError(path, "no such file")
+    if path.is_dir():
+        raise FormatError(path, "is a directory, not a recording")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(SNIFF_BYTES)
+    except OSError as e:
+        raise FormatError(path, f"cannot open: {e.strerror}") from None
+    if not head:
+        raise FormatError(path, "file is empty", offset=0)
+    for name, cls in READERS.items():
+        if cls.has_magic and cls.sniff(head, path):
+            return name
+    ext = _suffix(path)
+    for name, cls in READERS.items():
+        if not cls.has_magic and ext in cls.extensions:
+            return name
+    for name, cls in READERS.items():
+        if cls.has_magic and ext in cls.extensions:
+            raise FormatError(path, f"extension says {name} but the header does not match that format", offset=0)
+    known = ", ".join(sorted(READERS))
+    raise FormatError(path, f"unrecognised format (known: {known})", offset=0)
+
+
+def open_recording(path, format: str | None = None, *, repair: bool = False) -> Reader:
+    """Open a recording for streaming, detecting its format unless ``format`` is given."""
+    from evsort.inspection import io as _io  # noqa: F401  (registers built-in readers)
+
+    name = format or detect_format(path)
+    cls = READERS.get(name)
+    if cls is None:
+        raise FormatError(path, f"no reader for format {name!r} (known: {', '.join(sorted(READERS))})")
+    return cls(path, repair=repair)
+
+
+def open_writer(path, width: int, height: int, format: str | None = None, *, metadata: dict | None = None) -> Writer:
+    """Open a writer chosen by ``format`` or by the output file's extension."""
+    from evsort.inspection import io as _io  # noqa: F401
+
+    path = Path(path)
+    if format is None:
+        ext = _suffix(path)
+        matches = [n for n, c in WRITERS.items() if ext in c.extensions]
+        if not matches:
+            known = ", ".join(f"{n} ({'/'.join(c.extensions)})" for n, c in sorted(WRITERS.items()))
+            raise FormatError(path, f"cannot write files ending in {ext!r}; writable formats: {known}")
+        format = matches[0]
+    cls = WRITERS.get(format)
+    if cls is None:
+        raise FormatError(path, f"no writer for format {format!r} (known: {', '.join(sorted(WRITERS))})")
+    return cls(path, width, height, metadata=metadata)
+
+
+def file_size(path) -> int:
+    return os.stat(path).st_size

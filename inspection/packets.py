@@ -1,0 +1,172 @@
+"""Cutting a stream of recording chunks into pipeline packets.
+
+A packet covers the half-open time span ``[t_start, t_end)``. Packets by time lie
+on a grid of ``span_us`` aligned to the first event's time rounded down; packets
+by count hold exactly ``count`` events (the last may hold fewer). Frames, IMU
+samples and triggers go with the packet whose span holds their timestamp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
+
+
+@dataclass
+class Packet:
+    """Events of one time span, plus the side streams inside it."""
+
+    events: Events
+    t_start: int
+    t_end: int
+    frames: Frames | None = None
+    imu: Imu | None = None
+    triggers: Triggers | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.events)
+
+    @property
+    def span_us(self) -> int:
+        return self.t_end - self.t_start
+
+    def with_events(self, events: Events) -> "Packet":
+        """The same span and side streams with other events (what a filter returns)."""
+        return Packet(events, self.t_start, self.t_end, self.frames, self.imu, self.triggers, self.extra)
+
+
+def _take(stream, t0, t1):
+    """Split a side stream (Frames/Imu/Triggers) before t1: (inside, rest).
+
+    Samples older than ``t0`` (from skipped empty spans) go with this packet, so none is lost.
+    """
+    if stream is None or len(stream) == 0:
+        return None, None
+    i0 = 0
+    i1 = int(np.searchsorted(stream.t, t1, "left")) if t1 is not None else len(stream)
+    if i1 <= i0:
+        return None, stream
+    return _slice(stream, i0, i1), (_slice(stream, i1, len(stream)) if i1 < len(stream) else None)
+
+
+def _slice(s, a, b):
+    if isinstance(s, Frames):
+        return Frames(s.t[a:b], s.images[a:b], None if s.exposure_us is None else s.exposure_us[a:b])
+    if isinstance(s, Imu):
+        return Imu(s.t[a:b], s.accel[a:b], s.gyro[a:b], None if s.temperature is None else s.temperature[a:b])
+    return Triggers(s.t[a:b], s.kind[a:b])
+
+
+def _cat(a, b):
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return type(a).concatenate([a, b])
+
+
+def packetize(
+    chunks: Iterable[RecordingChunk],
+    span_us: int | None = 500,
+    count: int | None = None,
+    *,
+    emit_empty: bool = True,
+    t_origin: int | None = None,
+) -> Iterator[Packet]:
+    """Re-cut ``chunks`` into packets of ``span_us`` µs (default) or of ``count`` events.
+
+    Parameters
+    ----------
+    chunks : iterable of RecordingChunk
+        A reader's :meth:`chunks` (time-sorted).
+    span_us : int, optional
+        Packet length in µs; ignored when ``count`` is given.
+    count : int, optional
+        Events per packet.
+    emit_empty : bool
+        With time packets, also yield the empty packets of gaps so that stateful
+        stages (trackers) see time pass.
+    t_origin : int, optional
+        Start of the time grid; default the first event's time rounded down to ``span_us``.
+    """
+    if count is not None:
+        if count <= 0:
+            raise ValueError("packet count must be positive")
+        yield from _by_count(chunks, count)
+        return
+    if span_us is None or span_us <= 0:
+        raise ValueError("packet span must be a positive number of microseconds")
+    yield from _by_time(chunks, int(span_us), emit_empty, t_origin)
+
+
+def _by_time(chunks, span, emit_empty, t_origin):
+    pending: list[Events] = []
+    side = [None, None, None]  # frames, imu, triggers not yet emitted
+    w = h = None
+    t0 = None  # start of the current packet
+    for chunk in chunks:
+        ev = chunk.events
+        w, h = ev.width, ev.height
+        side = [_cat(side[0], chunk.frames), _cat(side[1], chunk.imu), _cat(side[2], chunk.triggers)]
+        if len(ev) == 0:
+            continue
+        if t0 is None:
+            t0 = t_origin if t_origin is not None else (int(ev.t[0]) // span) * span
+        # cut this chunk at every grid line it crosses
+        t_last = int(ev.t[-1])
+        while t_last >= t0 + span:
+            t1 = t0 + span
+            i = int(np.searchsorted(ev.t, t1, "left"))
+            pending.append(ev[:i])
+            ev = ev[i:]
+            pk = Events.concatenate(pending, w, h)
+            pending = []
+            if len(pk) or emit_empty:
+                yield _with_side(pk, t0, t1, side)
+            t0 = t1
+            if not emit_empty and len(ev):
+                # jump over empty stretches in one step, staying on the grid
+                t0 += ((int(ev.t[0]) - t0) // span) * span
+        if len(ev):
+            pending.append(ev)
+    if t0 is not None:
+        pk = Events.concatenate(pending, w, h)
+        if len(pk) or emit_empty:
+            yield _with_side(pk, t0, t0 + span, side, last=True)
+
+
+def _with_side(ev, t0, t1, side, last=False):
+    parts = []
+    for k in range(3):
+        inside, rest = _take(side[k], t0, None if last else t1)
+        side[k] = rest
+        parts.append(inside)
+    return Packet(ev, t0, t1, parts[0], parts[1], parts[2])
+
+
+def _by_count(chunks, count):
+    buf: list[Events] = []
+    n = 0
+    side = [None, None, None]
+    w = h = None
+    for chunk in chunks:
+        ev = chunk.events
+        w, h = ev.width, ev.height
+        side = [_cat(side[0], chunk.frames), _cat(side[1], chunk.imu), _cat(side[2], chunk.triggers)]
+        while len(ev):
+            k = min(count - n, len(ev))
+            buf.append(ev[:k])
+            ev = ev[k:]
+            n += k
+            if n == count:
+                pk = Events.concatenate(buf, w, h)
+                yield _with_side(pk, int(pk.t[0]), int(pk.t[-1]) + 1, side)
+                buf, n = [], 0
+    if n:
+        pk = Events.concatenate(buf, w, h)
+        yield _with_side(pk, int(pk.t[0]), int(pk.t[-1]) + 1, side, last=True)

@@ -1,0 +1,192 @@
+"""The stage protocol every pipeline stage — built-in or third-party — implements.
+
+A stage is a small class with
+
+* a registry ``name`` and a one-line ``summary``;
+* a ``kind`` saying what it consumes and produces (see :class:`StageKind`);
+* a ``Config``: a pydantic model whose fields carry type, range, unit and help.
+  The same schema drives the TOML pipeline file, ``--set stage.field=value``
+  overrides, the GUI's parameter form and ``evsort plugins list``;
+* ``process(item)`` for its kind, ``reset()`` to clear state between streams,
+  ``setup(context)`` called once with the stream's facts before the first item, and
+  ``finish()`` called at the end of the stream (trackers emit their last objects).
+
+Hot loops belong in plain numba functions beside the stage, testable on their own.
+Third-party stages are found through the ``evsort.stages`` entry-point group.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from evsort.inspection.errors import ConfigError
+
+__all__ = [
+    "StageKind",
+    "StageConfig",
+    "StreamContext",
+    "Stage",
+    "FilterStage",
+    "TrackerStage",
+    "ObjectStage",
+    "ClassifierStage",
+    "SorterStage",
+    "SinkStage",
+    "Field",
+    "format_validation_error",
+]
+
+
+class StageKind(str, Enum):
+    """What a stage consumes → produces."""
+
+    FILTER = "filter"  # Packet -> Packet
+    TRACKER = "tracker"  # Packet -> list[ObjectSample]
+    OBJECT = "object"  # ObjectSample -> ObjectSample | None (windows, representations)
+    CLASSIFIER = "classifier"  # ObjectSample -> Decision
+    SORTER = "sorter"  # Decision -> Decision (action, time, nozzle)
+    SINK = "sink"  # Decision (or ObjectSample) -> side effect
+
+
+class StageConfig(BaseModel):
+    """Base of every stage's config schema.
+
+    Declare fields with :func:`pydantic.Field`: ``description`` is the one-line
+    help, ``ge``/``le``/``gt``/``lt`` the allowed range, and
+    ``json_schema_extra={"unit": "us"}`` the unit shown in forms and docs.
+    """
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+@dataclass
+class StreamContext:
+    """Facts about the stream a pipeline runs over, given to :meth:`Stage.setup`."""
+
+    width: int
+    height: int
+    source: str | None = None
+    packet_span_us: int | None = 500
+    metadata: dict = field(default_factory=dict)
+
+
+def format_validation_error(stage: str, err: ValidationError, schema: type[BaseModel] | None = None) -> str:
+    """One readable line per invalid field: ``stage.field: message (allowed: range)``."""
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(config)"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            known = ", ".join(schema.model_fields) if schema is not None else ""
+            msg = f"unknown parameter (known: {known})" if known else "unknown parameter"
+        hint = ""
+        if schema is not None and e["loc"] and e["loc"][0] in getattr(schema, "model_fields", {}):
+            hint = describe_range(schema.model_fields[e["loc"][0]])
+            hint = f" (allowed: {hint})" if hint else ""
+        got = f", got {e['input']!r}" if "input" in e and e["type"] != "extra_forbidden" else ""
+        lines.append(f"{stage}.{loc}: {msg}{got}{hint}")
+    return "; ".join(lines)
+
+
+def describe_range(finfo) -> str:
+    """The allowed range of a pydantic field as text, e.g. ``>= 1, <= 8``."""
+    parts = []
+    for m in finfo.metadata:
+        for attr, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
+            v = getattr(m, attr, None)
+            if v is not None:
+                parts.append(f"{sym} {v}")
+    ann = finfo.annotation
+    choices = getattr(ann, "__args__", None)
+    if choices and getattr(ann, "__origin__", None) is not None and str(ann).startswith("typing.Literal"):
+        parts.append("one of " + ", ".join(repr(c) for c in choices))
+    return ", ".join(parts)
+
+
+class Stage:
+    """Base of all stages. Subclass one of the kind-specific bases below."""
+
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    kind: ClassVar[StageKind]
+    Config: ClassVar[type[StageConfig]] = StageConfig
+
+    def __init__(self, config: StageConfig | dict | None = None, **overrides: Any):
+        self.config = self.make_config(config, **overrides)
+        self.context: StreamContext | None = None
+
+    @classmethod
+    def make_config(cls, config: StageConfig | dict | None = None, **overrides: Any) -> StageConfig:
+        """Validate ``config`` (+ ``overrides``) against :attr:`Config`; raise :class:`ConfigError` naming stage and field."""
+        try:
+            if isinstance(config, StageConfig):
+                data = config.model_dump()
+            else:
+                data = dict(config or {})
+            data.update(overrides)
+            return cls.Config(**data)
+        except ValidationError as e:
+            raise ConfigError(format_validation_error(cls.name or cls.__name__, e, cls.Config)) from None
+
+    def configure(self, **changes: Any) -> None:
+        """Change parameters while running (the GUI does this); invalid values leave the config as it was."""
+        new = self.make_config(self.config, **changes)
+        self.config = new
+        self.on_config_changed()
+
+    def on_config_changed(self) -> None:
+        """Hook for stages that derive state from their config."""
+
+    def setup(self, context: StreamContext) -> None:
+        """Called once before the first item of a stream."""
+        self.context = context
+
+    def reset(self) -> None:
+        """Forget all state kept between items."""
+
+    def finish(self) -> list:
+        """End of stream: return what is still pending (trackers: objects still in view)."""
+        return []
+
+    def process(self, item):  # pragma: no cover - each kind defines it
+        raise TypeError(f"{type(self).__name__} does not define process()")
+
+
+class FilterStage(Stage):
+    """Packet → Packet: drops or changes events, keeps the span."""
+
+    kind = StageKind.FILTER
+
+
+class TrackerStage(Stage):
+    """Packet → list of :class:`ObjectSample` finished during that packet."""
+
+    kind = StageKind.TRACKER
+
+
+class ObjectStage(Stage):
+    """ObjectSample → ObjectSample (or None to drop it): windows and representations."""
+
+    kind = StageKind.OBJECT
+
+
+class ClassifierStage(Stage):
+    """ObjectSample → Decision."""
+
+    kind = StageKind.CLASSIFIER
+
+
+class SorterStage(Stage):
+    """Decision → Decision with action, actuation time and place."""
+
+    kind = StageKind.SORTER
+
+
+class SinkStage(Stage):
+    """Decision → side effect (file, database, network, viewer)."""
+
+    kind = StageKind.SINK
