@@ -30,6 +30,9 @@ bench_app = typer.Typer(help="Measure speed against peer libraries (rows: task, 
 app.add_typer(bench_app, name="bench")
 
 COMMAND_MODULES: tuple[str, ...] = (
+    "info",
+    "convert",
+    "bench_readers",
 )
 
 
@@ -60,7 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; return its exit code."""
     cli = build()
     try:
-        cli(args=argv, standalone_mode=False, prog_name="evsort")
+        # without standalone mode click returns (not raises) a typer.Exit's code
+        rc = cli(args=argv, standalone_mode=False, prog_name="evsort")
+        if isinstance(rc, int):
+            return rc
     except EvsortError as e:
         if os.environ.get("EVSORT_DEBUG"):
             raise
@@ -72,9 +78,12 @@ def main(argv: list[str] | None = None) -> int:
         print("evsort: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # click usage errors and friends
-        import click
+        try:
+            from typer import _click as click  # typer >= 0.22 raises its vendored click's exceptions
+        except ImportError:
+            import click
 
-        if isinstance(e, click.exceptions.Abort):
+        if isinstance(e, getattr(typer, "Abort", ())) or type(e).__name__ == "Abort":
             print("evsort: aborted", file=sys.stderr)
             return 1
         if isinstance(e, click.ClickException):
