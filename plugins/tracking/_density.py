@@ -1,0 +1,213 @@
+"""Numba kernels of the mean-shift tracker: binning a packet, seeding, mean-shift on the bins.
+
+Mean-shift runs on a grid of small cells instead of on raw events: each event is
+binned once per packet (with its temporal weight), and the iterations then visit
+only the cells near each mode. That keeps the per-event cost at one pass however
+many seeds and iterations there are.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def bin_packet(x, y, t, t_end, time_scale_us, cell, gw, gh):
+    """Accumulate a packet onto a ``(gh, gw)`` grid of ``cell``-pixel cells.
+
+    Each event's weight is ``exp(-0.5 * ((t_end - t) / time_scale_us)**2)`` — the
+    temporal part of the paper's kernel over ``(x, y, w·(t_end − t))``. Returns
+    per cell: event count, weight sum, weighted x sum, weighted y sum and weighted
+    time sum (time relative to ``t_end``).
+    """
+    n = np.zeros((gh, gw), np.int32)
+    w = np.zeros((gh, gw), np.float64)
+    wx = np.zeros((gh, gw), np.float64)
+    wy = np.zeros((gh, gw), np.float64)
+    wt = np.zeros((gh, gw), np.float64)
+    inv = 1.0 / time_scale_us
+    for i in range(x.shape[0]):
+        cx = x[i] // cell
+        cy = y[i] // cell
+        if cx >= gw or cy >= gh:
+            continue
+        dt = float(t_end - t[i])
+        a = dt * inv
+        wi = math.exp(-0.5 * a * a)
+        n[cy, cx] += 1
+        w[cy, cx] += wi
+        wx[cy, cx] += wi * (x[i] + 0.5)
+        wy[cy, cx] += wi * (y[i] + 0.5)
+        wt[cy, cx] += wi * dt
+    return n, w, wx, wy, wt
+
+
+@numba.njit(cache=True, nogil=True)
+def density_seeds(n, block, min_count):
+    """Centres (in cells) of ``block``×``block`` cell blocks holding ≥ ``min_count`` events that are local maxima."""
+    gh, gw = n.shape
+    bh = (gh + block - 1) // block
+    bw = (gw + block - 1) // block
+    s = np.zeros((bh, bw), np.int64)
+    for cy in range(gh):
+        for cx in range(gw):
+            s[cy // block, cx // block] += n[cy, cx]
+    out = np.empty((bh * bw, 2), np.float64)
+    k = 0
+    for by in range(bh):
+        for bx in range(bw):
+            v = s[by, bx]
+            if v < min_count:
+                continue
+            best = True
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    yy = by + dy
+                    xx = bx + dx
+                    if (dy != 0 or dx != 0) and 0 <= yy < bh and 0 <= xx < bw:
+                        if s[yy, xx] > v or (s[yy, xx] == v and (yy * bw + xx) < (by * bw + bx)):
+                            best = False
+            if best:
+                out[k, 0] = (bx + 0.5) * block
+                out[k, 1] = (by + 0.5) * block
+                k += 1
+    return out[:k]
+
+
+@numba.njit(cache=True, nogil=True)
+def mean_shift(w, wx, wy, seeds_px, cell, sigma_px, max_iter, tol_px):
+    """Move each seed (pixels) uphill on the weighted cell grid with a Gaussian kernel of ``sigma_px``."""
+    gh, gw = w.shape
+    out = seeds_px.copy()
+    reach = int(math.ceil(3.0 * sigma_px / cell)) + 1
+    inv2 = 1.0 / (2.0 * sigma_px * sigma_px)
+    for s in range(seeds_px.shape[0]):
+        mx = seeds_px[s, 0]
+        my = seeds_px[s, 1]
+        for _ in range(max_iter):
+            ccx = int(mx // cell)
+            ccy = int(my // cell)
+            sw = 0.0
+            sx = 0.0
+            sy = 0.0
+            for cy in range(max(0, ccy - reach), min(gh, ccy + reach + 1)):
+                for cx in range(max(0, ccx - reach), min(gw, ccx + reach + 1)):
+                    wc = w[cy, cx]
+                    if wc <= 0.0:
+                        continue
+                    px = wx[cy, cx] / wc
+                    py = wy[cy, cx] / wc
+                    d2 = (px - mx) ** 2 + (py - my) ** 2
+                    k = wc * math.exp(-d2 * inv2)
+                    sw += k
+                    sx += k * px
+                    sy += k * py
+            if sw <= 0.0:
+                break
+            nx = sx / sw
+            ny = sy / sw
+            moved = abs(nx - mx) + abs(ny - my)
+            mx = nx
+            my = ny
+            if moved < tol_px:
+                break
+        out[s, 0] = mx
+        out[s, 1] = my
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def support(n, w, wx, wy, wt, modes_px, cell, radius_px):
+    """Per mode: events within ``radius_px``, their weighted centroid, and their weighted mean age (µs before t_end)."""
+    gh, gw = n.shape
+    m = modes_px.shape[0]
+    count = np.zeros(m, np.int64)
+    cen = np.zeros((m, 2), np.float64)
+    age = np.zeros(m, np.float64)
+    r2 = radius_px * radius_px
+    reach = int(math.ceil(radius_px / cell)) + 1
+    for s in range(m):
+        mx = modes_px[s, 0]
+        my = modes_px[s, 1]
+        ccx = int(mx // cell)
+        ccy = int(my // cell)
+        sw = 0.0
+        sx = 0.0
+        sy = 0.0
+        st = 0.0
+        c = 0
+        for cy in range(max(0, ccy - reach), min(gh, ccy + reach + 1)):
+            for cx in range(max(0, ccx - reach), min(gw, ccx + reach + 1)):
+                if n[cy, cx] == 0:
+                    continue
+                wc = w[cy, cx]
+                px = (cx + 0.5) * cell
+                py = (cy + 0.5) * cell
+                if (px - mx) ** 2 + (py - my) ** 2 > r2:
+                    continue
+                c += n[cy, cx]
+                sw += wc
+                sx += wx[cy, cx]
+                sy += wy[cy, cx]
+                st += wt[cy, cx]
+        count[s] = c
+        if sw > 0:
+            cen[s, 0] = sx / sw
+            cen[s, 1] = sy / sw
+            age[s] = st / sw
+        else:
+            cen[s, 0] = mx
+            cen[s, 1] = my
+    return count, cen, age
+
+
+@numba.njit(cache=True, nogil=True)
+def gather_rois(x, y, t, p, t0s, t1s, c0s, c1s, half):
+    """Events inside each track's moving ROI, gathered in one pass.
+
+    Track ``k``'s square of half-side ``half`` moves linearly from ``c0s[k]`` at
+    ``t0s[k]`` to ``c1s[k]`` at ``t1s[k]``. Returns the gathered columns and the
+    offsets (k+1 entries) of each track's slice; an event may go to several tracks.
+    """
+    m = t0s.shape[0]
+    n = x.shape[0]
+    cnt = np.zeros(m + 1, np.int64)
+    hit = np.zeros((m, n), np.bool_)
+    for k in range(m):
+        span = float(t1s[k] - t0s[k])
+        vx = (c1s[k, 0] - c0s[k, 0]) / span if span > 0 else 0.0
+        vy = (c1s[k, 1] - c0s[k, 1]) / span if span > 0 else 0.0
+        lo_x = min(c0s[k, 0], c1s[k, 0]) - half - 0.5
+        hi_x = max(c0s[k, 0], c1s[k, 0]) + half - 0.5
+        lo_y = min(c0s[k, 1], c1s[k, 1]) - half - 0.5
+        hi_y = max(c0s[k, 1], c1s[k, 1]) + half - 0.5
+        c = 0
+        for i in range(n):
+            xi = float(x[i])
+            yi = float(y[i])
+            if xi < lo_x or xi > hi_x or yi < lo_y or yi > hi_y:
+                continue
+            dt = min(max(float(t[i] - t0s[k]), 0.0), span)
+            if abs(xi + 0.5 - c0s[k, 0] - vx * dt) <= half and abs(yi + 0.5 - c0s[k, 1] - vy * dt) <= half:
+                hit[k, i] = True
+                c += 1
+        cnt[k + 1] = c
+    off = np.cumsum(cnt)
+    tot = off[m]
+    ot = np.empty(tot, t.dtype)
+    ox = np.empty(tot, x.dtype)
+    oy = np.empty(tot, y.dtype)
+    op = np.empty(tot, p.dtype)
+    for k in range(m):
+        j = off[k]
+        for i in range(n):
+            if hit[k, i]:
+                ot[j] = t[i]
+                ox[j] = x[i]
+                oy[j] = y[i]
+                op[j] = p[i]
+                j += 1
+    return ot, ox, oy, op, off

@@ -1,0 +1,156 @@
+"""Turning a finished track into an :class:`ObjectSample`.
+
+While a track lives, :class:`ObjectBuilder` keeps the raw events near it and the
+frames of its time; when the track ends it smooths the centre (RTS), re-expresses
+every event relative to the ROI centred on the object *at that event's time*
+(motion compensation), finds the span in which the ROI lies wholly inside the
+sensor, crops the frames and samples the track every millisecond.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from evsort.inspection.events import Events, Frames
+from evsort.inspection.objects import ObjectSample
+from evsort.plugins.tracking.kalman import CentreFilter
+
+#: Time step of the grid on which the fully-visible span is resolved.
+SPAN_RESOLUTION_US = 50
+
+
+@numba.njit(cache=True, nogil=True)
+def _roi_relative(x, y, t, tt, cx, cy, roi):
+    """ROI-relative pixel of each event, centre interpolated at the event's time; -1 when outside."""
+    n = x.shape[0]
+    rx = np.empty(n, np.int32)
+    ry = np.empty(n, np.int32)
+    half = roi / 2.0
+    m = tt.shape[0]
+    j = 0
+    for i in range(n):
+        ti = t[i]
+        while j < m - 2 and tt[j + 1] < ti:
+            j += 1
+        if m == 1 or ti <= tt[0]:
+            px = cx[0]
+            py = cy[0]
+        elif ti >= tt[m - 1]:
+            px = cx[m - 1]
+            py = cy[m - 1]
+        else:
+            a = (ti - tt[j]) / (tt[j + 1] - tt[j]) if tt[j + 1] > tt[j] else 0.0
+            px = cx[j] + a * (cx[j + 1] - cx[j])
+            py = cy[j] + a * (cy[j + 1] - cy[j])
+        u = int(math.floor(x[i] + 0.5 - (px - half)))
+        v = int(math.floor(y[i] + 0.5 - (py - half)))
+        if 0 <= u < roi and 0 <= v < roi:
+            rx[i] = u
+            ry[i] = v
+        else:
+            rx[i] = -1
+            ry[i] = -1
+    return rx, ry
+
+
+def fully_visible_span(tt: np.ndarray, cx: np.ndarray, cy: np.ndarray, roi: int, width: int, height: int):
+    """Longest span in which the ROI square centred on the track lies inside the sensor, or None."""
+    if tt.size == 0:
+        return None
+    fine = np.arange(tt[0], tt[-1] + 1, SPAN_RESOLUTION_US, dtype=np.float64)
+    x = np.interp(fine, tt, cx)
+    y = np.interp(fine, tt, cy)
+    h = roi / 2.0
+    inside = (x - h >= 0) & (x + h <= width) & (y - h >= 0) & (y + h <= height)
+    if not inside.any():
+        return None
+    # longest run of True
+    d = np.diff(np.concatenate([[0], inside.astype(np.int8), [0]]))
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1) - 1
+    k = int(np.argmax(ends - starts))
+    return int(round(fine[starts[k]])), int(round(fine[ends[k]]))
+
+
+def crop_frames(frames: list[tuple[int, np.ndarray]], tt, cx, cy, roi: int) -> Frames | None:
+    """Crop each (t, image) to the ROI at that time, padding with zeros outside the sensor."""
+    if not frames:
+        return None
+    out = []
+    ts = []
+    h = roi // 2
+    for t, img in frames:
+        if t < tt[0] or t > tt[-1]:
+            continue
+        x = int(round(float(np.interp(t, tt, cx)))) - h
+        y = int(round(float(np.interp(t, tt, cy)))) - h
+        crop = np.zeros((roi, roi) + img.shape[2:], dtype=img.dtype)
+        H, W = img.shape[:2]
+        x0, y0 = max(0, x), max(0, y)
+        x1, y1 = min(W, x + roi), min(H, y + roi)
+        if x1 > x0 and y1 > y0:
+            crop[y0 - y : y1 - y, x0 - x : x1 - x] = img[y0:y1, x0:x1]
+        out.append(crop)
+        ts.append(t)
+    if not out:
+        return None
+    return Frames(np.array(ts, np.int64), np.stack(out))
+
+
+class ObjectBuilder:
+    """Collects what one live track needs to become an object sample."""
+
+    def __init__(self, object_id: int, filt: CentreFilter, roi_size: int, sensor: tuple[int, int]):
+        self.object_id = object_id
+        self.filter = filt
+        self.roi_size = roi_size
+        self.sensor = sensor
+        self._ev: list[Events] = []
+        self._frames: list[tuple[int, np.ndarray]] = []
+        self.hits = 1
+        self.last_hit_us = filt.t
+        self.n_events = 0
+
+    def add_events(self, ev: Events) -> None:
+        if len(ev):
+            self._ev.append(ev)
+            self.n_events += len(ev)
+
+    def add_frame(self, t: int, image: np.ndarray) -> None:
+        self._frames.append((int(t), image))
+
+    @staticmethod
+    def _dense(ts: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Track sampled every ms: rows (t_us, x, y, vx px/ms, vy px/ms)."""
+        grid = np.arange(ts[0], ts[-1], 1000.0)
+        if grid.size == 0 or grid[-1] < ts[-1]:
+            grid = np.append(grid, ts[-1])
+        cols = [grid] + [np.interp(grid, ts, states[:, a, k]) for a, k in ((0, 0), (1, 0), (0, 1), (1, 1))]
+        return np.stack(cols, axis=1)
+
+    def build(self, source: str | None = None) -> ObjectSample:
+        w, h = self.sensor
+        ts, states = self.filter.smoothed()
+        cx = np.ascontiguousarray(states[:, 0, 0])
+        cy = np.ascontiguousarray(states[:, 1, 0])
+        ev = Events.concatenate(self._ev, w, h) if self._ev else Events.empty(w, h)
+        if len(ev) > 1 and np.any(np.diff(ev.t) < 0):
+            ev = ev[np.argsort(ev.t, kind="stable")]
+        rx, ry = _roi_relative(ev.x, ev.y, ev.t, ts, cx, cy, self.roi_size)
+        inside = rx >= 0
+        rel = Events(ev.t[inside], rx[inside], ry[inside], ev.p[inside], self.roi_size, self.roi_size)
+        return ObjectSample(
+            object_id=self.object_id,
+            roi_size=self.roi_size,
+            events=rel,
+            t_start_us=int(rel.t[0]) if len(rel) else int(ts[0]),
+            t_end_us=int(rel.t[-1]) if len(rel) else int(ts[-1]),
+            track=self._dense(ts, states),
+            fully_visible_us=fully_visible_span(ts, cx, cy, self.roi_size, w, h),
+            frames=crop_frames(self._frames, ts, cx, cy, self.roi_size),
+            source=source,
+            sensor_size=(w, h),
+        )

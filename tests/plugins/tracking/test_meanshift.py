@@ -1,0 +1,98 @@
+"""Mean-shift + Kalman tracker on hand-made discs whose true paths are known."""
+
+import numpy as np
+import pytest
+
+from evsort.inspection.events import RecordingChunk
+from evsort.inspection.errors import ConfigError
+from evsort.inspection.packets import packetize
+from evsort.inspection.stages import StreamContext
+from evsort.plugins.tracking.meanshift import MeanShiftTracker
+
+
+def run(tracker, ev, span=500):
+    tracker.setup(StreamContext(ev.width, ev.height))
+    out = []
+    for pk in packetize([RecordingChunk(ev)], span_us=span):
+        out += tracker.process(pk)
+    return out + tracker.finish()
+
+
+def line(x0, y0, vx, vy, t0=0.0):
+    return lambda t: (x0 + vx * (t - t0) / 1000.0, y0 + vy * (t - t0) / 1000.0)
+
+
+def rms_on_visible(sample, path):
+    tr = sample.track
+    a, b = sample.fully_visible_us
+    sel = (tr[:, 0] >= a) & (tr[:, 0] <= b)
+    ex, ey = path(tr[sel, 0])
+    return float(np.sqrt(np.mean((tr[sel, 1] - ex) ** 2 + (tr[sel, 2] - ey) ** 2)))
+
+
+def test_one_disc_crossing_the_sensor(disc_stream):
+    v = 4.0
+    path = line(-30, 100, v, 0)
+    t1 = (346 + 60) / v * 1000
+    ev = disc_stream([(0, t1, path)], noise_hz=2.0)
+    out = run(MeanShiftTracker(roi_size=60, min_events=30), ev)
+    assert len(out) == 1
+    s = out[0]
+    assert rms_on_visible(s, path) < 1.0
+    # ROI (60) fully inside while 30 <= x <= 316: t = 15 ms .. 86.5 ms
+    a, b = s.fully_visible_us
+    assert abs(a - 15000) <= 1000 and abs(b - 86500) <= 1000
+    vx = s.track[:, 3][(s.track[:, 0] > a) & (s.track[:, 0] < b)]
+    assert np.allclose(vx.mean(), v, atol=0.1)
+    # motion-compensated events: the rim stays at radius 20 around the ROI centre (30, 30)
+    e = s.events.time_slice(a, b)
+    r = np.hypot(e.x + 0.5 - 30, e.y + 0.5 - 30)
+    assert np.median(np.abs(r - 20)) < 1.5
+    assert e.width == e.height == 60
+    # one row per ms at least
+    assert np.all(np.diff(s.track[:, 0]) <= 1000)
+
+
+def test_two_discs_at_once_keep_their_identities(disc_stream):
+    pa = line(-30, 70, 4.0, 0)
+    pb = line(380, 190, -3.0, 0, t0=10_000)
+    ev = disc_stream([(0, 101_500, pa), (10_000, 10_000 + 410 / 3.0 * 1000, pb)], noise_hz=2.0, seed=3)
+    out = run(MeanShiftTracker(roi_size=60, min_events=30), ev)
+    assert len(out) == 2
+    by_dir = sorted(out, key=lambda s: s.track[:, 3].mean())
+    assert rms_on_visible(by_dir[0], pb) < 1.0
+    assert rms_on_visible(by_dir[1], pa) < 1.0
+    assert len({s.object_id for s in out}) == 2
+
+
+def test_confirmations_reject_short_bursts(disc_stream):
+    # a blob that lives 1.5 ms cannot be confirmed 5 times in 500 µs packets
+    burst = disc_stream([(10_000, 11_500, line(150, 120, 0, 0))], rate_per_ms=2000)
+    assert run(MeanShiftTracker(roi_size=60, min_events=50, confirmations=5), burst) == []
+
+
+def test_invalid_config_names_field_and_range():
+    with pytest.raises(ConfigError, match=r"meanshift.roi_size.*>= 4"):
+        MeanShiftTracker(roi_size=2)
+
+
+def test_reset_forgets_tracks(disc_stream):
+    ev = disc_stream([(0, 20_000, line(100, 100, 1.0, 0))])
+    tr = MeanShiftTracker(roi_size=60, min_events=30)
+    tr.setup(StreamContext(346, 260))
+    for pk in packetize([RecordingChunk(ev)], span_us=500):
+        tr.process(pk)
+    assert tr.tracks
+    tr.reset()
+    assert tr.tracks == [] and tr.finish() == []
+
+
+def test_no_objects_in_background_noise():
+    import numpy as np
+    from evsort.inspection.events import Events
+
+    rng = np.random.default_rng(1)
+    n = 346 * 260 * 5 // 10  # 5 Hz per pixel for 100 ms
+    t = np.sort(rng.integers(0, 100_000, n))
+    ev = Events(t, rng.integers(0, 346, n), rng.integers(0, 260, n), rng.choice([-1, 1], n), 346, 260)
+    assert run(MeanShiftTracker(roi_size=60, min_events=50), ev) == []
