@@ -1,0 +1,298 @@
+"""UZH/RPG event text files: one event per line, ``t x y p``.
+
+The Event-Camera Dataset (Mueggler et al. 2017) and tools built on it store
+``events.txt`` as lines ``t x y p`` — ``t`` in seconds (a decimal, often with
+nanosecond digits), ``x``/``y`` pixel column/row (row 0 at the top), ``p`` 0/1
+(1 = ON; ``-1`` is read as OFF too). Blank lines and lines starting with ``#`` are
+skipped; fields are separated by spaces, tabs or commas.
+
+Time is converted to integer microseconds from the decimal digits themselves,
+rounding half up on the seventh decimal, so ``43.499039001`` becomes
+``43499039`` µs and ``49.006624999`` becomes ``49006625`` µs with no
+floating-point error; exponent notation falls back to float64 and rounding.
+
+The format carries no sensor size. Pass ``width``/``height``, else the reader
+takes the largest ``x``/``y`` in the file plus one (a fast first pass over the
+file; the RPG DAVIS240C samples give 240×180 this way).
+
+Parsing is a numba kernel over blocks of bytes cut at line ends; a malformed
+line raises :class:`FormatError` with its 1-based line number.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import numba
+import numpy as np
+
+from evsort.inspection.events import Events, RecordingChunk
+from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+
+#: Bytes parsed per block (lines are never split between blocks).
+BLOCK_BYTES = 1 << 24
+
+_ERR_FIELDS, _ERR_NUMBER, _ERR_RANGE = 1, 2, 3
+_ERRORS = {
+    _ERR_FIELDS: "expected 4 fields 't x y p'",
+    _ERR_NUMBER: "not a number",
+    _ERR_RANGE: "value out of range (x, y must be 0..65535, p 0/1/-1, t >= 0)",
+}
+
+
+@numba.njit(cache=True, nogil=True)
+def _is_space(c):
+    return c == 32 or c == 9 or c == 13 or c == 44  # space, tab, CR, comma
+
+
+@numba.njit(cache=True, nogil=True)
+def _parse_int(buf, i, end):
+    """(value, next index, ok) of an optionally signed decimal integer at ``buf[i]``."""
+    neg = False
+    if i < end and (buf[i] == 45 or buf[i] == 43):
+        neg = buf[i] == 45
+        i += 1
+    v = np.int64(0)
+    start = i
+    while i < end and 48 <= buf[i] <= 57:
+        v = v * 10 + (buf[i] - 48)
+        i += 1
+        if v > (1 << 40):
+            return v, i, False
+    if i == start:
+        return v, i, False
+    return (-v if neg else v), i, True
+
+
+@numba.njit(cache=True, nogil=True)
+def _parse_time_us(buf, i, end, scale_digits):
+    """Seconds (decimal text) → rounded integer microseconds; ``scale_digits`` = 6 for seconds.
+
+    Returns (value, next index, ok).
+    """
+    neg = False
+    if i < end and (buf[i] == 45 or buf[i] == 43):
+        neg = buf[i] == 45
+        i += 1
+    ip = np.int64(0)
+    nd = 0
+    while i < end and 48 <= buf[i] <= 57:
+        ip = ip * 10 + (buf[i] - 48)
+        i += 1
+        nd += 1
+        if nd > 15:
+            return np.int64(0), i, False
+    frac = np.int64(0)
+    nf = 0
+    round_up = False
+    if i < end and buf[i] == 46:
+        i += 1
+        while i < end and 48 <= buf[i] <= 57:
+            if nf < scale_digits:
+                frac = frac * 10 + (buf[i] - 48)
+            elif nf == scale_digits:
+                round_up = buf[i] >= 53
+            nf += 1
+            nd += 1
+            i += 1
+    if nd == 0:
+        return np.int64(0), i, False
+    if i < end and (buf[i] == 101 or buf[i] == 69):  # exponent: fall back to float
+        i += 1
+        e, i, ok = _parse_int(buf, i, end)
+        if not ok:
+            return np.int64(0), i, False
+        mant = float(ip) + float(frac) / 10.0 ** min(nf, scale_digits)
+        val = np.int64(np.floor(mant * 10.0 ** (e + scale_digits) + 0.5))
+        return (-val if neg else val), i, True
+    for _ in range(min(nf, scale_digits), scale_digits):
+        frac *= 10
+    val = ip
+    for _ in range(scale_digits):
+        val *= 10
+    val += frac + (1 if round_up else 0)
+    return (-val if neg else val), i, True
+
+
+@numba.njit(cache=True, nogil=True)
+def _parse_block(buf, scale_digits, t, x, y, p, ln, max_events):
+    """Parse whole lines of ``buf`` into the columns.
+
+    Returns (events, lines consumed, bytes consumed, error code, error line index
+    within the block). Stops after ``max_events`` events at a line end.
+    """
+    n = buf.shape[0]
+    i = 0
+    k = 0
+    line = 0
+    while i < n:
+        if k >= max_events:
+            return k, line, i, 0, -1
+        # find the line end
+        j = i
+        while j < n and buf[j] != 10:
+            j += 1
+        s = i
+        while s < j and _is_space(buf[s]):
+            s += 1
+        if s == j or buf[s] == 35:  # blank or comment
+            i = j + 1
+            line += 1
+            continue
+        tv, s, ok = _parse_time_us(buf, s, j, scale_digits)
+        if not ok:
+            return k, line, i, 2, line
+        vals = np.zeros(3, np.int64)
+        for f in range(3):
+            if s >= j or not _is_space(buf[s]):
+                return k, line, i, 1, line
+            while s < j and _is_space(buf[s]):
+                s += 1
+            if s >= j:
+                return k, line, i, 1, line
+            v, s, ok = _parse_int(buf, s, j)
+            if not ok:
+                # a float column such as "1.0" or "0.0" for p: accept integral decimals
+                if s < j and buf[s] == 46:
+                    s += 1
+                    while s < j and buf[s] == 48:
+                        s += 1
+                    if s < j and not _is_space(buf[s]):
+                        return k, line, i, 2, line
+                else:
+                    return k, line, i, 2, line
+            elif s < j and buf[s] == 46:
+                s += 1
+                while s < j and buf[s] == 48:
+                    s += 1
+                if s < j and not _is_space(buf[s]):
+                    return k, line, i, 2, line
+            vals[f] = v
+        while s < j and _is_space(buf[s]):
+            s += 1
+        if s != j:
+            return k, line, i, 1, line
+        if tv < 0 or vals[0] < 0 or vals[0] > 65535 or vals[1] < 0 or vals[1] > 65535 or vals[2] < -1 or vals[2] > 1:
+            return k, line, i, 3, line
+        t[k] = tv
+        x[k] = vals[0]
+        y[k] = vals[1]
+        p[k] = 1 if vals[2] == 1 else -1
+        ln[k] = line
+        k += 1
+        i = j + 1
+        line += 1
+    return k, line, i, 0, -1
+
+
+@register_reader
+class RpgTextReader(Reader):
+    """UZH/RPG ``events.txt``: ``t[s] x y p`` per line.
+
+    Parameters
+    ----------
+    path : path-like
+        The text file.
+    repair : bool
+        Drop events that break the event model instead of raising.
+    width, height : int, optional
+        Sensor size; by default the largest coordinate seen plus one.
+    time_unit : {"s", "ms", "us"}
+        Unit of the first column (seconds in the RPG format).
+    chunk_events : int
+        Events per yielded chunk.
+    """
+
+    format = "rpg-text"
+    extensions = (".txt", ".csv")
+    description = "UZH/RPG event text (t[s] x y p per line)"
+    has_magic = False
+
+    _DIGITS = {"s": 6, "ms": 3, "us": 0}
+
+    def __init__(self, path, *, repair: bool = False, width: int | None = None, height: int | None = None,
+                 time_unit: str = "s", chunk_events: int = MAX_CHUNK_EVENTS):
+        super().__init__(path, repair=repair)
+        if time_unit not in self._DIGITS:
+            raise self.error(f"unknown time unit {time_unit!r}; use s, ms or us")
+        self.scale_digits = self._DIGITS[time_unit]
+        self.chunk_events = max(1, int(chunk_events))
+        size_from = "given"
+        count = None
+        if width is None or height is None:
+            mx, my, count = self._scan()
+            width = mx + 1 if width is None else width
+            height = my + 1 if height is None else height
+            size_from = "largest x/y in the file + 1"
+        meta = {"time_unit": time_unit, "sensor_size_from": size_from}
+        self.info = StreamInfo(str(self.path), self.format, int(width), int(height), ["events"], meta, event_count=count)
+
+    @classmethod
+    def sniff(cls, head: bytes, path: Path) -> bool:
+        return False
+
+    def _blocks(self) -> Iterator[tuple[np.ndarray, int]]:
+        """(bytes of whole lines, byte offset) blocks of the file."""
+        with open(self.path, "rb") as f:
+            offset = 0
+            rest = b""
+            while True:
+                data = f.read(BLOCK_BYTES)
+                if not data:
+                    if rest:
+                        yield np.frombuffer(rest, np.uint8), offset
+                    return
+                data = rest + data
+                cut = data.rfind(b"\n") + 1
+                if cut == 0:
+                    if len(data) > BLOCK_BYTES:
+                        raise self.error(f"no line end in {len(data)} bytes: not a text event file", offset=offset)
+                    rest = data
+                    continue
+                yield np.frombuffer(data, np.uint8, cut), offset
+                offset += cut
+                rest = data[cut:]
+
+    def _parse(self, w: int = 65536, h: int = 65536) -> Iterator[tuple[Events, np.ndarray]]:
+        """(events, 1-based line number of each event) of each parsed piece."""
+        line0 = 1
+        cap = self.chunk_events
+        for buf, _off in self._blocks():
+            pos = 0
+            while pos < buf.shape[0]:
+                t = np.empty(cap, np.int64)
+                x = np.empty(cap, np.uint16)
+                y = np.empty(cap, np.uint16)
+                p = np.empty(cap, np.int8)
+                ln = np.empty(cap, np.int64)
+                k, lines, used, err, err_line = _parse_block(buf[pos:], self.scale_digits, t, x, y, p, ln, cap)
+                if err:
+                    raise self.error(_ERRORS[err], line=line0 + err_line)
+                yield Events(t[:k], x[:k], y[:k], p[:k], w, h), ln[:k] + line0
+                line0 += lines
+                pos += used
+                if used == 0:
+                    break
+
+    def _scan(self) -> tuple[int, int, int]:
+        mx = my = -1
+        n = 0
+        for ev, _ in self._parse():
+            if len(ev):
+                mx = max(mx, int(ev.x.max()))
+                my = max(my, int(ev.y.max()))
+                n += len(ev)
+        return max(mx, 0), max(my, 0), n
+
+    def _chunks(self) -> Iterator[RecordingChunk]:
+        for ev, lines in self._parse(self.width, self.height):
+            if len(ev):
+                yield RecordingChunk(ev, extra={"line": int(lines[0]), "lines": lines})
+
+    def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
+        # blank and comment lines make "first line + index" wrong: use each event's own line
+        lines = chunk.extra.get("lines")
+        if lines is not None:
+            chunk.extra["line"] = int(lines[index]) - index
+        super()._raise_at(chunk, reason, index)
