@@ -21,6 +21,10 @@ from evsort.inspection.io.base import (
 
 # One module per format; each registers its reader and/or writer on import.
 _BUILTIN_MODULES: tuple[str, ...] = (
+    "aedat2",
+    "aedat3",
+    "text",
+    "numpy_files",
 )
 
 for _m in _BUILTIN_MODULES:
