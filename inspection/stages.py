@@ -19,7 +19,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any, ClassVar
+from types import UnionType
+from typing import Any, ClassVar, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -38,6 +39,7 @@ __all__ = [
     "SinkStage",
     "Field",
     "format_validation_error",
+    "describe_range",
 ]
 
 
@@ -75,34 +77,62 @@ class StreamContext:
 
 
 def format_validation_error(stage: str, err: ValidationError, schema: type[BaseModel] | None = None) -> str:
-    """One readable line per invalid field: ``stage.field: message (allowed: range)``."""
+    """One readable line per invalid field: ``stage.field: message, got value (allowed: range)``.
+
+    Unknown fields name the close matches among the schema's fields; a missing
+    field does not echo the whole input.
+    """
+    from evsort.inspection.registry import did_you_mean  # late: the registry imports this module
+
+    fields = getattr(schema, "model_fields", {}) if schema is not None else {}
     lines = []
     for e in err.errors():
         loc = ".".join(str(p) for p in e["loc"]) or "(config)"
         msg = e["msg"]
-        if e["type"] == "extra_forbidden":
-            known = ", ".join(schema.model_fields) if schema is not None else ""
-            msg = f"unknown parameter (known: {known})" if known else "unknown parameter"
+        kind = e["type"]
+        if kind == "extra_forbidden":
+            name = str(e["loc"][-1]) if e["loc"] else ""
+            msg = "unknown parameter" + did_you_mean(name, fields)
+            if fields:
+                msg += f" (known: {', '.join(fields)})"
         hint = ""
-        if schema is not None and e["loc"] and e["loc"][0] in getattr(schema, "model_fields", {}):
-            hint = describe_range(schema.model_fields[e["loc"][0]])
+        if kind != "extra_forbidden" and e["loc"] and e["loc"][0] in fields:
+            hint = describe_range(fields[e["loc"][0]])
             hint = f" (allowed: {hint})" if hint else ""
-        got = f", got {e['input']!r}" if "input" in e and e["type"] != "extra_forbidden" else ""
+        got = f", got {e['input']!r}" if "input" in e and kind not in ("extra_forbidden", "missing") else ""
         lines.append(f"{stage}.{loc}: {msg}{got}{hint}")
     return "; ".join(lines)
 
 
+def _choices(ann) -> list:
+    """Allowed values of a Literal or Enum annotation (also inside ``X | None``), else []."""
+    origin = get_origin(ann)
+    if origin is Literal:
+        return list(get_args(ann))
+    if isinstance(ann, type) and issubclass(ann, Enum):
+        return [m.value for m in ann]
+    if origin in (Union, UnionType):
+        out = []
+        for a in get_args(ann):
+            out += _choices(a)
+        return out
+    return []
+
+
 def describe_range(finfo) -> str:
-    """The allowed range of a pydantic field as text, e.g. ``>= 1, <= 8``."""
+    """The allowed values of a pydantic field as text, e.g. ``>= 1, <= 8`` or ``one of 'a', 'b'``."""
     parts = []
     for m in finfo.metadata:
-        for attr, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
+        for attr, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<"), ("multiple_of", "multiple of")):
             v = getattr(m, attr, None)
             if v is not None:
                 parts.append(f"{sym} {v}")
-    ann = finfo.annotation
-    choices = getattr(ann, "__args__", None)
-    if choices and getattr(ann, "__origin__", None) is not None and str(ann).startswith("typing.Literal"):
+        for attr, sym in (("min_length", "at least {} items"), ("max_length", "at most {} items")):
+            v = getattr(m, attr, None)
+            if v is not None:
+                parts.append(sym.format(v))
+    choices = _choices(finfo.annotation)
+    if choices:
         parts.append("one of " + ", ".join(repr(c) for c in choices))
     return ", ".join(parts)
 

@@ -1,0 +1,550 @@
+"""Running a pipeline over a stream: packets through filters, tracker, object stages, classifier, sorters.
+
+:class:`Runner` cuts a source (a :class:`~evsort.inspection.io.base.Reader`, an
+iterable of :class:`~evsort.inspection.events.RecordingChunk`, :class:`Events` or
+ready :class:`~evsort.inspection.packets.Packet`\\ s) into packets and pushes each
+through the enabled stages by kind:
+
+* filters chain packets (``Packet → Packet``);
+* the tracker turns each packet into the object samples it finished;
+* object stages map samples (``None`` drops one);
+* the classifier turns a sample into a :class:`~evsort.inspection.objects.Decision`;
+* sorters map decisions;
+* sinks observe whatever flows at their place and pass it on unchanged.
+
+:meth:`Runner.run` is a generator yielding one :class:`PacketResult` per packet as
+soon as it is done, so a GUI shows results while the stream runs. At the end of
+the stream every stage's ``finish()`` leftovers flow through the stages after it.
+
+A stage that raises stops the run with a :class:`PluginError` naming the stage,
+the packet's span ``[t_start, t_end)`` µs and the original message (the original
+exception is its ``__cause__``). Sinks get ``finish()`` even then, so the files
+they write are closed.
+
+Metering (``counts=True`` or ``perf=True``) adds, per stage, the calls, items and
+events in and out and — with ``perf`` — the time spent, like jAER's performance
+meter; the extra rows ``(source)`` (reading and packet cutting) and ``(runner)``
+(the runner's own overhead) account for the rest of the wall time. Without
+metering the per-packet path is one call per stage and one result object.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Iterable, Iterator
+
+from evsort.inspection.errors import ConfigError, EvsortError, PluginError
+from evsort.inspection.events import Events, RecordingChunk
+from evsort.inspection.packets import Packet, packetize
+from evsort.inspection.pipeline import Pipeline, Step
+from evsort.inspection.stages import StageKind, StreamContext
+
+__all__ = ["StageMeter", "RunStats", "PacketResult", "StageError", "Runner", "run_pipeline", "open_source"]
+
+_NONE: tuple = ()
+
+
+class StageMeter:
+    """Counters of one stage (or of the ``(source)``/``(runner)`` rows).
+
+    ``items`` are packets for filters and trackers' input, object samples for
+    object stages and classifiers' input, decisions after that. ``ns`` is only
+    filled with ``perf=True``.
+    """
+
+    __slots__ = ("id", "use", "kind", "calls", "items_in", "items_out", "events_in", "events_out", "ns")
+
+    def __init__(self, id: str, use: str, kind: str):
+        self.id, self.use, self.kind = id, use, kind
+        self.calls = self.items_in = self.items_out = self.events_in = self.events_out = self.ns = 0
+
+    @property
+    def ns_per_event(self) -> float:
+        return self.ns / self.events_in if self.events_in else float("nan")
+
+    @property
+    def mev_per_s(self) -> float:
+        return self.events_in / self.ns * 1e3 if self.ns else float("nan")
+
+    @property
+    def kept(self) -> float:
+        """Fraction of input events passed on (filters)."""
+        return self.events_out / self.events_in if self.events_in else float("nan")
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__slots__}
+        d["ns_per_event"] = self.ns_per_event
+        return d
+
+    def __repr__(self) -> str:
+        return (f"StageMeter({self.id}: calls={self.calls}, events {self.events_in}->{self.events_out}, "
+                f"items {self.items_in}->{self.items_out}, {self.ns / 1e6:.3f} ms)")
+
+
+@dataclass
+class RunStats:
+    """What a run did; updated while it runs, complete once the generator is exhausted."""
+
+    source: str | None = None
+    width: int = 0
+    height: int = 0
+    packets: int = 0
+    samples: int = 0
+    decisions: int = 0
+    t_first_us: int | None = None
+    t_end_us: int | None = None
+    wall_s: float = 0.0
+    meters: list[StageMeter] = field(default_factory=list)
+
+    @property
+    def events_in(self) -> int | None:
+        """Events the source delivered (needs metering)."""
+        src = self.meter("(source)")
+        return src.events_out if src is not None else None
+
+    def meter(self, id: str) -> StageMeter | None:
+        for m in self.meters:
+            if m.id == id:
+                return m
+        return None
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in ("source", "width", "height", "packets", "samples", "decisions",
+                                           "t_first_us", "t_end_us", "wall_s")}
+        d["meters"] = [m.as_dict() for m in self.meters]
+        return d
+
+
+class PacketResult:
+    """What one packet produced.
+
+    Attributes
+    ----------
+    raw : Packet or None
+        The packet as cut from the source (None for end-of-stream leftovers).
+    packet : Packet or None
+        The packet after the filters (None when a tracker consumed it as a leftover only).
+    samples : sequence of ObjectSample
+        Samples that passed the object stages during this packet.
+    decisions : sequence of Decision
+        Decisions (after the sorters) made during this packet.
+    final : bool
+        True for results of the stages' ``finish()`` at the end of the stream.
+    """
+
+    __slots__ = ("raw", "packet", "samples", "decisions", "final")
+
+    def __init__(self, raw, packet, samples=_NONE, decisions=_NONE, final=False):
+        self.raw = raw
+        self.packet = packet
+        self.samples = samples
+        self.decisions = decisions
+        self.final = final
+
+    def __repr__(self) -> str:
+        span = f"[{self.packet.t_start}, {self.packet.t_end})" if self.packet is not None else "(end)"
+        return f"PacketResult({span}, events={len(self.packet) if self.packet is not None else 0}, samples={len(self.samples)}, decisions={len(self.decisions)})"
+
+
+def open_source(source) -> tuple[Iterator, int, int, str | None, dict, bool]:
+    """``(items, width, height, label, metadata, are_packets)`` for any supported source."""
+    if hasattr(source, "chunks") and hasattr(source, "info"):
+        info = source.info
+        meta = dict(getattr(info, "metadata", {}) or {})
+        return iter(source.chunks()), int(info.width), int(info.height), str(info.path), meta, False
+    if isinstance(source, Events):
+        return iter([RecordingChunk(source)]), source.width, source.height, None, {}, False
+    if isinstance(source, (RecordingChunk, Packet)):
+        source = [source]
+    it = iter(source)
+    first = next(it, None)
+    if first is None:
+        return iter(()), 0, 0, None, {}, False
+    if isinstance(first, Events):
+        ev = first
+
+        def wrap(first=first, it=it):
+            yield RecordingChunk(first)
+            for e in it:
+                yield RecordingChunk(e)
+
+        items = wrap()
+    elif isinstance(first, (RecordingChunk, Packet)):
+        ev = first.events
+
+        def chain(first=first, it=it):
+            yield first
+            yield from it
+
+        items = chain()
+    else:
+        raise TypeError(f"cannot run a pipeline over {type(first).__name__}; give a Reader, RecordingChunks, Events or Packets")
+    return items, ev.width, ev.height, None, {}, isinstance(first, Packet)
+
+
+class StageError(PluginError):
+    """A stage raised (or returned the wrong type) while the pipeline ran.
+
+    Attributes
+    ----------
+    stage : str
+        The stage's id in the pipeline.
+    index : int
+        Its position among the enabled stages (0-based).
+    span_us : (int, int) or None
+        The packet's span ``[t_start, t_end)`` in µs; None in setup and at the end of the stream.
+    object_id : int or None
+        The object being processed, for per-object stages.
+    """
+
+    def __init__(self, message: str, stage: str, index: int, span_us=None, object_id=None):
+        super().__init__(message)
+        self.stage = stage
+        self.index = index
+        self.span_us = span_us
+        self.object_id = object_id
+
+
+class Runner:
+    """Runs a :class:`Pipeline` over sources.
+
+    Parameters
+    ----------
+    pipeline : Pipeline
+        The stages; only enabled ones run. Parameters may change while running.
+    counts : bool
+        Count calls, items and events per stage.
+    perf : bool
+        Also time every stage call (implies ``counts``).
+    packet_us, packet_events : int, optional
+        Override the pipeline's packet cutting.
+    emit_empty : bool, optional
+        Yield packets of empty time spans too; default true unless all enabled stages are filters.
+    """
+
+    def __init__(self, pipeline: Pipeline, *, counts: bool = False, perf: bool = False,
+                 packet_us: int | None = None, packet_events: int | None = None, emit_empty: bool | None = None):
+        if packet_us is not None and packet_events is not None:
+            raise ConfigError("give packet_us or packet_events, not both")
+        self.pipeline = pipeline
+        self.perf = perf
+        self.counts = counts or perf
+        self.packet_us = packet_us
+        self.packet_events = packet_events
+        self.emit_empty = emit_empty
+        self.stats = RunStats()
+        self.context: StreamContext | None = None
+
+    # setting up ---------------------------------------------------------------------
+    def _cut(self) -> dict:
+        if self.packet_events is not None:
+            return {"span_us": None, "count": self.packet_events}
+        if self.packet_us is not None:
+            return {"span_us": self.packet_us, "count": None}
+        return self.pipeline.packetization
+
+    def _packets(self, items, are_packets: bool) -> Iterator[Packet]:
+        if are_packets:
+            return items
+        emit = self.emit_empty
+        if emit is None:
+            emit = any(s.kind is not StageKind.FILTER for s in self._steps)
+        return packetize(items, **self._cut(), emit_empty=emit)
+
+    def _wrap(self, step: Step, meter: StageMeter):
+        """The callable the loops call for ``step``: the bare bound method, or a metering wrapper."""
+        proc = step.stage.process
+        kind = step.kind
+        if kind is StageKind.SINK:
+            sink = proc
+
+            def proc(item, _sink=sink):  # a sink is a tap: it observes and passes the item on
+                _sink(item)
+                return item
+
+        if not self.counts:
+            return proc
+        ns = time.perf_counter_ns if self.perf else _zero
+        m = meter
+        if kind is StageKind.FILTER:
+            def metered(pkt, _p=proc, _m=m, _ns=ns):
+                n = pkt.events.t.shape[0]
+                t0 = _ns()
+                out = _p(pkt)
+                _m.ns += _ns() - t0
+                _m.calls += 1
+                _m.items_in += 1
+                _m.events_in += n
+                if out is not None:
+                    _m.items_out += 1
+                    _m.events_out += _n_events(out)
+                return out
+        elif kind is StageKind.TRACKER:
+            def metered(pkt, _p=proc, _m=m, _ns=ns):
+                n = pkt.events.t.shape[0]
+                t0 = _ns()
+                out = _p(pkt)
+                _m.ns += _ns() - t0
+                _m.calls += 1
+                _m.items_in += 1
+                _m.events_in += n
+                if out:
+                    _m.items_out += len(out)
+                    _m.events_out += sum(_n_events(s) for s in out)
+                return out
+        else:
+            def metered(item, _p=proc, _m=m, _ns=ns):
+                n = _n_events(item)
+                t0 = _ns()
+                out = _p(item)
+                _m.ns += _ns() - t0
+                _m.calls += 1
+                _m.items_in += 1
+                _m.events_in += n
+                if out is not None:
+                    _m.items_out += 1
+                    _m.events_out += _n_events(out)
+                return out
+        return metered
+
+    def _compile(self) -> None:
+        """The enabled steps as callables: the packet phase (filters, taps) up to the tracker, then the rest."""
+        steps = self.pipeline.enabled_steps()
+        self._steps = steps
+        meters = [StageMeter(s.id, s.use, s.kind.value) for s in steps]
+        self.stats.meters = meters
+        self._calls = [self._wrap(s, m) for s, m in zip(steps, meters)]
+        self._index_of = {id(c): i for i, c in enumerate(self._calls)}
+        t_idx = next((i for i, s in enumerate(steps) if s.kind is StageKind.TRACKER), len(steps))
+        self._packet_calls = self._calls[:t_idx]
+        self._tracker = self._calls[t_idx] if t_idx < len(steps) else None
+        self._tracker_index = t_idx
+
+    # errors -------------------------------------------------------------------------
+    def _error(self, index: int, exc: BaseException, where: str, span=None, object_id=None) -> StageError:
+        step = self._steps[index]
+        msg = str(exc) if isinstance(exc, EvsortError) else f"{type(exc).__name__}: {exc}"
+        label = f"stage {step.id!r}" + (f" ({step.use})" if step.id != step.use else "")
+        return StageError(f"{label} failed {where}: {msg}", step.id, index, span, object_id)
+
+    def _packet_error(self, index: int, exc, pkt) -> StageError:
+        span = (pkt.t_start, pkt.t_end)
+        return self._error(index, exc, f"on packet [{span[0]}, {span[1]}) us", span)
+
+    def _check_packet(self, out, index: int, pkt):
+        if isinstance(out, Packet):
+            return out
+        what = "None" if out is None else type(out).__name__
+        raise self._packet_error(index, TypeError(f"returned {what} instead of a Packet (return packet.with_events(...))"), pkt)
+
+    # per-item paths -------------------------------------------------------------------
+    def _downstream(self, item, start: int, pkt, is_decision: bool):
+        """Push one sample or decision through steps ``start...``: (sample that reached the classifier or the end, decision)."""
+        sample = None
+        calls, steps = self._calls, self._steps
+        for j in range(start, len(calls)):
+            kind = steps[j].kind
+            if kind is StageKind.CLASSIFIER:
+                sample = item
+            try:
+                out = calls[j](item)
+            except Exception as e:
+                oid = getattr(item, "object_id", None)
+                if pkt is not None:
+                    span = (pkt.t_start, pkt.t_end)
+                    where = f"on object {oid} from packet [{span[0]}, {span[1]}) us"
+                else:
+                    span, where = None, f"on object {oid} at the end of the stream"
+                raise self._error(j, e, where, span, oid) from e
+            if out is None:
+                return sample, None
+            if kind is StageKind.CLASSIFIER:
+                is_decision = True
+            item = out
+        if is_decision:
+            return sample, item
+        return item, None
+
+    def _from_tracker(self, found, pkt, start: int | None = None, is_decision: bool = False):
+        samples, decisions = [], []
+        start = self._tracker_index + 1 if start is None else start
+        for item in found:
+            s, d = self._downstream(item, start, pkt, is_decision)
+            if s is not None:
+                samples.append(s)
+            if d is not None:
+                decisions.append(d)
+        return samples, decisions
+
+    def _packet_from(self, pkt: Packet, start: int) -> PacketResult:
+        """A leftover packet from a filter's ``finish()``, through steps ``start...``."""
+        for j in range(start, len(self._packet_calls)):
+            try:
+                out = self._packet_calls[j](pkt)
+            except Exception as e:
+                raise self._packet_error(j, e, pkt) from e
+            pkt = self._check_packet(out, j, pkt)
+        if self._tracker is None:
+            return PacketResult(None, pkt, final=True)
+        try:
+            found = self._tracker(pkt)
+        except Exception as e:
+            raise self._packet_error(self._tracker_index, e, pkt) from e
+        s, d = self._from_tracker(found or (), pkt)
+        return PacketResult(None, pkt, s, d, final=True)
+
+    # the run ----------------------------------------------------------------------------
+    def run(self, source) -> Iterator[PacketResult]:
+        """Stream ``source`` through the pipeline, yielding one :class:`PacketResult` per packet.
+
+        Raises
+        ------
+        ConfigError
+            When the enabled stages do not make a runnable chain.
+        StageError
+            (a :class:`PluginError`) when a stage raises, naming it and the packet's span.
+        """
+        self.pipeline.validate()
+        items, width, height, label, meta, are_packets = open_source(source)
+        self.stats = RunStats(source=label, width=width, height=height)
+        self._compile()
+        cut = self._cut()
+        self.context = StreamContext(width, height, label, cut["span_us"], meta)
+        for i, s in enumerate(self._steps):
+            try:
+                s.stage.setup(self.context)
+            except Exception as e:
+                raise self._error(i, e, "in setup") from e
+        packets = self._packets(items, are_packets)
+        stats = self.stats
+        runner_meter = None
+        if self.counts:
+            src_meter = StageMeter("(source)", "(source)", "source")
+            runner_meter = StageMeter("(runner)", "(runner)", "runner")
+            stats.meters = [src_meter, *stats.meters, runner_meter]
+            packets = self._metered_source(packets, src_meter)
+        calls = self._packet_calls
+        tracker = self._tracker
+        index_of = self._index_of
+        perf = self.perf
+        consumer_ns = 0
+        ok = False
+        t_wall = time.perf_counter()
+        try:
+            n = 0
+            for pkt in packets:
+                n += 1
+                raw = pkt
+                cur = None
+                try:
+                    for cur in calls:
+                        pkt = cur(pkt)
+                        if pkt.__class__ is not Packet:
+                            pkt = self._check_packet(pkt, index_of[id(cur)], raw)
+                    if tracker is None:
+                        res = PacketResult(raw, pkt)
+                    else:
+                        cur = tracker
+                        found = tracker(pkt)
+                        if found:
+                            s, d = self._from_tracker(found, pkt)
+                            stats.samples += len(s)
+                            stats.decisions += len(d)
+                            res = PacketResult(raw, pkt, s, d)
+                        else:
+                            res = PacketResult(raw, pkt)
+                except StageError:
+                    raise
+                except Exception as e:
+                    raise self._packet_error(index_of[id(cur)], e, raw) from e
+                if n == 1:
+                    stats.t_first_us = raw.t_start
+                stats.t_end_us = raw.t_end
+                stats.packets = n
+                if perf:
+                    t0 = time.perf_counter_ns()
+                    yield res
+                    consumer_ns += time.perf_counter_ns() - t0
+                else:
+                    yield res
+            for res in self._finish():
+                if perf:
+                    t0 = time.perf_counter_ns()
+                    yield res
+                    consumer_ns += time.perf_counter_ns() - t0
+                else:
+                    yield res
+            ok = True
+        finally:
+            stats.wall_s = time.perf_counter() - t_wall
+            if not ok:
+                self._close_sinks()
+            if runner_meter is not None:
+                runner_meter.calls = stats.packets
+                if perf:
+                    busy = sum(m.ns for m in stats.meters if m is not runner_meter)
+                    runner_meter.ns = max(0, int(stats.wall_s * 1e9) - busy - consumer_ns)
+
+    def _metered_source(self, packets, m: StageMeter):
+        ns = time.perf_counter_ns if self.perf else _zero
+        it = iter(packets)
+        while True:
+            t0 = ns()
+            pkt = next(it, None)
+            m.ns += ns() - t0
+            if pkt is None:
+                return
+            m.calls += 1
+            m.items_out += 1
+            m.events_out += pkt.events.t.shape[0]
+            yield pkt
+
+    def _finish(self) -> Iterator[PacketResult]:
+        """Every stage's ``finish()`` in order; leftovers flow through the stages after it."""
+        for i, s in enumerate(self._steps):
+            try:
+                left = s.stage.finish() or ()
+            except Exception as e:
+                raise self._error(i, e, f"at the end of the stream (after t={self.stats.t_end_us} us)") from e
+            if s.kind is StageKind.SINK:
+                continue
+            for item in left:
+                if s.kind is StageKind.FILTER:
+                    res = self._packet_from(self._check_packet(item, i, item), i + 1)
+                else:
+                    is_decision = s.kind in (StageKind.CLASSIFIER, StageKind.SORTER)
+                    a, b = self._from_tracker((item,), None, i + 1, is_decision)
+                    res = PacketResult(None, None, a, b, final=True)
+                self.stats.samples += len(res.samples)
+                self.stats.decisions += len(res.decisions)
+                yield res
+
+    def _close_sinks(self) -> None:
+        """After a failure or an abandoned run: sinks still get ``finish()`` so their files close."""
+        for s in getattr(self, "_steps", ()):
+            if s.kind is StageKind.SINK:
+                try:
+                    s.stage.finish()
+                except Exception:  # the run's own error is the one to report
+                    pass
+
+    def run_all(self, source) -> RunStats:
+        """Run to the end, discarding per-packet results; return the stats."""
+        for _ in self.run(source):
+            pass
+        return self.stats
+
+
+def _zero() -> int:
+    return 0
+
+
+def _n_events(item) -> int:
+    ev = getattr(item, "events", None)
+    return len(ev) if ev is not None else 0
+
+
+def run_pipeline(pipeline: Pipeline, source, **kwargs) -> RunStats:
+    """Run ``pipeline`` over ``source`` to the end (see :class:`Runner` for the options)."""
+    return Runner(pipeline, **kwargs).run_all(source)
