@@ -1,0 +1,121 @@
+"""Prophesee RAW EVT 2.0 reader.
+
+EVT 2.0 is a stream of little-endian 32-bit words; the top 4 bits give the
+word type (Prophesee, "EVT 2.0 Format"):
+
+====  =============  =======================================================
+type  name           payload
+====  =============  =======================================================
+0x0   CD_OFF         time low (bits 22-27), x (bits 11-21), y (bits 0-10)
+0x1   CD_ON          same, polarity ON
+0x8   EVT_TIME_HIGH  bits 6-33 of the timestamp (bits 0-27)
+0xA   EXT_TRIGGER    time low (22-27), channel id (8-12), edge (bit 0)
+0xE   OTHERS         vendor extensions (skipped)
+0xF   CONTINUED      extra data of multi-word events (skipped)
+====  =============  =======================================================
+
+An event's timestamp is ``TIME_HIGH * 64 + time low`` µs. The 34-bit time
+wraps every 4.77 h: a TIME_HIGH that steps back by half its range or more
+counts one wrap. Events are stamped exactly as encoded, without clamping, and
+words before the first TIME_HIGH (no time base yet) are skipped, as OpenEB
+does. Other types are reserved; they are counted in
+``reader.stats["ignored_words"]``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from evsort.inspection.io._prophesee_raw import (
+    S_BAD_T,
+    S_BAD_WORD,
+    S_IGNORED,
+    S_LAST_T,
+    S_SKIPPED,
+    S_WORD0,
+    PropheseeRawReader,
+)
+from evsort.inspection.io.base import register_reader
+
+_TH = 0  # TIME_HIGH field << 6 as last read (-1 before the first)
+_WRAP = 1  # wraps * 2**34, in µs
+
+_HIGH_RANGE = np.int64(1) << 34
+
+
+@numba.njit(cache=True, nogil=True)
+def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_kind):
+    """Decode EVT 2.0 ``words[start:]`` into the output columns, carrying ``state``.
+
+    Returns ``(n_events, n_triggers, next_word)``; stops early when the event
+    or trigger columns are full.
+    """
+    n_words = words.shape[0]
+    cap = t_out.shape[0]
+    tcap = trig_t.shape[0]
+    th = state[_TH]
+    wrap = state[_WRAP]
+    last_t = state[S_LAST_T]
+    bad = state[S_BAD_WORD]
+    bad_t = state[S_BAD_T]
+    word0 = state[S_WORD0]
+    ignored = state[S_IGNORED]
+    i = start
+    if th < 0:
+        while i < n_words and (words[i] >> 28) != 8:
+            i += 1
+        state[S_SKIPPED] += i - start
+        if i < n_words:
+            th = np.int64(words[i] & 0x0FFFFFFF) << 6
+            i += 1
+    base = th + wrap
+    n = 0
+    nt = 0
+    while i < n_words:
+        if n >= cap or nt >= tcap:
+            break
+        w = np.int64(words[i])
+        ty = w >> 28
+        if ty <= 1:  # CD_OFF / CD_ON
+            t = base + ((w >> 22) & 0x3F)
+            if t < last_t and bad < 0:
+                bad = word0 + i
+                bad_t = t
+            last_t = t
+            t_out[n] = t
+            x_out[n] = (w >> 11) & 0x7FF
+            y_out[n] = w & 0x7FF
+            p_out[n] = 1 if ty else -1
+            n += 1
+        elif ty == 8:  # EVT_TIME_HIGH
+            h = (w & 0x0FFFFFFF) << 6
+            if th - h >= (_HIGH_RANGE >> 1):
+                wrap += _HIGH_RANGE
+            th = h
+            base = th + wrap
+        elif ty == 0xA:  # EXT_TRIGGER
+            trig_t[nt] = base + ((w >> 22) & 0x3F)
+            trig_kind[nt] = ((w >> 8) & 0x1F) * 2 + (w & 1)
+            nt += 1
+        elif ty != 0xE and ty != 0xF:
+            ignored += 1
+        i += 1
+    state[_TH] = th
+    state[_WRAP] = wrap
+    state[S_LAST_T] = last_t
+    state[S_BAD_WORD] = bad
+    state[S_BAD_T] = bad_t
+    state[S_IGNORED] = ignored
+    return n, nt, i
+
+
+@register_reader
+class Evt2Reader(PropheseeRawReader):
+    """Prophesee RAW files in EVT 2.0 encoding (Gen3/Gen4/IMX636 cameras)."""
+
+    format = "evt2"
+    description = "Prophesee RAW EVT 2.0 (32-bit words; events, triggers)"
+    evt_version = "2.0"
+    word_dtype = np.dtype("<u4")
+    kernel = staticmethod(decode_evt2)

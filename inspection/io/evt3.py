@@ -1,0 +1,190 @@
+"""Prophesee RAW EVT 3.0 reader.
+
+EVT 3.0 is a stream of little-endian 16-bit words; the top 4 bits give the
+word type, the other 12 its payload (Prophesee, "EVT 3.0 Format"):
+
+====  ============  =====================================================
+type  name          payload
+====  ============  =====================================================
+0x0   ADDR_Y        y (bits 0-10), system type master/slave (bit 11)
+0x2   ADDR_X        x (bits 0-10), polarity (bit 11): one CD event
+0x3   VECT_BASE_X   base x (bits 0-10), polarity (bit 11) for vectors
+0x4   VECT_12       12-bit validity mask: events at base x + i; base x += 12
+0x5   VECT_8        8-bit validity mask: events at base x + i; base x += 8
+0x6   TIME_LOW      low 12 bits of the 24-bit time base
+0x7   CONTINUED_4   extra data of the previous word (skipped)
+0x8   TIME_HIGH     high 12 bits of the 24-bit time base
+0xA   EXT_TRIGGER   edge (bit 0), channel id (bits 8-11)
+0xE   OTHERS        system events, followed by CONTINUED words (skipped)
+0xF   CONTINUED_12  extra data of the previous word (skipped)
+====  ============  =====================================================
+
+Timestamps are ``loops * 2**24 + TIME_HIGH * 4096 + TIME_LOW`` µs. The 24-bit
+base wraps every 16.777216 s: a TIME_HIGH that steps back by half the range
+or more counts one loop (the rule of OpenEB's decoder). A new TIME_HIGH value
+resets TIME_LOW to 0 until the next TIME_LOW word (OpenEB does the same);
+events are stamped with the time base current when their word arrives, with
+no clamping. Words before the first TIME_HIGH have no time base and are
+skipped, as OpenEB does. Type 0x1 is the row address of non-CD (exposure
+measurement) events; the events that follow it are not CD events and are
+dropped (counted in ``reader.stats["non_cd_events"]``).
+
+See ``docs/formats.md`` for how this decoder compares with faery and
+expelliarmus on real files.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from evsort.inspection.io._prophesee_raw import (
+    S_BAD_T,
+    S_BAD_WORD,
+    S_IGNORED,
+    S_LAST_T,
+    S_NONCD,
+    S_SKIPPED,
+    S_WORD0,
+    PropheseeRawReader,
+)
+from evsort.inspection.io.base import register_reader
+
+# Kernel state slots of this encoding (shared bookkeeping slots are in _prophesee_raw).
+_TH = 0  # current TIME_HIGH (-1 before the first)
+_TL = 1  # current TIME_LOW
+_LOOP = 2  # loops * 2**24, in µs
+_Y = 3  # current row
+_BX = 4  # vector base x
+_VP = 5  # vector polarity (0/1)
+_CD = 6  # 1 while the current row address is a CD one
+
+
+@numba.njit(cache=True, nogil=True)
+def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_kind):
+    """Decode EVT 3.0 ``words[start:]`` into the output columns, carrying ``state``.
+
+    Returns ``(n_events, n_triggers, next_word)``; decoding stops early when
+    fewer than 12 event slots or no trigger slot is left.
+    """
+    n_words = words.shape[0]
+    cap = t_out.shape[0] - 12
+    tcap = trig_t.shape[0]
+    th = state[_TH]
+    tl = state[_TL]
+    loop = state[_LOOP]
+    y = state[_Y]
+    bx = state[_BX]
+    vp = state[_VP]
+    is_cd = state[_CD]
+    last_t = state[S_LAST_T]
+    bad = state[S_BAD_WORD]
+    bad_t = state[S_BAD_T]
+    word0 = state[S_WORD0]
+    ignored = state[S_IGNORED]
+    noncd = state[S_NONCD]
+    i = start
+    if th < 0:
+        # No time base yet: skip to the first TIME_HIGH.
+        while i < n_words and (words[i] >> 12) != 8:
+            i += 1
+        state[S_SKIPPED] += i - start
+        if i < n_words:
+            th = np.int64(words[i] & 0xFFF)
+            tl = 0
+            i += 1
+    t = loop + (th << 12) + tl
+    n = 0
+    nt = 0
+    while i < n_words:
+        if n > cap or nt >= tcap:
+            break
+        w = np.int64(words[i])
+        ty = w >> 12
+        if ty == 2:  # ADDR_X
+            if is_cd:
+                if t < last_t and bad < 0:
+                    bad = word0 + i
+                    bad_t = t
+                last_t = t
+                t_out[n] = t
+                x_out[n] = w & 0x7FF
+                y_out[n] = y
+                p_out[n] = 1 if (w & 0x800) else -1
+                n += 1
+            else:
+                noncd += 1
+        elif ty == 0:  # ADDR_Y (CD)
+            y = w & 0x7FF
+            is_cd = 1
+        elif ty == 6:  # TIME_LOW
+            tl = w & 0xFFF
+            t = loop + (th << 12) + tl
+        elif ty == 4 or ty == 5:  # VECT_12 / VECT_8
+            width = 12 if ty == 4 else 8
+            mask = w & ((1 << width) - 1)
+            if is_cd:
+                if mask:
+                    if t < last_t and bad < 0:
+                        bad = word0 + i
+                        bad_t = t
+                    last_t = t
+                    pol = 1 if vp else -1
+                    for k in range(width):
+                        if (mask >> k) & 1:
+                            t_out[n] = t
+                            x_out[n] = bx + k
+                            y_out[n] = y
+                            p_out[n] = pol
+                            n += 1
+            else:
+                while mask:
+                    noncd += mask & 1
+                    mask >>= 1
+            bx += width
+        elif ty == 3:  # VECT_BASE_X
+            bx = w & 0x7FF
+            vp = (w >> 11) & 1
+        elif ty == 8:  # TIME_HIGH
+            h = w & 0xFFF
+            if h != th:
+                if th - h >= 2048:
+                    loop += 1 << 24
+                th = h
+                tl = 0
+                t = loop + (th << 12)
+        elif ty == 0xA:  # EXT_TRIGGER
+            trig_t[nt] = t
+            trig_kind[nt] = ((w >> 8) & 0xF) * 2 + (w & 1)
+            nt += 1
+        elif ty == 1:  # row address of non-CD (EM) events
+            y = w & 0x7FF
+            is_cd = 0
+        elif ty == 9 or ty == 0xB or ty == 0xC:
+            ignored += 1
+        # 0x7 CONTINUED_4, 0xD IMU, 0xE OTHERS, 0xF CONTINUED_12: nothing for CD decoding
+        i += 1
+    state[_TH] = th
+    state[_TL] = tl
+    state[_LOOP] = loop
+    state[_Y] = y
+    state[_BX] = bx
+    state[_VP] = vp
+    state[_CD] = is_cd
+    state[S_LAST_T] = last_t
+    state[S_BAD_WORD] = bad
+    state[S_BAD_T] = bad_t
+    state[S_IGNORED] = ignored
+    state[S_NONCD] = noncd
+    return n, nt, i
+
+
+@register_reader
+class Evt3Reader(PropheseeRawReader):
+    """Prophesee RAW files in EVT 3.0 encoding (Gen4/IMX636/GenX320 cameras)."""
+
+    format = "evt3"
+    description = "Prophesee RAW EVT 3.0 (16-bit vectorised words; events, triggers)"
+    evt_version = "3.0"
+    word_dtype = np.dtype("<u2")
+    kernel = staticmethod(decode_evt3)
