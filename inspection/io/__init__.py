@@ -25,6 +25,10 @@ _BUILTIN_MODULES: tuple[str, ...] = (
     "aedat3",
     "text",
     "numpy_files",
+    "evt2",
+    "evt3",
+    "dat",
+    "prophesee_hdf5",
 )
 
 for _m in _BUILTIN_MODULES:
