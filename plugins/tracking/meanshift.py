@@ -19,13 +19,12 @@ import numpy as np
 from pydantic import Field
 from scipy.optimize import linear_sum_assignment
 
-from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
 from evsort.plugins.tracking import _density
 from evsort.plugins.tracking.kalman import CentreFilter
-from evsort.plugins.tracking.samples import ObjectBuilder
+from evsort.plugins.tracking.samples import ObjectBuilder, hand_out_events
 
 
 class MeanShiftConfig(StageConfig):
@@ -170,26 +169,9 @@ class MeanShiftTracker(TrackerStage):
             survivors.append(b)
             moves.append((float(packet.t_start), float(t_end), measurements[k], measurements[k]))
         self.tracks = survivors
-        if survivors and len(ev):
-            self._hand_out(packet, moves)
+        if survivors:
+            hand_out_events(packet, survivors, moves, c.roi_size / 2.0 + c.margin_px)
         return done
-
-    def _hand_out(self, packet: Packet, moves) -> None:
-        """Give each live track the events (and frames) that fall in its ROI during this packet."""
-        ev = packet.events
-        t0s = np.array([m[0] for m in moves])
-        t1s = np.array([m[1] for m in moves])
-        c0s = np.array([m[2] for m in moves], dtype=np.float64).reshape(-1, 2)
-        c1s = np.array([m[3] for m in moves], dtype=np.float64).reshape(-1, 2)
-        half = self.config.roi_size / 2.0 + self.config.margin_px
-        ot, ox, oy, op, off = _density.gather_rois(ev.x, ev.y, ev.t, ev.p, t0s, t1s, c0s, c1s, half)
-        for k, b in enumerate(self.tracks):
-            a, z = off[k], off[k + 1]
-            if z > a:
-                b.add_events(Events(ot[a:z], ox[a:z], oy[a:z], op[a:z], ev.width, ev.height))
-            if packet.frames is not None:
-                for t_f, img in zip(packet.frames.t, packet.frames.images):
-                    b.add_frame(int(t_f), img)
 
     def _finish(self, b: ObjectBuilder) -> ObjectSample | None:
         if b.object_id == 0:

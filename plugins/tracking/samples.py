@@ -154,3 +154,28 @@ class ObjectBuilder:
             source=source,
             sensor_size=(w, h),
         )
+
+
+def hand_out_events(packet, builders, moves, half: float) -> None:
+    """Give each live track the events (and frames) in its ROI during ``packet``.
+
+    ``moves[k]`` is ``(t0, t1, centre0, centre1)``: builder ``k``'s centre moved
+    linearly from centre0 at t0 to centre1 at t1 within the packet.
+    """
+    from evsort.plugins.tracking._density import gather_rois
+
+    ev = packet.events
+    if len(ev):
+        t0s = np.array([m[0] for m in moves], dtype=np.float64)
+        t1s = np.array([m[1] for m in moves], dtype=np.float64)
+        c0s = np.array([m[2] for m in moves], dtype=np.float64).reshape(-1, 2)
+        c1s = np.array([m[3] for m in moves], dtype=np.float64).reshape(-1, 2)
+        ot, ox, oy, op, off = gather_rois(ev.x, ev.y, ev.t, ev.p, t0s, t1s, c0s, c1s, half)
+        for k, b in enumerate(builders):
+            a, z = off[k], off[k + 1]
+            if z > a:
+                b.add_events(Events(ot[a:z], ox[a:z], oy[a:z], op[a:z], ev.width, ev.height))
+    if packet.frames is not None:
+        for b in builders:
+            for t_f, img in zip(packet.frames.t, packet.frames.images):
+                b.add_frame(int(t_f), img)
