@@ -1,0 +1,188 @@
+"""Event Stream ``.es`` files, version 2.x (neuromorphic-paris: sepia, loris, faery, cpphots).
+
+Header: the ASCII bytes ``Event Stream``, three version bytes (major, minor,
+patch), a type byte (0 generic, 1 DVS, 2 ATIS, 3 display, 4 colour) and, for DVS
+and ATIS, ``uint16`` width and height (little-endian).
+
+The body is a byte-coded state machine with time deltas:
+
+* **DVS** (type 1). In the idle state ``0xFF`` is an *overflow* (add 127 µs),
+  ``0xFE`` a *reset* (ignored); any other byte starts an event: bits 7-1 are the
+  time elapsed since the previous event (0-126 µs), bit 0 ``is_increase``. Four
+  bytes follow: ``x`` (uint16 LE), ``y`` (uint16 LE).
+* **ATIS** (type 2). Idle bytes ``0b111111xx`` are a reset (``xx == 0``) or an
+  overflow adding ``63 * xx`` µs; otherwise bits 7-2 are the time delta, bit 1
+  the polarity and bit 0 ``is_tc``; four bytes of x, y follow. ``is_tc == 1``
+  marks a threshold crossing (half an exposure measurement): such events are
+  skipped and counted in ``info.metadata["exposure_events_skipped"]``; only
+  change detections (DVS events) are returned.
+
+Rows: Event Stream counts ``y`` from the *bottom* of the sensor (the Paris
+group's convention); evsort counts rows from the top, so the reader returns
+``height - 1 - y`` — the same image faery produces. A file that ends inside an event
+raises :class:`FormatError` at the event's first byte.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import numba
+import numpy as np
+
+from evsort.inspection.events import Events, RecordingChunk
+from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+
+MAGIC = b"Event Stream"
+TYPE_GENERIC, TYPE_DVS, TYPE_ATIS, TYPE_DISPLAY, TYPE_COLOR = range(5)
+_TYPE_NAMES = {0: "generic", 1: "DVS", 2: "ATIS", 3: "asynchronous display", 4: "colour"}
+HEADER_BYTES = 20
+
+# kernel state slots
+_S_STATE, _S_T, _S_X, _S_Y, _S_POL, _S_TC, _S_START = range(7)
+
+
+@numba.njit(cache=True, nogil=True)
+def _decode(buf, base, atis, height, state, t, x, y, p, offs, counts):
+    """Run the DVS/ATIS byte state machine over ``buf`` (file offset ``base``).
+
+    ``state`` carries the machine between blocks. Returns the number of events.
+    ``counts[0]`` accumulates skipped exposure (threshold-crossing) events.
+    """
+    k = 0
+    st = state[_S_STATE]
+    tt = state[_S_T]
+    for i in range(buf.shape[0]):
+        b = np.int64(buf[i])
+        if st == 0:
+            if atis:
+                if (b >> 2) == 0x3F:
+                    tt += 63 * (b & 0x3)
+                    continue
+                tt += b >> 2
+                state[_S_POL] = (b >> 1) & 1
+                state[_S_TC] = b & 1
+            else:
+                if b == 0xFF:
+                    tt += 127
+                    continue
+                if b == 0xFE:
+                    continue
+                tt += b >> 1
+                state[_S_POL] = b & 1
+                state[_S_TC] = 0
+            state[_S_START] = base + i
+            st = 1
+        elif st == 1:
+            state[_S_X] = b
+            st = 2
+        elif st == 2:
+            state[_S_X] |= b << 8
+            st = 3
+        elif st == 3:
+            state[_S_Y] = b
+            st = 4
+        else:
+            yy = state[_S_Y] | (b << 8)
+            st = 0
+            if state[_S_TC]:
+                counts[0] += 1
+                continue
+            t[k] = tt
+            x[k] = state[_S_X]
+            # stored rows count from the bottom; out-of-range rows become 0xFFFF for validation
+            y[k] = height - 1 - yy if yy < height else 0xFFFF
+            p[k] = 1 if state[_S_POL] else -1
+            offs[k] = state[_S_START]
+            k += 1
+    state[_S_STATE] = st
+    state[_S_T] = tt
+    return k
+
+
+@register_reader
+class EventStreamReader(Reader):
+    """Event Stream 2.x ``.es`` files of type DVS or ATIS (change detections).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    repair : bool
+        Drop events that break the event model (and an incomplete last event) instead of raising.
+    chunk_events : int
+        Upper bound on events per chunk (the reader decodes ``5 * chunk_events`` bytes at a time).
+    """
+
+    format = "event-stream"
+    extensions = (".es",)
+    description = "Event Stream 2.x (.es), DVS and ATIS types"
+    has_magic = True
+
+    def __init__(self, path, *, repair: bool = False, chunk_events: int = MAX_CHUNK_EVENTS):
+        super().__init__(path, repair=repair)
+        self.chunk_events = max(1, int(chunk_events))
+        with open(self.path, "rb") as f:
+            head = f.read(HEADER_BYTES)
+        if not head.startswith(MAGIC):
+            raise self.error("not an Event Stream file (no 'Event Stream' signature)", offset=0)
+        if len(head) < 16:
+            raise self.error("header ends before the stream type byte; truncated file", offset=len(head))
+        major, minor, patch, etype = head[12], head[13], head[14], head[15]
+        if major != 2:
+            raise self.error(f"Event Stream version {major}.{minor}.{patch} is not supported (only 2.x)", offset=12)
+        if etype not in (TYPE_DVS, TYPE_ATIS):
+            name = _TYPE_NAMES.get(etype, f"unknown ({etype})")
+            raise self.error(f"Event Stream type {name} holds no polarity events; only DVS and ATIS files are read", offset=15)
+        if len(head) < HEADER_BYTES:
+            raise self.error("header ends before the sensor size; truncated file", offset=len(head))
+        w = int.from_bytes(head[16:18], "little")
+        h = int.from_bytes(head[18:20], "little")
+        self.atis = etype == TYPE_ATIS
+        meta = {"version": f"{major}.{minor}.{patch}", "type": _TYPE_NAMES[etype]}
+        self.info = StreamInfo(str(self.path), self.format, w, h, ["events"], meta)
+
+    @classmethod
+    def sniff(cls, head: bytes, path: Path) -> bool:
+        return head.startswith(MAGIC)
+
+    def _chunks(self) -> Iterator[RecordingChunk]:
+        w, h = self.width, self.height
+        state = np.zeros(7, np.int64)
+        counts = np.zeros(1, np.int64)
+        step = 5 * self.chunk_events
+        with open(self.path, "rb") as f:
+            f.seek(HEADER_BYTES)
+            base = HEADER_BYTES
+            while True:
+                b = f.read(step)
+                if not b:
+                    break
+                buf = np.frombuffer(b, np.uint8)
+                n = len(b) // 5 + 1
+                t = np.empty(n, np.int64)
+                x = np.empty(n, np.uint16)
+                y = np.empty(n, np.uint16)
+                p = np.empty(n, np.int8)
+                offs = np.empty(n, np.int64)
+                k = _decode(buf, base, self.atis, h, state, t, x, y, p, offs, counts)
+                base += len(b)
+                if k:
+                    yield RecordingChunk(Events(t[:k], x[:k], y[:k], p[:k], w, h),
+                                         extra={"byte_offset": int(offs[0]), "offsets": offs[:k]})
+        self.info.metadata["exposure_events_skipped"] = int(counts[0])
+        if state[_S_STATE] != 0:
+            if not self.repair:
+                raise self.error("file ends inside an event; truncated file", offset=int(state[_S_START]))
+            self.repaired["truncated event"] = self.repaired.get("truncated event", 0) + 1
+
+    def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
+        # events have variable length: point at the event's own first byte
+        offs = chunk.extra.get("offsets")
+        if offs is not None:
+            ev = chunk.events
+            detail = (f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, "
+                      f"sensor {ev.width}x{ev.height}); use --repair to drop such events")
+            raise self.error(detail, offset=int(offs[index]))
+        super()._raise_at(chunk, reason, index)
