@@ -33,6 +33,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "info",
     "convert",
     "bench_readers",
+    "track_cli",
+    "dataset_cli",
 )
 
 
