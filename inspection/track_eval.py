@@ -53,6 +53,25 @@ def _follow_distance(sample: ObjectSample, obj: dict) -> float:
     return float(np.median(np.hypot(tr[sel, 1] - x, tr[sel, 2] - y)))
 
 
+def truth_objects(truth: dict, min_visible_us: int = 1000) -> list[dict]:
+    """Truth objects fully visible for at least ``min_visible_us`` (those a tracker must find)."""
+    return [o for o in truth["objects"] if o.get("t_fully_visible_us") and o["t_fully_visible_us"][1] - o["t_fully_visible_us"][0] >= min_visible_us]
+
+
+def match_to_truth(samples: list[ObjectSample], objs: list[dict], gate_px: float = 10.0):
+    """One-to-one matching of tracked samples to truth objects: (pairs [(i, j)], distance matrix)."""
+    d = np.full((len(samples), len(objs)), np.inf)
+    for i, s in enumerate(samples):
+        for j, o in enumerate(objs):
+            d[i, j] = _follow_distance(s, o)
+    pairs = []
+    if len(samples) and len(objs):
+        cost = np.where(d <= gate_px, d, 1e9)
+        r, c = linear_sum_assignment(cost)
+        pairs = [(int(i), int(j)) for i, j in zip(r, c) if cost[i, j] < 1e9]
+    return pairs, d
+
+
 def score_tracking(samples: list[ObjectSample], truth: dict, gate_px: float = 10.0, min_visible_us: int = 1000) -> TrackingScore:
     """Compare tracked ``samples`` with ``truth`` (the ``.truth.json`` dict).
 
@@ -60,17 +79,9 @@ def score_tracking(samples: list[ObjectSample], truth: dict, gate_px: float = 10
     count as objects to find (an object that only grazes the sensor's edge has
     no full ROI to cut).
     """
-    objs = [o for o in truth["objects"] if o.get("t_fully_visible_us") and o["t_fully_visible_us"][1] - o["t_fully_visible_us"][0] >= min_visible_us]
+    objs = truth_objects(truth, min_visible_us)
     n_t, n_f = len(objs), len(samples)
-    d = np.full((n_f, n_t), np.inf)
-    for i, s in enumerate(samples):
-        for j, o in enumerate(objs):
-            d[i, j] = _follow_distance(s, o)
-    pairs = []
-    if n_f and n_t:
-        cost = np.where(d <= gate_px, d, 1e9)
-        r, c = linear_sum_assignment(cost)
-        pairs = [(i, j) for i, j in zip(r, c) if cost[i, j] < 1e9]
+    pairs, d = match_to_truth(samples, objs, gate_px)
     # identity switches: extra tracked objects following an already matched truth object,
     # or a tracked object following two truth objects
     follows = d <= gate_px

@@ -61,3 +61,42 @@ def test_track_without_a_tracker_is_a_clear_error(tmp_path, capsys):
     cfg.write_text('[pipeline]\nname = "empty"\n')
     assert main(["track", str(rec), "--config", str(cfg)]) == 2
     assert "no enabled tracker" in capsys.readouterr().err
+
+
+def _truth(path):
+    ts = np.arange(0, 100_001, 1000)
+    track = [[int(t), -30 + 4.0 * t / 1000, 100.0] for t in ts]
+    truth = {"scene": "discs", "sensor": [346, 260], "duration_us": 100_000, "hot_pixels": [],
+             "objects": [{"id": 7, "label": "disc", "t_in_view_us": [0, 100_000], "t_fully_visible_us": [15_000, 86_500], "track": track, "motion": {}},
+                         {"id": 8, "label": "ghost", "t_in_view_us": [0, 100_000], "t_fully_visible_us": [15_000, 86_500],
+                          "track": [[t, x, 220.0] for t, x, _ in track], "motion": {}}]}
+    path.write_text(json.dumps(truth))
+
+
+def test_dataset_extract_labels_from_truth_and_scores(tmp_path, capsys):
+    from evsort.datasets.objects_h5 import ObjectDataset
+
+    rec = tmp_path / "discs.npz"
+    _discs(rec)
+    cfg = tmp_path / "discs.toml"
+    cfg.write_text(PIPE)
+    truth = tmp_path / "discs.truth.json"
+    _truth(truth)
+    ds = tmp_path / "ds.h5"
+    assert main(["dataset", "extract", str(rec), "--truth", str(truth), "--config", str(cfg), "--out", str(ds)]) == 0
+    d = ObjectDataset(ds)
+    assert len(d) == 1 and d[0].label == "disc" and d.roi_size == 60
+    assert d[0].events.width == 60
+    # scoring: the disc is found, the ghost (no events) is missed
+    capsys.readouterr()
+    assert main(["track", str(rec), "--config", str(cfg), "--truth", str(truth), "--json"]) == 0
+    score = json.loads(capsys.readouterr().out)["score"]
+    assert score["truth_objects"] == 2 and score["matched"] == 1 and score["recall"] == 0.5 and score["precision"] == 1.0
+    assert score["centre_rms_px"] < 1.0 and score["identity_switches"] == 0
+
+
+def test_dataset_extract_needs_one_label_source(tmp_path, capsys):
+    rec = tmp_path / "discs.npz"
+    _discs(rec)
+    assert main(["dataset", "extract", str(rec), "--out", str(tmp_path / "x.h5")]) == 2
+    assert "exactly one of --truth" in capsys.readouterr().err
