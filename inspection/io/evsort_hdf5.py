@@ -95,9 +95,9 @@ class EvsortHdf5Reader(Reader):
             raise self.error(f"cannot open HDF5 file: {e}") from None
         try:
             self.info = self._read_info()
-        except Exception:
+        except Exception as e:
             self._h.close()
-            raise
+            raise (e if isinstance(e, FormatError) else self.error(f"corrupt HDF5 file: {e}")) from None
 
     def _read_info(self) -> StreamInfo:
         h = self._h
@@ -186,7 +186,7 @@ class EvsortHdf5Reader(Reader):
                     side_pos[s] = max(side_pos[s], i1)
                 yield RecordingChunk(ev, parts.get("frames"), parts.get("imu"), parts.get("triggers"),
                                      extra={"event_index": a})
-        except OSError as e:
+        except (OSError, RuntimeError, KeyError) as e:
             raise self.error(f"cannot read data (corrupt or truncated file?): {e}") from None
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):

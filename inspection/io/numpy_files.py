@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import json
 import os
+import tokenize
 import zipfile
 from pathlib import Path
 from typing import Iterator
@@ -213,7 +214,7 @@ class NumpyReader(Reader):
                 raise self.error("not a NumPy file (no .npy magic and not a zip archive)", offset=0)
         except FormatError:
             raise
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as e:
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, SyntaxError, tokenize.TokenError) as e:
             raise self.error(f"cannot read NumPy data: {e}", offset=0) from None
         size_from = "given" if width is not None and height is not None else "largest x/y + 1"
         if width is None or height is None:
