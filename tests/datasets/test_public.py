@@ -36,6 +36,7 @@ def test_ncars_tree_yields_events_and_labels(tmp_path, real):
     _plant(dat, root / "train" / "cars", ["obj_004397_td.dat", "obj_000001_td.dat"])
     _plant(other, root / "train" / "background", ["obj_000002_td.dat"])
     _plant(other, root / "test" / "cars", ["obj_000003_td.dat"])
+    _plant(dat, root / "test" / "background", ["obj_000004_td.dat"])
     (root / "train" / "cars" / "README.txt").write_text("not a sample")
     train = NCars(root, "train")
     assert len(train) == 3 and train.class_names == ["background", "cars"]
@@ -46,7 +47,8 @@ def test_ncars_tree_yields_events_and_labels(tmp_path, real):
     assert isinstance(ev, Events) and len(ev) == 4407 and ev.sensor_size == (120, 100)
     assert np.all(np.diff(ev.t) >= 0)
     assert len(got[0][0]) == 2009
-    assert len(NCars(root, "test")) == 1
+    test = NCars(root, "test")
+    assert len(test) == 2 and test.labels.tolist() == [0, 1] and len(test[0][0]) == 4407
     with pytest.raises(FormatError, match="no 'val' folder"):
         NCars(root, "val")
 
