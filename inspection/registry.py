@@ -230,6 +230,8 @@ class StageRegistry:
         PluginError
             When ``cls`` is not a proper stage, or its name is taken and ``replace`` is false.
         """
+        if not isinstance(cls, type) or not issubclass(cls, Stage):
+            raise PluginError(f"{cls!r} is not a subclass of evsort.inspection.stages.Stage")
         name = getattr(cls, "name", "")
         if not isinstance(name, str) or not _NAME_RE.match(name):
             raise PluginError(f"{cls!r} needs a class attribute `name` made of letters, digits and _ ")
