@@ -110,7 +110,10 @@ def run_batch(job: BatchJob) -> list:
 
 
 def _plan_round(spec: SceneSpec, missing: dict[str, int], seed: int, round_: int, batch_objects: int, **common) -> list[BatchJob]:
-    labels = [c for c in spec.class_names for _ in range(missing[c])]
+    # top-up rounds ask for twice what is missing: a few more objects to simulate,
+    # far fewer rounds when the scene loses objects or cannot be told their labels
+    ask = {c: missing[c] * (2 if round_ else 1) for c in spec.class_names}
+    labels = [c for c in spec.class_names for _ in range(ask[c])]
     if not labels:
         return []
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(round_), 0xBA7C]))
