@@ -6,10 +6,10 @@ nanosecond digits), ``x``/``y`` pixel column/row (row 0 at the top), ``p`` 0/1
 (1 = ON; ``-1`` is read as OFF too). Blank lines and lines starting with ``#`` are
 skipped; fields are separated by spaces, tabs or commas.
 
-Time is converted to integer microseconds from the decimal digits themselves,
-rounding half up on the seventh decimal, so ``43.499039001`` becomes
-``43499039`` µs and ``49.006624999`` becomes ``49006625`` µs with no
-floating-point error; exponent notation falls back to float64 and rounding.
+Time is converted to integer microseconds from the decimal digits themselves
+(exponent notation included), rounding half up on the seventh decimal, so
+``43.499039001`` becomes ``43499039`` µs and ``49.006624999`` becomes
+``49006625`` µs with no floating-point error.
 
 The format carries no sensor size. Pass ``width``/``height``, else the reader
 takes the largest ``x``/``y`` in the file plus one (a fast first pass over the
@@ -67,51 +67,62 @@ def _parse_int(buf, i, end):
 
 @numba.njit(cache=True, nogil=True)
 def _parse_time_us(buf, i, end, scale_digits):
-    """Seconds (decimal text) → rounded integer microseconds; ``scale_digits`` = 6 for seconds.
+    """Decimal text (optionally with an exponent) × 10**scale_digits, rounded half up, exactly.
 
-    Returns (value, next index, ok).
+    Digits accumulate into an integer mantissa (up to 18 significant digits), so
+    no binary floating point is involved. Returns (value, next index, ok).
     """
     neg = False
     if i < end and (buf[i] == 45 or buf[i] == 43):
         neg = buf[i] == 45
         i += 1
-    ip = np.int64(0)
+    mant = np.int64(0)
+    sig = 0  # significant digits held in mant
+    power = 0  # decimal exponent of mant's last digit
     nd = 0
     while i < end and 48 <= buf[i] <= 57:
-        ip = ip * 10 + (buf[i] - 48)
-        i += 1
+        if sig < 18:
+            mant = mant * 10 + (buf[i] - 48)
+            if mant:
+                sig += 1
+        else:
+            power += 1
         nd += 1
-        if nd > 15:
-            return np.int64(0), i, False
-    frac = np.int64(0)
-    nf = 0
-    round_up = False
+        i += 1
     if i < end and buf[i] == 46:
         i += 1
         while i < end and 48 <= buf[i] <= 57:
-            if nf < scale_digits:
-                frac = frac * 10 + (buf[i] - 48)
-            elif nf == scale_digits:
-                round_up = buf[i] >= 53
-            nf += 1
+            if sig < 18:
+                mant = mant * 10 + (buf[i] - 48)
+                power -= 1
+                if mant:
+                    sig += 1
             nd += 1
             i += 1
     if nd == 0:
         return np.int64(0), i, False
-    if i < end and (buf[i] == 101 or buf[i] == 69):  # exponent: fall back to float
+    if i < end and (buf[i] == 101 or buf[i] == 69):
         i += 1
         e, i, ok = _parse_int(buf, i, end)
-        if not ok:
+        if not ok or e > 400 or e < -400:
             return np.int64(0), i, False
-        mant = float(ip) + float(frac) / 10.0 ** min(nf, scale_digits)
-        val = np.int64(np.floor(mant * 10.0 ** (e + scale_digits) + 0.5))
-        return (-val if neg else val), i, True
-    for _ in range(min(nf, scale_digits), scale_digits):
-        frac *= 10
-    val = ip
-    for _ in range(scale_digits):
-        val *= 10
-    val += frac + (1 if round_up else 0)
+        power += e
+    power += scale_digits
+    val = mant
+    if power >= 0:
+        for _ in range(power):
+            if val > (np.int64(1) << 59):
+                return np.int64(0), i, False
+            val *= 10
+    elif power < -18:
+        val = np.int64(0)
+    else:
+        div = np.int64(1)
+        for _ in range(-power):
+            div *= 10
+        q = mant // div
+        r = mant - q * div
+        val = q + (1 if 2 * r >= div else 0)
     return (-val if neg else val), i, True
 
 
