@@ -15,20 +15,18 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def bin_packet(x, y, t, t_end, time_scale_us, cell, gw, gh):
-    """Accumulate a packet onto a ``(gh, gw)`` grid of ``cell``-pixel cells.
+def bin_packet(x, y, t, t_end, time_scale_us, cell, n, w, wx, wy, wt, touched):
+    """Accumulate a packet onto the (zeroed) cell grids; return how many cells it touched.
 
     Each event's weight is ``exp(-0.5 * ((t_end - t) / time_scale_us)**2)`` — the
-    temporal part of the paper's kernel over ``(x, y, w·(t_end − t))``. Returns
-    per cell: event count, weight sum, weighted x sum, weighted y sum and weighted
-    time sum (time relative to ``t_end``).
+    temporal part of the paper's kernel over ``(x, y, w·(t_end − t))``. Per cell:
+    event count ``n``, weight sum ``w``, weighted x/y sums ``wx``/``wy`` and weighted
+    age sum ``wt`` (µs before ``t_end``). ``touched`` receives the flat index of each
+    cell the packet reached, so the caller can zero just those afterwards.
     """
-    n = np.zeros((gh, gw), np.int32)
-    w = np.zeros((gh, gw), np.float64)
-    wx = np.zeros((gh, gw), np.float64)
-    wy = np.zeros((gh, gw), np.float64)
-    wt = np.zeros((gh, gw), np.float64)
+    gh, gw = n.shape
     inv = 1.0 / time_scale_us
+    k = 0
     for i in range(x.shape[0]):
         cx = x[i] // cell
         cy = y[i] // cell
@@ -37,12 +35,90 @@ def bin_packet(x, y, t, t_end, time_scale_us, cell, gw, gh):
         dt = float(t_end - t[i])
         a = dt * inv
         wi = math.exp(-0.5 * a * a)
+        if n[cy, cx] == 0:
+            touched[k] = cy * gw + cx
+            k += 1
         n[cy, cx] += 1
         w[cy, cx] += wi
         wx[cy, cx] += wi * (x[i] + 0.5)
         wy[cy, cx] += wi * (y[i] + 0.5)
         wt[cy, cx] += wi * dt
-    return n, w, wx, wy, wt
+    return k
+
+
+@numba.njit(cache=True, nogil=True)
+def clear_cells(n, w, wx, wy, wt, touched, k):
+    gw = n.shape[1]
+    for j in range(k):
+        cy = touched[j] // gw
+        cx = touched[j] - cy * gw
+        n[cy, cx] = 0
+        w[cy, cx] = 0.0
+        wx[cy, cx] = 0.0
+        wy[cy, cx] = 0.0
+        wt[cy, cx] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def merge_modes(modes, dist):
+    """Greedy merge of modes closer than ``dist`` (keeps the first: a track's own seed comes first)."""
+    keep = np.empty_like(modes)
+    k = 0
+    d2 = dist * dist
+    for i in range(modes.shape[0]):
+        ok = True
+        for j in range(k):
+            if (modes[i, 0] - keep[j, 0]) ** 2 + (modes[i, 1] - keep[j, 1]) ** 2 <= d2:
+                ok = False
+                break
+        if ok:
+            keep[k] = modes[i]
+            k += 1
+    return keep[:k].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell, time_scale_us,
+           bandwidth, block, seed_min, exclude_px, merge_px, radius_px, min_events, max_iter):
+    """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
+
+    Returns centres ``(m, 2)`` of clusters with at least ``min_events`` events within
+    ``radius_px`` and their weighted mean age (µs before ``t_end``).
+    """
+    w = grids_f[0]
+    wx = grids_f[1]
+    wy = grids_f[2]
+    wt = grids_f[3]
+    k = bin_packet(x, y, t, t_end, time_scale_us, cell, grids_n, w, wx, wy, wt, touched)
+    dens = density_seeds(grids_n, block, seed_min)
+    seeds = np.empty((preds.shape[0] + dens.shape[0], 2))
+    m = 0
+    for i in range(preds.shape[0]):
+        if 0 <= preds[i, 0] < width and 0 <= preds[i, 1] < height:
+            seeds[m] = preds[i]
+            m += 1
+    ex2 = exclude_px * exclude_px
+    for i in range(dens.shape[0]):
+        sx = dens[i, 0] * cell
+        sy = dens[i, 1] * cell
+        near = False
+        for j in range(preds.shape[0]):
+            if (sx - preds[j, 0]) ** 2 + (sy - preds[j, 1]) ** 2 <= ex2:
+                near = True
+                break
+        if not near:
+            seeds[m, 0] = sx
+            seeds[m, 1] = sy
+            m += 1
+    if m == 0:
+        clear_cells(grids_n, w, wx, wy, wt, touched, k)
+        return np.empty((0, 2)), np.empty(0)
+    modes = mean_shift(w, wx, wy, seeds[:m], float(cell), bandwidth, max_iter, 0.05)
+    modes = merge_modes(modes, merge_px)
+    count, cen, age = support(grids_n, w, wx, wy, wt, modes, float(cell), radius_px)
+    clear_cells(grids_n, w, wx, wy, wt, touched, k)
+    ok = count >= min_events
+    return cen[ok].copy(), age[ok].copy()
 
 
 @numba.njit(cache=True, nogil=True)

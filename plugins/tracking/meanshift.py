@@ -68,6 +68,17 @@ class MeanShiftTracker(TrackerStage):
         super().setup(context)
         self.reset()
 
+    def _grids(self, n_events: int):
+        """Density grids reused across packets (kernels zero only the cells they touched)."""
+        c = self.config
+        gw = -(-self.context.width // c.cell_px)
+        gh = -(-self.context.height // c.cell_px)
+        g = getattr(self, "_grid_cache", None)
+        if g is None or g[0].shape != (gh, gw):
+            g = (np.zeros((gh, gw), np.int32), np.zeros((4, gh, gw)), np.zeros(gh * gw, np.int64))
+            self._grid_cache = g
+        return g
+
     # helpers -----------------------------------------------------------------------
     def _radius(self, value, default):
         return float(value) if value is not None else default
@@ -104,22 +115,13 @@ class MeanShiftTracker(TrackerStage):
         measurements = np.empty((0, 2))
         ages = np.empty(0)
         if len(ev) >= c.min_events:
-            gw = -(-self.context.width // c.cell_px)
-            gh = -(-self.context.height // c.cell_px)
-            n, w, wx, wy, wt = _density.bin_packet(ev.x, ev.y, ev.t, t_end, c.time_scale_us, c.cell_px, gw, gh)
-            block = max(1, int(round(bandwidth / c.cell_px)))
-            seeds = _density.density_seeds(n, block, max(1, c.min_events // 4)) * c.cell_px
-            if len(preds) and len(seeds):
-                d = np.linalg.norm(seeds[:, None, :] - preds[None, :, :], axis=2)
-                seeds = seeds[d.min(axis=1) > half_roi]
-            inside = preds[(preds[:, 0] >= 0) & (preds[:, 1] >= 0) & (preds[:, 0] < self.context.width) & (preds[:, 1] < self.context.height)] if len(preds) else preds
-            all_seeds = np.ascontiguousarray(np.concatenate([inside, seeds]) if len(inside) else seeds, dtype=np.float64)
-            if len(all_seeds):
-                modes = _density.mean_shift(w, wx, wy, all_seeds, float(c.cell_px), bandwidth, c.max_iter, 0.05)
-                modes = _merge_modes(modes, merge)
-                count, cen, age = _density.support(n, w, wx, wy, wt, modes, float(c.cell_px), radius)
-                ok = count >= c.min_events
-                measurements, ages = cen[ok], age[ok]
+            gn, gf, touched = self._grids(len(ev))
+            measurements, ages = _density.detect(
+                ev.x, ev.y, ev.t, t_end, gn, gf, touched, np.ascontiguousarray(preds, dtype=np.float64),
+                self.context.width, self.context.height, c.cell_px, c.time_scale_us, bandwidth,
+                max(1, int(round(bandwidth / c.cell_px))), max(1, c.min_events // 4), half_roi, merge, radius,
+                c.min_events, c.max_iter,
+            )
 
         # assign measurements to tracks
         matched_tracks: dict[int, int] = {}
@@ -191,12 +193,3 @@ class MeanShiftTracker(TrackerStage):
                     out.append(s)
         self.tracks = []
         return out
-
-
-def _merge_modes(modes: np.ndarray, dist: float) -> np.ndarray:
-    """Greedy merge of modes closer than ``dist`` (keeps the first, which is a track's own seed)."""
-    keep: list[np.ndarray] = []
-    for m in modes:
-        if all(np.hypot(*(m - k)) > dist for k in keep):
-            keep.append(m)
-    return np.ascontiguousarray(np.array(keep).reshape(-1, 2))
