@@ -1,0 +1,209 @@
+"""Spatio-temporal correlation (background-activity) filter stages.
+
+:class:`SpatioTemporalFilter` (``stc``) keeps an event when at least ``k``
+distinct neighbouring pixels within ``radius`` fired within the last ``dt_us``
+µs; :class:`BackgroundActivityFilter` is the same filter with ``k = 1`` by
+default (the classic jAER/DV filter). The exact rule — own pixel excluded,
+inclusive window, state updated by every event — is documented in
+:mod:`evsort.plugins.filters._stc`.
+
+Paper settings (seed paper): ``k = 2``, ``dt_us = 2000`` for balls, ``500`` for beans.
+
+The STC stage can also drop hot pixels in the same pass (``hot_pixel_mask``);
+that gives the same events as a ``hot_pixels`` stage followed by ``stc``, faster.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import model_validator
+
+from evsort.inspection.errors import ConfigError
+from evsort.inspection.events import Events
+from evsort.inspection.packets import Packet
+from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
+from evsort.plugins.filters import _stc
+from evsort.plugins.filters._compact import Scratch, select
+from evsort.plugins.filters.hot_pixels import HotPixelMask, _load_mask
+
+__all__ = ["StcState", "stc_decisions", "stc_filter", "SpatioTemporalFilter", "BackgroundActivityFilter"]
+
+
+class StcState:
+    """Timestamp maps of one sensor, kept between packets.
+
+    Parameters
+    ----------
+    width, height : int
+        Sensor size.
+    radius : int
+        Neighbourhood radius (pixels).
+    k : int
+        Supporters required; ``k == 1`` selects jAER's write-to-neighbours map.
+    same_polarity : bool
+        One map per polarity.
+    hot : HotPixelMask or bool image, optional
+        Pixels whose events are dropped before the test.
+    """
+
+    def __init__(self, width: int, height: int, *, radius: int = 1, k: int = 2, same_polarity: bool = False, hot=None):
+        self.width, self.height = int(width), int(height)
+        self.radius, self.k, self.same_polarity = int(radius), int(k), bool(same_polarity)
+        self.stride = self.width + 2 * self.radius
+        self.plane = self.stride * (self.height + 2 * self.radius)
+        planes = 2 if self.same_polarity else 1
+        self.ts = np.full(planes * self.plane, _stc.NEVER, dtype=np.int32)
+        self.base: int | None = None
+        self.hot = np.zeros(0, np.uint8)
+        if hot is not None:
+            img = hot.as_image() if isinstance(hot, HotPixelMask) else np.asarray(hot, dtype=bool)
+            if img.shape != (self.height, self.width):
+                raise ConfigError(f"hot-pixel mask of shape {img.shape} does not fit a {self.width}x{self.height} sensor")
+            if img.any():
+                if self.k == 1:
+                    self.hot = np.ascontiguousarray(img.reshape(-1).view(np.uint8))
+                else:
+                    ys, xs = np.nonzero(img)
+                    cells = (ys + self.radius) * self.stride + xs + self.radius
+                    for pl in range(planes):
+                        self.ts[cells + pl * self.plane] = _stc.HOT
+
+    def _ensure_base(self, t: np.ndarray) -> None:
+        first, last = int(t[0]), int(t[-1])
+        if self.base is None:
+            self.base = first
+        if first < self.base:
+            # time went backwards (a new stream without reset): start afresh from here
+            hot_cells = self.ts == _stc.HOT
+            self.ts[:] = _stc.NEVER
+            self.ts[hot_cells] = _stc.HOT
+            self.base = first
+        if last - self.base >= _stc.REBASE_AT:
+            new_base = first
+            if last - new_base >= _stc.REBASE_AT:
+                raise ConfigError(f"stc: one packet spans more than {_stc.REBASE_AT} us; cut the stream into smaller packets")
+            _stc.shift_map(self.ts, np.int64(new_base - self.base))
+            self.base = new_base
+
+    def decide(self, events: Events, dt_us: int, keep: np.ndarray) -> np.ndarray:
+        """Write one uint8 decision per event into ``keep`` and update the maps."""
+        if len(events) == 0:
+            return keep
+        if events.sensor_size != (self.width, self.height):
+            raise ConfigError(
+                f"stc: state is for a {self.width}x{self.height} sensor, the packet is {events.width}x{events.height}"
+            )
+        self._ensure_base(events.t)
+        if self.k == 1:
+            _stc.decide_k1(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane, self.base,
+                           int(dt_us), self.radius, self.same_polarity, self.hot, self.width, keep)
+        else:
+            _stc.decide_count(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane, self.base,
+                              int(dt_us), self.radius, self.k, self.same_polarity, keep)
+        return keep
+
+
+def stc_decisions(events: Events, *, dt_us: int = 2000, k: int = 2, radius: int = 1, same_polarity: bool = False,
+                  hot=None, state: StcState | None = None) -> np.ndarray:
+    """Boolean keep/drop decision per event (fresh state unless ``state`` is given)."""
+    if state is None:
+        state = StcState(events.width, events.height, radius=radius, k=k, same_polarity=same_polarity, hot=hot)
+    keep = np.empty(len(events), np.uint8)
+    state.decide(events, dt_us, keep)
+    return keep.view(bool)
+
+
+def stc_filter(events: Events, *, dt_us: int = 2000, k: int = 2, radius: int = 1, same_polarity: bool = False,
+               hot=None, state: StcState | None = None) -> Events:
+    """The supported events of ``events`` (fresh state unless ``state`` is given)."""
+    keep = stc_decisions(events, dt_us=dt_us, k=k, radius=radius, same_polarity=same_polarity, hot=hot, state=state)
+    return select(events, keep)
+
+
+# --- stages --------------------------------------------------------------------------------
+
+
+class StcConfig(StageConfig):
+    dt_us: int = Field(2000, ge=1, le=10_000_000, description="Support window: a supporter at most this old counts.",
+                       json_schema_extra={"unit": "us"})
+    k: int = Field(2, ge=1, le=48, description="Distinct neighbouring pixels that must support an event (1 = classic BA filter).")
+    radius: int = Field(1, ge=1, le=3, description="Neighbourhood radius (1 = 8-neighbourhood).",
+                        json_schema_extra={"unit": "px"})
+    same_polarity: bool = Field(False, description="Count only supporters of the event's own polarity.")
+    hot_pixel_mask: str | None = Field(
+        None, description="Optional hot-pixel mask JSON: drop those pixels in the same pass (= hot_pixels stage first)."
+    )
+
+    @model_validator(mode="after")
+    def _k_fits(self):
+        n = (2 * self.radius + 1) ** 2 - 1
+        if self.k > n:
+            raise ValueError(f"k = {self.k} exceeds the {n} neighbours of radius {self.radius}")
+        return self
+
+
+class SpatioTemporalFilter(FilterStage):
+    """Keeps events supported by at least ``k`` recently active neighbouring pixels.
+
+    State (timestamp maps) persists across packets; :meth:`reset` clears it.
+    Changing ``k``, ``radius``, ``same_polarity`` or the mask while running starts
+    from clean maps; changing ``dt_us`` keeps them.
+    """
+
+    name = "stc"
+    summary = "Spatio-temporal correlation filter: keep events with >= k active neighbours within dt (paper: k=2)."
+    Config = StcConfig
+
+    def __init__(self, config=None, **overrides):
+        super().__init__(config, **overrides)
+        self._state: StcState | None = None
+        self._hot: HotPixelMask | None = None
+        self._shape_key = None
+        self._scratch = Scratch()
+
+    def _key(self, width, height):
+        c = self.config
+        return (width, height, c.radius, c.k == 1, c.k, c.same_polarity, c.hot_pixel_mask)
+
+    def _build(self, width: int, height: int) -> None:
+        c = self.config
+        self._hot = _load_mask(c.hot_pixel_mask, width, height, self.name) if c.hot_pixel_mask else None
+        self._state = StcState(width, height, radius=c.radius, k=c.k, same_polarity=c.same_polarity, hot=self._hot)
+        self._shape_key = self._key(width, height)
+
+    def setup(self, context: StreamContext) -> None:
+        super().setup(context)
+        self._build(context.width, context.height)
+
+    def reset(self) -> None:
+        self._state = None
+
+    def on_config_changed(self) -> None:
+        if self._state is not None and self._shape_key != self._key(self._state.width, self._state.height):
+            self._state = None
+
+    @property
+    def hot_pixel_mask(self) -> HotPixelMask | None:
+        return self._hot
+
+    def process(self, packet: Packet) -> Packet:
+        ev = packet.events
+        if self._state is None or (self._state.width, self._state.height) != ev.sensor_size:
+            self._build(ev.width, ev.height)
+        if len(ev) == 0:
+            return packet
+        keep = self._scratch.flags(len(ev))
+        self._state.decide(ev, self.config.dt_us, keep)
+        return packet.with_events(select(ev, keep))
+
+
+class BaConfig(StcConfig):
+    k: int = Field(1, ge=1, le=48, description="Distinct neighbouring pixels that must support an event (1 = classic BA filter).")
+
+
+class BackgroundActivityFilter(SpatioTemporalFilter):
+    """The classic background-activity filter: :class:`SpatioTemporalFilter` with ``k = 1``."""
+
+    name = "background_activity"
+    summary = "Classic background-activity filter (jAER/DV): keep events with an active neighbour within dt."
+    Config = BaConfig
