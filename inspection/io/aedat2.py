@@ -328,7 +328,7 @@ class Aedat2Reader(Reader):
     def _records(self, count: int) -> np.ndarray:
         with open(self.path, "rb") as f:
             f.seek(self.data_offset)
-            return np.frombuffer(f.read(count * self.record_bytes), dtype=">u4").reshape(-1, 2)
+            return np.frombuffer(f.read(min(count, self.n_records) * self.record_bytes), dtype=">u4").reshape(-1, 2)
 
     def _guess_layout(self) -> int:
         rec = self._records(1 << 16)
