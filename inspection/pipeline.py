@@ -225,9 +225,11 @@ def _toml_params(step: Step, only_changed: bool) -> dict:
 
 
 def _path_fields(cls: type[Stage]) -> set[str]:
+    """Fields holding file paths: typed as a path, or marked ``json_schema_extra={"path": True}``."""
     out = set()
     for k, f in cls.Config.model_fields.items():
-        if any(isinstance(a, type) and issubclass(a, PurePath) for a in _union_args(f.annotation)):
+        extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
+        if extra.get("path") or any(isinstance(a, type) and issubclass(a, PurePath) for a in _union_args(f.annotation)):
             out.add(k)
     return out
 

@@ -199,6 +199,7 @@ class Typed(FilterStage):
         flag: bool = Field(False, description="A switch.")
         label: str = Field("a", description="Some text.")
         path: Path | None = Field(None, description="A file.")
+        mask: str | None = Field(None, description="A file named by text.", json_schema_extra={"path": True})
         mode: Literal["fast", "exact"] = Field("fast", description="A choice.")
         sizes: list[int] = Field(default_factory=lambda: [1, 2], description="A list.")
         limit: int | None = Field(None, ge=0, description="Optional limit.")
