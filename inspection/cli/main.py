@@ -37,6 +37,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pipeline_cli",
     "dataset_extract",
     "dataset_cli",
+    "calibrate",
+    "bench_filters",
 )
 
 

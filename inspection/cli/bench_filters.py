@@ -1,0 +1,242 @@
+"""``evsort bench filters`` and ``evsort bench denoise-roc``.
+
+``bench filters`` simulates a conveyor recording (346×260 by default, ~10 M
+events: textured objects and belt specks moving across the sensor, background
+activity and hot pixels), cuts it into pipeline packets and times each filter
+stage over all of them, best of ``--repeat``. dv-processing's filters run in the
+same process over the same events cut into the same packets (its
+``BackgroundActivityNoiseFilter`` is the reference for the k = 1 filter; its mask,
+region and polarity filters for the others). The hot-pixel mask is the simulated
+recording's true set of hot pixels. Event conversion into dv-processing's store
+happens before timing.
+
+``bench denoise-roc`` injects noise at known rates into a clean scene, sweeps the
+STC filter's ``dt`` and ``k`` and writes ``denoise_roc.csv`` and ``denoise_roc.png``.
+"""
+
+from __future__ import annotations
+
+import datetime
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+import typer
+
+from evsort.inspection.bench import BenchRow, best_of, emit
+
+
+def _packets(events, packet_us: int | None, packet_events: int | None):
+    from evsort.inspection.events import RecordingChunk
+    from evsort.inspection.packets import packetize
+
+    if packet_events:
+        return list(packetize([RecordingChunk(events)], count=packet_events))
+    return list(packetize([RecordingChunk(events)], span_us=packet_us, emit_empty=False))
+
+
+def _run_stages(make: Callable[[], list], packets, context) -> Callable[[], int]:
+    def run() -> int:
+        stages = make()
+        for s in stages:
+            s.setup(context)
+        kept = 0
+        for pk in packets:
+            for s in stages:
+                pk = s.process(pk)
+            kept += len(pk.events)
+        run.kept = kept
+        return sum(len(p.events) for p in packets)
+
+    run.kept = 0
+    return run
+
+
+def _dv_store(events):
+    import dv_processing as dv
+
+    store = dv.EventStore()
+    push = store.push_back
+    for t, x, y, p in zip(events.t.tolist(), events.x.tolist(), events.y.tolist(), (events.p > 0).tolist()):
+        push(t, x, y, p)
+    return store
+
+
+def _run_dv(make: Callable[[], object], slices) -> Callable[[], int]:
+    def run() -> int:
+        f = make()
+        kept = 0
+        n = 0
+        for sl in slices:
+            f.accept(sl)
+            out = f.generateEvents()
+            kept += out.size()
+            n += sl.size()
+        run.kept = kept
+        return n
+
+    run.kept = 0
+    return run
+
+
+def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 260, packet_us: int | None = 500,
+                 packet_events: int | None = None, repeat: int = 3, dt_us: int = 2000, peers: bool = True,
+                 progress: Callable[[str], None] = lambda s: None) -> list[BenchRow]:
+    """Time every filter stage (and dv-processing's counterparts) on a simulated conveyor recording."""
+    from evsort.inspection.denoise_roc import HOT, conveyor_recording
+    from evsort.inspection.stages import StreamContext
+    from evsort.plugins.filters import (BitShiftSubsample, HotPixelFilter, HotPixelMask, PolaritySelect,
+                                        RefractoryFilter, RegionOfInterest, SpatioTemporalFilter)
+
+    progress(f"simulating a {width}x{height} conveyor recording of {n_events:,} events")
+    rec = conveyor_recording(n_events, width, height)
+    ev = rec.events
+    hot_xy = np.unique(np.stack([ev.x[rec.labels == HOT], ev.y[rec.labels == HOT]], axis=1), axis=0)
+    tmp = tempfile.TemporaryDirectory(prefix="evsort-bench-")
+    mask_path = Path(tmp.name) / "hot.json"
+    mask = HotPixelMask(width, height, hot_xy, method="simulated hot pixels")
+    mask.save(mask_path)
+    packets = _packets(ev, packet_us, packet_events)
+    ctx = StreamContext(width, height, "simulated conveyor", packet_us)
+    cut = f"{packet_events} ev packets" if packet_events else f"{packet_us} us packets"
+    common = {"packets": len(packets), "cut": cut, "sensor": f"{width}x{height}"}
+    m = str(mask_path)
+    roi = dict(x0=width // 8, y0=height // 8, x1=width - width // 8 - 1, y1=height - height // 8 - 1)
+    tasks = [
+        ("hot_pixels+stc k=2", lambda: [SpatioTemporalFilter(k=2, dt_us=dt_us, hot_pixel_mask=m)], "fused: stc with hot_pixel_mask"),
+        ("hot_pixels+stc k=2", lambda: [HotPixelFilter(mask=m), SpatioTemporalFilter(k=2, dt_us=dt_us)], "two stages"),
+        ("stc k=2", lambda: [SpatioTemporalFilter(k=2, dt_us=dt_us)], ""),
+        ("hot_pixels+stc k=1", lambda: [SpatioTemporalFilter(k=1, dt_us=dt_us, hot_pixel_mask=m)], "fused"),
+        ("stc k=1", lambda: [SpatioTemporalFilter(k=1, dt_us=dt_us)], "jAER map"),
+        ("stc k=2 same polarity", lambda: [SpatioTemporalFilter(k=2, dt_us=dt_us, same_polarity=True)], ""),
+        ("stc k=3 r=2", lambda: [SpatioTemporalFilter(k=3, radius=2, dt_us=dt_us)], ""),
+        ("hot_pixels", lambda: [HotPixelFilter(mask=m)], ""),
+        ("refractory 1000 us", lambda: [RefractoryFilter(period_us=1000)], ""),
+        ("roi rectangle", lambda: [RegionOfInterest(**roi)], ""),
+        ("polarity on", lambda: [PolaritySelect(keep="on")], ""),
+        ("subsample >>1", lambda: [BitShiftSubsample(shift=1)], ""),
+    ]
+    rows: list[BenchRow] = []
+    for task, make, note in tasks:
+        progress(f"evsort {task} {note}")
+        run = _run_stages(make, packets, ctx)
+        n, s = best_of(run, repeat)
+        rows.append(BenchRow(task, "evsort", n, s, extra={**common, "kept": run.kept, "note": note}))
+    if not peers:
+        return rows
+    try:
+        import dv_processing as dv
+    except ImportError:
+        progress("dv-processing is not installed: no peer rows")
+        return rows
+    progress("converting the events into a dv-processing EventStore (not timed)")
+    store = _dv_store(ev)
+    slices = [store.sliceTime(p.t_start, p.t_end) for p in packets] if not packet_events else \
+        [store.slice(i, len(p.events)) for i, p in zip(np.cumsum([0] + [len(p.events) for p in packets[:-1]]), packets)]
+    dv_mask = np.ascontiguousarray(~mask.as_image()).astype(np.uint8) * 255
+    dur = datetime.timedelta(microseconds=dt_us)
+
+    def ba():
+        return dv.noise.BackgroundActivityNoiseFilter((width, height), dur)
+
+    def hot_ba():
+        chain = dv.EventFilterChain()
+        chain.addFilter(dv.EventMaskFilter(dv_mask))
+        chain.addFilter(ba())
+        return chain
+
+    peer_tasks = [
+        ("stc k=1", ba, "BackgroundActivityNoiseFilter"),
+        ("hot_pixels+stc k=1", hot_ba, "EventMaskFilter + BackgroundActivityNoiseFilter chain"),
+        ("hot_pixels", lambda: dv.EventMaskFilter(dv_mask), "EventMaskFilter"),
+        ("roi rectangle", lambda: dv.EventRegionFilter((roi["x0"], roi["y0"], roi["x1"] - roi["x0"] + 1, roi["y1"] - roi["y0"] + 1)),
+         "EventRegionFilter"),
+        ("polarity on", lambda: dv.EventPolarityFilter(True), "EventPolarityFilter"),
+    ]
+    for task, make, note in peer_tasks:
+        progress(f"dv-processing {task}")
+        run = _run_dv(make, slices)
+        n, s = best_of(run, repeat)
+        rows.append(BenchRow(task, "dv-processing", n, s, extra={**common, "kept": run.kept, "note": note}))
+    # speed-up of evsort against dv-processing's k=1 filter (the brief's reference)
+    ref = next(r for r in rows if r.implementation == "dv-processing" and r.task == "stc k=1")
+    for r in rows:
+        if r.implementation == "evsort":
+            r.extra["x_dv_ba"] = r.mev_per_s / ref.mev_per_s
+    tmp.cleanup()
+    return rows
+
+
+def register(app: typer.Typer) -> None:
+    from evsort.inspection.cli import main
+
+    @main.bench_app.command("filters")
+    def bench_filters(
+        events: int = typer.Option(10_000_000, "--events", "-n", help="Events in the simulated recording."),
+        packet_us: int = typer.Option(500, "--packet-us", help="Packet span in µs."),
+        packet_events: Optional[int] = typer.Option(None, "--packet-events", help="Cut packets by event count instead."),
+        repeat: int = typer.Option(3, "--repeat", help="Best of this many runs."),
+        dt_us: int = typer.Option(2000, "--dt-us", help="STC/BA support window (µs)."),
+        no_peers: bool = typer.Option(False, "--no-peers", help="Skip dv-processing."),
+        as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
+    ):
+        """Filter throughput on a simulated 346x260 conveyor recording, next to dv-processing."""
+        import sys
+
+        from evsort.inspection.errors import ConfigError
+
+        if events < 1000:
+            raise ConfigError(f"--events must be at least 1000, got {events}")
+        if packet_us <= 0 or (packet_events is not None and packet_events <= 0):
+            raise ConfigError("packet size must be positive")
+        say = (lambda s: print(s, file=sys.stderr, flush=True)) if not as_json else (lambda s: None)
+        rows = filters_rows(events, packet_us=packet_us, packet_events=packet_events, repeat=repeat, dt_us=dt_us,
+                            peers=not no_peers, progress=say)
+        emit(rows, as_json, title="filters (simulated conveyor, one core)")
+
+    @main.bench_app.command("denoise-roc")
+    def bench_denoise_roc(
+        out_dir: Path = typer.Option(Path("."), "--out-dir", "-o", help="Where denoise_roc.csv and .png go."),
+        duration_ms: int = typer.Option(500, "--duration-ms", help="Length of the clean scene."),
+        noise_hz: str = typer.Option("1,5", "--noise-hz", help="Comma-separated noise rates, Hz per pixel."),
+        dts: str = typer.Option("100,200,500,1000,2000,5000,10000,20000", "--dt-us", help="Comma-separated dt values (µs)."),
+        ks: str = typer.Option("1,2,3", "--k", help="Comma-separated k values."),
+        radius: int = typer.Option(1, "--radius", help="Neighbourhood radius."),
+        seed: int = typer.Option(0, "--seed", help="Random seed of scene and noise."),
+        as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
+    ):
+        """ROC of the STC filter: TPR/FPR over dt and k at known noise rates (CSV + PNG)."""
+        from evsort.inspection import denoise_roc as roc
+        from evsort.inspection.errors import ConfigError
+
+        def ints(s, what):
+            try:
+                v = [int(float(a)) for a in s.split(",") if a.strip()]
+            except ValueError:
+                raise ConfigError(f"--{what}: expected comma-separated numbers, got {s!r}") from None
+            if not v or min(v) <= 0:
+                raise ConfigError(f"--{what}: values must be positive, got {s!r}")
+            return v
+
+        try:
+            rates = [float(a) for a in noise_hz.split(",") if a.strip()]
+        except ValueError:
+            raise ConfigError(f"--noise-hz: expected comma-separated numbers, got {noise_hz!r}") from None
+        if not rates or min(rates) <= 0:
+            raise ConfigError("--noise-hz: rates must be positive")
+        dt_list, k_list = ints(dts, "dt-us"), ints(ks, "k")
+        if max(k_list) > (2 * radius + 1) ** 2 - 1:
+            raise ConfigError(f"--k: k up to {(2 * radius + 1) ** 2 - 1} for radius {radius}")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        clean = roc.moving_scene(duration_us=duration_ms * 1000, seed=seed)
+        t0 = time.perf_counter()
+        points = roc.sweep(clean, rates, dt_list, k_list, radius=radius, seed=seed + 1)
+        seconds = time.perf_counter() - t0
+        csv_path = roc.write_csv(points, out_dir / "denoise_roc.csv")
+        png_path = roc.plot(points, out_dir / "denoise_roc.png")
+        per = seconds / max(len(points), 1)
+        rows = [BenchRow(f"roc noise={pt.noise_hz:g}Hz k={pt.k} dt={pt.dt_us}us", "evsort", pt.signal + pt.noise, per,
+                         extra={"tpr": pt.tpr, "fpr": pt.fpr}) for pt in points]
+        emit(rows, as_json, title=f"denoise ROC (wrote {csv_path}, {png_path})")
