@@ -127,6 +127,12 @@ class EvsortHdf5Reader(Reader):
             meta = json.loads(h.attrs.get("metadata", "{}"))
         except (TypeError, ValueError):
             raise self.error("root attribute 'metadata' is not JSON") from None
+        for key in ("width", "height"):
+            if key not in h.attrs:
+                raise self.error(f"root attribute {key!r} is missing")
+        for s in ("frames", "imu", "triggers"):
+            if s in h and "t" not in h[s]:
+                raise self.error(f"group /{s} has no dataset 't'")
         streams = ["events"] + [s for s in ("frames", "imu", "triggers") if s in h and len(h[s]["t"])]
         t0, t1 = h.attrs.get("t_start"), h.attrs.get("t_end")
         dur = int(t1 - t0) if t0 is not None and t1 is not None and n else None
