@@ -174,8 +174,11 @@ class EvsortHdf5Reader(Reader):
         g = self._h["events"]
         n = g["t"].shape[0]
         w, h = self.width, self.height
-        side = {s: self._side(s) for s in ("frames", "imu", "triggers")}
-        side_t = {s: (d["t"][:] if d is not None else None) for s, d in side.items()}
+        try:
+            side = {s: self._side(s) for s in ("frames", "imu", "triggers")}
+            side_t = {s: (d["t"][:] if d is not None else None) for s, d in side.items()}
+        except (OSError, RuntimeError, KeyError, ValueError) as e:
+            raise self.error(f"cannot read data (corrupt or truncated file?): {e}") from None
         side_pos = {s: 0 for s in side}
         step = self.chunk_events
         try:
@@ -192,7 +195,7 @@ class EvsortHdf5Reader(Reader):
                     side_pos[s] = max(side_pos[s], i1)
                 yield RecordingChunk(ev, parts.get("frames"), parts.get("imu"), parts.get("triggers"),
                                      extra={"event_index": a})
-        except (OSError, RuntimeError, KeyError) as e:
+        except (OSError, RuntimeError, KeyError, ValueError) as e:
             raise self.error(f"cannot read data (corrupt or truncated file?): {e}") from None
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):

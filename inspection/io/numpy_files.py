@@ -42,6 +42,7 @@ import json
 import os
 import tokenize
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Iterator
 
@@ -214,7 +215,7 @@ class NumpyReader(Reader):
                 raise self.error("not a NumPy file (no .npy magic and not a zip archive)", offset=0)
         except FormatError:
             raise
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, SyntaxError, tokenize.TokenError) as e:
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, SyntaxError, tokenize.TokenError, zlib.error) as e:
             raise self.error(f"cannot read NumPy data: {e}", offset=0) from None
         size_from = "given" if width is not None and height is not None else "largest x/y + 1"
         if width is None or height is None:
