@@ -70,3 +70,66 @@ def write_synthetic(path: Path, n_events: int, format: str | None = None, *, wid
         for ev in synthetic_chunks(n_events, width, height, seed=seed, **kw):
             w.write(ev)
     return path
+
+
+def write_synthetic_raw(path: Path, n_events: int, encoding: str, *, width: int = 640, height: int = 480, seed: int = 0, **kw) -> Path:
+    """Write a synthetic Prophesee RAW (``encoding`` ``"evt2"`` or ``"evt3"``) chunk by chunk.
+
+    Uses the spec encoders of :mod:`evsort.inspection.io._bench_prophesee`; the
+    encoder state carries over between chunks, so the file is one continuous stream.
+    """
+    from evsort.inspection.io import _bench_prophesee as enc_mod
+
+    enc, word = {"evt2": (enc_mod.encode_evt2, np.dtype("<u4")), "evt3": (enc_mod.encode_evt3, np.dtype("<u2"))}[encoding]
+    no_trig = np.empty(0, np.int64)
+    state = np.array([-1, 0, -1], np.int64)
+    path = Path(path)
+    prev = None
+    with open(path, "wb") as f:
+        f.write(enc_mod.raw_header(encoding, width, height))
+        for ev in synthetic_chunks(n_events, width, height, seed=seed, **kw):
+            first = int(ev.t[0]) if prev is None else prev
+            span = max(0, int(ev.t[-1]) - first)
+            out = np.empty(6 * len(ev) + (span >> 12) // 2047 + 64, np.int64)
+            k = enc(ev.t, ev.x, ev.y, ev.p, no_trig, no_trig, state, out)
+            f.write(out[:k].astype(word).tobytes())
+            prev = int(ev.t[-1])
+    return path
+
+
+def readable_writers() -> dict[str, str]:
+    """Writers whose files a registered reader claims (by extension): writer name → extension.
+
+    A writer's name need not be its reader's (the ``npz`` writer's files are read
+    by the ``numpy`` reader); open such files with format detection.
+    """
+    from evsort.inspection.io import READERS, WRITERS
+
+    claimed = {e for r in READERS.values() for e in r.extensions}
+    return {f: w.extensions[0] for f, w in sorted(WRITERS.items()) if w.extensions and w.extensions[0] in claimed}
+
+
+def producible_formats() -> dict[str, str]:
+    """Formats a synthetic recording can be written in (and read back): name → file extension."""
+    from evsort.inspection.io import READERS
+
+    out = dict(readable_writers())
+    try:
+        from evsort.inspection.io import _bench_prophesee  # noqa: F401
+    except ImportError:
+        return out
+    for enc in ("evt2", "evt3"):
+        if enc in READERS and enc not in out:
+            out[enc] = ".raw"
+    return out
+
+
+def write_synthetic_any(path: Path, n_events: int, format: str, **kw) -> Path:
+    """Write a synthetic recording in ``format``: its writer, or the RAW encoder for EVT 2.0/3.0."""
+    from evsort.inspection.io import WRITERS
+
+    if format in WRITERS:
+        return write_synthetic(path, n_events, format, **kw)
+    if format in ("evt2", "evt3"):
+        return write_synthetic_raw(path, n_events, format, **kw)
+    raise ValueError(f"no way to synthesise {format!r} recordings")

@@ -15,7 +15,10 @@ from evsort.inspection.cli.main import main
 from evsort.inspection.events import Events
 from evsort.inspection.io import READERS, WRITERS, open_recording
 
-ROUND_TRIP = sorted(f for f in WRITERS if f in READERS)
+from evsort.inspection.synthetic_recording import readable_writers
+
+# writer names whose files a registered reader claims
+ROUND_TRIP = sorted(readable_writers())
 
 
 def _read(path, fmt=None):

@@ -54,16 +54,14 @@ atexit.register(shutil.rmtree, _SYNTH_DIR, True)
 
 
 def _synthetic_corpus() -> list[Path]:
-    """A few thousand events per writable format, written once per session."""
-    from evsort.inspection.synthetic_recording import write_synthetic
+    """A few thousand events per format evsort can write or encode, written once per session."""
+    from evsort.inspection.synthetic_recording import producible_formats, write_synthetic_any
 
     out = []
-    for fmt, w in sorted(WRITERS.items()):
-        if fmt not in READERS or not w.extensions:
-            continue
-        path = _SYNTH_DIR / f"small_{fmt}{w.extensions[0]}"
+    for fmt, ext in sorted(producible_formats().items()):
+        path = _SYNTH_DIR / f"small_{fmt}{ext}"
         try:
-            write_synthetic(path, 3000, fmt, width=128, height=96, seed=4, chunk_events=1000)
+            write_synthetic_any(path, 3000, fmt, width=128, height=96, seed=4, chunk_events=1000)
         except EvsortError:
             continue
         out.append(path)
