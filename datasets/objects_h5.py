@@ -73,8 +73,9 @@ INDEX_DTYPE = np.dtype(
 )
 
 _EVENT_COLUMNS = (("t", T_DTYPE), ("x", XY_DTYPE), ("y", XY_DTYPE), ("p", P_DTYPE))
-#: Elements per chunk of the event columns: 64 Ki events = 512 KiB of t.
-EVENT_CHUNK = 1 << 16
+#: Elements per chunk of the event columns: 16 Ki events = 128 KiB of t; a sample of a few
+#: thousand events decompresses one or two chunks per column on random access.
+EVENT_CHUNK = 1 << 14
 _TRACK_CHUNK = 4096
 _INDEX_CHUNK = 1024
 _COMPRESSIONS = ("gzip", "lzf", "none")
@@ -453,24 +454,39 @@ def _check_file(path: Path) -> dict:
 class _Handle:
     """The open file, shared by a data set and its subsets; reopened after a fork."""
 
+    #: Chunk cache per data set: holds several event chunks, so neighbouring samples
+    #: decompress a chunk once.
+    CACHE_BYTES = 8 << 20
+
     def __init__(self, path: Path):
         self.path = path
         self.pid = -1
         self.f: h5py.File | None = None
+        self._datasets: dict[str, h5py.Dataset] = {}
 
     def get(self) -> h5py.File:
         if self.f is None or self.pid != os.getpid():
             try:
-                self.f = h5py.File(self.path, "r")
+                self.f = h5py.File(self.path, "r", rdcc_nbytes=self.CACHE_BYTES)
             except OSError as e:
                 raise FormatError(self.path, f"cannot read HDF5: {e}") from None
             self.pid = os.getpid()
+            self._datasets = {}
         return self.f
+
+    def dataset(self, name: str) -> h5py.Dataset:
+        """An open data set, kept open: a data set's chunk cache lives as long as its handle."""
+        f = self.get()
+        ds = self._datasets.get(name)
+        if ds is None:
+            ds = self._datasets[name] = f[name]
+        return ds
 
     def close(self) -> None:
         if self.f is not None and self.pid == os.getpid():
             self.f.close()
         self.f = None
+        self._datasets = {}
 
 
 @dataclass
@@ -623,31 +639,31 @@ class ObjectDataset:
         return self._read_events(int(r["event_start"]), int(r["event_count"]))
 
     def _read_events(self, start: int, count: int):
-        f = self._handle.get()
+        h = self._handle
         try:
-            return tuple(f[f"events/{name}"][start : start + count] for name, _ in _EVENT_COLUMNS)
+            return tuple(h.dataset(f"events/{name}")[start : start + count] for name, _ in _EVENT_COLUMNS)
         except OSError as e:
             raise FormatError(self.path, f"cannot read events {start}..{start + count}: {e}") from None
 
     def _read_sample(self, row: int, events: tuple | None = None) -> ObjectSample:
         r = self._index_all[row]
-        f = self._handle.get()
+        h = self._handle
         if events is None:
             events = self._read_events(int(r["event_start"]), int(r["event_count"]))
         roi = self.roi_size
         try:
             ts, tn = int(r["track_start"]), int(r["track_count"])
-            track = f["tracks"][ts : ts + tn] if tn else np.empty((0, len(TRACK_COLUMNS)))
+            track = h.dataset("tracks")[ts : ts + tn] if tn else np.empty((0, len(TRACK_COLUMNS)))
             frames = None
             fc = int(r["frame_count"])
             if fc >= 0:
                 fs = int(r["frame_start"])
                 if fc:
-                    images = f["frames/images"][fs : fs + fc]
-                    ft = f["frames/t"][fs : fs + fc]
-                    exp = f["frames/exposure_us"][fs : fs + fc] if r["frames_have_exposure"] else None
+                    images = h.dataset("frames/images")[fs : fs + fc]
+                    ft = h.dataset("frames/t")[fs : fs + fc]
+                    exp = h.dataset("frames/exposure_us")[fs : fs + fc] if r["frames_have_exposure"] else None
                 else:
-                    dt = f["frames/images"].dtype if "images" in f["frames"] else np.uint8
+                    dt = h.dataset("frames/images").dtype if "images" in h.get()["frames"] else np.uint8
                     images, ft, exp = np.empty((0, roi, roi), dt), np.empty(0, T_DTYPE), None
                     if r["frames_have_exposure"]:
                         exp = np.empty(0, T_DTYPE)
