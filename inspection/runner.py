@@ -411,11 +411,14 @@ class Runner:
         self._compile()
         cut = self._cut()
         self.context = StreamContext(width, height, label, cut["span_us"], meta)
+        self._set_up = 0
         for i, s in enumerate(self._steps):
             try:
                 s.stage.setup(self.context)
             except Exception as e:
+                self._close_sinks()
                 raise self._error(i, e, "in setup") from e
+            self._set_up = i + 1
         packets = self._packets(items, are_packets)
         stats = self.stats
         runner_meter = None
@@ -522,7 +525,7 @@ class Runner:
 
     def _close_sinks(self) -> None:
         """After a failure or an abandoned run: sinks still get ``finish()`` so their files close."""
-        for s in getattr(self, "_steps", ()):
+        for s in self._steps[: self._set_up]:
             if s.kind is StageKind.SINK:
                 try:
                     s.stage.finish()

@@ -160,20 +160,23 @@ def filter_file(
 
         try:
             with writer, reading_progress(src, reader, f"{src.name} → {dst.name}", show_progress) as bar:
-                for res in runner.run(_ProgressSource(src, reader, bar)):
-                    pkt = res.packet
-                    if pkt is None:
-                        continue
-                    if len(pkt.events):
-                        parts.append(pkt.events)
-                        pending += len(pkt.events)
-                    for k in keep:
-                        s = getattr(pkt, k)
-                        if s is not None and len(s):
-                            side[k].append(s)
-                    if pending >= WRITE_BATCH_EVENTS:
-                        flush()
-                flush()
+                try:
+                    for res in runner.run(_ProgressSource(src, reader, bar)):
+                        pkt = res.packet
+                        if pkt is None:
+                            continue
+                        if len(pkt.events):
+                            parts.append(pkt.events)
+                            pending += len(pkt.events)
+                        for k in keep:
+                            s = getattr(pkt, k)
+                            if s is not None and len(s):
+                                side[k].append(s)
+                        if pending >= WRITE_BATCH_EVENTS:
+                            flush()
+                finally:
+                    # also on an error: the packets before it are complete and belong in the output
+                    flush()
         except EvsortError as e:
             _fill(report, runner, reader)
             report.error = str(e)
@@ -199,9 +202,9 @@ def print_report(r: FilterReport) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    con = Console(highlight=False)
+    con = Console(highlight=False, width=None if sys.stdout.isatty() else 200)
     kept = f" ({r.events_out / r.events_in:.1%})" if r.events_in else ""
-    con.print(f"{r.source} → {r.target} [{r.pipeline}]: {r.events_in:,} events in, {r.events_out:,} written{kept}, {r.packets:,} packets")
+    print(f"{r.source} → {r.target} [{r.pipeline}]: {r.events_in:,} events in, {r.events_out:,} written{kept}, {r.packets:,} packets")
     table = Table(show_edge=False)
     cols = ["stage", "kind", "events in", "events out", "kept"]
     if r.perf:
