@@ -141,15 +141,29 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
     def ba():
         return dv.noise.BackgroundActivityNoiseFilter((width, height), dur)
 
+    class _Serial:
+        """dv's EventFilterChain does not take an EventMaskFilter: run the two one after the other."""
+
+        def __init__(self, *filters):
+            self.filters = filters
+            self._out = None
+
+        def accept(self, store):
+            self._out = store
+
+        def generateEvents(self):  # noqa: N802 - dv-processing's name
+            out = self._out
+            for f in self.filters:
+                f.accept(out)
+                out = f.generateEvents()
+            return out
+
     def hot_ba():
-        chain = dv.EventFilterChain()
-        chain.addFilter(dv.EventMaskFilter(dv_mask))
-        chain.addFilter(ba())
-        return chain
+        return _Serial(dv.EventMaskFilter(dv_mask), ba())
 
     peer_tasks = [
         ("stc k=1", ba, "BackgroundActivityNoiseFilter"),
-        ("hot_pixels+stc k=1", hot_ba, "EventMaskFilter + BackgroundActivityNoiseFilter chain"),
+        ("hot_pixels+stc k=1", hot_ba, "EventMaskFilter then BackgroundActivityNoiseFilter"),
         ("hot_pixels", lambda: dv.EventMaskFilter(dv_mask), "EventMaskFilter"),
         ("roi rectangle", lambda: dv.EventRegionFilter((roi["x0"], roi["y0"], roi["x1"] - roi["x0"] + 1, roi["y1"] - roi["y0"] + 1)),
          "EventRegionFilter"),

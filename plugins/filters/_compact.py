@@ -41,16 +41,11 @@ def decide_by_polarity(p, want, keep):
         keep[i] = 1 if p[i] == want else 0
 
 
-def select(events: Events, keep: np.ndarray, width: int | None = None, height: int | None = None) -> Events:
+def select(events: Events, keep: np.ndarray) -> Events:
     """The events whose flag in ``keep`` (uint8 or bool, length n) is set, as new columns."""
-    n = len(events)
-    out_t = np.empty(n, np.int64)
-    out_x = np.empty(n, np.uint16)
-    out_y = np.empty(n, np.uint16)
-    out_p = np.empty(n, np.int8)
-    m = compact(events.t, events.x, events.y, events.p, keep.view(np.uint8), out_t, out_x, out_y, out_p)
-    return Events(out_t[:m], out_x[:m], out_y[:m], out_p[:m],
-                  events.width if width is None else width, events.height if height is None else height)
+    out = Output(len(events))
+    m = compact(events.t, events.x, events.y, events.p, keep.view(np.uint8), *out.columns)
+    return out.events(m, events.width, events.height)
 
 
 class Scratch:
@@ -65,3 +60,40 @@ class Scratch:
         if self._buf.shape[0] < n:
             self._buf = np.empty(max(n, 2 * self._buf.shape[0], 4096), np.uint8)
         return self._buf[:n]
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_by_pixel(t, x, y, p, pixels, width, keep_value, keep, out_t, out_x, out_y, out_p):
+    """:func:`decide_by_pixel` then :func:`compact` in one call; returns the number kept."""
+    decide_by_pixel(x, y, pixels, width, keep_value, keep)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_by_polarity(t, x, y, p, want, keep, out_t, out_x, out_y, out_p):
+    """:func:`decide_by_polarity` then :func:`compact` in one call; returns the number kept."""
+    decide_by_polarity(p, want, keep)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p)
+
+
+class Output:
+    """Output columns for one packet, allocated in Python (cheaper than numba boxing four new arrays).
+
+    ``Output(n).columns`` go to a ``filter_*`` kernel as its ``out_*`` arguments;
+    :meth:`events` wraps the first ``m`` kept events.
+    """
+
+    __slots__ = ("t", "x", "y", "p")
+
+    def __init__(self, n: int):
+        self.t = np.empty(n, np.int64)
+        self.x = np.empty(n, np.uint16)
+        self.y = np.empty(n, np.uint16)
+        self.p = np.empty(n, np.int8)
+
+    @property
+    def columns(self):
+        return self.t, self.x, self.y, self.p
+
+    def events(self, m: int, width: int, height: int) -> Events:
+        return Events(self.t[:m], self.x[:m], self.y[:m], self.p[:m], width, height)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from evsort.plugins.filters._compact import compact
+
 #: Initial "last event" time of every pixel: long ago, ``t - NEVER`` cannot overflow.
 NEVER = np.int64(-(2**62))
 
@@ -40,3 +42,10 @@ def decide_refractory(t, x, y, last, width, period, restart_on_dropped, keep):
         keep[i] = 1 if ok else 0
         if ok or restart_on_dropped:
             last[c] = ti
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_refractory(t, x, y, p, last, width, period, restart_on_dropped, keep, out_t, out_x, out_y, out_p):
+    """:func:`decide_refractory` then compaction into ``out_*``; returns the number kept."""
+    decide_refractory(t, x, y, last, width, period, restart_on_dropped, keep)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p)

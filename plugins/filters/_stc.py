@@ -38,13 +38,17 @@ faster); the caller moves ``base`` forward before times drift past 2³⁰ µs.
   Hot pixels' cells hold :data:`HOT` forever: the event test reads the own cell
   anyway, and ``HOT`` is too old to support anyone.
 
-Each kernel writes one ``uint8`` decision per event into ``keep``.
+Each ``decide_*`` kernel writes one ``uint8`` decision per event into ``keep``; the
+``filter_*`` kernels also copy the kept events into output columns and return
+their number (one call per packet keeps the Python overhead per packet small).
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
+
+from evsort.plugins.filters._compact import compact
 
 #: A cell no event has written (far older than any window).
 NEVER = np.int32(-(2**31) + 1)
@@ -176,6 +180,22 @@ def decide_count(t, x, y, p, ts, stride, plane, base, dt, radius, k, same_polari
             cnt -= np.int32(ts[c] >= lim)
         ts[c] = tr
         keep[i] = 1 if cnt >= k else 0
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_k1(t, x, y, p, ts, stride, plane, base, dt, radius, same_polarity, hot, width, keep,
+              out_t, out_x, out_y, out_p):
+    """:func:`decide_k1` then compaction into ``out_*`` in one call; returns the number kept."""
+    decide_k1(t, x, y, p, ts, stride, plane, base, dt, radius, same_polarity, hot, width, keep)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_count(t, x, y, p, ts, stride, plane, base, dt, radius, k, same_polarity, keep,
+                 out_t, out_x, out_y, out_p):
+    """:func:`decide_count` then compaction into ``out_*`` in one call; returns the number kept."""
+    decide_count(t, x, y, p, ts, stride, plane, base, dt, radius, k, same_polarity, keep)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p)
 
 
 @numba.njit(cache=True, nogil=True)

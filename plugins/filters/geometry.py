@@ -12,7 +12,7 @@ from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import Scratch, decide_by_pixel, decide_by_polarity, select
+from evsort.plugins.filters._compact import Output, Scratch, filter_by_pixel, filter_by_polarity
 
 __all__ = ["RegionOfInterest", "PolaritySelect", "BitShiftSubsample", "load_mask_image", "subsampled_size"]
 
@@ -119,9 +119,10 @@ class RegionOfInterest(FilterStage):
             self._build(ev.width, ev.height)
         if len(ev) == 0:
             return packet
-        keep = self._scratch.flags(len(ev))
-        decide_by_pixel(ev.x, ev.y, self._region, ev.width, self.config.keep == "inside", keep)
-        return packet.with_events(select(ev, keep))
+        out = Output(len(ev))
+        m = filter_by_pixel(ev.t, ev.x, ev.y, ev.p, self._region, ev.width, self.config.keep == "inside",
+                            self._scratch.flags(len(ev)), *out.columns)
+        return packet.with_events(out.events(m, ev.width, ev.height))
 
 
 # --- polarity ------------------------------------------------------------------------------
@@ -146,9 +147,10 @@ class PolaritySelect(FilterStage):
         ev = packet.events
         if self.config.keep == "both" or len(ev) == 0:
             return packet
-        keep = self._scratch.flags(len(ev))
-        decide_by_polarity(ev.p, np.int8(1 if self.config.keep == "on" else -1), keep)
-        return packet.with_events(select(ev, keep))
+        out = Output(len(ev))
+        m = filter_by_polarity(ev.t, ev.x, ev.y, ev.p, np.int8(1 if self.config.keep == "on" else -1),
+                               self._scratch.flags(len(ev)), *out.columns)
+        return packet.with_events(out.events(m, ev.width, ev.height))
 
 
 # --- bit-shift subsampling -------------------------------------------------------------------

@@ -26,7 +26,7 @@ import numpy as np
 from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import Scratch, decide_by_pixel, select
+from evsort.plugins.filters._compact import Output, Scratch, filter_by_pixel
 
 __all__ = ["HotPixelMask", "HotPixelFilter"]
 
@@ -298,6 +298,6 @@ class HotPixelFilter(FilterStage):
             self._build(ev.width, ev.height)
         if len(self._mask) == 0 or len(ev) == 0:
             return packet
-        keep = self._scratch.flags(len(ev))
-        decide_by_pixel(ev.x, ev.y, self._image, ev.width, False, keep)
-        return packet.with_events(select(ev, keep))
+        out = Output(len(ev))
+        m = filter_by_pixel(ev.t, ev.x, ev.y, ev.p, self._image, ev.width, False, self._scratch.flags(len(ev)), *out.columns)
+        return packet.with_events(out.events(m, ev.width, ev.height))

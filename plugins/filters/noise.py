@@ -23,7 +23,7 @@ from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
 from evsort.plugins.filters import _stc
-from evsort.plugins.filters._compact import Scratch, select
+from evsort.plugins.filters._compact import Output, Scratch
 from evsort.plugins.filters.hot_pixels import HotPixelMask, _load_mask
 
 __all__ = ["StcState", "stc_decisions", "stc_filter", "SpatioTemporalFilter", "BackgroundActivityFilter"]
@@ -85,15 +85,32 @@ class StcState:
             _stc.shift_map(self.ts, np.int64(new_base - self.base))
             self.base = new_base
 
-    def decide(self, events: Events, dt_us: int, keep: np.ndarray) -> np.ndarray:
-        """Write one uint8 decision per event into ``keep`` and update the maps."""
-        if len(events) == 0:
-            return keep
+    def _check(self, events: Events) -> None:
         if events.sensor_size != (self.width, self.height):
             raise ConfigError(
                 f"stc: state is for a {self.width}x{self.height} sensor, the packet is {events.width}x{events.height}"
             )
         self._ensure_base(events.t)
+
+    def filter(self, events: Events, dt_us: int, keep: np.ndarray) -> Events:
+        """The supported events (``keep``: uint8 scratch of length n); updates the maps."""
+        if len(events) == 0:
+            return events
+        self._check(events)
+        out = Output(len(events))
+        if self.k == 1:
+            m = _stc.filter_k1(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane, self.base,
+                               int(dt_us), self.radius, self.same_polarity, self.hot, self.width, keep, *out.columns)
+        else:
+            m = _stc.filter_count(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane,
+                                  self.base, int(dt_us), self.radius, self.k, self.same_polarity, keep, *out.columns)
+        return out.events(m, self.width, self.height)
+
+    def decide(self, events: Events, dt_us: int, keep: np.ndarray) -> np.ndarray:
+        """Write one uint8 decision per event into ``keep`` and update the maps."""
+        if len(events) == 0:
+            return keep
+        self._check(events)
         if self.k == 1:
             _stc.decide_k1(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane, self.base,
                            int(dt_us), self.radius, self.same_polarity, self.hot, self.width, keep)
@@ -116,8 +133,9 @@ def stc_decisions(events: Events, *, dt_us: int = 2000, k: int = 2, radius: int 
 def stc_filter(events: Events, *, dt_us: int = 2000, k: int = 2, radius: int = 1, same_polarity: bool = False,
                hot=None, state: StcState | None = None) -> Events:
     """The supported events of ``events`` (fresh state unless ``state`` is given)."""
-    keep = stc_decisions(events, dt_us=dt_us, k=k, radius=radius, same_polarity=same_polarity, hot=hot, state=state)
-    return select(events, keep)
+    if state is None:
+        state = StcState(events.width, events.height, radius=radius, k=k, same_polarity=same_polarity, hot=hot)
+    return state.filter(events, dt_us, np.empty(len(events), np.uint8))
 
 
 # --- stages --------------------------------------------------------------------------------
@@ -192,9 +210,7 @@ class SpatioTemporalFilter(FilterStage):
             self._build(ev.width, ev.height)
         if len(ev) == 0:
             return packet
-        keep = self._scratch.flags(len(ev))
-        self._state.decide(ev, self.config.dt_us, keep)
-        return packet.with_events(select(ev, keep))
+        return packet.with_events(self._state.filter(ev, self.config.dt_us, self._scratch.flags(len(ev))))
 
 
 class BaConfig(StcConfig):

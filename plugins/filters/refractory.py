@@ -8,8 +8,8 @@ import numpy as np
 
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import Scratch, select
-from evsort.plugins.filters._refractory import NEVER, decide_refractory
+from evsort.plugins.filters._compact import Output, Scratch
+from evsort.plugins.filters._refractory import NEVER, filter_refractory
 
 __all__ = ["RefractoryFilter"]
 
@@ -57,7 +57,7 @@ class RefractoryFilter(FilterStage):
             self._alloc(ev.width, ev.height)
         if len(ev) == 0:
             return packet
-        keep = self._scratch.flags(len(ev))
-        decide_refractory(ev.t, ev.x, ev.y, self._last, ev.width, int(self.config.period_us),
-                          self.config.restart_on == "any", keep)
-        return packet.with_events(select(ev, keep))
+        out = Output(len(ev))
+        m = filter_refractory(ev.t, ev.x, ev.y, ev.p, self._last, ev.width, int(self.config.period_us),
+                              self.config.restart_on == "any", self._scratch.flags(len(ev)), *out.columns)
+        return packet.with_events(out.events(m, ev.width, ev.height))
