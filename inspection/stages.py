@@ -99,6 +99,9 @@ def format_validation_error(stage: str, err: ValidationError, schema: type[BaseM
         if kind != "extra_forbidden" and e["loc"] and e["loc"][0] in fields:
             hint = describe_range(fields[e["loc"][0]])
             hint = f" (allowed: {hint})" if hint else ""
+        if not e["loc"]:  # a rule over several fields (a model validator): no single field, no single input
+            lines.append(f"{stage}: {msg}")
+            continue
         got = f", got {e['input']!r}" if "input" in e and kind not in ("extra_forbidden", "missing") else ""
         lines.append(f"{stage}.{loc}: {msg}{got}{hint}")
     return "; ".join(lines)

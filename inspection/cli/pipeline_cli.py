@@ -401,7 +401,22 @@ def filter_cmd(
         print_report(report)
 
 
+def bench_runner(
+    packets: int = typer.Option(20_000, "--packets", min=100, help="Packets to run (2000 = one second at 500 us)."),
+    events_per_packet: int = typer.Option(50, "--events-per-packet", min=1, help="Events in each packet."),
+    as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+):
+    """Per-packet cost of the pipeline runner with no-op stages (plain, counts, --perf), and of packet cutting."""
+    from evsort.inspection.bench import emit
+    from evsort.inspection.bench_pipeline import runner_rows
+
+    emit(runner_rows(packets, events_per_packet), as_json, title="evsort bench runner")
+
+
 def register(app: typer.Typer) -> None:
+    from evsort.inspection.cli import main
+
+    main.bench_app.command("runner")(bench_runner)
     app.command("filter")(filter_cmd)
     plugins = typer.Typer(help="Pipeline stages installed (built-in and third-party).", no_args_is_help=True)
     plugins.command("list")(plugins_list)
