@@ -28,12 +28,16 @@ import numpy as np
 
 from evsort.inspection.events import Events, RecordingChunk, Triggers
 from evsort.inspection.io._prophesee_header import PropheseeHeader, parse_header, read_header
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo
+from evsort.inspection.io.base import Reader, StreamInfo
 
-#: Words read from the file per block (2 MiB of EVT 3.0, 4 MiB of EVT 2.0).
-BLOCK_WORDS = 1 << 20
+#: Words read from the file per block (128 KiB of EVT 3.0, 256 KiB of EVT 2.0).
+BLOCK_WORDS = 1 << 16
+#: Events per chunk at most. Far below MAX_CHUNK_EVENTS on purpose: a chunk's
+#: columns (~0.8 MiB) stay in cache and in memory the allocator recycles, which
+#: makes decoding about twice as fast as filling fresh 1M-event columns.
+CHUNK_EVENTS = 1 << 16
 #: Capacity of the trigger columns per kernel call.
-TRIGGER_CAPACITY = 1 << 16
+TRIGGER_CAPACITY = 1 << 12
 
 # Slots of the decoder state array. Kernels use the first ones for their own
 # time base / address state; the shared bookkeeping lives at fixed indices.
@@ -46,7 +50,12 @@ S_IGNORED = 13  #: words of reserved/unknown types
 S_NONCD = 14  #: events dropped because they are not CD events (EVT 3.0 EM addresses)
 S_MAX_X = 15  #: largest x emitted (sensor-size scan)
 S_MAX_Y = 16  #: largest y emitted
-STATE_SIZE = 17
+S_WIDTH = 17  #: sensor width (events at x >= width are flagged)
+S_HEIGHT = 18  #: sensor height
+S_BAD_PIX_WORD = 19  #: file word index of the first event outside the sensor, -1 if none
+S_BAD_PIX_X = 20  #: its x
+S_BAD_PIX_Y = 21  #: its y
+STATE_SIZE = 22
 
 STATE_SLOTS = {
     "last_t": S_LAST_T,
@@ -58,20 +67,26 @@ STATE_SLOTS = {
     "non_cd_events": S_NONCD,
     "max_x": S_MAX_X,
     "max_y": S_MAX_Y,
+    "width": S_WIDTH,
+    "height": S_HEIGHT,
+    "bad_pixel_word": S_BAD_PIX_WORD,
 }
 
 #: How trigger ``kind`` codes are built from a RAW EXT_TRIGGER word.
 TRIGGER_KIND_DOC = "2 * channel id + edge (1 rising, 0 falling)"
 
 
-def new_state() -> np.ndarray:
-    """A fresh decoder state: no time base yet, no bad event seen."""
+def new_state(width: int = 1 << 16, height: int = 1 << 16) -> np.ndarray:
+    """A fresh decoder state for a sensor of ``width`` x ``height``: no time base yet, no bad event seen."""
     s = np.zeros(STATE_SIZE, dtype=np.int64)
     s[0] = -1  # time high not yet seen (both encodings keep it in slot 0)
     s[S_LAST_T] = np.iinfo(np.int64).min
     s[S_BAD_WORD] = -1
+    s[S_BAD_PIX_WORD] = -1
     s[S_MAX_X] = -1
     s[S_MAX_Y] = -1
+    s[S_WIDTH] = width
+    s[S_HEIGHT] = height
     return s
 
 
@@ -170,7 +185,7 @@ class PropheseeRawReader(Reader):
     def _blocks(self, state: np.ndarray, capacity: int) -> Iterator[tuple[int, tuple, int, int]]:
         """Decode the file block by block; yield ``(byte_offset, columns, n_events, n_triggers)``."""
         wb = self.word_bytes
-        buf = np.empty(BLOCK_WORDS * wb, dtype=np.uint8)
+        buf = np.empty(min(BLOCK_WORDS, max(self.n_words, 1)) * wb, dtype=np.uint8)
         kernel = type(self).kernel
         try:
             f = open(self.path, "rb")
@@ -202,32 +217,68 @@ class PropheseeRawReader(Reader):
                 word0 += want
 
     def _chunks(self) -> Iterator[RecordingChunk]:
-        state = new_state()
         w, h = self.info.width, self.info.height
-        for offset, cols, n, nt in self._blocks(state, MAX_CHUNK_EVENTS):
-            self._check_time(state)
+        state = new_state(w, h)
+        for offset, cols, n, nt in self._blocks(state, CHUNK_EVENTS):
+            # The kernel checked time order and pixel bounds; a chunk without a
+            # flagged event needs no second validation pass (see chunks()).
+            clean = state[S_BAD_WORD] < 0 and state[S_BAD_PIX_WORD] < 0
+            if not clean:
+                if not self.repair:
+                    self._raise_flagged(state)
+                state[S_BAD_WORD] = -1
+                state[S_BAD_PIX_WORD] = -1
             if n == 0 and nt == 0:
                 continue
             t, x, y, p, tt, tk = cols
             ev = Events(t[:n], x[:n], y[:n], p[:n], w, h)
             trig = Triggers(tt[:nt].copy(), tk[:nt].copy()) if nt else None
-            yield RecordingChunk(events=ev, triggers=trig, extra={"byte_offset": offset})
-        self.stats = {k: int(state[i]) for k, i in STATE_SLOTS.items() if k in ("skipped_before_time", "ignored_words", "non_cd_events")}
+            yield RecordingChunk(events=ev, triggers=trig, extra={"byte_offset": offset, "_checked": clean})
+        self.stats = {k: int(state[STATE_SLOTS[k]]) for k in ("skipped_before_time", "ignored_words", "non_cd_events")}
 
-    def _check_time(self, state: np.ndarray) -> None:
-        """Raise at the exact word where event time first went backwards (unless repairing)."""
-        if state[S_BAD_WORD] >= 0 and not self.repair:
-            off = self.data_offset + int(state[S_BAD_WORD]) * self.word_bytes
+    def chunks(self) -> Iterator[RecordingChunk]:
+        """Stream the recording as checked chunks.
+
+        Same contract as :meth:`Reader.chunks`; chunks the decoding kernel
+        already found clean skip the second validation pass.
+        """
+        t_prev = np.iinfo(np.int64).min
+        for chunk in self._chunks():
+            ev = chunk.events
+            checked = chunk.extra.pop("_checked", False)
+            if len(ev):
+                if not (checked and ev.t[0] >= t_prev):
+                    prob = ev.first_problem(t_prev)
+                    if prob is not None:
+                        if not self.repair:
+                            self._raise_at(chunk, *prob)
+                        keep = ev.valid_mask(t_prev)
+                        self._count_dropped(ev, keep, t_prev)
+                        ev = ev[keep]
+                        chunk.events = ev
+                if len(ev):
+                    t_prev = int(ev.t[-1])
+            yield chunk
+
+    def _raise_flagged(self, state: np.ndarray) -> None:
+        """Raise at the first word the kernel flagged: time going backwards or a pixel outside the sensor."""
+        tw, pw = int(state[S_BAD_WORD]), int(state[S_BAD_PIX_WORD])
+        if tw >= 0 and (pw < 0 or tw <= pw):
             raise self.error(
                 f"timestamp goes backwards (event at t={int(state[S_BAD_T])} us after a later one); "
                 "use --repair to drop such events",
-                offset=off,
+                offset=self.data_offset + tw * self.word_bytes,
             )
+        raise self.error(
+            f"pixel outside the sensor (x={int(state[S_BAD_PIX_X])}, y={int(state[S_BAD_PIX_Y])}, "
+            f"sensor {self.info.width}x{self.info.height}); use --repair to drop such events",
+            offset=self.data_offset + pw * self.word_bytes,
+        )
 
     def _scan_sensor_size(self) -> tuple[int, int]:
         """Decode the whole file once (bounded memory) for the largest x and y."""
         state = new_state()
-        for _, cols, n, _nt in self._blocks(state, MAX_CHUNK_EVENTS):
+        for _, cols, n, _nt in self._blocks(state, CHUNK_EVENTS):
             state[S_MAX_X] = column_max(cols[1], 0, n, state[S_MAX_X])
             state[S_MAX_Y] = column_max(cols[2], 0, n, state[S_MAX_Y])
         return int(state[S_MAX_X]) + 1, int(state[S_MAX_Y]) + 1

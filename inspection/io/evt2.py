@@ -28,11 +28,16 @@ import numba
 import numpy as np
 
 from evsort.inspection.io._prophesee_raw import (
+    S_BAD_PIX_WORD,
+    S_BAD_PIX_X,
+    S_BAD_PIX_Y,
     S_BAD_T,
     S_BAD_WORD,
+    S_HEIGHT,
     S_IGNORED,
     S_LAST_T,
     S_SKIPPED,
+    S_WIDTH,
     S_WORD0,
     PropheseeRawReader,
 )
@@ -61,6 +66,9 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     bad_t = state[S_BAD_T]
     word0 = state[S_WORD0]
     ignored = state[S_IGNORED]
+    width = state[S_WIDTH]
+    height = state[S_HEIGHT]
+    badpix = state[S_BAD_PIX_WORD]
     i = start
     if th < 0:
         while i < n_words and (words[i] >> 28) != 8:
@@ -73,40 +81,53 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     n = 0
     nt = 0
     while i < n_words:
-        if n >= cap or nt >= tcap:
+        # Each word yields at most one event or trigger: decode a run of words
+        # that cannot overflow the columns without checking per word.
+        room = min(cap - n, tcap - nt, n_words - i)
+        if room <= 0:
             break
-        w = np.int64(words[i])
-        ty = w >> 28
-        if ty <= 1:  # CD_OFF / CD_ON
-            t = base + ((w >> 22) & 0x3F)
-            if t < last_t and bad < 0:
-                bad = word0 + i
-                bad_t = t
-            last_t = t
-            t_out[n] = t
-            x_out[n] = (w >> 11) & 0x7FF
-            y_out[n] = w & 0x7FF
-            p_out[n] = 1 if ty else -1
-            n += 1
-        elif ty == 8:  # EVT_TIME_HIGH
-            h = (w & 0x0FFFFFFF) << 6
-            if th - h >= (_HIGH_RANGE >> 1):
-                wrap += _HIGH_RANGE
-            th = h
-            base = th + wrap
-        elif ty == 0xA:  # EXT_TRIGGER
-            trig_t[nt] = base + ((w >> 22) & 0x3F)
-            trig_kind[nt] = ((w >> 8) & 0x1F) * 2 + (w & 1)
-            nt += 1
-        elif ty != 0xE and ty != 0xF:
-            ignored += 1
-        i += 1
+        stop = i + room
+        for j in range(i, stop):
+            w = np.int64(words[j])
+            ty = w >> 28
+            if ty <= 1:  # CD_OFF / CD_ON
+                t = base + ((w >> 22) & 0x3F)
+                x = (w >> 11) & 0x7FF
+                y = w & 0x7FF
+                if t < last_t or x >= width or y >= height:
+                    if t < last_t and bad < 0:
+                        bad = word0 + j
+                        bad_t = t
+                    if (x >= width or y >= height) and badpix < 0:
+                        badpix = word0 + j
+                        state[S_BAD_PIX_X] = x
+                        state[S_BAD_PIX_Y] = y
+                last_t = t
+                t_out[n] = t
+                x_out[n] = x
+                y_out[n] = y
+                p_out[n] = 2 * ty - 1
+                n += 1
+            elif ty == 8:  # EVT_TIME_HIGH
+                h = (w & 0x0FFFFFFF) << 6
+                if th - h >= (_HIGH_RANGE >> 1):
+                    wrap += _HIGH_RANGE
+                th = h
+                base = th + wrap
+            elif ty == 0xA:  # EXT_TRIGGER
+                trig_t[nt] = base + ((w >> 22) & 0x3F)
+                trig_kind[nt] = ((w >> 8) & 0x1F) * 2 + (w & 1)
+                nt += 1
+            elif ty != 0xE and ty != 0xF:
+                ignored += 1
+        i = stop
     state[_TH] = th
     state[_WRAP] = wrap
     state[S_LAST_T] = last_t
     state[S_BAD_WORD] = bad
     state[S_BAD_T] = bad_t
     state[S_IGNORED] = ignored
+    state[S_BAD_PIX_WORD] = badpix
     return n, nt, i
 
 

@@ -39,12 +39,17 @@ import numba
 import numpy as np
 
 from evsort.inspection.io._prophesee_raw import (
+    S_BAD_PIX_WORD,
+    S_BAD_PIX_X,
+    S_BAD_PIX_Y,
     S_BAD_T,
     S_BAD_WORD,
+    S_HEIGHT,
     S_IGNORED,
     S_LAST_T,
     S_NONCD,
     S_SKIPPED,
+    S_WIDTH,
     S_WORD0,
     PropheseeRawReader,
 )
@@ -65,10 +70,10 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     """Decode EVT 3.0 ``words[start:]`` into the output columns, carrying ``state``.
 
     Returns ``(n_events, n_triggers, next_word)``; decoding stops early when
-    fewer than 12 event slots or no trigger slot is left.
+    the columns could overflow (fewer than 12 event slots or no trigger slot left).
     """
     n_words = words.shape[0]
-    cap = t_out.shape[0] - 12
+    cap = t_out.shape[0]
     tcap = trig_t.shape[0]
     th = state[_TH]
     tl = state[_TL]
@@ -83,6 +88,9 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     word0 = state[S_WORD0]
     ignored = state[S_IGNORED]
     noncd = state[S_NONCD]
+    width = state[S_WIDTH]
+    height = state[S_HEIGHT]
+    badpix = state[S_BAD_PIX_WORD]
     i = start
     if th < 0:
         # No time base yet: skip to the first TIME_HIGH.
@@ -97,73 +105,92 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     n = 0
     nt = 0
     while i < n_words:
-        if n > cap or nt >= tcap:
+        # A word yields at most 12 events or one trigger: decode a run of words
+        # that cannot overflow the columns without checking per word.
+        room = min((cap - n) // 12, tcap - nt, n_words - i)
+        if room <= 0:
             break
-        w = np.int64(words[i])
-        ty = w >> 12
-        if ty == 2:  # ADDR_X
-            if is_cd:
-                if t < last_t and bad < 0:
-                    bad = word0 + i
-                    bad_t = t
-                last_t = t
-                t_out[n] = t
-                x_out[n] = w & 0x7FF
-                y_out[n] = y
-                p_out[n] = 1 if (w & 0x800) else -1
-                n += 1
-            else:
-                noncd += 1
-        elif ty == 0:  # ADDR_Y (CD)
-            y = w & 0x7FF
-            is_cd = 1
-        elif ty == 6:  # TIME_LOW
-            tl = w & 0xFFF
-            t = loop + (th << 12) + tl
-        elif ty == 4 or ty == 5:  # VECT_12 / VECT_8
-            width = 12 if ty == 4 else 8
-            mask = w & ((1 << width) - 1)
-            if is_cd:
-                if mask:
-                    if t < last_t and bad < 0:
-                        bad = word0 + i
-                        bad_t = t
+        stop = i + room
+        for j in range(i, stop):
+            w = np.int64(words[j])
+            ty = w >> 12
+            if ty == 2:  # ADDR_X
+                if is_cd:
+                    x = w & 0x7FF
+                    if t < last_t or x >= width or y >= height:
+                        if t < last_t and bad < 0:
+                            bad = word0 + j
+                            bad_t = t
+                        if (x >= width or y >= height) and badpix < 0:
+                            badpix = word0 + j
+                            state[S_BAD_PIX_X] = x
+                            state[S_BAD_PIX_Y] = y
                     last_t = t
-                    pol = 1 if vp else -1
-                    for k in range(width):
-                        if (mask >> k) & 1:
-                            t_out[n] = t
-                            x_out[n] = bx + k
-                            y_out[n] = y
-                            p_out[n] = pol
-                            n += 1
-            else:
-                while mask:
-                    noncd += mask & 1
-                    mask >>= 1
-            bx += width
-        elif ty == 3:  # VECT_BASE_X
-            bx = w & 0x7FF
-            vp = (w >> 11) & 1
-        elif ty == 8:  # TIME_HIGH
-            h = w & 0xFFF
-            if h != th:
-                if th - h >= 2048:
-                    loop += 1 << 24
-                th = h
-                tl = 0
-                t = loop + (th << 12)
-        elif ty == 0xA:  # EXT_TRIGGER
-            trig_t[nt] = t
-            trig_kind[nt] = ((w >> 8) & 0xF) * 2 + (w & 1)
-            nt += 1
-        elif ty == 1:  # row address of non-CD (EM) events
-            y = w & 0x7FF
-            is_cd = 0
-        elif ty == 9 or ty == 0xB or ty == 0xC:
-            ignored += 1
-        # 0x7 CONTINUED_4, 0xD IMU, 0xE OTHERS, 0xF CONTINUED_12: nothing for CD decoding
-        i += 1
+                    t_out[n] = t
+                    x_out[n] = x
+                    y_out[n] = y
+                    p_out[n] = ((w >> 10) & 2) - 1
+                    n += 1
+                else:
+                    noncd += 1
+            elif ty == 0:  # ADDR_Y (CD)
+                y = w & 0x7FF
+                is_cd = 1
+            elif ty == 6:  # TIME_LOW
+                tl = w & 0xFFF
+                t = loop + (th << 12) + tl
+            elif ty == 4 or ty == 5:  # VECT_12 / VECT_8
+                nbits = 12 if ty == 4 else 8
+                mask = w & ((1 << nbits) - 1)
+                if is_cd:
+                    if mask:
+                        top = bx + nbits - 1
+                        while not (mask >> (top - bx)) & 1:
+                            top -= 1
+                        if t < last_t or top >= width or y >= height:
+                            if t < last_t and bad < 0:
+                                bad = word0 + j
+                                bad_t = t
+                            if (top >= width or y >= height) and badpix < 0:
+                                badpix = word0 + j
+                                state[S_BAD_PIX_X] = top
+                                state[S_BAD_PIX_Y] = y
+                        last_t = t
+                        pol = 2 * vp - 1
+                        for k in range(nbits):
+                            if (mask >> k) & 1:
+                                t_out[n] = t
+                                x_out[n] = bx + k
+                                y_out[n] = y
+                                p_out[n] = pol
+                                n += 1
+                else:
+                    while mask:
+                        noncd += mask & 1
+                        mask >>= 1
+                bx += nbits
+            elif ty == 3:  # VECT_BASE_X
+                bx = w & 0x7FF
+                vp = (w >> 11) & 1
+            elif ty == 8:  # TIME_HIGH
+                h = w & 0xFFF
+                if h != th:
+                    if th - h >= 2048:
+                        loop += 1 << 24
+                    th = h
+                    tl = 0
+                    t = loop + (th << 12)
+            elif ty == 0xA:  # EXT_TRIGGER
+                trig_t[nt] = t
+                trig_kind[nt] = ((w >> 8) & 0xF) * 2 + (w & 1)
+                nt += 1
+            elif ty == 1:  # row address of non-CD (EM) events
+                y = w & 0x7FF
+                is_cd = 0
+            elif ty == 9 or ty == 0xB or ty == 0xC:
+                ignored += 1
+            # 0x7 CONTINUED_4, 0xD IMU, 0xE OTHERS, 0xF CONTINUED_12: nothing for CD decoding
+        i = stop
     state[_TH] = th
     state[_TL] = tl
     state[_LOOP] = loop
@@ -176,6 +203,7 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     state[S_BAD_T] = bad_t
     state[S_IGNORED] = ignored
     state[S_NONCD] = noncd
+    state[S_BAD_PIX_WORD] = badpix
     return n, nt, i
 
 
