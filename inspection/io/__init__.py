@@ -28,6 +28,7 @@ _BUILTIN_MODULES: tuple[str, ...] = (
     "atis_bin",
     "event_stream",
     "evsort_hdf5",
+    "rosbag2",
     "evt2",
     "evt3",
     "dat",
