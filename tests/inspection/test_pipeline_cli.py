@@ -216,3 +216,27 @@ def test_config_list_and_show(capsys, pipe_file, global_toys):
     assert code == 0 and tomllib.loads(out)["stage"][0]["params"] == {"min_x": 9}
     code, _, err = run_cli(capsys, "config", "show", "frefall")
     assert code == 2 and "did you mean 'freefall'" in err
+
+
+@pytest.mark.real_data
+def test_filter_on_a_real_recording_does_not_depend_on_packet_cutting(real, tmp_path, capsys):
+    """The freefall preset's filters over a real DAVIS240C file: the same events survive whatever the packets."""
+    from evsort.inspection.packets import Packet
+    from evsort.inspection.registry import registry
+
+    src = real("aedat2/davis240c_IMU_translBoxes.aedat")
+    outs = []
+    for cut in (["--packet-us", "500"], ["--packet-events", "777"], ["--packet-us", "20000"]):
+        dst = tmp_path / f"out{len(outs)}.npz"
+        code, out, err = run_cli(capsys, "filter", src, dst, "--config", "freefall", "--json", *cut)
+        assert code == 0, err
+        rep = json.loads(out)
+        assert rep["skipped_stages"] == ["meanshift"] and rep["events_in"] == 162_771
+        outs.append(read_events(dst))
+    assert outs[0] == outs[1] == outs[2]
+    with open_recording(src) as r:
+        ev = r.read_all().events
+    stc = registry.create("stc", {"k": 2, "dt_us": 2000})
+    whole = stc.process(Packet(ev, int(ev.t[0]), int(ev.t[-1]) + 1)).events
+    assert outs[0] == whole  # one packet holding everything gives the same answer
+    assert 0.005 < len(whole) / len(ev) < 0.95  # sparse scene: few events have 2 supporters within 2 ms
