@@ -54,7 +54,8 @@ class RoiConfig(StageConfig):
     y0: int | None = Field(None, ge=0, le=65535, description="Rectangle: first row (inclusive).", json_schema_extra={"unit": "px"})
     x1: int | None = Field(None, ge=0, le=65535, description="Rectangle: last column (inclusive).", json_schema_extra={"unit": "px"})
     y1: int | None = Field(None, ge=0, le=65535, description="Rectangle: last row (inclusive).", json_schema_extra={"unit": "px"})
-    mask: str | None = Field(None, description="Mask image (PNG or NPY, sensor-sized): non-zero pixels are the region.")
+    mask: str | None = Field(None, description="Mask image (PNG or NPY, sensor-sized): non-zero pixels are the region.",
+                             json_schema_extra={"path": True})
     keep: Literal["inside", "outside"] = Field("inside", description="Keep the events inside or outside the region.")
 
     @model_validator(mode="after")

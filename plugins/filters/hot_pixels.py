@@ -232,7 +232,8 @@ def _load_mask(path: str, width: int, height: int, stage: str) -> HotPixelMask:
 
 
 class HotPixelConfig(StageConfig):
-    mask: str | None = Field(None, description="Hot-pixel mask JSON file (from `evsort calibrate hot-pixels`).")
+    mask: str | None = Field(None, description="Hot-pixel mask JSON file (from `evsort calibrate hot-pixels`).",
+                             json_schema_extra={"path": True})
     pixels: list[tuple[int, int]] = Field(
         default_factory=list, description="Extra hot pixels as [x, y] pairs, added to the file's."
     )

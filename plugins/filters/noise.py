@@ -149,7 +149,8 @@ class StcConfig(StageConfig):
                         json_schema_extra={"unit": "px"})
     same_polarity: bool = Field(False, description="Count only supporters of the event's own polarity.")
     hot_pixel_mask: str | None = Field(
-        None, description="Optional hot-pixel mask JSON: drop those pixels in the same pass (= hot_pixels stage first)."
+        None, description="Optional hot-pixel mask JSON: drop those pixels in the same pass (= hot_pixels stage first).",
+        json_schema_extra={"path": True},
     )
 
     @model_validator(mode="after")
