@@ -262,6 +262,9 @@ class Pipeline:
         self.base_dir = Path(base_dir) if base_dir is not None else None
         self.steps: list[Step] = list(steps)
         self._check_structure(self.steps)
+        #: Bumped by every change of which stages run or in what order; a running
+        #: :class:`~evsort.inspection.runner.Runner` picks the change up at the next packet.
+        self.revision = 0
 
     # construction ------------------------------------------------------------------
     @classmethod
@@ -464,6 +467,7 @@ class Pipeline:
         new.insert(index if index >= 0 else len(new) + index + 1, step)
         self._check_structure(new)
         self.steps = new
+        self.revision += 1
         return step
 
     def append(self, use: str | Stage, params: dict | None = None, *, id: str | None = None, enabled: bool = True) -> Step:
@@ -474,6 +478,7 @@ class Pipeline:
         step = new.pop(self.index(address))
         self._check_structure(new)
         self.steps = new
+        self.revision += 1
         return step
 
     def move(self, address: str, index: int) -> None:
@@ -485,9 +490,14 @@ class Pipeline:
         new.insert(index, step)
         self._check_structure(new)
         self.steps = new
+        self.revision += 1
 
     def set_enabled(self, address: str, enabled: bool) -> None:
-        self.step(address).enabled = bool(enabled)
+        """Switch a stage on or off (also while running: the runner follows at the next packet)."""
+        step = self.step(address)
+        if step.enabled != bool(enabled):
+            step.enabled = bool(enabled)
+            self.revision += 1
 
     def enable(self, address: str) -> None:
         self.set_enabled(address, True)
@@ -511,7 +521,7 @@ class Pipeline:
                 value = parse_value(value, bool)
             if not isinstance(value, bool):
                 raise ConfigError(f"{step.id}.enabled: must be true or false, got {value!r}")
-            step.enabled = value
+            self.set_enabled(step.id, value)
             return
         if field not in fields:
             hint = did_you_mean(field, list(fields) + ["enabled"])

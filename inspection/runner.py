@@ -235,6 +235,11 @@ class Runner:
         self.emit_empty = emit_empty
         self.stats = RunStats()
         self.context: StreamContext | None = None
+        #: Why the last change of the pipeline's structure made while running was not applied (None: it was).
+        self.structure_error: str | None = None
+        self._meters: dict[int, StageMeter] = {}
+        self._set_up: dict[int, Step] = {}
+        self._edge_meters: list[StageMeter] = []
 
     # setting up ---------------------------------------------------------------------
     def _cut(self) -> dict:
@@ -312,14 +317,48 @@ class Runner:
         """The enabled steps as callables: the packet phase (filters, taps) up to the tracker, then the rest."""
         steps = self.pipeline.enabled_steps()
         self._steps = steps
-        meters = [StageMeter(s.id, s.use, s.kind.value) for s in steps]
-        self.stats.meters = meters
-        self._calls = [self._wrap(s, m) for s, m in zip(steps, meters)]
+        self._revision = self.pipeline.revision
+        for s in steps:
+            if id(s) not in self._meters:
+                self._meters[id(s)] = StageMeter(s.id, s.use, s.kind.value)
+        self._calls = [self._wrap(s, self._meters[id(s)]) for s in steps]
         self._index_of = {id(c): i for i, c in enumerate(self._calls)}
         t_idx = next((i for i, s in enumerate(steps) if s.kind is StageKind.TRACKER), len(steps))
         self._packet_calls = self._calls[:t_idx]
         self._tracker = self._calls[t_idx] if t_idx < len(steps) else None
         self._tracker_index = t_idx
+        inner = [self._meters[id(s)] for s in self.pipeline.steps if id(s) in self._meters]
+        extra = [m for k, m in self._meters.items() if m not in inner]  # stages removed while running
+        self.stats.meters = [*self._edge_meters[:1], *inner, *extra, *self._edge_meters[1:]]
+
+    def _setup_new(self, where: str = "in setup") -> None:
+        """``setup()`` every enabled stage not yet set up in this run."""
+        for i, s in enumerate(self._steps):
+            if id(s) in self._set_up:
+                continue
+            try:
+                s.stage.setup(self.context)
+            except Exception as e:
+                self._close_sinks()
+                raise self._error(i, e, where) from e
+            self._set_up[id(s)] = s
+
+    def _restructure(self) -> None:
+        """Follow a change of the pipeline's structure made while running (the GUI's switches).
+
+        Newly enabled stages are set up and join at this packet. A change that
+        leaves no runnable chain is not applied: the previous chain keeps running
+        and :attr:`structure_error` says why.
+        """
+        try:
+            self.pipeline.validate()
+        except ConfigError as e:
+            self.structure_error = str(e)
+            self._revision = self.pipeline.revision
+            return
+        self.structure_error = None
+        self._compile()
+        self._setup_new("in setup (enabled while running)")
 
     # errors -------------------------------------------------------------------------
     def _error(self, index: int, exc: BaseException, where: str, span=None, object_id=None) -> StageError:
@@ -407,26 +446,24 @@ class Runner:
         """
         self.pipeline.validate()
         items, width, height, label, meta, are_packets = open_source(source)
-        self.stats = RunStats(source=label, width=width, height=height)
+        self.stats = stats = RunStats(source=label, width=width, height=height)
+        self.structure_error = None
+        self._meters: dict[int, StageMeter] = {}
+        self._set_up: dict[int, Step] = {}
+        self._edge_meters: list[StageMeter] = []
+        if self.counts:
+            self._edge_meters = [StageMeter("(source)", "(source)", "source"), StageMeter("(runner)", "(runner)", "runner")]
         self._compile()
         cut = self._cut()
         self.context = StreamContext(width, height, label, cut["span_us"], meta)
-        self._set_up = 0
-        for i, s in enumerate(self._steps):
-            try:
-                s.stage.setup(self.context)
-            except Exception as e:
-                self._close_sinks()
-                raise self._error(i, e, "in setup") from e
-            self._set_up = i + 1
+        self._setup_new()
         packets = self._packets(items, are_packets)
-        stats = self.stats
         runner_meter = None
         if self.counts:
-            src_meter = StageMeter("(source)", "(source)", "source")
-            runner_meter = StageMeter("(runner)", "(runner)", "runner")
-            stats.meters = [src_meter, *stats.meters, runner_meter]
-            packets = self._metered_source(packets, src_meter)
+            runner_meter = self._edge_meters[1]
+            packets = self._metered_source(packets, self._edge_meters[0])
+        pipe = self.pipeline
+        rev = self._revision
         calls = self._packet_calls
         tracker = self._tracker
         index_of = self._index_of
@@ -440,6 +477,9 @@ class Runner:
                 n += 1
                 raw = pkt
                 cur = None
+                if pipe.revision != rev:
+                    self._restructure()
+                    calls, tracker, index_of, rev = self._packet_calls, self._tracker, self._index_of, self._revision
                 try:
                     for cur in calls:
                         pkt = cur(pkt)
@@ -505,6 +545,8 @@ class Runner:
 
     def _finish(self) -> Iterator[PacketResult]:
         """Every stage's ``finish()`` in order; leftovers flow through the stages after it."""
+        if self.pipeline.revision != self._revision:
+            self._restructure()
         for i, s in enumerate(self._steps):
             try:
                 left = s.stage.finish() or ()
@@ -522,11 +564,14 @@ class Runner:
                 self.stats.samples += len(res.samples)
                 self.stats.decisions += len(res.decisions)
                 yield res
+        # sinks switched off while running still close their files
+        running = {id(s) for s in self._steps}
+        self._close_sinks(skip=running)
 
-    def _close_sinks(self) -> None:
+    def _close_sinks(self, skip=()) -> None:
         """After a failure or an abandoned run: sinks still get ``finish()`` so their files close."""
-        for s in self._steps[: self._set_up]:
-            if s.kind is StageKind.SINK:
+        for key, s in self._set_up.items():
+            if s.kind is StageKind.SINK and key not in skip:
                 try:
                     s.stage.finish()
                 except Exception:  # the run's own error is the one to report

@@ -254,3 +254,35 @@ def test_meters_count_events_and_time(toy_registry, events):
 def test_run_pipeline_shortcut(toy_registry, events):
     stats = run_pipeline(pipe_of(toy_registry, "toy_pass"), events(np.arange(10)), counts=True)
     assert stats.events_in == 10 and stats.packets == 1
+
+
+def test_switching_stages_while_running(toy_registry, events):
+    p = pipe_of(toy_registry, ("toy_min_x", {"min_x": 8}), "toy_collect", packet_us=500)
+    p.disable("toy_min_x")
+    ev = events(np.arange(0, 2000, 10))
+    runner = Runner(p, counts=True)
+    kept = []
+    for i, res in enumerate(runner.run(ev)):
+        kept.append(len(res.packet))
+        if i == 0:
+            p.enable("toy_min_x")  # joins at the next packet, set up first
+        if i == 1:
+            p.disable("toy_collect")
+    assert kept[0] == 50 and kept[1:] == [int(np.count_nonzero(ev.x[j : j + 50] >= 8)) for j in (50, 100, 150)]
+    assert len(p["toy_min_x"].stage.setups) == 1
+    sink = p["toy_collect"].stage
+    assert len(sink.items) == 2 and sink.finished == 1  # switched off after two packets, still closed at the end
+    m = {x.id: x for x in runner.stats.meters}
+    assert m["toy_min_x"].calls == 3 and m["toy_collect"].calls == 2
+
+
+def test_a_structure_change_that_cannot_run_is_not_applied(toy_registry, events):
+    p = pipe_of(toy_registry, "toy_tracker", "toy_parity", packet_us=500)
+    runner = Runner(p)
+    decisions = 0
+    for i, res in enumerate(runner.run(events(np.arange(0, 3000, 10)))):
+        decisions += len(res.decisions)
+        if i == 1:
+            p.disable("toy_tracker")  # the classifier would have nothing to classify
+    assert "needs an enabled tracker" in runner.structure_error
+    assert decisions == 6  # the previous chain kept running: one object per packet
