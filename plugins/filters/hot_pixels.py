@@ -161,7 +161,8 @@ class HotPixelMask:
         xy, rates, methods = [self.pixels], [self._rates], [self.method or "?"]
         serial = self.camera_serial
         for o in others:
-            o.check_sensor(self.width, self.height, where="merged hot-pixel mask")
+            if (o.width, o.height) != (self.width, self.height):
+                raise ConfigError(f"cannot merge a {o.width}x{o.height} hot-pixel mask into a {self.width}x{self.height} one")
             if serial and o.camera_serial and o.camera_serial != serial:
                 raise ConfigError(f"cannot merge hot-pixel masks of cameras {serial!r} and {o.camera_serial!r}")
             serial = serial or o.camera_serial
