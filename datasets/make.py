@@ -201,7 +201,15 @@ def build_dataset(
     if batch_objects < 1:
         raise ConfigError(f"batch size must be at least 1 object, not {batch_objects}")
     sim = dict(simulate_params or {})
+    for reserved in ("labels", "objects", "seed", "scene", "width", "height"):
+        if reserved in sim:
+            raise ConfigError(f"simulator parameter {reserved!r} is set by the data-set builder, not by hand")
     w, h = spec.sensor_size
+    if runner is run_batch:
+        # check the parameters here, before any worker starts (planning zero objects is cheap)
+        from evsort.datasets.synthetic import simulate
+
+        simulate(scene=spec.simulator_scene, objects=0, seed=0, width=w, height=h, **sim)
     common = dict(width=w, height=h, span=span, min_events=int(min_events), simulate_params=tuple(sorted(sim.items())))
     generator = {
         "builder": "evsort.datasets.make",

@@ -128,15 +128,24 @@ def make(
     batch_objects: int = typer.Option(None, "--batch-objects", help="Objects per simulated recording (default: per scene).", show_default=False),
     span: str = typer.Option("in_view", "--span", help="Keep each object's events while in view (in_view) or only while its ROI is wholly on the sensor (fully_visible)."),
     compression: str = typer.Option("gzip", "--compression", help="gzip, lzf or none."),
+    param: list[str] = typer.Option([], "--param", "-p", metavar="KEY=VALUE", help="A simulator parameter: a number, lo,hi for a range, true/false (repeatable), e.g. noise_hz=0.1."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress lines."),
 ):
     """Simulate a scene and write its objects, cut out along the ground truth, as a labelled data set."""
     from evsort.datasets.make import build_dataset
+    from evsort.datasets.synthetic.params import parse_cli_value
+
+    simulate_params = {}
+    for item in param:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--param {item!r}: expected KEY=VALUE")
+        simulate_params[key.strip()] = parse_cli_value(value)
 
     if out.exists() and out.is_dir():
         raise FormatError(out, "is a directory; give an output file name")
     progress = None if quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    report = build_dataset(scene, out, per_class=per_class, seed=seed, jobs=jobs, batch_objects=batch_objects, span=span, compression=compression, progress=progress)
+    report = build_dataset(scene, out, per_class=per_class, seed=seed, jobs=jobs, batch_objects=batch_objects, span=span, compression=compression, simulate_params=simulate_params, progress=progress)
     counts = ", ".join(f"{k} {v}" for k, v in report.class_counts.items())
     dropped = f"; {sum(report.dropped.values())} surplus objects dropped" if report.dropped else ""
     print(f"{out}: {sum(report.class_counts.values())} samples ({counts}), {report.events:,} events from {report.batches} simulated recordings{dropped}")

@@ -89,16 +89,18 @@ def _simulator():
         pytest.skip(f"simulator not available: {e}")
 
 
-@pytest.mark.parametrize("scene", ["balls", "beans"])
-def test_dataset_make_end_to_end(tmp_path, scene, capsys):
+@pytest.mark.parametrize("scene,params", [("balls", []), pytest.param("beans", ["--param", "noise_hz=0.1", "-p", "frame_gain=200"], marks=pytest.mark.slow)])
+def test_dataset_make_end_to_end(tmp_path, scene, params, capsys):
     _simulator()
     from evsort.inspection.cli.main import main
 
     out = tmp_path / f"{scene}.h5"
-    assert main(["dataset", "make", "--scene", scene, "--per-class", "3", "--seed", "4", "--out", str(out), "-q"]) == 0
+    assert main(["dataset", "make", "--scene", scene, "--per-class", "3", "--seed", "4", "--out", str(out), "-q", *params]) == 0
     ds = ObjectDataset(out)
     spec = SCENES[scene]
     assert ds.class_counts() == {c: 3 for c in spec.class_names}
+    assert ds.generator["simulate_params"] == ({"noise_hz": 0.1, "frame_gain": 200.0} if params else {})
+    assert all(s.frames is not None and len(s.frames) >= 1 for s in ds)
     assert ds.roi_size == spec.roi_size and ds.sensor_size == spec.sensor_size
     for s in ds:
         assert s.n_events > 0 and s.events.sensor_size == (spec.roi_size, spec.roi_size)
@@ -110,3 +112,26 @@ def test_dataset_make_end_to_end(tmp_path, scene, capsys):
     assert main(["dataset", "info", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert info["samples"] == 3 * len(spec.class_names) and info["generator"]["scene"] == scene
+
+
+def test_bad_simulator_parameters_fail_before_simulating(tmp_path, capsys):
+    _simulator()
+    from evsort.inspection.cli.main import main
+
+    assert main(["dataset", "make", "--scene", "balls", "--per-class", "1", "--out", str(tmp_path / "x.h5"), "--param", "no_such=1"]) == 2
+    assert "no_such" in capsys.readouterr().err
+    assert main(["dataset", "make", "--scene", "balls", "--per-class", "1", "--out", str(tmp_path / "x.h5"), "--param", "labels=rings_0"]) == 2
+    assert "set by the data-set builder" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_two_jobs_give_the_same_file_as_one(tmp_path):
+    _simulator()
+
+    def content(path):
+        return [(s.label, s.source, s.object_id, s.events.t.tobytes(), s.events.x.tobytes()) for s in ObjectDataset(path)]
+
+    a = build_dataset("balls", tmp_path / "one.h5", per_class=1, seed=8, batch_objects=2, jobs=1)
+    b = build_dataset("balls", tmp_path / "two.h5", per_class=1, seed=8, batch_objects=2, jobs=2)
+    assert a.batches == b.batches == 2
+    assert content(tmp_path / "one.h5") == content(tmp_path / "two.h5")
