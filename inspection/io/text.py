@@ -15,8 +15,10 @@ The format carries no sensor size. Pass ``width``/``height``, else the reader
 takes the largest ``x``/``y`` in the file plus one (a fast first pass over the
 file; the RPG DAVIS240C samples give 240×180 this way).
 
-Parsing is a numba kernel over blocks of bytes cut at line ends; a malformed
-line raises :class:`FormatError` with its 1-based line number.
+Parsing is a numba kernel over blocks of bytes cut at line ends: a strict fast
+path takes the common ``digits.digits x y p`` line, and any other line goes
+through a careful parser (signs, exponents, comments, float-looking integer
+fields). A malformed line raises :class:`FormatError` with its 1-based line number.
 """
 
 from __future__ import annotations
@@ -127,6 +129,95 @@ def _parse_time_us(buf, i, end, scale_digits):
 
 
 @numba.njit(cache=True, nogil=True)
+def _parse_field(buf, s, j):
+    """Separator then an integer field (``"1.0"``-style integral decimals accepted).
+
+    Returns (value, next index, error code: 0, _ERR_FIELDS or _ERR_NUMBER).
+    """
+    if s >= j or not _is_space(buf[s]):
+        return np.int64(0), s, 1
+    while s < j and _is_space(buf[s]):
+        s += 1
+    if s >= j:
+        return np.int64(0), s, 1
+    v, s, ok = _parse_int(buf, s, j)
+    if not ok and not (s < j and buf[s] == 46):
+        return v, s, 2
+    if s < j and buf[s] == 46:
+        s += 1
+        while s < j and buf[s] == 48:
+            s += 1
+        if s < j and not _is_space(buf[s]):
+            return v, s, 2
+    return v, s, 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _fast_line(buf, i, n, scale_digits):
+    """Strict fast path for the common line ``digits[.digits] x y p`` (p 0/1) ending in LF or CRLF.
+
+    Returns (ok, t, x, y, p, index after the line). Anything else — signs,
+    exponents, comments, blank lines, errors — returns ok False, and the
+    careful per-line parser takes over for that line.
+    """
+    ip = np.int64(0)
+    nd = 0
+    while i < n and 48 <= buf[i] <= 57:
+        ip = ip * 10 + (buf[i] - 48)
+        i += 1
+        nd += 1
+    if nd == 0 or nd > 12:
+        return False, 0, 0, 0, 0, i
+    fr = np.int64(0)
+    nf = 0
+    ru = 0
+    if i < n and buf[i] == 46:
+        i += 1
+        while i < n and 48 <= buf[i] <= 57:
+            if nf < scale_digits:
+                fr = fr * 10 + (buf[i] - 48)
+            elif nf == scale_digits:
+                ru = 1 if buf[i] >= 53 else 0
+            nf += 1
+            i += 1
+    for _ in range(min(nf, scale_digits), scale_digits):
+        fr *= 10
+    val = ip
+    for _ in range(scale_digits):
+        val *= 10
+    tv = val + fr + ru
+    xv = np.int64(0)
+    yv = np.int64(0)
+    pv = np.int64(0)
+    for f in range(3):
+        if i >= n or not (buf[i] == 32 or buf[i] == 9 or buf[i] == 44):
+            return False, 0, 0, 0, 0, i
+        while i < n and (buf[i] == 32 or buf[i] == 9 or buf[i] == 44):
+            i += 1
+        v = np.int64(0)
+        nd = 0
+        while i < n and 48 <= buf[i] <= 57:
+            v = v * 10 + (buf[i] - 48)
+            i += 1
+            nd += 1
+        if nd == 0 or nd > 5:
+            return False, 0, 0, 0, 0, i
+        if f == 0:
+            xv = v
+        elif f == 1:
+            yv = v
+        else:
+            pv = v
+    if i < n and buf[i] == 13:
+        i += 1
+    if i < n and buf[i] != 10:
+        return False, 0, 0, 0, 0, i
+    if xv > 65535 or yv > 65535 or pv > 1:
+        return False, 0, 0, 0, 0, i
+    return True, tv, xv, yv, pv, min(i + 1, n)
+
+
+@numba.njit(cache=True, nogil=True)
 def _parse_block(buf, scale_digits, t, x, y, p, ln, max_events):
     """Parse whole lines of ``buf`` into the columns.
 
@@ -140,7 +231,18 @@ def _parse_block(buf, scale_digits, t, x, y, p, ln, max_events):
     while i < n:
         if k >= max_events:
             return k, line, i, 0, -1
-        # find the line end
+        ok, tv, xv, yv, pv, nxt = _fast_line(buf, i, n, scale_digits)
+        if ok:
+            t[k] = tv
+            x[k] = xv
+            y[k] = yv
+            p[k] = 1 if pv == 1 else -1
+            ln[k] = line
+            k += 1
+            i = nxt
+            line += 1
+            continue
+        # careful path: find the line end
         j = i
         while j < n and buf[j] != 10:
             j += 1
@@ -154,42 +256,25 @@ def _parse_block(buf, scale_digits, t, x, y, p, ln, max_events):
         tv, s, ok = _parse_time_us(buf, s, j, scale_digits)
         if not ok:
             return k, line, i, 2, line
-        vals = np.zeros(3, np.int64)
-        for f in range(3):
-            if s >= j or not _is_space(buf[s]):
-                return k, line, i, 1, line
-            while s < j and _is_space(buf[s]):
-                s += 1
-            if s >= j:
-                return k, line, i, 1, line
-            v, s, ok = _parse_int(buf, s, j)
-            if not ok:
-                # a float column such as "1.0" or "0.0" for p: accept integral decimals
-                if s < j and buf[s] == 46:
-                    s += 1
-                    while s < j and buf[s] == 48:
-                        s += 1
-                    if s < j and not _is_space(buf[s]):
-                        return k, line, i, 2, line
-                else:
-                    return k, line, i, 2, line
-            elif s < j and buf[s] == 46:
-                s += 1
-                while s < j and buf[s] == 48:
-                    s += 1
-                if s < j and not _is_space(buf[s]):
-                    return k, line, i, 2, line
-            vals[f] = v
+        xv, s, err = _parse_field(buf, s, j)
+        if err:
+            return k, line, i, err, line
+        yv, s, err = _parse_field(buf, s, j)
+        if err:
+            return k, line, i, err, line
+        pv, s, err = _parse_field(buf, s, j)
+        if err:
+            return k, line, i, err, line
         while s < j and _is_space(buf[s]):
             s += 1
         if s != j:
             return k, line, i, 1, line
-        if tv < 0 or vals[0] < 0 or vals[0] > 65535 or vals[1] < 0 or vals[1] > 65535 or vals[2] < -1 or vals[2] > 1:
+        if tv < 0 or xv < 0 or xv > 65535 or yv < 0 or yv > 65535 or pv < -1 or pv > 1:
             return k, line, i, 3, line
         t[k] = tv
-        x[k] = vals[0]
-        y[k] = vals[1]
-        p[k] = 1 if vals[2] == 1 else -1
+        x[k] = xv
+        y[k] = yv
+        p[k] = 1 if pv == 1 else -1
         ln[k] = line
         k += 1
         i = j + 1
