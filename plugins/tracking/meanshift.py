@@ -4,7 +4,7 @@ Per packet: the filtered events are binned once (weighted by age with the
 temporal part of the paper's kernel over ``(x, y, w·(t_end − t))``); mean-shift
 runs from each live track's predicted centre and from density seeds; modes with
 enough support become measurements; measurements are assigned to tracks by
-optimal assignment within a gate; each track's centre is Kalman-filtered
+nearest-pair assignment within a gate; each track's centre is Kalman-filtered
 (constant velocity or constant acceleration). A new cluster becomes an object
 after ``confirmations`` successive packets with at least ``min_events``
 events; a track coasts through gaps up to ``max_coast_us`` and ends when it
@@ -17,14 +17,14 @@ from typing import Literal
 
 import numpy as np
 from pydantic import Field
-from scipy.optimize import linear_sum_assignment
 
 from evsort.inspection.objects import ObjectSample
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
 from evsort.plugins.tracking import _density
-from evsort.plugins.tracking.kalman import CentreFilter
-from evsort.plugins.tracking.samples import ObjectBuilder, hand_out_events
+from evsort.inspection.events import Events
+from evsort.plugins.tracking import _table
+from evsort.plugins.tracking.samples import build_sample
 
 
 class MeanShiftConfig(StageConfig):
@@ -46,10 +46,15 @@ class MeanShiftConfig(StageConfig):
     initial_velocity_std: float = Field(5.0, gt=0, description="Uncertainty of that guess", json_schema_extra={"unit": "px/ms"})
     max_iter: int = Field(20, ge=1, le=200, description="Mean-shift iterations per seed")
     margin_px: float = Field(8.0, ge=0, le=200, description="Extra border kept around the ROI while a track lives (motion within a packet)", json_schema_extra={"unit": "px"})
+    max_tracks: int = Field(64, ge=1, le=4096, description="Tracks (tentative ones included) alive at once; further clusters are ignored and counted")
 
 
 class MeanShiftTracker(TrackerStage):
-    """Mean-shift detection with Kalman-filtered centres and a fixed ROI per object."""
+    """Mean-shift detection with Kalman-filtered centres and a fixed ROI per object.
+
+    The per-packet work runs in numba kernels over a table of track slots
+    (:mod:`._table`); Python only assembles the samples of tracks that ended.
+    """
 
     name = "meanshift"
     summary = "Mean-shift + Kalman multi-object tracker with a fixed-size ROI per object"
@@ -60,42 +65,78 @@ class MeanShiftTracker(TrackerStage):
         self.reset()
 
     def reset(self) -> None:
-        self.tracks: list[ObjectBuilder] = []
-        self._next_id = 1
-        self.finished = 0
+        c = self.config
+        self._T = np.zeros((c.max_tracks, _table.NCOL))
+        self._ids = np.array([1, 1, 0], np.int64)  # next uid, next object id, measurements dropped (table full)
+        self._hist = np.zeros((1024, _table.HCOL))
+        self._hn = 0
+        self._log = [np.zeros(1 << 16, np.int64), np.zeros(1 << 16, np.uint16), np.zeros(1 << 16, np.uint16),
+                     np.zeros(1 << 16, np.int8), np.zeros(1 << 16, np.int64)]
+        self._ln = 0
+        self._frames: dict[int, list] = {}
+        self._grid_cache = None
+
+    def on_config_changed(self) -> None:
+        if self._T.shape[0] != self.config.max_tracks:
+            self.reset()
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
         self.reset()
 
-    def _grids(self, n_events: int):
+    @property
+    def live_tracks(self) -> int:
+        return int(self._T[:, _table.ALIVE].sum())
+
+    @property
+    def dropped_measurements(self) -> int:
+        return int(self._ids[2])
+
+    def _grids(self):
         """Density grids reused across packets (kernels zero only the cells they touched)."""
         c = self.config
         gw = -(-self.context.width // c.cell_px)
         gh = -(-self.context.height // c.cell_px)
-        g = getattr(self, "_grid_cache", None)
+        g = self._grid_cache
         if g is None or g[0].shape != (gh, gw):
             g = (np.zeros((gh, gw), np.int32), np.zeros((4, gh, gw)), np.zeros(gh * gw, np.int64))
             self._grid_cache = g
         return g
 
-    # helpers -----------------------------------------------------------------------
-    def _radius(self, value, default):
-        return float(value) if value is not None else default
+    def _reserve(self, n_events: int) -> None:
+        """Make room in the logs for one more packet."""
+        C = self._T.shape[0]
+        need = self._hn + 2 * C + 1
+        if need > self._hist.shape[0]:
+            self._compact()
+            need = self._hn + 2 * C + 1
+            if need > self._hist.shape[0] // 2:  # keep compaction amortised
+                grown = np.zeros((max(2 * need, 2 * self._hist.shape[0]), _table.HCOL))
+                grown[: self._hn] = self._hist[: self._hn]
+                self._hist = grown
+        live = self.live_tracks + 1
+        need = self._ln + n_events * live
+        if need > self._log[0].shape[0]:
+            self._compact()
+            need = self._ln + n_events * live
+            if need > self._log[0].shape[0] // 2:  # keep compaction amortised
+                size = max(2 * need, 2 * self._log[0].shape[0])
+                self._log = [np.concatenate([a[: self._ln], np.zeros(size - self._ln, a.dtype)]) for a in self._log]
 
-    def _new_track(self, t_us: float, xy) -> ObjectBuilder:
-        c = self.config
-        filt = CentreFilter(
-            int(t_us), (float(xy[0]), float(xy[1])), c.motion_model, c.measurement_px, c.process_noise,
-            tuple(c.initial_velocity_px_per_ms), c.initial_velocity_std,
-        )
-        b = ObjectBuilder(0, filt, c.roi_size, (self.context.width, self.context.height))
-        return b
-
-    def _outside(self, xy) -> bool:
-        h = self.config.roi_size / 2.0
-        w, hgt = self.context.width, self.context.height
-        return xy[0] < -h or xy[1] < -h or xy[0] > w + h or xy[1] > hgt + h
+    def _compact(self) -> None:
+        """Drop log rows of tracks that are gone."""
+        alive = np.sort(self._T[self._T[:, _table.ALIVE] != 0, _table.UID]).astype(np.int64)
+        if self._hn:
+            keep = _table.alive_mask(self._hist[: self._hn, 0].astype(np.int64), self._hn, alive)
+            rows = self._hist[: self._hn][keep]
+            self._hn = len(rows)
+            self._hist[: self._hn] = rows
+        if self._ln:
+            keep = _table.alive_mask(self._log[4], self._ln, alive)
+            for a in self._log:
+                kept = a[: self._ln][keep]
+                a[: len(kept)] = kept
+            self._ln = int(keep.sum())
 
     # processing --------------------------------------------------------------------
     def process(self, packet: Packet) -> list[ObjectSample]:
@@ -103,93 +144,68 @@ class MeanShiftTracker(TrackerStage):
             self.setup(StreamContext(packet.events.width, packet.events.height))
         c = self.config
         ev = packet.events
-        t_end = packet.t_end
-        done: list[ObjectSample] = []
+        t_end = float(packet.t_end)
         half_roi = c.roi_size / 2.0
-        gate = self._radius(c.gate_px, half_roi)
         bandwidth = self._radius(c.bandwidth_px, c.roi_size / 3.0)
-        merge = self._radius(c.merge_px, bandwidth)
-        radius = self._radius(c.support_radius_px, half_roi)
-        preds = np.array([b.filter.predicted(t_end) for b in self.tracks]).reshape(-1, 2)
-
-        measurements = np.empty((0, 2))
-        ages = np.empty(0)
+        preds = _table.predicted_centres(self._T, t_end)
         if len(ev) >= c.min_events:
-            gn, gf, touched = self._grids(len(ev))
-            measurements, ages = _density.detect(
-                ev.x, ev.y, ev.t, t_end, gn, gf, touched, np.ascontiguousarray(preds, dtype=np.float64),
+            gn, gf, touched = self._grids()
+            meas, ages = _density.detect(
+                ev.x, ev.y, ev.t, t_end, gn, gf, touched, np.nan_to_num(preds, nan=-1e9),
                 self.context.width, self.context.height, c.cell_px, c.time_scale_us, bandwidth,
-                max(1, int(round(bandwidth / c.cell_px))), max(1, c.min_events // 4), half_roi, merge, radius,
-                c.min_events, c.max_iter,
+                max(1, int(round(bandwidth / c.cell_px))), max(1, c.min_events // 4), half_roi,
+                self._radius(c.merge_px, bandwidth), self._radius(c.support_radius_px, half_roi), c.min_events, c.max_iter,
             )
-
-        # assign measurements to tracks
-        matched_tracks: dict[int, int] = {}
-        if len(self.tracks) and len(measurements):
-            cost = np.linalg.norm(preds[:, None, :] - measurements[None, :, :], axis=2)
-            big = 1e9
-            cost_g = np.where(cost <= gate, cost, big)
-            ri, ci = linear_sum_assignment(cost_g)
-            for r, k in zip(ri, ci):
-                if cost_g[r, k] < big:
-                    matched_tracks[r] = k
-        used = set(matched_tracks.values())
-
-        survivors: list[ObjectBuilder] = []
-        moves = []  # (t0, t1, c0, c1) of each survivor's centre during this packet
-        for i, b in enumerate(self.tracks):
-            t_prev = b.filter.t
-            prev_xy = b.filter.s[:, 0].copy()
-            if i in matched_tracks:
-                k = matched_tracks[i]
-                t_meas = max(t_prev + 1.0, t_end - ages[k])
-                b.filter.step(t_meas, measurements[k])
-                b.hits += 1
-                b.last_hit_us = t_meas
-            else:
-                if b.hits < c.confirmations:
-                    continue  # tentative cluster not seen again: forget it
-                if t_end - b.last_hit_us > c.max_coast_us or self._outside(b.filter.predicted(t_end)):
-                    s = self._finish(b)
-                    if s is not None:
-                        done.append(s)
-                    continue
-                b.filter.step(float(t_end), None)
-            if b.hits >= c.confirmations and b.object_id == 0:
-                b.object_id = self._next_id
-                self._next_id += 1
-            survivors.append(b)
-            moves.append((t_prev, b.filter.t, prev_xy, b.filter.s[:, 0].copy()))
-
-        for k in range(len(measurements)):
-            if k in used:
-                continue
-            b = self._new_track(t_end - ages[k], measurements[k])
-            if c.confirmations <= 1:
-                b.object_id = self._next_id
-                self._next_id += 1
-            survivors.append(b)
-            moves.append((float(packet.t_start), float(t_end), measurements[k], measurements[k]))
-        self.tracks = survivors
-        if survivors:
-            hand_out_events(packet, survivors, moves, c.roi_size / 2.0 + c.margin_px)
+        elif not self._T[:, _table.ALIVE].any():
+            return []
+        else:
+            meas, ages = np.empty((0, 2)), np.empty(0)
+        self._reserve(len(ev))
+        ended = np.zeros((self._T.shape[0], 3))
+        vx0, vy0 = c.initial_velocity_px_per_ms
+        self._hn, n_end = _table.step_tracks(
+            self._T, preds, meas, ages, float(packet.t_start), t_end, 2 if c.motion_model == "cv" else 3,
+            c.process_noise, c.measurement_px**2, self._radius(c.gate_px, half_roi), c.confirmations,
+            float(c.max_coast_us), float(c.min_lifetime_us), self.context.width, self.context.height, half_roi,
+            vx0, vy0, c.initial_velocity_std, self._ids, self._hist, self._hn, ended,
+        )
+        if len(ev):
+            lt, lx, ly, lp, lu = self._log
+            self._ln = _table.gather_into(ev.x, ev.y, ev.t, ev.p, self._T, half_roi + c.margin_px, lt, lx, ly, lp, lu, self._ln)
+        if packet.frames is not None and len(packet.frames):
+            for uid in self._T[self._T[:, _table.ALIVE] != 0, _table.UID].astype(np.int64):
+                self._frames.setdefault(int(uid), []).extend(zip(packet.frames.t.tolist(), packet.frames.images))
+        done = []
+        for uid, oid, emit in ended[:n_end]:
+            frames = self._frames.pop(int(uid), [])
+            if emit:
+                done.append(self._build(int(uid), int(oid), frames))
         return done
 
-    def _finish(self, b: ObjectBuilder) -> ObjectSample | None:
-        if b.object_id == 0:
-            return None
-        span = b.filter.t - b.filter.t_first
-        if span < self.config.min_lifetime_us:
-            return None
-        self.finished += 1
-        return b.build(self.context.source if self.context else None)
+    def _radius(self, value, default):
+        return float(value) if value is not None else default
+
+    def _build(self, uid: int, oid: int, frames) -> ObjectSample:
+        c = self.config
+        rows = self._hist[: self._hn][self._hist[: self._hn, 0] == uid]
+        ts = rows[:, 1].copy()
+        order = 2 if c.motion_model == "cv" else 3
+        states = _table.smooth(ts, rows[:, 2:8].reshape(-1, 2, 3).copy(), rows[:, 8:26].reshape(-1, 2, 3, 3).copy(), order, c.process_noise)
+        idx = _table.take_uid(self._log[4], self._ln, uid)
+        lt, lx, ly, lp, _ = self._log
+        ev = Events(lt[idx], lx[idx], ly[idx], lp[idx], self.context.width, self.context.height)
+        return build_sample(oid, c.roi_size, (self.context.width, self.context.height), ts, states, ev, frames,
+                            self.context.source if self.context else None)
 
     def finish(self) -> list[ObjectSample]:
+        c = self.config
         out = []
-        for b in self.tracks:
-            if b.hits >= self.config.confirmations:
-                s = self._finish(b)
-                if s is not None:
-                    out.append(s)
-        self.tracks = []
+        T = self._T
+        for k in np.flatnonzero(T[:, _table.ALIVE] != 0):
+            ok = T[k, _table.HITS] >= c.confirmations and T[k, _table.OID] > 0 and T[k, _table.LAST_HIT] - T[k, _table.T_FIRST] >= c.min_lifetime_us
+            uid = int(T[k, _table.UID])
+            frames = self._frames.pop(uid, [])
+            if ok:
+                out.append(self._build(uid, int(T[k, _table.OID]), frames))
+        self.reset()
         return out

@@ -122,38 +122,52 @@ class ObjectBuilder:
     def add_frame(self, t: int, image: np.ndarray) -> None:
         self._frames.append((int(t), image))
 
-    @staticmethod
-    def _dense(ts: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """Track sampled every ms: rows (t_us, x, y, vx px/ms, vy px/ms)."""
-        grid = np.arange(ts[0], ts[-1], 1000.0)
-        if grid.size == 0 or grid[-1] < ts[-1]:
-            grid = np.append(grid, ts[-1])
-        cols = [grid] + [np.interp(grid, ts, states[:, a, k]) for a, k in ((0, 0), (1, 0), (0, 1), (1, 1))]
-        return np.stack(cols, axis=1)
-
     def build(self, source: str | None = None) -> ObjectSample:
-        w, h = self.sensor
         ts, states = self.filter.smoothed()
-        cx = np.ascontiguousarray(states[:, 0, 0])
-        cy = np.ascontiguousarray(states[:, 1, 0])
-        ev = Events.concatenate(self._ev, w, h) if self._ev else Events.empty(w, h)
-        if len(ev) > 1 and np.any(np.diff(ev.t) < 0):
-            ev = ev[np.argsort(ev.t, kind="stable")]
-        rx, ry = _roi_relative(ev.x, ev.y, ev.t, ts, cx, cy, self.roi_size)
-        inside = rx >= 0
-        rel = Events(ev.t[inside], rx[inside], ry[inside], ev.p[inside], self.roi_size, self.roi_size)
-        return ObjectSample(
-            object_id=self.object_id,
-            roi_size=self.roi_size,
-            events=rel,
-            t_start_us=int(rel.t[0]) if len(rel) else int(ts[0]),
-            t_end_us=int(rel.t[-1]) if len(rel) else int(ts[-1]),
-            track=self._dense(ts, states),
-            fully_visible_us=fully_visible_span(ts, cx, cy, self.roi_size, w, h),
-            frames=crop_frames(self._frames, ts, cx, cy, self.roi_size),
-            source=source,
-            sensor_size=(w, h),
-        )
+        ev = Events.concatenate(self._ev, *self.sensor) if self._ev else Events.empty(*self.sensor)
+        return build_sample(self.object_id, self.roi_size, self.sensor, ts, states, ev, self._frames, source)
+
+
+def dense_track(ts: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """Track sampled every ms: rows (t_us, x, y, vx px/ms, vy px/ms)."""
+    t0, t1 = int(np.ceil(ts[0])), int(np.floor(ts[-1]))
+    grid = np.arange(t0, t1 + 1, 1000, dtype=np.int64)
+    if grid.size == 0 or grid[-1] < t1:
+        grid = np.append(grid, t1)
+    grid = grid.astype(np.float64)
+    cols = [grid] + [np.interp(grid, ts, states[:, a, k]) for a, k in ((0, 0), (1, 0), (0, 1), (1, 1))]
+    return np.stack(cols, axis=1)
+
+
+def build_sample(object_id: int, roi_size: int, sensor: tuple[int, int], ts: np.ndarray, states: np.ndarray,
+                 ev: Events, frames: list, source: str | None) -> ObjectSample:
+    """The object sample of a finished track.
+
+    ``ts``/``states`` are the smoothed centre states (n, 2, ≥2: position, velocity
+    per axis); ``ev`` the raw events kept near the track; ``frames`` (t, image) pairs.
+    """
+    w, h = sensor
+    keep = np.concatenate([[True], np.diff(ts) > 0])
+    ts, states = ts[keep], states[keep]
+    cx = np.ascontiguousarray(states[:, 0, 0])
+    cy = np.ascontiguousarray(states[:, 1, 0])
+    if len(ev) > 1 and np.any(np.diff(ev.t) < 0):
+        ev = ev[np.argsort(ev.t, kind="stable")]
+    rx, ry = _roi_relative(ev.x, ev.y, ev.t, ts, cx, cy, roi_size)
+    inside = rx >= 0
+    rel = Events(ev.t[inside], rx[inside], ry[inside], ev.p[inside], roi_size, roi_size)
+    return ObjectSample(
+        object_id=object_id,
+        roi_size=roi_size,
+        events=rel,
+        t_start_us=int(rel.t[0]) if len(rel) else int(ts[0]),
+        t_end_us=int(rel.t[-1]) if len(rel) else int(ts[-1]),
+        track=dense_track(ts, states),
+        fully_visible_us=fully_visible_span(ts, cx, cy, roi_size, w, h),
+        frames=crop_frames(frames, ts, cx, cy, roi_size),
+        source=source,
+        sensor_size=(w, h),
+    )
 
 
 def hand_out_events(packet, builders, moves, half: float) -> None:

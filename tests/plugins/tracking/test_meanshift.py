@@ -82,9 +82,9 @@ def test_reset_forgets_tracks(disc_stream):
     tr.setup(StreamContext(346, 260))
     for pk in packetize([RecordingChunk(ev)], span_us=500):
         tr.process(pk)
-    assert tr.tracks
+    assert tr.live_tracks > 0
     tr.reset()
-    assert tr.tracks == [] and tr.finish() == []
+    assert tr.live_tracks == 0 and tr.finish() == []
 
 
 def test_no_objects_in_background_noise():
