@@ -15,6 +15,9 @@ through the enabled stages by kind:
 :meth:`Runner.run` is a generator yielding one :class:`PacketResult` per packet as
 soon as it is done, so a GUI shows results while the stream runs. At the end of
 the stream every stage's ``finish()`` leftovers flow through the stages after it.
+Parameters may change while a run goes on, and so may the structure (stages
+switched on or off, added, removed, moved through the :class:`Pipeline` methods):
+the runner follows at the next packet, setting up stages that join.
 
 A stage that raises stops the run with a :class:`PluginError` naming the stage,
 the packet's span ``[t_start, t_end)`` µs and the original message (the original
@@ -32,7 +35,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Iterable, Iterator
+from typing import Iterator
 
 from evsort.inspection.errors import ConfigError, EvsortError, PluginError
 from evsort.inspection.events import Events, RecordingChunk
