@@ -269,16 +269,21 @@ def conveyor_recording(
 ) -> LabelledEvents:
     """A simulated conveyor recording of about ``n_events`` events with noise and hot pixels.
 
-    The duration is chosen from the scene's event rate so that signal, noise and hot
-    pixels together come close to ``n_events``; the result is then cut to exactly
-    ``n_events`` (or fewer when the scene came out sparse).
+    The duration is chosen from the scene's event rate (and stretched when the
+    random scene came out sparse) so that signal, noise and hot pixels together
+    reach ``n_events``; the stream is then cut to exactly ``n_events``.
     """
     probe_us = 200_000
     probe = moving_scene(width, height, probe_us, seed=seed)
     rate = max(len(probe), 1) / (probe_us / 1e6) + noise_hz * width * height + hot_pixels * 1100.0
-    duration = int(math.ceil(n_events / rate * 1e6 * 1.03))
-    clean = moving_scene(width, height, duration, seed=seed)
-    out = label_stream(clean, noise_hz, hot_pixels=hot_pixels, t_start=0, t_end=duration, seed=seed + 1)
+    duration = int(math.ceil(n_events / rate * 1e6 * 1.05))
+    for _ in range(6):
+        clean = moving_scene(width, height, duration, seed=seed)
+        out = label_stream(clean, noise_hz, hot_pixels=hot_pixels, t_start=0, t_end=duration, seed=seed + 1)
+        if len(out) >= n_events:
+            break
+        # objects arrive at random: a short stretch can come out sparse, so stretch it
+        duration = int(duration * 1.15 * n_events / max(len(out), 1))
     if len(out) > n_events:
         out = LabelledEvents(out.events[:n_events], out.labels[:n_events])
     return out
