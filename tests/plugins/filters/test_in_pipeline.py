@@ -1,0 +1,103 @@
+"""The filter stages through the registry, TOML pipelines, the runner and `evsort filter`."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from evsort.inspection.cli.main import main
+from evsort.inspection.events import Events
+from evsort.inspection.pipeline import Pipeline
+from evsort.inspection.registry import registry
+from evsort.inspection.runner import Runner
+from evsort.plugins.filters import HotPixelMask, RegionOfInterest, SpatioTemporalFilter
+from evsort.plugins.filters.noise import stc_filter
+
+NAMES = {
+    "hot_pixels": "HotPixelFilter",
+    "stc": "SpatioTemporalFilter",
+    "background_activity": "BackgroundActivityFilter",
+    "refractory": "RefractoryFilter",
+    "roi": "RegionOfInterest",
+    "polarity": "PolaritySelect",
+    "subsample": "BitShiftSubsample",
+}
+
+
+def test_every_stage_is_registered_through_entry_points():
+    for name, cls in NAMES.items():
+        assert registry.get(name).__name__ == cls
+
+
+def _toml(mask_path) -> str:
+    return f"""
+[pipeline]
+name = "clean"
+packet_us = 500
+
+[[stage]]
+use = "hot_pixels"
+[stage.params]
+mask = "{mask_path}"
+
+[[stage]]
+use = "roi"
+[stage.params]
+x0 = 2
+y0 = 1
+x1 = 17
+y1 = 13
+
+[[stage]]
+use = "stc"
+[stage.params]
+k = 2
+dt_us = 800
+"""
+
+
+def test_toml_round_trip_and_runner_match_direct_calls(tmp_path, stream):
+    e = stream(n=6000, width=20, height=15, span_us=30_000, seed=5)
+    mask = HotPixelMask(20, 15, [[10, 7], [9, 7]])
+    mpath = mask.save(tmp_path / "mask.json")
+    pipe = Pipeline.from_toml(_toml(mpath))
+    again = Pipeline.from_toml(pipe.to_toml())
+    assert again.to_toml() == pipe.to_toml()
+    assert [s.use for s in again] == ["hot_pixels", "roi", "stc"]
+    assert again["stc"].config.dt_us == 800 and again["roi"].config.x1 == 17
+
+    got = [r.packet.events for r in Runner(pipe).run(e) if r.packet is not None]
+    got = Events.concatenate(got, 20, 15)
+    keep = ~mask.as_image()[e.y, e.x]
+    roi = RegionOfInterest(x0=2, y0=1, x1=17, y1=13).region(20, 15)[e.y, e.x]
+    want = stc_filter(e[keep & roi], dt_us=800, k=2)
+    assert got == want and 0 < len(got) < len(e)
+
+
+def test_override_with_invalid_value_names_stage_field_and_range(tmp_path):
+    from evsort.inspection.errors import ConfigError
+
+    pipe = Pipeline.from_toml(_toml(HotPixelMask(20, 15).save(tmp_path / "m.json")))
+    with pytest.raises(ConfigError, match=r"stc\.k.*>= 1"):
+        pipe.override("stc.k=0")
+
+
+@pytest.mark.real_data
+def test_evsort_filter_on_a_real_file(real, tmp_path):
+    src = real("npy/edat24_davis240c_pick_example_events.npy")
+    mask = tmp_path / "mask.json"
+    assert main(["calibrate", "hot-pixels", str(src), "--rate-hz", "80", "--sigma", "0", "--out", str(mask)]) == 0
+    cfg = tmp_path / "p.toml"
+    cfg.write_text(f'[pipeline]\nname = "t"\n\n[[stage]]\nuse = "stc"\n[stage.params]\nk = 2\nhot_pixel_mask = "{mask}"\n')
+    out = tmp_path / "out.npz"
+    assert main(["filter", str(src), str(out), "--config", str(cfg), "--set", "stc.dt_us=1500"]) == 0
+
+    from evsort.inspection.io import open_recording
+
+    with open_recording(out) as r:
+        got = r.read_all().events
+    with open_recording(src) as r:
+        e = r.read_all().events
+    want = stc_filter(e, dt_us=1500, k=2, hot=HotPixelMask.load(mask))
+    assert np.array_equal(got.t, want.t) and np.array_equal(got.x, want.x) and np.array_equal(got.p, want.p)
+    assert 0.2 * len(e) < len(got) < 0.95 * len(e)
