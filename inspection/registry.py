@@ -45,10 +45,15 @@ class UnknownStageError(PluginError, ConfigError):
 
 def close_matches(word: str, candidates: Iterable[str], n: int = 3) -> list[str]:
     """Candidates that look like a misspelling of ``word``, best first."""
-    cands = list(candidates)
-    by_lower = {c.lower(): c for c in cands}
-    hits = difflib.get_close_matches(word.lower(), list(by_lower), n=n, cutoff=0.6)
-    return [by_lower[h] for h in hits]
+    by_lower = {c.lower(): c for c in candidates}
+    w = word.lower()
+    hits = difflib.get_close_matches(w, list(by_lower), n=n, cutoff=0.6)
+    if not hits:
+        return []
+    # keep only the matches about as good as the best: 'dtus' suggests 'dt_us', not also 'radius'
+    score = {h: difflib.SequenceMatcher(None, w, h).ratio() for h in hits}
+    best = max(score.values())
+    return [by_lower[h] for h in hits if score[h] >= best - 0.1]
 
 
 def did_you_mean(word: str, candidates: Iterable[str]) -> str:

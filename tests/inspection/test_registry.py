@@ -180,6 +180,7 @@ def test_close_matches_ignore_case():
     assert close_matches("STC", ["stc", "roi", "polarity"]) == ["stc"]
     assert close_matches("hot_pixel", ["hot_pixels", "roi"]) == ["hot_pixels"]
     assert close_matches("xyz", ["stc"]) == []
+    assert close_matches("dtus", ["dt_us", "radius", "k"]) == ["dt_us"]  # only the matches about as good as the best
 
 
 def test_register_checks_the_class(toy_registry, toys):
