@@ -238,6 +238,20 @@ def imu_scales_from_header(lines: list[str]) -> tuple[float, float]:
     return accel, gyro
 
 
+def _header_summary(lines: list[str]) -> list[str]:
+    """Header lines without the embedded jAER preferences XML."""
+    out, in_prefs = [], False
+    for ln in lines:
+        s = ln.strip()
+        if s.startswith("Start of Preferences"):
+            in_prefs = True
+        elif s.startswith("End of Preferences"):
+            in_prefs = False
+        elif not in_prefs and s and not s.startswith("<"):
+            out.append(s)
+    return out
+
+
 def chip_from_header(lines: list[str]) -> tuple[str | None, int | None, int, int]:
     """(chip class, layout, width, height) from ``AEChip`` / ``HardwareInterface`` lines."""
     chip = None
@@ -311,7 +325,7 @@ class Aedat2Reader(Reader):
             "aedat_version": f"{self.version}.0",
             "chip": chip or "",
             "layout": "DVS128" if layout == LAYOUT_DVS128 else "DAVIS",
-            "header": "\n".join(ln for ln in lines if not ln.startswith(("<", " ", "\t")))[:4000],
+            "header": "\n".join(_header_summary(lines))[:4000],
             "coordinates": "x mirrored as jAER shows it; y counted from the top (jAER counts from the bottom)",
         }
         if layout == LAYOUT_DAVIS:
