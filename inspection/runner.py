@@ -99,6 +99,18 @@ class RunStats:
     t_end_us: int | None = None
     wall_s: float = 0.0
     meters: list[StageMeter] = field(default_factory=list)
+    #: Packet span the stream was cut with (None: packets by count).
+    packet_span_us: int | None = None
+    #: With ``perf``: total and largest time from a packet's arrival to its result (all stages).
+    processing_ns: int = 0
+    processing_ns_max: int = 0
+    #: With ``perf``: time the consumer of :meth:`Runner.run` spent between results (writing, drawing).
+    consumer_ns: int = 0
+
+    @property
+    def mean_processing_us(self) -> float:
+        """Mean processing time per packet (``perf`` only): latency = packet span + this."""
+        return self.processing_ns / self.packets / 1e3 if self.packets and self.processing_ns else float("nan")
 
     @property
     def events_in(self) -> int | None:
@@ -114,7 +126,8 @@ class RunStats:
 
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("source", "width", "height", "packets", "samples", "decisions",
-                                           "t_first_us", "t_end_us", "wall_s")}
+                                           "t_first_us", "t_end_us", "wall_s", "packet_span_us", "processing_ns",
+                                           "processing_ns_max", "consumer_ns")}
         d["meters"] = [m.as_dict() for m in self.meters]
         return d
 
@@ -459,6 +472,7 @@ class Runner:
         self._compile()
         cut = self._cut()
         self.context = StreamContext(width, height, label, cut["span_us"], meta)
+        stats.packet_span_us = cut["span_us"]
         self._setup_new()
         packets = self._packets(items, are_packets)
         runner_meter = None
@@ -483,6 +497,8 @@ class Runner:
                 if pipe.revision != rev:
                     self._restructure()
                     calls, tracker, index_of, rev = self._packet_calls, self._tracker, self._index_of, self._revision
+                if perf:
+                    tp = time.perf_counter_ns()
                 try:
                     for cur in calls:
                         pkt = cur(pkt)
@@ -510,6 +526,10 @@ class Runner:
                 stats.packets = n
                 if perf:
                     t0 = time.perf_counter_ns()
+                    dt = t0 - tp
+                    stats.processing_ns += dt
+                    if dt > stats.processing_ns_max:
+                        stats.processing_ns_max = dt
                     yield res
                     consumer_ns += time.perf_counter_ns() - t0
                 else:
@@ -526,6 +546,7 @@ class Runner:
             stats.wall_s = time.perf_counter() - t_wall
             if not ok:
                 self._close_sinks()
+            stats.consumer_ns = consumer_ns
             if runner_meter is not None:
                 runner_meter.calls = stats.packets
                 if perf:

@@ -40,11 +40,17 @@ class FilterReport:
     repaired: dict[str, int] = field(default_factory=dict)
     perf: bool = False
     wall_s: float = 0.0
+    packet_span_us: int | None = None
+    processing_ns: int = 0
+    processing_ns_max: int = 0
+    consumer_ns: int = 0
     error: str | None = None
 
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("source", "target", "pipeline", "packets", "events_in", "events_out",
-                                           "skipped_stages", "repaired", "wall_s", "error")}
+                                           "skipped_stages", "repaired", "wall_s", "packet_span_us", "error")}
+        if self.perf:
+            d.update(processing_ns=self.processing_ns, processing_ns_max=self.processing_ns_max, writing_ns=self.consumer_ns)
         d["stages"] = [m.as_dict() for m in self.meters if not m.id.startswith("(") or self.perf]
         return d
 
@@ -194,6 +200,9 @@ def _fill(report: FilterReport, runner, reader) -> None:
     report.events_in = st.events_in or 0
     report.meters = list(st.meters)
     report.wall_s = st.wall_s
+    report.packet_span_us = st.packet_span_us
+    report.processing_ns, report.processing_ns_max = st.processing_ns, st.processing_ns_max
+    report.consumer_ns = st.consumer_ns
     report.repaired = dict(reader.repaired)
 
 
@@ -226,7 +235,12 @@ def print_report(r: FilterReport) -> None:
         table.add_row(*row)
     con.print(table)
     if r.perf:
-        con.print(f"wall {r.wall_s:.3f} s; (source) is reading and packet cutting, (runner) the runner's own work and writing")
+        con.print(f"wall {r.wall_s:.3f} s: (source) reading and packet cutting, (runner) the runner's own work, "
+                  f"writing {r.consumer_ns / 1e6:.1f} ms")
+        if r.packets and r.processing_ns:
+            span = f"packet span {r.packet_span_us} us + " if r.packet_span_us else ""
+            con.print(f"latency per packet: {span}processing {r.processing_ns / r.packets / 1e3:.1f} us mean, "
+                      f"{r.processing_ns_max / 1e3:.1f} us max")
     if r.skipped_stages:
         con.print(f"not run by evsort filter (not filters): {', '.join(r.skipped_stages)}")
     if r.repaired:

@@ -99,6 +99,7 @@ def test_filter_with_perf_prints_timing_columns(recording, pipe_file, tmp_path, 
     code, out, _ = run_cli(capsys, "filter", src, tmp_path / "o.npz", "-c", pipe_file, "--perf", "--packet-us", "1000")
     assert code == 0
     assert "ns/event" in out and "(source)" in out and "(runner)" in out
+    assert "latency per packet: packet span 1000 us + processing" in out
 
 
 def test_a_failing_stage_stops_with_one_line_and_a_readable_output(recording, tmp_path, global_toys, capsys):

@@ -243,6 +243,9 @@ def test_meters_count_events_and_time(toy_registry, events):
     assert m["toy_min_x"].ns_per_event == m["toy_min_x"].ns / 200
     busy = sum(x.ns for x in timed.stats.meters)
     assert busy <= timed.stats.wall_s * 1e9 * 1.01
+    st = timed.stats
+    assert st.packet_span_us == 500 and 0 < st.processing_ns_max <= st.processing_ns
+    assert st.mean_processing_us == st.processing_ns / 4 / 1e3
     d = timed.stats.as_dict()
     assert d["meters"][1]["id"] == "toy_min_x" and "ns_per_event" in d["meters"][1]
     # without metering nothing is counted
