@@ -44,8 +44,8 @@ class SceneSpec:
 
 
 SCENES: dict[str, SceneSpec] = {
-    "balls": SceneSpec("balls", "freefall", 60, ("rings_0", "rings_1", "rings_2", "rings_3"), (2000, 2000, 2000, 2000), 40),
-    "beans": SceneSpec("beans", "conveyor", 90, ("white", "borlotti"), (9353, 9451), 40),
+    "balls": SceneSpec("balls", "freefall", 60, ("rings_0", "rings_1", "rings_2", "rings_3"), (2000, 2000, 2000, 2000), 20),
+    "beans": SceneSpec("beans", "conveyor", 90, ("white", "borlotti"), (9353, 9451), 20),
 }
 
 #: Rounds of top-up batches before giving up on a class the scene does not produce.
@@ -127,7 +127,11 @@ def _plan_round(spec: SceneSpec, missing: dict[str, int], seed: int, round_: int
 
 
 def _ordered_results(jobs: list[BatchJob], n_workers: int, runner: Callable[[BatchJob], list]) -> Iterator[tuple[BatchJob, list]]:
-    """Run jobs, at most ``2 * n_workers`` in flight, and yield results in job order."""
+    """Run jobs, at most ``n_workers + 1`` in flight, and yield results in job order.
+
+    A batch's samples are large (hundreds of thousands of events per object), so
+    only one finished batch waits beside the running ones.
+    """
     if n_workers <= 1:
         for job in jobs:
             yield job, runner(job)
@@ -137,7 +141,7 @@ def _ordered_results(jobs: list[BatchJob], n_workers: int, runner: Callable[[Bat
         it = iter(jobs)
         for job in it:
             in_flight.append((job, pool.submit(runner, job)))
-            if len(in_flight) >= 2 * n_workers:
+            if len(in_flight) >= n_workers + 1:
                 break
         while in_flight:
             job, fut = in_flight.pop(0)

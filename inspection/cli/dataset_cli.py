@@ -1,6 +1,7 @@
-"""``evsort dataset make | info | split``: labelled object data sets (HDF5).
+"""``evsort dataset make | cut | info | split`` and ``evsort bench dataset``: labelled object data sets (HDF5).
 
 ``make`` simulates a scene and cuts its objects out along the ground truth;
+``cut`` does the same for recordings on disk that have a ``.truth.json``;
 ``info`` describes a data-set file from its index alone; ``split`` writes a
 stratified, seeded train / validation / test split as new files
 ``<stem>.train.h5``, ``<stem>.val.h5``, ``<stem>.test.h5`` plus a manifest
@@ -207,5 +208,112 @@ def split(
     (out_dir / f"{stem}.split.json").write_text(json.dumps(manifest) + "\n")
 
 
+@dataset_app.command("cut")
+def cut(
+    files: list[Path] = typer.Argument(..., help="Recordings with ground truth beside them (rec.aedat4 + rec.truth.json).", show_default=False),
+    out: Path = typer.Option(..., "--out", "-o", help="The .h5 file to write."),
+    roi: int = typer.Option(None, "--roi", help="ROI side in pixels (default: the truth's roi_size).", show_default=False),
+    truth: Path = typer.Option(None, "--truth", help="Ground-truth file (one recording only; default: <rec>.truth.json).", show_default=False),
+    span: str = typer.Option("in_view", "--span", help="in_view or fully_visible (see dataset make)."),
+    append: bool = typer.Option(False, "--append", help="Append to an existing data set instead of replacing it."),
+    format: str = typer.Option(None, "--format", "-f", help="Read the recordings as this format instead of detecting it.", show_default=False),
+):
+    """Cut the ground-truth objects out of recorded files (e.g. from `evsort simulate`) into a labelled data set."""
+    from evsort.datasets.cropping import crop_objects
+    from evsort.datasets.objects_h5 import ObjectDatasetWriter
+    from evsort.datasets.synthetic import load_truth, truth_path_for
+    from evsort.inspection.io import open_recording
+
+    if truth is not None and len(files) > 1:
+        raise ConfigError("--truth names the ground truth of one recording; with several, keep each <rec>.truth.json beside its recording")
+    writer = None
+    total = 0
+    try:
+        for rec in files:
+            t = load_truth(truth if truth is not None else truth_path_for(rec))
+            size = roi if roi is not None else t.get("roi_size")
+            if size is None:
+                raise ConfigError(f"{rec}: the ground truth names no roi_size; give --roi")
+            with open_recording(rec, format) as reader:
+                if writer is None:
+                    classes = t.get("classes")
+                    writer = ObjectDatasetWriter(out, int(size), (reader.width, reader.height), class_names=classes, mode="a" if append else "w",
+                                                 generator={"builder": "evsort dataset cut", "span": span, "truth_params": t.get("params", {})})
+                n = 0
+                for sample in crop_objects(reader.chunks(), t, int(size), source=str(rec), span=span, min_events=1):
+                    writer.append(sample)
+                    n += 1
+            total += n
+            print(f"{rec}: {n} objects", file=sys.stderr)
+    finally:
+        if writer is not None:
+            writer.close()
+    print(f"wrote {total} samples to {out}")
+
+
+def _bench_samples(n_samples: int, events_per_sample: int, seed: int = 0):
+    from evsort.inspection.events import Events, Frames
+    from evsort.inspection.objects import ObjectSample
+
+    rng = np.random.default_rng(seed)
+    protos = []
+    for i in range(8):
+        k = events_per_sample
+        t = np.sort(rng.integers(0, 60_000, k)) + i * 1_000_000
+        ev = Events(t, rng.integers(0, 60, k), rng.integers(0, 60, k), rng.choice(np.array([-1, 1], np.int8), k), 60, 60)
+        fr = Frames(np.array([t[0], t[0] + 40_000]), rng.integers(0, 256, (2, 60, 60), dtype=np.uint8), np.array([5_000, 5_000]))
+        protos.append(ObjectSample(i, 60, ev, int(t[0]), int(t[-1]), rng.normal(size=(60, 5)), frames=fr, label=f"rings_{i % 4}", source="bench"))
+    return [protos[i % len(protos)] for i in range(n_samples)]
+
+
+def bench_dataset(
+    samples: int = typer.Option(500, "--samples", "-n", help="Samples written and read."),
+    events: int = typer.Option(20_000, "--events", help="Events per sample."),
+    repeat: int = typer.Option(3, "--repeat", help="Best of this many runs."),
+    as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+):
+    """Object data-set file: write, sequential read and random-access read (gzip and lzf)."""
+    import tempfile
+
+    from evsort.datasets.objects_h5 import ObjectDataset, ObjectDatasetWriter
+    from evsort.inspection.bench import BenchRow, best_of, emit
+
+    data = _bench_samples(samples, events)
+    total = samples * events
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for comp in ("gzip", "lzf"):
+            path = Path(tmp) / f"bench_{comp}.h5"
+
+            def write():
+                with ObjectDatasetWriter(path, 60, (346, 260), compression=comp) as w:
+                    for s in data:
+                        w.append(s)
+                return total
+
+            n, sec = best_of(write, repeat)
+            size = path.stat().st_size
+            rows.append(BenchRow(f"dataset write ({comp})", "evsort", n, sec, extra={"bytes_per_event": size / n}))
+
+            def read_all():
+                with ObjectDataset(path) as ds:
+                    return sum(s.n_events for b in ds.iter_batches(256) for s in b)
+
+            n, sec = best_of(read_all, repeat)
+            rows.append(BenchRow(f"dataset sequential read ({comp})", "evsort", n, sec))
+            order = np.random.default_rng(1).permutation(samples)[: min(samples, 200)]
+
+            def read_random():
+                with ObjectDataset(path) as ds:
+                    return sum(ds[int(i)].n_events for i in order)
+
+            n, sec = best_of(read_random, repeat)
+            rows.append(BenchRow(f"dataset random read ({comp})", "evsort", n, sec, extra={"ms_per_sample": 1e3 * sec / len(order)}))
+    emit(rows, as_json, title="object data-set file")
+
+
 def register(app: typer.Typer) -> None:
+    from evsort.inspection.cli import main
+
     app.add_typer(dataset_app, name="dataset")
+    main.bench_app.command("dataset")(bench_dataset)

@@ -94,3 +94,35 @@ def test_split_writes_stratified_part_files(data_file, tmp_path, capsys, same_sa
 def test_make_rejects_unknown_scene(tmp_path, capsys):
     assert main(["dataset", "make", "--scene", "apples", "--out", str(tmp_path / "a.h5")]) == 2
     assert "unknown data-set scene 'apples'" in capsys.readouterr().err
+
+
+def test_cut_recording_files_with_truth(tmp_path, capsys, same_sample):
+    try:
+        from evsort.datasets.synthetic import simulate
+    except ImportError as e:
+        pytest.skip(f"simulator not available: {e}")
+    from evsort.datasets.cropping import crop_recording
+
+    rec = simulate(scene="freefall", objects=2, seed=11)
+    rec.write(tmp_path / "drop.npz")
+    out = tmp_path / "cut.h5"
+    assert main(["dataset", "cut", str(tmp_path / "drop.npz"), "--out", str(out)]) == 0
+    assert "wrote 2 samples" in capsys.readouterr().out
+    ds = ObjectDataset(out)
+    assert ds.roi_size == 60 and ds.class_names == ["rings_0", "rings_1", "rings_2", "rings_3"]
+    direct = sorted(crop_recording(rec, 60, source=str(tmp_path / "drop.npz"), min_events=1), key=lambda s: s.object_id)
+    got = sorted(ds, key=lambda s: s.object_id)
+    assert len(got) == len(direct) == 2
+    for a, b in zip(direct, got):
+        same_sample(a, b)
+    # a recording without its truth file is reported cleanly
+    (tmp_path / "drop.truth.json").unlink()
+    assert main(["dataset", "cut", str(tmp_path / "drop.npz"), "--out", str(out)]) == 2
+    assert "drop.truth.json" in capsys.readouterr().err
+
+
+def test_bench_dataset_prints_rows(capsys):
+    assert main(["bench", "dataset", "-n", "20", "--events", "500", "--repeat", "1", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["task"] for r in rows} == {f"dataset {k} ({c})" for k in ("write", "sequential read", "random read") for c in ("gzip", "lzf")}
+    assert all(r["events"] == 20 * 500 and r["seconds"] > 0 for r in rows)
