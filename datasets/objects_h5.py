@@ -780,6 +780,18 @@ class ObjectDataset:
         self._handle = _Handle(self.path)
 
 
+def is_object_dataset(path) -> bool:
+    """Whether ``path`` is an HDF5 file written by :class:`ObjectDatasetWriter` (cheap: reads one attribute)."""
+    try:
+        if not h5py.is_hdf5(path):
+            return False
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("evsort_format")
+    except OSError:
+        return False
+    return (fmt.decode() if isinstance(fmt, bytes) else fmt) == FORMAT_NAME
+
+
 def open_object_dataset(path) -> ObjectDataset:
     """Open a data-set file for reading (same as ``ObjectDataset(path)``)."""
     return ObjectDataset(path)

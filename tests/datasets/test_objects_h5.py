@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from evsort.datasets.objects_h5 import EVENT_CHUNK, FORMAT_VERSION, ObjectDataset, ObjectDatasetWriter
+from evsort.datasets.objects_h5 import EVENT_CHUNK, FORMAT_VERSION, ObjectDataset, ObjectDatasetWriter, is_object_dataset
 from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
@@ -198,6 +198,8 @@ def test_foreign_and_corrupt_files_raise_format_error(tmp_path, samples):
         f["data"] = np.arange(3)
     with pytest.raises(FormatError, match="not an evsort object data set"):
         ObjectDataset(foreign)
+    assert not is_object_dataset(foreign) and not is_object_dataset(text) and not is_object_dataset(tmp_path / "missing.h5")
+    assert is_object_dataset(_write(tmp_path / "ours.h5", samples[:1]))
 
     with pytest.raises(FormatError, match="no such file"):
         ObjectDataset(tmp_path / "missing.h5")
