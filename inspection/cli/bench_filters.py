@@ -81,10 +81,28 @@ def _run_dv(make: Callable[[], object], slices) -> Callable[[], int]:
     return run
 
 
+def _cuts(events, packet_us: int | None, packet_events: int | None, chunk_events: int | None) -> list[tuple[str, list]]:
+    """The packet cuttings to measure: by time (the pipeline's default) and/or by count."""
+    cuts = []
+    if packet_events:
+        cuts.append((f"{packet_events} ev packets", _packets(events, None, packet_events)))
+    elif packet_us:
+        cuts.append((f"{packet_us} us packets", _packets(events, packet_us, None)))
+    if chunk_events:
+        cuts.append((f"{chunk_events} ev chunks", _packets(events, None, chunk_events)))
+    return cuts
+
+
 def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 260, packet_us: int | None = 500,
-                 packet_events: int | None = None, repeat: int = 3, dt_us: int = 2000, peers: bool = True,
+                 packet_events: int | None = None, chunk_events: int | None = 1_000_000, repeat: int = 3,
+                 dt_us: int = 2000, peers: bool = True, all_cuts_for_all: bool = False,
                  progress: Callable[[str], None] = lambda s: None) -> list[BenchRow]:
-    """Time every filter stage (and dv-processing's counterparts) on a simulated conveyor recording."""
+    """Time every filter stage (and dv-processing's counterparts) on a simulated conveyor recording.
+
+    Every task runs on the first cut (packets of ``packet_us`` µs or ``packet_events``
+    events); the headline tasks also on chunks of ``chunk_events`` events (the size a
+    reader hands out), where the per-packet Python overhead no longer hides the kernels.
+    """
     from evsort.inspection.denoise_roc import HOT, conveyor_recording
     from evsort.inspection.stages import StreamContext
     from evsort.plugins.filters import (BitShiftSubsample, HotPixelFilter, HotPixelMask, PolaritySelect,
@@ -98,12 +116,11 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
     mask_path = Path(tmp.name) / "hot.json"
     mask = HotPixelMask(width, height, hot_xy, method="simulated hot pixels")
     mask.save(mask_path)
-    packets = _packets(ev, packet_us, packet_events)
+    cuts = _cuts(ev, packet_us, packet_events, chunk_events)
     ctx = StreamContext(width, height, "simulated conveyor", packet_us)
-    cut = f"{packet_events} ev packets" if packet_events else f"{packet_us} us packets"
-    common = {"packets": len(packets), "cut": cut, "sensor": f"{width}x{height}"}
     m = str(mask_path)
     roi = dict(x0=width // 8, y0=height // 8, x1=width - width // 8 - 1, y1=height - height // 8 - 1)
+    headline = {"hot_pixels+stc k=2", "stc k=2", "stc k=1", "hot_pixels+stc k=1"}
     tasks = [
         ("hot_pixels+stc k=2", lambda: [SpatioTemporalFilter(k=2, dt_us=dt_us, hot_pixel_mask=m)], "fused: stc with hot_pixel_mask"),
         ("hot_pixels+stc k=2", lambda: [HotPixelFilter(mask=m), SpatioTemporalFilter(k=2, dt_us=dt_us)], "two stages"),
@@ -119,27 +136,36 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
         ("subsample >>1", lambda: [BitShiftSubsample(shift=1)], ""),
     ]
     rows: list[BenchRow] = []
-    for task, make, note in tasks:
-        progress(f"evsort {task} {note}")
-        run = _run_stages(make, packets, ctx)
-        n, s = best_of(run, repeat)
-        rows.append(BenchRow(task, "evsort", n, s, extra={**common, "kept": run.kept, "note": note}))
-    if not peers:
-        return rows
+    for ci, (cut, packets) in enumerate(cuts):
+        common = {"cut": cut, "packets": len(packets), "sensor": f"{width}x{height}"}
+        for task, make, note in tasks:
+            if ci and not all_cuts_for_all and task not in headline:
+                continue
+            progress(f"evsort {task} {note} ({cut})")
+            run = _run_stages(make, packets, ctx)
+            n, s = best_of(run, repeat)
+            rows.append(BenchRow(task, "evsort", n, s, extra={**common, "kept": run.kept, "note": note}))
+    if peers:
+        rows += _dv_rows(ev, mask, cuts, width, height, dt_us, roi, repeat, headline, all_cuts_for_all, progress)
+    # speed-up against dv-processing's BackgroundActivityNoiseFilter on the same cut (the reference)
+    ref = {r.extra["cut"]: r for r in rows if r.implementation == "dv-processing" and r.task == "stc k=1"}
+    for r in rows:
+        if r.implementation == "evsort" and r.extra["cut"] in ref:
+            r.extra["x_dv_ba"] = r.mev_per_s / ref[r.extra["cut"]].mev_per_s
+    tmp.cleanup()
+    return rows
+
+
+def _dv_rows(ev, mask, cuts, width, height, dt_us, roi, repeat, headline, all_cuts_for_all, progress) -> list[BenchRow]:
     try:
         import dv_processing as dv
     except ImportError:
         progress("dv-processing is not installed: no peer rows")
-        return rows
+        return []
     progress("converting the events into a dv-processing EventStore (not timed)")
     store = _dv_store(ev)
-    slices = [store.sliceTime(p.t_start, p.t_end) for p in packets] if not packet_events else \
-        [store.slice(i, len(p.events)) for i, p in zip(np.cumsum([0] + [len(p.events) for p in packets[:-1]]), packets)]
     dv_mask = np.ascontiguousarray(~mask.as_image()).astype(np.uint8) * 255
     dur = datetime.timedelta(microseconds=dt_us)
-
-    def ba():
-        return dv.noise.BackgroundActivityNoiseFilter((width, height), dur)
 
     class _Serial:
         """dv's EventFilterChain does not take an EventMaskFilter: run the two one after the other."""
@@ -158,28 +184,31 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
                 out = f.generateEvents()
             return out
 
-    def hot_ba():
-        return _Serial(dv.EventMaskFilter(dv_mask), ba())
+    def ba():
+        return dv.noise.BackgroundActivityNoiseFilter((width, height), dur)
 
     peer_tasks = [
         ("stc k=1", ba, "BackgroundActivityNoiseFilter"),
-        ("hot_pixels+stc k=1", hot_ba, "EventMaskFilter then BackgroundActivityNoiseFilter"),
+        ("hot_pixels+stc k=1", lambda: _Serial(dv.EventMaskFilter(dv_mask), ba()),
+         "EventMaskFilter then BackgroundActivityNoiseFilter"),
         ("hot_pixels", lambda: dv.EventMaskFilter(dv_mask), "EventMaskFilter"),
         ("roi rectangle", lambda: dv.EventRegionFilter((roi["x0"], roi["y0"], roi["x1"] - roi["x0"] + 1, roi["y1"] - roi["y0"] + 1)),
          "EventRegionFilter"),
         ("polarity on", lambda: dv.EventPolarityFilter(True), "EventPolarityFilter"),
     ]
-    for task, make, note in peer_tasks:
-        progress(f"dv-processing {task}")
-        run = _run_dv(make, slices)
-        n, s = best_of(run, repeat)
-        rows.append(BenchRow(task, "dv-processing", n, s, extra={**common, "kept": run.kept, "note": note}))
-    # speed-up of evsort against dv-processing's k=1 filter (the brief's reference)
-    ref = next(r for r in rows if r.implementation == "dv-processing" and r.task == "stc k=1")
-    for r in rows:
-        if r.implementation == "evsort":
-            r.extra["x_dv_ba"] = r.mev_per_s / ref.mev_per_s
-    tmp.cleanup()
+    rows = []
+    for ci, (cut, packets) in enumerate(cuts):
+        # the same events per packet: slice the store by the packets' event counts
+        starts = np.cumsum([0] + [len(p.events) for p in packets[:-1]])
+        slices = [store.slice(int(i), len(p.events)) for i, p in zip(starts, packets)]
+        common = {"cut": cut, "packets": len(packets), "sensor": f"{width}x{height}"}
+        for task, make, note in peer_tasks:
+            if ci and not all_cuts_for_all and task not in headline:
+                continue
+            progress(f"dv-processing {task} ({cut})")
+            run = _run_dv(make, slices)
+            n, s = best_of(run, repeat)
+            rows.append(BenchRow(task, "dv-processing", n, s, extra={**common, "kept": run.kept, "note": note}))
     return rows
 
 
@@ -191,6 +220,8 @@ def register(app: typer.Typer) -> None:
         events: int = typer.Option(10_000_000, "--events", "-n", help="Events in the simulated recording."),
         packet_us: int = typer.Option(500, "--packet-us", help="Packet span in µs."),
         packet_events: Optional[int] = typer.Option(None, "--packet-events", help="Cut packets by event count instead."),
+        chunk_events: int = typer.Option(1_000_000, "--chunk-events", help="Also time the headline filters on chunks of N events (0: don't)."),
+        all_cuts: bool = typer.Option(False, "--all-cuts", help="Time every filter on every cut."),
         repeat: int = typer.Option(3, "--repeat", help="Best of this many runs."),
         dt_us: int = typer.Option(2000, "--dt-us", help="STC/BA support window (µs)."),
         no_peers: bool = typer.Option(False, "--no-peers", help="Skip dv-processing."),
@@ -203,11 +234,11 @@ def register(app: typer.Typer) -> None:
 
         if events < 1000:
             raise ConfigError(f"--events must be at least 1000, got {events}")
-        if packet_us <= 0 or (packet_events is not None and packet_events <= 0):
+        if packet_us <= 0 or (packet_events is not None and packet_events <= 0) or chunk_events < 0:
             raise ConfigError("packet size must be positive")
         say = (lambda s: print(s, file=sys.stderr, flush=True)) if not as_json else (lambda s: None)
-        rows = filters_rows(events, packet_us=packet_us, packet_events=packet_events, repeat=repeat, dt_us=dt_us,
-                            peers=not no_peers, progress=say)
+        rows = filters_rows(events, packet_us=packet_us, packet_events=packet_events, chunk_events=chunk_events or None,
+                            repeat=repeat, dt_us=dt_us, peers=not no_peers, all_cuts_for_all=all_cuts, progress=say)
         emit(rows, as_json, title="filters (simulated conveyor, one core)")
 
     @main.bench_app.command("denoise-roc")

@@ -86,3 +86,28 @@ def test_cli_rejects_bad_lists(tmp_path, capsys):
     assert main(["bench", "denoise-roc", "--out-dir", str(tmp_path), "--k", "1,x"]) == 2
     assert "comma-separated" in capsys.readouterr().err
     assert main(["bench", "denoise-roc", "--out-dir", str(tmp_path), "--k", "9"]) == 2
+
+
+def test_bench_filters_rows_agree_with_dv_processing(capsys):
+    """A small run of `evsort bench filters`: rows per cut; same events kept where the rules are the same."""
+    pytest.importorskip("dv_processing")
+    rc = main(["bench", "filters", "--events", "60000", "--repeat", "1", "--chunk-events", "20000", "--json"])
+    assert rc == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["cut"] for r in rows} == {"500 us packets", "20000 ev chunks"}
+    kept = {(r["task"], r["implementation"], r["cut"], r["note"]): r["kept"] for r in rows}
+    for r in rows:
+        assert r["events"] == 60000 and r["seconds"] > 0 and r["mev_per_s"] > 0
+    cut = "500 us packets"
+    fused = kept[("hot_pixels+stc k=2", "evsort", cut, "fused: stc with hot_pixel_mask")]
+    assert fused == kept[("hot_pixels+stc k=2", "evsort", cut, "two stages")] < 60000
+    assert fused == kept[("hot_pixels+stc k=2", "evsort", "20000 ev chunks", "fused: stc with hot_pixel_mask")]
+    for task in ("hot_pixels", "roi rectangle", "polarity on"):
+        ours = [v for (t, impl, c, _), v in kept.items() if t == task and impl == "evsort" and c == cut]
+        theirs = [v for (t, impl, c, _), v in kept.items() if t == task and impl == "dv-processing" and c == cut]
+        assert ours == theirs, task
+    # k = 1: dv-processing's map starts at t = 0 (the simulated stream does too), so it keeps a few more early events
+    ba_ours = kept[("stc k=1", "evsort", cut, "jAER map")]
+    ba_dv = kept[("stc k=1", "dv-processing", cut, "BackgroundActivityNoiseFilter")]
+    assert 0 <= ba_dv - ba_ours < 0.01 * 60000
+    assert any("x_dv_ba" in r for r in rows)
