@@ -94,8 +94,14 @@ def test_learned_on_a_real_davis240c_recording_and_found_in_another(real):
     rep = learn_hot_pixels(real("npy/edat24_davis240c_screw_example_events.npy"), to_s=0.3, rate_hz=100, sigma=None)
     assert rep.mask.pixels.tolist() == [[27, 0], [63, 10], [153, 39], [138, 43], [12, 65], [29, 131]]
     assert rep.counts.duration_s == pytest.approx(0.3)
-    pick = count_events(real("npy/edat24_davis240c_pick_example_events.npy"))
+    # an open Reader works the same (what the GUI hands over), and is left open for its owner
+    from evsort.inspection.io import open_recording
+
+    with open_recording(real("npy/edat24_davis240c_pick_example_events.npy")) as reader:
+        pick = count_events(reader)
+        assert pick.events == 118558 and pick.counts.shape == (180, 240)
     busiest = np.argsort(pick.counts.reshape(-1))[::-1][:3]
+    assert pick.counts.reshape(-1)[busiest].tolist() == [287, 178, 116]
     for f in busiest:
         assert (int(f % 240), int(f // 240)) in rep.mask
     # hot pixels stand alone: every neighbour fires far less
