@@ -89,9 +89,9 @@ def _rate(hz: float | None) -> str:
 
 def _duration(us: int) -> str:
     if us >= 1_000_000:
-        return f"{us / 1e6:.3f} s"
+        return f"{us / 1e6:.4g} s"
     if us >= 1_000:
-        return f"{us / 1e3:.3f} ms"
+        return f"{us / 1e3:.4g} ms"
     return f"{us} µs"
 
 
@@ -120,6 +120,9 @@ def render(d: dict):
         g.add_row("repaired", ", ".join(f"{v:,} dropped: {k}" for k, v in d["repaired"].items()))
     for k, v in d["metadata"].items():
         text = v if isinstance(v, str) else json.dumps(v, default=_json_default)
+        lines = text.strip().splitlines() or [""]
+        if len(lines) > 1:
+            text = f"{lines[0]} … ({len(lines)} lines; all in --json)"
         if len(text) > 100:
             text = text[:97] + "..."
         g.add_row(str(k), text)
