@@ -50,6 +50,10 @@ SCENES: dict[str, SceneSpec] = {
 
 #: Rounds of top-up batches before giving up on a class the scene does not produce.
 MAX_ROUNDS = 20
+#: A round is cut into at least this many batches (fewer only with fewer objects), so
+#: small data sets still keep several workers busy; the cut depends on the counts
+#: alone, never on the number of workers, so the file does not either.
+MIN_BATCHES = 4
 
 
 @dataclass(frozen=True)
@@ -118,7 +122,7 @@ def _plan_round(spec: SceneSpec, missing: dict[str, int], seed: int, round_: int
         return []
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(round_), 0xBA7C]))
     labels = [labels[i] for i in rng.permutation(len(labels))]
-    n_batches = math.ceil(len(labels) / batch_objects)
+    n_batches = max(math.ceil(len(labels) / batch_objects), min(MIN_BATCHES, len(labels)))
     size = math.ceil(len(labels) / n_batches)
     return [
         BatchJob(spec.simulator_scene, round_, k, batch_seed(seed, round_, k), tuple(labels[k * size : (k + 1) * size]), spec.roi_size, **common)

@@ -87,6 +87,7 @@ def describe_sample(path: Path, i: int) -> dict:
 
 def _print(d: dict, title: str) -> None:
     from rich.console import Console
+    from rich.markup import escape
     from rich.panel import Panel
     from rich.table import Table
 
@@ -105,8 +106,8 @@ def _print(d: dict, title: str) -> None:
         text = str(v)
         if len(text) > 160:
             text = text[:157] + "..."
-        g.add_row(k.replace("_", " "), text)
-    Console().print(Panel(g, title=f"[bold]{title}", title_align="left", expand=False))
+        g.add_row(k.replace("_", " "), escape(text))
+    Console().print(Panel(g, title=f"[bold]{escape(title)}", title_align="left", expand=False))
 
 
 def _fmt(v) -> str:

@@ -48,6 +48,7 @@ def test_every_class_gets_exactly_its_count(tmp_path):
     assert ds.generator["seed"] == 5 and ds.generator["class_counts"] == {f"rings_{k}": 23 for k in range(4)}
     # batches: derived seeds, no more than batch_objects objects
     assert all(len(j.labels) <= 10 for j in runner.calls)
+    assert len([j for j in runner.calls if j.round == 0]) == 10  # 92 objects in batches of at most 10
     assert len({j.seed for j in runner.calls}) == len(runner.calls)
     assert runner.calls[0].seed == batch_seed(5, 0, 0)
 
@@ -133,5 +134,5 @@ def test_two_jobs_give_the_same_file_as_one(tmp_path):
 
     a = build_dataset("balls", tmp_path / "one.h5", per_class=1, seed=8, batch_objects=2, jobs=1)
     b = build_dataset("balls", tmp_path / "two.h5", per_class=1, seed=8, batch_objects=2, jobs=2)
-    assert a.batches == b.batches == 2
+    assert a.batches == b.batches == 4  # MIN_BATCHES, whatever the workers
     assert content(tmp_path / "one.h5") == content(tmp_path / "two.h5")
