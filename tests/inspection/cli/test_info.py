@@ -222,3 +222,67 @@ def test_bad_events_of_every_writable_format(fmt, fault, tmp_path, cli):
     assert fixed.returncode == 0, fixed.stderr
     (d,) = _json_lines(fixed.stdout)
     assert d["events"] == 4999 and sum(d["repaired"].values()) == 1
+
+
+# real samples, corrupted, all in one run of the command ---------------------------------
+def _real_claimed():
+    from pathlib import Path
+
+    real = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "real"
+    if not real.is_dir():
+        return []
+    claimed = {e for r in READERS.values() for e in r.extensions}
+    return [p for p in sorted(real.rglob("*")) if p.is_file() and p.name.endswith(tuple(claimed)) and not p.name.endswith(("_calib.txt", "_labels.csv"))]
+
+
+@pytest.mark.real_data
+def test_corrupted_real_samples_each_give_one_error_line(tmp_path, cli):
+    """Every real sample, cut inside a record or with its first bytes replaced: one error line each, exit 2."""
+    sources = _real_claimed()
+    if not sources:
+        pytest.skip("../shared/data/real absent")
+    bad = []
+    for i, src in enumerate(sources):
+        data = src.read_bytes()
+        d = tmp_path / f"{i:02d}"
+        d.mkdir()
+        magic = d / f"magic_{src.name}"
+        magic.write_bytes(b"\x00GARBAGE\xff\xfe" + data[10:])
+        bad.append(magic)
+        cut = d / f"cut_{src.name}"
+        cut.write_bytes(data[: len(data) // 3 + 3])
+        bad.append(cut)
+    res = cli("info", "--json", *bad)
+    assert res.returncode == 2
+    assert "Traceback" not in res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert all(ln.startswith("evsort: error: ") for ln in lines), lines
+    # every wrong-magic file is refused; a cut file is refused or yields its events before the cut
+    for p in bad:
+        if p.name.startswith("magic_"):
+            assert any(ln.startswith(f"evsort: error: {p}:") for ln in lines), f"{p.name} was not refused"
+    reported = {d["path"] for d in _json_lines(res.stdout)}
+    assert len(lines) + len(reported) == len(bad), lines
+    assert not any(p.startswith(str(tmp_path)) and "magic_" in p for p in reported)
+
+
+@pytest.mark.parametrize("enc", [e for e in ("evt2", "evt3") if e in READERS])
+def test_prophesee_event_outside_the_sensor(enc, tmp_path, cli):
+    """RAW files with an event beyond the header's geometry: exit 2 naming the byte; --repair drops it."""
+    bench = pytest.importorskip("evsort.inspection.io._bench_prophesee")
+    n = 4000
+    t = np.arange(n, dtype=np.int64) * 3 + 100
+    x = (np.arange(n) % 600).astype(np.uint16)
+    y = (np.arange(n) % 400).astype(np.uint16)
+    p = np.where(np.arange(n) % 3, 1, -1).astype(np.int8)
+    x[1500] = 700  # the header says 640 wide
+    path = tmp_path / f"out_{enc}.raw"
+    bench.write_raw(path, enc, t, x, y, p, 640, 480)
+    res = cli("info", "--json", path)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith(f"evsort: error: {path}: byte ") and "outside the sensor" in line
+    fixed = cli("info", "--json", "--repair", path)
+    assert fixed.returncode == 0, fixed.stderr
+    (d,) = _json_lines(fixed.stdout)
+    assert d["events"] == n - 1 and d["repaired"] == {"pixel outside the sensor": 1}
