@@ -228,12 +228,13 @@ def synthetic_events(n: int, width: int = 1280, height: int = 720, seed: int = 0
 
 
 # benchmark -----------------------------------------------------------------------
-def _evsort_reader(path: Path) -> Callable[[], int]:
+def _evsort_reader(path: Path, encoding: str) -> Callable[[], int]:
     from evsort.inspection.io import open_recording
 
     def run() -> int:
         n = 0
-        with open_recording(path) as r:
+        # The format is named, as the peers are told they read EVT files.
+        with open_recording(path, format=encoding) as r:
             for c in r.chunks():
                 n += len(c.events)
         return n
@@ -272,7 +273,7 @@ def _expelliarmus_reader(path: Path, encoding: str) -> Callable[[], int] | None:
 def _bench_file(path: Path, encoding: str, label: str, repeat: int) -> list[BenchRow]:
     rows = []
     impls = [
-        ("evsort", _evsort_reader(path)),
+        ("evsort", _evsort_reader(path, encoding)),
         ("faery", _faery_reader(path)),
         ("expelliarmus", _expelliarmus_reader(path, encoding)),
     ]

@@ -76,14 +76,13 @@ class PropheseeHeader:
     length: int
     fields: dict[str, str] = field(default_factory=dict)
     lines: list[str] = field(default_factory=list)
+    _lower: dict[str, str] = field(default_factory=dict, repr=False, compare=False)
 
     def get(self, key: str, default: str | None = None) -> str | None:
         """Value of ``key``, compared without regard to case."""
-        low = key.lower()
-        for k, v in self.fields.items():
-            if k.lower() == low:
-                return v
-        return default
+        if len(self._lower) != len(self.fields):
+            self._lower = {k.lower(): v for k, v in self.fields.items()}
+        return self._lower.get(key.lower(), default)
 
     # RAW -------------------------------------------------------------------------
     def evt_version(self) -> str | None:
@@ -231,7 +230,7 @@ def read_header(path: Path, *, kind: str) -> PropheseeHeader:
     """
     try:
         with open(path, "rb") as f:
-            head = f.read(MAX_HEADER_LINE * 16)
+            head = f.read(MAX_HEADER_LINE * 2)
             size = f.seek(0, 2)
     except OSError as e:
         raise FormatError(path, f"cannot open: {e.strerror}") from None
@@ -240,8 +239,8 @@ def read_header(path: Path, *, kind: str) -> PropheseeHeader:
     hdr = parse_header(head)
     if hdr is None:
         raise FormatError(path, f"no Prophesee {kind} header (the file should start with '% ' text lines)", offset=0)
-    if hdr.length >= len(head) and len(head) < size:
-        # Header longer than what we read: read the rest line by line.
+    if len(head) < size and hdr.length > len(head) - MAX_HEADER_LINE:
+        # The header may go on past what we read: read up to the longest header accepted.
         with open(path, "rb") as f:
             data = f.read(MAX_HEADER_LINE * MAX_HEADER_LINES)
         hdr = parse_header(data)

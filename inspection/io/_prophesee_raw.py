@@ -203,11 +203,14 @@ class PropheseeRawReader(Reader):
                 state[S_WORD0] = word0
                 pos = 0
                 while pos < want:
+                    # Most words carry at most one event: size the columns for the words
+                    # left (the kernel stops early, and continues next call, if vectors fill them).
+                    cap = min(capacity, want - pos + 12)
                     cols = (
-                        np.empty(capacity, np.int64),
-                        np.empty(capacity, np.uint16),
-                        np.empty(capacity, np.uint16),
-                        np.empty(capacity, np.int8),
+                        np.empty(cap, np.int64),
+                        np.empty(cap, np.uint16),
+                        np.empty(cap, np.uint16),
+                        np.empty(cap, np.int8),
                         np.empty(TRIGGER_CAPACITY, np.int64),
                         np.empty(TRIGGER_CAPACITY, np.int16),
                     )

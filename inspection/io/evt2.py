@@ -87,8 +87,9 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
         if room <= 0:
             break
         stop = i + room
+        # Unsigned indices spare numba its negative-index wraparound code in the hot loop.
         for j in range(i, stop):
-            w = np.int64(words[j])
+            w = np.int64(words[np.uint64(j)])
             ty = w >> 28
             if ty <= 1:  # CD_OFF / CD_ON
                 t = base + ((w >> 22) & 0x3F)
@@ -103,10 +104,10 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                         state[S_BAD_PIX_X] = x
                         state[S_BAD_PIX_Y] = y
                 last_t = t
-                t_out[n] = t
-                x_out[n] = x
-                y_out[n] = y
-                p_out[n] = 2 * ty - 1
+                t_out[np.uint64(n)] = t
+                x_out[np.uint64(n)] = x
+                y_out[np.uint64(n)] = y
+                p_out[np.uint64(n)] = 2 * ty - 1
                 n += 1
             elif ty == 8:  # EVT_TIME_HIGH
                 h = (w & 0x0FFFFFFF) << 6
@@ -115,8 +116,8 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                 th = h
                 base = th + wrap
             elif ty == 0xA:  # EXT_TRIGGER
-                trig_t[nt] = base + ((w >> 22) & 0x3F)
-                trig_kind[nt] = ((w >> 8) & 0x1F) * 2 + (w & 1)
+                trig_t[np.uint64(nt)] = base + ((w >> 22) & 0x3F)
+                trig_kind[np.uint64(nt)] = ((w >> 8) & 0x1F) * 2 + (w & 1)
                 nt += 1
             elif ty != 0xE and ty != 0xF:
                 ignored += 1

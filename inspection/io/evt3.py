@@ -111,8 +111,9 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
         if room <= 0:
             break
         stop = i + room
+        # Unsigned indices spare numba its negative-index wraparound code in the hot loop.
         for j in range(i, stop):
-            w = np.int64(words[j])
+            w = np.int64(words[np.uint64(j)])
             ty = w >> 12
             if ty == 2:  # ADDR_X
                 if is_cd:
@@ -126,10 +127,10 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                             state[S_BAD_PIX_X] = x
                             state[S_BAD_PIX_Y] = y
                     last_t = t
-                    t_out[n] = t
-                    x_out[n] = x
-                    y_out[n] = y
-                    p_out[n] = ((w >> 10) & 2) - 1
+                    t_out[np.uint64(n)] = t
+                    x_out[np.uint64(n)] = x
+                    y_out[np.uint64(n)] = y
+                    p_out[np.uint64(n)] = ((w >> 10) & 2) - 1
                     n += 1
                 else:
                     noncd += 1
@@ -159,10 +160,10 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                         pol = 2 * vp - 1
                         for k in range(nbits):
                             if (mask >> k) & 1:
-                                t_out[n] = t
-                                x_out[n] = bx + k
-                                y_out[n] = y
-                                p_out[n] = pol
+                                t_out[np.uint64(n)] = t
+                                x_out[np.uint64(n)] = bx + k
+                                y_out[np.uint64(n)] = y
+                                p_out[np.uint64(n)] = pol
                                 n += 1
                 else:
                     while mask:
@@ -181,8 +182,8 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                     tl = 0
                     t = loop + (th << 12)
             elif ty == 0xA:  # EXT_TRIGGER
-                trig_t[nt] = t
-                trig_kind[nt] = ((w >> 8) & 0xF) * 2 + (w & 1)
+                trig_t[np.uint64(nt)] = t
+                trig_kind[np.uint64(nt)] = ((w >> 8) & 0xF) * 2 + (w & 1)
                 nt += 1
             elif ty == 1:  # row address of non-CD (EM) events
                 y = w & 0x7FF

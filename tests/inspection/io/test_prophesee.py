@@ -507,3 +507,13 @@ def test_bench_rows_cover_all_implementations(real):
         assert ("read evt2", impl, "synthetic 0.02M events") in impls
     assert {r.events for r in rows if r.extra["file"] == path.name} == {5000}
     assert all(r.seconds > 0 for r in rows)
+
+
+def test_long_header_is_read_whole(tmp_path):
+    lines = b"".join(b"%% comment line %05d with some padding text to make it long\n" % i for i in range(400))
+    f = tmp_path / "long.raw"
+    hdr = b"% evt 3.0\n% geometry 640x480\n" + lines
+    f.write_bytes(hdr + np.array([0x8001, 0x000A, 0x2003], "<u2").tobytes())
+    with open_recording(f) as r:
+        assert r.data_offset == len(hdr) and len(hdr) > 16384
+        assert r.read_all().events.x.tolist() == [3]
