@@ -332,3 +332,36 @@ def test_preset_lookup_errors():
         Pipeline.load("nowhere/p.toml")
     with pytest.raises(ConfigError, match="is a directory"):
         Pipeline.load(Path(__file__).parent)
+
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+_TEXT = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    count=st.integers(1, 10),
+    ratio=st.floats(0.001, 0.999, allow_nan=False),
+    flag=st.booleans(),
+    label=_TEXT,
+    mode=st.sampled_from(["fast", "exact"]),
+    sizes=st.lists(st.integers(-(2**40), 2**40), max_size=5),
+    limit=st.none() | st.integers(0, 10**9),
+    packet=st.one_of(st.tuples(st.just("packet_us"), st.integers(1, 60_000_000)),
+                     st.tuples(st.just("packet_events"), st.integers(1, 100_000_000))),
+)
+def test_any_valid_pipeline_survives_the_toml_round_trip(toy_registry, count, ratio, flag, label, mode, sizes, limit, packet):
+    reg = toy_registry  # read only here
+    p = Pipeline.from_spec({"pipeline": {packet[0]: packet[1]}, "stage": [{"use": "toy_typed", "id": "t1", "params": {
+        "count": count, "ratio": ratio, "flag": flag, "label": label, "mode": mode, "sizes": sizes, "limit": limit}}]},
+        registry=reg)
+    q = Pipeline.from_toml(p.to_toml(), registry=reg)
+    assert q["t1"].config == p["t1"].config
+    assert q.packetization == p.packetization
+    # and the same values given as --set text come back the same
+    r = Pipeline.from_spec({"stage": [{"use": "toy_typed", "id": "t1"}]}, registry=reg)
+    r.apply_overrides([f"t1.count={count}", f"t1.ratio={ratio!r}", f"t1.flag={str(flag).lower()}",
+                       f"t1.mode={mode}", f"t1.sizes={sizes}", f"t1.limit={'none' if limit is None else limit}"])
+    r.set("t1", "label", label)
+    assert r["t1"].config == p["t1"].config

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from evsort.inspection.errors import ConfigError, PluginError
-from evsort.inspection.events import RecordingChunk
+from evsort.inspection.events import Events, RecordingChunk
 from evsort.inspection.io.base import Reader, StreamInfo
 from evsort.inspection.packets import packetize
 from evsort.inspection.pipeline import Pipeline
@@ -289,3 +289,29 @@ def test_a_structure_change_that_cannot_run_is_not_applied(toy_registry, events)
             p.disable("toy_tracker")  # the classifier would have nothing to classify
     assert "needs an enabled tracker" in runner.structure_error
     assert decisions == 6  # the previous chain kept running: one object per packet
+
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    gaps=st.lists(st.integers(0, 3000), min_size=1, max_size=300),
+    chunk=st.integers(1, 120),
+    cut=st.one_of(st.tuples(st.just("packet_us"), st.integers(1, 5000)), st.tuples(st.just("packet_events"), st.integers(1, 90))),
+    min_x=st.integers(0, 16),
+)
+def test_no_event_is_lost_or_repeated_whatever_the_cutting(toy_registry, events, gaps, chunk, cut, min_x):
+    t = np.cumsum(gaps)
+    ev = events(t, x=(t * 7) % 16)
+    chunks = [RecordingChunk(ev[i : i + chunk]) for i in range(0, len(ev), chunk)]
+    p = pipe_of(toy_registry, ("toy_min_x", {"min_x": min_x}), "toy_collect")
+    results = list(Runner(p, **{cut[0]: cut[1]}).run(chunks))
+    out = Events.concatenate([r.packet.events for r in results], ev.width, ev.height)
+    assert out == ev[ev.x >= min_x]
+    assert sum(len(r.raw) for r in results) == len(ev)
+    spans = [(r.packet.t_start, r.packet.t_end) for r in results]
+    assert all(a < b for a, b in spans) and all(b1 <= a2 for (_, b1), (a2, _) in zip(spans, spans[1:]))
+    for r in results:  # every event lies in its packet's span
+        if len(r.raw):
+            assert r.packet.t_start <= r.raw.events.t[0] and r.raw.events.t[-1] < r.packet.t_end
