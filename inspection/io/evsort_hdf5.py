@@ -60,7 +60,7 @@ def is_evsort_hdf5(path) -> bool:
             if isinstance(fmt, bytes):
                 fmt = fmt.decode()
             return fmt == FORMAT_NAME
-    except (OSError, ValueError):
+    except Exception:  # noqa: BLE001 - sniffing a damaged HDF5 file must answer "not mine", whatever h5py raises
         return False
 
 
@@ -177,7 +177,7 @@ class EvsortHdf5Reader(Reader):
         try:
             side = {s: self._side(s) for s in ("frames", "imu", "triggers")}
             side_t = {s: (d["t"][:] if d is not None else None) for s, d in side.items()}
-        except (OSError, RuntimeError, KeyError, ValueError) as e:
+        except (OSError, RuntimeError, KeyError, ValueError, TypeError) as e:
             raise self.error(f"cannot read data (corrupt or truncated file?): {e}") from None
         side_pos = {s: 0 for s in side}
         step = self.chunk_events
@@ -195,7 +195,7 @@ class EvsortHdf5Reader(Reader):
                     side_pos[s] = max(side_pos[s], i1)
                 yield RecordingChunk(ev, parts.get("frames"), parts.get("imu"), parts.get("triggers"),
                                      extra={"event_index": a})
-        except (OSError, RuntimeError, KeyError, ValueError) as e:
+        except (OSError, RuntimeError, KeyError, ValueError, TypeError) as e:
             raise self.error(f"cannot read data (corrupt or truncated file?): {e}") from None
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
