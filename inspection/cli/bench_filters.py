@@ -25,7 +25,27 @@ from typing import Callable, Optional
 import numpy as np
 import typer
 
-from evsort.inspection.bench import BenchRow, best_of, emit
+from evsort.inspection.bench import BenchRow, emit
+
+
+def _best_of(fn: Callable[[], int], repeat: int) -> tuple[int, float, float]:
+    """Like :func:`evsort.inspection.bench.best_of`, also returning the best CPU time of this process.
+
+    On a shared machine the wall time includes waiting for a core; the process's CPU
+    time does not, so rows carry both (``seconds`` is wall time, ``cpu_mev_s`` from CPU time).
+    """
+    best_wall = best_cpu = float("inf")
+    n = 0
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        n = fn()
+        best_cpu = min(best_cpu, time.process_time() - c0)
+        best_wall = min(best_wall, time.perf_counter() - w0)
+    return n, best_wall, best_cpu
+
+
+def _row(task, impl, n, wall, cpu, extra) -> BenchRow:
+    return BenchRow(task, impl, n, wall, extra={**extra, "cpu_mev_s": n / cpu / 1e6 if cpu > 0 else float("nan")})
 
 
 def _packets(events, packet_us: int | None, packet_events: int | None):
@@ -143,8 +163,8 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
                 continue
             progress(f"evsort {task} {note} ({cut})")
             run = _run_stages(make, packets, ctx)
-            n, s = best_of(run, repeat)
-            rows.append(BenchRow(task, "evsort", n, s, extra={**common, "kept": run.kept, "note": note}))
+            n, wall, cpu = _best_of(run, repeat)
+            rows.append(_row(task, "evsort", n, wall, cpu, {**common, "kept": run.kept, "note": note}))
     if peers:
         rows += _dv_rows(ev, mask, cuts, width, height, dt_us, roi, repeat, headline, all_cuts_for_all, progress)
     # speed-up against dv-processing's BackgroundActivityNoiseFilter on the same cut (the reference)
@@ -152,6 +172,7 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
     for r in rows:
         if r.implementation == "evsort" and r.extra["cut"] in ref:
             r.extra["x_dv_ba"] = r.mev_per_s / ref[r.extra["cut"]].mev_per_s
+            r.extra["cpu_x_dv_ba"] = r.extra["cpu_mev_s"] / ref[r.extra["cut"]].extra["cpu_mev_s"]
     tmp.cleanup()
     return rows
 
@@ -207,8 +228,8 @@ def _dv_rows(ev, mask, cuts, width, height, dt_us, roi, repeat, headline, all_cu
                 continue
             progress(f"dv-processing {task} ({cut})")
             run = _run_dv(make, slices)
-            n, s = best_of(run, repeat)
-            rows.append(BenchRow(task, "dv-processing", n, s, extra={**common, "kept": run.kept, "note": note}))
+            n, wall, cpu = _best_of(run, repeat)
+            rows.append(_row(task, "dv-processing", n, wall, cpu, {**common, "kept": run.kept, "note": note}))
     return rows
 
 
