@@ -629,9 +629,20 @@ class ObjectDataset:
             raise TypeError("index an ObjectDataset with an integer; use subset() for a selection")
         return self._read_sample(self._row(i))
 
+    #: Events read at once when iterating over the samples (bounds the memory of ``for s in ds``).
+    ITER_EVENTS = 1 << 20
+
     def __iter__(self) -> Iterator[ObjectSample]:
-        for batch in self.iter_batches(256):
-            yield from batch
+        counts = self.event_counts
+        start = 0
+        n = len(self)
+        while start < n:
+            # as many following samples as fit in ITER_EVENTS (at least one)
+            stop = start + 1 + int(np.searchsorted(np.cumsum(counts[start + 1 : start + 4097]), self.ITER_EVENTS - counts[start], side="right"))
+            rows = self._rows[start:stop]
+            for r, e in zip(rows, self._events_for_rows(rows)):
+                yield self._read_sample(int(r), e)
+            start = stop
 
     def event_arrays(self, i) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Sample ``i``'s event columns ``(t, x, y, p)`` as plain numpy arrays."""

@@ -200,9 +200,8 @@ def split(
             gen["split"] = {"from": file.name, "part": name, "fractions": manifest["fractions"], "seed": seed}
             sub = ds.subset(rows)
             with ObjectDatasetWriter(target, ds.roi_size, ds.sensor_size, class_names=ds.class_names, generator=gen, compression=compression) as w:
-                for batch in sub.iter_batches(256):
-                    for s in batch:
-                        w.append(s)
+                for s in sub:
+                    w.append(s)
             counts = {k if k is not None else "(unlabelled)": v for k, v in sub.class_counts().items()}
             manifest["parts"][name] = {"file": target.name, "samples": len(sub), "class_counts": counts, "rows": rows.tolist()}
             print(f"{target}: {len(sub)} samples ({', '.join(f'{k} {v}' for k, v in counts.items())})")

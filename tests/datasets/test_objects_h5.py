@@ -224,3 +224,27 @@ def test_foreign_and_corrupt_files_raise_format_error(tmp_path, samples):
     cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(FormatError, match="cut.h5"):
         ObjectDataset(cut)
+
+
+def test_iteration_reads_in_bounded_runs(tmp_path, samples, same_sample, monkeypatch):
+    path = _write(tmp_path / "d.h5", samples)
+    ds = ObjectDataset(path)
+    reads = []
+    original = ObjectDataset._read_events
+
+    def spy(self, start, count):
+        reads.append(count)
+        return original(self, start, count)
+
+    monkeypatch.setattr(ObjectDataset, "_read_events", spy)
+    monkeypatch.setattr(ObjectDataset, "ITER_EVENTS", 5000)
+    got = list(ds)
+    assert len(got) == len(samples)
+    for a, b in zip(samples, got):
+        same_sample(a, b)
+    biggest = max(s.n_events for s in samples)
+    assert len(reads) > 1 and max(reads) <= max(5000, biggest)
+    assert sum(reads) == sum(s.n_events for s in samples)
+    sub = ds.subset([5, 1, 2])  # not back to back in the file: read one by one
+    reads.clear()
+    assert [s.object_id for s in sub] == [5, 1, 2]
