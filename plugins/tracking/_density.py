@@ -78,12 +78,75 @@ def merge_modes(modes, dist):
 
 
 @numba.njit(cache=True, nogil=True)
+def _hist_rank(h, lo, r):
+    """Value of rank ``r`` (0-based) among integer samples histogrammed in ``h`` (bin i holds value lo + i)."""
+    c = 0
+    for i in range(h.shape[0]):
+        c += h[i]
+        if c > r:
+            return lo + i
+    return lo + h.shape[0] - 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _hist_percentile(h, lo, total, q):
+    """``q``-th percentile (0–100) of the histogrammed samples, linearly interpolated as numpy does."""
+    pos = q / 100.0 * (total - 1)
+    r = int(math.floor(pos))
+    a = _hist_rank(h, lo, r)
+    b = _hist_rank(h, lo, min(r + 1, total - 1))
+    return a + (pos - r) * (b - a)
+
+
+@numba.njit(cache=True, nogil=True)
+def extent_centres(x, y, t, t_end, modes, radius_px, pct):
+    """Centre of each cluster as the midpoint of its robust extent, and its events' mean age.
+
+    The ``pct`` and ``100 - pct`` percentiles of the events' x and y within
+    ``radius_px`` of the mode bound the object; their midpoint is its geometric
+    centre whatever the texture inside (rotating rings, dots) does to the
+    events' centroid. Coordinates are whole pixels, so the percentiles come
+    from a histogram — one pass, no sorting.
+    """
+    m = modes.shape[0]
+    out = modes.copy()
+    age = np.zeros(m)
+    r2 = radius_px * radius_px
+    span = int(2 * radius_px) + 3
+    hx = np.zeros(span, np.int64)
+    hy = np.zeros(span, np.int64)
+    for s in range(m):
+        hx[:] = 0
+        hy[:] = 0
+        lox = int(math.floor(modes[s, 0] - radius_px)) - 1
+        loy = int(math.floor(modes[s, 1] - radius_px)) - 1
+        k = 0
+        st = 0.0
+        for i in range(x.shape[0]):
+            xi = x[i] + 0.5
+            yi = y[i] + 0.5
+            if (xi - modes[s, 0]) ** 2 + (yi - modes[s, 1]) ** 2 <= r2:
+                hx[int(x[i]) - lox] += 1
+                hy[int(y[i]) - loy] += 1
+                st += float(t_end - t[i])
+                k += 1
+        if k == 0:
+            continue
+        out[s, 0] = 0.5 + 0.5 * (_hist_percentile(hx, lox, k, pct) + _hist_percentile(hx, lox, k, 100.0 - pct))
+        out[s, 1] = 0.5 + 0.5 * (_hist_percentile(hy, loy, k, pct) + _hist_percentile(hy, loy, k, 100.0 - pct))
+        age[s] = st / k
+    return out, age
+
+
+@numba.njit(cache=True, nogil=True)
 def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell, time_scale_us,
-           bandwidth, block, seed_min, exclude_px, merge_px, radius_px, min_events, max_iter):
+           bandwidth, block, seed_min, exclude_px, merge_px, radius_px, min_events, max_iter, extent_pct):
     """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
 
     Returns centres ``(m, 2)`` of clusters with at least ``min_events`` events within
-    ``radius_px`` and their weighted mean age (µs before ``t_end``).
+    ``radius_px`` and their mean age (µs before ``t_end``). With ``extent_pct`` > 0 the
+    centre is the midpoint of the cluster's robust extent (see :func:`extent_centres`),
+    else its kernel-weighted centroid.
     """
     w = grids_f[0]
     wx = grids_f[1]
@@ -118,6 +181,8 @@ def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell
     count, cen, age = support(grids_n, w, wx, wy, wt, modes, float(cell), radius_px)
     clear_cells(grids_n, w, wx, wy, wt, touched, k)
     ok = count >= min_events
+    if extent_pct > 0:
+        return extent_centres(x, y, t, t_end, modes[ok].copy(), radius_px, extent_pct)
     return cen[ok].copy(), age[ok].copy()
 
 

@@ -318,7 +318,7 @@ def smooth(ts, states, covs, order, q):
             Pk = covs[k, a, :d, :d].copy()
             sp = Fd @ states[k, a, :d].copy()
             Pp = Fd @ Pk @ Fd.T + Qd
-            G = Pk @ Fd.T @ np.linalg.pinv(Pp)
+            G = Pk @ Fd.T @ np.linalg.inv(Pp)  # Pp is symmetric positive definite
             out[k, a, :d] = states[k, a, :d] + G @ (out[k + 1, a, :d] - sp)
             Pout[k, a, :d, :d] = Pk + G @ (Pout[k + 1, a, :d, :d] - Pp) @ G.T
     return out

@@ -44,6 +44,8 @@ class MeanShiftConfig(StageConfig):
     process_noise: float = Field(0.05, gt=0, le=1e4, description="Spectral density of the white noise driving the motion model")
     initial_velocity_px_per_ms: tuple[float, float] = Field((0.0, 0.0), description="Typical velocity of new objects (vx, vy)", json_schema_extra={"unit": "px/ms"})
     initial_velocity_std: float = Field(5.0, gt=0, description="Uncertainty of that guess", json_schema_extra={"unit": "px/ms"})
+    centre: Literal["extent", "centroid"] = Field("extent", description="Object centre: midpoint of the events' robust extent (texture-proof) or their kernel-weighted centroid")
+    extent_percentile: float = Field(3.0, gt=0, lt=50, description="Percentile that bounds the extent on each side (robust to stray events)", json_schema_extra={"unit": "%"})
     max_iter: int = Field(20, ge=1, le=200, description="Mean-shift iterations per seed")
     margin_px: float = Field(8.0, ge=0, le=200, description="Extra border kept around the ROI while a track lives (motion within a packet)", json_schema_extra={"unit": "px"})
     max_tracks: int = Field(64, ge=1, le=4096, description="Tracks (tentative ones included) alive at once; further clusters are ignored and counted")
@@ -154,7 +156,7 @@ class MeanShiftTracker(TrackerStage):
                 ev.x, ev.y, ev.t, t_end, gn, gf, touched, np.nan_to_num(preds, nan=-1e9),
                 self.context.width, self.context.height, c.cell_px, c.time_scale_us, bandwidth,
                 max(1, int(round(bandwidth / c.cell_px))), max(1, c.min_events // 4), half_roi,
-                self._radius(c.merge_px, bandwidth), self._radius(c.support_radius_px, half_roi), c.min_events, c.max_iter,
+                self._radius(c.merge_px, bandwidth), self._radius(c.support_radius_px, half_roi), c.min_events, c.max_iter, c.extent_percentile if c.centre == "extent" else 0.0,
             )
         elif not self._T[:, _table.ALIVE].any():
             return []
