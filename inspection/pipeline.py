@@ -56,16 +56,21 @@ _TOP_KEYS = ("pipeline", "stage")
 _STAGE_KEYS = ("use", "id", "enabled", "params")
 
 
+#: Largest packets allowed: a packet is held in memory whole, and stages keep per-packet scratch space.
+MAX_PACKET_US = 10_000_000
+MAX_PACKET_EVENTS = 10_000_000
+
+
 class PipelineSettings(StageConfig):
     """The ``[pipeline]`` table: name and packet cutting."""
 
     name: str = Field("pipeline", description="Name shown in the GUI and in reports.")
     description: str = Field("", description="One line saying what the pipeline is for.")
     packet_us: int | None = Field(
-        500, ge=1, le=60_000_000, description="Packet span (packets by time).", json_schema_extra={"unit": "us"}
+        500, ge=1, le=MAX_PACKET_US, description="Packet span (packets by time).", json_schema_extra={"unit": "us"}
     )
     packet_events: int | None = Field(
-        None, ge=1, le=100_000_000, description="Events per packet (packets by count; overrides packet_us).",
+        None, ge=1, le=MAX_PACKET_EVENTS, description="Events per packet (packets by count; overrides packet_us).",
         json_schema_extra={"unit": "events"},
     )
 

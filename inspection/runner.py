@@ -40,8 +40,10 @@ from typing import Iterator
 from evsort.inspection.errors import ConfigError, EvsortError, PluginError
 from evsort.inspection.events import Events, RecordingChunk
 from evsort.inspection.packets import Packet, packetize
-from evsort.inspection.pipeline import Pipeline, Step
-from evsort.inspection.stages import StageKind, StreamContext
+from pydantic import ValidationError
+
+from evsort.inspection.pipeline import Pipeline, PipelineSettings, Step
+from evsort.inspection.stages import StageKind, StreamContext, format_validation_error
 
 __all__ = ["StageMeter", "RunStats", "PacketResult", "StageError", "Runner", "run_pipeline", "open_source"]
 
@@ -243,6 +245,11 @@ class Runner:
                  packet_us: int | None = None, packet_events: int | None = None, emit_empty: bool | None = None):
         if packet_us is not None and packet_events is not None:
             raise ConfigError("give packet_us or packet_events, not both")
+        if packet_us is not None or packet_events is not None:
+            try:  # the same bounds as in a pipeline file
+                PipelineSettings(packet_us=packet_us, packet_events=packet_events)
+            except ValidationError as e:
+                raise ConfigError(format_validation_error("packet", e, PipelineSettings)) from None
         self.pipeline = pipeline
         self.perf = perf
         self.counts = counts or perf

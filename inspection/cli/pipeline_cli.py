@@ -125,9 +125,11 @@ def filter_file(
 
     if packet_us is not None and packet_events is not None:
         raise ConfigError("give --packet-us or --packet-events, not both")
-    for name, v in (("--packet-us", packet_us), ("--packet-events", packet_events)):
-        if v is not None and v <= 0:
-            raise ConfigError(f"{name} must be a positive number, got {v}")
+    from evsort.inspection.pipeline import MAX_PACKET_EVENTS, MAX_PACKET_US
+
+    for name, v, top in (("--packet-us", packet_us, MAX_PACKET_US), ("--packet-events", packet_events, MAX_PACKET_EVENTS)):
+        if v is not None and not 1 <= v <= top:
+            raise ConfigError(f"{name} must be between 1 and {top:,}, got {v}")
     if src.resolve() == dst.resolve() or (dst.exists() and os.path.samefile(src, dst)):
         raise ConfigError(f"{dst}: is the input file; refusing to overwrite it, give another output path")
     full = Pipeline.load(config)

@@ -121,7 +121,7 @@ def test_relative_paths_in_a_file_are_relative_to_that_file(toy_registry, tmp_pa
         ('[[stage]]\nenabled = true\n', r"stage #1: needs `use = \"STAGE_NAME\"`"),
         ('[[stages]]\nuse = "toy_min_x"\n', r"unknown top-level key 'stages'; did you mean 'stage'"),
         ('[stage]\nuse = "toy_min_x"\n', r"stages are written as \[\[stage\]\] tables"),
-        ('[pipeline]\npacket_us = 0\n', r"pipeline.packet_us: .*greater than or equal to 1, got 0 \(allowed: >= 1, <= 60000000\)"),
+        ('[pipeline]\npacket_us = 0\n', r"pipeline.packet_us: .*greater than or equal to 1, got 0 \(allowed: >= 1, <= 10000000\)"),
         ('[pipeline]\npacket_us = 10\npacket_events = 10\n', r"both packet_us and packet_events"),
         ('[pipeline]\npaket_us = 10\n', r"pipeline.paket_us: unknown parameter; did you mean 'packet_us'"),
         ('[[stage]]\nuse = "toy_min_x"\n[[stage]]\nuse = "toy_min_x"\n', r"stage #2 \('toy_min_x'\): the id 'toy_min_x' is already used by stage #1"),
@@ -348,8 +348,8 @@ _TEXT = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters
     mode=st.sampled_from(["fast", "exact"]),
     sizes=st.lists(st.integers(-(2**40), 2**40), max_size=5),
     limit=st.none() | st.integers(0, 10**9),
-    packet=st.one_of(st.tuples(st.just("packet_us"), st.integers(1, 60_000_000)),
-                     st.tuples(st.just("packet_events"), st.integers(1, 100_000_000))),
+    packet=st.one_of(st.tuples(st.just("packet_us"), st.integers(1, 10_000_000)),
+                     st.tuples(st.just("packet_events"), st.integers(1, 10_000_000))),
 )
 def test_any_valid_pipeline_survives_the_toml_round_trip(toy_registry, count, ratio, flag, label, mode, sizes, limit, packet):
     reg = toy_registry  # read only here

@@ -152,7 +152,7 @@ def test_an_input_error_midway_closes_the_output(tmp_path, pipe_file, capsys, mo
         (["--config", "PIPE", "--set", "toy_min_x.min_x=-3"], "toy_min_x.min_x: Input should be greater than or equal to 0, got -3 (allowed: >= 0, <= 4096)"),
         (["--config", "PIPE", "--set", "toy_mn_x.min_x=3"], "did you mean 'toy_min_x'"),
         (["--config", "PIPE", "--packet-us", "10", "--packet-events", "5"], "not both"),
-        (["--config", "PIPE", "--packet-us", "0"], "--packet-us must be a positive number"),
+        (["--config", "PIPE", "--packet-us", "0"], "--packet-us must be between 1 and 10,000,000, got 0"),
     ],
 )
 def test_filter_argument_errors_are_one_line(recording, pipe_file, tmp_path, capsys, args, message):

@@ -122,6 +122,8 @@ def test_packets_by_count_and_overrides(toy_registry, events):
     assert Runner(p).run_all(ev).packets == 4
     with pytest.raises(ConfigError, match="not both"):
         Runner(p, packet_us=1, packet_events=1)
+    with pytest.raises(ConfigError, match=r"packet.packet_events: .*greater than or equal to 1, got 0"):
+        Runner(p, packet_events=0)
 
 
 def test_sources_of_every_kind(toy_registry, events):
