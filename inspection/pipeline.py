@@ -389,6 +389,14 @@ class Pipeline:
                     d["params"][k] = p.resolve().relative_to(folder).as_posix()
         path.write_text(dump_toml(spec), encoding="utf-8")
 
+    def clone(self) -> "Pipeline":
+        """A new pipeline with the same stages and parameters and fresh stage instances (no state).
+
+        For running one configuration on several streams at once (a process
+        pool, a cluster: send :meth:`to_spec` and call :meth:`from_spec` there).
+        """
+        return Pipeline.from_spec(self.to_spec(), registry=self.registry, base_dir=self.base_dir)
+
     # access ------------------------------------------------------------------------
     @property
     def name(self) -> str:

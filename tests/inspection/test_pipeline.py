@@ -299,6 +299,15 @@ def test_validate_needs_a_tracker_before_object_stages(toy_registry):
         p.validate()
 
 
+def test_clone_has_the_same_config_and_its_own_stages(toy_registry):
+    p = build(FULL, toy_registry)
+    q = p.clone()
+    assert q.to_spec() == p.to_spec()
+    assert all(a.stage is not b.stage for a, b in zip(p, q))
+    q.set("toy_min_x", "min_x", 11)
+    assert p["toy_min_x"].config.min_x == 3
+
+
 def test_reset_reaches_every_stage(toy_registry):
     p = build(FULL, toy_registry)
     p.reset()
