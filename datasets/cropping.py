@@ -159,13 +159,23 @@ class _Live:
 
 
 def _prepare(obj: dict, span: str, roi: int, sensor: tuple[int, int]) -> _Live | None:
+    if not isinstance(obj, dict) or "id" not in obj:
+        raise ConfigError(f"ground-truth object {obj!r:.60} has no 'id'")
     raw = obj.get("track")
-    track = np.asarray(raw if raw is not None else [], dtype=np.float64).reshape(-1, 3)
-    if not len(track) or obj.get("t_in_view_us") is None:
+    try:
+        track = np.asarray(raw if raw is not None else [], dtype=np.float64)
+        if track.size and (track.ndim != 2 or track.shape[1] != 3):
+            raise ValueError
+        track = track.reshape(-1, 3)
+        view = obj.get("t_in_view_us")
+        if view is not None:
+            a, b = (int(v) for v in view)
+    except (TypeError, ValueError):
+        raise ConfigError(f"ground-truth object {obj['id']}: track rows must be [t_us, x_px, y_px] and t_in_view_us [a, b]") from None
+    if not len(track) or view is None:
         return None
     order = np.argsort(track[:, 0], kind="stable")
     track = track[order]
-    a, b = (int(v) for v in obj["t_in_view_us"])
     if span == "fully_visible":
         fv = roi_fully_visible(track[(track[:, 0] >= a) & (track[:, 0] <= b)], roi, sensor)
         if fv is None:
@@ -226,8 +236,12 @@ def crop_objects(
         raise ConfigError(f"ROI size must be positive, not {roi_size}")
     if span not in _SPANS:
         raise ConfigError(f"span must be one of {', '.join(_SPANS)}, not {span!r}")
-    sensor = tuple(int(v) for v in truth["sensor"])
-    pending = [o for o in (_prepare(obj, span, roi, sensor) for obj in truth["objects"]) if o is not None]
+    try:
+        sensor = tuple(int(v) for v in truth["sensor"])
+        objects = list(truth["objects"])
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError("ground truth needs 'sensor': [width, height] and an 'objects' list") from None
+    pending = [o for o in (_prepare(obj, span, roi, sensor) for obj in objects) if o is not None]
     pending.sort(key=lambda o: o.t0)
     nxt = 0
     live: list[_Live] = []

@@ -148,3 +148,17 @@ def test_track_with_velocity_finite_differences():
     tr = track_with_velocity([[0, 0, 0], [1000, 2, -1], [2000, 4, -2]])
     assert tr[:, 3].tolist() == [2.0, 2.0, 2.0] and tr[:, 4].tolist() == [-1.0, -1.0, -1.0]
     assert track_with_velocity([[5, 1, 1]])[0, 3:].tolist() == [0.0, 0.0]
+
+
+def test_malformed_truth_is_a_config_error():
+    ev, track, _ = _moving_square_stream(1.0, 0.0, 20, 30, 20)
+    bad_track = {"sensor": [W, H], "objects": [{"id": 1, "label": "a", "t_in_view_us": [0, 9], "track": [[0, 1], [1, 2]]}]}
+    with pytest.raises(ConfigError, match="object 1: track rows"):
+        list(crop_objects(_chunks(ev, 100), bad_track, ROI))
+    with pytest.raises(ConfigError, match="'sensor'"):
+        list(crop_objects(_chunks(ev, 100), {"objects": []}, ROI))
+    with pytest.raises(ConfigError, match="no 'id'"):
+        list(crop_objects(_chunks(ev, 100), {"sensor": [W, H], "objects": [{"track": []}]}, ROI))
+    # an object never in view yields nothing rather than failing
+    unseen = {"sensor": [W, H], "objects": [{"id": 2, "label": "a", "t_in_view_us": None, "track": []}]}
+    assert list(crop_objects(_chunks(ev, 100), unseen, ROI)) == []
