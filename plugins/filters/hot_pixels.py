@@ -19,7 +19,6 @@ import datetime as _dt
 import json
 import math
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 

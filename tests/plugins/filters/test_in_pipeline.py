@@ -10,7 +10,7 @@ from evsort.inspection.events import Events
 from evsort.inspection.pipeline import Pipeline
 from evsort.inspection.registry import registry
 from evsort.inspection.runner import Runner
-from evsort.plugins.filters import HotPixelMask, RegionOfInterest, SpatioTemporalFilter
+from evsort.plugins.filters import HotPixelMask, RegionOfInterest
 from evsort.plugins.filters.noise import stc_filter
 
 NAMES = {
