@@ -215,7 +215,7 @@ class NumpyReader(Reader):
                 raise self.error("not a NumPy file (no .npy magic and not a zip archive)", offset=0)
         except FormatError:
             raise
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, SyntaxError, tokenize.TokenError, zlib.error) as e:
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, SyntaxError, tokenize.TokenError, zlib.error, RuntimeError, NotImplementedError) as e:
             raise self.error(f"cannot read NumPy data: {e}", offset=0) from None
         size_from = "given" if width is not None and height is not None else "largest x/y + 1"
         if width is None or height is None:

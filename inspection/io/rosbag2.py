@@ -271,7 +271,7 @@ class Rosbag2Reader(Reader):
         from evsort.inspection.io.evt3 import decode_evt3
 
         w, h = self.width, self.height
-        state = new_state(w, h)
+        state = new_state()
         cap = self.chunk_events
         tcap = 1 << 12
 
