@@ -2,7 +2,8 @@
 
 :func:`bench_prophesee` times reading whole EVT 2.0 / EVT 3.0 files with
 evsort, faery and expelliarmus in the same run (best of a few repeats, after
-a warm-up so numba compilation is not timed). The real sample files are short
+a warm-up so numba compilation is not timed; implementations take turns so
+they share the machine's background load). The real sample files are short
 (≤ 0.5 M events), so it also writes synthetic long files with
 :func:`write_raw` and times those.
 
@@ -271,22 +272,33 @@ def _expelliarmus_reader(path: Path, encoding: str) -> Callable[[], int] | None:
 
 
 def _bench_file(path: Path, encoding: str, label: str, repeat: int) -> list[BenchRow]:
-    rows = []
     impls = [
-        ("evsort", _evsort_reader(path, encoding)),
-        ("faery", _faery_reader(path)),
-        ("expelliarmus", _expelliarmus_reader(path, encoding)),
+        (name, fn)
+        for name, fn in (
+            ("evsort", _evsort_reader(path, encoding)),
+            ("faery", _faery_reader(path)),
+            ("expelliarmus", _expelliarmus_reader(path, encoding)),
+        )
+        if fn is not None
     ]
-    for name, fn in impls:
-        if fn is None:
-            continue
-        fn()  # warm-up: numba compilation / page cache
-        n, sec = best_of(fn, repeat)
-        rows.append(BenchRow(f"read {encoding}", name, n, sec, extra={"file": label}))
-    return rows
+    slowest = 0.0
+    for _, fn in impls:
+        _, sec = best_of(fn, 1)  # warm-up: numba compilation, page cache
+        slowest = max(slowest, sec)
+    # Round-robin repeats, best of each: on a shared machine every implementation
+    # then sees the same background load. Short files get more rounds (up to
+    # about a quarter second per implementation) so one quiet moment is caught.
+    rounds = max(repeat, min(50, int(0.25 / max(slowest, 1e-4))))
+    best = {name: (0, float("inf")) for name, _ in impls}
+    for _ in range(rounds):
+        for name, fn in impls:
+            n, sec = best_of(fn, 1)
+            if sec < best[name][1]:
+                best[name] = (n, sec)
+    return [BenchRow(f"read {encoding}", name, n, sec, extra={"file": label}) for name, (n, sec) in best.items()]
 
 
-def bench_prophesee(paths: Sequence[os.PathLike | str] = (), *, synthetic_events_n: int = SYNTHETIC_EVENTS, repeat: int = 3) -> list[BenchRow]:
+def bench_prophesee(paths: Sequence[os.PathLike | str] = (), *, synthetic_events_n: int = SYNTHETIC_EVENTS, repeat: int = 5) -> list[BenchRow]:
     """Time evsort, faery and expelliarmus reading EVT 2.0 / EVT 3.0 files.
 
     Parameters
@@ -296,7 +308,8 @@ def bench_prophesee(paths: Sequence[os.PathLike | str] = (), *, synthetic_events
     synthetic_events_n : int
         Events in each synthetic long file (one EVT 2.0, one EVT 3.0); 0 skips them.
     repeat : int
-        Timed repeats per implementation (the best is kept).
+        Timed rounds; each round runs every implementation once, and each
+        implementation's best round is kept.
 
     Returns
     -------

@@ -80,7 +80,7 @@ class PropheseeHeader:
 
     def get(self, key: str, default: str | None = None) -> str | None:
         """Value of ``key``, compared without regard to case."""
-        if len(self._lower) != len(self.fields):
+        if len(self._lower) != len(self.fields):  # fields edited after parsing
             self._lower = {k.lower(): v for k, v in self.fields.items()}
         return self._lower.get(key.lower(), default)
 
@@ -209,7 +209,9 @@ def parse_header(data: bytes) -> PropheseeHeader | None:
         hdr.lines.append(text)
         parts = text.split(None, 1)
         if parts:
-            hdr.fields[parts[0]] = parts[1].strip() if len(parts) > 1 else ""
+            value = parts[1].strip() if len(parts) > 1 else ""
+            hdr.fields[parts[0]] = value
+            hdr._lower[parts[0].lower()] = value
     return hdr
 
 

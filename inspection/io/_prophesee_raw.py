@@ -15,7 +15,9 @@ Kernel contract (both encodings)::
 
 decodes ``words[start:]`` until the words run out or the output columns could
 overflow, and returns how far it got. ``state`` slots are listed in
-:data:`STATE_SLOTS`.
+:data:`STATE_SLOTS`. Kernels do not validate: the reader checks each chunk in
+one vectorised pass (time order, pixel bounds) and, only when that fails,
+re-decodes the call to name the exact word (:meth:`PropheseeRawReader._locate`).
 """
 
 from __future__ import annotations
@@ -39,55 +41,46 @@ CHUNK_EVENTS = 1 << 16
 #: Capacity of the trigger columns per kernel call.
 TRIGGER_CAPACITY = 1 << 12
 
-# Slots of the decoder state array. Kernels use the first ones for their own
-# time base / address state; the shared bookkeeping lives at fixed indices.
-S_LAST_T = 8  #: timestamp of the last event emitted (monotonicity check)
-S_BAD_WORD = 9  #: file word index of the first event whose time went backwards, -1 if none
-S_BAD_T = 10  #: that event's timestamp
-S_SKIPPED = 11  #: words skipped before the first time base word
-S_WORD0 = 12  #: file word index of ``words[0]`` (set by the reader per block)
-S_IGNORED = 13  #: words of reserved/unknown types
-S_NONCD = 14  #: events dropped because they are not CD events (EVT 3.0 EM addresses)
-S_MAX_X = 15  #: largest x emitted (sensor-size scan)
-S_MAX_Y = 16  #: largest y emitted
-S_WIDTH = 17  #: sensor width (events at x >= width are flagged)
-S_HEIGHT = 18  #: sensor height
-S_BAD_PIX_WORD = 19  #: file word index of the first event outside the sensor, -1 if none
-S_BAD_PIX_X = 20  #: its x
-S_BAD_PIX_Y = 21  #: its y
-STATE_SIZE = 22
+# Slots of the decoder state array. Kernels use slots 0-7 for their own time
+# base / address state; the shared bookkeeping lives at fixed indices.
+S_SKIPPED = 8  #: words skipped before the first time base word
+S_IGNORED = 9  #: words of reserved/unknown types
+S_NONCD = 10  #: events dropped because they are not CD events (EVT 3.0 EM rows, or before any row)
+STATE_SIZE = 11
 
 STATE_SLOTS = {
-    "last_t": S_LAST_T,
-    "bad_word": S_BAD_WORD,
-    "bad_t": S_BAD_T,
     "skipped_before_time": S_SKIPPED,
-    "word0": S_WORD0,
     "ignored_words": S_IGNORED,
     "non_cd_events": S_NONCD,
-    "max_x": S_MAX_X,
-    "max_y": S_MAX_Y,
-    "width": S_WIDTH,
-    "height": S_HEIGHT,
-    "bad_pixel_word": S_BAD_PIX_WORD,
 }
+
+_T_MIN = int(np.iinfo(np.int64).min)
 
 #: How trigger ``kind`` codes are built from a RAW EXT_TRIGGER word.
 TRIGGER_KIND_DOC = "2 * channel id + edge (1 rising, 0 falling)"
 
 
-def new_state(width: int = 1 << 16, height: int = 1 << 16) -> np.ndarray:
-    """A fresh decoder state for a sensor of ``width`` x ``height``: no time base yet, no bad event seen."""
+def new_state() -> np.ndarray:
+    """A fresh decoder state: no time base yet."""
     s = np.zeros(STATE_SIZE, dtype=np.int64)
     s[0] = -1  # time high not yet seen (both encodings keep it in slot 0)
-    s[S_LAST_T] = np.iinfo(np.int64).min
-    s[S_BAD_WORD] = -1
-    s[S_BAD_PIX_WORD] = -1
-    s[S_MAX_X] = -1
-    s[S_MAX_Y] = -1
-    s[S_WIDTH] = width
-    s[S_HEIGHT] = height
     return s
+
+
+@numba.njit(cache=True, nogil=True)
+def columns_clean(t, x, y, n, t_prev, width, height):
+    """Whether the first ``n`` events keep time order (from ``t_prev``) and lie inside the sensor.
+
+    No early exit, so the loop vectorises; :meth:`Events.first_problem` finds
+    the culprit when this says no.
+    """
+    bad = False
+    last = t_prev
+    for i in range(n):
+        ti = t[i]
+        bad |= (ti < last) | (x[i] >= width) | (y[i] >= height)
+        last = ti
+    return not bad
 
 
 @numba.njit(cache=True, nogil=True)
@@ -182,8 +175,13 @@ class PropheseeRawReader(Reader):
         )
 
     # streaming ---------------------------------------------------------------------
-    def _blocks(self, state: np.ndarray, capacity: int) -> Iterator[tuple[int, tuple, int, int]]:
-        """Decode the file block by block; yield ``(byte_offset, columns, n_events, n_triggers)``."""
+    def _blocks(self, state: np.ndarray, capacity: int) -> Iterator[tuple]:
+        """Decode the file block by block.
+
+        Yields ``(byte_offset, columns, n_events, n_triggers, words, start, state_before)``;
+        ``words[start:]`` and ``state_before`` let :meth:`_locate` re-decode the
+        call when one of its events turns out to be bad.
+        """
         wb = self.word_bytes
         buf = np.empty(min(BLOCK_WORDS, max(self.n_words, 1)) * wb, dtype=np.uint8)
         kernel = type(self).kernel
@@ -200,7 +198,6 @@ class PropheseeRawReader(Reader):
                 if got < want * wb:
                     raise self.error("file shrank while reading", offset=self.data_offset + word0 * wb + got)
                 words = buf[: want * wb].view(self.word_dtype)
-                state[S_WORD0] = word0
                 pos = 0
                 while pos < want:
                     # Most words carry at most one event: size the columns for the words
@@ -214,38 +211,69 @@ class PropheseeRawReader(Reader):
                         np.empty(TRIGGER_CAPACITY, np.int64),
                         np.empty(TRIGGER_CAPACITY, np.int16),
                     )
+                    before = state.copy()
                     n, nt, nxt = kernel(words, pos, state, *cols)
-                    yield self.data_offset + (word0 + pos) * wb, cols, int(n), int(nt)
+                    yield self.data_offset + (word0 + pos) * wb, cols, int(n), int(nt), words, pos, before
                     pos = int(nxt)
                 word0 += want
 
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.info.width, self.info.height
-        state = new_state(w, h)
-        for offset, cols, n, nt in self._blocks(state, CHUNK_EVENTS):
-            # The kernel checked time order and pixel bounds; a chunk without a
-            # flagged event needs no second validation pass (see chunks()).
-            clean = state[S_BAD_WORD] < 0 and state[S_BAD_PIX_WORD] < 0
-            if not clean:
-                if not self.repair:
-                    self._raise_flagged(state)
-                state[S_BAD_WORD] = -1
-                state[S_BAD_PIX_WORD] = -1
+        state = new_state()
+        t_prev = _T_MIN
+        for offset, cols, n, nt, words, start, before in self._blocks(state, CHUNK_EVENTS):
             if n == 0 and nt == 0:
                 continue
             t, x, y, p, tt, tk = cols
             ev = Events(t[:n], x[:n], y[:n], p[:n], w, h)
+            # One vectorised pass checks the chunk; chunks() then skips its own check.
+            clean = bool(columns_clean(t, x, y, n, t_prev, w, h))
+            if not clean and not self.repair:
+                reason, k = ev.first_problem(t_prev)
+                word = self._locate(words, start, before, k, len(t))
+                raise self.error(
+                    f"{reason} (t={int(ev.t[k])} us, x={int(ev.x[k])}, y={int(ev.y[k])}, sensor {w}x{h}); "
+                    "use --repair to drop such events",
+                    offset=offset + (word - start) * self.word_bytes,
+                )
+            if n:
+                t_prev = int(t[n - 1])
             trig = Triggers(tt[:nt].copy(), tk[:nt].copy()) if nt else None
             yield RecordingChunk(events=ev, triggers=trig, extra={"byte_offset": offset, "_checked": clean})
-        self.stats = {k: int(state[STATE_SLOTS[k]]) for k in ("skipped_before_time", "ignored_words", "non_cd_events")}
+        self.stats = {k: int(state[i]) for k, i in STATE_SLOTS.items()}
+
+    def _locate(self, words: np.ndarray, start: int, before: np.ndarray, k: int, capacity: int) -> int:
+        """Index in ``words`` of the word that produced event ``k`` of the call that began at ``start``.
+
+        Bisects on how many words must be decoded (from the saved state) to
+        produce more than ``k`` events; only runs on the error path.
+        """
+        kernel = type(self).kernel
+        cols = (
+            np.empty(capacity, np.int64),
+            np.empty(capacity, np.uint16),
+            np.empty(capacity, np.uint16),
+            np.empty(capacity, np.int8),
+            np.empty(TRIGGER_CAPACITY, np.int64),
+            np.empty(TRIGGER_CAPACITY, np.int16),
+        )
+        lo, hi = start + 1, len(words)
+        while lo < hi:
+            mid = (lo + hi) // 2
+            n = kernel(words[:mid], start, before.copy(), *cols)[0]
+            if n > k:
+                hi = mid
+            else:
+                lo = mid + 1
+        return lo - 1
 
     def chunks(self) -> Iterator[RecordingChunk]:
         """Stream the recording as checked chunks.
 
-        Same contract as :meth:`Reader.chunks`; chunks the decoding kernel
+        Same contract as :meth:`Reader.chunks`; chunks that :meth:`_chunks`
         already found clean skip the second validation pass.
         """
-        t_prev = np.iinfo(np.int64).min
+        t_prev = _T_MIN
         for chunk in self._chunks():
             ev = chunk.events
             checked = chunk.extra.pop("_checked", False)
@@ -263,28 +291,14 @@ class PropheseeRawReader(Reader):
                     t_prev = int(ev.t[-1])
             yield chunk
 
-    def _raise_flagged(self, state: np.ndarray) -> None:
-        """Raise at the first word the kernel flagged: time going backwards or a pixel outside the sensor."""
-        tw, pw = int(state[S_BAD_WORD]), int(state[S_BAD_PIX_WORD])
-        if tw >= 0 and (pw < 0 or tw <= pw):
-            raise self.error(
-                f"timestamp goes backwards (event at t={int(state[S_BAD_T])} us after a later one); "
-                "use --repair to drop such events",
-                offset=self.data_offset + tw * self.word_bytes,
-            )
-        raise self.error(
-            f"pixel outside the sensor (x={int(state[S_BAD_PIX_X])}, y={int(state[S_BAD_PIX_Y])}, "
-            f"sensor {self.info.width}x{self.info.height}); use --repair to drop such events",
-            offset=self.data_offset + pw * self.word_bytes,
-        )
-
     def _scan_sensor_size(self) -> tuple[int, int]:
         """Decode the whole file once (bounded memory) for the largest x and y."""
         state = new_state()
-        for _, cols, n, _nt in self._blocks(state, CHUNK_EVENTS):
-            state[S_MAX_X] = column_max(cols[1], 0, n, state[S_MAX_X])
-            state[S_MAX_Y] = column_max(cols[2], 0, n, state[S_MAX_Y])
-        return int(state[S_MAX_X]) + 1, int(state[S_MAX_Y]) + 1
+        mx = my = -1
+        for _, cols, n, *_rest in self._blocks(state, CHUNK_EVENTS):
+            mx = column_max(cols[1], 0, n, mx)
+            my = column_max(cols[2], 0, n, my)
+        return int(mx) + 1, int(my) + 1
 
 
 def _looks_like_raw(hdr: PropheseeHeader, path: Path) -> bool:

@@ -27,20 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evsort.inspection.io._prophesee_raw import (
-    S_BAD_PIX_WORD,
-    S_BAD_PIX_X,
-    S_BAD_PIX_Y,
-    S_BAD_T,
-    S_BAD_WORD,
-    S_HEIGHT,
-    S_IGNORED,
-    S_LAST_T,
-    S_SKIPPED,
-    S_WIDTH,
-    S_WORD0,
-    PropheseeRawReader,
-)
+from evsort.inspection.io._prophesee_raw import S_IGNORED, S_SKIPPED, PropheseeRawReader
 from evsort.inspection.io.base import register_reader
 
 _TH = 0  # TIME_HIGH field << 6 as last read (-1 before the first)
@@ -61,14 +48,7 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     tcap = trig_t.shape[0]
     th = state[_TH]
     wrap = state[_WRAP]
-    last_t = state[S_LAST_T]
-    bad = state[S_BAD_WORD]
-    bad_t = state[S_BAD_T]
-    word0 = state[S_WORD0]
     ignored = state[S_IGNORED]
-    width = state[S_WIDTH]
-    height = state[S_HEIGHT]
-    badpix = state[S_BAD_PIX_WORD]
     i = start
     if th < 0:
         while i < n_words and (words[i] >> 28) != 8:
@@ -92,22 +72,11 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
             w = np.int64(words[np.uint64(j)])
             ty = w >> 28
             if ty <= 1:  # CD_OFF / CD_ON
-                t = base + ((w >> 22) & 0x3F)
-                x = (w >> 11) & 0x7FF
-                y = w & 0x7FF
-                if t < last_t or x >= width or y >= height:
-                    if t < last_t and bad < 0:
-                        bad = word0 + j
-                        bad_t = t
-                    if (x >= width or y >= height) and badpix < 0:
-                        badpix = word0 + j
-                        state[S_BAD_PIX_X] = x
-                        state[S_BAD_PIX_Y] = y
-                last_t = t
-                t_out[np.uint64(n)] = t
-                x_out[np.uint64(n)] = x
-                y_out[np.uint64(n)] = y
-                p_out[np.uint64(n)] = 2 * ty - 1
+                u = np.uint64(n)
+                t_out[u] = base + ((w >> 22) & 0x3F)
+                x_out[u] = (w >> 11) & 0x7FF
+                y_out[u] = w & 0x7FF
+                p_out[u] = 2 * ty - 1
                 n += 1
             elif ty == 8:  # EVT_TIME_HIGH
                 h = (w & 0x0FFFFFFF) << 6
@@ -116,19 +85,16 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                 th = h
                 base = th + wrap
             elif ty == 0xA:  # EXT_TRIGGER
-                trig_t[np.uint64(nt)] = base + ((w >> 22) & 0x3F)
-                trig_kind[np.uint64(nt)] = ((w >> 8) & 0x1F) * 2 + (w & 1)
+                u = np.uint64(nt)
+                trig_t[u] = base + ((w >> 22) & 0x3F)
+                trig_kind[u] = ((w >> 8) & 0x1F) * 2 + (w & 1)
                 nt += 1
             elif ty != 0xE and ty != 0xF:
                 ignored += 1
         i = stop
     state[_TH] = th
     state[_WRAP] = wrap
-    state[S_LAST_T] = last_t
-    state[S_BAD_WORD] = bad
-    state[S_BAD_T] = bad_t
     state[S_IGNORED] = ignored
-    state[S_BAD_PIX_WORD] = badpix
     return n, nt, i
 
 

@@ -38,21 +38,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evsort.inspection.io._prophesee_raw import (
-    S_BAD_PIX_WORD,
-    S_BAD_PIX_X,
-    S_BAD_PIX_Y,
-    S_BAD_T,
-    S_BAD_WORD,
-    S_HEIGHT,
-    S_IGNORED,
-    S_LAST_T,
-    S_NONCD,
-    S_SKIPPED,
-    S_WIDTH,
-    S_WORD0,
-    PropheseeRawReader,
-)
+from evsort.inspection.io._prophesee_raw import S_IGNORED, S_NONCD, S_SKIPPED, PropheseeRawReader
 from evsort.inspection.io.base import register_reader
 
 # Kernel state slots of this encoding (shared bookkeeping slots are in _prophesee_raw).
@@ -82,15 +68,8 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     bx = state[_BX]
     vp = state[_VP]
     is_cd = state[_CD]
-    last_t = state[S_LAST_T]
-    bad = state[S_BAD_WORD]
-    bad_t = state[S_BAD_T]
-    word0 = state[S_WORD0]
     ignored = state[S_IGNORED]
     noncd = state[S_NONCD]
-    width = state[S_WIDTH]
-    height = state[S_HEIGHT]
-    badpix = state[S_BAD_PIX_WORD]
     i = start
     if th < 0:
         # No time base yet: skip to the first TIME_HIGH.
@@ -117,20 +96,11 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
             ty = w >> 12
             if ty == 2:  # ADDR_X
                 if is_cd:
-                    x = w & 0x7FF
-                    if t < last_t or x >= width or y >= height:
-                        if t < last_t and bad < 0:
-                            bad = word0 + j
-                            bad_t = t
-                        if (x >= width or y >= height) and badpix < 0:
-                            badpix = word0 + j
-                            state[S_BAD_PIX_X] = x
-                            state[S_BAD_PIX_Y] = y
-                    last_t = t
-                    t_out[np.uint64(n)] = t
-                    x_out[np.uint64(n)] = x
-                    y_out[np.uint64(n)] = y
-                    p_out[np.uint64(n)] = ((w >> 10) & 2) - 1
+                    u = np.uint64(n)
+                    t_out[u] = t
+                    x_out[u] = w & 0x7FF
+                    y_out[u] = y
+                    p_out[u] = ((w >> 10) & 2) - 1
                     n += 1
                 else:
                     noncd += 1
@@ -144,27 +114,15 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                 nbits = 12 if ty == 4 else 8
                 mask = w & ((1 << nbits) - 1)
                 if is_cd:
-                    if mask:
-                        top = bx + nbits - 1
-                        while not (mask >> (top - bx)) & 1:
-                            top -= 1
-                        if t < last_t or top >= width or y >= height:
-                            if t < last_t and bad < 0:
-                                bad = word0 + j
-                                bad_t = t
-                            if (top >= width or y >= height) and badpix < 0:
-                                badpix = word0 + j
-                                state[S_BAD_PIX_X] = top
-                                state[S_BAD_PIX_Y] = y
-                        last_t = t
-                        pol = 2 * vp - 1
-                        for k in range(nbits):
-                            if (mask >> k) & 1:
-                                t_out[np.uint64(n)] = t
-                                x_out[np.uint64(n)] = bx + k
-                                y_out[np.uint64(n)] = y
-                                p_out[np.uint64(n)] = pol
-                                n += 1
+                    pol = 2 * vp - 1
+                    for k in range(nbits):
+                        if (mask >> k) & 1:
+                            u = np.uint64(n)
+                            t_out[u] = t
+                            x_out[u] = bx + k
+                            y_out[u] = y
+                            p_out[u] = pol
+                            n += 1
                 else:
                     while mask:
                         noncd += mask & 1
@@ -182,8 +140,9 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                     tl = 0
                     t = loop + (th << 12)
             elif ty == 0xA:  # EXT_TRIGGER
-                trig_t[np.uint64(nt)] = t
-                trig_kind[np.uint64(nt)] = ((w >> 8) & 0xF) * 2 + (w & 1)
+                u = np.uint64(nt)
+                trig_t[u] = t
+                trig_kind[u] = ((w >> 8) & 0xF) * 2 + (w & 1)
                 nt += 1
             elif ty == 1:  # row address of non-CD (EM) events
                 y = w & 0x7FF
@@ -199,12 +158,8 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     state[_BX] = bx
     state[_VP] = vp
     state[_CD] = is_cd
-    state[S_LAST_T] = last_t
-    state[S_BAD_WORD] = bad
-    state[S_BAD_T] = bad_t
     state[S_IGNORED] = ignored
     state[S_NONCD] = noncd
-    state[S_BAD_PIX_WORD] = badpix
     return n, nt, i
 
 
