@@ -374,15 +374,18 @@ def plot(points: Sequence[RocPoint], path, *, title: str = "spatio-temporal filt
     rates = sorted({pt.noise_hz for pt in points})
     fig, axes = plt.subplots(1, len(rates), figsize=(5.2 * len(rates), 4.6), squeeze=False)
     for ax, rate in zip(axes[0], rates):
-        for k in sorted({pt.k for pt in points}):
+        ks = sorted({pt.k for pt in points})
+        for k in ks:
             curve = sorted((pt for pt in points if pt.noise_hz == rate and pt.k == k), key=lambda q: q.dt_us)
             ax.plot([q.fpr for q in curve], [q.tpr for q in curve], marker="o", label=f"k = {k}")
-            for q in curve:
-                ax.annotate(f"{q.dt_us}", (q.fpr, q.tpr), fontsize=6, textcoords="offset points", xytext=(3, -8))
+            # dt grows along every curve; labelling the lowest k's points keeps the plot legible
+            if k == ks[0]:
+                for q in curve:
+                    ax.annotate(f"{q.dt_us}", (q.fpr, q.tpr), fontsize=7, textcoords="offset points", xytext=(4, -10))
         ax.set_xscale("log")
         ax.set_xlabel("false-positive rate (noise kept)")
         ax.set_ylabel("true-positive rate (signal kept)")
-        ax.set_title(f"noise {rate:g} Hz/pixel (labels: dt µs)")
+        ax.set_title(f"noise {rate:g} Hz/pixel (labels: dt in µs, k = {ks[0]})")
         ax.set_ylim(0, 1.02)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(loc="lower right")
