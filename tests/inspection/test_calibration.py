@@ -135,3 +135,14 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert err.startswith("evsort: error:") and err.count("\n") == 1
+
+
+@pytest.mark.real_data
+def test_camera_serial_comes_from_the_file(real, tmp_path):
+    src = real("aedat4/davis346_trimmed_eventvisionlib_sample.aedat4")
+    rep = learn_hot_pixels(src, sigma=5)
+    assert rep.mask.camera_serial == "DAVIS346_00000002"
+    assert (rep.mask.width, rep.mask.height) == (346, 260)
+    assert learn_hot_pixels(src, sigma=5, camera_serial="mine").mask.camera_serial == "mine"
+    path = rep.mask.save(tmp_path / "m.json")
+    assert json.loads(path.read_text())["camera_serial"] == "DAVIS346_00000002"
