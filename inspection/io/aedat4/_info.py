@@ -1,0 +1,121 @@
+"""The infoNode: the XML stream description inside the AEDAT 4.0 header.
+
+``<dv><node name="outInfo">`` holds one ``<node name="ID">`` per stream with
+attributes ``typeIdentifier`` (EVTS, FRME, IMUS, TRIG, ...), ``originalOutputName``
+(the stream name dv-processing uses: events, frames, imu, triggers),
+``compression``, and an ``<node name="info">`` child with ``sizeX``/``sizeY``
+(events and frames), ``source`` (camera name and serial) and ``tsOffset``.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from xml.sax.saxutils import escape, quoteattr
+
+#: typeIdentifier -> evsort stream name and dv's default output name
+KNOWN_TYPES = {"EVTS": "events", "FRME": "frames", "IMUS": "imu", "TRIG": "triggers"}
+_DESCRIPTIONS = {
+    "EVTS": "Array of events (polarity ON/OFF).",
+    "FRME": "Standard frame (8-bit image).",
+    "IMUS": "Inertial Measurement Unit data samples.",
+    "TRIG": "External triggers and special signals.",
+}
+
+
+@dataclass
+class StreamDecl:
+    """One stream as the infoNode declares it."""
+
+    id: int
+    type: str
+    name: str
+    width: int | None = None
+    height: int | None = None
+    source: str | None = None
+    ts_offset: int | None = None
+    compression: str | None = None
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if v is not None}
+
+
+def _attrs(node) -> dict[str, str]:
+    return {a.get("key"): (a.text or "") for a in node.findall("attr") if a.get("key") is not None}
+
+
+def _int(text: str | None, what: str) -> int | None:
+    if text is None or text == "":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"{what} is {text!r}, not an integer") from None
+
+
+def parse_info(xml: bytes) -> list[StreamDecl]:
+    """Streams declared by an infoNode; ValueError says what is wrong with it."""
+    try:
+        dv = ET.fromstring(xml.rstrip(b"\0"))
+    except ET.ParseError as e:
+        raise ValueError(f"stream description is not valid XML ({e})") from None
+    if dv.tag != "dv":
+        raise ValueError(f"stream description's root element is <{dv.tag}>, expected <dv>")
+    out = next((n for n in dv.findall("node") if n.get("name") == "outInfo"), None)
+    if out is None:
+        raise ValueError("stream description has no outInfo node")
+    streams: list[StreamDecl] = []
+    for node in out.findall("node"):
+        sid = _int(node.get("name"), "stream id")
+        if sid is None:
+            raise ValueError("a stream node has no id")
+        if any(s.id == sid for s in streams):
+            raise ValueError(f"stream id {sid} is declared twice")
+        a = _attrs(node)
+        kind = a.get("typeIdentifier", "")
+        info_node = next((n for n in node.findall("node") if n.get("name") == "info"), None)
+        info = _attrs(info_node) if info_node is not None else {}
+        streams.append(
+            StreamDecl(
+                id=sid,
+                type=kind,
+                name=a.get("originalOutputName") or KNOWN_TYPES.get(kind, kind.lower() or f"stream{sid}"),
+                width=_int(info.get("sizeX"), f"stream {sid} sizeX"),
+                height=_int(info.get("sizeY"), f"stream {sid} sizeY"),
+                source=info.get("source") or None,
+                ts_offset=_int(info.get("tsOffset"), f"stream {sid} tsOffset"),
+                compression=a.get("compression") or None,
+            )
+        )
+    if not streams:
+        raise ValueError("stream description declares no streams")
+    return streams
+
+
+def build_info(streams: list[StreamDecl], module: str = "evsort") -> str:
+    """The infoNode XML for ``streams`` (the layout dv-processing's writer produces)."""
+    lines = ['<dv version="2.0">', '    <node name="outInfo" path="/outInfo/">']
+
+    def attr(indent: int, key: str, kind: str, value) -> None:
+        lines.append(f'{" " * indent}<attr key="{key}" type="{kind}">{escape(str(value))}</attr>')
+
+    for s in streams:
+        path = f"/outInfo/{s.id}/"
+        lines.append(f'        <node name="{s.id}" path={quoteattr(path)}>')
+        attr(12, "compression", "string", s.compression or "LZ4")
+        attr(12, "originalModuleName", "string", module)
+        attr(12, "originalOutputName", "string", s.name)
+        attr(12, "typeDescription", "string", _DESCRIPTIONS.get(s.type, "Custom data type output."))
+        attr(12, "typeIdentifier", "string", s.type)
+        lines.append(f'            <node name="info" path={quoteattr(path + "info/")}>')
+        if s.width is not None and s.height is not None:
+            attr(16, "sizeX", "int", s.width)
+            attr(16, "sizeY", "int", s.height)
+        if s.source:
+            attr(16, "source", "string", s.source)
+        if s.ts_offset is not None:
+            attr(16, "tsOffset", "long", s.ts_offset)
+        lines.append("            </node>")
+        lines.append("        </node>")
+    lines += ["    </node>", "</dv>", ""]
+    return "\n".join(lines)

@@ -1,0 +1,435 @@
+"""The AEDAT 4.0 packet types (dv-processing's flatbuffer schemas) as decoders and encoders.
+
+Every decompressed packet is a size-prefixed flatbuffer whose 4-byte file
+identifier names its type:
+
+``EVTS`` EventPacket
+    ``elements: [Event]`` with ``struct Event {int64 timestamp; int16 x; int16 y;
+    bool polarity}`` — 16 bytes per event (3 bytes of padding).
+``FRME`` Frame (one per packet)
+    fields 0 timestamp, 1 timestampStartOfFrame, 2 timestampEndOfFrame,
+    3 timestampStartOfExposure, 4 timestampEndOfExposure (int64 µs), 5 format
+    (int8, OpenCV type code: 0 grey 8-bit, 16 BGR, 24 BGRA, +2 for 16-bit), 6 sizeX,
+    7 sizeY, 8 positionX, 9 positionY (int16), 10 pixels ([uint8], row-major).
+``IMUS`` IMUPacket
+    ``elements: [IMU]``, a vector of *tables*: 0 timestamp (int64), 1 temperature,
+    2-4 accelerometer x/y/z (g), 5-7 gyroscope x/y/z (deg/s), 8-10 magnetometer (float32).
+``TRIG`` TriggerPacket
+    ``elements: [Trigger]``, tables: 0 timestamp (int64), 1 type (int8).
+``FTAB`` FileDataTable (at the end of the file)
+    ``Table: [FileDataDefinition]``, tables: 0 ByteOffset (int64, where the packet's
+    payload starts, past its 8-byte header), 1 PacketInfo
+    (struct {int32 streamId; int32 size}), 2 NumElements, 3 TimestampStart,
+    4 TimestampEnd (int64).
+``IOHE`` IOHeader (the file header, not compressed)
+    0 compression (int32), 1 dataTablePosition (int64, -1 when absent), 2 infoNode (string).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from evsort.inspection.io.aedat4._flatbuffers import (
+    FlatbufferError,
+    Table,
+    finish_prefixed,
+    pad_to,
+    prefixed_head,
+    root,
+    TableLayout,
+    vtable,
+)
+
+EVENT_SIZE = 16
+
+# events ------------------------------------------------------------------------------
+
+
+def event_vector(buf) -> tuple[int, int]:
+    """``(start, count)`` of the Event structs of an EVTS packet."""
+    t = root(buf, b"EVTS", size_prefixed=True)
+    return t.vector(0, EVENT_SIZE)
+
+
+@numba.njit(cache=True, nogil=True)
+def unpack_events(words, t, x, y, p, k):
+    """Split Event structs (two uint64 words each) into columns at ``[k, k + n)``.
+
+    Word 0 is the timestamp; word 1 holds x (bits 0-15), y (16-31) and the
+    polarity byte (32-39, any non-zero value is ON).
+    """
+    n = words.shape[0] // 2
+    for i in range(n):
+        t[k + i] = np.int64(words[2 * i])
+        w = words[2 * i + 1]
+        x[k + i] = np.uint16(w & 0xFFFF)
+        y[k + i] = np.uint16((w >> 16) & 0xFFFF)
+        p[k + i] = 1 if (w >> 32) & 0xFF else -1
+
+
+@numba.njit(cache=True, nogil=True)
+def pack_events(t, x, y, p, words):
+    """Write events as Event structs (two uint64 words each) into ``words``."""
+    for i in range(t.shape[0]):
+        words[2 * i] = np.uint64(t[i])
+        words[2 * i + 1] = np.uint64(x[i]) | (np.uint64(y[i]) << np.uint64(16)) | (np.uint64(1 if p[i] > 0 else 0) << np.uint64(32))
+
+
+def event_words(buf, start: int, count: int) -> np.ndarray:
+    """The Event structs as an aligned ``uint64`` array of ``2 * count`` words."""
+    w = np.frombuffer(buf, dtype="<u8", count=2 * count, offset=start)
+    return w if w.flags.aligned else w.copy()
+
+
+_EVENT_VTABLE = vtable(8, [4])
+
+
+def encode_events(t: np.ndarray, x: np.ndarray, y: np.ndarray, p: np.ndarray) -> bytearray:
+    """An EVTS packet (uncompressed, size-prefixed) holding the given events."""
+    n = t.shape[0]
+    head, vt_pos = prefixed_head(b"EVTS", _EVENT_VTABLE)
+    table = len(head)  # 24
+    vec = table + 12  # length word, so that the 8-byte structs start 8-aligned
+    buf = bytearray(vec + 4 + EVENT_SIZE * n)
+    buf[: len(head)] = head
+    struct.pack_into("<iII", buf, table, table - vt_pos, vec - (table + 4), 0)
+    struct.pack_into("<I", buf, vec, n)
+    words = np.frombuffer(buf, dtype="<u8", count=2 * n, offset=vec + 4)
+    pack_events(t, x, y, p, words)
+    return finish_prefixed(buf)
+
+
+# frames ------------------------------------------------------------------------------
+
+#: OpenCV depth code -> numpy dtype (AEDAT4 frames use 8U and 16U only)
+_DEPTHS = {0: np.dtype(np.uint8), 2: np.dtype("<u2")}
+
+
+@dataclass
+class DecodedFrame:
+    """One FRME packet."""
+
+    timestamp: int
+    start_of_frame: int
+    end_of_frame: int
+    start_of_exposure: int
+    end_of_exposure: int
+    has_exposure: bool
+    format: int
+    position_x: int
+    position_y: int
+    image: np.ndarray  # (sizeY, sizeX) or (sizeY, sizeX, channels)
+    #: (positionX, positionY, sizeX, sizeY) when the frame is a region of interest
+    roi: tuple[int, int, int, int] | None = None
+
+    @property
+    def t(self) -> int:
+        """The frame's time as dv-processing reports it: exposure start when recorded."""
+        return self.start_of_exposure if self.has_exposure else self.timestamp
+
+    @property
+    def exposure_us(self) -> int:
+        return self.end_of_exposure - self.start_of_exposure if self.has_exposure else 0
+
+
+def frame_layout(code: int) -> tuple[np.dtype, int]:
+    """``(pixel dtype, channels)`` of an OpenCV type code; ValueError when not an 8/16-bit one."""
+    depth, channels = code & 7, (code >> 3) + 1
+    if depth not in _DEPTHS or code < 0:
+        raise ValueError(f"frame format {code} is not an 8- or 16-bit OpenCV image type")
+    return _DEPTHS[depth], channels
+
+
+def decode_frame(buf) -> DecodedFrame:
+    """Decode a FRME packet; the image is copied out of the packet buffer."""
+    t = root(buf, b"FRME", size_prefixed=True)
+    code = t.scalar(5, "b")
+    try:
+        dtype, channels = frame_layout(code)
+    except ValueError as e:
+        raise FlatbufferError(str(e), t.pos) from None
+    sx, sy = t.scalar(6, "h"), t.scalar(7, "h")
+    if sx < 0 or sy < 0:
+        raise FlatbufferError(f"frame size {sx}x{sy} is negative", t.pos)
+    start, n = t.vector(10, 1)
+    need = sx * sy * channels * dtype.itemsize
+    if n != need:
+        raise FlatbufferError(f"frame of {sx}x{sy}x{channels} ({dtype}) needs {need} pixel bytes, packet has {n}", start)
+    px = np.frombuffer(buf, dtype=dtype, count=sx * sy * channels, offset=start) if need else np.zeros(0, dtype)
+    shape = (sy, sx) if channels == 1 else (sy, sx, channels)
+    return DecodedFrame(
+        timestamp=t.scalar(0, "q"),
+        start_of_frame=t.scalar(1, "q"),
+        end_of_frame=t.scalar(2, "q"),
+        start_of_exposure=t.scalar(3, "q"),
+        end_of_exposure=t.scalar(4, "q"),
+        has_exposure=t.has(3) or t.has(4),
+        format=code,
+        position_x=t.scalar(8, "h"),
+        position_y=t.scalar(9, "h"),
+        image=px.reshape(shape).astype(dtype.newbyteorder("="), copy=True),
+    )
+
+
+def frame_code(image: np.ndarray) -> int:
+    """OpenCV type code for an image array; ValueError for what AEDAT4 cannot store."""
+    if image.dtype == np.uint8:
+        depth = 0
+    elif image.dtype == np.uint16:
+        depth = 2
+    else:
+        raise ValueError(f"AEDAT4 frames are 8- or 16-bit unsigned; got {image.dtype}")
+    if image.ndim == 2:
+        channels = 1
+    elif image.ndim == 3 and image.shape[2] in (1, 3, 4):
+        channels = image.shape[2]
+    else:
+        raise ValueError(f"AEDAT4 frames are grey (h, w) or BGR/BGRA (h, w, 3|4); got shape {image.shape}")
+    return depth + ((channels - 1) << 3)
+
+
+# table rel. offsets: 0 soffset, 4 pixels uoffset, 8..48 the five timestamps, 48 sizeX,
+# 50 sizeY, 52 positionX, 54 positionY, 56 format; 64 bytes
+_FRAME_TABLE = 64
+_FRAME_VTABLE = vtable(_FRAME_TABLE, [8, 16, 24, 32, 40, 56, 48, 50, 52, 54, 4])
+
+
+def encode_frame(image: np.ndarray, t: int, exposure_us: int, position=(0, 0)) -> bytearray:
+    """A FRME packet: exposure from ``t`` to ``t + exposure_us``, centre timestamp in between."""
+    code = frame_code(image)
+    sy, sx = image.shape[:2]
+    if max(sx, sy) > 32767:
+        raise ValueError(f"frame of {sx}x{sy} pixels is too large for AEDAT4 (int16 sizes)")
+    px = np.ascontiguousarray(image, dtype=image.dtype.newbyteorder("<")).reshape(-1).view(np.uint8)
+    head, vt_pos = prefixed_head(b"FRME", _FRAME_VTABLE)
+    table = len(head)
+    vec = table + _FRAME_TABLE
+    buf = bytearray(vec + 4 + px.shape[0])
+    buf[: len(head)] = head
+    soe, eoe = int(t), int(t) + int(exposure_us)
+    struct.pack_into(
+        "<iIqqqqqhhhhb",
+        buf,
+        table,
+        table - vt_pos,
+        vec - (table + 4),
+        (soe + eoe) // 2,
+        soe,
+        eoe,
+        soe,
+        eoe,
+        sx,
+        sy,
+        int(position[0]),
+        int(position[1]),
+        code,
+    )
+    struct.pack_into("<I", buf, vec, px.shape[0])
+    buf[vec + 4 :] = px.tobytes()
+    return finish_prefixed(buf)
+
+
+# vectors of tables (IMU, triggers, file data table) -------------------------------------
+# packed rows: t @0, temperature @8, accelerometer @12, gyroscope @24, magnetometer @36
+_IMU_LAYOUT = TableLayout(
+    {
+        "t": (0, "<i8"),
+        "temperature": (1, "<f4"),
+        "ax": (2, "<f4"),
+        "ay": (3, "<f4"),
+        "az": (4, "<f4"),
+        "gx": (5, "<f4"),
+        "gy": (6, "<f4"),
+        "gz": (7, "<f4"),
+        "mx": (8, "<f4"),
+        "my": (9, "<f4"),
+        "mz": (10, "<f4"),
+    }
+)
+_TRIGGER_LAYOUT = TableLayout({"t": (0, "<i8"), "kind": (1, "i1")})
+_DATA_TABLE_LAYOUT = TableLayout(
+    {
+        "byte_offset": (0, "<i8"),
+        "stream_id": (1, "<i4"),  # first member of the inline PacketInfo struct
+        "num_elements": (2, "<i8"),
+        "t_start": (3, "<i8"),
+        "t_end": (4, "<i8"),
+    }
+)
+
+
+def _element_vector(buf, identifier: bytes) -> tuple[int, int]:
+    return root(buf, identifier, size_prefixed=True).vector(0, 4)
+
+
+def decode_imu(buf) -> dict[str, np.ndarray]:
+    """Columns of an IMUS packet: ``t``, ``temperature``, ``accel`` (n, 3), ``gyro`` (n, 3),
+    and ``magnetometer`` (n, 3) when any sample has one (views into one packed array)."""
+    rows, present = _IMU_LAYOUT.decode(buf, *_element_vector(buf, b"IMUS"))
+    out = {
+        "t": rows[:, 0:8].view("<i8").reshape(-1),
+        "temperature": rows[:, 8:12].view("<f4").reshape(-1),
+        "accel": rows[:, 12:24].view("<f4"),
+        "gyro": rows[:, 24:36].view("<f4"),
+    }
+    if present[:, 8:11].any():
+        out["magnetometer"] = rows[:, 36:48].view("<f4")
+    return out
+
+
+def decode_triggers(buf) -> dict[str, np.ndarray]:
+    """Columns of a TRIG packet: ``t`` and ``kind`` (dv's TriggerType code)."""
+    rows, _ = _TRIGGER_LAYOUT.decode(buf, *_element_vector(buf, b"TRIG"))
+    return {"t": rows[:, 0:8].view("<i8").reshape(-1), "kind": rows[:, 8].view("i1")}
+
+
+def decode_data_table(buf) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Columns of the FTAB file data table, and which entries had each field."""
+    return _DATA_TABLE_LAYOUT.columns(buf, *_element_vector(buf, b"FTAB"))
+
+
+def _encode_table_vector(identifier: bytes, elem_vtable: bytes, elems: np.ndarray) -> bytearray:
+    """A size-prefixed buffer whose root table's field 0 is a vector of tables.
+
+    ``elems`` is a structured array laid out exactly like one element table
+    (field ``soff`` at 0, itemsize a multiple of 8); the tables share one vtable.
+    """
+    n = elems.shape[0]
+    size = elems.dtype.itemsize
+    head, vt_pos = prefixed_head(identifier, _EVENT_VTABLE)
+    table = len(head)
+    vec = table + 8
+    slots = vec + 4 + 4 * np.arange(n, dtype=np.int64)
+    q = vec + 4 + 4 * n
+    t0 = q + len(elem_vtable)
+    t0 += pad_to(t0, 8)
+    tables = t0 + size * np.arange(n, dtype=np.int64)
+    buf = bytearray(t0 + size * n)
+    buf[: len(head)] = head
+    struct.pack_into("<iII", buf, table, table - vt_pos, vec - (table + 4), n)
+    buf[vec + 4 : q] = (tables - slots).astype("<u4").tobytes()
+    buf[q : q + len(elem_vtable)] = elem_vtable
+    elems = elems.copy()
+    elems["soff"] = tables - q
+    buf[t0:] = elems.tobytes()
+    return finish_prefixed(buf)
+
+
+# IMU table: 0 soffset, 4 temperature, 8 timestamp, 16.. accel x/y/z, gyro x/y/z; 40 bytes
+_IMU_DTYPE = np.dtype(
+    {
+        "names": ["soff", "temperature", "t", "ax", "ay", "az", "gx", "gy", "gz"],
+        "formats": ["<i4", "<f4", "<i8", "<f4", "<f4", "<f4", "<f4", "<f4", "<f4"],
+        "offsets": [0, 4, 8, 16, 20, 24, 28, 32, 36],
+        "itemsize": 40,
+    }
+)
+_IMU_VTABLE = vtable(40, [8, 4, 16, 20, 24, 28, 32, 36])
+
+
+def encode_imu(t, accel, gyro, temperature=None) -> bytearray:
+    """An IMUS packet of the given samples (no magnetometer)."""
+    n = len(t)
+    e = np.zeros(n, dtype=_IMU_DTYPE)
+    e["t"] = t
+    if temperature is not None:
+        e["temperature"] = temperature
+    accel = np.asarray(accel, dtype=np.float32).reshape(-1, 3)
+    gyro = np.asarray(gyro, dtype=np.float32).reshape(-1, 3)
+    for i, c in enumerate("xyz"):
+        e["a" + c] = accel[:, i]
+        e["g" + c] = gyro[:, i]
+    return _encode_table_vector(b"IMUS", _IMU_VTABLE, e)
+
+
+# Trigger table: 0 soffset, 4 type, 8 timestamp; 16 bytes
+_TRIGGER_DTYPE = np.dtype({"names": ["soff", "kind", "t"], "formats": ["<i4", "i1", "<i8"], "offsets": [0, 4, 8], "itemsize": 16})
+_TRIGGER_VTABLE = vtable(16, [8, 4])
+
+
+def encode_triggers(t, kind) -> bytearray:
+    """A TRIG packet."""
+    e = np.zeros(len(t), dtype=_TRIGGER_DTYPE)
+    e["t"] = t
+    e["kind"] = kind
+    return _encode_table_vector(b"TRIG", _TRIGGER_VTABLE, e)
+
+
+# FileDataDefinition: 0 soffset, 4 PacketInfo {streamId, size}, 16 ByteOffset,
+# 24 NumElements, 32 TimestampStart, 40 TimestampEnd; 48 bytes
+DATA_TABLE_DTYPE = np.dtype(
+    {
+        "names": ["soff", "stream_id", "size", "byte_offset", "num_elements", "t_start", "t_end"],
+        "formats": ["<i4", "<i4", "<i4", "<i8", "<i8", "<i8", "<i8"],
+        "offsets": [0, 4, 8, 16, 24, 32, 40],
+        "itemsize": 48,
+    }
+)
+_DATA_TABLE_VTABLE = vtable(48, [16, 4, 24, 32, 40])
+
+
+def encode_data_table(entries: np.ndarray) -> bytearray:
+    """The FTAB buffer for entries of :data:`DATA_TABLE_DTYPE`."""
+    return _encode_table_vector(b"FTAB", _DATA_TABLE_VTABLE, entries)
+
+
+# IOHeader --------------------------------------------------------------------------------
+# Laid out like a size-prefixed buffer: the file's int32 header length is the prefix.
+# table at 24: 0 soffset, 4 compression, 8 dataTablePosition, 16 infoNode uoffset.
+_HEADER_VTABLE = vtable(24, [4, 8, 16])
+#: byte position of dataTablePosition inside the header buffer (prefix included)
+HEADER_TABLE_POSITION_AT = 24 + 8
+
+
+def encode_header(compression: int, data_table_position: int, info_node: str, total_size: int | None = None) -> bytearray:
+    """The header buffer (length prefix included), zero-padded to ``total_size`` when given."""
+    text = info_node.encode("utf-8")
+    head, vt_pos = prefixed_head(b"IOHE", _HEADER_VTABLE)
+    table = len(head)
+    s = table + 24
+    buf = bytearray(s + 4 + len(text) + 1)
+    buf[: len(head)] = head
+    struct.pack_into("<iiqI", buf, table, table - vt_pos, compression, data_table_position, s - (table + 16))
+    struct.pack_into("<I", buf, s, len(text))
+    buf[s + 4 : s + 4 + len(text)] = text
+    buf = finish_prefixed(buf)
+    if total_size is not None:
+        if len(buf) > total_size:
+            raise ValueError("header does not fit its reserved space")
+        buf += bytes(total_size - len(buf))
+        struct.pack_into("<I", buf, 0, total_size - 4)
+    return buf
+
+
+def decode_header(buf) -> tuple[int, int, bytes]:
+    """``(compression, dataTablePosition, infoNode bytes)`` of an IOHeader buffer (no prefix)."""
+    t = root(buf, b"IOHE")
+    info = t.string(2)
+    if info is None:
+        raise FlatbufferError("IOHeader has no infoNode (the stream description)", t.pos)
+    return t.scalar(0, "i"), t.scalar(1, "q", -1), info
+
+
+__all__ = [
+    "DATA_TABLE_DTYPE",
+    "DecodedFrame",
+    "Table",
+    "decode_data_table",
+    "decode_frame",
+    "decode_header",
+    "decode_imu",
+    "decode_triggers",
+    "encode_data_table",
+    "encode_events",
+    "encode_frame",
+    "encode_header",
+    "encode_imu",
+    "encode_triggers",
+    "event_vector",
+    "event_words",
+    "unpack_events",
+]

@@ -1,0 +1,442 @@
+"""Streaming reader of AEDAT 4.0 files (iniVation DV, dv-processing).
+
+File layout: the magic ``#!AER-DAT4.0\\r\\n``, an int32 header length, the
+IOHeader flatbuffer (compression, position of the file data table, infoNode XML
+describing the streams), then packets in recording order — each an int32
+stream id, an int32 payload length and the payload (one compressed
+size-prefixed flatbuffer) — and, when the recorder closed the file properly,
+the file data table (an index of all packets) at the end.
+
+The reader streams packet by packet in file order and never needs the data
+table; it reads the table only to report event count and duration up front
+when the table is small and has those fields.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from typing import Iterator
+
+import numpy as np
+
+from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
+from evsort.inspection.io.aedat4._codec import COMPRESSION_NAMES, CodecError, Decompressor
+from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError
+from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_info
+from evsort.inspection.io.aedat4._schema import (
+    DecodedFrame,
+    decode_data_table,
+    decode_frame,
+    decode_header,
+    decode_imu,
+    decode_triggers,
+    event_vector,
+    event_words,
+    unpack_events,
+)
+from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+
+MAGIC = b"#!AER-DAT4.0\r\n"
+_PACKET_HEADER = struct.Struct("<ii")
+#: headers longer than this are corrupt, not real (DV's are a few KiB)
+_MAX_HEADER = 64 << 20
+#: the data table is read up front only when at most this large
+_MAX_TABLE = 16 << 20
+#: a chunk without events is still handed on once it holds this much frame data or this many samples
+_MAX_SIDE_BYTES = 64 << 20
+_MAX_SIDE_SAMPLES = 1 << 16
+
+
+@register_reader
+class Aedat4Reader(Reader):
+    """Read AEDAT 4.0: events, frames, IMU samples and triggers of one camera.
+
+    The first stream of each type (EVTS, FRME, IMUS, TRIG) is read; further
+    streams of a known type (a second camera) and streams of other types
+    (poses, bounding boxes, ...) are skipped and listed in ``info.metadata``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.aedat4`` file.
+    repair : bool
+        Drop events that break the event model instead of raising.
+    """
+
+    format = "aedat4"
+    extensions = (".aedat4",)
+    description = "AEDAT 4.0 (iniVation DV / dv-processing): events, frames, IMU, triggers"
+    has_magic = True
+
+    def __init__(self, path, *, repair: bool = False):
+        super().__init__(path, repair=repair)
+        try:
+            self._size = os.stat(self.path).st_size
+            with open(self.path, "rb") as f:
+                self._read_header(f)
+                table = self._read_table(f)
+        except OSError as e:
+            raise self.error(f"cannot read: {e.strerror or e}") from None
+        self._table_totals = table
+        self.info = self._stream_info(table)
+
+    # header ------------------------------------------------------------------------
+    @classmethod
+    def sniff(cls, head: bytes, path) -> bool:
+        return head.startswith(MAGIC)
+
+    def _read_header(self, f) -> None:
+        head = f.read(len(MAGIC) + 4)
+        if not head:
+            raise self.error("file is empty", offset=0)
+        if not head.startswith(MAGIC[: len(head)]) or len(head) < len(MAGIC):
+            if head.startswith(MAGIC[: len(head)]):
+                raise self.error("file ends inside the AEDAT4 magic", offset=len(head))
+            raise self.error(f"not an AEDAT 4.0 file: starts with {head[:14]!r}, expected {MAGIC!r}", offset=0)
+        if len(head) < len(MAGIC) + 4:
+            raise self.error("file ends before the header length", offset=len(head))
+        (n,) = struct.unpack_from("<i", head, len(MAGIC))
+        if n < 8 or n > _MAX_HEADER:
+            raise self.error(f"header length {n} is implausible (corrupt header)", offset=len(MAGIC))
+        body = f.read(n)
+        if len(body) < n:
+            raise self.error(f"file ends inside the {n}-byte header (truncated)", offset=len(head) + len(body))
+        try:
+            code, table_pos, xml = decode_header(body)
+        except FlatbufferError as e:
+            raise self.error(f"corrupt IOHeader: {e.reason}", offset=len(head) + e.position) from None
+        if code not in COMPRESSION_NAMES:
+            raise self.error(f"unknown compression code {code} in the header", offset=len(head))
+        try:
+            streams = parse_info(xml)
+        except ValueError as e:
+            raise self.error(f"header: {e}", offset=len(head)) from None
+        self._compression = code
+        self._decompress = Decompressor(code)
+        self._data_start = len(head) + n
+        self._table_position = table_pos
+        # packets end where the data table begins; without a table, at the end of the file
+        has_table = self._data_start <= table_pos <= self._size
+        self._data_end = table_pos if has_table else self._size
+        self._has_table = has_table and table_pos < self._size
+        self._streams = streams
+        self._by_id = {s.id: s for s in streams}
+        chosen: dict[str, StreamDecl] = {}
+        for s in sorted(streams, key=lambda s: s.id):
+            if s.type in KNOWN_TYPES and s.type not in chosen:
+                chosen[s.type] = s
+        self._chosen = chosen
+        size_from = chosen.get("EVTS") or chosen.get("FRME")
+        if size_from is None:
+            raise self.error("header declares neither an event nor a frame stream", offset=len(head))
+        if not size_from.width or not size_from.height or size_from.width < 0 or size_from.height < 0:
+            raise self.error(f"stream {size_from.id} ({size_from.type}) declares no valid sizeX/sizeY", offset=len(head))
+        self._width, self._height = size_from.width, size_from.height
+
+    def _read_table(self, f) -> dict | None:
+        """Per-stream totals from the file data table, or None when absent, big or unreadable."""
+        self._table_note = "absent"
+        self._table_error: str | None = None
+        if not self._has_table:
+            if self._table_position > self._size:
+                self._table_note = f"missing: header places it at byte {self._table_position} beyond the end of the file"
+            return None
+        n = self._size - self._table_position
+        if n > _MAX_TABLE:
+            self._table_note = f"present ({n} bytes), not read up front"
+            return None
+        f.seek(self._table_position)
+        raw = f.read(n)
+        try:
+            v, present = decode_data_table(self._decompress(raw))
+        except (CodecError, FlatbufferError) as e:
+            # streaming does not need the table; the error is raised after the last packet
+            self._table_note = f"unreadable ({e})"
+            self._table_error = str(e)
+            return None
+        self._table_note = "present"
+        totals: dict[int, dict] = {}
+        for sid in np.unique(v["stream_id"]):
+            m = v["stream_id"] == sid
+            entry: dict = {"packets": int(m.sum())}
+            if present["num_elements"][m].all():
+                entry["elements"] = int(v["num_elements"][m].sum())
+            if present["t_start"][m].all() and present["t_end"][m].all():
+                entry["t_start"] = int(v["t_start"][m].min())
+                entry["t_end"] = int(v["t_end"][m].max())
+            totals[int(sid)] = entry
+        return totals
+
+    def _stream_info(self, totals: dict | None) -> StreamInfo:
+        chosen = self._chosen
+        streams = [KNOWN_TYPES[k] for k in ("EVTS", "FRME", "IMUS", "TRIG") if k in chosen]
+        first = chosen.get("EVTS") or chosen.get("FRME")
+        meta: dict = {
+            "camera": first.source,
+            "compression": COMPRESSION_NAMES[self._compression],
+            "streams": [s.as_dict() for s in self._streams],
+            "data_table": self._table_note,
+        }
+        if first.ts_offset is not None:
+            meta["ts_offset_us"] = first.ts_offset
+        skipped = [s.as_dict() for s in self._streams if chosen.get(s.type) is not s]
+        if skipped:
+            meta["skipped_streams"] = skipped
+        count = duration = None
+        if totals is not None:
+            counts = {}
+            for kind, s in chosen.items():
+                tot = totals.get(s.id, {"elements": 0})
+                if "elements" in tot:
+                    counts[KNOWN_TYPES[kind]] = tot["elements"]
+            meta["counts"] = counts
+            ev = chosen.get("EVTS")
+            if ev is not None:
+                tot = totals.get(ev.id, {"elements": 0})
+                count = tot.get("elements")
+                if "t_start" in tot:
+                    duration = tot["t_end"] - tot["t_start"]
+                elif count == 0:
+                    duration = 0
+        return StreamInfo(
+            path=str(self.path),
+            format=self.format,
+            width=self._width,
+            height=self._height,
+            streams=streams,
+            metadata=meta,
+            event_count=count,
+            duration_us=duration,
+        )
+
+    # streaming ---------------------------------------------------------------------
+    def _chunks(self) -> Iterator[RecordingChunk]:
+        chosen = {s.id: s.type for s in self._chosen.values()}
+        frame_decl = self._chosen.get("FRME")
+        ev_total = (self._table_totals or {}).get(self._chosen["EVTS"].id, {}).get("elements") if "EVTS" in self._chosen else 0
+        pending = _Pending(self._width, self._height, frame_decl, ev_total)
+        try:
+            f = open(self.path, "rb")
+        except OSError as e:
+            raise self.error(f"cannot open: {e.strerror or e}") from None
+        with f:
+            f.seek(self._data_start)
+            pos, end = self._data_start, self._data_end
+            try:
+                while pos < end:
+                    if end - pos < _PACKET_HEADER.size:
+                        raise self.error(f"file ends inside a packet header ({end - pos} of 8 bytes; truncated)", offset=pos)
+                    sid, size = _PACKET_HEADER.unpack(f.read(_PACKET_HEADER.size))
+                    if size < 0 or pos + 8 + size > end:
+                        if size >= 0 and end == self._size:
+                            raise self.error(f"packet of {size} bytes runs past the end of the file at byte {end} (truncated)", offset=pos)
+                        raise self.error(f"packet length {size} does not fit the data section ending at byte {end} (corrupt)", offset=pos)
+                    decl = self._by_id.get(sid)
+                    if decl is None:
+                        raise self.error(f"packet of stream id {sid}, which the header does not declare (corrupt)", offset=pos)
+                    kind = chosen.get(sid)
+                    if kind is None:
+                        f.seek(size, os.SEEK_CUR)
+                        pos += 8 + size
+                        continue
+                    payload = f.read(size)
+                    if len(payload) < size:
+                        raise self.error(f"file ends inside a packet ({len(payload)} of {size} bytes; truncated)", offset=pos)
+                    yield from self._packet(pending, kind, sid, pos, payload)
+                    pos += 8 + size
+                if self._table_error is not None:
+                    raise self.error(
+                        f"the file data table is unreadable ({self._table_error}): truncated or corrupt after its last packet",
+                        offset=self._table_position,
+                    )
+                if self._table_position > self._size and end == self._size:
+                    raise self.error(
+                        f"file ends at byte {self._size}, before the data table the header places at byte {self._table_position} (truncated)",
+                        offset=self._size,
+                    )
+            except Exception:
+                # hand on what was decoded before the bad spot, then report it
+                if pending.has_data():
+                    yield pending.take()
+                raise
+            if pending.has_data():
+                yield pending.take()
+
+    def _packet(self, pending: "_Pending", kind: str, sid: int, pos: int, payload: bytes) -> Iterator[RecordingChunk]:
+        try:
+            buf = self._decompress(payload)
+        except CodecError as e:
+            raise self.error(f"{kind} packet of stream {sid}: {e}", offset=pos) from None
+        try:
+            if kind == "EVTS":
+                start, n = event_vector(buf)
+                if n:
+                    yield from pending.add_events(event_words(buf, start, n), pos)
+            elif kind == "FRME":
+                yield from pending.add_frame(decode_frame(buf), pos)
+            elif kind == "IMUS":
+                yield from pending.add_imu(decode_imu(buf), pos)
+            else:
+                yield from pending.add_triggers(decode_triggers(buf), pos)
+        except FlatbufferError as e:
+            raise self.error(f"{kind} packet of stream {sid}: {e.reason} (byte {e.position} of the decompressed packet)", offset=pos) from None
+
+    def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
+        offsets = chunk.extra.get("packet_offsets")
+        starts = chunk.extra.get("packet_starts")
+        if offsets is None or not len(offsets):
+            return super()._raise_at(chunk, reason, index)
+        j = int(np.searchsorted(starts, index, side="right")) - 1
+        ev = chunk.events
+        detail = (
+            f"event {index - int(starts[j])} of the event packet: {reason} (t={int(ev.t[index])} us, "
+            f"x={int(ev.x[index])}, y={int(ev.y[index])}, sensor {ev.width}x{ev.height}); use --repair to drop such events"
+        )
+        raise self.error(detail, offset=int(offsets[j]))
+
+
+class _Pending:
+    """The chunk being filled: event columns written in place, side streams in lists."""
+
+    def __init__(self, width: int, height: int, frame_decl: StreamDecl | None, events_hint: int | None):
+        self.width, self.height = width, height
+        self.frame_decl = frame_decl
+        self.remaining_hint = events_hint  # events the data table announces, when it does
+        self._release()
+        self._reset_side()
+
+    def _release(self) -> None:
+        # columns are allocated when the next events arrive, not when a chunk is handed on:
+        # the consumer still holds the previous chunk then, and two chunks are the bound
+        self.t = self.x = self.y = self.p = None
+        self.cap = self.k = 0
+        self.offsets: list[int] = []
+        self.starts: list[int] = []
+
+    def _alloc(self, need: int) -> None:
+        cap = MAX_CHUNK_EVENTS
+        if self.remaining_hint is not None:
+            cap = min(cap, max(self.remaining_hint, need, 1))
+        self.cap = cap
+        self.t = np.empty(cap, np.int64)
+        self.x = np.empty(cap, np.uint16)
+        self.y = np.empty(cap, np.uint16)
+        self.p = np.empty(cap, np.int8)
+        self.k = 0
+        self.offsets: list[int] = []
+        self.starts: list[int] = []
+
+    def _reset_side(self) -> None:
+        self.frames: list[DecodedFrame] = []
+        self.frame_bytes = 0
+        self.imu: list[dict] = []
+        self.triggers: list[dict] = []
+        self.side_samples = 0
+        self.first_offset: int | None = None
+
+    def has_data(self) -> bool:
+        return self.k > 0 or bool(self.frames or self.imu or self.triggers)
+
+    def _note(self, pos: int) -> None:
+        if self.first_offset is None:
+            self.first_offset = pos
+
+    def add_events(self, words: np.ndarray, pos: int) -> Iterator[RecordingChunk]:
+        n = words.shape[0] // 2
+        done = 0
+        while done < n:
+            if self.k and self.k == self.cap:
+                yield self.take()
+            if self.t is None or (self.k == 0 and self.cap < min(n - done, MAX_CHUNK_EVENTS)):
+                self._alloc(n - done)  # first events of a chunk, or the table's hint was too small
+            m = min(n - done, self.cap - self.k)
+            self._note(pos)
+            self.offsets.append(pos)
+            self.starts.append(self.k)
+            unpack_events(words[2 * done : 2 * (done + m)], self.t, self.x, self.y, self.p, self.k)
+            self.k += m
+            done += m
+            if self.remaining_hint is not None:
+                self.remaining_hint = max(self.remaining_hint - m, 0)
+            if self.k == self.cap and done < n:
+                yield self.take()
+
+    def _side_full(self) -> bool:
+        return self.frame_bytes >= _MAX_SIDE_BYTES or self.side_samples >= _MAX_SIDE_SAMPLES
+
+    def add_frame(self, fr: DecodedFrame, pos: int) -> Iterator[RecordingChunk]:
+        img = fr.image
+        roi = None
+        d = self.frame_decl
+        sy, sx = img.shape[:2]
+        if (fr.position_x, fr.position_y, sx, sy) != (0, 0, d.width, d.height) and d.width and d.height:
+            # a region of interest: place it on a sensor-sized canvas so a chunk's frames stack
+            roi = (fr.position_x, fr.position_y, sx, sy)
+            if 0 <= fr.position_x and 0 <= fr.position_y and fr.position_x + sx <= d.width and fr.position_y + sy <= d.height:
+                canvas = np.zeros((d.height, d.width) + img.shape[2:], img.dtype)
+                canvas[fr.position_y : fr.position_y + sy, fr.position_x : fr.position_x + sx] = img
+                img = canvas
+        if self.frames and (img.shape != self.frames[-1].image.shape or img.dtype != self.frames[-1].image.dtype):
+            yield self.take()
+        fr.image = img
+        fr.roi = roi
+        self._note(pos)
+        self.frames.append(fr)
+        self.frame_bytes += img.nbytes
+        if self._side_full():
+            yield self.take()
+
+    def add_imu(self, cols: dict, pos: int) -> Iterator[RecordingChunk]:
+        if len(cols["t"]):
+            self._note(pos)
+            self.imu.append(cols)
+            self.side_samples += len(cols["t"])
+            if self._side_full():
+                yield self.take()
+
+    def add_triggers(self, cols: dict, pos: int) -> Iterator[RecordingChunk]:
+        if len(cols["t"]):
+            self._note(pos)
+            self.triggers.append(cols)
+            self.side_samples += len(cols["t"])
+            if self._side_full():
+                yield self.take()
+
+    def take(self) -> RecordingChunk:
+        k = self.k
+        if self.t is None:
+            events = Events.empty(self.width, self.height)
+        else:
+            events = Events(self.t[:k], self.x[:k], self.y[:k], self.p[:k], self.width, self.height)
+        extra: dict = {
+            "byte_offset": self.first_offset if self.first_offset is not None else 0,
+            "packet_offsets": np.asarray(self.offsets, dtype=np.int64),
+            "packet_starts": np.asarray(self.starts, dtype=np.int64),
+        }
+        frames = imu = triggers = None
+        if self.frames:
+            fs = self.frames
+            frames = Frames(
+                t=np.array([f.t for f in fs], np.int64),
+                images=np.stack([f.image for f in fs]),
+                exposure_us=np.array([f.exposure_us for f in fs], np.int64),
+            )
+            if any(f.roi is not None for f in fs):
+                extra["frame_roi"] = np.array([f.roi or (0, 0, f.image.shape[1], f.image.shape[0]) for f in fs], np.int32)
+        if self.imu:
+            parts = self.imu
+            imu = Imu(
+                t=np.concatenate([c["t"] for c in parts]),
+                accel=np.concatenate([c["accel"] for c in parts]),
+                gyro=np.concatenate([c["gyro"] for c in parts]),
+                temperature=np.concatenate([c["temperature"] for c in parts]),
+            )
+            if any("magnetometer" in c for c in parts):
+                extra["imu_magnetometer"] = np.concatenate([c.get("magnetometer", np.zeros((len(c["t"]), 3), np.float32)) for c in parts])
+        if self.triggers:
+            triggers = Triggers(t=np.concatenate([c["t"] for c in self.triggers]), kind=np.concatenate([c["kind"] for c in self.triggers]))
+        chunk = RecordingChunk(events=events, frames=frames, imu=imu, triggers=triggers, extra=extra)
+        self._release()
+        self._reset_side()
+        return chunk
