@@ -23,6 +23,7 @@ from evsort.inspection.io.base import (
 _BUILTIN_MODULES: tuple[str, ...] = (
     "aedat2",
     "aedat3",
+    "aedat4",
     "text",
     "numpy_files",
     "atis_bin",
