@@ -268,7 +268,7 @@ def _print_stage(d: dict, con) -> None:
     if not d["fields"]:
         con.print("  (no parameters)")
     for f in d["fields"]:
-        default = "required" if f["required"] else json.dumps(f["default"])
+        default = "required" if f["required"] else ("none" if f["default"] is None else json.dumps(f["default"]))
         bits = [f"  [bold]{escape(f['name'])}[/bold]: {escape(f['type'])} = {escape(default)}"]
         if f["range"]:
             bits.append(f"[{escape(f['range'])}]")
