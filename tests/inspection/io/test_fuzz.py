@@ -215,3 +215,31 @@ def test_every_reader_on_random_bytes_long(fmt, blob, repair):
         p = Path(d) / f"random{ext}"
         p.write_bytes(blob)
         _stream_with_deadline(p, repair, fmt, what=f"{len(blob)} random bytes as {fmt}: {blob[:64]!r}...")
+
+
+# Crashes the fuzzer found in readers, kept as exact reproducers until the reader is fixed
+# (strict: a fixed reader turns the xfail into a failure, so the entry gets removed).
+KNOWN_CRASHES = [
+    pytest.param(
+        "rosbag/ros2_evt3_1280x720_trigger_0.db3",
+        [(3583, 0)],
+        marks=pytest.mark.xfail(
+            strict=True,
+            raises=AssertionError,
+            reason="rosbag2 reader: a damaged sqlite page yields a messages row whose id is None; "
+            "_messages() calls int(None) -> TypeError instead of a FormatError",
+        ),
+        id="rosbag2-null-message-id",
+    ),
+]
+
+
+@pytest.mark.parametrize("rel, flip_bits", KNOWN_CRASHES)
+def test_known_crash_reproducers(real, tmp_path, rel, flip_bits):
+    src = real(rel)
+    data = bytearray(src.read_bytes())
+    for pos, bit in flip_bits:
+        data[pos] ^= 1 << bit
+    p = tmp_path / src.name
+    p.write_bytes(bytes(data))
+    _stream_with_deadline(p, False, what=f"{rel} with bits {flip_bits} flipped")
