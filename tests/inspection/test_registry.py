@@ -141,6 +141,10 @@ def test_plugins_list_cli_shows_the_installed_plugin(installed_plugin):
     assert inv["kind"] == "filter" and inv["distribution"] == "evsort-toyplugin 0.3" and not inv["broken"]
     assert inv["fields"][0]["name"] == "only_on" and inv["fields"][0]["type"] == "bool"
     assert rows["toy_missing_module"]["broken"] and "cannot import" in rows["toy_missing_module"]["error"]
+    res = subprocess.run([sys.executable, "-m", "evsort.inspection", "plugins", "list"],
+                         capture_output=True, text=True, env=env, timeout=120, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    assert "toy_not_a_stage  broken  (evsort-toyplugin 0.3)" in res.stdout and "3 broken" in res.stdout
 
 
 def test_refresh_sees_a_distribution_installed_after_first_use(tmp_path, monkeypatch):
