@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-from evsort.inspection.errors import ConfigError, EvsortError, FormatError
+from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.events import RecordingChunk
 from evsort.inspection.io import open_recording
 from evsort.inspection.io.base import Reader
@@ -116,4 +116,4 @@ def reading_progress(path: Path, reader: Reader, label: str, enabled: bool):
             progress.update(task, completed=progress.tasks[0].total or 0)
 
 
-__all__ = ["EvsortError", "error_line", "guarded", "open_reader", "print_error", "progress_enabled", "reading_progress"]
+__all__ = ["error_line", "guarded", "open_reader", "print_error", "progress_enabled", "reading_progress"]

@@ -192,8 +192,14 @@ def real_inputs() -> list[tuple[str, Path, str]]:
 # memory ---------------------------------------------------------------------------------
 _CHILD = r"""
 import json, resource, sys, time, tracemalloc
-import psutil
 from evsort.inspection.io import open_recording
+
+def status_kib(key):
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(key):
+                return int(line.split()[1]) * 1024
+    raise OSError(key)
 
 def stream(p):
     n = 0
@@ -203,7 +209,11 @@ def stream(p):
     return n
 
 warm, path = sys.argv[1], sys.argv[2]
-base = psutil.Process().memory_info().rss
+try:
+    base = status_kib("VmRSS:")
+except OSError:
+    import psutil
+    base = psutil.Process().memory_info().rss
 stream(warm)  # compile and load kernels outside the measurement
 tracemalloc.start()
 t0 = time.perf_counter()
@@ -215,10 +225,7 @@ tracemalloc.stop()
 def peak_rss():
     # VmHWM is this process image's high-water mark; ru_maxrss would carry the parent's over exec
     try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
+        return status_kib("VmHWM:")
     except OSError:
         pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * (1 if sys.platform == "darwin" else 1024)
