@@ -72,7 +72,10 @@ def emit(rows: Sequence[BenchRow], as_json: bool, title: str = "benchmark") -> N
             f"{r.ns_per_event:.2f}",
             *[_fmt(r.extra.get(k, "")) for k in extra_keys],
         )
-    Console().print(table)
+    import sys
+
+    # piped output keeps every column readable instead of squeezing to 80 columns
+    Console(width=None if sys.stdout.isatty() else 200).print(table)
 
 
 def _fmt(v) -> str:

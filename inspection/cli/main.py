@@ -34,11 +34,13 @@ COMMAND_MODULES: tuple[str, ...] = (
     "convert",
     "bench_readers",
     "track_cli",
+    "bench_tracking",
     "pipeline_cli",
     "dataset_extract",
     "dataset_cli",
     "calibrate",
     "bench_filters",
+    "simulate",
 )
 
 

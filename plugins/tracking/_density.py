@@ -105,7 +105,8 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
     The ``pct`` and ``100 - pct`` percentiles of the events' x and y within
     ``radius_px`` of the mode bound the object; their midpoint is its geometric
     centre whatever the texture inside (rotating rings, dots) does to the
-    events' centroid. Coordinates are whole pixels, so the percentiles come
+    events' centroid. Events nearer another cluster's mode are left to that
+    cluster. Coordinates are whole pixels, so the percentiles come
     from a histogram — one pass, no sorting.
     """
     m = modes.shape[0]
@@ -125,7 +126,16 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
         for i in range(x.shape[0]):
             xi = x[i] + 0.5
             yi = y[i] + 0.5
-            if (xi - modes[s, 0]) ** 2 + (yi - modes[s, 1]) ** 2 <= r2:
+            d2 = (xi - modes[s, 0]) ** 2 + (yi - modes[s, 1]) ** 2
+            if d2 <= r2:
+                # an event nearer another cluster belongs to that one (objects side by side)
+                mine = True
+                for o in range(m):
+                    if o != s and (xi - modes[o, 0]) ** 2 + (yi - modes[o, 1]) ** 2 < d2:
+                        mine = False
+                        break
+                if not mine:
+                    continue
                 hx[int(x[i]) - lox] += 1
                 hy[int(y[i]) - loy] += 1
                 st += float(t_end - t[i])
@@ -176,13 +186,23 @@ def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell
     if m == 0:
         clear_cells(grids_n, w, wx, wy, wt, touched, k)
         return np.empty((0, 2)), np.empty(0)
-    modes = mean_shift(w, wx, wy, seeds[:m], float(cell), bandwidth, max_iter, 0.05)
-    modes = merge_modes(modes, merge_px)
-    count, cen, age = support(grids_n, w, wx, wy, wt, modes, float(cell), radius_px)
+    cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grids_n, w, wx, wy, wt, touched, k)
     clear_cells(grids_n, w, wx, wy, wt, touched, k)
+    modes = mean_shift(cw, cpx, cpy, seeds[:m], bandwidth, max_iter, 0.1)
+    modes = merge_modes(modes, merge_px)
+    count, cen, age = support(cn, cw, cpx, cpy, cwt, ccx, ccy, modes, float(cell), radius_px)
     ok = count >= min_events
     if extent_pct > 0:
-        return extent_centres(x, y, t, t_end, modes[ok].copy(), radius_px, extent_pct)
+        # twice: the second pass is centred on the first one's estimate, so a mode that sat
+        # off-centre (on a ring-shaped object's rim) still gets the whole object
+        first = modes[ok].copy()
+        cen2, age2 = extent_centres(x, y, t, t_end, first, radius_px, extent_pct)
+        moved = 0.0
+        for s in range(first.shape[0]):
+            moved = max(moved, abs(cen2[s, 0] - first[s, 0]) + abs(cen2[s, 1] - first[s, 1]))
+        if moved < 2.0:
+            return cen2, age2
+        return extent_centres(x, y, t, t_end, cen2, radius_px, extent_pct)
     return cen[ok].copy(), age[ok].copy()
 
 
@@ -219,33 +239,55 @@ def density_seeds(n, block, min_count):
 
 
 @numba.njit(cache=True, nogil=True)
-def mean_shift(w, wx, wy, seeds_px, cell, sigma_px, max_iter, tol_px):
-    """Move each seed (pixels) uphill on the weighted cell grid with a Gaussian kernel of ``sigma_px``."""
-    gh, gw = w.shape
+def occupied_cells(n, w, wx, wy, wt, touched, k):
+    """The packet's non-empty cells as flat arrays: count, weight, weighted centroid, weighted age sum, cell centre."""
+    gw = n.shape[1]
+    cn = np.empty(k, np.int64)
+    cw = np.empty(k)
+    cpx = np.empty(k)
+    cpy = np.empty(k)
+    cwt = np.empty(k)
+    ccx = np.empty(k)
+    ccy = np.empty(k)
+    for j in range(k):
+        cy = touched[j] // gw
+        cx = touched[j] - cy * gw
+        cn[j] = n[cy, cx]
+        cw[j] = w[cy, cx]
+        cpx[j] = wx[cy, cx] / w[cy, cx] if w[cy, cx] > 0 else cx
+        cpy[j] = wy[cy, cx] / w[cy, cx] if w[cy, cx] > 0 else cy
+        cwt[j] = wt[cy, cx]
+        ccx[j] = cx
+        ccy[j] = cy
+    return cn, cw, cpx, cpy, cwt, ccx, ccy
+
+
+@numba.njit(cache=True, nogil=True)
+def mean_shift(cw, cpx, cpy, seeds_px, sigma_px, max_iter, tol_px):
+    """Move each seed (pixels) uphill over the occupied cells with a Gaussian kernel of ``sigma_px``.
+
+    Cells further than 3σ are skipped; visiting only occupied cells keeps an
+    iteration's cost at the packet's footprint, not the kernel's area.
+    """
     out = seeds_px.copy()
-    reach = int(math.ceil(3.0 * sigma_px / cell)) + 1
     inv2 = 1.0 / (2.0 * sigma_px * sigma_px)
+    cut2 = 9.0 * sigma_px * sigma_px
+    nc = cw.shape[0]
     for s in range(seeds_px.shape[0]):
         mx = seeds_px[s, 0]
         my = seeds_px[s, 1]
         for _ in range(max_iter):
-            ccx = int(mx // cell)
-            ccy = int(my // cell)
             sw = 0.0
             sx = 0.0
             sy = 0.0
-            for cy in range(max(0, ccy - reach), min(gh, ccy + reach + 1)):
-                for cx in range(max(0, ccx - reach), min(gw, ccx + reach + 1)):
-                    wc = w[cy, cx]
-                    if wc <= 0.0:
-                        continue
-                    px = wx[cy, cx] / wc
-                    py = wy[cy, cx] / wc
-                    d2 = (px - mx) ** 2 + (py - my) ** 2
-                    k = wc * math.exp(-d2 * inv2)
-                    sw += k
-                    sx += k * px
-                    sy += k * py
+            for j in range(nc):
+                d2 = (cpx[j] - mx) ** 2 + (cpy[j] - my) ** 2
+                if d2 > cut2:
+                    continue
+                kk = cw[j] * math.exp(-d2 * inv2)
+                sw += kk
+                sx += kk * cpx[j]
+                sy += kk * cpy[j]
             if sw <= 0.0:
                 break
             nx = sx / sw
@@ -261,39 +303,31 @@ def mean_shift(w, wx, wy, seeds_px, cell, sigma_px, max_iter, tol_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def support(n, w, wx, wy, wt, modes_px, cell, radius_px):
-    """Per mode: events within ``radius_px``, their weighted centroid, and their weighted mean age (µs before t_end)."""
-    gh, gw = n.shape
+def support(cn, cw, cpx, cpy, cwt, ccx, ccy, modes_px, cell, radius_px):
+    """Per mode: events in cells whose centre lies within ``radius_px``, their weighted centroid and mean age (µs before t_end)."""
     m = modes_px.shape[0]
     count = np.zeros(m, np.int64)
     cen = np.zeros((m, 2), np.float64)
     age = np.zeros(m, np.float64)
     r2 = radius_px * radius_px
-    reach = int(math.ceil(radius_px / cell)) + 1
     for s in range(m):
         mx = modes_px[s, 0]
         my = modes_px[s, 1]
-        ccx = int(mx // cell)
-        ccy = int(my // cell)
         sw = 0.0
         sx = 0.0
         sy = 0.0
         st = 0.0
         c = 0
-        for cy in range(max(0, ccy - reach), min(gh, ccy + reach + 1)):
-            for cx in range(max(0, ccx - reach), min(gw, ccx + reach + 1)):
-                if n[cy, cx] == 0:
-                    continue
-                wc = w[cy, cx]
-                px = (cx + 0.5) * cell
-                py = (cy + 0.5) * cell
-                if (px - mx) ** 2 + (py - my) ** 2 > r2:
-                    continue
-                c += n[cy, cx]
-                sw += wc
-                sx += wx[cy, cx]
-                sy += wy[cy, cx]
-                st += wt[cy, cx]
+        for j in range(cn.shape[0]):
+            px = (ccx[j] + 0.5) * cell
+            py = (ccy[j] + 0.5) * cell
+            if (px - mx) ** 2 + (py - my) ** 2 > r2:
+                continue
+            c += cn[j]
+            sw += cw[j]
+            sx += cw[j] * cpx[j]
+            sy += cw[j] * cpy[j]
+            st += cwt[j]
         count[s] = c
         if sw > 0:
             cen[s, 0] = sx / sw
