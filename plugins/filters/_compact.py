@@ -29,8 +29,9 @@ def compact(t, x, y, p, keep, out_t, out_x, out_y, out_p):
 @numba.njit(cache=True, nogil=True)
 def decide_by_pixel(x, y, pixels, width, keep_value, keep):
     """``keep[i] = (pixels[y*width + x] != 0) == keep_value`` — masks, ROIs, hot pixels."""
+    w = np.uint64(width)
     for i in range(x.shape[0]):
-        inside = pixels[np.int64(y[i]) * width + np.int64(x[i])] != 0
+        inside = pixels[np.uint64(y[i]) * w + np.uint64(x[i])] != 0
         keep[i] = 1 if inside == keep_value else 0
 
 

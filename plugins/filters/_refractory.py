@@ -35,13 +35,15 @@ def decide_refractory(t, x, y, last, width, period, restart_on_dropped, keep):
     keep : ndarray, uint8
         Receives one decision per event.
     """
+    w = np.uint64(width)
     for i in range(t.shape[0]):
-        c = np.int64(y[i]) * width + np.int64(x[i])
+        # unsigned index: no wrap-around check; unconditional store: no mispredicted branch
+        c = np.uint64(y[i]) * w + np.uint64(x[i])
         ti = t[i]
-        ok = ti - last[c] >= period
+        prev = last[c]
+        ok = ti - prev >= period
         keep[i] = 1 if ok else 0
-        if ok or restart_on_dropped:
-            last[c] = ti
+        last[c] = ti if (ok or restart_on_dropped) else prev
 
 
 @numba.njit(cache=True, nogil=True)
