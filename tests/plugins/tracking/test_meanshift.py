@@ -96,3 +96,44 @@ def test_no_objects_in_background_noise():
     t = np.sort(rng.integers(0, 100_000, n))
     ev = Events(t, rng.integers(0, 346, n), rng.integers(0, 260, n), rng.choice([-1, 1], n), 346, 260)
     assert run(MeanShiftTracker(roi_size=60, min_events=50), ev) == []
+
+
+def test_frames_are_cropped_to_the_roi(disc_stream):
+    from evsort.inspection.events import Frames
+
+    path = line(-30, 100, 4.0, 0)
+    ev = disc_stream([(0, 101_500, path)], noise_hz=0.0)
+    # frames every 10 ms whose pixel value encodes the column, so a crop reveals where it was cut
+    ft = np.arange(5_000, 100_000, 10_000)
+    img = np.tile(np.arange(346, dtype=np.uint16), (260, 1))
+    frames = Frames(ft, np.stack([img] * len(ft)))
+    tr = MeanShiftTracker(roi_size=60, min_events=30)
+    tr.setup(StreamContext(346, 260))
+    out = []
+    for pk in packetize([RecordingChunk(ev, frames=frames)], span_us=500):
+        out += tr.process(pk)
+    out += tr.finish()
+    (s,) = out
+    assert s.frames is not None and len(s.frames) >= 8
+    for t, crop in zip(s.frames.t, s.frames.images):
+        assert crop.shape == (60, 60)
+        cx, _ = path(np.array([t]))
+        if 30 <= cx[0] <= 316:  # fully inside: the crop's left column is the ROI's left edge
+            assert abs(int(crop[30, 0]) - (cx[0] - 30)) <= 2
+
+
+def test_memory_follows_live_tracks_not_time(disc_stream):
+    # 40 discs one after another: the logs must be compacted as tracks end
+    paths = [(k * 30_000, k * 30_000 + 25_000, line(100, 60 + (k % 3) * 70, 2.0, 0, t0=k * 30_000)) for k in range(40)]
+    ev = disc_stream(paths, rate_per_ms=800, noise_hz=1.0)
+    tr = MeanShiftTracker(roi_size=60, min_events=30)
+    tr.setup(StreamContext(346, 260))
+    peak_log = 0
+    found = 0
+    for pk in packetize([RecordingChunk(ev)], span_us=500):
+        found += len(tr.process(pk))
+        peak_log = max(peak_log, tr._ln)
+    found += len(tr.finish())
+    assert found == 40
+    per_object = len(ev) / 40
+    assert peak_log < 4 * per_object  # a few objects' worth, never the whole recording
