@@ -211,7 +211,9 @@ class Rosbag2Reader(Reader):
         except sqlite3.Error:
             return False
 
-    def _parse(self, msg_id: int, blob: bytes) -> dict:
+    def _parse(self, msg_id, blob) -> dict:
+        if not isinstance(msg_id, int) or not isinstance(blob, (bytes, bytearray, memoryview)):
+            raise self.error(f"messages row {msg_id!r} has no id or no data blob (damaged sqlite file?)")
         try:
             msg = parse_event_packet(blob)
         except CdrError as e:
@@ -225,7 +227,8 @@ class Rosbag2Reader(Reader):
         try:
             cur = con.execute("SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id", (self.topic_id,))
             for msg_id, blob in cur:
-                yield int(msg_id), self._parse(msg_id, blob)
+                msg = self._parse(msg_id, blob)
+                yield msg_id, msg
         except sqlite3.Error as e:
             raise self.error(f"cannot read messages: {e}") from None
         finally:
