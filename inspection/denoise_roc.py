@@ -36,6 +36,7 @@ __all__ = [
     "LabelledEvents",
     "moving_scene",
     "label_stream",
+    "clean_scene",
     "conveyor_recording",
     "RocPoint",
     "evaluate",
@@ -201,6 +202,21 @@ def moving_scene(
     keep = (tt[:n] >= 0) & (tt[:n] < duration_us)
     order = np.argsort(tt[:n][keep], kind="stable")
     return Events(tt[:n][keep][order], xx[:n][keep][order], yy[:n][keep][order], pp[:n][keep][order], width, height)
+
+
+def clean_scene(scene: str = "edges", *, duration_us: int = 500_000, objects: int = 3, seed: int = 0,
+                width: int = 346, height: int = 260) -> Events:
+    """A noise-free stream: ``"edges"`` (:func:`moving_scene`, in-process and fast) or a
+    scene of the synthetic simulator in ``evsort.datasets`` (``"conveyor"``, ``"freefall"``)
+    rendered through its DVS pixel model with background activity and hot pixels off."""
+    if scene == "edges":
+        return moving_scene(width, height, duration_us, seed=seed)
+    from evsort.datasets.synthetic import simulate
+
+    rec = simulate(scene, objects=objects, seed=seed, width=width, height=height, noise_hz=0.0, hot_pixels=0,
+                   frames=False)
+    parts = [c.events for c in rec.chunks()]
+    return Events.concatenate(parts, width, height)
 
 
 # --- noise injection --------------------------------------------------------------------

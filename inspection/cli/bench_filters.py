@@ -265,7 +265,9 @@ def register(app: typer.Typer) -> None:
     @main.bench_app.command("denoise-roc")
     def bench_denoise_roc(
         out_dir: Path = typer.Option(Path("."), "--out-dir", "-o", help="Where denoise_roc.csv and .png go."),
-        duration_ms: int = typer.Option(500, "--duration-ms", help="Length of the clean scene."),
+        scene: str = typer.Option("edges", "--scene", help="Clean scene: edges (in-process), or the simulator's conveyor / freefall."),
+        objects: int = typer.Option(3, "--objects", help="Objects in a simulator scene."),
+        duration_ms: int = typer.Option(500, "--duration-ms", help="Length of the edges scene."),
         noise_hz: str = typer.Option("1,5", "--noise-hz", help="Comma-separated noise rates, Hz per pixel."),
         dts: str = typer.Option("100,200,500,1000,2000,5000,10000,20000", "--dt-us", help="Comma-separated dt values (µs)."),
         ks: str = typer.Option("1,2,3", "--k", help="Comma-separated k values."),
@@ -296,7 +298,11 @@ def register(app: typer.Typer) -> None:
         if max(k_list) > (2 * radius + 1) ** 2 - 1:
             raise ConfigError(f"--k: k up to {(2 * radius + 1) ** 2 - 1} for radius {radius}")
         out_dir.mkdir(parents=True, exist_ok=True)
-        clean = roc.moving_scene(duration_us=duration_ms * 1000, seed=seed)
+        if scene not in ("edges", "conveyor", "freefall"):
+            raise ConfigError(f"--scene: one of edges, conveyor, freefall; got {scene!r}")
+        if objects < 1 or duration_ms < 1:
+            raise ConfigError("--objects and --duration-ms must be positive")
+        clean = roc.clean_scene(scene, duration_us=duration_ms * 1000, objects=objects, seed=seed)
         t0 = time.perf_counter()
         points = roc.sweep(clean, rates, dt_list, k_list, radius=radius, seed=seed + 1)
         seconds = time.perf_counter() - t0
@@ -305,4 +311,4 @@ def register(app: typer.Typer) -> None:
         per = seconds / max(len(points), 1)
         rows = [BenchRow(f"roc noise={pt.noise_hz:g}Hz k={pt.k} dt={pt.dt_us}us", "evsort", pt.signal + pt.noise, per,
                          extra={"tpr": pt.tpr, "fpr": pt.fpr}) for pt in points]
-        emit(rows, as_json, title=f"denoise ROC (wrote {csv_path}, {png_path})")
+        emit(rows, as_json, title=f"denoise ROC, {scene} scene (wrote {csv_path}, {png_path})")

@@ -111,3 +111,15 @@ def test_bench_filters_rows_agree_with_dv_processing(capsys):
     ba_dv = kept[("stc k=1", "dv-processing", cut, "BackgroundActivityNoiseFilter")]
     assert 0 <= ba_dv - ba_ours < 0.01 * 60000
     assert any("x_dv_ba" in r for r in rows)
+
+
+def test_simulator_scene_can_be_the_clean_stream(tmp_path, capsys):
+    clean = roc.clean_scene("conveyor", objects=1, seed=2)
+    clean.validate()
+    assert clean.sensor_size == (346, 260) and len(clean) > 10_000
+    rc = main(["bench", "denoise-roc", "--out-dir", str(tmp_path), "--scene", "conveyor", "--objects", "1",
+               "--noise-hz", "5", "--dt-us", "500,2000", "--k", "2", "--json"])
+    assert rc == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 2 and all(0 < r["tpr"] <= 1 and 0 <= r["fpr"] < 1 for r in rows)
+    assert main(["bench", "denoise-roc", "--out-dir", str(tmp_path), "--scene", "moon"]) == 2
