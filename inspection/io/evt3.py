@@ -115,14 +115,14 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                 mask = w & ((1 << nbits) - 1)
                 if is_cd:
                     pol = 2 * vp - 1
+                    # Write every slot, keep the set bits: no branch to mispredict per bit.
                     for k in range(nbits):
-                        if (mask >> k) & 1:
-                            u = np.uint64(n)
-                            t_out[u] = t
-                            x_out[u] = bx + k
-                            y_out[u] = y
-                            p_out[u] = pol
-                            n += 1
+                        u = np.uint64(n)
+                        t_out[u] = t
+                        x_out[u] = bx + k
+                        y_out[u] = y
+                        p_out[u] = pol
+                        n += (mask >> k) & 1
                 else:
                     while mask:
                         noncd += mask & 1
