@@ -321,3 +321,17 @@ def reference_newest_gap(events: Events, idx: np.ndarray) -> np.ndarray:
             out[i] = t - int(block.max())
         last[y, x] = t
     return np.array([out[int(i)] for i in idx], dtype=np.int64)
+
+
+def test_time_going_back_starts_clean_but_keeps_hot_pixels(tmp_path, ev):
+    # a second stream through the same stage without reset(): old maps must not leak into it
+    path = HotPixelMask(16, 12, [[8, 8]]).save(tmp_path / "m.json")
+    st = SpatioTemporalFilter(k=2, dt_us=10**6, hot_pixel_mask=str(path))
+    late = ev([(5_000_000, 4, 4, 1), (5_000_001, 6, 4, 1), (5_000_002, 5, 4, 1)])
+    assert st.process(Packet(late, 5_000_000, 5_000_003)).events.t.tolist() == [5_000_002]
+    early = ev([(10, 5, 5, 1), (20, 8, 8, 1), (30, 7, 7, 1), (40, 9, 9, 1), (50, 8, 9, 1)])
+    # (5, 5) would count the old (4, 4) and (6, 4) as supporters if the maps survived;
+    # the hot (8, 8) leaves no trace, so (7, 7), (9, 9) have no supporter and (8, 9) only (9, 9)
+    assert st.process(Packet(early, 10, 51)).events.t.tolist() == []
+    # (8, 10): supported by (8, 9) and (9, 9)
+    assert st.process(Packet(ev([(60, 8, 10, 1)]), 60, 61)).events.t.tolist() == [60]
