@@ -207,3 +207,21 @@ def test_wrong_magic_and_unended_header(tmp_path):
     g.write_bytes(b"#!AER-DAT2.0\r\n# header without end")
     with pytest.raises(FormatError, match="header"):
         Aedat2Reader(g)
+
+
+def test_davis346_agrees_with_tonic(tmp_path):
+    """tonic's DAVIS346 AEDAT 2.0 decoder (bit layout from jAER) gives the same pixels, polarity and times."""
+    tonic_io = pytest.importorskip("tonic.io")
+    rng = np.random.default_rng(5)
+    n = 500
+    xr, yr, on = rng.integers(0, 346, n), rng.integers(0, 260, n), rng.integers(0, 2, n)
+    t = np.cumsum(rng.integers(0, 50, n))
+    f = tmp_path / "d346.aedat"
+    f.write_bytes(b"#!AER-DAT2.0\r\n# AEChip: eu.seebetter.ini.chips.davis.Davis346B\r\n"
+                  + _records([(davis_dvs(int(a), int(b), bool(c)), int(d)) for a, b, c, d in zip(xr, yr, on, t)]))
+    with open_recording(f) as r:
+        assert (r.width, r.height) == (346, 260)
+        ev = r.read_all().events
+    _, _, ref = tonic_io.read_davis_346(str(f))
+    assert np.array_equal(ev.x, ref["x"]) and np.array_equal(ev.y, ref["y"])
+    assert np.array_equal(ev.t, ref["t"]) and np.array_equal(ev.p > 0, ref["p"] > 0)

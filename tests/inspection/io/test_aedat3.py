@@ -141,3 +141,24 @@ def test_time_going_back_is_reported(tmp_path):
         open_recording(f).read_all()
     r = open_recording(f, repair=True)
     assert r.read_all().events.t.tolist() == [10]
+
+
+def test_polarity_layout_agrees_with_tonic(tmp_path):
+    """tonic's AEDAT 3.1 packet walker (used for DVS Gesture) finds the same records.
+
+    (tonic 1.x's ``read_dvs_ibm`` itself fails to unpack its header helper, so its
+    two building blocks are used, with the address fields of the specification.)
+    """
+    tonic_io = pytest.importorskip("tonic.io")
+    rng = np.random.default_rng(2)
+    events = [(int(t), int(x), int(y), bool(p), 1) for t, x, y, p in
+              zip(np.cumsum(rng.integers(0, 9, 300)), rng.integers(0, 128, 300), rng.integers(0, 128, 300), rng.integers(0, 2, 300))]
+    f = tmp_path / "gesture.aedat"
+    f.write_bytes(HEADER.replace(b"DAVIS240C", b"DVS128") + polarity(events[:100]) + polarity(events[100:]))
+    ev = open_recording(f).read_all().events
+    version, start, *_ = tonic_io.read_aedat_header_from_file(str(f))
+    raw = tonic_io.get_aer_events_from_file(str(f), version, start)
+    addr = raw["address"].astype(np.int64)
+    assert np.array_equal(ev.t, raw["timeStamp"])
+    assert np.array_equal(ev.x, (addr >> 17) & 0x7FFF) and np.array_equal(ev.y, (addr >> 2) & 0x7FFF)
+    assert np.array_equal(ev.p > 0, (addr >> 1) & 1 == 1)
