@@ -57,6 +57,8 @@ FAMILY_GEOMETRY: tuple[tuple[str, tuple[int, int]], ...] = (
 )
 
 _PRINTABLE = re.compile(rb"^%[\x20-\x7e\t\xa0-\xff]*\r?\n$")
+#: Bytes a header line may hold (deleted by ``bytes.translate`` to test a line in C).
+_TEXT_BYTES = bytes([9, 13]) + bytes(range(0x20, 0x7F)) + bytes(range(0xA0, 0x100))
 
 
 @dataclass
@@ -198,10 +200,10 @@ def parse_header(data: bytes) -> PropheseeHeader | None:
         end = data.find(b"\n", pos, pos + MAX_HEADER_LINE)
         if end < 0:
             break
-        raw = data[pos : end + 1]
-        if not _PRINTABLE.match(raw):
-            break
-        text = raw[1:].decode("latin-1").strip()
+        raw = data[pos + 1 : end]
+        if raw.translate(None, _TEXT_BYTES):
+            break  # not text: binary data that happens to start with '%'
+        text = raw.decode("latin-1").strip()
         pos = end + 1
         hdr.length = pos
         if text.lower() == "end":
