@@ -118,6 +118,13 @@ class Events:
 
     # construction -----------------------------------------------------------------
     @classmethod
+    def _trusted(cls, t, x, y, p, width: int, height: int) -> "Events":
+        """Wrap columns that already have the model's dtypes and layout (slices of an Events); no checks."""
+        e = object.__new__(cls)
+        e.t, e.x, e.y, e.p, e.width, e.height = t, x, y, p, width, height
+        return e
+
+    @classmethod
     def empty(cls, width: int, height: int) -> "Events":
         return cls(np.empty(0, T_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, P_DTYPE), width, height)
 
@@ -206,6 +213,9 @@ class Events:
     def __getitem__(self, key) -> "Events":
         if isinstance(key, (int, np.integer)):
             key = slice(int(key), int(key) + 1 if int(key) != -1 else None)
+        if isinstance(key, slice) and key.step in (None, 1):
+            # a contiguous slice of contiguous columns stays contiguous: no checks needed
+            return Events._trusted(self.t[key], self.x[key], self.y[key], self.p[key], self.width, self.height)
         return Events(self.t[key], self.x[key], self.y[key], self.p[key], self.width, self.height)
 
     def __repr__(self) -> str:

@@ -105,42 +105,60 @@ def packetize(
 
 
 def _by_time(chunks, span, emit_empty, t_origin):
-    pending: list[Events] = []
     side = [None, None, None]  # frames, imu, triggers not yet emitted
     w = h = None
-    t0 = None  # start of the current packet
+    t0 = None  # origin of the grid
+    t_next = 0  # start of the first packet not yet emitted
+    open_t = None  # start of the packet still open at the end of the last chunk
+    open_parts: list[Events] = []
+
+    def emit(p0, parts, last=False):
+        nonlocal t_next
+        if emit_empty and p0 > t_next:
+            empty = Events.empty(w, h)
+            for t in range(t_next, p0, span):  # gaps: trackers must see time pass
+                yield _with_side(empty, t, t + span, side)
+        pk = parts[0] if len(parts) == 1 else Events.concatenate(parts, w, h)
+        yield _with_side(pk, p0, p0 + span, side, last)
+        t_next = p0 + span
+
     for chunk in chunks:
         ev = chunk.events
         w, h = ev.width, ev.height
-        side = [_cat(side[0], chunk.frames), _cat(side[1], chunk.imu), _cat(side[2], chunk.triggers)]
+        if chunk.frames is not None or chunk.imu is not None or chunk.triggers is not None:
+            side = [_cat(side[0], chunk.frames), _cat(side[1], chunk.imu), _cat(side[2], chunk.triggers)]
         if len(ev) == 0:
             continue
         if t0 is None:
             t0 = t_origin if t_origin is not None else (int(ev.t[0]) // span) * span
-        # cut this chunk at every grid line it crosses
-        t_last = int(ev.t[-1])
-        while t_last >= t0 + span:
-            t1 = t0 + span
-            i = int(np.searchsorted(ev.t, t1, "left"))
-            pending.append(ev[:i])
-            ev = ev[i:]
-            pk = Events.concatenate(pending, w, h)
-            pending = []
-            if len(pk) or emit_empty:
-                yield _with_side(pk, t0, t1, side)
-            t0 = t1
-            if not emit_empty and len(ev):
-                # jump over empty stretches in one step, staying on the grid
-                t0 += ((int(ev.t[0]) - t0) // span) * span
-        if len(ev):
-            pending.append(ev)
-    if t0 is not None:
-        pk = Events.concatenate(pending, w, h)
-        if len(pk) or emit_empty:
-            yield _with_side(pk, t0, t0 + span, side, last=True)
+            t_next = t0
+        # packet index of every event on the grid; a packet starts where it changes (one pass per chunk)
+        pidx = (ev.t - t0) // span
+        bounds = np.concatenate(([0], np.flatnonzero(np.diff(pidx)) + 1, [len(ev)]))
+        last = len(bounds) - 2
+        for k in range(last + 1):
+            a, z = int(bounds[k]), int(bounds[k + 1])
+            p0 = t0 + int(pidx[a]) * span
+            pk = ev[a:z]
+            if open_t is not None and p0 != open_t:
+                yield from emit(open_t, open_parts)
+                open_t, open_parts = None, []
+            if k == last:  # later chunks may still add to the chunk's last packet
+                open_t = p0
+                open_parts.append(pk)
+            elif open_t is not None:
+                open_parts.append(pk)
+                yield from emit(p0, open_parts)
+                open_t, open_parts = None, []
+            else:
+                yield from emit(p0, [pk])
+    if open_t is not None:
+        yield from emit(open_t, open_parts, last=True)
 
 
 def _with_side(ev, t0, t1, side, last=False):
+    if side[0] is None and side[1] is None and side[2] is None:
+        return Packet(ev, t0, t1)
     parts = []
     for k in range(3):
         inside, rest = _take(side[k], t0, None if last else t1)

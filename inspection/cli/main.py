@@ -55,9 +55,16 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
     pass
 
 
+_built = False
+
+
 def build() -> typer.Typer:
-    for name in COMMAND_MODULES:
-        import_module(f"evsort.inspection.cli.{name}").register(app)
+    """Register every command module once (main() may run many times in one process, e.g. in tests)."""
+    global _built
+    if not _built:
+        for name in COMMAND_MODULES:
+            import_module(f"evsort.inspection.cli.{name}").register(app)
+        _built = True
     return app
 
 

@@ -42,3 +42,34 @@ def test_frames_follow_their_packet():
     fr = Frames(np.array([50, 700]), np.zeros((2, 4, 4), np.uint8))
     pk = list(packetize([RecordingChunk(e, frames=fr)], span_us=500))
     assert [None if p.frames is None else list(p.frames.t) for p in pk] == [[50], [700], None]
+
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    gaps=st.lists(st.integers(0, 3000), min_size=1, max_size=300),
+    cuts=st.lists(st.integers(1, 50), min_size=1, max_size=20),
+    span=st.integers(1, 2000),
+    emit_empty=st.booleans(),
+)
+def test_time_packets_partition_the_stream(gaps, cuts, span, emit_empty):
+    e = stream(np.cumsum(gaps) + 12345)
+    sizes, i = [], 0
+    while i < len(e):
+        s = cuts[len(sizes) % len(cuts)]
+        sizes.append(s)
+        i += s
+    pk = list(packetize(chunks_of(e, sizes), span_us=span, emit_empty=emit_empty))
+    assert Events.concatenate([p.events for p in pk], 4, 4) == e
+    for p in pk:
+        assert p.t_end - p.t_start == span and p.t_start % span == 0
+        assert np.all((p.events.t >= p.t_start) & (p.events.t < p.t_end))
+    starts = [p.t_start for p in pk]
+    assert starts == sorted(set(starts))
+    if emit_empty:
+        assert all(b - a == span for a, b in zip(starts, starts[1:]))
+    else:
+        assert all(len(p) for p in pk)
