@@ -236,7 +236,10 @@ def pixel_sample(i, u_new, t_k, h_max, e_max, state_u, state_y, state_r, state_t
         if t_reset > t_k:
             break  # held in reset into the next step, which then sets the reference
         # the reset ends inside this step: the reference becomes the input at that moment
-        y_s = y_old + dy * (t_reset - t_a) / h
+        if refractory_us > 0.0:
+            y_s = y_old + dy * (t_reset - t_a) / h
+        else:
+            y_s = lvl  # exact: no rounding drift for the ideal quantiser
         t_s = t_reset
         r = y_s
     state_u[i] = u_new

@@ -244,7 +244,6 @@ def belt_pixel(belt, row, x, base):
 
 @numba.njit(cache=True, nogil=True)
 def _render_object_image(obj, j, t_us, size, background, spr_int, spr_alpha, out):
-    cx, cy = object_centre(obj, j, t_us)
     ang = object_pose(obj, j, t_us)
     c = math.cos(ang)
     s = math.sin(ang)
@@ -258,7 +257,6 @@ def _render_object_image(obj, j, t_us, size, background, spr_int, spr_alpha, out
             else:
                 val, a = bean_pixel(obj, j, dx, dy, c, s, spr_int, spr_alpha)
             out[yy, xx] = a * val + (1.0 - a) * background
-    _ = cx + cy
 
 
 def render_object_image(row: np.ndarray, t_us: float, size: int, *, background: float = 0.0,
@@ -291,6 +289,7 @@ def render_object_image(row: np.ndarray, t_us: float, size: int, *, background: 
         spr_i = np.ascontiguousarray(sprite[0][None], dtype=np.float32)
         spr_a = np.ascontiguousarray(sprite[1][None], dtype=np.float32)
         obj[0, P_SPRITE] = 0
+        obj[0, P_SPRITE_SIZE] = spr_i.shape[1]
     out = np.empty((size, size), np.float32)
     _render_object_image(obj, 0, float(t_us), int(size), float(background), spr_i, spr_a, out)
     return out

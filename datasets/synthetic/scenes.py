@@ -6,7 +6,7 @@ every object's label, motion and appearance, and so the complete ground truth.
 
 Free fall (``freefall``)
     Wooden balls of 10 mm (``diameter_px`` ≈ 40 on a 346×260 sensor at
-    3700 px/m) with 0–3 painted rings, entering at the top and falling
+    3500 px/m) with 0–3 painted rings, entering at the top and falling
     diagonally under gravity, leaving the fully visible region at
     ``exit_speed_m_s`` ≈ 1.3 m/s after ≈ 58 ms, spinning about a random axis.
     Black background, diffuse dome light. Labels ``rings_0`` … ``rings_3``.
@@ -299,10 +299,10 @@ class FreeFallScene(Scene):
     description = "wooden balls with 0-3 painted rings in free fall, black background"
     SPECS = {
         "step_us": Spec(100.0, "render step, µs", minimum=1.0),
-        "px_per_m": Spec(3700.0, "image scale at the ball plane, px/m", minimum=1.0),
+        "px_per_m": Spec(3500.0, "image scale at the ball plane, px/m", minimum=1.0),
         "diameter_px": Spec((36.0, 44.0), "ball diameter on the sensor, px", per_object=True, minimum=4.0),
         "exit_speed_m_s": Spec((1.2, 1.4), "speed when the ball leaves the fully visible region, m/s", per_object=True, minimum=0.01),
-        "angle_deg": Spec((12.0, 30.0), "angle of the exit velocity from vertical, degrees", per_object=True, maximum=80.0),
+        "angle_deg": Spec((10.0, 28.0), "angle of the exit velocity from vertical, degrees", per_object=True, maximum=80.0),
         "spin_hz": Spec((10.0, 35.0), "spin rate, revolutions per second", per_object=True),
         "min_gap_ms": Spec(40.0, "minimum time between two balls entering, ms"),
         "mean_gap_ms": Spec(30.0, "mean of the exponential extra gap between balls, ms"),
@@ -332,11 +332,13 @@ class FreeFallScene(Scene):
         for i, lab in enumerate(labels):
             d = pick("diameter_px")
             r = d / 2
-            v_exit = pick("exit_speed_m_s") * s
             y_top = -r - 2.0  # just above the sensor
             y_a = roi / 2 - 0.5  # fully visible from here ...
             y_b = H - 0.5 - roi / 2  # ... to here
-            for _attempt in range(50):
+            for _attempt in range(100):
+                # falling through the view alone gains sqrt(2 g h): exit speed and angle are redrawn
+                # together until the ball enters moving downwards
+                v_exit = pick("exit_speed_m_s") * s
                 th = math.radians(pick("angle_deg"))
                 vx = v_exit * math.sin(th)
                 vy_b = v_exit * math.cos(th)
@@ -351,7 +353,8 @@ class FreeFallScene(Scene):
                 if hi > lo:
                     break
             else:
-                raise ConfigError("free fall: no ball path keeps the ROI inside the sensor; lower angle_deg or exit_speed_m_s")
+                raise ConfigError("free fall: no ball path enters from the top and keeps the ROI inside the sensor; "
+                                  "lower angle_deg or raise exit_speed_m_s")
             sign = 1.0 if rng.random() < 0.5 else -1.0
             x_a = rng.uniform(lo, hi)
             if sign < 0:

@@ -250,38 +250,63 @@ class SimulatedRecording:
         return RecordingChunk(events=Events.concatenate([c.events for c in parts], self.width, self.height),
                               frames=Frames.concatenate(c.frames for c in parts))
 
+    def write_into(self, writer, *, progress: Callable[[int, int], None] | None = None) -> tuple[int, int]:
+        """Stream the recording into an open :class:`~evsort.inspection.io.Writer`; return (events, frames) written.
+
+        Frames are left out when the writer's format cannot store them.
+        """
+        n_ev = n_fr = 0
+        keep_frames = "frames" in type(writer).streams
+        for chunk in self.chunks():
+            if not keep_frames:
+                chunk.frames = None
+            writer.write(chunk)
+            n_ev += len(chunk.events)
+            n_fr += 0 if chunk.frames is None else len(chunk.frames)
+            if progress is not None:
+                progress(chunk.extra["sim_time_us"], self.duration_us)
+        return n_ev, n_fr
+
     def write(self, path, *, format: str | None = None, truth: bool = True,
-              progress: Callable[[int, int], None] | None = None) -> dict:
-        """Write the recording with :func:`~evsort.inspection.io.open_writer` and its truth beside it.
+              progress: Callable[[int, int], None] | None = None, **writer_options) -> dict:
+        """Write the recording and its ground truth beside it.
 
         Parameters
         ----------
         path : path-like
-            Output file; the format follows the extension unless ``format`` is given.
+            Output file; the format follows the extension unless ``format`` is given
+            (:func:`~evsort.inspection.io.open_writer`).
         truth : bool
             Also write ``<name>.truth.json`` (:func:`truth_path_for`).
         progress : callable, optional
             Called as ``progress(sim_time_us, duration_us)`` after each chunk.
+        **writer_options
+            Passed to the format's writer (e.g. ``compression="zstd"`` for AEDAT4).
 
         Returns
         -------
         dict
             ``{"events": n, "frames": n, "path": str, "truth": str | None}``.
         """
-        from evsort.inspection.io import open_writer
+        from evsort.inspection.io import WRITERS, open_writer
 
         path = Path(path)
-        meta = {"generator": "evsort.datasets.synthetic", "scene": self.plan.scene, "seed": self.plan.seed}
-        n_ev = n_fr = 0
-        with open_writer(path, self.width, self.height, format, metadata=meta) as w:
-            for chunk in self.chunks():
-                if chunk.frames is not None and "frames" not in type(w).streams:
-                    chunk.frames = None
-                w.write(chunk)
-                n_ev += len(chunk.events)
-                n_fr += 0 if chunk.frames is None else len(chunk.frames)
-                if progress is not None:
-                    progress(chunk.extra["sim_time_us"], self.duration_us)
+        meta = {"generator": "evsort.datasets.synthetic", "scene": self.plan.scene, "seed": str(self.plan.seed)}
+        if writer_options:
+            # options are format-specific: build the format's writer ourselves
+            open_writer(path, self.width, self.height, format, metadata=meta).close()  # checks format and folder
+            name = path.name.lower()
+            cls = WRITERS[format] if format else max(
+                (c for c in WRITERS.values() if any(name.endswith(e) for e in c.extensions)),
+                key=lambda c: max(len(e) for e in c.extensions if name.endswith(e)))
+            try:
+                w = cls(path, self.width, self.height, metadata=meta, **writer_options)
+            except TypeError as e:
+                raise ConfigError(f"writer options {sorted(writer_options)} not accepted by the {cls.format} writer: {e}") from None
+        else:
+            w = open_writer(path, self.width, self.height, format, metadata=meta)
+        with w:
+            n_ev, n_fr = self.write_into(w, progress=progress)
         tp = None
         if truth:
             tp = truth_path_for(path)
