@@ -4,7 +4,9 @@ The Event-Camera Dataset (Mueggler et al. 2017) and tools built on it store
 ``events.txt`` as lines ``t x y p`` — ``t`` in seconds (a decimal, often with
 nanosecond digits), ``x``/``y`` pixel column/row (row 0 at the top), ``p`` 0/1
 (1 = ON; ``-1`` is read as OFF too). Blank lines and lines starting with ``#`` are
-skipped; fields are separated by spaces, tabs or commas.
+skipped; fields are separated by spaces, tabs or commas. A first line of column
+names (``t,x,y,p``, ``timestamp x y polarity``, ...) is skipped when its order is
+t x y p, and refused otherwise.
 
 Time is converted to integer microseconds from the decimal digits themselves
 (exponent notation included), rounding half up on the seventh decimal, so
@@ -23,6 +25,7 @@ fields). A malformed line raises :class:`FormatError` with its 1-based line numb
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Iterator
 
@@ -314,6 +317,7 @@ class RpgTextReader(Reader):
             raise self.error(f"unknown time unit {time_unit!r}; use s, ms or us")
         self.scale_digits = self._DIGITS[time_unit]
         self.chunk_events = max(1, int(chunk_events))
+        self._skip_bytes, self._skip_lines = self._header()
         size_from = "given"
         count = None
         if width is None or height is None:
@@ -327,6 +331,31 @@ class RpgTextReader(Reader):
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:
         return False
+
+    _ALIASES = {"t": "t", "ts": "t", "time": "t", "timestamp": "t", "timestamps": "t",
+                "x": "x", "y": "y", "p": "p", "pol": "p", "polarity": "p", "polarities": "p"}
+
+    def _header(self) -> tuple[int, int]:
+        """(bytes, lines) to skip for a column-name line such as ``t,x,y,p`` before the first event."""
+        with open(self.path, "rb") as f:
+            head = f.read(1 << 16)
+        pos = 0
+        for number, raw in enumerate(head.split(b"\n"), start=1):
+            end = pos + len(raw) + 1
+            line = raw.strip()
+            if not line or line.startswith(b"#"):
+                pos = end
+                continue
+            if re.search(rb"[^\x09\x0d\x20-\x7e]", line):
+                return 0, 0  # not text: the parser reports the line
+            if not re.search(rb"[A-Za-z_]", line) or re.match(rb"^[-+]?[0-9.]+([eE][-+]?[0-9]+)?[\s,]", line):
+                return 0, 0  # the first line is data (or garbage the parser reports)
+            names = [re.sub(r"[\[(].*$", "", n).lower() for n in re.split(r"[\s,;]+", line.decode("latin-1")) if n]
+            cols = [self._ALIASES.get(n) for n in names]
+            if cols != ["t", "x", "y", "p"]:
+                raise self.error(f"column names {' '.join(names)!r}: only the order t x y p is read", line=number)
+            return end, number
+        return 0, 0
 
     def _blocks(self) -> Iterator[tuple[np.ndarray, int]]:
         """(bytes of whole lines, byte offset) blocks of the file."""
@@ -354,8 +383,14 @@ class RpgTextReader(Reader):
         """(events, 1-based line number of each event) of each parsed piece."""
         line0 = 1
         cap = self.chunk_events
-        for buf, _off in self._blocks():
+        skip = self._skip_bytes
+        for buf, off in self._blocks():
             pos = 0
+            if skip and off == 0:
+                if skip > buf.shape[0]:
+                    raise self.error("column-name line longer than a block", line=self._skip_lines)
+                pos = skip
+                line0 = self._skip_lines + 1
             while pos < buf.shape[0]:
                 t = np.empty(cap, np.int64)
                 x = np.empty(cap, np.uint16)

@@ -106,3 +106,21 @@ def test_binary_garbage_is_an_error(tmp_path):
     f.write_bytes(bytes(range(256)) * 10)
     with pytest.raises(FormatError):
         open_recording(f).read_all()
+
+
+def test_column_name_line(tmp_path):
+    f = tmp_path / "named.csv"
+    f.write_text("# exported\ntimestamp,x,y,polarity\n0.000001,1,2,1\n0.000002,3,4,0\n")
+    assert detect_format(f) == "rpg-text"
+    ev = open_recording(f).read_all().events
+    assert ev.t.tolist() == [1, 2] and ev.x.tolist() == [1, 3]
+    g = tmp_path / "other.csv"
+    g.write_text("x,y,t,p\n1,2,0.1,1\n")
+    with pytest.raises(FormatError, match="only the order t x y p") as e:
+        RpgTextReader(g)
+    assert e.value.line == 1
+    h = tmp_path / "back.txt"
+    h.write_text("t[s] x y p\n0.000002 1 1 1\n0.000001 1 1 1\n")
+    with pytest.raises(FormatError) as e:
+        RpgTextReader(h, width=4, height=4).read_all()
+    assert e.value.line == 3
