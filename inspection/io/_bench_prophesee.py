@@ -54,6 +54,8 @@ def encode_evt3(t, x, y, p, trig_t, trig_kind, state, out):
         lo = tt & 0xFFF
         if h != cur_h:
             if cur_h >= 0:
+                if k + (h - cur_h) + 8 > out.shape[0]:
+                    raise ValueError("encode_evt3: output too small (see evt3_words_bound)")
                 # Every intermediate TIME_HIGH, as a sensor sends them (one per 4096 us):
                 # decoders that only accept a wrap from 4095 to 0 (faery) keep the loop count.
                 while h - cur_h > 1:
@@ -64,6 +66,8 @@ def encode_evt3(t, x, y, p, trig_t, trig_kind, state, out):
             k += 1
             cur_h = h
             cur_l = 0
+        if k + 8 > out.shape[0]:
+            raise ValueError("encode_evt3: output too small (see evt3_words_bound)")
         if lo != cur_l:
             out[k] = 0x6000 | lo
             k += 1
@@ -125,6 +129,8 @@ def encode_evt2(t, x, y, p, trig_t, trig_kind, state, out):
         take_trig = j < nt and (i >= n or trig_t[j] <= t[i])
         tt = trig_t[j] if take_trig else t[i]
         h = tt >> 6
+        if k + 4 + (h - cur_h) // step > out.shape[0]:
+            raise ValueError("encode_evt2: output too small (see evt2_words_bound)")
         if h != cur_h:
             if cur_h >= 0:
                 while h - cur_h > step:
@@ -146,6 +152,17 @@ def encode_evt2(t, x, y, p, trig_t, trig_kind, state, out):
         k += 1
     state[0] = cur_h
     return k
+
+
+def evt3_words_bound(n_events: int, n_triggers: int, span_us: int) -> int:
+    """Words :func:`encode_evt3` may write for that many events/triggers over ``span_us`` µs
+    (counted from the last time the encoder state holds)."""
+    return 6 * n_events + 4 * n_triggers + (max(0, span_us) >> 12) + 64
+
+
+def evt2_words_bound(n_events: int, n_triggers: int, span_us: int) -> int:
+    """Words :func:`encode_evt2` may write (two per event or trigger, plus gap TIME_HIGHs)."""
+    return 2 * (n_events + n_triggers) + (max(0, span_us) >> 33) + 64
 
 
 def raw_header(encoding: str, width: int, height: int) -> bytes:
@@ -198,7 +215,8 @@ def write_raw(
             ts, tk = trig_t[j:tj], trig_kind[j:tj]
             last = max(int(t[e - 1]) if e > i else 0, int(ts[-1]) if len(ts) else 0)
             span = max(0, last - prev)
-            cap = 6 * (e - i) + 4 * len(ts) + (span >> 12) + 64
+            bound = evt3_words_bound if encoding == "evt3" else evt2_words_bound
+            cap = bound(e - i, len(ts), span)
             out = np.empty(cap, dtype=np.int64)
             k = enc(t[i:e], x[i:e], y[i:e], p[i:e], ts, tk, state, out)
             f.write(out[:k].astype(np.dtype(dtype).newbyteorder("<")).tobytes())

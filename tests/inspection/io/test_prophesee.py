@@ -517,3 +517,16 @@ def test_long_header_is_read_whole(tmp_path):
     with open_recording(f) as r:
         assert r.data_offset == len(hdr) and len(hdr) > 16384
         assert r.read_all().events.x.tolist() == [3]
+
+
+def test_encoder_refuses_a_too_small_buffer():
+    from evsort.inspection.io._bench_prophesee import encode_evt3, evt3_words_bound
+
+    t = np.array([0, 10_000_000], np.int64)
+    xy = np.array([1, 2], np.uint16)
+    p = np.array([1, -1], np.int8)
+    none = np.empty(0, np.int64)
+    with pytest.raises(ValueError, match="output too small"):
+        encode_evt3(t, xy, xy, p, none, none, np.array([-1, 0, -1], np.int64), np.empty(64, np.int64))
+    out = np.empty(evt3_words_bound(2, 0, 10_000_000), np.int64)
+    assert encode_evt3(t, xy, xy, p, none, none, np.array([-1, 0, -1], np.int64), out) > 2441
