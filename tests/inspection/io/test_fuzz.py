@@ -217,29 +217,22 @@ def test_every_reader_on_random_bytes_long(fmt, blob, repair):
         _stream_with_deadline(p, repair, fmt, what=f"{len(blob)} random bytes as {fmt}: {blob[:64]!r}...")
 
 
-# Crashes the fuzzer found in readers, kept as exact reproducers until the reader is fixed
-# (strict: a fixed reader turns the xfail into a failure, so the entry gets removed).
+# Crashes the fuzzer found in readers, kept as exact reproducers. While a reader is not fixed
+# its entry carries xfail(strict=True, reason=...); once fixed the mark goes and the case stays.
 KNOWN_CRASHES = [
-    pytest.param(
-        "rosbag/ros2_evt3_1280x720_trigger_0.db3",
-        [(3583, 0)],
-        marks=pytest.mark.xfail(
-            strict=True,
-            raises=AssertionError,
-            reason="rosbag2 reader: a damaged sqlite page yields a messages row whose id is None; "
-            "_messages() calls int(None) -> TypeError instead of a FormatError",
-        ),
-        id="rosbag2-null-message-id",
-    ),
+    # rosbag2: a damaged sqlite page gave a messages row whose id is None -> TypeError (fixed)
+    pytest.param("rosbag/ros2_evt3_1280x720_trigger_0.db3", None, [(3583, 0)], id="rosbag2-null-message-id"),
+    # aedat2: a partial record after a cut header gave a reshape ValueError (fixed)
+    pytest.param("aedat2/davis240c_IMU_translBoxes.aedat", 243, [(70645 % 243, 0)], id="aedat2-partial-record"),
 ]
 
 
-@pytest.mark.parametrize("rel, flip_bits", KNOWN_CRASHES)
-def test_known_crash_reproducers(real, tmp_path, rel, flip_bits):
+@pytest.mark.parametrize("rel, cut, flip_bits", KNOWN_CRASHES)
+def test_known_crash_reproducers(real, tmp_path, rel, cut, flip_bits):
     src = real(rel)
-    data = bytearray(src.read_bytes())
+    data = bytearray(src.read_bytes()[:cut])
     for pos, bit in flip_bits:
         data[pos] ^= 1 << bit
     p = tmp_path / src.name
     p.write_bytes(bytes(data))
-    _stream_with_deadline(p, False, what=f"{rel} with bits {flip_bits} flipped")
+    _stream_with_deadline(p, False, what=f"{rel} cut at {cut} with bits {flip_bits} flipped")
