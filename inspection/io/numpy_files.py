@@ -362,7 +362,10 @@ class NpzWriter(Writer):
             "width": np.int64(self.width), "height": np.int64(self.height),
             "metadata": np.array(json.dumps(self.metadata, default=str)),
         }
-        fr = Frames.concatenate(self._frames)
+        try:
+            fr = Frames.concatenate(self._frames)
+        except ValueError as e:
+            raise FormatError(self.path, f"frames of different shapes cannot share one .npz ({e}); write .h5") from None
         if fr is not None:
             out["frames_t"], out["frames_images"] = fr.t, fr.images
             if fr.exposure_us is not None:

@@ -171,3 +171,11 @@ def test_time_going_back_has_the_byte_offset(tmp_path):
     with pytest.raises(FormatError, match="backwards") as e:
         r.read_all()
     assert e.value.offset == r.data_offset + 2 * 16
+
+
+def test_npz_writer_refuses_frames_of_different_shapes(tmp_path):
+    w = NpzWriter(tmp_path / "f.npz", 4, 4)
+    w.write(RecordingChunk(Events.empty(4, 4), frames=Frames(np.array([1]), np.zeros((1, 4, 4), np.uint8))))
+    w.write(RecordingChunk(Events.empty(4, 4), frames=Frames(np.array([2]), np.zeros((1, 2, 2), np.uint8))))
+    with pytest.raises(FormatError, match="different shapes"):
+        w.close()
