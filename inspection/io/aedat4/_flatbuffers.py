@@ -202,6 +202,76 @@ def _table_fields(buf, start, count, index, size, column, out, present):
     return 0, 0
 
 
+@numba.njit(cache=True, nogil=True)
+def _root_vector(buf, ident, elem_size):
+    """Locate field 0 (a vector) of the root table of a size-prefixed buffer.
+
+    Returns ``(code, a, b)``: code 0 with ``a`` = start of the elements and ``b`` =
+    their count (both 0 when the field is absent); otherwise an error code
+    (see :data:`_ROOT_ERRORS`) with ``a`` = the byte position of the bad value.
+    """
+    n = buf.shape[0]
+    if n < 12:
+        return 1, 0, 0
+    if _u32(buf, 0) + 4 > n:
+        return 2, 0, 0
+    if _u32(buf, 8) != ident:
+        return 3, 8, 0
+    tpos = 4 + _u32(buf, 4)
+    if tpos + 4 > n:
+        return 4, 4, 0
+    soff = _u32(buf, tpos)
+    if soff >= 1 << 31:
+        soff -= 1 << 32
+    vt = tpos - soff
+    if vt < 0 or vt + 4 > n:
+        return 5, tpos, 0
+    vlen = _u16(buf, vt)
+    if vlen < 4 or vlen % 2 or vt + vlen > n or tpos + _u16(buf, vt + 2) > n:
+        return 5, vt, 0
+    if vlen < 6:
+        return 0, 0, 0
+    off = _u16(buf, vt + 4)
+    if off == 0:
+        return 0, 0, 0
+    fpos = tpos + off
+    if off < 4 or fpos + 4 > n:
+        return 6, vt + 4, 0
+    v = fpos + _u32(buf, fpos)
+    if v + 4 > n:
+        return 7, fpos, 0
+    count = _u32(buf, v)
+    if v + 4 + count * elem_size > n:
+        return 8, v, 0
+    return 0, v + 4, count
+
+
+_ROOT_ERRORS = {
+    1: "buffer is shorter than a flatbuffer header",
+    2: "size prefix is larger than the buffer",
+    3: "file identifier does not match the stream type",
+    4: "root table offset lies outside the buffer",
+    5: "root table's vtable lies outside the buffer",
+    6: "offset of the element vector lies outside the buffer",
+    7: "element vector lies outside the buffer",
+    8: "element vector runs past the end of the buffer",
+}
+
+
+def root_vector(buf, identifier: bytes, elem_size: int) -> tuple[int, int]:
+    """``(start, count)`` of the vector in field 0 of the root table of a size-prefixed buffer.
+
+    A fast path for the packet types whose root table is just ``elements: [T]``.
+    """
+    u8 = np.frombuffer(buf, np.uint8)
+    code, a, b = _root_vector(u8, _U32.unpack(identifier)[0], elem_size)
+    if code:
+        if code == 3:
+            raise FlatbufferError(f"file identifier is {bytes(buf[8:12])!r}, expected {identifier!r}", 8)
+        raise FlatbufferError(_ROOT_ERRORS[code], int(a))
+    return int(a), int(b)
+
+
 _TABLE_ERRORS = {1: "offset to an element table", 2: "element table", 3: "vtable of an element table", 4: "field of an element table"}
 
 

@@ -40,6 +40,7 @@ from evsort.inspection.io.aedat4._flatbuffers import (
     pad_to,
     prefixed_head,
     root,
+    root_vector,
     TableLayout,
     vtable,
 )
@@ -51,24 +52,33 @@ EVENT_SIZE = 16
 
 def event_vector(buf) -> tuple[int, int]:
     """``(start, count)`` of the Event structs of an EVTS packet."""
-    t = root(buf, b"EVTS", size_prefixed=True)
-    return t.vector(0, EVENT_SIZE)
+    return root_vector(buf, b"EVTS", EVENT_SIZE)
 
 
 @numba.njit(cache=True, nogil=True)
-def unpack_events(words, t, x, y, p, k):
+def unpack_events(words, t, x, y, p, k, width, height, last):
     """Split Event structs (two uint64 words each) into columns at ``[k, k + n)``.
 
     Word 0 is the timestamp; word 1 holds x (bits 0-15), y (16-31) and the
-    polarity byte (32-39, any non-zero value is ON).
+    polarity byte (32-39, any non-zero value is ON). In the same pass the
+    event model is checked (time not going back from ``last``, the previous
+    event's time, pixel inside ``width`` x ``height``; polarity is ±1 by
+    construction). Returns ``(any rule broken, time of the last event)``.
     """
     n = words.shape[0] // 2
+    bad = False
     for i in range(n):
-        t[k + i] = np.int64(words[2 * i])
-        w = words[2 * i + 1]
-        x[k + i] = np.uint16(w & 0xFFFF)
-        y[k + i] = np.uint16((w >> 16) & 0xFFFF)
+        ti = np.int64(words[2 * i])
+        w = np.int64(words[2 * i + 1])  # signed: mixing uint64 and int64 would go through float64
+        xi = w & 0xFFFF
+        yi = (w >> 16) & 0xFFFF
+        t[k + i] = ti
+        x[k + i] = np.uint16(xi)
+        y[k + i] = np.uint16(yi)
         p[k + i] = 1 if (w >> 32) & 0xFF else -1
+        bad |= (ti < last) | (xi >= width) | (yi >= height)
+        last = ti
+    return bad, last
 
 
 @numba.njit(cache=True, nogil=True)
@@ -263,7 +273,7 @@ _DATA_TABLE_LAYOUT = TableLayout(
 
 
 def _element_vector(buf, identifier: bytes) -> tuple[int, int]:
-    return root(buf, identifier, size_prefixed=True).vector(0, 4)
+    return root_vector(buf, identifier, 4)
 
 
 def decode_imu(buf) -> dict[str, np.ndarray]:

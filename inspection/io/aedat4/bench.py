@@ -1,22 +1,26 @@
 """Reading speed of the AEDAT4 reader next to dv-processing's ``MonoCameraRecording``.
 
-Both sides open the file and stream every event; evsort's figure includes the
-event-model checks every reader applies (time order, pixel range).
+Both sides open the file and stream every event, and only the events (dv's
+``getNextEventBatch`` touches no other stream's packets; evsort is asked for
+``streams=("events",)``). evsort's figure includes splitting the events into
+columns and the event-model checks every reader applies (time order, pixel range).
 """
 
 from __future__ import annotations
 
+import math
+import time
 from pathlib import Path
 
-from evsort.inspection.bench import BenchRow, best_of
+from evsort.inspection.bench import BenchRow
 
 TASK = "read aedat4"
 
 
-def _read_evsort(path: Path) -> int:
+def _read_evsort(path: Path, streams=("events",)) -> int:
     from evsort.inspection.io.aedat4.reader import Aedat4Reader
 
-    with Aedat4Reader(path) as r:
+    with Aedat4Reader(path, streams=streams) as r:
         return sum(len(e) for e in r.events())
 
 
@@ -32,20 +36,34 @@ def _read_dv(path: Path) -> int:
         n += batch.size()
 
 
-def bench_aedat4(path, repeat: int = 5) -> list[BenchRow]:
-    """Best-of-``repeat`` time to read all events of ``path`` with evsort and (when installed) dv-processing.
+def _once(fn) -> tuple[int, float]:
+    t0 = time.perf_counter()
+    n = fn()
+    return n, time.perf_counter() - t0
 
+
+def bench_aedat4(path, repeat: int = 5) -> list[BenchRow]:
+    """Best time to read all events of ``path`` with evsort and (when installed) dv-processing.
+
+    The two alternate run by run, so that a change in the machine's load hits
+    both; short files get more runs (at least ``repeat``, up to 50, about 0.2 s each side).
     Returns rows with task ``"read aedat4"`` and implementations ``"evsort"`` and ``"dv-processing"``.
     """
     path = Path(path)
-    _read_evsort(path)  # compile/load the numba kernels outside the timing
-    rows = []
-    n, s = best_of(lambda: _read_evsort(path), repeat)
-    rows.append(BenchRow(TASK, "evsort", n, s, extra={"file": path.name}))
+    impls = {"evsort": lambda: _read_evsort(path)}
     try:
         import dv_processing  # noqa: F401
+
+        impls["dv-processing"] = lambda: _read_dv(path)
     except ImportError:
-        return rows
-    n, s = best_of(lambda: _read_dv(path), repeat)
-    rows.append(BenchRow(TASK, "dv-processing", n, s, extra={"file": path.name}))
-    return rows
+        pass
+    best: dict[str, tuple[int, float]] = {}
+    for name, fn in impls.items():  # warm up: numba kernels, page cache
+        best[name] = _once(fn)
+    runs = max(repeat, min(50, math.ceil(0.2 / max(best["evsort"][1], 1e-6))))
+    for _ in range(runs):
+        for name, fn in impls.items():
+            n, s = _once(fn)
+            if s < best[name][1]:
+                best[name] = (n, s)
+    return [BenchRow(TASK, name, n, s, extra={"file": path.name, "runs": runs}) for name, (n, s) in best.items()]

@@ -24,6 +24,7 @@ from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Trigge
 from evsort.inspection.io.aedat4._codec import COMPRESSION_NAMES, CodecError, Decompressor
 from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError
 from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_info
+from evsort.inspection.io.aedat4._prefetch import prefetch
 from evsort.inspection.io.aedat4._schema import (
     DecodedFrame,
     decode_data_table,
@@ -46,6 +47,8 @@ _MAX_TABLE = 16 << 20
 #: a chunk without events is still handed on once it holds this much frame data or this many samples
 _MAX_SIDE_BYTES = 64 << 20
 _MAX_SIDE_SAMPLES = 1 << 16
+#: data sections at least this long are read and decompressed ahead in a worker thread
+_PREFETCH_MIN_BYTES = 4 << 20
 
 
 @register_reader
@@ -62,6 +65,9 @@ class Aedat4Reader(Reader):
         The ``.aedat4`` file.
     repair : bool
         Drop events that break the event model instead of raising.
+    streams : iterable of str, optional
+        Read only these of ``"events"``, ``"frames"``, ``"imu"``, ``"triggers"``
+        (default all); the others' packets are skipped undecoded.
     """
 
     format = "aedat4"
@@ -69,8 +75,13 @@ class Aedat4Reader(Reader):
     description = "AEDAT 4.0 (iniVation DV / dv-processing): events, frames, IMU, triggers"
     has_magic = True
 
-    def __init__(self, path, *, repair: bool = False):
+    def __init__(self, path, *, repair: bool = False, streams=None):
         super().__init__(path, repair=repair)
+        wanted = set(KNOWN_TYPES.values()) if streams is None else set(streams)
+        unknown = wanted - set(KNOWN_TYPES.values())
+        if unknown:
+            raise ValueError(f"unknown AEDAT4 stream names {sorted(unknown)}; use {sorted(KNOWN_TYPES.values())}")
+        self._wanted = wanted
         try:
             self._size = os.stat(self.path).st_size
             with open(self.path, "rb") as f:
@@ -211,11 +222,32 @@ class Aedat4Reader(Reader):
         )
 
     # streaming ---------------------------------------------------------------------
-    def _chunks(self) -> Iterator[RecordingChunk]:
-        chosen = {s.id: s.type for s in self._chosen.values()}
-        frame_decl = self._chosen.get("FRME")
-        ev_total = (self._table_totals or {}).get(self._chosen["EVTS"].id, {}).get("elements") if "EVTS" in self._chosen else 0
-        pending = _Pending(self._width, self._height, frame_decl, ev_total)
+    def chunks(self) -> Iterator[RecordingChunk]:
+        """Stream the recording as checked chunks.
+
+        The event model is checked while the events are unpacked (one pass
+        instead of two); only a chunk flagged there goes through the base
+        class's check, which finds and reports the exact event. ``--repair``
+        takes the base class's path throughout.
+        """
+        if self.repair:
+            yield from super().chunks()
+            return
+        t_prev = np.iinfo(np.int64).min
+        for chunk in self._chunks():
+            ev = chunk.events
+            if len(ev):
+                if not chunk.extra.get("events_checked", False):
+                    prob = ev.first_problem(t_prev)
+                    if prob is not None:
+                        self._raise_at(chunk, *prob)
+                t_prev = int(ev.t[-1])
+            yield chunk
+
+    def _packets(self) -> Iterator[tuple[int, int, str, bytes]]:
+        """``(file offset, stream id, type, decompressed payload)`` of the streams read, in file order."""
+        # packets of streams not read are skipped without decompressing them
+        chosen = {s.id: s.type for s in self._chosen.values() if KNOWN_TYPES[s.type] in self._wanted}
         try:
             f = open(self.path, "rb")
         except OSError as e:
@@ -223,64 +255,76 @@ class Aedat4Reader(Reader):
         with f:
             f.seek(self._data_start)
             pos, end = self._data_start, self._data_end
-            try:
-                while pos < end:
-                    if end - pos < _PACKET_HEADER.size:
-                        raise self.error(f"file ends inside a packet header ({end - pos} of 8 bytes; truncated)", offset=pos)
-                    sid, size = _PACKET_HEADER.unpack(f.read(_PACKET_HEADER.size))
-                    if size < 0 or pos + 8 + size > end:
-                        if size >= 0 and end == self._size:
-                            raise self.error(f"packet of {size} bytes runs past the end of the file at byte {end} (truncated)", offset=pos)
-                        raise self.error(f"packet length {size} does not fit the data section ending at byte {end} (corrupt)", offset=pos)
-                    decl = self._by_id.get(sid)
-                    if decl is None:
+            header = _PACKET_HEADER
+            while pos < end:
+                if end - pos < 8:
+                    raise self.error(f"file ends inside a packet header ({end - pos} of 8 bytes; truncated)", offset=pos)
+                sid, size = header.unpack(f.read(8))
+                if size < 0 or pos + 8 + size > end:
+                    if size >= 0 and end == self._size:
+                        raise self.error(f"packet of {size} bytes runs past the end of the file at byte {end} (truncated)", offset=pos)
+                    raise self.error(f"packet length {size} does not fit the data section ending at byte {end} (corrupt)", offset=pos)
+                kind = chosen.get(sid)
+                if kind is None:
+                    if sid not in self._by_id:
                         raise self.error(f"packet of stream id {sid}, which the header does not declare (corrupt)", offset=pos)
-                    kind = chosen.get(sid)
-                    if kind is None:
-                        f.seek(size, os.SEEK_CUR)
-                        pos += 8 + size
-                        continue
+                    f.seek(size, os.SEEK_CUR)
+                else:
                     payload = f.read(size)
                     if len(payload) < size:
                         raise self.error(f"file ends inside a packet ({len(payload)} of {size} bytes; truncated)", offset=pos)
-                    yield from self._packet(pending, kind, sid, pos, payload)
-                    pos += 8 + size
-                if self._table_error is not None:
-                    raise self.error(
-                        f"the file data table is unreadable ({self._table_error}): truncated or corrupt after its last packet",
-                        offset=self._table_position,
-                    )
-                if self._table_position > self._size and end == self._size:
-                    raise self.error(
-                        f"file ends at byte {self._size}, before the data table the header places at byte {self._table_position} (truncated)",
-                        offset=self._size,
-                    )
-            except Exception:
-                # hand on what was decoded before the bad spot, then report it
-                if pending.has_data():
-                    yield pending.take()
-                raise
+                    try:
+                        buf = self._decompress(payload)
+                    except CodecError as e:
+                        raise self.error(f"{kind} packet of stream {sid}: {e}", offset=pos) from None
+                    yield pos, sid, kind, buf
+                pos += 8 + size
+        if self._table_error is not None:
+            raise self.error(
+                f"the file data table is unreadable ({self._table_error}): truncated or corrupt after its last packet",
+                offset=self._table_position,
+            )
+        if self._table_position > self._size and self._data_end == self._size:
+            raise self.error(
+                f"file ends at byte {self._size}, before the data table the header places at byte {self._table_position} (truncated)",
+                offset=self._size,
+            )
+
+    def _chunks(self) -> Iterator[RecordingChunk]:
+        ev_decl = self._chosen.get("EVTS")
+        ev_total = (self._table_totals or {}).get(ev_decl.id, {}).get("elements") if ev_decl is not None else 0
+        pending = _Pending(self._width, self._height, self._chosen.get("FRME"), ev_total)
+        packets = self._packets()
+        data_bytes = self._data_end - self._data_start
+        if data_bytes >= _PREFETCH_MIN_BYTES:
+            # batches small enough that short files overlap too, large enough to amortise the hand-over
+            batch = max(256 << 10, min(4 << 20, data_bytes // 8))
+            packets = prefetch(packets, lambda item: len(item[3]), batch_bytes=batch)
+        try:
+            for pos, sid, kind, buf in packets:
+                try:
+                    if kind == "EVTS":
+                        start, n = event_vector(buf)
+                        done = pending.add_events(event_words(buf, start, n), pos) if n else ()
+                    elif kind == "FRME":
+                        done = pending.add_frame(decode_frame(buf), pos)
+                    elif kind == "IMUS":
+                        done = pending.add_side(pending.imu, decode_imu(buf), pos)
+                    else:
+                        done = pending.add_side(pending.triggers, decode_triggers(buf), pos)
+                except FlatbufferError as e:
+                    raise self.error(f"{kind} packet of stream {sid}: {e.reason} (byte {e.position} of the decompressed packet)", offset=pos) from None
+                if done:
+                    yield from done
+        except Exception:
+            # hand on what was decoded before the bad spot, then report it
             if pending.has_data():
                 yield pending.take()
-
-    def _packet(self, pending: "_Pending", kind: str, sid: int, pos: int, payload: bytes) -> Iterator[RecordingChunk]:
-        try:
-            buf = self._decompress(payload)
-        except CodecError as e:
-            raise self.error(f"{kind} packet of stream {sid}: {e}", offset=pos) from None
-        try:
-            if kind == "EVTS":
-                start, n = event_vector(buf)
-                if n:
-                    yield from pending.add_events(event_words(buf, start, n), pos)
-            elif kind == "FRME":
-                yield from pending.add_frame(decode_frame(buf), pos)
-            elif kind == "IMUS":
-                yield from pending.add_imu(decode_imu(buf), pos)
-            else:
-                yield from pending.add_triggers(decode_triggers(buf), pos)
-        except FlatbufferError as e:
-            raise self.error(f"{kind} packet of stream {sid}: {e.reason} (byte {e.position} of the decompressed packet)", offset=pos) from None
+            raise
+        finally:
+            packets.close()
+        if pending.has_data():
+            yield pending.take()
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
         offsets = chunk.extra.get("packet_offsets")
@@ -303,6 +347,7 @@ class _Pending:
         self.width, self.height = width, height
         self.frame_decl = frame_decl
         self.remaining_hint = events_hint  # events the data table announces, when it does
+        self.last_t = np.iinfo(np.int64).min  # time of the last event unpacked, across chunks
         self._release()
         self._reset_side()
 
@@ -311,6 +356,7 @@ class _Pending:
         # the consumer still holds the previous chunk then, and two chunks are the bound
         self.t = self.x = self.y = self.p = None
         self.cap = self.k = 0
+        self.bad = False  # a rule of the event model is broken somewhere in this chunk
         self.offsets: list[int] = []
         self.starts: list[int] = []
 
@@ -338,70 +384,63 @@ class _Pending:
     def has_data(self) -> bool:
         return self.k > 0 or bool(self.frames or self.imu or self.triggers)
 
-    def _note(self, pos: int) -> None:
-        if self.first_offset is None:
-            self.first_offset = pos
-
-    def add_events(self, words: np.ndarray, pos: int) -> Iterator[RecordingChunk]:
+    def add_events(self, words: np.ndarray, pos: int) -> list[RecordingChunk]:
+        """Unpack one packet's events; returns the chunks it filled (usually none)."""
+        full = []
         n = words.shape[0] // 2
         done = 0
         while done < n:
             if self.k and self.k == self.cap:
-                yield self.take()
+                full.append(self.take())
             if self.t is None or (self.k == 0 and self.cap < min(n - done, MAX_CHUNK_EVENTS)):
                 self._alloc(n - done)  # first events of a chunk, or the table's hint was too small
             m = min(n - done, self.cap - self.k)
-            self._note(pos)
+            if self.first_offset is None:
+                self.first_offset = pos
             self.offsets.append(pos)
             self.starts.append(self.k)
-            unpack_events(words[2 * done : 2 * (done + m)], self.t, self.x, self.y, self.p, self.k)
+            bad, self.last_t = unpack_events(words[2 * done : 2 * (done + m)], self.t, self.x, self.y, self.p, self.k, self.width, self.height, self.last_t)
+            self.bad |= bad
             self.k += m
             done += m
             if self.remaining_hint is not None:
                 self.remaining_hint = max(self.remaining_hint - m, 0)
-            if self.k == self.cap and done < n:
-                yield self.take()
+        return full
 
     def _side_full(self) -> bool:
         return self.frame_bytes >= _MAX_SIDE_BYTES or self.side_samples >= _MAX_SIDE_SAMPLES
 
-    def add_frame(self, fr: DecodedFrame, pos: int) -> Iterator[RecordingChunk]:
+    def add_frame(self, fr: DecodedFrame, pos: int) -> list[RecordingChunk]:
+        full = []
         img = fr.image
-        roi = None
         d = self.frame_decl
         sy, sx = img.shape[:2]
-        if (fr.position_x, fr.position_y, sx, sy) != (0, 0, d.width, d.height) and d.width and d.height:
+        if d.width and d.height and (fr.position_x, fr.position_y, sx, sy) != (0, 0, d.width, d.height):
             # a region of interest: place it on a sensor-sized canvas so a chunk's frames stack
-            roi = (fr.position_x, fr.position_y, sx, sy)
+            fr.roi = (fr.position_x, fr.position_y, sx, sy)
             if 0 <= fr.position_x and 0 <= fr.position_y and fr.position_x + sx <= d.width and fr.position_y + sy <= d.height:
                 canvas = np.zeros((d.height, d.width) + img.shape[2:], img.dtype)
                 canvas[fr.position_y : fr.position_y + sy, fr.position_x : fr.position_x + sx] = img
-                img = canvas
+                fr.image = img = canvas
         if self.frames and (img.shape != self.frames[-1].image.shape or img.dtype != self.frames[-1].image.dtype):
-            yield self.take()
-        fr.image = img
-        fr.roi = roi
-        self._note(pos)
+            full.append(self.take())
+        if self.first_offset is None:
+            self.first_offset = pos
         self.frames.append(fr)
         self.frame_bytes += img.nbytes
         if self._side_full():
-            yield self.take()
+            full.append(self.take())
+        return full
 
-    def add_imu(self, cols: dict, pos: int) -> Iterator[RecordingChunk]:
-        if len(cols["t"]):
-            self._note(pos)
-            self.imu.append(cols)
-            self.side_samples += len(cols["t"])
-            if self._side_full():
-                yield self.take()
-
-    def add_triggers(self, cols: dict, pos: int) -> Iterator[RecordingChunk]:
-        if len(cols["t"]):
-            self._note(pos)
-            self.triggers.append(cols)
-            self.side_samples += len(cols["t"])
-            if self._side_full():
-                yield self.take()
+    def add_side(self, parts: list, cols: dict, pos: int) -> list[RecordingChunk]:
+        """Keep one IMU or trigger packet's columns in ``parts`` (``self.imu`` or ``self.triggers``)."""
+        if not len(cols["t"]):
+            return []
+        if self.first_offset is None:
+            self.first_offset = pos
+        parts.append(cols)
+        self.side_samples += len(cols["t"])
+        return [self.take()] if self._side_full() else []
 
     def take(self) -> RecordingChunk:
         k = self.k
@@ -411,6 +450,7 @@ class _Pending:
             events = Events(self.t[:k], self.x[:k], self.y[:k], self.p[:k], self.width, self.height)
         extra: dict = {
             "byte_offset": self.first_offset if self.first_offset is not None else 0,
+            "events_checked": not self.bad,
             "packet_offsets": np.asarray(self.offsets, dtype=np.int64),
             "packet_starts": np.asarray(self.starts, dtype=np.int64),
         }

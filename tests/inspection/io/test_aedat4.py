@@ -441,7 +441,7 @@ def _uncompressed_file(tmp_path) -> tuple[Path, bytearray, int]:
     [
         lambda d, p: struct.pack_into("<I", d, p + 8 + 4, 0x7FFFFF00),  # root offset far outside
         lambda d, p: struct.pack_into("<I", d, p + 8 + 36, 10**6),  # event vector longer than the packet
-        lambda d, p: struct.pack_into("<i", d, p + 8 + 24, -5000),  # vtable before the buffer
+        lambda d, p: struct.pack_into("<i", d, p + 8 + 24, 5000),  # vtable before the buffer start
         lambda d, p: d.__setitem__(slice(p + 16, p + 20), b"FRME"),  # identifier disagrees with the stream
         lambda d, p: struct.pack_into("<I", d, p + 8, 10**7),  # size prefix larger than the packet
         lambda d, p: struct.pack_into("<i", d, p, 7),  # undeclared stream id
