@@ -115,7 +115,7 @@ class StatsSummary:
         peak = self.peak_events_per_bin.get(int(bin_us))
         if peak is None:
             raise KeyError(f"no peak rate was measured over {bin_us} us bins; measured: {sorted(self.peak_events_per_bin)}")
-        return peak / bin_us * 1e6 if self.events else None
+        return peak * 1_000_000 / bin_us if self.events else None
 
     def streams(self) -> dict[str, int]:
         """Items per stream: events, frames, imu, triggers."""

@@ -175,3 +175,55 @@ def test_convert_between_real_formats_is_lossless(src_fmt, dst_fmt, tmp_path, cl
     assert res.returncode == 0, res.stderr
     assert res.stderr == "" and "40,000 events written" in res.stdout
     _assert_same_events(_read(dst).events, want, t_tol=1)
+
+
+# every real format into every writer, in-process ---------------------------------------
+def _smallest_real_per_format():
+    from pathlib import Path
+
+    from evsort.inspection.errors import EvsortError
+    from evsort.inspection.io import detect_format
+
+    real = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "real"
+    if not real.is_dir():
+        return []
+    best: dict[str, Path] = {}
+    for p in sorted(real.rglob("*")):
+        if not p.is_file() or p.name.endswith((".md", "_calib.txt", "_labels.csv")):
+            continue
+        try:
+            fmt = detect_format(p)
+        except EvsortError:
+            continue
+        if fmt not in best or p.stat().st_size < best[fmt].stat().st_size:
+            best[fmt] = p
+    return sorted(best.items())
+
+
+REAL_SOURCES = _smallest_real_per_format()
+
+
+@pytest.mark.real_data
+@pytest.mark.parametrize("dst_fmt", ROUND_TRIP)
+@pytest.mark.parametrize("src_fmt, src", REAL_SOURCES, ids=[f for f, _ in REAL_SOURCES])
+def test_every_real_format_converts_losslessly(src_fmt, src, dst_fmt, tmp_path):
+    """Events identical after conversion; frames/IMU/triggers kept where the writer stores them."""
+    from evsort.inspection.errors import EvsortError
+
+    dst = tmp_path / f"out{_ext(dst_fmt)}"
+    try:
+        report = convert_file(src, dst, out_format=dst_fmt)
+    except EvsortError as e:
+        # a writer may refuse what its format cannot hold (e.g. a sensor too large); it must say so
+        assert str(e).startswith(str(dst)), e
+        pytest.skip(f"{dst_fmt} cannot hold {src.name}: {e}")
+    want = _read(src)
+    got = _read(dst)
+    _assert_same_events(got.events, want.events)
+    assert report.events == len(want.events)
+    for k in ("frames", "imu", "triggers"):
+        n = len(getattr(want, k) or ())
+        if k in WRITERS[dst_fmt].streams:
+            assert len(getattr(got, k) or ()) == n == report.carried[k], k
+        else:
+            assert report.not_carried[k] == n, k
