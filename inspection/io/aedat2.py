@@ -84,7 +84,7 @@ def _unwrap(raw, state):
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode_dvs128(buf, addr_bytes, state, t, x, y, p, tt, tk, counts):
+def _decode_dvs128(buf, addr_bytes, state, t, x, y, p, ri, tt, tk, counts):
     """Decode big-endian (address, timestamp) records of the DVS128 layout."""
     rec = addr_bytes + 4
     n = buf.shape[0] // rec
@@ -108,6 +108,7 @@ def _decode_dvs128(buf, addr_bytes, state, t, x, y, p, tt, tk, counts):
         x[ne] = 127 - ((addr >> 1) & 0x7F)
         y[ne] = 127 - ((addr >> 8) & 0x7F)
         p[ne] = -1 if (addr & 1) else 1
+        ri[ne] = i
         ne += 1
     counts[_N_EVENTS] = ne
     counts[_N_TRIG] = nt
@@ -115,7 +116,7 @@ def _decode_dvs128(buf, addr_bytes, state, t, x, y, p, tt, tk, counts):
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode_davis(buf, width, height, state, t, x, y, p, tt, tk, it, imu_raw, counts, final):
+def _decode_davis(buf, width, height, state, t, x, y, p, ri, tt, tk, it, imu_raw, counts, final):
     """Decode big-endian (address, timestamp) records of the DAVIS layout.
 
     Returns the number of records consumed: an IMU sample cut by the end of
@@ -146,6 +147,7 @@ def _decode_davis(buf, width, height, state, t, x, y, p, tt, tk, it, imu_raw, co
                 x[ne] = width - 1 - rx if rx < width else 0xFFFF
                 y[ne] = height - 1 - ry if ry < height else 0xFFFF
                 p[ne] = 1 if (addr & 0x800) else -1
+                ri[ne] = i
                 ne += 1
             i += 1
         elif (addr & 0xC00) == 0xC00:
@@ -365,6 +367,16 @@ class Aedat2Reader(Reader):
         return mx + 1, my + 1
 
     # streaming ----------------------------------------------------------------------
+    def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
+        # events are interleaved with IMU/APS/trigger records: point at the event's own record
+        rec = chunk.extra.get("records")
+        if rec is None:
+            super()._raise_at(chunk, reason, index)
+        ev = chunk.events
+        offset = int(chunk.extra["byte_offset"]) + int(rec[index]) * self.record_bytes
+        raise self.error(f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, "
+                         f"sensor {ev.width}x{ev.height}); use --repair to drop such events", offset=offset)
+
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.width, self.height
         state = np.array([-1, 0], np.int64)
@@ -391,25 +403,23 @@ class Aedat2Reader(Reader):
                 p = np.empty(n, np.int8)
                 tt = np.empty(n, np.int64)
                 tk = np.empty(n, np.int16)
+                ri = np.empty(n, np.int32)
                 if self.layout == LAYOUT_DVS128:
-                    used = _decode_dvs128(buf, self.addr_bytes, state, t, x, y, p, tt, tk, counts)
+                    used = _decode_dvs128(buf, self.addr_bytes, state, t, x, y, p, ri, tt, tk, counts)
                     ni = 0
                     it = imu_raw = None
                 else:
                     it = np.empty(n // 7 + 1, np.int64)
                     imu_raw = np.empty((n // 7 + 1, 7), np.int32)
-                    used = _decode_davis(buf, w, h, state, t, x, y, p, tt, tk, it, imu_raw, counts, final)
+                    used = _decode_davis(buf, w, h, state, t, x, y, p, ri, tt, tk, it, imu_raw, counts, final)
                     ni = int(counts[_N_IMU])
                 ne, nt = int(counts[_N_EVENTS]), int(counts[_N_TRIG])
                 chunk = RecordingChunk(
                     Events(t[:ne], x[:ne], y[:ne], p[:ne], w, h),
                     imu=imu_from_raw(imu_raw[:ni], it[:ni], self.accel_g_per_lsb, self.gyro_dps_per_lsb) if ni else None,
                     triggers=Triggers(tt[:nt], tk[:nt]) if nt else None,
-                    extra={"byte_offset": offset},
+                    extra={"byte_offset": offset, "records": ri[:ne]},
                 )
-                if self.layout == LAYOUT_DVS128 and nt == 0:
-                    # every record is an event: errors can point at the exact record
-                    chunk.extra["bytes_per_event"] = rb
                 yield chunk
                 offset += used * rb
                 pending = buf_bytes[used * rb : usable]

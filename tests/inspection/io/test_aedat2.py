@@ -225,3 +225,12 @@ def test_davis346_agrees_with_tonic(tmp_path):
     _, _, ref = tonic_io.read_davis_346(str(f))
     assert np.array_equal(ev.x, ref["x"]) and np.array_equal(ev.y, ref["y"])
     assert np.array_equal(ev.t, ref["t"]) and np.array_equal(ev.p > 0, ref["p"] > 0)
+
+
+def test_bad_davis_event_after_imu_words_points_at_its_record(tmp_path):
+    words = [(davis_dvs(1, 1, True), 1)] + [(davis_imu(k, 0), 2) for k in range(7)] + [(0x400 | 2, 3), (davis_dvs(250, 1, True), 4)]
+    f = tmp_path / "bad.aedat"
+    f.write_bytes(DAVIS_HEADER + _records(words))
+    with pytest.raises(FormatError, match="outside the sensor") as e:
+        open_recording(f).read_all()
+    assert e.value.offset == len(DAVIS_HEADER) + 9 * 8
