@@ -123,6 +123,15 @@ class AtisBinReader(Reader):
     def sniff(cls, head: bytes, path: Path) -> bool:
         return False
 
+    def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
+        rec = chunk.extra.get("records")
+        if rec is None:
+            super()._raise_at(chunk, reason, index)
+        ev = chunk.events
+        raise self.error(f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, "
+                         f"sensor {ev.width}x{ev.height}); use --repair to drop such events",
+                         offset=int(chunk.extra["byte_offset"]) + int(rec[index]) * RECORD_BYTES)
+
     def _blocks(self) -> Iterator[tuple[np.ndarray, int]]:
         step = self.chunk_events * RECORD_BYTES
         with open(self.path, "rb") as f:
@@ -147,9 +156,10 @@ class AtisBinReader(Reader):
             p = np.empty(n, np.int8)
             k, t_off, ovf = _decode(buf, t_off, t, x, y, p)
             overflow += int(ovf)
-            extra = {"byte_offset": off}
-            if k == n:
-                extra["bytes_per_event"] = RECORD_BYTES
+            extra = {"byte_offset": off, "bytes_per_event": RECORD_BYTES}
+            if k != n:
+                # overflow markers shift records: errors need each event's own record
+                extra["records"] = np.flatnonzero(buf[1::RECORD_BYTES][:n] != OVERFLOW_Y)
             yield RecordingChunk(Events(t[:k], x[:k], y[:k], p[:k], w, h), extra=extra)
         self.info.metadata["overflow_markers"] = overflow
         if self.trailing:

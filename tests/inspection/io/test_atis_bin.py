@@ -84,3 +84,11 @@ def test_empty_file(tmp_path):
     f.write_bytes(b"")
     with pytest.raises(FormatError, match="empty"):
         AtisBinReader(f)
+
+
+def test_error_after_an_overflow_marker_points_at_the_record(tmp_path):
+    f = tmp_path / "m.bin"
+    f.write_bytes(record(1, 1, True, 10) + record(0, 240, False, 0) + record(1, 1, True, 20) + record(50, 1, True, 30))
+    with pytest.raises(FormatError, match="outside") as e:
+        AtisBinReader(f, width=34, height=34).read_all()
+    assert e.value.offset == 15
