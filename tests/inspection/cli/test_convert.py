@@ -13,7 +13,7 @@ import pytest
 from evsort.inspection.cli.convert import convert_file
 from evsort.inspection.cli.main import main
 from evsort.inspection.events import Events
-from evsort.inspection.io import READERS, WRITERS, open_recording
+from evsort.inspection.io import WRITERS, open_recording
 
 from evsort.inspection.synthetic_recording import readable_writers
 

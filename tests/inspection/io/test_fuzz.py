@@ -20,13 +20,12 @@ import tempfile
 import threading
 from pathlib import Path
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from evsort.inspection.errors import EvsortError
-from evsort.inspection.io import READERS, WRITERS, open_recording
+from evsort.inspection.io import READERS, open_recording
 
 REAL = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "real"
 PREFIX_BYTES = 64 * 1024
