@@ -64,7 +64,7 @@ _SOURCES: tuple[tuple[str, int, int], ...] = (
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode_polarity(buf, event_size, ts_overflow, t, x, y, p):
+def _decode_polarity(buf, event_size, ts_overflow, t, x, y, p, idx):
     """Valid polarity events of one packet body; returns (count, invalid count)."""
     n = buf.shape[0] // event_size
     high = np.int64(ts_overflow) << 31
@@ -81,6 +81,7 @@ def _decode_polarity(buf, event_size, ts_overflow, t, x, y, p):
         y[k] = (d >> 2) & 0x7FFF
         x[k] = (d >> 17) & 0x7FFF
         p[k] = 1 if (d & 2) else -1
+        idx[k] = i
         k += 1
     return k, bad
 
@@ -206,6 +207,7 @@ class Aedat3Reader(Reader):
         for k in self._counts:
             self._counts[k] = 0
         ev_parts: list[Events] = []
+        off_parts: list[np.ndarray] = []
         frames: list[tuple[int, np.ndarray, int]] = []
         imu_parts: list[np.ndarray] = []
         trig: list[tuple[int, int]] = []
@@ -213,7 +215,7 @@ class Aedat3Reader(Reader):
         first_offset = None
 
         def flush():
-            nonlocal ev_parts, frames, imu_parts, trig, n_pending, first_offset
+            nonlocal ev_parts, off_parts, frames, imu_parts, trig, n_pending, first_offset
             chunks = []
             events = Events.concatenate(ev_parts, w, h)
             fr = None
@@ -231,8 +233,9 @@ class Aedat3Reader(Reader):
                 a = np.concatenate(imu_parts)
                 imu = Imu(a[:, 0].astype(np.int64), a[:, 1:4], a[:, 4:7], a[:, 7].astype(np.float32))
             tr = Triggers(np.array([x[0] for x in trig], np.int64), np.array([x[1] for x in trig], np.int16)) if trig else None
-            out = [RecordingChunk(events, fr, imu, tr, extra={"byte_offset": first_offset})] + chunks
-            ev_parts, frames, imu_parts, trig, n_pending, first_offset = [], [], [], [], 0, None
+            offsets = np.concatenate(off_parts) if off_parts else np.empty(0, np.int64)
+            out = [RecordingChunk(events, fr, imu, tr, extra={"byte_offset": first_offset, "offsets": offsets})] + chunks
+            ev_parts, off_parts, frames, imu_parts, trig, n_pending, first_offset = [], [], [], [], [], 0, None
             return out
 
         with open(self.path, "rb") as f:
@@ -253,11 +256,13 @@ class Aedat3Reader(Reader):
                         x = np.empty(cnt, np.uint16)
                         y = np.empty(cnt, np.uint16)
                         p = np.empty(cnt, np.int8)
-                        k, bad = _decode_polarity(buf, esize, ovf, t, x, y, p)
+                        idx = np.empty(cnt, np.int64)
+                        k, bad = _decode_polarity(buf, esize, ovf, t, x, y, p, idx)
                         self._counts["invalid_events"] += int(bad)
                         if first_offset is None:
                             first_offset = body_off + start * esize
                         ev_parts.append(Events(t[:k], x[:k], y[:k], p[:k], w, h))
+                        off_parts.append(body_off + (start + idx[:k]) * esize)
                         n_pending += k
                         if n_pending >= self.chunk_events:
                             yield from flush()
@@ -286,6 +291,14 @@ class Aedat3Reader(Reader):
             if ev_parts or frames or imu_parts or trig:
                 yield from flush()
         self.info.metadata.update(self._counts)
+
+    def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
+        offs = chunk.extra.get("offsets")
+        if offs is None or index >= len(offs):
+            super()._raise_at(chunk, reason, index)
+        ev = chunk.events
+        raise self.error(f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, "
+                         f"sensor {ev.width}x{ev.height}); use --repair to drop such events", offset=int(offs[index]))
 
     def _specials(self, body: bytes, esize: int, ovf: int, trig: list) -> None:
         rec = np.frombuffer(body, np.uint8).reshape(-1, esize)

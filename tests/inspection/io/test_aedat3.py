@@ -137,8 +137,9 @@ def test_missing_end_of_header(tmp_path):
 def test_time_going_back_is_reported(tmp_path):
     f = tmp_path / "b.aedat"
     f.write_bytes(HEADER + polarity([(10, 1, 1, True, 1), (5, 1, 1, True, 1)]))
-    with pytest.raises(FormatError, match="backwards"):
+    with pytest.raises(FormatError, match="backwards") as e:
         open_recording(f).read_all()
+    assert e.value.offset == len(HEADER) + 28 + 8  # the second event's record
     r = open_recording(f, repair=True)
     assert r.read_all().events.t.tolist() == [10]
 
