@@ -201,7 +201,8 @@ class Aedat4Reader(Reader):
                 tot = totals.get(s.id, {"elements": 0})
                 if "elements" in tot:
                     counts[KNOWN_TYPES[kind]] = tot["elements"]
-            meta["counts"] = counts
+            if counts:
+                meta["counts"] = counts
             ev = chosen.get("EVTS")
             if ev is not None:
                 tot = totals.get(ev.id, {"elements": 0})

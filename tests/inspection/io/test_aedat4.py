@@ -511,3 +511,42 @@ def test_bench_rows(synthetic_file):
         assert impls == ["evsort", "dv-processing"]
     except ImportError:
         assert impls == ["evsort"]
+
+
+# reading ahead and stream selection ---------------------------------------------------------
+def test_read_ahead_thread_gives_the_same_chunks_and_errors(tmp_path, synthetic_file, monkeypatch):
+    import threading
+
+    path, chunk = synthetic_file
+    inline = [c.events for c in Aedat4Reader(path).chunks()]
+    monkeypatch.setattr(reader_module, "_PREFETCH_MIN_BYTES", 0)
+    before = threading.active_count()
+    ahead = [c.events for c in Aedat4Reader(path).chunks()]
+    assert Events.concatenate(ahead, 346, 260) == Events.concatenate(inline, 346, 260) == chunk.events
+    data = path.read_bytes()
+    cut = tmp_path / "cut.aedat4"
+    cut.write_bytes(data[: len(data) // 2])
+    monkeypatch.setattr(reader_module, "_PREFETCH_MIN_BYTES", 1 << 40)
+    with pytest.raises(FormatError) as inline_err:
+        _stream(cut)
+    monkeypatch.setattr(reader_module, "_PREFETCH_MIN_BYTES", 0)
+    with pytest.raises(FormatError) as ahead_err:
+        _stream(cut)
+    assert str(ahead_err.value) == str(inline_err.value)
+    # leaving the stream early stops the worker
+    it = Aedat4Reader(path).chunks()
+    next(it)
+    it.close()
+    assert threading.active_count() == before
+
+
+def test_stream_selection(synthetic_file):
+    path, chunk = synthetic_file
+    with Aedat4Reader(path, streams=("events",)) as r:
+        got = r.read_all()
+        assert r.info.streams == ["events", "frames", "imu", "triggers"]  # what the file has
+    assert got.events == chunk.events and got.frames is None and got.imu is None and got.triggers is None
+    got = Aedat4Reader(path, streams=("imu",)).read_all()
+    assert len(got.events) == 0 and np.array_equal(got.imu.t, chunk.imu.t)
+    with pytest.raises(ValueError, match="unknown AEDAT4 stream"):
+        Aedat4Reader(path, streams=("poses",))
