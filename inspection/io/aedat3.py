@@ -269,6 +269,9 @@ class Aedat3Reader(Reader):
                     continue
                 f.seek(body_off)
                 body = f.read(esize * num)
+                need = {SPECIAL: 8, FRAME: 36}.get(etype, 0)
+                if esize < need:
+                    raise self.error(f"type-{etype} packet with {esize}-byte events (need {need})", offset=off)
                 if etype == SPECIAL:
                     self._specials(body, esize, ovf, trig)
                 elif etype == FRAME:
