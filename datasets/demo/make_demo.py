@@ -13,10 +13,10 @@ from pathlib import Path
 from evsort.datasets.demo import FILES, HERE
 from evsort.datasets.synthetic import simulate
 
-#: What each demo shows: every class twice (balls) or three times (beans), some
+#: What each demo shows: every class at least once (balls) or three times (beans), some
 #: noise and two hot pixels so the filters have something to remove.
 DEMOS = {
-    "freefall": dict(scene="freefall", objects=8, seed=20240601, noise_hz=0.2, hot_pixels=2),
+    "freefall": dict(scene="freefall", objects=7, seed=20240601, noise_hz=0.2, hot_pixels=2),
     "conveyor": dict(scene="conveyor", objects=6, seed=20240602, noise_hz=0.2, hot_pixels=2),
 }
 

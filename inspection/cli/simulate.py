@@ -98,5 +98,57 @@ def simulate_cmd(
                         f"({', '.join(f'{k} {v}' for k, v in summary['labels'].items())}); truth in {summary['truth']}")
 
 
+def _render_part(scene: str, objects: int, seed: int) -> tuple[int, float]:
+    """Render one recording without writing it; return (events, CPU seconds)."""
+    import time
+
+    from evsort.datasets.synthetic import simulate
+
+    c0 = time.process_time()
+    n = sum(len(c.events) for c in simulate(scene, objects=objects, seed=seed).chunks())
+    return n, time.process_time() - c0
+
+
+def simulate_rows(scenes: list[str], objects: int, workers: int, seed: int = 1) -> list:
+    """Bench rows: wall time to render ``objects`` objects per scene, split over ``workers`` processes."""
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+
+    from evsort.inspection.bench import BenchRow
+
+    _render_part(scenes[0], 1, seed)  # compile (or load) the kernels outside the timing
+    rows = []
+    parts = [objects // workers + (1 if k < objects % workers else 0) for k in range(workers)]
+    for scene in scenes:
+        t0 = time.perf_counter()
+        if workers == 1:
+            results = [_render_part(scene, objects, seed)]
+        else:
+            with ProcessPoolExecutor(workers) as pool:
+                results = list(pool.map(_render_part, [scene] * workers, parts, [seed + k for k in range(workers)]))
+        wall = time.perf_counter() - t0
+        events = sum(r[0] for r in results)
+        rows.append(BenchRow(f"simulate-{scene}", "evsort", events, wall,
+                             extra={"objects": objects, "workers": workers, "objects_per_s": round(objects / wall, 2),
+                                    "cpu_s": round(sum(r[1] for r in results), 2)}))
+    return rows
+
+
 def register(app: typer.Typer) -> None:
+    from evsort.inspection.cli import main
+
     app.command("simulate")(simulate_cmd)
+
+    @main.bench_app.command("simulate")
+    def bench_simulate(
+        objects: int = typer.Option(100, "--objects", "-n", min=1, help="Objects per scene."),
+        workers: int = typer.Option(1, "--workers", "-j", min=1, help="Processes (each renders its share of the objects)."),
+        scene: str = typer.Option(None, "--scene", help="Only this scene [default: both]."),
+        as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
+    ):
+        """Simulator throughput: wall time and objects per second to render recordings of N objects (events kept in memory, not written)."""
+        from evsort.datasets.synthetic import SCENES, get_scene
+        from evsort.inspection.bench import emit
+
+        scenes = [get_scene(scene).name] if scene else list(SCENES)
+        emit(simulate_rows(scenes, objects, workers), as_json, title=f"simulator ({workers} process{'es' if workers > 1 else ''})")
