@@ -1,0 +1,74 @@
+"""How responsive the window stays while playing: event-loop stalls measured with a fast timer.
+
+A 5 ms ``QTimer`` runs in the UI thread while the window plays a recording.
+Each tick that comes late by more than the period shows how long the event loop
+was blocked (drawing, handling a frame); the figures reported are the largest
+and the 95th-percentile delay in ms.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from PySide6.QtCore import QCoreApplication, QElapsedTimer, QTimer
+
+__all__ = ["measure_stalls"]
+
+TICK_MS = 5
+
+
+def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) -> dict:
+    """Open ``path`` in ``window``, play ``seconds`` of wall time at ``speed``; return stall figures and counts."""
+    if not window.open_file(path):
+        raise RuntimeError(getattr(window, "last_error", "cannot open"))
+    window.speed.setValue(speed)
+    first = window.wait_frame(timeout_ms=60_000)
+    if first is None:
+        raise RuntimeError("no frame from the player")
+    delays: list[float] = []
+    clock = QElapsedTimer()
+    last = [None]
+    frames = [0]
+
+    def tick():
+        now = clock.nsecsElapsed() / 1e6
+        if last[0] is not None:
+            delays.append(max(0.0, now - last[0] - TICK_MS))
+        last[0] = now
+
+    def count_frame(_vf):
+        frames[0] += 1
+
+    window.player.frame_ready.connect(count_frame)
+    timer = QTimer()
+    timer.setInterval(TICK_MS)
+    timer.timeout.connect(tick)
+    t_start = first.t_us
+    clock.start()
+    timer.start()
+    window.play()
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        QCoreApplication.processEvents()
+        time.sleep(0.0005)
+    wall = time.perf_counter() - t0
+    timer.stop()
+    window.pause()
+    vf = window.last_frame
+    played_us = (vf.t_us - t_start) if vf is not None and vf.t_us is not None else 0
+    events = 0
+    snap = vf.meters if vf is not None else None
+    if snap is not None and snap.rows:
+        events = snap.rows[0][2]
+    d = np.asarray(delays) if delays else np.zeros(1)
+    return {
+        "stall_max_ms": float(d.max()),
+        "stall_p95_ms": float(np.percentile(d, 95)),
+        "ticks": len(delays),
+        "frames_drawn": frames[0],
+        "stream_s_played": played_us / 1e6,
+        "wall_s": wall,
+        "events_processed": int(events),
+        "realtime_factor": played_us / 1e6 / wall if wall > 0 else 0.0,
+    }

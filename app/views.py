@@ -1,0 +1,197 @@
+"""The picture (zoomable event view with overlays) and the timeline (event rate, cursor, span picker)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QRectF, Qt, Signal
+from PySide6.QtGui import QColor, QPen
+from PySide6.QtWidgets import QGraphicsRectItem
+
+from evsort.app.objects_panel import TrackedObject, centre_at
+
+pg.setConfigOptions(imageAxisOrder="row-major", antialias=False)
+
+__all__ = ["EventView", "Timeline", "OVERLAYS"]
+
+#: Overlay switches and their labels.
+OVERLAYS = {
+    "hot_pixels": "Hot pixels",
+    "rois": "ROI boxes",
+    "tracks": "Track paths",
+    "velocity": "Velocity arrows",
+    "ids": "Object ids",
+}
+
+_VISIBLE = QColor(60, 220, 90)  # ROI wholly inside the sensor
+_PARTIAL = QColor(255, 150, 40)  # entering or leaving
+_VELOCITY_MS = 10.0  # the arrow shows where the object is 10 ms later
+
+
+class EventView(pg.GraphicsLayoutWidget):
+    """Sensor image with hot pixels, ROI boxes, track paths, velocity arrows and object ids on top."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setBackground((20, 20, 24))
+        self.box = self.addViewBox(lockAspect=True, invertY=True, enableMenu=False)
+        self.image = pg.ImageItem()
+        self.box.addItem(self.image)
+        self.hot = pg.ScatterPlotItem(symbol="s", size=3, pxMode=False, pen=None, brush=pg.mkBrush(255, 40, 40, 220))
+        self.hot.setZValue(5)
+        self.box.addItem(self.hot)
+        self.show = {k: True for k in OVERLAYS}
+        self._rects: list[QGraphicsRectItem] = []
+        self._paths: list[pg.PlotDataItem] = []
+        self._arrows: list[pg.PlotDataItem] = []
+        self._heads: list[pg.ArrowItem] = []
+        self._labels: list[pg.TextItem] = []
+        self._size: tuple[int, int] | None = None
+        #: What was drawn last: ``(uid, x, y, fully visible)`` per object (tests read it).
+        self.drawn_objects: list[tuple[int, float, float, bool]] = []
+
+    def set_image(self, img: np.ndarray, mode: str) -> None:
+        levels = None if img.ndim == 3 else (0, 255)
+        self.image.setImage(img, autoLevels=False, levels=levels if levels else (0, 255))
+        size = (img.shape[1], img.shape[0])
+        if size != self._size:
+            self._size = size
+            self.image.setRect(QRectF(0, 0, size[0], size[1]))
+            self.box.setRange(QRectF(0, 0, size[0], size[1]), padding=0.02)
+
+    def set_hot_pixels(self, xy: np.ndarray | None) -> None:
+        if xy is None or len(xy) == 0 or not self.show["hot_pixels"]:
+            self.hot.setData([], [])
+            return
+        self.hot.setData(x=xy[:, 0] + 0.5, y=xy[:, 1] + 0.5, size=1.0)
+
+    def _pool(self, items: list, n: int, make) -> list:
+        while len(items) < n:
+            it = make()
+            self.box.addItem(it)
+            items.append(it)
+        for k, it in enumerate(items):
+            it.setVisible(k < n)
+        return items
+
+    def set_objects(self, objects: list[TrackedObject], t_us: int | None) -> None:
+        """Draw the objects alive at ``t_us``."""
+        self.drawn_objects = []
+        objs = objects if t_us is not None else []
+        n = len(objs)
+        rects = self._pool(self._rects, n if self.show["rois"] else 0, self._make_rect)
+        paths = self._pool(self._paths, n if self.show["tracks"] else 0, lambda: pg.PlotDataItem(pen=pg.mkPen(255, 255, 255, 160, width=1)))
+        arrows = self._pool(self._arrows, n if self.show["velocity"] else 0, lambda: pg.PlotDataItem(pen=pg.mkPen(255, 80, 220, width=2)))
+        heads = self._pool(self._heads, n if self.show["velocity"] else 0, lambda: pg.ArrowItem(headLen=8, tailLen=0, pen=None, brush=pg.mkBrush(255, 80, 220)))
+        labels = self._pool(self._labels, n if self.show["ids"] else 0, lambda: pg.TextItem(color=(255, 255, 255), anchor=(0, 1)))
+        for k, o in enumerate(objs):
+            s = o.sample
+            x, y, vx, vy = centre_at(s, t_us)
+            fv = s.fully_visible_us
+            full = fv is not None and fv[0] <= t_us <= fv[1]
+            colour = _VISIBLE if full else _PARTIAL
+            self.drawn_objects.append((o.uid, x, y, full))
+            half = s.roi_size / 2
+            if self.show["rois"]:
+                r = rects[k]
+                r.setRect(QRectF(x - half, y - half, s.roi_size, s.roi_size))
+                pen = QPen(colour)
+                pen.setWidthF(1.5)
+                pen.setCosmetic(True)
+                r.setPen(pen)
+            if self.show["tracks"]:
+                tr = s.track
+                upto = tr[tr[:, 0] <= t_us]
+                paths[k].setData(upto[:, 1], upto[:, 2])
+            if self.show["velocity"]:
+                ex, ey = x + vx * _VELOCITY_MS, y + vy * _VELOCITY_MS
+                arrows[k].setData([x, ex], [y, ey])
+                heads[k].setPos(ex, ey)
+                # ArrowItem's 0° points left and its angle turns clockwise on screen; the view's y axis points down
+                heads[k].setStyle(angle=float(np.degrees(np.arctan2(-vy, -vx))))
+                heads[k].setVisible(bool(vx or vy))
+            if self.show["ids"]:
+                lab = labels[k]
+                lab.setText(f"#{o.uid}" + (f" {o.label}" if o.label else ""))
+                lab.setColor(colour)
+                lab.setPos(x - half, y - half)
+
+    def _make_rect(self) -> QGraphicsRectItem:
+        r = QGraphicsRectItem()
+        r.setZValue(10)
+        return r
+
+
+class Timeline(pg.PlotWidget):
+    """Event rate over the recording, a cursor at the displayed time, and an optional span picker.
+
+    Signals
+    -------
+    seek_requested(int)
+        The user clicked or dragged the cursor: time in µs.
+    span_changed(float, float)
+        The span picker moved: seconds after the first event.
+    """
+
+    seek_requested = Signal(int)
+    span_changed = Signal(float, float)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setBackground((20, 20, 24))
+        self.setMouseEnabled(x=False, y=False)
+        self.setMenuEnabled(False)
+        self.hideButtons()
+        self.setLabel("bottom", "time", units="s")
+        self.setLabel("left", "rate", units="ev/s")
+        self.getPlotItem().getAxis("left").setWidth(50)
+        self.curve = self.plot([], [], pen=pg.mkPen(120, 200, 255), fillLevel=0, brush=(60, 120, 200, 90))
+        self.cursor = pg.InfiniteLine(0, movable=True, pen=pg.mkPen(255, 220, 60, width=2))
+        self.cursor.sigDragged.connect(lambda line: self._seek_s(line.value()))
+        self.addItem(self.cursor)
+        self.region = pg.LinearRegionItem((0, 1), brush=(80, 255, 120, 50))
+        self.region.setZValue(-5)
+        self.region.hide()
+        self.region.sigRegionChanged.connect(lambda r: self.span_changed.emit(*r.getRegion()))
+        self.addItem(self.region)
+        self.t_first: int | None = None
+        self.duration_s = 0.0
+        self.scene().sigMouseClicked.connect(self._clicked)
+
+    def set_rate(self, t_first: int, bin_us: int, counts: np.ndarray) -> None:
+        """Show events per bin as a rate; rebinned to at most 2000 points."""
+        self.t_first = t_first
+        counts = np.asarray(counts, np.float64)
+        group = max(1, int(np.ceil(len(counts) / 2000)))
+        if group > 1:
+            pad = (-len(counts)) % group
+            counts = np.concatenate([counts, np.zeros(pad)]).reshape(-1, group).sum(axis=1)
+        width_s = bin_us * group / 1e6
+        t = np.arange(len(counts) + 1) * width_s
+        self.curve.setData(t, counts / width_s, stepMode="center")
+        self.duration_s = len(counts) * width_s
+        self.setXRange(0, max(self.duration_s, 1e-3), padding=0.01)
+
+    def set_time(self, t_us: int | None) -> None:
+        if t_us is None or self.t_first is None:
+            return
+        self.cursor.blockSignals(True)
+        self.cursor.setValue((t_us - self.t_first) / 1e6)
+        self.cursor.blockSignals(False)
+
+    def _seek_s(self, s: float) -> None:
+        if self.t_first is not None:
+            self.seek_requested.emit(int(self.t_first + max(0.0, s) * 1e6))
+
+    def _clicked(self, ev) -> None:
+        if ev.button() != Qt.LeftButton:
+            return
+        p = self.getPlotItem().vb.mapSceneToView(ev.scenePos())
+        self._seek_s(p.x())
+
+    def show_span(self, a_s: float, b_s: float) -> None:
+        self.region.setRegion((a_s, b_s))
+        self.region.show()
+
+    def hide_span(self) -> None:
+        self.region.hide()

@@ -1,0 +1,244 @@
+"""Playing a recording through a pipeline for a viewer: seek, step, advance in stream time.
+
+:class:`Playback` is the Qt-free model behind the GUI's player (and its
+headless screenshot). It runs the :class:`~evsort.inspection.runner.Runner` a
+*look-ahead* in front of the displayed time, so that objects — which a tracker
+hands on only once they have left the view — are known while they are still on
+screen. Packets wait in a buffer until the display reaches their end; then their
+filtered events go into a :class:`~evsort.inspection.render.FrameAccumulator`.
+
+Readers only stream forward, so a seek re-opens the recording and skips the
+chunks before the target (less a warm-up span for the stages' memory). Any
+change of the pipeline is followed by a seek to the displayed time: buffered
+packets were processed with the old settings, and the picture must show the
+new ones at once.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import numpy as np
+
+from evsort.inspection.errors import EvsortError
+from evsort.inspection.events import RecordingChunk
+from evsort.inspection.objects import ObjectSample
+from evsort.inspection.pipeline import Pipeline
+from evsort.inspection.render import FrameAccumulator
+from evsort.inspection.runner import Runner
+
+__all__ = ["Playback", "MeterSnapshot"]
+
+#: Events before a seek target the stages see again, so filters and tracker are warm at the target.
+WARMUP_US = 50_000
+
+
+@dataclass
+class MeterSnapshot:
+    """Cumulative event counts per stage at a processed time (rates come from two snapshots)."""
+
+    t_us: int
+    #: ``(stage id, kind, events in, events out)``; the first row is the source.
+    rows: list[tuple[str, str, int, int]] = field(default_factory=list)
+    samples: int = 0
+
+
+class Playback:
+    """A recording played through a pipeline, with a display time that moves forward or jumps.
+
+    Parameters
+    ----------
+    open_reader : callable
+        Returns a fresh reader of the recording (``chunks()`` and ``info``); called on every seek.
+    pipeline : Pipeline
+        The stages; edits are made by the caller between calls (see :meth:`changed`).
+    accumulation_us : int
+        Span of the event frame.
+    lookahead_us : int
+        How far processing runs ahead of the display.
+    """
+
+    def __init__(self, open_reader: Callable[[], object], pipeline: Pipeline, *, accumulation_us: int = 10_000,
+                 lookahead_us: int = 250_000):
+        self.open_reader = open_reader
+        self.pipeline = pipeline
+        self.lookahead_us = int(lookahead_us)
+        reader = open_reader()
+        try:
+            info = reader.info
+            self.width, self.height = int(info.width), int(info.height)
+            self.path = str(info.path)
+            self.has_frames = "frames" in (info.streams or [])
+        finally:
+            _close(reader)
+        self.accumulator = FrameAccumulator(self.width, self.height, accumulation_us)
+        #: First event time of the recording (None until the first packet was read).
+        self.t_first: int | None = None
+        #: Displayed time: the accumulator holds what happened up to here.
+        self.t_display: int | None = None
+        self.error: str | None = None
+        self._new_samples: list[ObjectSample] = []
+        self._raw_window: deque = deque()  # (t_end, raw events) of displayed packets
+        self.restart(None)
+
+    # running -----------------------------------------------------------------------
+    def _chunks_from(self, t_skip: int | None) -> Iterator[RecordingChunk]:
+        reader = self.open_reader()
+        try:
+            for chunk in reader.chunks():
+                ev = chunk.events
+                if self.t_first is None and len(ev):
+                    self.t_first = int(ev.t[0])
+                if t_skip is not None and len(ev) and int(ev.t[-1]) < t_skip:
+                    continue
+                if t_skip is not None and len(ev) and int(ev.t[0]) < t_skip:
+                    chunk = RecordingChunk(ev.time_slice(t_skip, None), chunk.frames, chunk.imu, chunk.triggers, chunk.extra)
+                yield chunk
+        finally:
+            _close(reader)
+
+    def restart(self, t_target: int | None) -> None:
+        """Start processing anew so that the display can show ``t_target`` (None: the beginning)."""
+        self.pipeline.reset()
+        self.runner = Runner(self.pipeline, counts=True)
+        t_skip = None if t_target is None else t_target - self.accumulator.accumulation_us - WARMUP_US
+        if t_skip is not None and self.t_first is not None and t_skip <= self.t_first:
+            t_skip = None
+        self._results = self.runner.run(self._chunks_from(t_skip))
+        self._buffer: deque = deque()
+        self._raw_window.clear()
+        self.accumulator.clear()
+        self.t_processed: int | None = None
+        self.exhausted = False
+        self.error = None
+        self.t_display = t_target
+
+    def _pull(self) -> bool:
+        """Process one more packet into the buffer; False at the end of the stream or on an error."""
+        if self.exhausted:
+            return False
+        try:
+            res = next(self._results)
+        except StopIteration:
+            self.exhausted = True
+            return False
+        except EvsortError as e:
+            self.error = str(e)
+            self.exhausted = True
+            return False
+        if res.samples:
+            self._new_samples.extend(res.samples)
+        if res.raw is not None:
+            self.t_processed = res.raw.t_end
+            self._buffer.append(res)
+        return True
+
+    def _show(self, res) -> None:
+        pkt = res.packet
+        raw = res.raw
+        if pkt is not None:
+            self.accumulator.add(pkt.events, t_now=raw.t_end - 1)
+            fr = raw.frames
+            if fr is not None and len(fr):
+                self.accumulator.add_frame(fr.images[-1], int(fr.t[-1]))
+        self._raw_window.append((raw.t_end, len(raw.events)))
+
+    def advance_to(self, t_us: int | None, *, deadline_s: float | None = None) -> int | None:
+        """Move the display to ``t_us`` (processing up to the look-ahead past it); return the time reached.
+
+        With ``deadline_s`` (a :func:`time.perf_counter` value) processing stops
+        at the deadline and the display only goes as far as what is processed.
+        """
+        if t_us is None:
+            if self.t_processed is None and not self._pull():
+                return self.t_display
+            t_us = self._buffer[0].raw.t_end - 1 if self._buffer else self.t_processed
+        while not self.exhausted and (self.t_processed is None or self.t_processed < t_us + self.lookahead_us):
+            if not self._pull():
+                break
+            if deadline_s is not None and time.perf_counter() > deadline_s:
+                break
+        if self.t_processed is not None and not self.exhausted:
+            t_us = min(t_us, self.t_processed - 1)
+        buf = self._buffer
+        while buf and buf[0].raw.t_end <= t_us + 1:
+            self._show(buf.popleft())
+        if self.t_display is None or t_us > self.t_display:
+            self.t_display = t_us
+        self.accumulator.set_time(self.t_display)
+        return self.t_display
+
+    def step(self) -> int | None:
+        """Show exactly one more packet; return the new display time."""
+        if not self._buffer:
+            self._pull()
+        if not self._buffer:
+            return self.t_display
+        return self.advance_to(self._buffer[0].raw.t_end - 1)
+
+    def seek(self, t_us: int) -> int | None:
+        """Jump to ``t_us`` (backwards or forwards) and show it."""
+        t_us = int(t_us)
+        if self.t_display is not None and self.t_processed is not None and self.t_display <= t_us <= self.t_processed:
+            return self.advance_to(t_us)  # already processed ahead: keep going
+        self.restart(t_us)
+        return self.advance_to(t_us)
+
+    def changed(self) -> None:
+        """The pipeline was edited: show the displayed time again, processed with the new settings."""
+        t = self.t_display
+        self.restart(t)
+        if t is not None:
+            self.advance_to(t)
+
+    @property
+    def ended(self) -> bool:
+        return self.exhausted and not self._buffer
+
+    # reading results -----------------------------------------------------------------
+    def take_samples(self) -> list[ObjectSample]:
+        """Objects the tracker handed on since the last call."""
+        out, self._new_samples = self._new_samples, []
+        return out
+
+    def raw_events_in_window(self) -> int:
+        """Raw (unfiltered) events of the displayed accumulation window."""
+        if self.t_display is None:
+            return 0
+        t_min = self.t_display - self.accumulator.accumulation_us
+        w = self._raw_window
+        while w and w[0][0] <= t_min:
+            w.popleft()
+        return int(sum(n for _, n in w))
+
+    def meters(self) -> MeterSnapshot:
+        """Events in and out of every stage so far (processed, not displayed, time)."""
+        rows = []
+        for m in self.runner.stats.meters:
+            if m.id == "(runner)":
+                continue
+            if m.id == "(source)":
+                rows.append((m.id, m.kind, m.events_out, m.events_out))
+            else:
+                rows.append((m.id, m.kind, m.events_in, m.events_out))
+        return MeterSnapshot(self.t_processed or 0, rows, self.runner.stats.samples)
+
+    def hot_pixels(self) -> np.ndarray | None:
+        """``(n, 2)`` ``[x, y]`` of the hot pixels the enabled hot-pixel stages drop (None: no such stage)."""
+        out = []
+        for s in self.pipeline.enabled_steps():
+            mask = getattr(s.stage, "mask", None)
+            if mask is not None and hasattr(mask, "pixels"):
+                out.append(mask.pixels)
+        if not out:
+            return None
+        return np.concatenate(out)
+
+
+def _close(reader) -> None:
+    close = getattr(reader, "close", None)
+    if close is not None:
+        close()

@@ -1,0 +1,214 @@
+"""Logging a pipeline run to rerun: events, frames, ROI boxes, tracks, object thumbnails, event rates.
+
+Everything goes on one timeline, ``stream_time`` (seconds after the first
+event). Events are logged as ``Points2D`` coloured by polarity, one batch per
+``batch_us`` of stream time; above ``max_points_per_s`` they are thinned by a
+fixed stride, so the viewer keeps up with fast sensors (the rates logged are
+always the true ones). Objects arrive when the tracker hands them on — after
+they left the view — and are logged back at the times of their track rows.
+
+A recording stream is made with ``send_properties=False`` (no environment
+facts sent along) and never spawns or serves anything unless asked. Used by
+``evsort view FILE --rerun`` and the GUI's rerun actions.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from evsort.inspection.errors import ConfigError
+from evsort.inspection.objects import ObjectSample
+from evsort.inspection.render import OFF_COLOUR, ON_COLOUR, count_polarities, event_frame_rgb
+
+__all__ = ["RerunLogger", "decimate", "rerun_binary", "can_spawn_viewer", "serve_web_viewer", "log_run"]
+
+TIMELINE = "stream_time"
+
+
+def decimate(n: int, budget: int) -> np.ndarray | slice:
+    """Indices keeping at most ``budget`` of ``n`` events by a fixed stride (a slice when all fit)."""
+    if budget <= 0:
+        return slice(0, 0)
+    if n <= budget:
+        return slice(None)
+    stride = -(-n // budget)  # ceil
+    return slice(0, n, stride)
+
+
+def rerun_binary() -> str | None:
+    """Path of the ``rerun`` viewer program next to this Python, or on PATH."""
+    here = Path(sys.executable).parent / "rerun"
+    if here.exists():
+        return str(here)
+    return shutil.which("rerun")
+
+
+def can_spawn_viewer() -> bool:
+    """Whether a native viewer window can open here (a viewer program and a display)."""
+    if rerun_binary() is None:
+        return False
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def serve_web_viewer(rrd: str | os.PathLike, *, web_port: int = 9090, grpc_port: int = 9876) -> tuple[subprocess.Popen, str]:
+    """Serve a saved recording to browsers on 127.0.0.1 only; return the server process and the URL.
+
+    Runs ``rerun --serve-web --bind 127.0.0.1``: the SDK's own server listens on
+    every interface, which an inspection PC on a factory network should not do.
+    """
+    exe = rerun_binary()
+    if exe is None:
+        raise ConfigError("the rerun viewer program is not installed (pip install rerun-sdk)")
+    cmd = [exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port), str(rrd)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy"
+    return proc, url
+
+
+class RerunLogger:
+    """Logs :class:`~evsort.inspection.runner.PacketResult`\\ s to a rerun recording.
+
+    Parameters
+    ----------
+    name : str
+        Recording name shown in the viewer.
+    width, height : int
+        Sensor size.
+    save : path, optional
+        Write the recording to this ``.rrd`` file.
+    spawn : bool
+        Open a native viewer and stream to it.
+    max_points_per_s : int
+        Events per second of stream time logged at most (the rest thinned out).
+    batch_us : int
+        Stream time gathered into one logged batch.
+    """
+
+    def __init__(self, name: str, width: int, height: int, *, save=None, spawn: bool = False,
+                 max_points_per_s: int = 500_000, batch_us: int = 10_000):
+        import rerun as rr
+
+        if not save and not spawn:
+            raise ConfigError("rerun logging needs a place to go: save to an .rrd file or spawn a viewer")
+        self.rr = rr
+        self.width, self.height = int(width), int(height)
+        self.max_points_per_s = int(max_points_per_s)
+        self.batch_us = int(batch_us)
+        self.rec = rr.RecordingStream("evsort", recording_id=name, send_properties=False)
+        if save:
+            self.rec.save(str(save))
+        if spawn:
+            self.rec.spawn(connect=not save)
+        self.t0: int | None = None
+        self._batch: list = []
+        self._raw = 0
+        self._batch_end: int | None = None
+        self.logged_points = 0
+        self.logged_objects = 0
+        self.rec.log("camera", rr.Boxes2D(mins=[0, 0], sizes=[self.width, self.height], colors=[(90, 90, 90)]), static=True)
+
+    def _time(self, t_us: float) -> None:
+        self.rec.set_time(TIMELINE, duration=(t_us - self.t0) / 1e6)
+
+    def log_result(self, res) -> None:
+        """Take one packet's result: events (after the filters), frames, rates, finished objects."""
+        if res.raw is not None:
+            if self.t0 is None:
+                self.t0 = res.raw.t_start
+                self._batch_end = self.t0 + self.batch_us
+            if res.raw.t_end > self._batch_end:
+                self._flush_batch()
+                while self._batch_end < res.raw.t_end:
+                    self._batch_end += self.batch_us
+            self._raw += len(res.raw.events)
+            if res.packet is not None:
+                self._batch.append(res.packet)
+        for s in res.samples:
+            self.log_object(s)
+
+    def _flush_batch(self) -> None:
+        rr = self.rr
+        if self.t0 is None or self._batch_end is None:
+            return
+        t_end = self._batch_end
+        self._time(t_end)
+        evs = [p.events for p in self._batch if len(p.events)]
+        n = sum(len(e) for e in evs)
+        span_s = self.batch_us / 1e6
+        if evs:
+            x = np.concatenate([e.x for e in evs])
+            y = np.concatenate([e.y for e in evs])
+            p = np.concatenate([e.p for e in evs])
+            keep = decimate(n, int(self.max_points_per_s * span_s))
+            x, y, p = x[keep], y[keep], p[keep]
+            colours = np.where((p > 0)[:, None], np.array(ON_COLOUR, np.uint8), np.array(OFF_COLOUR, np.uint8))
+            pos = np.stack([x.astype(np.float32) + 0.5, y.astype(np.float32) + 0.5], axis=1)
+            self.rec.log("camera/events", rr.Points2D(pos, colors=colours, radii=0.5))
+            self.logged_points += len(x)
+        else:
+            self.rec.log("camera/events", rr.Clear(recursive=False))
+        for pkt in self._batch:
+            fr = pkt.frames
+            if fr is not None and len(fr):
+                self._time(int(fr.t[-1]))
+                self.rec.log("camera/frame", rr.Image(fr.images[-1]))
+        self._time(t_end)
+        self.rec.log("rates/raw", rr.Scalars(self._raw / span_s))
+        self.rec.log("rates/filtered", rr.Scalars(n / span_s))
+        self._batch = []
+        self._raw = 0
+
+    def log_object(self, s: ObjectSample) -> None:
+        """An object's ROI box along its track, its path, and a thumbnail of its events at its end."""
+        rr = self.rr
+        if self.t0 is None:
+            self.t0 = s.t_start_us
+        path = f"camera/objects/{s.object_id}"
+        tr = s.track
+        step = max(1, int(np.ceil(len(tr) / max(1, (s.t_end_us - s.t_start_us) / self.batch_us))))
+        half = s.roi_size / 2
+        label = f"#{s.object_id}" + (f" {s.label}" if s.label else "")
+        for row in tr[::step]:
+            t, x, y = row[0], row[1], row[2]
+            fv = s.fully_visible_us
+            full = fv is not None and fv[0] <= t <= fv[1]
+            self._time(t)
+            self.rec.log(path, rr.Boxes2D(centers=[x, y], half_sizes=[half, half], labels=label,
+                                          colors=[(60, 220, 90) if full else (255, 150, 40)]))
+        self._time(s.t_end_us)
+        self.rec.log(path, rr.Clear(recursive=False))
+        if len(tr) >= 2:
+            self.rec.log(f"camera/tracks/{s.object_id}", rr.LineStrips2D([tr[:, 1:3]], colors=[(255, 255, 255)]))
+        n = s.roi_size
+        on = np.zeros(n * n, np.int32)
+        off = np.zeros(n * n, np.int32)
+        ev = s.events
+        if len(ev):
+            ok = (ev.x < n) & (ev.y < n)
+            count_polarities(ev.x[ok], ev.y[ok], ev.p[ok], n, on, off)
+        self.rec.log(f"objects/{s.object_id}", rr.Image(event_frame_rgb(on, off, n, n, saturation=8)))
+        self.logged_objects += 1
+
+    def close(self) -> None:
+        self._flush_batch()
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def log_run(runner, source, logger: RerunLogger, *, progress=None) -> None:
+    """Run ``runner`` over ``source`` and log every result; ``progress(t_us)`` is called per packet."""
+    try:
+        for res in runner.run(source):
+            logger.log_result(res)
+            if progress is not None and res.raw is not None:
+                progress(res.raw.t_end)
+    finally:
+        logger.close()
