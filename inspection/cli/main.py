@@ -41,6 +41,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "calibrate",
     "bench_filters",
     "simulate",
+    "gui_cli",
 )
 
 
