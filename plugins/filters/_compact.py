@@ -2,7 +2,7 @@
 
 Filters decide first (one ``uint8`` flag per event) and compact second: a branch-free
 decision loop followed by a branch-free copy runs faster than one loop whose four
-output stores depend on the decision just made (measured ~30 % here).
+output stores depend on the decision just made (measured 10–15 % here).
 """
 
 from __future__ import annotations
