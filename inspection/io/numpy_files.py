@@ -96,7 +96,7 @@ def _guess_rows(rows: list[np.ndarray]) -> str:
 class _Columns:
     """Uniform access to t/x/y/p of a structured or plain array (memory-mapped or not)."""
 
-    def __init__(self, arr: np.ndarray, columns: str | None, where: str):
+    def __init__(self, arr: np.ndarray, columns: str | None):
         self.arr = arr
         names = arr.dtype.names
         if arr.dtype.hasobject:
@@ -126,11 +126,11 @@ class _Columns:
         self.order = order
         if rows_first:
             self.get = lambda a, b: tuple(arr[i, a:b] for i in idx)
-            self.bytes_per_event = arr.dtype.itemsize  # step along the first row
+            self.bytes_per_event = abs(arr.strides[1])  # step between events in the first row
             self.layout = f"rows ({order})"
         else:
             self.get = lambda a, b: tuple(arr[a:b, i] for i in idx)
-            self.bytes_per_event = arr.dtype.itemsize * 4
+            self.bytes_per_event = abs(arr.strides[0])  # step between events in the first column
             self.layout = f"columns ({order})"
 
 
@@ -204,7 +204,7 @@ class NumpyReader(Reader):
                 self.kind = "npy"
                 arr = np.load(self.path, mmap_mode="r", allow_pickle=False)
                 self.data_offset = _npy_data_offset(self.path)
-                self._cols = _Columns(arr, columns, "npy")
+                self._cols = _Columns(arr, columns)
             elif head.startswith(ZIP_MAGIC):
                 self.kind = "npz"
                 self.data_offset = None
@@ -265,7 +265,7 @@ class NumpyReader(Reader):
             return _NamedColumns(members, (tn, xn, yn, pn)), meta, w, h
         arrays = [k for k in members if np.ndim(members[k]) >= 1]
         if len(arrays) == 1:
-            return _Columns(members[arrays[0]], columns, "npz"), meta, w, h
+            return _Columns(members[arrays[0]], columns), meta, w, h
         raise ValueError(f"npz needs members t, x, y, p (or a single event array); it has {', '.join(sorted(members)) or 'none'}")
 
     def _side_streams(self):
@@ -295,6 +295,10 @@ class NumpyReader(Reader):
                 raise self.error(f"event {a + bad}: polarity {p[bad]!r} is not 0/1/-1", offset=self._offset(a + bad))
             x = np.asarray(x)
             y = np.asarray(y)
+            for name, col in (("x", x), ("y", y)):
+                if col.dtype.kind == "f" and len(col) and not np.all(np.isfinite(col) & (col == np.floor(col))):
+                    bad = int(np.flatnonzero(~(np.isfinite(col) & (col == np.floor(col))))[0])
+                    raise self.error(f"event {a + bad}: {name} = {col[bad]!r} is not a whole pixel", offset=self._offset(a + bad))
             if len(x) and (x.min() < 0 or y.min() < 0):
                 bad = int(np.flatnonzero((x < 0) | (y < 0))[0])
                 raise self.error(f"event {a + bad}: negative coordinate ({x[bad]}, {y[bad]})", offset=self._offset(a + bad))

@@ -179,3 +179,14 @@ def test_npz_writer_refuses_frames_of_different_shapes(tmp_path):
     w.write(RecordingChunk(Events.empty(4, 4), frames=Frames(np.array([2]), np.zeros((1, 2, 2), np.uint8))))
     with pytest.raises(FormatError, match="different shapes"):
         w.close()
+
+
+def test_float_arrays_need_whole_pixels_and_fortran_order_works(tmp_path):
+    a = np.array([[0.0, 1.5, 2.0], [1.0, 1.0, 1.0], [0.0, 0.000002, 0.000003], [1.0, 0.0, 1.0]])
+    np.save(tmp_path / "f.npy", a)
+    with pytest.raises(FormatError, match="whole pixel"):
+        NumpyReader(tmp_path / "f.npy", columns="xytp", width=4, height=4).read_all()
+    b = np.asfortranarray(np.array([[1, 2, 3], [4, 5, 6], [10, 20, 30], [0, 1, 1]]).T)  # (N, 4), column-major
+    np.save(tmp_path / "F.npy", b)
+    ev = NumpyReader(tmp_path / "F.npy", columns="xytp").read_all().events
+    assert ev.x.tolist() == [1, 2, 3] and ev.t.tolist() == [10, 20, 30] and ev.p.tolist() == [-1, 1, 1]
