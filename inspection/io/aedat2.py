@@ -288,7 +288,7 @@ class Aedat2Reader(Reader):
     """
 
     format = "aedat2"
-    extensions = (".aedat", ".dat2", ".aedat2")
+    extensions = (".aedat", ".aedat2")
     description = "jAER AEDAT 2.0/1.0 (DVS128, DAVIS240/346; events, IMU, triggers)"
     has_magic = True
 
