@@ -146,3 +146,19 @@ def test_camera_serial_comes_from_the_file(real, tmp_path):
     assert learn_hot_pixels(src, sigma=5, camera_serial="mine").mask.camera_serial == "mine"
     path = rep.mask.save(tmp_path / "m.json")
     assert json.loads(path.read_text())["camera_serial"] == "DAVIS346_00000002"
+
+
+@pytest.mark.real_data
+def test_same_hot_pixels_in_two_davis240c_aedat2_recordings(real):
+    """PyAedatTools' IMU_rotDisk and IMU_translBoxes come from one DAVIS240C, two days apart.
+
+    With both rules (rate >= 10 Hz and median + 5 robust sigma) the rotating-disk
+    recording yields exactly four pixels (14–55 Hz); the boxes recording flags the
+    same four (plus two adjacent scene pixels, which a static scene would not have).
+    """
+    disk = learn_hot_pixels(real("aedat2/davis240c_IMU_rotDisk.aedat"), rate_hz=10, sigma=5)
+    assert disk.mask.pixels.tolist() == [[77, 42], [9, 101], [34, 120], [231, 178]]
+    assert disk.mask.rates_hz.min() > 10 and disk.mask.rates_hz.max() == pytest.approx(169 / disk.counts.duration_s)
+    boxes = learn_hot_pixels(real("aedat2/davis240c_IMU_translBoxes.aedat"), rate_hz=10, sigma=5)
+    assert all(tuple(xy) in boxes.mask for xy in disk.mask.pixels.tolist())
+    assert len(disk.mask.merge(boxes.mask)) == 6
