@@ -7,6 +7,8 @@ The IOHeader's ``compression`` enum: 0 NONE, 1 LZ4, 2 LZ4_HIGH, 3 ZSTD, 4 ZSTD_H
 
 from __future__ import annotations
 
+import threading
+
 import lz4.frame
 import zstandard
 
@@ -32,21 +34,27 @@ def compression_code(name: str) -> int:
 
 
 class Decompressor:
-    """Decompresses packets of one file (keeps the zstd context between packets)."""
+    """Decompresses packets of one file; safe to call from several threads at once.
+
+    A zstd context is kept per thread (zstandard's contexts are not thread-safe).
+    """
 
     def __init__(self, code: int):
         if code not in COMPRESSION_NAMES:
             raise ValueError(f"unknown compression code {code}")
         self.code = code
-        self._zstd = zstandard.ZstdDecompressor() if code in (3, 4) else None
+        self._local = threading.local()
 
     def __call__(self, data: bytes) -> bytes:
         if self.code == 0:
             return data
         if self.code in (1, 2):
             return decompress_lz4_checked(data)
+        dctx = getattr(self._local, "zstd", None)
+        if dctx is None:
+            dctx = self._local.zstd = zstandard.ZstdDecompressor()
         try:
-            obj = self._zstd.decompressobj()
+            obj = dctx.decompressobj()
             out = obj.decompress(data)
         except zstandard.ZstdError as e:
             raise CodecError(f"Zstandard frame does not decompress: {e}") from None

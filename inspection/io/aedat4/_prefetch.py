@@ -88,3 +88,55 @@ def prefetch(items: Iterator[T], size: Callable[[T], int], *, batch_bytes: int =
             except queue.Empty:
                 break
         worker.join()
+
+
+def ordered_map(fn: Callable, items: Iterator, size: Callable[[object], int], *, workers: int, batch_bytes: int = 1 << 20, depth: int | None = None) -> Iterator:
+    """``fn(item)`` for every item, in order, computed by ``workers`` threads.
+
+    Items are grouped into batches of about ``batch_bytes`` (one task each, so
+    that small packets do not drown in hand-over costs); at most ``depth``
+    batches are in flight. An exception from ``fn`` is raised after the results
+    of all items before it. Closing the generator cancels the pending batches.
+    """
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    depth = depth or 2 * workers
+
+    def run(batch: list) -> list:
+        out = []
+        for it in batch:
+            try:
+                out.append((True, fn(it)))
+            except Exception as e:  # noqa: BLE001  (re-raised in order by the caller)
+                out.append((False, e))
+                break
+        return out
+
+    def drain(fut):
+        for ok, value in fut.result():
+            if not ok:
+                raise value
+            yield value
+
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="evsort-decode")
+    pending: deque = deque()
+    try:
+        batch: list = []
+        n = 0
+        for it in items:
+            batch.append(it)
+            n += size(it)
+            if n >= batch_bytes:
+                pending.append(pool.submit(run, batch))
+                batch, n = [], 0
+                if len(pending) >= depth:
+                    yield from drain(pending.popleft())
+        if batch:
+            pending.append(pool.submit(run, batch))
+        while pending:
+            yield from drain(pending.popleft())
+    finally:
+        for f in pending:
+            f.cancel()
+        pool.shutdown(wait=True, cancel_futures=True)

@@ -24,7 +24,7 @@ from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Trigge
 from evsort.inspection.io.aedat4._codec import COMPRESSION_NAMES, CodecError, Decompressor
 from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError
 from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_info
-from evsort.inspection.io.aedat4._prefetch import prefetch
+from evsort.inspection.io.aedat4._prefetch import ordered_map, prefetch
 from evsort.inspection.io.aedat4._schema import (
     DecodedFrame,
     decode_data_table,
@@ -49,6 +49,8 @@ _MAX_SIDE_BYTES = 64 << 20
 _MAX_SIDE_SAMPLES = 1 << 16
 #: data sections at least this long are read and decompressed ahead in a worker thread
 _PREFETCH_MIN_BYTES = 4 << 20
+#: at most this many threads decompress packets (when the machine has that many spare cores)
+_MAX_DECODE_THREADS = 4
 
 
 @register_reader
@@ -245,8 +247,8 @@ class Aedat4Reader(Reader):
                 t_prev = int(ev.t[-1])
             yield chunk
 
-    def _packets(self) -> Iterator[tuple[int, int, str, bytes]]:
-        """``(file offset, stream id, type, decompressed payload)`` of the streams read, in file order."""
+    def _raw_packets(self) -> Iterator[tuple[int, int, str, bytes]]:
+        """``(file offset, stream id, type, compressed payload)`` of the streams read, in file order."""
         # packets of streams not read are skipped without decompressing them
         chosen = {s.id: s.type for s in self._chosen.values() if KNOWN_TYPES[s.type] in self._wanted}
         try:
@@ -274,11 +276,7 @@ class Aedat4Reader(Reader):
                     payload = f.read(size)
                     if len(payload) < size:
                         raise self.error(f"file ends inside a packet ({len(payload)} of {size} bytes; truncated)", offset=pos)
-                    try:
-                        buf = self._decompress(payload)
-                    except CodecError as e:
-                        raise self.error(f"{kind} packet of stream {sid}: {e}", offset=pos) from None
-                    yield pos, sid, kind, buf
+                    yield pos, sid, kind, payload
                 pos += 8 + size
         if self._table_error is not None:
             raise self.error(
@@ -291,16 +289,37 @@ class Aedat4Reader(Reader):
                 offset=self._size,
             )
 
+    def _inflate(self, item: tuple[int, int, str, bytes]) -> tuple[int, int, str, bytes]:
+        pos, sid, kind, payload = item
+        try:
+            return pos, sid, kind, self._decompress(payload)
+        except CodecError as e:
+            raise self.error(f"{kind} packet of stream {sid}: {e}", offset=pos) from None
+
+    def _packets(self) -> Iterator[tuple[int, int, str, bytes]]:
+        """``(file offset, stream id, type, decompressed payload)`` of the streams read, in file order.
+
+        Long files are read one batch ahead in a worker thread; with spare cores
+        the decompression is spread over a few more threads.
+        """
+        raw = self._raw_packets()
+        data_bytes = self._data_end - self._data_start
+        if data_bytes < _PREFETCH_MIN_BYTES:
+            return map(self._inflate, raw)
+        workers = min(_MAX_DECODE_THREADS, (os.cpu_count() or 1) - 1)
+        if workers >= 2:
+            inflated = ordered_map(self._inflate, raw, lambda item: len(item[3]), workers=workers)
+        else:
+            inflated = map(self._inflate, raw)
+        # batches small enough that short files overlap too, large enough to amortise the hand-over
+        batch = max(256 << 10, min(4 << 20, data_bytes // 8))
+        return prefetch(inflated, lambda item: len(item[3]), batch_bytes=batch)
+
     def _chunks(self) -> Iterator[RecordingChunk]:
         ev_decl = self._chosen.get("EVTS")
         ev_total = (self._table_totals or {}).get(ev_decl.id, {}).get("elements") if ev_decl is not None else 0
         pending = _Pending(self._width, self._height, self._chosen.get("FRME"), ev_total)
         packets = self._packets()
-        data_bytes = self._data_end - self._data_start
-        if data_bytes >= _PREFETCH_MIN_BYTES:
-            # batches small enough that short files overlap too, large enough to amortise the hand-over
-            batch = max(256 << 10, min(4 << 20, data_bytes // 8))
-            packets = prefetch(packets, lambda item: len(item[3]), batch_bytes=batch)
         try:
             for pos, sid, kind, buf in packets:
                 try:
@@ -323,7 +342,9 @@ class Aedat4Reader(Reader):
                 yield pending.take()
             raise
         finally:
-            packets.close()
+            close = getattr(packets, "close", None)
+            if close is not None:
+                close()
         if pending.has_data():
             yield pending.take()
 

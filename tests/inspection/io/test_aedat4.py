@@ -550,3 +550,27 @@ def test_stream_selection(synthetic_file):
     assert len(got.events) == 0 and np.array_equal(got.imu.t, chunk.imu.t)
     with pytest.raises(ValueError, match="unknown AEDAT4 stream"):
         Aedat4Reader(path, streams=("poses",))
+
+
+@pytest.mark.parametrize("compression", ["lz4", "zstd"])
+def test_parallel_decompression_keeps_order_and_errors(tmp_path, monkeypatch, compression):
+    chunk = _synthetic(n=60000)
+    path = _write(tmp_path / f"par_{compression}.aedat4", chunk, compression=compression, packet_events=500)
+    monkeypatch.setattr(reader_module, "_PREFETCH_MIN_BYTES", 0)
+    monkeypatch.setattr(reader_module.os, "cpu_count", lambda: 8)  # four decode threads
+    got = _read_all(path)
+    assert got.events == chunk.events and np.array_equal(got.imu.t, chunk.imu.t)
+    data = bytearray(path.read_bytes())
+    # break a packet in the middle: everything before it arrives, then its error
+    offsets = [int(o) for c in Aedat4Reader(path).chunks() for o in c.extra["packet_offsets"]]
+    bad_at = offsets[len(offsets) // 2]
+    data[bad_at + 8 : bad_at + 12] = b"\0\0\0\0"
+    bad = tmp_path / "bad.aedat4"
+    bad.write_bytes(bytes(data))
+    seen = []
+    with pytest.raises(FormatError) as e:
+        for c in Aedat4Reader(bad).chunks():
+            seen.append(c.events)
+    assert e.value.offset == bad_at
+    ev = Events.concatenate(seen, 346, 260)
+    assert ev == chunk.events[: len(ev)] and len(ev) >= 500 * (len(offsets) // 2) - 500
