@@ -167,3 +167,18 @@ def test_time_going_back_names_the_message(tmp_path):
         open_recording(f).read_all()
     r = open_recording(f, repair=True)
     assert len(r.read_all().events) == 1
+
+
+@pytest.mark.real_data
+def test_real_evt3_bag_matches_event_camera_py_figures(real):
+    """event_camera_py's own test of this bag (tests/test_1.py) expects these exact figures.
+
+    ``sum_time`` is the sum of every CD and trigger timestamp (µs); it checks all times at once.
+    """
+    with open_recording(real("rosbag/ros2_evt3_640x480_event_camera_py_test_events_1.db3")) as r:
+        rec = r.read_all()
+    ev, tr = rec.events, rec.triggers
+    assert int(np.count_nonzero(ev.p > 0)) == 125183 and int(np.count_nonzero(ev.p < 0)) == 218291
+    assert int(ev.t.sum()) + int(tr.t.sum()) == 2885601049874
+    assert int(np.count_nonzero(tr.kind % 2 == 0)) == 2078  # edge bit 0 (event_camera_py's p == 0)
+    assert ev.t[0] == 7139845  # "first sensor time in data set" in the same test
