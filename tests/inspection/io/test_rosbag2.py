@@ -182,3 +182,16 @@ def test_real_evt3_bag_matches_event_camera_py_figures(real):
     assert int(ev.t.sum()) + int(tr.t.sum()) == 2885601049874
     assert int(np.count_nonzero(tr.kind % 2 == 0)) == 2078  # edge bit 0 (event_camera_py's p == 0)
     assert ev.t[0] == 7139845  # "first sensor time in data set" in the same test
+
+
+@pytest.mark.real_data
+def test_real_evt3_trigger_bag_matches_event_camera_codecs_checksums(real):
+    """event_camera_codecs' decoder_test.cpp checksums for this bag (its times are in ns: ×1000)."""
+    with open_recording(real("rosbag/ros2_evt3_1280x720_trigger_0.db3")) as r:
+        rec = r.read_all()
+    ev, tr = rec.events, rec.triggers
+    assert int(ev.t.sum()) * 1000 == 1222326831810000
+    assert int(ev.x.astype(np.int64).sum()) == 42078718 and int(ev.y.astype(np.int64).sum()) == 31656267
+    assert int(np.count_nonzero(ev.p > 0)) == 41439
+    assert int(tr.t.sum()) * 1000 == 29096982000
+    assert int((tr.kind % 2).sum()) == 1 and int((tr.kind // 2).sum()) == 0  # edge and channel id sums
