@@ -195,3 +195,25 @@ def test_real_evt3_trigger_bag_matches_event_camera_codecs_checksums(real):
     assert int(np.count_nonzero(ev.p > 0)) == 41439
     assert int(tr.t.sum()) * 1000 == 29096982000
     assert int((tr.kind % 2).sum()) == 1 and int((tr.kind // 2).sum()) == 0  # edge and channel id sums
+
+
+@pytest.mark.real_data
+def test_real_libcaer_rollover_bag_matches_event_camera_codecs_checksums(real):
+    """event_camera_codecs' libcaer_decode test: ns-time sum (mod 2**64), x, y and ON sums.
+
+    evsort keeps µs (the ns time floored); the sub-µs part of every event's time is the
+    packet's ``time_base % 1000``, added back here to compare the nanosecond sum.
+    """
+    path = real("rosbag/ros2_libcaer_640x480_rollover_0.db3")
+    with open_recording(path) as r:
+        ev = r.read_all().events
+    con = sqlite3.connect(path)
+    sub_us = 0
+    for (blob,) in con.execute("SELECT data FROM messages ORDER BY timestamp, id"):
+        m = parse_event_packet(blob)
+        sub_us += (len(m["events"]) // 8) * (m["time_base"] % 1000)
+    con.close()
+    assert (int(ev.t.sum()) * 1000 + sub_us) % (1 << 64) == 15762826572202229126
+    assert int(ev.x.astype(np.int64).sum()) == 111651612 and int(ev.y.astype(np.int64).sum()) == 82801007
+    assert int(np.count_nonzero(ev.p > 0)) == 181908
+    assert int(ev.t[0]) == 1702309120762236018 // 1000  # "first event in first packet"
