@@ -1,0 +1,122 @@
+"""The pipeline dock: parameter forms from the schema, live edits, structure edits, presets."""
+
+from __future__ import annotations
+
+import pytest
+from PySide6.QtCore import Qt
+
+pytestmark = pytest.mark.gui
+
+BOXES = "aedat2/davis240c_IMU_translBoxes.aedat"
+
+
+def _select(panel, stage_id):
+    for i in range(panel.list.count()):
+        if panel.list.item(i).data(Qt.UserRole) == stage_id:
+            panel.list.setCurrentRow(i)
+            return
+    raise AssertionError(stage_id)
+
+
+def test_filter_parameter_changes_the_event_count(window, real):
+    assert window.open_file(real(BOXES))
+    assert window.wait_frame() is not None
+    t = window.wait_scan()["t_first"] + 800_000
+    window.seek(t)
+    before = window.wait_frame(lambda vf: vf.t_us >= t - 1000)
+    assert before is not None and before.events_shown > 0
+    panel = window.pipeline_panel
+    _select(panel, "stc")
+    form = panel.form
+    assert set(form.editors) >= {"k", "dt_us"}  # generated from the schema
+    form.set_text("k", "-3")  # invalid: inline error, nothing applied
+    assert form.errors["k"].isVisibleTo(form) and ">=" in form.errors["k"].text()
+    assert panel.pipeline.step("stc").config.k == 2
+    form = panel.form
+    form.set_text("k", "6")
+    after = window.wait_frame(lambda vf: vf.t_us >= t - 1000 and vf.events_shown != before.events_shown)
+    assert after is not None and after.events_shown < before.events_shown
+    assert after.events_raw == before.events_raw
+    assert panel.pipeline.step("stc").config.k == 6
+
+
+def test_structure_edits_while_playing(window, real):
+    assert window.open_file(real(BOXES))
+    window.wait_frame()
+    window.play()
+    panel = window.pipeline_panel
+    _select(panel, "stc")
+    panel.list.currentItem().setCheckState(Qt.Unchecked)  # switch stc off
+    vf = window.wait_frame(lambda vf: not panel.pipeline.step("stc").enabled)
+    assert vf is not None
+    off = window.wait_frame(lambda vf: vf.events_shown > 0 and vf.events_shown == vf.events_raw)
+    assert off is not None  # without STC every raw event is shown
+    panel.add_stage("refractory")
+    window.wait_frame(lambda vf: "refractory" in [s.id for s in panel.pipeline.steps])
+    ids = [s.id for s in panel.pipeline.steps]
+    assert ids.index("refractory") < ids.index("meanshift")  # filters go before the tracker
+    _select(panel, "refractory")
+    panel._move(-1)
+    window.wait_frame(lambda vf: [s.id for s in panel.pipeline.steps].index("refractory") == ids.index("refractory") - 1)
+    _select(panel, "refractory")
+    panel._remove()
+    window.wait_frame(lambda vf: "refractory" not in [s.id for s in panel.pipeline.steps])
+    window.pause()
+    assert "refractory" not in [s.id for s in panel.pipeline.steps]
+    assert panel.add_box.findText("meanshift") >= 0 and panel.add_box.findText("cluster_tracker") >= 0
+
+
+def test_save_and_reload_a_preset(window, tmp_path):
+    panel = window.pipeline_panel
+    _select(panel, "stc")
+    panel.form.set_text("dt_us", "1234")
+    assert panel.pipeline.step("stc").config.dt_us == 1234  # no recording open: applied at once
+    out = tmp_path / "mine.toml"
+    panel.save(out)
+    assert "dt_us = 1234" in out.read_text()
+    panel.load("conveyor")
+    assert panel.pipeline.name == "conveyor"
+    panel.load(str(out))
+    assert panel.pipeline.step("stc").config.dt_us == 1234
+    assert window.settings.value("last_preset") == str(out)
+    panel.load(str(tmp_path / "missing.toml"))
+    assert panel.error.text()  # the loader's message, the old pipeline kept
+    assert panel.pipeline.step("stc").config.dt_us == 1234
+
+
+def test_third_party_stage_gets_a_form(window):
+    from typing import Literal
+
+    from evsort.inspection.registry import registry
+    from evsort.inspection.stages import Field, FilterStage, StageConfig
+
+    class Cfg(StageConfig):
+        gain: float = Field(1.0, gt=0, le=10, description="A gain", json_schema_extra={"unit": "x"})
+        mode: Literal["a", "b"] = "a"
+        on: bool = True
+
+    class Thing(FilterStage):
+        name = "gui_test_thing"
+        summary = "a plugin defined by a test"
+        Config = Cfg
+
+        def process(self, packet):
+            return packet
+
+    registry.register(Thing, replace=True)
+    try:
+        panel = window.pipeline_panel
+        panel._fill_registry()
+        assert panel.add_box.findText("gui_test_thing") >= 0
+        panel.add_stage("gui_test_thing")
+        _select(panel, "gui_test_thing")
+        form = panel.form
+        assert type(form.editors["mode"]).__name__ == "QComboBox"
+        assert type(form.editors["on"]).__name__ == "QCheckBox"
+        assert "unit: x" in form.editors["gain"].toolTip()
+        form.set_text("gain", "11")
+        assert "<= 10" in form.errors["gain"].text()
+        form.set_text("mode", "b")
+        assert panel.pipeline.step("gui_test_thing").config.mode == "b"
+    finally:
+        registry.unregister("gui_test_thing")
