@@ -21,6 +21,7 @@ geometry) or, failing that, from the sensor family named in the plugin.
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,8 @@ from evsort.inspection.errors import FormatError
 
 #: Longest line accepted as header text (real headers have lines of < 200 bytes).
 MAX_HEADER_LINE = 4096
+#: Files up to this size are read whole by :func:`read_header`.
+WHOLE_FILE_BYTES = 1 << 16
 #: Most header lines accepted before the header is declared corrupt.
 MAX_HEADER_LINES = 4096
 
@@ -79,6 +82,10 @@ class PropheseeHeader:
     fields: dict[str, str] = field(default_factory=dict)
     lines: list[str] = field(default_factory=list)
     _lower: dict[str, str] = field(default_factory=dict, repr=False, compare=False)
+    #: the whole file, when :func:`read_header` read all of it (small files): saves a second read
+    whole_file: bytes | None = field(default=None, repr=False, compare=False)
+    #: size of the file in bytes, as :func:`read_header` found it
+    file_size: int = field(default=0, repr=False, compare=False)
 
     def get(self, key: str, default: str | None = None) -> str | None:
         """Value of ``key``, compared without regard to case."""
@@ -234,8 +241,10 @@ def read_header(path: Path, *, kind: str) -> PropheseeHeader:
     """
     try:
         with open(path, "rb") as f:
-            head = f.read(MAX_HEADER_LINE * 2)
-            size = f.seek(0, 2)
+            # 64 KiB: whole small files in one read (kept in ``whole_file``), and
+            # any ordinary header.
+            head = f.read(WHOLE_FILE_BYTES)
+            size = os.fstat(f.fileno()).st_size
     except OSError as e:
         raise FormatError(path, f"cannot open: {e.strerror}") from None
     if not head:
@@ -255,4 +264,7 @@ def read_header(path: Path, *, kind: str) -> PropheseeHeader:
         raise FormatError(path, f"truncated {kind} header: the last '%' line has no line end", offset=hdr.length)
     if not hdr.lines:
         raise FormatError(path, f"no Prophesee {kind} header (the file should start with '% ' text lines)", offset=0)
+    if len(head) == size and hdr.length <= size:
+        hdr.whole_file = head
+    hdr.file_size = size
     return hdr

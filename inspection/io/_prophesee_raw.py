@@ -135,7 +135,7 @@ class PropheseeRawReader(Reader):
             other = {"2.0": "evt2", "3.0": "evt3", "2.1": "evt2.1 (not supported)"}.get(version, version)
             raise self.error(f"header says EVT {version}, not {name}: open it as {other}", offset=0)
         self.data_offset = hdr.length
-        self.file_bytes = self.path.stat().st_size
+        self.file_bytes = hdr.file_size
         wb = self.word_dtype.itemsize
         self.word_bytes = wb
         tail = (self.file_bytes - self.data_offset) % wb
@@ -183,8 +183,14 @@ class PropheseeRawReader(Reader):
         call when one of its events turns out to be bad.
         """
         wb = self.word_bytes
+        small = self.header.whole_file
+        if small is not None and self.n_words <= BLOCK_WORDS:
+            # The header read took the whole (small) file: decode it from memory
+            # (a writable copy, so the kernel sees the same array type as always).
+            words = np.frombuffer(small, dtype=self.word_dtype, count=self.n_words, offset=self.data_offset).copy()
+            yield from self._decode_block(words, 0, state, capacity)
+            return
         buf = np.empty(min(BLOCK_WORDS, max(self.n_words, 1)) * wb, dtype=np.uint8)
-        kernel = type(self).kernel
         try:
             f = open(self.path, "rb")
         except OSError as e:
@@ -197,25 +203,30 @@ class PropheseeRawReader(Reader):
                 got = f.readinto(memoryview(buf)[: want * wb])
                 if got < want * wb:
                     raise self.error("file shrank while reading", offset=self.data_offset + word0 * wb + got)
-                words = buf[: want * wb].view(self.word_dtype)
-                pos = 0
-                while pos < want:
-                    # Most words carry at most one event: size the columns for the words
-                    # left (the kernel stops early, and continues next call, if vectors fill them).
-                    cap = min(capacity, want - pos + 12)
-                    cols = (
-                        np.empty(cap, np.int64),
-                        np.empty(cap, np.uint16),
-                        np.empty(cap, np.uint16),
-                        np.empty(cap, np.int8),
-                        np.empty(TRIGGER_CAPACITY, np.int64),
-                        np.empty(TRIGGER_CAPACITY, np.int16),
-                    )
-                    before = state.copy()
-                    n, nt, nxt = kernel(words, pos, state, *cols)
-                    yield self.data_offset + (word0 + pos) * wb, cols, int(n), int(nt), words, pos, before
-                    pos = int(nxt)
+                yield from self._decode_block(buf[: want * wb].view(self.word_dtype), word0, state, capacity)
                 word0 += want
+
+    def _decode_block(self, words: np.ndarray, word0: int, state: np.ndarray, capacity: int) -> Iterator[tuple]:
+        """Decode one block (file words ``word0`` on) in kernel calls of at most ``capacity`` events."""
+        kernel = type(self).kernel
+        want = len(words)
+        pos = 0
+        while pos < want:
+            # Most words carry at most one event: size the columns for the words
+            # left (the kernel stops early, and continues next call, if vectors fill them).
+            cap = min(capacity, want - pos + 12)
+            cols = (
+                np.empty(cap, np.int64),
+                np.empty(cap, np.uint16),
+                np.empty(cap, np.uint16),
+                np.empty(cap, np.int8),
+                np.empty(TRIGGER_CAPACITY, np.int64),
+                np.empty(TRIGGER_CAPACITY, np.int16),
+            )
+            before = state.copy()
+            n, nt, nxt = kernel(words, pos, state, *cols)
+            yield self.data_offset + (word0 + pos) * self.word_bytes, cols, int(n), int(nt), words, pos, before
+            pos = int(nxt)
 
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.info.width, self.info.height
