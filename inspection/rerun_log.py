@@ -98,6 +98,9 @@ class RerunLogger:
 
         if not save and not spawn:
             raise ConfigError("rerun logging needs a place to go: save to an .rrd file or spawn a viewer")
+        if os.environ.get("RERUN", "").strip().lower() in ("0", "off", "false", "no"):
+            # rerun would silently drop everything: say so instead of writing nothing
+            raise ConfigError(f"rerun logging is switched off by RERUN={os.environ['RERUN']} in the environment")
         self.rr = rr
         self.width, self.height = int(width), int(height)
         self.max_points_per_s = int(max_points_per_s)

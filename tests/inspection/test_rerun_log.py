@@ -1,0 +1,60 @@
+"""Rerun logging: thinning, a logged run saved to .rrd, and `evsort view --rerun --save`."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+
+from evsort.inspection.rerun_log import RerunLogger, decimate, log_run  # noqa: E402
+
+
+@pytest.fixture
+def rerun_on(monkeypatch):
+    """tests/conftest.py switches rerun off (RERUN=off); these tests write .rrd files."""
+    monkeypatch.delenv("RERUN", raising=False)
+
+
+def test_decimate_keeps_at_most_the_budget():
+    assert decimate(10, 20) == slice(None)
+    idx = np.arange(1000)[decimate(1000, 300)]
+    assert len(idx) <= 300 and len(idx) >= 250 and idx[0] == 0
+    assert len(np.arange(5)[decimate(5, 0)]) == 0
+
+
+def test_needs_somewhere_to_log(rerun_on, monkeypatch, tmp_path):
+    from evsort.inspection.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="save"):
+        RerunLogger("x", 4, 4)
+    monkeypatch.setenv("RERUN", "off")
+    with pytest.raises(ConfigError, match="RERUN=off"):
+        RerunLogger("x", 4, 4, save=tmp_path / "x.rrd")
+
+
+def test_a_run_with_objects_saved_to_rrd(tmp_path, rerun_on):
+    from evsort.datasets.synthetic import simulate
+    from evsort.inspection.pipeline import Pipeline
+    from evsort.inspection.runner import Runner
+
+    rec = simulate("freefall", objects=1, seed=3, frames=True)
+    out = tmp_path / "run.rrd"
+    logger = RerunLogger("sim", rec.width, rec.height, save=out, max_points_per_s=100_000, batch_us=10_000)
+    runner = Runner(Pipeline.load("freefall"))
+    log_run(runner, rec.chunks(), logger)
+    assert out.exists() and out.stat().st_size > 10_000
+    assert logger.logged_objects == runner.stats.samples >= 1
+    dur_s = (runner.stats.t_end_us - runner.stats.t_first_us) / 1e6
+    # thinned: never more than the budget per batch (plus one batch of rounding)
+    assert 0 < logger.logged_points <= 100_000 * (dur_s + 0.02)
+
+
+def test_view_cli_saves_rrd(tmp_path, real, rerun_on):
+    from evsort.inspection.cli.main import main
+
+    out = tmp_path / "view.rrd"
+    rc = main(["view", str(real("aedat2/davis240c_IMU_translBoxes.aedat")), "--rerun", "--save", str(out),
+               "--set", "stc.dt_us=1000"])
+    assert rc == 0 and out.stat().st_size > 0
+    assert main(["view", str(real("aedat2/davis240c_IMU_translBoxes.aedat"))]) == 2  # --rerun is required
