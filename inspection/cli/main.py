@@ -34,6 +34,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "convert",
     "bench_readers",
     "track_cli",
+    "demo",
     "bench_tracking",
     "pipeline_cli",
     "dataset_extract",
