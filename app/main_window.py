@@ -153,8 +153,8 @@ class MainWindow(QMainWindow):
                   self.mode_box, self.time_label):
             bar.addWidget(w)
         bar.addStretch(1)
-        bar.addWidget(self.count_label)
         lay.addLayout(bar)
+        lay.addWidget(self.count_label)
         self.timeline = Timeline()
         self.timeline.setFixedHeight(130)
         self.timeline.seek_requested.connect(self.seek)

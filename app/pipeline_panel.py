@@ -68,6 +68,7 @@ class PipelinePanel(QWidget):
         lay.addLayout(top)
 
         self.title = QLabel()
+        self.title.setWordWrap(True)
         lay.addWidget(self.title)
         split = QSplitter(Qt.Vertical)
         lay.addWidget(split, 1)
@@ -88,6 +89,8 @@ class PipelinePanel(QWidget):
         add.clicked.connect(self._add)
         remove = QPushButton("Remove")
         remove.clicked.connect(self._remove)
+        add.setMinimumWidth(40)
+        remove.setMinimumWidth(40)
         up = QPushButton("▲")
         up.setToolTip("Move the stage up")
         up.clicked.connect(lambda: self._move(-1))
