@@ -437,7 +437,7 @@ def make_belt_texture(rng: np.random.Generator, rows: int, period: int, *, level
     """
     # anisotropic weave: longer correlation along the belt's travel
     tex = rng.normal(0.0, 1.0, (rows, period))
-    tex = gaussian_filter(tex, (1.0, 2.5), mode="wrap")
+    tex = gaussian_filter(tex, (1.0, 3.0), mode="wrap")
     tex *= contrast / max(float(tex.std()), 1e-12)
     n_specks = rng.poisson(specks_per_kpx * rows * period / 1000.0)
     sp = np.zeros((rows, period))

@@ -75,8 +75,9 @@ SENSOR_SPECS: dict[str, Spec] = {
     "read_noise_dn": Spec(1.5, "APS read noise, grey values (standard deviation)"),
     "lead_in_us": Spec(10000.0, "time before the first object enters, µs"),
     "tail_us": Spec(10000.0, "time after the last object has left, µs"),
-    "labels": Spec(None, "labels to draw objects from (default: all of the scene's classes)", kind="labels"),
-    "balanced": Spec(True, "equal counts per label (shuffled) instead of independent draws", kind="bool"),
+    "labels": Spec(None, "labels of the objects (default: all of the scene's classes); balanced: the objects cycle "
+                   "through this list, so one label per object gives exactly that multiset", kind="labels"),
+    "balanced": Spec(True, "labels cycle through the list, then shuffled (instead of independent draws)", kind="bool"),
 }
 
 
@@ -438,7 +439,7 @@ class ConveyorScene(Scene):
     description = "white vs Borlotti beans on a dark textured conveyor belt at 1.1 m/s"
     SPECS = {
         "step_us": Spec(200.0, "render step of the beans, µs", minimum=1.0),
-        "belt_every": Spec(3, "the belt is rendered every this many steps", integer=True, minimum=1),
+        "belt_every": Spec(4, "the belt is rendered every this many steps", integer=True, minimum=1),
         "px_per_m": Spec(4000.0, "image scale on the belt, px/m", minimum=1.0),
         "belt_speed_m_s": Spec(1.1, "belt speed, m/s", minimum=0.0),
         "bean_slip": Spec(0.01, "relative spread of a bean's speed around the belt speed (standard deviation)", maximum=0.5),

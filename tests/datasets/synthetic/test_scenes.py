@@ -113,3 +113,9 @@ def test_cli_values():
     assert parse_cli_value("10,35") == [10.0, 35.0]
     assert parse_cli_value("false") is False
     assert parse_cli_value("white,borlotti") == ["white", "borlotti"]
+
+
+def test_one_label_per_object_gives_that_multiset():
+    wanted = ["rings_3", "rings_0", "rings_3", "rings_1", "rings_3"]
+    plan = SCENES["freefall"].plan(5, seed=6, labels=wanted)
+    assert sorted(o["label"] for o in plan.truth["objects"]) == sorted(wanted)
