@@ -49,6 +49,8 @@ _MAX_SIDE_BYTES = 64 << 20
 _MAX_SIDE_SAMPLES = 1 << 16
 #: data sections at least this long are read and decompressed ahead in a worker thread
 _PREFETCH_MIN_BYTES = 4 << 20
+#: decompressed bytes handed over per batch (a few batches are in flight)
+_PREFETCH_BATCH_BYTES = 1 << 20
 #: at most this many threads decompress packets (when the machine has that many spare cores)
 _MAX_DECODE_THREADS = 4
 
@@ -311,9 +313,8 @@ class Aedat4Reader(Reader):
             inflated = ordered_map(self._inflate, raw, lambda item: len(item[3]), workers=workers)
         else:
             inflated = map(self._inflate, raw)
-        # batches small enough that short files overlap too, large enough to amortise the hand-over
-        batch = max(256 << 10, min(4 << 20, data_bytes // 8))
-        return prefetch(inflated, lambda item: len(item[3]), batch_bytes=batch)
+        # a fixed batch size (not one scaled to the file) keeps memory independent of the length
+        return prefetch(inflated, lambda item: len(item[3]), batch_bytes=_PREFETCH_BATCH_BYTES)
 
     def _chunks(self) -> Iterator[RecordingChunk]:
         ev_decl = self._chosen.get("EVTS")
@@ -325,7 +326,13 @@ class Aedat4Reader(Reader):
                 try:
                     if kind == "EVTS":
                         start, n = event_vector(buf)
-                        done = pending.add_events(event_words(buf, start, n), pos) if n else ()
+                        done = ()
+                        if n:
+                            words = event_words(buf, start, n)
+                            full, k = pending.add_events(words, pos)
+                            while full is not None:
+                                yield full
+                                full, k = pending.add_events(words, pos, k) if k < n else (None, k)
                     elif kind == "FRME":
                         done = pending.add_frame(decode_frame(buf), pos)
                     elif kind == "IMUS":
@@ -406,28 +413,32 @@ class _Pending:
     def has_data(self) -> bool:
         return self.k > 0 or bool(self.frames or self.imu or self.triggers)
 
-    def add_events(self, words: np.ndarray, pos: int) -> list[RecordingChunk]:
-        """Unpack one packet's events; returns the chunks it filled (usually none)."""
-        full = []
+    def add_events(self, words: np.ndarray, pos: int, done: int = 0) -> tuple[RecordingChunk | None, int]:
+        """Unpack a packet's events from event ``done`` on, until the packet ends or a chunk fills.
+
+        Returns ``(full chunk or None, events of the packet unpacked so far)``. The
+        caller hands a full chunk on before calling again, so the next chunk's
+        columns are only allocated once the consumer let go of the one before.
+        """
         n = words.shape[0] // 2
-        done = 0
-        while done < n:
-            if self.k and self.k == self.cap:
-                full.append(self.take())
-            if self.t is None or (self.k == 0 and self.cap < min(n - done, MAX_CHUNK_EVENTS)):
-                self._alloc(n - done)  # first events of a chunk, or the table's hint was too small
-            m = min(n - done, self.cap - self.k)
-            if self.first_offset is None:
-                self.first_offset = pos
-            self.offsets.append(pos)
-            self.starts.append(self.k)
-            bad, self.last_t = unpack_events(words[2 * done : 2 * (done + m)], self.t, self.x, self.y, self.p, self.k, self.width, self.height, self.last_t)
-            self.bad |= bad
-            self.k += m
-            done += m
-            if self.remaining_hint is not None:
-                self.remaining_hint = max(self.remaining_hint - m, 0)
-        return full
+        if self.k and self.k == self.cap:
+            return self.take(), done
+        if self.t is None or (self.k == 0 and self.cap < min(n - done, MAX_CHUNK_EVENTS)):
+            self._alloc(n - done)  # first events of a chunk, or the table's hint was too small
+        m = min(n - done, self.cap - self.k)
+        if self.first_offset is None:
+            self.first_offset = pos
+        self.offsets.append(pos)
+        self.starts.append(self.k)
+        bad, self.last_t = unpack_events(words[2 * done : 2 * (done + m)], self.t, self.x, self.y, self.p, self.k, self.width, self.height, self.last_t)
+        self.bad |= bad
+        self.k += m
+        done += m
+        if self.remaining_hint is not None:
+            self.remaining_hint = max(self.remaining_hint - m, 0)
+        if done < n:
+            return self.take(), done
+        return None, done
 
     def _side_full(self) -> bool:
         return self.frame_bytes >= _MAX_SIDE_BYTES or self.side_samples >= _MAX_SIDE_SAMPLES
