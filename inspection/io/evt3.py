@@ -144,7 +144,9 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
                     while mask:
                         noncd += mask & 1
                         mask >>= 1
-                bx += nbits
+                # Vectors without a new VECT_BASE_X keep advancing; stop below the
+                # uint16 limit so a runaway base cannot wrap back inside the sensor.
+                bx = min(bx + nbits, 0xFFF0)
             elif ty == 0xA:  # EXT_TRIGGER
                 u = np.uint64(nt)
                 trig_t[u] = t

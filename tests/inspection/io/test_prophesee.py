@@ -530,3 +530,11 @@ def test_encoder_refuses_a_too_small_buffer():
         encode_evt3(t, xy, xy, p, none, none, np.array([-1, 0, -1], np.int64), np.empty(64, np.int64))
     out = np.empty(evt3_words_bound(2, 0, 10_000_000), np.int64)
     assert encode_evt3(t, xy, xy, p, none, none, np.array([-1, 0, -1], np.int64), out) > 2441
+
+
+def test_runaway_vector_base_is_reported_not_wrapped(tmp_path):
+    # 5462 VECT_12 words after one VECT_BASE_X: base x = 65544, which a uint16 would wrap to 8.
+    words = [0x8001, 0x000A, 0x3000] + [0x4000] * 5462 + [0x4001]
+    f, _ = _evt3_file(tmp_path, words)
+    with pytest.raises(FormatError, match="pixel outside the sensor"):
+        read(f)
