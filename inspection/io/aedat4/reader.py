@@ -20,13 +20,13 @@ from typing import Iterator
 
 import numpy as np
 
-from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
+from evsort.inspection.events import RecordingChunk
 from evsort.inspection.io.aedat4._codec import COMPRESSION_NAMES, CodecError, Decompressor
 from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError
 from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_info
+from evsort.inspection.io.aedat4._pending import PendingChunk
 from evsort.inspection.io.aedat4._prefetch import ordered_map, prefetch
 from evsort.inspection.io.aedat4._schema import (
-    DecodedFrame,
     decode_data_table,
     decode_frame,
     decode_header,
@@ -34,7 +34,6 @@ from evsort.inspection.io.aedat4._schema import (
     decode_triggers,
     event_vector,
     event_words,
-    unpack_events,
 )
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
@@ -44,9 +43,6 @@ _PACKET_HEADER = struct.Struct("<ii")
 _MAX_HEADER = 64 << 20
 #: the data table is read up front only when at most this large
 _MAX_TABLE = 16 << 20
-#: a chunk without events is still handed on once it holds this much frame data or this many samples
-_MAX_SIDE_BYTES = 64 << 20
-_MAX_SIDE_SAMPLES = 1 << 16
 #: data sections at least this long are read and decompressed ahead in a worker thread
 _PREFETCH_MIN_BYTES = 4 << 20
 #: decompressed bytes handed over per batch (a few batches are in flight)
@@ -319,7 +315,7 @@ class Aedat4Reader(Reader):
     def _chunks(self) -> Iterator[RecordingChunk]:
         ev_decl = self._chosen.get("EVTS")
         ev_total = (self._table_totals or {}).get(ev_decl.id, {}).get("elements") if ev_decl is not None else 0
-        pending = _Pending(self._width, self._height, self._chosen.get("FRME"), ev_total)
+        pending = PendingChunk(self._width, self._height, self._chosen.get("FRME"), ev_total, MAX_CHUNK_EVENTS)
         packets = self._packets()
         try:
             for pos, sid, kind, buf in packets:
@@ -367,149 +363,3 @@ class Aedat4Reader(Reader):
             f"x={int(ev.x[index])}, y={int(ev.y[index])}, sensor {ev.width}x{ev.height}); use --repair to drop such events"
         )
         raise self.error(detail, offset=int(offsets[j]))
-
-
-class _Pending:
-    """The chunk being filled: event columns written in place, side streams in lists."""
-
-    def __init__(self, width: int, height: int, frame_decl: StreamDecl | None, events_hint: int | None):
-        self.width, self.height = width, height
-        self.frame_decl = frame_decl
-        self.remaining_hint = events_hint  # events the data table announces, when it does
-        self.last_t = np.iinfo(np.int64).min  # time of the last event unpacked, across chunks
-        self._release()
-        self._reset_side()
-
-    def _release(self) -> None:
-        # columns are allocated when the next events arrive, not when a chunk is handed on:
-        # the consumer still holds the previous chunk then, and two chunks are the bound
-        self.t = self.x = self.y = self.p = None
-        self.cap = self.k = 0
-        self.bad = False  # a rule of the event model is broken somewhere in this chunk
-        self.offsets: list[int] = []
-        self.starts: list[int] = []
-
-    def _alloc(self, need: int) -> None:
-        cap = MAX_CHUNK_EVENTS
-        if self.remaining_hint is not None:
-            cap = min(cap, max(self.remaining_hint, need, 1))
-        self.cap = cap
-        self.t = np.empty(cap, np.int64)
-        self.x = np.empty(cap, np.uint16)
-        self.y = np.empty(cap, np.uint16)
-        self.p = np.empty(cap, np.int8)
-        self.k = 0
-        self.offsets: list[int] = []
-        self.starts: list[int] = []
-
-    def _reset_side(self) -> None:
-        self.frames: list[DecodedFrame] = []
-        self.frame_bytes = 0
-        self.imu: list[dict] = []
-        self.triggers: list[dict] = []
-        self.side_samples = 0
-        self.first_offset: int | None = None
-
-    def has_data(self) -> bool:
-        return self.k > 0 or bool(self.frames or self.imu or self.triggers)
-
-    def add_events(self, words: np.ndarray, pos: int, done: int = 0) -> tuple[RecordingChunk | None, int]:
-        """Unpack a packet's events from event ``done`` on, until the packet ends or a chunk fills.
-
-        Returns ``(full chunk or None, events of the packet unpacked so far)``. The
-        caller hands a full chunk on before calling again, so the next chunk's
-        columns are only allocated once the consumer let go of the one before.
-        """
-        n = words.shape[0] // 2
-        if self.k and self.k == self.cap:
-            return self.take(), done
-        if self.t is None or (self.k == 0 and self.cap < min(n - done, MAX_CHUNK_EVENTS)):
-            self._alloc(n - done)  # first events of a chunk, or the table's hint was too small
-        m = min(n - done, self.cap - self.k)
-        if self.first_offset is None:
-            self.first_offset = pos
-        self.offsets.append(pos)
-        self.starts.append(self.k)
-        bad, self.last_t = unpack_events(words[2 * done : 2 * (done + m)], self.t, self.x, self.y, self.p, self.k, self.width, self.height, self.last_t)
-        self.bad |= bad
-        self.k += m
-        done += m
-        if self.remaining_hint is not None:
-            self.remaining_hint = max(self.remaining_hint - m, 0)
-        if done < n:
-            return self.take(), done
-        return None, done
-
-    def _side_full(self) -> bool:
-        return self.frame_bytes >= _MAX_SIDE_BYTES or self.side_samples >= _MAX_SIDE_SAMPLES
-
-    def add_frame(self, fr: DecodedFrame, pos: int) -> list[RecordingChunk]:
-        full = []
-        img = fr.image
-        d = self.frame_decl
-        sy, sx = img.shape[:2]
-        if d.width and d.height and (fr.position_x, fr.position_y, sx, sy) != (0, 0, d.width, d.height):
-            # a region of interest: place it on a sensor-sized canvas so a chunk's frames stack
-            fr.roi = (fr.position_x, fr.position_y, sx, sy)
-            if 0 <= fr.position_x and 0 <= fr.position_y and fr.position_x + sx <= d.width and fr.position_y + sy <= d.height:
-                canvas = np.zeros((d.height, d.width) + img.shape[2:], img.dtype)
-                canvas[fr.position_y : fr.position_y + sy, fr.position_x : fr.position_x + sx] = img
-                fr.image = img = canvas
-        if self.frames and (img.shape != self.frames[-1].image.shape or img.dtype != self.frames[-1].image.dtype):
-            full.append(self.take())
-        if self.first_offset is None:
-            self.first_offset = pos
-        self.frames.append(fr)
-        self.frame_bytes += img.nbytes
-        if self._side_full():
-            full.append(self.take())
-        return full
-
-    def add_side(self, parts: list, cols: dict, pos: int) -> list[RecordingChunk]:
-        """Keep one IMU or trigger packet's columns in ``parts`` (``self.imu`` or ``self.triggers``)."""
-        if not len(cols["t"]):
-            return []
-        if self.first_offset is None:
-            self.first_offset = pos
-        parts.append(cols)
-        self.side_samples += len(cols["t"])
-        return [self.take()] if self._side_full() else []
-
-    def take(self) -> RecordingChunk:
-        k = self.k
-        if self.t is None:
-            events = Events.empty(self.width, self.height)
-        else:
-            events = Events(self.t[:k], self.x[:k], self.y[:k], self.p[:k], self.width, self.height)
-        extra: dict = {
-            "byte_offset": self.first_offset if self.first_offset is not None else 0,
-            "events_checked": not self.bad,
-            "packet_offsets": np.asarray(self.offsets, dtype=np.int64),
-            "packet_starts": np.asarray(self.starts, dtype=np.int64),
-        }
-        frames = imu = triggers = None
-        if self.frames:
-            fs = self.frames
-            frames = Frames(
-                t=np.array([f.t for f in fs], np.int64),
-                images=np.stack([f.image for f in fs]),
-                exposure_us=np.array([f.exposure_us for f in fs], np.int64),
-            )
-            if any(f.roi is not None for f in fs):
-                extra["frame_roi"] = np.array([f.roi or (0, 0, f.image.shape[1], f.image.shape[0]) for f in fs], np.int32)
-        if self.imu:
-            parts = self.imu
-            imu = Imu(
-                t=np.concatenate([c["t"] for c in parts]),
-                accel=np.concatenate([c["accel"] for c in parts]),
-                gyro=np.concatenate([c["gyro"] for c in parts]),
-                temperature=np.concatenate([c["temperature"] for c in parts]),
-            )
-            if any("magnetometer" in c for c in parts):
-                extra["imu_magnetometer"] = np.concatenate([c.get("magnetometer", np.zeros((len(c["t"]), 3), np.float32)) for c in parts])
-        if self.triggers:
-            triggers = Triggers(t=np.concatenate([c["t"] for c in self.triggers]), kind=np.concatenate([c["kind"] for c in self.triggers]))
-        chunk = RecordingChunk(events=events, frames=frames, imu=imu, triggers=triggers, extra=extra)
-        self._release()
-        self._reset_side()
-        return chunk
