@@ -200,21 +200,27 @@ def parse_header(data: bytes) -> PropheseeHeader | None:
     """
     if not data.startswith(b"%"):
         return None
+    # Find where the header ends (first line that is not '%' text, or '% end'),
+    # then split the text once.
     pos = 0
-    hdr = PropheseeHeader(length=0)
-    n = len(data)
-    while pos < n and data[pos : pos + 1] == b"%" and len(hdr.lines) < MAX_HEADER_LINES:
-        end = data.find(b"\n", pos, pos + MAX_HEADER_LINE)
+    count = 0
+    find, startswith = data.find, data.startswith
+    while startswith(b"%", pos) and count < MAX_HEADER_LINES:
+        end = find(b"\n", pos, pos + MAX_HEADER_LINE)
         if end < 0:
-            break
-        raw = data[pos + 1 : end]
-        if raw.translate(None, _TEXT_BYTES):
+            break  # cut off by the end of ``data``
+        body = data[pos + 1 : end]
+        if body.translate(None, _TEXT_BYTES):
             break  # not text: binary data that happens to start with '%'
-        text = raw.decode("latin-1").strip()
         pos = end + 1
-        hdr.length = pos
-        if text.lower() == "end":
+        count += 1
+        if body.strip().lower() == b"end":
             break
+    hdr = PropheseeHeader(length=pos)
+    for line in data[:pos].decode("latin-1").split("\n"):
+        text = line[1:].strip()
+        if not line or text.lower() == "end":
+            continue
         hdr.lines.append(text)
         parts = text.split(None, 1)
         if parts:
