@@ -57,9 +57,9 @@ def bench_aedat4(path, repeat: int = 5) -> list[BenchRow]:
         impls["dv-processing"] = lambda: _read_dv(path)
     except ImportError:
         pass
-    best: dict[str, tuple[int, float]] = {}
-    for name, fn in impls.items():  # warm up: numba kernels, page cache
-        best[name] = _once(fn)
+    for fn in impls.values():  # warm up: numba kernels, page cache
+        fn()
+    best = {name: _once(fn) for name, fn in impls.items()}
     runs = max(repeat, min(50, math.ceil(0.2 / max(best["evsort"][1], 1e-6))))
     for _ in range(runs):
         for name, fn in impls.items():
