@@ -102,7 +102,10 @@ class PropheseeHeader:
             m = re.fullmatch(r"EVT ?(\d+(?:\.\d+)?)", name)
             if m:
                 v = m.group(1)
-                return v if "." in v else v + ".0"
+                if "." not in v:
+                    # EVT2 -> 2.0, EVT21 -> 2.1 (Metavision's names)
+                    v = v + ".0" if len(v) == 1 else v[0] + "." + v[1:]
+                return v
             return name
         evt = self.get("evt")
         if evt is not None:

@@ -55,6 +55,8 @@ STATE_SLOTS = {
 }
 
 _T_MIN = int(np.iinfo(np.int64).min)
+#: RAW encodings with a reader here
+_DECODED_VERSIONS = ("2.0", "3.0")
 
 #: How trigger ``kind`` codes are built from a RAW EXT_TRIGGER word.
 TRIGGER_KIND_DOC = "2 * channel id + edge (1 rising, 0 falling)"
@@ -113,11 +115,14 @@ class PropheseeRawReader(Reader):
         if hdr is None or not hdr.lines:
             return False
         version = hdr.evt_version()
-        if version is not None:
-            return version == cls.evt_version
-        # A RAW header that names no encoding: the EVT 2.0 reader claims it so
-        # that opening it reports the missing line instead of "unknown format".
-        return cls.evt_version == "2.0" and not hdr.is_dat() and _looks_like_raw(hdr, path)
+        if version == cls.evt_version:
+            return True
+        # A RAW header that names no encoding, or one evsort does not decode
+        # (EVT 2.1, EVT 4.0, ...): the EVT 2.0 reader claims it, so that opening
+        # it says what is missing or unsupported instead of "unknown format".
+        if cls.evt_version != "2.0" or version in _DECODED_VERSIONS:
+            return False
+        return version is not None or (not hdr.is_dat() and _looks_like_raw(hdr, path))
 
     def __init__(self, path, *, repair: bool = False):
         super().__init__(path, repair=repair)
@@ -132,7 +137,13 @@ class PropheseeRawReader(Reader):
                 offset=0,
             )
         if version != self.evt_version:
-            other = {"2.0": "evt2", "3.0": "evt3", "2.1": "evt2.1 (not supported)"}.get(version, version)
+            if version not in _DECODED_VERSIONS:
+                raise self.error(
+                    f"header says EVT {version}: evsort decodes RAW EVT 2.0 and EVT 3.0 only "
+                    "(convert the file with Metavision, e.g. metavision_file_to_dat)",
+                    offset=0,
+                )
+            other = {"2.0": "evt2", "3.0": "evt3"}[version]
             raise self.error(f"header says EVT {version}, not {name}: open it as {other}", offset=0)
         self.data_offset = hdr.length
         self.file_bytes = hdr.file_size

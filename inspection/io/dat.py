@@ -98,7 +98,10 @@ class DatReader(Reader):
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:
         hdr = parse_header(head)
-        return hdr is not None and bool(hdr.lines) and hdr.is_dat()
+        if hdr is None or not hdr.lines:
+            return False
+        # Some DAT headers hold only a date; the extension then decides.
+        return hdr.is_dat() or (path.suffix.lower() == ".dat" and hdr.evt_version() is None)
 
     def __init__(self, path, *, repair: bool = False):
         super().__init__(path, repair=repair)

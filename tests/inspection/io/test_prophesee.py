@@ -538,3 +538,17 @@ def test_runaway_vector_base_is_reported_not_wrapped(tmp_path):
     f, _ = _evt3_file(tmp_path, words)
     with pytest.raises(FormatError, match="pixel outside the sensor"):
         read(f)
+
+
+def test_unsupported_raw_encoding_is_named(tmp_path):
+    f = tmp_path / "e21.raw"
+    f.write_bytes(b"% format EVT21;height=720;width=1280\n% end\n" + b"\x00" * 16)
+    assert detect_format(f) == "evt2"
+    with pytest.raises(FormatError, match="EVT 2.1: evsort decodes RAW EVT 2.0 and EVT 3.0 only"):
+        open_recording(f)
+
+
+def test_dat_with_date_only_header(tmp_path):
+    f, _ = _dat(tmp_path, [1, 2], [3, 4], [5, 6], [0, 1], header=b"% Date 2017-10-31 11:27:54\n")
+    assert detect_format(f) == "dat"
+    assert read(f)[0].events.x.tolist() == [3, 4]
