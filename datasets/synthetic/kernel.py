@@ -228,3 +228,30 @@ def run_steps(k0, k1, dt_us, belt_every, width, height,
                 acc_state[1] = f
         k += 1
     return k, n_out, n_fr
+
+
+def _stamp_cache_with_dependencies(*dispatchers) -> None:
+    """Make the on-disk numba cache of the kernels depend on the modules they inline.
+
+    numba invalidates a cached function only when *its own* file changes; the
+    per-pixel functions of :mod:`.pixel_model` and :mod:`.render` are inlined
+    into these kernels, so an edit there would silently keep running the old
+    compiled code. The cache's source stamp becomes the stamps of all three
+    files. Uses a numba internal; without it the plain per-file rule applies.
+    """
+    import os
+
+    from evsort.datasets.synthetic import pixel_model, render
+
+    files = (__file__, pixel_model.__file__, render.__file__)
+    try:
+        stamp = tuple((os.stat(f).st_mtime, os.stat(f).st_size) for f in files)
+    except OSError:
+        return
+    for d in dispatchers:
+        cache_file = getattr(getattr(d, "_cache", None), "_cache_file", None)
+        if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+            cache_file._source_stamp = stamp
+
+
+_stamp_cache_with_dependencies(render_frame, run_steps)

@@ -53,8 +53,8 @@ def simulate_cmd(
     objects: int = typer.Option(10, "--objects", "-n", min=0, help="Objects that pass the camera."),
     seed: int = typer.Option(0, "--seed", min=0, help="Same seed and options, same recording."),
     out: Path = typer.Option(None, "--out", "-o", help="Output recording; the format follows the extension (.aedat4 carries frames).", show_default=False),
-    noise_hz: float = typer.Option(None, "--noise-hz", min=0.0, help="Background activity per pixel, Hz [default: drawn in 0.05-0.3]."),
-    hot_pixels: int = typer.Option(None, "--hot-pixels", min=0, help="Number of hot pixels [default: drawn in 0-4]."),
+    noise_hz: float = typer.Option(None, "--noise-hz", min=0.0, help="Background activity per pixel, Hz (default: drawn in 0.05-0.3)."),
+    hot_pixels: int = typer.Option(None, "--hot-pixels", min=0, help="Number of hot pixels (default: drawn in 0-4, 100-1500 Hz each)."),
     no_frames: bool = typer.Option(False, "--no-frames", help="Do not render APS frames."),
     width: int = typer.Option(346, "--width", min=1, help="Sensor width."),
     height: int = typer.Option(260, "--height", min=1, help="Sensor height."),
@@ -143,7 +143,7 @@ def register(app: typer.Typer) -> None:
     def bench_simulate(
         objects: int = typer.Option(100, "--objects", "-n", min=1, help="Objects per scene."),
         workers: int = typer.Option(1, "--workers", "-j", min=1, help="Processes (each renders its share of the objects)."),
-        scene: str = typer.Option(None, "--scene", help="Only this scene [default: both]."),
+        scene: str = typer.Option(None, "--scene", help="Only this scene (default: both)."),
         as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
     ):
         """Simulator throughput: wall time and objects per second to render recordings of N objects (events kept in memory, not written)."""
