@@ -258,6 +258,13 @@ _ROOT_ERRORS = {
 }
 
 
+def root_error(buf, identifier: bytes, code: int, where: int) -> FlatbufferError:
+    """The error for a non-zero code of :func:`_root_vector`."""
+    if code == 3:
+        return FlatbufferError(f"file identifier is {bytes(buf[8:12])!r}, expected {identifier!r}", 8)
+    return FlatbufferError(_ROOT_ERRORS[code], int(where))
+
+
 def root_vector(buf, identifier: bytes, elem_size: int) -> tuple[int, int]:
     """``(start, count)`` of the vector in field 0 of the root table of a size-prefixed buffer.
 
@@ -266,9 +273,7 @@ def root_vector(buf, identifier: bytes, elem_size: int) -> tuple[int, int]:
     u8 = np.frombuffer(buf, np.uint8)
     code, a, b = _root_vector(u8, _U32.unpack(identifier)[0], elem_size)
     if code:
-        if code == 3:
-            raise FlatbufferError(f"file identifier is {bytes(buf[8:12])!r}, expected {identifier!r}", 8)
-        raise FlatbufferError(_ROOT_ERRORS[code], int(a))
+        raise root_error(buf, identifier, code, a)
     return int(a), int(b)
 
 

@@ -12,7 +12,8 @@ import numpy as np
 
 from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
 from evsort.inspection.io.aedat4._info import StreamDecl
-from evsort.inspection.io.aedat4._schema import DecodedFrame, unpack_events
+from evsort.inspection.io.aedat4._flatbuffers import root_error
+from evsort.inspection.io.aedat4._schema import DecodedFrame, unpack_event_packet
 
 #: a chunk without events is still handed on once it holds this much frame data or this many samples
 MAX_SIDE_BYTES = 64 << 20
@@ -48,6 +49,7 @@ class PendingChunk:
         # the consumer still holds the previous chunk then, and two chunks are the bound
         self.t = self.x = self.y = self.p = None
         self.cap = self.k = 0
+        self.next_need = 1  # events the next chunk must at least hold, when known
         self.bad = False  # a rule of the event model is broken somewhere in this chunk
         self.offsets: list[int] = []
         self.starts: list[int] = []
@@ -76,32 +78,37 @@ class PendingChunk:
     def has_data(self) -> bool:
         return self.k > 0 or bool(self.frames or self.imu or self.triggers)
 
-    def add_events(self, words: np.ndarray, pos: int, done: int = 0) -> tuple[RecordingChunk | None, int]:
-        """Unpack a packet's events from event ``done`` on, until the packet ends or a chunk fills.
+    def add_event_packet(self, buf, pos: int, done: int = 0) -> tuple[RecordingChunk | None, int, int]:
+        """Unpack an EVTS packet's events from event ``done`` on, until it ends or the chunk fills.
 
-        Returns ``(full chunk or None, events of the packet unpacked so far)``. The
-        caller hands a full chunk on before calling again, so the next chunk's
-        columns are only allocated once the consumer let go of the one before.
+        Returns ``(full chunk or None, events of the packet unpacked so far, events
+        in the packet)``. The caller hands a full chunk on before calling again, so
+        the next chunk's columns are only allocated once the consumer let go of
+        the one before. Raises :class:`FlatbufferError` for a malformed packet.
         """
-        n = words.shape[0] // 2
         if self.k and self.k == self.cap:
-            return self.take(), done
-        if self.t is None or (self.k == 0 and self.cap < min(n - done, self.max_events)):
-            self._alloc(n - done)  # first events of a chunk, or the table's hint was too small
-        m = min(n - done, self.cap - self.k)
-        if self.first_offset is None:
-            self.first_offset = pos
-        self.offsets.append(pos)
-        self.starts.append(self.k)
-        bad, self.last_t = unpack_events(words[2 * done : 2 * (done + m)], self.t, self.x, self.y, self.p, self.k, self.width, self.height, self.last_t)
-        self.bad |= bad
-        self.k += m
-        done += m
-        if self.remaining_hint is not None:
-            self.remaining_hint = max(self.remaining_hint - m, 0)
+            return self.take(), done, -1
+        if self.t is None:
+            self._alloc(self.next_need)
+        u8 = np.frombuffer(buf, np.uint8)
+        code, where, n, m, bad, self.last_t = unpack_event_packet(u8, done, self.t, self.x, self.y, self.p, self.k, self.width, self.height, self.last_t)
+        if code:
+            raise root_error(buf, b"EVTS", code, where)
+        if m:
+            if self.first_offset is None:
+                self.first_offset = pos
+            self.offsets.append(pos)
+            self.starts.append(self.k)
+            self.bad |= bad
+            self.k += m
+            done += m
+            if self.remaining_hint is not None:
+                self.remaining_hint = max(self.remaining_hint - m, 0)
         if done < n:
-            return self.take(), done
-        return None, done
+            full = self.take()
+            self.next_need = n - done  # size the next chunk for the rest of this packet
+            return full, done, n
+        return None, done, n
 
     def _side_full(self) -> bool:
         return self.frame_bytes >= MAX_SIDE_BYTES or self.side_samples >= MAX_SIDE_SAMPLES

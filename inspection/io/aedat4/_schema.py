@@ -42,17 +42,13 @@ from evsort.inspection.io.aedat4._flatbuffers import (
     root,
     root_vector,
     TableLayout,
+    _root_vector,
     vtable,
 )
 
 EVENT_SIZE = 16
 
 # events ------------------------------------------------------------------------------
-
-
-def event_vector(buf) -> tuple[int, int]:
-    """``(start, count)`` of the Event structs of an EVTS packet."""
-    return root_vector(buf, b"EVTS", EVENT_SIZE)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -81,18 +77,36 @@ def unpack_events(words, t, x, y, p, k, width, height, last):
     return bad, last
 
 
+_EVTS = struct.unpack("<I", b"EVTS")[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def unpack_event_packet(buf, done, t, x, y, p, k, width, height, last):
+    """Locate the events of an EVTS packet and unpack events ``done``.. into the columns from ``k`` on.
+
+    As many events as fit (``t.shape[0] - k``) are unpacked, with the checks of
+    :func:`unpack_events`. Returns ``(code, where, n, m, bad, last)``: a
+    :data:`~evsort.inspection.io.aedat4._flatbuffers` root error code (0 = fine)
+    and the byte where it was found, the packet's event count, the events
+    unpacked now, whether a rule was broken, and the last event's time.
+    """
+    code, start, n = _root_vector(buf, _EVTS, EVENT_SIZE)
+    if code:
+        return code, start, 0, 0, False, last
+    m = min(n - done, t.shape[0] - k)
+    if m <= 0:
+        return 0, 0, n, 0, False, last
+    words = buf[start + EVENT_SIZE * done : start + EVENT_SIZE * (done + m)].view(np.uint64)
+    bad, last = unpack_events(words, t, x, y, p, k, width, height, last)
+    return 0, 0, n, m, bad, last
+
+
 @numba.njit(cache=True, nogil=True)
 def pack_events(t, x, y, p, words):
     """Write events as Event structs (two uint64 words each) into ``words``."""
     for i in range(t.shape[0]):
         words[2 * i] = np.uint64(t[i])
         words[2 * i + 1] = np.uint64(x[i]) | (np.uint64(y[i]) << np.uint64(16)) | (np.uint64(1 if p[i] > 0 else 0) << np.uint64(32))
-
-
-def event_words(buf, start: int, count: int) -> np.ndarray:
-    """The Event structs as an aligned ``uint64`` array of ``2 * count`` words."""
-    w = np.frombuffer(buf, dtype="<u8", count=2 * count, offset=start)
-    return w if w.flags.aligned else w.copy()
 
 
 _EVENT_VTABLE = vtable(8, [4])
@@ -439,7 +453,6 @@ __all__ = [
     "encode_header",
     "encode_imu",
     "encode_triggers",
-    "event_vector",
-    "event_words",
+    "unpack_event_packet",
     "unpack_events",
 ]

@@ -32,8 +32,6 @@ from evsort.inspection.io.aedat4._schema import (
     decode_header,
     decode_imu,
     decode_triggers,
-    event_vector,
-    event_words,
 )
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
@@ -256,26 +254,32 @@ class Aedat4Reader(Reader):
         with f:
             f.seek(self._data_start)
             pos, end = self._data_start, self._data_end
-            header = _PACKET_HEADER
+            unpack = _PACKET_HEADER.unpack
+            head = f.read(min(8, end - pos))
             while pos < end:
-                if end - pos < 8:
-                    raise self.error(f"file ends inside a packet header ({end - pos} of 8 bytes; truncated)", offset=pos)
-                sid, size = header.unpack(f.read(8))
-                if size < 0 or pos + 8 + size > end:
+                if len(head) < 8:
+                    raise self.error(f"file ends inside a packet header ({len(head)} of 8 bytes; truncated)", offset=pos)
+                sid, size = unpack(head)
+                nxt = pos + 8 + size
+                if size < 0 or nxt > end:
                     if size >= 0 and end == self._size:
                         raise self.error(f"packet of {size} bytes runs past the end of the file at byte {end} (truncated)", offset=pos)
                     raise self.error(f"packet length {size} does not fit the data section ending at byte {end} (corrupt)", offset=pos)
+                more = min(8, end - nxt)  # the next packet's header comes with this payload: one read per packet
                 kind = chosen.get(sid)
                 if kind is None:
                     if sid not in self._by_id:
                         raise self.error(f"packet of stream id {sid}, which the header does not declare (corrupt)", offset=pos)
                     f.seek(size, os.SEEK_CUR)
+                    head = f.read(more)
                 else:
-                    payload = f.read(size)
-                    if len(payload) < size:
-                        raise self.error(f"file ends inside a packet ({len(payload)} of {size} bytes; truncated)", offset=pos)
-                    yield pos, sid, kind, payload
-                pos += 8 + size
+                    data = f.read(size + more)
+                    if len(data) < size:
+                        raise self.error(f"file ends inside a packet ({len(data)} of {size} bytes; truncated)", offset=pos)
+                    view = memoryview(data)
+                    head = view[size:]
+                    yield pos, sid, kind, view[:size]
+                pos = nxt
         if self._table_error is not None:
             raise self.error(
                 f"the file data table is unreadable ({self._table_error}): truncated or corrupt after its last packet",
@@ -321,14 +325,11 @@ class Aedat4Reader(Reader):
             for pos, sid, kind, buf in packets:
                 try:
                     if kind == "EVTS":
-                        start, n = event_vector(buf)
                         done = ()
-                        if n:
-                            words = event_words(buf, start, n)
-                            full, k = pending.add_events(words, pos)
-                            while full is not None:
-                                yield full
-                                full, k = pending.add_events(words, pos, k) if k < n else (None, k)
+                        full, k, n = pending.add_event_packet(buf, pos)
+                        while full is not None:
+                            yield full
+                            full, k, n = pending.add_event_packet(buf, pos, k)
                     elif kind == "FRME":
                         done = pending.add_frame(decode_frame(buf), pos)
                     elif kind == "IMUS":
