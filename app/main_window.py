@@ -7,6 +7,8 @@ theirs the same way without touching the player.
 
 from __future__ import annotations
 
+import time
+from collections import deque
 from pathlib import Path
 
 from PySide6.QtCore import QSettings, Qt, QThread
@@ -71,6 +73,8 @@ class MainWindow(QMainWindow):
         self.resize(1400, 900)
         self.player: PlayerThread | None = None
         self.playing = False
+        #: UI-thread time spent on each arriving frame (the part of a stall this window causes itself).
+        self.frame_handling_ms: deque[float] = deque(maxlen=5000)
         self.scanner: ScanThread | None = None
         self.playback: Playback | None = None
         self.path: str | None = None
@@ -368,11 +372,12 @@ class MainWindow(QMainWindow):
             self.player.set_accumulation(self.accumulation.value() * 1000)
 
     def _overlay(self, key: str, on: bool) -> None:
-        self.view.show[key] = on
+        self.view.overlays_on[key] = on
         if self.last_frame is not None:
             self._draw_overlays(self.last_frame)
 
     def _on_frame(self, vf: ViewFrame) -> None:
+        t_in = time.perf_counter()
         try:
             self.last_frame = vf
             self.view.set_image(vf.image, vf.mode)
@@ -396,6 +401,7 @@ class MainWindow(QMainWindow):
         finally:
             if self.player is not None:
                 self.player.drawn()
+            self.frame_handling_ms.append((time.perf_counter() - t_in) * 1e3)
 
     def _draw_overlays(self, vf: ViewFrame) -> None:
         hot = vf.hot_pixels

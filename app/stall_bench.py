@@ -3,7 +3,9 @@
 A 5 ms ``QTimer`` runs in the UI thread while the window plays a recording.
 Each tick that comes late by more than the period shows how long the event loop
 was blocked (drawing, handling a frame); the figures reported are the largest
-and the 95th-percentile delay in ms.
+and the 95th-percentile delay in ms. The UI thread's own time per frame
+(``ui_frame_*``) is reported beside them: the rest of a stall is the worker
+thread holding the interpreter lock, or other programs holding the cores.
 """
 
 from __future__ import annotations
@@ -16,6 +18,16 @@ from PySide6.QtCore import QCoreApplication, QElapsedTimer, QTimer
 __all__ = ["measure_stalls"]
 
 TICK_MS = 5
+
+
+def _load() -> float:
+    """The machine's 1-minute load average (stalls grow when other programs take the cores)."""
+    try:
+        import os
+
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return float("nan")
 
 
 def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) -> dict:
@@ -41,6 +53,7 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
         frames[0] += 1
 
     window.player.frame_ready.connect(count_frame)
+    window.frame_handling_ms.clear()
     timer = QTimer()
     timer.setInterval(TICK_MS)
     timer.timeout.connect(tick)
@@ -62,10 +75,14 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
     if snap is not None and snap.rows:
         events = snap.rows[0][2]
     d = np.asarray(delays) if delays else np.zeros(1)
+    f = np.asarray(window.frame_handling_ms) if window.frame_handling_ms else np.zeros(1)
     return {
         "stall_max_ms": float(d.max()),
         "stall_p95_ms": float(np.percentile(d, 95)),
         "ticks": len(delays),
+        "ui_frame_max_ms": float(f.max()),
+        "ui_frame_p95_ms": float(np.percentile(f, 95)),
+        "cpu_load_1min": _load(),
         "frames_drawn": frames[0],
         "stream_s_played": played_us / 1e6,
         "wall_s": wall,

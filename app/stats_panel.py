@@ -76,6 +76,8 @@ class StatsPanel(QWidget):
         self.table.setRowCount(len(rows))
         for i, (sid, kind, rin, rout) in enumerate(rows):
             kept = f"{100 * rout / rin:.1f} %" if rin > 0 and kind == "filter" else ""
-            for j, text in enumerate((sid, _fmt(rin), _fmt(rout) if kind != "source" else "", kept)):
+            # a tracker's "out" counts its objects' events over their whole life: not a rate worth showing
+            shown_out = _fmt(rout) if kind in ("filter", "object") else ""
+            for j, text in enumerate((sid, _fmt(rin), shown_out, kept)):
                 self.table.setItem(i, j, QTableWidgetItem(text))
         self.objects.setText(f"objects: {obj:.1f} /s")

@@ -37,10 +37,11 @@ class EventView(pg.GraphicsLayoutWidget):
         self.box = self.addViewBox(lockAspect=True, invertY=True, enableMenu=False)
         self.image = pg.ImageItem()
         self.box.addItem(self.image)
-        self.hot = pg.ScatterPlotItem(symbol="s", size=3, pxMode=False, pen=None, brush=pg.mkBrush(255, 40, 40, 220))
+        # hollow squares of fixed screen size: a single hot pixel stays visible at any zoom
+        self.hot = pg.ScatterPlotItem(symbol="s", size=9, pxMode=True, pen=pg.mkPen(255, 40, 40, width=1.5), brush=None)
         self.hot.setZValue(5)
         self.box.addItem(self.hot)
-        self.show = {k: True for k in OVERLAYS}
+        self.overlays_on = {k: True for k in OVERLAYS}
         self._rects: list[QGraphicsRectItem] = []
         self._paths: list[pg.PlotDataItem] = []
         self._arrows: list[pg.PlotDataItem] = []
@@ -60,10 +61,10 @@ class EventView(pg.GraphicsLayoutWidget):
             self.box.setRange(QRectF(0, 0, size[0], size[1]), padding=0.02)
 
     def set_hot_pixels(self, xy: np.ndarray | None) -> None:
-        if xy is None or len(xy) == 0 or not self.show["hot_pixels"]:
+        if xy is None or len(xy) == 0 or not self.overlays_on["hot_pixels"]:
             self.hot.setData([], [])
             return
-        self.hot.setData(x=xy[:, 0] + 0.5, y=xy[:, 1] + 0.5, size=1.0)
+        self.hot.setData(x=xy[:, 0] + 0.5, y=xy[:, 1] + 0.5)
 
     def _pool(self, items: list, n: int, make) -> list:
         while len(items) < n:
@@ -79,11 +80,11 @@ class EventView(pg.GraphicsLayoutWidget):
         self.drawn_objects = []
         objs = objects if t_us is not None else []
         n = len(objs)
-        rects = self._pool(self._rects, n if self.show["rois"] else 0, self._make_rect)
-        paths = self._pool(self._paths, n if self.show["tracks"] else 0, lambda: pg.PlotDataItem(pen=pg.mkPen(255, 255, 255, 160, width=1)))
-        arrows = self._pool(self._arrows, n if self.show["velocity"] else 0, lambda: pg.PlotDataItem(pen=pg.mkPen(255, 80, 220, width=2)))
-        heads = self._pool(self._heads, n if self.show["velocity"] else 0, lambda: pg.ArrowItem(headLen=8, tailLen=0, pen=None, brush=pg.mkBrush(255, 80, 220)))
-        labels = self._pool(self._labels, n if self.show["ids"] else 0, lambda: pg.TextItem(color=(255, 255, 255), anchor=(0, 1)))
+        rects = self._pool(self._rects, n if self.overlays_on["rois"] else 0, self._make_rect)
+        paths = self._pool(self._paths, n if self.overlays_on["tracks"] else 0, lambda: pg.PlotDataItem(pen=pg.mkPen(255, 255, 255, 160, width=1)))
+        arrows = self._pool(self._arrows, n if self.overlays_on["velocity"] else 0, lambda: pg.PlotDataItem(pen=pg.mkPen(255, 80, 220, width=2)))
+        heads = self._pool(self._heads, n if self.overlays_on["velocity"] else 0, lambda: pg.ArrowItem(headLen=8, tailLen=0, pen=None, brush=pg.mkBrush(255, 80, 220)))
+        labels = self._pool(self._labels, n if self.overlays_on["ids"] else 0, lambda: pg.TextItem(color=(255, 255, 255), anchor=(0, 0)))
         for k, o in enumerate(objs):
             s = o.sample
             x, y, vx, vy = centre_at(s, t_us)
@@ -92,29 +93,31 @@ class EventView(pg.GraphicsLayoutWidget):
             colour = _VISIBLE if full else _PARTIAL
             self.drawn_objects.append((o.uid, x, y, full))
             half = s.roi_size / 2
-            if self.show["rois"]:
+            if self.overlays_on["rois"]:
                 r = rects[k]
                 r.setRect(QRectF(x - half, y - half, s.roi_size, s.roi_size))
                 pen = QPen(colour)
                 pen.setWidthF(1.5)
                 pen.setCosmetic(True)
                 r.setPen(pen)
-            if self.show["tracks"]:
+            if self.overlays_on["tracks"]:
                 tr = s.track
                 upto = tr[tr[:, 0] <= t_us]
                 paths[k].setData(upto[:, 1], upto[:, 2])
-            if self.show["velocity"]:
+            if self.overlays_on["velocity"]:
                 ex, ey = x + vx * _VELOCITY_MS, y + vy * _VELOCITY_MS
                 arrows[k].setData([x, ex], [y, ey])
                 heads[k].setPos(ex, ey)
                 # ArrowItem's 0° points left and its angle turns clockwise on screen; the view's y axis points down
                 heads[k].setStyle(angle=float(np.degrees(np.arctan2(-vy, -vx))))
                 heads[k].setVisible(bool(vx or vy))
-            if self.show["ids"]:
+            if self.overlays_on["ids"]:
                 lab = labels[k]
                 lab.setText(f"#{o.uid}" + (f" {o.label}" if o.label else ""))
                 lab.setColor(colour)
-                lab.setPos(x - half, y - half)
+                # inside the box's top-left corner, kept on the sensor when the box sticks out of it
+                w, h = self._size or (0, 0)
+                lab.setPos(min(max(x - half, 0.0), max(w - 20.0, 0.0)), min(max(y - half, 0.0), max(h - 8.0, 0.0)))
 
     def _make_rect(self) -> QGraphicsRectItem:
         r = QGraphicsRectItem()

@@ -161,7 +161,7 @@ class Playback:
                 break
             if deadline_s is not None and time.perf_counter() > deadline_s:
                 break
-        if self.t_processed is not None and not self.exhausted:
+        if self.t_processed is not None:  # never show past what is processed (nor past the end)
             t_us = min(t_us, self.t_processed - 1)
         buf = self._buffer
         while buf and buf[0].raw.t_end <= t_us + 1:

@@ -1,0 +1,98 @@
+"""Render the screenshots of docs/gui.md (run from the repository root; needs Qt, runs offscreen).
+
+    .venv/bin/python docs/gui/make_screenshots.py
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+from PySide6.QtWidgets import QApplication  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+REAL = HERE.parents[1].parent / "shared" / "data" / "real"
+
+
+def main() -> int:
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    from evsort.app.main_window import MainWindow, settings_for
+    from evsort.datasets import demo
+
+    ini = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "s.ini"
+
+    def window(config="freefall"):
+        w = MainWindow(settings_for(str(ini)), config=config)
+        w.resize(1500, 920)
+        w.show()
+        return w
+
+    def at(w, ms, mode=None):
+        w.wait_frame()
+        w.wait_scan()
+        if mode:
+            w.mode_box.setCurrentIndex(w.mode_box.findData(mode))
+        t = w._t_first() + int(ms * 1000)
+        w.seek(t)
+        w.wait_frame(lambda vf: vf.t_us >= t - 1000 and (mode is None or vf.mode == mode))
+        w.wait_frame(timeout_ms=300)
+
+    # 1. free fall: event frame, ROI boxes, tracks, velocity, object table with thumbnails
+    w = window()
+    w.open_file(demo.path("freefall"))
+    at(w, 300)
+    at(w, 160)
+    w.objects_panel.classes_edit.setText("maple, oak, beech")
+    for row, key in ((0, 1), (1, 2)):
+        w.objects_panel.table.selectRow(row)
+        w.objects_panel.label_selected(key)
+    w.grab_png(HERE / "player_freefall.png")
+    # 2. the same moment as time surface, stc selected in the pipeline panel
+    for i in range(w.pipeline_panel.list.count()):
+        if w.pipeline_panel.list.item(i).text().startswith("stc"):
+            w.pipeline_panel.list.setCurrentRow(i)
+    w.pipeline_panel.form.set_text("k", "-1")  # shows the inline validation error
+    at(w, 160, "time_surface")
+    w.grab_png(HERE / "time_surface_and_form_error.png")
+    # 3. DAVIS frame view
+    at(w, 160, "frame")
+    w.grab_png(HERE / "davis_frame.png")
+    # 4. hot-pixel wizard with its preview
+    at(w, 5, "recency")
+    wiz = w.open_calibration()
+    w.timeline.region.setRegion((0.0, 0.1))
+    wiz.learn(wait=True)
+    w.wait_frame(timeout_ms=500)
+    w.grab_png(HERE / "calibration_wizard.png")
+    wiz.grab().save(str(HERE / "calibration_dialog.png"))
+    wiz.close()
+    # 5. statistics after playing the conveyor demo
+    w.pipeline_panel.load("conveyor")
+    w.open_file(demo.path("conveyor"))
+    w.wait_frame()
+    w.mode_box.setCurrentIndex(w.mode_box.findData("events"))
+    w.play()
+    w.wait_frame(lambda vf: vf.t_us - w._t_first() > 400_000, timeout_ms=60_000)
+    w.pause()
+    w.docks["statistics"].raise_()
+    w.wait_frame(timeout_ms=300)
+    w.grab_png(HERE / "conveyor_statistics.png")
+    w.close()
+    # 6. a real DAVIS240C recording
+    boxes = REAL / "aedat2" / "davis240c_IMU_translBoxes.aedat"
+    if boxes.exists():
+        w = window()
+        w.open_file(boxes)
+        at(w, 900)
+        w.grab_png(HERE / "real_davis240c.png")
+        w.close()
+    del app
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
