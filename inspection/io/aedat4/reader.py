@@ -20,6 +20,7 @@ from typing import Iterator
 
 import numpy as np
 
+from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import RecordingChunk
 from evsort.inspection.io.aedat4._codec import COMPRESSION_NAMES, CodecError, Decompressor
 from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError
@@ -78,7 +79,7 @@ class Aedat4Reader(Reader):
         wanted = set(KNOWN_TYPES.values()) if streams is None else set(streams)
         unknown = wanted - set(KNOWN_TYPES.values())
         if unknown:
-            raise ValueError(f"unknown AEDAT4 stream names {sorted(unknown)}; use {sorted(KNOWN_TYPES.values())}")
+            raise ConfigError(f"unknown AEDAT4 stream names {sorted(unknown)}; use {sorted(KNOWN_TYPES.values())}")
         self._wanted = wanted
         try:
             self._size = os.stat(self.path).st_size
@@ -163,6 +164,12 @@ class Aedat4Reader(Reader):
             # streaming does not need the table; the error is raised after the last packet
             self._table_note = f"unreadable ({e})"
             self._table_error = str(e)
+            return None
+        # the table must describe this file's packets, else its counts are not trusted
+        off = v["byte_offset"]
+        inside = (off >= self._data_start + 8) & (off <= self._data_end) & np.isin(v["stream_id"], list(self._by_id))
+        if not inside.all():
+            self._table_note = "inconsistent with the packets (ignored)"
             return None
         self._table_note = "present"
         totals: dict[int, dict] = {}

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from evsort.inspection.errors import EvsortError, FormatError
+from evsort.inspection.errors import ConfigError, EvsortError, FormatError
 from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
 from evsort.inspection.io import READERS, WRITERS, detect_format, open_recording, open_writer
 from evsort.inspection.io.aedat4 import MAGIC, Aedat4Reader, Aedat4Writer, bench_aedat4
@@ -548,7 +548,7 @@ def test_stream_selection(synthetic_file):
     assert got.events == chunk.events and got.frames is None and got.imu is None and got.triggers is None
     got = Aedat4Reader(path, streams=("imu",)).read_all()
     assert len(got.events) == 0 and np.array_equal(got.imu.t, chunk.imu.t)
-    with pytest.raises(ValueError, match="unknown AEDAT4 stream"):
+    with pytest.raises(ConfigError, match="unknown AEDAT4 stream"):
         Aedat4Reader(path, streams=("poses",))
 
 
@@ -574,3 +574,22 @@ def test_parallel_decompression_keeps_order_and_errors(tmp_path, monkeypatch, co
     assert e.value.offset == bad_at
     ev = Events.concatenate(seen, 346, 260)
     assert ev == chunk.events[: len(ev)] and len(ev) >= 500 * (len(offsets) // 2) - 500
+
+
+def test_inconsistent_data_table_is_not_trusted(tmp_path, synthetic_file):
+    path, chunk = synthetic_file
+    ev = chunk.events
+    # a valid table whose entries point outside this file's packets
+    from evsort.inspection.io.aedat4._codec import Compressor
+    from evsort.inspection.io.aedat4._schema import DATA_TABLE_DTYPE, encode_data_table
+
+    entries = np.zeros(1, DATA_TABLE_DTYPE)
+    entries["byte_offset"], entries["num_elements"] = 10**9, 5
+    data = path.read_bytes()
+    with Aedat4Reader(path) as r:
+        table_at = r._table_position
+    bad = tmp_path / "table.aedat4"
+    bad.write_bytes(data[:table_at] + Compressor(1)(encode_data_table(entries)))
+    with Aedat4Reader(bad) as r:
+        assert r.info.event_count is None and "inconsistent" in r.info.metadata["data_table"]
+        assert r.read_all().events == ev
