@@ -22,6 +22,7 @@ re-decodes the call to name the exact word (:meth:`PropheseeRawReader._locate`).
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Callable, ClassVar, Iterator
 
@@ -122,7 +123,9 @@ class PropheseeRawReader(Reader):
         # it says what is missing or unsupported instead of "unknown format".
         if cls.evt_version != "2.0" or version in _DECODED_VERSIONS:
             return False
-        return version is not None or (not hdr.is_dat() and _looks_like_raw(hdr, path))
+        if version is not None:
+            return bool(re.fullmatch(r"\d+\.\d+", version))
+        return not hdr.is_dat() and _looks_like_raw(hdr, path)
 
     def __init__(self, path, *, repair: bool = False):
         super().__init__(path, repair=repair)
