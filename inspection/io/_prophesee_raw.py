@@ -135,8 +135,8 @@ class PropheseeRawReader(Reader):
         name = f"EVT {self.evt_version}"
         if version is None:
             raise self.error(
-                f"RAW header has no '% evt {self.evt_version}' or '% format EVT{self.evt_version[0]}' line, "
-                "so the encoding (EVT 2.0 / 3.0) is unknown; add the line or pass the format explicitly",
+                "RAW header has no '% evt' or '% format' line, so the encoding (EVT 2.0 or 3.0) is unknown; "
+                "add '% evt 2.0' or '% evt 3.0' to the header (a text line before the data)",
                 offset=0,
             )
         if version != self.evt_version:
@@ -253,8 +253,9 @@ class PropheseeRawReader(Reader):
             ev = Events(t[:n], x[:n], y[:n], p[:n], w, h)
             # One vectorised pass checks the chunk; chunks() then skips its own check.
             clean = bool(columns_clean(t, x, y, n, t_prev, w, h))
-            if not clean and not self.repair:
-                reason, k = ev.first_problem(t_prev)
+            problem = None if clean else ev.first_problem(t_prev)
+            if problem is not None and not self.repair:
+                reason, k = problem
                 word = self._locate(words, start, before, k, len(t))
                 raise self.error(
                     f"{reason} (t={int(ev.t[k])} us, x={int(ev.x[k])}, y={int(ev.y[k])}, sensor {w}x{h}); "
