@@ -475,7 +475,7 @@ class ConveyorScene(Scene):
         if y1 - y0 + 1 < cls.roi_size:
             raise ConfigError(f"conveyor: belt rows {y0}..{y1} are narrower than a bean ROI ({cls.roi_size} px)")
         plan.belt = {
-            "y0": y0, "rows": y1 - y0 + 1, "period": 4096, "speed_px_s": v_belt,
+            "y0": y0, "rows": y1 - y0 + 1, "period": max(4096, 2 * W), "speed_px_s": v_belt,
             "level": pick("belt_level"), "contrast": pick("belt_contrast"),
             "specks_per_kpx": pick("belt_specks_per_kpx"), "speck_contrast": pick("belt_speck_contrast"),
         }
