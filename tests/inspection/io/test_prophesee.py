@@ -552,3 +552,20 @@ def test_dat_with_date_only_header(tmp_path):
     f, _ = _dat(tmp_path, [1, 2], [3, 4], [5, 6], [0, 1], header=b"% Date 2017-10-31 11:27:54\n")
     assert detect_format(f) == "dat"
     assert read(f)[0].events.x.tolist() == [3, 4]
+
+
+def test_prophesee_hdf5_streams_triggers_beside_event_chunks(tmp_path, monkeypatch):
+    from evsort.inspection.io import prophesee_hdf5
+
+    f = tmp_path / "rec.h5"
+    t, *_ , trig = _prophesee_h5(f, n=3000)
+    monkeypatch.setattr(prophesee_hdf5, "MAX_CHUNK_EVENTS", 700)
+    with open_recording(f) as r:
+        chunks = list(r.chunks())
+    assert [len(c.events) for c in chunks] == [700, 700, 700, 700, len(t) - 2800]
+    got = []
+    for c in chunks:
+        if c.triggers is not None:
+            assert c.triggers.t.max() <= c.events.t[-1] or c is chunks[-1]
+            got += c.triggers.t.tolist()
+    assert got == trig["t"].tolist()
