@@ -98,6 +98,7 @@ class MainWindow(QMainWindow):
         self.pipeline_panel.pipeline_replaced.connect(self._pipeline_replaced)
         self.objects_panel = ObjectsPanel()
         self.objects_panel.jump_requested.connect(self.seek)
+        self.objects_panel.labels_changed.connect(lambda: self.last_frame is not None and self._draw_overlays(self.last_frame))
         self.stats_panel = StatsPanel()
         self.add_dock("pipeline", "Pipeline", self.pipeline_panel, Qt.RightDockWidgetArea)
         self.add_dock("objects", "Objects", self.objects_panel, Qt.RightDockWidgetArea)
@@ -257,6 +258,8 @@ class MainWindow(QMainWindow):
         self._update_play_button()
         self.path = path
         self.playback = playback
+        self.last_frame = None
+        self.timeline.t_first = None
         self.objects_panel.clear()
         self.objects_panel.source = path
         self.stats_panel.reset()

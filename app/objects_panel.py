@@ -238,6 +238,7 @@ class ObjectsPanel(QWidget):
     """
 
     jump_requested = Signal(int)
+    labels_changed = Signal()
 
     def __init__(self, store: ObjectStore | None = None, parent=None):
         super().__init__(parent)
@@ -327,6 +328,7 @@ class ObjectsPanel(QWidget):
             self.store.objects[r].label = label
             self.model.row_changed(r)
         self._update_summary()
+        self.labels_changed.emit()
         if rows:
             self.message.setText(f"labelled {len(rows)} object(s) as {label!r}" if label else f"cleared {len(rows)} label(s)")
 

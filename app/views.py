@@ -83,8 +83,8 @@ class EventView(pg.GraphicsLayoutWidget):
         rects = self._pool(self._rects, n if self.overlays_on["rois"] else 0, self._make_rect)
         paths = self._pool(self._paths, n if self.overlays_on["tracks"] else 0, lambda: pg.PlotDataItem(pen=pg.mkPen(255, 255, 255, 160, width=1)))
         arrows = self._pool(self._arrows, n if self.overlays_on["velocity"] else 0, lambda: pg.PlotDataItem(pen=pg.mkPen(255, 80, 220, width=2)))
-        heads = self._pool(self._heads, n if self.overlays_on["velocity"] else 0, lambda: pg.ArrowItem(headLen=8, tailLen=0, pen=None, brush=pg.mkBrush(255, 80, 220)))
-        labels = self._pool(self._labels, n if self.overlays_on["ids"] else 0, lambda: pg.TextItem(color=(255, 255, 255), anchor=(0, 0)))
+        heads = self._pool(self._heads, n if self.overlays_on["velocity"] else 0, self._make_head)
+        labels = self._pool(self._labels, n if self.overlays_on["ids"] else 0, lambda: pg.TextItem(color=(255, 255, 255), anchor=(0, 0), fill=(0, 0, 0, 150)))
         for k, o in enumerate(objs):
             s = o.sample
             x, y, vx, vy = centre_at(s, t_us)
@@ -118,6 +118,11 @@ class EventView(pg.GraphicsLayoutWidget):
                 # inside the box's top-left corner, kept on the sensor when the box sticks out of it
                 w, h = self._size or (0, 0)
                 lab.setPos(min(max(x - half, 0.0), max(w - 20.0, 0.0)), min(max(y - half, 0.0), max(h - 8.0, 0.0)))
+
+    def _make_head(self) -> pg.ArrowItem:
+        a = pg.ArrowItem(headLen=14, headWidth=10, tailLen=0, pen=pg.mkPen(255, 80, 220), brush=pg.mkBrush(255, 80, 220))
+        a.setZValue(11)
+        return a
 
     def _make_rect(self) -> QGraphicsRectItem:
         r = QGraphicsRectItem()

@@ -32,7 +32,8 @@ def main() -> int:
         return w
 
     def at(w, ms, mode=None):
-        w.wait_frame()
+        if w.last_frame is None:
+            w.wait_frame()
         w.wait_scan()
         if mode:
             w.mode_box.setCurrentIndex(w.mode_box.findData(mode))
@@ -62,7 +63,7 @@ def main() -> int:
     at(w, 160, "frame")
     w.grab_png(HERE / "davis_frame.png")
     # 4. hot-pixel wizard with its preview
-    at(w, 5, "recency")
+    at(w, 5, "events")
     wiz = w.open_calibration()
     w.timeline.region.setRegion((0.0, 0.1))
     wiz.learn(wait=True)
