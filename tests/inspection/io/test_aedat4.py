@@ -593,3 +593,14 @@ def test_inconsistent_data_table_is_not_trusted(tmp_path, synthetic_file):
     with Aedat4Reader(bad) as r:
         assert r.info.event_count is None and "inconsistent" in r.info.metadata["data_table"]
         assert r.read_all().events == ev
+
+
+def test_dv_processing_reads_colour_frames(tmp_path):
+    rng = np.random.default_rng(5)
+    images = rng.integers(0, 256, (2, 12, 10, 3), dtype=np.uint8)
+    path = tmp_path / "bgr.aedat4"
+    with Aedat4Writer(path, 10, 12) as w:
+        w.write(RecordingChunk(Events([1, 2], [1, 2], [3, 4], [1, -1], 10, 12), frames=Frames(np.array([5, 9]), images, np.array([2, 3]))))
+    ref = _dv_read(path)
+    assert [f[0] for f in ref["frames"]] == [5, 9] and [f[1] for f in ref["frames"]] == [2, 3]
+    assert all(np.array_equal(img, want) for (_, _, img), want in zip(ref["frames"], images))
