@@ -68,6 +68,29 @@ def _first_problem(t, x, y, p, width, height, t_prev):
     return 0, -1
 
 
+@numba.njit(cache=True, nogil=True)
+def _all_valid(t, x, y, p, width, height, t_prev):
+    """True when every rule holds — branch-free reductions the compiler vectorises; the slow search runs only on failure."""
+    n = t.shape[0]
+    if n == 0:
+        return True
+    bad = 0
+    if t[0] < t_prev:
+        bad += 1
+    for i in range(1, n):
+        bad += t[i] < t[i - 1]
+    mx = 0
+    my = 0
+    for i in range(n):
+        mx = max(mx, np.int64(x[i]))
+        my = max(my, np.int64(y[i]))
+    if mx >= width or my >= height:
+        return False
+    for i in range(n):
+        bad += (p[i] != 1) & (p[i] != -1)
+    return bad == 0
+
+
 _PROBLEMS = {1: "timestamp goes backwards", 2: "pixel outside the sensor", 3: "polarity is not -1 or +1"}
 
 
@@ -266,6 +289,8 @@ class Events:
     # validation -------------------------------------------------------------------
     def first_problem(self, t_prev: int = np.iinfo(np.int64).min) -> tuple[str, int] | None:
         """Return ``(reason, index)`` of the first event that breaks the model's rules, or None."""
+        if _all_valid(self.t, self.x, self.y, self.p, self.width, self.height, np.int64(t_prev)):
+            return None
         code, i = _first_problem(self.t, self.x, self.y, self.p, self.width, self.height, np.int64(t_prev))
         return None if code == 0 else (_PROBLEMS[code], int(i))
 

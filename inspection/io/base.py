@@ -55,7 +55,9 @@ class Reader(ABC):
 
     A chunk's ``extra`` may hold ``"byte_offset"`` (where its data starts in the
     file), ``"bytes_per_event"`` (fixed-size formats) or ``"line"`` (text formats,
-    line of its first event) so errors can point at the exact place.
+    line of its first event) so errors can point at the exact place. A reader whose
+    decoder already checked the events (continuity with the previous chunk
+    included) sets ``extra["validated"] = True`` and the check is not repeated.
     """
 
     format: ClassVar[str] = ""
@@ -97,7 +99,9 @@ class Reader(ABC):
         t_prev = np.iinfo(np.int64).min
         for chunk in self._chunks():
             ev = chunk.events
-            if len(ev):
+            if len(ev) and chunk.extra.get("validated") and not self.repair:
+                t_prev = int(ev.t[-1])
+            elif len(ev):
                 prob = ev.first_problem(t_prev)
                 if prob is not None:
                     if not self.repair:
