@@ -27,14 +27,20 @@ def bin_packet(x, y, t, t_end, time_scale_us, cell, n, w, wx, wy, wt, touched):
     gh, gw = n.shape
     inv = 1.0 / time_scale_us
     k = 0
+    # ages are whole µs within a packet: one exp per distinct age, not per event
+    span = int(t_end - t[0]) + 1 if x.shape[0] else 1
+    lut = np.empty(span)
+    for d in range(span):
+        a = d * inv
+        lut[d] = math.exp(-0.5 * a * a)
     for i in range(x.shape[0]):
         cx = x[i] // cell
         cy = y[i] // cell
         if cx >= gw or cy >= gh:
             continue
-        dt = float(t_end - t[i])
-        a = dt * inv
-        wi = math.exp(-0.5 * a * a)
+        age = int(t_end - t[i])
+        dt = float(age)
+        wi = lut[age] if 0 <= age < span else math.exp(-0.5 * (dt * inv) ** 2)
         if n[cy, cx] == 0:
             touched[k] = cy * gw + cx
             k += 1
@@ -273,14 +279,22 @@ def mean_shift(cw, cpx, cpy, seeds_px, sigma_px, max_iter, tol_px):
     inv2 = 1.0 / (2.0 * sigma_px * sigma_px)
     cut2 = 9.0 * sigma_px * sigma_px
     nc = cw.shape[0]
+    near = np.empty(nc, np.int64)
+    reach2 = 36.0 * sigma_px * sigma_px  # cells a seed can reach while it climbs (6σ)
     for s in range(seeds_px.shape[0]):
         mx = seeds_px[s, 0]
         my = seeds_px[s, 1]
+        nn = 0
+        for j in range(nc):
+            if (cpx[j] - mx) ** 2 + (cpy[j] - my) ** 2 <= reach2:
+                near[nn] = j
+                nn += 1
         for _ in range(max_iter):
             sw = 0.0
             sx = 0.0
             sy = 0.0
-            for j in range(nc):
+            for q in range(nn):
+                j = near[q]
                 d2 = (cpx[j] - mx) ** 2 + (cpy[j] - my) ** 2
                 if d2 > cut2:
                     continue

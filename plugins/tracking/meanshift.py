@@ -69,6 +69,7 @@ class MeanShiftTracker(TrackerStage):
     def reset(self) -> None:
         c = self.config
         self._T = np.zeros((c.max_tracks, _table.NCOL))
+        self._ended = np.zeros((c.max_tracks, 3))
         self._ids = np.array([1, 1, 0], np.int64)  # next uid, next object id, measurements dropped (table full)
         self._hist = np.zeros((1024, _table.HCOL))
         self._hn = 0
@@ -153,7 +154,7 @@ class MeanShiftTracker(TrackerStage):
         if len(ev) >= c.min_events:
             gn, gf, touched = self._grids()
             meas, ages = _density.detect(
-                ev.x, ev.y, ev.t, t_end, gn, gf, touched, np.nan_to_num(preds, nan=-1e9),
+                ev.x, ev.y, ev.t, t_end, gn, gf, touched, preds,
                 self.context.width, self.context.height, c.cell_px, c.time_scale_us, bandwidth,
                 max(1, int(round(bandwidth / c.cell_px))), max(1, c.min_events // 4), half_roi,
                 self._radius(c.merge_px, bandwidth), self._radius(c.support_radius_px, half_roi), c.min_events, c.max_iter, c.extent_percentile if c.centre == "extent" else 0.0,
@@ -163,7 +164,7 @@ class MeanShiftTracker(TrackerStage):
         else:
             meas, ages = np.empty((0, 2)), np.empty(0)
         self._reserve(len(ev))
-        ended = np.zeros((self._T.shape[0], 3))
+        ended = self._ended
         vx0, vy0 = c.initial_velocity_px_per_ms
         self._hn, n_end = _table.step_tracks(
             self._T, preds, meas, ages, float(packet.t_start), t_end, 2 if c.motion_model == "cv" else 3,
