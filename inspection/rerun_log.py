@@ -26,7 +26,7 @@ from evsort.inspection.errors import ConfigError
 from evsort.inspection.objects import ObjectSample
 from evsort.inspection.render import OFF_COLOUR, ON_COLOUR, count_polarities, event_frame_rgb
 
-__all__ = ["RerunLogger", "decimate", "rerun_binary", "can_spawn_viewer", "serve_web_viewer", "log_run"]
+__all__ = ["RerunLogger", "decimate", "rerun_binary", "can_spawn_viewer", "serve_web_viewer", "free_port", "log_run"]
 
 TIMELINE = "stream_time"
 
@@ -58,12 +58,24 @@ def can_spawn_viewer() -> bool:
     return True
 
 
-def serve_web_viewer(rrd: str | os.PathLike, *, web_port: int = 9090, grpc_port: int = 9876) -> tuple[subprocess.Popen, str]:
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def serve_web_viewer(rrd: str | os.PathLike, *, web_port: int | None = None, grpc_port: int | None = None) -> tuple[subprocess.Popen, str]:
     """Serve a saved recording to browsers on 127.0.0.1 only; return the server process and the URL.
 
     Runs ``rerun --serve-web --bind 127.0.0.1``: the SDK's own server listens on
     every interface, which an inspection PC on a factory network should not do.
+    Ports default to free ones (several windows may serve at once).
     """
+    web_port = web_port or free_port()
+    grpc_port = grpc_port or free_port()
     exe = rerun_binary()
     if exe is None:
         raise ConfigError("the rerun viewer program is not installed (pip install rerun-sdk)")

@@ -37,3 +37,51 @@ def test_show_in_rerun_writes_rrd_when_no_viewer_can_open(window, real, monkeypa
     assert rrd is not None and rrd.exists() and rrd.stat().st_size > 0
     assert str(rrd) in window.rerun.last_message
     rrd.unlink()
+
+
+def test_serve_web_viewer_listens_on_localhost_only(window, real, monkeypatch):
+    import socket
+    import time
+    import urllib.parse
+
+    from evsort.inspection.rerun_log import rerun_binary
+
+    monkeypatch.delenv("RERUN", raising=False)
+    if rerun_binary() is None:
+        pytest.skip("no rerun viewer program")
+    assert window.open_file(real("aedat2/davis240c_IMU_translBoxes.aedat"))
+    window.wait_frame()
+    window.rerun.serve_web()
+    window.rerun.wait()
+    window.wait_frame(timeout_ms=300)
+    server = window.rerun.server
+    assert server is not None and server.poll() is None
+    url = window.rerun.last_message.split(": ", 1)[1]
+    parts = urllib.parse.urlsplit(url)
+    assert parts.hostname == "127.0.0.1"
+    deadline = time.time() + 20
+    while True:  # the viewer program takes a moment to listen
+        try:
+            socket.create_connection(("127.0.0.1", parts.port), timeout=1).close()
+            break
+        except OSError:
+            assert time.time() < deadline, "web viewer did not start"
+            time.sleep(0.2)
+    window.close()  # stops the server
+    assert server.poll() is not None
+
+
+def test_drop_a_file_opens_it(window, real):
+    from PySide6.QtCore import QMimeData, QUrl
+
+    path = real("aedat2/davis240c_IMU_translBoxes.aedat")
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(path))])
+
+    class Drop:
+        def mimeData(self):
+            return mime
+
+    window.dropEvent(Drop())
+    assert window.path == str(path)
+    assert window.wait_frame() is not None
