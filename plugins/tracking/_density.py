@@ -111,46 +111,56 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
     The ``pct`` and ``100 - pct`` percentiles of the events' x and y within
     ``radius_px`` of the mode bound the object; their midpoint is its geometric
     centre whatever the texture inside (rotating rings, dots) does to the
-    events' centroid. Events nearer another cluster's mode are left to that
-    cluster. Coordinates are whole pixels, so the percentiles come
+    events' centroid. Each event counts for the nearest mode only (objects
+    side by side), all modes in one pass. Coordinates are whole pixels, so the percentiles come
     from a histogram — one pass, no sorting.
     """
     m = modes.shape[0]
     out = modes.copy()
     age = np.zeros(m)
+    if m == 0:
+        return out, age
     r2 = radius_px * radius_px
     span = int(2 * radius_px) + 3
-    hx = np.zeros(span, np.int64)
-    hy = np.zeros(span, np.int64)
+    hx = np.zeros((m, span), np.int64)
+    hy = np.zeros((m, span), np.int64)
+    lox = np.empty(m, np.int64)
+    loy = np.empty(m, np.int64)
     for s in range(m):
-        hx[:] = 0
-        hy[:] = 0
-        lox = int(math.floor(modes[s, 0] - radius_px)) - 1
-        loy = int(math.floor(modes[s, 1] - radius_px)) - 1
-        k = 0
-        st = 0.0
-        for i in range(x.shape[0]):
-            xi = x[i] + 0.5
-            yi = y[i] + 0.5
+        lox[s] = int(math.floor(modes[s, 0] - radius_px)) - 1
+        loy[s] = int(math.floor(modes[s, 1] - radius_px)) - 1
+    bx0 = modes[:, 0].min() - radius_px - 1
+    bx1 = modes[:, 0].max() + radius_px + 1
+    by0 = modes[:, 1].min() - radius_px - 1
+    by1 = modes[:, 1].max() + radius_px + 1
+    cnt = np.zeros(m, np.int64)
+    st = np.zeros(m)
+    # one pass for all clusters: each event goes to the nearest mode within the radius
+    for i in range(x.shape[0]):
+        xi = x[i] + 0.5
+        yi = y[i] + 0.5
+        if xi < bx0 or xi > bx1 or yi < by0 or yi > by1:
+            continue
+        best = -1
+        bd = r2
+        for s in range(m):
             d2 = (xi - modes[s, 0]) ** 2 + (yi - modes[s, 1]) ** 2
-            if d2 <= r2:
-                # an event nearer another cluster belongs to that one (objects side by side)
-                mine = True
-                for o in range(m):
-                    if o != s and (xi - modes[o, 0]) ** 2 + (yi - modes[o, 1]) ** 2 < d2:
-                        mine = False
-                        break
-                if not mine:
-                    continue
-                hx[int(x[i]) - lox] += 1
-                hy[int(y[i]) - loy] += 1
-                st += float(t_end - t[i])
-                k += 1
+            if d2 <= bd:
+                bd = d2
+                best = s
+        if best < 0:
+            continue
+        hx[best, int(x[i]) - lox[best]] += 1
+        hy[best, int(y[i]) - loy[best]] += 1
+        st[best] += float(t_end - t[i])
+        cnt[best] += 1
+    for s in range(m):
+        k = cnt[s]
         if k == 0:
             continue
-        out[s, 0] = 0.5 + 0.5 * (_hist_percentile(hx, lox, k, pct) + _hist_percentile(hx, lox, k, 100.0 - pct))
-        out[s, 1] = 0.5 + 0.5 * (_hist_percentile(hy, loy, k, pct) + _hist_percentile(hy, loy, k, 100.0 - pct))
-        age[s] = st / k
+        out[s, 0] = 0.5 + 0.5 * (_hist_percentile(hx[s], lox[s], k, pct) + _hist_percentile(hx[s], lox[s], k, 100.0 - pct))
+        out[s, 1] = 0.5 + 0.5 * (_hist_percentile(hy[s], loy[s], k, pct) + _hist_percentile(hy[s], loy[s], k, 100.0 - pct))
+        age[s] = st[s] / k
     return out, age
 
 

@@ -239,37 +239,55 @@ def step_tracks(T, preds, meas, ages, t_start, t_end, order, q, r, gate, confirm
 
 @numba.njit(cache=True, nogil=True)
 def gather_into(x, y, t, p, T, half, lt, lx, ly, lp, lu, n):
-    """Append to the event log each event inside a live track's ROI during this packet (tagged by uid)."""
+    """Append to the event log each event inside a live track's ROI during this packet (tagged by uid).
+
+    One pass over the packet for all tracks; an event inside two ROIs is logged for both.
+    """
     C = T.shape[0]
+    live = np.empty(C, np.int64)
+    nl = 0
     for k in range(C):
-        if T[k, ALIVE] == 0:
+        if T[k, ALIVE] != 0:
+            live[nl] = k
+            nl += 1
+    if nl == 0:
+        return n
+    t0 = np.empty(nl)
+    x0 = np.empty(nl)
+    y0 = np.empty(nl)
+    vx = np.empty(nl)
+    vy = np.empty(nl)
+    span = np.empty(nl)
+    uid = np.empty(nl, np.int64)
+    bx0, bx1, by0, by1 = 1e18, -1e18, 1e18, -1e18
+    for q in range(nl):
+        k = live[q]
+        t0[q] = T[k, T_PREV]
+        x0[q] = T[k, X_PREV]
+        y0[q] = T[k, Y_PREV]
+        sp = T[k, TF] - T[k, T_PREV]
+        span[q] = max(sp, 0.0)
+        vx[q] = (T[k, S0] - x0[q]) / sp if sp > 0 else 0.0
+        vy[q] = (T[k, S0 + 3] - y0[q]) / sp if sp > 0 else 0.0
+        uid[q] = np.int64(T[k, UID])
+        bx0 = min(bx0, min(x0[q], T[k, S0]) - half - 0.5)
+        bx1 = max(bx1, max(x0[q], T[k, S0]) + half - 0.5)
+        by0 = min(by0, min(y0[q], T[k, S0 + 3]) - half - 0.5)
+        by1 = max(by1, max(y0[q], T[k, S0 + 3]) + half - 0.5)
+    for i in range(x.shape[0]):
+        xi = float(x[i])
+        yi = float(y[i])
+        if xi < bx0 or xi > bx1 or yi < by0 or yi > by1:
             continue
-        t0 = T[k, T_PREV]
-        t1 = T[k, TF]
-        x0 = T[k, X_PREV]
-        y0 = T[k, Y_PREV]
-        x1 = T[k, S0]
-        y1 = T[k, S0 + 3]
-        span = t1 - t0
-        vx = (x1 - x0) / span if span > 0 else 0.0
-        vy = (y1 - y0) / span if span > 0 else 0.0
-        lo_x = min(x0, x1) - half - 0.5
-        hi_x = max(x0, x1) + half - 0.5
-        lo_y = min(y0, y1) - half - 0.5
-        hi_y = max(y0, y1) + half - 0.5
-        uid = T[k, UID]
-        for i in range(x.shape[0]):
-            xi = float(x[i])
-            yi = float(y[i])
-            if xi < lo_x or xi > hi_x or yi < lo_y or yi > hi_y:
-                continue
-            dt = min(max(float(t[i]) - t0, 0.0), max(span, 0.0))
-            if abs(xi + 0.5 - x0 - vx * dt) <= half and abs(yi + 0.5 - y0 - vy * dt) <= half:
+        ti = float(t[i])
+        for q in range(nl):
+            dt = min(max(ti - t0[q], 0.0), span[q])
+            if abs(xi + 0.5 - x0[q] - vx[q] * dt) <= half and abs(yi + 0.5 - y0[q] - vy[q] * dt) <= half:
                 lt[n] = t[i]
                 lx[n] = x[i]
                 ly[n] = y[i]
                 lp[n] = p[i]
-                lu[n] = uid
+                lu[n] = uid[q]
                 n += 1
     return n
 
