@@ -80,3 +80,51 @@ def test_belt_texture_is_faint_and_periodic():
     # the belt wraps round: sampling at x and x + period gives the same intensity
     base = R.belt_base(tex, 10.25)
     assert R.belt_pixel(tex, 3, 5.0, base) == pytest.approx(R.belt_pixel(tex, 3, 5.0, R.belt_base(tex, 10.25 + 512)), rel=1e-6)
+
+
+def _strong_runs(h: np.ndarray, min_area: float) -> list[int]:
+    """Signs of the runs of one polarity in ``h`` (zeros end a run) that hold at least ``min_area`` events and
+    a quarter of the largest run's."""
+    runs, sign, area = [], 0, 0.0
+    for v in list(h) + [0.0]:
+        s = int(np.sign(v))
+        if s != sign:
+            if sign:
+                runs.append((sign, area))
+            sign, area = s, 0.0
+        area += abs(v)
+    top = max((a for _, a in runs), default=0.0)
+    return [s for s, a in runs if a >= max(min_area, 0.25 * top)]
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3])
+def test_ring_count_recoverable_from_the_events(n):
+    """Events of a 3 ms window when the rings face the camera: each ring is a pair of moving edges of opposite polarity."""
+    from evsort.datasets.synthetic import SimulatedRecording
+
+    plan = SCENES["freefall"].plan(1, seed=1, labels=[f"rings_{n}"], ring_halfwidth=0.13, ring_spacing=0.55, grain_amp=0.0,
+                                   spin_hz=10.0, light_tilt_deg=0.0, noise_hz=0.0, hot_pixels=0, frames=False, jitter_us=0.0)
+    obj = plan.objects[0]
+    row = obj.row
+    a, b = obj.truth["t_fully_visible_us"]
+    t_face = (a + b) / 2
+    # ring axis along image x at t_face, spinning about image y: the rings are bands that sweep along x
+    row[R.P_RAX:R.P_RAZ + 1] = (1.0, 0.0, 0.0)
+    row[R.P_KX:R.P_KZ + 1] = (0.0, 1.0, 0.0)
+    row[R.P_PHASE] = -row[R.P_OMEGA] * (t_face - row[R.P_T0]) * 1e-6
+    # a straight fall: the shading's gradient along x then makes no events in the strip below
+    row[R.P_X0] = 173.0
+    row[R.P_VX] = 0.0
+    ev = SimulatedRecording(plan).read_all().events.time_slice(int(t_face) - 1500, int(t_face) + 1500)
+    # motion-compensate (centre from the edited motion), keep a strip through the centre along the ring axis
+    cx, cy = R.object_centres(row, ev.t)
+    dx = ev.x - cx
+    dy = ev.y - cy
+    r = row[R.P_RADIUS]
+    m = (np.abs(dy) < 6) & (np.abs(dx) < 0.75 * r)
+    profile, _ = np.histogram(dx[m], bins=np.arange(-0.75 * r, 0.75 * r + 1.0, 1.0), weights=ev.p[m])
+    profile = np.convolve(profile, np.ones(3), "same")  # a pixel without an event does not split an edge
+    profile[np.abs(profile) < 18] = 0  # stray events of the shading moving down are not edges
+    runs = _strong_runs(profile, min_area=40)
+    assert len(runs) == 2 * n
+    assert all(p != q for p, q in zip(runs, runs[1:]))  # alternating: dark band = OFF edge then ON edge

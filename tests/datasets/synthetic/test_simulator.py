@@ -156,11 +156,13 @@ def test_motion_blur_grows_with_exposure():
 
 
 def test_more_rings_more_events():
-    counts = {}
-    for k in (0, 3):
+    # each ring adds two edges that sweep the ball as it spins: more events per ball, class by class
+    counts = []
+    for k in range(4):
         rec = simulate("freefall", objects=3, seed=21, labels=[f"rings_{k}"], noise_hz=0, hot_pixels=0, frames=False)
-        counts[k] = sum(len(c.events) for c in rec.chunks()) / 3
-    assert counts[3] > 1.3 * counts[0]
+        counts.append(sum(len(c.events) for c in rec.chunks()) / 3)
+    assert all(b > 1.05 * a for a, b in zip(counts, counts[1:]))
+    assert counts[3] > 1.5 * counts[0]
 
 
 def test_unknown_scene_and_parameter_are_config_errors():
