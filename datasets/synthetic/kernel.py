@@ -183,7 +183,8 @@ def run_steps(k0, k1, dt_us, belt_every, width, height,
         if belt_step:
             bound += belt_rows * width
         for m in range(n_act):
-            bound += (rects[m, 2] - rects[m, 0] + 1) * (rects[m, 3] - rects[m, 1] + 1)
+            # a rectangle wholly outside the sensor is empty (its corners cross over)
+            bound += max(rects[m, 2] - rects[m, 0] + 1, 0) * max(rects[m, 3] - rects[m, 1] + 1, 0)
         if n_out + bound * MAX_EVENTS_PER_STEP > cap:
             break  # the caller empties the buffer (it is sized for a full-sensor step)
         if frames_on and n_fr >= fr_out.shape[0]:

@@ -18,6 +18,17 @@ Conveyor (``conveyor``)
     ``white``, ``borlotti``.
 
 Ground truth (:attr:`ScenePlan.truth`, the ``.truth.json`` schema)
+    Top level: ``scene``, ``seed``, ``sensor`` ``[w, h]``, ``duration_us``,
+    ``roi_size``, ``classes``, ``noise_hz`` (per pixel), ``hot_pixels``
+    ``[[x, y, rate_hz], ...]``, ``frames`` (``{"fps", "exposure_us"}`` or null),
+    ``params`` (every generator parameter as given or defaulted, ranges as
+    ``[lo, hi]``), ``resolved`` (the per-recording draws) and ``objects``: per
+    object ``id``, ``label``, ``t_in_view_us`` ``[a, b]``,
+    ``t_fully_visible_us`` ``[a, b]`` or null, ``track``, ``motion`` (``model``
+    "ballistic" or "belt", ``t0_us``, ``p0_px``, ``v0_px_s``, ``a_px_s2`` — the
+    centre is ``p0 + v0·τ + a·τ²/2`` with ``τ = (t - t0)/1e6`` — plus spin or
+    pose) and ``appearance``.
+
     ``t_in_view_us``: the object's bounding square (side ``2·radius``) overlaps
     the sensor. ``t_fully_visible_us``: the ROI square of side ``roi_size``
     centred on the object — left column ``ceil(cx - roi/2)``, top row
