@@ -84,6 +84,8 @@ class MainWindow(QMainWindow):
         self.menus: dict[str, object] = {}
         self.docks: dict[str, QDockWidget] = {}
         self._preview_mask = None
+        self._shown_error: str | None = None
+        self.last_error: str | None = None
 
         config = config or self.settings.value("last_preset", "freefall")
         try:
@@ -396,8 +398,9 @@ class MainWindow(QMainWindow):
             self.time_label.setText(t + (" (end)" if vf.ended else ""))
             self.count_label.setText(f"{vf.events_shown} events shown of {vf.events_raw} raw in {self.accumulation.value()} ms")
             self.stats_panel.update_meters(vf.meters)
-            if vf.error:
-                self.statusBar().showMessage(vf.error)
+            if vf.error and vf.error != self._shown_error:
+                self.show_error("Processing stopped", vf.error)
+            self._shown_error = vf.error
             if self.playing and vf.ended:
                 self.playing = False
             self._update_play_button()

@@ -81,7 +81,7 @@ class Playback:
         self.t_display: int | None = None
         self.error: str | None = None
         self._new_samples: list[ObjectSample] = []
-        self._raw_window: deque = deque()  # (t_end, raw events) of displayed packets
+        self._raw_window: deque = deque()  # (t_end, raw event times) of displayed packets
         self.restart(None)
 
     # running -----------------------------------------------------------------------
@@ -129,6 +129,10 @@ class Playback:
             self.error = str(e)
             self.exhausted = True
             return False
+        except Exception as e:  # a reader's bug: report it, keep the player usable (seek, other settings)
+            self.error = f"{type(e).__name__}: {e}"
+            self.exhausted = True
+            return False
         if res.samples:
             self._new_samples.extend(res.samples)
         if res.raw is not None:
@@ -144,7 +148,8 @@ class Playback:
             fr = raw.frames
             if fr is not None and len(fr):
                 self.accumulator.add_frame(fr.images[-1], int(fr.t[-1]))
-        self._raw_window.append((raw.t_end, len(raw.events)))
+        if len(raw.events):
+            self._raw_window.append((raw.t_end, raw.events.t))
 
     def advance_to(self, t_us: int | None, *, deadline_s: float | None = None) -> int | None:
         """Move the display to ``t_us`` (processing up to the look-ahead past it); return the time reached.
@@ -208,11 +213,14 @@ class Playback:
         """Raw (unfiltered) events of the displayed accumulation window."""
         if self.t_display is None:
             return 0
-        t_min = self.t_display - self.accumulator.accumulation_us
+        t_min = self.t_display - self.accumulator.accumulation_us  # the same window as the picture: (t_min, t_display]
         w = self._raw_window
-        while w and w[0][0] <= t_min:
+        while w and w[0][0] <= t_min + 1:
             w.popleft()
-        return int(sum(n for _, n in w))
+        n = 0
+        for _, t in w:
+            n += t.shape[0] - int(np.searchsorted(t, t_min + 1, "left")) if t[0] <= t_min else t.shape[0]
+        return n
 
     def meters(self) -> MeterSnapshot:
         """Events in and out of every stage so far (processed, not displayed, time)."""

@@ -26,6 +26,18 @@ def _qt_app(headless: bool):
     return app
 
 
+def _first_run_demo() -> Path | None:
+    """The free-fall demo recording, opened when the program starts for the first time."""
+    from evsort.inspection.errors import ConfigError
+
+    try:
+        from evsort.datasets import demo
+
+        return demo.path("freefall")
+    except (ImportError, ConfigError):
+        return None
+
+
 def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None) -> Path:
     """Render ``window`` (with a recording open) at ``at_ms`` after the first event and save a PNG."""
     from evsort.inspection.errors import ConfigError
@@ -82,6 +94,8 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"--size {size!r}: expected WxH, e.g. 1400x900") from None
             win.resize(w, h)
         win.show()
+        if file is None and shot is None and not win.recent_files():
+            file = _first_run_demo()
         if file is not None and not win.open_file(file):
             if shot is not None:
                 win.close()

@@ -40,29 +40,33 @@ def test_filter_parameter_changes_the_event_count(window, real):
     assert panel.pipeline.step("stc").config.k == 6
 
 
-def test_structure_edits_while_playing(window, real):
+def _listed(panel):
+    return [panel.list.item(i).data(Qt.UserRole) for i in range(panel.list.count())]
+
+
+def test_structure_edits_while_playing(window, real, qtbot):
     assert window.open_file(real(BOXES))
     window.wait_frame()
     window.play()
     panel = window.pipeline_panel
     _select(panel, "stc")
     panel.list.currentItem().setCheckState(Qt.Unchecked)  # switch stc off
-    vf = window.wait_frame(lambda vf: not panel.pipeline.step("stc").enabled)
-    assert vf is not None
+    qtbot.waitUntil(lambda: not panel.pipeline.step("stc").enabled, timeout=10_000)
     off = window.wait_frame(lambda vf: vf.events_shown > 0 and vf.events_shown == vf.events_raw)
     assert off is not None  # without STC every raw event is shown
     panel.add_stage("refractory")
-    window.wait_frame(lambda vf: "refractory" in [s.id for s in panel.pipeline.steps])
-    ids = [s.id for s in panel.pipeline.steps]
+    qtbot.waitUntil(lambda: "refractory" in _listed(panel), timeout=10_000)
+    ids = _listed(panel)
     assert ids.index("refractory") < ids.index("meanshift")  # filters go before the tracker
     _select(panel, "refractory")
     panel._move(-1)
-    window.wait_frame(lambda vf: [s.id for s in panel.pipeline.steps].index("refractory") == ids.index("refractory") - 1)
+    qtbot.waitUntil(lambda: _listed(panel).index("refractory") == ids.index("refractory") - 1, timeout=10_000)
     _select(panel, "refractory")
     panel._remove()
-    window.wait_frame(lambda vf: "refractory" not in [s.id for s in panel.pipeline.steps])
+    qtbot.waitUntil(lambda: "refractory" not in _listed(panel), timeout=10_000)
     window.pause()
     assert "refractory" not in [s.id for s in panel.pipeline.steps]
+    assert window.wait_frame(lambda vf: vf.error is None) is not None
     assert panel.add_box.findText("meanshift") >= 0 and panel.add_box.findText("cluster_tracker") >= 0
 
 

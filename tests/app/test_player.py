@@ -103,3 +103,30 @@ def test_stats_show_rates_per_stage(window, freefall_demo):
     assert rows["(source)"][2] > 1e5  # the demo runs at about 1.4 Mev/s
     assert rows["stc"][3] < rows["stc"][2]  # the filter drops some
     assert np.isfinite(window.stats_panel.objects_per_s)
+
+
+def test_a_failing_stage_is_reported_and_the_player_recovers(window, real):
+    from evsort.inspection.registry import registry
+    from evsort.inspection.stages import FilterStage
+
+    class Broken(FilterStage):
+        name = "gui_test_broken"
+        summary = "raises on every packet"
+
+        def process(self, packet):
+            raise RuntimeError("sensor on fire")
+
+    registry.register(Broken, replace=True)
+    try:
+        assert window.open_file(real(BOXES))
+        window.wait_frame()
+        window.pipeline_panel.add_stage("gui_test_broken", index=0)
+        vf = window.wait_frame(lambda vf: vf.error is not None)
+        assert vf is not None and "gui_test_broken" in vf.error and "sensor on fire" in vf.error
+        boxes = [w for w in window.findChildren(QMessageBox) if w.isVisible()]
+        assert boxes and "sensor on fire" in boxes[-1].text()
+        window.pipeline_panel.apply(lambda p: p.set_enabled("gui_test_broken", False), ("enable", "gui_test_broken"))
+        vf = window.wait_frame(lambda vf: vf.error is None and vf.events_raw > 0)
+        assert vf is not None  # running again without the broken stage
+    finally:
+        registry.unregister("gui_test_broken")
