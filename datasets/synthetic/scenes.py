@@ -339,7 +339,7 @@ class FreeFallScene(Scene):
         s = pick("px_per_m")
         g = G * s
         roi = plan.roi_size
-        t_entry = plan.resolved["lead_in_us"]
+        t_entry = float(round(plan.resolved["lead_in_us"]))
         settle = plan.settle_us
         for i, lab in enumerate(labels):
             d = pick("diameter_px")
@@ -436,7 +436,8 @@ class FreeFallScene(Scene):
                 },
             }
             plan.objects.append(PlannedObject(i, lab, row, truth))
-            t_entry += (pick("min_gap_ms") + rng.exponential(max(pick("mean_gap_ms"), 1e-9))) * 1000.0
+            # whole microseconds: the truth's t0_us is then exact
+            t_entry += float(round((pick("min_gap_ms") + rng.exponential(max(pick("mean_gap_ms"), 1e-9))) * 1000.0))
         last = max((o.t_off for o in plan.objects), default=plan.resolved["lead_in_us"])
         plan.duration_us = int(math.ceil(last + plan.resolved["tail_us"]))
 
@@ -493,7 +494,7 @@ class ConveyorScene(Scene):
         plan.resolved.update({k: plan.belt[k] for k in ("level", "contrast", "specks_per_kpx", "speck_contrast")})
         plan.resolved["background_level"] = plan.background
         settle = plan.settle_us
-        t_entry = plan.resolved["lead_in_us"]
+        t_entry = float(round(plan.resolved["lead_in_us"]))
         prev_r = None
         for i, lab in enumerate(labels):
             length = pick("length_mm") * s / 1000.0
@@ -503,7 +504,8 @@ class ConveyorScene(Scene):
             if v <= 0:
                 raise ConfigError("conveyor: the belt must move (belt_speed_m_s > 0)")
             if prev_r is not None:
-                t_entry += ((prev_r + r + pick("min_gap_px")) / v) * 1e6 + rng.exponential(max(pick("mean_gap_ms"), 1e-9)) * 1000.0
+                t_entry += float(math.ceil(((prev_r + r + pick("min_gap_px")) / v) * 1e6
+                                           + rng.exponential(max(pick("mean_gap_ms"), 1e-9)) * 1000.0))
             prev_r = r
             half_roi = cls.roi_size / 2
             yc = rng.uniform(max(y0 + r, half_roi), min(y1 - r, H - 1 - half_roi))

@@ -65,6 +65,11 @@ def test_truth_schema(fixture, request):
         assert tr.shape[1] == 3
         assert np.all(np.diff(tr[:, 0]) == 1000)  # every millisecond
         assert tr[0, 0] >= a and tr[-1, 0] <= b
+        # the motion model reproduces the track: centre = p0 + v0·τ + a·τ²/2
+        m = o["motion"]
+        tau = (tr[:, 0] - m["t0_us"]) * 1e-6
+        for k in (0, 1):
+            np.testing.assert_allclose(tr[:, 1 + k], m["p0_px"][k] + m["v0_px_s"][k] * tau + 0.5 * m["a_px_s2"][k] * tau**2, atol=2e-3)
     # balanced labels: the four balls are one of each class, the beans two of each
     labels = sorted(o["label"] for o in t["objects"])
     assert labels == sorted(SCENES[t["scene"]].labels * (4 // len(SCENES[t["scene"]].labels)))
