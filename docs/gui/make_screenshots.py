@@ -1,5 +1,8 @@
 """Render the screenshots of docs/gui.md (run from the repository root; needs Qt, runs offscreen).
 
+Only the bundled synthetic demo recordings are shown: the real samples under
+../shared have licences that do not allow putting pictures of them here.
+
     .venv/bin/python docs/gui/make_screenshots.py
 """
 
@@ -15,7 +18,6 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 from PySide6.QtWidgets import QApplication  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-REAL = HERE.parents[1].parent / "shared" / "data" / "real"
 
 
 def main() -> int:
@@ -83,14 +85,6 @@ def main() -> int:
     w.wait_frame(timeout_ms=300)
     w.grab_png(HERE / "conveyor_statistics.png")
     w.close()
-    # 6. a real DAVIS240C recording
-    boxes = REAL / "aedat2" / "davis240c_IMU_translBoxes.aedat"
-    if boxes.exists():
-        w = window()
-        w.open_file(boxes)
-        at(w, 900)
-        w.grab_png(HERE / "real_davis240c.png")
-        w.close()
     del app
     return 0
 

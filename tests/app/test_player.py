@@ -130,3 +130,14 @@ def test_a_failing_stage_is_reported_and_the_player_recovers(window, real):
         assert vf is not None  # running again without the broken stage
     finally:
         registry.unregister("gui_test_broken")
+
+
+def test_real_davis346_frames(window, real):
+    assert window.open_file(real("aedat4/davis346_trimmed_eventvisionlib_sample.aedat4"))
+    assert window.wait_frame() is not None
+    assert window.mode_box.model().item(window.mode_box.findData("frame")).isEnabled()
+    window.mode_box.setCurrentIndex(window.mode_box.findData("frame"))
+    t = window.wait_scan()["t_first"] + 100_000
+    window.seek(t)
+    vf = window.wait_frame(lambda vf: vf.mode == "frame" and vf.t_us >= t - 1000)
+    assert vf is not None and vf.image.shape == (260, 346) and vf.image.std() > 10  # a real picture, not black
