@@ -16,13 +16,14 @@ in chunks without being loaded. Two layouts are understood:
 Time is microseconds when integer; a floating-point time column is taken as
 seconds and rounded to microseconds. Polarity 0/1, ±1 or bool.
 
-``.npz`` archives hold one array per member and NumPy reads a member whole, so
-npz is meant for small recordings: members ``t``, ``x``, ``y``, ``p`` (aliases as
-above) plus optional ``width``/``height``, ``metadata`` (a JSON string), frames
+``.npz`` archives hold one array per member. The event columns ``t``, ``x``,
+``y``, ``p`` (aliases as above) are inflated as they are read, so they stream in
+bounded memory like a ``.npy``; the other members — optional ``width``/``height``, ``metadata`` (a JSON string), frames
 (``frames_t``, ``frames_images``, ``frames_exposure_us``), IMU (``imu_t``,
 ``imu_accel``, ``imu_gyro``, ``imu_temperature``) and triggers (``triggers_t``,
-``triggers_kind``) — exactly what :class:`NpzWriter` writes. An archive with a
-single array member is read like a ``.npy`` of that array.
+``triggers_kind``), small by nature — are read at once. That is exactly what
+:class:`NpzWriter` writes. An archive with a single array member is read like a
+``.npy`` of that array, but whole (a compressed member cannot be memory-mapped).
 
 ``allow_pickle=False`` always: object arrays are refused.
 
@@ -148,6 +149,78 @@ class _NamedColumns:
         return tuple(c[a:b] for c in self.cols)
 
 
+class _ZipColumns:
+    """t/x/y/p as separate ``.npy`` members of a zip archive, inflated as they are read.
+
+    Each member is a stream (``ZipFile.open`` decompresses incrementally), so a
+    large archive is read in chunks like a ``.npy``; reading is sequential, and
+    going back reopens the members.
+    """
+
+    layout = "npz columns (streamed)"
+    bytes_per_event = None
+
+    def __init__(self, path: Path, members: dict[str, str], names: tuple[str, str, str, str]):
+        self.path = path
+        self.members = [members[n] for n in names]
+        self._zip = zipfile.ZipFile(path)
+        self._open()
+        self.n = self._shapes[0]
+
+    def _open(self):
+        self._files = []
+        self._dtypes = []
+        self._shapes = []
+        for m in self.members:
+            f = self._zip.open(m)
+            version = np.lib.format.read_magic(f)
+            read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, fortran, dtype = read(f)
+            if len(shape) != 1 or dtype.hasobject:
+                raise ValueError(f"member {m} must be a 1-D array of numbers, it is {shape} {dtype}")
+            self._files.append(f)
+            self._dtypes.append(dtype)
+            self._shapes.append(shape[0])
+        if len(set(self._shapes)) != 1:
+            raise ValueError("members t, x, y, p must be 1-D and of equal length")
+        self._pos = 0
+
+    def get(self, a: int, b: int):
+        if a < self._pos:
+            for f in self._files:
+                f.close()
+            self._open()
+        if a > self._pos:
+            self._skip(a - self._pos)
+        k = max(0, min(b, self.n) - a)
+        out = []
+        for f, dt in zip(self._files, self._dtypes):
+            arr = np.empty(k, dtype=dt)
+            view = memoryview(arr.view(np.uint8))
+            # small reads: zipfile's inflate buffers stay at the piece size, not the chunk size
+            pos = 0
+            while pos < len(view):
+                piece = f.read(min(1 << 20, len(view) - pos))
+                if not piece:
+                    raise ValueError("archive member ends early (truncated file)")
+                view[pos : pos + len(piece)] = piece
+                pos += len(piece)
+            out.append(arr)
+        self._pos = a + k
+        return tuple(out)
+
+    def _skip(self, k: int):
+        step = MAX_CHUNK_EVENTS
+        while k > 0:
+            self.get(self._pos, self._pos + min(k, step))
+            k -= min(k, step)
+
+    def close(self):
+        for f in self._files:
+            f.close()
+        self._zip.close()
+
+
 def _max_xy(cols: _Columns, step: int = MAX_CHUNK_EVENTS) -> tuple[int, int]:
     mx = my = -1
     for a in range(0, cols.n, step):
@@ -243,8 +316,15 @@ class NumpyReader(Reader):
         return False
 
     def _open_npz(self, columns):
+        with zipfile.ZipFile(self.path) as zf:
+            names = {n[: -len(".npy")]: n for n in zf.namelist() if n.endswith(".npy")}
+        cols = {_pick(set(names), c) for c in (_T_NAMES, _X_NAMES, _Y_NAMES, _P_NAMES)}
+        streamed = None not in cols
         with np.load(self.path, allow_pickle=False) as z:
-            members = {n: z[n] for n in z.files}
+            # event columns stay in the archive and stream; everything else is small and read now
+            members = {n: z[n] for n in z.files if not (streamed and n in cols)}
+        if streamed:
+            tn, xn, yn, pn = (_pick(set(names), c) for c in (_T_NAMES, _X_NAMES, _Y_NAMES, _P_NAMES))
         meta: dict = {}
         if "metadata" in members:
             try:
@@ -256,6 +336,8 @@ class NumpyReader(Reader):
         for k in list(members):
             if k.startswith(("frames_", "imu_", "triggers_")):
                 self._side[k] = members.pop(k)
+        if streamed:
+            return _ZipColumns(self.path, names, (tn, xn, yn, pn)), meta, w, h
         names = set(members)
         tn, xn, yn, pn = (_pick(names, c) for c in (_T_NAMES, _X_NAMES, _Y_NAMES, _P_NAMES))
         if None not in (tn, xn, yn, pn):
@@ -308,6 +390,10 @@ class NumpyReader(Reader):
                 extra = {"byte_offset": self.data_offset + a * cols.bytes_per_event, "bytes_per_event": cols.bytes_per_event}
             first = a == 0
             yield RecordingChunk(ev, fr if first else None, im if first else None, tr if first else None, extra)
+
+    def close(self) -> None:
+        if isinstance(getattr(self, "_cols", None), _ZipColumns):
+            self._cols.close()
 
     def _offset(self, index: int) -> int | None:
         if self.data_offset is None:

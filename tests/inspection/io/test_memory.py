@@ -23,10 +23,7 @@ from evsort.inspection.synthetic_recording import producible_formats, write_synt
 #: a bit over two full reader chunks
 SMALL = 2 * MAX_CHUNK_EVENTS + 400_000
 #: Formats whose reader is known to hold a whole recording in memory (strict: remove once fixed).
-KNOWN_UNBOUNDED = {
-    "npz": "the numpy reader inflates each compressed .npz member (t.npy, x.npy, ...) whole: "
-    "peak 47 MiB for 2.5M events, 326 MiB for 25M (zip members would need chunked inflating)",
-}
+KNOWN_UNBOUNDED: dict[str, str] = {}
 FORMATS = [
     pytest.param((f, ext), id=f, marks=[pytest.mark.xfail(strict=True, reason=KNOWN_UNBOUNDED[f])] if f in KNOWN_UNBOUNDED else [])
     for f, ext in sorted(producible_formats().items())
