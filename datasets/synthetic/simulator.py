@@ -24,7 +24,7 @@ import numpy as np
 from evsort.datasets.synthetic import render as R
 from evsort.datasets.synthetic.kernel import Scratch, render_frame, run_steps
 from evsort.datasets.synthetic.noise import HotPixelSource, background_activity
-from evsort.datasets.synthetic.pixel_model import MAX_EVENTS_PER_STEP, NEVER, draw_thresholds
+from evsort.datasets.synthetic.pixel_model import NEVER, draw_thresholds
 from evsort.datasets.synthetic.scenes import TAG_BELT, TAG_FRAMES, TAG_HOT, TAG_NOISE, TAG_PIXELS, ScenePlan, get_scene, stream
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events, Frames, RecordingChunk
@@ -156,7 +156,7 @@ class SimulatedRecording:
         fr_out = np.empty((_FRAME_BUFFER, npx if frames_on else 1), np.float32)
         fr_t = np.empty(_FRAME_BUFFER, np.int64)
 
-        cap = max(_BUFFER_EVENTS, 2 * npx * MAX_EVENTS_PER_STEP)
+        cap = _BUFFER_EVENTS  # grows below when one step could hold more (large sensors)
         out_t = np.empty(cap, np.float64)
         out_i = np.empty(cap, np.int64)
         out_p = np.empty(cap, np.int8)

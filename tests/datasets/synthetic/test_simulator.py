@@ -183,3 +183,15 @@ def test_unknown_scene_and_parameter_are_config_errors():
         simulate("freefall", objects=-1)
     with pytest.raises(ConfigError, match="hot pixel"):
         simulate("freefall", objects=1, hot_pixels=[(400, 10, 100.0)])
+
+
+def test_events_do_not_depend_on_the_kernel_buffer(monkeypatch):
+    from evsort.datasets.synthetic import simulator
+
+    kw = dict(objects=1, seed=8, frames=True, lead_in_us=1000, tail_us=1000)
+    ref = simulate("conveyor", **kw).read_all()
+    # a buffer too small for one belt step: the simulator grows it and splits the steps differently
+    monkeypatch.setattr(simulator, "_BUFFER_EVENTS", 5000)
+    small = simulate("conveyor", **kw).read_all()
+    assert small.events == ref.events
+    np.testing.assert_array_equal(small.frames.images, ref.frames.images)
