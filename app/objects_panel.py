@@ -87,7 +87,8 @@ class ObjectStore:
         self.objects.clear()
         self._next = 1
 
-    def _match(self, s: ObjectSample) -> TrackedObject | None:
+    def find(self, s: ObjectSample) -> TrackedObject | None:
+        """The stored object ``s`` is a second sighting of, if any."""
         for o in self.objects:
             q = o.sample
             if abs(q.t_end_us - s.t_end_us) > SAME_END_US:
@@ -101,7 +102,7 @@ class ObjectStore:
 
     def add(self, sample: ObjectSample) -> tuple[TrackedObject, bool]:
         """Add a sample, or refresh the object it is a second sighting of; (object, whether it is new)."""
-        o = self._match(sample)
+        o = self.find(sample)
         if o is not None:
             if sample.n_events >= o.sample.n_events:  # a run from further back saw more of it
                 o.sample = sample
@@ -260,7 +261,8 @@ class ObjectsPanel(QWidget):
         self.table.setEditTriggers(QAbstractItemView.NoEditTriggers)
         self.table.verticalHeader().setDefaultSectionSize(THUMB_PX + 4)
         self.table.verticalHeader().hide()
-        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeToContents)
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.Interactive)
+        self.table.horizontalHeader().setStretchLastSection(True)
         self.table.clicked.connect(self._clicked)
         lay.addWidget(self.table, 1)
         bottom = QHBoxLayout()
@@ -287,12 +289,21 @@ class ObjectsPanel(QWidget):
         """Take objects the tracker handed on; return how many were new."""
         new = 0
         for s in samples:
-            o, is_new = self.store.add(s)
-            if is_new:
+            seen = self.store.find(s)
+            if seen is None:
+                # row by row, not a model reset: a reset re-measures every row of a long table
+                n = len(self.store)
+                self.model.beginInsertRows(QModelIndex(), n, n)
+                self.store.add(s)
+                self.model.endInsertRows()
                 new += 1
+            else:
+                self.store.add(s)
+                self.model.row_changed(self.store.objects.index(seen))
         if samples:
-            self.model.refresh()
             self._update_summary()
+            if new and len(self.store) <= 20:
+                self.table.resizeColumnsToContents()
         return new
 
     def clear(self) -> None:

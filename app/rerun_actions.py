@@ -17,7 +17,7 @@ from PySide6.QtWidgets import QMessageBox
 
 from evsort.inspection.errors import EvsortError
 from evsort.inspection.io import open_recording
-from evsort.inspection.rerun_log import RerunLogger, can_spawn_viewer, log_run, serve_web_viewer
+from evsort.inspection.rerun_log import RerunLogger, can_spawn_viewer, log_run, serve_web_viewer, stop_server
 from evsort.inspection.runner import Runner
 
 __all__ = ["RerunActions"]
@@ -108,9 +108,5 @@ class RerunActions(QObject):
     def close(self) -> None:
         """Stop a web-viewer server this window started."""
         if self.server is not None:
-            self.server.terminate()
-            try:
-                self.server.wait(5)
-            except Exception:
-                self.server.kill()
+            stop_server(self.server)
             self.server = None

@@ -26,7 +26,7 @@ from evsort.inspection.errors import ConfigError
 from evsort.inspection.objects import ObjectSample
 from evsort.inspection.render import OFF_COLOUR, ON_COLOUR, count_polarities, event_frame_rgb
 
-__all__ = ["RerunLogger", "decimate", "rerun_binary", "can_spawn_viewer", "serve_web_viewer", "free_port", "log_run"]
+__all__ = ["RerunLogger", "decimate", "rerun_binary", "can_spawn_viewer", "serve_web_viewer", "stop_server", "free_port", "log_run"]
 
 TIMELINE = "stream_time"
 
@@ -42,10 +42,20 @@ def decimate(n: int, budget: int) -> np.ndarray | slice:
 
 
 def rerun_binary() -> str | None:
-    """Path of the ``rerun`` viewer program next to this Python, or on PATH."""
-    here = Path(sys.executable).parent / "rerun"
-    if here.exists():
-        return str(here)
+    """Path of the ``rerun`` viewer program: the one rerun-sdk ships, else one on PATH.
+
+    The ``rerun`` script in a virtual environment's ``bin`` is a Python wrapper
+    that starts the real program as a child; ending the wrapper would leave that
+    child running, so the shipped program is called directly.
+    """
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).parent / "rerun"
+        if exe.exists():
+            return str(exe)
+    except ImportError:
+        pass
     return shutil.which("rerun")
 
 
@@ -80,9 +90,30 @@ def serve_web_viewer(rrd: str | os.PathLike, *, web_port: int | None = None, grp
     if exe is None:
         raise ConfigError("the rerun viewer program is not installed (pip install rerun-sdk)")
     cmd = [exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port), str(rrd)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # its own process group, so stop_server ends it with every child it may start
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     url = f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy"
     return proc, url
+
+
+def stop_server(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    """End a server from :func:`serve_web_viewer` and its process group."""
+    import signal
+
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except (ProcessLookupError, PermissionError, AttributeError):
+        proc.terminate()
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError, AttributeError):
+            proc.kill()
+        proc.wait(timeout_s)
 
 
 class RerunLogger:

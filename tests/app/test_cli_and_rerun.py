@@ -69,6 +69,8 @@ def test_serve_web_viewer_listens_on_localhost_only(window, real, monkeypatch):
             time.sleep(0.2)
     window.close()  # stops the server
     assert server.poll() is not None
+    with pytest.raises(OSError):  # nothing is left listening (no orphaned viewer process)
+        socket.create_connection(("127.0.0.1", parts.port), timeout=1).close()
 
 
 def test_drop_a_file_opens_it(window, real):
