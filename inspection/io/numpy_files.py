@@ -370,7 +370,10 @@ class NumpyReader(Reader):
         except (KeyError, ValueError) as e:
             raise self.error(f"incomplete side stream in the archive: {e}") from None
         for a in range(0, max(cols.n, 1), step):
-            t, x, y, p = cols.get(a, a + step)
+            try:
+                t, x, y, p = cols.get(a, a + step)
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+                raise self.error(f"cannot read events {a}..{a + step} of the archive: {e}") from None
             p = np.asarray(p)
             if p.dtype != np.bool_ and len(p) and not np.isin(p, (-1, 0, 1)).all():
                 bad = int(np.flatnonzero(~np.isin(p, (-1, 0, 1)))[0])
