@@ -110,6 +110,7 @@ class MainWindow(QMainWindow):
         self.rerun = RerunActions(self)
         self._build_menus()
         self._build_shortcuts()
+        self._restore_player_settings()
         geo = self.settings.value("geometry")
         if geo is not None:
             self.restoreGeometry(geo)
@@ -199,10 +200,12 @@ class MainWindow(QMainWindow):
 
         view_menu = bar.addMenu("&View")
         self.menus["view"] = view_menu
+        self._overlay_actions: dict[str, QAction] = {}
         for key, label in OVERLAYS.items():
             a = QAction(label, self, checkable=True, checked=True)
             a.toggled.connect(lambda on, k=key: self._overlay(k, on))
             view_menu.addAction(a)
+            self._overlay_actions[key] = a
         view_menu.addSeparator()
         for dock in self.docks.values():
             view_menu.addAction(dock.toggleViewAction())
@@ -511,7 +514,27 @@ class MainWindow(QMainWindow):
         if path:
             self.grab_png(path)
 
+    def _restore_player_settings(self) -> None:
+        st = self.settings
+        try:
+            self.speed.setValue(float(st.value("speed", 1.0)))
+            self.accumulation.setValue(int(st.value("accumulation_ms", 10)))
+        except (TypeError, ValueError):  # a hand-edited settings file: keep the defaults
+            pass
+        i = self.mode_box.findData(st.value("view", "events"))
+        if i >= 0:
+            self.mode_box.setCurrentIndex(i)
+        for key in OVERLAYS:
+            on = str(st.value(f"overlay/{key}", "true")).lower() != "false"
+            self.view.overlays_on[key] = on
+            self._overlay_actions[key].setChecked(on)
+
     def closeEvent(self, ev) -> None:
+        self.settings.setValue("speed", self.speed.value())
+        self.settings.setValue("accumulation_ms", self.accumulation.value())
+        self.settings.setValue("view", self.mode_box.currentData())
+        for key, on in self.view.overlays_on.items():
+            self.settings.setValue(f"overlay/{key}", "true" if on else "false")
         self.settings.setValue("geometry", self.saveGeometry())
         self.settings.setValue("window_state", self.saveState())
         self.settings.setValue("last_preset", self.config)

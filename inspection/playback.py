@@ -109,6 +109,8 @@ class Playback:
             t_skip = None
         self._results = self.runner.run(self._chunks_from(t_skip))
         self._buffer: deque = deque()
+        #: Events of the buffer's first packet up to this time are on screen already (None: none).
+        self._head_shown_to: int | None = None
         self._raw_window.clear()
         self.accumulator.clear()
         self.t_processed: int | None = None
@@ -144,12 +146,16 @@ class Playback:
         pkt = res.packet
         raw = res.raw
         if pkt is not None:
-            self.accumulator.add(pkt.events, t_now=raw.t_end - 1)
+            ev = pkt.events
+            if self._head_shown_to is not None:  # its first part is on screen already
+                ev = ev.time_slice(self._head_shown_to + 1, None)
+            self.accumulator.add(ev, t_now=raw.t_end - 1)
             fr = raw.frames
             if fr is not None and len(fr):
                 self.accumulator.add_frame(fr.images[-1], int(fr.t[-1]))
         if len(raw.events):
             self._raw_window.append((raw.t_end, raw.events.t))
+        self._head_shown_to = None
 
     def advance_to(self, t_us: int | None, *, deadline_s: float | None = None) -> int | None:
         """Move the display to ``t_us`` (processing up to the look-ahead past it); return the time reached.
@@ -171,6 +177,12 @@ class Playback:
         buf = self._buffer
         while buf and buf[0].raw.t_end <= t_us + 1:
             self._show(buf.popleft())
+        if buf and buf[0].raw.t_start <= t_us and buf[0].packet is not None:
+            # the display stops inside a packet (a seek, real-time play): show its events up to t_us
+            lo = None if self._head_shown_to is None else self._head_shown_to + 1
+            if lo is None or t_us >= lo:
+                self.accumulator.add(buf[0].packet.events.time_slice(lo, t_us + 1), t_now=t_us)
+                self._head_shown_to = t_us
         if self.t_display is None or t_us > self.t_display:
             self.t_display = t_us
         self.accumulator.set_time(self.t_display)
@@ -220,6 +232,9 @@ class Playback:
         n = 0
         for _, t in w:
             n += t.shape[0] - int(np.searchsorted(t, t_min + 1, "left")) if t[0] <= t_min else t.shape[0]
+        if self._head_shown_to is not None and self._buffer:  # the part of the next packet on screen
+            t = self._buffer[0].raw.events.t
+            n += int(np.searchsorted(t, self.t_display, "right")) - int(np.searchsorted(t, t_min + 1, "left"))
         return n
 
     def meters(self) -> MeterSnapshot:

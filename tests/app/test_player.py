@@ -80,12 +80,17 @@ def test_settings_persist(qtbot, tmp_path, real):
     w1.show()
     assert w1.open_file(path)
     w1.pipeline_panel.load("conveyor")
+    w1.accumulation.setValue(25)
+    w1.mode_box.setCurrentIndex(w1.mode_box.findData("recency"))
+    w1._overlay_actions["tracks"].setChecked(False)
     w1.close()
     w2 = MainWindow(settings_for(ini))
     qtbot.addWidget(w2)
     assert w2.recent_files()[0] == path
     assert w2.pipeline_panel.pipeline.name == "conveyor"  # the last preset
     assert w2.recent_menu.actions()[0].text() == path
+    assert w2.accumulation.value() == 25 and w2.mode_box.currentData() == "recency"
+    assert not w2.view.overlays_on["tracks"] and w2.view.overlays_on["rois"]
     w2.close()
 
 
