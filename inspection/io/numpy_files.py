@@ -108,6 +108,9 @@ class _Columns:
             fields = [_pick(names, _T_NAMES), _pick(names, _X_NAMES), _pick(names, _Y_NAMES), _pick(names, _P_NAMES)]
             if None in fields:
                 raise ValueError(f"structured array needs fields t, x, y, p; it has {', '.join(names)}")
+            for f in fields:
+                if arr.dtype[f].kind not in "iubf" or arr.dtype[f].shape:
+                    raise ValueError(f"field {f!r} must be a number, it is {arr.dtype[f]}")
             self.get = lambda a, b, f=fields: tuple(arr[n][a:b] for n in f)
             self.n = arr.shape[0]
             self.bytes_per_event = arr.dtype.itemsize
