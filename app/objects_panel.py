@@ -339,6 +339,8 @@ class ObjectsPanel(QWidget):
             self.store.objects[r].label = label
             self.model.row_changed(r)
         self._update_summary()
+        if rows:
+            self.table.resizeColumnToContents(2)
         self.labels_changed.emit()
         if rows:
             self.message.setText(f"labelled {len(rows)} object(s) as {label!r}" if label else f"cleared {len(rows)} label(s)")
