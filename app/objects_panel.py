@@ -49,12 +49,19 @@ def centre_at(sample: ObjectSample, t_us: float) -> tuple[float, float, float, f
 
 @dataclasses.dataclass
 class TrackedObject:
-    """One object in the store: a number shown to the user, the latest sample, the label given."""
+    """One object in the store: a number shown to the user, the latest sample, the label given.
+
+    ``thumb`` is a small RGB picture of its ROI events, made when it arrives, so
+    the table keeps it after the events themselves were let go (see :class:`ObjectStore`).
+    """
 
     uid: int
     sample: ObjectSample
     label: str | None = None
     size_px: tuple[int, int] = (0, 0)
+    n_events: int = 0
+    thumb: np.ndarray | None = None
+    events_dropped: bool = False
 
     @property
     def jump_time_us(self) -> int:
@@ -73,12 +80,36 @@ def _extent(sample: ObjectSample) -> tuple[int, int]:
     return int(round(xs[1] - xs[0])) + 1, int(round(ys[1] - ys[0])) + 1
 
 
-class ObjectStore:
-    """The objects of one recording, in order of appearance."""
+def thumbnail_rgb(sample: ObjectSample, px: int = THUMB_PX) -> np.ndarray:
+    """``(px, px, 3)`` uint8: the object's ROI events (all its life) in polarity colours, nearest-neighbour scaled."""
+    n = sample.roi_size
+    on = np.zeros(n * n, np.int32)
+    off = np.zeros(n * n, np.int32)
+    ev = sample.events
+    if len(ev):
+        keep = (ev.x < n) & (ev.y < n)
+        count_polarities(ev.x[keep], ev.y[keep], ev.p[keep], n, on, off)
+    rgb = event_frame_rgb(on, off, n, n, saturation=8)
+    idx = (np.arange(px) * n) // px
+    return np.ascontiguousarray(rgb[idx][:, idx])
 
-    def __init__(self):
+
+class ObjectStore:
+    """The objects of one recording, in order of appearance.
+
+    Parameters
+    ----------
+    max_events : int
+        Events of all stored samples kept in memory at most (~13 bytes each).
+        Beyond it the oldest *unlabelled* objects let their events go (their
+        row, track and thumbnail stay); seeking over them again brings them back.
+    """
+
+    def __init__(self, max_events: int = 20_000_000):
         self.objects: list[TrackedObject] = []
         self._next = 1
+        self.max_events = int(max_events)
+        self.held_events = 0
 
     def __len__(self) -> int:
         return len(self.objects)
@@ -86,6 +117,7 @@ class ObjectStore:
     def clear(self) -> None:
         self.objects.clear()
         self._next = 1
+        self.held_events = 0
 
     def find(self, s: ObjectSample) -> TrackedObject | None:
         """The stored object ``s`` is a second sighting of, if any."""
@@ -104,14 +136,32 @@ class ObjectStore:
         """Add a sample, or refresh the object it is a second sighting of; (object, whether it is new)."""
         o = self.find(sample)
         if o is not None:
-            if sample.n_events >= o.sample.n_events:  # a run from further back saw more of it
+            if sample.n_events >= o.n_events or o.events_dropped:  # a run from further back saw more of it
+                self.held_events += sample.n_events - len(o.sample.events)
                 o.sample = sample
+                o.n_events = sample.n_events
                 o.size_px = _extent(sample)
+                o.thumb = thumbnail_rgb(sample)
+                o.events_dropped = False
+                self._keep_budget(o)
             return o, False
-        o = TrackedObject(self._next, sample, sample.label, _extent(sample))
+        o = TrackedObject(self._next, sample, sample.label, _extent(sample), sample.n_events, thumbnail_rgb(sample))
         self._next += 1
         self.objects.append(o)
+        self.held_events += sample.n_events
+        self._keep_budget(o)
         return o, True
+
+    def _keep_budget(self, keep: TrackedObject) -> None:
+        for o in self.objects:
+            if self.held_events <= self.max_events:
+                return
+            if o is keep or o.label or o.events_dropped:
+                continue
+            s = o.sample
+            self.held_events -= len(s.events)
+            o.sample = dataclasses.replace(s, events=s.events[:0], frames=None)
+            o.events_dropped = True
 
     def at(self, t_us: int) -> list[TrackedObject]:
         """Objects alive at ``t_us``."""
@@ -134,6 +184,10 @@ class ObjectStore:
         todo = self.labelled()
         if not todo:
             raise ConfigError("no labelled object to export: select objects and press 1-9 to label them")
+        gone = [o.uid for o in todo if o.events_dropped]
+        if gone:
+            raise ConfigError(f"objects {', '.join(map(str, gone[:10]))}{' ...' if len(gone) > 10 else ''} were labelled after "
+                              "their events were let go (memory limit): seek over them once more, then export")
         sizes = Counter(o.sample.roi_size for o in todo)
         if len(sizes) > 1:
             raise ConfigError(f"labelled objects have several ROI sizes ({', '.join(map(str, sizes))}); a data set holds one")
@@ -149,18 +203,9 @@ class ObjectStore:
         return len(todo)
 
 
-def thumbnail(sample: ObjectSample, px: int = THUMB_PX) -> QPixmap:
-    """The object's ROI events (all of its life) as a small polarity-coloured picture."""
-    n = sample.roi_size
-    on = np.zeros(n * n, np.int32)
-    off = np.zeros(n * n, np.int32)
-    ev = sample.events
-    if len(ev):
-        keep = (ev.x < n) & (ev.y < n)
-        count_polarities(ev.x[keep], ev.y[keep], ev.p[keep], n, on, off)
-    rgb = np.ascontiguousarray(event_frame_rgb(on, off, n, n, saturation=8))
-    img = QImage(rgb.data, n, n, 3 * n, QImage.Format_RGB888).copy()
-    return QPixmap.fromImage(img).scaled(px, px, Qt.KeepAspectRatio, Qt.SmoothTransformation)
+def _pixmap(rgb: np.ndarray) -> QPixmap:
+    h, w = rgb.shape[:2]
+    return QPixmap.fromImage(QImage(rgb.data, w, h, 3 * w, QImage.Format_RGB888).copy())
 
 
 class ObjectTableModel(QAbstractTableModel):
@@ -170,7 +215,7 @@ class ObjectTableModel(QAbstractTableModel):
         super().__init__(parent)
         self.store = store
         self.t_first = 0
-        self._thumbs: dict[int, tuple[int, QPixmap]] = {}
+        self._thumbs: dict[int, tuple[int, QPixmap]] = {}  # uid -> (id of its thumb array, pixmap)
 
     def rowCount(self, parent=QModelIndex()) -> int:
         return 0 if parent.isValid() else len(self.store)
@@ -193,10 +238,12 @@ class ObjectTableModel(QAbstractTableModel):
         s = o.sample
         c = index.column()
         if role == Qt.DecorationRole and c == 0:
-            key = id(s)
+            if o.thumb is None:
+                return None
+            key = id(o.thumb)
             hit = self._thumbs.get(o.uid)
             if hit is None or hit[0] != key:
-                hit = (key, thumbnail(s))
+                hit = (key, _pixmap(o.thumb))
                 self._thumbs[o.uid] = hit
             return hit[1]
         if role == Qt.DisplayRole:
@@ -212,7 +259,7 @@ class ObjectTableModel(QAbstractTableModel):
                 fv = s.fully_visible_us
                 return f"{self._ms(fv[0])}–{self._ms(fv[1])}" if fv else "never"
             if c == 6:
-                return str(s.n_events)
+                return str(o.n_events) + (" (not in memory)" if o.events_dropped else "")
             if c == 7:
                 return f"{o.size_px[0]}×{o.size_px[1]}"
         if role == Qt.SizeHintRole and c == 0:

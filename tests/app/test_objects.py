@@ -92,3 +92,31 @@ def test_calibration_wizard_learns_previews_saves_and_uses(window, freefall_demo
     assert vf is not None
     assert window.pipeline_panel.pipeline.step("hot_pixels").config.mask == str(mask.resolve())
     wiz.close()
+
+
+def test_store_lets_old_unlabelled_events_go_beyond_its_budget():
+    import numpy as np
+
+    from evsort.app.objects_panel import ObjectStore
+    from evsort.inspection.events import Events
+    from evsort.inspection.objects import ObjectSample
+
+    def sample(i, n=1000):
+        rng = np.random.default_rng(i)
+        t = np.sort(rng.integers(i * 100_000, i * 100_000 + 50_000, n))
+        ev = Events(t, rng.integers(0, 20, n).astype(np.uint16), rng.integers(0, 20, n).astype(np.uint16),
+                    np.where(rng.random(n) < 0.5, 1, -1).astype(np.int8), 20, 20)
+        track = np.array([[t[0], 50.0 + i * 30, 50, 0, 0], [t[-1], 50.0 + i * 30, 60, 0, 0]])
+        return ObjectSample(i, 20, ev, int(t[0]), int(t[-1]), track, sensor_size=(346, 260))
+
+    store = ObjectStore(max_events=2500)
+    store.add(sample(0))
+    store.objects[0].label = "keep"
+    for i in (1, 2, 3):
+        store.add(sample(i))
+    assert store.held_events <= 2500
+    dropped = [o.uid for o in store.objects if o.events_dropped]
+    assert dropped == [2, 3] and not store.objects[0].events_dropped  # oldest unlabelled first; labels kept
+    assert store.objects[1].n_events == 1000 and store.objects[1].thumb.any()  # row and thumbnail stay
+    o, new = store.add(sample(1))  # seen again (a seek): its events come back
+    assert not new and not o.events_dropped and len(o.sample.events) == 1000
