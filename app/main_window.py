@@ -279,6 +279,7 @@ class MainWindow(QMainWindow):
         self.player.start()
         self.scanner = ScanThread(lambda: open_recording(path))
         self.scanner.scanned.connect(self._on_scanned)
+        self.scanner.progress.connect(self._on_scan_progress)
         self.scanner.failed.connect(lambda msg: self.statusBar().showMessage(f"timeline: {msg}"))
         self.scanner.start()
         self._add_recent(path)
@@ -419,6 +420,11 @@ class MainWindow(QMainWindow):
         self.view.set_hot_pixels(hot)
         objs = self.objects_panel.store.at(vf.t_us) if vf.t_us is not None else []
         self.view.set_objects(objs, vf.t_us)
+
+    def _on_scan_progress(self, part: dict) -> None:
+        if self.scan is None and part["t_first"] is not None:
+            self.timeline.set_rate(part["t_first"], part["bin_us"], part["counts"])
+            self.statusBar().showMessage(f"{self.path}: reading for the timeline… {part['events']:,} events so far")
 
     def _on_scanned(self, scan: dict) -> None:
         self.scan = scan

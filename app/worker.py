@@ -197,7 +197,10 @@ class ScanThread(QThread):
     """Reads the recording once for the timeline: first/last time and event rate per bin."""
 
     scanned = Signal(object)  # dict(t_first, t_last, bin_us, counts, events, frames)
+    progress = Signal(object)  # the same dict for the part read so far (long files fill the timeline as they go)
     failed = Signal(str)
+
+    PROGRESS_S = 1.0
 
     def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None):
         super().__init__(parent)
@@ -215,6 +218,7 @@ class ScanThread(QThread):
             counts = np.zeros(0, np.int64)
             t_first = t_last = None
             total = frames = 0
+            last_progress = time.perf_counter()
             try:
                 for chunk in reader.chunks():
                     if self._stop:
@@ -233,6 +237,11 @@ class ScanThread(QThread):
                         counts = np.concatenate([counts, np.zeros(c.shape[0] - counts.shape[0], np.int64)])
                     counts[: c.shape[0]] += c
                     total += len(ev)
+                    now = time.perf_counter()
+                    if now - last_progress > self.PROGRESS_S:
+                        last_progress = now
+                        self.progress.emit(dict(t_first=t_first, t_last=t_last, bin_us=self.bin_us, counts=counts.copy(),
+                                                events=total, frames=frames))
             finally:
                 close = getattr(reader, "close", None)
                 if close:

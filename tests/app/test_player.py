@@ -146,3 +146,22 @@ def test_real_davis346_frames(window, real):
     window.seek(t)
     vf = window.wait_frame(lambda vf: vf.mode == "frame" and vf.t_us >= t - 1000)
     assert vf is not None and vf.image.shape == (260, 346) and vf.image.std() > 10  # a real picture, not black
+
+
+def test_timeline_fills_while_a_long_file_is_read(qtbot, real):
+    from evsort.app.worker import ScanThread
+    from evsort.inspection.io import open_recording
+
+    path = real(BOXES)
+    scan = ScanThread(lambda: open_recording(path))
+    scan.PROGRESS_S = 0.0  # report after every chunk
+    parts = []
+    scan.progress.connect(parts.append)
+    with qtbot.waitSignal(scan.scanned, timeout=30_000) as done:
+        scan.start()
+    scan.wait()
+    qtbot.waitUntil(lambda: len(parts) >= 1, timeout=5_000)
+    full = done.args[0]
+    assert full["events"] == 162771 and full["counts"].sum() == 162771
+    assert all(p["events"] <= full["events"] for p in parts)
+    assert parts[0]["counts"].sum() == parts[0]["events"]
