@@ -60,18 +60,20 @@ class StageForm(QWidget):
 
     edit_requested = Signal(str, object)
 
-    def __init__(self, stage: Stage, stage_id: str, parent=None):
+    def __init__(self, stage: Stage, stage_id: str, parent=None, *, only: list[str] | None = None, title: bool = True):
         super().__init__(parent)
         self.stage = stage
         self.stage_id = stage_id
-        self.fields = type(stage.config).model_fields
+        fields = type(stage.config).model_fields
+        self.fields = {k: v for k, v in fields.items() if only is None or k in only}
         self.editors: dict[str, QWidget] = {}
         self.errors: dict[str, QLabel] = {}
         outer = QVBoxLayout(self)
         outer.setContentsMargins(0, 0, 0, 0)
-        title = QLabel(f"<b>{stage_id}</b> — {type(stage).summary or type(stage).__doc__ or ''}")
-        title.setWordWrap(True)
-        outer.addWidget(title)
+        if title:
+            head = QLabel(f"<b>{stage_id}</b> — {type(stage).summary or type(stage).__doc__ or ''}")
+            head.setWordWrap(True)
+            outer.addWidget(head)
         form = QFormLayout()
         outer.addLayout(form)
         for name, finfo in self.fields.items():
@@ -101,7 +103,8 @@ class StageForm(QWidget):
             form.addRow(label, box)
             self.editors[name] = editor
             self.errors[name] = err
-        outer.addStretch(1)
+        if title:
+            outer.addStretch(1)
 
     def _editor(self, name: str, finfo) -> QWidget:
         value = getattr(self.stage.config, name)

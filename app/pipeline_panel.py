@@ -28,10 +28,37 @@ from PySide6.QtWidgets import (
 from evsort.app.param_form import StageForm
 from evsort.inspection import presets
 from evsort.inspection.errors import EvsortError
-from evsort.inspection.pipeline import Pipeline
+from evsort.inspection.pipeline import Pipeline, PipelineSettings
+from evsort.inspection.stages import format_validation_error
 from evsort.inspection.registry import registry
 
-__all__ = ["PipelinePanel"]
+__all__ = ["PipelinePanel", "SettingsAsStage"]
+
+
+class SettingsAsStage:
+    """The ``[pipeline]`` settings seen as a stage, so :class:`StageForm` draws and checks them too."""
+
+    name = "pipeline"
+    summary = "how the stream is cut into packets"
+
+    def __init__(self, pipeline: Pipeline):
+        self.pipeline = pipeline
+
+    @property
+    def config(self) -> PipelineSettings:
+        return self.pipeline.settings
+
+    def make_config(self, config, **changes) -> PipelineSettings:
+        from pydantic import ValidationError
+
+        from evsort.inspection.errors import ConfigError
+
+        data = config.model_dump()
+        data.update(changes)
+        try:
+            return PipelineSettings(**data)
+        except ValidationError as e:
+            raise ConfigError(format_validation_error("pipeline", e, PipelineSettings)) from None
 
 
 class PipelinePanel(QWidget):
@@ -70,6 +97,9 @@ class PipelinePanel(QWidget):
         self.title = QLabel()
         self.title.setWordWrap(True)
         lay.addWidget(self.title)
+        self.settings_box = QVBoxLayout()
+        lay.addLayout(self.settings_box)
+        self.settings_form: StageForm | None = None
         split = QSplitter(Qt.Vertical)
         lay.addWidget(split, 1)
         upper = QWidget()
@@ -124,6 +154,7 @@ class PipelinePanel(QWidget):
         """Redraw the list from the pipeline (after a change), keeping or moving the selection."""
         current = select or (self.selected_id() if self.list.count() else None)
         self.title.setText(f"<b>{self.pipeline.name}</b> — {self.pipeline.settings.description}")
+        self._show_settings()
         i = self.preset_box.findText(self.pipeline.name)
         if i >= 0:
             self.preset_box.setCurrentIndex(i)
@@ -145,6 +176,15 @@ class PipelinePanel(QWidget):
             self._show_form(row)
         else:
             self._show_form(-1)
+
+    def _show_settings(self) -> None:
+        if self.settings_form is not None:
+            self.settings_form.setParent(None)
+            self.settings_form.deleteLater()
+        form = StageForm(SettingsAsStage(self.pipeline), "pipeline", only=["packet_us", "packet_events"], title=False)
+        form.edit_requested.connect(lambda f, v: self.apply(lambda p, f=f, v=v: p.set("pipeline", f, v), ("settings", "pipeline", f)))
+        self.settings_box.addWidget(form)
+        self.settings_form = form
 
     def selected_id(self) -> str | None:
         item = self.list.currentItem()
@@ -216,6 +256,9 @@ class PipelinePanel(QWidget):
         """Outcome of an applied change: redraw, and show the error where it belongs."""
         if isinstance(tag, tuple) and tag and tag[0] == "set" and self.form is not None and error:
             self.form.show_error(tag[2], error)
+            return
+        if isinstance(tag, tuple) and tag and tag[0] == "settings" and self.settings_form is not None and error:
+            self.settings_form.show_error(tag[2], error)
             return
         self.error.setText(error or "")
         sel = tag[1] if isinstance(tag, tuple) and len(tag) > 1 and tag[0] in ("move", "set") else None

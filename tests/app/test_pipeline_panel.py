@@ -124,3 +124,19 @@ def test_third_party_stage_gets_a_form(window):
         assert panel.pipeline.step("gui_test_thing").config.mode == "b"
     finally:
         registry.unregister("gui_test_thing")
+
+
+def test_packet_cutting_is_editable_too(window, real):
+    assert window.open_file(real(BOXES))
+    window.wait_frame()
+    form = window.pipeline_panel.settings_form
+    assert set(form.editors) == {"packet_us", "packet_events"}
+    form.set_text("packet_us", "0")
+    assert ">= 1" in form.errors["packet_us"].text()
+    window.pipeline_panel.settings_form.set_text("packet_us", "2000")
+    window.wait_frame(lambda vf: window.pipeline_panel.pipeline.settings.packet_us == 2000)
+    window.step()  # to the end of the packet the display stands in
+    a = window.wait_frame()
+    window.step()
+    b = window.wait_frame(lambda vf: vf.t_us > a.t_us)
+    assert b is not None and b.t_us - a.t_us == 2000  # one step is one (new, longer) packet
