@@ -191,6 +191,11 @@ class PlayerThread(QThread):
             self.playing = False
             msg = str(e) if isinstance(e, EvsortError) else f"{type(e).__name__}: {e}"
             self.failed.emit(msg)
+        finally:
+            try:
+                pb.close()  # here, in the thread that opened the reader
+            except Exception:  # closing a broken reader must not hide the error reported above
+                pass
 
 
 class ScanThread(QThread):

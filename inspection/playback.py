@@ -102,6 +102,7 @@ class Playback:
 
     def restart(self, t_target: int | None) -> None:
         """Start processing anew so that the display can show ``t_target`` (None: the beginning)."""
+        self.close()
         self.pipeline.reset()
         self.runner = Runner(self.pipeline, counts=True)
         t_skip = None if t_target is None else t_target - self.accumulator.accumulation_us - WARMUP_US
@@ -210,6 +211,18 @@ class Playback:
         self.restart(t)
         if t is not None:
             self.advance_to(t)
+
+    def close(self) -> None:
+        """Close the reader of the current run, in the calling thread.
+
+        Call it from the thread that ran the playback: some readers (SQLite
+        bags) must be closed in the thread that opened them, which garbage
+        collection in another thread would not do.
+        """
+        results = getattr(self, "_results", None)
+        if results is not None:
+            results.close()
+            self._results = iter(())
 
     @property
     def ended(self) -> bool:
