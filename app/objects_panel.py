@@ -349,7 +349,7 @@ class ObjectsPanel(QWidget):
                 self.model.row_changed(self.store.objects.index(seen))
         if samples:
             self._update_summary()
-            if new and len(self.store) <= 20:
+            if new and len(self.store) - new <= 20:  # fit the columns to the first rows, then leave them to the user
                 self.table.resizeColumnsToContents()
         return new
 

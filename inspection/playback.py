@@ -77,6 +77,7 @@ class Playback:
         self.accumulator = FrameAccumulator(self.width, self.height, accumulation_us)
         #: First event time of the recording (None until the first packet was read).
         self.t_first: int | None = None
+        self._t_last_seen: int | None = None  # latest event time read so far (skipped chunks included)
         #: Displayed time: the accumulator holds what happened up to here.
         self.t_display: int | None = None
         self.error: str | None = None
@@ -92,6 +93,8 @@ class Playback:
                 ev = chunk.events
                 if self.t_first is None and len(ev):
                     self.t_first = int(ev.t[0])
+                if len(ev):
+                    self._t_last_seen = int(ev.t[-1])
                 if t_skip is not None and len(ev) and int(ev.t[-1]) < t_skip:
                     continue
                 if t_skip is not None and len(ev) and int(ev.t[0]) < t_skip:
@@ -117,7 +120,7 @@ class Playback:
         self.t_processed: int | None = None
         self.exhausted = False
         self.error = None
-        self.t_display = t_target
+        self.t_display = None  # set by the next advance (to the target, or the end when the target is past it)
 
     def _pull(self) -> bool:
         """Process one more packet into the buffer; False at the end of the stream or on an error."""
@@ -203,7 +206,12 @@ class Playback:
         if self.t_display is not None and self.t_processed is not None and self.t_display <= t_us <= self.t_processed:
             return self.advance_to(t_us)  # already processed ahead: keep going
         self.restart(t_us)
-        return self.advance_to(t_us)
+        t = self.advance_to(t_us)
+        if self.exhausted and self.t_processed is None and self._t_last_seen is not None and t_us > self._t_last_seen:
+            # past the end: everything was skipped; show the recording's last moment instead
+            self.restart(self._t_last_seen)
+            t = self.advance_to(self._t_last_seen)
+        return t
 
     def changed(self) -> None:
         """The pipeline was edited: show the displayed time again, processed with the new settings."""

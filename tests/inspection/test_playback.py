@@ -73,3 +73,11 @@ def test_the_end_of_the_stream_is_not_passed(noise_file):
     t = pb.advance_to(pb.t_first + 10_000_000)
     assert pb.ended and t <= t_last + 500
     assert pb.meters().rows[0][2] == 200_000  # the source delivered every event
+
+
+def test_seeking_past_the_end_shows_the_last_window(noise_file):
+    pb = make(noise_file)
+    t_last = int(open_recording(noise_file).read_all().events.t[-1])
+    t = pb.seek(t_last + 1_000_000)
+    assert t_last <= t <= t_last + 500
+    assert pb.raw_events_in_window() == raw_between(noise_file, t - 5000, t) > 0
