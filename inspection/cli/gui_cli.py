@@ -84,7 +84,9 @@ def register(app: typer.Typer) -> None:
         qapp = _qt_app(headless=shot is not None)
         from evsort.app.main_window import MainWindow, settings_for
 
-        if shot is not None and settings is None:  # a headless run leaves the user's settings alone
+        if shot is not None and settings is None:
+            # the user's current pipeline, but a headless run leaves the user's settings (layout, recent files) alone
+            config = config or settings_for().value("last_preset", None)
             settings = Path(tempfile.mkdtemp(prefix="evsort-gui-")) / "settings.ini"
         win = MainWindow(settings_for(str(settings) if settings else None), config=config)
         if shot is not None:
