@@ -259,6 +259,9 @@ class MainWindow(QMainWindow):
             self.show_error("Cannot open recording", f"{path}: {type(e).__name__}: {e}")
             return False
         self._stop_threads()
+        if self.wizard is not None:  # it calibrates the previous recording
+            self.wizard.close()
+            self.wizard = None
         self.playing = False
         self._update_play_button()
         self.path = path
