@@ -52,8 +52,12 @@ class EventView(pg.GraphicsLayoutWidget):
         self.drawn_objects: list[tuple[int, float, float, bool]] = []
 
     def set_image(self, img: np.ndarray, mode: str) -> None:
-        levels = None if img.ndim == 3 else (0, 255)
-        self.image.setImage(img, autoLevels=False, levels=levels if levels else (0, 255))
+        if img.dtype == np.uint8:
+            levels = (0, 255)
+        else:  # e.g. 10- or 16-bit APS frames: stretch to what the type can hold
+            info = np.iinfo(img.dtype) if np.issubdtype(img.dtype, np.integer) else None
+            levels = (0, float(info.max)) if info is not None else (float(np.nanmin(img)), float(np.nanmax(img)) or 1.0)
+        self.image.setImage(img, autoLevels=False, levels=levels)
         size = (img.shape[1], img.shape[0])
         if size != self._size:
             self._size = size
