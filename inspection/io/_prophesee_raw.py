@@ -265,7 +265,7 @@ class PropheseeRawReader(Reader):
             if n:
                 t_prev = int(t[n - 1])
             trig = Triggers(tt[:nt].copy(), tk[:nt].copy()) if nt else None
-            yield RecordingChunk(events=ev, triggers=trig, extra={"byte_offset": offset, "_checked": clean})
+            yield RecordingChunk(events=ev, triggers=trig, extra={"byte_offset": offset, "validated": clean})
         self.stats = {k: int(state[i]) for k, i in STATE_SLOTS.items()}
 
     def _locate(self, words: np.ndarray, start: int, before: np.ndarray, k: int, capacity: int) -> int:
@@ -292,30 +292,6 @@ class PropheseeRawReader(Reader):
             else:
                 lo = mid + 1
         return lo - 1
-
-    def chunks(self) -> Iterator[RecordingChunk]:
-        """Stream the recording as checked chunks.
-
-        Same contract as :meth:`Reader.chunks`; chunks that :meth:`_chunks`
-        already found clean skip the second validation pass.
-        """
-        t_prev = _T_MIN
-        for chunk in self._chunks():
-            ev = chunk.events
-            checked = chunk.extra.pop("_checked", False)
-            if len(ev):
-                if not (checked and ev.t[0] >= t_prev):
-                    prob = ev.first_problem(t_prev)
-                    if prob is not None:
-                        if not self.repair:
-                            self._raise_at(chunk, *prob)
-                        keep = ev.valid_mask(t_prev)
-                        self._count_dropped(ev, keep, t_prev)
-                        ev = ev[keep]
-                        chunk.events = ev
-                if len(ev):
-                    t_prev = int(ev.t[-1])
-            yield chunk
 
     def _scan_sensor_size(self) -> tuple[int, int]:
         """Decode the whole file once (bounded memory) for the largest x and y."""

@@ -56,8 +56,9 @@ class Reader(ABC):
     A chunk's ``extra`` may hold ``"byte_offset"`` (where its data starts in the
     file), ``"bytes_per_event"`` (fixed-size formats) or ``"line"`` (text formats,
     line of its first event) so errors can point at the exact place. A reader whose
-    decoder already checked the events (continuity with the previous chunk
-    included) sets ``extra["validated"] = True`` and the check is not repeated.
+    decoder already checked the events within the chunk sets
+    ``extra["validated"] = True``; the check is then not repeated (continuity with
+    the previous chunk is still checked here).
     """
 
     format: ClassVar[str] = ""
@@ -99,7 +100,8 @@ class Reader(ABC):
         t_prev = np.iinfo(np.int64).min
         for chunk in self._chunks():
             ev = chunk.events
-            if len(ev) and chunk.extra.get("validated") and not self.repair:
+            checked = chunk.extra.pop("validated", False)
+            if len(ev) and checked and not self.repair and ev.t[0] >= t_prev:
                 t_prev = int(ev.t[-1])
             elif len(ev):
                 prob = ev.first_problem(t_prev)

@@ -153,7 +153,7 @@ class PendingChunk:
             events = Events(self.t[:k], self.x[:k], self.y[:k], self.p[:k], self.width, self.height)
         extra: dict = {
             "byte_offset": self.first_offset if self.first_offset is not None else 0,
-            "events_checked": not self.bad,
+            "validated": not self.bad,
             "packet_offsets": np.asarray(self.offsets, dtype=np.int64),
             "packet_starts": np.asarray(self.starts, dtype=np.int64),
         }

@@ -228,28 +228,6 @@ class Aedat4Reader(Reader):
         )
 
     # streaming ---------------------------------------------------------------------
-    def chunks(self) -> Iterator[RecordingChunk]:
-        """Stream the recording as checked chunks.
-
-        The event model is checked while the events are unpacked (one pass
-        instead of two); only a chunk flagged there goes through the base
-        class's check, which finds and reports the exact event. ``--repair``
-        takes the base class's path throughout.
-        """
-        if self.repair:
-            yield from super().chunks()
-            return
-        t_prev = np.iinfo(np.int64).min
-        for chunk in self._chunks():
-            ev = chunk.events
-            if len(ev):
-                if not chunk.extra.get("events_checked", False):
-                    prob = ev.first_problem(t_prev)
-                    if prob is not None:
-                        self._raise_at(chunk, *prob)
-                t_prev = int(ev.t[-1])
-            yield chunk
-
     def _raw_packets(self) -> Iterator[tuple[int, int, str, bytes]]:
         """``(file offset, stream id, type, compressed payload)`` of the streams read, in file order."""
         # packets of streams not read are skipped without decompressing them
