@@ -46,8 +46,8 @@ def bin_packet(x, y, t, t_end, time_scale_us, cell, n, w, wx, wy, wt, touched):
             k += 1
         n[cy, cx] += 1
         w[cy, cx] += wi
-        wx[cy, cx] += wi * (x[i] + 0.5)
-        wy[cy, cx] += wi * (y[i] + 0.5)
+        wx[cy, cx] += wi * x[i]
+        wy[cy, cx] += wi * y[i]
         wt[cy, cx] += wi * dt
     return k
 
@@ -137,8 +137,8 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
     st = np.zeros(m)
     # one pass for all clusters: each event goes to the nearest mode within the radius
     for i in range(x.shape[0]):
-        xi = x[i] + 0.5
-        yi = y[i] + 0.5
+        xi = float(x[i])
+        yi = float(y[i])
         if xi < bx0 or xi > bx1 or yi < by0 or yi > by1:
             continue
         best = -1
@@ -158,8 +158,8 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
         k = cnt[s]
         if k == 0:
             continue
-        out[s, 0] = 0.5 + 0.5 * (_hist_percentile(hx[s], lox[s], k, pct) + _hist_percentile(hx[s], lox[s], k, 100.0 - pct))
-        out[s, 1] = 0.5 + 0.5 * (_hist_percentile(hy[s], loy[s], k, pct) + _hist_percentile(hy[s], loy[s], k, 100.0 - pct))
+        out[s, 0] = 0.5 * (_hist_percentile(hx[s], lox[s], k, pct) + _hist_percentile(hx[s], lox[s], k, 100.0 - pct))
+        out[s, 1] = 0.5 * (_hist_percentile(hy[s], loy[s], k, pct) + _hist_percentile(hy[s], loy[s], k, 100.0 - pct))
         age[s] = st[s] / k
     return out, age
 
@@ -248,8 +248,8 @@ def density_seeds(n, block, min_count):
                         if s[yy, xx] > v or (s[yy, xx] == v and (yy * bw + xx) < (by * bw + bx)):
                             best = False
             if best:
-                out[k, 0] = (bx + 0.5) * block
-                out[k, 1] = (by + 0.5) * block
+                out[k, 0] = (bx + 0.5) * block - 0.5
+                out[k, 1] = (by + 0.5) * block - 0.5
                 k += 1
     return out[:k]
 
@@ -343,8 +343,8 @@ def support(cn, cw, cpx, cpy, cwt, ccx, ccy, modes_px, cell, radius_px):
         st = 0.0
         c = 0
         for j in range(cn.shape[0]):
-            px = (ccx[j] + 0.5) * cell
-            py = (ccy[j] + 0.5) * cell
+            px = (ccx[j] + 0.5) * cell - 0.5
+            py = (ccy[j] + 0.5) * cell - 0.5
             if (px - mx) ** 2 + (py - my) ** 2 > r2:
                 continue
             c += cn[j]
@@ -379,10 +379,10 @@ def gather_rois(x, y, t, p, t0s, t1s, c0s, c1s, half):
         span = float(t1s[k] - t0s[k])
         vx = (c1s[k, 0] - c0s[k, 0]) / span if span > 0 else 0.0
         vy = (c1s[k, 1] - c0s[k, 1]) / span if span > 0 else 0.0
-        lo_x = min(c0s[k, 0], c1s[k, 0]) - half - 0.5
-        hi_x = max(c0s[k, 0], c1s[k, 0]) + half - 0.5
-        lo_y = min(c0s[k, 1], c1s[k, 1]) - half - 0.5
-        hi_y = max(c0s[k, 1], c1s[k, 1]) + half - 0.5
+        lo_x = min(c0s[k, 0], c1s[k, 0]) - half
+        hi_x = max(c0s[k, 0], c1s[k, 0]) + half
+        lo_y = min(c0s[k, 1], c1s[k, 1]) - half
+        hi_y = max(c0s[k, 1], c1s[k, 1]) + half
         c = 0
         for i in range(n):
             xi = float(x[i])
@@ -390,7 +390,7 @@ def gather_rois(x, y, t, p, t0s, t1s, c0s, c1s, half):
             if xi < lo_x or xi > hi_x or yi < lo_y or yi > hi_y:
                 continue
             dt = min(max(float(t[i] - t0s[k]), 0.0), span)
-            if abs(xi + 0.5 - c0s[k, 0] - vx * dt) <= half and abs(yi + 0.5 - c0s[k, 1] - vy * dt) <= half:
+            if abs(xi - c0s[k, 0] - vx * dt) <= half and abs(yi - c0s[k, 1] - vy * dt) <= half:
                 hit[k, i] = True
                 c += 1
         cnt[k + 1] = c

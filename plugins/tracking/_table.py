@@ -270,10 +270,10 @@ def gather_into(x, y, t, p, T, half, lt, lx, ly, lp, lu, n):
         vx[q] = (T[k, S0] - x0[q]) / sp if sp > 0 else 0.0
         vy[q] = (T[k, S0 + 3] - y0[q]) / sp if sp > 0 else 0.0
         uid[q] = np.int64(T[k, UID])
-        bx0 = min(bx0, min(x0[q], T[k, S0]) - half - 0.5)
-        bx1 = max(bx1, max(x0[q], T[k, S0]) + half - 0.5)
-        by0 = min(by0, min(y0[q], T[k, S0 + 3]) - half - 0.5)
-        by1 = max(by1, max(y0[q], T[k, S0 + 3]) + half - 0.5)
+        bx0 = min(bx0, min(x0[q], T[k, S0]) - half)
+        bx1 = max(bx1, max(x0[q], T[k, S0]) + half)
+        by0 = min(by0, min(y0[q], T[k, S0 + 3]) - half)
+        by1 = max(by1, max(y0[q], T[k, S0 + 3]) + half)
     for i in range(x.shape[0]):
         xi = float(x[i])
         yi = float(y[i])
@@ -282,7 +282,7 @@ def gather_into(x, y, t, p, T, half, lt, lx, ly, lp, lu, n):
         ti = float(t[i])
         for q in range(nl):
             dt = min(max(ti - t0[q], 0.0), span[q])
-            if abs(xi + 0.5 - x0[q] - vx[q] * dt) <= half and abs(yi + 0.5 - y0[q] - vy[q] * dt) <= half:
+            if abs(xi - x0[q] - vx[q] * dt) <= half and abs(yi - y0[q] - vy[q] * dt) <= half:
                 lt[n] = t[i]
                 lx[n] = x[i]
                 ly[n] = y[i]

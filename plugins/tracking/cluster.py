@@ -94,8 +94,8 @@ def _run(x, y, t, c, next_uid, next_update, radius, mixing, vtau, mtau, min_mass
                     log[nl, 5] = c[k, VY]
                     nl += 1
             next_update += interval
-        xi = x[i] + 0.5
-        yi = y[i] + 0.5
+        xi = x[i]
+        yi = y[i]
         # of the clusters whose radius holds the event, the best-supported one takes it: a young
         # noise cluster inside an object must not steal the object's events
         best = -1

@@ -20,11 +20,20 @@ from evsort.plugins.tracking.kalman import CentreFilter
 
 #: Time step of the grid on which the fully-visible span is resolved.
 SPAN_RESOLUTION_US = 50
+#: Geometry shared with the simulator and the data-set cropper: pixel ``x`` has its centre
+#: at coordinate ``x``; the ROI of side ``roi`` centred on ``cx`` starts at column
+#: ``ceil(cx - roi/2)`` (``CORNER_EPS`` keeps a centre exactly on a half pixel stable).
+CORNER_EPS = 1e-6
+
+
+def roi_corner(cx, roi: int):
+    """Left column (or top row) of the ROI centred on ``cx`` (scalar or array)."""
+    return np.ceil(np.asarray(cx) - roi / 2.0 - CORNER_EPS).astype(np.int64)
 
 
 @numba.njit(cache=True, nogil=True)
 def _roi_relative(x, y, t, tt, cx, cy, roi):
-    """ROI-relative pixel of each event, centre interpolated at the event's time; -1 when outside."""
+    """ROI-relative pixel of each event (column ``x - ceil(cx - roi/2)``), centre interpolated at the event's time; -1 when outside."""
     n = x.shape[0]
     rx = np.empty(n, np.int32)
     ry = np.empty(n, np.int32)
@@ -45,8 +54,8 @@ def _roi_relative(x, y, t, tt, cx, cy, roi):
             a = (ti - tt[j]) / (tt[j + 1] - tt[j]) if tt[j + 1] > tt[j] else 0.0
             px = cx[j] + a * (cx[j + 1] - cx[j])
             py = cy[j] + a * (cy[j + 1] - cy[j])
-        u = int(math.floor(x[i] + 0.5 - (px - half)))
-        v = int(math.floor(y[i] + 0.5 - (py - half)))
+        u = int(x[i]) - int(math.ceil(px - half - CORNER_EPS))
+        v = int(y[i]) - int(math.ceil(py - half - CORNER_EPS))
         if 0 <= u < roi and 0 <= v < roi:
             rx[i] = u
             ry[i] = v
@@ -63,8 +72,8 @@ def fully_visible_span(tt: np.ndarray, cx: np.ndarray, cy: np.ndarray, roi: int,
     fine = np.arange(tt[0], tt[-1] + 1, SPAN_RESOLUTION_US, dtype=np.float64)
     x = np.interp(fine, tt, cx)
     y = np.interp(fine, tt, cy)
-    h = roi / 2.0
-    inside = (x - h >= 0) & (x + h <= width) & (y - h >= 0) & (y + h <= height)
+    left, top = roi_corner(x, roi), roi_corner(y, roi)
+    inside = (left >= 0) & (left + roi <= width) & (top >= 0) & (top + roi <= height)
     if not inside.any():
         return None
     # longest run of True
@@ -81,12 +90,11 @@ def crop_frames(frames: list[tuple[int, np.ndarray]], tt, cx, cy, roi: int) -> F
         return None
     out = []
     ts = []
-    h = roi // 2
     for t, img in frames:
         if t < tt[0] or t > tt[-1]:
             continue
-        x = int(round(float(np.interp(t, tt, cx)))) - h
-        y = int(round(float(np.interp(t, tt, cy)))) - h
+        x = int(roi_corner(float(np.interp(t, tt, cx)), roi))
+        y = int(roi_corner(float(np.interp(t, tt, cy)), roi))
         crop = np.zeros((roi, roi) + img.shape[2:], dtype=img.dtype)
         H, W = img.shape[:2]
         x0, y0 = max(0, x), max(0, y)
