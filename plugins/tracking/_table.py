@@ -18,6 +18,8 @@ import math
 import numba
 import numpy as np
 
+from evsort.plugins.tracking._density import detect
+
 ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV = range(10)
 S0 = 10  # s[a, i] at S0 + 3a + i
 P0 = 16  # P[a, i, j] at P0 + 9a + 3i + j
@@ -293,22 +295,6 @@ def gather_into(x, y, t, p, T, half, lt, lx, ly, lp, lu, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def take_uid(lu, n, uid):
-    """Indices of log rows of track ``uid``."""
-    cnt = 0
-    for i in range(n):
-        if lu[i] == uid:
-            cnt += 1
-    out = np.empty(cnt, np.int64)
-    j = 0
-    for i in range(n):
-        if lu[i] == uid:
-            out[j] = i
-            j += 1
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
 def alive_mask(lu, n, alive_uids):
     """Rows of the log whose uid is among ``alive_uids`` (sorted)."""
     keep = np.zeros(n, np.bool_)
@@ -340,3 +326,37 @@ def smooth(ts, states, covs, order, q):
             out[k, a, :d] = states[k, a, :d] + G @ (out[k + 1, a, :d] - sp)
             Pout[k, a, :d, :d] = Pk + G @ (Pout[k + 1, a, :d, :d] - Pp) @ G.T
     return out
+
+
+# parameter vector of track_packet (built once per configuration)
+(PW, PH, PCELL, PTSCALE, PBW, PBLOCK, PSEEDMIN, PHALF, PMERGE, PRADIUS, PMINEV, PMAXIT, PEXT, PORDER, PQ, PR,
+ PGATE, PCONF, PCOAST, PMINLIFE, PVX0, PVY0, PVSTD, PMARGIN) = range(24)
+NPARAM = 24
+
+
+@numba.njit(cache=True, nogil=True)
+def track_packet(x, y, t, p, t_start, t_end, T, P, grids_n, grids_f, touched, ids, hist, hn, ended,
+                 lt, lx, ly, lp, lu, ln):
+    """One packet through the whole mean-shift tracker in a single call.
+
+    Detection (:func:`~._density.detect`), the track table step and the ROI
+    event hand-out; returns ``(hn, n_ended, ln, live)``.
+    """
+    preds = predicted_centres(T, t_end)
+    if x.shape[0] >= P[PMINEV]:
+        meas, ages = detect(x, y, t, t_end, grids_n, grids_f, touched, preds, int(P[PW]), int(P[PH]), int(P[PCELL]),
+                            P[PTSCALE], P[PBW], int(P[PBLOCK]), int(P[PSEEDMIN]), P[PHALF], P[PMERGE], P[PRADIUS],
+                            int(P[PMINEV]), int(P[PMAXIT]), P[PEXT])
+    else:
+        meas = np.empty((0, 2))
+        ages = np.empty(0)
+    hn, n_end = step_tracks(T, preds, meas, ages, t_start, t_end, int(P[PORDER]), P[PQ], P[PR], P[PGATE],
+                            int(P[PCONF]), P[PCOAST], P[PMINLIFE], int(P[PW]), int(P[PH]), P[PHALF],
+                            P[PVX0], P[PVY0], P[PVSTD], ids, hist, hn, ended)
+    if x.shape[0]:
+        ln = gather_into(x, y, t, p, T, P[PHALF] + P[PMARGIN], lt, lx, ly, lp, lu, ln)
+    live = 0
+    for k in range(T.shape[0]):
+        if T[k, ALIVE] != 0:
+            live += 1
+    return hn, n_end, ln, live

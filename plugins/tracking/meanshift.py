@@ -22,9 +22,8 @@ from evsort.inspection.objects import ObjectSample
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
 from evsort.plugins.tracking import _density
-from evsort.inspection.events import Events
 from evsort.plugins.tracking import _table
-from evsort.plugins.tracking.samples import build_sample
+from evsort.plugins.tracking.samples import build_sample, roi_events_from_log
 
 
 class MeanShiftConfig(StageConfig):
@@ -78,10 +77,13 @@ class MeanShiftTracker(TrackerStage):
         self._ln = 0
         self._frames: dict[int, list] = {}
         self._grid_cache = None
+        self._live = 0
+        self._P = None  # kernel parameters, built on first use from config and sensor
 
     def on_config_changed(self) -> None:
         if self._T.shape[0] != self.config.max_tracks:
             self.reset()
+        self._P = None
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
@@ -117,7 +119,7 @@ class MeanShiftTracker(TrackerStage):
                 grown = np.zeros((max(2 * need, 2 * self._hist.shape[0]), _table.HCOL))
                 grown[: self._hn] = self._hist[: self._hn]
                 self._hist = grown
-        live = self.live_tracks + 1
+        live = self._live + 1
         need = self._ln + n_events * live
         if need > self._log[0].shape[0]:
             self._compact()
@@ -141,45 +143,48 @@ class MeanShiftTracker(TrackerStage):
                 a[: len(kept)] = kept
             self._ln = int(keep.sum())
 
+    def _params(self) -> np.ndarray:
+        """The configuration as the parameter vector of the packet kernel."""
+        c = self.config
+        half = c.roi_size / 2.0
+        bw = self._radius(c.bandwidth_px, c.roi_size / 3.0)
+        P = np.zeros(_table.NPARAM)
+        P[_table.PW], P[_table.PH] = self.context.width, self.context.height
+        P[_table.PCELL], P[_table.PTSCALE], P[_table.PBW] = c.cell_px, c.time_scale_us, bw
+        P[_table.PBLOCK], P[_table.PSEEDMIN] = max(1, int(round(bw / c.cell_px))), max(1, c.min_events // 4)
+        P[_table.PHALF], P[_table.PMERGE] = half, self._radius(c.merge_px, bw)
+        P[_table.PRADIUS], P[_table.PMINEV], P[_table.PMAXIT] = self._radius(c.support_radius_px, half), c.min_events, c.max_iter
+        P[_table.PEXT] = c.extent_percentile if c.centre == "extent" else 0.0
+        P[_table.PORDER], P[_table.PQ], P[_table.PR] = 2 if c.motion_model == "cv" else 3, c.process_noise, c.measurement_px**2
+        P[_table.PGATE], P[_table.PCONF] = self._radius(c.gate_px, half), c.confirmations
+        P[_table.PCOAST], P[_table.PMINLIFE] = c.max_coast_us, c.min_lifetime_us
+        P[_table.PVX0], P[_table.PVY0] = c.initial_velocity_px_per_ms
+        P[_table.PVSTD], P[_table.PMARGIN] = c.initial_velocity_std, c.margin_px
+        return P
+
     # processing --------------------------------------------------------------------
     def process(self, packet: Packet) -> list[ObjectSample]:
         if self.context is None:
             self.setup(StreamContext(packet.events.width, packet.events.height))
-        c = self.config
         ev = packet.events
-        t_end = float(packet.t_end)
-        half_roi = c.roi_size / 2.0
-        bandwidth = self._radius(c.bandwidth_px, c.roi_size / 3.0)
-        preds = _table.predicted_centres(self._T, t_end)
-        if len(ev) >= c.min_events:
-            gn, gf, touched = self._grids()
-            meas, ages = _density.detect(
-                ev.x, ev.y, ev.t, t_end, gn, gf, touched, preds,
-                self.context.width, self.context.height, c.cell_px, c.time_scale_us, bandwidth,
-                max(1, int(round(bandwidth / c.cell_px))), max(1, c.min_events // 4), half_roi,
-                self._radius(c.merge_px, bandwidth), self._radius(c.support_radius_px, half_roi), c.min_events, c.max_iter, c.extent_percentile if c.centre == "extent" else 0.0,
-            )
-        elif not self._T[:, _table.ALIVE].any():
+        if self._live == 0 and len(ev) < self.config.min_events:
             return []
-        else:
-            meas, ages = np.empty((0, 2)), np.empty(0)
+        if self._P is None:
+            self._P = self._params()
         self._reserve(len(ev))
-        ended = self._ended
-        vx0, vy0 = c.initial_velocity_px_per_ms
-        self._hn, n_end = _table.step_tracks(
-            self._T, preds, meas, ages, float(packet.t_start), t_end, 2 if c.motion_model == "cv" else 3,
-            c.process_noise, c.measurement_px**2, self._radius(c.gate_px, half_roi), c.confirmations,
-            float(c.max_coast_us), float(c.min_lifetime_us), self.context.width, self.context.height, half_roi,
-            vx0, vy0, c.initial_velocity_std, self._ids, self._hist, self._hn, ended,
+        gn, gf, touched = self._grids()
+        lt, lx, ly, lp, lu = self._log
+        self._hn, n_end, self._ln, self._live = _table.track_packet(
+            ev.x, ev.y, ev.t, ev.p, float(packet.t_start), float(packet.t_end), self._T, self._P, gn, gf, touched,
+            self._ids, self._hist, self._hn, self._ended, lt, lx, ly, lp, lu, self._ln,
         )
-        if len(ev):
-            lt, lx, ly, lp, lu = self._log
-            self._ln = _table.gather_into(ev.x, ev.y, ev.t, ev.p, self._T, half_roi + c.margin_px, lt, lx, ly, lp, lu, self._ln)
         if packet.frames is not None and len(packet.frames):
             for uid in self._T[self._T[:, _table.ALIVE] != 0, _table.UID].astype(np.int64):
                 self._frames.setdefault(int(uid), []).extend(zip(packet.frames.t.tolist(), packet.frames.images))
+        if not n_end:
+            return []
         done = []
-        for uid, oid, emit in ended[:n_end]:
+        for uid, oid, emit in self._ended[:n_end]:
             frames = self._frames.pop(int(uid), [])
             if emit:
                 done.append(self._build(int(uid), int(oid), frames))
@@ -194,10 +199,13 @@ class MeanShiftTracker(TrackerStage):
         ts = rows[:, 1].copy()
         order = 2 if c.motion_model == "cv" else 3
         states = _table.smooth(ts, rows[:, 2:8].reshape(-1, 2, 3).copy(), rows[:, 8:26].reshape(-1, 2, 3, 3).copy(), order, c.process_noise)
-        idx = _table.take_uid(self._log[4], self._ln, uid)
-        lt, lx, ly, lp, _ = self._log
-        ev = Events(lt[idx], lx[idx], ly[idx], lp[idx], self.context.width, self.context.height)
-        return build_sample(oid, c.roi_size, (self.context.width, self.context.height), ts, states, ev, frames,
+        lt, lx, ly, lp, lu = self._log
+        n = self._ln
+
+        def roi_events(tt, cx, cy):
+            return roi_events_from_log(lt, lx, ly, lp, lu, n, uid, tt, cx, cy, c.roi_size)
+
+        return build_sample(oid, c.roi_size, (self.context.width, self.context.height), ts, states, roi_events, frames,
                             self.context.source if self.context else None)
 
     def finish(self) -> list[ObjectSample]:

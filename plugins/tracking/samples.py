@@ -65,6 +65,40 @@ def _roi_relative(x, y, t, tt, cx, cy, roi):
     return rx, ry
 
 
+@numba.njit(cache=True, nogil=True)
+def roi_events_from_log(lt, lx, ly, lp, lu, n, uid, tt, cx, cy, roi):
+    """Events of track ``uid`` in the event log, placed in the ROI centred on the track at each event's time.
+
+    One pass over the log (which holds the events in time order per track);
+    returns ``t, x, y, p`` of the events inside the ROI, ``x/y`` relative to it.
+    """
+    idx = np.empty(n, np.int64)
+    k = 0
+    for i in range(n):
+        if lu[i] == uid:
+            idx[k] = i
+            k += 1
+    idx = idx[:k]
+    rx, ry = _roi_relative(lx[idx], ly[idx], lt[idx], tt, cx, cy, roi)
+    m = 0
+    for j in range(k):
+        if rx[j] >= 0:
+            m += 1
+    ot = np.empty(m, np.int64)
+    ox = np.empty(m, np.uint16)
+    oy = np.empty(m, np.uint16)
+    op = np.empty(m, np.int8)
+    q = 0
+    for j in range(k):
+        if rx[j] >= 0:
+            ot[q] = lt[idx[j]]
+            ox[q] = rx[j]
+            oy[q] = ry[j]
+            op[q] = lp[idx[j]]
+            q += 1
+    return ot, ox, oy, op
+
+
 def fully_visible_span(tt: np.ndarray, cx: np.ndarray, cy: np.ndarray, roi: int, width: int, height: int):
     """Longest span in which the ROI square centred on the track lies inside the sensor, or None."""
     if tt.size == 0:
@@ -148,22 +182,27 @@ def dense_track(ts: np.ndarray, states: np.ndarray) -> np.ndarray:
 
 
 def build_sample(object_id: int, roi_size: int, sensor: tuple[int, int], ts: np.ndarray, states: np.ndarray,
-                 ev: Events, frames: list, source: str | None) -> ObjectSample:
+                 ev, frames: list, source: str | None) -> ObjectSample:
     """The object sample of a finished track.
 
     ``ts``/``states`` are the smoothed centre states (n, 2, ≥2: position, velocity
-    per axis); ``ev`` the raw events kept near the track; ``frames`` (t, image) pairs.
+    per axis); ``ev`` the raw events kept near the track (:class:`Events`), or a
+    callable ``(ts, cx, cy) -> (t, x, y, p)`` giving the ROI-relative events;
+    ``frames`` (t, image) pairs.
     """
     w, h = sensor
     keep = np.concatenate([[True], np.diff(ts) > 0])
     ts, states = ts[keep], states[keep]
     cx = np.ascontiguousarray(states[:, 0, 0])
     cy = np.ascontiguousarray(states[:, 1, 0])
-    if len(ev) > 1 and np.any(np.diff(ev.t) < 0):
-        ev = ev[np.argsort(ev.t, kind="stable")]
-    rx, ry = _roi_relative(ev.x, ev.y, ev.t, ts, cx, cy, roi_size)
-    inside = rx >= 0
-    rel = Events(ev.t[inside], rx[inside], ry[inside], ev.p[inside], roi_size, roi_size)
+    if callable(ev):
+        rel = Events(*ev(ts, cx, cy), roi_size, roi_size)
+    else:
+        if len(ev) > 1 and np.any(np.diff(ev.t) < 0):
+            ev = ev[np.argsort(ev.t, kind="stable")]
+        rx, ry = _roi_relative(ev.x, ev.y, ev.t, ts, cx, cy, roi_size)
+        inside = rx >= 0
+        rel = Events(ev.t[inside], rx[inside], ry[inside], ev.p[inside], roi_size, roi_size)
     return ObjectSample(
         object_id=object_id,
         roi_size=roi_size,
