@@ -179,7 +179,7 @@ def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell
     wy = grids_f[2]
     wt = grids_f[3]
     k = bin_packet(x, y, t, t_end, time_scale_us, cell, grids_n, w, wx, wy, wt, touched)
-    dens = density_seeds(grids_n, block, seed_min)
+    dens = density_seeds(grids_n, block, seed_min, touched, k)
     seeds = np.empty((preds.shape[0] + dens.shape[0], 2))
     m = 0
     for i in range(preds.shape[0]):
@@ -223,15 +223,16 @@ def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell
 
 
 @numba.njit(cache=True, nogil=True)
-def density_seeds(n, block, min_count):
+def density_seeds(n, block, min_count, touched, k):
     """Centres (in cells) of ``block``×``block`` cell blocks holding ≥ ``min_count`` events that are local maxima."""
     gh, gw = n.shape
     bh = (gh + block - 1) // block
     bw = (gw + block - 1) // block
     s = np.zeros((bh, bw), np.int64)
-    for cy in range(gh):
-        for cx in range(gw):
-            s[cy // block, cx // block] += n[cy, cx]
+    for j in range(k):  # only the cells this packet reached
+        cy = touched[j] // gw
+        cx = touched[j] - cy * gw
+        s[cy // block, cx // block] += n[cy, cx]
     out = np.empty((bh * bw, 2), np.float64)
     k = 0
     for by in range(bh):
