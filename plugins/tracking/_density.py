@@ -204,7 +204,8 @@ def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell
         return np.empty((0, 2)), np.empty(0)
     cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grids_n, w, wx, wy, wt, touched, k)
     clear_cells(grids_n, w, wx, wy, wt, touched, k)
-    modes = mean_shift(cw, cpx, cpy, seeds[:m], bandwidth, max_iter, 0.1)
+    # the mode only has to find the object: the extent pass then measures its centre exactly
+    modes = mean_shift(cw, cpx, cpy, seeds[:m], bandwidth, max_iter, 0.5)
     modes = merge_modes(modes, merge_px)
     count, cen, age = support(cn, cw, cpx, cpy, cwt, ccx, ccy, modes, float(cell), radius_px)
     ok = count >= min_events
