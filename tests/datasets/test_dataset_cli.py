@@ -97,11 +97,8 @@ def test_make_rejects_unknown_scene(tmp_path, capsys):
 
 
 def test_cut_recording_files_with_truth(tmp_path, capsys, same_sample):
-    try:
-        from evsort.datasets.synthetic import simulate
-    except ImportError as e:
-        pytest.skip(f"simulator not available: {e}")
     from evsort.datasets.cropping import crop_recording
+    from evsort.datasets.synthetic import simulate
 
     rec = simulate(scene="freefall", objects=2, seed=11)
     rec.write(tmp_path / "drop.npz")

@@ -83,16 +83,8 @@ def test_a_scene_that_never_gives_a_class_is_reported(tmp_path, monkeypatch):
     assert ObjectDataset(tmp_path / "x.h5").class_counts() == {"white": 3, "borlotti": 0}
 
 
-def _simulator():
-    try:
-        from evsort.datasets.synthetic import simulate  # noqa: F401
-    except ImportError as e:
-        pytest.skip(f"simulator not available: {e}")
-
-
 @pytest.mark.parametrize("scene,params", [("balls", []), pytest.param("beans", ["--param", "noise_hz=0.1", "-p", "frame_gain=200"], marks=pytest.mark.slow)])
 def test_dataset_make_end_to_end(tmp_path, scene, params, capsys):
-    _simulator()
     from evsort.inspection.cli.main import main
 
     out = tmp_path / f"{scene}.h5"
@@ -116,7 +108,6 @@ def test_dataset_make_end_to_end(tmp_path, scene, params, capsys):
 
 
 def test_bad_simulator_parameters_fail_before_simulating(tmp_path, capsys):
-    _simulator()
     from evsort.inspection.cli.main import main
 
     assert main(["dataset", "make", "--scene", "balls", "--per-class", "1", "--out", str(tmp_path / "x.h5"), "--param", "no_such=1"]) == 2
@@ -127,7 +118,6 @@ def test_bad_simulator_parameters_fail_before_simulating(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_two_jobs_give_the_same_file_as_one(tmp_path):
-    _simulator()
 
     def content(path):
         return [(s.label, s.source, s.object_id, s.events.t.tobytes(), s.events.x.tobytes()) for s in ObjectDataset(path)]

@@ -22,8 +22,7 @@ def test_evsort_and_peers_read_the_same_events(fmt, tmp_path):
 
 def test_json_rows_of_the_command(tmp_path, cli):
     fmts = producible_formats()
-    if not fmts:
-        pytest.skip("no writable format registered yet")
+    assert fmts, "no writable format registered"
     fmt, ext = sorted(fmts.items())[0]
     path = write_synthetic_any(tmp_path / f"s{ext}", 20_000, fmt)
     res = cli("bench", "readers", "--files", path, "--repeat", "1", "--json")
