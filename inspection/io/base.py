@@ -263,11 +263,30 @@ def detect_format(path) -> str:
     for name, cls in READERS.items():
         if not cls.has_magic and ext in cls.extensions:
             return name
+    if head.startswith(b"\x89HDF\r\n\x1a\n"):
+        raise FormatError(path, _hdf5_kind(path), offset=0)
     for name, cls in READERS.items():
         if cls.has_magic and ext in cls.extensions:
             raise FormatError(path, f"extension says {name} but the header does not match that format", offset=0)
     known = ", ".join(sorted(READERS))
     raise FormatError(path, f"unrecognised format (known: {known})", offset=0)
+
+
+def _hdf5_kind(path) -> str:
+    """Why an HDF5 file no reader claims is not a recording, in words a user can act on."""
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("evsort_format")
+            keys = sorted(f.keys())[:6]
+    except (OSError, RuntimeError, KeyError) as e:
+        return f"HDF5 file that cannot be opened ({e})"
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode(errors="replace")
+    if fmt == "evsort.objects":
+        return "a labelled object data set, not a recording; use `evsort dataset info`"
+    return f"HDF5 file without event data evsort knows (top-level groups: {', '.join(keys) or 'none'})"
 
 
 def open_recording(path, format: str | None = None, *, repair: bool = False) -> Reader:
