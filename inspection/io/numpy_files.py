@@ -179,7 +179,7 @@ class _ZipColumns:
             version = np.lib.format.read_magic(f)
             read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
             shape, fortran, dtype = read(f)
-            if len(shape) != 1 or dtype.hasobject:
+            if len(shape) != 1 or dtype.hasobject or dtype.kind not in "iubf" or dtype.shape:
                 raise ValueError(f"member {m} must be a 1-D array of numbers, it is {shape} {dtype}")
             self._files.append(f)
             self._dtypes.append(dtype)
@@ -199,7 +199,7 @@ class _ZipColumns:
         out = []
         for f, dt in zip(self._files, self._dtypes):
             arr = np.empty(k, dtype=dt)
-            view = memoryview(arr.view(np.uint8))
+            view = memoryview(arr.view(np.uint8).reshape(-1))
             # small reads: zipfile's inflate buffers stay at the piece size, not the chunk size
             pos = 0
             while pos < len(view):
