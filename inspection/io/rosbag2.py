@@ -189,7 +189,7 @@ class Rosbag2Reader(Reader):
                                     (self.topic_id,)).fetchone()
             finally:
                 con.close()
-        except sqlite3.Error as e:
+        except (sqlite3.Error, UnicodeDecodeError) as e:
             raise self.error(f"cannot read the bag's sqlite tables: {e}") from None
         if first is None:
             raise self.error(f"topic {self.topic} has no messages")
@@ -208,7 +208,7 @@ class Rosbag2Reader(Reader):
             return False
         try:
             return bool(event_topics(path))
-        except sqlite3.Error:
+        except (sqlite3.Error, UnicodeDecodeError):
             return False
 
     def _parse(self, msg_id, blob) -> dict:
@@ -229,7 +229,7 @@ class Rosbag2Reader(Reader):
             for msg_id, blob in cur:
                 msg = self._parse(msg_id, blob)
                 yield msg_id, msg
-        except sqlite3.Error as e:
+        except (sqlite3.Error, UnicodeDecodeError) as e:
             raise self.error(f"cannot read messages: {e}") from None
         finally:
             con.close()
