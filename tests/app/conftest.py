@@ -25,9 +25,5 @@ def window(qtbot, tmp_path):
 def freefall_demo():
     """The bundled free-fall demo recording (balls, hot pixels, APS frames) and its ground truth."""
     from evsort.datasets import demo
-    from evsort.inspection.errors import ConfigError
 
-    try:
-        return demo.path("freefall"), demo.truth_path("freefall")
-    except ConfigError as e:
-        pytest.skip(str(e))
+    return demo.path("freefall"), demo.truth_path("freefall")

@@ -13,13 +13,10 @@ from evsort.inspection.events import Events
 
 
 def _reader_for(path) -> None:
-    """Skip when the format's reader is not part of this build yet."""
+    """The format's reader must recognise the sample (the loaders read through it)."""
     from evsort.inspection.io import detect_format
 
-    try:
-        detect_format(path)
-    except FormatError as e:
-        pytest.skip(f"no reader for {path.name}: {e.reason}")
+    detect_format(path)
 
 
 def _plant(src, dst_dir, names):
