@@ -29,7 +29,7 @@ from PySide6.QtWidgets import (
 
 from evsort.inspection.errors import EvsortError
 from evsort.inspection.objects import ObjectSample
-from evsort.inspection.render import count_polarities, event_frame_rgb
+from evsort.inspection.render import object_image_rgb
 
 __all__ = ["TrackedObject", "ObjectStore", "ObjectTableModel", "ObjectsPanel", "centre_at"]
 
@@ -83,13 +83,7 @@ def _extent(sample: ObjectSample) -> tuple[int, int]:
 def thumbnail_rgb(sample: ObjectSample, px: int = THUMB_PX) -> np.ndarray:
     """``(px, px, 3)`` uint8: the object's ROI events (all its life) in polarity colours, nearest-neighbour scaled."""
     n = sample.roi_size
-    on = np.zeros(n * n, np.int32)
-    off = np.zeros(n * n, np.int32)
-    ev = sample.events
-    if len(ev):
-        keep = (ev.x < n) & (ev.y < n)
-        count_polarities(ev.x[keep], ev.y[keep], ev.p[keep], n, on, off)
-    rgb = event_frame_rgb(on, off, n, n, saturation=8)
+    rgb = object_image_rgb(sample)
     idx = (np.arange(px) * n) // px
     return np.ascontiguousarray(rgb[idx][:, idx])
 

@@ -267,3 +267,15 @@ class FrameAccumulator:
                 return np.zeros((self.height, self.width), np.uint8)
             return self.frame
         raise ValueError(f"unknown view {mode!r} (known: {', '.join(VIEW_MODES)})")
+
+
+def object_image_rgb(sample, *, saturation: float = 8.0) -> np.ndarray:
+    """``(roi, roi, 3)`` uint8: an object sample's ROI events over its whole life, in polarity colours."""
+    n = sample.roi_size
+    on = np.zeros(n * n, np.int32)
+    off = np.zeros(n * n, np.int32)
+    ev = sample.events
+    if len(ev):
+        keep = (ev.x < n) & (ev.y < n)
+        count_polarities(ev.x[keep], ev.y[keep], ev.p[keep], n, on, off)
+    return event_frame_rgb(on, off, n, n, saturation=saturation)

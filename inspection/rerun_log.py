@@ -24,7 +24,7 @@ import numpy as np
 
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.objects import ObjectSample
-from evsort.inspection.render import OFF_COLOUR, ON_COLOUR, count_polarities, event_frame_rgb
+from evsort.inspection.render import OFF_COLOUR, ON_COLOUR, object_image_rgb
 
 __all__ = ["RerunLogger", "decimate", "rerun_binary", "can_spawn_viewer", "serve_web_viewer", "stop_server", "free_port", "log_run"]
 
@@ -233,14 +233,7 @@ class RerunLogger:
         self.rec.log(path, rr.Clear(recursive=False))
         if len(tr) >= 2:
             self.rec.log(f"camera/tracks/{s.object_id}", rr.LineStrips2D([tr[:, 1:3]], colors=[(255, 255, 255)]))
-        n = s.roi_size
-        on = np.zeros(n * n, np.int32)
-        off = np.zeros(n * n, np.int32)
-        ev = s.events
-        if len(ev):
-            ok = (ev.x < n) & (ev.y < n)
-            count_polarities(ev.x[ok], ev.y[ok], ev.p[ok], n, on, off)
-        self.rec.log(f"objects/{s.object_id}", rr.Image(event_frame_rgb(on, off, n, n, saturation=8)))
+        self.rec.log(f"objects/{s.object_id}", rr.Image(object_image_rgb(s)))
         self.logged_objects += 1
 
     def close(self) -> None:
