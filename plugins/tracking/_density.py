@@ -14,55 +14,68 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True, nogil=True)
-def bin_packet(x, y, t, t_end, time_scale_us, cell, n, w, wx, wy, wt, touched):
-    """Accumulate a packet onto the (zeroed) cell grids; return how many cells it touched.
+#: Rows of the density grid: one row per quantity, one column per cell (flat ``cy * gw + cx``).
+G_N, G_W, G_WX, G_WY, G_WT = range(5)
+GROWS = 5
 
-    Each event's weight is ``exp(-0.5 * ((t_end - t) / time_scale_us)**2)`` — the
-    temporal part of the paper's kernel over ``(x, y, w·(t_end − t))``. Per cell:
-    event count ``n``, weight sum ``w``, weighted x/y sums ``wx``/``wy`` and weighted
-    age sum ``wt`` (µs before ``t_end``). ``touched`` receives the flat index of each
-    cell the packet reached, so the caller can zero just those afterwards.
+
+@numba.njit(cache=True, nogil=True)
+def time_weight_table(time_scale_us, n):
+    """Temporal kernel weight ``exp(-0.5 * (age / time_scale_us)**2)`` for whole-µs ages ``0 .. n-1``.
+
+    Ages within a packet are whole µs, so the tracker builds this table once per
+    configuration instead of calling ``exp`` for every age of every packet.
     """
-    gh, gw = n.shape
     inv = 1.0 / time_scale_us
-    k = 0
-    # ages are whole µs within a packet: one exp per distinct age, not per event
-    span = int(t_end - t[0]) + 1 if x.shape[0] else 1
-    lut = np.empty(span)
-    for d in range(span):
+    lut = np.empty(n)
+    for d in range(n):
         a = d * inv
         lut[d] = math.exp(-0.5 * a * a)
-    for i in range(x.shape[0]):
-        cx = x[i] // cell
-        cy = y[i] // cell
-        if cx >= gw or cy >= gh:
-            continue
-        age = int(t_end - t[i])
-        dt = float(age)
-        wi = lut[age] if 0 <= age < span else math.exp(-0.5 * (dt * inv) ** 2)
-        if n[cy, cx] == 0:
-            touched[k] = cy * gw + cx
-            k += 1
-        n[cy, cx] += 1
-        w[cy, cx] += wi
-        wx[cy, cx] += wi * x[i]
-        wy[cy, cx] += wi * y[i]
-        wt[cy, cx] += wi * dt
-    return k
+    return lut
+
+
+def cell_table(width: int, height: int, cell: int) -> np.ndarray:
+    """Cell column of each pixel column, then cell row of each pixel row (``x // cell``, ``y // cell``).
+
+    A table lookup instead of two integer divisions per event (a division costs
+    tens of cycles, the lookup one load from a table that stays in L1).
+    """
+    return np.concatenate([np.arange(width) // cell, np.arange(height) // cell]).astype(np.int64)
 
 
 @numba.njit(cache=True, nogil=True)
-def clear_cells(n, w, wx, wy, wt, touched, k):
-    gw = n.shape[1]
-    for j in range(k):
-        cy = touched[j] // gw
-        cx = touched[j] - cy * gw
-        n[cy, cx] = 0
-        w[cy, cx] = 0.0
-        wx[cy, cx] = 0.0
-        wy[cy, cx] = 0.0
-        wt[cy, cx] = 0.0
+def bin_packet(x, y, t, t_end, lut, time_scale_us, cell_of, width, height, gw, grid, touched):
+    """Accumulate a packet onto the (zeroed) cell grid; return how many cells it touched.
+
+    Each event's weight is ``exp(-0.5 * ((t_end - t) / time_scale_us)**2)`` — the
+    temporal part of the paper's kernel over ``(x, y, w·(t_end − t))`` — read from
+    ``lut`` (see :func:`time_weight_table`) for ages it covers. Per cell, ``grid``
+    collects the event count (row ``G_N``), weight sum (``G_W``), weighted x/y sums
+    (``G_WX``/``G_WY``) and weighted age sum (``G_WT``, µs before ``t_end``).
+    ``touched`` receives the flat index of each cell the packet reached, so that
+    only those are read and zeroed afterwards (:func:`occupied_cells`).
+    """
+    inv = 1.0 / time_scale_us
+    nl = lut.shape[0]
+    k = 0
+    for i in range(x.shape[0]):
+        xi = np.int64(x[i])
+        yi = np.int64(y[i])
+        if xi >= width or yi >= height:
+            continue
+        c = cell_of[width + yi] * gw + cell_of[xi]
+        age = t_end - t[i]
+        dt = float(age)
+        wi = lut[age] if 0 <= age < nl else math.exp(-0.5 * (dt * inv) ** 2)
+        if grid[G_N, c] == 0.0:
+            touched[k] = c
+            k += 1
+        grid[G_N, c] += 1.0
+        grid[G_W, c] += wi
+        grid[G_WX, c] += wi * xi
+        grid[G_WY, c] += wi * yi
+        grid[G_WT, c] += wi * dt
+    return k
 
 
 @numba.njit(cache=True, nogil=True)
@@ -122,64 +135,77 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
         return out, age
     r2 = radius_px * radius_px
     span = int(2 * radius_px) + 3
-    hx = np.zeros((m, span), np.int64)
-    hy = np.zeros((m, span), np.int64)
+    # one flat histogram per axis, mode s at [s * span, (s + 1) * span)
+    hx = np.zeros(m * span, np.int64)
+    hy = np.zeros(m * span, np.int64)
+    mx = np.empty(m)
+    my = np.empty(m)
     lox = np.empty(m, np.int64)
     loy = np.empty(m, np.int64)
     for s in range(m):
-        lox[s] = int(math.floor(modes[s, 0] - radius_px)) - 1
-        loy[s] = int(math.floor(modes[s, 1] - radius_px)) - 1
-    bx0 = modes[:, 0].min() - radius_px - 1
-    bx1 = modes[:, 0].max() + radius_px + 1
-    by0 = modes[:, 1].min() - radius_px - 1
-    by1 = modes[:, 1].max() + radius_px + 1
+        mx[s] = modes[s, 0]
+        my[s] = modes[s, 1]
+        lox[s] = int(math.floor(mx[s] - radius_px)) - 1 - s * span
+        loy[s] = int(math.floor(my[s] - radius_px)) - 1 - s * span
+    bx0 = mx.min() - radius_px - 1
+    bx1 = mx.max() + radius_px + 1
+    by0 = my.min() - radius_px - 1
+    by1 = my.max() + radius_px + 1
     cnt = np.zeros(m, np.int64)
     st = np.zeros(m)
     # one pass for all clusters: each event goes to the nearest mode within the radius
     for i in range(x.shape[0]):
-        xi = float(x[i])
-        yi = float(y[i])
-        if xi < bx0 or xi > bx1 or yi < by0 or yi > by1:
+        xi = np.int64(x[i])
+        yi = np.int64(y[i])
+        fx = float(xi)
+        fy = float(yi)
+        if fx < bx0 or fx > bx1 or fy < by0 or fy > by1:
             continue
         best = -1
         bd = r2
         for s in range(m):
-            d2 = (xi - modes[s, 0]) ** 2 + (yi - modes[s, 1]) ** 2
+            d2 = (fx - mx[s]) ** 2 + (fy - my[s]) ** 2
             if d2 <= bd:
                 bd = d2
                 best = s
         if best < 0:
             continue
-        hx[best, int(x[i]) - lox[best]] += 1
-        hy[best, int(y[i]) - loy[best]] += 1
+        hx[xi - lox[best]] += 1
+        hy[yi - loy[best]] += 1
         st[best] += float(t_end - t[i])
         cnt[best] += 1
     for s in range(m):
         k = cnt[s]
         if k == 0:
             continue
-        out[s, 0] = 0.5 * (_hist_percentile(hx[s], lox[s], k, pct) + _hist_percentile(hx[s], lox[s], k, 100.0 - pct))
-        out[s, 1] = 0.5 * (_hist_percentile(hy[s], loy[s], k, pct) + _hist_percentile(hy[s], loy[s], k, 100.0 - pct))
+        h = hx[s * span : (s + 1) * span]
+        lo = lox[s] + s * span
+        out[s, 0] = 0.5 * (_hist_percentile(h, lo, k, pct) + _hist_percentile(h, lo, k, 100.0 - pct))
+        h = hy[s * span : (s + 1) * span]
+        lo = loy[s] + s * span
+        out[s, 1] = 0.5 * (_hist_percentile(h, lo, k, pct) + _hist_percentile(h, lo, k, 100.0 - pct))
         age[s] = st[s] / k
     return out, age
 
 
 @numba.njit(cache=True, nogil=True)
-def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell, time_scale_us,
+def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, width, height, cell, time_scale_us,
            bandwidth, block, seed_min, exclude_px, merge_px, radius_px, min_events, max_iter, extent_pct):
     """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
 
-    Returns centres ``(m, 2)`` of clusters with at least ``min_events`` events within
-    ``radius_px`` and their mean age (µs before ``t_end``). With ``extent_pct`` > 0 the
-    centre is the midpoint of the cluster's robust extent (see :func:`extent_centres`),
-    else its kernel-weighted centroid.
+    ``t_end`` is the packet's end (whole µs); ``lut``, ``cell_of``, ``grid`` and
+    ``touched`` are the reusable tables of :func:`bin_packet` (``grid`` is zero
+    on entry and on return). Returns centres ``(m, 2)`` of clusters with at least
+    ``min_events`` events within ``radius_px`` and their mean age (µs before
+    ``t_end``). With ``extent_pct`` > 0 the centre is the midpoint of the
+    cluster's robust extent (see :func:`extent_centres`), else its
+    kernel-weighted centroid.
     """
-    w = grids_f[0]
-    wx = grids_f[1]
-    wy = grids_f[2]
-    wt = grids_f[3]
-    k = bin_packet(x, y, t, t_end, time_scale_us, cell, grids_n, w, wx, wy, wt, touched)
-    dens = density_seeds(grids_n, block, seed_min, touched, k)
+    gw = (width + cell - 1) // cell
+    gh = (height + cell - 1) // cell
+    k = bin_packet(x, y, t, t_end, lut, time_scale_us, cell_of, width, height, gw, grid, touched)
+    cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grid, touched, k, gw)
+    dens = density_seeds(cn, ccx, ccy, gw, gh, block, seed_min)
     seeds = np.empty((preds.shape[0] + dens.shape[0], 2))
     m = 0
     for i in range(preds.shape[0]):
@@ -200,10 +226,7 @@ def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell
             seeds[m, 1] = sy
             m += 1
     if m == 0:
-        clear_cells(grids_n, w, wx, wy, wt, touched, k)
         return np.empty((0, 2)), np.empty(0)
-    cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grids_n, w, wx, wy, wt, touched, k)
-    clear_cells(grids_n, w, wx, wy, wt, touched, k)
     # the mode only has to find the object: the extent pass then measures its centre exactly
     modes = mean_shift(cw, cpx, cpy, seeds[:m], bandwidth, max_iter, 0.5)
     modes = merge_modes(modes, merge_px)
@@ -224,16 +247,17 @@ def detect(x, y, t, t_end, grids_n, grids_f, touched, preds, width, height, cell
 
 
 @numba.njit(cache=True, nogil=True)
-def density_seeds(n, block, min_count, touched, k):
-    """Centres (in cells) of ``block``×``block`` cell blocks holding ≥ ``min_count`` events that are local maxima."""
-    gh, gw = n.shape
+def density_seeds(cn, ccx, ccy, gw, gh, block, min_count):
+    """Centres (in cells) of ``block``×``block`` cell blocks holding ≥ ``min_count`` events that are local maxima.
+
+    ``cn``/``ccx``/``ccy`` are the occupied cells (count, column, row) of a
+    ``gw``×``gh`` grid; seeds come out in raster order of their blocks.
+    """
     bh = (gh + block - 1) // block
     bw = (gw + block - 1) // block
     s = np.zeros((bh, bw), np.int64)
-    for j in range(k):  # only the cells this packet reached
-        cy = touched[j] // gw
-        cx = touched[j] - cy * gw
-        s[cy // block, cx // block] += n[cy, cx]
+    for j in range(cn.shape[0]):
+        s[int(ccy[j]) // block, int(ccx[j]) // block] += cn[j]
     out = np.empty((bh * bw, 2), np.float64)
     k = 0
     for by in range(bh):
@@ -257,9 +281,12 @@ def density_seeds(n, block, min_count, touched, k):
 
 
 @numba.njit(cache=True, nogil=True)
-def occupied_cells(n, w, wx, wy, wt, touched, k):
-    """The packet's non-empty cells as flat arrays: count, weight, weighted centroid, weighted age sum, cell centre."""
-    gw = n.shape[1]
+def occupied_cells(grid, touched, k, gw):
+    """The packet's non-empty cells as flat arrays, zeroing them in ``grid`` for the next packet.
+
+    Returns count, weight, weighted centroid (x, y), weighted age sum and the
+    cell's column and row, one entry per touched cell.
+    """
     cn = np.empty(k, np.int64)
     cw = np.empty(k)
     cpx = np.empty(k)
@@ -268,15 +295,19 @@ def occupied_cells(n, w, wx, wy, wt, touched, k):
     ccx = np.empty(k)
     ccy = np.empty(k)
     for j in range(k):
-        cy = touched[j] // gw
-        cx = touched[j] - cy * gw
-        cn[j] = n[cy, cx]
-        cw[j] = w[cy, cx]
-        cpx[j] = wx[cy, cx] / w[cy, cx] if w[cy, cx] > 0 else cx
-        cpy[j] = wy[cy, cx] / w[cy, cx] if w[cy, cx] > 0 else cy
-        cwt[j] = wt[cy, cx]
+        c = touched[j]
+        cy = c // gw
+        cx = c - cy * gw
+        w = grid[G_W, c]
+        cn[j] = np.int64(grid[G_N, c])
+        cw[j] = w
+        cpx[j] = grid[G_WX, c] / w if w > 0 else cx
+        cpy[j] = grid[G_WY, c] / w if w > 0 else cy
+        cwt[j] = grid[G_WT, c]
         ccx[j] = cx
         ccy[j] = cy
+        for r in range(GROWS):
+            grid[r, c] = 0.0
     return cn, cw, cpx, cpy, cwt, ccx, ccy
 
 

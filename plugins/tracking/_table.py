@@ -2,13 +2,15 @@
 
 All per-packet work — prediction, assignment, Kalman steps, track birth and
 death, and handing events to the tracks — runs in these kernels over a fixed
-table of track slots, so the Python side does a handful of calls per packet.
+table of track slots, so the Python side does one call per packet.
 
 Track table ``T`` (slots × ``NCOL`` float64): flags, ids, times, the Kalman
 state ``s`` (2 axes × 3) and covariance ``P`` (2 × 3 × 3); constant velocity uses
 the leading 2 × 2 of each. The history log keeps ``(uid, t, s, P)`` per step for
-the smoother; the event log keeps each live track's ROI events tagged by uid.
-Both logs are compacted when tracks end, so memory follows the live tracks.
+the smoother, plus where that step's ROI events lie in the event log
+(offset, count): a finished track's events are read from its own segments, not
+found by scanning the whole log. Both logs are compacted when tracks end, so
+memory follows the live tracks.
 """
 
 from __future__ import annotations
@@ -23,8 +25,10 @@ from evsort.plugins.tracking._density import detect
 ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV = range(10)
 S0 = 10  # s[a, i] at S0 + 3a + i
 P0 = 16  # P[a, i, j] at P0 + 9a + 3i + j
-NCOL = 34
-HCOL = 26  # uid, t, s (6), P (18)
+HROW = 34  # history row of the slot's latest step (where its events of this packet are recorded)
+NCOL = 35
+H_OFF, H_CNT = 26, 27  # event-log segment of a history row: offset and count
+HCOL = 28  # uid, t, s (6), P (18), event offset, event count
 
 
 @numba.njit(cache=True, nogil=True)
@@ -100,10 +104,14 @@ def _update_row(T, k, order, zx, zy, r):
 
 @numba.njit(cache=True, nogil=True)
 def _log(T, k, t, hist, hn):
+    """Append slot ``k``'s state at ``t`` to the history (with an empty event segment); return the new length."""
     hist[hn, 0] = T[k, UID]
     hist[hn, 1] = t
     for i in range(24):
         hist[hn, 2 + i] = T[k, S0 + i]
+    hist[hn, H_OFF] = 0.0
+    hist[hn, H_CNT] = 0.0
+    T[k, HROW] = hn
     return hn + 1
 
 
@@ -240,92 +248,184 @@ def step_tracks(T, preds, meas, ages, t_start, t_end, order, q, r, gate, confirm
 
 
 @numba.njit(cache=True, nogil=True)
-def gather_into(x, y, t, p, T, half, lt, lx, ly, lp, lu, n):
-    """Append to the event log each event inside a live track's ROI during this packet (tagged by uid).
+def gather_into(x, y, t, p, T, half, hist, lt, lx, ly, lp, n):
+    """Append to the event log the events each live track may own during this packet; return the new length.
 
-    One pass over the packet for all tracks; an event inside two ROIs is logged for both.
+    A track takes the events inside the box its ROI (half side ``half``, margin
+    included) swept while its centre moved from ``(X_PREV, Y_PREV)`` to the
+    current estimate. The exact per-event ROI is applied when the sample is
+    built, on the smoothed track, so a box that is a little too large costs
+    nothing but log space. Each track's events go into one contiguous segment,
+    recorded in the track's history row of this packet (``H_OFF``, ``H_CNT``);
+    an event in two boxes is logged for both. Returns -1, writing nothing
+    that counts, when the log is too small (grow it and call again).
     """
-    C = T.shape[0]
-    live = np.empty(C, np.int64)
-    nl = 0
-    for k in range(C):
-        if T[k, ALIVE] != 0:
-            live[nl] = k
-            nl += 1
-    if nl == 0:
-        return n
-    t0 = np.empty(nl)
-    x0 = np.empty(nl)
-    y0 = np.empty(nl)
-    vx = np.empty(nl)
-    vy = np.empty(nl)
-    span = np.empty(nl)
-    uid = np.empty(nl, np.int64)
-    bx0, bx1, by0, by1 = 1e18, -1e18, 1e18, -1e18
-    for q in range(nl):
-        k = live[q]
-        t0[q] = T[k, T_PREV]
-        x0[q] = T[k, X_PREV]
-        y0[q] = T[k, Y_PREV]
-        sp = T[k, TF] - T[k, T_PREV]
-        span[q] = max(sp, 0.0)
-        vx[q] = (T[k, S0] - x0[q]) / sp if sp > 0 else 0.0
-        vy[q] = (T[k, S0 + 3] - y0[q]) / sp if sp > 0 else 0.0
-        uid[q] = np.int64(T[k, UID])
-        bx0 = min(bx0, min(x0[q], T[k, S0]) - half)
-        bx1 = max(bx1, max(x0[q], T[k, S0]) + half)
-        by0 = min(by0, min(y0[q], T[k, S0 + 3]) - half)
-        by1 = max(by1, max(y0[q], T[k, S0 + 3]) + half)
-    for i in range(x.shape[0]):
-        xi = float(x[i])
-        yi = float(y[i])
-        if xi < bx0 or xi > bx1 or yi < by0 or yi > by1:
+    cap = lt.shape[0]
+    m = x.shape[0]
+    for k in range(T.shape[0]):
+        if T[k, ALIVE] == 0:
             continue
-        ti = float(t[i])
-        for q in range(nl):
-            dt = min(max(ti - t0[q], 0.0), span[q])
-            if abs(xi - x0[q] - vx[q] * dt) <= half and abs(yi - y0[q] - vy[q] * dt) <= half:
-                lt[n] = t[i]
-                lx[n] = x[i]
-                ly[n] = y[i]
-                lp[n] = p[i]
-                lu[n] = uid[q]
-                n += 1
+        x0 = min(T[k, X_PREV], T[k, S0]) - half
+        x1 = max(T[k, X_PREV], T[k, S0]) + half
+        y0 = min(T[k, Y_PREV], T[k, S0 + 3]) - half
+        y1 = max(T[k, Y_PREV], T[k, S0 + 3]) + half
+        start = n
+        for i in range(m):
+            xi = float(x[i])
+            yi = float(y[i])
+            if xi < x0 or xi > x1 or yi < y0 or yi > y1:
+                continue
+            if n == cap:
+                return -1
+            lt[n] = t[i]
+            lx[n] = x[i]
+            ly[n] = y[i]
+            lp[n] = p[i]
+            n += 1
+        row = int(T[k, HROW])
+        hist[row, H_OFF] = start
+        hist[row, H_CNT] = n - start
     return n
 
 
 @numba.njit(cache=True, nogil=True)
-def alive_mask(lu, n, alive_uids):
-    """Rows of the log whose uid is among ``alive_uids`` (sorted)."""
-    keep = np.zeros(n, np.bool_)
-    for i in range(n):
-        j = np.searchsorted(alive_uids, lu[i])
-        keep[i] = j < alive_uids.shape[0] and alive_uids[j] == lu[i]
-    return keep
+def compact_logs(hist, hn, alive_uids, lt, lx, ly, lp):
+    """Drop the history rows and event segments of tracks that are gone; return the new ``(hn, n_events)``.
+
+    ``alive_uids`` is sorted. Rows keep their order (each track's history stays
+    in time order); segments are moved down in order of their offsets, so a
+    segment never overwrites one still to be moved.
+    """
+    na = alive_uids.shape[0]
+    kept = 0
+    for r in range(hn):
+        u = hist[r, 0]
+        j = np.searchsorted(alive_uids, u)
+        if j < na and alive_uids[j] == u:
+            if kept != r:
+                for c in range(hist.shape[1]):
+                    hist[kept, c] = hist[r, c]
+            kept += 1
+    order = np.argsort(hist[:kept, H_OFF], kind="mergesort")
+    n = 0
+    for q in range(kept):
+        r = order[q]
+        a = int(hist[r, H_OFF])
+        c = int(hist[r, H_CNT])
+        if a != n:
+            for i in range(c):
+                lt[n + i] = lt[a + i]
+                lx[n + i] = lx[a + i]
+                ly[n + i] = ly[a + i]
+                lp[n + i] = lp[a + i]
+        hist[r, H_OFF] = n
+        n += c
+    return kept, n
 
 
 @numba.njit(cache=True, nogil=True)
-def smooth(ts, states, covs, order, q):
-    """Rauch–Tung–Striebel smoothing of logged filter states (n, 2, 3) with covariances (n, 2, 3, 3)."""
-    n = ts.shape[0]
-    out = states.copy()
-    Pout = covs.copy()
+def track_rows(hist, hn, uid):
+    """Indices of the history rows of track ``uid`` (in time order)."""
+    rows = np.empty(hn, np.int64)
+    k = 0
+    for r in range(hn):
+        if hist[r, 0] == uid:
+            rows[k] = r
+            k += 1
+    return rows[:k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_into(A, B, d, X):
+    """``X = B A⁻¹`` for the leading ``d``×``d`` blocks (``A`` invertible), by Gauss–Jordan with partial pivoting.
+
+    Solves ``Aᵀ Xᵀ = Bᵀ`` on copies; the smoother's matrices are at most 3×3, so
+    this replaces the general ``inv`` and matrix products (and their temporaries).
+    """
+    M = np.empty((3, 6))
+    for i in range(d):
+        for j in range(d):
+            M[i, j] = A[j, i]  # Aᵀ
+            M[i, d + j] = B[j, i]  # Bᵀ
+    for c in range(d):
+        piv = c
+        for r in range(c + 1, d):
+            if abs(M[r, c]) > abs(M[piv, c]):
+                piv = r
+        if piv != c:
+            for j in range(2 * d):
+                M[c, j], M[piv, j] = M[piv, j], M[c, j]
+        inv = 1.0 / M[c, c]
+        for j in range(2 * d):
+            M[c, j] *= inv
+        for r in range(d):
+            if r != c and M[r, c] != 0.0:
+                f = M[r, c]
+                for j in range(2 * d):
+                    M[r, j] -= f * M[c, j]
+    for i in range(d):
+        for j in range(d):
+            X[i, j] = M[j, d + i]
+
+
+@numba.njit(cache=True, nogil=True)
+def smooth_rows(hist, rows, order, q):
+    """Rauch–Tung–Striebel smoothing of one track's logged filter steps.
+
+    ``rows`` index the track's history rows (time order). Returns the times and
+    the smoothed states ``(n, 2, 3)``. Only the smoothed means are needed, and
+    they depend on the filtered covariances alone, so the smoothed covariances
+    are not computed.
+    """
+    n = rows.shape[0]
+    ts = np.empty(n)
+    out = np.zeros((n, 2, 3))
+    for i in range(n):
+        ts[i] = hist[rows[i], 1]
+        for a in range(2):
+            for j in range(3):
+                out[i, a, j] = hist[rows[i], 2 + 3 * a + j]
+    d = order
     F = np.zeros((3, 3))
     Q = np.zeros((3, 3))
-    d = order
+    Pk = np.zeros((3, 3))
+    PF = np.zeros((3, 3))
+    Pp = np.zeros((3, 3))
+    G = np.zeros((3, 3))
+    sp = np.zeros(3)
     for k in range(n - 2, -1, -1):
         dt = (ts[k + 1] - ts[k]) / 1000.0
         _fq(order, dt, q, F, Q)
-        Fd = F[:d, :d].copy()
-        Qd = Q[:d, :d].copy()
+        r = rows[k]
         for a in range(2):
-            Pk = covs[k, a, :d, :d].copy()
-            sp = Fd @ states[k, a, :d].copy()
-            Pp = Fd @ Pk @ Fd.T + Qd
-            G = Pk @ Fd.T @ np.linalg.inv(Pp)  # Pp is symmetric positive definite
-            out[k, a, :d] = states[k, a, :d] + G @ (out[k + 1, a, :d] - sp)
-            Pout[k, a, :d, :d] = Pk + G @ (Pout[k + 1, a, :d, :d] - Pp) @ G.T
-    return out
+            for i in range(d):
+                for j in range(d):
+                    Pk[i, j] = hist[r, 8 + 9 * a + 3 * i + j]
+            # sp = F s_k (filtered state, before smoothing), PF = P_k Fᵀ, Pp = F P_k Fᵀ + Q
+            for i in range(d):
+                acc = 0.0
+                for j in range(d):
+                    acc += F[i, j] * hist[r, 2 + 3 * a + j]
+                sp[i] = acc
+            for i in range(d):
+                for j in range(d):
+                    acc = 0.0
+                    for m in range(d):
+                        acc += Pk[i, m] * F[j, m]
+                    PF[i, j] = acc
+            for i in range(d):
+                for j in range(d):
+                    acc = 0.0
+                    for m in range(d):
+                        acc += F[i, m] * PF[m, j]
+                    Pp[i, j] = acc + Q[i, j]
+            _solve_into(Pp, PF, d, G)  # gain G = P_k Fᵀ Pp⁻¹
+            for i in range(d):
+                acc = 0.0
+                for j in range(d):
+                    acc += G[i, j] * (out[k + 1, a, j] - sp[j])
+                out[k, a, i] = hist[r, 2 + 3 * a + i] + acc
+    return ts, out
 
 
 # parameter vector of track_packet (built once per configuration)
@@ -335,26 +435,29 @@ NPARAM = 24
 
 
 @numba.njit(cache=True, nogil=True)
-def track_packet(x, y, t, p, t_start, t_end, T, P, grids_n, grids_f, touched, ids, hist, hn, ended,
-                 lt, lx, ly, lp, lu, ln):
+def track_packet(x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, ids, hist, hn, ended,
+                 lt, lx, ly, lp, ln):
     """One packet through the whole mean-shift tracker in a single call.
 
     Detection (:func:`~._density.detect`), the track table step and the ROI
-    event hand-out; returns ``(hn, n_ended, ln, live)``.
+    event hand-out; ``t_start``/``t_end`` are whole µs. Returns
+    ``(hn, n_ended, ln, live)``; ``ln`` is -1 when the event log was too small
+    for this packet's events (everything else is done: grow the log and run
+    :func:`gather_into` again).
     """
-    preds = predicted_centres(T, t_end)
+    preds = predicted_centres(T, float(t_end))
     if x.shape[0] >= P[PMINEV]:
-        meas, ages = detect(x, y, t, t_end, grids_n, grids_f, touched, preds, int(P[PW]), int(P[PH]), int(P[PCELL]),
+        meas, ages = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, int(P[PW]), int(P[PH]), int(P[PCELL]),
                             P[PTSCALE], P[PBW], int(P[PBLOCK]), int(P[PSEEDMIN]), P[PHALF], P[PMERGE], P[PRADIUS],
                             int(P[PMINEV]), int(P[PMAXIT]), P[PEXT])
     else:
         meas = np.empty((0, 2))
         ages = np.empty(0)
-    hn, n_end = step_tracks(T, preds, meas, ages, t_start, t_end, int(P[PORDER]), P[PQ], P[PR], P[PGATE],
+    hn, n_end = step_tracks(T, preds, meas, ages, float(t_start), float(t_end), int(P[PORDER]), P[PQ], P[PR], P[PGATE],
                             int(P[PCONF]), P[PCOAST], P[PMINLIFE], int(P[PW]), int(P[PH]), P[PHALF],
                             P[PVX0], P[PVY0], P[PVSTD], ids, hist, hn, ended)
     if x.shape[0]:
-        ln = gather_into(x, y, t, p, T, P[PHALF] + P[PMARGIN], lt, lx, ly, lp, lu, ln)
+        ln = gather_into(x, y, t, p, T, P[PHALF] + P[PMARGIN], hist, lt, lx, ly, lp, ln)
     live = 0
     for k in range(T.shape[0]):
         if T[k, ALIVE] != 0:

@@ -79,8 +79,6 @@ class CentreFilter:
 
     def smoothed(self) -> tuple[np.ndarray, np.ndarray]:
         """RTS-smoothed states over the history: times (µs, increasing) and states ``(n, 2, 3)``."""
-        rows = self._hist[: self._n]
-        ts = rows[:, 1].copy()
-        states = _table.smooth(ts, rows[:, 2:8].reshape(-1, 2, 3).copy(), rows[:, 8:26].reshape(-1, 2, 3, 3).copy(), self.order, self.q)
+        ts, states = _table.smooth_rows(self._hist, np.arange(self._n), self.order, self.q)
         keep = np.concatenate([[True], np.diff(ts) > 0])
         return ts[keep], states[keep]

@@ -73,17 +73,16 @@ class MeanShiftTracker(TrackerStage):
         self._hist = np.zeros((1024, _table.HCOL))
         self._hn = 0
         self._log = [np.zeros(1 << 16, np.int64), np.zeros(1 << 16, np.uint16), np.zeros(1 << 16, np.uint16),
-                     np.zeros(1 << 16, np.int8), np.zeros(1 << 16, np.int64)]
+                     np.zeros(1 << 16, np.int8)]
         self._ln = 0
         self._frames: dict[int, list] = {}
-        self._grid_cache = None
         self._live = 0
-        self._P = None  # kernel parameters, built on first use from config and sensor
+        self._kernel = None  # (parameters, weight table, cell table, grid, touched), built on the first packet
 
     def on_config_changed(self) -> None:
         if self._T.shape[0] != self.config.max_tracks:
             self.reset()
-        self._P = None
+        self._kernel = None
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
@@ -97,51 +96,54 @@ class MeanShiftTracker(TrackerStage):
     def dropped_measurements(self) -> int:
         return int(self._ids[2])
 
-    def _grids(self):
-        """Density grids reused across packets (kernels zero only the cells they touched)."""
+    def _prepare(self, span_us: int):
+        """The packet kernel's fixed inputs, built once per configuration and sensor.
+
+        The density grid is zero between packets (the kernel zeroes the cells it
+        used), and the time-weight table covers ages up to the longest packet
+        seen so far (rebuilt, doubled, when a longer one comes).
+        """
         c = self.config
-        gw = -(-self.context.width // c.cell_px)
-        gh = -(-self.context.height // c.cell_px)
-        g = self._grid_cache
-        if g is None or g[0].shape != (gh, gw):
-            g = (np.zeros((gh, gw), np.int32), np.zeros((4, gh, gw)), np.zeros(gh * gw, np.int64))
-            self._grid_cache = g
-        return g
+        w, h = self.context.width, self.context.height
+        old = self._kernel
+        n = max(1024, old[1].shape[0] if old is not None else 0)
+        while n <= span_us:
+            n *= 2
+        lut = _density.time_weight_table(float(c.time_scale_us), n)
+        if old is not None:
+            self._kernel = (old[0], lut) + old[2:]
+            return self._kernel
+        gw = -(-w // c.cell_px)
+        gh = -(-h // c.cell_px)
+        self._kernel = (self._params(), lut, _density.cell_table(w, h, c.cell_px),
+                        np.zeros((_density.GROWS, gw * gh)), np.zeros(gw * gh, np.int64))
+        return self._kernel
 
     def _reserve(self, n_events: int) -> None:
-        """Make room in the logs for one more packet."""
+        """Make room in the logs for one more packet (compacting first, growing when that is not enough)."""
         C = self._T.shape[0]
-        need = self._hn + 2 * C + 1
-        if need > self._hist.shape[0]:
-            self._compact()
-            need = self._hn + 2 * C + 1
-            if need > self._hist.shape[0] // 2:  # keep compaction amortised
-                grown = np.zeros((max(2 * need, 2 * self._hist.shape[0]), _table.HCOL))
-                grown[: self._hn] = self._hist[: self._hn]
-                self._hist = grown
-        live = self._live + 1
-        need = self._ln + n_events * live
-        if need > self._log[0].shape[0]:
-            self._compact()
-            need = self._ln + n_events * live
-            if need > self._log[0].shape[0] // 2:  # keep compaction amortised
-                size = max(2 * need, 2 * self._log[0].shape[0])
-                self._log = [np.concatenate([a[: self._ln], np.zeros(size - self._ln, a.dtype)]) for a in self._log]
+        need_h = self._hn + C + 1  # at most one step per slot and packet
+        need_e = self._ln + n_events * (self._live + 1)  # usual need; gather_into reports an overflow
+        if need_h <= self._hist.shape[0] and need_e <= self._log[0].shape[0]:
+            return
+        self._compact()
+        need_h = self._hn + C + 1
+        if need_h > self._hist.shape[0] // 2:  # keep compaction amortised
+            grown = np.zeros((max(2 * need_h, 2 * self._hist.shape[0]), _table.HCOL))
+            grown[: self._hn] = self._hist[: self._hn]
+            self._hist = grown
+        need_e = self._ln + n_events * (self._live + 1)
+        if need_e > self._log[0].shape[0] // 2:
+            self._grow_log(need_e)
+
+    def _grow_log(self, need: int) -> None:
+        size = max(2 * need, 2 * self._log[0].shape[0])
+        self._log = [np.concatenate([a[: self._ln], np.zeros(size - self._ln, a.dtype)]) for a in self._log]
 
     def _compact(self) -> None:
         """Drop log rows of tracks that are gone."""
-        alive = np.sort(self._T[self._T[:, _table.ALIVE] != 0, _table.UID]).astype(np.int64)
-        if self._hn:
-            keep = _table.alive_mask(self._hist[: self._hn, 0].astype(np.int64), self._hn, alive)
-            rows = self._hist[: self._hn][keep]
-            self._hn = len(rows)
-            self._hist[: self._hn] = rows
-        if self._ln:
-            keep = _table.alive_mask(self._log[4], self._ln, alive)
-            for a in self._log:
-                kept = a[: self._ln][keep]
-                a[: len(kept)] = kept
-            self._ln = int(keep.sum())
+        alive = np.sort(self._T[self._T[:, _table.ALIVE] != 0, _table.UID])
+        self._hn, self._ln = _table.compact_logs(self._hist, self._hn, alive, *self._log)
 
     def _params(self) -> np.ndarray:
         """The configuration as the parameter vector of the packet kernel."""
@@ -164,20 +166,31 @@ class MeanShiftTracker(TrackerStage):
 
     # processing --------------------------------------------------------------------
     def process(self, packet: Packet) -> list[ObjectSample]:
-        if self.context is None:
-            self.setup(StreamContext(packet.events.width, packet.events.height))
         ev = packet.events
-        if self._live == 0 and len(ev) < self.config.min_events:
+        n = len(ev.t)
+        if self._live == 0 and n < self.config.min_events:
             return []
-        if self._P is None:
-            self._P = self._params()
-        self._reserve(len(ev))
-        gn, gf, touched = self._grids()
-        lt, lx, ly, lp, lu = self._log
-        self._hn, n_end, self._ln, self._live = _table.track_packet(
-            ev.x, ev.y, ev.t, ev.p, float(packet.t_start), float(packet.t_end), self._T, self._P, gn, gf, touched,
-            self._ids, self._hist, self._hn, self._ended, lt, lx, ly, lp, lu, self._ln,
+        t_start, t_end = int(packet.t_start), int(packet.t_end)
+        kernel = self._kernel
+        if kernel is None or t_end - t_start >= kernel[1].shape[0]:
+            if self.context is None:
+                self.setup(StreamContext(ev.width, ev.height))
+            kernel = self._prepare(t_end - t_start)
+        if self._hn + self._T.shape[0] >= self._hist.shape[0] or self._ln + n * (self._live + 1) > self._log[0].shape[0]:
+            self._reserve(n)
+        P, lut, cell_of, grid, touched = kernel
+        lt, lx, ly, lp = self._log
+        ln0 = self._ln
+        self._hn, n_end, ln, self._live = _table.track_packet(
+            ev.x, ev.y, ev.t, ev.p, t_start, t_end, self._T, P, lut, cell_of, grid, touched,
+            self._ids, self._hist, self._hn, self._ended, lt, lx, ly, lp, ln0,
         )
+        while ln < 0:  # more events near tracks than the log had room for: grow it, hand them out again
+            self._grow_log(ln0 + n * (self._live + 1))
+            lt, lx, ly, lp = self._log
+            ln = _table.gather_into(ev.x, ev.y, ev.t, ev.p, self._T, P[_table.PHALF] + P[_table.PMARGIN],
+                                    self._hist, lt, lx, ly, lp, ln0)
+        self._ln = ln
         if packet.frames is not None and len(packet.frames):
             for uid in self._T[self._T[:, _table.ALIVE] != 0, _table.UID].astype(np.int64):
                 self._frames.setdefault(int(uid), []).extend(zip(packet.frames.t.tolist(), packet.frames.images))
@@ -195,15 +208,14 @@ class MeanShiftTracker(TrackerStage):
 
     def _build(self, uid: int, oid: int, frames) -> ObjectSample:
         c = self.config
-        rows = self._hist[: self._hn][self._hist[: self._hn, 0] == uid]
-        ts = rows[:, 1].copy()
+        hist = self._hist
+        rows = _table.track_rows(hist, self._hn, float(uid))
         order = 2 if c.motion_model == "cv" else 3
-        states = _table.smooth(ts, rows[:, 2:8].reshape(-1, 2, 3).copy(), rows[:, 8:26].reshape(-1, 2, 3, 3).copy(), order, c.process_noise)
-        lt, lx, ly, lp, lu = self._log
-        n = self._ln
+        ts, states = _table.smooth_rows(hist, rows, order, c.process_noise)
+        lt, lx, ly, lp = self._log
 
         def roi_events(tt, cx, cy):
-            return roi_events_from_log(lt, lx, ly, lp, lu, n, uid, tt, cx, cy, c.roi_size)
+            return roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, c.roi_size)
 
         return build_sample(oid, c.roi_size, (self.context.width, self.context.height), ts, states, roi_events, frames,
                             self.context.source if self.context else None)

@@ -16,6 +16,7 @@ import numpy as np
 
 from evsort.inspection.events import Events, Frames
 from evsort.inspection.objects import ObjectSample
+from evsort.plugins.tracking._table import H_CNT, H_OFF
 from evsort.plugins.tracking.kalman import CentreFilter
 
 #: Time step of the grid on which the fully-visible span is resolved.
@@ -32,71 +33,90 @@ def roi_corner(cx, roi: int):
 
 
 @numba.njit(cache=True, nogil=True)
+def _slopes(tt, c):
+    """Rate of change of ``c`` over each interval between track nodes ``tt`` (0 over an empty interval)."""
+    m = tt.shape[0]
+    s = np.zeros(max(m - 1, 1))
+    for j in range(m - 1):
+        d = tt[j + 1] - tt[j]
+        s[j] = (c[j + 1] - c[j]) / d if d > 0 else 0.0
+    return s
+
+
+@numba.njit(cache=True, nogil=True)
+def _roi_pixel(xi, yi, ti, j, tt, cx, cy, sx, sy, roi):
+    """Pixel of event ``(xi, yi)`` in the ROI centred on the track at ``ti``: ``(j, u, v)``, ``u = v = -1`` outside.
+
+    The centre is interpolated linearly between the track nodes ``tt`` (held at
+    the ends); ``j`` is the node interval to start looking from — events come in
+    time order, so it only moves forward — and the one found is returned.
+    """
+    m = tt.shape[0]
+    while j < m - 2 and tt[j + 1] < ti:
+        j += 1
+    if m == 1 or ti <= tt[0]:
+        px = cx[0]
+        py = cy[0]
+    elif ti >= tt[m - 1]:
+        px = cx[m - 1]
+        py = cy[m - 1]
+    else:
+        d = ti - tt[j]
+        px = cx[j] + d * sx[j]
+        py = cy[j] + d * sy[j]
+    half = roi / 2.0
+    u = xi - int(math.ceil(px - half - CORNER_EPS))
+    v = yi - int(math.ceil(py - half - CORNER_EPS))
+    if 0 <= u < roi and 0 <= v < roi:
+        return j, u, v
+    return j, -1, -1
+
+
+@numba.njit(cache=True, nogil=True)
 def _roi_relative(x, y, t, tt, cx, cy, roi):
     """ROI-relative pixel of each event (column ``x - ceil(cx - roi/2)``), centre interpolated at the event's time; -1 when outside."""
     n = x.shape[0]
     rx = np.empty(n, np.int32)
     ry = np.empty(n, np.int32)
-    half = roi / 2.0
-    m = tt.shape[0]
+    sx = _slopes(tt, cx)
+    sy = _slopes(tt, cy)
     j = 0
     for i in range(n):
-        ti = t[i]
-        while j < m - 2 and tt[j + 1] < ti:
-            j += 1
-        if m == 1 or ti <= tt[0]:
-            px = cx[0]
-            py = cy[0]
-        elif ti >= tt[m - 1]:
-            px = cx[m - 1]
-            py = cy[m - 1]
-        else:
-            a = (ti - tt[j]) / (tt[j + 1] - tt[j]) if tt[j + 1] > tt[j] else 0.0
-            px = cx[j] + a * (cx[j + 1] - cx[j])
-            py = cy[j] + a * (cy[j + 1] - cy[j])
-        u = int(x[i]) - int(math.ceil(px - half - CORNER_EPS))
-        v = int(y[i]) - int(math.ceil(py - half - CORNER_EPS))
-        if 0 <= u < roi and 0 <= v < roi:
-            rx[i] = u
-            ry[i] = v
-        else:
-            rx[i] = -1
-            ry[i] = -1
+        j, rx[i], ry[i] = _roi_pixel(np.int64(x[i]), np.int64(y[i]), t[i], j, tt, cx, cy, sx, sy, roi)
     return rx, ry
 
 
 @numba.njit(cache=True, nogil=True)
-def roi_events_from_log(lt, lx, ly, lp, lu, n, uid, tt, cx, cy, roi):
-    """Events of track ``uid`` in the event log, placed in the ROI centred on the track at each event's time.
+def roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, roi):
+    """Events of one track, placed in the ROI centred on the track at each event's time.
 
-    One pass over the log (which holds the events in time order per track);
-    returns ``t, x, y, p`` of the events inside the ROI, ``x/y`` relative to it.
+    ``rows`` are the track's history rows (time order); each names the segment of
+    the event log (``lt, lx, ly, lp``) its packet gave the track, so only the
+    track's own events are read, once. Returns ``t, x, y, p`` of the events
+    inside the ROI, ``x/y`` relative to it.
     """
-    idx = np.empty(n, np.int64)
-    k = 0
-    for i in range(n):
-        if lu[i] == uid:
-            idx[k] = i
-            k += 1
-    idx = idx[:k]
-    rx, ry = _roi_relative(lx[idx], ly[idx], lt[idx], tt, cx, cy, roi)
-    m = 0
-    for j in range(k):
-        if rx[j] >= 0:
-            m += 1
-    ot = np.empty(m, np.int64)
-    ox = np.empty(m, np.uint16)
-    oy = np.empty(m, np.uint16)
-    op = np.empty(m, np.int8)
+    total = 0
+    for r in rows:
+        total += int(hist[r, H_CNT])
+    ot = np.empty(total, np.int64)
+    ox = np.empty(total, np.uint16)
+    oy = np.empty(total, np.uint16)
+    op = np.empty(total, np.int8)
+    sx = _slopes(tt, cx)
+    sy = _slopes(tt, cy)
+    j = 0
     q = 0
-    for j in range(k):
-        if rx[j] >= 0:
-            ot[q] = lt[idx[j]]
-            ox[q] = rx[j]
-            oy[q] = ry[j]
-            op[q] = lp[idx[j]]
-            q += 1
-    return ot, ox, oy, op
+    for r in rows:
+        a = int(hist[r, H_OFF])
+        for i in range(a, a + int(hist[r, H_CNT])):
+            j, u, v = _roi_pixel(np.int64(lx[i]), np.int64(ly[i]), lt[i], j, tt, cx, cy, sx, sy, roi)
+            if u >= 0:
+                ot[q] = lt[i]
+                ox[q] = u
+                oy[q] = v
+                op[q] = lp[i]
+                q += 1
+    return ot[:q], ox[:q], oy[:q], op[:q]
 
 
 def fully_visible_span(tt: np.ndarray, cx: np.ndarray, cy: np.ndarray, roi: int, width: int, height: int):
