@@ -47,7 +47,7 @@ def decide_refractory(t, x, y, last, width, period, restart_on_dropped, keep):
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_refractory(t, x, y, p, last, width, period, restart_on_dropped, keep, out_t, out_x, out_y, out_p):
-    """:func:`decide_refractory` then compaction into ``out_*``; returns the number kept."""
+def filter_refractory(t, x, y, p, last, width, period, restart_on_dropped, keep, out_t, out_x, out_y, out_p, at=0):
+    """:func:`decide_refractory` then compaction into ``out_*[at:]``; returns the number kept."""
     decide_refractory(t, x, y, last, width, period, restart_on_dropped, keep)
-    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p, at)

@@ -24,23 +24,34 @@ in front of the filter does.
 
 State
 -----
-One flat int32 map of ``planes × (H + 2r) × (W + 2r)`` cells holding times
-relative to ``base`` (µs); ``planes`` is 2 with ``same_polarity`` (plane 1 for ON)
-else 1. int32 halves the map's cache footprint against int64 (measured ~10 %
-faster); the caller moves ``base`` forward before times drift past 2³⁰ µs.
+One flat int32 array ``ts``: ``planes × (H + 2r) × (W + 2r)`` map cells holding
+times relative to a base (µs) — ``planes`` is 2 with ``same_polarity`` (plane 1 for
+ON) else 1 — then :func:`spare_cells` cells no pixel owns: the 4-cell row reads of
+:func:`count_recent_3x3` pass the last cell by one, and at k = 1 a hot pixel's
+event writes there instead of into the map. int32 halves the cache footprint
+against int64 (measured ~10 % faster); the base moves forward before relative
+times pass :data:`REBASE_AT`.
+
+The scalars travel in one small int64 array ``prm`` (indices ``P_*``): a numba
+call costs ~0.07 µs per argument, and eight scalar arguments cost ~0.5 µs per
+packet — a tenth of what the whole test takes for a 2 400-event packet. ``prm``
+also carries the base, which the kernels move themselves (:func:`prepare`).
 
 * ``k == 1`` uses jAER's fast form (seed 004 §15.4.1): each event writes its time
   into its neighbours' cells, so a cell holds the newest time of any neighbour and
   the test reads one cell. Writes to the padding border need no bounds checks.
-  Hot pixels are looked up in a separate mask (neighbours overwrite their cells).
+  Hot pixels are looked up in a separate uint8 array ``hot`` of one plane's
+  layout (neighbours overwrite map cells, so the map cannot mark them).
 * ``k >= 2`` needs the number of distinct supporters, so each cell holds the
-  pixel's own newest time and the test reads the ``(2r + 1)² − 1`` neighbours.
-  Hot pixels' cells hold :data:`HOT` forever: the event test reads the own cell
-  anyway, and ``HOT`` is too old to support anyone.
+  pixel's own newest time and the test reads the ``(2r + 1)² − 1`` neighbours —
+  for ``r = 1`` as three 4-cell vector reads (:mod:`._simd`). Hot pixels' cells
+  hold :data:`HOT` forever: the event test reads the own cell anyway, and ``HOT``
+  is too old to support anyone.
 
-Each ``decide_*`` kernel writes one ``uint8`` decision per event into ``keep``; the
-``filter_*`` kernels also copy the kept events into output columns and return
-their number (one call per packet keeps the Python overhead per packet small).
+``decide_*`` kernels write one ``uint8`` decision per event; ``filter_*`` kernels
+write the kept events into output columns from ``prm[P_OUT]`` on (four at a time,
+see :mod:`._compact`) and return their number. Both return ``-1`` when one packet
+spans more than :data:`REBASE_AT` µs (the caller raises).
 """
 
 from __future__ import annotations
@@ -48,163 +59,296 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evsort.plugins.filters._compact import compact
+from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, compact, store1, store4
+from evsort.plugins.filters._simd import count_recent_3x3
 
 #: A cell no event has written (far older than any window).
 NEVER = np.int32(-(2**31) + 1)
 #: A hot pixel's cell in the own-time map (k >= 2): never supports, its events are dropped.
 HOT = np.int32(-(2**31) + 2)
-#: Move ``base`` forward once relative times pass this (µs, ~17.9 min).
+#: Move the base forward once relative times pass this (µs, ~17.9 min).
 REBASE_AT = 2**30
 
 
-# Index arithmetic is unsigned on purpose: numba adds a negative-index wrap-around
-# check to every access through a signed index, which costs ~40 % here. (Mixing
-# uint64 with int64 would make floats, so every index term is uint64.)
-_U1 = np.uint64(1)
+def spare_cells(stride: int) -> int:
+    """Cells after the map planes: two rows and a few cells, room for a 3×3 write around ``map + stride + 1``."""
+    return 2 * stride + 4
+
+
+# indices into the parameter array ``prm``
+P_STRIDE = 0  #: cells per map row, W + 2r
+P_PLANE = 1  #: cells per plane
+P_MAP = 2  #: map cells (planes × plane); the spare cells follow
+P_BASE = 3  #: time origin of the map, µs
+P_HAS_BASE = 4  #: 0 until the first event sets the base
+P_DT = 5  #: support window, µs (inclusive)
+P_RADIUS = 6
+P_K = 7
+P_SAME_POLARITY = 8
+P_HOT = 9  #: k = 1: 1 when ``hot`` flags any pixel
+P_OUT = 10  #: first output slot for ``filter_*``
+N_PARAMS = 11
 
 
 @numba.njit(cache=True, nogil=True)
-def decide_k1(t, x, y, p, ts, stride, plane, base, dt, radius, same_polarity, hot, width, keep):
-    """k = 1 with jAER's write-to-neighbours map.
-
-    Parameters
-    ----------
-    t, x, y, p : ndarray
-        Event columns (int64, uint16, uint16, int8).
-    ts : ndarray, int32, flat
-        State map, ``stride = W + 2r`` cells per row, ``plane`` cells per plane.
-    base : int
-        Time origin of the map (µs); ``t - base`` must stay below 2³¹ − dt.
-    dt : int
-        Support window in µs (inclusive).
-    radius : int
-        Neighbourhood radius in pixels.
-    same_polarity : bool
-        Only supporters of the event's polarity count.
-    hot : ndarray, uint8, flat (W*H) or empty
-        Hot pixels (non-zero) to drop before the test.
-    width : int
-        Sensor width (row length of ``hot``).
-    keep : ndarray, uint8
-        Receives one decision per event.
-    """
-    n = t.shape[0]
-    has_hot = hot.shape[0] > 0
-    dt32 = np.int32(dt)
-    S = np.uint64(stride)
-    R = np.uint64(radius)
-    W = np.uint64(width)
-    PL = np.uint64(plane)
-    side = 2 * radius + 1
-    for i in range(n):
-        xi = np.uint64(x[i])
-        yi = np.uint64(y[i])
-        if has_hot and hot[yi * W + xi] != 0:
-            keep[i] = 0
-            continue
-        tr = np.int32(t[i] - base)
-        c = (yi + R) * S + xi + R
-        if same_polarity and p[i] > 0:
-            c += PL
-        own = ts[c]
-        keep[i] = 1 if own >= tr - dt32 else 0
-        # write own time into every neighbour; the own cell keeps its value, so a
-        # pixel's own events never support it
-        if radius == 1:
-            a = c - S
-            b = c + S
-            ts[a - _U1] = tr
-            ts[a] = tr
-            ts[a + _U1] = tr
-            ts[c - _U1] = tr
-            ts[c + _U1] = tr
-            ts[b - _U1] = tr
-            ts[b] = tr
-            ts[b + _U1] = tr
-        else:
-            top = c - R * S - R
-            for dv in range(side):
-                r0 = top + np.uint64(dv) * S
-                for du in range(side):
-                    ts[r0 + np.uint64(du)] = tr
-            ts[c] = own
-
-
-@numba.njit(cache=True, nogil=True)
-def decide_count(t, x, y, p, ts, stride, plane, base, dt, radius, k, same_polarity, keep):
-    """k >= 2: count distinct supporting neighbours in the own-time map.
-
-    Parameters as :func:`decide_k1`, plus ``k``, the number of distinct
-    neighbouring pixels that must support an event. Hot pixels are :data:`HOT`
-    cells of ``ts`` (in every plane).
-    """
-    n = t.shape[0]
-    dt32 = np.int32(dt)
-    S = np.uint64(stride)
-    R = np.uint64(radius)
-    PL = np.uint64(plane)
-    side = 2 * radius + 1
-    for i in range(n):
-        xi = np.uint64(x[i])
-        yi = np.uint64(y[i])
-        c = (yi + R) * S + xi + R
-        if same_polarity and p[i] > 0:
-            c += PL
-        if ts[c] == HOT:
-            keep[i] = 0
-            continue
-        tr = np.int32(t[i] - base)
-        lim = tr - dt32
-        if radius == 1:
-            # unrolled 3x3, branch-free sum of comparisons
-            a = c - S
-            b = c + S
-            cnt = (
-                np.int32(ts[a - _U1] >= lim)
-                + np.int32(ts[a] >= lim)
-                + np.int32(ts[a + _U1] >= lim)
-                + np.int32(ts[c - _U1] >= lim)
-                + np.int32(ts[c + _U1] >= lim)
-                + np.int32(ts[b - _U1] >= lim)
-                + np.int32(ts[b] >= lim)
-                + np.int32(ts[b + _U1] >= lim)
-            )
-        else:
-            cnt = np.int32(0)
-            top = c - R * S - R
-            for dv in range(side):
-                r0 = top + np.uint64(dv) * S
-                for du in range(side):
-                    cnt += np.int32(ts[r0 + np.uint64(du)] >= lim)
-            cnt -= np.int32(ts[c] >= lim)
-        ts[c] = tr
-        keep[i] = 1 if cnt >= k else 0
-
-
-@numba.njit(cache=True, nogil=True)
-def filter_k1(t, x, y, p, ts, stride, plane, base, dt, radius, same_polarity, hot, width, keep,
-              out_t, out_x, out_y, out_p):
-    """:func:`decide_k1` then compaction into ``out_*`` in one call; returns the number kept."""
-    decide_k1(t, x, y, p, ts, stride, plane, base, dt, radius, same_polarity, hot, width, keep)
-    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p)
-
-
-@numba.njit(cache=True, nogil=True)
-def filter_count(t, x, y, p, ts, stride, plane, base, dt, radius, k, same_polarity, keep,
-                 out_t, out_x, out_y, out_p):
-    """:func:`decide_count` then compaction into ``out_*`` in one call; returns the number kept."""
-    decide_count(t, x, y, p, ts, stride, plane, base, dt, radius, k, same_polarity, keep)
-    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p)
-
-
-@numba.njit(cache=True, nogil=True)
-def shift_map(ts, delta):
-    """Move the map's time origin forward by ``delta`` µs (old times sink, clamped at NEVER)."""
+def shift_map(ts, cells, delta):
+    """Move the time origin of ``ts[:cells]`` forward by ``delta`` µs (old times sink, clamped at NEVER)."""
     floor = np.int64(NEVER)
-    for i in range(ts.shape[0]):
+    for i in range(cells):
         v = ts[i]
         if v == HOT or v == NEVER:
             continue
         nv = np.int64(v) - delta
         ts[i] = np.int32(nv if nv > floor else floor)
+
+
+@numba.njit(cache=True, nogil=True)
+def clear_map(ts, cells):
+    """Forget every time in ``ts[:cells]``; hot pixels stay hot."""
+    for i in range(cells):
+        if ts[i] != HOT:
+            ts[i] = NEVER
+
+
+@numba.njit(cache=True, nogil=True)
+def prepare(t, ts, prm):
+    """Fix the base for a packet with times ``t`` (non-empty); returns the base, or -1 when the packet is too long.
+
+    The first packet sets the base. A packet starting before the base is a new
+    stream fed without reset: the map starts clean (hot pixels stay). A packet
+    ending :data:`REBASE_AT` µs or more after the base moves it to the packet's start.
+    """
+    first = t[0]
+    last = t[t.shape[0] - 1]
+    cells = prm[P_MAP]
+    if prm[P_HAS_BASE] == 0:
+        prm[P_BASE] = first
+        prm[P_HAS_BASE] = 1
+    if first < prm[P_BASE]:
+        clear_map(ts, cells)
+        prm[P_BASE] = first
+    if last - prm[P_BASE] >= REBASE_AT:
+        if last - first >= REBASE_AT:
+            return np.int64(-1)
+        shift_map(ts, cells, first - prm[P_BASE])
+        prm[P_BASE] = first
+    return prm[P_BASE]
+
+
+# --- k >= 2, radius 1: the paper's filter -------------------------------------------------
+
+
+@numba.njit(nogil=True)
+def _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i):
+    """Decision (0/1) for event ``i`` with the 3×3 own-time map; updates the map."""
+    # ON events of a two-plane map use plane 1 (arithmetic, not a branch: see below)
+    c = (np.uint64(y[i]) + U1) * S + np.uint64(x[i]) + U1 + pl * np.uint64((p[i] > 0) & same_pol)
+    own = ts[c]
+    tr = np.int32(t[i] - base)
+    cnt = count_recent_3x3(ts, c, S, tr - dt32)
+    hot = own == HOT
+    ts[c] = own if hot else tr  # a hot pixel leaves no trace
+    return U1 if (cnt >= k and not hot) else U0
+
+
+@numba.njit(cache=True, nogil=True)
+def decide_count_r1(t, x, y, p, ts, prm, keep):
+    """k >= 2, radius 1: one decision per event into ``keep``; returns 0 (or -1, see :func:`prepare`)."""
+    base = prepare(t, ts, prm)
+    if base < 0:
+        return np.int64(-1)
+    S = np.uint64(prm[P_STRIDE])
+    pl = np.uint64(prm[P_PLANE])
+    dt32 = np.int32(prm[P_DT])
+    k = prm[P_K]
+    same_pol = prm[P_SAME_POLARITY] != 0
+    for i in range(t.shape[0]):
+        keep[i] = np.uint8(_count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, np.uint64(i)))
+    return np.int64(0)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_count_r1(t, x, y, p, ts, prm, out_t, out_x, out_y, out_p):
+    """k >= 2, radius 1: write the kept events to ``out_*[prm[P_OUT]:]``; returns their number (or -1)."""
+    base = prepare(t, ts, prm)
+    if base < 0:
+        return np.int64(-1)
+    S = np.uint64(prm[P_STRIDE])
+    pl = np.uint64(prm[P_PLANE])
+    dt32 = np.int32(prm[P_DT])
+    k = prm[P_K]
+    same_pol = prm[P_SAME_POLARITY] != 0
+    at = prm[P_OUT]
+    n = np.uint64(t.shape[0])
+    j = np.uint64(at)
+    i = U0
+    while i + U4 <= n:
+        j1 = j + _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i)
+        j2 = j1 + _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i + U1)
+        j3 = j2 + _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i + U2)
+        j4 = j3 + _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i + U3)
+        store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
+        j = j4
+        i += U4
+    while i < n:
+        kept = _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i)
+        store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
+        j += kept
+        i += U1
+    return np.int64(j) - at
+
+
+# --- any radius (the general loops; radius 1 has the kernels above and below) -----------------
+#
+# These keep the whole event in the loop body: a helper with loops or early returns
+# inlined into a caller makes numba keep reference-count calls inside the loop.
+
+
+@numba.njit(cache=True, nogil=True)
+def decide_count(t, x, y, p, ts, prm, keep):
+    """k >= 2, any radius: one decision per event into ``keep``; returns 0 (or -1)."""
+    base = prepare(t, ts, prm)
+    if base < 0:
+        return np.int64(-1)
+    S = np.uint64(prm[P_STRIDE])
+    R = np.uint64(prm[P_RADIUS])
+    pl = np.uint64(prm[P_PLANE])
+    dt32 = np.int32(prm[P_DT])
+    k = prm[P_K]
+    same_pol = prm[P_SAME_POLARITY] != 0
+    side = 2 * prm[P_RADIUS] + 1
+    for i in range(t.shape[0]):
+        c = (np.uint64(y[i]) + R) * S + np.uint64(x[i]) + R
+        if same_pol and p[i] > 0:
+            c += pl
+        own = ts[c]
+        if own == HOT:
+            keep[i] = 0
+            continue
+        tr = np.int32(t[i] - base)
+        lim = tr - dt32
+        cnt = np.int64(0)
+        top = c - R * S - R
+        for dv in range(side):
+            r0 = top + np.uint64(dv) * S
+            for du in range(side):
+                cnt += np.int64(ts[r0 + np.uint64(du)] >= lim)
+        cnt -= np.int64(own >= lim)
+        ts[c] = tr
+        keep[i] = 1 if cnt >= k else 0
+    return np.int64(0)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_count(t, x, y, p, ts, prm, out_t, out_x, out_y, out_p):
+    """k >= 2, any radius: write the kept events to ``out_*[prm[P_OUT]:]``; returns their number (or -1)."""
+    keep = np.empty(t.shape[0], np.uint8)
+    if decide_count(t, x, y, p, ts, prm, keep) < 0:
+        return np.int64(-1)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p, prm[P_OUT])
+
+
+@numba.njit(cache=True, nogil=True)
+def decide_k1(t, x, y, p, ts, hot, prm, keep):
+    """k = 1, any radius: one decision per event into ``keep``; returns 0 (or -1)."""
+    base = prepare(t, ts, prm)
+    if base < 0:
+        return np.int64(-1)
+    S = np.uint64(prm[P_STRIDE])
+    R = np.uint64(prm[P_RADIUS])
+    pl = np.uint64(prm[P_PLANE])
+    dt32 = np.int32(prm[P_DT])
+    same_pol = prm[P_SAME_POLARITY] != 0
+    side = 2 * prm[P_RADIUS] + 1
+    has_hot = prm[P_HOT] != 0
+    for i in range(t.shape[0]):
+        c = (np.uint64(y[i]) + R) * S + np.uint64(x[i]) + R
+        if has_hot and hot[c] != 0:
+            keep[i] = 0
+            continue
+        if same_pol and p[i] > 0:
+            c += pl
+        tr = np.int32(t[i] - base)
+        own = ts[c]
+        keep[i] = 1 if own >= tr - dt32 else 0
+        # write own time into every neighbour; the own cell keeps its value, so a
+        # pixel's own events never support it
+        top = c - R * S - R
+        for dv in range(side):
+            r0 = top + np.uint64(dv) * S
+            for du in range(side):
+                ts[r0 + np.uint64(du)] = tr
+        ts[c] = own
+    return np.int64(0)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_k1(t, x, y, p, ts, hot, prm, out_t, out_x, out_y, out_p):
+    """k = 1, any radius: write the kept events to ``out_*[prm[P_OUT]:]``; returns their number (or -1)."""
+    keep = np.empty(t.shape[0], np.uint8)
+    if decide_k1(t, x, y, p, ts, hot, prm, keep) < 0:
+        return np.int64(-1)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p, prm[P_OUT])
+
+
+# --- k == 1, radius 1: jAER's write-to-neighbours map ---------------------------------------------
+
+
+@numba.njit(nogil=True)
+def _k1_r1(t, x, y, p, ts, hot, S, pl, scratch, base, dt32, same_pol, i):
+    """Decision (0/1) for event ``i`` with the newest-neighbour map; writes its time around it.
+
+    A hot pixel's event is steered to the scratch cell: its writes land in the spare
+    rows after the map, which no pixel reads, and its decision is 0 — no branch.
+    """
+    c = (np.uint64(y[i]) + U1) * S + np.uint64(x[i]) + U1
+    is_hot = hot[c] != 0
+    on = np.uint64((p[i] > 0) & same_pol)
+    # (no array read inside a conditional: numba would keep reference counting in the loop)
+    c = scratch if is_hot else c + pl * on
+    tr = np.int32(t[i] - base)
+    own = ts[c]
+    # write own time into every neighbour; the own cell keeps its value, so a
+    # pixel's own events never support it
+    a = c - S
+    b = c + S
+    ts[a - U1] = tr
+    ts[a] = tr
+    ts[a + U1] = tr
+    ts[c - U1] = tr
+    ts[c + U1] = tr
+    ts[b - U1] = tr
+    ts[b] = tr
+    ts[b + U1] = tr
+    return U1 if (own >= tr - dt32) & (not is_hot) else U0
+
+
+@numba.njit(cache=True, nogil=True)
+def decide_k1_r1(t, x, y, p, ts, hot, prm, keep):
+    """k = 1, radius 1: one decision per event into ``keep``; returns 0 (or -1)."""
+    base = prepare(t, ts, prm)
+    if base < 0:
+        return np.int64(-1)
+    S = np.uint64(prm[P_STRIDE])
+    pl = np.uint64(prm[P_PLANE])
+    scratch = np.uint64(prm[P_MAP]) + S + U1
+    dt32 = np.int32(prm[P_DT])
+    same_pol = prm[P_SAME_POLARITY] != 0
+    for i in range(t.shape[0]):
+        keep[i] = np.uint8(_k1_r1(t, x, y, p, ts, hot, S, pl, scratch, base, dt32, same_pol, np.uint64(i)))
+    return np.int64(0)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_k1_r1(t, x, y, p, ts, hot, prm, out_t, out_x, out_y, out_p):
+    """k = 1, radius 1: write the kept events to ``out_*[prm[P_OUT]:]``; returns their number (or -1).
+
+    Decisions first, then the copy — unlike k >= 2. Here an event's own cell is
+    often one a recent event wrote, so the core learns to hold its load until the
+    addresses of all earlier stores are known; interleaved output stores, whose
+    addresses depend on the previous decision, would then chain the events.
+    """
+    keep = np.empty(t.shape[0], np.uint8)
+    if decide_k1_r1(t, x, y, p, ts, hot, prm, keep) < 0:
+        return np.int64(-1)
+    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p, prm[P_OUT])

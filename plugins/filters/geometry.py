@@ -12,7 +12,7 @@ from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import Output, Scratch, filter_by_pixel, filter_by_polarity
+from evsort.plugins.filters._compact import OutputColumns, filter_by_pixel, filter_by_polarity
 
 __all__ = ["RegionOfInterest", "PolaritySelect", "BitShiftSubsample", "load_mask_image", "subsampled_size"]
 
@@ -87,7 +87,7 @@ class RegionOfInterest(FilterStage):
         super().__init__(config, **overrides)
         self._region: np.ndarray | None = None
         self._size = None
-        self._scratch = Scratch()
+        self._out = OutputColumns()
 
     def region(self, width: int, height: int) -> np.ndarray:
         """The region as a boolean ``(height, width)`` image."""
@@ -120,10 +120,11 @@ class RegionOfInterest(FilterStage):
             self._build(ev.width, ev.height)
         if len(ev) == 0:
             return packet
-        out = Output(len(ev))
+        out = self._out
+        at = out.reserve(len(ev))
         m = filter_by_pixel(ev.t, ev.x, ev.y, ev.p, self._region, ev.width, self.config.keep == "inside",
-                            self._scratch.flags(len(ev)), *out.columns)
-        return packet.with_events(out.events(m, ev.width, ev.height))
+                            out.t, out.x, out.y, out.p, at)
+        return packet.with_events(out.events(at, m, ev.width, ev.height))
 
 
 # --- polarity ------------------------------------------------------------------------------
@@ -142,16 +143,17 @@ class PolaritySelect(FilterStage):
 
     def __init__(self, config=None, **overrides):
         super().__init__(config, **overrides)
-        self._scratch = Scratch()
+        self._out = OutputColumns()
 
     def process(self, packet: Packet) -> Packet:
         ev = packet.events
         if self.config.keep == "both" or len(ev) == 0:
             return packet
-        out = Output(len(ev))
+        out = self._out
+        at = out.reserve(len(ev))
         m = filter_by_polarity(ev.t, ev.x, ev.y, ev.p, np.int8(1 if self.config.keep == "on" else -1),
-                               self._scratch.flags(len(ev)), *out.columns)
-        return packet.with_events(out.events(m, ev.width, ev.height))
+                               out.t, out.x, out.y, out.p, at)
+        return packet.with_events(out.events(at, m, ev.width, ev.height))
 
 
 # --- bit-shift subsampling -------------------------------------------------------------------

@@ -25,7 +25,7 @@ import numpy as np
 from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import Output, Scratch, filter_by_pixel
+from evsort.plugins.filters._compact import OutputColumns, filter_by_pixel
 
 __all__ = ["HotPixelMask", "HotPixelFilter"]
 
@@ -256,7 +256,7 @@ class HotPixelFilter(FilterStage):
         self._mask: HotPixelMask | None = None
         self._given: HotPixelMask | None = None
         self._image: np.ndarray | None = None
-        self._scratch = Scratch()
+        self._out = OutputColumns()
 
     def set_mask(self, mask: HotPixelMask | None) -> None:
         """Use ``mask`` (in addition to the configured file and pixels); None forgets it."""
@@ -299,6 +299,7 @@ class HotPixelFilter(FilterStage):
             self._build(ev.width, ev.height)
         if len(self._mask) == 0 or len(ev) == 0:
             return packet
-        out = Output(len(ev))
-        m = filter_by_pixel(ev.t, ev.x, ev.y, ev.p, self._image, ev.width, False, self._scratch.flags(len(ev)), *out.columns)
-        return packet.with_events(out.events(m, ev.width, ev.height))
+        out = self._out
+        at = out.reserve(len(ev))
+        m = filter_by_pixel(ev.t, ev.x, ev.y, ev.p, self._image, ev.width, False, out.t, out.x, out.y, out.p, at)
+        return packet.with_events(out.events(at, m, ev.width, ev.height))

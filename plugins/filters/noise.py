@@ -23,7 +23,7 @@ from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
 from evsort.plugins.filters import _stc
-from evsort.plugins.filters._compact import Output, Scratch
+from evsort.plugins.filters._compact import OutputColumns
 from evsort.plugins.filters.hot_pixels import HotPixelMask, _load_mask
 
 __all__ = ["StcState", "stc_decisions", "stc_filter", "SpatioTemporalFilter", "BackgroundActivityFilter"]
@@ -44,6 +44,10 @@ class StcState:
         One map per polarity.
     hot : HotPixelMask or bool image, optional
         Pixels whose events are dropped before the test.
+
+    Notes
+    -----
+    The layout of :attr:`ts` and :attr:`prm` is described in :mod:`evsort.plugins.filters._stc`.
     """
 
     def __init__(self, width: int, height: int, *, radius: int = 1, k: int = 2, same_polarity: bool = False, hot=None):
@@ -52,71 +56,84 @@ class StcState:
         self.stride = self.width + 2 * self.radius
         self.plane = self.stride * (self.height + 2 * self.radius)
         planes = 2 if self.same_polarity else 1
-        self.ts = np.full(planes * self.plane, _stc.NEVER, dtype=np.int32)
-        self.base: int | None = None
-        self.hot = np.zeros(0, np.uint8)
+        cells = planes * self.plane
+        self.ts = np.full(cells + _stc.spare_cells(self.stride), _stc.NEVER, dtype=np.int32)
+        #: k = 1: hot-pixel flags in one plane's layout (always there: the kernel reads it without a branch)
+        self.hot = np.zeros(self.plane if self.k == 1 else 0, np.uint8)
         if hot is not None:
             img = hot.as_image() if isinstance(hot, HotPixelMask) else np.asarray(hot, dtype=bool)
             if img.shape != (self.height, self.width):
                 raise ConfigError(f"hot-pixel mask of shape {img.shape} does not fit a {self.width}x{self.height} sensor")
-            if img.any():
-                if self.k == 1:
-                    self.hot = np.ascontiguousarray(img.reshape(-1).view(np.uint8))
-                else:
-                    ys, xs = np.nonzero(img)
-                    cells = (ys + self.radius) * self.stride + xs + self.radius
-                    for pl in range(planes):
-                        self.ts[cells + pl * self.plane] = _stc.HOT
+            ys, xs = np.nonzero(img)
+            at = (ys + self.radius) * self.stride + xs + self.radius
+            if self.k == 1:
+                self.hot[at] = 1
+            else:
+                for pl in range(planes):
+                    self.ts[at + pl * self.plane] = _stc.HOT
+        self.prm = np.zeros(_stc.N_PARAMS, np.int64)
+        self.prm[_stc.P_STRIDE] = self.stride
+        self.prm[_stc.P_PLANE] = self.plane
+        self.prm[_stc.P_MAP] = cells
+        self.prm[_stc.P_RADIUS] = self.radius
+        self.prm[_stc.P_K] = self.k
+        self.prm[_stc.P_SAME_POLARITY] = self.same_polarity
+        self.prm[_stc.P_HOT] = self.hot.any()
+        r1 = self.radius == 1
+        if self.k == 1:
+            self._filter, self._decide = (_stc.filter_k1_r1, _stc.decide_k1_r1) if r1 else (_stc.filter_k1, _stc.decide_k1)
+        else:
+            self._filter, self._decide = (_stc.filter_count_r1, _stc.decide_count_r1) if r1 else (_stc.filter_count, _stc.decide_count)
 
-    def _ensure_base(self, t: np.ndarray) -> None:
-        first, last = int(t[0]), int(t[-1])
-        if self.base is None:
-            self.base = first
-        if first < self.base:
-            # time went backwards (a new stream without reset): start afresh from here
-            hot_cells = self.ts == _stc.HOT
-            self.ts[:] = _stc.NEVER
-            self.ts[hot_cells] = _stc.HOT
-            self.base = first
-        if last - self.base >= _stc.REBASE_AT:
-            new_base = first
-            if last - new_base >= _stc.REBASE_AT:
-                raise ConfigError(f"stc: one packet spans more than {_stc.REBASE_AT} us; cut the stream into smaller packets")
-            _stc.shift_map(self.ts, np.int64(new_base - self.base))
-            self.base = new_base
+    @property
+    def base(self) -> int | None:
+        """Time origin of the maps (µs); None before the first event."""
+        return int(self.prm[_stc.P_BASE]) if self.prm[_stc.P_HAS_BASE] else None
 
     def _check(self, events: Events) -> None:
-        if events.sensor_size != (self.width, self.height):
+        if events.width != self.width or events.height != self.height:
             raise ConfigError(
                 f"stc: state is for a {self.width}x{self.height} sensor, the packet is {events.width}x{events.height}"
             )
-        self._ensure_base(events.t)
 
-    def filter(self, events: Events, dt_us: int, keep: np.ndarray) -> Events:
-        """The supported events (``keep``: uint8 scratch of length n); updates the maps."""
-        if len(events) == 0:
+    @staticmethod
+    def _too_long() -> ConfigError:
+        return ConfigError(f"stc: one packet spans more than {_stc.REBASE_AT} us; cut the stream into smaller packets")
+
+    def filter(self, events: Events, dt_us: int, out: OutputColumns | None = None) -> Events:
+        """The supported events (written to ``out``, fresh columns if not given); updates the maps."""
+        if events.t.shape[0] == 0:
             return events
         self._check(events)
-        out = Output(len(events))
+        return self._run(events, dt_us, out if out is not None else OutputColumns(0))
+
+    def _run(self, events: Events, dt_us: int, out: OutputColumns) -> Events:
+        # the per-packet path: events non-empty and of this sensor
+        prm = self.prm
+        at = out.reserve(events.t.shape[0])
+        prm[_stc.P_OUT] = at
+        prm[_stc.P_DT] = dt_us
         if self.k == 1:
-            m = _stc.filter_k1(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane, self.base,
-                               int(dt_us), self.radius, self.same_polarity, self.hot, self.width, keep, *out.columns)
+            m = self._filter(events.t, events.x, events.y, events.p, self.ts, self.hot, prm, out.t, out.x, out.y, out.p)
         else:
-            m = _stc.filter_count(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane,
-                                  self.base, int(dt_us), self.radius, self.k, self.same_polarity, keep, *out.columns)
-        return out.events(m, self.width, self.height)
+            m = self._filter(events.t, events.x, events.y, events.p, self.ts, prm, out.t, out.x, out.y, out.p)
+        if m < 0:
+            raise self._too_long()
+        return out.events(at, m, self.width, self.height)
 
     def decide(self, events: Events, dt_us: int, keep: np.ndarray) -> np.ndarray:
         """Write one uint8 decision per event into ``keep`` and update the maps."""
         if len(events) == 0:
             return keep
         self._check(events)
+        self.prm[_stc.P_DT] = dt_us
+        ev = events
         if self.k == 1:
-            _stc.decide_k1(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane, self.base,
-                           int(dt_us), self.radius, self.same_polarity, self.hot, self.width, keep)
+            r = self._decide(ev.t, ev.x, ev.y, ev.p, self.ts, self.hot, self.prm, keep)
         else:
-            _stc.decide_count(events.t, events.x, events.y, events.p, self.ts, self.stride, self.plane, self.base,
-                              int(dt_us), self.radius, self.k, self.same_polarity, keep)
+            r = self._decide(ev.t, ev.x, ev.y, ev.p, self.ts, self.prm, keep)
+        if r < 0:
+            raise self._too_long()
         return keep
 
 
@@ -135,7 +152,7 @@ def stc_filter(events: Events, *, dt_us: int = 2000, k: int = 2, radius: int = 1
     """The supported events of ``events`` (fresh state unless ``state`` is given)."""
     if state is None:
         state = StcState(events.width, events.height, radius=radius, k=k, same_polarity=same_polarity, hot=hot)
-    return state.filter(events, dt_us, np.empty(len(events), np.uint8))
+    return state.filter(events, dt_us)
 
 
 # --- stages --------------------------------------------------------------------------------
@@ -178,7 +195,7 @@ class SpatioTemporalFilter(FilterStage):
         self._state: StcState | None = None
         self._hot: HotPixelMask | None = None
         self._shape_key = None
-        self._scratch = Scratch()
+        self._out = OutputColumns()
 
     def _key(self, width, height):
         c = self.config
@@ -207,11 +224,13 @@ class SpatioTemporalFilter(FilterStage):
 
     def process(self, packet: Packet) -> Packet:
         ev = packet.events
-        if self._state is None or (self._state.width, self._state.height) != ev.sensor_size:
+        st = self._state
+        if st is None or st.width != ev.width or st.height != ev.height:
             self._build(ev.width, ev.height)
-        if len(ev) == 0:
+            st = self._state
+        if ev.t.shape[0] == 0:
             return packet
-        return packet.with_events(self._state.filter(ev, self.config.dt_us, self._scratch.flags(len(ev))))
+        return packet.with_events(st._run(ev, self.config.dt_us, self._out))
 
 
 class BaConfig(StcConfig):
