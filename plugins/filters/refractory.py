@@ -8,7 +8,7 @@ import numpy as np
 
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import Output, Scratch
+from evsort.plugins.filters._compact import OutputColumns, Scratch
 from evsort.plugins.filters._refractory import NEVER, filter_refractory
 
 __all__ = ["RefractoryFilter"]
@@ -39,6 +39,7 @@ class RefractoryFilter(FilterStage):
         self._last: np.ndarray | None = None
         self._size = None
         self._scratch = Scratch()
+        self._out = OutputColumns()
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
@@ -57,7 +58,8 @@ class RefractoryFilter(FilterStage):
             self._alloc(ev.width, ev.height)
         if len(ev) == 0:
             return packet
-        out = Output(len(ev))
+        out = self._out
+        at = out.reserve(len(ev))
         m = filter_refractory(ev.t, ev.x, ev.y, ev.p, self._last, ev.width, int(self.config.period_us),
-                              self.config.restart_on == "any", self._scratch.flags(len(ev)), *out.columns)
-        return packet.with_events(out.events(m, ev.width, ev.height))
+                              self.config.restart_on == "any", self._scratch.flags(len(ev)), out.t, out.x, out.y, out.p, at)
+        return packet.with_events(out.events(at, m, ev.width, ev.height))
