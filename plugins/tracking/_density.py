@@ -151,8 +151,9 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
     bx1 = mx.max() + radius_px + 1
     by0 = my.min() - radius_px - 1
     by1 = my.max() + radius_px + 1
-    cnt = np.zeros(m, np.int64)
-    st = np.zeros(m)
+    # the ages are summed per x bin as well, and a cluster's count and age sum are totals over its
+    # bins afterwards: a running sum per cluster would chain every event's update through memory
+    ha = np.zeros(m * span, np.int64)
     # one pass for all clusters: each event goes to the nearest mode within the radius
     for i in range(x.shape[0]):
         xi = np.int64(x[i])
@@ -170,21 +171,21 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
                 best = s
         if best < 0:
             continue
-        hx[xi - lox[best]] += 1
+        ix = xi - lox[best]
+        hx[ix] += 1
         hy[yi - loy[best]] += 1
-        st[best] += float(t_end - t[i])
-        cnt[best] += 1
+        ha[ix] += t_end - t[i]
     for s in range(m):
-        k = cnt[s]
+        h = hx[s * span : (s + 1) * span]
+        k = h.sum()
         if k == 0:
             continue
-        h = hx[s * span : (s + 1) * span]
         lo = lox[s] + s * span
         out[s, 0] = 0.5 * (_hist_percentile(h, lo, k, pct) + _hist_percentile(h, lo, k, 100.0 - pct))
         h = hy[s * span : (s + 1) * span]
         lo = loy[s] + s * span
         out[s, 1] = 0.5 * (_hist_percentile(h, lo, k, pct) + _hist_percentile(h, lo, k, 100.0 - pct))
-        age[s] = st[s] / k
+        age[s] = ha[s * span : (s + 1) * span].sum() / k
     return out, age
 
 

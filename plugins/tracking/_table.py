@@ -248,6 +248,25 @@ def step_tracks(T, preds, meas, ages, t_start, t_end, order, q, r, gate, confirm
 
 
 @numba.njit(cache=True, nogil=True)
+def _box_into(x, y, t, p, x0, x1, y0, y1, lt, lx, ly, lp, n):
+    """Append the events with ``x0 <= x <= x1`` and ``y0 <= y <= y1`` to the log at ``n``; return the new length.
+
+    Every event is written at the next free place and kept only if inside: no
+    branch to mispredict on the interleaved events of objects side by side (the
+    log needs room for all of them).
+    """
+    for i in range(x.shape[0]):
+        xi = np.int64(x[i])
+        yi = np.int64(y[i])
+        lt[n] = t[i]
+        lx[n] = x[i]
+        ly[n] = y[i]
+        lp[n] = p[i]
+        n += (xi >= x0) & (xi <= x1) & (yi >= y0) & (yi <= y1)
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
 def gather_into(x, y, t, p, T, half, hist, lt, lx, ly, lp, n):
     """Append to the event log the events each live track may own during this packet; return the new length.
 
@@ -258,30 +277,23 @@ def gather_into(x, y, t, p, T, half, hist, lt, lx, ly, lp, n):
     nothing but log space. Each track's events go into one contiguous segment,
     recorded in the track's history row of this packet (``H_OFF``, ``H_CNT``);
     an event in two boxes is logged for both. Returns -1, writing nothing
-    that counts, when the log is too small (grow it and call again).
+    that counts, when the log may be too small: each track needs room for the
+    whole packet (grow the log and call again).
     """
     cap = lt.shape[0]
     m = x.shape[0]
     for k in range(T.shape[0]):
         if T[k, ALIVE] == 0:
             continue
-        x0 = min(T[k, X_PREV], T[k, S0]) - half
-        x1 = max(T[k, X_PREV], T[k, S0]) + half
-        y0 = min(T[k, Y_PREV], T[k, S0 + 3]) - half
-        y1 = max(T[k, Y_PREV], T[k, S0 + 3]) + half
+        if n + m > cap:
+            return -1
+        # the box in whole pixels (events have integer coordinates)
+        x0 = int(math.ceil(min(T[k, X_PREV], T[k, S0]) - half))
+        x1 = int(math.floor(max(T[k, X_PREV], T[k, S0]) + half))
+        y0 = int(math.ceil(min(T[k, Y_PREV], T[k, S0 + 3]) - half))
+        y1 = int(math.floor(max(T[k, Y_PREV], T[k, S0 + 3]) + half))
         start = n
-        for i in range(m):
-            xi = float(x[i])
-            yi = float(y[i])
-            if xi < x0 or xi > x1 or yi < y0 or yi > y1:
-                continue
-            if n == cap:
-                return -1
-            lt[n] = t[i]
-            lx[n] = x[i]
-            ly[n] = y[i]
-            lp[n] = p[i]
-            n += 1
+        n = _box_into(x, y, t, p, x0, x1, y0, y1, lt, lx, ly, lp, n)
         row = int(T[k, HROW])
         hist[row, H_OFF] = start
         hist[row, H_CNT] = n - start
