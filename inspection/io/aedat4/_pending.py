@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
+from evsort.inspection.io._columns import POOL
 from evsort.inspection.io.aedat4._info import StreamDecl
 from evsort.inspection.io.aedat4._flatbuffers import root_error
 from evsort.inspection.io.aedat4._schema import DecodedFrame, unpack_event_packet
@@ -59,10 +60,7 @@ class PendingChunk:
         if self.remaining_hint is not None:
             cap = min(cap, max(self.remaining_hint, need, 1))
         self.cap = cap
-        self.t = np.empty(cap, np.int64)
-        self.x = np.empty(cap, np.uint16)
-        self.y = np.empty(cap, np.uint16)
-        self.p = np.empty(cap, np.int8)
+        self.t, self.x, self.y, self.p = POOL.columns(cap)
         self.k = 0
         self.offsets: list[int] = []
         self.starts: list[int] = []
@@ -109,6 +107,27 @@ class PendingChunk:
             self.next_need = n - done  # size the next chunk for the rest of this packet
             return full, done, n
         return None, done, n
+
+    def columns(self) -> RecordingChunk | None:
+        """Make sure there are free event columns: ``(a full chunk to hand on first, or None)``."""
+        if self.k and self.k == self.cap:
+            return self.take()
+        if self.t is None:
+            self._alloc(self.next_need)
+        return None
+
+    def absorb_run(self, k: int, last: int, bad: bool, rec_at: np.ndarray, rec_k: np.ndarray) -> None:
+        """Take over what :func:`~._event_runs.run_event_packets` unpacked into the columns."""
+        if len(rec_at):
+            if self.first_offset is None:
+                self.first_offset = int(rec_at[0])
+            self.offsets.extend(rec_at.tolist())
+            self.starts.extend(rec_k.tolist())
+        if self.remaining_hint is not None:
+            self.remaining_hint = max(self.remaining_hint - (k - self.k), 0)
+        self.k = k
+        self.last_t = last
+        self.bad |= bool(bad)
 
     def _side_full(self) -> bool:
         return self.frame_bytes >= MAX_SIDE_BYTES or self.side_samples >= MAX_SIDE_SAMPLES

@@ -16,14 +16,22 @@ from __future__ import annotations
 
 import os
 import struct
+from collections import deque
 from typing import Iterator
 
+import numba
 import numpy as np
 
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import RecordingChunk
+from evsort.inspection.io.aedat4 import _lz4frame
 from evsort.inspection.io.aedat4._codec import COMPRESSION_NAMES, CodecError, Decompressor
-from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError
+from evsort.inspection.io.aedat4._event_runs import (
+    ENTRY_FIELDS, INFLATE_BAD_HEADER, INFLATE_BLOCK_END, INFLATE_DATA_END, INFLATE_NO_ROOM, INFLATE_SLAB_FULL, KIND_EVENTS,
+    KIND_SIDE, KIND_SKIP, KIND_UNDECLARED, UNPACK_BAD_PACKET, UNPACK_FULL, UNPACK_SIDE, inflate_packets, unpack_packets,
+)
+from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError, root_error
+from evsort.inspection.io.aedat4._lz4frame import FRAME_ERROR, FRAME_TRAILING, FrameDecoder
 from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_info
 from evsort.inspection.io.aedat4._pending import PendingChunk
 from evsort.inspection.io.aedat4._prefetch import ordered_map, prefetch
@@ -48,6 +56,68 @@ _PREFETCH_MIN_BYTES = 4 << 20
 _PREFETCH_BATCH_BYTES = 1 << 20
 #: at most this many threads decompress packets (when the machine has that many spare cores)
 _MAX_DECODE_THREADS = 4
+#: file bytes read at a time when event packets are decoded in runs (a longer packet grows it)
+_RUN_BLOCK_BYTES = 4 << 20
+#: decompressed packets per slab: bytes (a longer packet grows it) and entries
+_RUN_SLAB_BYTES = 1 << 20
+_RUN_SLAB_ENTRIES = 2048
+#: packet records (offset, first event) an unpack call returns at most
+_RUN_RECORDS = 4096
+#: stream ids index a table in the run kernel; files with larger ids are read packet by packet
+_MAX_RUN_STREAM_ID = 1 << 16
+
+
+@numba.njit(cache=True, nogil=True)
+def table_totals(ids, first, last, offset, sid, n_el, t_start, t_end, has_n, has_t0, has_t1):
+    """Per declared stream (sorted ``ids``): packets, elements, first and last time in the data table.
+
+    Returns ``(ok, packets, elements, t_start, t_end, all have elements, all have times)``;
+    ``ok`` is False when an entry points outside ``[first, last]`` or names an
+    undeclared stream (one pass: numpy's isin/unique per stream cost ~70 µs a file).
+    """
+    m = ids.shape[0]
+    packets = np.zeros(m, np.int64)
+    elements = np.zeros(m, np.int64)
+    t0 = np.full(m, np.iinfo(np.int64).max, np.int64)
+    t1 = np.full(m, np.iinfo(np.int64).min, np.int64)
+    all_n = np.ones(m, np.bool_)
+    all_t = np.ones(m, np.bool_)
+    for i in range(sid.shape[0]):
+        if offset[i] < first or offset[i] > last:
+            return False, packets, elements, t0, t1, all_n, all_t
+        j = np.searchsorted(ids, sid[i])
+        if j == m or ids[j] != sid[i]:
+            return False, packets, elements, t0, t1, all_n, all_t
+        packets[j] += 1
+        elements[j] += n_el[i]
+        all_n[j] &= has_n[i]
+        all_t[j] &= has_t0[i] & has_t1[i]
+        t0[j] = min(t0[j], t_start[i])
+        t1[j] = max(t1[j], t_end[i])
+    return True, packets, elements, t0, t1, all_n, all_t
+
+
+class _Slab:
+    """Decompressed packets (``data``) and their ``entries`` (see :data:`ENTRY_FIELDS`)."""
+
+    __slots__ = ("data", "entries", "used", "n")
+
+    def __init__(self, nbytes: int, n_entries: int):
+        self.data = np.empty(nbytes, np.uint8)
+        self.entries = np.empty((n_entries, ENTRY_FIELDS), np.int64)
+        self.used = self.n = 0
+
+
+def _i32_at(block: np.ndarray, i: int) -> int:
+    return int(block[i : i + 4].view("<i4")[0])
+
+
+def _frame_reason(outcome: int, result: int) -> str:
+    if outcome == FRAME_ERROR:
+        return FrameDecoder.reason(result % (1 << 64))
+    if outcome == FRAME_TRAILING:
+        return f"{result} bytes follow the LZ4 frame"
+    return "frame is truncated"
 
 
 @register_reader
@@ -166,22 +236,25 @@ class Aedat4Reader(Reader):
             self._table_error = str(e)
             return None
         # the table must describe this file's packets, else its counts are not trusted
-        off = v["byte_offset"]
-        inside = (off >= self._data_start + 8) & (off <= self._data_end) & np.isin(v["stream_id"], list(self._by_id))
-        if not inside.all():
+        ids = np.array(sorted(self._by_id), np.int64)
+        ok, packets, elements, t0, t1, has_el, has_t = table_totals(
+            ids, self._data_start + 8, self._data_end, v["byte_offset"], v["stream_id"], v["num_elements"], v["t_start"],
+            v["t_end"], present["num_elements"], present["t_start"], present["t_end"])
+        if not ok:
             self._table_note = "inconsistent with the packets (ignored)"
             return None
         self._table_note = "present"
         totals: dict[int, dict] = {}
-        for sid in np.unique(v["stream_id"]):
-            m = v["stream_id"] == sid
-            entry: dict = {"packets": int(m.sum())}
-            if present["num_elements"][m].all():
-                entry["elements"] = int(v["num_elements"][m].sum())
-            if present["t_start"][m].all() and present["t_end"][m].all():
-                entry["t_start"] = int(v["t_start"][m].min())
-                entry["t_end"] = int(v["t_end"][m].max())
-            totals[int(sid)] = entry
+        for j, sid in enumerate(ids.tolist()):
+            if not packets[j]:
+                continue
+            entry: dict = {"packets": int(packets[j])}
+            if has_el[j]:
+                entry["elements"] = int(elements[j])
+            if has_t[j]:
+                entry["t_start"] = int(t0[j])
+                entry["t_end"] = int(t1[j])
+            totals[sid] = entry
         return totals
 
     def _stream_info(self, totals: dict | None) -> StreamInfo:
@@ -247,14 +320,12 @@ class Aedat4Reader(Reader):
                 sid, size = unpack(head)
                 nxt = pos + 8 + size
                 if size < 0 or nxt > end:
-                    if size >= 0 and end == self._size:
-                        raise self.error(f"packet of {size} bytes runs past the end of the file at byte {end} (truncated)", offset=pos)
-                    raise self.error(f"packet length {size} does not fit the data section ending at byte {end} (corrupt)", offset=pos)
+                    raise self._bad_header(pos, sid, size)
                 more = min(8, end - nxt)  # the next packet's header comes with this payload: one read per packet
                 kind = chosen.get(sid)
                 if kind is None:
                     if sid not in self._by_id:
-                        raise self.error(f"packet of stream id {sid}, which the header does not declare (corrupt)", offset=pos)
+                        raise self._bad_header(pos, sid, size)
                     f.seek(size, os.SEEK_CUR)
                     head = f.read(more)
                 else:
@@ -265,6 +336,10 @@ class Aedat4Reader(Reader):
                     head = view[size:]
                     yield pos, sid, kind, view[:size]
                 pos = nxt
+        self._check_after_packets()
+
+    def _check_after_packets(self) -> None:
+        """Errors found in what follows the last packet (the data table), raised once the packets are read."""
         if self._table_error is not None:
             raise self.error(
                 f"the file data table is unreadable ({self._table_error}): truncated or corrupt after its last packet",
@@ -275,6 +350,15 @@ class Aedat4Reader(Reader):
                 f"file ends at byte {self._size}, before the data table the header places at byte {self._table_position} (truncated)",
                 offset=self._size,
             )
+
+    def _bad_header(self, pos: int, sid: int, size: int):
+        """The error for a packet header that does not fit the file."""
+        end = self._data_end
+        if sid not in self._by_id and 0 <= size and pos + 8 + size <= end:
+            return self.error(f"packet of stream id {sid}, which the header does not declare (corrupt)", offset=pos)
+        if size >= 0 and end == self._size:
+            return self.error(f"packet of {size} bytes runs past the end of the file at byte {end} (truncated)", offset=pos)
+        return self.error(f"packet length {size} does not fit the data section ending at byte {end} (corrupt)", offset=pos)
 
     def _inflate(self, item: tuple[int, int, str, bytes]) -> tuple[int, int, str, bytes]:
         pos, sid, kind, payload = item
@@ -305,37 +389,190 @@ class Aedat4Reader(Reader):
         ev_decl = self._chosen.get("EVTS")
         ev_total = (self._table_totals or {}).get(ev_decl.id, {}).get("elements") if ev_decl is not None else 0
         pending = PendingChunk(self._width, self._height, self._chosen.get("FRME"), ev_total, MAX_CHUNK_EVENTS)
-        packets = self._packets()
+        body = self._chunks_by_runs(pending) if self._runs_possible() else self._chunks_by_packet(pending)
         try:
-            for pos, sid, kind, buf in packets:
-                try:
-                    if kind == "EVTS":
-                        done = ()
-                        full, k, n = pending.add_event_packet(buf, pos)
-                        while full is not None:
-                            yield full
-                            full, k, n = pending.add_event_packet(buf, pos, k)
-                    elif kind == "FRME":
-                        done = pending.add_frame(decode_frame(buf), pos)
-                    elif kind == "IMUS":
-                        done = pending.add_side(pending.imu, decode_imu(buf), pos)
-                    else:
-                        done = pending.add_side(pending.triggers, decode_triggers(buf), pos)
-                except FlatbufferError as e:
-                    raise self.error(f"{kind} packet of stream {sid}: {e.reason} (byte {e.position} of the decompressed packet)", offset=pos) from None
-                if done:
-                    yield from done
+            yield from body
         except Exception:
             # hand on what was decoded before the bad spot, then report it
             if pending.has_data():
                 yield pending.take()
             raise
         finally:
+            body.close()
+        if pending.has_data():
+            yield pending.take()
+
+    def _side_packet(self, pending: PendingChunk, kind: str, sid: int, buf, pos: int) -> list[RecordingChunk]:
+        """Add a frame, IMU or trigger packet; returns the chunks that became full."""
+        try:
+            if kind == "FRME":
+                return pending.add_frame(decode_frame(buf), pos)
+            if kind == "IMUS":
+                return pending.add_side(pending.imu, decode_imu(buf), pos)
+            return pending.add_side(pending.triggers, decode_triggers(buf), pos)
+        except FlatbufferError as e:
+            raise self._packet_error(kind, sid, e, pos) from None
+
+    def _packet_error(self, kind: str, sid: int, e: FlatbufferError, pos: int):
+        return self.error(f"{kind} packet of stream {sid}: {e.reason} (byte {e.position} of the decompressed packet)", offset=pos)
+
+    def _chunks_by_packet(self, pending: PendingChunk) -> Iterator[RecordingChunk]:
+        """One packet at a time through Python (Zstandard files, or no direct liblz4)."""
+        packets = self._packets()
+        try:
+            for pos, sid, kind, buf in packets:
+                if kind == "EVTS":
+                    try:
+                        full, k, n = pending.add_event_packet(buf, pos)
+                        while full is not None:
+                            yield full
+                            full, k, n = pending.add_event_packet(buf, pos, k)
+                    except FlatbufferError as e:
+                        raise self._packet_error(kind, sid, e, pos) from None
+                else:
+                    yield from self._side_packet(pending, kind, sid, buf, pos)
+        finally:
             close = getattr(packets, "close", None)
             if close is not None:
                 close()
-        if pending.has_data():
-            yield pending.take()
+
+    # event packets in runs ------------------------------------------------------------
+    def _runs_possible(self) -> bool:
+        """Whether :meth:`_chunks_by_runs` can read this file (LZ4 or raw packets, small stream ids)."""
+        if self._compression not in (0, 1, 2) or (self._compression and not _lz4frame.available()):
+            return False
+        return min(self._by_id) >= 0 and max(self._by_id) < _MAX_RUN_STREAM_ID
+
+    def _chunks_by_runs(self, pending: PendingChunk) -> Iterator[RecordingChunk]:
+        """Event packets decoded in runs (:mod:`._event_runs`); other packets in Python."""
+        kinds = np.full(max(self._by_id) + 1, KIND_UNDECLARED, np.int8)
+        kinds[list(self._by_id)] = KIND_SKIP
+        names = {}
+        for s in self._chosen.values():
+            if KNOWN_TYPES[s.type] in self._wanted:
+                kinds[s.id] = KIND_EVENTS if s.type == "EVTS" else KIND_SIDE
+                names[s.id] = s.type
+        # one thread: on two cores a decompressing worker thread cost more CPU than it
+        # saved (GIL hand-overs between the two Python loops), and the consumer of the
+        # chunks has the other core; the slab handed back is filled again (no fresh pages)
+        free: deque = deque()
+        slabs = self._slabs(kinds, free)
+        rec_at = np.empty(_RUN_RECORDS, np.int64)
+        rec_k = np.empty(_RUN_RECORDS, np.int64)
+        width, height = self._width, self._height
+        done = 0
+        try:
+            for slab in slabs:
+                data, entries, i, n = slab.data, slab.entries, 0, slab.n
+                while i < n:
+                    full = pending.columns()
+                    if full is not None:
+                        yield full
+                        continue
+                    outcome, i, k, last, bad, nrec, done, d1, d2 = unpack_packets(
+                        data, entries, i, n, kinds, done, pending.t, pending.x, pending.y, pending.p, pending.k,
+                        width, height, pending.last_t, rec_at, rec_k)
+                    pending.absorb_run(k, last, bad, rec_at[:nrec], rec_k[:nrec])
+                    if outcome == UNPACK_FULL:
+                        full = pending.take()
+                        pending.next_need = d1 - done  # size the next chunk for the rest of this packet
+                        yield full
+                    elif outcome == UNPACK_SIDE:
+                        at, sid, start, size = (int(v) for v in entries[i])
+                        payload = data[start : start + size]
+                        buf = self._inflate((at, sid, names[sid], payload))[3] if self._compression else payload.tobytes()
+                        yield from self._side_packet(pending, names[sid], sid, buf, at)
+                        i += 1
+                    elif outcome == UNPACK_BAD_PACKET:
+                        at, sid, start, size = (int(v) for v in entries[i])
+                        raise self._packet_error("EVTS", sid, root_error(data[start : start + size], b"EVTS", d1, d2), at)
+                    # UNPACK_RECORDS_FULL: the records are taken; go on
+                free.append(slab)
+        finally:
+            close = getattr(slabs, "close", None)
+            if close is not None:
+                close()
+
+    def _slabs(self, kinds: np.ndarray, free: deque) -> Iterator["_Slab"]:
+        """Slabs of decompressed packets in file order (:func:`inflate_packets`), reusing those in ``free``."""
+        compressed = self._compression != 0
+        if compressed:
+            dec = FrameDecoder()
+            fn, sizes, opts = dec.fn, dec.sizes, dec.opts
+        else:
+            dec, fn, sizes, opts = None, 0, np.zeros(2, np.uint64), np.zeros(4, np.uint32)
+        block = np.empty(min(_RUN_BLOCK_BYTES, max(self._data_end - self._data_start, 8)), np.uint8)
+        end = self._data_end
+
+        def fresh() -> _Slab:
+            return free.popleft() if free else _Slab(_RUN_SLAB_BYTES, _RUN_SLAB_ENTRIES)
+
+        try:
+            f = open(self.path, "rb")
+        except OSError as e:
+            raise self.error(f"cannot open: {e.strerror or e}") from None
+        with f:
+            f.seek(self._data_start)
+            block_at, pos, valid = self._data_start, 0, 0
+            slab = fresh()
+            slab.used = slab.n = 0
+            while True:
+                outcome, pos, slab.used, slab.n, d1, d2 = inflate_packets(
+                    block, pos, valid, block_at, end, kinds, compressed, fn, dec.ctx if dec else 0, sizes, opts,
+                    slab.data, slab.used, slab.entries, slab.n)
+                at = block_at + pos
+                if outcome == INFLATE_DATA_END:
+                    if slab.n:
+                        yield slab
+                    break
+                if outcome == INFLATE_BLOCK_END:
+                    try:
+                        block, block_at, pos, valid = self._refill(f, block, block_at, pos, valid)
+                    except Exception:
+                        if slab.n:
+                            yield slab  # what came before the bad spot goes first
+                        raise
+                elif outcome == INFLATE_SLAB_FULL:
+                    if d1 == -1:
+                        dec.renew()  # the frame that did not fit was left half decoded
+                    yield slab
+                    slab = fresh()
+                    slab.used = slab.n = 0
+                elif outcome == INFLATE_NO_ROOM:
+                    if compressed:
+                        dec.renew()
+                    slab.data = np.empty(max(d1, 2 * slab.data.shape[0]), np.uint8)
+                else:
+                    if slab.n:
+                        yield slab
+                    if outcome == INFLATE_BAD_HEADER:
+                        raise self._bad_header(at, d1, d2)
+                    dec.renew()
+                    raise self.error(f"EVTS packet of stream {_i32_at(block, pos)}: LZ4 frame does not decompress: {_frame_reason(d1, d2)}", offset=at)
+        self._check_after_packets()
+
+    def _refill(self, f, block: np.ndarray, block_at: int, pos: int, valid: int):
+        """Move the unread rest of ``block`` to its front and read on; grow it for a longer packet."""
+        rest = valid - pos
+        need = 8 + _i32_at(block, pos + 4) if rest >= 8 else 8
+        if need > block.shape[0]:
+            grown = np.empty(need, np.uint8)
+            grown[:rest] = block[pos:valid]
+            block = grown
+        else:
+            block[:rest] = block[pos:valid]
+        block_at += pos
+        want = min(block.shape[0], self._data_end - block_at) - rest
+        if want <= 0 or block_at + rest + want < block_at + need:
+            # only a partial header is left before the end of the packets
+            raise self.error(f"file ends inside a packet header ({rest} of 8 bytes; truncated)", offset=block_at)
+        try:
+            got = f.readinto(memoryview(block)[rest : rest + want])
+        except OSError as e:
+            raise self.error(f"cannot read: {e.strerror or e}", offset=block_at + rest) from None
+        if got < want:
+            raise self.error(f"file ends at byte {block_at + rest + got}, {self._size} expected (truncated while reading)", offset=block_at + rest + got)
+        return block, block_at, 0, rest + want
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
         offsets = chunk.extra.get("packet_offsets")
