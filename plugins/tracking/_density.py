@@ -237,6 +237,7 @@ def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, width, height, ce
         # twice: the second pass is centred on the first one's estimate, so a mode that sat
         # off-centre (on a ring-shaped object's rim) still gets the whole object
         first = modes[ok].copy()
+        centre_on_predictions(first, preds, bandwidth)
         cen2, age2 = extent_centres(x, y, t, t_end, first, radius_px, extent_pct)
         moved = 0.0
         for s in range(first.shape[0]):
@@ -245,6 +246,36 @@ def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, width, height, ce
             return cen2, age2
         return extent_centres(x, y, t, t_end, cen2, radius_px, extent_pct)
     return cen[ok].copy(), age[ok].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def centre_on_predictions(modes, preds, max_px):
+    """Replace each mode by the nearest track prediction within ``max_px`` (each prediction used once), in place.
+
+    A mode sits where the events are densest, which on a ring-shaped or textured
+    object is off its centre; a track's prediction is usually within a pixel of
+    the centre. Starting the extent pass there spares the second pass most of
+    the time (see :func:`detect`).
+    """
+    m = modes.shape[0]
+    taken = np.zeros(m, np.bool_)
+    lim = max_px * max_px
+    for i in range(preds.shape[0]):
+        px = preds[i, 0]
+        py = preds[i, 1]
+        if not (px == px):  # dead slot (NaN)
+            continue
+        best = -1
+        bd = lim
+        for s in range(m):
+            d2 = (modes[s, 0] - px) ** 2 + (modes[s, 1] - py) ** 2
+            if not taken[s] and d2 <= bd:
+                bd = d2
+                best = s
+        if best >= 0:
+            taken[best] = True
+            modes[best, 0] = px
+            modes[best, 1] = py
 
 
 @numba.njit(cache=True, nogil=True)

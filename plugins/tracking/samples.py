@@ -16,7 +16,8 @@ import numpy as np
 
 from evsort.inspection.events import Events, Frames
 from evsort.inspection.objects import ObjectSample
-from evsort.plugins.tracking._table import H_CNT, H_OFF
+from evsort.plugins.tracking import _table
+from evsort.plugins.tracking._table import H_CNT, H_OFF, drop_stale_cache
 from evsort.plugins.tracking.kalman import CentreFilter
 
 #: Time step of the grid on which the fully-visible span is resolved.
@@ -117,6 +118,10 @@ def roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, roi):
                 op[q] = lp[i]
                 q += 1
     return ot[:q], ox[:q], oy[:q], op[:q]
+
+
+# roi_events_from_log reads the history layout (H_OFF, H_CNT) of _table.py, frozen into its cached code
+drop_stale_cache([roi_events_from_log], [_table.__file__])
 
 
 def fully_visible_span(tt: np.ndarray, cx: np.ndarray, cy: np.ndarray, roi: int, width: int, height: int):
