@@ -34,57 +34,54 @@ def roi_corner(cx, roi: int):
 
 
 @numba.njit(cache=True, nogil=True)
-def _slopes(tt, c):
-    """Rate of change of ``c`` over each interval between track nodes ``tt`` (0 over an empty interval)."""
-    m = tt.shape[0]
-    s = np.zeros(max(m - 1, 1))
-    for j in range(m - 1):
-        d = tt[j + 1] - tt[j]
-        s[j] = (c[j + 1] - c[j]) / d if d > 0 else 0.0
-    return s
+def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
+    """The events of the given segments that fall inside the ROI moving with the track, with their ROI pixel.
 
-
-@numba.njit(cache=True, nogil=True)
-def _roi_pixel(xi, yi, ti, j, tt, cx, cy, sx, sy, roi):
-    """Pixel of event ``(xi, yi)`` in the ROI centred on the track at ``ti``: ``(j, u, v)``, ``u = v = -1`` outside.
-
-    The centre is interpolated linearly between the track nodes ``tt`` (held at
-    the ends); ``j`` is the node interval to start looking from — events come in
-    time order, so it only moves forward — and the one found is returned.
+    The segments (``starts``, ``counts``) of the columns ``t, x, y, p`` are read
+    in order and must hold the events in time order. The ROI of side ``roi`` is
+    centred on the track (nodes ``tt``, centres ``cx``/``cy``), interpolated
+    linearly at each event's time and held at the ends; its left column is
+    ``ceil(cx - roi/2)`` (see :data:`CORNER_EPS`). Returns ``t, x, y, p`` of the
+    events inside, ``x/y`` relative to the ROI.
     """
+    total = 0
+    for s in range(counts.shape[0]):
+        total += counts[s]
+    ot = np.empty(total, np.int64)
+    ou = np.empty(total, np.uint16)
+    ov = np.empty(total, np.uint16)
+    op = np.empty(total, np.int8)
     m = tt.shape[0]
-    while j < m - 2 and tt[j + 1] < ti:
-        j += 1
-    if m == 1 or ti <= tt[0]:
-        px = cx[0]
-        py = cy[0]
-    elif ti >= tt[m - 1]:
-        px = cx[m - 1]
-        py = cy[m - 1]
-    else:
-        d = ti - tt[j]
-        px = cx[j] + d * sx[j]
-        py = cy[j] + d * sy[j]
-    half = roi / 2.0
-    u = xi - int(math.ceil(px - half - CORNER_EPS))
-    v = yi - int(math.ceil(py - half - CORNER_EPS))
-    if 0 <= u < roi and 0 <= v < roi:
-        return j, u, v
-    return j, -1, -1
-
-
-@numba.njit(cache=True, nogil=True)
-def _roi_relative(x, y, t, tt, cx, cy, roi):
-    """ROI-relative pixel of each event (column ``x - ceil(cx - roi/2)``), centre interpolated at the event's time; -1 when outside."""
-    n = x.shape[0]
-    rx = np.empty(n, np.int32)
-    ry = np.empty(n, np.int32)
-    sx = _slopes(tt, cx)
-    sy = _slopes(tt, cy)
+    half = roi / 2.0 + CORNER_EPS
+    t_first = tt[0]
+    t_last = tt[m - 1]
+    # the current node interval's values live in locals: read from the arrays for every
+    # event, each event would wait on a load that depends on the previous one's interval
     j = 0
-    for i in range(n):
-        j, rx[i], ry[i] = _roi_pixel(np.int64(x[i]), np.int64(y[i]), t[i], j, tt, cx, cy, sx, sy, roi)
-    return rx, ry
+    t_next = tt[1] if m > 1 else t_last
+    tj, xj, yj, vx, vy = tt[0], cx[0], cy[0], 0.0, 0.0
+    if m > 1 and tt[1] > tt[0]:
+        vx = (cx[1] - cx[0]) / (tt[1] - tt[0])
+        vy = (cy[1] - cy[0]) / (tt[1] - tt[0])
+    q = 0
+    for s in range(counts.shape[0]):
+        for i in range(starts[s], starts[s] + counts[s]):
+            ti = min(max(float(t[i]), t_first), t_last)
+            while ti > t_next and j < m - 2:
+                j += 1
+                tj, xj, yj, t_next = tt[j], cx[j], cy[j], tt[j + 1]
+                d = t_next - tj
+                vx = (cx[j + 1] - xj) / d if d > 0 else 0.0
+                vy = (cy[j + 1] - yj) / d if d > 0 else 0.0
+            u = np.int64(x[i]) - np.int64(math.ceil(xj + (ti - tj) * vx - half))
+            v = np.int64(y[i]) - np.int64(math.ceil(yj + (ti - tj) * vy - half))
+            if 0 <= u < roi and 0 <= v < roi:
+                ot[q] = t[i]
+                ou[q] = u
+                ov[q] = v
+                op[q] = p[i]
+                q += 1
+    return ot[:q], ou[:q], ov[:q], op[:q]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -93,31 +90,15 @@ def roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, roi):
 
     ``rows`` are the track's history rows (time order); each names the segment of
     the event log (``lt, lx, ly, lp``) its packet gave the track, so only the
-    track's own events are read, once. Returns ``t, x, y, p`` of the events
-    inside the ROI, ``x/y`` relative to it.
+    track's own events are read. Returns ``t, x, y, p`` of the events inside the
+    ROI, ``x/y`` relative to it.
     """
-    total = 0
-    for r in rows:
-        total += int(hist[r, H_CNT])
-    ot = np.empty(total, np.int64)
-    ox = np.empty(total, np.uint16)
-    oy = np.empty(total, np.uint16)
-    op = np.empty(total, np.int8)
-    sx = _slopes(tt, cx)
-    sy = _slopes(tt, cy)
-    j = 0
-    q = 0
-    for r in rows:
-        a = int(hist[r, H_OFF])
-        for i in range(a, a + int(hist[r, H_CNT])):
-            j, u, v = _roi_pixel(np.int64(lx[i]), np.int64(ly[i]), lt[i], j, tt, cx, cy, sx, sy, roi)
-            if u >= 0:
-                ot[q] = lt[i]
-                ox[q] = u
-                oy[q] = v
-                op[q] = lp[i]
-                q += 1
-    return ot[:q], ox[:q], oy[:q], op[:q]
+    starts = np.empty(rows.shape[0], np.int64)
+    counts = np.empty(rows.shape[0], np.int64)
+    for k in range(rows.shape[0]):
+        starts[k] = int(hist[rows[k], H_OFF])
+        counts[k] = int(hist[rows[k], H_CNT])
+    return place_in_roi(lt, lx, ly, lp, starts, counts, tt, cx, cy, roi)
 
 
 # roi_events_from_log reads the history layout (H_OFF, H_CNT) of _table.py, frozen into its cached code
@@ -225,9 +206,8 @@ def build_sample(object_id: int, roi_size: int, sensor: tuple[int, int], ts: np.
     else:
         if len(ev) > 1 and np.any(np.diff(ev.t) < 0):
             ev = ev[np.argsort(ev.t, kind="stable")]
-        rx, ry = _roi_relative(ev.x, ev.y, ev.t, ts, cx, cy, roi_size)
-        inside = rx >= 0
-        rel = Events(ev.t[inside], rx[inside], ry[inside], ev.p[inside], roi_size, roi_size)
+        whole = (np.zeros(1, np.int64), np.array([len(ev)], np.int64))
+        rel = Events(*place_in_roi(ev.t, ev.x, ev.y, ev.p, *whole, ts, cx, cy, roi_size), roi_size, roi_size)
     return ObjectSample(
         object_id=object_id,
         roi_size=roi_size,
