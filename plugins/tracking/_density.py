@@ -343,18 +343,74 @@ def occupied_cells(grid, touched, k, gw):
     return cn, cw, cpx, cpy, cwt, ccx, ccy
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _exp_neg(a):
+    """``exp(-a)`` for ``0 <= a <= 4.5`` to within 3e-15 relative, in plain arithmetic.
+
+    ``exp(-a) = exp(-a/8)**8`` with ``exp(-a/8)`` from its Taylor series to the
+    15th power (the remainder is below 1e-16 on ``[0, 0.5625]``). Unlike a call
+    to libm this vectorises, so a mean-shift iteration over the cells runs several
+    cells at a time.
+    """
+    x = -0.125 * a
+    p = 1.0 / 1307674368000.0
+    p = p * x + 1.0 / 87178291200.0
+    p = p * x + 1.0 / 6227020800.0
+    p = p * x + 1.0 / 479001600.0
+    p = p * x + 1.0 / 39916800.0
+    p = p * x + 1.0 / 3628800.0
+    p = p * x + 1.0 / 362880.0
+    p = p * x + 1.0 / 40320.0
+    p = p * x + 1.0 / 5040.0
+    p = p * x + 1.0 / 720.0
+    p = p * x + 1.0 / 120.0
+    p = p * x + 1.0 / 24.0
+    p = p * x + 1.0 / 6.0
+    p = p * x + 0.5
+    p = p * x + 1.0
+    p = p * x + 1.0
+    p = p * p
+    p = p * p
+    return p * p
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _kernel_sums(px, py, w, n, mx, my, inv2, cut2):
+    """Gaussian-kernel weight sum and weighted x/y sums of the first ``n`` cells around ``(mx, my)``.
+
+    Cells beyond ``sqrt(cut2)`` (3σ) weigh 0. Branch-free and allowed to reorder the
+    sums (``fastmath`` reassoc), so it vectorises; the reordering changes the sums
+    in the last bits only.
+    """
+    sw = 0.0
+    sx = 0.0
+    sy = 0.0
+    lim = 4.5  # cut2 * inv2: the argument at 3σ
+    for j in range(n):
+        d2 = (px[j] - mx) ** 2 + (py[j] - my) ** 2
+        k = w[j] * _exp_neg(min(d2 * inv2, lim)) * (d2 <= cut2)
+        sw += k
+        sx += k * px[j]
+        sy += k * py[j]
+    return sw, sx, sy
+
+
 @numba.njit(cache=True, nogil=True)
 def mean_shift(cw, cpx, cpy, seeds_px, sigma_px, max_iter, tol_px):
     """Move each seed (pixels) uphill over the occupied cells with a Gaussian kernel of ``sigma_px``.
 
     Cells further than 3σ are skipped; visiting only occupied cells keeps an
-    iteration's cost at the packet's footprint, not the kernel's area.
+    iteration's cost at the packet's footprint, not the kernel's area. The cells
+    a seed can reach (6σ) are copied next to each other first, so the iterations
+    read contiguous arrays.
     """
     out = seeds_px.copy()
     inv2 = 1.0 / (2.0 * sigma_px * sigma_px)
     cut2 = 9.0 * sigma_px * sigma_px
     nc = cw.shape[0]
-    near = np.empty(nc, np.int64)
+    npx = np.empty(nc)
+    npy = np.empty(nc)
+    nw = np.empty(nc)
     reach2 = 36.0 * sigma_px * sigma_px  # cells a seed can reach while it climbs (6σ)
     for s in range(seeds_px.shape[0]):
         mx = seeds_px[s, 0]
@@ -362,21 +418,12 @@ def mean_shift(cw, cpx, cpy, seeds_px, sigma_px, max_iter, tol_px):
         nn = 0
         for j in range(nc):
             if (cpx[j] - mx) ** 2 + (cpy[j] - my) ** 2 <= reach2:
-                near[nn] = j
+                npx[nn] = cpx[j]
+                npy[nn] = cpy[j]
+                nw[nn] = cw[j]
                 nn += 1
         for _ in range(max_iter):
-            sw = 0.0
-            sx = 0.0
-            sy = 0.0
-            for q in range(nn):
-                j = near[q]
-                d2 = (cpx[j] - mx) ** 2 + (cpy[j] - my) ** 2
-                if d2 > cut2:
-                    continue
-                kk = cw[j] * math.exp(-d2 * inv2)
-                sw += kk
-                sx += kk * cpx[j]
-                sy += kk * cpy[j]
+            sw, sx, sy = _kernel_sums(npx, npy, nw, nn, mx, my, inv2, cut2)
             if sw <= 0.0:
                 break
             nx = sx / sw
