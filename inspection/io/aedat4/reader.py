@@ -14,6 +14,7 @@ when the table is small and has those fields.
 
 from __future__ import annotations
 
+import mmap
 import os
 import struct
 from collections import deque
@@ -58,6 +59,7 @@ _PREFETCH_BATCH_BYTES = 1 << 20
 _MAX_DECODE_THREADS = 4
 #: file bytes read at a time when event packets are decoded in runs (a longer packet grows it)
 _RUN_BLOCK_BYTES = 4 << 20
+_MAP_POPULATE = getattr(mmap, "MAP_POPULATE", 0)  # map the window's pages in one go (Linux)
 #: decompressed packets per slab: bytes (a longer packet grows it) and entries
 _RUN_SLAB_BYTES = 1 << 20
 _RUN_SLAB_ENTRIES = 2048
@@ -501,7 +503,8 @@ class Aedat4Reader(Reader):
             fn, sizes, opts = dec.fn, dec.sizes, dec.opts
         else:
             dec, fn, sizes, opts = None, 0, np.zeros(2, np.uint64), np.zeros(4, np.uint32)
-        block = np.empty(min(_RUN_BLOCK_BYTES, max(self._data_end - self._data_start, 8)), np.uint8)
+        block = np.empty(0, np.uint8)
+        self._map_failed = False
         end = self._data_end
 
         def fresh() -> _Slab:
@@ -527,7 +530,7 @@ class Aedat4Reader(Reader):
                     break
                 if outcome == INFLATE_BLOCK_END:
                     try:
-                        block, block_at, pos, valid = self._refill(f, block, block_at, pos, valid)
+                        block, block_at, pos, valid = self._next_block(f, block, block_at, pos, valid)
                     except Exception:
                         if slab.n:
                             yield slab  # what came before the bad spot goes first
@@ -551,12 +554,36 @@ class Aedat4Reader(Reader):
                     raise self.error(f"EVTS packet of stream {_i32_at(block, pos)}: LZ4 frame does not decompress: {_frame_reason(d1, d2)}", offset=at)
         self._check_after_packets()
 
+    def _next_block(self, f, block: np.ndarray, block_at: int, pos: int, valid: int):
+        """The file bytes from the next packet on: a memory map of the file where it can be had.
+
+        Mapping instead of reading saves copying every byte once (~1.5 ns/event);
+        a window of the file at a time keeps the resident memory bounded.
+        """
+        if self._map_failed:
+            return self._refill(f, block, block_at, pos, valid)
+        at = block_at + pos
+        rest = valid - pos
+        need = 8 + _i32_at(block, pos + 4) if rest >= 8 else 8
+        base = at - at % mmap.ALLOCATIONGRANULARITY
+        length = min(max(_RUN_BLOCK_BYTES, at - base + need), self._data_end - base)
+        if length < at - base + need:
+            raise self.error(f"file ends inside a packet header ({self._data_end - at} of 8 bytes; truncated)", offset=at)
+        try:
+            window = mmap.mmap(f.fileno(), length, offset=base, flags=mmap.MAP_SHARED | _MAP_POPULATE, prot=mmap.PROT_READ)
+        except (OSError, ValueError, OverflowError):
+            self._map_failed = True  # a pipe, a special file: read it instead
+            return self._refill(f, block, block_at, pos, valid)
+        # the array keeps the window mapped; dropping it unmaps
+        return np.frombuffer(window, np.uint8), base, at - base, length
+
     def _refill(self, f, block: np.ndarray, block_at: int, pos: int, valid: int):
         """Move the unread rest of ``block`` to its front and read on; grow it for a longer packet."""
         rest = valid - pos
         need = 8 + _i32_at(block, pos + 4) if rest >= 8 else 8
-        if need > block.shape[0]:
-            grown = np.empty(need, np.uint8)
+        size = max(need, min(_RUN_BLOCK_BYTES, self._data_end - block_at - pos))
+        if size > block.shape[0] or not block.flags.writeable:
+            grown = np.empty(max(size, block.shape[0]), np.uint8)
             grown[:rest] = block[pos:valid]
             block = grown
         else:
