@@ -169,7 +169,27 @@ def synthetic_inputs(folder: Path, n_events: int, skip: set[str] = frozenset()) 
             _warn(f"cannot synthesise {fmt}: {e}")
             continue
         out.append((detect_format(path), path, f"synthetic {n_events / 1e6:g}M ({fmt})"))
+        if fmt == "aedat4":
+            out.append(("aedat4", _dv_sized_aedat4(folder / "synthetic_aedat4_dv_packets.aedat4", n_events),
+                        f"synthetic {n_events / 1e6:g}M (aedat4, {DV_PACKET_EVENTS} events per packet)"))
     return out
+
+
+#: events per packet in the DV-like AEDAT4 input: DV's recorder writes a packet every
+#: few milliseconds (the real DVXplorer sample: ~1900 events per packet), where
+#: evsort's writer packs 32768
+DV_PACKET_EVENTS = 2000
+
+
+def _dv_sized_aedat4(path: Path, n_events: int) -> Path:
+    from evsort.inspection.io.aedat4 import Aedat4Writer
+    from evsort.inspection.synthetic_recording import synthetic_chunks
+
+    width, height = 640, 480
+    with Aedat4Writer(path, width, height, packet_events=DV_PACKET_EVENTS) as w:
+        for ev in synthetic_chunks(n_events, width, height, seed=0):
+            w.write(ev)
+    return path
 
 
 def real_inputs() -> list[tuple[str, Path, str]]:
