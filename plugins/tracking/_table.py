@@ -94,51 +94,53 @@ def _fq(order, dt, q, F, Q):
 
 @numba.njit(cache=True, nogil=True)
 def _predict_row(T, k, order, dt, q, F, Q):
-    """Kalman prediction of slot ``k`` by ``dt`` ms, in place."""
+    """Kalman prediction of slot ``k`` by ``dt`` ms (``F``, ``Q`` from :func:`_fq`), in place.
+
+    Both models' ``F`` is upper triangular, so ``F s``, ``F P`` and ``(F P) Fᵀ``
+    can overwrite their inputs element by element in the order used here
+    (each entry only needs entries not yet overwritten) — no temporaries.
+    """
     d = order
     for a in range(2):
-        s = np.empty(3)
-        for i in range(d):
+        s = S0 + 3 * a
+        for i in range(d):  # s <- F s
             acc = 0.0
-            for j in range(d):
-                acc += F[i, j] * T[k, S0 + 3 * a + j]
-            s[i] = acc
-        for i in range(d):
-            T[k, S0 + 3 * a + i] = s[i]
-        FP = np.zeros((3, 3))
-        for i in range(d):
+            for j in range(i, d):
+                acc += F[i, j] * T[k, s + j]
+            T[k, s + i] = acc
+        base = P0 + 9 * a
+        for i in range(d):  # P <- F P
             for j in range(d):
                 acc = 0.0
-                for m in range(d):
-                    acc += F[i, m] * T[k, P0 + 9 * a + 3 * m + j]
-                FP[i, j] = acc
-        for i in range(d):
+                for m in range(i, d):
+                    acc += F[i, m] * T[k, base + 3 * m + j]
+                T[k, base + 3 * i + j] = acc
+        for i in range(d):  # P <- P Fᵀ + Q
             for j in range(d):
                 acc = 0.0
-                for m in range(d):
-                    acc += FP[i, m] * F[j, m]
-                T[k, P0 + 9 * a + 3 * i + j] = acc + Q[i, j]
+                for m in range(j, d):
+                    acc += T[k, base + 3 * i + m] * F[j, m]
+                T[k, base + 3 * i + j] = acc + Q[i, j]
 
 
 @numba.njit(cache=True, nogil=True)
 def _update_row(T, k, order, zx, zy, r):
+    """Kalman update of slot ``k`` with the measured centre ``(zx, zy)`` (variance ``r``), in place.
+
+    Rows are updated last to first: row ``i`` needs its own gain ``P[i, 0] / S``
+    and the first row, which therefore changes last — no temporaries.
+    """
     d = order
     for a in range(2):
         z = zx if a == 0 else zy
         base = P0 + 9 * a
         S = T[k, base] + r
-        K = np.empty(3)
-        for i in range(d):
-            K[i] = T[k, base + 3 * i] / S
         innov = z - T[k, S0 + 3 * a]
-        for i in range(d):
-            T[k, S0 + 3 * a + i] += K[i] * innov
-        row0 = np.empty(3)
-        for j in range(d):
-            row0[j] = T[k, base + j]
-        for i in range(d):
+        for i in range(d - 1, -1, -1):
+            K = T[k, base + 3 * i] / S
+            T[k, S0 + 3 * a + i] += K * innov
             for j in range(d):
-                T[k, base + 3 * i + j] -= K[i] * row0[j]
+                T[k, base + 3 * i + j] -= K * T[k, base + j]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -105,23 +105,56 @@ def roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, roi):
 drop_stale_cache([roi_events_from_log], [_table.__file__])
 
 
+@numba.njit(cache=True, nogil=True)
+def _longest_visible_run(tt, cx, cy, roi, width, height, step):
+    """First and last index ``k`` of the longest run of grid times ``tt[0] + k·step`` with the ROI inside the sensor.
+
+    The centre is interpolated as :func:`numpy.interp` does (held after the last
+    node). Returns ``(-1, -1)`` when the ROI is never inside; of equally long runs
+    the first counts.
+    """
+    n = int(math.ceil((tt[-1] + 1.0 - tt[0]) / step))
+    m = tt.shape[0]
+    half = roi / 2.0 + CORNER_EPS
+    best0 = best1 = -1
+    run0 = -1
+    j = 0
+    for k in range(n):
+        f = tt[0] + k * step
+        while j < m - 2 and tt[j + 1] <= f:
+            j += 1
+        if f >= tt[m - 1]:
+            x = cx[m - 1]
+            y = cy[m - 1]
+        else:
+            d = tt[j + 1] - tt[j]
+            x = (cx[j + 1] - cx[j]) / d * (f - tt[j]) + cx[j]
+            y = (cy[j + 1] - cy[j]) / d * (f - tt[j]) + cy[j]
+        left = math.ceil(x - half)
+        top = math.ceil(y - half)
+        if left >= 0 and left + roi <= width and top >= 0 and top + roi <= height:
+            if run0 < 0:
+                run0 = k
+            if best0 < 0 or k - run0 > best1 - best0:
+                best0 = run0
+                best1 = k
+        else:
+            run0 = -1
+    return best0, best1
+
+
 def fully_visible_span(tt: np.ndarray, cx: np.ndarray, cy: np.ndarray, roi: int, width: int, height: int):
-    """Longest span in which the ROI square centred on the track lies inside the sensor, or None."""
+    """Longest span in which the ROI square centred on the track lies inside the sensor, or None.
+
+    Resolved on a grid of :data:`SPAN_RESOLUTION_US` from the first node; ``tt``
+    must increase strictly.
+    """
     if tt.size == 0:
         return None
-    fine = np.arange(tt[0], tt[-1] + 1, SPAN_RESOLUTION_US, dtype=np.float64)
-    x = np.interp(fine, tt, cx)
-    y = np.interp(fine, tt, cy)
-    left, top = roi_corner(x, roi), roi_corner(y, roi)
-    inside = (left >= 0) & (left + roi <= width) & (top >= 0) & (top + roi <= height)
-    if not inside.any():
+    k0, k1 = _longest_visible_run(tt, cx, cy, roi, width, height, float(SPAN_RESOLUTION_US))
+    if k0 < 0:
         return None
-    # longest run of True
-    d = np.diff(np.concatenate([[0], inside.astype(np.int8), [0]]))
-    starts = np.flatnonzero(d == 1)
-    ends = np.flatnonzero(d == -1) - 1
-    k = int(np.argmax(ends - starts))
-    return int(round(fine[starts[k]])), int(round(fine[ends[k]]))
+    return int(round(tt[0] + k0 * SPAN_RESOLUTION_US)), int(round(tt[0] + k1 * SPAN_RESOLUTION_US))
 
 
 def crop_frames(frames: list[tuple[int, np.ndarray]], tt, cx, cy, roi: int) -> Frames | None:
