@@ -1,14 +1,25 @@
-"""Numba kernel of the per-pixel refractory-period filter."""
+"""Numba kernels of the per-pixel refractory-period filter."""
 
 from __future__ import annotations
 
 import numba
 import numpy as np
 
-from evsort.plugins.filters._compact import compact
+from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, store1, store4
 
 #: Initial "last event" time of every pixel: long ago, ``t - NEVER`` cannot overflow.
 NEVER = np.int64(-(2**62))
+
+
+@numba.njit(nogil=True)
+def _passes(t, x, y, last, w, period, restart_on_dropped, i):
+    """Decision (0/1) for event ``i``; updates its pixel's reference time (no branch)."""
+    c = np.uint64(y[i]) * w + np.uint64(x[i])
+    ti = t[i]
+    prev = last[c]
+    ok = ti - prev >= period
+    last[c] = ti if (ok or restart_on_dropped) else prev
+    return U1 if ok else U0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -37,17 +48,28 @@ def decide_refractory(t, x, y, last, width, period, restart_on_dropped, keep):
     """
     w = np.uint64(width)
     for i in range(t.shape[0]):
-        # unsigned index: no wrap-around check; unconditional store: no mispredicted branch
-        c = np.uint64(y[i]) * w + np.uint64(x[i])
-        ti = t[i]
-        prev = last[c]
-        ok = ti - prev >= period
-        keep[i] = 1 if ok else 0
-        last[c] = ti if (ok or restart_on_dropped) else prev
+        keep[i] = np.uint8(_passes(t, x, y, last, w, period, restart_on_dropped, np.uint64(i)))
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_refractory(t, x, y, p, last, width, period, restart_on_dropped, keep, out_t, out_x, out_y, out_p, at=0):
-    """:func:`decide_refractory` then compaction into ``out_*[at:]``; returns the number kept."""
-    decide_refractory(t, x, y, last, width, period, restart_on_dropped, keep)
-    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p, at)
+def filter_refractory(t, x, y, p, last, width, period, restart_on_dropped, out, at=0):
+    """:func:`decide_refractory`, writing the kept events to ``out`` from slot ``at`` on; returns their number."""
+    out_t, out_x, out_y, out_p = columns(out)
+    w = np.uint64(width)
+    n = np.uint64(t.shape[0])
+    j = np.uint64(at)
+    i = U0
+    while i + U4 <= n:
+        j1 = j + _passes(t, x, y, last, w, period, restart_on_dropped, i)
+        j2 = j1 + _passes(t, x, y, last, w, period, restart_on_dropped, i + U1)
+        j3 = j2 + _passes(t, x, y, last, w, period, restart_on_dropped, i + U2)
+        j4 = j3 + _passes(t, x, y, last, w, period, restart_on_dropped, i + U3)
+        store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
+        j = j4
+        i += U4
+    while i < n:
+        kept = _passes(t, x, y, last, w, period, restart_on_dropped, i)
+        store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
+        j += kept
+        i += U1
+    return np.int64(j) - at

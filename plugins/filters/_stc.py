@@ -49,8 +49,8 @@ also carries the base, which the kernels move themselves (:func:`prepare`).
   is too old to support anyone.
 
 ``decide_*`` kernels write one ``uint8`` decision per event; ``filter_*`` kernels
-write the kept events into output columns from ``prm[P_OUT]`` on (four at a time,
-see :mod:`._compact`) and return their number. Both return ``-1`` when one packet
+write the kept events into the output buffer ``out`` (four columns, see
+:func:`._compact.columns`) from slot ``prm[P_OUT]`` on and return their number. Both return ``-1`` when one packet
 spans more than :data:`REBASE_AT` µs (the caller raises).
 """
 
@@ -58,8 +58,10 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import overload
 
-from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, compact, store1, store4
+from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, compact, store1, store4
 from evsort.plugins.filters._simd import count_recent_3x3
 
 #: A cell no event has written (far older than any window).
@@ -76,18 +78,19 @@ def spare_cells(stride: int) -> int:
 
 
 # indices into the parameter array ``prm``
-P_STRIDE = 0  #: cells per map row, W + 2r
+P_ZERO = 0  #: always 0: ``prm[P_ZERO + on]`` is the offset of an event's plane (a load, never a branch)
 P_PLANE = 1  #: cells per plane
-P_MAP = 2  #: map cells (planes × plane); the spare cells follow
-P_BASE = 3  #: time origin of the map, µs
-P_HAS_BASE = 4  #: 0 until the first event sets the base
-P_DT = 5  #: support window, µs (inclusive)
-P_RADIUS = 6
-P_K = 7
-P_SAME_POLARITY = 8
-P_HOT = 9  #: k = 1: 1 when ``hot`` flags any pixel
-P_OUT = 10  #: first output slot for ``filter_*``
-N_PARAMS = 11
+P_STRIDE = 2  #: cells per map row, W + 2r
+P_MAP = 3  #: map cells (planes × plane); the spare cells follow
+P_BASE = 4  #: time origin of the map, µs
+P_HAS_BASE = 5  #: 0 until the first event sets the base
+P_DT = 6  #: support window, µs (inclusive)
+P_RADIUS = 7
+P_K = 8
+P_SAME_POLARITY = 9
+P_HOT = 10  #: k = 1: 1 when ``hot`` flags any pixel
+P_OUT = 11  #: first output slot for ``filter_*``
+N_PARAMS = 12
 
 
 @numba.njit(cache=True, nogil=True)
@@ -136,66 +139,101 @@ def prepare(t, ts, prm):
 
 
 # --- k >= 2, radius 1: the paper's filter -------------------------------------------------
+#
+# ``two_planes`` is a constant in every caller: the exported kernels below pass True or
+# False to a driver numba inlines into them, so each is compiled without the polarity
+# arithmetic it does not need (~0.7 ns per event). No array is read inside a
+# conditional: numba would then keep reference counting inside the loop.
+
+
+def _plane_offset(prm, p, i, two_planes):
+    """Offset of event ``i``'s plane: 0 with one map, else ``prm[P_PLANE]`` for ON events (a load, never a branch)."""
+    return np.uint64(prm[P_ZERO + np.int64((p[i] > 0) & two_planes)])
+
+
+@overload(_plane_offset, prefer_literal=True)
+def _plane_offset_impl(prm, p, i, two_planes):
+    if isinstance(two_planes, types.BooleanLiteral) and not two_planes.literal_value:
+        return lambda prm, p, i, two_planes: U0  # one map: nothing to load, one register less
+    return _plane_offset
 
 
 @numba.njit(nogil=True)
-def _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i):
+def _count_r1(t, x, y, ts, S, base, dt32, k, i, plane_offset):
     """Decision (0/1) for event ``i`` with the 3×3 own-time map; updates the map."""
-    # ON events of a two-plane map use plane 1 (arithmetic, not a branch: see below)
-    c = (np.uint64(y[i]) + U1) * S + np.uint64(x[i]) + U1 + pl * np.uint64((p[i] > 0) & same_pol)
+    c = (np.uint64(y[i]) + U1) * S + np.uint64(x[i]) + U1 + plane_offset
     own = ts[c]
     tr = np.int32(t[i] - base)
     cnt = count_recent_3x3(ts, c, S, tr - dt32)
     hot = own == HOT
     ts[c] = own if hot else tr  # a hot pixel leaves no trace
-    return U1 if (cnt >= k and not hot) else U0
+    return np.uint64((cnt >= k) & (not hot))
 
 
-@numba.njit(cache=True, nogil=True)
-def decide_count_r1(t, x, y, p, ts, prm, keep):
-    """k >= 2, radius 1: one decision per event into ``keep``; returns 0 (or -1, see :func:`prepare`)."""
+@numba.njit(nogil=True, inline="always")
+def _decide_r1(t, x, y, p, ts, prm, keep, two_planes):
     base = prepare(t, ts, prm)
     if base < 0:
         return np.int64(-1)
     S = np.uint64(prm[P_STRIDE])
-    pl = np.uint64(prm[P_PLANE])
     dt32 = np.int32(prm[P_DT])
     k = prm[P_K]
-    same_pol = prm[P_SAME_POLARITY] != 0
     for i in range(t.shape[0]):
-        keep[i] = np.uint8(_count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, np.uint64(i)))
+        keep[i] = np.uint8(_count_r1(t, x, y, ts, S, base, dt32, k, np.uint64(i), _plane_offset(prm, p, np.uint64(i), two_planes)))
     return np.int64(0)
 
 
-@numba.njit(cache=True, nogil=True)
-def filter_count_r1(t, x, y, p, ts, prm, out_t, out_x, out_y, out_p):
-    """k >= 2, radius 1: write the kept events to ``out_*[prm[P_OUT]:]``; returns their number (or -1)."""
+@numba.njit(nogil=True, inline="always")
+def _filter_r1(t, x, y, p, ts, prm, out, two_planes):
+    out_t, out_x, out_y, out_p = columns(out)
     base = prepare(t, ts, prm)
     if base < 0:
         return np.int64(-1)
     S = np.uint64(prm[P_STRIDE])
-    pl = np.uint64(prm[P_PLANE])
     dt32 = np.int32(prm[P_DT])
     k = prm[P_K]
-    same_pol = prm[P_SAME_POLARITY] != 0
     at = prm[P_OUT]
     n = np.uint64(t.shape[0])
     j = np.uint64(at)
     i = U0
     while i + U4 <= n:
-        j1 = j + _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i)
-        j2 = j1 + _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i + U1)
-        j3 = j2 + _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i + U2)
-        j4 = j3 + _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i + U3)
+        j1 = j + _count_r1(t, x, y, ts, S, base, dt32, k, i, _plane_offset(prm, p, i, two_planes))
+        j2 = j1 + _count_r1(t, x, y, ts, S, base, dt32, k, i + U1, _plane_offset(prm, p, i + U1, two_planes))
+        j3 = j2 + _count_r1(t, x, y, ts, S, base, dt32, k, i + U2, _plane_offset(prm, p, i + U2, two_planes))
+        j4 = j3 + _count_r1(t, x, y, ts, S, base, dt32, k, i + U3, _plane_offset(prm, p, i + U3, two_planes))
         store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
         j = j4
         i += U4
     while i < n:
-        kept = _count_r1(t, x, y, p, ts, S, pl, base, dt32, k, same_pol, i)
+        kept = _count_r1(t, x, y, ts, S, base, dt32, k, i, _plane_offset(prm, p, i, two_planes))
         store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
         j += kept
         i += U1
     return np.int64(j) - at
+
+
+@numba.njit(cache=True, nogil=True)
+def decide_count_r1(t, x, y, p, ts, prm, keep):
+    """k >= 2, radius 1, one map: one decision per event into ``keep``; returns 0 (or -1, see :func:`prepare`)."""
+    return _decide_r1(t, x, y, p, ts, prm, keep, False)
+
+
+@numba.njit(cache=True, nogil=True)
+def decide_count_r1_pol(t, x, y, p, ts, prm, keep):
+    """:func:`decide_count_r1` with one map per polarity (``same_polarity``)."""
+    return _decide_r1(t, x, y, p, ts, prm, keep, True)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_count_r1(t, x, y, p, ts, prm, out):
+    """k >= 2, radius 1, one map: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
+    return _filter_r1(t, x, y, p, ts, prm, out, False)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_count_r1_pol(t, x, y, p, ts, prm, out):
+    """:func:`filter_count_r1` with one map per polarity (``same_polarity``)."""
+    return _filter_r1(t, x, y, p, ts, prm, out, True)
 
 
 # --- any radius (the general loops; radius 1 has the kernels above and below) -----------------
@@ -240,12 +278,12 @@ def decide_count(t, x, y, p, ts, prm, keep):
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_count(t, x, y, p, ts, prm, out_t, out_x, out_y, out_p):
-    """k >= 2, any radius: write the kept events to ``out_*[prm[P_OUT]:]``; returns their number (or -1)."""
+def filter_count(t, x, y, p, ts, prm, out):
+    """k >= 2, any radius: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
     keep = np.empty(t.shape[0], np.uint8)
     if decide_count(t, x, y, p, ts, prm, keep) < 0:
         return np.int64(-1)
-    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p, prm[P_OUT])
+    return compact(t, x, y, p, keep, out, prm[P_OUT])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -283,19 +321,19 @@ def decide_k1(t, x, y, p, ts, hot, prm, keep):
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_k1(t, x, y, p, ts, hot, prm, out_t, out_x, out_y, out_p):
-    """k = 1, any radius: write the kept events to ``out_*[prm[P_OUT]:]``; returns their number (or -1)."""
+def filter_k1(t, x, y, p, ts, hot, prm, out):
+    """k = 1, any radius: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
     keep = np.empty(t.shape[0], np.uint8)
     if decide_k1(t, x, y, p, ts, hot, prm, keep) < 0:
         return np.int64(-1)
-    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p, prm[P_OUT])
+    return compact(t, x, y, p, keep, out, prm[P_OUT])
 
 
 # --- k == 1, radius 1: jAER's write-to-neighbours map ---------------------------------------------
 
 
 @numba.njit(nogil=True)
-def _k1_r1(t, x, y, p, ts, hot, S, pl, scratch, base, dt32, same_pol, i):
+def _k1_r1(t, x, y, p, ts, hot, prm, S, scratch, base, dt32, i, two_planes):
     """Decision (0/1) for event ``i`` with the newest-neighbour map; writes its time around it.
 
     A hot pixel's event is steered to the scratch cell: its writes land in the spare
@@ -303,9 +341,8 @@ def _k1_r1(t, x, y, p, ts, hot, S, pl, scratch, base, dt32, same_pol, i):
     """
     c = (np.uint64(y[i]) + U1) * S + np.uint64(x[i]) + U1
     is_hot = hot[c] != 0
-    on = np.uint64((p[i] > 0) & same_pol)
-    # (no array read inside a conditional: numba would keep reference counting in the loop)
-    c = scratch if is_hot else c + pl * on
+    c += _plane_offset(prm, p, i, two_planes)
+    c = scratch if is_hot else c
     tr = np.int32(t[i] - base)
     own = ts[c]
     # write own time into every neighbour; the own cell keeps its value, so a
@@ -323,32 +360,50 @@ def _k1_r1(t, x, y, p, ts, hot, S, pl, scratch, base, dt32, same_pol, i):
     return U1 if (own >= tr - dt32) & (not is_hot) else U0
 
 
-@numba.njit(cache=True, nogil=True)
-def decide_k1_r1(t, x, y, p, ts, hot, prm, keep):
-    """k = 1, radius 1: one decision per event into ``keep``; returns 0 (or -1)."""
+@numba.njit(nogil=True, inline="always")
+def _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, two_planes):
     base = prepare(t, ts, prm)
     if base < 0:
         return np.int64(-1)
     S = np.uint64(prm[P_STRIDE])
-    pl = np.uint64(prm[P_PLANE])
     scratch = np.uint64(prm[P_MAP]) + S + U1
     dt32 = np.int32(prm[P_DT])
-    same_pol = prm[P_SAME_POLARITY] != 0
     for i in range(t.shape[0]):
-        keep[i] = np.uint8(_k1_r1(t, x, y, p, ts, hot, S, pl, scratch, base, dt32, same_pol, np.uint64(i)))
+        keep[i] = np.uint8(_k1_r1(t, x, y, p, ts, hot, prm, S, scratch, base, dt32, np.uint64(i), two_planes))
     return np.int64(0)
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_k1_r1(t, x, y, p, ts, hot, prm, out_t, out_x, out_y, out_p):
-    """k = 1, radius 1: write the kept events to ``out_*[prm[P_OUT]:]``; returns their number (or -1).
+def decide_k1_r1(t, x, y, p, ts, hot, prm, keep):
+    """k = 1, radius 1, one map: one decision per event into ``keep``; returns 0 (or -1)."""
+    return _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, False)
 
-    Decisions first, then the copy — unlike k >= 2. Here an event's own cell is
-    often one a recent event wrote, so the core learns to hold its load until the
-    addresses of all earlier stores are known; interleaved output stores, whose
-    addresses depend on the previous decision, would then chain the events.
-    """
+
+@numba.njit(cache=True, nogil=True)
+def decide_k1_r1_pol(t, x, y, p, ts, hot, prm, keep):
+    """:func:`decide_k1_r1` with one map per polarity (``same_polarity``)."""
+    return _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, True)
+
+
+# Decisions first, then the copy — unlike k >= 2. Here an event's own cell is often
+# one a recent event wrote, so the core learns to hold that load until the addresses
+# of all earlier stores are known; interleaved output stores, whose addresses depend
+# on the previous decision, would then chain the events one after the other.
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_k1_r1(t, x, y, p, ts, hot, prm, out):
+    """k = 1, radius 1, one map: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
     keep = np.empty(t.shape[0], np.uint8)
-    if decide_k1_r1(t, x, y, p, ts, hot, prm, keep) < 0:
+    if _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, False) < 0:
         return np.int64(-1)
-    return compact(t, x, y, p, keep, out_t, out_x, out_y, out_p, prm[P_OUT])
+    return compact(t, x, y, p, keep, out, prm[P_OUT])
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_k1_r1_pol(t, x, y, p, ts, hot, prm, out):
+    """:func:`filter_k1_r1` with one map per polarity (``same_polarity``)."""
+    keep = np.empty(t.shape[0], np.uint8)
+    if _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, True) < 0:
+        return np.int64(-1)
+    return compact(t, x, y, p, keep, out, prm[P_OUT])

@@ -123,7 +123,7 @@ class RegionOfInterest(FilterStage):
         out = self._out
         at = out.reserve(len(ev))
         m = filter_by_pixel(ev.t, ev.x, ev.y, ev.p, self._region, ev.width, self.config.keep == "inside",
-                            out.t, out.x, out.y, out.p, at)
+                            out.buf, at)
         return packet.with_events(out.events(at, m, ev.width, ev.height))
 
 
@@ -152,7 +152,7 @@ class PolaritySelect(FilterStage):
         out = self._out
         at = out.reserve(len(ev))
         m = filter_by_polarity(ev.t, ev.x, ev.y, ev.p, np.int8(1 if self.config.keep == "on" else -1),
-                               out.t, out.x, out.y, out.p, at)
+                               out.buf, at)
         return packet.with_events(out.events(at, m, ev.width, ev.height))
 
 

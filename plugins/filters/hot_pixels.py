@@ -301,5 +301,5 @@ class HotPixelFilter(FilterStage):
             return packet
         out = self._out
         at = out.reserve(len(ev))
-        m = filter_by_pixel(ev.t, ev.x, ev.y, ev.p, self._image, ev.width, False, out.t, out.x, out.y, out.p, at)
+        m = filter_by_pixel(ev.t, ev.x, ev.y, ev.p, self._image, ev.width, False, out.buf, at)
         return packet.with_events(out.events(at, m, ev.width, ev.height))

@@ -29,6 +29,15 @@ from evsort.plugins.filters.hot_pixels import HotPixelMask, _load_mask
 __all__ = ["StcState", "stc_decisions", "stc_filter", "SpatioTemporalFilter", "BackgroundActivityFilter"]
 
 
+def _kernels(k: int, radius: int, same_polarity: bool):
+    """The (filter, decide) kernels for a map layout."""
+    if radius == 1:
+        if k == 1:
+            return (_stc.filter_k1_r1_pol, _stc.decide_k1_r1_pol) if same_polarity else (_stc.filter_k1_r1, _stc.decide_k1_r1)
+        return (_stc.filter_count_r1_pol, _stc.decide_count_r1_pol) if same_polarity else (_stc.filter_count_r1, _stc.decide_count_r1)
+    return (_stc.filter_k1, _stc.decide_k1) if k == 1 else (_stc.filter_count, _stc.decide_count)
+
+
 class StcState:
     """Timestamp maps of one sensor, kept between packets.
 
@@ -79,11 +88,7 @@ class StcState:
         self.prm[_stc.P_K] = self.k
         self.prm[_stc.P_SAME_POLARITY] = self.same_polarity
         self.prm[_stc.P_HOT] = self.hot.any()
-        r1 = self.radius == 1
-        if self.k == 1:
-            self._filter, self._decide = (_stc.filter_k1_r1, _stc.decide_k1_r1) if r1 else (_stc.filter_k1, _stc.decide_k1)
-        else:
-            self._filter, self._decide = (_stc.filter_count_r1, _stc.decide_count_r1) if r1 else (_stc.filter_count, _stc.decide_count)
+        self._filter, self._decide = _kernels(self.k, self.radius, self.same_polarity)
 
     @property
     def base(self) -> int | None:
@@ -114,9 +119,9 @@ class StcState:
         prm[_stc.P_OUT] = at
         prm[_stc.P_DT] = dt_us
         if self.k == 1:
-            m = self._filter(events.t, events.x, events.y, events.p, self.ts, self.hot, prm, out.t, out.x, out.y, out.p)
+            m = self._filter(events.t, events.x, events.y, events.p, self.ts, self.hot, prm, out.buf)
         else:
-            m = self._filter(events.t, events.x, events.y, events.p, self.ts, prm, out.t, out.x, out.y, out.p)
+            m = self._filter(events.t, events.x, events.y, events.p, self.ts, prm, out.buf)
         if m < 0:
             raise self._too_long()
         return out.events(at, m, self.width, self.height)

@@ -8,7 +8,7 @@ import numpy as np
 
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import OutputColumns, Scratch
+from evsort.plugins.filters._compact import OutputColumns
 from evsort.plugins.filters._refractory import NEVER, filter_refractory
 
 __all__ = ["RefractoryFilter"]
@@ -38,7 +38,6 @@ class RefractoryFilter(FilterStage):
         super().__init__(config, **overrides)
         self._last: np.ndarray | None = None
         self._size = None
-        self._scratch = Scratch()
         self._out = OutputColumns()
 
     def setup(self, context: StreamContext) -> None:
@@ -61,5 +60,5 @@ class RefractoryFilter(FilterStage):
         out = self._out
         at = out.reserve(len(ev))
         m = filter_refractory(ev.t, ev.x, ev.y, ev.p, self._last, ev.width, int(self.config.period_us),
-                              self.config.restart_on == "any", self._scratch.flags(len(ev)), out.t, out.x, out.y, out.p, at)
+                              self.config.restart_on == "any", out.buf, at)
         return packet.with_events(out.events(at, m, ev.width, ev.height))
