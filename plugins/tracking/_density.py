@@ -269,7 +269,7 @@ def centre_on_predictions(modes, preds, max_px):
         bd = lim
         for s in range(m):
             d2 = (modes[s, 0] - px) ** 2 + (modes[s, 1] - py) ** 2
-            if not taken[s] and d2 <= bd:
+            if not taken[s] and d2 <= lim and (best < 0 or d2 < bd):  # ties: the first mode
                 bd = d2
                 best = s
         if best >= 0:
