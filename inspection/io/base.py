@@ -11,6 +11,7 @@ and offset, or — with ``repair=True`` — drops the bad events and counts them
 from __future__ import annotations
 
 import os
+import stat
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,10 +73,16 @@ class Reader(ABC):
         self.repair = repair
         self.repaired: dict[str, int] = {}
         self.info: StreamInfo
-        if not self.path.exists():
-            raise FormatError(self.path, "no such file")
-        if self.path.is_dir():
+        try:
+            st = os.stat(self.path)
+        except FileNotFoundError:
+            raise FormatError(self.path, "no such file") from None
+        except OSError as e:
+            raise FormatError(self.path, f"cannot read: {e.strerror or e}") from None
+        if stat.S_ISDIR(st.st_mode):
             raise FormatError(self.path, "is a directory, not a recording")
+        #: the file's status when it was opened (one system call serves the reader)
+        self.file_stat = st
 
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:

@@ -154,7 +154,7 @@ class Aedat4Reader(Reader):
             raise ConfigError(f"unknown AEDAT4 stream names {sorted(unknown)}; use {sorted(KNOWN_TYPES.values())}")
         self._wanted = wanted
         try:
-            self._size = os.stat(self.path).st_size
+            self._size = self.file_stat.st_size
             with open(self.path, "rb") as f:
                 self._read_header(f)
                 table = self._read_table(f)
