@@ -7,6 +7,10 @@ unaligned ``<4 x i32>`` load per row, a vector compare, the lanes packed into a
 bit mask and a population count. The IR is target-independent; LLVM lowers it to
 whatever the host has (AVX-512 mask compares here, SSE/NEON elsewhere). Measured on
 the development machine: the k = 2 decision loop goes from ~3.8 to ~3.2 ns per event.
+
+numba caches the kernels that inline this helper under their own module's source
+hash (``_stc.py``): after editing this file, change ``_stc.py`` too (or clear its
+``__pycache__``), or the cached kernels keep the old code.
 """
 
 from __future__ import annotations
