@@ -182,7 +182,7 @@ def _birth(T, k, uid, oid, t, zx, zy, t_start, r, vx0, vy0, vstd):
 
 @numba.njit(cache=True, nogil=True)
 def predicted_centres(T, t_end):
-    """Predicted centre of every slot at ``t_end`` (rows of dead slots are NaN)."""
+    """Predicted centre of every slot of ``T`` at ``t_end`` (rows of dead slots are NaN)."""
     C = T.shape[0]
     out = np.full((C, 2), np.nan)
     for k in range(C):
@@ -195,16 +195,19 @@ def predicted_centres(T, t_end):
 
 
 @numba.njit(cache=True, nogil=True)
-def step_tracks(T, preds, meas, ages, t_start, t_end, order, q, r, gate, confirmations, max_coast, min_life,
+def step_tracks(T, hi, preds, meas, ages, t_start, t_end, order, q, r, gate, confirmations, max_coast, min_life,
                 width, height, half_roi, vx0, vy0, vstd, ids, hist, hn, ended):
     """Advance every track by one packet.
 
-    ``ids`` is ``[next_uid, next_oid, dropped]`` (updated in place). Ended tracks
-    are written to ``ended`` rows ``(uid, oid, emit)``; returns ``(hn, n_ended)``.
-    Assignment is greedy by distance within ``gate`` — nearest pairs first, which
-    is optimal whenever objects are further apart than the gate.
+    Live tracks occupy slots below ``hi`` only (``preds`` has their predictions);
+    births take the lowest free slots. ``ids`` is ``[next_uid, next_oid,
+    dropped]`` (updated in place). Ended tracks are written to ``ended`` rows
+    ``(uid, oid, emit)``; returns ``(hn, n_ended, hi)`` with ``hi`` bounding the
+    live slots afterwards. Assignment is greedy by distance within ``gate`` —
+    nearest pairs first, which is optimal whenever objects are further apart
+    than the gate.
     """
-    C = T.shape[0]
+    C = hi
     M = meas.shape[0]
     F = np.zeros((3, 3))
     Q = np.zeros((3, 3))
@@ -273,9 +276,9 @@ def step_tracks(T, preds, meas, ages, t_start, t_end, order, q, r, gate, confirm
     for m in range(M):
         if meas_used[m]:
             continue
-        while slot < C and T[slot, ALIVE] != 0:
+        while slot < T.shape[0] and T[slot, ALIVE] != 0:
             slot += 1
-        if slot == C:
+        if slot == T.shape[0]:
             ids[2] += 1  # table full: measurement dropped
             continue
         oid = 0
@@ -285,7 +288,8 @@ def step_tracks(T, preds, meas, ages, t_start, t_end, order, q, r, gate, confirm
         _birth(T, slot, ids[0], oid, t_end - ages[m], meas[m, 0], meas[m, 1], t_start, r, vx0, vy0, vstd)
         ids[0] += 1
         hn = _log(T, slot, t_end - ages[m], hist, hn)
-    return hn, n_end
+        hi = max(hi, slot + 1)
+    return hn, n_end, hi
 
 
 @numba.njit(cache=True, nogil=True)
@@ -488,8 +492,15 @@ NPARAM = 24
 
 
 @numba.njit(cache=True, nogil=True)
-def track_packet(x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, ids, hist, hn, ended,
-                 lt, lx, ly, lp, ln):
+def _live_bound(T, hi):
+    """One past the last live slot among the first ``hi``."""
+    while hi > 0 and T[hi - 1, ALIVE] == 0:
+        hi -= 1
+    return hi
+
+
+@numba.njit(cache=True, nogil=True)
+def track_packet(x, y, t, p, t_start, t_end, T, P, lut, grid, touched, ids, hist, hn, ended, lt, lx, ly, lp, ln):
     """One packet through the whole mean-shift tracker in a single call.
 
     Detection (:func:`~._density.detect`), the track table step and the ROI
@@ -498,21 +509,24 @@ def track_packet(x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, 
     for this packet's events (everything else is done: grow the log and run
     :func:`gather_into` again).
     """
-    preds = predicted_centres(T, float(t_end))
+    # live tracks sit in the lowest slots (births fill the first free one): every pass over the
+    # table stops at the last live slot instead of reading all of it
+    hi = _live_bound(T, T.shape[0])
+    preds = predicted_centres(T[:hi], float(t_end))
     if x.shape[0] >= P[PMINEV]:
-        meas, ages = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, int(P[PW]), int(P[PH]), int(P[PCELL]),
+        meas, ages = detect(x, y, t, t_end, lut, grid, touched, preds, int(P[PW]), int(P[PH]), int(P[PCELL]),
                             P[PTSCALE], P[PBW], int(P[PBLOCK]), int(P[PSEEDMIN]), P[PHALF], P[PMERGE], P[PRADIUS],
                             int(P[PMINEV]), int(P[PMAXIT]), P[PEXT])
     else:
         meas = np.empty((0, 2))
         ages = np.empty(0)
-    hn, n_end = step_tracks(T, preds, meas, ages, float(t_start), float(t_end), int(P[PORDER]), P[PQ], P[PR], P[PGATE],
-                            int(P[PCONF]), P[PCOAST], P[PMINLIFE], int(P[PW]), int(P[PH]), P[PHALF],
-                            P[PVX0], P[PVY0], P[PVSTD], ids, hist, hn, ended)
+    hn, n_end, hi = step_tracks(T, hi, preds, meas, ages, float(t_start), float(t_end), int(P[PORDER]), P[PQ], P[PR],
+                                P[PGATE], int(P[PCONF]), P[PCOAST], P[PMINLIFE], int(P[PW]), int(P[PH]), P[PHALF],
+                                P[PVX0], P[PVY0], P[PVSTD], ids, hist, hn, ended)
     if x.shape[0]:
-        ln = gather_into(x, y, t, p, T, P[PHALF] + P[PMARGIN], hist, lt, lx, ly, lp, ln)
+        ln = gather_into(x, y, t, p, T[:hi], P[PHALF] + P[PMARGIN], hist, lt, lx, ly, lp, ln)
     live = 0
-    for k in range(T.shape[0]):
+    for k in range(hi):
         if T[k, ALIVE] != 0:
             live += 1
     return hn, n_end, ln, live

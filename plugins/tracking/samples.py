@@ -33,6 +33,12 @@ def roi_corner(cx, roi: int):
     return np.ceil(np.asarray(cx) - roi / 2.0 - CORNER_EPS).astype(np.int64)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _corner(ti, tj, cj, vj, half):
+    """ROI corner (left column or top row) when the centre is ``cj + (ti - tj)·vj``."""
+    return np.int64(math.ceil(cj + (ti - tj) * vj - half))
+
+
 @numba.njit(cache=True, nogil=True)
 def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     """The events of the given segments that fall inside the ROI moving with the track, with their ROI pixel.
@@ -43,6 +49,12 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     linearly at each event's time and held at the ends; its left column is
     ``ceil(cx - roi/2)`` (see :data:`CORNER_EPS`). Returns ``t, x, y, p`` of the
     events inside, ``x/y`` relative to the ROI.
+
+    Between two nodes the centre moves linearly, so the corner is a monotonic
+    step function of time: when a run of events has the same corner at its
+    first and its last event, all of them have it. Runs are halved until that
+    holds (an object moves a pixel every few hundred µs), and most events are
+    then placed by a subtraction instead of an interpolation each.
     """
     total = 0
     for s in range(counts.shape[0]):
@@ -55,32 +67,61 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     half = roi / 2.0 + CORNER_EPS
     t_first = tt[0]
     t_last = tt[m - 1]
-    # the current node interval's values live in locals: read from the arrays for every
-    # event, each event would wait on a load that depends on the previous one's interval
+    stack = np.empty((64, 2), np.int64)  # runs still to place, halves of halves: depth < 64
     j = 0
-    t_next = tt[1] if m > 1 else t_last
-    tj, xj, yj, vx, vy = tt[0], cx[0], cy[0], 0.0, 0.0
-    if m > 1 and tt[1] > tt[0]:
-        vx = (cx[1] - cx[0]) / (tt[1] - tt[0])
-        vy = (cy[1] - cy[0]) / (tt[1] - tt[0])
     q = 0
     for s in range(counts.shape[0]):
-        for i in range(starts[s], starts[s] + counts[s]):
+        i = starts[s]
+        end = starts[s] + counts[s]
+        while i < end:
+            # the node interval of event i, and the run of events within it
             ti = min(max(float(t[i]), t_first), t_last)
-            while ti > t_next and j < m - 2:
+            while ti > tt[j + 1] and j < m - 2:
                 j += 1
-                tj, xj, yj, t_next = tt[j], cx[j], cy[j], tt[j + 1]
-                d = t_next - tj
-                vx = (cx[j + 1] - xj) / d if d > 0 else 0.0
-                vy = (cy[j + 1] - yj) / d if d > 0 else 0.0
-            u = np.int64(x[i]) - np.int64(math.ceil(xj + (ti - tj) * vx - half))
-            v = np.int64(y[i]) - np.int64(math.ceil(yj + (ti - tj) * vy - half))
-            if 0 <= u < roi and 0 <= v < roi:
-                ot[q] = t[i]
-                ou[q] = u
-                ov[q] = v
-                op[q] = p[i]
-                q += 1
+            tj = tt[j]
+            t_next = tt[j + 1] if m > 1 else t_last
+            d = t_next - tj
+            vx = (cx[j + 1] - cx[j]) / d if d > 0 else 0.0
+            vy = (cy[j + 1] - cy[j]) / d if d > 0 else 0.0
+            e = i + 1
+            if j < m - 2:
+                while e < end and float(t[e]) <= t_next:
+                    e += 1
+            else:
+                e = end
+            top = 0
+            stack[0, 0] = i
+            stack[0, 1] = e
+            while top >= 0:
+                a = stack[top, 0]
+                b = stack[top, 1]
+                top -= 1
+                ta = min(max(float(t[a]), t_first), t_last)
+                tb = min(max(float(t[b - 1]), t_first), t_last)
+                left = _corner(ta, tj, cx[j], vx, half)
+                upper = _corner(ta, tj, cy[j], vy, half)
+                if b - a > 8 and (left != _corner(tb, tj, cx[j], vx, half) or upper != _corner(tb, tj, cy[j], vy, half)):
+                    mid = (a + b) // 2
+                    stack[top + 1, 0] = mid  # the later half waits, so the output stays in time order
+                    stack[top + 1, 1] = b
+                    stack[top + 2, 0] = a
+                    stack[top + 2, 1] = mid
+                    top += 2
+                    continue
+                for k in range(a, b):
+                    if b - a <= 8:  # a short run straddling a pixel step: each event on its own
+                        tk = min(max(float(t[k]), t_first), t_last)
+                        left = _corner(tk, tj, cx[j], vx, half)
+                        upper = _corner(tk, tj, cy[j], vy, half)
+                    u = np.int64(x[k]) - left
+                    v = np.int64(y[k]) - upper
+                    if 0 <= u < roi and 0 <= v < roi:
+                        ot[q] = t[k]
+                        ou[q] = u
+                        ov[q] = v
+                        op[q] = p[k]
+                        q += 1
+            i = e
     return ot[:q], ou[:q], ov[:q], op[:q]
 
 
