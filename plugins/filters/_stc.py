@@ -26,27 +26,29 @@ State
 -----
 One flat int32 array ``ts``: ``planes × (H + 2r) × (W + 2r)`` map cells holding
 times relative to a base (µs) — ``planes`` is 2 with ``same_polarity`` (plane 1 for
-ON) else 1 — then :func:`spare_cells` cells no pixel owns: the 4-cell row reads of
-:func:`count_recent_3x3` pass the last cell by one, and at k = 1 a hot pixel's
-event writes there instead of into the map. int32 halves the cache footprint
-against int64 (measured ~10 % faster); the base moves forward before relative
-times pass :data:`REBASE_AT`.
+ON) else 1 — then :data:`TAIL` cells no pixel owns (the 4-cell row reads of
+:func:`count_recent_3x3` pass the last cell by one). int32 halves the cache
+footprint against int64 (measured ~10 % faster); the base moves forward before
+relative times pass :data:`REBASE_AT`.
 
 The scalars travel in one small int64 array ``prm`` (indices ``P_*``): a numba
 call costs ~0.07 µs per argument, and eight scalar arguments cost ~0.5 µs per
 packet — a tenth of what the whole test takes for a 2 400-event packet. ``prm``
 also carries the base, which the kernels move themselves (:func:`prepare`).
 
-* ``k == 1`` uses jAER's fast form (seed 004 §15.4.1): each event writes its time
-  into its neighbours' cells, so a cell holds the newest time of any neighbour and
-  the test reads one cell. Writes to the padding border need no bounds checks.
-  Hot pixels are looked up in a separate uint8 array ``hot`` of one plane's
-  layout (neighbours overwrite map cells, so the map cannot mark them).
-* ``k >= 2`` needs the number of distinct supporters, so each cell holds the
-  pixel's own newest time and the test reads the ``(2r + 1)² − 1`` neighbours —
-  for ``r = 1`` as three 4-cell vector reads (:mod:`._simd`). Hot pixels' cells
-  hold :data:`HOT` forever: the event test reads the own cell anyway, and ``HOT``
-  is too old to support anyone.
+* Radius 1 (the paper's filter, any ``k``): each cell holds its pixel's own newest
+  time, and the test counts the 8 neighbours holding a time ``>= t - dt`` with three
+  4-cell vector reads (:mod:`._simd`) and writes one cell. Hot pixels' cells hold
+  :data:`HOT` forever: the event test reads the own cell anyway, and ``HOT`` is too
+  old to support anyone. For ``k = 1`` this beats jAER's write-to-neighbours map
+  (8 scattered stores per event): 3.6 against 4.5 ns per event here.
+* Radius >= 2, ``k >= 2``: the same own-time map, the ``(2r + 1)² − 1`` neighbours
+  read one by one.
+* Radius >= 2, ``k = 1``: jAER's fast form (seed 004 §15.4.1): each event writes its
+  time into its neighbours' cells, so a cell holds the newest time of any neighbour
+  and the test reads one cell. Writes to the padding border need no bounds checks.
+  Hot pixels are looked up in a separate uint8 array ``hot`` of one plane's layout
+  (neighbours overwrite map cells, so the map cannot mark them).
 
 ``decide_*`` kernels write one ``uint8`` decision per event; ``filter_*`` kernels
 write the kept events into the output buffer ``out`` (four columns, see
@@ -70,25 +72,22 @@ NEVER = np.int32(-(2**31) + 1)
 HOT = np.int32(-(2**31) + 2)
 #: Move the base forward once relative times pass this (µs, ~17.9 min).
 REBASE_AT = 2**30
-
-
-def spare_cells(stride: int) -> int:
-    """Cells after the map planes: two rows and a few cells, room for a 3×3 write around ``map + stride + 1``."""
-    return 2 * stride + 4
+#: Cells after the map planes: the 4-cell row reads of the last row pass its end by one.
+TAIL = 4
 
 
 # indices into the parameter array ``prm``
 P_ZERO = 0  #: always 0: ``prm[P_ZERO + on]`` is the offset of an event's plane (a load, never a branch)
 P_PLANE = 1  #: cells per plane
 P_STRIDE = 2  #: cells per map row, W + 2r
-P_MAP = 3  #: map cells (planes × plane); the spare cells follow
+P_MAP = 3  #: map cells (planes × plane); :data:`TAIL` cells follow
 P_BASE = 4  #: time origin of the map, µs
 P_HAS_BASE = 5  #: 0 until the first event sets the base
 P_DT = 6  #: support window, µs (inclusive)
 P_RADIUS = 7
 P_K = 8
 P_SAME_POLARITY = 9
-P_HOT = 10  #: k = 1: 1 when ``hot`` flags any pixel
+P_HOT = 10  #: neighbour map (k = 1, radius >= 2): 1 when ``hot`` flags any pixel
 P_OUT = 11  #: first output slot for ``filter_*``
 N_PARAMS = 12
 
@@ -138,7 +137,7 @@ def prepare(t, ts, prm):
     return prm[P_BASE]
 
 
-# --- k >= 2, radius 1: the paper's filter -------------------------------------------------
+# --- radius 1, any k: the paper's filter ----------------------------------------------------
 #
 # ``two_planes`` is a constant in every caller: the exported kernels below pass True or
 # False to a driver numba inlines into them, so each is compiled without the polarity
@@ -214,7 +213,7 @@ def _filter_r1(t, x, y, p, ts, prm, out, two_planes):
 
 @numba.njit(cache=True, nogil=True)
 def decide_count_r1(t, x, y, p, ts, prm, keep):
-    """k >= 2, radius 1, one map: one decision per event into ``keep``; returns 0 (or -1, see :func:`prepare`)."""
+    """Radius 1, one map: one decision per event into ``keep``; returns 0 (or -1, see :func:`prepare`)."""
     return _decide_r1(t, x, y, p, ts, prm, keep, False)
 
 
@@ -226,7 +225,7 @@ def decide_count_r1_pol(t, x, y, p, ts, prm, keep):
 
 @numba.njit(cache=True, nogil=True)
 def filter_count_r1(t, x, y, p, ts, prm, out):
-    """k >= 2, radius 1, one map: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
+    """Radius 1, one map: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
     return _filter_r1(t, x, y, p, ts, prm, out, False)
 
 
@@ -236,7 +235,7 @@ def filter_count_r1_pol(t, x, y, p, ts, prm, out):
     return _filter_r1(t, x, y, p, ts, prm, out, True)
 
 
-# --- any radius (the general loops; radius 1 has the kernels above and below) -----------------
+# --- radius >= 2 (radius 1 has the kernels above) ----------------------------------------------
 #
 # These keep the whole event in the loop body: a helper with loops or early returns
 # inlined into a caller makes numba keep reference-count calls inside the loop.
@@ -244,7 +243,7 @@ def filter_count_r1_pol(t, x, y, p, ts, prm, out):
 
 @numba.njit(cache=True, nogil=True)
 def decide_count(t, x, y, p, ts, prm, keep):
-    """k >= 2, any radius: one decision per event into ``keep``; returns 0 (or -1)."""
+    """k >= 2, any radius (radius 1 has :func:`decide_count_r1`): one decision per event into ``keep``; returns 0 (or -1)."""
     base = prepare(t, ts, prm)
     if base < 0:
         return np.int64(-1)
@@ -288,7 +287,7 @@ def filter_count(t, x, y, p, ts, prm, out):
 
 @numba.njit(cache=True, nogil=True)
 def decide_k1(t, x, y, p, ts, hot, prm, keep):
-    """k = 1, any radius: one decision per event into ``keep``; returns 0 (or -1)."""
+    """k = 1 with the write-to-neighbours map, any radius: one decision per event into ``keep``; returns 0 (or -1)."""
     base = prepare(t, ts, prm)
     if base < 0:
         return np.int64(-1)
@@ -322,88 +321,8 @@ def decide_k1(t, x, y, p, ts, hot, prm, keep):
 
 @numba.njit(cache=True, nogil=True)
 def filter_k1(t, x, y, p, ts, hot, prm, out):
-    """k = 1, any radius: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
+    """k = 1 with the write-to-neighbours map, any radius: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
     keep = np.empty(t.shape[0], np.uint8)
     if decide_k1(t, x, y, p, ts, hot, prm, keep) < 0:
-        return np.int64(-1)
-    return compact(t, x, y, p, keep, out, prm[P_OUT])
-
-
-# --- k == 1, radius 1: jAER's write-to-neighbours map ---------------------------------------------
-
-
-@numba.njit(nogil=True)
-def _k1_r1(t, x, y, p, ts, hot, prm, S, scratch, base, dt32, i, two_planes):
-    """Decision (0/1) for event ``i`` with the newest-neighbour map; writes its time around it.
-
-    A hot pixel's event is steered to the scratch cell: its writes land in the spare
-    rows after the map, which no pixel reads, and its decision is 0 — no branch.
-    """
-    c = (np.uint64(y[i]) + U1) * S + np.uint64(x[i]) + U1
-    is_hot = hot[c] != 0
-    c += _plane_offset(prm, p, i, two_planes)
-    c = scratch if is_hot else c
-    tr = np.int32(t[i] - base)
-    own = ts[c]
-    # write own time into every neighbour; the own cell keeps its value, so a
-    # pixel's own events never support it
-    a = c - S
-    b = c + S
-    ts[a - U1] = tr
-    ts[a] = tr
-    ts[a + U1] = tr
-    ts[c - U1] = tr
-    ts[c + U1] = tr
-    ts[b - U1] = tr
-    ts[b] = tr
-    ts[b + U1] = tr
-    return U1 if (own >= tr - dt32) & (not is_hot) else U0
-
-
-@numba.njit(nogil=True, inline="always")
-def _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, two_planes):
-    base = prepare(t, ts, prm)
-    if base < 0:
-        return np.int64(-1)
-    S = np.uint64(prm[P_STRIDE])
-    scratch = np.uint64(prm[P_MAP]) + S + U1
-    dt32 = np.int32(prm[P_DT])
-    for i in range(t.shape[0]):
-        keep[i] = np.uint8(_k1_r1(t, x, y, p, ts, hot, prm, S, scratch, base, dt32, np.uint64(i), two_planes))
-    return np.int64(0)
-
-
-@numba.njit(cache=True, nogil=True)
-def decide_k1_r1(t, x, y, p, ts, hot, prm, keep):
-    """k = 1, radius 1, one map: one decision per event into ``keep``; returns 0 (or -1)."""
-    return _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, False)
-
-
-@numba.njit(cache=True, nogil=True)
-def decide_k1_r1_pol(t, x, y, p, ts, hot, prm, keep):
-    """:func:`decide_k1_r1` with one map per polarity (``same_polarity``)."""
-    return _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, True)
-
-
-# Decisions first, then the copy — unlike k >= 2. Here an event's own cell is often
-# one a recent event wrote, so the core learns to hold that load until the addresses
-# of all earlier stores are known; interleaved output stores, whose addresses depend
-# on the previous decision, would then chain the events one after the other.
-
-
-@numba.njit(cache=True, nogil=True)
-def filter_k1_r1(t, x, y, p, ts, hot, prm, out):
-    """k = 1, radius 1, one map: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
-    keep = np.empty(t.shape[0], np.uint8)
-    if _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, False) < 0:
-        return np.int64(-1)
-    return compact(t, x, y, p, keep, out, prm[P_OUT])
-
-
-@numba.njit(cache=True, nogil=True)
-def filter_k1_r1_pol(t, x, y, p, ts, hot, prm, out):
-    """:func:`filter_k1_r1` with one map per polarity (``same_polarity``)."""
-    keep = np.empty(t.shape[0], np.uint8)
-    if _decide_k1_r1(t, x, y, p, ts, hot, prm, keep, True) < 0:
         return np.int64(-1)
     return compact(t, x, y, p, keep, out, prm[P_OUT])

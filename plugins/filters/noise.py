@@ -32,8 +32,6 @@ __all__ = ["StcState", "stc_decisions", "stc_filter", "SpatioTemporalFilter", "B
 def _kernels(k: int, radius: int, same_polarity: bool):
     """The (filter, decide) kernels for a map layout."""
     if radius == 1:
-        if k == 1:
-            return (_stc.filter_k1_r1_pol, _stc.decide_k1_r1_pol) if same_polarity else (_stc.filter_k1_r1, _stc.decide_k1_r1)
         return (_stc.filter_count_r1_pol, _stc.decide_count_r1_pol) if same_polarity else (_stc.filter_count_r1, _stc.decide_count_r1)
     return (_stc.filter_k1, _stc.decide_k1) if k == 1 else (_stc.filter_count, _stc.decide_count)
 
@@ -48,7 +46,7 @@ class StcState:
     radius : int
         Neighbourhood radius (pixels).
     k : int
-        Supporters required; ``k == 1`` selects jAER's write-to-neighbours map.
+        Supporters required (with ``radius >= 2``, ``k == 1`` selects jAER's write-to-neighbours map).
     same_polarity : bool
         One map per polarity.
     hot : HotPixelMask or bool image, optional
@@ -66,16 +64,18 @@ class StcState:
         self.plane = self.stride * (self.height + 2 * self.radius)
         planes = 2 if self.same_polarity else 1
         cells = planes * self.plane
-        self.ts = np.full(cells + _stc.spare_cells(self.stride), _stc.NEVER, dtype=np.int32)
-        #: k = 1: hot-pixel flags in one plane's layout (always there: the kernel reads it without a branch)
-        self.hot = np.zeros(self.plane if self.k == 1 else 0, np.uint8)
+        self.ts = np.full(cells + _stc.TAIL, _stc.NEVER, dtype=np.int32)
+        #: jAER's write-to-neighbours map (k = 1, radius >= 2) instead of the own-time map
+        self.neighbour_map = self.k == 1 and self.radius > 1
+        #: hot-pixel flags in one plane's layout, for the neighbour map (whose cells neighbours overwrite)
+        self.hot = np.zeros(self.plane if self.neighbour_map else 0, np.uint8)
         if hot is not None:
             img = hot.as_image() if isinstance(hot, HotPixelMask) else np.asarray(hot, dtype=bool)
             if img.shape != (self.height, self.width):
                 raise ConfigError(f"hot-pixel mask of shape {img.shape} does not fit a {self.width}x{self.height} sensor")
             ys, xs = np.nonzero(img)
             at = (ys + self.radius) * self.stride + xs + self.radius
-            if self.k == 1:
+            if self.neighbour_map:
                 self.hot[at] = 1
             else:
                 for pl in range(planes):
@@ -118,7 +118,7 @@ class StcState:
         at = out.reserve(events.t.shape[0])
         prm[_stc.P_OUT] = at
         prm[_stc.P_DT] = dt_us
-        if self.k == 1:
+        if self.neighbour_map:
             m = self._filter(events.t, events.x, events.y, events.p, self.ts, self.hot, prm, out.buf)
         else:
             m = self._filter(events.t, events.x, events.y, events.p, self.ts, prm, out.buf)
@@ -133,7 +133,7 @@ class StcState:
         self._check(events)
         self.prm[_stc.P_DT] = dt_us
         ev = events
-        if self.k == 1:
+        if self.neighbour_map:
             r = self._decide(ev.t, ev.x, ev.y, ev.p, self.ts, self.hot, self.prm, keep)
         else:
             r = self._decide(ev.t, ev.x, ev.y, ev.p, self.ts, self.prm, keep)
