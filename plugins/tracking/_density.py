@@ -172,17 +172,54 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
         hy[yi - loy[best]] += 1
         ha[ix] += t_end - t[i]
     for s in range(m):
-        h = hx[s * span : (s + 1) * span]
-        k = h.sum()
+        k = hx[s * span : (s + 1) * span].sum()
         if k == 0:
             continue
-        lo = lox[s] + s * span
-        out[s, 0] = 0.5 * (_hist_percentile(h, lo, k, pct) + _hist_percentile(h, lo, k, 100.0 - pct))
-        h = hy[s * span : (s + 1) * span]
-        lo = loy[s] + s * span
-        out[s, 1] = 0.5 * (_hist_percentile(h, lo, k, pct) + _hist_percentile(h, lo, k, 100.0 - pct))
+        out[s, 0] = _robust_midpoint(hx[s * span : (s + 1) * span], lox[s] + s * span, k, pct)
+        out[s, 1] = _robust_midpoint(hy[s * span : (s + 1) * span], loy[s] + s * span, k, pct)
         age[s] = ha[s * span : (s + 1) * span].sum() / k
     return out, age
+
+
+@numba.njit(cache=True, nogil=True)
+def _robust_midpoint(h, lo, total, pct):
+    """Midpoint of the ``pct`` and ``100 - pct`` percentiles of histogrammed pixel coordinates, outliers left out.
+
+    A group of bins cut off from the rest by an empty gap (at least 4 px and 8 mean
+    spacings of the events) and holding under a third of the events is another
+    object's edge or stray noise, not part of this object: it is dropped before
+    the percentiles. A convex object's outline covers its whole extent in
+    projection, so its own events leave no such gap.
+    """
+    first = 0
+    while h[first] == 0:
+        first += 1
+    last = h.shape[0] - 1
+    while h[last] == 0:
+        last -= 1
+    gap = max(4, int(math.ceil(8.0 * (last - first + 1) / total)))
+    # groups of occupied bins separated by gaps; keep the most populated one
+    best_a, best_b, best_n = first, last, -1
+    a = first
+    n = 0
+    empty = 0
+    for i in range(first, last + 2):
+        v = h[i] if i <= last else 0
+        if v == 0 and i <= last:
+            empty += 1
+            continue
+        if empty >= gap or i > last:
+            # the group a .. (i - empty - 1) is complete
+            if n > best_n:
+                best_a, best_b, best_n = a, i - empty - 1, n
+            a = i
+            n = 0
+        empty = 0
+        n += v
+    if 3 * (total - best_n) >= total:  # the cut-off part is not small: keep everything
+        best_a, best_b, best_n = first, last, total
+    seg = h[best_a : best_b + 1]
+    return 0.5 * (_hist_percentile(seg, lo + best_a, best_n, pct) + _hist_percentile(seg, lo + best_a, best_n, 100.0 - pct))
 
 
 @numba.njit(cache=True, nogil=True)

@@ -137,3 +137,28 @@ def test_centre_on_predictions_uses_each_prediction_once():
     D.centre_on_predictions(modes, preds, 5.0)
     # the first prediction takes the nearest mode (a tie goes to the first), the far one none
     assert modes.tolist() == [[11.0, 10.0], [12.0, 10.0], [49.0, 51.0]]
+
+
+def _midpoint_reference(values, pct=3.0):
+    return 0.5 * (np.percentile(values, pct) + np.percentile(values, 100 - pct))
+
+
+def test_robust_midpoint_drops_a_neighbours_edge_beyond_a_gap():
+    rng = np.random.default_rng(2)
+    own = rng.integers(100, 155, 600)  # this object: columns 100..154
+    tail = rng.integers(167, 175, 120)  # a neighbour's edge after a 12 px empty gap
+    values = np.concatenate([own, tail])
+    lo = 95
+    h = np.bincount(values - lo, minlength=90)
+    got = D._robust_midpoint(h, lo, len(values), 3.0)
+    assert got == _midpoint_reference(own)
+    assert abs(_midpoint_reference(values) - got) > 2  # what the plain extent would have said
+
+
+def test_robust_midpoint_keeps_an_object_split_in_halves_and_a_sparse_one():
+    rng = np.random.default_rng(4)
+    halves = np.concatenate([rng.integers(100, 120, 300), rng.integers(132, 152, 300)])  # gap, but no minority
+    sparse = rng.choice(np.arange(100, 146, 3), 16)  # few events: gaps of 2 px are their spacing
+    for values in (halves, sparse):
+        h = np.bincount(values - 90, minlength=80)
+        assert D._robust_midpoint(h, 90, len(values), 3.0) == _midpoint_reference(values)
