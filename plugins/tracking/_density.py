@@ -34,23 +34,30 @@ def time_weight_table(time_scale_us, n):
     return lut
 
 
+def cell_table(width: int, height: int, cell: int) -> np.ndarray:
+    """Cell column of each pixel column, then cell row of each pixel row (``x // cell``, ``y // cell``).
+
+    A table lookup instead of two integer divisions per event (a division costs
+    tens of cycles; a float multiply and conversion, measured, a third more than
+    the lookup from a table that stays in L1).
+    """
+    return np.concatenate([np.arange(width) // cell, np.arange(height) // cell]).astype(np.int64)
+
+
 @numba.njit(cache=True, nogil=True)
-def bin_packet(x, y, t, t_end, lut, time_scale_us, cell, width, height, gw, grid, touched, with_age):
+def bin_packet(x, y, t, t_end, lut, time_scale_us, cell_of, width, height, gw, grid, touched, with_age):
     """Accumulate a packet onto the (zeroed) cell grid; return how many cells it touched.
 
     Each event's weight is ``exp(-0.5 * ((t_end - t) / time_scale_us)**2)`` — the
     temporal part of the paper's kernel over ``(x, y, w·(t_end − t))`` — read from
-    ``lut`` (see :func:`time_weight_table`) for ages it covers. Per cell, ``grid``
-    collects the event count (row ``G_N``), weight sum (``G_W``), weighted x/y sums
-    (``G_WX``/``G_WY``) and, with ``with_age``, the weighted age sum (``G_WT``, µs
-    before ``t_end``). ``touched`` receives the flat index of each cell the packet
-    reached, so that only those are read and zeroed afterwards
-    (:func:`occupied_cells`).
+    ``lut`` (see :func:`time_weight_table`) for ages it covers. ``cell_of`` is the
+    :func:`cell_table` of the grid. Per cell, ``grid`` collects the event count
+    (row ``G_N``), weight sum (``G_W``), weighted x/y sums (``G_WX``/``G_WY``)
+    and, with ``with_age``, the weighted age sum (``G_WT``, µs before ``t_end``).
+    ``touched`` receives the flat index of each cell the packet reached, so that
+    only those are read and zeroed afterwards (:func:`occupied_cells`).
     """
     inv = 1.0 / time_scale_us
-    # cell of pixel x: int((x + 0.5) / cell) is x // cell exactly (the quotient stays at least
-    # 1/(2 cell) from an integer), and a multiply instead of an integer division per event
-    inv_cell = 1.0 / cell
     nl = lut.shape[0]
     k = 0
     for i in range(x.shape[0]):
@@ -58,7 +65,7 @@ def bin_packet(x, y, t, t_end, lut, time_scale_us, cell, width, height, gw, grid
         yi = np.int64(y[i])
         if xi >= width or yi >= height:
             continue
-        c = np.int64((yi + 0.5) * inv_cell) * gw + np.int64((xi + 0.5) * inv_cell)
+        c = cell_of[width + yi] * gw + cell_of[xi]
         age = t_end - t[i]
         dt = float(age)
         wi = lut[age] if 0 <= age < nl else math.exp(-0.5 * (dt * inv) ** 2)
@@ -223,13 +230,13 @@ def _robust_midpoint(h, lo, total, pct):
 
 
 @numba.njit(cache=True, nogil=True)
-def detect(x, y, t, t_end, lut, grid, touched, preds, width, height, cell, time_scale_us,
+def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, width, height, cell, time_scale_us,
            bandwidth, block, seed_min, exclude_px, merge_px, radius_px, min_events, max_iter, extent_pct):
     """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
 
-    ``t_end`` is the packet's end (whole µs); ``lut``, ``grid`` and ``touched``
-    are the reusable tables of :func:`bin_packet` (``grid`` is zero on entry and
-    on return). Returns centres ``(m, 2)`` of clusters with at least
+    ``t_end`` is the packet's end (whole µs); ``lut``, ``cell_of``, ``grid`` and
+    ``touched`` are the reusable tables of :func:`bin_packet` (``grid`` is zero
+    on entry and on return). Returns centres ``(m, 2)`` of clusters with at least
     ``min_events`` events within ``radius_px`` and their mean age (µs before
     ``t_end``). With ``extent_pct`` > 0 the centre is the midpoint of the
     cluster's robust extent (see :func:`extent_centres`), else its
@@ -239,7 +246,7 @@ def detect(x, y, t, t_end, lut, grid, touched, preds, width, height, cell, time_
     gh = (height + cell - 1) // cell
     # the weighted age of the cells serves the centroid measurement only (the extent one times
     # its events itself)
-    k = bin_packet(x, y, t, t_end, lut, time_scale_us, cell, width, height, gw, grid, touched, extent_pct <= 0)
+    k = bin_packet(x, y, t, t_end, lut, time_scale_us, cell_of, width, height, gw, grid, touched, extent_pct <= 0)
     cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grid, touched, k, gw)
     dens = density_seeds(cn, ccx, ccy, gw, gh, block, seed_min)
     seeds = np.empty((preds.shape[0] + dens.shape[0], 2))
@@ -318,50 +325,33 @@ def density_seeds(cn, ccx, ccy, gw, gh, block, min_count):
     """Centres (in cells) of ``block``×``block`` cell blocks holding ≥ ``min_count`` events that are local maxima.
 
     ``cn``/``ccx``/``ccy`` are the occupied cells (count, column, row) of a
-    ``gw``×``gh`` grid; seeds come out in raster order of their blocks. Of equal
-    neighbours the one earlier in raster order is the maximum. Only blocks the
-    packet reached are examined.
+    ``gw``×``gh`` grid; seeds come out in raster order of their blocks.
     """
     bh = (gh + block - 1) // block
     bw = (gw + block - 1) // block
     s = np.zeros((bh, bw), np.int64)
-    reached = np.empty(cn.shape[0], np.int64)
-    nr = 0
     for j in range(cn.shape[0]):
-        by = int(ccy[j]) // block
-        bx = int(ccx[j]) // block
-        if s[by, bx] == 0:
-            reached[nr] = by * bw + bx
-            nr += 1
-        s[by, bx] += cn[j]
-    found = np.empty(nr, np.int64)
+        s[int(ccy[j]) // block, int(ccx[j]) // block] += cn[j]
+    out = np.empty((bh * bw, 2), np.float64)
     k = 0
-    for q in range(nr):
-        b = reached[q]
-        by = b // bw
-        bx = b - by * bw
-        v = s[by, bx]
-        if v < min_count:
-            continue
-        best = True
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                yy = by + dy
-                xx = bx + dx
-                if (dy != 0 or dx != 0) and 0 <= yy < bh and 0 <= xx < bw:
-                    if s[yy, xx] > v or (s[yy, xx] == v and (yy * bw + xx) < b):
-                        best = False
-        if best:
-            found[k] = b
-            k += 1
-    found = np.sort(found[:k])
-    out = np.empty((k, 2), np.float64)
-    for q in range(k):
-        by = found[q] // bw
-        bx = found[q] - by * bw
-        out[q, 0] = (bx + 0.5) * block - 0.5
-        out[q, 1] = (by + 0.5) * block - 0.5
-    return out
+    for by in range(bh):
+        for bx in range(bw):
+            v = s[by, bx]
+            if v < min_count:
+                continue
+            best = True
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    yy = by + dy
+                    xx = bx + dx
+                    if (dy != 0 or dx != 0) and 0 <= yy < bh and 0 <= xx < bw:
+                        if s[yy, xx] > v or (s[yy, xx] == v and (yy * bw + xx) < (by * bw + bx)):
+                            best = False
+            if best:
+                out[k, 0] = (bx + 0.5) * block - 0.5
+                out[k, 1] = (by + 0.5) * block - 0.5
+                k += 1
+    return out[:k]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -500,7 +500,8 @@ def _live_bound(T, hi):
 
 
 @numba.njit(cache=True, nogil=True)
-def track_packet(x, y, t, p, t_start, t_end, T, P, lut, grid, touched, ids, hist, hn, ended, lt, lx, ly, lp, ln):
+def track_packet(x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, ids, hist, hn, ended,
+                 lt, lx, ly, lp, ln):
     """One packet through the whole mean-shift tracker in a single call.
 
     Detection (:func:`~._density.detect`), the track table step and the ROI
@@ -514,7 +515,7 @@ def track_packet(x, y, t, p, t_start, t_end, T, P, lut, grid, touched, ids, hist
     hi = _live_bound(T, T.shape[0])
     preds = predicted_centres(T[:hi], float(t_end))
     if x.shape[0] >= P[PMINEV]:
-        meas, ages = detect(x, y, t, t_end, lut, grid, touched, preds, int(P[PW]), int(P[PH]), int(P[PCELL]),
+        meas, ages = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, int(P[PW]), int(P[PH]), int(P[PCELL]),
                             P[PTSCALE], P[PBW], int(P[PBLOCK]), int(P[PSEEDMIN]), P[PHALF], P[PMERGE], P[PRADIUS],
                             int(P[PMINEV]), int(P[PMAXIT]), P[PEXT])
     else:

@@ -77,7 +77,7 @@ class MeanShiftTracker(TrackerStage):
         self._ln = 0
         self._frames: dict[int, list] = {}
         self._live = 0
-        self._kernel = None  # (parameters, weight table, grid, touched), built on the first packet
+        self._kernel = None  # (parameters, weight table, cell table, grid, touched), built on the first packet
 
     def on_config_changed(self) -> None:
         if self._T.shape[0] != self.config.max_tracks:
@@ -115,7 +115,8 @@ class MeanShiftTracker(TrackerStage):
             return self._kernel
         gw = -(-w // c.cell_px)
         gh = -(-h // c.cell_px)
-        self._kernel = (self._params(), lut, np.zeros((_density.GROWS, gw * gh)), np.zeros(gw * gh, np.int64))
+        self._kernel = (self._params(), lut, _density.cell_table(w, h, c.cell_px),
+                        np.zeros((_density.GROWS, gw * gh)), np.zeros(gw * gh, np.int64))
         return self._kernel
 
     def _reserve(self, n_events: int) -> None:
@@ -177,11 +178,11 @@ class MeanShiftTracker(TrackerStage):
             kernel = self._prepare(t_end - t_start)
         if self._hn + self._T.shape[0] >= self._hist.shape[0] or self._ln + n * (self._live + 1) > self._log[0].shape[0]:
             self._reserve(n)
-        P, lut, grid, touched = kernel
+        P, lut, cell_of, grid, touched = kernel
         lt, lx, ly, lp = self._log
         ln0 = self._ln
         self._hn, n_end, ln, self._live = _table.track_packet(
-            ev.x, ev.y, ev.t, ev.p, t_start, t_end, self._T, P, lut, grid, touched,
+            ev.x, ev.y, ev.t, ev.p, t_start, t_end, self._T, P, lut, cell_of, grid, touched,
             self._ids, self._hist, self._hn, self._ended, lt, lx, ly, lp, ln0,
         )
         while ln < 0:  # more events near tracks than the log had room for: grow it, hand them out again

@@ -14,16 +14,9 @@ def test_time_weight_table_is_the_temporal_gaussian():
     assert np.allclose(lut, np.exp(-0.5 * (age / 1000.0) ** 2), rtol=1e-15, atol=0)
 
 
-def test_cell_of_a_pixel_is_its_integer_quotient():
-    # the binning's float multiply must agree with x // cell for every 16-bit coordinate
-    x = np.arange(65536, dtype=np.uint16)
-    for cell in range(1, 17):
-        gw = -(-65536 // cell)
-        grid = np.zeros((D.GROWS, gw))
-        touched = np.zeros(gw, np.int64)
-        k = D.bin_packet(x, np.zeros_like(x), np.zeros(65536, np.int64), 1, np.ones(2), 1.0, cell, 65536, 1, gw,
-                         grid, touched, False)
-        assert k == gw and np.array_equal(grid[D.G_N], np.bincount(np.arange(65536) // cell).astype(float))
+def test_cell_table_maps_columns_then_rows():
+    cells = D.cell_table(10, 7, 4)
+    assert cells.tolist() == [0, 0, 0, 0, 1, 1, 1, 1, 2, 2] + [0, 0, 0, 0, 1, 1, 1]
 
 
 def _packet(rng, n=700, width=50, height=30, t_end=10_500, span=500):
@@ -43,7 +36,7 @@ def test_binning_matches_a_numpy_reference_and_leaves_the_grid_zero(cell):
     touched = np.zeros(gw * gh, np.int64)
     # a table shorter than the packet: the older events take the exp fallback
     lut = D.time_weight_table(tau, 200)
-    k = D.bin_packet(x, y, t, t_end, lut, tau, cell, width, height, gw, grid, touched, True)
+    k = D.bin_packet(x, y, t, t_end, lut, tau, D.cell_table(width, height, cell), width, height, gw, grid, touched, True)
     cn, cw, cpx, cpy, cwt, ccx, ccy = D.occupied_cells(grid, touched, k, gw)
     assert not grid.any()
 
