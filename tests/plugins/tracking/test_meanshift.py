@@ -137,3 +137,17 @@ def test_memory_follows_live_tracks_not_time(disc_stream):
     assert found == 40
     per_object = len(ev) / 40
     assert peak_log < 4 * per_object  # a few objects' worth, never the whole recording
+
+
+def test_packets_longer_than_the_weight_table(disc_stream):
+    # the time-weight table covers 1024 µs at first and grows for longer packets
+    path = line(-30, 100, 4.0, 0)
+    ev = disc_stream([(0, 101_500, path)], noise_hz=2.0)
+    tr = MeanShiftTracker(roi_size=60, min_events=30, time_scale_us=3000.0)
+    tr.setup(StreamContext(ev.width, ev.height))
+    out = []
+    for pk in packetize([RecordingChunk(ev)], span_us=1500):
+        out += tr.process(pk)
+    assert tr._kernel[1].shape[0] > 1500
+    out += tr.finish()
+    assert len(out) == 1 and rms_on_visible(out[0], path) < 1.5
