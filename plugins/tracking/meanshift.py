@@ -137,6 +137,7 @@ class MeanShiftTracker(TrackerStage):
             self._grow_log(need_e)
 
     def _grow_log(self, need: int) -> None:
+        """Give the event log room for ``need`` events (at least doubling it), keeping what it holds."""
         size = max(2 * need, 2 * self._log[0].shape[0])
         self._log = [np.concatenate([a[: self._ln], np.zeros(size - self._ln, a.dtype)]) for a in self._log]
 
