@@ -303,16 +303,20 @@ class Aedat4Reader(Reader):
         )
 
     # streaming ---------------------------------------------------------------------
-    def _raw_packets(self) -> Iterator[tuple[int, int, str, bytes]]:
-        """``(file offset, stream id, type, compressed payload)`` of the streams read, in file order."""
-        # packets of streams not read are skipped without decompressing them
-        chosen = {s.id: s.type for s in self._chosen.values() if KNOWN_TYPES[s.type] in self._wanted}
+    def _open_at_packets(self):
+        """The file, opened and placed at its first packet."""
         try:
             f = open(self.path, "rb")
         except OSError as e:
             raise self.error(f"cannot open: {e.strerror or e}") from None
-        with f:
-            f.seek(self._data_start)
+        f.seek(self._data_start)
+        return f
+
+    def _raw_packets(self) -> Iterator[tuple[int, int, str, bytes]]:
+        """``(file offset, stream id, type, compressed payload)`` of the streams read, in file order."""
+        # packets of streams not read are skipped without decompressing them
+        chosen = {s.id: s.type for s in self._chosen.values() if KNOWN_TYPES[s.type] in self._wanted}
+        with self._open_at_packets() as f:
             pos, end = self._data_start, self._data_end
             unpack = _PACKET_HEADER.unpack
             head = f.read(min(8, end - pos))
@@ -510,12 +514,7 @@ class Aedat4Reader(Reader):
         def fresh() -> _Slab:
             return free.popleft() if free else _Slab(_RUN_SLAB_BYTES, _RUN_SLAB_ENTRIES)
 
-        try:
-            f = open(self.path, "rb")
-        except OSError as e:
-            raise self.error(f"cannot open: {e.strerror or e}") from None
-        with f:
-            f.seek(self._data_start)
+        with self._open_at_packets() as f:
             block_at, pos, valid = self._data_start, 0, 0
             slab = fresh()
             slab.used = slab.n = 0
