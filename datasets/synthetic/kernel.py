@@ -22,6 +22,7 @@ import math
 import numba
 import numpy as np
 
+from evsort.datasets.synthetic import pixel_model, render
 from evsort.datasets.synthetic.pixel_model import MAX_EVENTS_PER_STEP, pixel_sample
 from evsort.datasets.synthetic.render import (
     KIND_BALL,
@@ -36,6 +37,7 @@ from evsort.datasets.synthetic.render import (
     object_centre,
     object_pose,
 )
+from evsort.inspection.numba_cache import drop_stale_cache
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -231,28 +233,5 @@ def run_steps(k0, k1, dt_us, belt_every, width, height,
     return k, n_out, n_fr
 
 
-def _stamp_cache_with_dependencies(*dispatchers) -> None:
-    """Make the on-disk numba cache of the kernels depend on the modules they inline.
-
-    numba invalidates a cached function only when *its own* file changes; the
-    per-pixel functions of :mod:`.pixel_model` and :mod:`.render` are inlined
-    into these kernels, so an edit there would silently keep running the old
-    compiled code. The cache's source stamp becomes the stamps of all three
-    files. Uses a numba internal; without it the plain per-file rule applies.
-    """
-    import os
-
-    from evsort.datasets.synthetic import pixel_model, render
-
-    files = (__file__, pixel_model.__file__, render.__file__)
-    try:
-        stamp = tuple((os.stat(f).st_mtime, os.stat(f).st_size) for f in files)
-    except OSError:
-        return
-    for d in dispatchers:
-        cache_file = getattr(getattr(d, "_cache", None), "_cache_file", None)
-        if cache_file is not None and hasattr(cache_file, "_source_stamp"):
-            cache_file._source_stamp = stamp
-
-
-_stamp_cache_with_dependencies(render_frame, run_steps)
+# the per-pixel functions of pixel_model and render are inlined into these kernels
+drop_stale_cache([render_frame, run_steps], [pixel_model.__file__, render.__file__])

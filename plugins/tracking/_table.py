@@ -15,13 +15,12 @@ memory follows the live tracks.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 
 import numba
 import numpy as np
 
+from evsort.inspection.numba_cache import drop_stale_cache
 from evsort.plugins.tracking import _density
 from evsort.plugins.tracking._density import detect
 
@@ -32,42 +31,6 @@ HROW = 34  # history row of the slot's latest step (where its events of this pac
 NCOL = 35
 H_OFF, H_CNT = 26, 27  # event-log segment of a history row: offset and count
 HCOL = 28  # uid, t, s (6), P (18), event offset, event count
-
-
-def drop_stale_cache(dispatchers, sources) -> None:
-    """Forget the cached machine code of ``dispatchers`` when one of the files ``sources`` has changed.
-
-    numba invalidates a cached function only when its *own* file changes, yet
-    the cached code embeds every kernel it calls and every global it reads
-    (numba's documented caching limitation). ``track_packet`` here embeds
-    ``_density.py``'s kernels: without this check an edited ``_density.py``
-    would go on running its old compiled code. A small file next to the cache
-    remembers the sources' content hash the cache was built against. Call at
-    import, before the first call of the dispatchers.
-    """
-    digest = hashlib.sha256()
-    for path in sources:
-        with open(path, "rb") as f:
-            digest.update(f.read())
-    want = digest.hexdigest()
-    for disp in dispatchers:
-        cache = getattr(disp, "_cache", None)
-        folder = getattr(cache, "_cache_path", None)
-        if folder is None:  # caching off
-            continue
-        stamp = os.path.join(folder, f"{disp.py_func.__module__.rsplit('.', 1)[-1]}.{disp.__name__}.deps")
-        try:
-            with open(stamp) as f:
-                if f.read() == want:
-                    continue
-        except OSError:
-            pass
-        try:
-            cache.flush()
-            with open(stamp, "w") as f:
-                f.write(want)
-        except OSError:  # read-only cache: numba recompiles what it cannot save anyway
-            pass
 
 
 @numba.njit(cache=True, nogil=True)

@@ -17,7 +17,8 @@ import numpy as np
 from evsort.inspection.events import Events, Frames
 from evsort.inspection.objects import ObjectSample
 from evsort.plugins.tracking import _table
-from evsort.plugins.tracking._table import H_CNT, H_OFF, drop_stale_cache
+from evsort.inspection.numba_cache import drop_stale_cache
+from evsort.plugins.tracking._table import H_CNT, H_OFF
 from evsort.plugins.tracking.kalman import CentreFilter
 
 #: Time step of the grid on which the fully-visible span is resolved.

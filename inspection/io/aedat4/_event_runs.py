@@ -23,8 +23,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from evsort.inspection.io.aedat4 import _flatbuffers, _lz4frame, _schema
 from evsort.inspection.io.aedat4._lz4frame import FRAME_NO_ROOM, FRAME_OK, frame_into
 from evsort.inspection.io.aedat4._schema import unpack_event_packet
+from evsort.inspection.numba_cache import drop_stale_cache
 
 # what a stream id is to the kernels (``kinds[sid]``)
 KIND_UNDECLARED, KIND_SKIP, KIND_EVENTS, KIND_SIDE = -1, 0, 1, 2
@@ -166,3 +168,7 @@ def unpack_packets(slab, entries, i, n, kinds, done, t, x, y, p, k, width, heigh
         done = 0
         i += 1
     return UNPACK_SLAB_END, i, k, last, bad, nrec, done, 0, 0
+
+
+# both kernels embed kernels of these files (see drop_stale_cache)
+drop_stale_cache([inflate_packets, unpack_packets], [_lz4frame.__file__, _schema.__file__, _flatbuffers.__file__])

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from evsort.inspection.io.aedat4 import _flatbuffers
 from evsort.inspection.io.aedat4._flatbuffers import (
     FlatbufferError,
     Table,
@@ -45,6 +46,7 @@ from evsort.inspection.io.aedat4._flatbuffers import (
     _root_vector,
     vtable,
 )
+from evsort.inspection.numba_cache import drop_stale_cache
 
 EVENT_SIZE = 16
 
@@ -466,3 +468,7 @@ __all__ = [
     "unpack_event_packet",
     "unpack_events",
 ]
+
+
+# unpack_event_packet embeds _flatbuffers' kernels (see drop_stale_cache)
+drop_stale_cache([unpack_event_packet], [_flatbuffers.__file__])

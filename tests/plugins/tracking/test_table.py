@@ -182,7 +182,7 @@ def test_a_changed_callee_file_drops_the_callers_cache(tmp_path):
     (pkg / "main.py").write_text(textwrap.dedent("""
         import numba
         from stalecheck import dep
-        from evsort.plugins.tracking._table import drop_stale_cache
+        from evsort.inspection.numba_cache import drop_stale_cache
 
         @numba.njit(cache=True)
         def g():
