@@ -31,6 +31,8 @@ from evsort.inspection.events import P_DTYPE, T_DTYPE, XY_DTYPE, Events
 #: Bytes per event in an output buffer: t (8), x (2), y (2), p (1) — see :func:`columns`.
 EVENT_BYTES = 13
 
+_new = object.__new__
+
 U0 = np.uint64(0)
 U1 = np.uint64(1)
 U2 = np.uint64(2)
@@ -228,7 +230,11 @@ class OutputColumns:
         """The ``m`` events written from ``start`` (views); later packets go after them."""
         end = start + m
         self.used = end
-        return Events._trusted(self.t[start:end], self.x[start:end], self.y[start:end], self.p[start:end], width, height)
+        # Events._trusted, written out: this runs once per packet and stage
+        e = _new(Events)
+        e.t, e.x, e.y, e.p = self.t[start:end], self.x[start:end], self.y[start:end], self.p[start:end]
+        e.width, e.height = width, height
+        return e
 
 
 def select(events: Events, keep: np.ndarray, out: OutputColumns | None = None) -> Events:

@@ -26,6 +26,8 @@ from evsort.plugins.filters import _stc
 from evsort.plugins.filters._compact import OutputColumns
 from evsort.plugins.filters.hot_pixels import HotPixelMask, _load_mask
 
+_P_OUT, _P_DT = _stc.P_OUT, _stc.P_DT
+
 __all__ = ["StcState", "stc_decisions", "stc_filter", "SpatioTemporalFilter", "BackgroundActivityFilter"]
 
 
@@ -88,6 +90,7 @@ class StcState:
         self.prm[_stc.P_K] = self.k
         self.prm[_stc.P_SAME_POLARITY] = self.same_polarity
         self.prm[_stc.P_HOT] = self.hot.any()
+        self._dt_us = None
         self._filter, self._decide = _kernels(self.k, self.radius, self.same_polarity)
 
     @property
@@ -113,11 +116,13 @@ class StcState:
         return self._run(events, dt_us, out if out is not None else OutputColumns(0))
 
     def _run(self, events: Events, dt_us: int, out: OutputColumns) -> Events:
-        # the per-packet path: events non-empty and of this sensor
+        # the per-packet path (events non-empty and of this sensor), kept short: at
+        # 2 400 events a packet, each microsecond of Python here is 0.4 ns per event
         prm = self.prm
         at = out.reserve(events.t.shape[0])
-        prm[_stc.P_OUT] = at
-        prm[_stc.P_DT] = dt_us
+        prm[_P_OUT] = at
+        if dt_us != self._dt_us:
+            prm[_P_DT] = self._dt_us = dt_us
         if self.neighbour_map:
             m = self._filter(events.t, events.x, events.y, events.p, self.ts, self.hot, prm, out.buf)
         else:
@@ -131,7 +136,7 @@ class StcState:
         if len(events) == 0:
             return keep
         self._check(events)
-        self.prm[_stc.P_DT] = dt_us
+        self.prm[_stc.P_DT] = self._dt_us = dt_us
         ev = events
         if self.neighbour_map:
             r = self._decide(ev.t, ev.x, ev.y, ev.p, self.ts, self.hot, self.prm, keep)
