@@ -101,3 +101,23 @@ def test_evsort_filter_on_a_real_file(real, tmp_path):
     want = stc_filter(e, dt_us=1500, k=2, hot=HotPixelMask.load(mask))
     assert np.array_equal(got.t, want.t) and np.array_equal(got.x, want.x) and np.array_equal(got.p, want.p)
     assert 0.2 * len(e) < len(got) < 0.95 * len(e)
+
+
+@pytest.mark.parametrize("preset", ["conveyor", "freefall"])
+def test_preset_mask_on_the_stc_stage_equals_the_hot_pixel_stage(tmp_path, stream, preset):
+    """The presets' two ways of giving a hot-pixel mask (their comments name both) keep the same events."""
+    e = stream(n=20_000, width=346, height=260, span_us=40_000, seed=9)
+    xy = np.stack([e.x[:6], e.y[:6]], axis=1)  # pixels that do fire
+    mask = HotPixelMask(346, 260, xy).save(tmp_path / "mask.json")
+
+    def filtered(override: str) -> Events:
+        pipe = Pipeline.load(preset)
+        pipe.override(override)
+        for step in pipe:
+            step.enabled = step.kind.value == "filter"
+        return Events.concatenate([r.packet.events for r in Runner(pipe).run(e) if r.packet is not None], 346, 260)
+
+    two = filtered(f"hot_pixels.mask={mask}")
+    one = filtered(f"stc.hot_pixel_mask={mask}")
+    assert one == two
+    assert 0 < len(one) < len(e) and not np.isin(one.y.astype(int) * 346 + one.x, xy[:, 1] * 346 + xy[:, 0]).any()
