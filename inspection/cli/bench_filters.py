@@ -162,6 +162,7 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
             if ci and not all_cuts_for_all and task not in headline:
                 continue
             progress(f"evsort {task} {note} ({cut})")
+            _run_stages(make, packets[:2], ctx)()  # load the compiled kernels outside the timing
             run = _run_stages(make, packets, ctx)
             n, wall, cpu = _best_of(run, repeat)
             rows.append(_row(task, "evsort", n, wall, cpu, {**common, "kept": run.kept, "note": note}))

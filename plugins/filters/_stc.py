@@ -24,36 +24,33 @@ in front of the filter does.
 
 State
 -----
-One flat int32 array ``ts``: ``planes × (H + 2r) × (W + 2r)`` map cells holding
-times relative to a base (µs) — ``planes`` is 2 with ``same_polarity`` (plane 1 for
-ON) else 1 — then :data:`TAIL` cells no pixel owns (the 4-cell row reads of
-:func:`count_recent_3x3` pass the last cell by one). int32 halves the cache
-footprint against int64 (measured ~10 % faster); the base moves forward before
-relative times pass :data:`REBASE_AT`.
+One flat int32 array ``ts``: ``planes × (H + 2r) × (W + 2r)`` map cells, each holding
+its pixel's own newest time relative to a base (µs) — ``planes`` is 2 with
+``same_polarity`` (plane 1 for ON) else 1 — then :data:`TAIL` cells no pixel owns
+(the vector row reads of :func:`count_recent` pass the last cell). int32 halves
+the cache footprint against int64 (measured ~10 % faster); the base moves forward
+before relative times pass :data:`REBASE_AT`. Hot pixels' cells hold :data:`HOT`
+forever: the event test reads the own cell anyway, and ``HOT`` is too old to
+support anyone.
+
+The test counts the neighbours holding a time ``>= t - dt`` with one vector read
+per row (:mod:`._simd`) and writes one cell. For ``k = 1`` that beats jAER's
+write-to-neighbours map (seed 004 §15.4.1; every event writes its time into its 8
+neighbours' cells and the test reads one), which the scalar code here used: 3.6
+against 4.5 ns per event at radius 1, and at radius 2 the map would take 24 stores.
 
 The scalars travel in one small int64 array ``prm`` (indices ``P_*``): a numba
 call costs ~0.07 µs per argument, and eight scalar arguments cost ~0.5 µs per
 packet — a tenth of what the whole test takes for a 2 400-event packet. ``prm``
 also carries the base, which the kernels move themselves (:func:`prepare`).
-
-* Radius 1 (the paper's filter, any ``k``): each cell holds its pixel's own newest
-  time, and the test counts the 8 neighbours holding a time ``>= t - dt`` with three
-  4-cell vector reads (:mod:`._simd`) and writes one cell. Hot pixels' cells hold
-  :data:`HOT` forever: the event test reads the own cell anyway, and ``HOT`` is too
-  old to support anyone. For ``k = 1`` this beats jAER's write-to-neighbours map
-  (8 scattered stores per event): 3.6 against 4.5 ns per event here.
-* Radius >= 2, ``k >= 2``: the same own-time map, the ``(2r + 1)² − 1`` neighbours
-  read one by one.
-* Radius >= 2, ``k = 1``: jAER's fast form (seed 004 §15.4.1): each event writes its
-  time into its neighbours' cells, so a cell holds the newest time of any neighbour
-  and the test reads one cell. Writes to the padding border need no bounds checks.
-  Hot pixels are looked up in a separate uint8 array ``hot`` of one plane's layout
-  (neighbours overwrite map cells, so the map cannot mark them).
+Radius and polarity planes are compile-time constants: one exported kernel per
+radius (1–3) and map layout, so no kernel carries arithmetic it does not need.
 
 ``decide_*`` kernels write one ``uint8`` decision per event; ``filter_*`` kernels
 write the kept events into the output buffer ``out`` (four columns, see
-:func:`._compact.columns`) from slot ``prm[P_OUT]`` on and return their number. Both return ``-1`` when one packet
-spans more than :data:`REBASE_AT` µs (the caller raises).
+:func:`._compact.columns`) from slot ``prm[P_OUT]`` on, four events at a time, and
+return their number. Both return ``-1`` when one packet spans more than
+:data:`REBASE_AT` µs (the caller raises).
 """
 
 from __future__ import annotations
@@ -63,17 +60,17 @@ import numpy as np
 from numba import types
 from numba.extending import overload
 
-from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, compact, store1, store4
-from evsort.plugins.filters._simd import count_recent_3x3
+from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, store1, store4
+from evsort.plugins.filters._simd import LANES, count_recent
 
 #: A cell no event has written (far older than any window).
 NEVER = np.int32(-(2**31) + 1)
-#: A hot pixel's cell in the own-time map (k >= 2): never supports, its events are dropped.
+#: A hot pixel's cell: never supports, its events are dropped.
 HOT = np.int32(-(2**31) + 2)
 #: Move the base forward once relative times pass this (µs, ~17.9 min).
 REBASE_AT = 2**30
-#: Cells after the map planes: the 4-cell row reads of the last row pass its end by one.
-TAIL = 4
+#: Cells after the map planes: the vector row reads of the last row pass its end by up to 3.
+TAIL = 8
 
 
 # indices into the parameter array ``prm``
@@ -87,9 +84,8 @@ P_DT = 6  #: support window, µs (inclusive)
 P_RADIUS = 7
 P_K = 8
 P_SAME_POLARITY = 9
-P_HOT = 10  #: neighbour map (k = 1, radius >= 2): 1 when ``hot`` flags any pixel
-P_OUT = 11  #: first output slot for ``filter_*``
-N_PARAMS = 12
+P_OUT = 10  #: first output slot for ``filter_*``
+N_PARAMS = 11
 
 
 @numba.njit(cache=True, nogil=True)
@@ -137,11 +133,10 @@ def prepare(t, ts, prm):
     return prm[P_BASE]
 
 
-# --- radius 1, any k: the paper's filter ----------------------------------------------------
+# --- the kernels ------------------------------------------------------------------------------
 #
-# ``two_planes`` is a constant in every caller: the exported kernels below pass True or
-# False to a driver numba inlines into them, so each is compiled without the polarity
-# arithmetic it does not need (~0.7 ns per event). No array is read inside a
+# ``radius`` and ``two_planes`` are constants in every caller: the exported kernels
+# below pass them to drivers numba inlines into them. No array is read inside a
 # conditional: numba would then keep reference counting inside the loop.
 
 
@@ -153,24 +148,25 @@ def _plane_offset(prm, p, i, two_planes):
 @overload(_plane_offset, prefer_literal=True)
 def _plane_offset_impl(prm, p, i, two_planes):
     if isinstance(two_planes, types.BooleanLiteral) and not two_planes.literal_value:
-        return lambda prm, p, i, two_planes: U0  # one map: nothing to load, one register less
+        return lambda prm, p, i, two_planes: U0  # one map: nothing to load, ~0.7 ns per event less
     return _plane_offset
 
 
 @numba.njit(nogil=True)
-def _count_r1(t, x, y, ts, S, base, dt32, k, i, plane_offset):
-    """Decision (0/1) for event ``i`` with the 3×3 own-time map; updates the map."""
-    c = (np.uint64(y[i]) + U1) * S + np.uint64(x[i]) + U1 + plane_offset
+def _supported(t, x, y, ts, S, base, dt32, k, i, plane_offset, radius):
+    """Decision (0/1) for event ``i``; updates the map."""
+    R = np.uint64(radius)
+    c = (np.uint64(y[i]) + R) * S + np.uint64(x[i]) + R + plane_offset
     own = ts[c]
     tr = np.int32(t[i] - base)
-    cnt = count_recent_3x3(ts, c, S, tr - dt32)
+    cnt = count_recent(ts, c, S, tr - dt32, radius)
     hot = own == HOT
     ts[c] = own if hot else tr  # a hot pixel leaves no trace
     return np.uint64((cnt >= k) & (not hot))
 
 
 @numba.njit(nogil=True, inline="always")
-def _decide_r1(t, x, y, p, ts, prm, keep, two_planes):
+def _decide(t, x, y, p, ts, prm, keep, radius, two_planes):
     base = prepare(t, ts, prm)
     if base < 0:
         return np.int64(-1)
@@ -178,12 +174,13 @@ def _decide_r1(t, x, y, p, ts, prm, keep, two_planes):
     dt32 = np.int32(prm[P_DT])
     k = prm[P_K]
     for i in range(t.shape[0]):
-        keep[i] = np.uint8(_count_r1(t, x, y, ts, S, base, dt32, k, np.uint64(i), _plane_offset(prm, p, np.uint64(i), two_planes)))
+        ui = np.uint64(i)
+        keep[i] = np.uint8(_supported(t, x, y, ts, S, base, dt32, k, ui, _plane_offset(prm, p, ui, two_planes), radius))
     return np.int64(0)
 
 
 @numba.njit(nogil=True, inline="always")
-def _filter_r1(t, x, y, p, ts, prm, out, two_planes):
+def _filter(t, x, y, p, ts, prm, out, radius, two_planes):
     out_t, out_x, out_y, out_p = columns(out)
     base = prepare(t, ts, prm)
     if base < 0:
@@ -196,133 +193,92 @@ def _filter_r1(t, x, y, p, ts, prm, out, two_planes):
     j = np.uint64(at)
     i = U0
     while i + U4 <= n:
-        j1 = j + _count_r1(t, x, y, ts, S, base, dt32, k, i, _plane_offset(prm, p, i, two_planes))
-        j2 = j1 + _count_r1(t, x, y, ts, S, base, dt32, k, i + U1, _plane_offset(prm, p, i + U1, two_planes))
-        j3 = j2 + _count_r1(t, x, y, ts, S, base, dt32, k, i + U2, _plane_offset(prm, p, i + U2, two_planes))
-        j4 = j3 + _count_r1(t, x, y, ts, S, base, dt32, k, i + U3, _plane_offset(prm, p, i + U3, two_planes))
+        j1 = j + _supported(t, x, y, ts, S, base, dt32, k, i, _plane_offset(prm, p, i, two_planes), radius)
+        j2 = j1 + _supported(t, x, y, ts, S, base, dt32, k, i + U1, _plane_offset(prm, p, i + U1, two_planes), radius)
+        j3 = j2 + _supported(t, x, y, ts, S, base, dt32, k, i + U2, _plane_offset(prm, p, i + U2, two_planes), radius)
+        j4 = j3 + _supported(t, x, y, ts, S, base, dt32, k, i + U3, _plane_offset(prm, p, i + U3, two_planes), radius)
         store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
         j = j4
         i += U4
     while i < n:
-        kept = _count_r1(t, x, y, ts, S, base, dt32, k, i, _plane_offset(prm, p, i, two_planes))
+        kept = _supported(t, x, y, ts, S, base, dt32, k, i, _plane_offset(prm, p, i, two_planes), radius)
         store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
         j += kept
         i += U1
     return np.int64(j) - at
 
 
+# One (decide, filter) pair per radius and map layout; ``*_pol``: one map per polarity.
+# (numba cannot cache kernels made by a factory, hence written out.)
+
 @numba.njit(cache=True, nogil=True)
-def decide_count_r1(t, x, y, p, ts, prm, keep):
+def decide_r1(t, x, y, p, ts, prm, keep):
     """Radius 1, one map: one decision per event into ``keep``; returns 0 (or -1, see :func:`prepare`)."""
-    return _decide_r1(t, x, y, p, ts, prm, keep, False)
+    return _decide(t, x, y, p, ts, prm, keep, 1, False)
 
 
 @numba.njit(cache=True, nogil=True)
-def decide_count_r1_pol(t, x, y, p, ts, prm, keep):
-    """:func:`decide_count_r1` with one map per polarity (``same_polarity``)."""
-    return _decide_r1(t, x, y, p, ts, prm, keep, True)
-
-
-@numba.njit(cache=True, nogil=True)
-def filter_count_r1(t, x, y, p, ts, prm, out):
+def filter_r1(t, x, y, p, ts, prm, out):
     """Radius 1, one map: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
-    return _filter_r1(t, x, y, p, ts, prm, out, False)
+    return _filter(t, x, y, p, ts, prm, out, 1, False)
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_count_r1_pol(t, x, y, p, ts, prm, out):
-    """:func:`filter_count_r1` with one map per polarity (``same_polarity``)."""
-    return _filter_r1(t, x, y, p, ts, prm, out, True)
-
-
-# --- radius >= 2 (radius 1 has the kernels above) ----------------------------------------------
-#
-# These keep the whole event in the loop body: a helper with loops or early returns
-# inlined into a caller makes numba keep reference-count calls inside the loop.
+def decide_r1_pol(t, x, y, p, ts, prm, keep):
+    return _decide(t, x, y, p, ts, prm, keep, 1, True)
 
 
 @numba.njit(cache=True, nogil=True)
-def decide_count(t, x, y, p, ts, prm, keep):
-    """k >= 2, any radius (radius 1 has :func:`decide_count_r1`): one decision per event into ``keep``; returns 0 (or -1)."""
-    base = prepare(t, ts, prm)
-    if base < 0:
-        return np.int64(-1)
-    S = np.uint64(prm[P_STRIDE])
-    R = np.uint64(prm[P_RADIUS])
-    pl = np.uint64(prm[P_PLANE])
-    dt32 = np.int32(prm[P_DT])
-    k = prm[P_K]
-    same_pol = prm[P_SAME_POLARITY] != 0
-    side = 2 * prm[P_RADIUS] + 1
-    for i in range(t.shape[0]):
-        c = (np.uint64(y[i]) + R) * S + np.uint64(x[i]) + R
-        if same_pol and p[i] > 0:
-            c += pl
-        own = ts[c]
-        if own == HOT:
-            keep[i] = 0
-            continue
-        tr = np.int32(t[i] - base)
-        lim = tr - dt32
-        cnt = np.int64(0)
-        top = c - R * S - R
-        for dv in range(side):
-            r0 = top + np.uint64(dv) * S
-            for du in range(side):
-                cnt += np.int64(ts[r0 + np.uint64(du)] >= lim)
-        cnt -= np.int64(own >= lim)
-        ts[c] = tr
-        keep[i] = 1 if cnt >= k else 0
-    return np.int64(0)
+def filter_r1_pol(t, x, y, p, ts, prm, out):
+    return _filter(t, x, y, p, ts, prm, out, 1, True)
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_count(t, x, y, p, ts, prm, out):
-    """k >= 2, any radius: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
-    keep = np.empty(t.shape[0], np.uint8)
-    if decide_count(t, x, y, p, ts, prm, keep) < 0:
-        return np.int64(-1)
-    return compact(t, x, y, p, keep, out, prm[P_OUT])
+def decide_r2(t, x, y, p, ts, prm, keep):
+    return _decide(t, x, y, p, ts, prm, keep, 2, False)
 
 
 @numba.njit(cache=True, nogil=True)
-def decide_k1(t, x, y, p, ts, hot, prm, keep):
-    """k = 1 with the write-to-neighbours map, any radius: one decision per event into ``keep``; returns 0 (or -1)."""
-    base = prepare(t, ts, prm)
-    if base < 0:
-        return np.int64(-1)
-    S = np.uint64(prm[P_STRIDE])
-    R = np.uint64(prm[P_RADIUS])
-    pl = np.uint64(prm[P_PLANE])
-    dt32 = np.int32(prm[P_DT])
-    same_pol = prm[P_SAME_POLARITY] != 0
-    side = 2 * prm[P_RADIUS] + 1
-    has_hot = prm[P_HOT] != 0
-    for i in range(t.shape[0]):
-        c = (np.uint64(y[i]) + R) * S + np.uint64(x[i]) + R
-        if has_hot and hot[c] != 0:
-            keep[i] = 0
-            continue
-        if same_pol and p[i] > 0:
-            c += pl
-        tr = np.int32(t[i] - base)
-        own = ts[c]
-        keep[i] = 1 if own >= tr - dt32 else 0
-        # write own time into every neighbour; the own cell keeps its value, so a
-        # pixel's own events never support it
-        top = c - R * S - R
-        for dv in range(side):
-            r0 = top + np.uint64(dv) * S
-            for du in range(side):
-                ts[r0 + np.uint64(du)] = tr
-        ts[c] = own
-    return np.int64(0)
+def filter_r2(t, x, y, p, ts, prm, out):
+    return _filter(t, x, y, p, ts, prm, out, 2, False)
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_k1(t, x, y, p, ts, hot, prm, out):
-    """k = 1 with the write-to-neighbours map, any radius: write the kept events to ``out`` from slot ``prm[P_OUT]`` on; returns their number (or -1)."""
-    keep = np.empty(t.shape[0], np.uint8)
-    if decide_k1(t, x, y, p, ts, hot, prm, keep) < 0:
-        return np.int64(-1)
-    return compact(t, x, y, p, keep, out, prm[P_OUT])
+def decide_r2_pol(t, x, y, p, ts, prm, keep):
+    return _decide(t, x, y, p, ts, prm, keep, 2, True)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_r2_pol(t, x, y, p, ts, prm, out):
+    return _filter(t, x, y, p, ts, prm, out, 2, True)
+
+
+@numba.njit(cache=True, nogil=True)
+def decide_r3(t, x, y, p, ts, prm, keep):
+    return _decide(t, x, y, p, ts, prm, keep, 3, False)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_r3(t, x, y, p, ts, prm, out):
+    return _filter(t, x, y, p, ts, prm, out, 3, False)
+
+
+@numba.njit(cache=True, nogil=True)
+def decide_r3_pol(t, x, y, p, ts, prm, keep):
+    return _decide(t, x, y, p, ts, prm, keep, 3, True)
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_r3_pol(t, x, y, p, ts, prm, out):
+    return _filter(t, x, y, p, ts, prm, out, 3, True)
+
+
+#: (filter, decide) kernels by (radius, same_polarity).
+KERNELS = {
+    (1, False): (filter_r1, decide_r1),
+    (1, True): (filter_r1_pol, decide_r1_pol),
+    (2, False): (filter_r2, decide_r2),
+    (2, True): (filter_r2_pol, decide_r2_pol),
+    (3, False): (filter_r3, decide_r3),
+    (3, True): (filter_r3_pol, decide_r3_pol),
+}

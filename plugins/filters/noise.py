@@ -31,13 +31,6 @@ _P_OUT, _P_DT = _stc.P_OUT, _stc.P_DT
 __all__ = ["StcState", "stc_decisions", "stc_filter", "SpatioTemporalFilter", "BackgroundActivityFilter"]
 
 
-def _kernels(k: int, radius: int, same_polarity: bool):
-    """The (filter, decide) kernels for a map layout."""
-    if radius == 1:
-        return (_stc.filter_count_r1_pol, _stc.decide_count_r1_pol) if same_polarity else (_stc.filter_count_r1, _stc.decide_count_r1)
-    return (_stc.filter_k1, _stc.decide_k1) if k == 1 else (_stc.filter_count, _stc.decide_count)
-
-
 class StcState:
     """Timestamp maps of one sensor, kept between packets.
 
@@ -48,7 +41,7 @@ class StcState:
     radius : int
         Neighbourhood radius (pixels).
     k : int
-        Supporters required (with ``radius >= 2``, ``k == 1`` selects jAER's write-to-neighbours map).
+        Distinct supporting neighbours required.
     same_polarity : bool
         One map per polarity.
     hot : HotPixelMask or bool image, optional
@@ -62,26 +55,23 @@ class StcState:
     def __init__(self, width: int, height: int, *, radius: int = 1, k: int = 2, same_polarity: bool = False, hot=None):
         self.width, self.height = int(width), int(height)
         self.radius, self.k, self.same_polarity = int(radius), int(k), bool(same_polarity)
+        if (self.radius, self.same_polarity) not in _stc.KERNELS:
+            raise ConfigError(f"stc: radius must be 1, 2 or 3, got {radius}")
+        if not 1 <= self.k <= (2 * self.radius + 1) ** 2 - 1:
+            raise ConfigError(f"stc: k = {k} must be between 1 and the {(2 * self.radius + 1) ** 2 - 1} neighbours of radius {radius}")
         self.stride = self.width + 2 * self.radius
         self.plane = self.stride * (self.height + 2 * self.radius)
         planes = 2 if self.same_polarity else 1
         cells = planes * self.plane
         self.ts = np.full(cells + _stc.TAIL, _stc.NEVER, dtype=np.int32)
-        #: jAER's write-to-neighbours map (k = 1, radius >= 2) instead of the own-time map
-        self.neighbour_map = self.k == 1 and self.radius > 1
-        #: hot-pixel flags in one plane's layout, for the neighbour map (whose cells neighbours overwrite)
-        self.hot = np.zeros(self.plane if self.neighbour_map else 0, np.uint8)
         if hot is not None:
             img = hot.as_image() if isinstance(hot, HotPixelMask) else np.asarray(hot, dtype=bool)
             if img.shape != (self.height, self.width):
                 raise ConfigError(f"hot-pixel mask of shape {img.shape} does not fit a {self.width}x{self.height} sensor")
             ys, xs = np.nonzero(img)
             at = (ys + self.radius) * self.stride + xs + self.radius
-            if self.neighbour_map:
-                self.hot[at] = 1
-            else:
-                for pl in range(planes):
-                    self.ts[at + pl * self.plane] = _stc.HOT
+            for pl in range(planes):
+                self.ts[at + pl * self.plane] = _stc.HOT
         self.prm = np.zeros(_stc.N_PARAMS, np.int64)
         self.prm[_stc.P_STRIDE] = self.stride
         self.prm[_stc.P_PLANE] = self.plane
@@ -89,9 +79,8 @@ class StcState:
         self.prm[_stc.P_RADIUS] = self.radius
         self.prm[_stc.P_K] = self.k
         self.prm[_stc.P_SAME_POLARITY] = self.same_polarity
-        self.prm[_stc.P_HOT] = self.hot.any()
         self._dt_us = None
-        self._filter, self._decide = _kernels(self.k, self.radius, self.same_polarity)
+        self._filter, self._decide = _stc.KERNELS[self.radius, self.same_polarity]
 
     @property
     def base(self) -> int | None:
@@ -123,10 +112,7 @@ class StcState:
         prm[_P_OUT] = at
         if dt_us != self._dt_us:
             prm[_P_DT] = self._dt_us = dt_us
-        if self.neighbour_map:
-            m = self._filter(events.t, events.x, events.y, events.p, self.ts, self.hot, prm, out.buf)
-        else:
-            m = self._filter(events.t, events.x, events.y, events.p, self.ts, prm, out.buf)
+        m = self._filter(events.t, events.x, events.y, events.p, self.ts, prm, out.buf)
         if m < 0:
             raise self._too_long()
         return out.events(at, m, self.width, self.height)
@@ -138,11 +124,7 @@ class StcState:
         self._check(events)
         self.prm[_stc.P_DT] = self._dt_us = dt_us
         ev = events
-        if self.neighbour_map:
-            r = self._decide(ev.t, ev.x, ev.y, ev.p, self.ts, self.hot, self.prm, keep)
-        else:
-            r = self._decide(ev.t, ev.x, ev.y, ev.p, self.ts, self.prm, keep)
-        if r < 0:
+        if self._decide(ev.t, ev.x, ev.y, ev.p, self.ts, self.prm, keep) < 0:
             raise self._too_long()
         return keep
 

@@ -11,7 +11,7 @@ from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.plugins.filters import HotPixelFilter, HotPixelMask, PolaritySelect, RefractoryFilter, SpatioTemporalFilter
 from evsort.plugins.filters._compact import OutputColumns, compact
-from evsort.plugins.filters._simd import count_recent_3x3
+from evsort.plugins.filters._simd import count_recent
 from evsort.plugins.filters.noise import StcState, stc_decisions
 
 
@@ -36,8 +36,13 @@ def reference(events: Events, dt, k, radius, same_polarity, hot=None):
 
 
 @numba.njit
-def _count(ts, c, stride, lim):
-    return count_recent_3x3(ts, c, stride, lim)
+def _count(ts, c, stride, lim, radius):
+    # numba compiles one version per constant radius
+    if radius == 1:
+        return count_recent(ts, c, stride, lim, 1)
+    if radius == 2:
+        return count_recent(ts, c, stride, lim, 2)
+    return count_recent(ts, c, stride, lim, 3)
 
 
 def test_vector_count_reads_the_eight_neighbours_only():
@@ -52,16 +57,32 @@ def test_vector_count_reads_the_eight_neighbours_only():
         ts[r * stride + 4] = 100
     ts[0:5] = 100
     ts[4 * stride : 5 * stride + 1] = 100
-    assert _count(ts, c, stride, 100) == 0
-    assert _count(ts, c, stride, 7) == 8  # the own cell (11) is not counted
-    assert _count(ts, c, stride, 11) == 4  # 12, 13, 14, 15
-    assert _count(ts, c, stride, 16) == 0
+    assert _count(ts, c, stride, 100, 1) == 0
+    assert _count(ts, c, stride, 7, 1) == 8  # the own cell (11) is not counted
+    assert _count(ts, c, stride, 11, 1) == 4  # 12, 13, 14, 15
+    assert _count(ts, c, stride, 16, 1) == 0
     ts[c] = 1000  # the own cell never counts, however recent
-    assert _count(ts, c, stride, 16) == 0
-    assert _count(ts, np.uint64(c), np.uint64(stride), np.int32(9)) == 6  # unsigned indices, int32 limit
+    assert _count(ts, c, stride, 16, 1) == 0
+    assert _count(ts, np.uint64(c), np.uint64(stride), np.int32(9), 1) == 6  # unsigned indices, int32 limit
 
 
-@pytest.mark.parametrize("k,radius", [(1, 1), (2, 1), (3, 1), (1, 2), (3, 2)])
+@pytest.mark.parametrize("radius", [1, 2, 3])
+def test_vector_count_against_a_plain_count(radius):
+    rng = np.random.default_rng(radius)
+    side = 2 * radius + 1
+    stride = side + 6
+    rows = side + 4
+    ts = rng.integers(-50, 50, rows * stride + 8).astype(np.int32)  # the spare cells hold values too
+    for cy in range(radius, rows - radius):
+        for cx in range(radius, stride - radius - 3):
+            c = cy * stride + cx
+            for lim in (-60, -10, 0, 25, 60):
+                block = ts[[c + dv * stride + du for dv in range(-radius, radius + 1) for du in range(-radius, radius + 1)]]
+                want = int((block >= lim).sum()) - int(ts[c] >= lim)
+                assert _count(ts, c, stride, lim, radius) == want, (cy, cx, lim)
+
+
+@pytest.mark.parametrize("k,radius", [(1, 1), (2, 1), (3, 1), (1, 2), (3, 2), (1, 3), (5, 3)])
 @pytest.mark.parametrize("same_polarity", [False, True])
 @pytest.mark.parametrize("with_hot", [False, True])
 def test_stage_output_matches_the_reference_for_every_kernel(stream, run_stage, tmp_path, k, radius, same_polarity, with_hot):
