@@ -1,4 +1,4 @@
-"""Shared numba kernels and buffers: writing kept events, per-pixel and polarity decisions.
+"""Shared numba kernels and buffers: writing kept events; the per-pixel and polarity filters.
 
 How kept events are written
 ---------------------------
@@ -84,44 +84,10 @@ def store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j):
     out_p[j] = p[i]
 
 
-@numba.njit(cache=True, nogil=True)
-def compact(t, x, y, p, keep, out, at=0):
-    """Copy the events whose ``keep`` flag is non-zero to the :func:`columns` of ``out`` from slot ``at`` on; return their number.
-
-    ``out`` needs room for ``len(t)`` events from ``at`` on: slots past the kept
-    ones may be written too.
-    """
-    out_t, out_x, out_y, out_p = columns(out)
-    n = np.uint64(t.shape[0])
-    j = np.uint64(at)
-    i = U0
-    while i + U4 <= n:
-        j1 = j + (U1 if keep[i] != 0 else U0)
-        j2 = j1 + (U1 if keep[i + U1] != 0 else U0)
-        j3 = j2 + (U1 if keep[i + U2] != 0 else U0)
-        j4 = j3 + (U1 if keep[i + U3] != 0 else U0)
-        store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
-        j = j4
-        i += U4
-    while i < n:
-        store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
-        j += U1 if keep[i] != 0 else U0
-        i += U1
-    return np.int64(j) - at
-
-
 @numba.njit(nogil=True)
 def _pixel_keep(x, y, pixels, w, keep_value, i):
     inside = pixels[np.uint64(y[i]) * w + np.uint64(x[i])] != 0
     return U1 if inside == keep_value else U0
-
-
-@numba.njit(cache=True, nogil=True)
-def decide_by_pixel(x, y, pixels, width, keep_value, keep):
-    """``keep[i] = (pixels[y*width + x] != 0) == keep_value`` — masks, ROIs, hot pixels."""
-    w = np.uint64(width)
-    for i in range(x.shape[0]):
-        keep[i] = np.uint8(_pixel_keep(x, y, pixels, w, keep_value, i))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -145,13 +111,6 @@ def filter_by_pixel(t, x, y, p, pixels, width, keep_value, out, at=0):
         j += _pixel_keep(x, y, pixels, w, keep_value, i)
         i += U1
     return np.int64(j) - at
-
-
-@numba.njit(cache=True, nogil=True)
-def decide_by_polarity(p, want, keep):
-    """``keep[i] = p[i] == want``."""
-    for i in range(p.shape[0]):
-        keep[i] = 1 if p[i] == want else 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -235,11 +194,3 @@ class OutputColumns:
         e.t, e.x, e.y, e.p = self.t[start:end], self.x[start:end], self.y[start:end], self.p[start:end]
         e.width, e.height = width, height
         return e
-
-
-def select(events: Events, keep: np.ndarray, out: OutputColumns | None = None) -> Events:
-    """The events whose flag in ``keep`` (uint8 or bool, length n) is set, as new columns (from ``out`` if given)."""
-    out = out if out is not None else OutputColumns(0)
-    at = out.reserve(len(events))
-    m = compact(events.t, events.x, events.y, events.p, keep.view(np.uint8), out.buf, at)
-    return out.events(at, m, events.width, events.height)

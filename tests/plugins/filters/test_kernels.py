@@ -10,7 +10,7 @@ import pytest
 from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.plugins.filters import HotPixelFilter, HotPixelMask, PolaritySelect, RefractoryFilter, SpatioTemporalFilter
-from evsort.plugins.filters._compact import OutputColumns, compact
+from evsort.plugins.filters._compact import OutputColumns, filter_by_polarity
 from evsort.plugins.filters._simd import count_recent
 from evsort.plugins.filters.noise import StcState, stc_decisions
 
@@ -159,10 +159,12 @@ def test_output_columns_layout_and_growth():
     out = OutputColumns(block=8)
     at = out.reserve(5)
     assert at == 0 and out.t.shape == (8,) and out.buf.shape == (13 * 8,)
-    src = Events(np.arange(5, dtype=np.int64) * 10, np.arange(5), np.arange(5) + 1, [1, -1, 1, -1, 1], 8, 8)
-    m = compact(src.t, src.x, src.y, src.p, np.array([1, 0, 1, 1, 0], np.uint8), out.buf, at)
+    src = Events(np.arange(5, dtype=np.int64) * 10, np.arange(5), np.arange(5) + 1, [1, -1, 1, 1, -1], 8, 8)
+    m = filter_by_polarity(src.t, src.x, src.y, src.p, np.int8(1), out.buf, at)
     first = out.events(at, m, 8, 8)
     assert first == src[np.array([0, 2, 3])]
+    # the buffer holds the columns one after the other: t, x, y, p
+    assert out.buf[:24].view(np.int64).tolist() == [0, 20, 30] and out.buf[64:70].view(np.uint16).tolist() == [0, 2, 3]
     # the first packet is still referenced: the next one goes behind it, then into a new block
     assert out.reserve(3) == 3
     assert out.reserve(6) == 0 and out.t.shape == (8,)
