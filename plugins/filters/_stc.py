@@ -61,7 +61,7 @@ from numba import types
 from numba.extending import overload
 
 from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, store1, store4
-from evsort.plugins.filters._simd import LANES, count_recent
+from evsort.plugins.filters._simd import count_recent
 
 #: A cell no event has written (far older than any window).
 NEVER = np.int32(-(2**31) + 1)

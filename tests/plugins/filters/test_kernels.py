@@ -12,7 +12,7 @@ from evsort.inspection.packets import Packet
 from evsort.plugins.filters import HotPixelFilter, HotPixelMask, PolaritySelect, RefractoryFilter, SpatioTemporalFilter
 from evsort.plugins.filters._compact import OutputColumns, filter_by_polarity
 from evsort.plugins.filters._simd import count_recent
-from evsort.plugins.filters.noise import StcState, stc_decisions
+from evsort.plugins.filters.noise import stc_decisions
 
 
 def reference(events: Events, dt, k, radius, same_polarity, hot=None):
