@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Iterable, Iterator
 
+import numba
 import numpy as np
 
 from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
@@ -104,6 +105,31 @@ def packetize(
     yield from _by_time(chunks, int(span_us), emit_empty, t_origin)
 
 
+@numba.njit(cache=True, nogil=True)
+def _packet_starts(t, t0, span):
+    """Indices ``i > 0`` whose event lies in another cell of the grid ``t0 + k * span`` than event ``i - 1``.
+
+    Two compares per event; the division runs only where a packet starts. (The numpy
+    form — grid cell of every event, its diff, its non-zeros — made three passes and
+    three temporaries, ~5 ns per event, as much as a correlation filter.)
+    """
+    n = t.shape[0]
+    out = np.empty(max(n - 1, 0), np.int64)  # untouched pages cost nothing
+    k = 0
+    if n == 0:
+        return out
+    lo = t0 + ((t[0] - t0) // span) * span  # the current event's cell: [lo, lo + span)
+    hi = lo + span
+    for i in range(1, n):
+        ti = t[i]
+        if ti >= hi or ti < lo:
+            out[k] = i
+            k += 1
+            lo = t0 + ((ti - t0) // span) * span
+            hi = lo + span
+    return out[:k]
+
+
 def _by_time(chunks, span, emit_empty, t_origin):
     side = [None, None, None]  # frames, imu, triggers not yet emitted
     w = h = None
@@ -132,13 +158,12 @@ def _by_time(chunks, span, emit_empty, t_origin):
         if t0 is None:
             t0 = t_origin if t_origin is not None else (int(ev.t[0]) // span) * span
             t_next = t0
-        # packet index of every event on the grid; a packet starts where it changes (one pass per chunk)
-        pidx = (ev.t - t0) // span
-        bounds = np.concatenate(([0], np.flatnonzero(np.diff(pidx)) + 1, [len(ev)]))
+        # a packet starts where an event's grid cell changes (one compiled pass per chunk)
+        bounds = np.concatenate(([0], _packet_starts(ev.t, t0, span), [len(ev)]))
         last = len(bounds) - 2
         for k in range(last + 1):
             a, z = int(bounds[k]), int(bounds[k + 1])
-            p0 = t0 + int(pidx[a]) * span
+            p0 = t0 + ((int(ev.t[a]) - t0) // span) * span
             pk = ev[a:z]
             if open_t is not None and p0 != open_t:
                 yield from emit(open_t, open_parts)
