@@ -2,7 +2,8 @@
 
 A packet covers the half-open time span ``[t_start, t_end)``. Packets by time lie
 on a grid of ``span_us`` aligned to the first event's time rounded down; packets
-by count hold exactly ``count`` events (the last may hold fewer). Frames, IMU
+by count hold ``count`` events plus any that share the last one's microsecond
+(so that spans never overlap; the last packet may hold fewer). Frames, IMU
 samples and triggers go with the packet whose span holds their timestamp.
 """
 
@@ -88,7 +89,7 @@ def packetize(
     span_us : int, optional
         Packet length in µs; ignored when ``count`` is given.
     count : int, optional
-        Events per packet.
+        Events per packet (more when events after the ``count``-th share its time).
     emit_empty : bool
         With time packets, also yield the empty packets of gaps so that stateful
         stages (trackers) see time pass.
@@ -193,8 +194,12 @@ def _with_side(ev, t0, t1, side, last=False):
 
 
 def _by_count(chunks, count):
+    # A packet takes ``count`` events and then the events after them in the same
+    # microsecond: cutting between two events of one time would give two packets
+    # overlapping spans (each span is [first t, last t + 1)).
     buf: list[Events] = []
     n = 0
+    last = 0  # time of the last event once the pending packet has its count
     side = [None, None, None]
     w = h = None
     for chunk in chunks:
@@ -202,14 +207,24 @@ def _by_count(chunks, count):
         w, h = ev.width, ev.height
         side = [_cat(side[0], chunk.frames), _cat(side[1], chunk.imu), _cat(side[2], chunk.triggers)]
         while len(ev):
+            if n >= count:
+                k = int(np.searchsorted(ev.t, last, side="right"))
+                if k:
+                    buf.append(ev[:k])
+                    ev = ev[k:]
+                    n += k
+                if not len(ev):
+                    break  # the next chunk may go on in the same microsecond
+                pk = Events.concatenate(buf, w, h)
+                yield _with_side(pk, int(pk.t[0]), last + 1, side)
+                buf, n = [], 0
+                continue
             k = min(count - n, len(ev))
             buf.append(ev[:k])
             ev = ev[k:]
             n += k
-            if n == count:
-                pk = Events.concatenate(buf, w, h)
-                yield _with_side(pk, int(pk.t[0]), int(pk.t[-1]) + 1, side)
-                buf, n = [], 0
+            if n >= count:
+                last = int(buf[-1].t[-1])
     if n:
         pk = Events.concatenate(buf, w, h)
         yield _with_side(pk, int(pk.t[0]), int(pk.t[-1]) + 1, side, last=True)

@@ -37,6 +37,15 @@ def test_count_packets():
     assert pk[0].t_start == 0 and pk[0].t_end == 22
 
 
+def test_count_packets_do_not_split_a_microsecond():
+    # a cut between two events of one time would give two packets the same span
+    e = stream([0, 0, 0, 1, 1, 2, 5, 5])
+    for sizes in ([8], [1] * 8, [2, 1, 3, 2]):
+        pk = list(packetize(chunks_of(e, sizes), count=2))
+        assert [len(p) for p in pk] == [3, 2, 3], sizes
+        assert [(p.t_start, p.t_end) for p in pk] == [(0, 1), (1, 2), (2, 6)], sizes
+
+
 def test_frames_follow_their_packet():
     e = stream([0, 100, 600, 1100])
     fr = Frames(np.array([50, 700]), np.zeros((2, 4, 4), np.uint8))
