@@ -28,3 +28,8 @@ def drop_stale_cache(dispatchers, sources) -> None:
             cache_file._source_stamp = tuple((st.st_mtime, st.st_size) for st in map(os.stat, files))
         except OSError:
             continue
+
+
+def cached_kernels(namespace: dict) -> list:
+    """The dispatchers with an on-disk cache among a module's globals (pass ``globals()``)."""
+    return [v for v in list(namespace.values()) if getattr(getattr(v, "_cache", None), "_cache_file", None) is not None]

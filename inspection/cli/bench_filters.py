@@ -146,7 +146,7 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
         ("hot_pixels+stc k=2", lambda: [HotPixelFilter(mask=m), SpatioTemporalFilter(k=2, dt_us=dt_us)], "two stages"),
         ("stc k=2", lambda: [SpatioTemporalFilter(k=2, dt_us=dt_us)], ""),
         ("hot_pixels+stc k=1", lambda: [SpatioTemporalFilter(k=1, dt_us=dt_us, hot_pixel_mask=m)], "fused"),
-        ("stc k=1", lambda: [SpatioTemporalFilter(k=1, dt_us=dt_us)], "jAER map"),
+        ("stc k=1", lambda: [SpatioTemporalFilter(k=1, dt_us=dt_us)], "own-time map"),
         ("stc k=2 same polarity", lambda: [SpatioTemporalFilter(k=2, dt_us=dt_us, same_polarity=True)], ""),
         ("stc k=3 r=2", lambda: [SpatioTemporalFilter(k=3, radius=2, dt_us=dt_us)], ""),
         ("hot_pixels", lambda: [HotPixelFilter(mask=m)], ""),

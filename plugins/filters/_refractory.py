@@ -5,6 +5,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from evsort.inspection.numba_cache import cached_kernels, drop_stale_cache
+from evsort.plugins.filters import _compact
 from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, store1, store4
 
 #: Initial "last event" time of every pixel: long ago, ``t - NEVER`` cannot overflow.
@@ -73,3 +75,7 @@ def filter_refractory(t, x, y, p, last, width, period, restart_on_dropped, out, 
         j += kept
         i += U1
     return np.int64(j) - at
+
+
+# the kernels here embed the helpers of these files (see drop_stale_cache)
+drop_stale_cache(cached_kernels(globals()), [_compact.__file__])

@@ -60,6 +60,8 @@ import numpy as np
 from numba import types
 from numba.extending import overload
 
+from evsort.inspection.numba_cache import cached_kernels, drop_stale_cache
+from evsort.plugins.filters import _compact, _simd
 from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, store1, store4
 from evsort.plugins.filters._simd import count_recent
 
@@ -282,3 +284,7 @@ KERNELS = {
     (3, False): (filter_r3, decide_r3),
     (3, True): (filter_r3_pol, decide_r3_pol),
 }
+
+
+# the kernels here embed the helpers of these files (see drop_stale_cache)
+drop_stale_cache(cached_kernels(globals()), [_compact.__file__, _simd.__file__])

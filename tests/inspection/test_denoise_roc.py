@@ -107,7 +107,7 @@ def test_bench_filters_rows_agree_with_dv_processing(capsys):
         theirs = [v for (t, impl, c, _), v in kept.items() if t == task and impl == "dv-processing" and c == cut]
         assert ours == theirs, task
     # k = 1: dv-processing's map starts at t = 0 (the simulated stream does too), so it keeps a few more early events
-    ba_ours = kept[("stc k=1", "evsort", cut, "jAER map")]
+    ba_ours = kept[("stc k=1", "evsort", cut, "own-time map")]
     ba_dv = kept[("stc k=1", "dv-processing", cut, "BackgroundActivityNoiseFilter")]
     assert 0 <= ba_dv - ba_ours < 0.01 * 60000
     assert any("x_dv_ba" in r for r in rows)
