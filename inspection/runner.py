@@ -224,6 +224,13 @@ class StageError(PluginError):
         self.object_id = object_id
 
 
+def _pass_through():
+    """A fresh identity call (each has its own id: the runner maps calls back to stages by id)."""
+    def passed(item):
+        return item
+    return passed
+
+
 class Runner:
     """Runs a :class:`Pipeline` over sources.
 
@@ -345,6 +352,7 @@ class Runner:
             if id(s) not in self._meters:
                 self._meters[id(s)] = StageMeter(s.id, s.use, s.kind.value)
         self._calls = [self._wrap(s, self._meters[id(s)]) for s in steps]
+        self._fuse(steps)
         self._index_of = {id(c): i for i, c in enumerate(self._calls)}
         t_idx = next((i for i, s in enumerate(steps) if s.kind is StageKind.TRACKER), len(steps))
         self._packet_calls = self._calls[:t_idx]
@@ -353,6 +361,27 @@ class Runner:
         inner = [self._meters[id(s)] for s in self.pipeline.steps if id(s) in self._meters]
         extra = [m for k, m in self._meters.items() if m not in inner]  # stages removed while running
         self.stats.meters = [*self._edge_meters[:1], *inner, *extra, *self._edge_meters[1:]]
+
+    def _fuse(self, steps: list[Step]) -> None:
+        """Let filters take over the filter right in front (:meth:`FilterStage.absorb_previous`).
+
+        A taken-over filter's call becomes a pass-through. Not while counting or
+        timing: then every stage runs on its own, so that its figures are its own.
+        A filter that took over its neighbour is not itself offered to the next one.
+        """
+        took = False
+        for i, s in enumerate(steps):
+            if s.kind is not StageKind.FILTER:
+                took = False
+                continue
+            prev = steps[i - 1] if i else None
+            offer = prev.stage if (prev is not None and prev.kind is StageKind.FILTER and not took and not self.counts) else None
+            try:
+                took = bool(s.stage.absorb_previous(offer))
+            except Exception as e:
+                raise self._error(i, e, "in setup (taking over the stage in front)") from e
+            if took:
+                self._calls[i - 1] = _pass_through()
 
     def _setup_new(self, where: str = "in setup") -> None:
         """``setup()`` every enabled stage not yet set up in this run."""

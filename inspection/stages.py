@@ -194,6 +194,18 @@ class FilterStage(Stage):
 
     kind = StageKind.FILTER
 
+    def absorb_previous(self, previous: "FilterStage | None") -> bool:
+        """Offer to do the work of the filter right in front of this one, in this one's pass.
+
+        The runner asks every filter that follows another directly (``previous``;
+        None when the work of the one in front is not on offer, which undoes an
+        earlier yes). Return True to take it over: the runner then skips
+        ``previous``'s :meth:`process`, so the events out of this stage must be
+        those the two would give in turn. ``previous`` stays set up and keeps its
+        configuration (read it from there). Default: no.
+        """
+        return False
+
 
 class TrackerStage(Stage):
     """Packet → list of :class:`ObjectSample` finished during that packet."""

@@ -293,6 +293,16 @@ class HotPixelFilter(FilterStage):
         super().setup(context)
         self._build(context.width, context.height)
 
+    def mask_for(self, width: int, height: int) -> HotPixelMask:
+        """The mask in use for a ``width`` x ``height`` sensor (built when the config or the size changed).
+
+        A :class:`~evsort.plugins.filters.noise.SpatioTemporalFilter` right behind this
+        stage reads it to drop these pixels in its own pass (see ``Runner``'s fusion).
+        """
+        if self._mask is None or (self._mask.width, self._mask.height) != (width, height):
+            self._build(width, height)
+        return self._mask
+
     def process(self, packet: Packet) -> Packet:
         ev = packet.events
         if self._mask is None or (self._mask.width, self._mask.height) != ev.sensor_size:

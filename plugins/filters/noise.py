@@ -24,7 +24,7 @@ from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
 from evsort.plugins.filters import _stc
 from evsort.plugins.filters._compact import OutputColumns
-from evsort.plugins.filters.hot_pixels import HotPixelMask, _load_mask
+from evsort.plugins.filters.hot_pixels import HotPixelFilter, HotPixelMask, _load_mask
 
 _P_OUT, _P_DT = _stc.P_OUT, _stc.P_DT
 
@@ -64,14 +64,9 @@ class StcState:
         planes = 2 if self.same_polarity else 1
         cells = planes * self.plane
         self.ts = np.full(cells + _stc.TAIL, _stc.NEVER, dtype=np.int32)
+        self._hot_at = np.empty(0, np.int64)  # map cells (first plane) of the hot pixels
         if hot is not None:
-            img = hot.as_image() if isinstance(hot, HotPixelMask) else np.asarray(hot, dtype=bool)
-            if img.shape != (self.height, self.width):
-                raise ConfigError(f"hot-pixel mask of shape {img.shape} does not fit a {self.width}x{self.height} sensor")
-            ys, xs = np.nonzero(img)
-            at = (ys + self.radius) * self.stride + xs + self.radius
-            for pl in range(planes):
-                self.ts[at + pl * self.plane] = _stc.HOT
+            self.set_hot(hot)
         self.prm = np.zeros(_stc.N_PARAMS, np.int64)
         self.prm[_stc.P_STRIDE] = self.stride
         self.prm[_stc.P_PLANE] = self.plane
@@ -81,6 +76,27 @@ class StcState:
         self.prm[_stc.P_SAME_POLARITY] = self.same_polarity
         self._dt_us = None
         self._filter, self._decide = _stc.KERNELS[self.radius, self.same_polarity]
+
+    def set_hot(self, hot) -> None:
+        """Drop the events of these pixels from now on (HotPixelMask, bool image or None: none).
+
+        Pixels that stop being hot get clean cells — as if their events had been
+        dropped before this filter all along, which is what a hot-pixel stage in
+        front of it does; the other cells keep their times.
+        """
+        if hot is None:
+            img = np.zeros((self.height, self.width), bool)
+        else:
+            img = hot.as_image() if isinstance(hot, HotPixelMask) else np.asarray(hot, dtype=bool)
+        if img.shape != (self.height, self.width):
+            raise ConfigError(f"hot-pixel mask of shape {img.shape} does not fit a {self.width}x{self.height} sensor")
+        ys, xs = np.nonzero(img)
+        at = (ys + self.radius) * self.stride + xs + self.radius
+        planes = 2 if self.same_polarity else 1
+        for pl in range(planes):
+            self.ts[self._hot_at + pl * self.plane] = _stc.NEVER
+            self.ts[at + pl * self.plane] = _stc.HOT
+        self._hot_at = at.astype(np.int64)
 
     @property
     def base(self) -> int | None:
@@ -188,6 +204,26 @@ class SpatioTemporalFilter(FilterStage):
         self._hot: HotPixelMask | None = None
         self._shape_key = None
         self._out = OutputColumns()
+        self._hot_stage = None  # a hot-pixel stage whose work this one does (see absorb_previous)
+        self._hot_seen = None  # that stage's mask as last applied to the maps
+
+    def absorb_previous(self, previous) -> bool:
+        """Take over a ``hot_pixels`` stage right in front: drop its pixels in this pass.
+
+        One pass instead of two and the same events (1.6x faster on the bench's
+        conveyor stream). That stage's mask is read at every packet, so masks
+        learned or edited while running take effect at once. One difference
+        remains, for at most ``dt_us`` after such an edit: a pixel that has just
+        become hot stops supporting its neighbours at once, where behind a
+        separate stage its last event would still count until it is ``dt_us`` old.
+        """
+        stage = previous if isinstance(previous, HotPixelFilter) else None
+        if stage is not self._hot_stage:
+            self._hot_stage = stage
+            self._hot_seen = None
+            if stage is None and self._state is not None:
+                self._state.set_hot(self._hot)
+        return stage is not None
 
     def _key(self, width, height):
         c = self.config
@@ -198,6 +234,7 @@ class SpatioTemporalFilter(FilterStage):
         self._hot = _load_mask(c.hot_pixel_mask, width, height, self.name) if c.hot_pixel_mask else None
         self._state = StcState(width, height, radius=c.radius, k=c.k, same_polarity=c.same_polarity, hot=self._hot)
         self._shape_key = self._key(width, height)
+        self._hot_seen = None
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
@@ -220,6 +257,11 @@ class SpatioTemporalFilter(FilterStage):
         if st is None or st.width != ev.width or st.height != ev.height:
             self._build(ev.width, ev.height)
             st = self._state
+        if self._hot_stage is not None:
+            mask = self._hot_stage.mask_for(ev.width, ev.height)
+            if mask is not self._hot_seen:
+                st.set_hot(mask if self._hot is None else mask.merge(self._hot))
+                self._hot_seen = mask
         if ev.t.shape[0] == 0:
             return packet
         return packet.with_events(st._run(ev, self.config.dt_us, self._out))

@@ -121,3 +121,75 @@ def test_preset_mask_on_the_stc_stage_equals_the_hot_pixel_stage(tmp_path, strea
     one = filtered(f"stc.hot_pixel_mask={mask}")
     assert one == two
     assert 0 < len(one) < len(e) and not np.isin(one.y.astype(int) * 346 + one.x, xy[:, 1] * 346 + xy[:, 0]).any()
+
+
+def _filters_only(pipe: Pipeline) -> Pipeline:
+    for step in pipe:
+        step.enabled = step.kind.value == "filter"
+    return pipe
+
+
+@pytest.mark.parametrize("preset", ["conveyor", "freefall"])
+def test_runner_runs_hot_pixels_inside_stc_with_the_same_events(tmp_path, stream, preset, monkeypatch):
+    """The runner lets stc take over the hot_pixels stage in front (one pass); counting runs them apart."""
+    e = stream(n=30_000, width=346, height=260, span_us=60_000, seed=11)
+    xy = np.stack([e.x[:8], e.y[:8]], axis=1)
+    mask = HotPixelMask(346, 260, xy).save(tmp_path / "mask.json")
+    pipe = _filters_only(Pipeline.load(preset))
+    pipe.override(f"hot_pixels.mask={mask}")
+    calls = []
+    hp = pipe["hot_pixels"].stage
+    real_process = type(hp).process
+    monkeypatch.setattr(type(hp), "process", lambda self, pk: calls.append(1) or real_process(self, pk))
+
+    def run(**kw) -> Events:
+        return Events.concatenate([r.packet.events for r in Runner(pipe, **kw).run(e) if r.packet is not None], 346, 260)
+
+    apart = run(counts=True)
+    assert calls  # counting: every stage on its own
+    calls.clear()
+    fused = run()
+    assert not calls  # the hot_pixels call was skipped
+    assert fused == apart
+    assert 0 < len(fused) < len(e) and not np.isin(fused.y.astype(int) * 346 + fused.x, xy[:, 1] * 346 + xy[:, 0]).any()
+
+
+def test_only_a_direct_neighbour_is_taken_over(tmp_path, stream, monkeypatch):
+    """hot_pixels, roi, stc: stc does not take over hot_pixels across roi; the events still match."""
+    e = stream(n=6000, width=20, height=15, span_us=30_000, seed=5)
+    mask = HotPixelMask(20, 15, [[10, 7], [9, 7]])
+    pipe = Pipeline.from_toml(_toml(mask.save(tmp_path / "mask.json")))
+    hp = pipe["hot_pixels"].stage
+    calls = []
+    real_process = type(hp).process
+    monkeypatch.setattr(type(hp), "process", lambda self, pk: calls.append(1) or real_process(self, pk))
+    got = Events.concatenate([r.packet.events for r in Runner(pipe).run(e) if r.packet is not None], 20, 15)
+    assert calls
+    pipe.move("roi", 0)  # now hot_pixels feeds stc directly
+    calls.clear()
+    moved = Events.concatenate([r.packet.events for r in Runner(pipe).run(e) if r.packet is not None], 20, 15)
+    assert not calls and moved == got
+
+
+def test_masks_changed_while_running_reach_the_fused_pass(stream):
+    """hot_pixels.set_mask while running (what the GUI does): the stc pass drops the new pixels from then on."""
+    e = stream(n=20_000, width=60, height=40, span_us=40_000, seed=4)
+    hot = (int(e.x[0]), int(e.y[0]))
+    pipe = Pipeline()
+    pipe.append("hot_pixels")
+    pipe.append("stc", {"k": 1, "dt_us": 5000})
+    runner = Runner(pipe)
+    half = int(e.t[0] + e.t[-1]) // 2
+    seen_before = seen_after = 0
+    for r in runner.run(e):
+        if r.packet is None:
+            continue
+        ev = r.packet.events
+        at_hot = int(((ev.x == hot[0]) & (ev.y == hot[1])).sum())
+        if r.packet.t_end <= half:
+            seen_before += at_hot
+        elif r.packet.t_start >= half + 5000:
+            seen_after += at_hot
+        if r.packet.t_start <= half < r.packet.t_end:
+            pipe["hot_pixels"].stage.set_mask(HotPixelMask(60, 40, [hot]))
+    assert seen_before > 0 and seen_after == 0
