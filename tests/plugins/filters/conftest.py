@@ -37,6 +37,33 @@ def random_stream(n=4000, width=20, height=15, span_us=40_000, seed=0) -> Events
     return Events(t, x, y, p, width, height)
 
 
+def stc_reference(events: Events, dt, k, radius, same_polarity, hot=None) -> np.ndarray:
+    """The STC rule as documented, written plainly: >= k distinct neighbours (own pixel
+    excluded) whose newest earlier event (same polarity if asked) is at most dt old;
+    every event updates; events of ``hot`` pixels (bool image) are dropped first."""
+    w, h = events.width, events.height
+    last = np.full((2, h, w), -(10**15), dtype=np.int64)
+    keep = np.zeros(len(events), bool)
+    for i in range(len(events)):
+        t, x, y, p = int(events.t[i]), int(events.x[i]), int(events.y[i]), int(events.p[i])
+        if hot is not None and hot[y, x]:
+            continue
+        pl = 1 if (same_polarity and p > 0) else 0
+        n = 0
+        for v in range(max(0, y - radius), min(h, y + radius + 1)):
+            for u in range(max(0, x - radius), min(w, x + radius + 1)):
+                if (u, v) != (x, y) and t - last[pl, v, u] <= dt:
+                    n += 1
+        keep[i] = n >= k
+        last[pl, y, x] = t
+    return keep
+
+
+@pytest.fixture
+def reference():
+    return stc_reference
+
+
 @pytest.fixture
 def ev():
     return make

@@ -15,26 +15,6 @@ from evsort.plugins.filters._simd import count_recent
 from evsort.plugins.filters.noise import stc_decisions
 
 
-def reference(events: Events, dt, k, radius, same_polarity, hot=None):
-    """The documented rule, written plainly (as in test_stc.py)."""
-    w, h = events.width, events.height
-    last = np.full((2, h, w), -(10**15), dtype=np.int64)
-    keep = np.zeros(len(events), bool)
-    for i in range(len(events)):
-        t, x, y, p = int(events.t[i]), int(events.x[i]), int(events.y[i]), int(events.p[i])
-        if hot is not None and hot[y, x]:
-            continue
-        pl = 1 if (same_polarity and p > 0) else 0
-        n = 0
-        for v in range(max(0, y - radius), min(h, y + radius + 1)):
-            for u in range(max(0, x - radius), min(w, x + radius + 1)):
-                if (u, v) != (x, y) and t - last[pl, v, u] <= dt:
-                    n += 1
-        keep[i] = n >= k
-        last[pl, y, x] = t
-    return keep
-
-
 @numba.njit
 def _count(ts, c, stride, lim, radius):
     # numba compiles one version per constant radius
@@ -85,7 +65,7 @@ def test_vector_count_against_a_plain_count(radius):
 @pytest.mark.parametrize("k,radius", [(1, 1), (2, 1), (3, 1), (1, 2), (3, 2), (1, 3), (5, 3)])
 @pytest.mark.parametrize("same_polarity", [False, True])
 @pytest.mark.parametrize("with_hot", [False, True])
-def test_stage_output_matches_the_reference_for_every_kernel(stream, run_stage, tmp_path, k, radius, same_polarity, with_hot):
+def test_stage_output_matches_the_reference_for_every_kernel(stream, run_stage, tmp_path, k, radius, same_polarity, with_hot, reference):
     # packets of 1, 2, 3, 4, 5, 6, 7 ... events: the four-at-a-time loops and their tails
     e = stream(n=3000, seed=100 + k * 10 + radius + 2 * same_polarity + 4 * with_hot)
     hot = None

@@ -14,27 +14,6 @@ from evsort.plugins.filters import BackgroundActivityFilter, HotPixelFilter, Hot
 from evsort.plugins.filters.noise import StcState, stc_decisions, stc_filter
 
 
-def reference(events: Events, dt, k, radius, same_polarity, hot=None):
-    """The documented rule, written plainly: >= k distinct neighbours (own pixel excluded)
-    whose newest earlier event (same polarity if asked) is at most dt old; every event updates."""
-    w, h = events.width, events.height
-    last = np.full((2, h, w), -(10**15), dtype=np.int64)
-    keep = np.zeros(len(events), bool)
-    for i in range(len(events)):
-        t, x, y, p = int(events.t[i]), int(events.x[i]), int(events.y[i]), int(events.p[i])
-        if hot is not None and hot[y, x]:
-            continue
-        pl = 1 if (same_polarity and p > 0) else 0
-        n = 0
-        for v in range(max(0, y - radius), min(h, y + radius + 1)):
-            for u in range(max(0, x - radius), min(w, x + radius + 1)):
-                if (u, v) != (x, y) and t - last[pl, v, u] <= dt:
-                    n += 1
-        keep[i] = n >= k
-        last[pl, y, x] = t
-    return keep
-
-
 def dec(events, **kw):
     return stc_decisions(events, **kw)
 
@@ -119,7 +98,7 @@ def test_same_polarity_rule(ev, k):
 @pytest.mark.parametrize("k", [1, 2, 3])
 @pytest.mark.parametrize("radius", [1, 2])
 @pytest.mark.parametrize("same_polarity", [False, True])
-def test_matches_the_plain_reference(stream, k, radius, same_polarity):
+def test_matches_the_plain_reference(stream, k, radius, same_polarity, reference):
     e = stream(n=3000, seed=k * 10 + radius + same_polarity)
     kept = []
     for dt in (50, 400, 3000):
@@ -193,7 +172,7 @@ def test_configure_while_running(ev):
 
 
 @pytest.mark.parametrize("k", [1, 2])
-def test_fused_hot_pixels_equal_hot_pixel_stage_then_stc(tmp_path, stream, run_stage, k):
+def test_fused_hot_pixels_equal_hot_pixel_stage_then_stc(tmp_path, stream, run_stage, k, reference):
     e = stream(n=4000, seed=11)
     mask = HotPixelMask(e.width, e.height, [[10, 7], [9, 8], [11, 7], [0, 0]])
     path = mask.save(tmp_path / "hot.json")
