@@ -110,6 +110,13 @@ class _Slab:
         self.used = self.n = 0
 
 
+def _map_window(fileno: int, length: int, offset: int) -> mmap.mmap:
+    """A read-only map of file bytes ``[offset, offset + length)``; its pages loaded at once where the OS can."""
+    if _MAP_POPULATE:
+        return mmap.mmap(fileno, length, offset=offset, flags=mmap.MAP_SHARED | _MAP_POPULATE, prot=mmap.PROT_READ)
+    return mmap.mmap(fileno, length, offset=offset, access=mmap.ACCESS_READ)
+
+
 def _i32_at(block: np.ndarray, i: int) -> int:
     return int(block[i : i + 4].view("<i4")[0])
 
@@ -569,9 +576,14 @@ class Aedat4Reader(Reader):
         if length < at - base + need:
             raise self.error(f"file ends inside a packet header ({self._data_end - at} of 8 bytes; truncated)", offset=at)
         try:
-            window = mmap.mmap(f.fileno(), length, offset=base, flags=mmap.MAP_SHARED | _MAP_POPULATE, prot=mmap.PROT_READ)
-        except (OSError, ValueError, OverflowError):
-            self._map_failed = True  # a pipe, a special file: read it instead
+            # a mapped page that the file no longer has would kill the process (SIGBUS),
+            # so a file that shrank since it was opened is an error here, before mapping
+            size_now = os.fstat(f.fileno()).st_size
+            if size_now < base + length:
+                raise self.error(f"file shrank to {size_now} bytes while being read ({self._size} when opened)", offset=size_now)
+            window = _map_window(f.fileno(), length, base)
+        except (OSError, ValueError, OverflowError, TypeError):
+            self._map_failed = True  # a pipe, a special file, no mmap here: read it instead
             return self._refill(f, block, block_at, pos, valid)
         # the array keeps the window mapped; dropping it unmaps
         return np.frombuffer(window, np.uint8), base, at - base, length

@@ -213,3 +213,20 @@ def test_column_pool_reuses_only_what_nobody_holds():
     assert pool.columns(500)[0].ctypes.data in {addr} | {s.arrays[0].ctypes.data for s in pool._sets}
     held = memoryview(pool.columns(1000)[0])  # a memoryview counts as a holder too
     assert pool.columns(1000)[0].ctypes.data != np.frombuffer(held, np.int64).ctypes.data
+
+
+def test_a_file_that_shrinks_while_read_is_an_error_not_a_crash(tmp_path, monkeypatch):
+    """Windows of the file are mapped; a page the file no longer has would kill the process."""
+    chunk = _recording(n=40000)
+    path = _write(tmp_path / "shrinks.aedat4", chunk, packet_events=700)
+    monkeypatch.setattr(reader_module, "_RUN_BLOCK_BYTES", 20000)
+    monkeypatch.setattr(reader_module, "_RUN_SLAB_BYTES", 20000)  # a slab fills before the file is read
+    monkeypatch.setattr(reader_module, "MAX_CHUNK_EVENTS", 2000)
+    chunks = Aedat4Reader(path).chunks()
+    first = next(chunks)
+    assert len(first.events) > 0
+    with open(path, "r+b") as f:
+        f.truncate(path.stat().st_size // 2)
+    with pytest.raises(FormatError, match="shrank"):
+        for _ in chunks:
+            pass
