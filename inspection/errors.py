@@ -32,7 +32,8 @@ class FormatError(EvsortError):
 
     def __init__(self, path, reason: str, *, offset: int | None = None, line: int | None = None):
         self.path = os.fspath(path) if path is not None else None
-        self.reason = reason
+        # one line, whatever a library's message holds (the CLI prints one line per error)
+        self.reason = " ".join(str(reason).split())
         self.offset = offset
         self.line = line
         where = ""

@@ -292,7 +292,8 @@ class NumpyReader(Reader):
         except FormatError:
             raise
         except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, SyntaxError, tokenize.TokenError, zlib.error, RuntimeError, NotImplementedError) as e:
-            raise self.error(f"cannot read NumPy data: {e}", offset=0) from None
+            # numpy's first line says what is wrong; the rest advises trusting the file
+            raise self.error(f"cannot read NumPy data: {str(e).splitlines()[0] if str(e) else type(e).__name__}", offset=0) from None
         size_from = "given" if width is not None and height is not None else "largest x/y + 1"
         if width is None or height is None:
             mx, my = _max_xy(self._cols)
