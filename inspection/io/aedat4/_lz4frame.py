@@ -11,8 +11,9 @@ geometrically (DV's frames carry no size).
 The library is python-lz4's own extension module (it exports the ``LZ4F_*``
 symbols), so no system library is needed; a system ``liblz4`` is the second
 choice. When neither offers the symbols, :func:`available` is False and callers
-use ``lz4.frame``. The ctypes call releases the GIL, so several threads can
-decompress at once; each thread keeps its own decompression context.
+use ``lz4.frame``. Kernels call it through its address (:func:`frame_into`,
+without the GIL, so several threads can decompress at once); :func:`decompress`
+is that call for Python, with one decompression context per thread.
 
 Checksums present in a frame (content or block) are verified, as liblz4 does by
 default; DV's recorders write frames without them.
@@ -45,20 +46,6 @@ class LZ4FrameError(ValueError):
     """A frame that does not decompress: corrupt, truncated, or followed by stray bytes."""
 
 
-class _Options(ctypes.Structure):
-    # LZ4F_decompressOptions_t (lz4 >= 1.9.4 names; older releases have the same size,
-    # reserved fields in place of skipChecksums)
-    _fields_ = [("stableDst", ctypes.c_uint), ("skipChecksums", ctypes.c_uint),
-                ("reserved1", ctypes.c_uint), ("reserved0", ctypes.c_uint)]
-
-
-class _FrameInfo(ctypes.Structure):
-    # LZ4F_frameInfo_t: five enums, the content size, the dictionary id, one more enum
-    _fields_ = [("blockSizeID", ctypes.c_int), ("blockMode", ctypes.c_int), ("contentChecksumFlag", ctypes.c_int),
-                ("frameType", ctypes.c_int), ("contentSize", ctypes.c_ulonglong), ("dictID", ctypes.c_uint),
-                ("blockChecksumFlag", ctypes.c_int)]
-
-
 _NEEDED = ("LZ4F_createDecompressionContext", "LZ4F_freeDecompressionContext", "LZ4F_decompress",
            "LZ4F_isError", "LZ4F_getErrorName")
 
@@ -88,10 +75,8 @@ def _load():
     lib.LZ4F_createDecompressionContext.restype = ctypes.c_size_t
     lib.LZ4F_freeDecompressionContext.argtypes = [vp]
     lib.LZ4F_freeDecompressionContext.restype = ctypes.c_size_t
-    lib.LZ4F_decompress.argtypes = [vp, vp, szp, vp, szp, ctypes.POINTER(_Options)]
+    lib.LZ4F_decompress.argtypes = [vp, vp, szp, vp, szp, vp]
     lib.LZ4F_decompress.restype = ctypes.c_size_t
-    lib.LZ4F_getFrameInfo.argtypes = [vp, ctypes.POINTER(_FrameInfo), vp, szp]
-    lib.LZ4F_getFrameInfo.restype = ctypes.c_size_t
     lib.LZ4F_isError.argtypes = [ctypes.c_size_t]
     lib.LZ4F_isError.restype = ctypes.c_uint
     lib.LZ4F_getErrorName.argtypes = [ctypes.c_size_t]
@@ -120,85 +105,10 @@ class _Context:
         weakref.finalize(self, _LIB.LZ4F_freeDecompressionContext, ptr)
 
 
-def _context() -> ctypes.c_void_p:
-    ctx = getattr(_local, "ctx", None)
-    if ctx is None:
-        ctx = _local.ctx = _Context()
-    return ctx.ptr
-
-
 def _reason(code: int) -> str:
     """liblz4's error name in words: ``ERROR_blockChecksum_invalid`` -> ``block checksum invalid``."""
     name = _LIB.LZ4F_getErrorName(code).decode().removeprefix("ERROR_")
     return re.sub(r"(?<=[a-z])(?=[A-Z])", " ", name).replace("_", " ").lower()
-
-
-def _fail(ctx, reason: str):
-    # a fresh context for the next frame: liblz4 1.9.4's reset keeps the failed
-    # frame's content size, which then breaks the next frame that has none
-    _local.ctx = None
-    raise LZ4FrameError(reason)
-
-
-def decompress(data) -> memoryview:
-    """Decompress exactly one LZ4 frame that fills ``data`` (bytes-like).
-
-    Returns the decompressed bytes as a ``memoryview`` of a fresh NumPy buffer.
-    Raises :class:`LZ4FrameError` for a corrupt or truncated frame, a checksum
-    mismatch, or bytes after the frame's end.
-    """
-    src = np.frombuffer(data, np.uint8)
-    n_src = src.shape[0]
-    if n_src < 7 or bytes(src[:4]) != MAGIC:
-        raise LZ4FrameError("not an LZ4 frame (bad magic number)" if n_src >= 4 else "frame header is truncated")
-    ctx = _context()
-    # the header tells the content size when the writer stored it
-    info = _FrameInfo()
-    used = ctypes.c_size_t(n_src)
-    r = _LIB.LZ4F_getFrameInfo(ctx, ctypes.byref(info), src.ctypes.data, ctypes.byref(used))
-    if _LIB.LZ4F_isError(r):
-        _fail(ctx, _reason(r))
-    known = info.contentSize > 0
-    size = int(info.contentSize) if known else max(_GUESS_RATIO * n_src, 1 << 16)
-    # liblz4 decodes a block straight into the output only while a whole block still
-    # fits behind it; otherwise it decodes into its own buffer and copies (~40 % slower)
-    slack = _BLOCK_BYTES.get(info.blockSizeID, _BLOCK_BYTES[7])
-    cap = size + slack
-    out = np.empty(cap, np.uint8)
-    # the output never moves while liblz4 works on it (grown buffers keep the old ones
-    # alive and unchanged), so it may read its history window in place
-    opts = _Options(1, 0, 0, 0)
-    kept = []
-    pos_src = used.value
-    pos_dst = 0
-    while True:
-        dst_size = ctypes.c_size_t(cap - pos_dst)
-        src_size = ctypes.c_size_t(n_src - pos_src)
-        r = _LIB.LZ4F_decompress(ctx, out.ctypes.data + pos_dst, ctypes.byref(dst_size),
-                                 src.ctypes.data + pos_src, ctypes.byref(src_size), ctypes.byref(opts))
-        if _LIB.LZ4F_isError(r):
-            _fail(ctx, _reason(r))
-        pos_src += src_size.value
-        pos_dst += dst_size.value
-        if r == 0:  # frame complete
-            break
-        if src_size.value or dst_size.value:
-            continue
-        # no progress: out of input, or out of room
-        if pos_src == n_src:
-            _fail(ctx, "frame is truncated")
-        if known:
-            _fail(ctx, "frame holds more data than its header's content size")
-        cap *= 2
-        grown = np.empty(cap, np.uint8)
-        grown[:pos_dst] = out[:pos_dst]
-        kept.append(out)
-        out = grown
-    if pos_src != n_src:
-        raise LZ4FrameError(f"{n_src - pos_src} bytes follow the LZ4 frame")
-    if known and pos_dst != size:
-        raise LZ4FrameError(f"frame holds {pos_dst} bytes, its header announces {size}")
-    return memoryview(out)[:pos_dst]
 
 
 # -- from numba kernels -------------------------------------------------------------
@@ -264,7 +174,8 @@ class FrameDecoder:
         self.renew()
 
     def renew(self) -> None:
-        """A fresh context (after a failed frame; see :func:`_fail`)."""
+        """A fresh context, after a failed frame (liblz4 1.9.4's reset keeps the failed
+        frame's content size, which then breaks the next frame that has none)."""
         self._ctx = _Context()
         self.ctx = self._ctx.ptr.value
 
@@ -272,3 +183,49 @@ class FrameDecoder:
     def reason(result: int) -> str:
         """The words for a liblz4 error result of :func:`frame_into`."""
         return _reason(int(result))
+
+
+def _decoder() -> FrameDecoder:
+    dec = getattr(_local, "decoder", None)
+    if dec is None:
+        dec = _local.decoder = FrameDecoder()
+    return dec
+
+
+def decompress(data) -> memoryview:
+    """Decompress exactly one LZ4 frame that fills ``data`` (bytes-like).
+
+    Returns the decompressed bytes as a ``memoryview`` of a fresh NumPy buffer.
+    Raises :class:`LZ4FrameError` for a corrupt or truncated frame, a checksum
+    mismatch, or bytes after the frame's end. Each thread has its own context.
+    """
+    src = np.frombuffer(data, np.uint8)
+    n_src = src.shape[0]
+    if n_src < 7 or bytes(src[:4]) != MAGIC:
+        raise LZ4FrameError("not an LZ4 frame (bad magic number)" if n_src >= 4 else "frame header is truncated")
+    flg, bd = int(src[4]), int(src[5])
+    # the content size, when the writer stored it (FLG bit 3), follows the BD byte
+    known = bool(flg & 0x08) and n_src >= 14
+    size = int.from_bytes(bytes(src[6:14]), "little") if known else max(_GUESS_RATIO * n_src, 1 << 16)
+    # liblz4 decodes a block straight into the output only while a whole block still
+    # fits behind it; otherwise it decodes into its own buffer and copies (~40 % slower)
+    slack = _BLOCK_BYTES.get((bd >> 4) & 7, _BLOCK_BYTES[7])
+    dec = _decoder()
+    while True:
+        out = np.empty(size + slack, np.uint8)
+        outcome, m, r = frame_into(dec.fn, dec.ctx, src, out, dec.sizes, dec.opts)
+        if outcome == FRAME_OK:
+            if known and m != size:
+                raise LZ4FrameError(f"frame holds {m} bytes, its header announces {size}")
+            return memoryview(out)[:m]
+        dec.renew()  # a failed frame leaves the context mid-way
+        if outcome == FRAME_NO_ROOM and not known and size < (n_src << 8):
+            size *= 2  # LZ4 packs at most 255:1
+            continue
+        if outcome == FRAME_NO_ROOM:
+            raise LZ4FrameError("frame holds more data than its header's content size")
+        if outcome == FRAME_TRAILING:
+            raise LZ4FrameError(f"{int(r)} bytes follow the LZ4 frame")
+        if outcome == FRAME_TRUNCATED:
+            raise LZ4FrameError("frame is truncated")
+        raise LZ4FrameError(_reason(int(r)))

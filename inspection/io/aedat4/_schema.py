@@ -43,7 +43,10 @@ from evsort.inspection.io.aedat4._flatbuffers import (
     root,
     root_vector,
     TableLayout,
+    _TABLE_ERRORS,
     _root_vector,
+    _table_fields,
+    root_error,
     vtable,
 )
 from evsort.inspection.numba_cache import drop_stale_cache
@@ -328,6 +331,77 @@ def decode_data_table(buf) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]
     return _DATA_TABLE_LAYOUT.columns(buf, *_element_vector(buf, b"FTAB"))
 
 
+_FTAB = struct.unpack("<I", b"FTAB")[0]
+_FTAB_INDEX = _DATA_TABLE_LAYOUT.index
+_FTAB_SIZE = _DATA_TABLE_LAYOUT.size
+_FTAB_COLUMN = _DATA_TABLE_LAYOUT.column
+_FTAB_ROW = _DATA_TABLE_LAYOUT.row_size
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_int(row, at, size):
+    v = np.int64(0)
+    for b in range(size):
+        v |= np.int64(row[at + b]) << (8 * b)
+    if size == 4 and v >= np.int64(1) << 31:
+        v -= np.int64(1) << 32
+    return v
+
+
+@numba.njit(cache=True, nogil=True)
+def _table_totals(buf, ids, first, last, index, size, column, row_size):
+    m = ids.shape[0]
+    packets = np.zeros(m, np.int64)
+    elements = np.zeros(m, np.int64)
+    t0 = np.full(m, np.iinfo(np.int64).max, np.int64)
+    t1 = np.full(m, np.iinfo(np.int64).min, np.int64)
+    all_n = np.ones(m, np.bool_)
+    all_t = np.ones(m, np.bool_)
+    code, start, count = _root_vector(buf, _FTAB, 4)
+    if code:
+        return code, start, False, packets, elements, t0, t1, all_n, all_t
+    rows = np.zeros((count, row_size), np.uint8)
+    present = np.zeros((count, index.shape[0]), np.bool_)
+    code, where = _table_fields(buf, start, count, index, size, column, rows, present)
+    if code:
+        return 100 + code, where, False, packets, elements, t0, t1, all_n, all_t
+    for i in range(count):
+        r = rows[i]
+        off = _row_int(r, column[0], size[0])
+        sid = _row_int(r, column[1], size[1])
+        if off < first or off > last:
+            return 0, 0, False, packets, elements, t0, t1, all_n, all_t
+        j = np.searchsorted(ids, sid)
+        if j == m or ids[j] != sid:
+            return 0, 0, False, packets, elements, t0, t1, all_n, all_t
+        packets[j] += 1
+        elements[j] += _row_int(r, column[2], size[2])
+        all_n[j] &= present[i, 2]
+        all_t[j] &= present[i, 3] & present[i, 4]
+        t0[j] = min(t0[j], _row_int(r, column[3], size[3]))
+        t1[j] = max(t1[j], _row_int(r, column[4], size[4]))
+    return 0, 0, True, packets, elements, t0, t1, all_n, all_t
+
+
+def data_table_totals(buf, ids: np.ndarray, first: int, last: int):
+    """Per declared stream (sorted ``ids``), in one pass over the FTAB packet: what :func:`decode_data_table` gives, summed.
+
+    Returns ``(ok, packets, elements, t_start, t_end, all have elements, all have
+    times)``; ``ok`` is False when an entry points outside ``[first, last]`` or
+    names an undeclared stream. A malformed table raises :class:`FlatbufferError`
+    (the same errors as :func:`decode_data_table`). Decoding the table to columns
+    first and summing them in numpy cost ~130 µs a file cold, more than
+    dv-processing's whole open.
+    """
+    u8 = np.frombuffer(buf, np.uint8)
+    code, where, *rest = _table_totals(u8, ids, first, last, _FTAB_INDEX, _FTAB_SIZE, _FTAB_COLUMN, _FTAB_ROW)
+    if code >= 100:
+        raise FlatbufferError(f"{_TABLE_ERRORS[code - 100]} lies outside the {len(buf)}-byte buffer", int(where))
+    if code:
+        raise root_error(buf, b"FTAB", code, where)
+    return tuple(rest)
+
+
 def _encode_table_vector(identifier: bytes, elem_vtable: bytes, elems: np.ndarray) -> bytearray:
     """A size-prefixed buffer whose root table's field 0 is a vector of tables.
 
@@ -455,6 +529,7 @@ __all__ = [
     "DecodedFrame",
     "Table",
     "decode_data_table",
+    "data_table_totals",
     "decode_frame",
     "decode_header",
     "decode_imu",
@@ -471,4 +546,4 @@ __all__ = [
 
 
 # unpack_event_packet embeds _flatbuffers' kernels (see drop_stale_cache)
-drop_stale_cache([unpack_event_packet], [_flatbuffers.__file__])
+drop_stale_cache([unpack_event_packet, _table_totals], [_flatbuffers.__file__])

@@ -20,7 +20,6 @@ import struct
 from collections import deque
 from typing import Iterator
 
-import numba
 import numpy as np
 
 from evsort.inspection.errors import ConfigError
@@ -37,7 +36,7 @@ from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_inf
 from evsort.inspection.io.aedat4._pending import PendingChunk
 from evsort.inspection.io.aedat4._prefetch import ordered_map, prefetch
 from evsort.inspection.io.aedat4._schema import (
-    decode_data_table,
+    data_table_totals,
     decode_frame,
     decode_header,
     decode_imu,
@@ -67,36 +66,6 @@ _RUN_SLAB_ENTRIES = 2048
 _RUN_RECORDS = 4096
 #: stream ids index a table in the run kernel; files with larger ids are read packet by packet
 _MAX_RUN_STREAM_ID = 1 << 16
-
-
-@numba.njit(cache=True, nogil=True)
-def table_totals(ids, first, last, offset, sid, n_el, t_start, t_end, has_n, has_t0, has_t1):
-    """Per declared stream (sorted ``ids``): packets, elements, first and last time in the data table.
-
-    Returns ``(ok, packets, elements, t_start, t_end, all have elements, all have times)``;
-    ``ok`` is False when an entry points outside ``[first, last]`` or names an
-    undeclared stream (one pass: numpy's isin/unique per stream cost ~70 µs a file).
-    """
-    m = ids.shape[0]
-    packets = np.zeros(m, np.int64)
-    elements = np.zeros(m, np.int64)
-    t0 = np.full(m, np.iinfo(np.int64).max, np.int64)
-    t1 = np.full(m, np.iinfo(np.int64).min, np.int64)
-    all_n = np.ones(m, np.bool_)
-    all_t = np.ones(m, np.bool_)
-    for i in range(sid.shape[0]):
-        if offset[i] < first or offset[i] > last:
-            return False, packets, elements, t0, t1, all_n, all_t
-        j = np.searchsorted(ids, sid[i])
-        if j == m or ids[j] != sid[i]:
-            return False, packets, elements, t0, t1, all_n, all_t
-        packets[j] += 1
-        elements[j] += n_el[i]
-        all_n[j] &= has_n[i]
-        all_t[j] &= has_t0[i] & has_t1[i]
-        t0[j] = min(t0[j], t_start[i])
-        t1[j] = max(t1[j], t_end[i])
-    return True, packets, elements, t0, t1, all_n, all_t
 
 
 class _Slab:
@@ -237,18 +206,16 @@ class Aedat4Reader(Reader):
             return None
         f.seek(self._table_position)
         raw = f.read(n)
+        ids = np.array(sorted(self._by_id), np.int64)
         try:
-            v, present = decode_data_table(self._decompress(raw))
+            ok, packets, elements, t0, t1, has_el, has_t = data_table_totals(
+                self._decompress(raw), ids, self._data_start + 8, self._data_end)
         except (CodecError, FlatbufferError) as e:
             # streaming does not need the table; the error is raised after the last packet
             self._table_note = f"unreadable ({e})"
             self._table_error = str(e)
             return None
         # the table must describe this file's packets, else its counts are not trusted
-        ids = np.array(sorted(self._by_id), np.int64)
-        ok, packets, elements, t0, t1, has_el, has_t = table_totals(
-            ids, self._data_start + 8, self._data_end, v["byte_offset"], v["stream_id"], v["num_elements"], v["t_start"],
-            v["t_end"], present["num_elements"], present["t_start"], present["t_end"])
         if not ok:
             self._table_note = "inconsistent with the packets (ignored)"
             return None
