@@ -185,7 +185,8 @@ class FrameDecoder:
         return _reason(int(result))
 
 
-def _decoder() -> FrameDecoder:
+def thread_decoder() -> FrameDecoder:
+    """This thread's decoder (frames are decoded whole, so readers in one thread can share it)."""
     dec = getattr(_local, "decoder", None)
     if dec is None:
         dec = _local.decoder = FrameDecoder()
@@ -210,7 +211,7 @@ def decompress(data) -> memoryview:
     # liblz4 decodes a block straight into the output only while a whole block still
     # fits behind it; otherwise it decodes into its own buffer and copies (~40 % slower)
     slack = _BLOCK_BYTES.get((bd >> 4) & 7, _BLOCK_BYTES[7])
-    dec = _decoder()
+    dec = thread_decoder()
     while True:
         out = np.empty(size + slack, np.uint8)
         outcome, m, r = frame_into(dec.fn, dec.ctx, src, out, dec.sizes, dec.opts)

@@ -68,6 +68,11 @@ _RUN_RECORDS = 4096
 _MAX_RUN_STREAM_ID = 1 << 16
 
 
+#: slabs handed back by finished reads, for the next read (fresh pages cost a fault each);
+#: a deque's append and pop are atomic, so threads may share it
+_SPARE_SLABS: deque = deque(maxlen=4)
+
+
 class _Slab:
     """Decompressed packets (``data``) and their ``entries`` (see :data:`ENTRY_FIELDS`)."""
 
@@ -434,8 +439,8 @@ class Aedat4Reader(Reader):
                 names[s.id] = s.type
         # one thread: on two cores a decompressing worker thread cost more CPU than it
         # saved (GIL hand-overs between the two Python loops), and the consumer of the
-        # chunks has the other core; the slab handed back is filled again (no fresh pages)
-        free: deque = deque()
+        # chunks has the other core; slabs handed back are filled again (no fresh pages)
+        free = _SPARE_SLABS
         slabs = self._slabs(kinds, free)
         rec_at = np.empty(_RUN_RECORDS, np.int64)
         rec_k = np.empty(_RUN_RECORDS, np.int64)
@@ -477,7 +482,7 @@ class Aedat4Reader(Reader):
         """Slabs of decompressed packets in file order (:func:`inflate_packets`), reusing those in ``free``."""
         compressed = self._compression != 0
         if compressed:
-            dec = FrameDecoder()
+            dec = _lz4frame.thread_decoder()
             fn, sizes, opts = dec.fn, dec.sizes, dec.opts
         else:
             dec, fn, sizes, opts = None, 0, np.zeros(2, np.uint64), np.zeros(4, np.uint32)
@@ -486,7 +491,14 @@ class Aedat4Reader(Reader):
         end = self._data_end
 
         def fresh() -> _Slab:
-            return free.popleft() if free else _Slab(_RUN_SLAB_BYTES, _RUN_SLAB_ENTRIES)
+            while free:
+                try:
+                    slab = free.popleft()
+                except IndexError:  # another thread took the last one
+                    break
+                if slab.data.shape[0] == _RUN_SLAB_BYTES and slab.entries.shape[0] == _RUN_SLAB_ENTRIES:
+                    return slab  # (a slab grown for a long packet is let go)
+            return _Slab(_RUN_SLAB_BYTES, _RUN_SLAB_ENTRIES)
 
         with self._open_at_packets() as f:
             block_at, pos, valid = self._data_start, 0, 0
@@ -519,11 +531,14 @@ class Aedat4Reader(Reader):
                         dec.renew()
                     slab.data = np.empty(max(d1, 2 * slab.data.shape[0]), np.uint8)
                 else:
+                    if outcome != INFLATE_BAD_HEADER:
+                        # before the slab goes out: the consumer decodes its frame packets
+                        # with this thread's decoder, which the failed frame left mid-way
+                        dec.renew()
                     if slab.n:
                         yield slab
                     if outcome == INFLATE_BAD_HEADER:
                         raise self._bad_header(at, d1, d2)
-                    dec.renew()
                     raise self.error(f"EVTS packet of stream {_i32_at(block, pos)}: LZ4 frame does not decompress: {_frame_reason(d1, d2)}", offset=at)
         self._check_after_packets()
 
