@@ -208,6 +208,8 @@ def decompress(data) -> memoryview:
     # the content size, when the writer stored it (FLG bit 3), follows the BD byte
     known = bool(flg & 0x08) and n_src >= 14
     size = int.from_bytes(bytes(src[6:14]), "little") if known else max(_GUESS_RATIO * n_src, 1 << 16)
+    if known and size > (n_src << 8) + (1 << 16):  # LZ4 packs at most 255:1
+        raise LZ4FrameError(f"frame header announces {size} bytes from {n_src} compressed bytes (corrupt header)")
     # liblz4 decodes a block straight into the output only while a whole block still
     # fits behind it; otherwise it decodes into its own buffer and copies (~40 % slower)
     slack = _BLOCK_BYTES.get((bd >> 4) & 7, _BLOCK_BYTES[7])

@@ -230,3 +230,10 @@ def test_a_file_that_shrinks_while_read_is_an_error_not_a_crash(tmp_path, monkey
     with pytest.raises(FormatError, match="shrank"):
         for _ in chunks:
             pass
+
+
+def test_an_absurd_content_size_is_a_corrupt_frame_not_an_allocation():
+    frame = bytearray(lz4.frame.compress(bytes(1000), store_size=True))
+    frame[13] = 0x01  # content size ~2^56 bytes (found by the fuzz test: a 1 TiB allocation)
+    with pytest.raises(_lz4frame.LZ4FrameError, match="corrupt header"):
+        _lz4frame.decompress(bytes(frame))
