@@ -311,11 +311,6 @@ class TableLayout:
             raise FlatbufferError(f"{_TABLE_ERRORS[code]} lies outside the {len(buf)}-byte buffer", int(pos))
         return out, present
 
-    def columns(self, buf, start: int, count: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """Decoded fields as separate arrays, and per-field presence, keyed by column name."""
-        out, present = self.decode(buf, start, count)
-        rows = out.view(self.dtype).reshape(-1)
-        return {k: np.ascontiguousarray(rows[k]) for k in self.names}, {k: present[:, j] for j, k in enumerate(self.names)}
 
 
 # writing ----------------------------------------------------------------------------

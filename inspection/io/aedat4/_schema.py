@@ -326,11 +326,6 @@ def decode_triggers(buf) -> dict[str, np.ndarray]:
     return {"t": rows[:, 0:8].view("<i8").reshape(-1), "kind": rows[:, 8].view("i1")}
 
 
-def decode_data_table(buf) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Columns of the FTAB file data table, and which entries had each field."""
-    return _DATA_TABLE_LAYOUT.columns(buf, *_element_vector(buf, b"FTAB"))
-
-
 _FTAB = struct.unpack("<I", b"FTAB")[0]
 _FTAB_INDEX = _DATA_TABLE_LAYOUT.index
 _FTAB_SIZE = _DATA_TABLE_LAYOUT.size
@@ -384,12 +379,12 @@ def _table_totals(buf, ids, first, last, index, size, column, row_size):
 
 
 def data_table_totals(buf, ids: np.ndarray, first: int, last: int):
-    """Per declared stream (sorted ``ids``), in one pass over the FTAB packet: what :func:`decode_data_table` gives, summed.
+    """Per declared stream (sorted ``ids``), in one pass over the FTAB packet: its entries' fields, summed.
 
     Returns ``(ok, packets, elements, t_start, t_end, all have elements, all have
     times)``; ``ok`` is False when an entry points outside ``[first, last]`` or
     names an undeclared stream. A malformed table raises :class:`FlatbufferError`
-    (the same errors as :func:`decode_data_table`). Decoding the table to columns
+    (the errors of :class:`TableLayout`'s decoding). Decoding the table to columns
     first and summing them in numpy cost ~130 µs a file cold, more than
     dv-processing's whole open.
     """
@@ -528,7 +523,6 @@ __all__ = [
     "DATA_TABLE_DTYPE",
     "DecodedFrame",
     "Table",
-    "decode_data_table",
     "data_table_totals",
     "decode_frame",
     "decode_header",
