@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from evsort.inspection.errors import FormatError
@@ -60,8 +60,15 @@ FAMILY_GEOMETRY: tuple[tuple[str, tuple[int, int]], ...] = (
 )
 
 _PRINTABLE = re.compile(rb"^%[\x20-\x7e\t\xa0-\xff]*\r?\n$")
-#: Bytes a header line may hold (deleted by ``bytes.translate`` to test a line in C).
-_TEXT_BYTES = bytes([9, 13]) + bytes(range(0x20, 0x7F)) + bytes(range(0xA0, 0x100))
+#: Bytes a header line may hold.
+_TEXT_CLASS = rb"[\t\r\x20-\x7e\xa0-\xff]"
+_END_LINE = rb"%[ \t\r]*(?i:end)[ \t\r]*\n"
+#: Header lines: '%', up to MAX_HEADER_LINE - 2 text bytes and '\n', at most
+#: MAX_HEADER_LINES of them; a '% end' line (group 1) is the last one.
+_HEADER_LINES = re.compile(
+    rb"(?:%%(?!%s)%s{0,%d}\n){0,%d}((?=%%%s{0,%d}\n)%s)?"
+    % (_END_LINE[1:], _TEXT_CLASS, MAX_HEADER_LINE - 2, MAX_HEADER_LINES, _TEXT_CLASS, MAX_HEADER_LINE - 2, _END_LINE)
+)
 
 
 @dataclass
@@ -203,37 +210,48 @@ def parse_header(data: bytes) -> PropheseeHeader | None:
     """
     if not data.startswith(b"%"):
         return None
-    # Find where the header ends (first line that is not '%' text, or '% end'),
-    # then split the text once.
-    pos = 0
-    count = 0
-    find, startswith = data.find, data.startswith
-    while startswith(b"%", pos) and count < MAX_HEADER_LINES:
-        end = find(b"\n", pos, pos + MAX_HEADER_LINE)
-        if end < 0:
-            break  # cut off by the end of ``data``
-        body = data[pos + 1 : end]
-        if body.translate(None, _TEXT_BYTES):
-            break  # not text: binary data that happens to start with '%'
-        pos = end + 1
-        count += 1
-        if body.strip().lower() == b"end":
-            break
+    # The header's lines in one C pass (see _HEADER_LINES), then split once.
+    m = _HEADER_LINES.match(data)
+    pos = m.end()
+    if m.group(1) is not None and data.count(b"\n", 0, pos) > MAX_HEADER_LINES:
+        pos = m.start(1)  # the '% end' line would be one line too many
     hdr = PropheseeHeader(length=pos)
+    lines, fields, lower = hdr.lines, hdr.fields, hdr._lower
     for line in data[:pos].decode("latin-1").split("\n"):
         text = line[1:].strip()
         if not line or text.lower() == "end":
             continue
-        hdr.lines.append(text)
-        parts = text.split(None, 1)
-        if parts:
-            value = parts[1].strip() if len(parts) > 1 else ""
-            hdr.fields[parts[0]] = value
-            hdr._lower[parts[0].lower()] = value
+        lines.append(text)
+        if not text:
+            continue
+        key, *value = text.split(None, 1)
+        value = value[0].strip() if value else ""
+        fields[key] = value
+        lower[key.lower()] = value
     return hdr
 
 
-def read_header(path: Path, *, kind: str) -> PropheseeHeader:
+#: The last head :func:`sniffed_header` parsed, and what it gave.
+_sniffed: tuple[bytes | None, PropheseeHeader | None] = (None, None)
+
+
+def sniffed_header(head: bytes) -> PropheseeHeader | None:
+    """:func:`parse_header` of ``head`` for the readers' ``sniff`` methods (treat the result as read-only).
+
+    Format detection hands one ``head`` object to every reader in turn, and the
+    EVT 2.0, EVT 3.0 and DAT readers all need its header: it is parsed once per
+    object (identity, not content, is compared, so nothing carries over from
+    one detection to the next).
+    """
+    global _sniffed
+    last, hdr = _sniffed
+    if head is not last:
+        hdr = parse_header(head)
+        _sniffed = (head, hdr)
+    return hdr
+
+
+def read_header(path: Path, *, kind: str, head: bytes | None = None, size: int | None = None) -> PropheseeHeader:
     """Read and check the header of the file at ``path``.
 
     Parameters
@@ -242,23 +260,32 @@ def read_header(path: Path, *, kind: str) -> PropheseeHeader:
         The recording.
     kind : str
         ``"RAW"`` or ``"DAT"``, used in error messages.
+    head, size : optional
+        The file's first bytes as format detection read them and the file's
+        size: used instead of reading the file again when they hold at least
+        :data:`WHOLE_FILE_BYTES` bytes or the whole file.
 
     Raises
     ------
     FormatError
         The file is empty, has no ``%`` header, or its header is cut off.
     """
-    try:
-        with open(path, "rb") as f:
-            # 64 KiB: whole small files in one read (kept in ``whole_file``), and
-            # any ordinary header.
-            head = f.read(WHOLE_FILE_BYTES)
-            size = os.fstat(f.fileno()).st_size
-    except OSError as e:
-        raise FormatError(path, f"cannot open: {e.strerror}") from None
+    if head is not None and size is not None and (len(head) >= WHOLE_FILE_BYTES or len(head) == size):
+        head = head[:WHOLE_FILE_BYTES]
+        hdr = sniffed_header(head)
+        hdr = None if hdr is None else replace(hdr)  # the sniffed one stays as it was
+    else:
+        try:
+            with open(path, "rb") as f:
+                # 64 KiB: whole small files in one read (kept in ``whole_file``), and
+                # any ordinary header.
+                head = f.read(WHOLE_FILE_BYTES)
+                size = os.fstat(f.fileno()).st_size
+        except OSError as e:
+            raise FormatError(path, f"cannot open: {e.strerror}") from None
+        hdr = parse_header(head)
     if not head:
         raise FormatError(path, "file is empty", offset=0)
-    hdr = parse_header(head)
     if hdr is None:
         raise FormatError(path, f"no Prophesee {kind} header (the file should start with '% ' text lines)", offset=0)
     if len(head) < size and hdr.length > len(head) - MAX_HEADER_LINE:

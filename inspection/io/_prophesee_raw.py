@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from evsort.inspection.events import Events, RecordingChunk, Triggers
-from evsort.inspection.io._prophesee_header import PropheseeHeader, parse_header, read_header
+from evsort.inspection.io._prophesee_header import PropheseeHeader, read_header, sniffed_header
 from evsort.inspection.io.base import Reader, StreamInfo
 
 #: Words read from the file per block (128 KiB of EVT 3.0, 256 KiB of EVT 2.0).
@@ -112,7 +112,7 @@ class PropheseeRawReader(Reader):
 
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:
-        hdr = parse_header(head)
+        hdr = sniffed_header(head)
         if hdr is None or not hdr.lines:
             return False
         version = hdr.evt_version()
@@ -129,7 +129,7 @@ class PropheseeRawReader(Reader):
 
     def __init__(self, path, *, repair: bool = False):
         super().__init__(path, repair=repair)
-        hdr = read_header(self.path, kind="RAW")
+        hdr = read_header(self.path, kind="RAW", head=self.sniffed_head, size=self.file_stat.st_size)
         self.header: PropheseeHeader = hdr
         version = hdr.evt_version()
         name = f"EVT {self.evt_version}"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import stat
+import threading
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,12 +74,19 @@ class Reader(ABC):
         self.repair = repair
         self.repaired: dict[str, int] = {}
         self.info: StreamInfo
-        try:
-            st = os.stat(self.path)
-        except FileNotFoundError:
-            raise FormatError(self.path, "no such file") from None
-        except OSError as e:
-            raise FormatError(self.path, f"cannot read: {e.strerror or e}") from None
+        seen = _take_sniffed(self.path)
+        #: the file's first bytes as format detection read them (``SNIFF_BYTES``, or the
+        #: whole file when shorter), or None when the reader was not opened by detection
+        self.sniffed_head: bytes | None = None if seen is None else seen.head
+        if seen is not None:
+            st = seen.stat
+        else:
+            try:
+                st = os.stat(self.path)
+            except FileNotFoundError:
+                raise FormatError(self.path, "no such file") from None
+            except OSError as e:
+                raise FormatError(self.path, f"cannot read: {e.strerror or e}") from None
         if stat.S_ISDIR(st.st_mode):
             raise FormatError(self.path, "is a directory, not a recording")
         #: the file's status when it was opened (one system call serves the reader)
@@ -249,12 +257,40 @@ def _suffix(path: Path) -> str:
     return path.suffix.lower()
 
 
+@dataclass(frozen=True)
+class _Sniffed:
+    """What format detection read of a file, handed to the reader that open_recording makes next."""
+
+    path: Path
+    stat: os.stat_result
+    head: bytes
+
+
+_handoff = threading.local()
+
+
+def _take_sniffed(path: Path) -> _Sniffed | None:
+    """The detection result waiting for a reader of ``path`` in this thread (taken once), or None."""
+    seen = getattr(_handoff, "seen", None)
+    if seen is None or seen.path != path:
+        return None
+    _handoff.seen = None
+    return seen
+
+
 def detect_format(path) -> str:
     """Name of the reader for ``path``: by magic bytes first, then by extension for formats without magic."""
-    path = Path(path)
-    if not path.exists():
-        raise FormatError(path, "no such file")
-    if path.is_dir():
+    return _detect(Path(path))[0]
+
+
+def _detect(path: Path) -> tuple[str, _Sniffed]:
+    try:
+        st = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError, ValueError):
+        raise FormatError(path, "no such file") from None
+    except OSError as e:
+        raise FormatError(path, f"cannot open: {e.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
         raise FormatError(path, "is a directory, not a recording")
     try:
         with open(path, "rb") as f:
@@ -263,13 +299,14 @@ def detect_format(path) -> str:
         raise FormatError(path, f"cannot open: {e.strerror}") from None
     if not head:
         raise FormatError(path, "file is empty", offset=0)
+    seen = _Sniffed(path, st, head)
     for name, cls in READERS.items():
         if cls.has_magic and cls.sniff(head, path):
-            return name
+            return name, seen
     ext = _suffix(path)
     for name, cls in READERS.items():
         if not cls.has_magic and ext in cls.extensions:
-            return name
+            return name, seen
     if head.startswith(b"\x89HDF\r\n\x1a\n"):
         raise FormatError(path, _hdf5_kind(path), offset=0)
     for name, cls in READERS.items():
@@ -300,11 +337,19 @@ def open_recording(path, format: str | None = None, *, repair: bool = False) -> 
     """Open a recording for streaming, detecting its format unless ``format`` is given."""
     from evsort.inspection import io as _io  # noqa: F401  (registers built-in readers)
 
-    name = format or detect_format(path)
+    if format is not None:
+        name, seen = format, None
+    else:
+        name, seen = _detect(Path(path))
     cls = READERS.get(name)
     if cls is None:
         raise FormatError(path, f"no reader for format {name!r} (known: {', '.join(sorted(READERS))})")
-    return cls(path, repair=repair)
+    # the reader may start from what detection read instead of reading it again
+    _handoff.seen = seen
+    try:
+        return cls(path, repair=repair)
+    finally:
+        _handoff.seen = None
 
 
 def open_writer(path, width: int, height: int, format: str | None = None, *, metadata: dict | None = None) -> Writer:

@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.io._prophesee_header import parse_header, read_header
+from evsort.inspection.io._prophesee_header import read_header, sniffed_header
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 RECORD_BYTES = 8
@@ -97,7 +97,7 @@ class DatReader(Reader):
 
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:
-        hdr = parse_header(head)
+        hdr = sniffed_header(head)
         if hdr is None or not hdr.lines:
             return False
         # Some DAT headers hold only a date; the extension then decides.
@@ -105,7 +105,7 @@ class DatReader(Reader):
 
     def __init__(self, path, *, repair: bool = False):
         super().__init__(path, repair=repair)
-        hdr = read_header(self.path, kind="DAT")
+        hdr = read_header(self.path, kind="DAT", head=self.sniffed_head, size=self.file_stat.st_size)
         self.header = hdr
         if hdr.evt_version() is not None:
             raise self.error(f"header says RAW EVT {hdr.evt_version()}, not DAT: open it as a RAW file", offset=0)

@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+
+import numpy as np
+
+from evsort.inspection.io.aedat4 import _info_scan as scan
 from xml.sax.saxutils import escape, quoteattr
 
 #: typeIdentifier -> evsort stream name and dv's default output name
@@ -54,9 +58,38 @@ def _int(text: str | None, what: str) -> int | None:
 
 
 def parse_info(xml: bytes) -> list[StreamDecl]:
-    """Streams declared by an infoNode; ValueError says what is wrong with it."""
+    """Streams declared by an infoNode; ValueError says what is wrong with it.
+
+    The layout DV writes goes through a compiled scanner (:mod:`._info_scan`);
+    anything else, and every malformed document, through ``xml.etree``.
+    """
+    xml = xml.rstrip(b"\0")
+    found = _scanned(xml)
+    return _streams(found if found is not None else _parsed(xml))
+
+
+def _scanned(xml: bytes) -> list[tuple[str, dict, dict]] | None:
+    """``(id text, attrs, info attrs)`` per stream node by the scanner, or None when it declines."""
+    out = np.empty((scan.MAX_STREAMS, scan.COLUMNS), np.int64)
+    n = int(scan.scan_info(np.frombuffer(xml, np.uint8), out))
+    if n == scan.NOT_MINE:
+        return None
+    if n == scan.NO_OUTINFO:
+        raise ValueError("stream description has no outInfo node")
+    text = xml.decode("ascii")  # the scanner accepts ASCII only
+    found = []
+    for row in out[:n].tolist():
+        spans = list(zip(scan.KEYS, row[2::2], row[3::2]))
+        attrs = {key: text[a:b] for key, a, b in spans[: scan.STREAM_KEYS] if a >= 0}
+        info = {key: text[a:b] for key, a, b in spans[scan.STREAM_KEYS :] if a >= 0}
+        found.append((text[row[0] : row[1]], attrs, info))
+    return found
+
+
+def _parsed(xml: bytes) -> list[tuple[str | None, dict, dict]]:
+    """``(id text, attrs, info attrs)`` per stream node, by ``xml.etree``."""
     try:
-        dv = ET.fromstring(xml.rstrip(b"\0"))
+        dv = ET.fromstring(xml)
     except ET.ParseError as e:
         raise ValueError(f"stream description is not valid XML ({e})") from None
     if dv.tag != "dv":
@@ -64,17 +97,22 @@ def parse_info(xml: bytes) -> list[StreamDecl]:
     out = next((n for n in dv.findall("node") if n.get("name") == "outInfo"), None)
     if out is None:
         raise ValueError("stream description has no outInfo node")
-    streams: list[StreamDecl] = []
+    found = []
     for node in out.findall("node"):
-        sid = _int(node.get("name"), "stream id")
+        info_node = next((n for n in node.findall("node") if n.get("name") == "info"), None)
+        found.append((node.get("name"), _attrs(node), _attrs(info_node) if info_node is not None else {}))
+    return found
+
+
+def _streams(found: list[tuple[str | None, dict, dict]]) -> list[StreamDecl]:
+    streams: list[StreamDecl] = []
+    for name, a, info in found:
+        sid = _int(name, "stream id")
         if sid is None:
             raise ValueError("a stream node has no id")
         if any(s.id == sid for s in streams):
             raise ValueError(f"stream id {sid} is declared twice")
-        a = _attrs(node)
         kind = a.get("typeIdentifier", "")
-        info_node = next((n for n in node.findall("node") if n.get("name") == "info"), None)
-        info = _attrs(info_node) if info_node is not None else {}
         streams.append(
             StreamDecl(
                 id=sid,
