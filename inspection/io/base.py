@@ -27,6 +27,8 @@ from evsort.inspection.events import Events, RecordingChunk
 MAX_CHUNK_EVENTS = 1 << 20
 #: Bytes a reader reads to sniff the format.
 SNIFF_BYTES = 1 << 16
+_T_MIN = int(np.iinfo(np.int64).min)
+_PATH_TYPE = type(Path())  # PosixPath or WindowsPath: a path given as one is not parsed again
 
 
 @dataclass
@@ -70,7 +72,7 @@ class Reader(ABC):
     has_magic: ClassVar[bool] = True
 
     def __init__(self, path, *, repair: bool = False):
-        self.path = Path(path)
+        self.path = path if type(path) is _PATH_TYPE else Path(path)
         self.repair = repair
         self.repaired: dict[str, int] = {}
         self.info: StreamInfo
@@ -112,7 +114,7 @@ class Reader(ABC):
 
     def chunks(self) -> Iterator[RecordingChunk]:
         """Stream the recording as checked chunks."""
-        t_prev = np.iinfo(np.int64).min
+        t_prev = _T_MIN
         for chunk in self._chunks():
             ev = chunk.events
             checked = chunk.extra.pop("validated", False)
@@ -337,10 +339,11 @@ def open_recording(path, format: str | None = None, *, repair: bool = False) -> 
     """Open a recording for streaming, detecting its format unless ``format`` is given."""
     from evsort.inspection import io as _io  # noqa: F401  (registers built-in readers)
 
+    path = path if type(path) is _PATH_TYPE else Path(path)
     if format is not None:
         name, seen = format, None
     else:
-        name, seen = _detect(Path(path))
+        name, seen = _detect(path)
     cls = READERS.get(name)
     if cls is None:
         raise FormatError(path, f"no reader for format {name!r} (known: {', '.join(sorted(READERS))})")

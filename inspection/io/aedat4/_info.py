@@ -48,13 +48,13 @@ def _attrs(node) -> dict[str, str]:
     return {a.get("key"): (a.text or "") for a in node.findall("attr") if a.get("key") is not None}
 
 
-def _int(text: str | None, what: str) -> int | None:
+def _int(text: str | None, what) -> int | None:
     if text is None or text == "":
         return None
     try:
         return int(text)
     except ValueError:
-        raise ValueError(f"{what} is {text!r}, not an integer") from None
+        raise ValueError(f"{what() if callable(what) else what} is {text!r}, not an integer") from None
 
 
 def parse_info(xml: bytes) -> list[StreamDecl]:
@@ -68,8 +68,9 @@ def parse_info(xml: bytes) -> list[StreamDecl]:
     return _streams(found if found is not None else _parsed(xml))
 
 
-def _scanned(xml: bytes) -> list[tuple[str, dict, dict]] | None:
-    """``(id text, attrs, info attrs)`` per stream node by the scanner, or None when it declines."""
+# Both ways give, per stream node, its name and the values of _info_scan.KEYS (None: absent).
+def _scanned(xml: bytes) -> list[list[str | None]] | None:
+    """Per stream node by the scanner, or None when it declines."""
     out = np.empty((scan.MAX_STREAMS, scan.COLUMNS), np.int64)
     n = int(scan.scan_info(np.frombuffer(xml, np.uint8), out))
     if n == scan.NOT_MINE:
@@ -77,17 +78,11 @@ def _scanned(xml: bytes) -> list[tuple[str, dict, dict]] | None:
     if n == scan.NO_OUTINFO:
         raise ValueError("stream description has no outInfo node")
     text = xml.decode("ascii")  # the scanner accepts ASCII only
-    found = []
-    for row in out[:n].tolist():
-        spans = list(zip(scan.KEYS, row[2::2], row[3::2]))
-        attrs = {key: text[a:b] for key, a, b in spans[: scan.STREAM_KEYS] if a >= 0}
-        info = {key: text[a:b] for key, a, b in spans[scan.STREAM_KEYS :] if a >= 0}
-        found.append((text[row[0] : row[1]], attrs, info))
-    return found
+    return [[text[a:b] if a >= 0 else None for a, b in zip(row[::2], row[1::2])] for row in out[:n].tolist()]
 
 
-def _parsed(xml: bytes) -> list[tuple[str | None, dict, dict]]:
-    """``(id text, attrs, info attrs)`` per stream node, by ``xml.etree``."""
+def _parsed(xml: bytes) -> list[list[str | None]]:
+    """Per stream node, by ``xml.etree``."""
     try:
         dv = ET.fromstring(xml)
     except ET.ParseError as e:
@@ -100,29 +95,33 @@ def _parsed(xml: bytes) -> list[tuple[str | None, dict, dict]]:
     found = []
     for node in out.findall("node"):
         info_node = next((n for n in node.findall("node") if n.get("name") == "info"), None)
-        found.append((node.get("name"), _attrs(node), _attrs(info_node) if info_node is not None else {}))
+        a, info = _attrs(node), _attrs(info_node) if info_node is not None else {}
+        found.append([node.get("name")] + [a.get(k) for k in scan.KEYS[: scan.STREAM_KEYS]]
+                     + [info.get(k) for k in scan.KEYS[scan.STREAM_KEYS :]])
     return found
 
 
-def _streams(found: list[tuple[str | None, dict, dict]]) -> list[StreamDecl]:
+def _streams(found: list[list[str | None]]) -> list[StreamDecl]:
     streams: list[StreamDecl] = []
-    for name, a, info in found:
+    ids: set[int] = set()
+    for name, compression, out_name, kind, size_x, size_y, source, ts_offset in found:
         sid = _int(name, "stream id")
         if sid is None:
             raise ValueError("a stream node has no id")
-        if any(s.id == sid for s in streams):
+        if sid in ids:
             raise ValueError(f"stream id {sid} is declared twice")
-        kind = a.get("typeIdentifier", "")
+        ids.add(sid)
+        kind = kind or ""
         streams.append(
             StreamDecl(
-                id=sid,
-                type=kind,
-                name=a.get("originalOutputName") or KNOWN_TYPES.get(kind, kind.lower() or f"stream{sid}"),
-                width=_int(info.get("sizeX"), f"stream {sid} sizeX"),
-                height=_int(info.get("sizeY"), f"stream {sid} sizeY"),
-                source=info.get("source") or None,
-                ts_offset=_int(info.get("tsOffset"), f"stream {sid} tsOffset"),
-                compression=a.get("compression") or None,
+                sid,
+                kind,
+                out_name or KNOWN_TYPES.get(kind, kind.lower() or f"stream{sid}"),
+                _int(size_x, lambda: f"stream {sid} sizeX"),
+                _int(size_y, lambda: f"stream {sid} sizeY"),
+                source or None,
+                _int(ts_offset, lambda: f"stream {sid} tsOffset"),
+                compression or None,
             )
         )
     if not streams:
