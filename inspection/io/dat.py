@@ -116,10 +116,13 @@ class DatReader(Reader):
             raise self.error(f"unknown DAT version {version_s!r} (supported: 1, 2)", offset=0) from None
         if self.version not in (1, 2):
             raise self.error(f"unknown DAT version {self.version} (supported: 1, 2)", offset=0)
-        size = self.path.stat().st_size
-        with open(self.path, "rb") as f:
-            f.seek(hdr.length)
-            ts = f.read(2)
+        size = self.file_stat.st_size
+        if hdr.whole_file is not None:
+            ts = hdr.whole_file[hdr.length : hdr.length + 2]
+        else:
+            with open(self.path, "rb") as f:
+                f.seek(hdr.length)
+                ts = f.read(2)
         if len(ts) < 2:
             raise self.error("truncated DAT file: no event type/size bytes after the header", offset=hdr.length)
         ev_type, ev_size = ts[0], ts[1]
@@ -163,7 +166,13 @@ class DatReader(Reader):
 
     def _records(self) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(record index, n×2 uint32 view)`` blocks of at most MAX_CHUNK_EVENTS records."""
-        buf = np.empty(MAX_CHUNK_EVENTS * RECORD_BYTES, dtype=np.uint8)
+        small = self.header.whole_file
+        if small is not None and len(small) >= self.data_offset + self.n_records * RECORD_BYTES:
+            # the header read took the whole (small) file
+            rec = np.frombuffer(small, "<u4", count=2 * self.n_records, offset=self.data_offset)
+            yield 0, rec.reshape(self.n_records, 2)
+            return
+        buf = np.empty(min(MAX_CHUNK_EVENTS, max(self.n_records, 1)) * RECORD_BYTES, dtype=np.uint8)
         with open(self.path, "rb") as f:
             f.seek(self.data_offset)
             i = 0

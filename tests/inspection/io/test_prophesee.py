@@ -421,6 +421,25 @@ def test_dat_truncated_record_and_unknown_type(tmp_path):
         DatReader(g)
 
 
+@pytest.mark.parametrize("header", [b"% Version 2\n% Width 640\n% Height 480\n", b"% Version 2\n% Width 640\n% Height 480\n%x\n"])
+def test_dat_small_files_from_memory_equal_streamed_ones(tmp_path, header):
+    # a file shorter than what the header read takes is decoded from that read (any alignment)
+    n = 20_000
+    rng = np.random.default_rng(1)
+    ts, x, y, p = np.sort(rng.integers(0, 10**6, n)), rng.integers(0, 640, n), rng.integers(0, 480, n), rng.integers(0, 2, n)
+    big, _ = _dat(tmp_path, ts, x, y, p, header=header)
+    small = tmp_path / "small.dat"
+    small.write_bytes(big.read_bytes()[: len(header) + 2 + 8 * 3000])
+    with DatReader(big) as r:
+        assert r.header.whole_file is None
+        streamed = r.read_all().events
+    for opened in (lambda: DatReader(small), lambda: open_recording(small)):
+        with opened() as r:
+            assert r.header.whole_file is not None
+            ev = r.read_all().events
+        assert ev == streamed[:3000]
+
+
 def test_dat_time_backwards_names_the_record(tmp_path):
     f, h = _dat(tmp_path, [100, 50], [1, 2], [1, 2], [0, 1])
     with pytest.raises(FormatError, match="backwards") as ei:
