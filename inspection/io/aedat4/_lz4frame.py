@@ -201,13 +201,14 @@ def decompress(data) -> memoryview:
     mismatch, or bytes after the frame's end. Each thread has its own context.
     """
     src = np.frombuffer(data, np.uint8)
+    head = bytes(memoryview(data)[:14])  # the frame header's fields, read from bytes (not numpy scalars)
     n_src = src.shape[0]
-    if n_src < 7 or bytes(src[:4]) != MAGIC:
+    if n_src < 7 or head[:4] != MAGIC:
         raise LZ4FrameError("not an LZ4 frame (bad magic number)" if n_src >= 4 else "frame header is truncated")
-    flg, bd = int(src[4]), int(src[5])
+    flg, bd = head[4], head[5]
     # the content size, when the writer stored it (FLG bit 3), follows the BD byte
     known = bool(flg & 0x08) and n_src >= 14
-    size = int.from_bytes(bytes(src[6:14]), "little") if known else max(_GUESS_RATIO * n_src, 1 << 16)
+    size = int.from_bytes(head[6:14], "little") if known else max(_GUESS_RATIO * n_src, 1 << 16)
     if known and size > (n_src << 8) + (1 << 16):  # LZ4 packs at most 255:1
         raise LZ4FrameError(f"frame header announces {size} bytes from {n_src} compressed bytes (corrupt header)")
     # liblz4 decodes a block straight into the output only while a whole block still
