@@ -14,6 +14,7 @@ forward, as the flatbuffers rules require.
 
 from __future__ import annotations
 
+import functools
 import struct
 
 import numba
@@ -22,6 +23,7 @@ import numpy as np
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _I32 = struct.Struct("<i")
+_SCALARS: dict[str, struct.Struct] = {}  # scalar field formats, compiled once
 
 
 class FlatbufferError(ValueError):
@@ -42,6 +44,11 @@ class FlatbufferError(ValueError):
 
 
 # reading ----------------------------------------------------------------------------
+@functools.lru_cache(maxsize=64)
+def _vtable_struct(fields: int) -> struct.Struct:
+    return struct.Struct(f"<{fields}H")
+
+
 def _need(buf, pos: int, size: int, what: str) -> None:
     if pos < 0 or pos + size > len(buf):
         raise FlatbufferError(f"{what} at {pos} (+{size} bytes) lies outside the {len(buf)}-byte buffer", max(pos, 0))
@@ -72,7 +79,7 @@ class Table:
         self.buf = buf
         self.pos = pos
         self.size = tlen
-        self._fields = struct.unpack_from(f"<{(vlen - 4) // 2}H", buf, vt + 4)
+        self._fields = _vtable_struct((vlen - 4) // 2).unpack_from(buf, vt + 4)
         for i, off in enumerate(self._fields):
             if off and off < 4:
                 raise FlatbufferError(f"field {i} offset {off} overlaps the table's vtable offset", vt + 4 + 2 * i)
@@ -92,7 +99,7 @@ class Table:
 
     def scalar(self, index: int, fmt: str, default=0):
         """Value of scalar field ``index`` (``fmt`` is a :mod:`struct` code), or ``default``."""
-        s = struct.Struct("<" + fmt)
+        s = _SCALARS.get(fmt) or _SCALARS.setdefault(fmt, struct.Struct("<" + fmt))
         p = self._field_pos(index, s.size)
         return default if p is None else s.unpack_from(self.buf, p)[0]
 

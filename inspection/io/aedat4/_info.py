@@ -41,7 +41,12 @@ class StreamDecl:
     compression: str | None = None
 
     def as_dict(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if v is not None}
+        d = {"id": self.id, "type": self.type, "name": self.name}
+        for key in ("width", "height", "source", "ts_offset", "compression"):
+            v = getattr(self, key)
+            if v is not None:
+                d[key] = v
+        return d
 
 
 def _attrs(node) -> dict[str, str]:

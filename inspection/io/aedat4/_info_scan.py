@@ -30,7 +30,7 @@ STREAM_KEYS = 3
 #: Columns of a row of :func:`scan_info`'s output: name span, then a span per key (-1: absent).
 COLUMNS = 2 + 2 * len(KEYS)
 #: Streams and nesting depth the scanner handles (deeper or more: the fallback parser's job).
-MAX_STREAMS = 256
+MAX_STREAMS = 64
 MAX_DEPTH = 32
 #: scan_info's answers besides a stream count
 NOT_MINE = -1
