@@ -14,10 +14,16 @@ Layout (``.h5`` / ``.hdf5``)::
     /triggers/t, /triggers/kind (int16)
 
 Every dataset is resizable, chunked (:data:`EVENT_CHUNK` events per chunk) and
-compressed with gzip + shuffle — filters every HDF5 build has, so any HDF5 tool
-reads the files with no plugin. The writer appends chunk by chunk (buffering
-small writes) and the reader streams by slicing, so neither holds a whole
-recording in memory.
+compressed with gzip + shuffle, with a Fletcher-32 checksum per chunk — filters
+every HDF5 build has, so any HDF5 tool reads the files with no plugin. Files use
+the HDF5 1.10 file format (:data:`LIBVER`), whose metadata blocks all carry
+checksums, and keep text attributes as fixed-length strings (out of the
+unchecksummed global heap): damage anywhere is a read error libhdf5 reports,
+not a crash (``docs/formats.md``). Files of the HDF5 0 format (evsort before
+this, other tools) are walked by :mod:`~evsort.inspection.io.hdf5_guard` in a
+child process first. The writer appends chunk by chunk (buffering small
+writes) and the reader streams by slicing, so neither holds a whole recording
+in memory.
 
 Prophesee's HDF5 files also end in ``.h5``/``.hdf5``; this format is recognised
 by its root attribute ``format="evsort-events"``, never by the extension.
@@ -33,13 +39,17 @@ import numpy as np
 
 from evsort.inspection.errors import FormatError
 from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
+from evsort.inspection.io import hdf5_guard
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, Writer, register_reader, register_writer
+from evsort.inspection.io.hdf5_guard import CorruptHdf5Error
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 FORMAT_NAME = "evsort-events"
 FORMAT_VERSION = 1
 #: Events per HDF5 chunk (and per buffered write).
 EVENT_CHUNK = 1 << 18
+#: HDF5 file-format bounds of written files: the 1.10 format, the first with checksums on all metadata.
+LIBVER = ("v110", "v110")
 _EVENT_FIELDS = (("t", np.int64), ("x", np.uint16), ("y", np.uint16), ("p", np.int8))
 
 
@@ -50,18 +60,23 @@ def _h5py():
 
 
 def is_evsort_hdf5(path) -> bool:
-    """Whether ``path`` is an HDF5 file with evsort's root attribute."""
+    """Whether ``path`` is an HDF5 file with evsort's root attribute.
+
+    Raises
+    ------
+    CorruptHdf5Error
+        libhdf5 crashed or hung on the file's structure (so nothing else may open it in this process).
+    """
     try:
         with open(path, "rb") as f:
             if f.read(8) != HDF5_SIGNATURE:
                 return False
-        with _h5py().File(path, "r") as h:
-            fmt = h.attrs.get("format")
-            if isinstance(fmt, bytes):
-                fmt = fmt.decode()
-            return fmt == FORMAT_NAME
-    except Exception:  # noqa: BLE001 - sniffing a damaged HDF5 file must answer "not mine", whatever h5py raises
+        layout = hdf5_guard.inspect(path, partial=True)  # a damaged file of ours is still ours: the reader says why
+    except CorruptHdf5Error:
+        raise
+    except (OSError, FormatError):  # an HDF5 file libhdf5 cannot read is "not mine"; detection says what it is
         return False
+    return layout.root_attr_text("format") == FORMAT_NAME
 
 
 @register_reader
@@ -89,6 +104,8 @@ class EvsortHdf5Reader(Reader):
         with open(self.path, "rb") as f:
             if f.read(8) != HDF5_SIGNATURE:
                 raise self.error("not an HDF5 file (bad signature)", offset=0)
+        # The whole structure first, where a libhdf5 crash on corrupt metadata cannot kill this process.
+        self._layout = hdf5_guard.inspect(self.path)
         try:
             self._h = _h5py().File(self.path, "r")
         except OSError as e:
@@ -133,9 +150,18 @@ class EvsortHdf5Reader(Reader):
         for s in ("frames", "imu", "triggers"):
             if s in h and "t" not in h[s]:
                 raise self.error(f"group /{s} has no dataset 't'")
+        # every dataset the reader slices must hold what its shape claims (a flipped dataspace can claim 2**33 rows)
+        for name in self._layout.datasets:
+            if name.startswith(("/events/", "/frames/", "/imu/", "/triggers/")):
+                self._layout.require_written(name)
         streams = ["events"] + [s for s in ("frames", "imu", "triggers") if s in h and len(h[s]["t"])]
+        count = h.attrs.get("event_count")
+        if count is not None and int(count) != n:
+            raise self.error(f"root attribute event_count={int(count)} but /events/t holds {n} events")
         t0, t1 = h.attrs.get("t_start"), h.attrs.get("t_end")
-        dur = int(t1 - t0) if t0 is not None and t1 is not None and n else None
+        dur = int(t1) - int(t0) if t0 is not None and t1 is not None and n else None
+        if dur is not None and dur < 0:
+            raise self.error(f"root attributes t_start={int(t0)} > t_end={int(t1)}")
         return StreamInfo(str(self.path), self.format, int(h.attrs["width"]), int(h.attrs["height"]), streams,
                           meta if isinstance(meta, dict) else {"metadata": meta}, event_count=int(n), duration_us=dur)
 
@@ -230,19 +256,25 @@ class EvsortHdf5Writer(Writer):
         super().__init__(path, width, height, metadata=metadata)
         if compression not in ("gzip", "lzf", None):
             raise FormatError(self.path, f"unknown compression {compression!r}; use gzip, lzf or none")
-        self._filters = {"compression": compression, "shuffle": compression is not None}
+        # Fletcher-32 on every chunk: damage to a chunk is a read error even without compression.
+        self._filters = {"compression": compression, "shuffle": compression is not None, "fletcher32": True}
         if compression == "gzip":
             self._filters["compression_opts"] = 1
+        hdf5_guard.forget(self.path)
         try:
-            self._h = _h5py().File(self.path, "w")
+            # HDF5 1.10 file format (superblock 3, object header 2, extensible-array chunk index): every
+            # metadata block carries a checksum libhdf5 verifies, so a corrupt file is an error, not a crash.
+            # Readable by HDF5 >= 1.10 (2017) and every h5py since 2.8.
+            self._h = _h5py().File(self.path, "w", libver=LIBVER)
         except OSError as e:
             raise FormatError(self.path, f"cannot create HDF5 file: {e}") from None
         h = self._h
-        h.attrs["format"] = FORMAT_NAME
+        # Fixed-length strings: variable-length ones live in the global heap, which has no checksum.
+        h.attrs["format"] = np.bytes_(FORMAT_NAME)
         h.attrs["version"] = FORMAT_VERSION
         h.attrs["width"] = self.width
         h.attrs["height"] = self.height
-        h.attrs["metadata"] = json.dumps(self.metadata, default=str)
+        h.attrs["metadata"] = np.bytes_(json.dumps(self.metadata, default=str, ensure_ascii=True))
         g = h.create_group("events")
         for name, dt in _EVENT_FIELDS:
             g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dt, chunks=(EVENT_CHUNK,), **self._filters)
@@ -327,3 +359,4 @@ class EvsortHdf5Writer(Writer):
         finally:
             h.close()
             self._h = None
+            hdf5_guard.forget(self.path)

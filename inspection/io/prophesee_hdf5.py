@@ -24,8 +24,11 @@ from typing import ClassVar, Iterator
 
 import numpy as np
 
+from evsort.inspection.errors import FormatError
 from evsort.inspection.events import Events, RecordingChunk, Triggers
+from evsort.inspection.io import hdf5_guard
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from evsort.inspection.io.hdf5_guard import CorruptHdf5Error
 
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 #: HDF5 filter id of Prophesee's ECF event codec.
@@ -71,13 +74,21 @@ def dataset_filters(ds) -> list[tuple[int, str]]:
 
 
 def _has_prophesee_layout(path: Path) -> bool:
+    """Whether the HDF5 file holds a ``CD/events`` dataset with x, y, p, t fields.
+
+    Raises
+    ------
+    CorruptHdf5Error
+        libhdf5 crashed or hung on the file's structure (so nothing else may open it in this process).
+    """
     try:
-        h5py = _import_h5py()
-        with h5py.File(path, "r") as f:
-            ds = f.get("CD/events")
-            return ds is not None and isinstance(ds, h5py.Dataset) and set(_CD_FIELDS) <= set(ds.dtype.names or ())
-    except Exception:  # noqa: BLE001 - sniffing must never fail on foreign files
+        layout = hdf5_guard.inspect(path, partial=True)  # a damaged file of ours is still ours: the reader says why
+    except CorruptHdf5Error:
+        raise
+    except (OSError, FormatError):  # a damaged or foreign file is "not mine"; detection says what it is
         return False
+    cd = layout.dataset("CD/events")
+    return cd is not None and set(_CD_FIELDS) <= set(cd.dtype.names or ())
 
 
 @register_reader
@@ -96,6 +107,8 @@ class PropheseeHdf5Reader(Reader):
     def __init__(self, path, *, repair: bool = False):
         super().__init__(path, repair=repair)
         h5py = _import_h5py()
+        # The whole structure first, where a libhdf5 crash on corrupt metadata cannot kill this process.
+        self._layout = hdf5_guard.inspect(self.path)
         try:
             self._file = h5py.File(self.path, "r")
         except OSError as e:
@@ -122,6 +135,8 @@ class PropheseeHdf5Reader(Reader):
         for ds in (cd, self._trig):
             if ds is not None:
                 self._check_codecs(h5py, ds)
+                # a flipped dataspace can claim 2**33 records that were never written
+                self._layout.require_written(ds.name)
         attrs = {k: _attr_text(v) for k, v in f.attrs.items()}
         width = height = None
         m = re.fullmatch(r"\s*(\d+)\s*x\s*(\d+)\s*", attrs.get("geometry", ""))

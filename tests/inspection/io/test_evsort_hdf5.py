@@ -48,10 +48,13 @@ def test_datasets_are_chunked_and_compressed(tmp_path):
     with EvsortHdf5Writer(path, 10, 10) as w:
         w.write(_events(1000, 10, 10))
     with h5py.File(path) as h:
-        assert h.attrs["format"] == "evsort-events" and h.attrs["version"] == 1
+        # fixed-length text (kept out of the unchecksummed global heap): plain h5py reads it as bytes
+        assert h.attrs["format"] == b"evsort-events" and h.attrs["version"] == 1
+        assert h.attrs["metadata"] == b"{}"
         for name in "txyp":
             d = h["events"][name]
             assert d.chunks == (EVENT_CHUNK,) and d.compression == "gzip" and d.maxshape == (None,)
+            assert d.fletcher32 and d.shuffle
     with EvsortHdf5Writer(tmp_path / "l.h5", 10, 10, compression="lzf") as w:
         w.write(_events(10, 10, 10))
     assert len(EvsortHdf5Reader(tmp_path / "l.h5").read_all().events) == 10

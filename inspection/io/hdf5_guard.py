@@ -1,0 +1,415 @@
+"""Walking an HDF5 file's structure without letting a corrupt file crash the process.
+
+libhdf5 trusts the metadata of files whose superblock is version 0 or 1 (no
+checksums): a flipped bit in a B-tree node, a local or global heap or an object
+header can make it read through a wild pointer and die with SIGSEGV, taking
+the user's ``evsort`` process with it. Python cannot catch that. Files with
+superblock version 2 or 3 (HDF5 ≥ 1.8 formats, as evsort writes them) carry a
+Jenkins checksum on every metadata block, which libhdf5 verifies on read, so
+corruption there surfaces as an ordinary error.
+
+:func:`inspect` therefore does the first full metadata walk — open, every
+object, every attribute value, every dataset's type, shape, filters and chunk
+index — in a forked child process when the file has no checksums, and in this
+process when it has. A child that dies from a signal or does not finish in
+:data:`WALK_TIMEOUT_S` becomes a :class:`CorruptHdf5Error`. The walk leaves
+nothing for the in-process reader to meet for the first time except chunk
+payloads: the readers then touch only metadata the child already read
+(libhdf5 is deterministic on identical bytes), and payload damage surfaces as a
+filter error (deflate stream, Fletcher-32) or as values the event validation
+rejects.
+
+The result, a :class:`Hdf5Layout`, is cached per file identity (path, inode,
+size, mtime), so format detection and the reader share one walk.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import select
+import signal
+import sys
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from evsort.inspection.errors import FormatError
+
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+#: Seconds a child's structure walk may take before the file counts as one that hangs libhdf5.
+WALK_TIMEOUT_S = 15.0
+#: Objects (groups and datasets) walked at most; event files hold a dozen.
+MAX_OBJECTS = 10_000
+#: Largest attribute value read (bytes); a corrupt dataspace can claim terabytes.
+MAX_ATTRIBUTE_BYTES = 16 << 20
+_CACHE_SIZE = 64
+
+
+class CorruptHdf5Error(FormatError):
+    """libhdf5 crashed or hung walking the file: nothing may open it in this process."""
+
+
+@dataclass(frozen=True)
+class DatasetLayout:
+    """What the walk learned about one dataset."""
+
+    shape: tuple[int, ...]
+    dtype: np.dtype
+    chunks: tuple[int, ...] | None
+    #: ``(filter id, name)`` of each filter in the pipeline.
+    filters: tuple[tuple[int, str], ...]
+    #: Chunks allocated in the file (chunked layout), else 0.
+    stored_chunks: int
+    #: Bytes allocated in the file for a contiguous or compact dataset, else 0.
+    stored_bytes: int
+
+    def rows_stored(self) -> int:
+        """Most rows (first-axis entries) the allocated storage can hold.
+
+        A corrupt dataspace can claim billions of rows that were never written
+        (HDF5 would hand out fill values for them); a recording's datasets are
+        written in full, so their shape must not exceed this.
+        """
+        if not self.shape:
+            return 0
+        if self.chunks is not None:
+            return self.stored_chunks * self.chunks[0]
+        row = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+        return self.stored_bytes // max(1, row)
+
+
+@dataclass(frozen=True)
+class Hdf5Layout:
+    """An HDF5 file's structure: groups, datasets and every object's attributes.
+
+    When the walk stopped at an HDF5 error, :attr:`error` says where and why and the
+    other fields hold what was read before it.
+    """
+
+    path: str
+    #: Superblock version: 0/1 without metadata checksums, 2/3 with.
+    superblock: int
+    groups: frozenset[str]
+    datasets: dict[str, DatasetLayout]
+    #: Object path ("/", "/events", ...) → attribute name → value (numbers, str, bytes, lists).
+    attrs: dict[str, dict[str, object]]
+    #: Whether the walk ran in a child process (no metadata checksums).
+    walked_in_child: bool = False
+    #: Whether :data:`MAX_OBJECTS` stopped the walk early.
+    truncated: bool = False
+    #: Why the walk stopped early ("corrupt HDF5 file (/events/t): ..."), or None.
+    error: str | None = None
+    #: Byte offset of the damage, where known.
+    error_offset: int | None = None
+
+    def root_attr_text(self, name: str) -> str | None:
+        """A root attribute as text (bytes decoded), or ``None`` when absent."""
+        v = self.attrs.get("/", {}).get(name)
+        if isinstance(v, bytes):
+            return v.decode("utf-8", "replace")
+        return None if v is None else str(v)
+
+    def has_dataset(self, name: str) -> bool:
+        return "/" + name.strip("/") in self.datasets
+
+    def dataset(self, name: str) -> DatasetLayout | None:
+        return self.datasets.get("/" + name.strip("/"))
+
+    def require_written(self, name: str) -> None:
+        """Raise :class:`FormatError` when dataset ``name`` claims more rows than its storage holds."""
+        ds = self.dataset(name)
+        if ds is not None and ds.shape and ds.shape[0] > ds.rows_stored():
+            raise FormatError(self.path, f"/{name.strip('/')} claims {ds.shape[0]} rows but its stored data holds at most "
+                                         f"{ds.rows_stored()} (corrupt dataspace or unwritten data)")
+
+
+def superblock_version(path) -> int | None:
+    """Version of the file's superblock, or ``None`` without an HDF5 signature.
+
+    The signature sits at byte 0 or, after a user block, at 512, 1024, 2048, ...
+    """
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        pos = 0
+        while pos + 9 <= size:
+            f.seek(pos)
+            head = f.read(9)
+            if head[:8] == HDF5_SIGNATURE:
+                return head[8]
+            pos = 512 if pos == 0 else pos * 2
+    return None
+
+
+def _plain(value):
+    """An attribute value as picklable plain data."""
+    if isinstance(value, np.ndarray):
+        if value.shape == ():
+            return _plain(value[()])
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+class _Damage(Exception):
+    """Damage the walk itself found (a chunk past the end of the file)."""
+
+    def __init__(self, msg: str, offset: int):
+        super().__init__(msg)
+        self.offset = offset
+
+
+class _OpenFailed(Exception):
+    """libhdf5 refused to open the file at all."""
+
+
+def _walk(path: str) -> Hdf5Layout | _OpenFailed:
+    """Read every piece of metadata the readers will touch (and the rest); stop at the first error."""
+    import h5py
+
+    superblock = superblock_version(path)
+    size = os.path.getsize(path)
+    try:
+        f = h5py.File(path, "r")
+    except Exception as e:  # noqa: BLE001 - libhdf5 errors arrive as OSError, RuntimeError, KeyError, ValueError
+        return _OpenFailed(str(e))
+    groups, datasets, attrs = {"/"}, {}, {}
+    where, error, offset = "the root group's attributes", None, None
+    names: list[str] = []
+    try:
+        attrs["/"] = _read_attrs(f)
+        where = "the group tree"
+
+        def collect(name, _obj=None):
+            names.append(name)
+            return True if len(names) >= MAX_OBJECTS else None
+
+        f.visit(collect)
+        for name in names:
+            where = key = "/" + name
+            obj = f.get(name)
+            if obj is None:  # a dangling soft or external link
+                continue
+            if isinstance(obj, h5py.Dataset):
+                datasets[key] = _dataset_layout(obj)
+                attrs[key] = _read_attrs(obj)
+                _check_chunks(obj, size, key)
+            else:
+                groups.add(key)
+                attrs[key] = _read_attrs(obj)
+    except _Damage as e:
+        error, offset = f"corrupt HDF5 file: {e}", e.offset
+    except Exception as e:  # noqa: BLE001 - see above; any error means a damaged structure
+        error = f"corrupt HDF5 file ({where}): {e or type(e).__name__}"
+    finally:
+        f.close()
+    return Hdf5Layout(str(path), -1 if superblock is None else superblock, frozenset(groups), datasets, attrs,
+                      truncated=len(names) >= MAX_OBJECTS, error=error, error_offset=offset)
+
+
+def _read_attrs(obj) -> dict[str, object]:
+    out = {}
+    for name in obj.attrs.keys():
+        aid = obj.attrs.get_id(name)
+        n = int(np.prod(aid.shape, dtype=np.int64)) if aid.shape else 1
+        nbytes = n * max(1, aid.dtype.itemsize)
+        if nbytes > MAX_ATTRIBUTE_BYTES:
+            raise ValueError(f"attribute {name!r} claims {nbytes} bytes")
+        out[name] = _plain(obj.attrs[name])
+    return out
+
+
+def _dataset_layout(ds) -> DatasetLayout:
+    dcpl = ds.id.get_create_plist()
+    filters = []
+    for i in range(dcpl.get_nfilters()):
+        fid, _flags, _vals, fname = dcpl.get_filter(i)
+        filters.append((int(fid), fname.decode("ascii", "replace") if isinstance(fname, bytes) else str(fname)))
+    stored_chunks = ds.id.get_num_chunks() if ds.chunks is not None else 0
+    stored_bytes = 0 if ds.chunks is not None else ds.id.get_storage_size()
+    return DatasetLayout(tuple(ds.shape), ds.dtype, ds.chunks, tuple(filters), stored_chunks, stored_bytes)
+
+
+def _check_chunks(ds, file_size: int, key: str) -> None:
+    """Every chunk (or the contiguous data) must lie inside the file.
+
+    One pass over the whole chunk index (B-tree or extensible array): damage there
+    would otherwise first be met by a data read in this process.
+    """
+    if ds.chunks is not None:
+        def check(info):
+            if info.byte_offset is not None and info.byte_offset + info.size > file_size:
+                raise _Damage(f"{key}: chunk at {info.chunk_offset} ({info.size} bytes at byte {info.byte_offset}) "
+                              "lies past the end of the file (truncated?)", info.byte_offset)
+
+        ds.id.chunk_iter(check)
+        return
+    offset = ds.id.get_offset()
+    if offset is not None and offset + ds.id.get_storage_size() > file_size:
+        raise _Damage(f"{key}: its data ({ds.id.get_storage_size()} bytes at byte {offset}) lies past the end of "
+                      "the file (truncated?)", offset)
+
+
+def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
+    """:func:`_walk` in a forked child; a signal or a timeout becomes :class:`CorruptHdf5Error`."""
+    if not hasattr(os, "fork"):
+        return _walk_in_subprocess(path)
+    from h5py._objects import phil
+
+    rfd, wfd = os.pipe()
+    # h5py serialises every libhdf5 call under `phil`: holding it while forking means no other
+    # thread is inside libhdf5 (or holds its lock) in the copy the child starts from.
+    with phil:
+        pid = os.fork()
+    if pid == 0:  # child: walk, send the pickled result, never return into the parent's code
+        os.close(rfd)
+        try:
+            _quiet_child()
+            payload = pickle.dumps(_walk(path), protocol=pickle.HIGHEST_PROTOCOL)
+            view = memoryview(payload)
+            while view:
+                view = view[os.write(wfd, view):]
+        finally:
+            os._exit(0)
+    os.close(wfd)
+    chunks, status = [], None
+    deadline = time.monotonic() + WALK_TIMEOUT_S
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                status = "timeout"
+                break
+            ready, _, _ = select.select([rfd], [], [], left)
+            if ready:
+                data = os.read(rfd, 1 << 16)
+                if not data:
+                    break
+                chunks.append(data)
+        if status is None:
+            _, wstatus = os.waitpid(pid, 0)
+            if os.WIFSIGNALED(wstatus):
+                status = signal.Signals(os.WTERMSIG(wstatus)).name
+    finally:
+        os.close(rfd)
+    if status == "timeout":
+        raise CorruptHdf5Error(path, f"libhdf5 did not finish reading the file's structure in {WALK_TIMEOUT_S:g} s "
+                                     "(a loop in corrupt metadata?); the file is corrupt")
+    if status is not None:
+        raise CorruptHdf5Error(path, f"libhdf5 crashed ({status}) reading the file's structure; the file is corrupt")
+    try:
+        return pickle.loads(b"".join(chunks))
+    except Exception:  # noqa: BLE001 - a child that died between writes
+        raise CorruptHdf5Error(path, "libhdf5 stopped while reading the file's structure; the file is corrupt") from None
+
+
+def _quiet_child() -> None:
+    """No core file, no faulthandler report, no library chatter from the child."""
+    try:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    except (ImportError, ValueError, OSError):
+        pass
+    import faulthandler
+
+    faulthandler.disable()
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    os.dup2(null, 2)
+    os.close(null)
+
+
+def _walk_in_subprocess(path: str) -> Hdf5Layout | _OpenFailed:
+    """Where there is no fork (Windows): the same walk in a fresh interpreter (slower: it imports h5py)."""
+    import subprocess
+
+    code = "import pickle, sys; from evsort.inspection.io.hdf5_guard import _walk; sys.stdout.buffer.write(pickle.dumps(_walk(sys.argv[1])))"
+    try:
+        res = subprocess.run([sys.executable, "-c", code, path], capture_output=True, timeout=WALK_TIMEOUT_S + 10)
+    except subprocess.TimeoutExpired:
+        raise CorruptHdf5Error(path, "libhdf5 did not finish reading the file's structure; the file is corrupt") from None
+    if res.returncode != 0:
+        raise CorruptHdf5Error(path, f"libhdf5 crashed (exit status {res.returncode}) reading the file's structure; "
+                                     "the file is corrupt")
+    return pickle.loads(res.stdout)
+
+
+_cache: OrderedDict[tuple, Hdf5Layout | FormatError] = OrderedDict()
+
+
+def _identity(path: Path) -> tuple:
+    st = path.stat()
+    return (str(path.resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def inspect(path, *, partial: bool = False) -> Hdf5Layout:
+    """The structure of the HDF5 file ``path``, walked where a crash cannot hurt this process.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    partial : bool
+        Return the layout read up to an HDF5 error (see :attr:`Hdf5Layout.error`) instead of
+        raising it: format sniffers recognise a damaged file of theirs by what was read.
+
+    Raises
+    ------
+    CorruptHdf5Error
+        libhdf5 crashed or hung on the file: no code in this process may open it.
+    FormatError
+        Not an HDF5 file, libhdf5 cannot open it, or (unless ``partial``) the walk met damage.
+    """
+    path = Path(path)
+    try:
+        key = _identity(path)
+    except OSError as e:
+        raise FormatError(path, f"cannot open: {e.strerror}") from None
+    hit = _cache.get(key)
+    if hit is None:
+        hit = _inspect_uncached(path)
+        _cache[key] = hit
+        while len(_cache) > _CACHE_SIZE:
+            _cache.popitem(last=False)
+    else:
+        _cache.move_to_end(key)
+    if isinstance(hit, FormatError):
+        raise type(hit)(hit.path, hit.reason, offset=hit.offset)
+    if hit.error is not None and not partial:
+        raise FormatError(path, hit.error, offset=hit.error_offset)
+    return hit
+
+
+def _inspect_uncached(path: Path) -> Hdf5Layout | FormatError:
+    try:
+        version = superblock_version(path)
+    except OSError as e:
+        return FormatError(path, f"cannot open: {e.strerror}")
+    if version is None:
+        return FormatError(path, "not an HDF5 file (no HDF5 signature)", offset=0)
+    try:
+        if version >= 2:
+            result = _walk(str(path))
+        else:
+            result = _walk_in_child(str(path))
+            if isinstance(result, Hdf5Layout):
+                result = replace(result, walked_in_child=True)
+    except CorruptHdf5Error as e:
+        return e
+    if isinstance(result, _OpenFailed):
+        return FormatError(path, f"cannot open HDF5 file: {result}", offset=0)
+    return result
+
+
+def forget(path) -> None:
+    """Drop cached walks of ``path`` (a writer replaced it)."""
+    target = str(Path(path).resolve())
+    for key in [k for k in _cache if k[0] == target]:
+        del _cache[key]
