@@ -167,8 +167,15 @@ class _OpenFailed(Exception):
     """libhdf5 refused to open the file at all."""
 
 
-def _walk(path: str) -> Hdf5Layout | _OpenFailed:
-    """Read every piece of metadata the readers will touch (and the rest); stop at the first error."""
+class _NeedsChild(Exception):
+    """A checksummed file holds variable-length attribute values: they live in the global heap, which has no checksum."""
+
+
+def _walk(path: str, heap_ok: bool = True) -> Hdf5Layout | _OpenFailed:
+    """Read every piece of metadata the readers will touch (and the rest); stop at the first error.
+
+    With ``heap_ok`` false, raise :class:`_NeedsChild` before reading a value from the global heap.
+    """
     import h5py
 
     superblock = superblock_version(path)
@@ -181,7 +188,7 @@ def _walk(path: str) -> Hdf5Layout | _OpenFailed:
     where, error, offset = "the root group's attributes", None, None
     names: list[str] = []
     try:
-        attrs["/"] = _read_attrs(f)
+        attrs["/"] = _read_attrs(f, heap_ok)
         where = "the group tree"
 
         def collect(name, _obj=None):
@@ -196,11 +203,13 @@ def _walk(path: str) -> Hdf5Layout | _OpenFailed:
                 continue
             if isinstance(obj, h5py.Dataset):
                 datasets[key] = _dataset_layout(obj)
-                attrs[key] = _read_attrs(obj)
+                attrs[key] = _read_attrs(obj, heap_ok)
                 _check_chunks(obj, size, key)
             else:
                 groups.add(key)
-                attrs[key] = _read_attrs(obj)
+                attrs[key] = _read_attrs(obj, heap_ok)
+    except _NeedsChild:
+        raise
     except _Damage as e:
         error, offset = f"corrupt HDF5 file: {e}", e.offset
     except Exception as e:  # noqa: BLE001 - see above; any error means a damaged structure
@@ -211,16 +220,34 @@ def _walk(path: str) -> Hdf5Layout | _OpenFailed:
                       truncated=len(names) >= MAX_OBJECTS, error=error, error_offset=offset)
 
 
-def _read_attrs(obj) -> dict[str, object]:
+def _read_attrs(obj, heap_ok: bool) -> dict[str, object]:
     out = {}
     for name in obj.attrs.keys():
         aid = obj.attrs.get_id(name)
+        if not heap_ok and _uses_global_heap(aid.get_type()):
+            raise _NeedsChild(name)
         n = int(np.prod(aid.shape, dtype=np.int64)) if aid.shape else 1
         nbytes = n * max(1, aid.dtype.itemsize)
         if nbytes > MAX_ATTRIBUTE_BYTES:
             raise ValueError(f"attribute {name!r} claims {nbytes} bytes")
         out[name] = _plain(obj.attrs[name])
     return out
+
+
+def _uses_global_heap(tid) -> bool:
+    """Whether values of HDF5 type ``tid`` are (or point into) global-heap objects."""
+    from h5py import h5t
+
+    cls = tid.get_class()
+    if cls == h5t.STRING:
+        return tid.is_variable_str()
+    if cls in (h5t.VLEN, h5t.REFERENCE):
+        return True
+    if cls == h5t.COMPOUND:
+        return any(_uses_global_heap(tid.get_member_type(i)) for i in range(tid.get_nmembers()))
+    if cls == h5t.ARRAY:
+        return _uses_global_heap(tid.get_super())
+    return False
 
 
 def _dataset_layout(ds) -> DatasetLayout:
@@ -282,8 +309,6 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
                 status = "timeout"
                 break
             ready, _, _ = select.select([rfd], [], [], left)
@@ -292,12 +317,16 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
                 if not data:
                     break
                 chunks.append(data)
-        if status is None:
-            _, wstatus = os.waitpid(pid, 0)
-            if os.WIFSIGNALED(wstatus):
-                status = signal.Signals(os.WTERMSIG(wstatus)).name
+    except BaseException:  # Ctrl-C while waiting: take the child down too
+        status = "interrupted"
+        raise
     finally:
         os.close(rfd)
+        if status is not None:
+            os.kill(pid, signal.SIGKILL)
+        wstatus = _reap(pid)
+    if status is None and wstatus is not None and os.WIFSIGNALED(wstatus):
+        status = _signal_name(os.WTERMSIG(wstatus))
     if status == "timeout":
         raise CorruptHdf5Error(path, f"libhdf5 did not finish reading the file's structure in {WALK_TIMEOUT_S:g} s "
                                      "(a loop in corrupt metadata?); the file is corrupt")
@@ -307,6 +336,21 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
         return pickle.loads(b"".join(chunks))
     except Exception:  # noqa: BLE001 - a child that died between writes
         raise CorruptHdf5Error(path, "libhdf5 stopped while reading the file's structure; the file is corrupt") from None
+
+
+def _reap(pid: int) -> int | None:
+    """Wait for the child; its status, or None where SIGCHLD is ignored (the kernel reaped it)."""
+    try:
+        return os.waitpid(pid, 0)[1]
+    except ChildProcessError:
+        return None
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
 
 
 def _quiet_child() -> None:
@@ -336,8 +380,8 @@ def _walk_in_subprocess(path: str) -> Hdf5Layout | _OpenFailed:
     except subprocess.TimeoutExpired:
         raise CorruptHdf5Error(path, "libhdf5 did not finish reading the file's structure; the file is corrupt") from None
     if res.returncode != 0:
-        raise CorruptHdf5Error(path, f"libhdf5 crashed (exit status {res.returncode}) reading the file's structure; "
-                                     "the file is corrupt")
+        how = _signal_name(-res.returncode) if res.returncode < 0 else f"exit status {res.returncode:#x}"
+        raise CorruptHdf5Error(path, f"libhdf5 crashed ({how}) reading the file's structure; the file is corrupt")
     return pickle.loads(res.stdout)
 
 
@@ -395,9 +439,13 @@ def _inspect_uncached(path: Path) -> Hdf5Layout | FormatError:
     if version is None:
         return FormatError(path, "not an HDF5 file (no HDF5 signature)", offset=0)
     try:
-        if version >= 2:
-            result = _walk(str(path))
-        else:
+        result = None
+        if version >= 2:  # checksummed metadata: safe in this process unless it needs the global heap
+            try:
+                result = _walk(str(path), heap_ok=False)
+            except _NeedsChild:
+                pass
+        if result is None:
             result = _walk_in_child(str(path))
             if isinstance(result, Hdf5Layout):
                 result = replace(result, walked_in_child=True)

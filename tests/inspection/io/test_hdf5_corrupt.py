@@ -304,3 +304,31 @@ def test_forking_while_another_thread_reads_hdf5(tmp_path):
     finally:
         stop.set()
         th.join()
+
+
+@pytest.mark.parametrize("libver, attr, in_child", [
+    ("earliest", np.bytes_(b"fixed"), True),  # superblock 0: no checksums at all
+    ("v110", np.bytes_(b"fixed"), False),  # checksummed, nothing in the global heap
+    ("v110", "variable-length", True),  # checksummed, but the text lives in the unchecksummed global heap
+    ("v110", np.array([(1, "x")], dtype=[("n", "i4"), ("s", h5py.string_dtype())]), True),  # ... inside a compound
+])
+def test_walked_in_a_child_where_libhdf5_checks_no_checksum(tmp_path, libver, attr, in_child):
+    path = tmp_path / "f.h5"
+    with h5py.File(path, "w", libver=libver) as f:
+        f.create_dataset("g/d", data=np.arange(10), chunks=(4,)).attrs["a"] = attr
+    layout = hdf5_guard.inspect(path)
+    assert layout.walked_in_child == in_child
+    assert layout.dataset("g/d").stored_chunks == 3 and "a" in layout.attrs["/g/d"]
+
+
+def test_without_fork_the_walk_runs_in_a_fresh_interpreter(tmp_path, monkeypatch):
+    """Windows has no fork: the same walk in ``python -c``, slower but as safe."""
+    good = legacy_evsort_file(tmp_path / "good.h5")
+    bad = _flipped(good, tmp_path / "bad.h5", [(849, 1)])
+    monkeypatch.delattr(os, "fork")
+    layout = hdf5_guard.inspect(good)
+    assert layout.walked_in_child and layout.root_attr_text("format") == "evsort-events"
+    assert layout.dataset("events/t").stored_chunks == 1
+    if _crashes_libhdf5(bad):
+        with pytest.raises(CorruptHdf5Error, match=r"libhdf5 crashed \(SIGSEGV\)"):
+            hdf5_guard.inspect(bad)
