@@ -2,22 +2,23 @@
 
 libhdf5 trusts the metadata of files whose superblock is version 0 or 1 (no
 checksums): a flipped bit in a B-tree node, a local or global heap or an object
-header can make it read through a wild pointer and die with SIGSEGV, taking
-the user's ``evsort`` process with it. Python cannot catch that. Files with
-superblock version 2 or 3 (HDF5 ≥ 1.8 formats, as evsort writes them) carry a
-Jenkins checksum on every metadata block, which libhdf5 verifies on read, so
-corruption there surfaces as an ordinary error.
+header can make it read through a wild pointer and die with SIGSEGV, or loop
+forever, taking the user's ``evsort`` process with it. Python cannot catch
+that. Files with superblock version 2 or 3 (HDF5 ≥ 1.8 formats; evsort writes
+the 1.10 one) carry a checksum on every metadata block, which libhdf5 verifies
+on read, so damage there surfaces as an ordinary error — except in the global
+heap (variable-length strings and references), which has none.
 
 :func:`inspect` therefore does the first full metadata walk — open, every
-object, every attribute value, every dataset's type, shape, filters and chunk
-index — in a forked child process when the file has no checksums, and in this
-process when it has. A child that dies from a signal or does not finish in
-:data:`WALK_TIMEOUT_S` becomes a :class:`CorruptHdf5Error`. The walk leaves
-nothing for the in-process reader to meet for the first time except chunk
-payloads: the readers then touch only metadata the child already read
-(libhdf5 is deterministic on identical bytes), and payload damage surfaces as a
-filter error (deflate stream, Fletcher-32) or as values the event validation
-rejects.
+object, every attribute value, every dataset's type, shape, filters and its
+whole chunk index — in a forked child process when the file has no checksums
+or has attribute values in the global heap, and in this process otherwise. A
+child that dies from a signal or does not finish in time (:data:`WALK_TIMEOUT_S`
+plus one second per :data:`WALK_BYTES_PER_S` of file) becomes a
+:class:`CorruptHdf5Error`. After a clean walk the readers touch only metadata
+the child already read (libhdf5 is deterministic on identical bytes); damage to
+chunk payloads surfaces as a filter error (deflate stream, Fletcher-32) or as
+values the event validation rejects.
 
 The result, a :class:`Hdf5Layout`, is cached per file identity (path, inode,
 size, mtime), so format detection and the reader share one walk.
@@ -40,8 +41,10 @@ import numpy as np
 from evsort.inspection.errors import FormatError
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
-#: Seconds a child's structure walk may take before the file counts as one that hangs libhdf5.
+#: Seconds a child's structure walk may take before the file counts as one that hangs libhdf5 ...
 WALK_TIMEOUT_S = 15.0
+#: ... plus one second per this many bytes of file: a long recording's chunk index takes a while (~4 µs a chunk).
+WALK_BYTES_PER_S = 20 << 20
 #: Objects (groups and datasets) walked at most; event files hold a dozen.
 MAX_OBJECTS = 10_000
 #: Largest attribute value read (bytes); a corrupt dataspace can claim terabytes.
@@ -158,7 +161,7 @@ def _plain(value):
 class _Damage(Exception):
     """Damage the walk itself found (a chunk past the end of the file)."""
 
-    def __init__(self, msg: str, offset: int):
+    def __init__(self, msg: str, offset: int | None):
         super().__init__(msg)
         self.offset = offset
 
@@ -268,7 +271,14 @@ def _check_chunks(ds, file_size: int, key: str) -> None:
     would otherwise first be met by a data read in this process.
     """
     if ds.chunks is not None:
+        most = int(np.prod([-(-n // c) for n, c in zip(ds.shape, ds.chunks)], dtype=np.int64))
+        seen = [0]
+
         def check(info):
+            seen[0] += 1
+            if seen[0] > most:
+                raise _Damage(f"{key}: its chunk index lists more than the {most} chunks its shape allows "
+                              "(a loop in a corrupt B-tree?)", None)
             if info.byte_offset is not None and info.byte_offset + info.size > file_size:
                 raise _Damage(f"{key}: chunk at {info.chunk_offset} ({info.size} bytes at byte {info.byte_offset}) "
                               "lies past the end of the file (truncated?)", info.byte_offset)
@@ -304,7 +314,8 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
             os._exit(0)
     os.close(wfd)
     chunks, status = [], None
-    deadline = time.monotonic() + WALK_TIMEOUT_S
+    timeout = WALK_TIMEOUT_S + os.path.getsize(path) / WALK_BYTES_PER_S
+    deadline = time.monotonic() + timeout
     try:
         while True:
             left = deadline - time.monotonic()
@@ -328,7 +339,7 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
     if status is None and wstatus is not None and os.WIFSIGNALED(wstatus):
         status = _signal_name(os.WTERMSIG(wstatus))
     if status == "timeout":
-        raise CorruptHdf5Error(path, f"libhdf5 did not finish reading the file's structure in {WALK_TIMEOUT_S:g} s "
+        raise CorruptHdf5Error(path, f"libhdf5 did not finish reading the file's structure in {timeout:.0f} s "
                                      "(a loop in corrupt metadata?); the file is corrupt")
     if status is not None:
         raise CorruptHdf5Error(path, f"libhdf5 crashed ({status}) reading the file's structure; the file is corrupt")
@@ -376,7 +387,8 @@ def _walk_in_subprocess(path: str) -> Hdf5Layout | _OpenFailed:
 
     code = "import pickle, sys; from evsort.inspection.io.hdf5_guard import _walk; sys.stdout.buffer.write(pickle.dumps(_walk(sys.argv[1])))"
     try:
-        res = subprocess.run([sys.executable, "-c", code, path], capture_output=True, timeout=WALK_TIMEOUT_S + 10)
+        res = subprocess.run([sys.executable, "-c", code, path], capture_output=True,
+                             timeout=10 + WALK_TIMEOUT_S + os.path.getsize(path) / WALK_BYTES_PER_S)
     except subprocess.TimeoutExpired:
         raise CorruptHdf5Error(path, "libhdf5 did not finish reading the file's structure; the file is corrupt") from None
     if res.returncode != 0:

@@ -22,6 +22,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from evsort.inspection.errors import FormatError
 from evsort.inspection.events import Events
@@ -332,3 +334,31 @@ def test_without_fork_the_walk_runs_in_a_fresh_interpreter(tmp_path, monkeypatch
     if _crashes_libhdf5(bad):
         with pytest.raises(CorruptHdf5Error, match=r"libhdf5 crashed \(SIGSEGV\)"):
             hdf5_guard.inspect(bad)
+
+
+@pytest.fixture(scope="module")
+def unchecksummed_files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("unchecksummed")
+    return {"legacy": legacy_evsort_file(d / "legacy.h5").read_bytes(), "metavision": metavision_file(d / "mv.hdf5").read_bytes()}
+
+
+@pytest.mark.parametrize("kind", ["legacy", "metavision"])
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(flips=st.lists(st.tuples(st.integers(0, 12_000), st.integers(0, 7)), min_size=1, max_size=4))
+def test_random_metadata_flips_of_unchecksummed_files_are_errors_or_events(unchecksummed_files, tmp_path, kind, flips):
+    """In this process (a crash here kills pytest: the point). The first 12 kB are mostly metadata."""
+    data = bytearray(unchecksummed_files[kind])
+    for pos, bit in flips:
+        data[pos] ^= 1 << bit
+    path = tmp_path / f"{kind}-{abs(hash(tuple(flips)))}.h5"
+    path.write_bytes(bytes(data))
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(hdf5_guard, "WALK_TIMEOUT_S", 3.0)  # hangs of libhdf5 end as errors sooner
+    try:
+        with open_recording(path) as r:
+            r.read_all()
+    except FormatError as e:
+        assert "\n" not in str(e)
+    finally:
+        monkey.undo()
+        path.unlink()
