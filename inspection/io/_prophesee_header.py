@@ -261,9 +261,9 @@ def read_header(path: Path, *, kind: str, head: bytes | None = None, size: int |
     kind : str
         ``"RAW"`` or ``"DAT"``, used in error messages.
     head, size : optional
-        The file's first bytes as format detection read them and the file's
-        size: used instead of reading the file again when they hold at least
-        :data:`WHOLE_FILE_BYTES` bytes or the whole file.
+        The file's first bytes as format detection read them, used instead of
+        reading the file again when they hold at least :data:`WHOLE_FILE_BYTES`
+        bytes or the whole file; the file's size (as the reader's ``stat`` found it).
 
     Raises
     ------
@@ -280,7 +280,8 @@ def read_header(path: Path, *, kind: str, head: bytes | None = None, size: int |
                 # 64 KiB: whole small files in one read (kept in ``whole_file``), and
                 # any ordinary header.
                 head = f.read(WHOLE_FILE_BYTES)
-                size = os.fstat(f.fileno()).st_size
+                if size is None:
+                    size = os.fstat(f.fileno()).st_size
         except OSError as e:
             raise FormatError(path, f"cannot open: {e.strerror}") from None
         hdr = parse_header(head)

@@ -250,7 +250,7 @@ class PropheseeRawReader(Reader):
             if n == 0 and nt == 0:
                 continue
             t, x, y, p, tt, tk = cols
-            ev = Events(t[:n], x[:n], y[:n], p[:n], w, h)
+            ev = Events._trusted(t[:n], x[:n], y[:n], p[:n], w, h)  # the kernel's own columns
             # One vectorised pass checks the chunk; chunks() then skips its own check.
             clean = bool(columns_clean(t, x, y, n, t_prev, w, h))
             problem = None if clean else ev.first_problem(t_prev)

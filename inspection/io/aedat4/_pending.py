@@ -169,7 +169,7 @@ class PendingChunk:
         if self.t is None:
             events = Events.empty(self.width, self.height)
         else:
-            events = Events(self.t[:k], self.x[:k], self.y[:k], self.p[:k], self.width, self.height)
+            events = Events._trusted(self.t[:k], self.x[:k], self.y[:k], self.p[:k], self.width, self.height)  # pool columns
         extra: dict = {
             "byte_offset": self.first_offset if self.first_offset is not None else 0,
             "validated": not self.bad,
