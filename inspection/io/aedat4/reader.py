@@ -502,6 +502,8 @@ class Aedat4Reader(Reader):
 
         with self._open_at_packets() as f:
             block_at, pos, valid = self._data_start, 0, 0
+            if block_at < end:  # the first window before the first kernel call (one call fewer)
+                block, block_at, pos, valid = self._next_block(f, block, block_at, pos, valid)
             slab = fresh()
             slab.used = slab.n = 0
             while True:
