@@ -26,11 +26,13 @@ size, mtime), so format detection and the reader share one walk.
 
 from __future__ import annotations
 
+import gc
 import os
 import pickle
 import select
 import signal
 import sys
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, replace
@@ -50,6 +52,7 @@ MAX_OBJECTS = 10_000
 #: Largest attribute value read (bytes); a corrupt dataspace can claim terabytes.
 MAX_ATTRIBUTE_BYTES = 16 << 20
 _CACHE_SIZE = 64
+_lock = threading.Lock()
 
 
 class CorruptHdf5Error(FormatError):
@@ -200,6 +203,8 @@ def _walk(path: str, heap_ok: bool = True) -> Hdf5Layout | _OpenFailed:
 
         f.visit(collect)
         for name in names:
+            if isinstance(name, bytes):  # h5py hands out names that are not UTF-8 as bytes
+                raise _Damage(f"object name {name!r} is not UTF-8 text (a damaged link?)", None)
             where = key = "/" + name
             obj = f.get(name)
             if obj is None:  # a dangling soft or external link
@@ -305,6 +310,7 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
     if pid == 0:  # child: walk, send the pickled result, never return into the parent's code
         os.close(rfd)
         try:
+            gc.disable()  # a collection would touch (and copy) every page of the parent's heap
             _quiet_child()
             payload = pickle.dumps(_walk(path), protocol=pickle.HIGHEST_PROTOCOL)
             view = memoryview(payload)
@@ -335,18 +341,44 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
         os.close(rfd)
         if status is not None:
             os.kill(pid, signal.SIGKILL)
-        wstatus = _reap(pid)
-    if status is None and wstatus is not None and os.WIFSIGNALED(wstatus):
-        status = _signal_name(os.WTERMSIG(wstatus))
+            _reap(pid)
     if status == "timeout":
         raise CorruptHdf5Error(path, f"libhdf5 did not finish reading the file's structure in {timeout:.0f} s "
                                      "(a loop in corrupt metadata?); the file is corrupt")
-    if status is not None:
-        raise CorruptHdf5Error(path, f"libhdf5 crashed ({status}) reading the file's structure; the file is corrupt")
+    result = _unpickle(b"".join(chunks))
+    if result is not None:  # a whole answer: the child is exiting; reap it later, not wait ~2 ms for its teardown
+        _reap_later(pid)
+        return result
+    wstatus = _reap(pid)
+    if wstatus is not None and os.WIFSIGNALED(wstatus):
+        raise CorruptHdf5Error(path, f"libhdf5 crashed ({_signal_name(os.WTERMSIG(wstatus))}) reading the file's "
+                                     "structure; the file is corrupt")
+    raise CorruptHdf5Error(path, "libhdf5 stopped while reading the file's structure; the file is corrupt")
+
+
+def _unpickle(payload: bytes):
+    if not payload:
+        return None
     try:
-        return pickle.loads(b"".join(chunks))
+        return pickle.loads(payload)
     except Exception:  # noqa: BLE001 - a child that died between writes
-        raise CorruptHdf5Error(path, "libhdf5 stopped while reading the file's structure; the file is corrupt") from None
+        return None
+
+
+_unreaped: list[int] = []
+
+
+def _reap_later(pid: int) -> None:
+    """Collect children that have exited since (no zombies pile up), then remember ``pid``."""
+    with _lock:
+        for old in list(_unreaped):
+            try:
+                done, _ = os.waitpid(old, os.WNOHANG)
+            except ChildProcessError:
+                done = old
+            if done:
+                _unreaped.remove(old)
+        _unreaped.append(pid)
 
 
 def _reap(pid: int) -> int | None:
@@ -428,14 +460,16 @@ def inspect(path, *, partial: bool = False) -> Hdf5Layout:
         key = _identity(path)
     except OSError as e:
         raise FormatError(path, f"cannot open: {e.strerror}") from None
-    hit = _cache.get(key)
+    with _lock:
+        hit = _cache.get(key)
+        if hit is not None:
+            _cache.move_to_end(key)
     if hit is None:
         hit = _inspect_uncached(path)
-        _cache[key] = hit
-        while len(_cache) > _CACHE_SIZE:
-            _cache.popitem(last=False)
-    else:
-        _cache.move_to_end(key)
+        with _lock:
+            _cache[key] = hit
+            while len(_cache) > _CACHE_SIZE:
+                _cache.popitem(last=False)
     if isinstance(hit, FormatError):
         raise type(hit)(hit.path, hit.reason, offset=hit.offset)
     if hit.error is not None and not partial:
@@ -471,5 +505,6 @@ def _inspect_uncached(path: Path) -> Hdf5Layout | FormatError:
 def forget(path) -> None:
     """Drop cached walks of ``path`` (a writer replaced it)."""
     target = str(Path(path).resolve())
-    for key in [k for k in _cache if k[0] == target]:
-        del _cache[key]
+    with _lock:
+        for key in [k for k in _cache if k[0] == target]:
+            del _cache[key]

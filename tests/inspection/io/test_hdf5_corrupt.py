@@ -362,3 +362,23 @@ def test_random_metadata_flips_of_unchecksummed_files_are_errors_or_events(unche
     finally:
         monkey.undo()
         path.unlink()
+
+
+def test_a_link_name_that_is_not_utf8_is_named(tmp_path):
+    """Flipping bit 7 of a letter of 'EXT_TRIGGER' (byte 735) leaves a name h5py returns as bytes."""
+    bad = _flipped(metavision_file(tmp_path / "mv.hdf5"), tmp_path / "bad.hdf5", [(735, 7)])
+    with pytest.raises(FormatError, match=r"object name b'EXT_TRI\\xc7GER' is not UTF-8 text"):
+        open_recording(bad)
+
+
+def test_children_do_not_pile_up_as_zombies(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    path = metavision_file(tmp_path / "mv.hdf5")
+    for _ in range(20):
+        hdf5_guard.forget(path)
+        assert hdf5_guard.inspect(path).walked_in_child
+    time.sleep(0.2)
+    hdf5_guard.forget(path)
+    hdf5_guard.inspect(path)  # collects the children that exited meanwhile
+    zombies = [c for c in psutil.Process().children() if c.status() == psutil.STATUS_ZOMBIE]
+    assert len(zombies) <= 1
