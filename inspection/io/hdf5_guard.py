@@ -345,11 +345,11 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
     if status == "timeout":
         raise CorruptHdf5Error(path, f"libhdf5 did not finish reading the file's structure in {timeout:.0f} s "
                                      "(a loop in corrupt metadata?); the file is corrupt")
-    result = _unpickle(b"".join(chunks))
-    if result is not None:  # a whole answer: the child is exiting; reap it later, not wait ~2 ms for its teardown
-        _reap_later(pid)
-        return result
+    # Reaped now, not later: a zombie left behind would surprise a caller's own os.wait().
     wstatus = _reap(pid)
+    result = _unpickle(b"".join(chunks))
+    if result is not None:
+        return result
     if wstatus is not None and os.WIFSIGNALED(wstatus):
         raise CorruptHdf5Error(path, f"libhdf5 crashed ({_signal_name(os.WTERMSIG(wstatus))}) reading the file's "
                                      "structure; the file is corrupt")
@@ -363,22 +363,6 @@ def _unpickle(payload: bytes):
         return pickle.loads(payload)
     except Exception:  # noqa: BLE001 - a child that died between writes
         return None
-
-
-_unreaped: list[int] = []
-
-
-def _reap_later(pid: int) -> None:
-    """Collect children that have exited since (no zombies pile up), then remember ``pid``."""
-    with _lock:
-        for old in list(_unreaped):
-            try:
-                done, _ = os.waitpid(old, os.WNOHANG)
-            except ChildProcessError:
-                done = old
-            if done:
-                _unreaped.remove(old)
-        _unreaped.append(pid)
 
 
 def _reap(pid: int) -> int | None:

@@ -371,14 +371,11 @@ def test_a_link_name_that_is_not_utf8_is_named(tmp_path):
         open_recording(bad)
 
 
-def test_children_do_not_pile_up_as_zombies(tmp_path):
+def test_children_are_reaped(tmp_path):
+    """No zombie is left for a caller's own os.wait() to trip over."""
     psutil = pytest.importorskip("psutil")
     path = metavision_file(tmp_path / "mv.hdf5")
     for _ in range(20):
         hdf5_guard.forget(path)
         assert hdf5_guard.inspect(path).walked_in_child
-    time.sleep(0.2)
-    hdf5_guard.forget(path)
-    hdf5_guard.inspect(path)  # collects the children that exited meanwhile
-    zombies = [c for c in psutil.Process().children() if c.status() == psutil.STATUS_ZOMBIE]
-    assert len(zombies) <= 1
+    assert not [c for c in psutil.Process().children() if c.status() == psutil.STATUS_ZOMBIE]
