@@ -139,3 +139,14 @@ def test_bad_events_name_their_index(tmp_path):
         EvsortHdf5Reader(path).read_all()
     r = EvsortHdf5Reader(path, repair=True)
     assert len(r.read_all().events) == 2 and r.repaired == {"pixel outside the sensor": 1}
+
+
+def test_large_and_non_ascii_metadata_round_trips(tmp_path):
+    """Fixed-length text attributes: JSON is ASCII-escaped; beyond 64 KiB HDF5 1.10 keeps it in a (checksummed) fractal heap."""
+    path = tmp_path / "m.h5"
+    meta = {"notes": "x" * 200_000, "Kamera": "Prüfstand ß"}
+    with EvsortHdf5Writer(path, 8, 8, metadata=meta) as w:
+        w.write(_events(10, 8, 8))
+    assert EvsortHdf5Reader(path).info.metadata == meta
+    with h5py.File(path) as h:
+        assert h.attrs["metadata"].dtype.kind == "S"
