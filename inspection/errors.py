@@ -41,7 +41,7 @@ class FormatError(EvsortError):
             where = f" line {line}:"
         elif offset is not None:
             where = f" byte {offset}:"
-        super().__init__(f"{self.path}:{where} {reason}")
+        super().__init__(f"{self.path}:{where} {self.reason}")
 
 
 class ConfigError(EvsortError):

@@ -27,13 +27,15 @@ size, mtime), so format detection and the reader share one walk.
 from __future__ import annotations
 
 import gc
+import base64
+import json
 import os
-import pickle
 import select
 import signal
 import sys
 import threading
 import time
+import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -151,7 +153,7 @@ def superblock_version(path) -> int | None:
 
 
 def _plain(value):
-    """An attribute value as picklable plain data."""
+    """An attribute value as plain Python data (numbers, str, bytes, lists)."""
     if isinstance(value, np.ndarray):
         if value.shape == ():
             return _plain(value[()])
@@ -307,12 +309,12 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
     # thread is inside libhdf5 (or holds its lock) in the copy the child starts from.
     with phil:
         pid = os.fork()
-    if pid == 0:  # child: walk, send the pickled result, never return into the parent's code
+    if pid == 0:  # child: walk, send the result as JSON, never return into the parent's code
         os.close(rfd)
         try:
             gc.disable()  # a collection would touch (and copy) every page of the parent's heap
             _quiet_child()
-            payload = pickle.dumps(_walk(path), protocol=pickle.HIGHEST_PROTOCOL)
+            payload = _encode(_walk(path))
             view = memoryview(payload)
             while view:
                 view = view[os.write(wfd, view):]
@@ -347,7 +349,7 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
                                      "(a loop in corrupt metadata?); the file is corrupt")
     # Reaped now, not later: a zombie left behind would surprise a caller's own os.wait().
     wstatus = _reap(pid)
-    result = _unpickle(b"".join(chunks))
+    result = _decode_sent(b"".join(chunks))
     if result is not None:
         return result
     if wstatus is not None and os.WIFSIGNALED(wstatus):
@@ -356,13 +358,99 @@ def _walk_in_child(path: str) -> Hdf5Layout | _OpenFailed:
     raise CorruptHdf5Error(path, "libhdf5 stopped while reading the file's structure; the file is corrupt")
 
 
-def _unpickle(payload: bytes):
+def _decode_sent(payload: bytes):
     if not payload:
         return None
     try:
-        return pickle.loads(payload)
-    except Exception:  # noqa: BLE001 - a child that died between writes
+        return _decode(payload)
+    except ValueError:  # a child that died between writes
         return None
+
+
+# The walk's result crosses the process boundary as JSON: data, never code (no pickle).
+def _tag(v):
+    """An attribute value (as :func:`_plain` leaves it) as JSON data; the types JSON lacks are tagged."""
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, bytes):
+        return {"bytes": base64.b64encode(v).decode("ascii")}
+    if isinstance(v, complex):
+        return {"complex": [v.real, v.imag]}
+    if isinstance(v, tuple):
+        return {"tuple": [_tag(x) for x in v]}
+    if isinstance(v, list):
+        return [_tag(x) for x in v]
+    if isinstance(v, (np.generic, np.ndarray)):
+        return _tag(_plain(v))
+    return {"repr": repr(v)}  # an object reference and the like: named, not carried
+
+
+def _untag(v):
+    if isinstance(v, list):
+        return [_untag(x) for x in v]
+    if isinstance(v, dict):
+        ((kind, val),) = v.items()
+        if kind == "bytes":
+            return base64.b64decode(val)
+        if kind == "complex":
+            return complex(*val)
+        if kind == "tuple":
+            return tuple(_untag(x) for x in val)
+        return val
+    return v
+
+
+def _encode(result: "Hdf5Layout | _OpenFailed") -> bytes:
+    if isinstance(result, _OpenFailed):
+        return json.dumps({"open_failed": str(result)}).encode()
+    return json.dumps({
+        "path": result.path,
+        "superblock": result.superblock,
+        "groups": sorted(result.groups),
+        "datasets": {
+            k: {"shape": list(d.shape), "dtype": _dtype_descr(d.dtype),
+                "chunks": None if d.chunks is None else list(d.chunks), "filters": [list(f) for f in d.filters],
+                "stored_chunks": d.stored_chunks, "stored_bytes": d.stored_bytes}
+            for k, d in result.datasets.items()
+        },
+        "attrs": {k: {name: _tag(v) for name, v in a.items()} for k, a in result.attrs.items()},
+        "truncated": result.truncated,
+        "error": result.error,
+        "error_offset": result.error_offset,
+    }).encode()
+
+
+def _decode(payload: bytes) -> "Hdf5Layout | _OpenFailed":
+    """What :func:`_encode` wrote; ValueError when it is not that (a child cut off mid-write)."""
+    try:
+        d = json.loads(payload)
+        if "open_failed" in d:
+            return _OpenFailed(d["open_failed"])
+        datasets = {
+            k: DatasetLayout(tuple(v["shape"]), np.lib.format.descr_to_dtype(_descr(v["dtype"])),
+                             None if v["chunks"] is None else tuple(v["chunks"]),
+                             tuple((int(i), str(n)) for i, n in v["filters"]), int(v["stored_chunks"]), int(v["stored_bytes"]))
+            for k, v in d["datasets"].items()
+        }
+        attrs = {k: {name: _untag(v) for name, v in a.items()} for k, a in d["attrs"].items()}
+        return Hdf5Layout(d["path"], int(d["superblock"]), frozenset(d["groups"]), datasets, attrs,
+                          truncated=bool(d["truncated"]), error=d["error"], error_offset=d["error_offset"])
+    except (KeyError, TypeError, AttributeError) as e:
+        raise ValueError(f"not a walk result: {e}") from None
+
+
+def _dtype_descr(dtype: np.dtype):
+    with warnings.catch_warnings():  # h5py's marks on object dtypes (vlen str) are not carried
+        warnings.simplefilter("ignore", UserWarning)
+        return np.lib.format.dtype_to_descr(dtype)
+
+
+def _descr(v):
+    """A dtype description as numpy wrote it (JSON turned its tuples into lists)."""
+    if isinstance(v, list):
+        return [tuple(_descr(x) if isinstance(x, list) and i == 1 else (tuple(x) if isinstance(x, list) else x)
+                      for i, x in enumerate(f)) for f in v]
+    return v
 
 
 def _reap(pid: int) -> int | None:
@@ -401,7 +489,7 @@ def _walk_in_subprocess(path: str) -> Hdf5Layout | _OpenFailed:
     """Where there is no fork (Windows): the same walk in a fresh interpreter (slower: it imports h5py)."""
     import subprocess
 
-    code = "import pickle, sys; from evsort.inspection.io.hdf5_guard import _walk; sys.stdout.buffer.write(pickle.dumps(_walk(sys.argv[1])))"
+    code = "import sys; from evsort.inspection.io.hdf5_guard import _encode, _walk; sys.stdout.buffer.write(_encode(_walk(sys.argv[1])))"
     try:
         res = subprocess.run([sys.executable, "-c", code, path], capture_output=True,
                              timeout=10 + WALK_TIMEOUT_S + os.path.getsize(path) / WALK_BYTES_PER_S)
@@ -410,7 +498,7 @@ def _walk_in_subprocess(path: str) -> Hdf5Layout | _OpenFailed:
     if res.returncode != 0:
         how = _signal_name(-res.returncode) if res.returncode < 0 else f"exit status {res.returncode:#x}"
         raise CorruptHdf5Error(path, f"libhdf5 crashed ({how}) reading the file's structure; the file is corrupt")
-    return pickle.loads(res.stdout)
+    return _decode(res.stdout)
 
 
 _cache: OrderedDict[tuple, Hdf5Layout | FormatError] = OrderedDict()

@@ -379,3 +379,32 @@ def test_children_are_reaped(tmp_path):
         hdf5_guard.forget(path)
         assert hdf5_guard.inspect(path).walked_in_child
     assert not [c for c in psutil.Process().children() if c.status() == psutil.STATUS_ZOMBIE]
+
+
+def test_the_walk_crosses_the_process_boundary_as_data(tmp_path):
+    """The child's result is JSON (no pickle): every attribute and dtype kind comes back equal."""
+    import json
+
+    import h5py
+
+    p = tmp_path / "odd.h5"
+    cd = np.dtype({"names": ["x", "y", "p", "t"], "formats": ["<u2", "<u2", "<i2", "<i8"], "offsets": [0, 2, 4, 8], "itemsize": 16})
+    with h5py.File(p, "w") as f:
+        f.attrs["c"] = 1 + 2j
+        f.attrs["v"] = np.array([1.5, 2.5])
+        f.attrs["s"] = "text"
+        f.attrs["b"] = np.bytes_(b"\x00\xffab")
+        f.attrs["rec"] = np.zeros(1, [("a", "<i4"), ("b", "<f8")])[0]
+        f.create_dataset("CD/events", data=np.zeros(10, cd), chunks=(4,), maxshape=(None,))
+        f.create_dataset("nested", data=np.zeros(3, [("a", "<f4", (3,)), ("b", [("c", "<i2"), ("d", "S3")])]))
+        f.create_dataset("vs", data=np.array(["a", "bb"], dtype=h5py.string_dtype()))
+    walked = hdf5_guard._walk(str(p))
+    sent = hdf5_guard._encode(walked)
+    json.loads(sent)  # plain JSON
+    back = hdf5_guard._decode(sent)
+    assert back == walked
+    assert back.attrs["/"]["b"] == b"\x00\xffab" and back.attrs["/"]["c"] == 1 + 2j
+    assert back.dataset("CD/events").dtype == cd
+    with pytest.raises(ValueError):
+        hdf5_guard._decode(sent[: len(sent) // 2])
+    assert hdf5_guard._decode_sent(sent[:10]) is None
