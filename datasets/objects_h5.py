@@ -39,6 +39,7 @@ import numpy as np
 
 from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.events import P_DTYPE, T_DTYPE, XY_DTYPE, Events, Frames
+from evsort.inspection.io import hdf5_guard
 from evsort.inspection.objects import TRACK_COLUMNS, ObjectSample
 
 FORMAT_NAME = "evsort.objects"
@@ -444,6 +445,8 @@ def _check_file(path: Path) -> dict:
         raise FormatError(path, "is a directory, not an object data set")
     if not h5py.is_hdf5(path):
         raise FormatError(path, "not an HDF5 file (an object data set is HDF5)", offset=0)
+    # the structure is walked where a corrupt file cannot crash this process (hdf5_guard)
+    hdf5_guard.inspect(path)
     try:
         with h5py.File(path, "r") as f:
             return _read_attrs(path, f)
@@ -796,11 +799,10 @@ def is_object_dataset(path) -> bool:
     try:
         if not h5py.is_hdf5(path):
             return False
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("evsort_format")
-    except OSError:
+        layout = hdf5_guard.inspect(path, partial=True)
+    except (OSError, FormatError):
         return False
-    return (fmt.decode() if isinstance(fmt, bytes) else fmt) == FORMAT_NAME
+    return layout.root_attr_text("evsort_format") == FORMAT_NAME
 
 
 def open_object_dataset(path) -> ObjectDataset:

@@ -320,19 +320,16 @@ def _detect(path: Path) -> tuple[str, _Sniffed]:
 
 def _hdf5_kind(path) -> str:
     """Why an HDF5 file no reader claims is not a recording, in words a user can act on."""
-    try:
-        import h5py
+    from evsort.inspection.io import hdf5_guard
 
-        with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("evsort_format")
-            keys = sorted(f.keys())[:6]
-    except (OSError, RuntimeError, KeyError) as e:
-        return f"HDF5 file that cannot be opened ({e})"
-    if isinstance(fmt, bytes):
-        fmt = fmt.decode(errors="replace")
-    if fmt == "evsort.objects":
+    # through the guard: a damaged file must not crash this process (see hdf5_guard)
+    layout = hdf5_guard.inspect(path, partial=True)
+    if layout.root_attr_text("evsort_format") == "evsort.objects":
         return "a labelled object data set, not a recording; use `evsort dataset info`"
-    return f"HDF5 file without event data evsort knows (top-level groups: {', '.join(keys) or 'none'})"
+    if layout.error is not None:
+        return f"HDF5 file that cannot be read: {layout.error}"
+    top = sorted({name.split("/")[1] for name in [*layout.groups, *layout.datasets] if name != "/"})[:6]
+    return f"HDF5 file without event data evsort knows (top-level groups: {', '.join(top) or 'none'})"
 
 
 def open_recording(path, format: str | None = None, *, repair: bool = False) -> Reader:

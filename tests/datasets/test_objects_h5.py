@@ -248,3 +248,21 @@ def test_iteration_reads_in_bounded_runs(tmp_path, samples, same_sample, monkeyp
     sub = ds.subset([5, 1, 2])  # not back to back in the file: read one by one
     reads.clear()
     assert [s.object_id for s in sub] == [5, 1, 2]
+
+
+def test_damaged_files_are_walked_apart_before_h5py_opens_them(tmp_path, samples, monkeypatch):
+    """Opening goes through hdf5_guard (a libhdf5 crash there would kill the process); damage is a FormatError."""
+    from evsort.inspection.io import hdf5_guard
+
+    p = _write(tmp_path / "objects.h5", samples)
+    walked = []
+    real_inspect = hdf5_guard.inspect
+    monkeypatch.setattr(hdf5_guard, "inspect", lambda path, **kw: walked.append(str(path)) or real_inspect(path, **kw))
+    assert is_object_dataset(p)
+    assert len(ObjectDataset(p)) == len(samples)
+    assert walked and all(w == str(p) for w in walked)
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    assert not is_object_dataset(cut)
+    with pytest.raises(FormatError):
+        ObjectDataset(cut)
