@@ -126,6 +126,20 @@ def _close_tag(buf, n, i, lit):
     return i + 1
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _tag_end(buf, n, i, optional):
+    """Past an optional attribute ``optional="..."``, whitespace and ``>`` at ``i``, or -1."""
+    if _at(buf, n, i, optional):
+        i = _value(buf, n, i + optional.shape[0])
+        if i < 0:
+            return -1
+        i += 1
+    i = _ws(buf, n, i)
+    if i >= n or buf[i] != 62:
+        return -1
+    return i + 1
+
+
 @numba.njit(cache=True, nogil=True)
 def scan_info(buf, out):
     """Scan the infoNode ``buf`` (uint8, NULs at the end removed) into ``out`` (``MAX_STREAMS × COLUMNS`` int64).
@@ -138,16 +152,9 @@ def scan_info(buf, out):
     i = _ws(buf, n, 0)
     if not _at(buf, n, i, _DV_OPEN):
         return NOT_MINE
-    i += _DV_OPEN.shape[0]
-    if _at(buf, n, i, _VERSION):
-        i = _value(buf, n, i + _VERSION.shape[0])
-        if i < 0:
-            return NOT_MINE
-        i += 1
-    i = _ws(buf, n, i)
-    if i >= n or buf[i] != 62:
+    i = _tag_end(buf, n, i + _DV_OPEN.shape[0], _VERSION)
+    if i < 0:
         return NOT_MINE
-    i += 1
     depth = 0
     role[0] = _DV
     found_out = False
@@ -162,16 +169,9 @@ def scan_info(buf, out):
             b = _value(buf, n, a)
             if b < 0:
                 return NOT_MINE
-            i = b + 1
-            if _at(buf, n, i, _PATH):
-                i = _value(buf, n, i + _PATH.shape[0])
-                if i < 0:
-                    return NOT_MINE
-                i += 1
-            i = _ws(buf, n, i)
-            if i >= n or buf[i] != 62:
+            i = _tag_end(buf, n, b + 1, _PATH)
+            if i < 0:
                 return NOT_MINE
-            i += 1
             if depth == MAX_DEPTH:
                 return NOT_MINE
             parent = role[depth]
