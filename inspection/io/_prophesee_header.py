@@ -90,7 +90,7 @@ class PropheseeHeader:
     lines: list[str] = field(default_factory=list)
     _lower: dict[str, str] = field(default_factory=dict, repr=False, compare=False)
     #: the whole file, when :func:`read_header` read all of it (small files): saves a second read
-    whole_file: bytes | None = field(default=None, repr=False, compare=False)
+    whole_file: bytes | bytearray | None = field(default=None, repr=False, compare=False)
     #: size of the file in bytes, as :func:`read_header` found it
     file_size: int = field(default=0, repr=False, compare=False)
 
@@ -194,6 +194,8 @@ class PropheseeHeader:
 
 
 def _int(v) -> int | None:
+    if v is None:
+        return None
     try:
         n = int(str(v).strip())
     except (TypeError, ValueError):
@@ -279,7 +281,9 @@ def read_header(path: Path, *, kind: str, head: bytes | None = None, size: int |
             with open(path, "rb") as f:
                 # 64 KiB: whole small files in one read (kept in ``whole_file``), and
                 # any ordinary header.
-                head = f.read(WHOLE_FILE_BYTES)
+                # into a bytearray: a small file's words are then decoded in place (writable, no copy)
+                head = bytearray(WHOLE_FILE_BYTES)
+                del head[f.readinto(head) :]
                 if size is None:
                     size = os.fstat(f.fileno()).st_size
         except OSError as e:

@@ -199,9 +199,12 @@ class PropheseeRawReader(Reader):
         wb = self.word_bytes
         small = self.header.whole_file
         if small is not None and self.n_words <= BLOCK_WORDS:
-            # The header read took the whole (small) file: decode it from memory
-            # (a writable copy, so the kernel sees the same array type as always).
-            words = np.frombuffer(small, dtype=self.word_dtype, count=self.n_words, offset=self.data_offset).copy()
+            # The header read took the whole (small) file: decode it from memory, in
+            # place when it is writable and aligned (the kernel then sees the array type
+            # it always does), else from a copy (bytes from format detection, an odd header).
+            words = np.frombuffer(small, dtype=self.word_dtype, count=self.n_words, offset=self.data_offset)
+            if not (words.flags.writeable and words.flags.aligned):
+                words = words.copy()
             yield from self._decode_block(words, 0, state, capacity)
             return
         buf = np.empty(min(BLOCK_WORDS, max(self.n_words, 1)) * wb, dtype=np.uint8)
