@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from evsort.inspection.io.aedat4._info import StreamDecl, _parsed, _scanned, _streams, build_info, parse_info
-
-REAL = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "real" / "aedat4"
 
 DECLS = [
     StreamDecl(0, "EVTS", "events", 346, 260, "DAVIS346_00000002", 1589163005536052, "LZ4"),
@@ -48,13 +44,10 @@ def test_dv_layout_goes_through_the_scanner():
 
 
 @pytest.mark.parametrize("name", ["davis346_trimmed_eventvisionlib_sample.aedat4", "dvxplorer_320x240_tonic_sample.aedat4"])
-def test_real_headers_go_through_the_scanner(name):
+def test_real_headers_go_through_the_scanner(real, name):
     from evsort.inspection.io.aedat4._schema import decode_header
 
-    path = REAL / name
-    if not path.exists():
-        pytest.skip("../shared/data/real is not here")
-    raw = path.read_bytes()
+    raw = real(f"aedat4/{name}").read_bytes()
     n = int.from_bytes(raw[14:18], "little")
     xml = decode_header(raw[18 : 18 + n])[2]
     assert _same_as_etree(xml)

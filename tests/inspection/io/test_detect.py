@@ -33,9 +33,7 @@ def test_open_recording_hands_what_detection_read_to_the_reader(tmp_path, fmt):
     from evsort.inspection.io.base import SNIFF_BYTES
     from evsort.inspection.synthetic_recording import producible_formats, write_synthetic_any
 
-    ext = producible_formats().get(fmt)
-    if ext is None:
-        pytest.skip(f"{fmt} cannot be synthesised here")
+    ext = producible_formats()[fmt]  # the repo writes or encodes all four
     # one file shorter than what detection reads, one longer
     for n in (300, 40_000):
         p = write_synthetic_any(tmp_path / f"s{n}{ext}", n, fmt, width=64, height=48, seed=3)
