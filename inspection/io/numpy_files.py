@@ -63,6 +63,9 @@ _X_NAMES = ("x",)
 _Y_NAMES = ("y",)
 _P_NAMES = ("p", "polarity", "pol", "polarities")
 
+#: what reading an archive member raises when the archive is damaged (CRC, inflate, truncation)
+_MEMBER_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error)
+
 
 def _pick(names, cands):
     for c in cands:
@@ -296,7 +299,10 @@ class NumpyReader(Reader):
             raise self.error(f"cannot read NumPy data: {str(e).splitlines()[0] if str(e) else type(e).__name__}", offset=0) from None
         size_from = "given" if width is not None and height is not None else "largest x/y + 1"
         if width is None or height is None:
-            mx, my = _max_xy(self._cols)
+            try:
+                mx, my = _max_xy(self._cols)
+            except _MEMBER_ERRORS as e:  # a damaged archive member shows only when it is read through
+                raise self.error(f"cannot read the events of the archive: {e}") from None
             width = mx + 1 if width is None else width
             height = my + 1 if height is None else height
         streams = ["events"]
@@ -371,12 +377,12 @@ class NumpyReader(Reader):
         step = self.chunk_events
         try:
             fr, im, tr = self._side_streams()
-        except (KeyError, ValueError) as e:
-            raise self.error(f"incomplete side stream in the archive: {e}") from None
+        except (KeyError,) + _MEMBER_ERRORS as e:
+            raise self.error(f"incomplete or damaged side stream in the archive: {e}") from None
         for a in range(0, max(cols.n, 1), step):
             try:
                 t, x, y, p = cols.get(a, a + step)
-            except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+            except _MEMBER_ERRORS as e:
                 raise self.error(f"cannot read events {a}..{a + step} of the archive: {e}") from None
             p = np.asarray(p)
             if p.dtype != np.bool_ and len(p) and not np.isin(p, (-1, 0, 1)).all():

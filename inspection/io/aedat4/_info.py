@@ -27,7 +27,7 @@ _DESCRIPTIONS = {
 }
 
 
-@dataclass
+@dataclass(slots=True)
 class StreamDecl:
     """One stream as the infoNode declares it."""
 
@@ -42,8 +42,8 @@ class StreamDecl:
 
     def as_dict(self) -> dict:
         d = {"id": self.id, "type": self.type, "name": self.name}
-        for key in ("width", "height", "source", "ts_offset", "compression"):
-            v = getattr(self, key)
+        for key, v in (("width", self.width), ("height", self.height), ("source", self.source),
+                       ("ts_offset", self.ts_offset), ("compression", self.compression)):
             if v is not None:
                 d[key] = v
         return d
@@ -53,13 +53,15 @@ def _attrs(node) -> dict[str, str]:
     return {a.get("key"): (a.text or "") for a in node.findall("attr") if a.get("key") is not None}
 
 
-def _int(text: str | None, what) -> int | None:
-    if text is None or text == "":
+def _int(text: str | None, sid, key: str) -> int | None:
+    """``text`` as an integer (None when absent or empty); ``key`` of stream ``sid`` names it in the error."""
+    if not text:
         return None
     try:
         return int(text)
     except ValueError:
-        raise ValueError(f"{what() if callable(what) else what} is {text!r}, not an integer") from None
+        what = "stream id" if sid is None else f"stream {sid} {key}"
+        raise ValueError(f"{what} is {text!r}, not an integer") from None
 
 
 def parse_info(xml: bytes) -> list[StreamDecl]:
@@ -70,7 +72,7 @@ def parse_info(xml: bytes) -> list[StreamDecl]:
     """
     xml = xml.rstrip(b"\0")
     found = _scanned(xml)
-    return _streams(found if found is not None else _parsed(xml))
+    return streams_from_rows(found if found is not None else _parsed(xml))
 
 
 # Both ways give, per stream node, its name and the values of _info_scan.KEYS (None: absent).
@@ -82,7 +84,11 @@ def _scanned(xml: bytes) -> list[list[str | None]] | None:
         return None
     if n == scan.NO_OUTINFO:
         raise ValueError("stream description has no outInfo node")
-    text = xml.decode("ascii")  # the scanner accepts ASCII only
+    return scanned_rows(xml.decode("ascii"), out, n)  # the scanner accepts ASCII only
+
+
+def scanned_rows(text: str, out: np.ndarray, n: int) -> list[list[str | None]]:
+    """Per stream node, the texts of the spans :func:`._info_scan.scan_info` put in ``out``."""
     return [[text[a:b] if a >= 0 else None for a, b in zip(row[::2], row[1::2])] for row in out[:n].tolist()]
 
 
@@ -106,11 +112,12 @@ def _parsed(xml: bytes) -> list[list[str | None]]:
     return found
 
 
-def _streams(found: list[list[str | None]]) -> list[StreamDecl]:
+def streams_from_rows(found: list[list[str | None]]) -> list[StreamDecl]:
+    """The declarations of per-stream rows (of the scanner or of ``xml.etree``); ValueError when they are wrong."""
     streams: list[StreamDecl] = []
     ids: set[int] = set()
     for name, compression, out_name, kind, size_x, size_y, source, ts_offset in found:
-        sid = _int(name, "stream id")
+        sid = _int(name, None, "id")
         if sid is None:
             raise ValueError("a stream node has no id")
         if sid in ids:
@@ -122,10 +129,10 @@ def _streams(found: list[list[str | None]]) -> list[StreamDecl]:
                 sid,
                 kind,
                 out_name or KNOWN_TYPES.get(kind, kind.lower() or f"stream{sid}"),
-                _int(size_x, lambda: f"stream {sid} sizeX"),
-                _int(size_y, lambda: f"stream {sid} sizeY"),
+                _int(size_x, sid, "sizeX"),
+                _int(size_y, sid, "sizeY"),
                 source or None,
-                _int(ts_offset, lambda: f"stream {sid} tsOffset"),
+                _int(ts_offset, sid, "tsOffset"),
                 compression or None,
             )
         )

@@ -14,6 +14,7 @@ when the table is small and has those fields.
 
 from __future__ import annotations
 
+import io
 import mmap
 import os
 import struct
@@ -32,7 +33,9 @@ from evsort.inspection.io.aedat4._event_runs import (
 )
 from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError, root_error
 from evsort.inspection.io.aedat4._lz4frame import FRAME_ERROR, FRAME_TRAILING, FrameDecoder
-from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_info
+from evsort.inspection.io.aedat4 import _info_scan as scan
+from evsort.inspection.io.aedat4._header_scan import MAGIC, MORE_BYTES, scan_header
+from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_info, scanned_rows, streams_from_rows
 from evsort.inspection.io.aedat4._pending import PendingChunk
 from evsort.inspection.io.aedat4._prefetch import ordered_map, prefetch
 from evsort.inspection.io.aedat4._schema import (
@@ -44,10 +47,11 @@ from evsort.inspection.io.aedat4._schema import (
 )
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
-MAGIC = b"#!AER-DAT4.0\r\n"
 _PACKET_HEADER = struct.Struct("<ii")
 #: headers longer than this are corrupt, not real (DV's are a few KiB)
 _MAX_HEADER = 64 << 20
+#: bytes read at first for the header (DV's are ~3 KiB; a longer one is read on)
+_HEAD_BYTES = 8 << 10
 #: the data table is read up front only when at most this large
 _MAX_TABLE = 16 << 20
 #: data sections at least this long are read and decompressed ahead in a worker thread
@@ -134,15 +138,31 @@ class Aedat4Reader(Reader):
         if unknown:
             raise ConfigError(f"unknown AEDAT4 stream names {sorted(unknown)}; use {sorted(KNOWN_TYPES.values())}")
         self._wanted = wanted
+        self._size = self.file_stat.st_size
+        # unbuffered: the header and the table are one read each; the first stream takes the
+        # handle over (one open per read of a small file, a fifth of its time otherwise)
+        self._file = None
         try:
-            self._size = self.file_stat.st_size
-            with open(self.path, "rb") as f:
-                self._read_header(f)
-                table = self._read_table(f)
+            f = self._file = open(self.path, "rb", buffering=0)
+            self._read_header(f)
+            table = self._read_table(f)
         except OSError as e:
+            self.close()
             raise self.error(f"cannot read: {e.strerror or e}") from None
+        except BaseException:
+            self.close()
+            raise
         self._table_totals = table
         self.info = self._stream_info(table)
+
+    def close(self) -> None:
+        """Release the file when no stream took it over (a stream closes its own when it ends)."""
+        f, self._file = getattr(self, "_file", None), None
+        if f is not None:
+            f.close()
+
+    def __del__(self):
+        self.close()
 
     # header ------------------------------------------------------------------------
     @classmethod
@@ -150,6 +170,27 @@ class Aedat4Reader(Reader):
         return head.startswith(MAGIC)
 
     def _read_header(self, f) -> None:
+        """The header's fields and streams: in one compiled pass when it is clean, else checked step by step."""
+        head = self.sniffed_head
+        if head is None:
+            head = f.read(_HEAD_BYTES)
+        fields = np.empty(5, np.int64)
+        rows = np.empty((scan.MAX_STREAMS, scan.COLUMNS), np.int64)
+        n = scan_header(np.frombuffer(head, np.uint8), _MAX_HEADER, fields, rows)
+        if n == MORE_BYTES and len(head) == _HEAD_BYTES:  # a long header: read the rest of it
+            head += f.read(len(MAGIC) + 4 + int(fields[0]) - len(head))
+            n = scan_header(np.frombuffer(head, np.uint8), _MAX_HEADER, fields, rows)
+        if n < 0:
+            f.seek(0)
+            return self._read_header_checked(f)
+        length, code, table_pos, a, b = fields.tolist()
+        try:
+            streams = streams_from_rows(scanned_rows(head[a:b].decode("ascii"), rows, n))
+        except ValueError as e:
+            raise self.error(f"header: {e}", offset=len(MAGIC) + 4) from None
+        self._take_header(code, table_pos, streams, len(MAGIC) + 4 + length)
+
+    def _read_header_checked(self, f) -> None:
         head = f.read(len(MAGIC) + 4)
         if not head:
             raise self.error("file is empty", offset=0)
@@ -169,15 +210,19 @@ class Aedat4Reader(Reader):
             code, table_pos, xml = decode_header(body)
         except FlatbufferError as e:
             raise self.error(f"corrupt IOHeader: {e.reason}", offset=len(head) + e.position) from None
-        if code not in COMPRESSION_NAMES:
-            raise self.error(f"unknown compression code {code} in the header", offset=len(head))
         try:
             streams = parse_info(xml)
         except ValueError as e:
             raise self.error(f"header: {e}", offset=len(head)) from None
+        self._take_header(code, table_pos, streams, len(head) + n)
+
+    def _take_header(self, code: int, table_pos: int, streams: list[StreamDecl], data_start: int) -> None:
+        at = len(MAGIC) + 4  # where the IOHeader starts: errors about its content point there
+        if code not in COMPRESSION_NAMES:
+            raise self.error(f"unknown compression code {code} in the header", offset=at)
         self._compression = code
         self._decompress = Decompressor(code)
-        self._data_start = len(head) + n
+        self._data_start = data_start
         self._table_position = table_pos
         # packets end where the data table begins; without a table, at the end of the file
         has_table = self._data_start <= table_pos <= self._size
@@ -192,9 +237,9 @@ class Aedat4Reader(Reader):
         self._chosen = chosen
         size_from = chosen.get("EVTS") or chosen.get("FRME")
         if size_from is None:
-            raise self.error("header declares neither an event nor a frame stream", offset=len(head))
+            raise self.error("header declares neither an event nor a frame stream", offset=at)
         if not size_from.width or not size_from.height or size_from.width < 0 or size_from.height < 0:
-            raise self.error(f"stream {size_from.id} ({size_from.type}) declares no valid sizeX/sizeY", offset=len(head))
+            raise self.error(f"stream {size_from.id} ({size_from.type}) declares no valid sizeX/sizeY", offset=at)
         self._width, self._height = size_from.width, size_from.height
 
     def _read_table(self, f) -> dict | None:
@@ -283,12 +328,13 @@ class Aedat4Reader(Reader):
 
     # streaming ---------------------------------------------------------------------
     def _open_at_packets(self):
-        """The file, opened and placed at its first packet."""
+        """The file, placed at its first packet: the handle the header was read with, when no stream took it yet."""
+        raw, self._file = self._file, None
         try:
-            f = open(self.path, "rb")
+            f = open(self.path, "rb") if raw is None else io.BufferedReader(raw)
+            f.seek(self._data_start)
         except OSError as e:
             raise self.error(f"cannot open: {e.strerror or e}") from None
-        f.seek(self._data_start)
         return f
 
     def _raw_packets(self) -> Iterator[tuple[int, int, str, bytes]]:

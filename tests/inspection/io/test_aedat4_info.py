@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from evsort.inspection.io.aedat4._info import StreamDecl, _parsed, _scanned, _streams, build_info, parse_info
+from evsort.inspection.io.aedat4._info import StreamDecl, _parsed, _scanned, build_info, streams_from_rows, parse_info
 
 DECLS = [
     StreamDecl(0, "EVTS", "events", 346, 260, "DAVIS346_00000002", 1589163005536052, "LZ4"),
@@ -25,7 +25,7 @@ def _outcome(fn, xml: bytes):
 
 
 def _by_etree(xml: bytes):
-    return _streams(_parsed(xml.rstrip(b"\0")))
+    return streams_from_rows(_parsed(xml.rstrip(b"\0")))
 
 
 def _same_as_etree(xml: bytes) -> bool:

@@ -190,3 +190,29 @@ def test_float_arrays_need_whole_pixels_and_fortran_order_works(tmp_path):
     np.save(tmp_path / "F.npy", b)
     ev = NumpyReader(tmp_path / "F.npy", columns="xytp").read_all().events
     assert ev.x.tolist() == [1, 2, 3] and ev.t.tolist() == [10, 20, 30] and ev.p.tolist() == [-1, 1, 1]
+
+
+@pytest.mark.parametrize("member", ["x", "frames_t"])
+@pytest.mark.parametrize("sized", [True, False])
+def test_a_member_whose_crc_fails_is_a_format_error(tmp_path, member, sized):
+    """A damaged byte inside a stored member only shows at the member's end (zip's CRC check):
+    as a FormatError, when the sensor size must be found from the events (read in the
+    constructor), and when the events or the side streams are streamed."""
+    n = 5000
+    rng = np.random.default_rng(0)
+    cols = {"t": np.arange(n, dtype=np.int64), "x": rng.integers(0, 100, n).astype(np.uint16),
+            "y": rng.integers(0, 80, n).astype(np.uint16), "p": np.ones(n, np.int8),
+            "frames_t": np.arange(3, dtype=np.int64), "frames_images": np.zeros((3, 8, 8), np.uint8)}
+    if sized:
+        cols["meta"] = np.array(json.dumps({"width": 100, "height": 80}))
+    path = tmp_path / "s.npz"
+    np.savez(path, **cols)  # stored, not deflated: one byte changed keeps every header intact
+    data = bytearray(path.read_bytes())
+    # a byte of the member's array data, past its .npy header
+    at = data.index(cols[member].tobytes()[:64]) + 40
+    data[at] ^= 0x01
+    path.write_bytes(bytes(data))
+    with pytest.raises(FormatError, match="s.npz") as e:
+        with open_recording(path) as r:
+            r.read_all()
+    assert "CRC" in str(e.value)
