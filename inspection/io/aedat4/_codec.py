@@ -35,26 +35,28 @@ def compression_code(name: str) -> int:
     return COMPRESSION_CODES[key]
 
 
-class Decompressor:
-    """Decompresses packets of one file; safe to call from several threads at once.
+#: one zstd context per thread, shared by the files it reads (zstandard's contexts are not thread-safe)
+_zstd_local = threading.local()
 
-    A zstd context is kept per thread (zstandard's contexts are not thread-safe).
-    """
+
+class Decompressor:
+    """Decompresses packets of one file; safe to call from several threads at once."""
+
+    __slots__ = ("code",)
 
     def __init__(self, code: int):
         if code not in COMPRESSION_NAMES:
             raise ValueError(f"unknown compression code {code}")
         self.code = code
-        self._local = threading.local()
 
     def __call__(self, data: bytes) -> bytes:
         if self.code == 0:
             return data
         if self.code in (1, 2):
             return decompress_lz4_checked(data)
-        dctx = getattr(self._local, "zstd", None)
+        dctx = getattr(_zstd_local, "dctx", None)
         if dctx is None:
-            dctx = self._local.zstd = zstandard.ZstdDecompressor()
+            dctx = _zstd_local.dctx = zstandard.ZstdDecompressor()
         try:
             obj = dctx.decompressobj()
             out = obj.decompress(data)

@@ -17,7 +17,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from evsort.inspection.io.aedat4 import _info_scan
 from evsort.inspection.io.aedat4._info_scan import scan_info
+from evsort.inspection.numba_cache import drop_stale_cache
 
 MAGIC = b"#!AER-DAT4.0\r\n"
 _MAGIC = np.frombuffer(MAGIC, np.uint8).copy()
@@ -122,3 +124,7 @@ def scan_header(head, max_header, fields, out):
     fields[3] = a
     fields[4] = b
     return streams
+
+
+# scan_header embeds scan_info (see drop_stale_cache)
+drop_stale_cache([scan_header], [_info_scan.__file__])

@@ -28,12 +28,13 @@ identifier names its type:
 from __future__ import annotations
 
 import struct
+import threading
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-from evsort.inspection.io.aedat4 import _flatbuffers
+from evsort.inspection.io.aedat4 import _flatbuffers, _lz4frame
 from evsort.inspection.io.aedat4._flatbuffers import (
     FlatbufferError,
     Table,
@@ -397,6 +398,40 @@ def data_table_totals(buf, ids: np.ndarray, first: int, last: int):
     return tuple(rest)
 
 
+@numba.njit(cache=True, nogil=True)
+def _lz4_table_totals(fn, ctx, src, scratch, sizes, opts, ids, first, last, index, size, column, row_size):
+    outcome, m, _ = _lz4frame.frame_into(fn, ctx, src, scratch, sizes, opts)
+    if outcome != _lz4frame.FRAME_OK:
+        z = np.zeros(0, np.int64)
+        b = np.zeros(0, np.bool_)
+        return -1, np.int64(outcome), False, z, z, z, z, b, b
+    return _table_totals(scratch[:m], ids, first, last, index, size, column, row_size)
+
+
+#: decompressed bytes of a data table that :func:`lz4_data_table_totals` takes (~28 per packet)
+_TABLE_SCRATCH_BYTES = 256 << 10
+_scratch = threading.local()
+
+
+def lz4_data_table_totals(raw, ids: np.ndarray, first: int, last: int):
+    """:func:`data_table_totals` of an LZ4-compressed table, decompressed and summed in one kernel call.
+
+    Returns None when that does not go cleanly — a frame that does not decompress
+    or outgrows the scratch buffer, a malformed table — and the caller goes the
+    checked way (:class:`._codec.Decompressor`, then :func:`data_table_totals`),
+    which says what is wrong. Needs :func:`._lz4frame.available`.
+    """
+    dec = _lz4frame.thread_decoder()
+    scratch = getattr(_scratch, "buf", None)
+    if scratch is None:
+        scratch = _scratch.buf = np.empty(_TABLE_SCRATCH_BYTES, np.uint8)
+    code, where, *rest = _lz4_table_totals(dec.fn, dec.ctx, np.frombuffer(raw, np.uint8), scratch, dec.sizes, dec.opts,
+                                           ids, first, last, _FTAB_INDEX, _FTAB_SIZE, _FTAB_COLUMN, _FTAB_ROW)
+    if code == -1:
+        dec.renew()  # a failed frame leaves the context mid-way
+    return None if code else tuple(rest)
+
+
 def _encode_table_vector(identifier: bytes, elem_vtable: bytes, elems: np.ndarray) -> bytearray:
     """A size-prefixed buffer whose root table's field 0 is a vector of tables.
 
@@ -539,5 +574,6 @@ __all__ = [
 ]
 
 
-# unpack_event_packet embeds _flatbuffers' kernels (see drop_stale_cache)
+# these kernels embed kernels of other files (see drop_stale_cache)
 drop_stale_cache([unpack_event_packet, _table_totals], [_flatbuffers.__file__])
+drop_stale_cache([_lz4_table_totals], [_flatbuffers.__file__, _lz4frame.__file__])

@@ -44,6 +44,7 @@ from evsort.inspection.io.aedat4._schema import (
     decode_header,
     decode_imu,
     decode_triggers,
+    lz4_data_table_totals,
 )
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
@@ -257,9 +258,14 @@ class Aedat4Reader(Reader):
         f.seek(self._table_position)
         raw = f.read(n)
         ids = np.array(sorted(self._by_id), np.int64)
+        first, last = self._data_start + 8, self._data_end
+        totals = None
+        if self._compression in (1, 2) and _lz4frame.available():
+            totals = lz4_data_table_totals(raw, ids, first, last)
         try:
-            ok, packets, elements, t0, t1, has_el, has_t = data_table_totals(
-                self._decompress(raw), ids, self._data_start + 8, self._data_end)
+            if totals is None:
+                totals = data_table_totals(self._decompress(raw), ids, first, last)
+            ok, packets, elements, t0, t1, has_el, has_t = totals
         except (CodecError, FlatbufferError) as e:
             # streaming does not need the table; the error is raised after the last packet
             self._table_note = f"unreadable ({e})"
@@ -287,15 +293,16 @@ class Aedat4Reader(Reader):
         chosen = self._chosen
         streams = [KNOWN_TYPES[k] for k in ("EVTS", "FRME", "IMUS", "TRIG") if k in chosen]
         first = chosen.get("EVTS") or chosen.get("FRME")
+        described = [s.as_dict() for s in self._streams]
         meta: dict = {
             "camera": first.source,
             "compression": COMPRESSION_NAMES[self._compression],
-            "streams": [s.as_dict() for s in self._streams],
+            "streams": described,
             "data_table": self._table_note,
         }
         if first.ts_offset is not None:
             meta["ts_offset_us"] = first.ts_offset
-        skipped = [s.as_dict() for s in self._streams if chosen.get(s.type) is not s]
+        skipped = [dict(d) for s, d in zip(self._streams, described) if chosen.get(s.type) is not s]
         if skipped:
             meta["skipped_streams"] = skipped
         count = duration = None

@@ -595,6 +595,42 @@ def test_inconsistent_data_table_is_not_trusted(tmp_path, synthetic_file):
         assert r.read_all().events == ev
 
 
+def test_the_one_call_table_sum_equals_the_checked_one():
+    """The data table decompressed and summed in one kernel call gives what decompressing and then
+    summing gives; a table too long for its scratch buffer, or a broken frame, is left to that way."""
+    from evsort.inspection.io.aedat4._codec import Compressor, decompress_lz4_checked
+    from evsort.inspection.io.aedat4._schema import (
+        _TABLE_SCRATCH_BYTES, DATA_TABLE_DTYPE, data_table_totals, encode_data_table, lz4_data_table_totals)
+
+    rng = np.random.default_rng(3)
+    ids = np.array([0, 1, 2, 5], np.int64)
+    first, last = 100, 10**6
+    for n in (0, 1, 7, 3000, 12000):
+        e = np.zeros(n, DATA_TABLE_DTYPE)
+        e["stream_id"] = rng.choice([0, 1, 2], n)
+        # a few entries outside the packets: the answer is "not consistent", the same both ways
+        e["byte_offset"] = rng.integers(first, last + (n > 3000) * 10, n)
+        e["num_elements"] = rng.integers(0, 5000, n)
+        e["t_start"] = rng.integers(0, 10**9, n)
+        e["t_end"] = e["t_start"] + rng.integers(0, 10**4, n)
+        raw = bytes(Compressor(1)(encode_data_table(e)))
+        want = data_table_totals(decompress_lz4_checked(raw), ids, first, last)
+        got = lz4_data_table_totals(raw, ids, first, last)
+        if 48 * n + 64 > _TABLE_SCRATCH_BYTES:
+            assert got is None
+            continue
+        assert got[0] == want[0] and all(np.array_equal(a, b) for a, b in zip(got[1:], want[1:]))
+        assert want[0] == (n <= 3000) and (n == 0 or want[2].sum() == e["num_elements"].sum() or not want[0])
+    short = encode_data_table(np.zeros(3, DATA_TABLE_DTYPE))
+    good = bytes(Compressor(1)(short))
+    for broken in (good[:-3], good[:6], b"\x04\x22\x4d\x18" + bytes(20), good + b"x"):
+        assert lz4_data_table_totals(broken, ids, 0, 10) is None
+    # a frame that decompresses to something other than a table: also the checked way's to describe
+    assert lz4_data_table_totals(bytes(Compressor(1)(b"not a table at all")), ids, 0, 10) is None
+    # and the thread's decoder works on after every failure
+    assert lz4_data_table_totals(good, ids, 0, 10)[0] is True
+
+
 def test_dv_processing_reads_colour_frames(tmp_path):
     rng = np.random.default_rng(5)
     images = rng.integers(0, 256, (2, 12, 10, 3), dtype=np.uint8)
