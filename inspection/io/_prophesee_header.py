@@ -71,6 +71,21 @@ _HEADER_LINES = re.compile(
 )
 
 
+#: header keys (lower case: keys compare without regard to case) -> metadata names, first found wins
+_METADATA_KEYS = (
+    ("serial_number", "serial"),
+    ("plugin_name", "plugin"),
+    ("date", "date"),
+    ("integrator_name", "integrator"),
+    ("firmware_version", "firmware"),
+    ("system_id", "system_id"),
+    ("camera_integrator_name", "integrator"),
+    ("generation", "sensor_generation"),
+    ("sensor_generation", "sensor_generation"),
+    ("sensor_name", "sensor"),
+)
+
+
 @dataclass
 class PropheseeHeader:
     """A parsed ``%`` header.
@@ -154,20 +169,11 @@ class PropheseeHeader:
 
     def metadata(self) -> dict:
         """The header's descriptive fields under stable names (serial, plugin, date, ...)."""
+        self.get("")  # brings the lower-case index up to date
+        lower = self._lower
         out: dict = {}
-        for key, name in (
-            ("serial_number", "serial"),
-            ("plugin_name", "plugin"),
-            ("Date", "date"),
-            ("integrator_name", "integrator"),
-            ("firmware_version", "firmware"),
-            ("system_ID", "system_id"),
-            ("camera_integrator_name", "integrator"),
-            ("generation", "sensor_generation"),
-            ("sensor_generation", "sensor_generation"),
-            ("sensor_name", "sensor"),
-        ):
-            v = self.get(key)
+        for key, name in _METADATA_KEYS:
+            v = lower.get(key)
             if v is not None and name not in out:
                 out[name] = v
         return out
@@ -221,13 +227,17 @@ def parse_header(data: bytes) -> PropheseeHeader | None:
     lines, fields, lower = hdr.lines, hdr.fields, hdr._lower
     for line in data[:pos].decode("latin-1").split("\n"):
         text = line[1:].strip()
-        if not line or text.lower() == "end":
+        if not text:
+            if line:
+                lines.append(text)
+            continue
+        if len(text) == 3 and text.lower() == "end":
             continue
         lines.append(text)
-        if not text:
-            continue
-        key, *value = text.split(None, 1)
-        value = value[0].strip() if value else ""
+        # split() eats the whitespace run after the key, and the text is stripped: no more strip
+        parts = text.split(None, 1)
+        key = parts[0]
+        value = parts[1] if len(parts) == 2 else ""
         fields[key] = value
         lower[key.lower()] = value
     return hdr
@@ -278,11 +288,11 @@ def read_header(path: Path, *, kind: str, head: bytes | None = None, size: int |
         hdr = None if hdr is None else replace(hdr)  # the sniffed one stays as it was
     else:
         try:
-            with open(path, "rb") as f:
-                # 64 KiB: whole small files in one read (kept in ``whole_file``), and
-                # any ordinary header.
-                # into a bytearray: a small file's words are then decoded in place (writable, no copy)
-                head = bytearray(WHOLE_FILE_BYTES)
+            # unbuffered: one read; 64 KiB: whole small files in one read (kept in
+            # ``whole_file``), and any ordinary header; into a bytearray: a small
+            # file's words are then decoded in place (writable, no copy)
+            with open(path, "rb", buffering=0) as f:
+                head = bytearray(WHOLE_FILE_BYTES if size is None else min(size + 1, WHOLE_FILE_BYTES))
                 del head[f.readinto(head) :]
                 if size is None:
                     size = os.fstat(f.fileno()).st_size
