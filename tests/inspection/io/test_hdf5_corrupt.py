@@ -344,13 +344,17 @@ def unchecksummed_files(tmp_path_factory):
 
 @pytest.mark.parametrize("kind", ["legacy", "metavision"])
 @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(flips=st.lists(st.tuples(st.integers(0, 12_000), st.integers(0, 7)), min_size=1, max_size=4))
-def test_random_metadata_flips_of_unchecksummed_files_are_errors_or_events(unchecksummed_files, tmp_path, kind, flips):
-    """In this process (a crash here kills pytest: the point). The first 12 kB are mostly metadata."""
+@given(flips=st.lists(st.tuples(st.integers(0, 12_000), st.integers(0, 7)), min_size=1, max_size=4),
+       cut=st.one_of(st.none(), st.integers(0, 40_000)))
+def test_random_metadata_flips_of_unchecksummed_files_are_errors_or_events(unchecksummed_files, tmp_path, kind, flips, cut):
+    """In this process (a crash here kills pytest: the point). The first 12 kB are mostly metadata;
+    some examples also cut the file short (the fuzz test of every format cuts checksummed files only)."""
     data = bytearray(unchecksummed_files[kind])
     for pos, bit in flips:
-        data[pos] ^= 1 << bit
-    path = tmp_path / f"{kind}-{abs(hash(tuple(flips)))}.h5"
+        data[pos % len(data)] ^= 1 << bit
+    if cut is not None:
+        del data[cut:]
+    path = tmp_path / f"{kind}-{abs(hash((tuple(flips), cut)))}.h5"
     path.write_bytes(bytes(data))
     monkey = pytest.MonkeyPatch()
     monkey.setattr(hdf5_guard, "WALK_TIMEOUT_S", 3.0)  # hangs of libhdf5 end as errors sooner
