@@ -76,26 +76,40 @@ def _read_faery(path: Path) -> int:
     return n
 
 
-def time_reader(impl: str, path: Path, fmt: str, label: str, repeat: int) -> BenchRow | None:
-    """Best of ``repeat`` reads of ``path`` by ``impl`` after one warm-up; None when the peer is absent or fails."""
+def time_readers(impls: tuple[str, ...], path: Path, fmt: str, label: str, repeat: int) -> list[BenchRow]:
+    """Best read of ``path`` by each of ``impls`` (evsort and peers), in alternating rounds.
+
+    Each implementation reads once to warm up (numba kernels, page cache); a peer
+    that is absent or cannot read the file is left out (and said so). Rounds run
+    every implementation once, so each starts with caches the others used and a
+    change of the machine's load hits all; short files get more rounds (up to 50,
+    about a quarter second each), as in the AEDAT4 and Prophesee benchmarks.
+    """
     fns = {
         "evsort": lambda: _read_evsort(path),
         "dv-processing": lambda: _read_dv(path),
         "expelliarmus": lambda: _read_expelliarmus(path, fmt),
         "faery": lambda: _read_faery(path),
     }
-    fn = fns[impl]
-    try:
-        fn()  # warm-up: numba kernels, page cache
-        n, s = best_of(fn, repeat)
-    except ImportError:
-        return None
-    except EvsortError:
-        raise
-    except Exception as e:  # a peer that cannot read this file is reported, not fatal
-        _warn(f"{impl} cannot read {path.name}: {type(e).__name__}: {e}")
-        return None
-    return BenchRow(f"read {fmt}", impl, n, s, extra={"file": label})
+    best: dict[str, tuple[int, float]] = {}
+    for impl in impls:
+        fn = fns[impl]
+        try:
+            best[impl] = best_of(fn, 1)  # the warm-up read
+        except ImportError:
+            continue
+        except EvsortError:
+            raise
+        except Exception as e:  # a peer that cannot read this file is reported, not fatal
+            _warn(f"{impl} cannot read {path.name}: {type(e).__name__}: {e}")
+    slowest = max((sec for _, sec in best.values()), default=0.0)
+    rounds = max(repeat, min(50, int(0.25 / max(slowest, 1e-4))))
+    for _ in range(rounds):
+        for impl in best:
+            n, sec = best_of(fns[impl], 1)
+            if sec < best[impl][1]:
+                best[impl] = (n, sec)
+    return [BenchRow(f"read {fmt}", impl, n, sec, extra={"file": label}) for impl, (n, sec) in best.items()]
 
 
 def _helper(fmt: str):
@@ -145,10 +159,7 @@ def bench_files(files: list[tuple[str, Path, str]], repeat: int, prophesee_synth
                     raise
                 except Exception as e:
                     _warn(f"bench_aedat4 failed on {p.name} ({type(e).__name__}: {e}); timing here")
-            for impl in ("evsort", *PEER_FORMATS.get(fmt, ())):
-                r = time_reader(impl, p, fmt, label, repeat)
-                if r is not None:
-                    rows.append(r)
+            rows += time_readers(("evsort", *PEER_FORMATS.get(fmt, ())), p, fmt, label, repeat)
     return rows
 
 
