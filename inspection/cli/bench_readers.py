@@ -322,7 +322,7 @@ def bench_readers(
     files: list[Path] = typer.Option(None, "--files", help="Recordings to read instead of the default inputs (repeat the option)."),
     events: int = typer.Option(2_000_000, "--events", help="Events in each synthetic speed-test recording."),
     memory_events: int = typer.Option(2_500_000, "--memory-events", help="Events in the shorter memory-test recording (the other has 10×)."),
-    repeat: int = typer.Option(3, "--repeat", help="Timed runs per reader; the best counts."),
+    repeat: int = typer.Option(3, "--repeat", help="Timed rounds, each reader once per round (short files get more, up to 50); the best read counts."),
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure peak memory on a file and one 10× longer."),
     real: bool = typer.Option(True, "--real/--no-real", help="Also read the real samples under ../shared/data/real when present."),
 ):
