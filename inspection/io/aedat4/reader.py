@@ -405,13 +405,12 @@ class Aedat4Reader(Reader):
         except CodecError as e:
             raise self.error(f"{kind} packet of stream {sid}: {e}", offset=pos) from None
 
-    def _packets(self) -> Iterator[tuple[int, int, str, bytes]]:
-        """``(file offset, stream id, type, decompressed payload)`` of the streams read, in file order.
+    def _packets(self, raw: Iterator[tuple[int, int, str, bytes]]) -> Iterator[tuple[int, int, str, bytes]]:
+        """``(file offset, stream id, type, decompressed payload)`` of the packets ``raw`` (:meth:`_raw_packets`).
 
         Long files are read one batch ahead in a worker thread; with spare cores
         the decompression is spread over a few more threads.
         """
-        raw = self._raw_packets()
         data_bytes = self._data_end - self._data_start
         if data_bytes < _PREFETCH_MIN_BYTES:
             return map(self._inflate, raw)
@@ -456,7 +455,8 @@ class Aedat4Reader(Reader):
 
     def _chunks_by_packet(self, pending: PendingChunk) -> Iterator[RecordingChunk]:
         """One packet at a time through Python (Zstandard files, or no direct liblz4)."""
-        packets = self._packets()
+        raw = self._raw_packets()
+        packets = self._packets(raw)
         try:
             for pos, sid, kind, buf in packets:
                 if kind == "EVTS":
@@ -473,6 +473,7 @@ class Aedat4Reader(Reader):
             close = getattr(packets, "close", None)
             if close is not None:
                 close()
+            raw.close()  # the file now, not when a garbage collection reaches the generator
 
     # event packets in runs ------------------------------------------------------------
     def _runs_possible(self) -> bool:

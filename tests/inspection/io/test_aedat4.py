@@ -4,6 +4,8 @@ bounded chunks, and bad input that must end in a FormatError with an offset."""
 
 from __future__ import annotations
 
+import gc
+import os
 import struct
 from pathlib import Path
 
@@ -640,3 +642,41 @@ def test_dv_processing_reads_colour_frames(tmp_path):
     ref = _dv_read(path)
     assert [f[0] for f in ref["frames"]] == [5, 9] and [f[1] for f in ref["frames"]] == [2, 3]
     assert all(np.array_equal(img, want) for (_, _, img), want in zip(ref["frames"], images))
+
+
+def _open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="counts descriptors through /proc (Linux)")
+def test_the_header_handle_is_taken_over_by_the_first_stream_and_always_released(synthetic_file):
+    path, chunk = synthetic_file
+    gc.collect()
+    before = _open_fds()
+    r = Aedat4Reader(path)
+    assert _open_fds() == before + 1  # the handle the header was read with, kept for the first stream
+    a, b = r.chunks(), r.chunks()
+    first = next(a)  # the first stream takes it over...
+    second = next(b)  # ...the second one opens its own
+    assert first.events == second.events
+    rest_a = [first] + list(a)
+    rest_b = [second] + list(b)
+    assert Events.concatenate([c.events for c in rest_a], 346, 260) == chunk.events
+    assert Events.concatenate([c.events for c in rest_b], 346, 260) == chunk.events
+    assert _open_fds() == before  # both streams closed theirs at the end
+    assert len(r.read_all().events) == len(chunk.events)  # and streaming again works
+    r.close()
+    # never streamed: close() releases the handle, and so does dropping the reader
+    Aedat4Reader(path).close()
+    assert _open_fds() == before
+    Aedat4Reader(path)
+    gc.collect()
+    assert _open_fds() == before
+    with pytest.raises(FormatError):
+        Aedat4Reader(path.with_name("missing.aedat4"))
+    bad = path.with_name("bad.aedat4")
+    bad.write_bytes(path.read_bytes()[:40])
+    with pytest.raises(FormatError):
+        Aedat4Reader(bad)  # an error while opening releases it too
+    gc.collect()
+    assert _open_fds() == before
