@@ -109,11 +109,15 @@ class PropheseeHeader:
     #: size of the file in bytes, as :func:`read_header` found it
     file_size: int = field(default=0, repr=False, compare=False)
 
+    def _index(self) -> dict[str, str]:
+        """The fields by lower-case key (made again when the fields were edited after parsing)."""
+        if len(self._lower) != len(self.fields):
+            self._lower = {k.lower(): v for k, v in self.fields.items()}
+        return self._lower
+
     def get(self, key: str, default: str | None = None) -> str | None:
         """Value of ``key``, compared without regard to case."""
-        if len(self._lower) != len(self.fields):  # fields edited after parsing
-            self._lower = {k.lower(): v for k, v in self.fields.items()}
-        return self._lower.get(key.lower(), default)
+        return self._index().get(key.lower(), default)
 
     # RAW -------------------------------------------------------------------------
     def evt_version(self) -> str | None:
@@ -169,8 +173,7 @@ class PropheseeHeader:
 
     def metadata(self) -> dict:
         """The header's descriptive fields under stable names (serial, plugin, date, ...)."""
-        self.get("")  # brings the lower-case index up to date
-        lower = self._lower
+        lower = self._index()
         out: dict = {}
         for key, name in _METADATA_KEYS:
             v = lower.get(key)

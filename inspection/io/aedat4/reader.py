@@ -141,7 +141,7 @@ class Aedat4Reader(Reader):
         self._wanted = wanted
         self._size = self.file_stat.st_size
         # unbuffered: the header and the table are one read each; the first stream takes the
-        # handle over (one open per read of a small file, a fifth of its time otherwise)
+        # handle over, so reading a file opens it once (a second open was ~2 % of a small read)
         self._file = None
         try:
             f = self._file = open(self.path, "rb", buffering=0)
