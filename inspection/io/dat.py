@@ -88,7 +88,17 @@ def dat_max_xy(rec, version, mx, my):
 
 @register_reader
 class DatReader(Reader):
-    """Prophesee/Chronocam ``.dat`` CD event files (N-CARS, ATIS, Gen1 automotive)."""
+    """Prophesee/Chronocam ``.dat`` CD event files (N-CARS, ATIS, Gen1 automotive).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.dat`` file.
+    repair : bool
+        Drop events that break the event model instead of raising.
+    chunk_events : int
+        Records read and decoded at a time (the largest chunk; memory stays at that).
+    """
 
     format = "dat"
     extensions: ClassVar[tuple[str, ...]] = (".dat",)
@@ -103,8 +113,9 @@ class DatReader(Reader):
         # Some DAT headers hold only a date; the extension then decides.
         return hdr.is_dat() or (path.suffix.lower() == ".dat" and hdr.evt_version() is None)
 
-    def __init__(self, path, *, repair: bool = False):
+    def __init__(self, path, *, repair: bool = False, chunk_events: int = MAX_CHUNK_EVENTS):
         super().__init__(path, repair=repair)
+        self.chunk_events = max(1, int(chunk_events))
         hdr = read_header(self.path, kind="DAT", head=self.sniffed_head, size=self.file_stat.st_size)
         self.header = hdr
         if hdr.evt_version() is not None:
@@ -165,19 +176,20 @@ class DatReader(Reader):
         )
 
     def _records(self) -> Iterator[tuple[int, np.ndarray]]:
-        """Yield ``(record index, n×2 uint32 view)`` blocks of at most MAX_CHUNK_EVENTS records."""
+        """Yield ``(record index, n×2 uint32 view)`` blocks of at most :attr:`chunk_events` records."""
         small = self.header.whole_file
         if small is not None and len(small) >= self.data_offset + self.n_records * RECORD_BYTES:
             # the header read took the whole (small) file
             rec = np.frombuffer(small, "<u4", count=2 * self.n_records, offset=self.data_offset)
             yield 0, rec.reshape(self.n_records, 2)
             return
-        buf = np.empty(min(MAX_CHUNK_EVENTS, max(self.n_records, 1)) * RECORD_BYTES, dtype=np.uint8)
+        step = self.chunk_events
+        buf = np.empty(min(step, max(self.n_records, 1)) * RECORD_BYTES, dtype=np.uint8)
         with open(self.path, "rb") as f:
             f.seek(self.data_offset)
             i = 0
             while i < self.n_records:
-                n = min(MAX_CHUNK_EVENTS, self.n_records - i)
+                n = min(step, self.n_records - i)
                 got = f.readinto(memoryview(buf)[: n * RECORD_BYTES])
                 if got < n * RECORD_BYTES:
                     raise self.error("file shrank while reading", offset=self.data_offset + i * RECORD_BYTES + got)

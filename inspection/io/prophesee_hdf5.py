@@ -93,7 +93,17 @@ def _has_prophesee_layout(path: Path) -> bool:
 
 @register_reader
 class PropheseeHdf5Reader(Reader):
-    """Metavision HDF5 event files (``CD/events``, optional ``EXT_TRIGGER/events``)."""
+    """Metavision HDF5 event files (``CD/events``, optional ``EXT_TRIGGER/events``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.hdf5`` file.
+    repair : bool
+        Drop events that break the event model instead of raising.
+    chunk_events : int
+        Records read and decoded at a time (the largest chunk; memory stays at that).
+    """
 
     format = "prophesee_hdf5"
     extensions: ClassVar[tuple[str, ...]] = (".hdf5", ".h5")
@@ -104,8 +114,9 @@ class PropheseeHdf5Reader(Reader):
     def sniff(cls, head: bytes, path: Path) -> bool:
         return head.startswith(HDF5_MAGIC) and _has_prophesee_layout(path)
 
-    def __init__(self, path, *, repair: bool = False):
+    def __init__(self, path, *, repair: bool = False, chunk_events: int = MAX_CHUNK_EVENTS):
         super().__init__(path, repair=repair)
+        self.chunk_events = max(1, int(chunk_events))
         h5py = _import_h5py()
         # The whole structure first, where a libhdf5 crash on corrupt metadata cannot kill this process.
         self._layout = hdf5_guard.inspect(self.path)
@@ -191,8 +202,9 @@ class PropheseeHdf5Reader(Reader):
     def _scan_sensor_size(self) -> tuple[int, int]:
         mx = my = -1
         n = self._cd.shape[0]
-        for i in range(0, n, MAX_CHUNK_EVENTS):
-            rec = self._read(self._cd, i, min(n, i + MAX_CHUNK_EVENTS))
+        step = self.chunk_events
+        for i in range(0, n, step):
+            rec = self._read(self._cd, i, min(n, i + step))
             if len(rec):
                 mx = max(mx, int(rec["x"].max()))
                 my = max(my, int(rec["y"].max()))
@@ -201,7 +213,7 @@ class PropheseeHdf5Reader(Reader):
     def _chunks(self) -> Iterator[RecordingChunk]:
         cd = self._cd
         n = cd.shape[0]
-        step = MAX_CHUNK_EVENTS
+        step = self.chunk_events
         # Triggers are few; stream them beside the events, each chunk taking those up to its last event.
         trig_n = self._trig.shape[0] if self._trig is not None else 0
         trig_pos = 0

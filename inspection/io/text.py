@@ -37,6 +37,8 @@ from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, regi
 
 #: Bytes parsed per block (lines are never split between blocks).
 BLOCK_BYTES = 1 << 24
+_MIN_BLOCK_BYTES = 1 << 16
+_BYTES_PER_LINE = 16
 
 _ERR_FIELDS, _ERR_NUMBER, _ERR_RANGE = 1, 2, 3
 _ERRORS = {
@@ -359,11 +361,13 @@ class RpgTextReader(Reader):
 
     def _blocks(self) -> Iterator[tuple[np.ndarray, int]]:
         """(bytes of whole lines, byte offset) blocks of the file."""
+        # blocks scale with the chunk size asked for (16 bytes per line: a short line), up to BLOCK_BYTES
+        block = min(BLOCK_BYTES, max(_MIN_BLOCK_BYTES, _BYTES_PER_LINE * self.chunk_events))
         with open(self.path, "rb") as f:
             offset = 0
             rest = b""
             while True:
-                data = f.read(BLOCK_BYTES)
+                data = f.read(block)
                 if not data:
                     if rest:
                         yield np.frombuffer(rest, np.uint8), offset
@@ -371,7 +375,7 @@ class RpgTextReader(Reader):
                 data = rest + data
                 cut = data.rfind(b"\n") + 1
                 if cut == 0:
-                    if len(data) > BLOCK_BYTES:
+                    if len(data) > block:
                         raise self.error(f"no line end in {len(data)} bytes: not a text event file", offset=offset)
                     rest = data
                     continue

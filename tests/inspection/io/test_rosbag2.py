@@ -63,53 +63,16 @@ def test_real_evt3_bag_decodes_like_the_raw_reader_of_its_payload(real, tmp_path
 # hand-made bags ---------------------------------------------------------------------------
 
 
-def _cdr_packet(encoding: str, events: bytes, width=640, height=480, time_base=0, frame_id="cam") -> bytes:
-    out = bytearray(b"\x00\x01\x00\x00")
-
-    def align(n):
-        while (len(out) - 4) % n:
-            out.append(0)
-
-    def string(s):
-        b = s.encode() + b"\x00"
-        align(4)
-        out.extend(struct.pack("<I", len(b)) + b)
-
-    out.extend(struct.pack("<iI", 100, 200))
-    string(frame_id)
-    align(4)
-    out.extend(struct.pack("<II", height, width))
-    align(8)
-    out.extend(struct.pack("<QQ", 7, time_base))
-    string(encoding)
-    out.append(0)
-    align(4)
-    out.extend(struct.pack("<I", len(events)) + events)
-    return bytes(out)
-
-
-def _bag(path, blobs, msg_type=EVENT_PACKET):
-    con = sqlite3.connect(path)
-    con.execute("CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL, "
-                "serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL)")
-    con.execute("CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL, timestamp INTEGER NOT NULL, data BLOB NOT NULL)")
-    con.execute("INSERT INTO topics VALUES (1, '/events', ?, 'cdr', '')", (msg_type,))
-    for i, b in enumerate(blobs):
-        con.execute("INSERT INTO messages(topic_id, timestamp, data) VALUES (1, ?, ?)", (1000 + i, b))
-    con.commit()
-    con.close()
-
-
 def _libcaer(events) -> bytes:
     return b"".join(struct.pack("<Ii", (x << 17) | (y << 2) | (int(on) << 1) | 1, t) for t, x, y, on in events)
 
 
-def test_libcaer_bag_with_rollover_inside_a_packet(tmp_path):
+def test_libcaer_bag_with_rollover_inside_a_packet(tmp_path, rosbag):
     base = 1_700_000_000_000_000_123  # ns
     p1 = _libcaer([(10, 1, 2, True), ((1 << 31) - 1, 639, 479, False), (5, 3, 4, True)])  # rolls over
     p2 = _libcaer([(20, 5, 6, False)])
     f = tmp_path / "b.db3"
-    _bag(f, [_cdr_packet("libcaer", p1, time_base=base), _cdr_packet("libcaer", p2, time_base=base + (1 << 31) * 1000)])
+    rosbag.write(f, [rosbag.packet("libcaer", p1, time_base=base), rosbag.packet("libcaer", p2, time_base=base + (1 << 31) * 1000)])
     assert detect_format(f) == "rosbag2"
     with open_recording(f) as r:
         assert (r.width, r.height) == (640, 480) and r.info.metadata["encoding"] == "libcaer"
@@ -124,12 +87,12 @@ def _evt3(words) -> bytes:
     return np.array(words, "<u2").tobytes()
 
 
-def test_evt3_state_carries_across_packets(tmp_path):
+def test_evt3_state_carries_across_packets(tmp_path, rosbag):
     th, tl = 0x8000, 0x6000
     pkt1 = _evt3([th | 1, tl | 5, 0x0000 | 7, 0x2000 | 0x800 | 3])  # t = 4096 + 5, y 7, x 3 ON
     pkt2 = _evt3([0x2000 | 4, tl | 9, 0x3000 | 10, 0x5000 | 0b101, 0xA000 | (2 << 8) | 1])  # same row; vector at x 10, 12 OFF; trigger
     f = tmp_path / "e.db3"
-    _bag(f, [_cdr_packet("evt3", pkt1, 64, 32), _cdr_packet("evt3", pkt2, 64, 32)])
+    rosbag.write(f, [rosbag.packet("evt3", pkt1, 64, 32), rosbag.packet("evt3", pkt2, 64, 32)])
     with open_recording(f) as r:
         rec = r.read_all()
     ev = rec.events
@@ -139,30 +102,30 @@ def test_evt3_state_carries_across_packets(tmp_path):
     assert rec.triggers.t.tolist() == [4105] and rec.triggers.kind.tolist() == [5]
 
 
-def test_not_an_event_bag_and_bad_messages(tmp_path):
+def test_not_an_event_bag_and_bad_messages(tmp_path, rosbag):
     other = tmp_path / "o.db3"
-    _bag(other, [b"\x00\x01\x00\x00"], msg_type="sensor_msgs/msg/Image")
+    rosbag.write(other, [b"\x00\x01\x00\x00"], msg_type="sensor_msgs/msg/Image")
     assert not Rosbag2Reader.sniff(other.read_bytes()[:100], other)
     with pytest.raises(FormatError, match="no topic of type"):
         Rosbag2Reader(other)
     trunc = tmp_path / "t.db3"
-    _bag(trunc, [_cdr_packet("libcaer", _libcaer([(1, 1, 1, True)]))[:-3]])
+    rosbag.write(trunc, [rosbag.packet("libcaer", _libcaer([(1, 1, 1, True)]))[:-3]])
     with pytest.raises(FormatError, match="message 1:"):
         Rosbag2Reader(trunc)
     enc = tmp_path / "m.db3"
-    _bag(enc, [_cdr_packet("mono", b"")])
+    rosbag.write(enc, [rosbag.packet("mono", b"")])
     with pytest.raises(FormatError, match="encoding 'mono'"):
         Rosbag2Reader(enc)
     odd = tmp_path / "d.db3"
-    _bag(odd, [_cdr_packet("libcaer", b"\x00" * 12)])
+    rosbag.write(odd, [rosbag.packet("libcaer", b"\x00" * 12)])
     with pytest.raises(FormatError, match="8-byte"):
         Rosbag2Reader(odd).read_all()
 
 
-def test_time_going_back_names_the_message(tmp_path):
+def test_time_going_back_names_the_message(tmp_path, rosbag):
     f = tmp_path / "back.db3"
-    _bag(f, [_cdr_packet("libcaer", _libcaer([(100, 1, 1, True)]), time_base=10**9),
-             _cdr_packet("libcaer", _libcaer([(5, 1, 1, True)]), time_base=0)])
+    rosbag.write(f, [rosbag.packet("libcaer", _libcaer([(100, 1, 1, True)]), time_base=10**9),
+             rosbag.packet("libcaer", _libcaer([(5, 1, 1, True)]), time_base=0)])
     with pytest.raises(FormatError, match="backwards"):
         open_recording(f).read_all()
     r = open_recording(f, repair=True)
