@@ -573,13 +573,12 @@ def test_dat_with_date_only_header(tmp_path):
     assert read(f)[0].events.x.tolist() == [3, 4]
 
 
-def test_prophesee_hdf5_streams_triggers_beside_event_chunks(tmp_path, monkeypatch):
+def test_prophesee_hdf5_streams_triggers_beside_event_chunks(tmp_path):
     from evsort.inspection.io import prophesee_hdf5
 
     f = tmp_path / "rec.h5"
     t, *_ , trig = _prophesee_h5(f, n=3000)
-    monkeypatch.setattr(prophesee_hdf5, "MAX_CHUNK_EVENTS", 700)
-    with open_recording(f) as r:
+    with prophesee_hdf5.PropheseeHdf5Reader(f, chunk_events=700) as r:
         chunks = list(r.chunks())
     assert [len(c.events) for c in chunks] == [700, 700, 700, 700, len(t) - 2800]
     got = []
