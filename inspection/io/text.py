@@ -35,10 +35,11 @@ import numpy as np
 from evsort.inspection.events import Events, RecordingChunk
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
-#: Bytes parsed per block (lines are never split between blocks).
+#: Bytes parsed per block at most (lines are never split between blocks); a reader
+#: asked for small chunks reads smaller blocks: _BYTES_PER_LINE per event, at least _MIN_BLOCK_BYTES.
 BLOCK_BYTES = 1 << 24
 _MIN_BLOCK_BYTES = 1 << 16
-_BYTES_PER_LINE = 16
+_BYTES_PER_LINE = 16  # a short line: the block never holds far more lines than a chunk
 
 _ERR_FIELDS, _ERR_NUMBER, _ERR_RANGE = 1, 2, 3
 _ERRORS = {
@@ -361,7 +362,6 @@ class RpgTextReader(Reader):
 
     def _blocks(self) -> Iterator[tuple[np.ndarray, int]]:
         """(bytes of whole lines, byte offset) blocks of the file."""
-        # blocks scale with the chunk size asked for (16 bytes per line: a short line), up to BLOCK_BYTES
         block = min(BLOCK_BYTES, max(_MIN_BLOCK_BYTES, _BYTES_PER_LINE * self.chunk_events))
         with open(self.path, "rb") as f:
             offset = 0
