@@ -54,9 +54,14 @@ def _dv_read(path: Path) -> dict:
     trig = []
     if rec.isTriggerStreamAvailable():
         while (b := rec.getNextTriggerBatch()) is not None:
-            trig += [(s.timestamp, int(s.type)) for s in b]
+            trig += [(s.timestamp, _trigger_code(s.type)) for s in b]
     out["triggers"] = trig
     return out
+
+
+def _trigger_code(kind) -> int:
+    """dv-processing < 2.1 gives a plain int-convertible enum, 2.1 a pybind11 enum with ``.value`` only."""
+    return int(getattr(kind, "value", kind))
 
 
 def _synthetic(n=20000, width=346, height=260, seed=0) -> RecordingChunk:
