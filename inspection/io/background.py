@@ -70,7 +70,7 @@ class BackgroundWriter:
                 continue  # drop what came after a failure; close() reports it
             try:
                 self.writer.write(chunk)
-            except BaseException as e:  # handed to the caller's thread
+            except BaseException as e:  # noqa: BLE001 - handed to the caller's thread, raised there
                 self._error = e
 
     def _raise_error(self) -> None:
