@@ -35,9 +35,8 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 #: What ``evsort simulate`` makes when no input is given (8,210,924 events in 1.437 s).
 SIMULATE_ARGS = ("--scene", "conveyor", "--objects", "16", "--seed", "1", "--param", "belt_contrast=0.15", "--no-frames")
