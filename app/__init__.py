@@ -1,1 +1,1 @@
-"""The PySide6 desktop program: a view and controller over the engine (no processing logic here)."""
+"""Front ends: the command line (``cli``), the desktop program (``gui``) and the benchmarks (``bench``)."""

@@ -29,7 +29,14 @@ import numba
 import numpy as np
 
 from evsort.inspection.errors import ConfigError
-from evsort.inspection.events import P_DTYPE, T_DTYPE, XY_DTYPE, Events, Frames, RecordingChunk
+from evsort.inspection.events import (
+    P_DTYPE,
+    T_DTYPE,
+    XY_DTYPE,
+    Events,
+    Frames,
+    RecordingChunk,
+)
 from evsort.inspection.objects import ObjectSample
 
 #: Tolerance on the ROI corner so a centre computed as 24.999999 still snaps to 25.
@@ -171,7 +178,9 @@ def _prepare(obj: dict, span: str, roi: int, sensor: tuple[int, int]) -> _Live |
         if view is not None:
             a, b = (int(v) for v in view)
     except (TypeError, ValueError):
-        raise ConfigError(f"ground-truth object {obj['id']}: track rows must be [t_us, x_px, y_px] and t_in_view_us [a, b]") from None
+        raise ConfigError(
+            f"ground-truth object {obj['id']}: track rows must be [t_us, x_px, y_px] and t_in_view_us [a, b]"
+        ) from None
     if not len(track) or view is None:
         return None
     order = np.argsort(track[:, 0], kind="stable")
@@ -293,7 +302,18 @@ def _cut_events(obj: _Live, ev: Events, roi: int) -> None:
     xr = np.empty(n, XY_DTYPE)
     yr = np.empty(n, XY_DTYPE)
     tr = obj.track
-    k = roi_select(t, x, y, np.ascontiguousarray(tr[:, 0]), np.ascontiguousarray(tr[:, 1]), np.ascontiguousarray(tr[:, 2]), roi, idx, xr, yr)
+    k = roi_select(
+        t,
+        x,
+        y,
+        np.ascontiguousarray(tr[:, 0]),
+        np.ascontiguousarray(tr[:, 1]),
+        np.ascontiguousarray(tr[:, 2]),
+        roi,
+        idx,
+        xr,
+        yr,
+    )
     if k:
         sel = idx[:k]
         obj.parts.append((t[sel], xr[:k].copy(), yr[:k].copy(), ev.p[i0:i1][sel]))
@@ -318,7 +338,9 @@ def _finish(obj: _Live, roi: int, sensor: tuple[int, int], source: str | None) -
         cols = [np.concatenate([p[i] for p in obj.parts]) for i in range(4)]
         events = Events(cols[0], cols[1], cols[2], cols[3], roi, roi)
     else:
-        events = Events(np.empty(0, T_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, P_DTYPE), roi, roi)
+        events = Events(
+            np.empty(0, T_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, P_DTYPE), roi, roi
+        )
     frames = None
     if obj.frames_img:
         exp = np.asarray(obj.frames_exp, T_DTYPE) if len(obj.frames_exp) == len(obj.frames_img) else None

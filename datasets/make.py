@@ -44,7 +44,9 @@ class SceneSpec:
 
 
 SCENES: dict[str, SceneSpec] = {
-    "balls": SceneSpec("balls", "freefall", 60, ("rings_0", "rings_1", "rings_2", "rings_3"), (2000, 2000, 2000, 2000), 20),
+    "balls": SceneSpec(
+        "balls", "freefall", 60, ("rings_0", "rings_1", "rings_2", "rings_3"), (2000, 2000, 2000, 2000), 20
+    ),
     "beans": SceneSpec("beans", "conveyor", 90, ("white", "borlotti"), (9353, 9451), 20),
 }
 
@@ -91,7 +93,7 @@ def batch_seed(seed: int, round_: int, number: int) -> int:
 
 
 def _simulate_accepts(name: str) -> bool:
-    from evsort.datasets.synthetic import simulate
+    from .synthetic import simulate
 
     try:
         params = inspect.signature(simulate).parameters
@@ -102,18 +104,22 @@ def _simulate_accepts(name: str) -> bool:
 
 def run_batch(job: BatchJob) -> list:
     """Simulate one batch and cut its objects out (runs in a worker process)."""
-    from evsort.datasets.cropping import crop_recording
-    from evsort.datasets.synthetic import simulate
+    from .cropping import crop_recording
+    from .synthetic import simulate
 
     kwargs = dict(job.simulate_params)
     if _simulate_accepts("labels"):
         kwargs["labels"] = list(job.labels)
-    rec = simulate(scene=job.scene, objects=len(job.labels), seed=job.seed, width=job.width, height=job.height, **kwargs)
+    rec = simulate(
+        scene=job.scene, objects=len(job.labels), seed=job.seed, width=job.width, height=job.height, **kwargs
+    )
     source = f"synthetic:{job.scene}:seed={job.seed}"
     return list(crop_recording(rec, job.roi_size, source=source, span=job.span, min_events=job.min_events))
 
 
-def _plan_round(spec: SceneSpec, missing: dict[str, int], seed: int, round_: int, batch_objects: int, **common) -> list[BatchJob]:
+def _plan_round(
+    spec: SceneSpec, missing: dict[str, int], seed: int, round_: int, batch_objects: int, **common
+) -> list[BatchJob]:
     # top-up rounds ask for twice what is missing: a few more objects to simulate,
     # far fewer rounds when the scene loses objects or cannot be told their labels
     ask = {c: missing[c] * (2 if round_ else 1) for c in spec.class_names}
@@ -125,12 +131,22 @@ def _plan_round(spec: SceneSpec, missing: dict[str, int], seed: int, round_: int
     n_batches = max(math.ceil(len(labels) / batch_objects), min(MIN_BATCHES, len(labels)))
     size = math.ceil(len(labels) / n_batches)
     return [
-        BatchJob(spec.simulator_scene, round_, k, batch_seed(seed, round_, k), tuple(labels[k * size : (k + 1) * size]), spec.roi_size, **common)
+        BatchJob(
+            spec.simulator_scene,
+            round_,
+            k,
+            batch_seed(seed, round_, k),
+            tuple(labels[k * size : (k + 1) * size]),
+            spec.roi_size,
+            **common,
+        )
         for k in range(n_batches)
     ]
 
 
-def _ordered_results(jobs: list[BatchJob], n_workers: int, runner: Callable[[BatchJob], list]) -> Iterator[tuple[BatchJob, list]]:
+def _ordered_results(
+    jobs: list[BatchJob], n_workers: int, runner: Callable[[BatchJob], list]
+) -> Iterator[tuple[BatchJob, list]]:
     """Run jobs, at most ``n_workers + 1`` in flight, and yield results in job order.
 
     A batch's samples are large (hundreds of thousands of events per object), so
@@ -194,8 +210,9 @@ def build_dataset(
     progress : callable, optional
         Called with a line of text after each batch.
     """
-    from evsort.datasets.objects_h5 import ObjectDatasetWriter
     from evsort.inspection import __version__
+
+    from .objects_h5 import ObjectDatasetWriter
 
     spec = SCENES.get(scene)
     if spec is None:
@@ -204,7 +221,9 @@ def build_dataset(
         raise ConfigError(f"--per-class must be at least 1, not {per_class}")
     if jobs < 1:
         raise ConfigError(f"--jobs must be at least 1, not {jobs}")
-    targets = dict(zip(spec.class_names, spec.paper_counts if per_class is None else (per_class,) * len(spec.class_names)))
+    targets = dict(
+        zip(spec.class_names, spec.paper_counts if per_class is None else (per_class,) * len(spec.class_names))
+    )
     batch_objects = int(batch_objects or spec.batch_objects)
     if batch_objects < 1:
         raise ConfigError(f"batch size must be at least 1 object, not {batch_objects}")
@@ -215,7 +234,7 @@ def build_dataset(
     w, h = spec.sensor_size
     if runner is run_batch:
         # check the parameters here, before any worker starts (planning zero objects is cheap)
-        from evsort.datasets.synthetic import simulate
+        from .synthetic import simulate
 
         simulate(scene=spec.simulator_scene, objects=0, seed=0, width=w, height=h, **sim)
     common = dict(width=w, height=h, span=span, min_events=int(min_events), simulate_params=tuple(sorted(sim.items())))
@@ -236,7 +255,9 @@ def build_dataset(
     out = Path(out)
     report = BuildReport(out, {c: 0 for c in spec.class_names})
     missing = dict(targets)
-    with ObjectDatasetWriter(out, spec.roi_size, spec.sensor_size, class_names=spec.class_names, generator=generator, compression=compression) as writer:
+    with ObjectDatasetWriter(
+        out, spec.roi_size, spec.sensor_size, class_names=spec.class_names, generator=generator, compression=compression
+    ) as writer:
         for round_ in range(MAX_ROUNDS):
             planned = _plan_round(spec, missing, seed, round_, batch_objects, **common)
             if not planned:
@@ -258,7 +279,8 @@ def build_dataset(
         short = {c: k for c, k in missing.items() if k > 0}
         if short:
             raise ConfigError(
-                f"the {spec.simulator_scene} scene produced too few samples after {MAX_ROUNDS} rounds; still missing {short} "
+                f"the {spec.simulator_scene} scene produced too few samples after {MAX_ROUNDS} rounds; still missing "
+                f"{short} "
                 f"({os.fspath(out)} holds what was made)"
             )
     return report

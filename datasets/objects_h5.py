@@ -205,18 +205,31 @@ class ObjectDatasetWriter:
         ev = f.create_group("events")
         for name, dtype in _EVENT_COLUMNS:
             ev.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(EVENT_CHUNK,), **self._filters)
-        f.create_dataset("tracks", shape=(0, len(TRACK_COLUMNS)), maxshape=(None, len(TRACK_COLUMNS)), dtype=np.float64, chunks=(_TRACK_CHUNK, len(TRACK_COLUMNS)), **self._filters)
+        f.create_dataset(
+            "tracks",
+            shape=(0, len(TRACK_COLUMNS)),
+            maxshape=(None, len(TRACK_COLUMNS)),
+            dtype=np.float64,
+            chunks=(_TRACK_CHUNK, len(TRACK_COLUMNS)),
+            **self._filters,
+        )
         fr = f.create_group("frames")
         fr.create_dataset("t", shape=(0,), maxshape=(None,), dtype=T_DTYPE, chunks=(_TRACK_CHUNK,), **self._filters)
-        fr.create_dataset("exposure_us", shape=(0,), maxshape=(None,), dtype=T_DTYPE, chunks=(_TRACK_CHUNK,), **self._filters)
+        fr.create_dataset(
+            "exposure_us", shape=(0,), maxshape=(None,), dtype=T_DTYPE, chunks=(_TRACK_CHUNK,), **self._filters
+        )
         f.create_dataset("sources", shape=(0,), maxshape=(None,), dtype=h5py.string_dtype("utf-8"), chunks=(256,))
-        f.create_dataset("index", shape=(0,), maxshape=(None,), dtype=INDEX_DTYPE, chunks=(_INDEX_CHUNK,), **self._filters)
+        f.create_dataset(
+            "index", shape=(0,), maxshape=(None,), dtype=INDEX_DTYPE, chunks=(_INDEX_CHUNK,), **self._filters
+        )
         self._write_metadata()
 
     def _open_existing(self) -> None:
         meta = _check_file(self.path)  # raises FormatError on foreign files
         if meta["roi_size"] != self.roi_size:
-            raise ConfigError(f"{self.path}: has ROI {meta['roi_size']}, cannot append samples with ROI {self.roi_size}")
+            raise ConfigError(
+                f"{self.path}: has ROI {meta['roi_size']}, cannot append samples with ROI {self.roi_size}"
+            )
         try:
             self._f = h5py.File(self.path, "r+")
         except OSError as e:
@@ -294,7 +307,11 @@ class ObjectDatasetWriter:
         self._pending_tracks.append(track)
         self._pending_n_events += len(ev)
         index = len(self) - 1
-        if self._pending_n_events >= self.flush_events or self._pending_frame_bytes >= 8 * self.flush_events or len(self._pending_rows) >= 8192:
+        if (
+            self._pending_n_events >= self.flush_events
+            or self._pending_frame_bytes >= 8 * self.flush_events
+            or len(self._pending_rows) >= 8192
+        ):
             self.flush()
         return index
 
@@ -325,16 +342,24 @@ class ObjectDatasetWriter:
             return
         shape = frames.images.shape[1:]
         if shape[:2] != (self.roi_size, self.roi_size):
-            raise ConfigError(f"{where}: frames are {shape[1]}x{shape[0]}, not cropped to the ROI {self.roi_size}x{self.roi_size}")
+            raise ConfigError(
+                f"{where}: frames are {shape[1]}x{shape[0]}, not cropped to the ROI {self.roi_size}x{self.roi_size}"
+            )
         f = self._f
         if "images" in f["frames"]:
             ds = f["frames/images"]
             if ds.shape[1:] != shape or ds.dtype != frames.images.dtype:
-                raise ConfigError(f"{where}: frames {frames.images.dtype}{list(shape)} differ from the file's {ds.dtype}{list(ds.shape[1:])}")
+                raise ConfigError(
+                    f"{where}: frames {frames.images.dtype}{list(shape)} differ from the file's "
+                    f"{ds.dtype}{list(ds.shape[1:])}"
+                )
         elif self._pending_frames:
             first = self._pending_frames[0].images
             if first.shape[1:] != shape or first.dtype != frames.images.dtype:
-                raise ConfigError(f"{where}: frames {frames.images.dtype}{list(shape)} differ from earlier ones {first.dtype}{list(first.shape[1:])}")
+                raise ConfigError(
+                    f"{where}: frames {frames.images.dtype}{list(shape)} differ from earlier ones "
+                    f"{first.dtype}{list(first.shape[1:])}"
+                )
 
     def flush(self) -> None:
         """Write the buffered samples to the file."""
@@ -360,10 +385,20 @@ class ObjectDatasetWriter:
             images = np.concatenate([fr.images for fr in self._pending_frames])
             if "images" not in f["frames"]:
                 shape = images.shape[1:]
-                f["frames"].create_dataset("images", shape=(0, *shape), maxshape=(None, *shape), dtype=images.dtype, chunks=(1, *shape), **self._filters)
+                f["frames"].create_dataset(
+                    "images",
+                    shape=(0, *shape),
+                    maxshape=(None, *shape),
+                    dtype=images.dtype,
+                    chunks=(1, *shape),
+                    **self._filters,
+                )
             _append(f["frames/images"], images)
             _append(f["frames/t"], np.concatenate([fr.t for fr in self._pending_frames]))
-            exp = [fr.exposure_us if fr.exposure_us is not None else np.full(len(fr), -1, T_DTYPE) for fr in self._pending_frames]
+            exp = [
+                fr.exposure_us if fr.exposure_us is not None else np.full(len(fr), -1, T_DTYPE)
+                for fr in self._pending_frames
+            ]
             _append(f["frames/exposure_us"], np.concatenate(exp))
         n_src = f["sources"].shape[0]
         if len(self._sources) > n_src:
@@ -414,8 +449,24 @@ def _read_attrs(path: Path, f: h5py.File) -> dict:
         raise FormatError(path, "an HDF5 file, but not an evsort object data set (no evsort_format attribute)")
     version = int(f.attrs.get("format_version", -1))
     if version < 1 or version > FORMAT_VERSION:
-        raise FormatError(path, f"object data-set format version {version}; this evsort reads versions 1 to {FORMAT_VERSION}")
-    missing = [k for k in ("events/t", "events/x", "events/y", "events/p", "tracks", "frames/t", "frames/exposure_us", "sources", "index") if k not in f]
+        raise FormatError(
+            path, f"object data-set format version {version}; this evsort reads versions 1 to {FORMAT_VERSION}"
+        )
+    missing = [
+        k
+        for k in (
+            "events/t",
+            "events/x",
+            "events/y",
+            "events/p",
+            "tracks",
+            "frames/t",
+            "frames/exposure_us",
+            "sources",
+            "index",
+        )
+        if k not in f
+    ]
     if missing:
         raise FormatError(path, f"object data set lacks {', '.join(missing)}")
     try:
@@ -558,15 +609,25 @@ class ObjectDataset:
             problems = (
                 ("events", idx["event_start"] + idx["event_count"], lengths["events/t"]),
                 ("tracks", idx["track_start"] + idx["track_count"], n_tracks),
-                ("frames", idx["frame_start"] + np.maximum(idx["frame_count"], 0), min(n_frames, n_images) if n_images else 0),
+                (
+                    "frames",
+                    idx["frame_start"] + np.maximum(idx["frame_count"], 0),
+                    min(n_frames, n_images) if n_images else 0,
+                ),
             )
             for what, ends, total in problems:
                 bad = np.flatnonzero(ends > total)
                 if bad.size:
-                    raise FormatError(self.path, f"index row {int(bad[0])} points past the end of {what} ({int(ends[bad[0]])} > {total}); the file is truncated")
+                    raise FormatError(
+                        self.path,
+                        f"index row {int(bad[0])} points past the end of {what} ({int(ends[bad[0]])} > {total}); the "
+                        "file is truncated",
+                    )
             bad = np.flatnonzero((idx["label"] >= len(self.metadata["class_names"])) | (idx["label"] < -1))
             if bad.size:
-                raise FormatError(self.path, f"index row {int(bad[0])} has label {int(idx['label'][bad[0]])} outside the class list")
+                raise FormatError(
+                    self.path, f"index row {int(bad[0])} has label {int(idx['label'][bad[0]])} outside the class list"
+                )
         self._rows = np.arange(len(idx), dtype=np.int64)
 
     # metadata ------------------------------------------------------------------------------
@@ -617,7 +678,9 @@ class ObjectDataset:
         return self._rows.shape[0]
 
     def __repr__(self) -> str:
-        return f"ObjectDataset({os.fspath(self.path)!r}, n={len(self)}, roi={self.roi_size}, classes={self.class_names})"
+        return (
+            f"ObjectDataset({os.fspath(self.path)!r}, n={len(self)}, roi={self.roi_size}, classes={self.class_names})"
+        )
 
     # access --------------------------------------------------------------------------------
     def _row(self, i) -> int:
@@ -641,7 +704,15 @@ class ObjectDataset:
         n = len(self)
         while start < n:
             # as many following samples as fit in ITER_EVENTS (at least one)
-            stop = start + 1 + int(np.searchsorted(np.cumsum(counts[start + 1 : start + 4097]), self.ITER_EVENTS - counts[start], side="right"))
+            stop = (
+                start
+                + 1
+                + int(
+                    np.searchsorted(
+                        np.cumsum(counts[start + 1 : start + 4097]), self.ITER_EVENTS - counts[start], side="right"
+                    )
+                )
+            )
             rows = self._rows[start:stop]
             for r, e in zip(rows, self._events_for_rows(rows)):
                 yield self._read_sample(int(r), e)
@@ -693,7 +764,9 @@ class ObjectDataset:
             t_start_us=int(r["t_start_us"]),
             t_end_us=int(r["t_end_us"]),
             track=track,
-            fully_visible_us=(int(r["fully_visible_start_us"]), int(r["fully_visible_end_us"])) if r["has_fully_visible"] else None,
+            fully_visible_us=(int(r["fully_visible_start_us"]), int(r["fully_visible_end_us"]))
+            if r["has_fully_visible"]
+            else None,
             frames=frames,
             label=self.metadata["class_names"][label] if label >= 0 else None,
             source=self._sources[source] if source >= 0 else None,
@@ -751,7 +824,10 @@ class ObjectDataset:
             if as_arrays:
                 counts = np.array([len(e[0]) for e in evs], dtype=np.int64)
                 offsets = np.concatenate(([0], np.cumsum(counts)))
-                cols = [np.concatenate([e[k] for e in evs]) if evs else np.empty(0, d) for k, (_, d) in enumerate(_EVENT_COLUMNS)]
+                cols = [
+                    np.concatenate([e[k] for e in evs]) if evs else np.empty(0, d)
+                    for k, (_, d) in enumerate(_EVENT_COLUMNS)
+                ]
                 yield EventBatch(sel.astype(np.int64), self._index_all["label"][rows].astype(np.int64), offsets, *cols)
             else:
                 yield [self._read_sample(int(r), e) for r, e in zip(rows, evs)]
@@ -783,7 +859,13 @@ class ObjectDataset:
         return False
 
     def __getstate__(self):
-        return {"path": self.path, "metadata": self.metadata, "index": self._index_all, "sources": self._sources, "rows": self._rows}
+        return {
+            "path": self.path,
+            "metadata": self.metadata,
+            "index": self._index_all,
+            "sources": self._sources,
+            "rows": self._rows,
+        }
 
     def __setstate__(self, state):
         self.path = state["path"]

@@ -13,8 +13,9 @@ from typing import Callable
 
 import numpy as np
 
-from evsort.datasets.objects_h5 import ObjectDataset
 from evsort.inspection.objects import ObjectSample
+
+from .objects_h5 import ObjectDataset
 
 
 def _torch():

@@ -16,8 +16,8 @@ from typing import Any, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel
 
-from evsort.inspection.registry import StageEntry
-from evsort.inspection.stages import describe_range
+from .registry import StageEntry
+from .stages import describe_range
 
 __all__ = ["type_name", "field_docs", "describe_entry", "render_markdown"]
 

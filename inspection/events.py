@@ -17,7 +17,7 @@ from typing import Iterable, Sequence
 import numba
 import numpy as np
 
-from evsort.inspection.errors import EvsortError
+from .errors import EvsortError
 
 T_DTYPE = np.dtype(np.int64)
 XY_DTYPE = np.dtype(np.uint16)
@@ -70,7 +70,8 @@ def _first_problem(t, x, y, p, width, height, t_prev):
 
 @numba.njit(cache=True, nogil=True)
 def _all_valid(t, x, y, p, width, height, t_prev):
-    """True when every rule holds — branch-free reductions the compiler vectorises; the slow search runs only on failure."""
+    """True when every rule holds — branch-free reductions the compiler vectorises; the slow search runs only on
+    failure."""
     n = t.shape[0]
     if n == 0:
         return True
@@ -149,7 +150,9 @@ class Events:
 
     @classmethod
     def empty(cls, width: int, height: int) -> "Events":
-        return cls(np.empty(0, T_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, P_DTYPE), width, height)
+        return cls(
+            np.empty(0, T_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, XY_DTYPE), np.empty(0, P_DTYPE), width, height
+        )
 
     @classmethod
     def concatenate(cls, parts: Sequence["Events"], width: int | None = None, height: int | None = None) -> "Events":

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from evsort.inspection.events import Events, Frames
+from .events import Events, Frames
 
 #: Columns of :attr:`ObjectSample.track`.
 TRACK_COLUMNS = ("t_us", "x_px", "y_px", "vx_px_per_ms", "vy_px_per_ms")

@@ -15,7 +15,7 @@ from typing import Iterable, Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
+from .events import Events, Frames, Imu, RecordingChunk, Triggers
 
 
 @dataclass

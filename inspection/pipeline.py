@@ -39,9 +39,10 @@ from typing import Any, Iterable, Iterator, Literal, Union, get_args, get_origin
 import tomli_w
 from pydantic import Field, ValidationError
 
-from evsort.inspection.errors import ConfigError, EvsortError, PluginError
-from evsort.inspection.registry import StageRegistry, did_you_mean, registry as default_registry
-from evsort.inspection.stages import Stage, StageConfig, StageKind, format_validation_error
+from .errors import ConfigError, EvsortError, PluginError
+from .registry import StageRegistry, did_you_mean
+from .registry import registry as default_registry
+from .stages import Stage, StageConfig, StageKind, format_validation_error
 
 __all__ = ["PipelineSettings", "Step", "Pipeline", "parse_override", "parse_value", "dump_toml"]
 
@@ -295,7 +296,9 @@ class Pipeline:
             raise ConfigError(f"{where}a pipeline is a table with [pipeline] and [[stage]] entries")
         for k in spec:
             if k not in _TOP_KEYS:
-                raise ConfigError(f"{where}unknown top-level key {k!r}{did_you_mean(k, _TOP_KEYS)} (known: [pipeline], [[stage]])")
+                raise ConfigError(
+                    f"{where}unknown top-level key {k!r}{did_you_mean(k, _TOP_KEYS)} (known: [pipeline], [[stage]])"
+                )
         head = spec.get("pipeline", {})
         if not isinstance(head, dict):
             raise ConfigError(f"{where}[pipeline] must be a table")
@@ -319,7 +322,10 @@ class Pipeline:
             for k in st:
                 if k not in _STAGE_KEYS:
                     extra = " — parameters go under [stage.params]" if k not in ("name", "type") else ""
-                    raise ConfigError(f"{label}: unknown key {k!r}{did_you_mean(k, _STAGE_KEYS)}{extra} (known: {', '.join(_STAGE_KEYS)})")
+                    raise ConfigError(
+                        f"{label}: unknown key {k!r}{did_you_mean(k, _STAGE_KEYS)}{extra} (known: "
+                        f"{', '.join(_STAGE_KEYS)})"
+                    )
             if not isinstance(use, str) or not use:
                 raise ConfigError(f"{label}: needs `use = \"STAGE_NAME\"`")
             enabled = st.get("enabled", True)
@@ -347,7 +353,7 @@ class Pipeline:
     @classmethod
     def load(cls, config: str | os.PathLike, *, registry: StageRegistry | None = None) -> "Pipeline":
         """A preset by name (``"freefall"``) or a pipeline TOML file by path."""
-        from evsort.inspection.presets import resolve
+        from .presets import resolve
 
         text, source, base_dir = resolve(config)
         pipe = cls.from_toml(text, source=source, registry=registry, base_dir=base_dir)
@@ -483,7 +489,9 @@ class Pipeline:
         self.revision += 1
         return step
 
-    def append(self, use: str | Stage, params: dict | None = None, *, id: str | None = None, enabled: bool = True) -> Step:
+    def append(
+        self, use: str | Stage, params: dict | None = None, *, id: str | None = None, enabled: bool = True
+    ) -> Step:
         return self.insert(len(self.steps), use, params, id=id, enabled=enabled)
 
     def remove(self, address: str) -> Step:
@@ -538,7 +546,9 @@ class Pipeline:
             return
         if field not in fields:
             hint = did_you_mean(field, list(fields) + ["enabled"])
-            raise ConfigError(f"{step.id}.{field}: unknown parameter of stage {step.use!r}{hint} (known: {', '.join(fields)})")
+            raise ConfigError(
+                f"{step.id}.{field}: unknown parameter of stage {step.use!r}{hint} (known: {', '.join(fields)})"
+            )
         try:
             config = step.stage.make_config(step.stage.config, **{field: value})
         except ConfigError as e:
@@ -552,7 +562,9 @@ class Pipeline:
     def _set_setting(self, field: str, value: Any) -> None:
         fields = PipelineSettings.model_fields
         if field not in fields:
-            raise ConfigError(f"pipeline.{field}: unknown setting{did_you_mean(field, fields)} (known: {', '.join(fields)})")
+            raise ConfigError(
+                f"pipeline.{field}: unknown setting{did_you_mean(field, fields)} (known: {', '.join(fields)})"
+            )
         if isinstance(value, str):
             value = parse_value(value, fields[field].annotation)
         try:
@@ -603,7 +615,8 @@ class Pipeline:
             r = _RANK[k]
             if r < rank:
                 raise ConfigError(
-                    f"stage #{i} ({s.id!r}, a {k.value}) cannot come after stage #{where[0]} ({where[1]!r}, a {where[2]}): "
+                    f"stage #{i} ({s.id!r}, a {k.value}) cannot come after stage #{where[0]} ({where[1]!r}, a "
+                    f"{where[2]}): "
                     "the order is filters, tracker, object stages, classifier, sorters"
                 )
             rank, where = r, (i, s.id, k.value)

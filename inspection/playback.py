@@ -23,12 +23,12 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from evsort.inspection.errors import EvsortError
-from evsort.inspection.events import RecordingChunk
-from evsort.inspection.objects import ObjectSample
-from evsort.inspection.pipeline import Pipeline
-from evsort.inspection.render import FrameAccumulator
-from evsort.inspection.runner import Runner
+from .errors import EvsortError
+from .events import RecordingChunk
+from .objects import ObjectSample
+from .pipeline import Pipeline
+from .render import FrameAccumulator
+from .runner import Runner
 
 __all__ = ["Playback", "MeterSnapshot"]
 
@@ -98,7 +98,9 @@ class Playback:
                 if t_skip is not None and len(ev) and int(ev.t[-1]) < t_skip:
                     continue
                 if t_skip is not None and len(ev) and int(ev.t[0]) < t_skip:
-                    chunk = RecordingChunk(ev.time_slice(t_skip, None), chunk.frames, chunk.imu, chunk.triggers, chunk.extra)
+                    chunk = RecordingChunk(
+                        ev.time_slice(t_skip, None), chunk.frames, chunk.imu, chunk.triggers, chunk.extra
+                    )
                 yield chunk
         finally:
             _close(reader)

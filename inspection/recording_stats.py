@@ -18,7 +18,7 @@ from typing import Iterable, Sequence
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, RecordingChunk
+from .events import Events, RecordingChunk
 
 #: Bin lengths (µs) over which the peak event rate is measured by default.
 DEFAULT_BINS_US: tuple[int, ...] = (1_000, 10_000)
@@ -114,7 +114,9 @@ class StatsSummary:
             bin_us = min(self.peak_events_per_bin)
         peak = self.peak_events_per_bin.get(int(bin_us))
         if peak is None:
-            raise KeyError(f"no peak rate was measured over {bin_us} us bins; measured: {sorted(self.peak_events_per_bin)}")
+            raise KeyError(
+                f"no peak rate was measured over {bin_us} us bins; measured: {sorted(self.peak_events_per_bin)}"
+            )
         return peak * 1_000_000 / bin_us if self.events else None
 
     def streams(self) -> dict[str, int]:

@@ -25,10 +25,19 @@ import re
 from dataclasses import dataclass
 from typing import Iterable
 
-from evsort.inspection.errors import ConfigError, PluginError
-from evsort.inspection.stages import Stage, StageConfig, StageKind
+from .errors import ConfigError, PluginError
+from .stages import Stage, StageConfig, StageKind
 
-__all__ = ["ENTRY_POINT_GROUP", "UnknownStageError", "StageEntry", "StageRegistry", "registry", "close_matches", "get_stage", "register"]
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "UnknownStageError",
+    "StageEntry",
+    "StageRegistry",
+    "registry",
+    "close_matches",
+    "get_stage",
+    "register",
+]
 
 #: The entry-point group third-party distributions (and evsort itself) register stages in.
 ENTRY_POINT_GROUP = "evsort.stages"
@@ -111,7 +120,9 @@ def _check_stage_class(obj, name: str) -> str | None:
     if obj.name != name:
         return f"class {obj.__qualname__} is named {obj.name!r}, but its entry point is {name!r}"
     if not isinstance(getattr(obj, "kind", None), StageKind):
-        return f"class {obj.__qualname__} has no stage kind; derive it from FilterStage, TrackerStage, ... not from Stage"
+        return (
+            f"class {obj.__qualname__} has no stage kind; derive it from FilterStage, TrackerStage, ... not from Stage"
+        )
     cfg = getattr(obj, "Config", None)
     if not isinstance(cfg, type) or not issubclass(cfg, StageConfig):
         return f"class {obj.__qualname__}.Config is not a StageConfig subclass"
@@ -222,6 +233,10 @@ class StageRegistry:
         """Instantiate stage ``name`` with validated ``params``."""
         return self.get(name)(params)
 
+    def has_local(self) -> bool:
+        """True when stages were registered in this process (they shadow or add to the installed ones)."""
+        return bool(self._local)
+
     def entries(self) -> list[StageEntry]:
         """All entries, loaded, sorted by name; broken ones carry their :attr:`StageEntry.error`."""
         return [self._load(e) for _, e in sorted(self._all().items())]
@@ -246,7 +261,9 @@ class StageRegistry:
         if not replace and name in self._all():
             old = self._all()[name]
             if old.cls is not cls:
-                raise PluginError(f"stage name {name!r} is already registered by {old.origin}; pass replace=True to override it")
+                raise PluginError(
+                    f"stage name {name!r} is already registered by {old.origin}; pass replace=True to override it"
+                )
         self._local[name] = StageEntry(name, f"{cls.__module__}:{cls.__qualname__}", IN_PROCESS, cls=cls)
         return cls
 

@@ -22,7 +22,7 @@ from collections import deque
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events
+from .events import Events
 
 __all__ = [
     "ON_COLOUR",
@@ -137,15 +137,20 @@ def recency_image(last_t: np.ndarray, t_now: int, tau_us: float, width: int, hei
     return out.reshape(height, width)
 
 
-def time_surface_rgb(last_t: np.ndarray, last_p: np.ndarray, t_now: int, tau_us: float, width: int, height: int) -> np.ndarray:
+def time_surface_rgb(
+    last_t: np.ndarray, last_p: np.ndarray, t_now: int, tau_us: float, width: int, height: int
+) -> np.ndarray:
     """``(height, width, 3)`` uint8 time surface, decaying from the polarity colour to the background."""
     out = np.empty((width * height, 3), np.uint8)
-    _time_surface_rgb(last_t, last_p, np.int64(t_now), float(tau_us), _rgb(ON_COLOUR), _rgb(OFF_COLOUR), _rgb(BACKGROUND), out)
+    _time_surface_rgb(
+        last_t, last_p, np.int64(t_now), float(tau_us), _rgb(ON_COLOUR), _rgb(OFF_COLOUR), _rgb(BACKGROUND), out
+    )
     return out.reshape(height, width, 3)
 
 
 def rate_histogram(t: np.ndarray, t0: int, bin_us: int, n_bins: int, out: np.ndarray | None = None) -> np.ndarray:
-    """Add the events of ``t`` to ``n_bins`` bins of ``bin_us`` from ``t0`` (int64 counts; events outside are ignored)."""
+    """Add the events of ``t`` to ``n_bins`` bins of ``bin_us`` from ``t0`` (int64 counts; events outside are
+    ignored)."""
     if out is None:
         out = np.zeros(int(n_bins), np.int64)
     _histogram(np.ascontiguousarray(t, np.int64), np.int64(t0), np.int64(bin_us), out)

@@ -22,11 +22,20 @@ from pathlib import Path
 
 import numpy as np
 
-from evsort.inspection.errors import ConfigError
-from evsort.inspection.objects import ObjectSample
-from evsort.inspection.render import OFF_COLOUR, ON_COLOUR, object_image_rgb
+from .errors import ConfigError
+from .objects import ObjectSample
+from .render import OFF_COLOUR, ON_COLOUR, object_image_rgb
 
-__all__ = ["RerunLogger", "decimate", "rerun_binary", "can_spawn_viewer", "serve_web_viewer", "stop_server", "free_port", "log_run"]
+__all__ = [
+    "RerunLogger",
+    "decimate",
+    "rerun_binary",
+    "can_spawn_viewer",
+    "serve_web_viewer",
+    "stop_server",
+    "free_port",
+    "log_run",
+]
 
 TIMELINE = "stream_time"
 
@@ -77,7 +86,9 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def serve_web_viewer(rrd: str | os.PathLike, *, web_port: int | None = None, grpc_port: int | None = None) -> tuple[subprocess.Popen, str]:
+def serve_web_viewer(
+    rrd: str | os.PathLike, *, web_port: int | None = None, grpc_port: int | None = None
+) -> tuple[subprocess.Popen, str]:
     """Serve a saved recording to browsers on 127.0.0.1 only; return the server process and the URL.
 
     Runs ``rerun --serve-web --bind 127.0.0.1``: the SDK's own server listens on
@@ -89,7 +100,17 @@ def serve_web_viewer(rrd: str | os.PathLike, *, web_port: int | None = None, grp
     exe = rerun_binary()
     if exe is None:
         raise ConfigError("the rerun viewer program is not installed (pip install rerun-sdk)")
-    cmd = [exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port), str(rrd)]
+    cmd = [
+        exe,
+        "--serve-web",
+        "--bind",
+        "127.0.0.1",
+        "--web-viewer-port",
+        str(web_port),
+        "--port",
+        str(grpc_port),
+        str(rrd),
+    ]
     # its own process group, so stop_server ends it with every child it may start
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     url = f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy"
@@ -159,7 +180,9 @@ class RerunLogger:
         self._batch_end: int | None = None
         self.logged_points = 0
         self.logged_objects = 0
-        self.rec.log("camera", rr.Boxes2D(mins=[0, 0], sizes=[self.width, self.height], colors=[(90, 90, 90)]), static=True)
+        self.rec.log(
+            "camera", rr.Boxes2D(mins=[0, 0], sizes=[self.width, self.height], colors=[(90, 90, 90)]), static=True
+        )
 
     def _time(self, t_us: float) -> None:
         self.rec.set_time(TIMELINE, duration=(t_us - self.t0) / 1e6)

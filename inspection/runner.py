@@ -37,13 +37,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Iterator
 
-from evsort.inspection.errors import ConfigError, EvsortError, PluginError
-from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.packets import Packet, packetize
 from pydantic import ValidationError
 
-from evsort.inspection.pipeline import Pipeline, PipelineSettings, Step
-from evsort.inspection.stages import StageKind, StreamContext, format_validation_error
+from .errors import ConfigError, EvsortError, PluginError
+from .events import Events, RecordingChunk
+from .packets import Packet, packetize
+from .pipeline import Pipeline, PipelineSettings, Step
+from .stages import StageKind, StreamContext, format_validation_error
 
 __all__ = ["StageMeter", "RunStats", "PacketResult", "StageError", "Runner", "run_pipeline", "open_source"]
 
@@ -162,7 +162,8 @@ class PacketResult:
 
     def __repr__(self) -> str:
         span = f"[{self.packet.t_start}, {self.packet.t_end})" if self.packet is not None else "(end)"
-        return f"PacketResult({span}, events={len(self.packet) if self.packet is not None else 0}, samples={len(self.samples)}, decisions={len(self.decisions)})"
+        events = len(self.packet) if self.packet is not None else 0
+        return f"PacketResult({span}, events={events}, samples={len(self.samples)}, decisions={len(self.decisions)})"
 
 
 def open_source(source) -> tuple[Iterator, int, int, str | None, dict, bool]:
@@ -197,7 +198,9 @@ def open_source(source) -> tuple[Iterator, int, int, str | None, dict, bool]:
 
         items = chain()
     else:
-        raise TypeError(f"cannot run a pipeline over {type(first).__name__}; give a Reader, RecordingChunks, Events or Packets")
+        raise TypeError(
+            f"cannot run a pipeline over {type(first).__name__}; give a Reader, RecordingChunks, Events or Packets"
+        )
     return items, ev.width, ev.height, None, {}, isinstance(first, Packet)
 
 
@@ -375,7 +378,11 @@ class Runner:
                 took = False
                 continue
             prev = steps[i - 1] if i else None
-            offer = prev.stage if (prev is not None and prev.kind is StageKind.FILTER and not took and not self.counts) else None
+            offer = (
+                prev.stage
+                if (prev is not None and prev.kind is StageKind.FILTER and not took and not self.counts)
+                else None
+            )
             try:
                 took = bool(s.stage.absorb_previous(offer))
             except Exception as e:
@@ -427,11 +434,14 @@ class Runner:
         if isinstance(out, Packet):
             return out
         what = "None" if out is None else type(out).__name__
-        raise self._packet_error(index, TypeError(f"returned {what} instead of a Packet (return packet.with_events(...))"), pkt)
+        raise self._packet_error(
+            index, TypeError(f"returned {what} instead of a Packet (return packet.with_events(...))"), pkt
+        )
 
     # per-item paths -------------------------------------------------------------------
     def _downstream(self, item, start: int, pkt, is_decision: bool):
-        """Push one sample or decision through steps ``start...``: (sample that reached the classifier or the end, decision)."""
+        """Push one sample or decision through steps ``start...``: (sample that reached the classifier or the end,
+        decision)."""
         sample = None
         calls, steps = self._calls, self._steps
         for j in range(start, len(calls)):
@@ -504,7 +514,10 @@ class Runner:
         self._set_up: dict[int, Step] = {}
         self._edge_meters: list[StageMeter] = []
         if self.counts:
-            self._edge_meters = [StageMeter("(source)", "(source)", "source"), StageMeter("(runner)", "(runner)", "runner")]
+            self._edge_meters = [
+                StageMeter("(source)", "(source)", "source"),
+                StageMeter("(runner)", "(runner)", "runner"),
+            ]
         self._compile()
         cut = self._cut()
         self.context = StreamContext(width, height, label, cut["span_us"], meta)

@@ -24,7 +24,7 @@ from typing import Any, ClassVar, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from evsort.inspection.errors import ConfigError
+from .errors import ConfigError
 
 __all__ = [
     "StageKind",
@@ -82,7 +82,7 @@ def format_validation_error(stage: str, err: ValidationError, schema: type[BaseM
     Unknown fields name the close matches among the schema's fields; a missing
     field does not echo the whole input.
     """
-    from evsort.inspection.registry import did_you_mean  # late: the registry imports this module
+    from .registry import did_you_mean  # late: the registry imports this module
 
     fields = getattr(schema, "model_fields", {}) if schema is not None else {}
     lines = []
@@ -154,7 +154,8 @@ class Stage:
 
     @classmethod
     def make_config(cls, config: StageConfig | dict | None = None, **overrides: Any) -> StageConfig:
-        """Validate ``config`` (+ ``overrides``) against :attr:`Config`; raise :class:`ConfigError` naming stage and field."""
+        """Validate ``config`` (+ ``overrides``) against :attr:`Config`; raise :class:`ConfigError` naming stage and
+        field."""
         try:
             if isinstance(config, StageConfig):
                 data = config.model_dump()

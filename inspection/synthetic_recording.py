@@ -14,7 +14,7 @@ from typing import Iterator
 
 import numpy as np
 
-from evsort.inspection.events import Events
+from .events import Events
 
 
 def synthetic_chunks(
@@ -61,9 +61,11 @@ def synthetic_chunks(
         left -= k
 
 
-def write_synthetic(path: Path, n_events: int, format: str | None = None, *, width: int = 640, height: int = 480, seed: int = 0, **kw) -> Path:
+def write_synthetic(
+    path: Path, n_events: int, format: str | None = None, *, width: int = 640, height: int = 480, seed: int = 0, **kw
+) -> Path:
     """Write a synthetic recording of ``n_events`` with the registered writer for ``format``."""
-    from evsort.inspection.io import open_writer
+    from .io import open_writer
 
     path = Path(path)
     with open_writer(path, width, height, format) as w:
@@ -72,21 +74,25 @@ def write_synthetic(path: Path, n_events: int, format: str | None = None, *, wid
     return path
 
 
-def write_synthetic_raw(path: Path, n_events: int, encoding: str, *, width: int = 640, height: int = 480, seed: int = 0, **kw) -> Path:
+def write_synthetic_raw(
+    path: Path, n_events: int, encoding: str, *, width: int = 640, height: int = 480, seed: int = 0, **kw
+) -> Path:
     """Write a synthetic Prophesee RAW (``encoding`` ``"evt2"`` or ``"evt3"``) chunk by chunk.
 
-    Uses the spec encoders of :mod:`evsort.inspection.io._bench_prophesee`; the
+    Uses the spec encoders of :mod:`evsort.inspection.io.raw_writer`; the
     encoder state carries over between chunks, so the file is one continuous stream.
     """
-    from evsort.inspection.io import _bench_prophesee as enc_mod
+    from .io.evt2 import encode_evt2
+    from .io.evt3 import encode_evt3
+    from .io.raw_writer import raw_header
 
-    enc, word = {"evt2": (enc_mod.encode_evt2, np.dtype("<u4")), "evt3": (enc_mod.encode_evt3, np.dtype("<u2"))}[encoding]
+    enc, word = {"evt2": (encode_evt2, np.dtype("<u4")), "evt3": (encode_evt3, np.dtype("<u2"))}[encoding]
     no_trig = np.empty(0, np.int64)
     state = np.array([-1, 0, -1], np.int64)
     path = Path(path)
     prev = None
     with open(path, "wb") as f:
-        f.write(enc_mod.raw_header(encoding, width, height))
+        f.write(raw_header(encoding, width, height))
         for ev in synthetic_chunks(n_events, width, height, seed=seed, **kw):
             first = int(ev.t[0]) if prev is None else prev
             span = max(0, int(ev.t[-1]) - first)
@@ -103,7 +109,7 @@ def readable_writers() -> dict[str, str]:
     A writer's name need not be its reader's (the ``npz`` writer's files are read
     by the ``numpy`` reader); open such files with format detection.
     """
-    from evsort.inspection.io import READERS, WRITERS
+    from .io import READERS, WRITERS
 
     claimed = {e for r in READERS.values() for e in r.extensions}
     return {f: w.extensions[0] for f, w in sorted(WRITERS.items()) if w.extensions and w.extensions[0] in claimed}
@@ -111,13 +117,9 @@ def readable_writers() -> dict[str, str]:
 
 def producible_formats() -> dict[str, str]:
     """Formats a synthetic recording can be written in (and read back): name → file extension."""
-    from evsort.inspection.io import READERS
+    from .io import READERS
 
     out = dict(readable_writers())
-    try:
-        from evsort.inspection.io import _bench_prophesee  # noqa: F401
-    except ImportError:
-        return out
     for enc in ("evt2", "evt3"):
         if enc in READERS and enc not in out:
             out[enc] = ".raw"
@@ -126,7 +128,7 @@ def producible_formats() -> dict[str, str]:
 
 def write_synthetic_any(path: Path, n_events: int, format: str, **kw) -> Path:
     """Write a synthetic recording in ``format``: its writer, or the RAW encoder for EVT 2.0/3.0."""
-    from evsort.inspection.io import WRITERS
+    from .io import WRITERS
 
     if format in WRITERS:
         return write_synthetic(path, n_events, format, **kw)

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from evsort.inspection.objects import ObjectSample
+from .objects import ObjectSample
 
 
 @dataclass
@@ -55,7 +55,11 @@ def _follow_distance(sample: ObjectSample, obj: dict) -> float:
 
 def truth_objects(truth: dict, min_visible_us: int = 1000) -> list[dict]:
     """Truth objects fully visible for at least ``min_visible_us`` (those a tracker must find)."""
-    return [o for o in truth["objects"] if o.get("t_fully_visible_us") and o["t_fully_visible_us"][1] - o["t_fully_visible_us"][0] >= min_visible_us]
+    return [
+        o
+        for o in truth["objects"]
+        if o.get("t_fully_visible_us") and o["t_fully_visible_us"][1] - o["t_fully_visible_us"][0] >= min_visible_us
+    ]
 
 
 def match_to_truth(samples: list[ObjectSample], objs: list[dict], gate_px: float = 10.0):
@@ -72,7 +76,9 @@ def match_to_truth(samples: list[ObjectSample], objs: list[dict], gate_px: float
     return pairs, d
 
 
-def score_tracking(samples: list[ObjectSample], truth: dict, gate_px: float = 10.0, min_visible_us: int = 1000) -> TrackingScore:
+def score_tracking(
+    samples: list[ObjectSample], truth: dict, gate_px: float = 10.0, min_visible_us: int = 1000
+) -> TrackingScore:
     """Compare tracked ``samples`` with ``truth`` (the ``.truth.json`` dict).
 
     Only truth objects that were fully visible for at least ``min_visible_us``
@@ -104,7 +110,16 @@ def score_tracking(samples: list[ObjectSample], truth: dict, gate_px: float = 10
         de = abs(fv[1] - b) if fv else float("nan")
         starts.append(ds)
         ends.append(de)
-        per.append({"object_id": s.object_id, "truth_id": o["id"], "label": o.get("label"), "rms_px": rms, "span_start_error_us": ds, "span_end_error_us": de})
+        per.append(
+            {
+                "object_id": s.object_id,
+                "truth_id": o["id"],
+                "label": o.get("label"),
+                "rms_px": rms,
+                "span_start_error_us": ds,
+                "span_end_error_us": de,
+            }
+        )
     m = len(pairs)
     all_sq = np.concatenate(sq) if sq else np.array([np.nan])
     return TrackingScore(

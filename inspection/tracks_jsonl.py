@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from evsort.inspection.objects import ObjectSample
+from .objects import ObjectSample
 
 
 def sample_record(s: ObjectSample) -> dict:
@@ -18,7 +18,16 @@ def sample_record(s: ObjectSample) -> dict:
         "roi_size": int(s.roi_size),
         "label": s.label,
         "source": s.source,
-        "track": [[int(round(r[0])), round(float(r[1]), 3), round(float(r[2]), 3), round(float(r[3]), 4), round(float(r[4]), 4)] for r in s.track],
+        "track": [
+            [
+                int(round(r[0])),
+                round(float(r[1]), 3),
+                round(float(r[2]), 3),
+                round(float(r[3]), 4),
+                round(float(r[4]), 4),
+            ]
+            for r in s.track
+        ],
     }
 
 

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Set up evsort in ./.venv from this repository's own files.
-#   bash packaging/setup.sh        # the product, GUI and viewer included
-#   bash packaging/setup.sh dev    # plus test tools and the peer libraries benchmarks compare against
+#   bash packaging/setup.sh              # the product: GUI, viewer, classifiers, cluster runs
+#   bash packaging/setup.sh dev          # plus test tools and the peer libraries benchmarks compare against
+#   bash packaging/setup.sh dev --latest # newest releases within pyproject.toml's ranges instead of the lock
+# By default the exact versions of packaging/constraints.txt (what CI last passed with) are installed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -10,10 +12,19 @@ import sys
 if sys.version_info < (3, 11):
     sys.exit(f"evsort needs Python >= 3.11, this is {sys.version.split()[0]}; set PYTHON=/path/to/python3.11")
 PYEOF
+extras="gui,viz,dist,ml"
+lock=(-c packaging/constraints.txt)
+for arg in "$@"; do
+  case "$arg" in
+    dev) extras="$extras,dev,bench" ;;
+    # newest releases, but torch stays on the lock's pin (a newer one pulls a multi-GB CUDA build)
+    --latest) lock=(-c .venv/torch-pin.txt --upgrade --upgrade-strategy eager) ;;
+    *) echo "setup.sh: unknown argument '$arg' (use: dev, --latest)" >&2; exit 2 ;;
+  esac
+done
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
+grep -E '^torch==' packaging/constraints.txt > .venv/torch-pin.txt
 PIP=(.venv/bin/python -m pip install --disable-pip-version-check -q)
 "${PIP[@]}" --upgrade "pip>=24" "setuptools>=69" wheel
-extras="gui,viz,dist"
-if [ "${1:-}" = "dev" ]; then extras="$extras,dev,bench"; fi
-"${PIP[@]}" -e ".[$extras]"
-echo "evsort installed in $(pwd)/.venv (extras: $extras)"
+"${PIP[@]}" "${lock[@]}" -e ".[$extras]"
+echo "evsort installed in $(pwd)/.venv (extras: $extras; constraints: ${lock[1]})"

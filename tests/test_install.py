@@ -60,7 +60,7 @@ def test_wheel_holds_only_the_evsort_namespace(wheel):
     assert not any(n.startswith("tests/") or "/tests/" in n for n in names)
     dist = next(t for t in tops if t.endswith(".dist-info"))
     entry_points = zipfile.ZipFile(wheel).read(f"{dist}/entry_points.txt").decode()
-    assert "evsort = evsort.inspection.cli.main:main" in entry_points
+    assert "evsort = evsort.app.cli.main:main" in entry_points
 
 
 def test_installed_wheel_imports_beside_a_package_named_datasets(wheel, tmp_path):
@@ -77,7 +77,8 @@ def test_installed_wheel_imports_beside_a_package_named_datasets(wheel, tmp_path
     shadow.mkdir(parents=True)
     (shadow / "__init__.py").write_text('WHO = "the plain datasets package"\n')
     probe = (
-        "import datasets, evsort.datasets, evsort.inspection, evsort.inspection.io, evsort.plugins, evsort.inspection.cli.main\n"
+        "import datasets, evsort.datasets, evsort.inspection, evsort.inspection.io, evsort.plugins, "
+        "evsort.app.cli.main\n"
         "assert datasets.WHO == 'the plain datasets package', datasets.__file__\n"
         "import os, sys\n"
         "for m in (evsort.datasets, evsort.inspection, evsort.plugins):\n"

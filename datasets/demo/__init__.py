@@ -37,7 +37,7 @@ def path(name: str) -> Path:
 
 def truth_path(name: str) -> Path:
     """The ground truth (``.truth.json``) of the demo recording of scene ``name``."""
-    from evsort.datasets.synthetic import truth_path_for
+    from ..synthetic import truth_path_for
 
     return truth_path_for(path(name))
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from evsort.datasets.demo import FILES, HERE
-from evsort.datasets.synthetic import simulate
+from ..synthetic import simulate
+from . import FILES, HERE
 
 #: What each demo shows: every class at least once (balls) or three times (beans), some
 #: noise and two hot pixels so the filters have something to remove.
@@ -37,7 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     out_dir = Path(argv[0]) if argv else HERE
     for s in make(out_dir):
         size = Path(s["path"]).stat().st_size
-        print(f"{s['path']}: {s['events']:,} events, {s['frames']} frames, {s['duration_us'] / 1e6:.3f} s, {size / 1e6:.2f} MB")
+        print(
+            f"{s['path']}: {s['events']:,} events, {s['frames']} frames, {s['duration_us'] / 1e6:.3f} s, "
+            f"{size / 1e6:.2f} MB"
+        )
     return 0
 
 

@@ -4,7 +4,7 @@ Each loader yields ``(Events, label)`` lazily, one file at a time, through
 :func:`evsort.inspection.io.open_recording`; nothing is downloaded.
 """
 
-from evsort.datasets.public.layouts import NCaltech101, NCars, NMnist
-from evsort.datasets.public.tree import ClassFolderTree
+from .layouts import NCaltech101, NCars, NMnist
+from .tree import ClassFolderTree
 
 __all__ = ["ClassFolderTree", "NCaltech101", "NCars", "NMnist"]

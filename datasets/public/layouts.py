@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from evsort.datasets.public.tree import ClassFolderTree
+from .tree import ClassFolderTree
 
 
 class NCars(ClassFolderTree):

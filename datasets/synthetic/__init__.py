@@ -9,8 +9,14 @@ Borlotti beans) to their classes, which carry ``labels``, ``roi_size`` and the
 parameter specs.
 """
 
-from evsort.datasets.synthetic.scenes import SCENES, ConveyorScene, FreeFallScene, Scene, ScenePlan, get_scene
-from evsort.datasets.synthetic.simulator import SimulatedRecording, load_truth, simulate, truth_path_for, write_truth
+from .scenes import SCENES, ConveyorScene, FreeFallScene, Scene, ScenePlan, get_scene
+from .simulator import (
+    SimulatedRecording,
+    load_truth,
+    simulate,
+    truth_path_for,
+    write_truth,
+)
 
 __all__ = [
     "SCENES",

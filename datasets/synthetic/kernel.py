@@ -22,9 +22,11 @@ import math
 import numba
 import numpy as np
 
-from evsort.datasets.synthetic import pixel_model, render
-from evsort.datasets.synthetic.pixel_model import MAX_EVENTS_PER_STEP, pixel_sample
-from evsort.datasets.synthetic.render import (
+from evsort.inspection.numba_cache import drop_stale_cache
+
+from . import pixel_model, render
+from .pixel_model import MAX_EVENTS_PER_STEP, pixel_sample
+from .render import (
     KIND_BALL,
     P_KIND,
     P_RADIUS,
@@ -37,7 +39,6 @@ from evsort.datasets.synthetic.render import (
     object_centre,
     object_pose,
 )
-from evsort.inspection.numba_cache import drop_stale_cache
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -126,7 +127,9 @@ def render_frame(t, width, height, bg_level, belt, belt_y0, belt_speed_px_us, ob
     base = belt_base(belt, belt_speed_px_us * t) if belt.shape[0] > 0 else 0.0
     for y in range(height):
         for x in range(width):
-            img[y * width + x] = _scene_pixel(x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha)
+            img[y * width + x] = _scene_pixel(
+                x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha
+            )
 
 
 @numba.njit(**_KERNEL)
@@ -197,22 +200,68 @@ def run_steps(k0, k1, dt_us, belt_every, width, height,
                 y = belt_y0 + by
                 for x in range(width):
                     i = y * width + x
-                    val = _scene_pixel(x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha)
+                    val = _scene_pixel(
+                        x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha
+                    )
                     img[i] = val
                     stamp[i] = k
-                    n_out = pixel_sample(i, math.log(val + dark), t, h_max, e_max, st_u, st_y, st_r, st_ts, st_tl, st_n, c_on, c_off,
-                                         tau_us, refractory_us, jitter_us, seed, out_t, out_i, out_p, n_out)
+                    n_out = pixel_sample(
+                        i,
+                        math.log(val + dark),
+                        t,
+                        h_max,
+                        e_max,
+                        st_u,
+                        st_y,
+                        st_r,
+                        st_ts,
+                        st_tl,
+                        st_n,
+                        c_on,
+                        c_off,
+                        tau_us,
+                        refractory_us,
+                        jitter_us,
+                        seed,
+                        out_t,
+                        out_i,
+                        out_p,
+                        n_out,
+                    )
         for m in range(n_act):
             for y in range(rects[m, 1], rects[m, 3] + 1):
                 for x in range(rects[m, 0], rects[m, 2] + 1):
                     i = y * width + x
                     if stamp[i] == k:
                         continue
-                    val = _scene_pixel(x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha)
+                    val = _scene_pixel(
+                        x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha
+                    )
                     img[i] = val
                     stamp[i] = k
-                    n_out = pixel_sample(i, math.log(val + dark), t, h_max, e_max, st_u, st_y, st_r, st_ts, st_tl, st_n, c_on, c_off,
-                                         tau_us, refractory_us, jitter_us, seed, out_t, out_i, out_p, n_out)
+                    n_out = pixel_sample(
+                        i,
+                        math.log(val + dark),
+                        t,
+                        h_max,
+                        e_max,
+                        st_u,
+                        st_y,
+                        st_r,
+                        st_ts,
+                        st_tl,
+                        st_n,
+                        c_on,
+                        c_off,
+                        tau_us,
+                        refractory_us,
+                        jitter_us,
+                        seed,
+                        out_t,
+                        out_i,
+                        out_p,
+                        n_out,
+                    )
         if frames_on:
             f = int(t // frame_period_us)
             in_exp = (t - f * frame_period_us) < exposure_us

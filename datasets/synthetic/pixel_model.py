@@ -266,13 +266,43 @@ def _trace(t, u, c_on, c_off, tau_us, refractory_us, jitter_us, seed, r0, out_t,
         if n + MAX_EVENTS_PER_STEP > out_t.shape[0]:
             break
         h = t[k] - t[k - 1]
-        n = pixel_sample(0, u[k], t[k], h, math.exp(-h / tau_us) if tau_us > 0 else 0.0, su, sy, sr, sts, stl, sn, con, coff,
-                         tau_us, refractory_us, jitter_us, seed, out_t, oi, out_p, n)
+        n = pixel_sample(
+            0,
+            u[k],
+            t[k],
+            h,
+            math.exp(-h / tau_us) if tau_us > 0 else 0.0,
+            su,
+            sy,
+            sr,
+            sts,
+            stl,
+            sn,
+            con,
+            coff,
+            tau_us,
+            refractory_us,
+            jitter_us,
+            seed,
+            out_t,
+            oi,
+            out_p,
+            n,
+        )
     return n
 
 
-def pixel_trace(t_us, log_intensity, params: PixelParams, *, c_on: float | None = None, c_off: float | None = None,
-                reference: float | None = None, seed: int = 0, max_events: int = 1 << 20) -> tuple[np.ndarray, np.ndarray]:
+def pixel_trace(
+    t_us,
+    log_intensity,
+    params: PixelParams,
+    *,
+    c_on: float | None = None,
+    c_off: float | None = None,
+    reference: float | None = None,
+    seed: int = 0,
+    max_events: int = 1 << 20,
+) -> tuple[np.ndarray, np.ndarray]:
     """Events of a single pixel driven by a sampled log-intensity signal.
 
     Parameters
@@ -303,7 +333,17 @@ def pixel_trace(t_us, log_intensity, params: PixelParams, *, c_on: float | None 
         raise ConfigError("pixel_trace: sample times must increase")
     out_t = np.empty(max_events, np.float64)
     out_p = np.empty(max_events, np.int8)
-    n = _trace(t, u, float(params.threshold_on if c_on is None else c_on), float(params.threshold_off if c_off is None else c_off),
-               params.tau_us, float(params.refractory_us), float(params.jitter_us), np.uint64(seed),
-               float(u[0] if reference is None else reference), out_t, out_p)
+    n = _trace(
+        t,
+        u,
+        float(params.threshold_on if c_on is None else c_on),
+        float(params.threshold_off if c_off is None else c_off),
+        params.tau_us,
+        float(params.refractory_us),
+        float(params.jitter_us),
+        np.uint64(seed),
+        float(u[0] if reference is None else reference),
+        out_t,
+        out_p,
+    )
     return out_t[:n].copy(), out_p[:n].copy()

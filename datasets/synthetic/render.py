@@ -150,7 +150,9 @@ def ball_pixel(obj, j, dx, dy, cos_t, sin_t):
     # wood with a faint warped grain
     g = bx * obj[j, P_GX] + by * obj[j, P_GY] + bz * obj[j, P_GZ]
     h = bx * obj[j, P_HX] + by * obj[j, P_HY] + bz * obj[j, P_HZ]
-    albedo = obj[j, P_ALBEDO] * (1.0 + obj[j, P_GRAIN_AMP] * math.sin(obj[j, P_GRAIN_FREQ] * g + 1.5 * math.sin(4.0 * h)))
+    albedo = obj[j, P_ALBEDO] * (
+        1.0 + obj[j, P_GRAIN_AMP] * math.sin(obj[j, P_GRAIN_FREQ] * g + 1.5 * math.sin(4.0 * h))
+    )
     # painted rings
     s_ax = bx * obj[j, P_RAX] + by * obj[j, P_RAY] + bz * obj[j, P_RAZ]
     soft = obj[j, P_EDGE_SOFT]
@@ -225,7 +227,8 @@ def belt_base(belt, shift):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def belt_pixel(belt, row, x, base):
-    """Belt intensity at sensor column ``x`` (``0 <= x < period``) of belt row ``row``; ``base`` from :func:`belt_base`."""
+    """Belt intensity at sensor column ``x`` (``0 <= x < period``) of belt row ``row``; ``base`` from
+    :func:`belt_base`."""
     period = belt.shape[1]
     u = base + x
     if u >= period:
@@ -301,8 +304,17 @@ def render_object_image(row: np.ndarray, t_us: float, size: int, *, background: 
 BEAN_OVERSAMPLE = 2
 
 
-def _strokes(canvas: np.ndarray, rng: np.random.Generator, n: int, length: tuple[float, float], width: tuple[float, float],
-             darkness: tuple[float, float], a: float, b: float, along_u: bool) -> None:
+def _strokes(
+    canvas: np.ndarray,
+    rng: np.random.Generator,
+    n: int,
+    length: tuple[float, float],
+    width: tuple[float, float],
+    darkness: tuple[float, float],
+    a: float,
+    b: float,
+    along_u: bool,
+) -> None:
     """Paint ``n`` curved dark strokes into ``canvas`` (a darkness map in [0, 1], sprite pixels)."""
     S = canvas.shape[0]
     yy, xx = np.mgrid[0:S, 0:S].astype(np.float32)
@@ -314,7 +326,9 @@ def _strokes(canvas: np.ndarray, rng: np.random.Generator, n: int, length: tuple
         rho = math.sqrt(rng.uniform(0.0, 0.8))
         phi = rng.uniform(0, 2 * math.pi)
         px, py = S / 2 + rho * a * math.cos(phi), S / 2 + rho * b * math.sin(phi)
-        heading = (rng.normal(0.0, 0.35) if along_u else rng.uniform(0, 2 * math.pi)) + (math.pi if rng.random() < 0.5 else 0.0)
+        heading = (rng.normal(0.0, 0.35) if along_u else rng.uniform(0, 2 * math.pi)) + (
+            math.pi if rng.random() < 0.5 else 0.0
+        )
         steps = max(2, int(L / 2))
         pts = [(px, py)]
         for _ in range(steps):
@@ -414,7 +428,9 @@ def make_bean_sprite(rng: np.random.Generator, label: str, length_px: float, wid
             du, dv = xx - x0, yy - y0
             q = ((c * du + s * dv) / rx) ** 2 + ((-s * du + c * dv) / ry) ** 2
             dark = np.maximum(dark, np.clip((1.0 - np.sqrt(q)) * rx / os_ + 0.5, 0, 1) * rng.uniform(0.6, 1.0))
-        _strokes(dark, rng, int(rng.integers(3, 10)), (8 * os_, 30 * os_), (1.0 * os_, 3.0 * os_), (0.5, 1.0), a, b, True)
+        _strokes(
+            dark, rng, int(rng.integers(3, 10)), (8 * os_, 30 * os_), (1.0 * os_, 3.0 * os_), (0.5, 1.0), a, b, True
+        )
         refl = refl * (1.0 - dark) + pattern_albedo * dark
     intensity = (refl * shade + spec) * alpha
     return intensity.astype(np.float32), alpha.astype(np.float32)

@@ -46,11 +46,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from evsort.datasets.synthetic import render as R
-from evsort.datasets.synthetic.noise import HotPixel
-from evsort.datasets.synthetic.params import Spec, draw, resolve
-from evsort.datasets.synthetic.pixel_model import PixelParams
 from evsort.inspection.errors import ConfigError
+
+from . import render as R
+from .noise import HotPixel
+from .params import Spec, draw, resolve
+from .pixel_model import PixelParams
 
 G = 9.81
 #: Grid on which spans are searched, µs.
@@ -78,7 +79,9 @@ SENSOR_SPECS: dict[str, Spec] = {
     "noise_on_fraction": Spec((0.5, 0.7), "share of ON events in the background activity", maximum=1.0),
     "hot_pixels": Spec((0, 4), "number of hot pixels", integer=True),
     "hot_rate_hz": Spec((100.0, 1500.0), "rate of each hot pixel, Hz (drawn per hot pixel)", per_object=True),
-    "hot_on_fraction": Spec((0.7, 1.0), "share of ON events of a hot pixel (drawn per hot pixel)", per_object=True, maximum=1.0),
+    "hot_on_fraction": Spec(
+        (0.7, 1.0), "share of ON events of a hot pixel (drawn per hot pixel)", per_object=True, maximum=1.0
+    ),
     "frames": Spec(True, "render DAVIS APS frames", kind="bool"),
     "fps": Spec(25.0, "APS frame rate", minimum=0.1),
     "exposure_us": Spec((1000.0, 4000.0), "APS exposure time, µs", minimum=1.0),
@@ -86,8 +89,12 @@ SENSOR_SPECS: dict[str, Spec] = {
     "read_noise_dn": Spec(1.5, "APS read noise, grey values (standard deviation)"),
     "lead_in_us": Spec(10000.0, "time before the first object enters, µs"),
     "tail_us": Spec(10000.0, "time after the last object has left, µs"),
-    "labels": Spec(None, "labels of the objects (default: all of the scene's classes); balanced: the objects cycle "
-                   "through this list, so one label per object gives exactly that multiset", kind="labels"),
+    "labels": Spec(
+        None,
+        "labels of the objects (default: all of the scene's classes); balanced: the objects cycle "
+        "through this list, so one label per object gives exactly that multiset",
+        kind="labels",
+    ),
     "balanced": Spec(True, "labels cycle through the list, then shuffled (instead of independent draws)", kind="bool"),
 }
 
@@ -185,7 +192,9 @@ class Scene:
             raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
         width, height = int(width), int(height)
         if width < cls.roi_size or height < cls.roi_size or width > 65535 or height > 65535:
-            raise ConfigError(f"sensor {width}x{height} cannot show a {cls.roi_size}x{cls.roi_size} ROI of the {cls.name} scene")
+            raise ConfigError(
+                f"sensor {width}x{height} cannot show a {cls.roi_size}x{cls.roi_size} ROI of the {cls.name} scene"
+            )
         params = resolve(cls.specs(), given)
         labels = tuple(params["labels"] or cls.labels)
         bad = [lab for lab in labels if lab not in cls.labels]
@@ -201,8 +210,13 @@ class Scene:
             sp = specs[name]
             return draw(params[name], sp, rng) if sp.per_object else res[name]
         pixel = PixelParams(
-            threshold_on=res["threshold_on"], threshold_off=res["threshold_off"], threshold_sigma=res["threshold_sigma"],
-            refractory_us=res["refractory_us"], cutoff_hz=res["cutoff_hz"], jitter_us=res["jitter_us"], dark=res["dark"],
+            threshold_on=res["threshold_on"],
+            threshold_off=res["threshold_off"],
+            threshold_sigma=res["threshold_sigma"],
+            refractory_us=res["refractory_us"],
+            cutoff_hz=res["cutoff_hz"],
+            jitter_us=res["jitter_us"],
+            dark=res["dark"],
         )
         hot = []
         taken = set()
@@ -313,20 +327,33 @@ class FreeFallScene(Scene):
         "step_us": Spec(100.0, "render step, µs", minimum=1.0),
         "px_per_m": Spec(3500.0, "image scale at the ball plane, px/m", minimum=1.0),
         "diameter_px": Spec((36.0, 44.0), "ball diameter on the sensor, px", per_object=True, minimum=4.0),
-        "exit_speed_m_s": Spec((1.2, 1.4), "speed when the ball leaves the fully visible region, m/s", per_object=True, minimum=0.01),
-        "angle_deg": Spec((10.0, 28.0), "angle of the exit velocity from vertical, degrees", per_object=True, maximum=80.0),
+        "exit_speed_m_s": Spec(
+            (1.2, 1.4), "speed when the ball leaves the fully visible region, m/s", per_object=True, minimum=0.01
+        ),
+        "angle_deg": Spec(
+            (10.0, 28.0), "angle of the exit velocity from vertical, degrees", per_object=True, maximum=80.0
+        ),
         "spin_hz": Spec((10.0, 35.0), "spin rate, revolutions per second", per_object=True),
         "min_gap_ms": Spec(40.0, "minimum time between two balls entering, ms"),
         "mean_gap_ms": Spec(30.0, "mean of the exponential extra gap between balls, ms"),
         "background_level": Spec((0.01, 0.03), "linear intensity of the black background"),
         "wood_albedo": Spec((0.45, 0.65), "reflectance of the wood", per_object=True, maximum=1.0),
         "ring_albedo": Spec((0.06, 0.14), "reflectance of the paint", per_object=True, maximum=1.0),
-        "ring_halfwidth": Spec((0.10, 0.16), "ring half-width along the ring axis, in ball radii", per_object=True, maximum=0.3),
-        "ring_spacing": Spec((0.45, 0.6), "distance between ring centres along the ring axis, in ball radii", per_object=True, maximum=0.6),
+        "ring_halfwidth": Spec(
+            (0.10, 0.16), "ring half-width along the ring axis, in ball radii", per_object=True, maximum=0.3
+        ),
+        "ring_spacing": Spec(
+            (0.45, 0.6),
+            "distance between ring centres along the ring axis, in ball radii",
+            per_object=True,
+            maximum=0.6,
+        ),
         "grain_amp": Spec((0.03, 0.08), "relative amplitude of the wood grain", per_object=True, maximum=0.5),
         "grain_freq": Spec((10.0, 25.0), "spatial frequency of the grain, radians per radius", per_object=True),
         "ambient": Spec((0.45, 0.65), "diffuse share of the dome light", per_object=True, maximum=1.0),
-        "light_tilt_deg": Spec((0.0, 25.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0),
+        "light_tilt_deg": Spec(
+            (0.0, 25.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0
+        ),
     }
 
     @classmethod
@@ -454,7 +481,9 @@ class ConveyorScene(Scene):
         "belt_every": Spec(4, "the belt is rendered every this many steps", integer=True, minimum=1),
         "px_per_m": Spec(4000.0, "image scale on the belt, px/m", minimum=1.0),
         "belt_speed_m_s": Spec(1.1, "belt speed, m/s", minimum=0.0),
-        "bean_slip": Spec(0.01, "relative spread of a bean's speed around the belt speed (standard deviation)", maximum=0.5),
+        "bean_slip": Spec(
+            0.01, "relative spread of a bean's speed around the belt speed (standard deviation)", maximum=0.5
+        ),
         "belt_top": Spec(30, "first sensor row of the belt", integer=True),
         "belt_bottom": Spec(230, "last sensor row of the belt", integer=True),
         "belt_level": Spec((0.04, 0.07), "mean linear intensity of the belt"),
@@ -465,11 +494,19 @@ class ConveyorScene(Scene):
         "length_mm": Spec((13.0, 17.0), "bean length, mm", per_object=True, minimum=1.0),
         "aspect": Spec((0.55, 0.7), "bean width / length", per_object=True, maximum=1.0),
         "white_albedo": Spec((0.8, 0.92), "reflectance of a white bean", per_object=True, maximum=1.0),
-        "borlotti_albedo": Spec((0.65, 0.8), "reflectance of a Borlotti bean's cream coat", per_object=True, maximum=1.0),
-        "pattern_albedo": Spec((0.15, 0.35), "reflectance of the Borlotti dots and streaks", per_object=True, maximum=1.0),
-        "rotation_deg_s": Spec((-30.0, 30.0), "in-plane rotation rate of a bean, degrees/s", per_object=True, minimum=None),
+        "borlotti_albedo": Spec(
+            (0.65, 0.8), "reflectance of a Borlotti bean's cream coat", per_object=True, maximum=1.0
+        ),
+        "pattern_albedo": Spec(
+            (0.15, 0.35), "reflectance of the Borlotti dots and streaks", per_object=True, maximum=1.0
+        ),
+        "rotation_deg_s": Spec(
+            (-30.0, 30.0), "in-plane rotation rate of a bean, degrees/s", per_object=True, minimum=None
+        ),
         "ambient": Spec((0.5, 0.7), "diffuse share of the ring light", per_object=True, maximum=1.0),
-        "light_tilt_deg": Spec((0.0, 20.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0),
+        "light_tilt_deg": Spec(
+            (0.0, 20.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0
+        ),
         "min_gap_px": Spec(8.0, "minimum clearance between consecutive beans along the belt, px"),
         "mean_gap_ms": Spec(60.0, "mean of the exponential extra gap between beans, ms"),
     }
@@ -529,8 +566,15 @@ class ConveyorScene(Scene):
             row[R.P_ANGLE] = angle
             row[R.P_ANG_VEL] = ang_vel
             row[R.P_SPRITE_OS] = R.BEAN_OVERSAMPLE
-            args = {"seed": sprite_seed, "length_px": length, "width_px": width, "albedo": albedo, "pattern_albedo": pattern,
-                    "light": tuple(float(c) for c in light), "ambient": ambient}
+            args = {
+                "seed": sprite_seed,
+                "length_px": length,
+                "width_px": width,
+                "albedo": albedo,
+                "pattern_albedo": pattern,
+                "light": tuple(float(c) for c in light),
+                "ambient": ambient,
+            }
             truth = {
                 "motion": {
                     "model": "belt",

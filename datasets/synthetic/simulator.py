@@ -21,13 +21,23 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from evsort.datasets.synthetic import render as R
-from evsort.datasets.synthetic.kernel import Scratch, render_frame, run_steps
-from evsort.datasets.synthetic.noise import HotPixelSource, background_activity
-from evsort.datasets.synthetic.pixel_model import NEVER, draw_thresholds
-from evsort.datasets.synthetic.scenes import TAG_BELT, TAG_FRAMES, TAG_HOT, TAG_NOISE, TAG_PIXELS, ScenePlan, get_scene, stream
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events, Frames, RecordingChunk
+
+from . import render as R
+from .kernel import Scratch, render_frame, run_steps
+from .noise import HotPixelSource, background_activity
+from .pixel_model import NEVER, draw_thresholds
+from .scenes import (
+    TAG_BELT,
+    TAG_FRAMES,
+    TAG_HOT,
+    TAG_NOISE,
+    TAG_PIXELS,
+    ScenePlan,
+    get_scene,
+    stream,
+)
 
 #: Length of a generated segment, µs (one chunk per segment).
 SEGMENT_US = 10_000
@@ -66,16 +76,25 @@ class SimulatedRecording:
         self.truth = plan.truth
 
     def __repr__(self) -> str:
-        return (f"SimulatedRecording(scene={self.plan.scene!r}, objects={len(self.plan.objects)}, seed={self.plan.seed}, "
-                f"sensor={self.width}x{self.height}, duration={self.duration_us / 1e6:.3f} s)")
+        return (
+            f"SimulatedRecording(scene={self.plan.scene!r}, objects={len(self.plan.objects)}, seed={self.plan.seed}, "
+            f"sensor={self.width}x{self.height}, duration={self.duration_us / 1e6:.3f} s)"
+        )
 
     # ------------------------------------------------------------------------------
     def _belt_texture(self) -> tuple[np.ndarray, int, float]:
         b = self.plan.belt
         if b is None:
             return np.zeros((0, 1), np.float32), 0, 0.0
-        tex = R.make_belt_texture(stream(self.plan.seed, TAG_BELT), b["rows"], b["period"], level=b["level"],
-                                  contrast=b["contrast"], specks_per_kpx=b["specks_per_kpx"], speck_contrast=b["speck_contrast"])
+        tex = R.make_belt_texture(
+            stream(self.plan.seed, TAG_BELT),
+            b["rows"],
+            b["period"],
+            level=b["level"],
+            contrast=b["contrast"],
+            specks_per_kpx=b["specks_per_kpx"],
+            speck_contrast=b["speck_contrast"],
+        )
         return tex, int(b["y0"]), b["speed_px_s"] * 1e-6
 
     def _pack(self, objs, sprites: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -136,7 +155,9 @@ class SimulatedRecording:
         t_init = -k_pre * dt
         img = np.empty(npx, np.float32)
         objs0 = [o for o in p.objects if o.t_on <= t_init <= o.t_off]
-        sprites: dict[int, tuple[np.ndarray, np.ndarray]] = {o.id: o.sprite() for o in objs0 if o.sprite_args is not None}
+        sprites: dict[int, tuple[np.ndarray, np.ndarray]] = {
+            o.id: o.sprite() for o in objs0 if o.sprite_args is not None
+        }
         rows, spr_i, spr_a = self._pack(objs0, sprites)
         render_frame(t_init, W, H, p.background, belt, belt_y0, belt_speed, rows, spr_i, spr_a, settle, img,
                      *Scratch(len(rows)).arrays())
@@ -302,7 +323,9 @@ class SimulatedRecording:
             try:
                 w = cls(path, self.width, self.height, metadata=meta, **writer_options)
             except TypeError as e:
-                raise ConfigError(f"writer options {sorted(writer_options)} not accepted by the {cls.format} writer: {e}") from None
+                raise ConfigError(
+                    f"writer options {sorted(writer_options)} not accepted by the {cls.format} writer: {e}"
+                ) from None
         else:
             w = open_writer(path, self.width, self.height, format, metadata=meta)
         with w:
@@ -389,7 +412,7 @@ def simulate(scene: str = "freefall", objects: int = 10, seed: int = 0, width: i
     given["frames"] = frames
     plan = cls.plan(objects, seed, width, height, **given)
     if explicit_hot is not None:
-        from evsort.datasets.synthetic.noise import HotPixel
+        from .noise import HotPixel
 
         hot = []
         for h in explicit_hot:
@@ -397,7 +420,9 @@ def simulate(scene: str = "freefall", objects: int = 10, seed: int = 0, width: i
                 raise ConfigError(f"a hot pixel is (x, y, rate_hz[, on_fraction]), got {h!r}")
             x, y, rate = int(h[0]), int(h[1]), float(h[2])
             if not (0 <= x < plan.width and 0 <= y < plan.height) or rate < 0:
-                raise ConfigError(f"hot pixel {h!r} lies outside the {plan.width}x{plan.height} sensor or has a negative rate")
+                raise ConfigError(
+                    f"hot pixel {h!r} lies outside the {plan.width}x{plan.height} sensor or has a negative rate"
+                )
             hot.append(HotPixel(x, y, rate, float(h[3]) if len(h) == 4 else 1.0))
         plan.hot = hot
         plan.truth["hot_pixels"] = [[h.x, h.y, round(h.rate_hz, 3)] for h in hot]

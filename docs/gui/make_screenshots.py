@@ -22,7 +22,7 @@ HERE = Path(__file__).resolve().parent
 
 def main() -> int:
     app = QApplication.instance() or QApplication(sys.argv[:1])
-    from evsort.app.main_window import MainWindow, settings_for
+    from evsort.app.gui.main_window import MainWindow, settings_for
     from evsort.datasets import demo
 
     ini = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "s.ini"

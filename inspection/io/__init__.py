@@ -6,7 +6,7 @@ Importing this package registers every built-in format. Use
 
 from importlib import import_module
 
-from evsort.inspection.io.base import (
+from .base import (
     READERS,
     WRITERS,
     Reader,

@@ -68,8 +68,10 @@ class ColumnPool:
     def _keep(self, new: _ColumnSet) -> None:
         # make room by dropping free sets, smallest first; sets still in use are only forgotten
         self._sets.sort(key=lambda s: (not self._is_free(s), s.capacity))
-        while self._sets and (len(self._sets) >= self.max_sets
-                              or sum(s.capacity for s in self._sets) + new.capacity > self.max_bytes // _BYTES_PER_EVENT):
+        while self._sets and (
+            len(self._sets) >= self.max_sets
+            or sum(s.capacity for s in self._sets) + new.capacity > self.max_bytes // _BYTES_PER_EVENT
+        ):
             self._sets.pop(0)
         self._sets.append(new)
 

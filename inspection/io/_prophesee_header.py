@@ -26,7 +26,7 @@ import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from evsort.inspection.errors import FormatError
+from ..errors import FormatError
 
 #: Longest line accepted as header text (real headers have lines of < 200 bytes).
 MAX_HEADER_LINE = 4096

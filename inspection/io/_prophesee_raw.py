@@ -29,9 +29,9 @@ from typing import Callable, ClassVar, Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, RecordingChunk, Triggers
-from evsort.inspection.io._prophesee_header import PropheseeHeader, read_header, sniffed_header
-from evsort.inspection.io.base import Reader, StreamInfo
+from ..events import Events, RecordingChunk, Triggers
+from ._prophesee_header import PropheseeHeader, read_header, sniffed_header
+from .base import Reader, StreamInfo
 
 #: Words read from the file per block (128 KiB of EVT 3.0, 256 KiB of EVT 2.0).
 BLOCK_WORDS = 1 << 16

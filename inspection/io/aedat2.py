@@ -40,8 +40,8 @@ from typing import Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, Imu, RecordingChunk, Triggers
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from ..events import Events, Imu, RecordingChunk, Triggers
+from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 MAGIC_2 = b"#!AER-DAT2.0"
 MAGIC_1 = b"#!AER-DAT1.0"
@@ -93,11 +93,18 @@ def _decode_dvs128(buf, addr_bytes, state, t, x, y, p, ri, tt, tk, counts):
     for i in range(n):
         o = i * rec
         if addr_bytes == 4:
-            addr = (np.int64(buf[o]) << 24) | (np.int64(buf[o + 1]) << 16) | (np.int64(buf[o + 2]) << 8) | np.int64(buf[o + 3])
+            addr = (
+                (np.int64(buf[o]) << 24)
+                | (np.int64(buf[o + 1]) << 16)
+                | (np.int64(buf[o + 2]) << 8)
+                | np.int64(buf[o + 3])
+            )
         else:
             addr = (np.int64(buf[o]) << 8) | np.int64(buf[o + 1])
         o += addr_bytes
-        raw = (np.int64(buf[o]) << 24) | (np.int64(buf[o + 1]) << 16) | (np.int64(buf[o + 2]) << 8) | np.int64(buf[o + 3])
+        raw = (
+            (np.int64(buf[o]) << 24) | (np.int64(buf[o + 1]) << 16) | (np.int64(buf[o + 2]) << 8) | np.int64(buf[o + 3])
+        )
         ts = _unwrap(raw, state)
         if addr >= 0x8000:
             tt[nt] = ts
@@ -131,8 +138,15 @@ def _decode_davis(buf, width, height, state, t, x, y, p, ri, tt, tk, it, imu_raw
     i = 0
     while i < n:
         o = i * 8
-        addr = (np.int64(buf[o]) << 24) | (np.int64(buf[o + 1]) << 16) | (np.int64(buf[o + 2]) << 8) | np.int64(buf[o + 3])
-        raw = (np.int64(buf[o + 4]) << 24) | (np.int64(buf[o + 5]) << 16) | (np.int64(buf[o + 6]) << 8) | np.int64(buf[o + 7])
+        addr = (
+            (np.int64(buf[o]) << 24) | (np.int64(buf[o + 1]) << 16) | (np.int64(buf[o + 2]) << 8) | np.int64(buf[o + 3])
+        )
+        raw = (
+            (np.int64(buf[o + 4]) << 24)
+            | (np.int64(buf[o + 5]) << 16)
+            | (np.int64(buf[o + 6]) << 8)
+            | np.int64(buf[o + 7])
+        )
         if (addr >> 31) == 0:
             ts = _unwrap(raw, state)
             if addr & 0x400:
@@ -179,7 +193,12 @@ def _decode_davis(buf, width, height, state, t, x, y, p, ri, tt, tk, it, imu_raw
             it[ni] = ts
             for k in range(7):
                 ok_ = (i + k) * 8
-                w = (np.int64(buf[ok_]) << 24) | (np.int64(buf[ok_ + 1]) << 16) | (np.int64(buf[ok_ + 2]) << 8) | np.int64(buf[ok_ + 3])
+                w = (
+                    (np.int64(buf[ok_]) << 24)
+                    | (np.int64(buf[ok_ + 1]) << 16)
+                    | (np.int64(buf[ok_ + 2]) << 8)
+                    | np.int64(buf[ok_ + 3])
+                )
                 v = (w >> 12) & 0xFFFF
                 if v >= 0x8000:
                     v -= 0x10000
@@ -416,7 +435,9 @@ class Aedat2Reader(Reader):
                 ne, nt = int(counts[_N_EVENTS]), int(counts[_N_TRIG])
                 chunk = RecordingChunk(
                     Events(t[:ne], x[:ne], y[:ne], p[:ne], w, h),
-                    imu=imu_from_raw(imu_raw[:ni], it[:ni], self.accel_g_per_lsb, self.gyro_dps_per_lsb) if ni else None,
+                    imu=imu_from_raw(imu_raw[:ni], it[:ni], self.accel_g_per_lsb, self.gyro_dps_per_lsb)
+                    if ni
+                    else None,
                     triggers=Triggers(tt[:nt], tk[:nt]) if nt else None,
                     extra={"byte_offset": offset, "records": ri[:ne]},
                 )

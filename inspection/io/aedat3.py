@@ -41,8 +41,8 @@ from typing import Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from ..events import Events, Frames, Imu, RecordingChunk, Triggers
+from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 MAGICS = (b"#!AER-DAT3.1", b"#!AER-DAT3.0")
 _END = b"#!END-HEADER"
@@ -72,11 +72,21 @@ def _decode_polarity(buf, event_size, ts_overflow, t, x, y, p, idx):
     bad = 0
     for i in range(n):
         o = i * event_size
-        d = np.uint32(buf[o]) | (np.uint32(buf[o + 1]) << 8) | (np.uint32(buf[o + 2]) << 16) | (np.uint32(buf[o + 3]) << 24)
+        d = (
+            np.uint32(buf[o])
+            | (np.uint32(buf[o + 1]) << 8)
+            | (np.uint32(buf[o + 2]) << 16)
+            | (np.uint32(buf[o + 3]) << 24)
+        )
         if (d & 1) == 0:
             bad += 1
             continue
-        ts = np.int64(buf[o + 4]) | (np.int64(buf[o + 5]) << 8) | (np.int64(buf[o + 6]) << 16) | (np.int64(buf[o + 7] & 0x7F) << 24)
+        ts = (
+            np.int64(buf[o + 4])
+            | (np.int64(buf[o + 5]) << 8)
+            | (np.int64(buf[o + 6]) << 16)
+            | (np.int64(buf[o + 7] & 0x7F) << 24)
+        )
         t[k] = high | ts
         y[k] = (d >> 2) & 0x7FFF
         x[k] = (d >> 17) & 0x7FFF
@@ -168,12 +178,15 @@ class Aedat3Reader(Reader):
             f.seek(off)
             raw = f.read(PACKET_HEADER.size)
             if len(raw) < PACKET_HEADER.size:
-                raise self.error(f"file ends inside a packet header ({len(raw)} of 28 bytes); truncated file", offset=off)
+                raise self.error(
+                    f"file ends inside a packet header ({len(raw)} of 28 bytes); truncated file", offset=off
+                )
             h = PACKET_HEADER.unpack(raw)
             etype, _src, esize, tsoff, _ovf, cap, num, _valid = h
             if esize <= 0 or num < 0 or cap < num or not (0 <= tsoff < max(esize, 1)):
                 raise self.error(
-                    f"corrupt packet header (type {etype}, event size {esize}, number {num}, capacity {cap}, ts offset {tsoff})",
+                    f"corrupt packet header (type {etype}, event size {esize}, number {num}, capacity {cap}, ts "
+                    f"offset {tsoff})",
                     offset=off,
                 )
             body = esize * num
@@ -226,15 +239,26 @@ class Aedat3Reader(Reader):
                                 np.array([f[2] for f in frames]))
                 else:  # mixed grey/colour frames: one chunk per frame beside the events
                     for ft, img, fe in frames:
-                        chunks.append(RecordingChunk(Events.empty(w, h), frames=Frames(np.array([ft]), img[None], np.array([fe])),
-                                                     extra={"byte_offset": first_offset}))
+                        chunks.append(
+                            RecordingChunk(
+                                Events.empty(w, h),
+                                frames=Frames(np.array([ft]), img[None], np.array([fe])),
+                                extra={"byte_offset": first_offset},
+                            )
+                        )
             imu = None
             if imu_parts:
                 a = np.concatenate(imu_parts)
                 imu = Imu(a[:, 0].astype(np.int64), a[:, 1:4], a[:, 4:7], a[:, 7].astype(np.float32))
-            tr = Triggers(np.array([x[0] for x in trig], np.int64), np.array([x[1] for x in trig], np.int16)) if trig else None
+            tr = (
+                Triggers(np.array([x[0] for x in trig], np.int64), np.array([x[1] for x in trig], np.int16))
+                if trig
+                else None
+            )
             offsets = np.concatenate(off_parts) if off_parts else np.empty(0, np.int64)
-            out = [RecordingChunk(events, fr, imu, tr, extra={"byte_offset": first_offset, "offsets": offsets})] + chunks
+            out = [
+                RecordingChunk(events, fr, imu, tr, extra={"byte_offset": first_offset, "offsets": offsets})
+            ] + chunks
             ev_parts, off_parts, frames, imu_parts, trig, n_pending, first_offset = [], [], [], [], [], 0, None
             return out
 
@@ -325,7 +349,11 @@ class Aedat3Reader(Reader):
             ch = (info >> 1) & 0x7
             npix = lx * ly * ch
             if ch == 0 or lx < 0 or ly < 0 or 36 + 2 * npix > esize or px < 0 or py < 0 or px + lx > w or py + ly > h:
-                raise self.error(f"frame {i} of the packet has an impossible geometry ({lx}x{ly}+{px}+{py}, {ch} channels, sensor {w}x{h})", offset=off)
+                raise self.error(
+                    f"frame {i} of the packet has an impossible geometry ({lx}x{ly}+{px}+{py}, {ch} channels, sensor "
+                    f"{w}x{h})",
+                    offset=off,
+                )
             pix = np.frombuffer(body, "<u2", npix, o + 36).reshape(ly, lx, ch)
             img = np.zeros((h, w, ch) if ch > 1 else (h, w), np.uint16)
             if ch > 1:

@@ -26,8 +26,8 @@ from typing import Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from ..events import Events, RecordingChunk
+from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 RECORD_BYTES = 5
 OVERFLOW_Y = 240

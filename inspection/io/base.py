@@ -20,8 +20,8 @@ from typing import ClassVar, Iterator
 
 import numpy as np
 
-from evsort.inspection.errors import FormatError
-from evsort.inspection.events import Events, RecordingChunk
+from ..errors import FormatError
+from ..events import Events, RecordingChunk
 
 #: Upper bound on events per chunk a reader should yield (bounded memory).
 MAX_CHUNK_EVENTS = 1 << 20
@@ -140,14 +140,14 @@ class Reader(ABC):
                 if len(c.events):
                     yield c.events
             return
-        from evsort.inspection.packets import packetize
+        from ..packets import packetize
 
         for pkt in packetize(self.chunks(), span_us=every_us, count=every_n, emit_empty=False):
             yield pkt.events
 
     def read_all(self) -> RecordingChunk:
         """The whole recording in memory: for small files and tests only."""
-        from evsort.inspection.events import Frames, Imu, Triggers
+        from ..events import Frames, Imu, Triggers
 
         parts = list(self.chunks())
         return RecordingChunk(
@@ -174,7 +174,10 @@ class Reader(ABC):
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
         ex = chunk.extra
         ev = chunk.events
-        detail = f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, sensor {ev.width}x{ev.height}); use --repair to drop such events"
+        detail = (
+            f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, "
+            f"sensor {ev.width}x{ev.height}); use --repair to drop such events"
+        )
         if "line" in ex and ex.get("line_per_event", True):
             raise self.error(detail, line=int(ex["line"]) + index)
         if "byte_offset" in ex:
@@ -320,7 +323,7 @@ def _detect(path: Path) -> tuple[str, _Sniffed]:
 
 def _hdf5_kind(path) -> str:
     """Why an HDF5 file no reader claims is not a recording, in words a user can act on."""
-    from evsort.inspection.io import hdf5_guard
+    from . import hdf5_guard
 
     # through the guard: a damaged file must not crash this process (see hdf5_guard)
     layout = hdf5_guard.inspect(path, partial=True)
@@ -334,7 +337,7 @@ def _hdf5_kind(path) -> str:
 
 def open_recording(path, format: str | None = None, *, repair: bool = False) -> Reader:
     """Open a recording for streaming, detecting its format unless ``format`` is given."""
-    from evsort.inspection import io as _io  # noqa: F401  (registers built-in readers)
+    from .. import io as _io  # noqa: F401  (registers built-in readers)
 
     path = path if type(path) is _PATH_TYPE else Path(path)
     if format is not None:
@@ -354,7 +357,7 @@ def open_recording(path, format: str | None = None, *, repair: bool = False) -> 
 
 def open_writer(path, width: int, height: int, format: str | None = None, *, metadata: dict | None = None) -> Writer:
     """Open a writer chosen by ``format`` or by the output file's extension."""
-    from evsort.inspection import io as _io  # noqa: F401
+    from .. import io as _io  # noqa: F401
 
     path = Path(path)
     if format is None:

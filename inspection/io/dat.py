@@ -27,9 +27,9 @@ from typing import ClassVar, Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.io._prophesee_header import read_header, sniffed_header
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from ..events import Events, RecordingChunk
+from ._prophesee_header import read_header, sniffed_header
+from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 RECORD_BYTES = 8
 _TYPES = {0x00: "Event2d", 0x0C: "EventCD"}

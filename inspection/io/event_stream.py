@@ -31,8 +31,8 @@ from typing import Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from ..events import Events, RecordingChunk
+from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 MAGIC = b"Event Stream"
 TYPE_GENERIC, TYPE_DVS, TYPE_ATIS, TYPE_DISPLAY, TYPE_COLOR = range(5)
@@ -134,7 +134,9 @@ class EventStreamReader(Reader):
             raise self.error(f"Event Stream version {major}.{minor}.{patch} is not supported (only 2.x)", offset=12)
         if etype not in (TYPE_DVS, TYPE_ATIS):
             name = _TYPE_NAMES.get(etype, f"unknown ({etype})")
-            raise self.error(f"Event Stream type {name} holds no polarity events; only DVS and ATIS files are read", offset=15)
+            raise self.error(
+                f"Event Stream type {name} holds no polarity events; only DVS and ATIS files are read", offset=15
+            )
         if len(head) < HEADER_BYTES:
             raise self.error("header ends before the sensor size; truncated file", offset=len(head))
         w = int.from_bytes(head[16:18], "little")

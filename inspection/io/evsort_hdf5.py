@@ -37,11 +37,18 @@ from typing import Iterator
 
 import numpy as np
 
-from evsort.inspection.errors import FormatError
-from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
-from evsort.inspection.io import hdf5_guard
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, Writer, register_reader, register_writer
-from evsort.inspection.io.hdf5_guard import CorruptHdf5Error
+from ..errors import FormatError
+from ..events import Events, Frames, Imu, RecordingChunk, Triggers
+from . import hdf5_guard
+from .base import (
+    MAX_CHUNK_EVENTS,
+    Reader,
+    StreamInfo,
+    Writer,
+    register_reader,
+    register_writer,
+)
+from .hdf5_guard import CorruptHdf5Error
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 FORMAT_NAME = "evsort-events"
@@ -122,10 +129,14 @@ class EvsortHdf5Reader(Reader):
         if isinstance(fmt, bytes):
             fmt = fmt.decode()
         if fmt != FORMAT_NAME:
-            raise self.error(f"HDF5 file without the evsort root attribute format={FORMAT_NAME!r} (another HDF5 layout?)")
+            raise self.error(
+                f"HDF5 file without the evsort root attribute format={FORMAT_NAME!r} (another HDF5 layout?)"
+            )
         version = int(h.attrs.get("version", 0))
         if version > FORMAT_VERSION:
-            raise self.error(f"evsort HDF5 version {version} is newer than this reader ({FORMAT_VERSION}); update evsort")
+            raise self.error(
+                f"evsort HDF5 version {version} is newer than this reader ({FORMAT_VERSION}); update evsort"
+            )
         if "events" not in h:
             raise self.error("missing group /events")
         g = h["events"]
@@ -252,7 +263,9 @@ class EvsortHdf5Writer(Writer):
     description = "evsort HDF5 (chunked, gzip; events, frames, IMU, triggers)"
     streams = ("events", "frames", "imu", "triggers")
 
-    def __init__(self, path, width: int, height: int, *, metadata: dict | None = None, compression: str | None = "gzip"):
+    def __init__(
+        self, path, width: int, height: int, *, metadata: dict | None = None, compression: str | None = "gzip"
+    ):
         super().__init__(path, width, height, metadata=metadata)
         if compression not in ("gzip", "lzf", None):
             raise FormatError(self.path, f"unknown compression {compression!r}; use gzip, lzf or none")

@@ -27,8 +27,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evsort.inspection.io._prophesee_raw import S_IGNORED, S_SKIPPED, PropheseeRawReader
-from evsort.inspection.io.base import register_reader
+from ._prophesee_raw import S_IGNORED, S_SKIPPED, PropheseeRawReader
+from .base import register_reader
 
 _TH = 0  # TIME_HIGH field << 6 as last read (-1 before the first)
 _WRAP = 1  # wraps * 2**34, in µs
@@ -107,3 +107,49 @@ class Evt2Reader(PropheseeRawReader):
     evt_version = "2.0"
     word_dtype = np.dtype("<u4")
     kernel = staticmethod(decode_evt2)
+
+
+# encoder (spec-conformant words; the tests' round trips and `evsort simulate` use it) ----------
+@numba.njit(cache=True, nogil=True)
+def encode_evt2(t, x, y, p, trig_t, trig_kind, state, out):
+    """Encode events (sorted by t) and triggers into EVT 2.0 words; ``state`` = [time high written]."""
+    n = t.shape[0]
+    nt = trig_t.shape[0]
+    cur_h = state[0]
+    step = (np.int64(1) << 27) - 1
+    k = 0
+    i = 0
+    j = 0
+    while i < n or j < nt:
+        take_trig = j < nt and (i >= n or trig_t[j] <= t[i])
+        tt = trig_t[j] if take_trig else t[i]
+        h = tt >> 6
+        if k + 4 + (h - cur_h) // step > out.shape[0]:
+            raise ValueError("encode_evt2: output too small (see evt2_words_bound)")
+        if h != cur_h:
+            if cur_h >= 0:
+                while h - cur_h > step:
+                    cur_h += step
+                    out[k] = (np.int64(8) << 28) | (cur_h & 0x0FFFFFFF)
+                    k += 1
+            out[k] = (np.int64(8) << 28) | (h & 0x0FFFFFFF)
+            k += 1
+            cur_h = h
+        lo = tt & 0x3F
+        if take_trig:
+            kind = trig_kind[j]
+            out[k] = (np.int64(0xA) << 28) | (lo << 22) | (((kind >> 1) & 0x1F) << 8) | (kind & 1)
+            j += 1
+        else:
+            ty = 1 if p[i] > 0 else 0
+            out[k] = (np.int64(ty) << 28) | (lo << 22) | ((np.int64(x[i]) & 0x7FF) << 11) | (np.int64(y[i]) & 0x7FF)
+            i += 1
+        k += 1
+    state[0] = cur_h
+    return k
+
+
+
+def evt2_words_bound(n_events: int, n_triggers: int, span_us: int) -> int:
+    """Words :func:`encode_evt2` may write (two per event or trigger, plus gap TIME_HIGHs)."""
+    return 2 * (n_events + n_triggers) + (max(0, span_us) >> 33) + 64

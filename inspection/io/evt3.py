@@ -38,8 +38,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evsort.inspection.io._prophesee_raw import S_IGNORED, S_NONCD, S_SKIPPED, PropheseeRawReader
-from evsort.inspection.io.base import register_reader
+from ._prophesee_raw import S_IGNORED, S_NONCD, S_SKIPPED, PropheseeRawReader
+from .base import register_reader
 
 # Kernel state slots of this encoding (shared bookkeeping slots are in _prophesee_raw).
 _TH = 0  # current TIME_HIGH (-1 before the first)
@@ -177,3 +177,103 @@ class Evt3Reader(PropheseeRawReader):
     evt_version = "3.0"
     word_dtype = np.dtype("<u2")
     kernel = staticmethod(decode_evt3)
+
+
+# encoder (spec-conformant words; the tests' round trips and `evsort simulate` use it) ----------
+@numba.njit(cache=True, nogil=True)
+def encode_evt3(t, x, y, p, trig_t, trig_kind, state, out):
+    """Encode events (sorted by t) and triggers into EVT 3.0 words.
+
+    ``state`` = [full time-high written (-1 none), time-low written, row written];
+    ``out`` needs room for ``6 * len(t) + 4 * len(trig_t) + 8`` words plus one
+    TIME_HIGH word per 4096 us of time covered. Returns the number of words written.
+    """
+    n = t.shape[0]
+    nt = trig_t.shape[0]
+    cur_h = state[0]
+    cur_l = state[1]
+    cur_y = state[2]
+    k = 0
+    i = 0
+    j = 0
+    while i < n or j < nt:
+        take_trig = j < nt and (i >= n or trig_t[j] <= t[i])
+        tt = trig_t[j] if take_trig else t[i]
+        h = tt >> 12
+        lo = tt & 0xFFF
+        if h != cur_h:
+            if cur_h >= 0:
+                if k + (h - cur_h) + 8 > out.shape[0]:
+                    raise ValueError("encode_evt3: output too small (see evt3_words_bound)")
+                # Every intermediate TIME_HIGH, as a sensor sends them (one per 4096 us):
+                # decoders that only accept a wrap from 4095 to 0 (faery) keep the loop count.
+                while h - cur_h > 1:
+                    cur_h += 1
+                    out[k] = 0x8000 | (cur_h & 0xFFF)
+                    k += 1
+            out[k] = 0x8000 | (h & 0xFFF)
+            k += 1
+            cur_h = h
+            cur_l = 0
+        if k + 8 > out.shape[0]:
+            raise ValueError("encode_evt3: output too small (see evt3_words_bound)")
+        if lo != cur_l:
+            out[k] = 0x6000 | lo
+            k += 1
+            cur_l = lo
+        if take_trig:
+            kind = trig_kind[j]
+            out[k] = 0xA000 | (((kind >> 1) & 0xF) << 8) | (kind & 1)
+            k += 1
+            j += 1
+            continue
+        yy = y[i]
+        if yy != cur_y:
+            out[k] = yy & 0x7FF
+            k += 1
+            cur_y = yy
+        pol = 1 if p[i] > 0 else 0
+        # A run: same t, row and polarity, x increasing, within 20 columns of the first.
+        e = i + 1
+        while (
+            e < n
+            and e - i < 20
+            and t[e] == tt
+            and y[e] == yy
+            and (p[e] > 0) == (pol == 1)
+            and x[e] > x[e - 1]
+            and x[e] - x[i] < 20
+        ):
+            e += 1
+        if e - i >= 2:
+            x0 = np.int64(x[i])
+            m12 = 0
+            m8 = 0
+            for q in range(i, e):
+                d = np.int64(x[q]) - x0
+                if d < 12:
+                    m12 |= 1 << d
+                else:
+                    m8 |= 1 << (d - 12)
+            out[k] = 0x3000 | (pol << 11) | (x0 & 0x7FF)
+            out[k + 1] = 0x4000 | m12
+            k += 2
+            if m8:
+                out[k] = 0x5000 | m8
+                k += 1
+            i = e
+        else:
+            out[k] = 0x2000 | (pol << 11) | (np.int64(x[i]) & 0x7FF)
+            k += 1
+            i += 1
+    state[0] = cur_h
+    state[1] = cur_l
+    state[2] = cur_y
+    return k
+
+
+
+def evt3_words_bound(n_events: int, n_triggers: int, span_us: int) -> int:
+    """Words :func:`encode_evt3` may write for that many events/triggers over ``span_us`` µs
+    (counted from the last time the encoder state holds)."""
+    return 6 * n_events + 4 * n_triggers + (max(0, span_us) >> 12) + 64

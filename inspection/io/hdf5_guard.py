@@ -26,8 +26,8 @@ size, mtime), so format detection and the reader share one walk.
 
 from __future__ import annotations
 
-import gc
 import base64
+import gc
 import json
 import os
 import select
@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evsort.inspection.errors import FormatError
+from ..errors import FormatError
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 #: Seconds a child's structure walk may take before the file counts as one that hangs libhdf5 ...
@@ -131,8 +131,11 @@ class Hdf5Layout:
         """Raise :class:`FormatError` when dataset ``name`` claims more rows than its storage holds."""
         ds = self.dataset(name)
         if ds is not None and ds.shape and ds.shape[0] > ds.rows_stored():
-            raise FormatError(self.path, f"/{name.strip('/')} claims {ds.shape[0]} rows but its stored data holds at most "
-                                         f"{ds.rows_stored()} (corrupt dataspace or unwritten data)")
+            raise FormatError(
+                self.path,
+                f"/{name.strip('/')} claims {ds.shape[0]} rows but its stored data holds at most "
+                f"{ds.rows_stored()} (corrupt dataspace or unwritten data)",
+            )
 
 
 def superblock_version(path) -> int | None:
@@ -176,7 +179,8 @@ class _OpenFailed(Exception):
 
 
 class _NeedsChild(Exception):
-    """A checksummed file holds variable-length attribute values: they live in the global heap, which has no checksum."""
+    """A checksummed file holds variable-length attribute values: they live in the global heap, which has no
+    checksum."""
 
 
 def _walk(path: str, heap_ok: bool = True) -> Hdf5Layout | _OpenFailed:
@@ -427,9 +431,14 @@ def _decode(payload: bytes) -> "Hdf5Layout | _OpenFailed":
         if "open_failed" in d:
             return _OpenFailed(d["open_failed"])
         datasets = {
-            k: DatasetLayout(tuple(v["shape"]), np.lib.format.descr_to_dtype(_descr(v["dtype"])),
-                             None if v["chunks"] is None else tuple(v["chunks"]),
-                             tuple((int(i), str(n)) for i, n in v["filters"]), int(v["stored_chunks"]), int(v["stored_bytes"]))
+            k: DatasetLayout(
+                tuple(v["shape"]),
+                np.lib.format.descr_to_dtype(_descr(v["dtype"])),
+                None if v["chunks"] is None else tuple(v["chunks"]),
+                tuple((int(i), str(n)) for i, n in v["filters"]),
+                int(v["stored_chunks"]),
+                int(v["stored_bytes"]),
+            )
             for k, v in d["datasets"].items()
         }
         attrs = {k: {name: _untag(v) for name, v in a.items()} for k, a in d["attrs"].items()}
@@ -489,12 +498,17 @@ def _walk_in_subprocess(path: str) -> Hdf5Layout | _OpenFailed:
     """Where there is no fork (Windows): the same walk in a fresh interpreter (slower: it imports h5py)."""
     import subprocess
 
-    code = "import sys; from evsort.inspection.io.hdf5_guard import _encode, _walk; sys.stdout.buffer.write(_encode(_walk(sys.argv[1])))"
+    code = (
+        "import sys; from evsort.inspection.io.hdf5_guard import _encode, _walk; "
+        "sys.stdout.buffer.write(_encode(_walk(sys.argv[1])))"
+    )
     try:
         res = subprocess.run([sys.executable, "-c", code, path], capture_output=True,
                              timeout=10 + WALK_TIMEOUT_S + os.path.getsize(path) / WALK_BYTES_PER_S)
     except subprocess.TimeoutExpired:
-        raise CorruptHdf5Error(path, "libhdf5 did not finish reading the file's structure; the file is corrupt") from None
+        raise CorruptHdf5Error(
+            path, "libhdf5 did not finish reading the file's structure; the file is corrupt"
+        ) from None
     if res.returncode != 0:
         how = _signal_name(-res.returncode) if res.returncode < 0 else f"exit status {res.returncode:#x}"
         raise CorruptHdf5Error(path, f"libhdf5 crashed ({how}) reading the file's structure; the file is corrupt")

@@ -49,9 +49,16 @@ from typing import Iterator
 
 import numpy as np
 
-from evsort.inspection.errors import FormatError
-from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers, polarity_from_any
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, Writer, register_reader, register_writer
+from ..errors import FormatError
+from ..events import Events, Frames, Imu, RecordingChunk, Triggers, polarity_from_any
+from .base import (
+    MAX_CHUNK_EVENTS,
+    Reader,
+    StreamInfo,
+    Writer,
+    register_reader,
+    register_writer,
+)
 
 NPY_MAGIC = b"\x93NUMPY"
 ZIP_MAGIC = b"PK\x03\x04"
@@ -85,12 +92,19 @@ def _guess_rows(rows: list[np.ndarray]) -> str:
     """Order of x/y/t/p in four sample rows (see module docs)."""
     probe = [np.asarray(r[: 1 << 16]) for r in rows]
     pol = [i for i, r in enumerate(probe) if r.size and np.isin(r, (-1, 0, 1)).all()]
-    mono = [i for i, r in enumerate(probe) if i not in pol[-1:] and (r.size < 2 or (np.diff(r.astype(np.float64)) >= 0).all())]
+    mono = [
+        i
+        for i, r in enumerate(probe)
+        if i not in pol[-1:] and (r.size < 2 or (np.diff(r.astype(np.float64)) >= 0).all())
+    ]
     if not pol or not mono:
         raise ValueError("cannot tell which row is time and which is polarity")
     ip = pol[-1]
     # the time row is the non-decreasing one with the largest span
-    it = max((i for i in mono if i != ip), key=lambda i: float(probe[i].max()) - float(probe[i].min()) if probe[i].size else 0)
+    it = max(
+        (i for i in mono if i != ip),
+        key=lambda i: float(probe[i].max()) - float(probe[i].min()) if probe[i].size else 0,
+    )
     rest = [i for i in range(4) if i not in (ip, it)]
     order = [""] * 4
     order[it], order[ip], order[rest[0]], order[rest[1]] = "t", "p", "x", "y"
@@ -294,9 +308,22 @@ class NumpyReader(Reader):
                 raise self.error("not a NumPy file (no .npy magic and not a zip archive)", offset=0)
         except FormatError:
             raise
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError, SyntaxError, tokenize.TokenError, zlib.error, RuntimeError, NotImplementedError) as e:
+        except (
+            ValueError,
+            OSError,
+            EOFError,
+            zipfile.BadZipFile,
+            KeyError,
+            SyntaxError,
+            tokenize.TokenError,
+            zlib.error,
+            RuntimeError,
+            NotImplementedError,
+        ) as e:
             # numpy's first line says what is wrong; the rest advises trusting the file
-            raise self.error(f"cannot read NumPy data: {str(e).splitlines()[0] if str(e) else type(e).__name__}", offset=0) from None
+            raise self.error(
+                f"cannot read NumPy data: {str(e).splitlines()[0] if str(e) else type(e).__name__}", offset=0
+            ) from None
         size_from = "given" if width is not None and height is not None else "largest x/y + 1"
         if width is None or height is None:
             try:
@@ -313,7 +340,9 @@ class NumpyReader(Reader):
         if "triggers_t" in self._side:
             streams.append("triggers")
         meta.update({"layout": self._cols.layout, "sensor_size_from": meta.get("sensor_size_from", size_from)})
-        self.info = StreamInfo(str(self.path), self.format, int(width), int(height), streams, meta, event_count=self._cols.n)
+        self.info = StreamInfo(
+            str(self.path), self.format, int(width), int(height), streams, meta, event_count=self._cols.n
+        )
 
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:
@@ -358,7 +387,9 @@ class NumpyReader(Reader):
         arrays = [k for k in members if np.ndim(members[k]) >= 1]
         if len(arrays) == 1:
             return _Columns(members[arrays[0]], columns), meta, w, h
-        raise ValueError(f"npz needs members t, x, y, p (or a single event array); it has {', '.join(sorted(members)) or 'none'}")
+        raise ValueError(
+            f"npz needs members t, x, y, p (or a single event array); it has {', '.join(sorted(members)) or 'none'}"
+        )
 
     def _side_streams(self):
         s = self._side
@@ -393,14 +424,21 @@ class NumpyReader(Reader):
             for name, col in (("x", x), ("y", y)):
                 if col.dtype.kind == "f" and len(col) and not np.all(np.isfinite(col) & (col == np.floor(col))):
                     bad = int(np.flatnonzero(~(np.isfinite(col) & (col == np.floor(col))))[0])
-                    raise self.error(f"event {a + bad}: {name} = {col[bad]!r} is not a whole pixel", offset=self._offset(a + bad))
+                    raise self.error(
+                        f"event {a + bad}: {name} = {col[bad]!r} is not a whole pixel", offset=self._offset(a + bad)
+                    )
             if len(x) and (x.min() < 0 or y.min() < 0):
                 bad = int(np.flatnonzero((x < 0) | (y < 0))[0])
-                raise self.error(f"event {a + bad}: negative coordinate ({x[bad]}, {y[bad]})", offset=self._offset(a + bad))
+                raise self.error(
+                    f"event {a + bad}: negative coordinate ({x[bad]}, {y[bad]})", offset=self._offset(a + bad)
+                )
             ev = Events(time_to_us(np.asarray(t)), x.astype(np.uint16), y.astype(np.uint16), polarity_from_any(p), w, h)
             extra = {}
             if self.data_offset is not None:
-                extra = {"byte_offset": self.data_offset + a * cols.bytes_per_event, "bytes_per_event": cols.bytes_per_event}
+                extra = {
+                    "byte_offset": self.data_offset + a * cols.bytes_per_event,
+                    "bytes_per_event": cols.bytes_per_event,
+                }
             first = a == 0
             yield RecordingChunk(ev, fr if first else None, im if first else None, tr if first else None, extra)
 
@@ -427,7 +465,9 @@ class NpzWriter(Writer):
     description = "NumPy .npz archive (small recordings; held in memory until closed)"
     streams = ("events", "frames", "imu", "triggers")
 
-    def __init__(self, path, width: int, height: int, *, metadata: dict | None = None, max_events: int = NPZ_MAX_EVENTS):
+    def __init__(
+        self, path, width: int, height: int, *, metadata: dict | None = None, max_events: int = NPZ_MAX_EVENTS
+    ):
         super().__init__(path, width, height, metadata=metadata)
         self.max_events = int(max_events)
         self._events: list[Events] = []

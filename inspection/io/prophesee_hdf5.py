@@ -24,11 +24,11 @@ from typing import ClassVar, Iterator
 
 import numpy as np
 
-from evsort.inspection.errors import FormatError
-from evsort.inspection.events import Events, RecordingChunk, Triggers
-from evsort.inspection.io import hdf5_guard
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
-from evsort.inspection.io.hdf5_guard import CorruptHdf5Error
+from ..errors import FormatError
+from ..events import Events, RecordingChunk, Triggers
+from . import hdf5_guard
+from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from .hdf5_guard import CorruptHdf5Error
 
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 #: HDF5 filter id of Prophesee's ECF event codec.
@@ -142,7 +142,9 @@ class PropheseeHdf5Reader(Reader):
             raise self.error(f"'CD/events' has shape {cd.shape}; expected one dimension")
         self._cd = cd
         trig = f.get("EXT_TRIGGER/events")
-        self._trig = trig if isinstance(trig, h5py.Dataset) and set(_TRIGGER_FIELDS) <= set(trig.dtype.names or ()) else None
+        self._trig = (
+            trig if isinstance(trig, h5py.Dataset) and set(_TRIGGER_FIELDS) <= set(trig.dtype.names or ()) else None
+        )
         for ds in (cd, self._trig):
             if ds is not None:
                 self._check_codecs(h5py, ds)

@@ -44,9 +44,9 @@ from typing import Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.errors import FormatError
-from evsort.inspection.events import Events, RecordingChunk, Triggers
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from ..errors import FormatError
+from ..events import Events, RecordingChunk, Triggers
+from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 EVENT_PACKET = "event_camera_msgs/msg/EventPacket"
@@ -118,7 +118,12 @@ def decode_libcaer(buf, time_base_ns, t, x, y, p):
     for i in range(n):
         o = i * 8
         d = np.int64(buf[o]) | (np.int64(buf[o + 1]) << 8) | (np.int64(buf[o + 2]) << 16) | (np.int64(buf[o + 3]) << 24)
-        ts = np.int64(buf[o + 4]) | (np.int64(buf[o + 5]) << 8) | (np.int64(buf[o + 6]) << 16) | (np.int64(buf[o + 7]) << 24)
+        ts = (
+            np.int64(buf[o + 4])
+            | (np.int64(buf[o + 5]) << 8)
+            | (np.int64(buf[o + 6]) << 16)
+            | (np.int64(buf[o + 7]) << 24)
+        )
         if ts >= 1 << 31:  # a signed int32 in the message
             ts -= 1 << 32
         if ts < last:
@@ -139,7 +144,9 @@ def event_topics(path) -> list[tuple[int, str, str]]:
     """(id, name, serialization) of the bag's EventPacket topics."""
     con = _connect(path)
     try:
-        rows = con.execute("SELECT id, name, serialization_format FROM topics WHERE type = ? ORDER BY id", (EVENT_PACKET,)).fetchall()
+        rows = con.execute(
+            "SELECT id, name, serialization_format FROM topics WHERE type = ? ORDER BY id", (EVENT_PACKET,)
+        ).fetchall()
     finally:
         con.close()
     return [(int(i), str(n), str(s)) for i, n, s in rows]
@@ -225,7 +232,9 @@ class Rosbag2Reader(Reader):
     def _messages(self) -> Iterator[tuple[int, dict]]:
         con = _connect(self.path)
         try:
-            cur = con.execute("SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id", (self.topic_id,))
+            cur = con.execute(
+                "SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id", (self.topic_id,)
+            )
             for msg_id, blob in cur:
                 msg = self._parse(msg_id, blob)
                 yield msg_id, msg
@@ -253,7 +262,9 @@ class Rosbag2Reader(Reader):
             self._check(msg_id, msg)
             body = np.frombuffer(msg["events"], np.uint8)
             if body.shape[0] % 8:
-                raise self.error(f"message {msg_id}: libcaer payload of {body.shape[0]} bytes is not a whole number of 8-byte events")
+                raise self.error(
+                    f"message {msg_id}: libcaer payload of {body.shape[0]} bytes is not a whole number of 8-byte events"
+                )
             k = body.shape[0] // 8
             t = np.empty(k, np.int64)
             x = np.empty(k, np.uint16)
@@ -270,8 +281,8 @@ class Rosbag2Reader(Reader):
             yield RecordingChunk(Events.concatenate(parts, w, h), extra={"message": first_msg})
 
     def _evt3_chunks(self) -> Iterator[RecordingChunk]:
-        from evsort.inspection.io._prophesee_raw import new_state
-        from evsort.inspection.io.evt3 import decode_evt3
+        from ._prophesee_raw import new_state
+        from .evt3 import decode_evt3
 
         w, h = self.width, self.height
         state = new_state()
@@ -289,7 +300,9 @@ class Rosbag2Reader(Reader):
             self._check(msg_id, msg)
             raw = msg["events"]
             if len(raw) % 2:
-                raise self.error(f"message {msg_id}: evt3 payload of {len(raw)} bytes is not a whole number of 16-bit words")
+                raise self.error(
+                    f"message {msg_id}: evt3 payload of {len(raw)} bytes is not a whole number of 16-bit words"
+                )
             words = np.frombuffer(raw, "<u2")
             first_msg = msg_id if first_msg is None else first_msg
             start = 0
@@ -298,8 +311,11 @@ class Rosbag2Reader(Reader):
                 n += k
                 nt += kt
                 if start < words.shape[0] or n > cap - 12 * 64:
-                    yield RecordingChunk(Events(t[:n], x[:n], y[:n], p[:n], w, h),
-                                         triggers=Triggers(tt[:nt], tk[:nt]) if nt else None, extra={"message": first_msg})
+                    yield RecordingChunk(
+                        Events(t[:n], x[:n], y[:n], p[:n], w, h),
+                        triggers=Triggers(tt[:nt], tk[:nt]) if nt else None,
+                        extra={"message": first_msg},
+                    )
                     t, x, y, p, tt, tk = fresh()
                     n = nt = 0
                     first_msg = msg_id

@@ -32,8 +32,8 @@ from typing import Iterator
 import numba
 import numpy as np
 
-from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from ..events import Events, RecordingChunk
+from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 #: Bytes parsed per block at most (lines are never split between blocks); a reader
 #: asked for small chunks reads smaller blocks: _BYTES_PER_LINE per event, at least _MIN_BLOCK_BYTES.
@@ -329,7 +329,9 @@ class RpgTextReader(Reader):
             height = my + 1 if height is None else height
             size_from = "largest x/y in the file + 1"
         meta = {"time_unit": time_unit, "sensor_size_from": size_from}
-        self.info = StreamInfo(str(self.path), self.format, int(width), int(height), ["events"], meta, event_count=count)
+        self.info = StreamInfo(
+            str(self.path), self.format, int(width), int(height), ["events"], meta, event_count=count
+        )
 
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:

@@ -11,7 +11,7 @@ import os
 from importlib import resources
 from pathlib import Path
 
-from evsort.inspection.errors import ConfigError
+from ..errors import ConfigError
 
 __all__ = ["names", "text", "resolve"]
 
@@ -29,11 +29,12 @@ def text(name: str) -> str:
     """TOML text of preset ``name``; unknown names raise :class:`ConfigError` with close matches."""
     f = _folder() / f"{name}.toml"
     if not f.is_file():
-        from evsort.inspection.registry import did_you_mean
+        from ..registry import did_you_mean
 
         known = names()
         raise ConfigError(
-            f"unknown preset {name!r}{did_you_mean(name, known)} (presets: {', '.join(known)}; or give the path of a .toml file)"
+            f"unknown preset {name!r}{did_you_mean(name, known)} (presets: {', '.join(known)}; or give the path of a "
+            ".toml file)"
         )
     return f.read_text(encoding="utf-8")
 

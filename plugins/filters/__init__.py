@@ -4,10 +4,15 @@ Each stage is a thin class over numba kernels in the private ``_*.py`` modules
 (tonic's functional/transforms split); the kernels are usable on their own.
 """
 
-from evsort.plugins.filters.geometry import BitShiftSubsample, PolaritySelect, RegionOfInterest
-from evsort.plugins.filters.hot_pixels import HotPixelFilter, HotPixelMask
-from evsort.plugins.filters.noise import BackgroundActivityFilter, SpatioTemporalFilter, stc_decisions, stc_filter
-from evsort.plugins.filters.refractory import RefractoryFilter
+from .geometry import BitShiftSubsample, PolaritySelect, RegionOfInterest
+from .hot_pixels import HotPixelFilter, HotPixelMask
+from .noise import (
+    BackgroundActivityFilter,
+    SpatioTemporalFilter,
+    stc_decisions,
+    stc_filter,
+)
+from .refractory import RefractoryFilter
 
 __all__ = [
     "BackgroundActivityFilter",

@@ -92,7 +92,8 @@ def _pixel_keep(x, y, pixels, w, keep_value, i):
 
 @numba.njit(cache=True, nogil=True)
 def filter_by_pixel(t, x, y, p, pixels, width, keep_value, out, at=0):
-    """Write the events with ``(pixels[y*width + x] != 0) == keep_value`` to ``out`` from slot ``at`` on; return their number."""
+    """Write the events with ``(pixels[y*width + x] != 0) == keep_value`` to ``out`` from slot ``at`` on; return their
+    number."""
     out_t, out_x, out_y, out_p = columns(out)
     w = np.uint64(width)
     n = np.uint64(t.shape[0])

@@ -6,8 +6,9 @@ import numba
 import numpy as np
 
 from evsort.inspection.numba_cache import cached_kernels, drop_stale_cache
-from evsort.plugins.filters import _compact
-from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, store1, store4
+
+from . import _compact
+from ._compact import U0, U1, U2, U3, U4, columns, store1, store4
 
 #: Initial "last event" time of every pixel: long ago, ``t - NEVER`` cannot overflow.
 NEVER = np.int64(-(2**62))

@@ -61,9 +61,10 @@ from numba import types
 from numba.extending import overload
 
 from evsort.inspection.numba_cache import cached_kernels, drop_stale_cache
-from evsort.plugins.filters import _compact, _simd
-from evsort.plugins.filters._compact import U0, U1, U2, U3, U4, columns, store1, store4
-from evsort.plugins.filters._simd import count_recent
+
+from . import _compact, _simd
+from ._compact import U0, U1, U2, U3, U4, columns, store1, store4
+from ._simd import count_recent
 
 #: A cell no event has written (far older than any window).
 NEVER = np.int32(-(2**31) + 1)

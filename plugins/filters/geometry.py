@@ -12,7 +12,8 @@ from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import OutputColumns, filter_by_pixel, filter_by_polarity
+
+from ._compact import OutputColumns, filter_by_pixel, filter_by_polarity
 
 __all__ = ["RegionOfInterest", "PolaritySelect", "BitShiftSubsample", "load_mask_image", "subsampled_size"]
 
@@ -50,10 +51,18 @@ def load_mask_image(path) -> np.ndarray:
 
 
 class RoiConfig(StageConfig):
-    x0: int | None = Field(None, ge=0, le=65535, description="Rectangle: first column (inclusive).", json_schema_extra={"unit": "px"})
-    y0: int | None = Field(None, ge=0, le=65535, description="Rectangle: first row (inclusive).", json_schema_extra={"unit": "px"})
-    x1: int | None = Field(None, ge=0, le=65535, description="Rectangle: last column (inclusive).", json_schema_extra={"unit": "px"})
-    y1: int | None = Field(None, ge=0, le=65535, description="Rectangle: last row (inclusive).", json_schema_extra={"unit": "px"})
+    x0: int | None = Field(
+        None, ge=0, le=65535, description="Rectangle: first column (inclusive).", json_schema_extra={"unit": "px"}
+    )
+    y0: int | None = Field(
+        None, ge=0, le=65535, description="Rectangle: first row (inclusive).", json_schema_extra={"unit": "px"}
+    )
+    x1: int | None = Field(
+        None, ge=0, le=65535, description="Rectangle: last column (inclusive).", json_schema_extra={"unit": "px"}
+    )
+    y1: int | None = Field(
+        None, ge=0, le=65535, description="Rectangle: last row (inclusive).", json_schema_extra={"unit": "px"}
+    )
     mask: str | None = Field(None, description="Mask image (PNG or NPY, sensor-sized): non-zero pixels are the region.",
                              json_schema_extra={"path": True})
     keep: Literal["inside", "outside"] = Field("inside", description="Keep the events inside or outside the region.")
@@ -95,10 +104,14 @@ class RegionOfInterest(FilterStage):
         if c.mask is not None:
             img = load_mask_image(c.mask)
             if img.shape != (height, width):
-                raise ConfigError(f"{self.name}: mask {c.mask} is {img.shape[1]}x{img.shape[0]}, the sensor is {width}x{height}")
+                raise ConfigError(
+                    f"{self.name}: mask {c.mask} is {img.shape[1]}x{img.shape[0]}, the sensor is {width}x{height}"
+                )
             return img
         if c.x0 >= width or c.y0 >= height:
-            raise ConfigError(f"{self.name}: rectangle x {c.x0}..{c.x1}, y {c.y0}..{c.y1} lies outside the {width}x{height} sensor")
+            raise ConfigError(
+                f"{self.name}: rectangle x {c.x0}..{c.x1}, y {c.y0}..{c.y1} lies outside the {width}x{height} sensor"
+            )
         img = np.zeros((height, width), bool)
         img[c.y0 : c.y1 + 1, c.x0 : c.x1 + 1] = True
         return img
@@ -166,8 +179,13 @@ def subsampled_size(width: int, height: int, shift: int) -> tuple[int, int]:
 
 
 class SubsampleConfig(StageConfig):
-    shift: int = Field(1, ge=0, le=8, description="Right-shift of x and y: each output pixel covers 2^shift x 2^shift inputs.",
-                       json_schema_extra={"unit": "bits"})
+    shift: int = Field(
+        1,
+        ge=0,
+        le=8,
+        description="Right-shift of x and y: each output pixel covers 2^shift x 2^shift inputs.",
+        json_schema_extra={"unit": "bits"},
+    )
 
 
 class BitShiftSubsample(FilterStage):

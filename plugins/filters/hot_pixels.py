@@ -10,7 +10,7 @@ A mask is a small JSON file::
      "method": "rate >= 100 Hz over [0, 5] s"}  # optional, how it was made
 
 :class:`HotPixelMask` loads, saves, merges (union), edits it and turns it into a
-boolean image; :mod:`evsort.inspection.calibration` learns one from a recording.
+boolean image; :mod:`evsort.plugins.filters.calibration` learns one from a recording.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ import numpy as np
 from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import OutputColumns, filter_by_pixel
+
+from ._compact import OutputColumns, filter_by_pixel
 
 __all__ = ["HotPixelMask", "HotPixelFilter"]
 
@@ -161,7 +162,9 @@ class HotPixelMask:
         serial = self.camera_serial
         for o in others:
             if (o.width, o.height) != (self.width, self.height):
-                raise ConfigError(f"cannot merge a {o.width}x{o.height} hot-pixel mask into a {self.width}x{self.height} one")
+                raise ConfigError(
+                    f"cannot merge a {o.width}x{o.height} hot-pixel mask into a {self.width}x{self.height} one"
+                )
             if serial and o.camera_serial and o.camera_serial != serial:
                 raise ConfigError(f"cannot merge hot-pixel masks of cameras {serial!r} and {o.camera_serial!r}")
             serial = serial or o.camera_serial

@@ -22,9 +22,10 @@ from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters import _stc
-from evsort.plugins.filters._compact import OutputColumns
-from evsort.plugins.filters.hot_pixels import HotPixelFilter, HotPixelMask, _load_mask
+
+from . import _stc
+from ._compact import OutputColumns
+from .hot_pixels import HotPixelFilter, HotPixelMask, _load_mask
 
 _P_OUT, _P_DT = _stc.P_OUT, _stc.P_DT
 
@@ -58,7 +59,9 @@ class StcState:
         if (self.radius, self.same_polarity) not in _stc.KERNELS:
             raise ConfigError(f"stc: radius must be 1, 2 or 3, got {radius}")
         if not 1 <= self.k <= (2 * self.radius + 1) ** 2 - 1:
-            raise ConfigError(f"stc: k = {k} must be between 1 and the {(2 * self.radius + 1) ** 2 - 1} neighbours of radius {radius}")
+            raise ConfigError(
+                f"stc: k = {k} must be between 1 and the {(2 * self.radius + 1) ** 2 - 1} neighbours of radius {radius}"
+            )
         self.stride = self.width + 2 * self.radius
         self.plane = self.stride * (self.height + 2 * self.radius)
         planes = 2 if self.same_polarity else 1
@@ -169,12 +172,15 @@ def stc_filter(events: Events, *, dt_us: int = 2000, k: int = 2, radius: int = 1
 class StcConfig(StageConfig):
     dt_us: int = Field(2000, ge=1, le=10_000_000, description="Support window: a supporter at most this old counts.",
                        json_schema_extra={"unit": "us"})
-    k: int = Field(2, ge=1, le=48, description="Distinct neighbouring pixels that must support an event (1 = classic BA filter).")
+    k: int = Field(
+        2, ge=1, le=48, description="Distinct neighbouring pixels that must support an event (1 = classic BA filter)."
+    )
     radius: int = Field(1, ge=1, le=3, description="Neighbourhood radius (1 = 8-neighbourhood).",
                         json_schema_extra={"unit": "px"})
     same_polarity: bool = Field(False, description="Count only supporters of the event's own polarity.")
     hot_pixel_mask: str | None = Field(
-        None, description="Optional hot-pixel mask JSON: drop those pixels in the same pass (= hot_pixels stage first).",
+        None,
+        description="Optional hot-pixel mask JSON: drop those pixels in the same pass (= hot_pixels stage first).",
         json_schema_extra={"path": True},
     )
 
@@ -268,7 +274,9 @@ class SpatioTemporalFilter(FilterStage):
 
 
 class BaConfig(StcConfig):
-    k: int = Field(1, ge=1, le=48, description="Distinct neighbouring pixels that must support an event (1 = classic BA filter).")
+    k: int = Field(
+        1, ge=1, le=48, description="Distinct neighbouring pixels that must support an event (1 = classic BA filter)."
+    )
 
 
 class BackgroundActivityFilter(SpatioTemporalFilter):

@@ -8,8 +8,9 @@ import numpy as np
 
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import Field, FilterStage, StageConfig, StreamContext
-from evsort.plugins.filters._compact import OutputColumns
-from evsort.plugins.filters._refractory import NEVER, filter_refractory
+
+from ._compact import OutputColumns
+from ._refractory import NEVER, filter_refractory
 
 __all__ = ["RefractoryFilter"]
 

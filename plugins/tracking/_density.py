@@ -13,7 +13,6 @@ import math
 import numba
 import numpy as np
 
-
 #: Rows of the density grid: one row per quantity, one column per cell (flat ``cy * gw + cx``).
 G_N, G_W, G_WX, G_WY, G_WT = range(5)
 GROWS = 5
@@ -226,7 +225,9 @@ def _robust_midpoint(h, lo, total, pct):
     if 3 * (total - best_n) >= total:  # the cut-off part is not small: keep everything
         best_a, best_b, best_n = first, last, total
     seg = h[best_a : best_b + 1]
-    return 0.5 * (_hist_percentile(seg, lo + best_a, best_n, pct) + _hist_percentile(seg, lo + best_a, best_n, 100.0 - pct))
+    return 0.5 * (
+        _hist_percentile(seg, lo + best_a, best_n, pct) + _hist_percentile(seg, lo + best_a, best_n, 100.0 - pct)
+    )
 
 
 @numba.njit(cache=True, nogil=True)
@@ -482,7 +483,8 @@ def mean_shift(cw, cpx, cpy, seeds_px, sigma_px, max_iter, tol_px):
 
 @numba.njit(cache=True, nogil=True)
 def support(cn, cw, cpx, cpy, cwt, ccx, ccy, modes_px, cell, radius_px):
-    """Per mode: events in cells whose centre lies within ``radius_px``, their weighted centroid and mean age (µs before t_end)."""
+    """Per mode: events in cells whose centre lies within ``radius_px``, their weighted centroid and mean age (µs
+    before t_end)."""
     m = modes_px.shape[0]
     count = np.zeros(m, np.int64)
     cen = np.zeros((m, 2), np.float64)

@@ -21,8 +21,9 @@ import numba
 import numpy as np
 
 from evsort.inspection.numba_cache import drop_stale_cache
-from evsort.plugins.tracking import _density
-from evsort.plugins.tracking._density import detect
+
+from . import _density
+from ._density import detect
 
 ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV = range(10)
 S0 = 10  # s[a, i] at S0 + 3a + i
@@ -227,7 +228,9 @@ def step_tracks(T, hi, preds, meas, ages, t_start, t_end, order, q, r, gate, con
             T[k, ALIVE] = 0.0
             ended[n_end, 0] = T[k, UID]
             ended[n_end, 1] = T[k, OID]
-            ended[n_end, 2] = 1.0 if (confirmed and T[k, OID] > 0 and T[k, LAST_HIT] - T[k, T_FIRST] >= min_life) else 0.0
+            ended[n_end, 2] = (
+                1.0 if (confirmed and T[k, OID] > 0 and T[k, LAST_HIT] - T[k, T_FIRST] >= min_life) else 0.0
+            )
             n_end += 1
             continue
         _fq(order, (t_end - T[k, TF]) / 1000.0, q, F, Q)

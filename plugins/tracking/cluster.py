@@ -21,8 +21,9 @@ from pydantic import Field
 from evsort.inspection.objects import ObjectSample
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
-from evsort.plugins.tracking.kalman import CentreFilter
-from evsort.plugins.tracking.samples import ObjectBuilder, hand_out_events
+
+from .kalman import CentreFilter
+from .samples import ObjectBuilder, hand_out_events
 
 # cluster state columns
 X, Y, VX, VY, LAST_T, MASS, BIRTH, NEV, UID, ALIVE, PX, PY = range(12)
@@ -30,17 +31,47 @@ NCOL = 12
 
 
 class ClusterConfig(StageConfig):
-    roi_size: int = Field(60, ge=4, le=1024, description="Side of the square ROI of each emitted object", json_schema_extra={"unit": "px"})
-    radius_px: float = Field(25.0, gt=1, le=500, description="An event within this distance of a cluster's centre belongs to it", json_schema_extra={"unit": "px"})
+    roi_size: int = Field(
+        60, ge=4, le=1024, description="Side of the square ROI of each emitted object", json_schema_extra={"unit": "px"}
+    )
+    radius_px: float = Field(
+        25.0,
+        gt=1,
+        le=500,
+        description="An event within this distance of a cluster's centre belongs to it",
+        json_schema_extra={"unit": "px"},
+    )
     mixing: float = Field(0.01, gt=0, le=1, description="How far one event pushes its cluster toward itself")
-    velocity_tau_us: float = Field(5000.0, gt=0, description="Time constant of the velocity low-pass (inertia)", json_schema_extra={"unit": "us"})
-    mass_tau_us: float = Field(10000.0, gt=0, description="Decay time of a cluster's support", json_schema_extra={"unit": "us"})
-    min_mass: float = Field(20.0, ge=0, description="Support below which a cluster is pruned", json_schema_extra={"unit": "events"})
-    visible_mass: float = Field(100.0, ge=0, description="Support a cluster needs to count as an object", json_schema_extra={"unit": "events"})
-    update_interval_us: int = Field(500, ge=10, le=1_000_000, description="Interval of pruning, merging and track logging", json_schema_extra={"unit": "us"})
+    velocity_tau_us: float = Field(
+        5000.0, gt=0, description="Time constant of the velocity low-pass (inertia)", json_schema_extra={"unit": "us"}
+    )
+    mass_tau_us: float = Field(
+        10000.0, gt=0, description="Decay time of a cluster's support", json_schema_extra={"unit": "us"}
+    )
+    min_mass: float = Field(
+        20.0, ge=0, description="Support below which a cluster is pruned", json_schema_extra={"unit": "events"}
+    )
+    visible_mass: float = Field(
+        100.0, ge=0, description="Support a cluster needs to count as an object", json_schema_extra={"unit": "events"}
+    )
+    update_interval_us: int = Field(
+        500,
+        ge=10,
+        le=1_000_000,
+        description="Interval of pruning, merging and track logging",
+        json_schema_extra={"unit": "us"},
+    )
     max_clusters: int = Field(16, ge=1, le=256, description="Clusters alive at once")
-    min_lifetime_us: int = Field(2000, ge=0, description="Shorter objects are dropped as noise", json_schema_extra={"unit": "us"})
-    margin_px: float = Field(8.0, ge=0, le=200, description="Extra border around the ROI while an object lives", json_schema_extra={"unit": "px"})
+    min_lifetime_us: int = Field(
+        2000, ge=0, description="Shorter objects are dropped as noise", json_schema_extra={"unit": "us"}
+    )
+    margin_px: float = Field(
+        8.0,
+        ge=0,
+        le=200,
+        description="Extra border around the ROI while an object lives",
+        json_schema_extra={"unit": "px"},
+    )
 
 
 @numba.njit(cache=True, nogil=True)
@@ -213,7 +244,11 @@ class ClusterTracker(TrackerStage):
         alive_uids = {int(u) for u, a in zip(self._c[:, UID], self._c[:, ALIVE]) if a}
         done = []
         for uid in list(self._live):
-            if uid not in alive_uids or uid not in moves and packet.t_end - self._live[uid].filter.t > 4 * cfg.update_interval_us:
+            if (
+                uid not in alive_uids
+                or uid not in moves
+                and packet.t_end - self._live[uid].filter.t > 4 * cfg.update_interval_us
+            ):
                 s = self._finish(self._live.pop(uid))
                 if s is not None:
                     done.append(s)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from evsort.plugins.tracking import _table
+from . import _table
 
 
 class CentreFilter:

@@ -21,33 +21,118 @@ from pydantic import Field
 from evsort.inspection.objects import ObjectSample
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
-from evsort.plugins.tracking import _density
-from evsort.plugins.tracking import _table
-from evsort.plugins.tracking.samples import build_sample, roi_events_from_log
+
+from . import _density, _table
+from .samples import build_sample, roi_events_from_log
 
 
 class MeanShiftConfig(StageConfig):
-    roi_size: int = Field(60, ge=4, le=1024, description="Side of the square ROI around each object", json_schema_extra={"unit": "px"})
-    bandwidth_px: float | None = Field(None, gt=0.5, le=200, description="Spatial standard deviation of the mean-shift Gaussian kernel (default: a third of the ROI, so a ring-shaped object still has its mode at the centre)", json_schema_extra={"unit": "px"})
-    time_scale_us: float = Field(1000.0, gt=0, le=1e6, description="Temporal scale of the kernel: events this much older than the packet end weigh exp(-1/2)", json_schema_extra={"unit": "us"})
-    cell_px: int = Field(4, ge=1, le=16, description="Bin size of the density grid mean-shift runs on", json_schema_extra={"unit": "px"})
-    min_events: int = Field(50, ge=1, description="Events a cluster needs in one packet to count as a measurement", json_schema_extra={"unit": "events"})
-    confirmations: int = Field(1, ge=1, le=100, description="Successive packets with a measurement before a cluster becomes an object")
-    support_radius_px: float | None = Field(None, gt=0, description="Radius counted as a cluster's support (default: half the ROI)", json_schema_extra={"unit": "px"})
-    gate_px: float | None = Field(None, gt=0, description="Largest distance between a track's prediction and a measurement it may take (default: half the ROI)", json_schema_extra={"unit": "px"})
-    merge_px: float | None = Field(None, gt=0, description="Modes closer than this are one cluster (default: the bandwidth)", json_schema_extra={"unit": "px"})
-    max_coast_us: int = Field(3000, ge=0, le=10_000_000, description="How long a confirmed track survives without measurements", json_schema_extra={"unit": "us"})
-    min_lifetime_us: int = Field(2000, ge=0, description="Shorter tracks are dropped as noise", json_schema_extra={"unit": "us"})
-    motion_model: Literal["cv", "ca"] = Field("cv", description="Kalman model: constant velocity (cv) or constant acceleration (ca, free fall)")
-    measurement_px: float = Field(1.0, gt=0, le=100, description="Standard deviation of a centre measurement", json_schema_extra={"unit": "px"})
-    process_noise: float = Field(0.05, gt=0, le=1e4, description="Spectral density of the white noise driving the motion model")
-    initial_velocity_px_per_ms: tuple[float, float] = Field((0.0, 0.0), description="Typical velocity of new objects (vx, vy)", json_schema_extra={"unit": "px/ms"})
-    initial_velocity_std: float = Field(5.0, gt=0, description="Uncertainty of that guess", json_schema_extra={"unit": "px/ms"})
-    centre: Literal["extent", "centroid"] = Field("extent", description="Object centre: midpoint of the events' robust extent (texture-proof) or their kernel-weighted centroid")
-    extent_percentile: float = Field(3.0, gt=0, lt=50, description="Percentile that bounds the extent on each side (robust to stray events)", json_schema_extra={"unit": "%"})
+    roi_size: int = Field(
+        60, ge=4, le=1024, description="Side of the square ROI around each object", json_schema_extra={"unit": "px"}
+    )
+    bandwidth_px: float | None = Field(
+        None,
+        gt=0.5,
+        le=200,
+        description=(
+            "Spatial standard deviation of the mean-shift Gaussian kernel (default: a third of the ROI, so a "
+            "ring-shaped object still has its mode at the centre)"
+        ),
+        json_schema_extra={"unit": "px"},
+    )
+    time_scale_us: float = Field(
+        1000.0,
+        gt=0,
+        le=1e6,
+        description="Temporal scale of the kernel: events this much older than the packet end weigh exp(-1/2)",
+        json_schema_extra={"unit": "us"},
+    )
+    cell_px: int = Field(
+        4, ge=1, le=16, description="Bin size of the density grid mean-shift runs on", json_schema_extra={"unit": "px"}
+    )
+    min_events: int = Field(
+        50,
+        ge=1,
+        description="Events a cluster needs in one packet to count as a measurement",
+        json_schema_extra={"unit": "events"},
+    )
+    confirmations: int = Field(
+        1, ge=1, le=100, description="Successive packets with a measurement before a cluster becomes an object"
+    )
+    support_radius_px: float | None = Field(
+        None,
+        gt=0,
+        description="Radius counted as a cluster's support (default: half the ROI)",
+        json_schema_extra={"unit": "px"},
+    )
+    gate_px: float | None = Field(
+        None,
+        gt=0,
+        description=(
+            "Largest distance between a track's prediction and a measurement it may take (default: half the "
+            "ROI)"
+        ),
+        json_schema_extra={"unit": "px"},
+    )
+    merge_px: float | None = Field(
+        None,
+        gt=0,
+        description="Modes closer than this are one cluster (default: the bandwidth)",
+        json_schema_extra={"unit": "px"},
+    )
+    max_coast_us: int = Field(
+        3000,
+        ge=0,
+        le=10_000_000,
+        description="How long a confirmed track survives without measurements",
+        json_schema_extra={"unit": "us"},
+    )
+    min_lifetime_us: int = Field(
+        2000, ge=0, description="Shorter tracks are dropped as noise", json_schema_extra={"unit": "us"}
+    )
+    motion_model: Literal["cv", "ca"] = Field(
+        "cv", description="Kalman model: constant velocity (cv) or constant acceleration (ca, free fall)"
+    )
+    measurement_px: float = Field(
+        1.0, gt=0, le=100, description="Standard deviation of a centre measurement", json_schema_extra={"unit": "px"}
+    )
+    process_noise: float = Field(
+        0.05, gt=0, le=1e4, description="Spectral density of the white noise driving the motion model"
+    )
+    initial_velocity_px_per_ms: tuple[float, float] = Field(
+        (0.0, 0.0), description="Typical velocity of new objects (vx, vy)", json_schema_extra={"unit": "px/ms"}
+    )
+    initial_velocity_std: float = Field(
+        5.0, gt=0, description="Uncertainty of that guess", json_schema_extra={"unit": "px/ms"}
+    )
+    centre: Literal["extent", "centroid"] = Field(
+        "extent",
+        description=(
+            "Object centre: midpoint of the events' robust extent (texture-proof) or their kernel-weighted "
+            "centroid"
+        ),
+    )
+    extent_percentile: float = Field(
+        3.0,
+        gt=0,
+        lt=50,
+        description="Percentile that bounds the extent on each side (robust to stray events)",
+        json_schema_extra={"unit": "%"},
+    )
     max_iter: int = Field(20, ge=1, le=200, description="Mean-shift iterations per seed")
-    margin_px: float = Field(8.0, ge=0, le=200, description="Extra border kept around the ROI while a track lives (motion within a packet)", json_schema_extra={"unit": "px"})
-    max_tracks: int = Field(64, ge=1, le=4096, description="Tracks (tentative ones included) alive at once; further clusters are ignored and counted")
+    margin_px: float = Field(
+        8.0,
+        ge=0,
+        le=200,
+        description="Extra border kept around the ROI while a track lives (motion within a packet)",
+        json_schema_extra={"unit": "px"},
+    )
+    max_tracks: int = Field(
+        64,
+        ge=1,
+        le=4096,
+        description="Tracks (tentative ones included) alive at once; further clusters are ignored and counted",
+    )
 
 
 class MeanShiftTracker(TrackerStage):
@@ -156,9 +241,17 @@ class MeanShiftTracker(TrackerStage):
         P[_table.PCELL], P[_table.PTSCALE], P[_table.PBW] = c.cell_px, c.time_scale_us, bw
         P[_table.PBLOCK], P[_table.PSEEDMIN] = max(1, int(round(bw / c.cell_px))), max(1, c.min_events // 4)
         P[_table.PHALF], P[_table.PMERGE] = half, self._radius(c.merge_px, bw)
-        P[_table.PRADIUS], P[_table.PMINEV], P[_table.PMAXIT] = self._radius(c.support_radius_px, half), c.min_events, c.max_iter
+        P[_table.PRADIUS], P[_table.PMINEV], P[_table.PMAXIT] = (
+            self._radius(c.support_radius_px, half),
+            c.min_events,
+            c.max_iter,
+        )
         P[_table.PEXT] = c.extent_percentile if c.centre == "extent" else 0.0
-        P[_table.PORDER], P[_table.PQ], P[_table.PR] = 2 if c.motion_model == "cv" else 3, c.process_noise, c.measurement_px**2
+        P[_table.PORDER], P[_table.PQ], P[_table.PR] = (
+            2 if c.motion_model == "cv" else 3,
+            c.process_noise,
+            c.measurement_px**2,
+        )
         P[_table.PGATE], P[_table.PCONF] = self._radius(c.gate_px, half), c.confirmations
         P[_table.PCOAST], P[_table.PMINLIFE] = c.max_coast_us, c.min_lifetime_us
         P[_table.PVX0], P[_table.PVY0] = c.initial_velocity_px_per_ms
@@ -177,7 +270,10 @@ class MeanShiftTracker(TrackerStage):
             if self.context is None:
                 self.setup(StreamContext(ev.width, ev.height))
             kernel = self._prepare(t_end - t_start)
-        if self._hn + self._T.shape[0] >= self._hist.shape[0] or self._ln + n * (self._live + 1) > self._log[0].shape[0]:
+        if (
+            self._hn + self._T.shape[0] >= self._hist.shape[0]
+            or self._ln + n * (self._live + 1) > self._log[0].shape[0]
+        ):
             self._reserve(n)
         P, lut, cell_of, grid, touched = kernel
         lt, lx, ly, lp = self._log
@@ -226,7 +322,11 @@ class MeanShiftTracker(TrackerStage):
         out = []
         T = self._T
         for k in np.flatnonzero(T[:, _table.ALIVE] != 0):
-            ok = T[k, _table.HITS] >= c.confirmations and T[k, _table.OID] > 0 and T[k, _table.LAST_HIT] - T[k, _table.T_FIRST] >= c.min_lifetime_us
+            ok = (
+                T[k, _table.HITS] >= c.confirmations
+                and T[k, _table.OID] > 0
+                and T[k, _table.LAST_HIT] - T[k, _table.T_FIRST] >= c.min_lifetime_us
+            )
             uid = int(T[k, _table.UID])
             frames = self._frames.pop(uid, [])
             if ok:

@@ -15,11 +15,12 @@ import numba
 import numpy as np
 
 from evsort.inspection.events import Events, Frames
-from evsort.inspection.objects import ObjectSample
-from evsort.plugins.tracking import _table
 from evsort.inspection.numba_cache import drop_stale_cache
-from evsort.plugins.tracking._table import H_CNT, H_OFF
-from evsort.plugins.tracking.kalman import CentreFilter
+from evsort.inspection.objects import ObjectSample
+
+from . import _table
+from ._table import H_CNT, H_OFF
+from .kalman import CentreFilter
 
 #: Time step of the grid on which the fully-visible span is resolved.
 SPAN_RESOLUTION_US = 50
@@ -101,7 +102,9 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
                 tb = min(max(float(t[b - 1]), t_first), t_last)
                 left = _corner(ta, tj, cx[j], vx, half)
                 upper = _corner(ta, tj, cy[j], vy, half)
-                if b - a > 8 and (left != _corner(tb, tj, cx[j], vx, half) or upper != _corner(tb, tj, cy[j], vy, half)):
+                if b - a > 8 and (
+                    left != _corner(tb, tj, cx[j], vx, half) or upper != _corner(tb, tj, cy[j], vy, half)
+                ):
                     mid = (a + b) // 2
                     stack[top + 1, 0] = mid  # the later half waits, so the output stays in time order
                     stack[top + 1, 1] = b
@@ -303,7 +306,7 @@ def hand_out_events(packet, builders, moves, half: float) -> None:
     ``moves[k]`` is ``(t0, t1, centre0, centre1)``: builder ``k``'s centre moved
     linearly from centre0 at t0 to centre1 at t1 within the packet.
     """
-    from evsort.plugins.tracking._density import gather_rois
+    from ._density import gather_rois
 
     ev = packet.events
     if len(ev):

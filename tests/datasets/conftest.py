@@ -9,12 +9,16 @@ from evsort.inspection.events import Events, Frames
 from evsort.inspection.objects import ObjectSample
 
 
-def make_sample(rng: np.random.Generator, i: int, roi: int = 60, n_events: int | None = None, labels=("rings_0", "rings_1")) -> ObjectSample:
+def make_sample(
+    rng: np.random.Generator, i: int, roi: int = 60, n_events: int | None = None, labels=("rings_0", "rings_1")
+) -> ObjectSample:
     """A random but valid sample; every optional field varies with ``i``."""
     n = int(rng.integers(0, 2000)) if n_events is None else n_events
     t0 = int(rng.integers(0, 10**9))
     t = t0 + np.sort(rng.integers(0, 60_000, n))
-    events = Events(t, rng.integers(0, roi, n), rng.integers(0, roi, n), rng.choice(np.array([-1, 1], np.int8), n), roi, roi)
+    events = Events(
+        t, rng.integers(0, roi, n), rng.integers(0, roi, n), rng.choice(np.array([-1, 1], np.int8), n), roi, roi
+    )
     frames = None
     if i % 3 == 1:
         k = int(rng.integers(1, 3))

@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from evsort.datasets.cropping import crop_image, crop_objects, roi_fully_visible, roi_select, track_with_velocity
+from evsort.datasets.cropping import (
+    crop_image,
+    crop_objects,
+    roi_fully_visible,
+    roi_select,
+    track_with_velocity,
+)
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events, Frames, RecordingChunk
 
@@ -30,14 +36,19 @@ def _moving_square_stream(vx_px_per_ms: float, vy_px_per_ms: float, x0: float, y
         on = (px >= 0) & (px < W) & (py >= 0) & (py < H)
         k = int(on.sum())
         ts.append(np.full(k, ms * 1000) + rng.integers(0, 1, k))
-        xs.append(px[on]); ys.append(py[on]); ps.append(rng.choice([-1, 1], k))
-    t = np.concatenate(ts); x = np.concatenate(xs); y = np.concatenate(ys); p = np.concatenate(ps)
+        xs.append(px[on])
+        ys.append(py[on])
+        ps.append(rng.choice([-1, 1], k))
+    t, x, y, p = np.concatenate(ts), np.concatenate(xs), np.concatenate(ys), np.concatenate(ps)
     square = len(t)
     # background noise far from the square's path
     n = 3000
     nt = np.sort(rng.integers(0, t_end_ms * 1000, n))
     nx, ny = rng.integers(300, W, n), rng.integers(220, H, n)
-    t = np.concatenate([t, nt]); x = np.concatenate([x, nx]); y = np.concatenate([y, ny]); p = np.concatenate([p, rng.choice([-1, 1], n)])
+    t = np.concatenate([t, nt])
+    x = np.concatenate([x, nx])
+    y = np.concatenate([y, ny])
+    p = np.concatenate([p, rng.choice([-1, 1], n)])
     order = np.argsort(t, kind="stable")
     return Events(t[order], x[order], y[order], p[order], W, H), np.array(track), square
 
@@ -49,7 +60,9 @@ def _chunks(ev: Events, size: int, frames: Frames | None = None):
         if frames is not None:
             k = (frames.t >= part.t[0]) & ((frames.t < ev.t[s + size]) if s + size < len(ev) else True)
             if k.any():
-                fr = Frames(frames.t[k], frames.images[k], None if frames.exposure_us is None else frames.exposure_us[k])
+                fr = Frames(
+                    frames.t[k], frames.images[k], None if frames.exposure_us is None else frames.exposure_us[k]
+                )
         yield RecordingChunk(part, fr)
 
 
@@ -57,7 +70,15 @@ def _truth(track, label="rings_2", t_in_view=None):
     return {
         "scene": "test",
         "sensor": [W, H],
-        "objects": [{"id": 7, "label": label, "t_in_view_us": t_in_view or [0, int(track[-1, 0])], "t_fully_visible_us": None, "track": track.tolist()}],
+        "objects": [
+            {
+                "id": 7,
+                "label": label,
+                "t_in_view_us": t_in_view or [0, int(track[-1, 0])],
+                "t_fully_visible_us": None,
+                "track": track.tolist(),
+            }
+        ],
     }
 
 
@@ -105,8 +126,16 @@ def test_fully_visible_span_option_and_min_events():
 def test_two_objects_at_once_each_get_their_own_events():
     ev1, tr1, n1 = _moving_square_stream(1.0, 0.0, 20, 30, 150, seed=1)
     ev2, tr2, n2 = _moving_square_stream(0.0, 1.0, 200, 10, 150, seed=2)
-    t = np.concatenate([ev1.t, ev2.t]); o = np.argsort(t, kind="stable")
-    ev = Events(t[o], np.concatenate([ev1.x, ev2.x])[o], np.concatenate([ev1.y, ev2.y])[o], np.concatenate([ev1.p, ev2.p])[o], W, H)
+    t = np.concatenate([ev1.t, ev2.t])
+    o = np.argsort(t, kind="stable")
+    ev = Events(
+        t[o],
+        np.concatenate([ev1.x, ev2.x])[o],
+        np.concatenate([ev1.y, ev2.y])[o],
+        np.concatenate([ev1.p, ev2.p])[o],
+        W,
+        H,
+    )
     truth = {"sensor": [W, H], "objects": [
         {"id": 1, "label": "white", "t_in_view_us": [0, 150_000], "track": tr1.tolist()},
         {"id": 2, "label": "borlotti", "t_in_view_us": [0, 150_000], "track": tr2.tolist()},
@@ -115,7 +144,9 @@ def test_two_objects_at_once_each_get_their_own_events():
     assert got[1].n_events == n1 and got[2].n_events == n2
     assert got[2].label == "borlotti"
     for s in got.values():
-        assert set(zip(s.events.x.tolist(), s.events.y.tolist())) == {(15 + i, 15 + j) for i in range(SIDE) for j in range(SIDE)}
+        assert set(zip(s.events.x.tolist(), s.events.y.tolist())) == {
+            (15 + i, 15 + j) for i in range(SIDE) for j in range(SIDE)
+        }
 
 
 def test_frames_are_cropped_at_mid_exposure_and_padded_off_sensor():
@@ -139,7 +170,7 @@ def test_roi_select_kernel_interpolates_between_track_points():
     x = np.array([10, 15, 20], np.uint16)
     y = np.array([10, 10, 10], np.uint16)
     tt, tx, ty = np.array([0.0, 1000.0]), np.array([10.0, 20.0]), np.array([10.0, 10.0])
-    idx = np.empty(3, np.int64); ox = np.empty(3, np.uint16); oy = np.empty(3, np.uint16)
+    idx, ox, oy = np.empty(3, np.int64), np.empty(3, np.uint16), np.empty(3, np.uint16)
     n = roi_select(t, x, y, tt, tx, ty, 4, idx, ox, oy)
     assert n == 3 and ox[:3].tolist() == [2, 2, 2] and oy[:3].tolist() == [2, 2, 2]
 
@@ -152,7 +183,10 @@ def test_track_with_velocity_finite_differences():
 
 def test_malformed_truth_is_a_config_error():
     ev, track, _ = _moving_square_stream(1.0, 0.0, 20, 30, 20)
-    bad_track = {"sensor": [W, H], "objects": [{"id": 1, "label": "a", "t_in_view_us": [0, 9], "track": [[0, 1], [1, 2]]}]}
+    bad_track = {
+        "sensor": [W, H],
+        "objects": [{"id": 1, "label": "a", "t_in_view_us": [0, 9], "track": [[0, 1], [1, 2]]}],
+    }
     with pytest.raises(ConfigError, match="object 1: track rows"):
         list(crop_objects(_chunks(ev, 100), bad_track, ROI))
     with pytest.raises(ConfigError, match="'sensor'"):

@@ -8,8 +8,8 @@ import h5py
 import numpy as np
 import pytest
 
+from evsort.app.cli.main import main
 from evsort.datasets.objects_h5 import ObjectDataset, ObjectDatasetWriter
-from evsort.inspection.cli.main import main
 
 
 @pytest.fixture
@@ -60,7 +60,12 @@ def test_info_of_foreign_files_fails_cleanly(tmp_path, capsys):
 def test_split_writes_stratified_part_files(data_file, tmp_path, capsys, same_sample):
     out = tmp_path / "parts"
     out.mkdir()
-    assert main(["dataset", "split", str(data_file), "--train", "0.8", "--val", "0.1", "--seed", "3", "--out-dir", str(out)]) == 0
+    assert (
+        main(
+            ["dataset", "split", str(data_file), "--train", "0.8", "--val", "0.1", "--seed", "3", "--out-dir", str(out)]
+        )
+        == 0
+    )
     manifest = json.loads((out / "balls.split.json").read_text())
     whole = ObjectDataset(data_file)
     seen = []
@@ -85,7 +90,10 @@ def test_split_writes_stratified_part_files(data_file, tmp_path, capsys, same_sa
     other = tmp_path / "other"
     other.mkdir()
     main(["dataset", "split", str(data_file), "--seed", "4", "--out-dir", str(other)])
-    assert json.loads((other / "balls.split.json").read_text())["parts"]["train"]["rows"] != manifest["parts"]["train"]["rows"]
+    assert (
+        json.loads((other / "balls.split.json").read_text())["parts"]["train"]["rows"]
+        != manifest["parts"]["train"]["rows"]
+    )
     capsys.readouterr()
     assert main(["dataset", "split", str(data_file), "--train", "0.9", "--val", "0.2", "--out-dir", str(out)]) == 2
     assert "add up to at most 1" in capsys.readouterr().err
@@ -121,5 +129,7 @@ def test_cut_recording_files_with_truth(tmp_path, capsys, same_sample):
 def test_bench_dataset_prints_rows(capsys):
     assert main(["bench", "dataset", "-n", "20", "--events", "500", "--repeat", "1", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert {r["task"] for r in rows} == {f"dataset {k} ({c})" for k in ("write", "sequential read", "random read") for c in ("gzip", "lzf")}
+    assert {r["task"] for r in rows} == {
+        f"dataset {k} ({c})" for k in ("write", "sequential read", "random read") for c in ("gzip", "lzf")
+    }
     assert all(r["events"] == 20 * 500 and r["seconds"] > 0 for r in rows)

@@ -29,8 +29,27 @@ def _fake_runner(drop: float = 0.0, bias: str | None = None):
             if bias is not None and rng.random() < 0.3:
                 label = bias  # a scene that cannot be told which label to draw
             n = int(rng.integers(1, 50))
-            ev = Events(np.sort(rng.integers(0, 1000, n)), rng.integers(0, job.roi_size, n), rng.integers(0, job.roi_size, n), np.ones(n, np.int8), job.roi_size, job.roi_size)
-            out.append(ObjectSample(k, job.roi_size, ev, 0, 1000, np.zeros((2, 5)), label=label, source=f"fake:{job.seed}", sensor_size=(job.width, job.height)))
+            ev = Events(
+                np.sort(rng.integers(0, 1000, n)),
+                rng.integers(0, job.roi_size, n),
+                rng.integers(0, job.roi_size, n),
+                np.ones(n, np.int8),
+                job.roi_size,
+                job.roi_size,
+            )
+            out.append(
+                ObjectSample(
+                    k,
+                    job.roi_size,
+                    ev,
+                    0,
+                    1000,
+                    np.zeros((2, 5)),
+                    label=label,
+                    source=f"fake:{job.seed}",
+                    sensor_size=(job.width, job.height),
+                )
+            )
         return out
 
     run.calls = calls
@@ -67,7 +86,9 @@ def test_same_seed_same_file_other_seed_other_file(tmp_path):
 
 
 def test_paper_sizes_are_the_default():
-    assert dict(zip(SCENES["balls"].class_names, SCENES["balls"].paper_counts)) == {f"rings_{k}": 2000 for k in range(4)}
+    assert dict(zip(SCENES["balls"].class_names, SCENES["balls"].paper_counts)) == {
+        f"rings_{k}": 2000 for k in range(4)
+    }
     assert dict(zip(SCENES["beans"].class_names, SCENES["beans"].paper_counts)) == {"white": 9353, "borlotti": 9451}
     assert (SCENES["balls"].roi_size, SCENES["beans"].roi_size) == (60, 90)
 
@@ -83,12 +104,18 @@ def test_a_scene_that_never_gives_a_class_is_reported(tmp_path, monkeypatch):
     assert ObjectDataset(tmp_path / "x.h5").class_counts() == {"white": 3, "borlotti": 0}
 
 
-@pytest.mark.parametrize("scene,params", [("balls", []), pytest.param("beans", ["--param", "noise_hz=0.1", "-p", "frame_gain=200"], marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "scene,params",
+    [("balls", []), pytest.param("beans", ["--param", "noise_hz=0.1", "-p", "frame_gain=200"], marks=pytest.mark.slow)],
+)
 def test_dataset_make_end_to_end(tmp_path, scene, params, capsys):
-    from evsort.inspection.cli.main import main
+    from evsort.app.cli.main import main
 
     out = tmp_path / f"{scene}.h5"
-    assert main(["dataset", "make", "--scene", scene, "--per-class", "3", "--seed", "4", "--out", str(out), "-q", *params]) == 0
+    assert (
+        main(["dataset", "make", "--scene", scene, "--per-class", "3", "--seed", "4", "--out", str(out), "-q", *params])
+        == 0
+    )
     ds = ObjectDataset(out)
     spec = SCENES[scene]
     assert ds.class_counts() == {c: 3 for c in spec.class_names}
@@ -108,11 +135,43 @@ def test_dataset_make_end_to_end(tmp_path, scene, params, capsys):
 
 
 def test_bad_simulator_parameters_fail_before_simulating(tmp_path, capsys):
-    from evsort.inspection.cli.main import main
+    from evsort.app.cli.main import main
 
-    assert main(["dataset", "make", "--scene", "balls", "--per-class", "1", "--out", str(tmp_path / "x.h5"), "--param", "no_such=1"]) == 2
+    assert (
+        main(
+            [
+                "dataset",
+                "make",
+                "--scene",
+                "balls",
+                "--per-class",
+                "1",
+                "--out",
+                str(tmp_path / "x.h5"),
+                "--param",
+                "no_such=1",
+            ]
+        )
+        == 2
+    )
     assert "no_such" in capsys.readouterr().err
-    assert main(["dataset", "make", "--scene", "balls", "--per-class", "1", "--out", str(tmp_path / "x.h5"), "--param", "labels=rings_0"]) == 2
+    assert (
+        main(
+            [
+                "dataset",
+                "make",
+                "--scene",
+                "balls",
+                "--per-class",
+                "1",
+                "--out",
+                str(tmp_path / "x.h5"),
+                "--param",
+                "labels=rings_0",
+            ]
+        )
+        == 2
+    )
     assert "set by the data-set builder" in capsys.readouterr().err
 
 
@@ -120,7 +179,9 @@ def test_bad_simulator_parameters_fail_before_simulating(tmp_path, capsys):
 def test_two_jobs_give_the_same_file_as_one(tmp_path):
 
     def content(path):
-        return [(s.label, s.source, s.object_id, s.events.t.tobytes(), s.events.x.tobytes()) for s in ObjectDataset(path)]
+        return [
+            (s.label, s.source, s.object_id, s.events.t.tobytes(), s.events.x.tobytes()) for s in ObjectDataset(path)
+        ]
 
     a = build_dataset("balls", tmp_path / "one.h5", per_class=1, seed=8, batch_objects=2, jobs=1)
     b = build_dataset("balls", tmp_path / "two.h5", per_class=1, seed=8, batch_objects=2, jobs=2)

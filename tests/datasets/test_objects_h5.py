@@ -9,7 +9,13 @@ import h5py
 import numpy as np
 import pytest
 
-from evsort.datasets.objects_h5 import EVENT_CHUNK, FORMAT_VERSION, ObjectDataset, ObjectDatasetWriter, is_object_dataset
+from evsort.datasets.objects_h5 import (
+    EVENT_CHUNK,
+    FORMAT_VERSION,
+    ObjectDataset,
+    ObjectDatasetWriter,
+    is_object_dataset,
+)
 from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
@@ -165,10 +171,14 @@ def test_writer_refuses_samples_that_do_not_fit(tmp_path, sample_factory):
         bad = sample_factory(rng, 0, roi=90, labels=("a",))
         with pytest.raises(ConfigError, match="ROI 90"):
             w.append(bad)
-        outside = ObjectSample(1, 60, Events([1, 2], [3, 60], [0, 0], [1, 1], 60, 60), 0, 2, np.zeros((1, 5)), label="a")
+        outside = ObjectSample(
+            1, 60, Events([1, 2], [3, 60], [0, 0], [1, 1], 60, 60), 0, 2, np.zeros((1, 5)), label="a"
+        )
         with pytest.raises(ConfigError, match="outside"):
             w.append(outside)
-        backwards = ObjectSample(1, 60, Events([5, 2], [3, 4], [0, 0], [1, 1], 60, 60), 0, 2, np.zeros((1, 5)), label="a")
+        backwards = ObjectSample(
+            1, 60, Events([5, 2], [3, 4], [0, 0], [1, 1], 60, 60), 0, 2, np.zeros((1, 5)), label="a"
+        )
         with pytest.raises(ConfigError, match="backwards"):
             w.append(backwards)
     assert len(ObjectDataset(tmp_path / "d.h5")) == 1
@@ -198,7 +208,11 @@ def test_foreign_and_corrupt_files_raise_format_error(tmp_path, samples):
         f["data"] = np.arange(3)
     with pytest.raises(FormatError, match="not an evsort object data set"):
         ObjectDataset(foreign)
-    assert not is_object_dataset(foreign) and not is_object_dataset(text) and not is_object_dataset(tmp_path / "missing.h5")
+    assert (
+        not is_object_dataset(foreign)
+        and not is_object_dataset(text)
+        and not is_object_dataset(tmp_path / "missing.h5")
+    )
     assert is_object_dataset(_write(tmp_path / "ours.h5", samples[:1]))
 
     with pytest.raises(FormatError, match="no such file"):

@@ -21,7 +21,12 @@ def test_map_style_dataset_without_torch(tmp_path, samples, same_sample):
     x, y = ds[3]
     same_sample(samples[3], x)
     assert y == ds.targets[3]
-    feats = ObjectTorchDataset(path, transform=lambda s: np.stack([s.events.x, s.events.y], 1), target_transform=lambda k: k + 10, indices=[0, 1, 2])
+    feats = ObjectTorchDataset(
+        path,
+        transform=lambda s: np.stack([s.events.x, s.events.y], 1),
+        target_transform=lambda k: k + 10,
+        indices=[0, 1, 2],
+    )
     assert len(feats) == 3
     arr, y = feats[1]
     assert arr.shape == (samples[1].n_events, 2) and y == ds.targets[1] + 10

@@ -1,4 +1,6 @@
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from evsort.inspection.events import Events, Frames, RecordingChunk
 from evsort.inspection.packets import packetize
@@ -53,8 +55,6 @@ def test_frames_follow_their_packet():
     assert [None if p.frames is None else list(p.frames.t) for p in pk] == [[50], [700], None]
 
 
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 
 @settings(max_examples=150, deadline=None)

@@ -6,6 +6,8 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from evsort.inspection import presets
 from evsort.inspection.errors import ConfigError, PluginError
@@ -55,7 +57,15 @@ def build(text, reg, **kw):
 def test_toml_builds_stages_in_order_with_ids_and_flags(toy_registry):
     p = build(FULL, toy_registry)
     assert p.name == "toy" and p.settings.description == "every kind once"
-    assert [s.id for s in p] == ["toy_min_x", "second_cut", "toy_tracker", "toy_drop_small", "toy_parity", "toy_eject_even", "toy_collect"]
+    assert [s.id for s in p] == [
+        "toy_min_x",
+        "second_cut",
+        "toy_tracker",
+        "toy_drop_small",
+        "toy_parity",
+        "toy_eject_even",
+        "toy_collect",
+    ]
     assert [s.enabled for s in p][:2] == [True, False]
     assert p["toy_min_x"].config.min_x == 3 and p["second_cut"].config.min_x == 5
     assert p.packetization == {"span_us": 250, "count": None}
@@ -80,8 +90,19 @@ def test_toml_round_trip_gives_an_equal_pipeline(toy_registry, tmp_path):
 
 def test_round_trip_of_every_field_type(toy_registry, tmp_path):
     p = Pipeline(registry=toy_registry)
-    p.append("toy_typed", {"count": 7, "ratio": 0.25, "flag": True, "label": "x y \"q\"", "path": str(tmp_path / "m.json"),
-                           "mode": "exact", "sizes": [4, 5, 6], "limit": 0})
+    p.append(
+        "toy_typed",
+        {
+            "count": 7,
+            "ratio": 0.25,
+            "flag": True,
+            "label": "x y \"q\"",
+            "path": str(tmp_path / "m.json"),
+            "mode": "exact",
+            "sizes": [4, 5, 6],
+            "limit": 0,
+        },
+    )
     p.settings.packet_events = 1000
     p.settings.packet_us = None
     q = Pipeline.from_toml(p.to_toml(), registry=toy_registry)
@@ -95,7 +116,9 @@ def test_round_trip_of_every_field_type(toy_registry, tmp_path):
 def test_relative_paths_in_a_file_are_relative_to_that_file(toy_registry, tmp_path):
     sub = tmp_path / "cfg"
     sub.mkdir()
-    (sub / "p.toml").write_text('[[stage]]\nuse = "toy_typed"\n[stage.params]\npath = "masks/m.json"\nmask = "m2.json"\n')
+    (sub / "p.toml").write_text(
+        '[[stage]]\nuse = "toy_typed"\n[stage.params]\npath = "masks/m.json"\nmask = "m2.json"\n'
+    )
     p = Pipeline.load(sub / "p.toml", registry=toy_registry)
     assert p["toy_typed"].config.path == sub / "masks" / "m.json"
     assert p["toy_typed"].config.mask == str(sub / "m2.json")  # a text field marked as a path
@@ -110,24 +133,42 @@ def test_relative_paths_in_a_file_are_relative_to_that_file(toy_registry, tmp_pa
 @pytest.mark.parametrize(
     "text, message",
     [
-        ('[[stage]]\nuse = "toy_min"\n', r"test.toml: stage #1 \('toy_min'\): unknown stage 'toy_min'; did you mean 'toy_min_x'"),
-        ('[[stage]]\nuse = "toy_min_x"\n[stage.params]\nminx = 1\n',
-         r"stage #1 \('toy_min_x'\): toy_min_x.minx: unknown parameter; did you mean 'min_x'\? \(known: min_x\)"),
-        ('[[stage]]\nuse = "toy_min_x"\n[stage.params]\nmin_x = 99999\n',
-         r"toy_min_x.min_x: Input should be less than or equal to 4096, got 99999 \(allowed: >= 0, <= 4096\)"),
-        ('[[stage]]\nuse = "toy_typed"\n[stage.params]\nmode = "slow"\n', r"toy_typed.mode: .*got 'slow' \(allowed: one of 'fast', 'exact'\)"),
+        (
+            '[[stage]]\nuse = "toy_min"\n',
+            r"test.toml: stage #1 \('toy_min'\): unknown stage 'toy_min'; did you mean 'toy_min_x'",
+        ),
+        (
+            '[[stage]]\nuse = "toy_min_x"\n[stage.params]\nminx = 1\n',
+            r"stage #1 \('toy_min_x'\): toy_min_x.minx: unknown parameter; did you mean 'min_x'\? \(known: min_x\)",
+        ),
+        (
+            '[[stage]]\nuse = "toy_min_x"\n[stage.params]\nmin_x = 99999\n',
+            r"toy_min_x.min_x: Input should be less than or equal to 4096, got 99999 \(allowed: >= 0, <= 4096\)",
+        ),
+        (
+            '[[stage]]\nuse = "toy_typed"\n[stage.params]\nmode = "slow"\n',
+            r"toy_typed.mode: .*got 'slow' \(allowed: one of 'fast', 'exact'\)",
+        ),
         ('[[stage]]\nuse = "toy_min_x"\nmin_x = 3\n', r"unknown key 'min_x' — parameters go under \[stage.params\]"),
         ('[[stage]]\nuse = "toy_min_x"\nenabled = "yes"\n', r"enabled must be true or false"),
         ('[[stage]]\nenabled = true\n', r"stage #1: needs `use = \"STAGE_NAME\"`"),
         ('[[stages]]\nuse = "toy_min_x"\n', r"unknown top-level key 'stages'; did you mean 'stage'"),
         ('[stage]\nuse = "toy_min_x"\n', r"stages are written as \[\[stage\]\] tables"),
-        ('[pipeline]\npacket_us = 0\n', r"pipeline.packet_us: .*greater than or equal to 1, got 0 \(allowed: >= 1, <= 10000000\)"),
+        (
+            '[pipeline]\npacket_us = 0\n',
+            r"pipeline.packet_us: .*greater than or equal to 1, got 0 \(allowed: >= 1, <= 10000000\)",
+        ),
         ('[pipeline]\npacket_us = 10\npacket_events = 10\n', r"both packet_us and packet_events"),
         ('[pipeline]\npaket_us = 10\n', r"pipeline.paket_us: unknown parameter; did you mean 'packet_us'"),
-        ('[[stage]]\nuse = "toy_min_x"\n[[stage]]\nuse = "toy_min_x"\n', r"stage #2 \('toy_min_x'\): the id 'toy_min_x' is already used by stage #1"),
+        (
+            '[[stage]]\nuse = "toy_min_x"\n[[stage]]\nuse = "toy_min_x"\n',
+            r"stage #2 \('toy_min_x'\): the id 'toy_min_x' is already used by stage #1",
+        ),
         ('[[stage]]\nuse = "toy_min_x"\nid = "a.b"\n', r"stage id 'a.b' must start with a letter"),
-        ('[[stage]]\nuse = "toy_tracker"\n[[stage]]\nuse = "toy_min_x"\n',
-         r"stage #2 \('toy_min_x', a filter\) cannot come after stage #1 \('toy_tracker', a tracker\)"),
+        (
+            '[[stage]]\nuse = "toy_tracker"\n[[stage]]\nuse = "toy_min_x"\n',
+            r"stage #2 \('toy_min_x', a filter\) cannot come after stage #1 \('toy_tracker', a tracker\)",
+        ),
         ('[[stage]]\nuse = "toy_tracker"\n[[stage]]\nuse = "toy_tracker"\nid = "t2"\n', r"at most one tracker"),
         ('this is not toml', r"test.toml: not valid TOML"),
     ],
@@ -165,7 +206,9 @@ def test_a_stage_that_fails_to_start_is_named(toy_registry):
             raise OSError("no device")
 
     toy_registry.register(Crashy)
-    with pytest.raises(PluginError, match=r"stage #1 \('toy_crashy'\): stage 'toy_crashy' .* failed to start: OSError: no device"):
+    with pytest.raises(
+        PluginError, match=r"stage #1 \('toy_crashy'\): stage 'toy_crashy' .* failed to start: OSError: no device"
+    ):
         build('[[stage]]\nuse = "toy_crashy"\n', toy_registry)
 
 
@@ -199,7 +242,10 @@ def test_parse_value_by_annotation():
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("toy_min_x.min_x=-1", r"toy_min_x.min_x: Input should be greater than or equal to 0, got -1 \(allowed: >= 0, <= 4096\)"),
+        (
+            "toy_min_x.min_x=-1",
+            r"toy_min_x.min_x: Input should be greater than or equal to 0, got -1 \(allowed: >= 0, <= 4096\)",
+        ),
         ("toy_min_x.min_x=abc", r"toy_min_x.min_x: Input should be a valid integer.*got 'abc'"),
         ("toy_min_x.minx=1", r"toy_min_x.minx: unknown parameter of stage 'toy_min_x'; did you mean 'min_x'"),
         ("toy_mn_x.min_x=1", r"no stage 'toy_mn_x' in pipeline 'toy'; did you mean 'toy_min_x'"),
@@ -221,7 +267,9 @@ def test_bad_overrides_say_what_is_wrong(toy_registry, text, message):
 
 def test_overrides_address_stages_by_id_and_reach_the_pipeline_table(toy_registry):
     p = build(FULL, toy_registry)
-    p.apply_overrides(["second_cut.min_x=7", "second_cut.enabled=true", "toy_collect.enabled=false", "pipeline.packet_events=64"])
+    p.apply_overrides(
+        ["second_cut.min_x=7", "second_cut.enabled=true", "toy_collect.enabled=false", "pipeline.packet_events=64"]
+    )
     assert p["second_cut"].config.min_x == 7 and p["second_cut"].enabled and not p["toy_collect"].enabled
     assert p.packetization == {"span_us": None, "count": 64}
     p.override("pipeline.packet_us=1000")
@@ -343,7 +391,6 @@ def test_preset_lookup_errors():
         Pipeline.load(Path(__file__).parent)
 
 
-from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
 
 _TEXT = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12)
 
@@ -360,7 +407,9 @@ _TEXT = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters
     packet=st.one_of(st.tuples(st.just("packet_us"), st.integers(1, 10_000_000)),
                      st.tuples(st.just("packet_events"), st.integers(1, 10_000_000))),
 )
-def test_any_valid_pipeline_survives_the_toml_round_trip(toy_registry, count, ratio, flag, label, mode, sizes, limit, packet):
+def test_any_valid_pipeline_survives_the_toml_round_trip(
+    toy_registry, count, ratio, flag, label, mode, sizes, limit, packet
+):
     reg = toy_registry  # read only here
     p = Pipeline.from_spec({"pipeline": {packet[0]: packet[1]}, "stage": [{"use": "toy_typed", "id": "t1", "params": {
         "count": count, "ratio": ratio, "flag": flag, "label": label, "mode": mode, "sizes": sizes, "limit": limit}}]},

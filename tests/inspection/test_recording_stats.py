@@ -8,7 +8,9 @@ from evsort.inspection.recording_stats import RecordingStats
 def _events(t, w=10, h=10, seed=0):
     t = np.asarray(t, np.int64)
     rng = np.random.default_rng(seed)
-    return Events(t, rng.integers(0, w, t.size), rng.integers(0, h, t.size), np.where(rng.random(t.size) < 0.4, 1, -1), w, h)
+    return Events(
+        t, rng.integers(0, w, t.size), rng.integers(0, h, t.size), np.where(rng.random(t.size) < 0.4, 1, -1), w, h
+    )
 
 
 def _peak(t, w):
@@ -38,7 +40,13 @@ def test_chunking_does_not_change_the_figures(cuts):
 
 def test_gaps_and_side_streams():
     s = RecordingStats()
-    s.add(RecordingChunk(_events([0, 1, 2]), frames=Frames([0, 5], np.zeros((2, 10, 10), np.uint8)), imu=Imu([1], np.zeros(3), np.zeros(3))))
+    s.add(
+        RecordingChunk(
+            _events([0, 1, 2]),
+            frames=Frames([0, 5], np.zeros((2, 10, 10), np.uint8)),
+            imu=Imu([1], np.zeros(3), np.zeros(3)),
+        )
+    )
     s.add(RecordingChunk(Events.empty(10, 10), triggers=Triggers([7, 8], [1, 0])))
     s.add(_events([5_000_000, 5_000_000, 5_000_000, 5_000_000]))
     r = s.summary()

@@ -15,7 +15,7 @@ import pytest
 from evsort.inspection.errors import ConfigError, PluginError
 from evsort.inspection.pipeline import Pipeline
 from evsort.inspection.registry import StageRegistry, UnknownStageError, close_matches
-from evsort.inspection.runner import run_pipeline, Runner
+from evsort.inspection.runner import Runner
 from evsort.inspection.stages import FilterStage, Stage, StageConfig
 
 REPO = Path(__file__).resolve().parents[2]
@@ -53,7 +53,14 @@ class Misnamed(FilterStage):
 '''
 
 
-def _write_dist(root: Path, name: str, version: str, entries: dict[str, str], code: str | None = None, module: str = "evsort_toyplugin"):
+def _write_dist(
+    root: Path,
+    name: str,
+    version: str,
+    entries: dict[str, str],
+    code: str | None = None,
+    module: str = "evsort_toyplugin",
+):
     """A project folder with a pyproject.toml declaring ``entries`` in evsort.stages."""
     proj = root / name
     (proj / "src" / module).mkdir(parents=True)
@@ -125,7 +132,9 @@ def test_broken_plugins_are_listed_and_fail_only_when_used(installed_plugin):
     assert "not a subclass" in entries["toy_not_a_stage"].error
     assert "named 'something_else'" in entries["toy_misnamed"].error
     assert "cannot import evsort_toyplugin_gone:Thing" in entries["toy_missing_module"].error
-    with pytest.raises(PluginError, match=r"stage 'toy_missing_module' from evsort-toyplugin 0.3 is broken: cannot import"):
+    with pytest.raises(
+        PluginError, match=r"stage 'toy_missing_module' from evsort-toyplugin 0.3 is broken: cannot import"
+    ):
         reg.get("toy_missing_module")
     with pytest.raises(PluginError, match="evsort-toyplugin 0.3"):
         Pipeline.from_spec({"stage": [{"use": "toy_not_a_stage"}]}, registry=reg)
@@ -133,7 +142,7 @@ def test_broken_plugins_are_listed_and_fail_only_when_used(installed_plugin):
 
 def test_plugins_list_cli_shows_the_installed_plugin(installed_plugin):
     env = dict(os.environ, PYTHONPATH=str(installed_plugin))
-    res = subprocess.run([sys.executable, "-m", "evsort.inspection", "plugins", "list", "--json"],
+    res = subprocess.run([sys.executable, "-m", "evsort.app", "plugins", "list", "--json"],
                          capture_output=True, text=True, env=env, timeout=120, cwd=REPO)
     assert res.returncode == 0, res.stderr
     rows = {r["name"]: r for r in json.loads(res.stdout)}
@@ -141,7 +150,7 @@ def test_plugins_list_cli_shows_the_installed_plugin(installed_plugin):
     assert inv["kind"] == "filter" and inv["distribution"] == "evsort-toyplugin 0.3" and not inv["broken"]
     assert inv["fields"][0]["name"] == "only_on" and inv["fields"][0]["type"] == "bool"
     assert rows["toy_missing_module"]["broken"] and "cannot import" in rows["toy_missing_module"]["error"]
-    res = subprocess.run([sys.executable, "-m", "evsort.inspection", "plugins", "list"],
+    res = subprocess.run([sys.executable, "-m", "evsort.app", "plugins", "list"],
                          capture_output=True, text=True, env=env, timeout=120, cwd=REPO)
     assert res.returncode == 0, res.stderr
     assert "toy_not_a_stage  broken  (evsort-toyplugin 0.3)" in res.stdout and "3 broken" in res.stdout
@@ -152,7 +161,9 @@ def test_refresh_sees_a_distribution_installed_after_first_use(tmp_path, monkeyp
     assert "toy_late" not in reg.names()
     site = tmp_path / "site"
     code = PLUGIN_CODE.replace('"toy_invert"', '"toy_late"')
-    _pip_install(_write_dist(tmp_path, "evsort-late", "1.0", {"toy_late": "evsort_late:Invert"}, code, "evsort_late"), site)
+    _pip_install(
+        _write_dist(tmp_path, "evsort-late", "1.0", {"toy_late": "evsort_late:Invert"}, code, "evsort_late"), site
+    )
     monkeypatch.syspath_prepend(str(site))
     assert "toy_late" not in reg.names()  # discovery is cached ...
     reg.refresh()
@@ -198,7 +209,11 @@ def test_register_checks_the_class(toy_registry, toys):
     class Unnamed(FilterStage):
         pass
 
-    for cls, msg in ((NoKind, "no stage kind"), (BadConfig, "not a StageConfig"), (Unnamed, "needs a class attribute `name`")):
+    for cls, msg in (
+        (NoKind, "no stage kind"),
+        (BadConfig, "not a StageConfig"),
+        (Unnamed, "needs a class attribute `name`"),
+    ):
         with pytest.raises(PluginError, match=msg):
             toy_registry.register(cls)
     with pytest.raises(PluginError, match="not a subclass"):
@@ -240,7 +255,8 @@ def test_register_works_as_a_decorator():
 
 
 def test_builtin_stages_load_from_evsort_itself():
-    """Every stage evsort declares in pyproject.toml loads, from the evsort distribution, with a summary and help on each field."""
+    """Every stage evsort declares in pyproject.toml loads, from the evsort distribution, with a summary and help on
+    each field."""
     reg = StageRegistry()
     builtin = [e for e in reg.entries() if e.distribution.startswith("evsort ")]
     for e in builtin:

@@ -17,7 +17,9 @@ from evsort.inspection.render import (
 
 
 def ev(t, x, y, p, w=8, h=6):
-    return Events(np.asarray(t, np.int64), np.asarray(x, np.uint16), np.asarray(y, np.uint16), np.asarray(p, np.int8), w, h)
+    return Events(
+        np.asarray(t, np.int64), np.asarray(x, np.uint16), np.asarray(y, np.uint16), np.asarray(p, np.int8), w, h
+    )
 
 
 def test_event_frame_colours_by_polarity_and_window():

@@ -51,7 +51,7 @@ def test_a_run_with_objects_saved_to_rrd(tmp_path, rerun_on):
 
 
 def test_view_cli_saves_rrd(tmp_path, real, rerun_on):
-    from evsort.inspection.cli.main import main
+    from evsort.app.cli.main import main
 
     out = tmp_path / "view.rrd"
     rc = main(["view", str(real("aedat2/davis240c_IMU_translBoxes.aedat")), "--rerun", "--save", str(out),

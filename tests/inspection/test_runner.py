@@ -6,6 +6,8 @@ from typing import Iterator
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from evsort.inspection.errors import ConfigError, PluginError
 from evsort.inspection.events import Events, RecordingChunk
@@ -106,7 +108,13 @@ def test_setup_gets_the_stream_facts_and_every_run_starts_fresh(toy_registry, ev
     r = Runner(p)
     list(r.run(reader))
     ctx = p["toy_min_x"].stage.setups[-1]
-    assert (ctx.width, ctx.height, ctx.source, ctx.packet_span_us, ctx.metadata) == (40, 30, "memory://toy", 250, {"serial": "cam-7"})
+    assert (ctx.width, ctx.height, ctx.source, ctx.packet_span_us, ctx.metadata) == (
+        40,
+        30,
+        "memory://toy",
+        250,
+        {"serial": "cam-7"},
+    )
     first = [s.object_id for res in r.run(reader) for s in res.samples]
     again = [s.object_id for res in r.run(reader) for s in res.samples]
     assert first == again == [1, 2, 3, 4]  # ids restart: setup() began a new stream
@@ -151,7 +159,9 @@ def test_a_failing_filter_is_named_with_the_packet_span(toy_registry, events):
     p = pipe_of(toy_registry, "toy_pass", ("toy_boom", {"at_us": 1200}), "toy_collect", packet_us=500)
     r = Runner(p)
     got = []
-    with pytest.raises(StageError, match=r"^stage 'toy_boom' failed on packet \[1000, 1500\) us: ValueError: kaboom$") as ei:
+    with pytest.raises(
+        StageError, match=r"^stage 'toy_boom' failed on packet \[1000, 1500\) us: ValueError: kaboom$"
+    ) as ei:
         for res in r.run(events(np.arange(0, 3000, 10))):
             got.append(res)
     err = ei.value
@@ -163,13 +173,22 @@ def test_a_failing_filter_is_named_with_the_packet_span(toy_registry, events):
 
 def test_a_filter_returning_none_is_reported(toy_registry, events):
     p = pipe_of(toy_registry, ("toy_boom", {"at_us": 0, "returns_none": True}, "nothing"))
-    with pytest.raises(StageError, match=r"stage 'nothing' \(toy_boom\) failed on packet \[0, 500\) us: TypeError: returned None instead of a Packet"):
+    with pytest.raises(
+        StageError,
+        match=(
+            r"stage 'nothing' \(toy_boom\) failed on packet \[0, 500\) us: TypeError: returned None instead of a "
+            r"Packet"
+        ),
+    ):
         list(Runner(p).run(events([1, 2])))
 
 
 def test_failing_object_stage_names_the_object_and_packet(toy_registry, events):
     p = pipe_of(toy_registry, "toy_tracker", ("toy_drop_small", {"fail_on": 2}), packet_us=500)
-    with pytest.raises(StageError, match=r"stage 'toy_drop_small' failed on object 2 from packet \[1000, 1500\) us: RuntimeError: bad object") as ei:
+    with pytest.raises(
+        StageError,
+        match=r"stage 'toy_drop_small' failed on object 2 from packet \[1000, 1500\) us: RuntimeError: bad object",
+    ) as ei:
         list(Runner(p).run(events(np.arange(0, 3000, 100))))
     assert ei.value.object_id == 2 and ei.value.span_us == (1000, 1500)
 
@@ -191,7 +210,10 @@ def test_failures_in_setup_and_finish_are_named(toy_registry, toys, events):
     toy_registry.register(BadFinish)
     with pytest.raises(StageError, match=r"stage 'toy_bad_setup' failed in setup: KeyError: 'width'"):
         list(Runner(pipe_of(toy_registry, "toy_bad_setup")).run(events([1])))
-    with pytest.raises(StageError, match=r"stage 'toy_bad_finish' failed at the end of the stream \(after t=500 us\): RuntimeError: flush failed"):
+    with pytest.raises(
+        StageError,
+        match=r"stage 'toy_bad_finish' failed at the end of the stream \(after t=500 us\): RuntimeError: flush failed",
+    ):
         list(Runner(pipe_of(toy_registry, "toy_bad_finish")).run(events([1])))
 
 
@@ -293,14 +315,15 @@ def test_a_structure_change_that_cannot_run_is_not_applied(toy_registry, events)
     assert decisions == 6  # the previous chain kept running: one object per packet
 
 
-from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     gaps=st.lists(st.integers(0, 3000), min_size=1, max_size=300),
     chunk=st.integers(1, 120),
-    cut=st.one_of(st.tuples(st.just("packet_us"), st.integers(1, 5000)), st.tuples(st.just("packet_events"), st.integers(1, 90))),
+    cut=st.one_of(
+        st.tuples(st.just("packet_us"), st.integers(1, 5000)), st.tuples(st.just("packet_events"), st.integers(1, 90))
+    ),
     min_x=st.integers(0, 16),
 )
 def test_no_event_is_lost_or_repeated_whatever_the_cutting(toy_registry, events, gaps, chunk, cut, min_x):

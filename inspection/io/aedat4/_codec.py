@@ -12,7 +12,7 @@ import threading
 import lz4.frame
 import zstandard
 
-from evsort.inspection.io.aedat4 import _lz4frame
+from . import _lz4frame
 
 #: IOHeader enum value -> name (the name DV writes in the infoNode ``compression`` attribute).
 COMPRESSION_NAMES = {0: "NONE", 1: "LZ4", 2: "LZ4_HIGH", 3: "ZSTD", 4: "ZSTD_HIGH"}
@@ -31,7 +31,9 @@ def compression_code(name: str) -> int:
     """Enum value for a compression name such as ``"lz4"`` or ``"zstd_high"`` (case-insensitive)."""
     key = str(name).upper().replace("-", "_")
     if key not in COMPRESSION_CODES:
-        raise ValueError(f"unknown AEDAT4 compression {name!r}; choose one of {', '.join(n.lower() for n in COMPRESSION_CODES)}")
+        raise ValueError(
+            f"unknown AEDAT4 compression {name!r}; choose one of {', '.join(n.lower() for n in COMPRESSION_CODES)}"
+        )
     return COMPRESSION_CODES[key]
 
 
@@ -93,7 +95,9 @@ class Compressor:
         if code not in COMPRESSION_NAMES:
             raise ValueError(f"unknown compression code {code}")
         self.code = code
-        self._zstd = zstandard.ZstdCompressor(level=_ZSTD_LEVEL[code], write_content_size=True) if code in (3, 4) else None
+        self._zstd = (
+            zstandard.ZstdCompressor(level=_ZSTD_LEVEL[code], write_content_size=True) if code in (3, 4) else None
+        )
 
     def __call__(self, data) -> bytes:
         if self.code == 0:

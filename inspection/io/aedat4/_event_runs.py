@@ -23,10 +23,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evsort.inspection.io.aedat4 import _flatbuffers, _lz4frame, _schema
-from evsort.inspection.io.aedat4._lz4frame import FRAME_NO_ROOM, FRAME_OK, frame_into
-from evsort.inspection.io.aedat4._schema import unpack_event_packet
-from evsort.inspection.numba_cache import drop_stale_cache
+from ...numba_cache import drop_stale_cache
+from . import _flatbuffers, _lz4frame, _schema
+from ._lz4frame import FRAME_NO_ROOM, FRAME_OK, frame_into
+from ._schema import unpack_event_packet
 
 # what a stream id is to the kernels (``kinds[sid]``)
 KIND_UNDECLARED, KIND_SKIP, KIND_EVENTS, KIND_SIDE = -1, 0, 1, 2

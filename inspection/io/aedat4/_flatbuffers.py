@@ -284,7 +284,12 @@ def root_vector(buf, identifier: bytes, elem_size: int) -> tuple[int, int]:
     return int(a), int(b)
 
 
-_TABLE_ERRORS = {1: "offset to an element table", 2: "element table", 3: "vtable of an element table", 4: "field of an element table"}
+_TABLE_ERRORS = {
+    1: "offset to an element table",
+    2: "element table",
+    3: "vtable of an element table",
+    4: "field of an element table",
+}
 
 
 class TableLayout:
@@ -304,7 +309,9 @@ class TableLayout:
         self.size = np.array([d.itemsize for d in dtypes], np.int64)
         self.column = np.concatenate([[0], np.cumsum(self.size)[:-1]]).astype(np.int64)
         self.row_size = int(self.size.sum())
-        self.dtype = np.dtype({"names": self.names, "formats": dtypes, "offsets": self.column.tolist(), "itemsize": self.row_size})
+        self.dtype = np.dtype(
+            {"names": self.names, "formats": dtypes, "offsets": self.column.tolist(), "itemsize": self.row_size}
+        )
 
     def decode(self, buf, start: int, count: int) -> tuple[np.ndarray, np.ndarray]:
         """Rows (``(count, row_size)`` uint8, 0 where a field is absent) and presence ``(count, fields)``.
@@ -313,7 +320,9 @@ class TableLayout:
         """
         out = np.zeros((count, self.row_size), np.uint8)
         present = np.zeros((count, self.index.shape[0]), np.bool_)
-        code, pos = _table_fields(np.frombuffer(buf, np.uint8), start, count, self.index, self.size, self.column, out, present)
+        code, pos = _table_fields(
+            np.frombuffer(buf, np.uint8), start, count, self.index, self.size, self.column, out, present
+        )
         if code:
             raise FlatbufferError(f"{_TABLE_ERRORS[code]} lies outside the {len(buf)}-byte buffer", int(pos))
         return out, present

@@ -17,9 +17,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evsort.inspection.io.aedat4 import _info_scan
-from evsort.inspection.io.aedat4._info_scan import scan_info
-from evsort.inspection.numba_cache import drop_stale_cache
+from ...numba_cache import drop_stale_cache
+from . import _info_scan
+from ._info_scan import scan_info
 
 MAGIC = b"#!AER-DAT4.0\r\n"
 _MAGIC = np.frombuffer(MAGIC, np.uint8).copy()

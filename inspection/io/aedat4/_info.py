@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from evsort.inspection.io.aedat4 import _info_scan as scan
-from xml.sax.saxutils import escape, quoteattr
+from . import _info_scan as scan
 
 #: typeIdentifier -> evsort stream name and dv's default output name
 KNOWN_TYPES = {"EVTS": "events", "FRME": "frames", "IMUS": "imu", "TRIG": "triggers"}

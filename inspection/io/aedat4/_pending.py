@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
-from evsort.inspection.io._columns import POOL
-from evsort.inspection.io.aedat4._info import StreamDecl
-from evsort.inspection.io.aedat4._flatbuffers import root_error
-from evsort.inspection.io.aedat4._schema import DecodedFrame, unpack_event_packet
+from ...events import Events, Frames, Imu, RecordingChunk, Triggers
+from .._columns import POOL
+from ._flatbuffers import root_error
+from ._info import StreamDecl
+from ._schema import DecodedFrame, unpack_event_packet
 
 #: a chunk without events is still handed on once it holds this much frame data or this many samples
 MAX_SIDE_BYTES = 64 << 20
@@ -36,7 +36,9 @@ class PendingChunk:
         Events per chunk at most.
     """
 
-    def __init__(self, width: int, height: int, frame_decl: StreamDecl | None, events_hint: int | None, max_events: int):
+    def __init__(
+        self, width: int, height: int, frame_decl: StreamDecl | None, events_hint: int | None, max_events: int
+    ):
         self.width, self.height = width, height
         self.max_events = max_events
         self.frame_decl = frame_decl
@@ -89,7 +91,9 @@ class PendingChunk:
         if self.t is None:
             self._alloc(self.next_need)
         u8 = np.frombuffer(buf, np.uint8)
-        code, where, n, m, bad, self.last_t = unpack_event_packet(u8, done, self.t, self.x, self.y, self.p, self.k, self.width, self.height, self.last_t)
+        code, where, n, m, bad, self.last_t = unpack_event_packet(
+            u8, done, self.t, self.x, self.y, self.p, self.k, self.width, self.height, self.last_t
+        )
         if code:
             raise root_error(buf, b"EVTS", code, where)
         if m:
@@ -140,7 +144,12 @@ class PendingChunk:
         if d.width and d.height and (fr.position_x, fr.position_y, sx, sy) != (0, 0, d.width, d.height):
             # a region of interest: place it on a sensor-sized canvas so a chunk's frames stack
             fr.roi = (fr.position_x, fr.position_y, sx, sy)
-            if 0 <= fr.position_x and 0 <= fr.position_y and fr.position_x + sx <= d.width and fr.position_y + sy <= d.height:
+            if (
+                0 <= fr.position_x
+                and 0 <= fr.position_y
+                and fr.position_x + sx <= d.width
+                and fr.position_y + sy <= d.height
+            ):
                 canvas = np.zeros((d.height, d.width) + img.shape[2:], img.dtype)
                 canvas[fr.position_y : fr.position_y + sy, fr.position_x : fr.position_x + sx] = img
                 fr.image = img = canvas
@@ -169,7 +178,9 @@ class PendingChunk:
         if self.t is None:
             events = Events.empty(self.width, self.height)
         else:
-            events = Events._trusted(self.t[:k], self.x[:k], self.y[:k], self.p[:k], self.width, self.height)  # pool columns
+            events = Events._trusted(
+                self.t[:k], self.x[:k], self.y[:k], self.p[:k], self.width, self.height
+            )  # pool columns
         extra: dict = {
             "byte_offset": self.first_offset if self.first_offset is not None else 0,
             "validated": not self.bad,
@@ -185,7 +196,9 @@ class PendingChunk:
                 exposure_us=np.array([f.exposure_us for f in fs], np.int64),
             )
             if any(f.roi is not None for f in fs):
-                extra["frame_roi"] = np.array([f.roi or (0, 0, f.image.shape[1], f.image.shape[0]) for f in fs], np.int32)
+                extra["frame_roi"] = np.array(
+                    [f.roi or (0, 0, f.image.shape[1], f.image.shape[0]) for f in fs], np.int32
+                )
         if self.imu:
             parts = self.imu
             imu = Imu(
@@ -195,9 +208,14 @@ class PendingChunk:
                 temperature=np.concatenate([c["temperature"] for c in parts]),
             )
             if any("magnetometer" in c for c in parts):
-                extra["imu_magnetometer"] = np.concatenate([c.get("magnetometer", np.zeros((len(c["t"]), 3), np.float32)) for c in parts])
+                extra["imu_magnetometer"] = np.concatenate(
+                    [c.get("magnetometer", np.zeros((len(c["t"]), 3), np.float32)) for c in parts]
+                )
         if self.triggers:
-            triggers = Triggers(t=np.concatenate([c["t"] for c in self.triggers]), kind=np.concatenate([c["kind"] for c in self.triggers]))
+            triggers = Triggers(
+                t=np.concatenate([c["t"] for c in self.triggers]),
+                kind=np.concatenate([c["kind"] for c in self.triggers]),
+            )
         chunk = RecordingChunk(events=events, frames=frames, imu=imu, triggers=triggers, extra=extra)
         self._release()
         self._reset_side()

@@ -25,7 +25,9 @@ class _Failure:
         self.exc = exc
 
 
-def prefetch(items: Iterator[T], size: Callable[[T], int], *, batch_bytes: int = 4 << 20, depth: int = 2) -> Iterator[T]:
+def prefetch(
+    items: Iterator[T], size: Callable[[T], int], *, batch_bytes: int = 4 << 20, depth: int = 2
+) -> Iterator[T]:
     """Yield ``items`` in order while a worker thread produces the next ones.
 
     Parameters
@@ -90,7 +92,15 @@ def prefetch(items: Iterator[T], size: Callable[[T], int], *, batch_bytes: int =
         worker.join()
 
 
-def ordered_map(fn: Callable, items: Iterator, size: Callable[[object], int], *, workers: int, batch_bytes: int = 1 << 20, depth: int | None = None) -> Iterator:
+def ordered_map(
+    fn: Callable,
+    items: Iterator,
+    size: Callable[[object], int],
+    *,
+    workers: int,
+    batch_bytes: int = 1 << 20,
+    depth: int | None = None,
+) -> Iterator:
     """``fn(item)`` for every item, in order, computed by ``workers`` threads.
 
     Items are grouped into batches of about ``batch_bytes`` (one task each, so

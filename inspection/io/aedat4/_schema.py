@@ -34,23 +34,23 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from evsort.inspection.io.aedat4 import _flatbuffers, _lz4frame
-from evsort.inspection.io.aedat4._flatbuffers import (
+from ...numba_cache import drop_stale_cache
+from . import _flatbuffers, _lz4frame
+from ._flatbuffers import (
+    _TABLE_ERRORS,
     FlatbufferError,
     Table,
+    TableLayout,
+    _root_vector,
+    _table_fields,
     finish_prefixed,
     pad_to,
     prefixed_head,
     root,
-    root_vector,
-    TableLayout,
-    _TABLE_ERRORS,
-    _root_vector,
-    _table_fields,
     root_error,
+    root_vector,
     vtable,
 )
-from evsort.inspection.numba_cache import drop_stale_cache
 
 EVENT_SIZE = 16
 
@@ -122,7 +122,9 @@ def pack_events(t, x, y, p, words):
     """Write events as Event structs (two uint64 words each) into ``words``."""
     for i in range(t.shape[0]):
         words[2 * i] = np.uint64(t[i])
-        words[2 * i + 1] = np.uint64(x[i]) | (np.uint64(y[i]) << np.uint64(16)) | (np.uint64(1 if p[i] > 0 else 0) << np.uint64(32))
+        words[2 * i + 1] = (
+            np.uint64(x[i]) | (np.uint64(y[i]) << np.uint64(16)) | (np.uint64(1 if p[i] > 0 else 0) << np.uint64(32))
+        )
 
 
 _EVENT_VTABLE = vtable(8, [4])
@@ -198,7 +200,9 @@ def decode_frame(buf) -> DecodedFrame:
     start, n = t.vector(10, 1)
     need = sx * sy * channels * dtype.itemsize
     if n != need:
-        raise FlatbufferError(f"frame of {sx}x{sy}x{channels} ({dtype}) needs {need} pixel bytes, packet has {n}", start)
+        raise FlatbufferError(
+            f"frame of {sx}x{sy}x{channels} ({dtype}) needs {need} pixel bytes, packet has {n}", start
+        )
     px = np.frombuffer(buf, dtype=dtype, count=sx * sy * channels, offset=start) if need else np.zeros(0, dtype)
     shape = (sy, sx) if channels == 1 else (sy, sx, channels)
     return DecodedFrame(
@@ -487,7 +491,9 @@ def encode_imu(t, accel, gyro, temperature=None) -> bytearray:
 
 
 # Trigger table: 0 soffset, 4 type, 8 timestamp; 16 bytes
-_TRIGGER_DTYPE = np.dtype({"names": ["soff", "kind", "t"], "formats": ["<i4", "i1", "<i8"], "offsets": [0, 4, 8], "itemsize": 16})
+_TRIGGER_DTYPE = np.dtype(
+    {"names": ["soff", "kind", "t"], "formats": ["<i4", "i1", "<i8"], "offsets": [0, 4, 8], "itemsize": 16}
+)
 _TRIGGER_VTABLE = vtable(16, [8, 4])
 
 
@@ -525,7 +531,9 @@ _HEADER_VTABLE = vtable(24, [4, 8, 16])
 HEADER_TABLE_POSITION_AT = 24 + 8
 
 
-def encode_header(compression: int, data_table_position: int, info_node: str, total_size: int | None = None) -> bytearray:
+def encode_header(
+    compression: int, data_table_position: int, info_node: str, total_size: int | None = None
+) -> bytearray:
     """The header buffer (length prefix included), zero-padded to ``total_size`` when given."""
     text = info_node.encode("utf-8")
     head, vt_pos = prefixed_head(b"IOHE", _HEADER_VTABLE)

@@ -23,22 +23,36 @@ from typing import Iterator
 
 import numpy as np
 
-from evsort.inspection.errors import ConfigError
-from evsort.inspection.events import RecordingChunk
-from evsort.inspection.io.aedat4 import _lz4frame
-from evsort.inspection.io.aedat4._codec import COMPRESSION_NAMES, CodecError, Decompressor
-from evsort.inspection.io.aedat4._event_runs import (
-    ENTRY_FIELDS, INFLATE_BAD_HEADER, INFLATE_BLOCK_END, INFLATE_DATA_END, INFLATE_NO_ROOM, INFLATE_SLAB_FULL, KIND_EVENTS,
-    KIND_SIDE, KIND_SKIP, KIND_UNDECLARED, UNPACK_BAD_PACKET, UNPACK_FULL, UNPACK_SIDE, inflate_packets, unpack_packets,
+from ...errors import ConfigError
+from ...events import RecordingChunk
+from ..base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from . import _info_scan as scan
+from . import _lz4frame
+from ._codec import COMPRESSION_NAMES, CodecError, Decompressor
+from ._event_runs import (
+    ENTRY_FIELDS,
+    INFLATE_BAD_HEADER,
+    INFLATE_BLOCK_END,
+    INFLATE_DATA_END,
+    INFLATE_NO_ROOM,
+    INFLATE_SLAB_FULL,
+    KIND_EVENTS,
+    KIND_SIDE,
+    KIND_SKIP,
+    KIND_UNDECLARED,
+    UNPACK_BAD_PACKET,
+    UNPACK_FULL,
+    UNPACK_SIDE,
+    inflate_packets,
+    unpack_packets,
 )
-from evsort.inspection.io.aedat4._flatbuffers import FlatbufferError, root_error
-from evsort.inspection.io.aedat4._lz4frame import FRAME_ERROR, FRAME_TRAILING, FrameDecoder
-from evsort.inspection.io.aedat4 import _info_scan as scan
-from evsort.inspection.io.aedat4._header_scan import MAGIC, MORE_BYTES, scan_header
-from evsort.inspection.io.aedat4._info import KNOWN_TYPES, StreamDecl, parse_info, scanned_rows, streams_from_rows
-from evsort.inspection.io.aedat4._pending import PendingChunk
-from evsort.inspection.io.aedat4._prefetch import ordered_map, prefetch
-from evsort.inspection.io.aedat4._schema import (
+from ._flatbuffers import FlatbufferError, root_error
+from ._header_scan import MAGIC, MORE_BYTES, scan_header
+from ._info import KNOWN_TYPES, StreamDecl, parse_info, scanned_rows, streams_from_rows
+from ._lz4frame import FRAME_ERROR, FRAME_TRAILING, FrameDecoder
+from ._pending import PendingChunk
+from ._prefetch import ordered_map, prefetch
+from ._schema import (
     data_table_totals,
     decode_frame,
     decode_header,
@@ -46,7 +60,6 @@ from evsort.inspection.io.aedat4._schema import (
     decode_triggers,
     lz4_data_table_totals,
 )
-from evsort.inspection.io.base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 _PACKET_HEADER = struct.Struct("<ii")
 #: headers longer than this are corrupt, not real (DV's are a few KiB)
@@ -249,7 +262,9 @@ class Aedat4Reader(Reader):
         self._table_error: str | None = None
         if not self._has_table:
             if self._table_position > self._size:
-                self._table_note = f"missing: header places it at byte {self._table_position} beyond the end of the file"
+                self._table_note = (
+                    f"missing: header places it at byte {self._table_position} beyond the end of the file"
+                )
             return None
         n = self._size - self._table_position
         if n > _MAX_TABLE:
@@ -354,7 +369,9 @@ class Aedat4Reader(Reader):
             head = f.read(min(8, end - pos))
             while pos < end:
                 if len(head) < 8:
-                    raise self.error(f"file ends inside a packet header ({len(head)} of 8 bytes; truncated)", offset=pos)
+                    raise self.error(
+                        f"file ends inside a packet header ({len(head)} of 8 bytes; truncated)", offset=pos
+                    )
                 sid, size = unpack(head)
                 nxt = pos + 8 + size
                 if size < 0 or nxt > end:
@@ -369,7 +386,9 @@ class Aedat4Reader(Reader):
                 else:
                     data = f.read(size + more)
                     if len(data) < size:
-                        raise self.error(f"file ends inside a packet ({len(data)} of {size} bytes; truncated)", offset=pos)
+                        raise self.error(
+                            f"file ends inside a packet ({len(data)} of {size} bytes; truncated)", offset=pos
+                        )
                     view = memoryview(data)
                     head = view[size:]
                     yield pos, sid, kind, view[:size]
@@ -385,7 +404,8 @@ class Aedat4Reader(Reader):
             )
         if self._table_position > self._size and self._data_end == self._size:
             raise self.error(
-                f"file ends at byte {self._size}, before the data table the header places at byte {self._table_position} (truncated)",
+                f"file ends at byte {self._size}, before the data table the header places at byte "
+                f"{self._table_position} (truncated)",
                 offset=self._size,
             )
 
@@ -395,8 +415,12 @@ class Aedat4Reader(Reader):
         if sid not in self._by_id and 0 <= size and pos + 8 + size <= end:
             return self.error(f"packet of stream id {sid}, which the header does not declare (corrupt)", offset=pos)
         if size >= 0 and end == self._size:
-            return self.error(f"packet of {size} bytes runs past the end of the file at byte {end} (truncated)", offset=pos)
-        return self.error(f"packet length {size} does not fit the data section ending at byte {end} (corrupt)", offset=pos)
+            return self.error(
+                f"packet of {size} bytes runs past the end of the file at byte {end} (truncated)", offset=pos
+            )
+        return self.error(
+            f"packet length {size} does not fit the data section ending at byte {end} (corrupt)", offset=pos
+        )
 
     def _inflate(self, item: tuple[int, int, str, bytes]) -> tuple[int, int, str, bytes]:
         pos, sid, kind, payload = item
@@ -451,7 +475,9 @@ class Aedat4Reader(Reader):
             raise self._packet_error(kind, sid, e, pos) from None
 
     def _packet_error(self, kind: str, sid: int, e: FlatbufferError, pos: int):
-        return self.error(f"{kind} packet of stream {sid}: {e.reason} (byte {e.position} of the decompressed packet)", offset=pos)
+        return self.error(
+            f"{kind} packet of stream {sid}: {e.reason} (byte {e.position} of the decompressed packet)", offset=pos
+        )
 
     def _chunks_by_packet(self, pending: PendingChunk) -> Iterator[RecordingChunk]:
         """One packet at a time through Python (Zstandard files, or no direct liblz4)."""
@@ -519,12 +545,16 @@ class Aedat4Reader(Reader):
                     elif outcome == UNPACK_SIDE:
                         at, sid, start, size = (int(v) for v in entries[i])
                         payload = data[start : start + size]
-                        buf = self._inflate((at, sid, names[sid], payload))[3] if self._compression else payload.tobytes()
+                        buf = (
+                            self._inflate((at, sid, names[sid], payload))[3] if self._compression else payload.tobytes()
+                        )
                         yield from self._side_packet(pending, names[sid], sid, buf, at)
                         i += 1
                     elif outcome == UNPACK_BAD_PACKET:
                         at, sid, start, size = (int(v) for v in entries[i])
-                        raise self._packet_error("EVTS", sid, root_error(data[start : start + size], b"EVTS", d1, d2), at)
+                        raise self._packet_error(
+                            "EVTS", sid, root_error(data[start : start + size], b"EVTS", d1, d2), at
+                        )
                     # UNPACK_RECORDS_FULL: the records are taken; go on
                 free.append(slab)
         finally:
@@ -595,7 +625,11 @@ class Aedat4Reader(Reader):
                         yield slab
                     if outcome == INFLATE_BAD_HEADER:
                         raise self._bad_header(at, d1, d2)
-                    raise self.error(f"EVTS packet of stream {_i32_at(block, pos)}: LZ4 frame does not decompress: {_frame_reason(d1, d2)}", offset=at)
+                    raise self.error(
+                        f"EVTS packet of stream {_i32_at(block, pos)}: LZ4 frame does not decompress: "
+                        f"{_frame_reason(d1, d2)}",
+                        offset=at,
+                    )
         self._check_after_packets()
 
     def _next_block(self, f, block: np.ndarray, block_at: int, pos: int, valid: int):
@@ -612,13 +646,17 @@ class Aedat4Reader(Reader):
         base = at - at % mmap.ALLOCATIONGRANULARITY
         length = min(max(_RUN_BLOCK_BYTES, at - base + need), self._data_end - base)
         if length < at - base + need:
-            raise self.error(f"file ends inside a packet header ({self._data_end - at} of 8 bytes; truncated)", offset=at)
+            raise self.error(
+                f"file ends inside a packet header ({self._data_end - at} of 8 bytes; truncated)", offset=at
+            )
         try:
             # a mapped page that the file no longer has would kill the process (SIGBUS),
             # so a file that shrank since it was opened is an error here, before mapping
             size_now = os.fstat(f.fileno()).st_size
             if size_now < base + length:
-                raise self.error(f"file shrank to {size_now} bytes while being read ({self._size} when opened)", offset=size_now)
+                raise self.error(
+                    f"file shrank to {size_now} bytes while being read ({self._size} when opened)", offset=size_now
+                )
             window = _map_window(f.fileno(), length, base)
         except (OSError, ValueError, OverflowError, TypeError):
             self._map_failed = True  # a pipe, a special file, no mmap here: read it instead
@@ -647,7 +685,10 @@ class Aedat4Reader(Reader):
         except OSError as e:
             raise self.error(f"cannot read: {e.strerror or e}", offset=block_at + rest) from None
         if got < want:
-            raise self.error(f"file ends at byte {block_at + rest + got}, {self._size} expected (truncated while reading)", offset=block_at + rest + got)
+            raise self.error(
+                f"file ends at byte {block_at + rest + got}, {self._size} expected (truncated while reading)",
+                offset=block_at + rest + got,
+            )
         return block, block_at, 0, rest + want
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
@@ -659,6 +700,7 @@ class Aedat4Reader(Reader):
         ev = chunk.events
         detail = (
             f"event {index - int(starts[j])} of the event packet: {reason} (t={int(ev.t[index])} us, "
-            f"x={int(ev.x[index])}, y={int(ev.y[index])}, sensor {ev.width}x{ev.height}); use --repair to drop such events"
+            f"x={int(ev.x[index])}, y={int(ev.y[index])}, sensor {ev.width}x{ev.height}); use --repair to drop such "
+            "events"
         )
         raise self.error(detail, offset=int(offsets[j]))

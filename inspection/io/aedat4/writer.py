@@ -15,11 +15,12 @@ from array import array
 
 import numpy as np
 
-from evsort.inspection.errors import FormatError
-from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.io.aedat4._codec import COMPRESSION_NAMES, Compressor, compression_code
-from evsort.inspection.io.aedat4._info import StreamDecl, build_info
-from evsort.inspection.io.aedat4._schema import (
+from ...errors import FormatError
+from ...events import Events, RecordingChunk
+from ..base import Writer, register_writer
+from ._codec import COMPRESSION_NAMES, Compressor, compression_code
+from ._info import StreamDecl, build_info
+from ._schema import (
     DATA_TABLE_DTYPE,
     encode_data_table,
     encode_events,
@@ -28,8 +29,7 @@ from evsort.inspection.io.aedat4._schema import (
     encode_imu,
     encode_triggers,
 )
-from evsort.inspection.io.aedat4.reader import MAGIC
-from evsort.inspection.io.base import Writer, register_writer
+from .reader import MAGIC
 
 #: events per EVTS packet (512 KiB uncompressed)
 PACKET_EVENTS = 1 << 15
@@ -65,10 +65,21 @@ class Aedat4Writer(Writer):
     description = "AEDAT 4.0 (iniVation DV), LZ4 compressed; readable by dv-processing"
     streams = ("events", "frames", "imu", "triggers")
 
-    def __init__(self, path, width: int, height: int, *, metadata: dict | None = None, compression: str = "lz4", packet_events: int = PACKET_EVENTS):
+    def __init__(
+        self,
+        path,
+        width: int,
+        height: int,
+        *,
+        metadata: dict | None = None,
+        compression: str = "lz4",
+        packet_events: int = PACKET_EVENTS,
+    ):
         super().__init__(path, width, height, metadata=metadata)
         if not (0 < self.width <= 32767 and 0 < self.height <= 32767):
-            raise FormatError(self.path, f"AEDAT4 stores sensor sizes of 1..32767 pixels; got {self.width}x{self.height}")
+            raise FormatError(
+                self.path, f"AEDAT4 stores sensor sizes of 1..32767 pixels; got {self.width}x{self.height}"
+            )
         try:
             self._code = compression_code(compression)
         except ValueError as e:
@@ -122,7 +133,11 @@ class Aedat4Writer(Writer):
         if len(ev):
             if int(ev.x.max()) >= self.width or int(ev.y.max()) >= self.height:
                 i = int(np.argmax((ev.x >= self.width) | (ev.y >= self.height)))
-                raise FormatError(self.path, f"event at x={int(ev.x[i])}, y={int(ev.y[i])} lies outside the {self.width}x{self.height} sensor being written")
+                raise FormatError(
+                    self.path,
+                    f"event at x={int(ev.x[i])}, y={int(ev.y[i])} lies outside the {self.width}x{self.height} sensor "
+                    "being written",
+                )
             for a in range(0, len(ev), self._packet_events):
                 b = min(a + self._packet_events, len(ev))
                 buf = encode_events(ev.t[a:b], ev.x[a:b], ev.y[a:b], ev.p[a:b])
@@ -191,7 +206,11 @@ class Aedat4Writer(Writer):
         self._closed = True
         f = self._f
         try:
-            rows = np.frombuffer(self._table, dtype=np.int64).reshape(-1, 6) if len(self._table) else np.zeros((0, 6), np.int64)
+            rows = (
+                np.frombuffer(self._table, dtype=np.int64).reshape(-1, 6)
+                if len(self._table)
+                else np.zeros((0, 6), np.int64)
+            )
             entries = np.zeros(rows.shape[0], dtype=DATA_TABLE_DTYPE)
             for j, name in enumerate(("byte_offset", "stream_id", "size", "num_elements", "t_start", "t_end")):
                 entries[name] = rows[:, j]
@@ -201,7 +220,9 @@ class Aedat4Writer(Writer):
             try:
                 header = encode_header(self._code, table_pos, info, self._header_size)
             except ValueError:  # cannot happen with fewer streams; keep the full description then
-                header = encode_header(self._code, table_pos, build_info(self._decls(set(self.streams))), self._header_size)
+                header = encode_header(
+                    self._code, table_pos, build_info(self._decls(set(self.streams))), self._header_size
+                )
             f.seek(len(MAGIC))
             f.write(header)
         finally:

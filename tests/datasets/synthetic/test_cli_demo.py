@@ -7,17 +7,38 @@ import json
 import numpy as np
 import pytest
 
+from evsort.app.cli.main import main
 from evsort.datasets import demo
 from evsort.datasets.synthetic import load_truth, simulate, truth_path_for
-from evsort.inspection.cli.main import main
 from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.io import open_recording
 
 
 def test_simulate_writes_the_recording_and_its_truth(tmp_path, capsys):
     out = tmp_path / "rec.aedat4"
-    code = main(["simulate", "--scene", "freefall", "--objects", "2", "--seed", "3", "--out", str(out),
-                 "--noise-hz", "0.5", "--hot-pixels", "1", "-p", "spin_hz=20", "-p", "exposure_us=2000,3000", "-q", "--json"])
+    code = main(
+        [
+            "simulate",
+            "--scene",
+            "freefall",
+            "--objects",
+            "2",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+            "--noise-hz",
+            "0.5",
+            "--hot-pixels",
+            "1",
+            "-p",
+            "spin_hz=20",
+            "-p",
+            "exposure_us=2000,3000",
+            "-q",
+            "--json",
+        ]
+    )
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["truth"] == str(tmp_path / "rec.truth.json")
@@ -37,7 +58,12 @@ def test_simulate_writes_the_recording_and_its_truth(tmp_path, capsys):
 
 def test_simulate_to_npz_without_frames(tmp_path):
     out = tmp_path / "beans.npz"
-    assert main(["simulate", "--scene", "conveyor", "--objects", "1", "--seed", "4", "--out", str(out), "--no-frames", "-q"]) == 0
+    assert (
+        main(
+            ["simulate", "--scene", "conveyor", "--objects", "1", "--seed", "4", "--out", str(out), "--no-frames", "-q"]
+        )
+        == 0
+    )
     with open_recording(out) as r:
         got = r.read_all()
     assert got.frames is None or len(got.frames) == 0

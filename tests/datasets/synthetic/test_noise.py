@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from evsort.datasets.synthetic import simulate
-from evsort.datasets.synthetic.noise import HotPixel, HotPixelSource, background_activity
+from evsort.datasets.synthetic.noise import (
+    HotPixel,
+    HotPixelSource,
+    background_activity,
+)
 
 
 def _blank(**kw):

@@ -7,10 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from evsort.datasets.synthetic.pixel_model import PixelParams, draw_thresholds, hash_normal, pixel_trace
+from evsort.datasets.synthetic.pixel_model import (
+    PixelParams,
+    draw_thresholds,
+    hash_normal,
+    pixel_trace,
+)
 from evsort.inspection.errors import ConfigError
 
-IDEAL = PixelParams(threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=0.0, cutoff_hz=0.0, jitter_us=0.0)
+IDEAL = PixelParams(
+    threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=0.0, cutoff_hz=0.0, jitter_us=0.0
+)
 
 
 def step(level_from: float, level_to: float, t_step: float = 1000.0, dt: float = 10.0, t_end: float = 5000.0):
@@ -62,7 +69,9 @@ def test_refractory_spacing_and_fewer_events_for_fast_edges():
     u = np.clip((t - 1000.0) / 500.0, 0.0, 1.0) * 2.05
     free, _ = pixel_trace(t, u, IDEAL, reference=0.0)
     assert len(free) == 10
-    refr = PixelParams(threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=120.0, cutoff_hz=0.0, jitter_us=0.0)
+    refr = PixelParams(
+        threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=120.0, cutoff_hz=0.0, jitter_us=0.0
+    )
     et, ep = pixel_trace(t, u, refr, reference=0.0)
     assert np.all(np.diff(et) >= 120.0 - 1e-9)
     # held in reset for 120 µs after each event: the changes meanwhile are lost
@@ -74,7 +83,9 @@ def test_refractory_does_not_lose_slow_changes():
     # crossings 1 ms apart, refractory 0.1 ms: every threshold still gives an event
     t = np.arange(0.0, 10_001.0, 20.0)
     u = t / 10_000.0 * 2.05
-    p = PixelParams(threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=100.0, cutoff_hz=0.0, jitter_us=0.0)
+    p = PixelParams(
+        threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=100.0, cutoff_hz=0.0, jitter_us=0.0
+    )
     et, _ = pixel_trace(t, u, p, reference=0.0)
     assert len(et) >= 9  # the reference picks up ~2 µs of drift per reset, at most one event lost
 
@@ -83,7 +94,9 @@ def test_low_pass_delays_the_first_event():
     # first-order response to a step of 1.0: the 0.2 level is reached at tau * ln(1 / 0.8)
     cutoff = 1000.0
     tau = 1e6 / (2 * math.pi * cutoff)
-    p = PixelParams(threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=0.0, cutoff_hz=cutoff, jitter_us=0.0)
+    p = PixelParams(
+        threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=0.0, cutoff_hz=cutoff, jitter_us=0.0
+    )
     t, u = step(0.0, 1.0, t_step=1000.0, dt=1.0, t_end=4000.0)
     et, ep = pixel_trace(t, u, p, reference=0.0)
     # the level 1.0 itself is only approached: four events
@@ -97,7 +110,9 @@ def test_low_pass_delays_the_first_event():
 
 def test_jitter_is_deterministic_and_clipped():
     t, u = step(0.0, 3.05, dt=10.0)
-    p = PixelParams(threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=0.0, cutoff_hz=0.0, jitter_us=40.0)
+    p = PixelParams(
+        threshold_on=0.2, threshold_off=0.25, threshold_sigma=0.0, refractory_us=0.0, cutoff_hz=0.0, jitter_us=40.0
+    )
     a, _ = pixel_trace(t, u, p, reference=0.0, seed=7)
     b, _ = pixel_trace(t, u, p, reference=0.0, seed=7)
     c, _ = pixel_trace(t, u, p, reference=0.0, seed=8)
@@ -125,7 +140,9 @@ def test_threshold_mismatch():
     assert on.min() >= p.threshold_min
 
 
-@pytest.mark.parametrize("bad", [dict(threshold_on=0.0), dict(refractory_us=-1.0), dict(cutoff_hz=float("nan")), dict(dark=0.0)])
+@pytest.mark.parametrize(
+    "bad", [dict(threshold_on=0.0), dict(refractory_us=-1.0), dict(cutoff_hz=float("nan")), dict(dark=0.0)]
+)
 def test_bad_pixel_parameters(bad):
     with pytest.raises(ConfigError):
         PixelParams(**bad)

@@ -72,14 +72,18 @@ def test_bean_sprites_borlotti_are_patterned_white_plain():
 
 
 def test_belt_texture_is_faint_and_periodic():
-    tex = R.make_belt_texture(np.random.default_rng(0), 50, 512, level=0.05, contrast=0.04, specks_per_kpx=1.0, speck_contrast=0.5)
+    tex = R.make_belt_texture(
+        np.random.default_rng(0), 50, 512, level=0.05, contrast=0.04, specks_per_kpx=1.0, speck_contrast=0.5
+    )
     assert tex.shape == (50, 512) and tex.dtype == np.float32
     log = np.log(tex)
     assert abs(np.median(log) - np.log(0.05)) < 0.02
     assert 0.03 < np.std(log) < 0.12
     # the belt wraps round: sampling at x and x + period gives the same intensity
     base = R.belt_base(tex, 10.25)
-    assert R.belt_pixel(tex, 3, 5.0, base) == pytest.approx(R.belt_pixel(tex, 3, 5.0, R.belt_base(tex, 10.25 + 512)), rel=1e-6)
+    assert R.belt_pixel(tex, 3, 5.0, base) == pytest.approx(
+        R.belt_pixel(tex, 3, 5.0, R.belt_base(tex, 10.25 + 512)), rel=1e-6
+    )
 
 
 def _strong_runs(h: np.ndarray, min_area: float) -> list[int]:
@@ -99,11 +103,24 @@ def _strong_runs(h: np.ndarray, min_area: float) -> list[int]:
 
 @pytest.mark.parametrize("n", [0, 1, 2, 3])
 def test_ring_count_recoverable_from_the_events(n):
-    """Events of a 3 ms window when the rings face the camera: each ring is a pair of moving edges of opposite polarity."""
+    """Events of a 3 ms window when the rings face the camera: each ring is a pair of moving edges of opposite
+    polarity."""
     from evsort.datasets.synthetic import SimulatedRecording
 
-    plan = SCENES["freefall"].plan(1, seed=1, labels=[f"rings_{n}"], ring_halfwidth=0.13, ring_spacing=0.55, grain_amp=0.0,
-                                   spin_hz=10.0, light_tilt_deg=0.0, noise_hz=0.0, hot_pixels=0, frames=False, jitter_us=0.0)
+    plan = SCENES["freefall"].plan(
+        1,
+        seed=1,
+        labels=[f"rings_{n}"],
+        ring_halfwidth=0.13,
+        ring_spacing=0.55,
+        grain_amp=0.0,
+        spin_hz=10.0,
+        light_tilt_deg=0.0,
+        noise_hz=0.0,
+        hot_pixels=0,
+        frames=False,
+        jitter_us=0.0,
+    )
     obj = plan.objects[0]
     row = obj.row
     a, b = obj.truth["t_fully_visible_us"]

@@ -69,7 +69,9 @@ def test_truth_schema(fixture, request):
         m = o["motion"]
         tau = (tr[:, 0] - m["t0_us"]) * 1e-6
         for k in (0, 1):
-            np.testing.assert_allclose(tr[:, 1 + k], m["p0_px"][k] + m["v0_px_s"][k] * tau + 0.5 * m["a_px_s2"][k] * tau**2, atol=2e-3)
+            np.testing.assert_allclose(
+                tr[:, 1 + k], m["p0_px"][k] + m["v0_px_s"][k] * tau + 0.5 * m["a_px_s2"][k] * tau**2, atol=2e-3
+            )
     # balanced labels: the four balls are one of each class, the beans two of each
     labels = sorted(o["label"] for o in t["objects"])
     assert labels == sorted(SCENES[t["scene"]].labels * (4 // len(SCENES[t["scene"]].labels)))

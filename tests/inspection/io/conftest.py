@@ -41,7 +41,10 @@ def _bag(path, blobs, msg_type=EVENT_PACKET):
     con = sqlite3.connect(path)
     con.execute("CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL, "
                 "serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL)")
-    con.execute("CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL, timestamp INTEGER NOT NULL, data BLOB NOT NULL)")
+    con.execute(
+        "CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL, timestamp INTEGER NOT NULL, data "
+        "BLOB NOT NULL)"
+    )
     con.execute("INSERT INTO topics VALUES (1, '/events', ?, 'cdr', '')", (msg_type,))
     for i, b in enumerate(blobs):
         con.execute("INSERT INTO messages(topic_id, timestamp, data) VALUES (1, ?, ?)", (1000 + i, b))

@@ -11,7 +11,10 @@ from evsort.inspection.errors import FormatError
 from evsort.inspection.io import detect_format, open_recording
 from evsort.inspection.io.aedat2 import Aedat2Reader
 
-DVS128_HEADER = b"#!AER-DAT2.0\r\n# This is a raw AE data file\r\n# AEChip: ch.unizh.ini.jaer.chip.retina.DVS128\r\n#End Of ASCII Header\r\n"
+DVS128_HEADER = (
+    b"#!AER-DAT2.0\r\n# This is a raw AE data file\r\n"
+    b"# AEChip: ch.unizh.ini.jaer.chip.retina.DVS128\r\n#End Of ASCII Header\r\n"
+)
 DAVIS_HEADER = (
     b"#!AER-DAT2.0\r\n# HardwareInterface: DAVIS FX2 84010032\r\n# AEChip: eu.seebetter.ini.chips.davis.DAVIS240C\r\n"
     b'#                <entry key="ImuAccelScale" value="ImuAccelScaleG8"/>\r\n'
@@ -228,7 +231,11 @@ def test_davis346_agrees_with_tonic(tmp_path):
 
 
 def test_bad_davis_event_after_imu_words_points_at_its_record(tmp_path):
-    words = [(davis_dvs(1, 1, True), 1)] + [(davis_imu(k, 0), 2) for k in range(7)] + [(0x400 | 2, 3), (davis_dvs(250, 1, True), 4)]
+    words = (
+        [(davis_dvs(1, 1, True), 1)]
+        + [(davis_imu(k, 0), 2) for k in range(7)]
+        + [(0x400 | 2, 3), (davis_dvs(250, 1, True), 4)]
+    )
     f = tmp_path / "bad.aedat"
     f.write_bytes(DAVIS_HEADER + _records(words))
     with pytest.raises(FormatError, match="outside the sensor") as e:

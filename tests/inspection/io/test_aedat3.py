@@ -11,10 +11,15 @@ from evsort.inspection.errors import FormatError
 from evsort.inspection.io import detect_format, open_recording
 from evsort.inspection.io.aedat3 import Aedat3Reader
 
-HEADER = b"#!AER-DAT3.1\r\n#Format: RAW\r\n#Source 1: DAVIS240C\r\n#Start-Time: 2017-05-18 13:23:50 (TZ-0700)\r\n#!END-HEADER\r\n"
+HEADER = (
+    b"#!AER-DAT3.1\r\n#Format: RAW\r\n#Source 1: DAVIS240C\r\n"
+    b"#Start-Time: 2017-05-18 13:23:50 (TZ-0700)\r\n#!END-HEADER\r\n"
+)
 
 
-def packet(etype: int, size: int, ts_offset: int, overflow: int, body: bytes, number: int, valid: int | None = None) -> bytes:
+def packet(
+    etype: int, size: int, ts_offset: int, overflow: int, body: bytes, number: int, valid: int | None = None
+) -> bytes:
     valid = number if valid is None else valid
     return struct.pack("<hhiiiiii", etype, 1, size, ts_offset, overflow, number, number, valid) + body
 
@@ -152,8 +157,15 @@ def test_polarity_layout_agrees_with_tonic(tmp_path):
     """
     tonic_io = pytest.importorskip("tonic.io")
     rng = np.random.default_rng(2)
-    events = [(int(t), int(x), int(y), bool(p), 1) for t, x, y, p in
-              zip(np.cumsum(rng.integers(0, 9, 300)), rng.integers(0, 128, 300), rng.integers(0, 128, 300), rng.integers(0, 2, 300))]
+    events = [
+        (int(t), int(x), int(y), bool(p), 1)
+        for t, x, y, p in zip(
+            np.cumsum(rng.integers(0, 9, 300)),
+            rng.integers(0, 128, 300),
+            rng.integers(0, 128, 300),
+            rng.integers(0, 2, 300),
+        )
+    ]
     f = tmp_path / "gesture.aedat"
     f.write_bytes(HEADER.replace(b"DAVIS240C", b"DVS128") + polarity(events[:100]) + polarity(events[100:]))
     ev = open_recording(f).read_all().events

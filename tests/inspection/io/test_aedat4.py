@@ -14,18 +14,41 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from evsort.app.bench.aedat4 import bench_aedat4
 from evsort.inspection.errors import ConfigError, EvsortError, FormatError
 from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
-from evsort.inspection.io import READERS, WRITERS, detect_format, open_recording, open_writer
-from evsort.inspection.io.aedat4 import MAGIC, Aedat4Reader, Aedat4Writer, bench_aedat4
+from evsort.inspection.io import (
+    READERS,
+    WRITERS,
+    detect_format,
+    open_recording,
+    open_writer,
+)
+from evsort.inspection.io.aedat4 import MAGIC, Aedat4Reader, Aedat4Writer
 from evsort.inspection.io.aedat4 import reader as reader_module
 
 DVX = "aedat4/dvxplorer_320x240_tonic_sample.aedat4"
 DAVIS = "aedat4/davis346_trimmed_eventvisionlib_sample.aedat4"
 # SOURCES.md: counts and sensor sizes
 KNOWN = {
-    DVX: dict(width=320, height=240, events=111954, frames=0, imu=475, streams=["events", "imu", "triggers"], camera="DVXplorer_DXB00010"),
-    DAVIS: dict(width=346, height=260, events=6676, frames=4, imu=160, streams=["events", "frames", "imu", "triggers"], camera="DAVIS346_00000002"),
+    DVX: dict(
+        width=320,
+        height=240,
+        events=111954,
+        frames=0,
+        imu=475,
+        streams=["events", "imu", "triggers"],
+        camera="DVXplorer_DXB00010",
+    ),
+    DAVIS: dict(
+        width=346,
+        height=260,
+        events=6676,
+        frames=4,
+        imu=160,
+        streams=["events", "frames", "imu", "triggers"],
+        camera="DAVIS346_00000002",
+    ),
 }
 
 
@@ -49,7 +72,19 @@ def _dv_read(path: Path) -> dict:
     imu = []
     if rec.isImuStreamAvailable():
         while (b := rec.getNextImuBatch()) is not None:
-            imu += [(s.timestamp, s.temperature, s.accelerometerX, s.accelerometerY, s.accelerometerZ, s.gyroscopeX, s.gyroscopeY, s.gyroscopeZ) for s in b]
+            imu += [
+                (
+                    s.timestamp,
+                    s.temperature,
+                    s.accelerometerX,
+                    s.accelerometerY,
+                    s.accelerometerZ,
+                    s.gyroscopeX,
+                    s.gyroscopeY,
+                    s.gyroscopeZ,
+                )
+                for s in b
+            ]
     out["imu"] = imu
     trig = []
     if rec.isTriggerStreamAvailable():
@@ -67,10 +102,19 @@ def _trigger_code(kind) -> int:
 def _synthetic(n=20000, width=346, height=260, seed=0) -> RecordingChunk:
     rng = np.random.default_rng(seed)
     t = np.sort(rng.integers(0, 2_000_000, n)).astype(np.int64) + 1_600_000_000_000_000
-    ev = Events(t, rng.integers(0, width, n), rng.integers(0, height, n), np.where(rng.random(n) < 0.5, 1, -1), width, height)
-    frames = Frames(t[[0, n // 2, n - 1]], rng.integers(0, 256, (3, height, width), dtype=np.uint8), np.array([500, 1000, 2000]))
+    ev = Events(
+        t, rng.integers(0, width, n), rng.integers(0, height, n), np.where(rng.random(n) < 0.5, 1, -1), width, height
+    )
+    frames = Frames(
+        t[[0, n // 2, n - 1]], rng.integers(0, 256, (3, height, width), dtype=np.uint8), np.array([500, 1000, 2000])
+    )
     k = 50
-    imu = Imu(np.linspace(t[0], t[-1], k).astype(np.int64), rng.normal(size=(k, 3)), rng.normal(size=(k, 3)), rng.normal(30, 1, k).astype(np.float32))
+    imu = Imu(
+        np.linspace(t[0], t[-1], k).astype(np.int64),
+        rng.normal(size=(k, 3)),
+        rng.normal(size=(k, 3)),
+        rng.normal(30, 1, k).astype(np.float32),
+    )
     trig = Triggers(t[[10, 20, 30]], np.array([1, 2, 6]))
     return RecordingChunk(ev, frames, imu, trig)
 
@@ -269,7 +313,11 @@ def test_region_of_interest_frames_sit_on_a_sensor_canvas(tmp_path):
     roi = np.full((4, 6), 200, np.uint8)
     canvas = np.zeros((12, 10), np.uint8)
     canvas[5:9, 3:9] = roi
-    chunk = RecordingChunk(Events.empty(10, 12), frames=Frames(np.array([7]), canvas[None], np.array([3])), extra={"frame_roi": np.array([[3, 5, 6, 4]])})
+    chunk = RecordingChunk(
+        Events.empty(10, 12),
+        frames=Frames(np.array([7]), canvas[None], np.array([3])),
+        extra={"frame_roi": np.array([[3, 5, 6, 4]])},
+    )
     path = tmp_path / "roi.aedat4"
     with Aedat4Writer(path, 10, 12) as w:
         w.write(chunk)
@@ -320,7 +368,9 @@ def test_writer_rejects_what_aedat4_cannot_hold(tmp_path):
         with pytest.raises(FormatError, match="outside the 10x10 sensor"):
             w.write(Events([1], [12], [0], [1], 20, 20))
         with pytest.raises(FormatError, match="8- or 16-bit"):
-            w.write(RecordingChunk(Events.empty(10, 10), frames=Frames(np.array([1]), np.zeros((1, 10, 10), np.float32))))
+            w.write(
+                RecordingChunk(Events.empty(10, 10), frames=Frames(np.array([1]), np.zeros((1, 10, 10), np.float32)))
+            )
     assert len(_read_all(tmp_path / "o.aedat4").events) == 0
 
 
@@ -607,7 +657,12 @@ def test_the_one_call_table_sum_equals_the_checked_one():
     summing gives; a table too long for its scratch buffer, or a broken frame, is left to that way."""
     from evsort.inspection.io.aedat4._codec import Compressor, decompress_lz4_checked
     from evsort.inspection.io.aedat4._schema import (
-        _TABLE_SCRATCH_BYTES, DATA_TABLE_DTYPE, data_table_totals, encode_data_table, lz4_data_table_totals)
+        _TABLE_SCRATCH_BYTES,
+        DATA_TABLE_DTYPE,
+        data_table_totals,
+        encode_data_table,
+        lz4_data_table_totals,
+    )
 
     rng = np.random.default_rng(3)
     ids = np.array([0, 1, 2, 5], np.int64)
@@ -643,7 +698,12 @@ def test_dv_processing_reads_colour_frames(tmp_path):
     images = rng.integers(0, 256, (2, 12, 10, 3), dtype=np.uint8)
     path = tmp_path / "bgr.aedat4"
     with Aedat4Writer(path, 10, 12) as w:
-        w.write(RecordingChunk(Events([1, 2], [1, 2], [3, 4], [1, -1], 10, 12), frames=Frames(np.array([5, 9]), images, np.array([2, 3]))))
+        w.write(
+            RecordingChunk(
+                Events([1, 2], [1, 2], [3, 4], [1, -1], 10, 12),
+                frames=Frames(np.array([5, 9]), images, np.array([2, 3])),
+            )
+        )
     ref = _dv_read(path)
     assert [f[0] for f in ref["frames"]] == [5, 9] and [f[1] for f in ref["frames"]] == [2, 3]
     assert all(np.array_equal(img, want) for (_, _, img), want in zip(ref["frames"], images))

@@ -10,10 +10,9 @@ import pytest
 from evsort.inspection.errors import FormatError
 from evsort.inspection.events import Events
 from evsort.inspection.io import open_recording
-from evsort.inspection.io.aedat4 import Aedat4Writer
-from evsort.inspection.io.aedat4 import _header_scan
+from evsort.inspection.io.aedat4 import Aedat4Writer, _header_scan
 from evsort.inspection.io.aedat4 import reader as reader_module
-from evsort.inspection.io.aedat4._info import build_info, StreamDecl
+from evsort.inspection.io.aedat4._info import StreamDecl, build_info
 from evsort.inspection.io.aedat4._schema import decode_header, encode_header
 
 REAL = ["aedat4/davis346_trimmed_eventvisionlib_sample.aedat4", "aedat4/dvxplorer_320x240_tonic_sample.aedat4"]
@@ -117,7 +116,6 @@ def test_damaged_headers_give_what_the_checked_pass_gives(tmp_path, monkeypatch)
 
 def _header_fields(raw: bytes) -> list[tuple[int, int, str]]:
     """``(file position, size, what)`` of every offset and length in the IOHeader (a clean file's layout)."""
-    n = struct.unpack_from("<i", raw, 14)[0]
     base = 18
     pos = base + struct.unpack_from("<I", raw, base)[0]
     vt = pos - struct.unpack_from("<i", raw, pos)[0]

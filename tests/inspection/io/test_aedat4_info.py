@@ -6,7 +6,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from evsort.inspection.io.aedat4._info import StreamDecl, _parsed, _scanned, build_info, streams_from_rows, parse_info
+from evsort.inspection.io.aedat4._info import (
+    StreamDecl,
+    _parsed,
+    _scanned,
+    build_info,
+    parse_info,
+    streams_from_rows,
+)
 
 DECLS = [
     StreamDecl(0, "EVTS", "events", 346, 260, "DAVIS346_00000002", 1589163005536052, "LZ4"),
@@ -43,7 +50,9 @@ def test_dv_layout_goes_through_the_scanner():
     assert _same_as_etree(DV_XML + b"\0\0\0")
 
 
-@pytest.mark.parametrize("name", ["davis346_trimmed_eventvisionlib_sample.aedat4", "dvxplorer_320x240_tonic_sample.aedat4"])
+@pytest.mark.parametrize(
+    "name", ["davis346_trimmed_eventvisionlib_sample.aedat4", "dvxplorer_320x240_tonic_sample.aedat4"]
+)
 def test_real_headers_go_through_the_scanner(real, name):
     from evsort.inspection.io.aedat4._schema import decode_header
 
@@ -71,16 +80,52 @@ def test_real_headers_go_through_the_scanner(real, name):
         (DV_XML.replace(b"<dv", b"<vd").replace(b"</dv", b"</vd"), False),
         (DV_XML.replace(b'"compression"', b'"compression" type="x" x', 1), False),
         # what it takes, including the rules on which nodes count
-        (b'<dv><node name="other"><node name="5"><attr key="typeIdentifier" type="string">EVTS</attr></node></node></dv>', True),
+        (
+            b'<dv><node name="other"><node name="5">'
+            b'<attr key="typeIdentifier" type="string">EVTS</attr></node></node></dv>',
+            True,
+        ),
         (DV_XML.replace(b'name="outInfo"', b'name="outInfo2"'), True),
-        (DV_XML.replace(b"</dv>", b'<node name="outInfo"><node name="9"/></node></dv>').replace(b'<node name="9"/>', b'<node name="9"></node>'), True),
-        (DV_XML.replace(b'<node name="info"', b'<node name="info"><attr key="sizeX" type="int">1</attr></node><node name="info"', 1), True),
-        (DV_XML.replace(b'<attr key="sizeX" type="int">346</attr>', b'<attr key="sizeX" type="int">346</attr><attr key="sizeX" type="int">12</attr>', 1), True),
-        (DV_XML.replace(b'<node name="info"', b'<node name="deep"><node name="info"><attr key="sizeY" type="int">7</attr></node></node><node name="info"', 1), True),
+        (
+            DV_XML.replace(b"</dv>", b'<node name="outInfo"><node name="9"/></node></dv>').replace(
+                b'<node name="9"/>', b'<node name="9"></node>'
+            ),
+            True,
+        ),
+        (
+            DV_XML.replace(
+                b'<node name="info"',
+                b'<node name="info"><attr key="sizeX" type="int">1</attr></node><node name="info"',
+                1,
+            ),
+            True,
+        ),
+        (
+            DV_XML.replace(
+                b'<attr key="sizeX" type="int">346</attr>',
+                b'<attr key="sizeX" type="int">346</attr><attr key="sizeX" type="int">12</attr>',
+                1,
+            ),
+            True,
+        ),
+        (
+            DV_XML.replace(
+                b'<node name="info"',
+                b'<node name="deep"><node name="info"><attr key="sizeY" type="int">7</attr></node></node>'
+                b'<node name="info"',
+                1,
+            ),
+            True,
+        ),
         (DV_XML.replace(b'name="1"', b'name="0"', 1), True),
         # keys where they do not count: an info key on the stream node, a stream key in its info node
         (DV_XML.replace(b">IMUS</attr>", b'>IMUS</attr><attr key="sizeX" type="int">9</attr>', 1), True),
-        (DV_XML.replace(b'<attr key="sizeX"', b'<attr key="typeIdentifier" type="string">FRME</attr><attr key="sizeX"', 1), True),
+        (
+            DV_XML.replace(
+                b'<attr key="sizeX"', b'<attr key="typeIdentifier" type="string">FRME</attr><attr key="sizeX"', 1
+            ),
+            True,
+        ),
         (DV_XML.replace(b'name="1"', b'name="x"', 1), True),
         (DV_XML.replace(b'name="1"', b'name=""', 1), True),
         (DV_XML.replace(b">346<", b">3.5<", 1), True),
@@ -93,10 +138,37 @@ def test_scanner_takes_only_what_it_reproduces(xml, taken):
     assert _same_as_etree(xml) == taken
 
 
-_PIECES = [b"<", b">", b"/", b'"', b"&", b" ", b"\n", b"\r", b"\t", b"\0", b"\x01", b"\xc3\xa9", b"node", b"attr", b"dv",
-           b'name="', b'key="', b'type="', b"outInfo", b"info", b"sizeX", b"7", b"</node>", b"</attr>", b"\r\n",
-           b'<attr key="sizeX" type="int">5</attr>', b'<attr key="typeIdentifier" type="string">IMUS</attr>',
-           b'<node name="info">', b'<node name="4">']
+_PIECES = [
+    b"<",
+    b">",
+    b"/",
+    b'"',
+    b"&",
+    b" ",
+    b"\n",
+    b"\r",
+    b"\t",
+    b"\0",
+    b"\x01",
+    b"\xc3\xa9",
+    b"node",
+    b"attr",
+    b"dv",
+    b'name="',
+    b'key="',
+    b'type="',
+    b"outInfo",
+    b"info",
+    b"sizeX",
+    b"7",
+    b"</node>",
+    b"</attr>",
+    b"\r\n",
+    b'<attr key="sizeX" type="int">5</attr>',
+    b'<attr key="typeIdentifier" type="string">IMUS</attr>',
+    b'<node name="info">',
+    b'<node name="4">',
+]
 
 
 @settings(max_examples=600, deadline=None, derandomize=True)

@@ -12,8 +12,7 @@ import pytest
 from evsort.inspection.errors import FormatError
 from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
 from evsort.inspection.io._columns import ColumnPool
-from evsort.inspection.io.aedat4 import Aedat4Reader, Aedat4Writer
-from evsort.inspection.io.aedat4 import _lz4frame
+from evsort.inspection.io.aedat4 import Aedat4Reader, Aedat4Writer, _lz4frame
 from evsort.inspection.io.aedat4 import reader as reader_module
 
 pytestmark = pytest.mark.skipif(not _lz4frame.available(), reason="liblz4's frame API is not reachable")
@@ -24,15 +23,26 @@ REAL = ["aedat4/dvxplorer_320x240_tonic_sample.aedat4", "aedat4/davis346_trimmed
 def _recording(n=30000, width=346, height=260, seed=3) -> RecordingChunk:
     rng = np.random.default_rng(seed)
     t = np.sort(rng.integers(0, 3_000_000, n)).astype(np.int64) + 1_700_000_000_000_000
-    ev = Events(t, rng.integers(0, width, n), rng.integers(0, height, n), np.where(rng.random(n) < 0.5, 1, -1), width, height)
-    frames = Frames(t[[0, n // 3, n - 1]], rng.integers(0, 256, (3, height, width), dtype=np.uint8), np.array([500, 1000, 2000]))
+    ev = Events(
+        t, rng.integers(0, width, n), rng.integers(0, height, n), np.where(rng.random(n) < 0.5, 1, -1), width, height
+    )
+    frames = Frames(
+        t[[0, n // 3, n - 1]], rng.integers(0, 256, (3, height, width), dtype=np.uint8), np.array([500, 1000, 2000])
+    )
     k = 40
-    imu = Imu(np.linspace(t[0], t[-1], k).astype(np.int64), rng.normal(size=(k, 3)), rng.normal(size=(k, 3)), rng.normal(30, 1, k).astype(np.float32))
+    imu = Imu(
+        np.linspace(t[0], t[-1], k).astype(np.int64),
+        rng.normal(size=(k, 3)),
+        rng.normal(size=(k, 3)),
+        rng.normal(30, 1, k).astype(np.float32),
+    )
     return RecordingChunk(ev, frames, imu, Triggers(t[[10, 20, 30]], np.array([1, 2, 6])))
 
 
 def _write(path, chunk: RecordingChunk, compression="lz4", packet_events=1500):
-    with Aedat4Writer(path, chunk.events.width, chunk.events.height, compression=compression, packet_events=packet_events) as w:
+    with Aedat4Writer(
+        path, chunk.events.width, chunk.events.height, compression=compression, packet_events=packet_events
+    ) as w:
         third = len(chunk.events) // 3
         w.write(chunk.events[:third])
         w.write(RecordingChunk(chunk.events[third : 2 * third], chunk.frames, chunk.imu, chunk.triggers))

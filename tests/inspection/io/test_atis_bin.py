@@ -17,7 +17,10 @@ def record(x: int, y: int, on: bool, t: int) -> bytes:
 @pytest.mark.real_data
 @pytest.mark.parametrize(
     "rel, n, size",
-    [("atis_bin/nmnist_tonic_sample.bin", 4325, (34, 34)), ("atis_bin/ncaltech101_faces_easy_0001.bin", 67445, (151, 173))],
+    [
+        ("atis_bin/nmnist_tonic_sample.bin", 4325, (34, 34)),
+        ("atis_bin/ncaltech101_faces_easy_0001.bin", 67445, (151, 173)),
+    ],
 )
 def test_real_files(real, rel, n, size):
     path = real(rel)
@@ -33,7 +36,12 @@ def test_real_files(real, rel, n, size):
 
 def test_known_bytes_and_the_overflow_marker(tmp_path):
     f = tmp_path / "s.bin"
-    data = record(1, 2, True, 100) + record(33, 0, False, (1 << 23) - 1) + record(0, 240, False, 0) + record(5, 6, True, (1 << 23) - 100)
+    data = (
+        record(1, 2, True, 100)
+        + record(33, 0, False, (1 << 23) - 1)
+        + record(0, 240, False, 0)
+        + record(5, 6, True, (1 << 23) - 100)
+    )
     f.write_bytes(data)
     r = AtisBinReader(f)
     ev = r.read_all().events
@@ -47,7 +55,13 @@ def test_known_bytes_and_the_overflow_marker(tmp_path):
 
 def test_overflow_marker_shifts_all_later_events(tmp_path):
     f = tmp_path / "o.bin"
-    f.write_bytes(record(1, 1, True, 10) + record(0, 240, False, 0) + record(1, 1, True, 20) + record(0, 240, False, 0) + record(1, 1, True, 30))
+    f.write_bytes(
+        record(1, 1, True, 10)
+        + record(0, 240, False, 0)
+        + record(1, 1, True, 20)
+        + record(0, 240, False, 0)
+        + record(1, 1, True, 30)
+    )
     ev = AtisBinReader(f, chunk_events=2).read_all().events
     assert ev.t.tolist() == [10, 20 + 8192, 30 + 2 * 8192]
 

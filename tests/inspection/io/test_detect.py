@@ -31,7 +31,10 @@ def test_object_data_set_points_to_dataset_info(tmp_path):
 def test_open_recording_hands_what_detection_read_to_the_reader(tmp_path, fmt):
     from evsort.inspection.io import READERS, open_recording
     from evsort.inspection.io.base import SNIFF_BYTES
-    from evsort.inspection.synthetic_recording import producible_formats, write_synthetic_any
+    from evsort.inspection.synthetic_recording import (
+        producible_formats,
+        write_synthetic_any,
+    )
 
     ext = producible_formats()[fmt]  # the repo writes or encodes all four
     # one file shorter than what detection reads, one longer

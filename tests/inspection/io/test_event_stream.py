@@ -54,7 +54,13 @@ def test_real_sample_agrees_with_faery(real):
 
 
 def test_dvs_deltas_overflows_and_resets(tmp_path):
-    body = dvs_event(5, 1, 0, True) + b"\xfe" * 5 + dvs_event(126, 300, 1, False) + dvs_event(127, 2, 2, True) + dvs_event(1000, 3, 3, False)
+    body = (
+        dvs_event(5, 1, 0, True)
+        + b"\xfe" * 5
+        + dvs_event(126, 300, 1, False)
+        + dvs_event(127, 2, 2, True)
+        + dvs_event(1000, 3, 3, False)
+    )
     f = tmp_path / "d.es"
     f.write_bytes(header(1, 320, 4) + body)
     r = EventStreamReader(f)
@@ -77,9 +83,16 @@ def test_atis_skips_threshold_crossings(tmp_path):
 
 def test_chunk_boundaries_inside_events(tmp_path):
     rng = np.random.default_rng(3)
-    dts, xs, ys, ps = rng.integers(0, 400, 300), rng.integers(0, 64, 300), rng.integers(0, 48, 300), rng.integers(0, 2, 300)
+    dts, xs, ys, ps = (
+        rng.integers(0, 400, 300),
+        rng.integers(0, 64, 300),
+        rng.integers(0, 48, 300),
+        rng.integers(0, 2, 300),
+    )
     f = tmp_path / "c.es"
-    f.write_bytes(header(1, 64, 48) + b"".join(dvs_event(int(d), int(x), int(y), bool(p)) for d, x, y, p in zip(dts, xs, ys, ps)))
+    f.write_bytes(
+        header(1, 64, 48) + b"".join(dvs_event(int(d), int(x), int(y), bool(p)) for d, x, y, p in zip(dts, xs, ys, ps))
+    )
     ev = EventStreamReader(f, chunk_events=7).read_all().events
     assert ev.t.tolist() == np.cumsum(dts).tolist()
     assert ev.x.tolist() == xs.tolist() and ev.y.tolist() == (47 - ys).tolist()

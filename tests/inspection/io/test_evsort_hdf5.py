@@ -9,7 +9,12 @@ import pytest
 from evsort.inspection.errors import FormatError
 from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Triggers
 from evsort.inspection.io import detect_format, open_recording, open_writer
-from evsort.inspection.io.evsort_hdf5 import EVENT_CHUNK, EvsortHdf5Reader, EvsortHdf5Writer, is_evsort_hdf5
+from evsort.inspection.io.evsort_hdf5 import (
+    EVENT_CHUNK,
+    EvsortHdf5Reader,
+    EvsortHdf5Writer,
+    is_evsort_hdf5,
+)
 
 
 def _events(n: int, w=346, h=260, seed=0) -> Events:
@@ -20,8 +25,11 @@ def _events(n: int, w=346, h=260, seed=0) -> Events:
 
 def test_round_trip_events_frames_imu_triggers_in_many_chunks(tmp_path):
     ev = _events(EVENT_CHUNK * 2 + 1234)
-    frames = Frames(np.array([100, 2_000_000, 9_000_000]), np.arange(3 * 260 * 346, dtype=np.uint16).reshape(3, 260, 346) % 1024,
-                    np.array([50, 60, 70]))
+    frames = Frames(
+        np.array([100, 2_000_000, 9_000_000]),
+        np.arange(3 * 260 * 346, dtype=np.uint16).reshape(3, 260, 346) % 1024,
+        np.array([50, 60, 70]),
+    )
     imu = Imu(np.arange(0, 10**7, 10**6), np.ones((10, 3)), np.full((10, 3), 2.0), np.full(10, 30.0, np.float32))
     trig = Triggers(np.array([5, 6_000_000]), np.array([2, 3]))
     path = tmp_path / "rec.h5"
@@ -142,7 +150,8 @@ def test_bad_events_name_their_index(tmp_path):
 
 
 def test_large_and_non_ascii_metadata_round_trips(tmp_path):
-    """Fixed-length text attributes: JSON is ASCII-escaped; beyond 64 KiB HDF5 1.10 keeps it in a (checksummed) fractal heap."""
+    """Fixed-length text attributes: JSON is ASCII-escaped; beyond 64 KiB HDF5 1.10 keeps it in a (checksummed) fractal
+    heap."""
     path = tmp_path / "m.h5"
     meta = {"notes": "x" * 200_000, "Kamera": "Prüfstand ß"}
     with EvsortHdf5Writer(path, 8, 8, metadata=meta) as w:

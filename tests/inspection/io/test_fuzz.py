@@ -33,8 +33,15 @@ PREFIX_BYTES = 64 * 1024
 WHOLE_FILE_BYTES = 1 << 20
 DEADLINE_S = 20.0
 
-FAST = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large], derandomize=True)
-SLOW = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FAST = settings(
+    max_examples=30,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    derandomize=True,
+)
+SLOW = settings(
+    max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large]
+)
 
 
 def _claimed(path: Path) -> bool:
@@ -45,7 +52,11 @@ def _claimed(path: Path) -> bool:
 def _real_corpus() -> list[Path]:
     if not REAL.is_dir():
         return []
-    return [p for p in sorted(REAL.rglob("*")) if p.is_file() and not p.name.endswith((".md", "_calib.txt", "_labels.csv")) and _claimed(p)]
+    return [
+        p
+        for p in sorted(REAL.rglob("*"))
+        if p.is_file() and not p.name.endswith((".md", "_calib.txt", "_labels.csv")) and _claimed(p)
+    ]
 
 
 _SYNTH_DIR = Path(tempfile.mkdtemp(prefix="evsort-fuzz-"))
@@ -54,7 +65,10 @@ atexit.register(shutil.rmtree, _SYNTH_DIR, True)
 
 def _synthetic_corpus() -> list[Path]:
     """A few thousand events per format evsort can write or encode, written once per session."""
-    from evsort.inspection.synthetic_recording import producible_formats, write_synthetic_any
+    from evsort.inspection.synthetic_recording import (
+        producible_formats,
+        write_synthetic_any,
+    )
 
     out = []
     for fmt, ext in sorted(producible_formats().items()):

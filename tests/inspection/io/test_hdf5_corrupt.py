@@ -31,8 +31,9 @@ from evsort.inspection.io import detect_format, hdf5_guard, open_recording
 from evsort.inspection.io.evsort_hdf5 import EVENT_CHUNK, EvsortHdf5Writer
 from evsort.inspection.io.hdf5_guard import CorruptHdf5Error
 
-
-_CD = np.dtype({"names": ["x", "y", "p", "t"], "formats": ["<u2", "<u2", "<i2", "<i8"], "offsets": [0, 2, 4, 8], "itemsize": 16})
+_CD = np.dtype(
+    {"names": ["x", "y", "p", "t"], "formats": ["<u2", "<u2", "<i2", "<i8"], "offsets": [0, 2, 4, 8], "itemsize": 16}
+)
 _TRIG = np.dtype({"names": ["p", "t", "id"], "formats": ["<i2", "<i8", "<i2"], "offsets": [0, 8, 16], "itemsize": 24})
 
 
@@ -113,8 +114,9 @@ def _crashes_libhdf5(path: Path) -> bool:
 
 
 def _evsort_info(path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "evsort.inspection", "info", str(path)], capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "evsort.app", "info", str(path)], capture_output=True, text=True, timeout=120
+    )
 
 
 def _hangs_libhdf5(path: Path, seconds: float = 5.0) -> bool:
@@ -179,7 +181,9 @@ def test_valid_files_read_the_same_through_the_guard(tmp_path):
     assert hdf5_guard.inspect(legacy).walked_in_child and not hdf5_guard.inspect(current).walked_in_child
     for path in (legacy, current):
         with open_recording(path) as r:
-            assert r.format == "evsort-hdf5" and r.info.event_count == len(t) and r.info.duration_us == int(t[-1] - t[0])
+            assert (
+                r.format == "evsort-hdf5" and r.info.event_count == len(t) and r.info.duration_us == int(t[-1] - t[0])
+            )
             assert r.read_all().events == Events(t, x, y, p, 128, 96)
     mv = metavision_file(tmp_path / "mv.hdf5")
     with open_recording(mv) as r:
@@ -247,7 +251,9 @@ def test_a_dataspace_claiming_unwritten_rows_is_an_error_not_a_long_read(tmp_pat
         if f["EXT_TRIGGER/events"].shape != (2**33 + 3,):
             pytest.skip("this HDF5 build lays the file out differently")
     assert detect_format(bad) == "prophesee_hdf5"
-    with pytest.raises(FormatError, match=r"/EXT_TRIGGER/events claims 8589934595 rows but its stored data holds at most 16"):
+    with pytest.raises(
+        FormatError, match=r"/EXT_TRIGGER/events claims 8589934595 rows but its stored data holds at most 16"
+    ):
         open_recording(bad)
 
 
@@ -339,14 +345,19 @@ def test_without_fork_the_walk_runs_in_a_fresh_interpreter(tmp_path, monkeypatch
 @pytest.fixture(scope="module")
 def unchecksummed_files(tmp_path_factory):
     d = tmp_path_factory.mktemp("unchecksummed")
-    return {"legacy": legacy_evsort_file(d / "legacy.h5").read_bytes(), "metavision": metavision_file(d / "mv.hdf5").read_bytes()}
+    return {
+        "legacy": legacy_evsort_file(d / "legacy.h5").read_bytes(),
+        "metavision": metavision_file(d / "mv.hdf5").read_bytes(),
+    }
 
 
 @pytest.mark.parametrize("kind", ["legacy", "metavision"])
 @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(flips=st.lists(st.tuples(st.integers(0, 12_000), st.integers(0, 7)), min_size=1, max_size=4),
        cut=st.one_of(st.none(), st.integers(0, 40_000)))
-def test_random_metadata_flips_of_unchecksummed_files_are_errors_or_events(unchecksummed_files, tmp_path, kind, flips, cut):
+def test_random_metadata_flips_of_unchecksummed_files_are_errors_or_events(
+    unchecksummed_files, tmp_path, kind, flips, cut
+):
     """In this process (a crash here kills pytest: the point). The first 12 kB are mostly metadata;
     some examples also cut the file short (the fuzz test of every format cuts checksummed files only)."""
     data = bytearray(unchecksummed_files[kind])
@@ -392,7 +403,14 @@ def test_the_walk_crosses_the_process_boundary_as_data(tmp_path):
     import h5py
 
     p = tmp_path / "odd.h5"
-    cd = np.dtype({"names": ["x", "y", "p", "t"], "formats": ["<u2", "<u2", "<i2", "<i8"], "offsets": [0, 2, 4, 8], "itemsize": 16})
+    cd = np.dtype(
+        {
+            "names": ["x", "y", "p", "t"],
+            "formats": ["<u2", "<u2", "<i2", "<i8"],
+            "offsets": [0, 2, 4, 8],
+            "itemsize": 16,
+        }
+    )
     with h5py.File(p, "w") as f:
         f.attrs["c"] = 1 + 2j
         f.attrs["v"] = np.array([1.5, 2.5])

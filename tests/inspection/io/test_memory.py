@@ -15,17 +15,24 @@ import tracemalloc
 
 import pytest
 
-from evsort.inspection.cli.bench_readers import stream_memory
+from evsort.app.bench.readers_cli import stream_memory
 from evsort.inspection.io import open_recording
 from evsort.inspection.io.base import MAX_CHUNK_EVENTS
-from evsort.inspection.synthetic_recording import producible_formats, write_synthetic_any
+from evsort.inspection.synthetic_recording import (
+    producible_formats,
+    write_synthetic_any,
+)
 
 #: a bit over two full reader chunks
 SMALL = 2 * MAX_CHUNK_EVENTS + 400_000
 #: Formats whose reader is known to hold a whole recording in memory (strict: remove once fixed).
 KNOWN_UNBOUNDED: dict[str, str] = {}
 FORMATS = [
-    pytest.param((f, ext), id=f, marks=[pytest.mark.xfail(strict=True, reason=KNOWN_UNBOUNDED[f])] if f in KNOWN_UNBOUNDED else [])
+    pytest.param(
+        (f, ext),
+        id=f,
+        marks=[pytest.mark.xfail(strict=True, reason=KNOWN_UNBOUNDED[f])] if f in KNOWN_UNBOUNDED else [],
+    )
     for f, ext in sorted(producible_formats().items())
 ]
 
@@ -69,7 +76,9 @@ def test_traced_memory_does_not_grow_with_length(pair):
     n10, chunk10, peak10 = _traced_peak(big)
     assert (n1, n10) == (SMALL, 10 * SMALL)
     assert max(chunk1, chunk10) <= MAX_CHUNK_EVENTS * 1.1, "chunks must stay bounded"
-    assert peak10 <= 1.1 * peak1 + (1 << 20), f"{fmt}: peak {peak1 / 2**20:.1f} MiB for {SMALL:,} events, {peak10 / 2**20:.1f} MiB for 10×"
+    assert peak10 <= 1.1 * peak1 + (1 << 20), (
+        f"{fmt}: peak {peak1 / 2**20:.1f} MiB for {SMALL:,} events, {peak10 / 2**20:.1f} MiB for 10×"
+    )
 
 
 def test_resident_memory_does_not_grow_with_length(pair):
@@ -77,4 +86,6 @@ def test_resident_memory_does_not_grow_with_length(pair):
     a = stream_memory(small)
     b = stream_memory(big, warm=small)
     assert b["events"] == 10 * SMALL
-    assert b["rss_growth"] <= 1.1 * a["rss_growth"] + (16 << 20), f"{fmt}: RSS grew {a['rss_growth'] / 2**20:.0f} MiB, then {b['rss_growth'] / 2**20:.0f} MiB for 10×"
+    assert b["rss_growth"] <= 1.1 * a["rss_growth"] + (16 << 20), (
+        f"{fmt}: RSS grew {a['rss_growth'] / 2**20:.0f} MiB, then {b['rss_growth'] / 2**20:.0f} MiB for 10×"
+    )

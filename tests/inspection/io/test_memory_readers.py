@@ -79,17 +79,29 @@ def _event_stream(path, t, x, y, on):
 
 
 def _text(path, t, x, y, on):
-    lines = "\n".join(f"{ti / 1e6:.6f} {xi} {yi} {pi}" for ti, xi, yi, pi in zip(t.tolist(), x.tolist(), y.tolist(), on.tolist()))
+    lines = "\n".join(
+        f"{ti / 1e6:.6f} {xi} {yi} {pi}" for ti, xi, yi, pi in zip(t.tolist(), x.tolist(), y.tolist(), on.tolist())
+    )
     path.write_text(lines + "\n")
 
 
 def _metavision_hdf5(path, t, x, y, on):
     h5py = pytest.importorskip("h5py")
-    cd = np.zeros(len(t), {"names": ["x", "y", "p", "t"], "formats": ["<u2", "<u2", "<i2", "<i8"], "offsets": [0, 2, 4, 8], "itemsize": 16})
+    cd = np.zeros(
+        len(t),
+        {
+            "names": ["x", "y", "p", "t"],
+            "formats": ["<u2", "<u2", "<i2", "<i8"],
+            "offsets": [0, 2, 4, 8],
+            "itemsize": 16,
+        },
+    )
     cd["x"], cd["y"], cd["p"], cd["t"] = x, y, on, t
     with h5py.File(path, "w") as f:
         f.attrs["geometry"] = f"{W}x{H}"
-        f.create_dataset("CD/events", data=cd, chunks=(16384,), maxshape=(None,), compression="gzip", compression_opts=1)
+        f.create_dataset(
+            "CD/events", data=cd, chunks=(16384,), maxshape=(None,), compression="gzip", compression_opts=1
+        )
         f.create_dataset("CD/indexes", data=np.zeros(2, [("id", "<u8"), ("ts", "<i8")]))
 
 

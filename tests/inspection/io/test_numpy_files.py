@@ -34,7 +34,11 @@ def test_real_files(real, rel, n, size, layout):
         ev = r.read_all().events
     assert len(ev) == n
     if raw.dtype.names:
-        assert np.array_equal(ev.t, raw["t"]) and np.array_equal(ev.x, raw["x"]) and np.array_equal(ev.p, np.where(raw["p"] > 0, 1, -1))
+        assert (
+            np.array_equal(ev.t, raw["t"])
+            and np.array_equal(ev.x, raw["x"])
+            and np.array_equal(ev.p, np.where(raw["p"] > 0, 1, -1))
+        )
     else:
         assert np.array_equal(ev.x, raw[0]) and np.array_equal(ev.y, raw[1]) and np.array_equal(ev.t, raw[2])
 
@@ -49,7 +53,14 @@ def test_real_npy_streams_in_chunks_from_a_memory_map(real):
 
 
 def _structured(n=10):
-    dt = np.dtype({"names": ["t", "x", "y", "p"], "formats": ["<i8", "<i2", "<i2", "u1"], "offsets": [0, 8, 10, 12], "itemsize": 16})
+    dt = np.dtype(
+        {
+            "names": ["t", "x", "y", "p"],
+            "formats": ["<i8", "<i2", "<i2", "u1"],
+            "offsets": [0, 8, 10, 12],
+            "itemsize": 16,
+        }
+    )
     a = np.zeros(n, dt)
     a["t"] = np.arange(n) * 3
     a["x"] = np.arange(n) % 7
@@ -95,7 +106,9 @@ def test_plain_arrays_rows_or_columns_guessed(tmp_path, transpose):
 
 
 def test_npz_round_trip_with_side_streams(tmp_path):
-    ev = Events(np.arange(100) * 10, np.arange(100) % 40, np.arange(100) % 30, np.where(np.arange(100) % 3, 1, -1), 40, 30)
+    ev = Events(
+        np.arange(100) * 10, np.arange(100) % 40, np.arange(100) % 30, np.where(np.arange(100) % 3, 1, -1), 40, 30
+    )
     frames = Frames(np.array([0, 500]), np.arange(2 * 30 * 40, dtype=np.uint8).reshape(2, 30, 40), np.array([100, 100]))
     imu = Imu(np.array([1, 2]), np.ones((2, 3)), np.zeros((2, 3)), np.array([25.0, 25.5], np.float32))
     trig = Triggers(np.array([7]), np.array([2]))

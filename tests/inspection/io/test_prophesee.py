@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from evsort.app.bench.prophesee import bench_prophesee, synthetic_events
 from evsort.inspection.errors import FormatError
 from evsort.inspection.io import _prophesee_raw, detect_format, open_recording
-from evsort.inspection.io._bench_prophesee import bench_prophesee, raw_header, synthetic_events, write_raw
 from evsort.inspection.io.dat import DatReader
-from evsort.inspection.io.evt2 import Evt2Reader
 from evsort.inspection.io.evt3 import Evt3Reader
+from evsort.inspection.io.raw_writer import raw_header, write_raw
 
 REAL = [
     ("evt2/gen3_640x480_sparklers_cut.raw", "evt2", 640, 480, 521252),
@@ -171,7 +171,9 @@ def test_evt3_timestamps_against_peers(real):
 
 
 @pytest.mark.real_data
-@pytest.mark.parametrize("rel", ["evt2/gen3_640x480_sparklers_cut.raw", "evt2/gen3_640x480_expelliarmus_evt2_sample.raw"])
+@pytest.mark.parametrize(
+    "rel", ["evt2/gen3_640x480_sparklers_cut.raw", "evt2/gen3_640x480_expelliarmus_evt2_sample.raw"]
+)
 def test_evt2_equals_faery_and_expelliarmus(real, rel):
     path = real(rel)
     e = read(path)[0].events
@@ -382,7 +384,9 @@ def test_header_only_file_has_no_events(tmp_path):
 
 
 # DAT ---------------------------------------------------------------------------------
-def _dat(tmp_path, ts, x, y, p, header=b"% Data file containing N9Chronocam7Event2dE events.\n% Version 2\n", ev_type=0):
+def _dat(
+    tmp_path, ts, x, y, p, header=b"% Data file containing N9Chronocam7Event2dE events.\n% Version 2\n", ev_type=0
+):
     rec = np.empty((len(ts), 2), "<u4")
     rec[:, 0] = np.asarray(ts, np.int64) & 0xFFFFFFFF
     rec[:, 1] = np.asarray(x) | (np.asarray(y) << 14) | (np.asarray(p) << 28)
@@ -393,8 +397,15 @@ def _dat(tmp_path, ts, x, y, p, header=b"% Data file containing N9Chronocam7Even
 
 def test_dat_size_from_header_and_32_bit_wrap(tmp_path):
     ts = [10, 4_000_000_000, (1 << 32) + 5, (1 << 32) + 7]
-    f, _ = _dat(tmp_path, ts, [1, 2, 3, 4], [5, 6, 7, 8], [0, 1, 1, 0],
-                header=b"% Data file containing EventCD events.\n% Version 2\n% Width 640\n% Height 480\n", ev_type=0x0C)
+    f, _ = _dat(
+        tmp_path,
+        ts,
+        [1, 2, 3, 4],
+        [5, 6, 7, 8],
+        [0, 1, 1, 0],
+        header=b"% Data file containing EventCD events.\n% Version 2\n% Width 640\n% Height 480\n",
+        ev_type=0x0C,
+    )
     rec, r = read(f)
     assert (r.width, r.height) == (640, 480)
     assert rec.events.t.tolist() == ts
@@ -421,12 +432,19 @@ def test_dat_truncated_record_and_unknown_type(tmp_path):
         DatReader(g)
 
 
-@pytest.mark.parametrize("header", [b"% Version 2\n% Width 640\n% Height 480\n", b"% Version 2\n% Width 640\n% Height 480\n%x\n"])
+@pytest.mark.parametrize(
+    "header", [b"% Version 2\n% Width 640\n% Height 480\n", b"% Version 2\n% Width 640\n% Height 480\n%x\n"]
+)
 def test_dat_small_files_from_memory_equal_streamed_ones(tmp_path, header):
     # a file shorter than what the header read takes is decoded from that read (any alignment)
     n = 20_000
     rng = np.random.default_rng(1)
-    ts, x, y, p = np.sort(rng.integers(0, 10**6, n)), rng.integers(0, 640, n), rng.integers(0, 480, n), rng.integers(0, 2, n)
+    ts, x, y, p = (
+        np.sort(rng.integers(0, 10**6, n)),
+        rng.integers(0, 640, n),
+        rng.integers(0, 480, n),
+        rng.integers(0, 2, n),
+    )
     big, _ = _dat(tmp_path, ts, x, y, p, header=header)
     small = tmp_path / "small.dat"
     small.write_bytes(big.read_bytes()[: len(header) + 2 + 8 * 3000])
@@ -448,7 +466,9 @@ def test_dat_time_backwards_names_the_record(tmp_path):
 
 
 # HDF5 --------------------------------------------------------------------------------
-_CD = np.dtype({"names": ["x", "y", "p", "t"], "formats": ["<u2", "<u2", "<i2", "<i8"], "offsets": [0, 2, 4, 8], "itemsize": 16})
+_CD = np.dtype(
+    {"names": ["x", "y", "p", "t"], "formats": ["<u2", "<u2", "<i2", "<i8"], "offsets": [0, 2, 4, 8], "itemsize": 16}
+)
 _TRIG = np.dtype({"names": ["p", "t", "id"], "formats": ["<i2", "<i8", "<i2"], "offsets": [0, 8, 16], "itemsize": 24})
 
 
@@ -539,7 +559,7 @@ def test_long_header_is_read_whole(tmp_path):
 
 
 def test_encoder_refuses_a_too_small_buffer():
-    from evsort.inspection.io._bench_prophesee import encode_evt3, evt3_words_bound
+    from evsort.inspection.io.evt3 import encode_evt3, evt3_words_bound
 
     t = np.array([0, 10_000_000], np.int64)
     xy = np.array([1, 2], np.uint16)

@@ -5,7 +5,12 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from evsort.inspection.io._prophesee_header import MAX_HEADER_LINE, MAX_HEADER_LINES, parse_header, sniffed_header
+from evsort.inspection.io._prophesee_header import (
+    MAX_HEADER_LINE,
+    MAX_HEADER_LINES,
+    parse_header,
+    sniffed_header,
+)
 
 _TEXT = bytes([9, 13]) + bytes(range(0x20, 0x7F)) + bytes(range(0xA0, 0x100))
 
@@ -77,8 +82,26 @@ def test_line_limits():
     assert parse_header(many[:-6] + b"% END \r\n").length == len(many) + 2
 
 
-_pieces = st.sampled_from([b"%", b"% ", b"end", b"END", b" ", b"\t", b"\r", b"\n", b"\xa0", b"\x85", b"\x00", b"evt 3.0",
-                           b"format EVT3;width=1280;height=720", b"k", b"v", b"x" * 300])
+_pieces = st.sampled_from(
+    [
+        b"%",
+        b"% ",
+        b"end",
+        b"END",
+        b" ",
+        b"\t",
+        b"\r",
+        b"\n",
+        b"\xa0",
+        b"\x85",
+        b"\x00",
+        b"evt 3.0",
+        b"format EVT3;width=1280;height=720",
+        b"k",
+        b"v",
+        b"x" * 300,
+    ]
+)
 
 
 @settings(max_examples=400, deadline=None, derandomize=True)

@@ -10,7 +10,7 @@ import pytest
 
 from evsort.inspection.errors import FormatError
 from evsort.inspection.io import detect_format, open_recording
-from evsort.inspection.io.rosbag2 import EVENT_PACKET, Rosbag2Reader, parse_event_packet
+from evsort.inspection.io.rosbag2 import Rosbag2Reader, parse_event_packet
 
 REAL = [
     # (file, size, packets, first/last sensor time span in s)
@@ -49,7 +49,10 @@ def test_real_evt3_bag_decodes_like_the_raw_reader_of_its_payload(real, tmp_path
     """The bag's packets, concatenated after a RAW header, read by the EVT 3.0 file reader give the same events."""
     path = real("rosbag/ros2_evt3_1280x720_trigger_0.db3")
     con = sqlite3.connect(path)
-    payload = b"".join(bytes(parse_event_packet(b)["events"]) for (b,) in con.execute("SELECT data FROM messages ORDER BY timestamp, id"))
+    payload = b"".join(
+        bytes(parse_event_packet(b)["events"])
+        for (b,) in con.execute("SELECT data FROM messages ORDER BY timestamp, id")
+    )
     con.close()
     raw = tmp_path / "x.raw"
     raw.write_bytes(b"% evt 3.0\n% format EVT3;height=720;width=1280\n% geometry 1280x720\n% end\n" + payload)
@@ -72,7 +75,10 @@ def test_libcaer_bag_with_rollover_inside_a_packet(tmp_path, rosbag):
     p1 = _libcaer([(10, 1, 2, True), ((1 << 31) - 1, 639, 479, False), (5, 3, 4, True)])  # rolls over
     p2 = _libcaer([(20, 5, 6, False)])
     f = tmp_path / "b.db3"
-    rosbag.write(f, [rosbag.packet("libcaer", p1, time_base=base), rosbag.packet("libcaer", p2, time_base=base + (1 << 31) * 1000)])
+    rosbag.write(
+        f,
+        [rosbag.packet("libcaer", p1, time_base=base), rosbag.packet("libcaer", p2, time_base=base + (1 << 31) * 1000)],
+    )
     assert detect_format(f) == "rosbag2"
     with open_recording(f) as r:
         assert (r.width, r.height) == (640, 480) and r.info.metadata["encoding"] == "libcaer"
@@ -90,7 +96,9 @@ def _evt3(words) -> bytes:
 def test_evt3_state_carries_across_packets(tmp_path, rosbag):
     th, tl = 0x8000, 0x6000
     pkt1 = _evt3([th | 1, tl | 5, 0x0000 | 7, 0x2000 | 0x800 | 3])  # t = 4096 + 5, y 7, x 3 ON
-    pkt2 = _evt3([0x2000 | 4, tl | 9, 0x3000 | 10, 0x5000 | 0b101, 0xA000 | (2 << 8) | 1])  # same row; vector at x 10, 12 OFF; trigger
+    pkt2 = _evt3(
+        [0x2000 | 4, tl | 9, 0x3000 | 10, 0x5000 | 0b101, 0xA000 | (2 << 8) | 1]
+    )  # same row; vector at x 10, 12 OFF; trigger
     f = tmp_path / "e.db3"
     rosbag.write(f, [rosbag.packet("evt3", pkt1, 64, 32), rosbag.packet("evt3", pkt2, 64, 32)])
     with open_recording(f) as r:

@@ -18,7 +18,9 @@ def _decimal_us(s: str) -> int:
 
 
 @pytest.mark.real_data
-@pytest.mark.parametrize("rel", ["rpg_txt/davis240c_shapes_rotation_30k_events.txt", "rpg_txt/davis240c_boxes_rotation_30k_events.txt"])
+@pytest.mark.parametrize(
+    "rel", ["rpg_txt/davis240c_shapes_rotation_30k_events.txt", "rpg_txt/davis240c_boxes_rotation_30k_events.txt"]
+)
 def test_real_excerpts(real, rel):
     path = real(rel)
     assert detect_format(path) == "rpg-text"
@@ -45,7 +47,9 @@ def test_rounding_is_exact_half_up(tmp_path):
 
 def test_comments_blank_lines_crlf_tabs_and_commas(tmp_path):
     f = tmp_path / "e.txt"
-    f.write_bytes(b"# t x y p\r\n\r\n0.000001 3 4 1\r\n  # inner comment\n0.000002\t5\t6\t0\n0.000003,7,8,1.0\n0.000004 9 1 -1")
+    f.write_bytes(
+        b"# t x y p\r\n\r\n0.000001 3 4 1\r\n  # inner comment\n0.000002\t5\t6\t0\n0.000003,7,8,1.0\n0.000004 9 1 -1"
+    )
     r = RpgTextReader(f)
     ev = r.read_all().events
     assert (r.width, r.height) == (10, 9)
@@ -98,7 +102,9 @@ def test_blocks_and_chunks_do_not_split_lines(tmp_path, monkeypatch):
     chunks = list(r.chunks())
     assert max(len(c.events) for c in chunks) <= 333
     ev = r.read_all().events
-    assert ev.t.tolist() == t.tolist() and ev.x.tolist() == x.tolist() and ev.p.tolist() == np.where(p > 0, 1, -1).tolist()
+    assert (
+        ev.t.tolist() == t.tolist() and ev.x.tolist() == x.tolist() and ev.p.tolist() == np.where(p > 0, 1, -1).tolist()
+    )
 
 
 def test_binary_garbage_is_an_error(tmp_path):

@@ -8,7 +8,12 @@ import pytest
 from evsort.inspection.errors import ConfigError, FormatError
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StreamContext
-from evsort.plugins.filters import BitShiftSubsample, PolaritySelect, RefractoryFilter, RegionOfInterest
+from evsort.plugins.filters import (
+    BitShiftSubsample,
+    PolaritySelect,
+    RefractoryFilter,
+    RegionOfInterest,
+)
 from evsort.plugins.filters.geometry import subsampled_size
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from evsort.inspection.cli.main import main
+from evsort.app.cli.main import main
 from evsort.inspection.events import Events
 from evsort.inspection.pipeline import Pipeline
 from evsort.inspection.registry import registry
@@ -88,7 +88,9 @@ def test_evsort_filter_on_a_real_file(real, tmp_path):
     mask = tmp_path / "mask.json"
     assert main(["calibrate", "hot-pixels", str(src), "--rate-hz", "80", "--sigma", "0", "--out", str(mask)]) == 0
     cfg = tmp_path / "p.toml"
-    cfg.write_text(f'[pipeline]\nname = "t"\n\n[[stage]]\nuse = "stc"\n[stage.params]\nk = 2\nhot_pixel_mask = "{mask}"\n')
+    cfg.write_text(
+        f'[pipeline]\nname = "t"\n\n[[stage]]\nuse = "stc"\n[stage.params]\nk = 2\nhot_pixel_mask = "{mask}"\n'
+    )
     out = tmp_path / "out.npz"
     assert main(["filter", str(src), str(out), "--config", str(cfg), "--set", "stc.dt_us=1500"]) == 0
 
@@ -143,7 +145,9 @@ def test_runner_runs_hot_pixels_inside_stc_with_the_same_events(tmp_path, stream
     monkeypatch.setattr(type(hp), "process", lambda self, pk: calls.append(1) or real_process(self, pk))
 
     def run(**kw) -> Events:
-        return Events.concatenate([r.packet.events for r in Runner(pipe, **kw).run(e) if r.packet is not None], 346, 260)
+        return Events.concatenate(
+            [r.packet.events for r in Runner(pipe, **kw).run(e) if r.packet is not None], 346, 260
+        )
 
     apart = run(counts=True)
     assert calls  # counting: every stage on its own

@@ -9,7 +9,13 @@ import pytest
 
 from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
-from evsort.plugins.filters import HotPixelFilter, HotPixelMask, PolaritySelect, RefractoryFilter, SpatioTemporalFilter
+from evsort.plugins.filters import (
+    HotPixelFilter,
+    HotPixelMask,
+    PolaritySelect,
+    RefractoryFilter,
+    SpatioTemporalFilter,
+)
 from evsort.plugins.filters._compact import OutputColumns, filter_by_polarity
 from evsort.plugins.filters._simd import count_recent
 from evsort.plugins.filters.noise import stc_decisions
@@ -57,7 +63,9 @@ def test_vector_count_against_a_plain_count(radius):
         for cx in range(radius, stride - radius - 3):
             c = cy * stride + cx
             for lim in (-60, -10, 0, 25, 60):
-                block = ts[[c + dv * stride + du for dv in range(-radius, radius + 1) for du in range(-radius, radius + 1)]]
+                block = ts[
+                    [c + dv * stride + du for dv in range(-radius, radius + 1) for du in range(-radius, radius + 1)]
+                ]
                 want = int((block >= lim).sum()) - int(ts[c] >= lim)
                 assert _count(ts, c, stride, lim, radius) == want, (cy, cx, lim)
 
@@ -65,7 +73,9 @@ def test_vector_count_against_a_plain_count(radius):
 @pytest.mark.parametrize("k,radius", [(1, 1), (2, 1), (3, 1), (1, 2), (3, 2), (1, 3), (5, 3)])
 @pytest.mark.parametrize("same_polarity", [False, True])
 @pytest.mark.parametrize("with_hot", [False, True])
-def test_stage_output_matches_the_reference_for_every_kernel(stream, run_stage, tmp_path, k, radius, same_polarity, with_hot, reference):
+def test_stage_output_matches_the_reference_for_every_kernel(
+    stream, run_stage, tmp_path, k, radius, same_polarity, with_hot, reference
+):
     # packets of 1, 2, 3, 4, 5, 6, 7 ... events: the four-at-a-time loops and their tails
     e = stream(n=3000, seed=100 + k * 10 + radius + 2 * same_polarity + 4 * with_hot)
     hot = None
@@ -94,7 +104,9 @@ def test_fused_hot_pixels_equal_the_two_stages_on_every_cut(stream, run_stage, t
     mask = HotPixelMask(e.width, e.height, [[12, 9], [11, 9], [23, 17], [0, 17], [23, 0]])
     path = str(mask.save(tmp_path / "hot.json"))
     for cuts in ((), (1, 2, 3, 4, 5, 9), tuple(range(7, 5000, 333))):
-        fused = run_stage(SpatioTemporalFilter(k=k, dt_us=900, same_polarity=same_polarity, hot_pixel_mask=path), e, cuts)
+        fused = run_stage(
+            SpatioTemporalFilter(k=k, dt_us=900, same_polarity=same_polarity, hot_pixel_mask=path), e, cuts
+        )
         first = run_stage(HotPixelFilter(mask=path), e, cuts)
         two = run_stage(SpatioTemporalFilter(k=k, dt_us=900, same_polarity=same_polarity), first, (13, 400))
         assert fused == two

@@ -10,7 +10,12 @@ from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StreamContext
-from evsort.plugins.filters import BackgroundActivityFilter, HotPixelFilter, HotPixelMask, SpatioTemporalFilter
+from evsort.plugins.filters import (
+    BackgroundActivityFilter,
+    HotPixelFilter,
+    HotPixelMask,
+    SpatioTemporalFilter,
+)
 from evsort.plugins.filters.noise import StcState, stc_decisions, stc_filter
 
 

@@ -36,7 +36,9 @@ def test_binning_matches_a_numpy_reference_and_leaves_the_grid_zero(cell):
     touched = np.zeros(gw * gh, np.int64)
     # a table shorter than the packet: the older events take the exp fallback
     lut = D.time_weight_table(tau, 200)
-    k = D.bin_packet(x, y, t, t_end, lut, tau, D.cell_table(width, height, cell), width, height, gw, grid, touched, True)
+    k = D.bin_packet(
+        x, y, t, t_end, lut, tau, D.cell_table(width, height, cell), width, height, gw, grid, touched, True
+    )
     cn, cw, cpx, cpy, cwt, ccx, ccy = D.occupied_cells(grid, touched, k, gw)
     assert not grid.any()
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from evsort.inspection.events import RecordingChunk
 from evsort.inspection.errors import ConfigError
+from evsort.inspection.events import RecordingChunk
 from evsort.inspection.packets import packetize
 from evsort.inspection.stages import StreamContext
 from evsort.plugins.tracking.meanshift import MeanShiftTracker
@@ -89,6 +89,7 @@ def test_reset_forgets_tracks(disc_stream):
 
 def test_no_objects_in_background_noise():
     import numpy as np
+
     from evsort.inspection.events import Events
 
     rng = np.random.default_rng(1)

@@ -1,0 +1,1 @@
+"""Benchmarks: evsort measured against peer libraries in the same run (``evsort bench ...``)."""

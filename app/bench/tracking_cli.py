@@ -1,0 +1,129 @@
+"""``evsort bench tracking``: tracking speed and quality on simulated scenes with ground truth.
+
+Each scene is simulated (noise and hot pixels on), cleaned by the scene's
+background-activity filter, and tracked; the rows report the tracker's own
+throughput (filtering excluded) and, in extra columns, the quality figures
+against the truth: recall, precision, centre RMS over the fully-visible span,
+identity switches and the worst fully-visible-span boundary errors.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .rows import BenchRow, emit
+
+#: Tracker parameters of each scene (the seed paper's: ROI 60 balls / 90 beans; 50 events,
+#: or 250 events confirmed in 5 packets; free fall is better served by constant acceleration).
+SCENE_TRACKERS = {
+    "freefall": {"stc_dt_us": 2000, "tracker": {"roi_size": 60, "min_events": 50, "motion_model": "ca"}},
+    "conveyor": {"stc_dt_us": 500, "tracker": {"roi_size": 90, "min_events": 250, "confirmations": 5}},
+}
+
+
+def simulated(scene: str, objects: int, seed: int, cache: Path | None):
+    """(packets after the background-activity filter, truth, events before filtering) of a simulated scene."""
+    from evsort.datasets.synthetic import simulate
+    from evsort.inspection.io import open_recording, open_writer
+    from evsort.inspection.packets import packetize
+    from evsort.inspection.stages import StreamContext
+    from evsort.plugins.filters.noise import SpatioTemporalFilter
+
+    rec_path = truth = None
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        rec_path = cache / f"{scene}_{objects}_{seed}.h5"
+        truth_path = cache / f"{scene}_{objects}_{seed}.truth.json"
+        if rec_path.exists() and truth_path.exists():
+            truth = json.loads(truth_path.read_text())
+    if truth is None:
+        rec = simulate(scene=scene, objects=objects, seed=seed)
+        truth = rec.truth
+        if rec_path is not None:
+            with open_writer(rec_path, rec.width, rec.height) as w:
+                for c in rec.chunks():
+                    w.write(c)
+            truth_path.write_text(json.dumps(truth))
+            chunks = open_recording(rec_path).chunks()
+        else:
+            chunks = rec.chunks()
+    else:
+        chunks = open_recording(rec_path).chunks()
+    w, h = truth["sensor"]
+    ctx = StreamContext(w, h)
+    stc = SpatioTemporalFilter(k=2, dt_us=SCENE_TRACKERS[scene]["stc_dt_us"])
+    stc.setup(ctx)
+    raw = 0
+    packets = []
+    for p in packetize(chunks, span_us=500):
+        raw += len(p.events)
+        packets.append(stc.process(p))
+    return packets, truth, raw
+
+
+def track_packets(scene: str, packets, truth, overrides: dict | None = None):
+    from evsort.inspection.stages import StreamContext
+    from evsort.plugins.tracking.meanshift import MeanShiftTracker
+
+    params = dict(SCENE_TRACKERS[scene]["tracker"], **(overrides or {}))
+    tr = MeanShiftTracker(**params)
+    tr.setup(StreamContext(*truth["sensor"]))
+    out = []
+    t0 = time.perf_counter()
+    for p in packets:
+        out += tr.process(p)
+    out += tr.finish()
+    return out, time.perf_counter() - t0
+
+
+def register(app: typer.Typer) -> None:
+    from ..cli.main import bench_app
+
+    @bench_app.command("tracking")
+    def bench_tracking(
+        objects: int = typer.Option(30, "--objects", "-n", min=1, help="Objects per simulated scene."),
+        seed: int = typer.Option(1, "--seed", help="Simulation seed."),
+        scene: list[str] = typer.Option(["freefall", "conveyor"], "--scene", help="Scenes to run (repeatable)."),
+        set_: list[str] = typer.Option([], "--set", help="Tracker parameter override field=value (repeatable)."),
+        cache: Optional[Path] = typer.Option(None, "--cache", help="Keep simulated recordings here and reuse them."),
+        repeat: int = typer.Option(3, "--repeat", min=1, help="Timed runs; the best counts."),
+        as_json: bool = typer.Option(False, "--json", help="Rows as a JSON list."),
+    ):
+        """Tracker throughput and quality (recall, precision, centre RMS, identity switches) on simulated scenes."""
+        from evsort.inspection.errors import ConfigError
+        from evsort.inspection.pipeline import parse_value
+        from evsort.inspection.track_eval import score_tracking
+        from evsort.plugins.tracking.meanshift import MeanShiftConfig
+
+        overrides = {}
+        for s in set_:
+            if "=" not in s:
+                raise ConfigError(f"--set {s!r}: expected field=value")
+            k, v = s.split("=", 1)
+            if k not in MeanShiftConfig.model_fields:
+                raise ConfigError(
+                    f"--set {k}: not a meanshift parameter (known: {', '.join(MeanShiftConfig.model_fields)})"
+                )
+            overrides[k] = parse_value(v, MeanShiftConfig.model_fields[k].annotation)
+        rows = []
+        for sc in scene:
+            if sc not in SCENE_TRACKERS:
+                raise ConfigError(f"unknown scene {sc!r}; choose from {', '.join(SCENE_TRACKERS)}")
+            packets, truth, raw = simulated(sc, objects, seed, cache)
+            n = sum(len(p.events) for p in packets)
+            best = float("inf")
+            for _ in range(repeat):
+                out, dt = track_packets(sc, packets, truth, overrides)
+                best = min(best, dt)
+            score = score_tracking(out, truth)
+            rows.append(BenchRow(f"track {sc}", "evsort meanshift", n, best, extra={
+                "recall": score.recall, "precision": score.precision, "centre_rms_px": score.centre_rms_px,
+                "id_switches": score.identity_switches, "span_start_err_ms": score.span_start_error_us / 1000,
+                "span_end_err_ms": score.span_end_error_us / 1000, "objects": score.truth_objects,
+            }))
+        emit(rows, as_json, title="tracking (after the background-activity filter)")

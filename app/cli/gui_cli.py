@@ -1,0 +1,191 @@
+"""``evsort gui [FILE]``, ``evsort view FILE --rerun`` and ``evsort bench gui``."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def _qt_app(headless: bool):
+    try:
+        from ..gui.application import qt_application
+    except ImportError as e:  # the [gui] extra is missing
+        from evsort.inspection.errors import ConfigError
+
+        raise ConfigError(f"the GUI needs the [gui] extra (pip install 'evsort[gui]'): {e}") from None
+    return qt_application(headless)
+
+
+def _first_run_demo() -> Path | None:
+    """The free-fall demo recording, opened when the program starts for the first time."""
+    from evsort.inspection.errors import ConfigError
+
+    try:
+        from evsort.datasets import demo
+
+        return demo.path("freefall")
+    except (ImportError, ConfigError):
+        return None
+
+
+def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None) -> Path:
+    """Render ``window`` (with a recording open) at ``at_ms`` after the first event and save a PNG."""
+    from evsort.inspection.errors import ConfigError
+
+    first = window.wait_frame(timeout_ms=60_000)
+    if first is None:
+        raise ConfigError(getattr(window, "last_error", None) or "the player showed nothing (see the status bar)")
+    if mode is not None:
+        i = window.mode_box.findData(mode)
+        if i < 0:
+            raise ConfigError(f"--view {mode!r}: known views are events, time_surface, recency, frame")
+        window.mode_box.setCurrentIndex(i)
+    window.wait_scan()
+    t_first = window._t_first()
+    if at_ms is not None:
+        target = int(t_first + at_ms * 1000)
+        window.seek(target)
+        window.wait_frame(lambda vf: vf.t_us is not None and (vf.t_us >= target - 1000 or vf.ended))
+    else:
+        window.step()
+        window.wait_frame()
+    window.wait_frame(timeout_ms=300)  # let the last overlays settle
+    return window.grab_png(out)
+
+
+def register(app: typer.Typer) -> None:
+    from . import main
+
+    @app.command("gui")
+    def gui(
+        file: Optional[Path] = typer.Argument(None, help="Recording to open (any readable format)."),
+        config: Optional[str] = typer.Option(
+            None, "--config", "-c", help="Pipeline preset name or TOML file (default: the last one used)."
+        ),
+        shot: Optional[Path] = typer.Option(
+            None, "--screenshot", help="Render the window to this PNG and exit (headless)."
+        ),
+        at_ms: Optional[float] = typer.Option(
+            None, "--at-ms", help="With --screenshot: time to show, ms after the first event."
+        ),
+        view: Optional[str] = typer.Option(
+            None, "--view", help="With --screenshot: events, time_surface, recency or frame."
+        ),
+        size: str = typer.Option("1400x900", "--size", help="With --screenshot: window size WxH."),
+        settings: Optional[Path] = typer.Option(
+            None, "--settings", help="Keep settings in this ini file instead of the user's."
+        ),
+    ):
+        """The desktop program: play a recording through a pipeline, inspect and label objects."""
+        from evsort.inspection.errors import ConfigError
+
+        if shot is not None and file is None:
+            raise ConfigError("--screenshot needs a FILE to show")
+        qapp = _qt_app(headless=shot is not None)
+        from ..gui.main_window import MainWindow, settings_for
+
+        if shot is not None and settings is None:
+            # the user's current pipeline, but a headless run leaves the user's settings (layout, recent files) alone
+            config = config or settings_for().value("last_preset", None)
+            settings = Path(tempfile.mkdtemp(prefix="evsort-gui-")) / "settings.ini"
+        win = MainWindow(settings_for(str(settings) if settings else None), config=config)
+        if shot is not None:
+            try:
+                w, h = (int(v) for v in size.lower().split("x"))
+            except ValueError:
+                raise ConfigError(f"--size {size!r}: expected WxH, e.g. 1400x900") from None
+            win.resize(w, h)
+        win.show()
+        if file is None and shot is None and not win.recent_files():
+            file = _first_run_demo()
+        if file is not None and not win.open_file(file):
+            if shot is not None:
+                win.close()
+                raise ConfigError(win.last_error)
+        if shot is not None:
+            try:
+                out = screenshot(win, shot, at_ms, view)
+            finally:
+                win.close()
+            print(f"wrote {out}")
+            return
+        qapp.exec()
+
+    @app.command("view")
+    def view(
+        file: Path = typer.Argument(..., help="Recording to log."),
+        config: str = typer.Option("freefall", "--config", "-c", help="Pipeline preset name or TOML file."),
+        rerun: bool = typer.Option(False, "--rerun", help="Log to rerun (spawn a viewer, or --save to a file)."),
+        save: Optional[Path] = typer.Option(None, "--save", help="Write the rerun recording to this .rrd file."),
+        max_points: int = typer.Option(
+            500_000, "--max-points-per-s", help="Events per second of stream time logged at most."
+        ),
+        set_: list[str] = typer.Option([], "--set", help="Override a parameter: STAGE.FIELD=VALUE (repeatable)."),
+    ):
+        """Run a pipeline over a recording and show it in rerun: events, frames, ROI boxes, tracks, rates."""
+        from evsort.inspection.errors import ConfigError
+        from evsort.inspection.io import open_recording
+        from evsort.inspection.pipeline import Pipeline
+        from evsort.inspection.rerun_log import RerunLogger, can_spawn_viewer, log_run
+        from evsort.inspection.runner import Runner
+
+        if not rerun:
+            raise ConfigError("evsort view logs to rerun: give --rerun (and --save FILE.rrd where no viewer can open)")
+        spawn = save is None
+        if spawn and not can_spawn_viewer():
+            raise ConfigError("no rerun viewer can open here (no display or no `rerun` program); give --save out.rrd")
+        pipe = Pipeline.load(config)
+        pipe.apply_overrides(set_)
+        reader = open_recording(file)
+        logger = RerunLogger(Path(file).name, reader.info.width, reader.info.height, save=save, spawn=spawn,
+                             max_points_per_s=max_points)
+        runner = Runner(pipe)
+        log_run(runner, reader, logger)
+        st = runner.stats
+        print(f"logged {st.packets} packets, {logger.logged_points} event points, {logger.logged_objects} objects"
+              + (f" to {save}" if save else " to the viewer"))
+
+    @main.bench_app.command("gui")
+    def bench_gui(
+        rate: float = typer.Option(2e6, "--rate", help="Event rate of the synthetic recording (events/s)."),
+        seconds: float = typer.Option(3.0, "--seconds", help="Wall time to play."),
+        speed: float = typer.Option(1.0, "--speed", help="Playback speed."),
+        config: str = typer.Option("freefall", "--config", "-c", help="Pipeline preset name or TOML file."),
+        size: str = typer.Option("640x480", "--sensor", help="Sensor size WxH of the synthetic recording."),
+        json_out: bool = typer.Option(False, "--json", help="Print JSON rows."),
+    ):
+        """Event-loop stalls of the window while it plays a recording at RATE events/s (max and 95th percentile, ms)."""
+        from evsort.inspection.synthetic_recording import write_synthetic
+
+        from ..bench.rows import BenchRow, emit
+        from ..gui.main_window import MainWindow, settings_for
+        from ..gui.stall_bench import measure_stalls
+
+        w, h = (int(v) for v in size.lower().split("x"))
+        tmp = Path(tempfile.mkdtemp(prefix="evsort-bench-gui-"))
+        n = int(rate * seconds * max(speed, 1.0) * 1.2)
+        path = write_synthetic(tmp / "bench.h5", n, width=w, height=h, rate_hz=rate)
+        _qt_app(headless=True)
+        win = MainWindow(settings_for(str(tmp / "settings.ini")), config=config)
+        win.resize(1400, 900)
+        win.show()
+        try:
+            r = measure_stalls(win, path, seconds=seconds, speed=speed)
+        finally:
+            win.close()
+            path.unlink(missing_ok=True)
+        row = BenchRow(
+            f"gui playback {rate / 1e6:g} Mev/s x{speed:g} ({config})",
+            "evsort gui",
+            r["events_processed"],
+            r["wall_s"],
+            extra={
+                k: round(v, 3) if isinstance(v, float) else v
+                for k, v in r.items()
+                if k not in ("wall_s", "events_processed")
+            },
+        )
+        emit([row], json_out, title="GUI responsiveness")

@@ -1,0 +1,266 @@
+"""The processing thread: plays a recording through the pipeline and hands rendered views to the UI.
+
+The UI thread never reads a file or runs a stage. It posts commands (play,
+pause, step, seek, speed, pipeline edits) to :class:`PlayerThread`; the thread
+applies them between packets — so a stage is never edited while it processes —
+and sends back a :class:`ViewFrame` at most ``fps`` times a second, and only
+when the UI has drawn the previous one (no queue of stale pictures builds up).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from PySide6.QtCore import QThread, Signal
+
+from evsort.inspection.errors import EvsortError
+from evsort.inspection.playback import MeterSnapshot, Playback
+
+__all__ = ["ViewFrame", "PlayerThread", "ScanThread", "MIN_SPEED", "MAX_SPEED"]
+
+MIN_SPEED = 0.01
+MAX_SPEED = 10.0
+
+
+@dataclass
+class ViewFrame:
+    """One picture of the player and the facts shown around it."""
+
+    t_us: int | None
+    t_first: int | None
+    mode: str
+    image: np.ndarray
+    events_shown: int
+    events_raw: int
+    playing: bool
+    ended: bool
+    meters: MeterSnapshot
+    samples: list = field(default_factory=list)
+    hot_pixels: np.ndarray | None = None
+    error: str | None = None
+
+
+class PlayerThread(QThread):
+    """Owns the :class:`Playback`; everything touching the pipeline's stages happens here."""
+
+    frame_ready = Signal(object)  # ViewFrame
+    edit_done = Signal(object, object)  # (tag, error message or None)
+    failed = Signal(str)
+
+    def __init__(self, playback: Playback, *, fps: float = 30.0, parent=None):
+        super().__init__(parent)
+        self.playback = playback
+        self.fps = fps
+        self.mode = "events"
+        self.speed = 1.0
+        self.playing = False
+        self._commands: queue.Queue = queue.Queue()
+        self._drawn = threading.Event()
+        self._drawn.set()
+        self._stop = False
+        self._dirty = True
+
+    # called from the UI thread --------------------------------------------------------
+    def post(self, name: str, *args) -> None:
+        self._commands.put((name, args))
+
+    def play(self) -> None:
+        self.post("play")
+
+    def pause(self) -> None:
+        self.post("pause")
+
+    def step(self) -> None:
+        self.post("step")
+
+    def seek(self, t_us: int) -> None:
+        self.post("seek", int(t_us))
+
+    def set_speed(self, speed: float) -> None:
+        self.post("speed", float(speed))
+
+    def set_mode(self, mode: str) -> None:
+        self.post("mode", mode)
+
+    def set_accumulation(self, us: int) -> None:
+        self.post("accumulation", int(us))
+
+    def edit(self, fn: Callable, tag=None) -> None:
+        """Run ``fn(pipeline)`` between packets, then show the displayed time again with the change."""
+        self.post("edit", fn, tag)
+
+    def call(self, fn: Callable) -> None:
+        """Run ``fn(playback)`` in this thread (no re-processing)."""
+        self.post("call", fn)
+
+    def drawn(self) -> None:
+        """The UI has drawn the last frame; the next one may come."""
+        self._drawn.set()
+
+    def stop(self) -> None:
+        self._stop = True
+        self._commands.put(("noop", ()))
+        self.wait(5000)
+
+    # the thread ---------------------------------------------------------------------------
+    def _apply(self, name: str, args: tuple) -> None:
+        pb = self.playback
+        if name == "play":
+            if pb.ended:
+                pb.restart(None)
+            self.playing = True
+            self._last_wall = time.perf_counter()
+        elif name == "pause":
+            self.playing = False
+        elif name == "step":
+            self.playing = False
+            pb.step()
+        elif name == "seek":
+            pb.seek(args[0])
+            self._last_wall = time.perf_counter()
+        elif name == "speed":
+            self.speed = min(MAX_SPEED, max(MIN_SPEED, args[0]))
+        elif name == "mode":
+            self.mode = args[0]
+        elif name == "accumulation":
+            pb.accumulator.set_accumulation(args[0])
+            pb.changed()
+        elif name == "edit":
+            fn, tag = args
+            try:
+                fn(pb.pipeline)
+            except EvsortError as e:
+                self.edit_done.emit(tag, str(e))
+            else:
+                pb.changed()
+                self.edit_done.emit(tag, pb.error)
+        elif name == "call":
+            args[0](pb)
+        self._dirty = True
+
+    def _frame(self) -> ViewFrame:
+        pb = self.playback
+        acc = pb.accumulator
+        return ViewFrame(
+            t_us=pb.t_display, t_first=pb.t_first, mode=self.mode, image=acc.render(self.mode),
+            events_shown=acc.window_count(),
+            events_raw=pb.raw_events_in_window(), playing=self.playing, ended=pb.ended, meters=pb.meters(),
+            samples=pb.take_samples(), hot_pixels=pb.hot_pixels(), error=pb.error,
+        )
+
+    def run(self) -> None:  # noqa: D401 - QThread entry point
+        pb = self.playback
+        period = 1.0 / self.fps
+        self._last_wall = time.perf_counter()
+        last_emit = 0.0
+        try:
+            pb.advance_to(None)
+            while not self._stop:
+                timeout = 0.002 if self.playing else 0.05
+                try:
+                    name, args = self._commands.get(timeout=timeout)
+                    self._apply(name, args)
+                    while True:  # take every waiting command before drawing
+                        name, args = self._commands.get_nowait()
+                        self._apply(name, args)
+                except queue.Empty:
+                    pass
+                if self._stop:
+                    break
+                if self.playing:
+                    now = time.perf_counter()
+                    dt = now - self._last_wall
+                    self._last_wall = now
+                    t = pb.t_display if pb.t_display is not None else (pb.t_first or 0)
+                    pb.advance_to(int(t + dt * self.speed * 1e6), deadline_s=now + 0.8 * period)
+                    self._dirty = True
+                    if pb.ended or pb.error:
+                        self.playing = False
+                now = time.perf_counter()
+                if self._dirty and self._drawn.is_set() and (now - last_emit >= period or not self.playing):
+                    self._drawn.clear()
+                    self._dirty = False
+                    last_emit = now
+                    self.frame_ready.emit(self._frame())
+        except Exception as e:  # a broken reader or stage: tell the UI, keep the window alive
+            self.playing = False
+            msg = str(e) if isinstance(e, EvsortError) else f"{type(e).__name__}: {e}"
+            self.failed.emit(msg)
+        finally:
+            try:
+                pb.close()  # here, in the thread that opened the reader
+            except Exception:  # closing a broken reader must not hide the error reported above
+                pass
+
+
+class ScanThread(QThread):
+    """Reads the recording once for the timeline: first/last time and event rate per bin."""
+
+    scanned = Signal(object)  # dict(t_first, t_last, bin_us, counts, events, frames)
+    progress = Signal(object)  # the same dict for the part read so far (long files fill the timeline as they go)
+    failed = Signal(str)
+
+    PROGRESS_S = 1.0
+
+    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None):
+        super().__init__(parent)
+        self.open_reader = open_reader
+        self.bin_us = int(bin_us)
+        self._stop = False
+
+    def stop(self) -> None:
+        self._stop = True
+        self.wait(5000)
+
+    def run(self) -> None:
+        try:
+            reader = self.open_reader()
+            counts = np.zeros(0, np.int64)
+            t_first = t_last = None
+            total = frames = 0
+            last_progress = time.perf_counter()
+            try:
+                for chunk in reader.chunks():
+                    if self._stop:
+                        return
+                    if chunk.frames is not None:
+                        frames += len(chunk.frames)
+                    ev = chunk.events
+                    if not len(ev):
+                        continue
+                    if t_first is None:
+                        t_first = int(ev.t[0])
+                    t_last = int(ev.t[-1])
+                    bins = (ev.t - t_first) // self.bin_us
+                    c = np.bincount(bins)
+                    if c.shape[0] > counts.shape[0]:
+                        counts = np.concatenate([counts, np.zeros(c.shape[0] - counts.shape[0], np.int64)])
+                    counts[: c.shape[0]] += c
+                    total += len(ev)
+                    now = time.perf_counter()
+                    if now - last_progress > self.PROGRESS_S:
+                        last_progress = now
+                        self.progress.emit(
+                            dict(
+                                t_first=t_first,
+                                t_last=t_last,
+                                bin_us=self.bin_us,
+                                counts=counts.copy(),
+                                events=total,
+                                frames=frames,
+                            )
+                        )
+            finally:
+                close = getattr(reader, "close", None)
+                if close:
+                    close()
+            self.scanned.emit(
+                dict(t_first=t_first, t_last=t_last, bin_us=self.bin_us, counts=counts, events=total, frames=frames)
+            )
+        except Exception as e:
+            self.failed.emit(str(e) if isinstance(e, EvsortError) else f"{type(e).__name__}: {e}")

@@ -1,5 +1,0 @@
-import sys
-
-from evsort.inspection.cli.main import main
-
-sys.exit(main())

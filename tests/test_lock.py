@@ -1,0 +1,53 @@
+"""The lock (packaging/constraints.txt) pins every dependency, inside pyproject.toml's ranges."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name
+from packaging.version import Version
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _pins() -> dict[str, Version]:
+    pins = {}
+    for line in (REPO / "packaging" / "constraints.txt").read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            name, _, version = line.partition("==")
+            assert version, f"constraints.txt: {line!r} is not an exact pin (name==version)"
+            pins[canonicalize_name(name)] = Version(version)
+    return pins
+
+
+def _requirements() -> list[tuple[str, Requirement]]:
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    out = [("dependencies", Requirement(r)) for r in project["dependencies"]]
+    for extra, reqs in project["optional-dependencies"].items():
+        out += [(f"[{extra}]", Requirement(r)) for r in reqs]
+    return out
+
+
+def test_every_dependency_is_pinned_inside_its_range():
+    pins = _pins()
+    problems = []
+    for where, req in _requirements():
+        if req.marker is not None and not req.marker.evaluate({"extra": ""}):
+            continue
+        name = canonicalize_name(req.name)
+        if name not in pins:
+            problems.append(f"{where} {req}: not in the lock")
+        elif not req.specifier.contains(pins[name], prereleases=True):
+            problems.append(f"{where} {req}: the lock pins {pins[name]}")
+        for extra in req.extras:  # dask[distributed] -> distributed
+            if extra == "distributed" and "distributed" not in pins:
+                problems.append(f"{where} {req}: distributed not in the lock")
+    assert problems == []
+
+
+def test_torch_is_pinned_to_the_cpu_build_on_disk():
+    """2.13.0 is the CPU build these machines hold; a newer torch pulls a multi-GB CUDA build."""
+    assert _pins()["torch"] == Version("2.13.0")
