@@ -37,9 +37,14 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Optional
+
+import typer
 
 #: What ``evsort simulate`` makes when no input is given (8,210,924 events in 1.437 s).
-SIMULATE_ARGS = ("--scene", "conveyor", "--objects", "16", "--seed", "1", "--param", "belt_contrast=0.15", "--no-frames")
+SIMULATE_ARGS = (
+    "--scene", "conveyor", "--objects", "16", "--seed", "1", "--param", "belt_contrast=0.15", "--no-frames",
+)
 TASK = "read+stc k=1+write aedat4"
 
 #: The peer: dv-processing's whole process (a script of its own, run as ``python -c``).
@@ -72,7 +77,9 @@ print(n_in, n_out)
 
 def default_input(progress: Callable[[str], None] = lambda s: None) -> Path:
     """The simulated recording in the user's cache folder, made by ``evsort simulate`` when missing."""
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "evsort" / "bench"
+    from evsort.inspection.user_dirs import user_cache_dir
+
+    base = user_cache_dir() / "bench"
     path = base / ("e2e_conveyor_" + "_".join(a.lstrip("-").replace("=", "") for a in SIMULATE_ARGS[1:]) + ".aedat4")
     if path.exists():
         return path
@@ -92,7 +99,7 @@ def _evsort_command() -> list[str]:
     script = Path(sys.executable).with_name("evsort")
     if script.exists():
         return [str(script)]
-    return [sys.executable, "-m", "evsort.inspection"]
+    return [sys.executable, "-m", "evsort.app"]
 
 
 def _child_env() -> dict:
@@ -137,8 +144,9 @@ def _measure(cmd: list[str], env: dict) -> dict:
 def e2e_rows(src: Path, *, repeat: int = 5, dt_us: int = 500, peers: bool = True,
              progress: Callable[[str], None] = lambda s: None) -> list:
     """Time both whole processes on ``src`` (see the module docstring); one row per implementation."""
-    from evsort.inspection.bench import BenchRow
     from evsort.inspection.io import open_recording
+
+    from .rows import BenchRow
 
     with open_recording(src) as reader:
         n_events = reader.info.event_count
@@ -167,7 +175,8 @@ def e2e_rows(src: Path, *, repeat: int = 5, dt_us: int = 500, peers: bool = True
             for name in names if i % 2 == 0 else names[::-1]:
                 r = _measure(sides[name], env)
                 runs[name].append(r)
-                progress(f"{name} run {i + 1}/{repeat}: {r['wall']:.3f} s wall, {r['cpu']:.3f} s CPU, {r['peak_mib']:.0f} MiB")
+                progress(f"{name} run {i + 1}/{repeat}: {r['wall']:.3f} s wall, {r['cpu']:.3f} s CPU, "
+                         f"{r['peak_mib']:.0f} MiB")
         for name, path in (("evsort", out_ev), ("dv-processing", out_dv)):
             if name in sides:
                 with open_recording(path) as reader:
@@ -190,3 +199,31 @@ def e2e_rows(src: Path, *, repeat: int = 5, dt_us: int = 500, peers: bool = True
         for r in rows:
             r.extra["x_dv"] = round(dv_wall / r.seconds, 3)
     return rows
+
+
+def register(app: typer.Typer) -> None:
+    from ..cli import main
+
+    @main.bench_app.command("e2e")
+    def bench_e2e(
+        input: Optional[Path] = typer.Option(
+            None, "--input", "-i", help="AEDAT4 recording to filter (default: simulated, kept in the user cache)."
+        ),
+        repeat: int = typer.Option(5, "--repeat", min=1, help="Measured runs of each side (median)."),
+        dt_us: int = typer.Option(500, "--dt-us", min=2, help="dv-processing's window; evsort runs with dt_us - 1."),
+        no_peers: bool = typer.Option(False, "--no-peers", help="Skip dv-processing."),
+        as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
+    ):
+        """Whole process read AEDAT4 -> STC k=1 -> write AEDAT4: evsort filter next to dv-processing."""
+        import sys
+
+        from evsort.inspection.errors import FormatError
+
+        from .rows import emit
+
+        say = (lambda s: print(s, file=sys.stderr, flush=True)) if not as_json else (lambda s: None)
+        src = input if input is not None else default_input(say)
+        if not src.is_file():
+            raise FormatError(src, "no such file")
+        emit(e2e_rows(src, repeat=repeat, dt_us=dt_us, peers=not no_peers, progress=say), as_json,
+             title=f"evsort bench e2e ({src.name})")

@@ -110,6 +110,10 @@ BENCH: dict[str, tuple[tuple[str, ...], str]] = {
         "Simulator throughput: wall time and objects per second to render recordings of N objects (events kept "
         "in memory, not written).",
     ),
+    "e2e": (
+        ("evsort.app.bench.e2e",),
+        "Whole process read AEDAT4 -> STC k=1 -> write AEDAT4: evsort filter next to dv-processing.",
+    ),
     "gui": (
         ("evsort.app.cli.gui_cli",),
         "Event-loop stalls of the window while it plays a recording at RATE events/s (max and 95th percentile, ms).",

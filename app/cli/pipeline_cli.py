@@ -121,6 +121,7 @@ def filter_file(
 
     from evsort.inspection.events import Events, RecordingChunk
     from evsort.inspection.io import open_writer
+    from evsort.inspection.io.background import BackgroundWriter
     from evsort.inspection.pipeline import Pipeline
     from evsort.inspection.runner import Runner
 
@@ -148,7 +149,10 @@ def filter_file(
     with ExitStack() as stack:
         reader = stack.enter_context(open_reader(src, in_format, repair))
         try:
-            writer = open_writer(dst, reader.width, reader.height, out_format, metadata=dict(reader.info.metadata))
+            # encoding and compressing in a thread of its own overlap the reading and filtering
+            writer = BackgroundWriter(
+                open_writer(dst, reader.width, reader.height, out_format, metadata=dict(reader.info.metadata))
+            )
         except OSError as e:
             raise FormatError(dst, f"cannot create: {e.strerror or e}") from None
         keep = [k for k in _SIDE_STREAMS if k in writer.streams]
@@ -169,7 +173,6 @@ def filter_file(
                 writer.write(chunk)
             except OSError as e:
                 raise FormatError(dst, f"write failed: {e.strerror or e}") from None
-            report.events_out += len(chunk.events)
             parts, pending = [], 0
 
         try:
@@ -193,12 +196,14 @@ def filter_file(
                     flush()
         except EvsortError as e:
             _fill(report, runner, reader)
+            report.events_out = writer.events_written
             report.error = str(e)
             e.report = report
             raise
         except OSError as e:  # the writer's close can fail too
             raise FormatError(dst, f"write failed: {e.strerror or e}") from None
         _fill(report, runner, reader)
+        report.events_out = writer.events_written
     return report
 
 
@@ -436,6 +441,9 @@ def filter_cmd(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
 ):
     """Run a pipeline's filter stages over a recording and write the filtered events."""
+    from evsort.inspection.numba_start import quick_start
+
+    quick_start()  # before the first kernel loads: this process only runs cached kernels
     from ._reading import print_error, progress_enabled
 
     try:

@@ -12,8 +12,8 @@ until one is taken. The caller must not change a chunk's columns after handing
 it over (``evsort filter`` hands over freshly concatenated chunks).
 
 A failure of the wrapped writer (a full disk, an event outside the sensor) is
-raised by the next ``write`` or by ``close``; chunks handed over after the failed
-one are dropped. ``close`` waits for the queue to drain, then closes the wrapped
+raised by every later ``write``, or by ``close`` when no ``write`` raised it;
+chunks handed over after the failed one are dropped. ``close`` waits for the queue to drain, then closes the wrapped
 writer in the calling thread — also after a failure, so the file is left
 readable with everything written before it.
 """
@@ -23,8 +23,8 @@ from __future__ import annotations
 import queue
 import threading
 
-from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.io.base import Writer
+from ..events import Events, RecordingChunk
+from .base import Writer
 
 __all__ = ["BackgroundWriter"]
 
@@ -52,8 +52,11 @@ class BackgroundWriter:
             raise ValueError("depth must be at least 1")
         self.writer = writer
         self._queue: queue.Queue = queue.Queue(maxsize=depth)
-        self._error: BaseException | None = None
+        self._error: BaseException | None = None  # the first failure; the worker drops what follows
+        self._reported = False
         self._closed = False
+        #: events of the chunks the wrapped writer has taken so far (a failed chunk not counted)
+        self.events_written = 0
         self._thread = threading.Thread(target=self._work, name=f"evsort-writer-{writer.format}", daemon=True)
         self._thread.start()
 
@@ -70,13 +73,14 @@ class BackgroundWriter:
                 continue  # drop what came after a failure; close() reports it
             try:
                 self.writer.write(chunk)
+                self.events_written += len(chunk.events) if isinstance(chunk, RecordingChunk) else len(chunk)
             except BaseException as e:  # noqa: BLE001 - handed to the caller's thread, raised there
                 self._error = e
 
     def _raise_error(self) -> None:
-        err, self._error = self._error, None
-        if err is not None:
-            raise err
+        if self._error is not None:
+            self._reported = True
+            raise self._error
 
     def write(self, chunk: RecordingChunk | Events) -> None:
         """Hand ``chunk`` to the worker; raises a failure of an earlier chunk."""
@@ -95,7 +99,8 @@ class BackgroundWriter:
         try:
             self.writer.close()
         finally:
-            self._raise_error()
+            if not self._reported:
+                self._raise_error()
 
     def __enter__(self):
         return self
