@@ -13,8 +13,8 @@ import numpy as np
 from ...events import Events, Frames, Imu, RecordingChunk, Triggers
 from .._columns import POOL
 from ._flatbuffers import root_error
-from ._info import StreamDecl
 from ._schema import DecodedFrame, unpack_event_packet
+from .fastpath._info import StreamDecl
 
 #: a chunk without events is still handed on once it holds this much frame data or this many samples
 MAX_SIDE_BYTES = 64 << 20
@@ -121,7 +121,7 @@ class PendingChunk:
         return None
 
     def absorb_run(self, k: int, last: int, bad: bool, rec_at: np.ndarray, rec_k: np.ndarray) -> None:
-        """Take over what :func:`~._event_runs.run_event_packets` unpacked into the columns."""
+        """Take over what :func:`~.fastpath._event_runs.unpack_packets` unpacked into the columns."""
         if len(rec_at):
             if self.first_offset is None:
                 self.first_offset = int(rec_at[0])

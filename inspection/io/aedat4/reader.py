@@ -15,10 +15,8 @@ when the table is small and has those fields.
 from __future__ import annotations
 
 import io
-import mmap
 import os
 import struct
-from collections import deque
 from typing import Iterator
 
 import numpy as np
@@ -26,46 +24,23 @@ import numpy as np
 from ...errors import ConfigError
 from ...events import RecordingChunk
 from ..base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
-from . import _info_scan as scan
 from . import _lz4frame
 from ._codec import COMPRESSION_NAMES, CodecError, Decompressor
-from ._event_runs import (
-    ENTRY_FIELDS,
-    INFLATE_BAD_HEADER,
-    INFLATE_BLOCK_END,
-    INFLATE_DATA_END,
-    INFLATE_NO_ROOM,
-    INFLATE_SLAB_FULL,
-    KIND_EVENTS,
-    KIND_SIDE,
-    KIND_SKIP,
-    KIND_UNDECLARED,
-    UNPACK_BAD_PACKET,
-    UNPACK_FULL,
-    UNPACK_SIDE,
-    inflate_packets,
-    unpack_packets,
-)
-from ._flatbuffers import FlatbufferError, root_error
-from ._header_scan import MAGIC, MORE_BYTES, scan_header
-from ._info import KNOWN_TYPES, StreamDecl, parse_info, scanned_rows, streams_from_rows
-from ._lz4frame import FRAME_ERROR, FRAME_TRAILING, FrameDecoder
+from ._flatbuffers import FlatbufferError
 from ._pending import PendingChunk
 from ._prefetch import ordered_map, prefetch
 from ._schema import (
     data_table_totals,
     decode_frame,
-    decode_header,
     decode_imu,
     decode_triggers,
     lz4_data_table_totals,
 )
+from .fastpath import EventPaths, HeaderPaths
+from .fastpath._header_scan import MAGIC
+from .fastpath._info import KNOWN_TYPES, StreamDecl
 
 _PACKET_HEADER = struct.Struct("<ii")
-#: headers longer than this are corrupt, not real (DV's are a few KiB)
-_MAX_HEADER = 64 << 20
-#: bytes read at first for the header (DV's are ~3 KiB; a longer one is read on)
-_HEAD_BYTES = 8 << 10
 #: the data table is read up front only when at most this large
 _MAX_TABLE = 16 << 20
 #: data sections at least this long are read and decompressed ahead in a worker thread
@@ -74,55 +49,10 @@ _PREFETCH_MIN_BYTES = 4 << 20
 _PREFETCH_BATCH_BYTES = 1 << 20
 #: at most this many threads decompress packets (when the machine has that many spare cores)
 _MAX_DECODE_THREADS = 4
-#: file bytes read at a time when event packets are decoded in runs (a longer packet grows it)
-_RUN_BLOCK_BYTES = 4 << 20
-_MAP_POPULATE = getattr(mmap, "MAP_POPULATE", 0)  # map the window's pages in one go (Linux)
-#: decompressed packets per slab: bytes (a longer packet grows it) and entries
-_RUN_SLAB_BYTES = 1 << 20
-_RUN_SLAB_ENTRIES = 2048
-#: packet records (offset, first event) an unpack call returns at most
-_RUN_RECORDS = 4096
-#: stream ids index a table in the run kernel; files with larger ids are read packet by packet
-_MAX_RUN_STREAM_ID = 1 << 16
-
-
-#: slabs handed back by finished reads, for the next read (fresh pages cost a fault each);
-#: a deque's append and pop are atomic, so threads may share it
-_SPARE_SLABS: deque = deque(maxlen=4)
-
-
-class _Slab:
-    """Decompressed packets (``data``) and their ``entries`` (see :data:`ENTRY_FIELDS`)."""
-
-    __slots__ = ("data", "entries", "used", "n")
-
-    def __init__(self, nbytes: int, n_entries: int):
-        self.data = np.empty(nbytes, np.uint8)
-        self.entries = np.empty((n_entries, ENTRY_FIELDS), np.int64)
-        self.used = self.n = 0
-
-
-def _map_window(fileno: int, length: int, offset: int) -> mmap.mmap:
-    """A read-only map of file bytes ``[offset, offset + length)``; its pages loaded at once where the OS can."""
-    if _MAP_POPULATE:
-        return mmap.mmap(fileno, length, offset=offset, flags=mmap.MAP_SHARED | _MAP_POPULATE, prot=mmap.PROT_READ)
-    return mmap.mmap(fileno, length, offset=offset, access=mmap.ACCESS_READ)
-
-
-def _i32_at(block: np.ndarray, i: int) -> int:
-    return int(block[i : i + 4].view("<i4")[0])
-
-
-def _frame_reason(outcome: int, result: int) -> str:
-    if outcome == FRAME_ERROR:
-        return FrameDecoder.reason(result % (1 << 64))
-    if outcome == FRAME_TRAILING:
-        return f"{result} bytes follow the LZ4 frame"
-    return "frame is truncated"
 
 
 @register_reader
-class Aedat4Reader(Reader):
+class Aedat4Reader(HeaderPaths, EventPaths, Reader):
     """Read AEDAT 4.0: events, frames, IMU samples and triggers of one camera.
 
     The first stream of each type (EVTS, FRME, IMUS, TRIG) is read; further
@@ -182,53 +112,6 @@ class Aedat4Reader(Reader):
     @classmethod
     def sniff(cls, head: bytes, path) -> bool:
         return head.startswith(MAGIC)
-
-    def _read_header(self, f) -> None:
-        """The header's fields and streams: in one compiled pass when it is clean, else checked step by step."""
-        head = self.sniffed_head
-        if head is None:
-            head = f.read(_HEAD_BYTES)
-        fields = np.empty(5, np.int64)
-        rows = np.empty((scan.MAX_STREAMS, scan.COLUMNS), np.int64)
-        n = scan_header(np.frombuffer(head, np.uint8), _MAX_HEADER, fields, rows)
-        if n == MORE_BYTES and len(head) == _HEAD_BYTES:  # a long header: read the rest of it
-            head += f.read(len(MAGIC) + 4 + int(fields[0]) - len(head))
-            n = scan_header(np.frombuffer(head, np.uint8), _MAX_HEADER, fields, rows)
-        if n < 0:
-            f.seek(0)
-            return self._read_header_checked(f)
-        length, code, table_pos, a, b = fields.tolist()
-        try:
-            streams = streams_from_rows(scanned_rows(head[a:b].decode("ascii"), rows, n))
-        except ValueError as e:
-            raise self.error(f"header: {e}", offset=len(MAGIC) + 4) from None
-        self._take_header(code, table_pos, streams, len(MAGIC) + 4 + length)
-
-    def _read_header_checked(self, f) -> None:
-        head = f.read(len(MAGIC) + 4)
-        if not head:
-            raise self.error("file is empty", offset=0)
-        if not head.startswith(MAGIC[: len(head)]) or len(head) < len(MAGIC):
-            if head.startswith(MAGIC[: len(head)]):
-                raise self.error("file ends inside the AEDAT4 magic", offset=len(head))
-            raise self.error(f"not an AEDAT 4.0 file: starts with {head[:14]!r}, expected {MAGIC!r}", offset=0)
-        if len(head) < len(MAGIC) + 4:
-            raise self.error("file ends before the header length", offset=len(head))
-        (n,) = struct.unpack_from("<i", head, len(MAGIC))
-        if n < 8 or n > _MAX_HEADER:
-            raise self.error(f"header length {n} is implausible (corrupt header)", offset=len(MAGIC))
-        body = f.read(n)
-        if len(body) < n:
-            raise self.error(f"file ends inside the {n}-byte header (truncated)", offset=len(head) + len(body))
-        try:
-            code, table_pos, xml = decode_header(body)
-        except FlatbufferError as e:
-            raise self.error(f"corrupt IOHeader: {e.reason}", offset=len(head) + e.position) from None
-        try:
-            streams = parse_info(xml)
-        except ValueError as e:
-            raise self.error(f"header: {e}", offset=len(head)) from None
-        self._take_header(code, table_pos, streams, len(head) + n)
 
     def _take_header(self, code: int, table_pos: int, streams: list[StreamDecl], data_start: int) -> None:
         at = len(MAGIC) + 4  # where the IOHeader starts: errors about its content point there
@@ -450,7 +333,7 @@ class Aedat4Reader(Reader):
         ev_decl = self._chosen.get("EVTS")
         ev_total = (self._table_totals or {}).get(ev_decl.id, {}).get("elements") if ev_decl is not None else 0
         pending = PendingChunk(self._width, self._height, self._chosen.get("FRME"), ev_total, MAX_CHUNK_EVENTS)
-        body = self._chunks_by_runs(pending) if self._runs_possible() else self._chunks_by_packet(pending)
+        body = self._event_body(pending)  # the fast path or the checked one (.fastpath)
         try:
             yield from body
         except Exception:
@@ -478,218 +361,6 @@ class Aedat4Reader(Reader):
         return self.error(
             f"{kind} packet of stream {sid}: {e.reason} (byte {e.position} of the decompressed packet)", offset=pos
         )
-
-    def _chunks_by_packet(self, pending: PendingChunk) -> Iterator[RecordingChunk]:
-        """One packet at a time through Python (Zstandard files, or no direct liblz4)."""
-        raw = self._raw_packets()
-        packets = self._packets(raw)
-        try:
-            for pos, sid, kind, buf in packets:
-                if kind == "EVTS":
-                    try:
-                        full, k, n = pending.add_event_packet(buf, pos)
-                        while full is not None:
-                            yield full
-                            full, k, n = pending.add_event_packet(buf, pos, k)
-                    except FlatbufferError as e:
-                        raise self._packet_error(kind, sid, e, pos) from None
-                else:
-                    yield from self._side_packet(pending, kind, sid, buf, pos)
-        finally:
-            close = getattr(packets, "close", None)
-            if close is not None:
-                close()
-            raw.close()  # the file now, not when a garbage collection reaches the generator
-
-    # event packets in runs ------------------------------------------------------------
-    def _runs_possible(self) -> bool:
-        """Whether :meth:`_chunks_by_runs` can read this file (LZ4 or raw packets, small stream ids)."""
-        if self._compression not in (0, 1, 2) or (self._compression and not _lz4frame.available()):
-            return False
-        return min(self._by_id) >= 0 and max(self._by_id) < _MAX_RUN_STREAM_ID
-
-    def _chunks_by_runs(self, pending: PendingChunk) -> Iterator[RecordingChunk]:
-        """Event packets decoded in runs (:mod:`._event_runs`); other packets in Python."""
-        kinds = np.full(max(self._by_id) + 1, KIND_UNDECLARED, np.int8)
-        kinds[list(self._by_id)] = KIND_SKIP
-        names = {}
-        for s in self._chosen.values():
-            if KNOWN_TYPES[s.type] in self._wanted:
-                kinds[s.id] = KIND_EVENTS if s.type == "EVTS" else KIND_SIDE
-                names[s.id] = s.type
-        # one thread: on two cores a decompressing worker thread cost more CPU than it
-        # saved (GIL hand-overs between the two Python loops), and the consumer of the
-        # chunks has the other core; slabs handed back are filled again (no fresh pages)
-        free = _SPARE_SLABS
-        slabs = self._slabs(kinds, free)
-        rec_at = np.empty(_RUN_RECORDS, np.int64)
-        rec_k = np.empty(_RUN_RECORDS, np.int64)
-        width, height = self._width, self._height
-        done = 0
-        try:
-            for slab in slabs:
-                data, entries, i, n = slab.data, slab.entries, 0, slab.n
-                while i < n:
-                    full = pending.columns()
-                    if full is not None:
-                        yield full
-                        continue
-                    outcome, i, k, last, bad, nrec, done, d1, d2 = unpack_packets(
-                        data, entries, i, n, kinds, done, pending.t, pending.x, pending.y, pending.p, pending.k,
-                        width, height, pending.last_t, rec_at, rec_k)
-                    pending.absorb_run(k, last, bad, rec_at[:nrec], rec_k[:nrec])
-                    if outcome == UNPACK_FULL:
-                        full = pending.take()
-                        pending.next_need = d1 - done  # size the next chunk for the rest of this packet
-                        yield full
-                    elif outcome == UNPACK_SIDE:
-                        at, sid, start, size = (int(v) for v in entries[i])
-                        payload = data[start : start + size]
-                        buf = (
-                            self._inflate((at, sid, names[sid], payload))[3] if self._compression else payload.tobytes()
-                        )
-                        yield from self._side_packet(pending, names[sid], sid, buf, at)
-                        i += 1
-                    elif outcome == UNPACK_BAD_PACKET:
-                        at, sid, start, size = (int(v) for v in entries[i])
-                        raise self._packet_error(
-                            "EVTS", sid, root_error(data[start : start + size], b"EVTS", d1, d2), at
-                        )
-                    # UNPACK_RECORDS_FULL: the records are taken; go on
-                free.append(slab)
-        finally:
-            close = getattr(slabs, "close", None)
-            if close is not None:
-                close()
-
-    def _slabs(self, kinds: np.ndarray, free: deque) -> Iterator["_Slab"]:
-        """Slabs of decompressed packets in file order (:func:`inflate_packets`), reusing those in ``free``."""
-        compressed = self._compression != 0
-        if compressed:
-            dec = _lz4frame.thread_decoder()
-            fn, sizes, opts = dec.fn, dec.sizes, dec.opts
-        else:
-            dec, fn, sizes, opts = None, 0, np.zeros(2, np.uint64), np.zeros(4, np.uint32)
-        block = np.empty(0, np.uint8)
-        self._map_failed = False
-        end = self._data_end
-
-        def fresh() -> _Slab:
-            while free:
-                try:
-                    slab = free.popleft()
-                except IndexError:  # another thread took the last one
-                    break
-                if slab.data.shape[0] == _RUN_SLAB_BYTES and slab.entries.shape[0] == _RUN_SLAB_ENTRIES:
-                    return slab  # (a slab grown for a long packet is let go)
-            return _Slab(_RUN_SLAB_BYTES, _RUN_SLAB_ENTRIES)
-
-        with self._open_at_packets() as f:
-            block_at, pos, valid = self._data_start, 0, 0
-            if block_at < end:  # the first window before the first kernel call (one call fewer)
-                block, block_at, pos, valid = self._next_block(f, block, block_at, pos, valid)
-            slab = fresh()
-            slab.used = slab.n = 0
-            while True:
-                outcome, pos, slab.used, slab.n, d1, d2 = inflate_packets(
-                    block, pos, valid, block_at, end, kinds, compressed, fn, dec.ctx if dec else 0, sizes, opts,
-                    slab.data, slab.used, slab.entries, slab.n)
-                at = block_at + pos
-                if outcome == INFLATE_DATA_END:
-                    if slab.n:
-                        yield slab
-                    break
-                if outcome == INFLATE_BLOCK_END:
-                    try:
-                        block, block_at, pos, valid = self._next_block(f, block, block_at, pos, valid)
-                    except Exception:
-                        if slab.n:
-                            yield slab  # what came before the bad spot goes first
-                        raise
-                elif outcome == INFLATE_SLAB_FULL:
-                    if d1 == -1:
-                        dec.renew()  # the frame that did not fit was left half decoded
-                    yield slab
-                    slab = fresh()
-                    slab.used = slab.n = 0
-                elif outcome == INFLATE_NO_ROOM:
-                    if compressed:
-                        dec.renew()
-                    slab.data = np.empty(max(d1, 2 * slab.data.shape[0]), np.uint8)
-                else:
-                    if outcome != INFLATE_BAD_HEADER:
-                        # before the slab goes out: the consumer decodes its frame packets
-                        # with this thread's decoder, which the failed frame left mid-way
-                        dec.renew()
-                    if slab.n:
-                        yield slab
-                    if outcome == INFLATE_BAD_HEADER:
-                        raise self._bad_header(at, d1, d2)
-                    raise self.error(
-                        f"EVTS packet of stream {_i32_at(block, pos)}: LZ4 frame does not decompress: "
-                        f"{_frame_reason(d1, d2)}",
-                        offset=at,
-                    )
-        self._check_after_packets()
-
-    def _next_block(self, f, block: np.ndarray, block_at: int, pos: int, valid: int):
-        """The file bytes from the next packet on: a memory map of the file where it can be had.
-
-        Mapping instead of reading saves copying every byte once (~1.5 ns/event);
-        a window of the file at a time keeps the resident memory bounded.
-        """
-        if self._map_failed:
-            return self._refill(f, block, block_at, pos, valid)
-        at = block_at + pos
-        rest = valid - pos
-        need = 8 + _i32_at(block, pos + 4) if rest >= 8 else 8
-        base = at - at % mmap.ALLOCATIONGRANULARITY
-        length = min(max(_RUN_BLOCK_BYTES, at - base + need), self._data_end - base)
-        if length < at - base + need:
-            raise self.error(
-                f"file ends inside a packet header ({self._data_end - at} of 8 bytes; truncated)", offset=at
-            )
-        try:
-            # a mapped page that the file no longer has would kill the process (SIGBUS),
-            # so a file that shrank since it was opened is an error here, before mapping
-            size_now = os.fstat(f.fileno()).st_size
-            if size_now < base + length:
-                raise self.error(
-                    f"file shrank to {size_now} bytes while being read ({self._size} when opened)", offset=size_now
-                )
-            window = _map_window(f.fileno(), length, base)
-        except (OSError, ValueError, OverflowError, TypeError):
-            self._map_failed = True  # a pipe, a special file, no mmap here: read it instead
-            return self._refill(f, block, block_at, pos, valid)
-        # the array keeps the window mapped; dropping it unmaps
-        return np.frombuffer(window, np.uint8), base, at - base, length
-
-    def _refill(self, f, block: np.ndarray, block_at: int, pos: int, valid: int):
-        """Move the unread rest of ``block`` to its front and read on; grow it for a longer packet."""
-        rest = valid - pos
-        need = 8 + _i32_at(block, pos + 4) if rest >= 8 else 8
-        size = max(need, min(_RUN_BLOCK_BYTES, self._data_end - block_at - pos))
-        if size > block.shape[0] or not block.flags.writeable:
-            grown = np.empty(max(size, block.shape[0]), np.uint8)
-            grown[:rest] = block[pos:valid]
-            block = grown
-        else:
-            block[:rest] = block[pos:valid]
-        block_at += pos
-        want = min(block.shape[0], self._data_end - block_at) - rest
-        if want <= 0 or block_at + rest + want < block_at + need:
-            # only a partial header is left before the end of the packets
-            raise self.error(f"file ends inside a packet header ({rest} of 8 bytes; truncated)", offset=block_at)
-        try:
-            got = f.readinto(memoryview(block)[rest : rest + want])
-        except OSError as e:
-            raise self.error(f"cannot read: {e.strerror or e}", offset=block_at + rest) from None
-        if got < want:
-            raise self.error(
-                f"file ends at byte {block_at + rest + got}, {self._size} expected (truncated while reading)",
-                offset=block_at + rest + got,
-            )
-        return block, block_at, 0, rest + want
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
         offsets = chunk.extra.get("packet_offsets")

@@ -19,7 +19,6 @@ from ...errors import FormatError
 from ...events import Events, RecordingChunk
 from ..base import Writer, register_writer
 from ._codec import COMPRESSION_NAMES, Compressor, compression_code
-from ._info import StreamDecl, build_info
 from ._schema import (
     DATA_TABLE_DTYPE,
     encode_data_table,
@@ -29,6 +28,7 @@ from ._schema import (
     encode_imu,
     encode_triggers,
 )
+from .fastpath._info import StreamDecl, build_info
 from .reader import MAGIC
 
 #: events per EVTS packet (512 KiB uncompressed)

@@ -1,4 +1,4 @@
-"""The compiled header pass (``_header_scan``) against the checked one, on clean and damaged headers."""
+"""The compiled header pass (``fastpath._header_scan``) against the checked one, on clean and damaged headers."""
 
 from __future__ import annotations
 
@@ -10,10 +10,12 @@ import pytest
 from evsort.inspection.errors import FormatError
 from evsort.inspection.events import Events
 from evsort.inspection.io import open_recording
-from evsort.inspection.io.aedat4 import Aedat4Writer, _header_scan
+from evsort.inspection.io.aedat4 import Aedat4Writer
 from evsort.inspection.io.aedat4 import reader as reader_module
-from evsort.inspection.io.aedat4._info import StreamDecl, build_info
 from evsort.inspection.io.aedat4._schema import decode_header, encode_header
+from evsort.inspection.io.aedat4.fastpath import _header_scan
+from evsort.inspection.io.aedat4.fastpath import header as header_module
+from evsort.inspection.io.aedat4.fastpath._info import StreamDecl, build_info
 
 REAL = ["aedat4/davis346_trimmed_eventvisionlib_sample.aedat4", "aedat4/dvxplorer_320x240_tonic_sample.aedat4"]
 
@@ -37,7 +39,7 @@ def _outcome(path, *, fast: bool, monkeypatch):
             calls.append(1)
             return real(*a) if fast else _header_scan.DECLINED
 
-        m.setattr(reader_module, "scan_header", scan)
+        m.setattr(header_module, "scan_header", scan)
         try:
             with reader_module.Aedat4Reader(path) as r:
                 info = r.info
@@ -80,7 +82,7 @@ def test_a_header_longer_than_the_first_read_is_read_on(tmp_path, monkeypatch):
     data = raw[:14] + bytes(header) + raw[18 + n : table_at]
     path = tmp_path / "long.aedat4"
     path.write_bytes(data)
-    assert len(header) > reader_module._HEAD_BYTES
+    assert len(header) > header_module._HEAD_BYTES
     fast = _outcome(path, fast=True, monkeypatch=monkeypatch)
     assert fast[0] == "ok" and fast[-1] == 500, fast
     assert fast == _outcome(path, fast=False, monkeypatch=monkeypatch)

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from evsort.inspection.io.aedat4._info import (
+from evsort.inspection.io.aedat4.fastpath._info import (
     StreamDecl,
     _parsed,
     _scanned,

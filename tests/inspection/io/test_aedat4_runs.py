@@ -1,5 +1,5 @@
 """The AEDAT4 reader's two ways through a file agree: packets decoded in runs by
-kernels (:mod:`evsort.inspection.io.aedat4._event_runs`, LZ4 through liblz4 directly)
+kernels (:mod:`evsort.inspection.io.aedat4.fastpath._event_runs`, LZ4 through liblz4 directly)
 and packets one at a time in Python (python-lz4) — on real and synthetic files,
 across chunk, block and slab boundaries, and on damaged files."""
 
@@ -14,6 +14,7 @@ from evsort.inspection.events import Events, Frames, Imu, RecordingChunk, Trigge
 from evsort.inspection.io._columns import ColumnPool
 from evsort.inspection.io.aedat4 import Aedat4Reader, Aedat4Writer, _lz4frame
 from evsort.inspection.io.aedat4 import reader as reader_module
+from evsort.inspection.io.aedat4.fastpath import events as events_module
 
 pytestmark = pytest.mark.skipif(not _lz4frame.available(), reason="liblz4's frame API is not reachable")
 
@@ -97,10 +98,10 @@ def test_boundaries_of_chunks_blocks_slabs_and_records(tmp_path, monkeypatch):
     path = _write(tmp_path / "small_parts.aedat4", chunk, packet_events=700)
     want = _chunks(path, False, monkeypatch)
     monkeypatch.setattr(reader_module, "MAX_CHUNK_EVENTS", 1000)  # chunks end inside packets
-    monkeypatch.setattr(reader_module, "_RUN_BLOCK_BYTES", 3000)  # packets straddle blocks; longer ones grow it
-    monkeypatch.setattr(reader_module, "_RUN_SLAB_BYTES", 5000)  # slabs hold one packet; bigger ones grow
-    monkeypatch.setattr(reader_module, "_RUN_SLAB_ENTRIES", 3)
-    monkeypatch.setattr(reader_module, "_RUN_RECORDS", 2)
+    monkeypatch.setattr(events_module, "_RUN_BLOCK_BYTES", 3000)  # packets straddle blocks; longer ones grow it
+    monkeypatch.setattr(events_module, "_RUN_SLAB_BYTES", 5000)  # slabs hold one packet; bigger ones grow
+    monkeypatch.setattr(events_module, "_RUN_SLAB_ENTRIES", 3)
+    monkeypatch.setattr(events_module, "_RUN_RECORDS", 2)
     got = _chunks(path, True, monkeypatch)
     assert max(len(c.events) for c in got) <= 1000
     assert Events.concatenate([c.events for c in got], 346, 260) == chunk.events
@@ -229,8 +230,8 @@ def test_a_file_that_shrinks_while_read_is_an_error_not_a_crash(tmp_path, monkey
     """Windows of the file are mapped; a page the file no longer has would kill the process."""
     chunk = _recording(n=40000)
     path = _write(tmp_path / "shrinks.aedat4", chunk, packet_events=700)
-    monkeypatch.setattr(reader_module, "_RUN_BLOCK_BYTES", 20000)
-    monkeypatch.setattr(reader_module, "_RUN_SLAB_BYTES", 20000)  # a slab fills before the file is read
+    monkeypatch.setattr(events_module, "_RUN_BLOCK_BYTES", 20000)
+    monkeypatch.setattr(events_module, "_RUN_SLAB_BYTES", 20000)  # a slab fills before the file is read
     monkeypatch.setattr(reader_module, "MAX_CHUNK_EVENTS", 2000)
     chunks = Aedat4Reader(path).chunks()
     first = next(chunks)

@@ -6,6 +6,7 @@ import threading
 
 import numpy as np
 import pytest
+
 from evsort.inspection.errors import FormatError
 from evsort.inspection.events import Events, RecordingChunk
 from evsort.inspection.io import open_recording, open_writer

@@ -6,7 +6,7 @@ call, bookkeeping: ~20 µs) costs as much as decompressing it. Two kernels take
 over instead, each called once for many packets:
 
 * :func:`inflate_packets` walks the packet headers in a block of the file and
-  decompresses every event packet (LZ4 through liblz4, see :mod:`._lz4frame`,
+  decompresses every event packet (LZ4 through liblz4, see :mod:`.._lz4frame`,
   or stored raw) into a *slab*, listing each in the slab's entries; packets of
   other wanted streams (frames, IMU, triggers) are copied into the slab as they
   are, for Python to decode; packets of other streams are skipped.
@@ -23,10 +23,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ...numba_cache import drop_stale_cache
-from . import _flatbuffers, _lz4frame, _schema
-from ._lz4frame import FRAME_NO_ROOM, FRAME_OK, frame_into
-from ._schema import unpack_event_packet
+from ....numba_cache import drop_stale_cache
+from .. import _flatbuffers, _lz4frame, _schema
+from .._lz4frame import FRAME_NO_ROOM, FRAME_OK, frame_into
+from .._schema import unpack_event_packet
 
 # what a stream id is to the kernels (``kinds[sid]``)
 KIND_UNDECLARED, KIND_SKIP, KIND_EVENTS, KIND_SIDE = -1, 0, 1, 2

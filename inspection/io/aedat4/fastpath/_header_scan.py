@@ -17,7 +17,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ...numba_cache import drop_stale_cache
+from ....numba_cache import drop_stale_cache
 from . import _info_scan
 from ._info_scan import scan_info
 
