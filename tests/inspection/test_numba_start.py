@@ -14,7 +14,9 @@ import pytest
 
 
 def _run(code: str) -> str:
-    out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], check=False, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], check=False, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr
     return out.stdout.strip()
 
@@ -67,7 +69,8 @@ def test_quick_start_is_idempotent_and_leaves_scipy_importable():
         from evsort.inspection.numba_start import quick_start, started
         before = started()
         a, b = quick_start(), quick_start()
-        print(before, started(), a == b, "scipy.linalg" in sys.modules, any(type(f).__name__ == "_Unimportable" for f in sys.meta_path))
+        blocking = any(type(f).__name__ == "_Unimportable" for f in sys.meta_path)
+        print(before, started(), a == b, "scipy.linalg" in sys.modules, blocking)
         import scipy.linalg  # noqa: F401
     """)
     assert out == "False True True False False"
