@@ -1,0 +1,49 @@
+"""``evsort bench e2e``: what a measured process reports, and rows of both whole processes on a small file."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from evsort.app.bench import e2e
+from evsort.inspection.events import Events
+from evsort.inspection.io import open_writer
+
+
+def test_a_measured_process_reports_its_own_peak_memory_and_cpu():
+    # 64 MiB touched by the child: its peak is that plus an interpreter, not this (larger) test process
+    r = e2e._measure([sys.executable, "-c", "b = bytearray(64 << 20); print(len(b))"], e2e._child_env())
+    assert r["stdout"].strip() == str(64 << 20)
+    assert 64 < r["peak_mib"] < 64 + 60
+    assert r["cpu"] > 0 and r["wall"] >= r["cpu"] * 0.5
+
+
+def test_a_failing_process_is_an_error_with_its_message():
+    with pytest.raises(RuntimeError, match="exit 3.*boom"):
+        code = "import sys; print('boom', file=sys.stderr); sys.exit(3)"
+        e2e._measure([sys.executable, "-c", code], e2e._child_env())
+
+
+@pytest.mark.slow
+def test_rows_of_both_processes_on_a_small_file(tmp_path):
+    pytest.importorskip("dv_processing")
+    rng = np.random.default_rng(5)
+    n = 200_000
+    # times start after the window: dv-processing's map starts at t = 0 (docs/filters.md), evsort's at "never"
+    t = np.sort(rng.integers(10_000, 400_000, n)).astype(np.int64)
+    ev = Events(t, rng.integers(0, 64, n).astype(np.uint16), rng.integers(0, 48, n).astype(np.uint16),
+                np.where(rng.random(n) < 0.5, 1, -1).astype(np.int8), 64, 48)
+    src = tmp_path / "in.aedat4"
+    with open_writer(src, 64, 48) as w:
+        w.write(ev)
+    rows = e2e.e2e_rows(src, repeat=1)
+    assert [r.implementation for r in rows] == ["evsort", "dv-processing"]
+    for r in rows:
+        d = r.as_dict()
+        assert d["task"] == e2e.TASK and d["events"] == n and d["runs"] == 1
+        assert d["seconds"] > 0 and d["mev_per_s"] > 0 and d["peak_mib"] > 0
+    # evsort with dt - 1 makes dv-processing's decisions: the same events kept
+    assert rows[0].extra["events_out"] == rows[1].extra["events_out"] > 0
+    assert rows[1].extra["x_dv"] == 1.0
