@@ -11,39 +11,17 @@ from __future__ import annotations
 import json
 from enum import Enum
 from pathlib import PurePath
-from types import NoneType, UnionType
-from typing import Any, Literal, Union, get_args, get_origin
+from typing import Any
 
 from pydantic import BaseModel
 
+from .annotations import type_name
 from .registry import StageEntry
 from .stages import describe_range
 
 __all__ = ["type_name", "field_docs", "describe_entry", "render_markdown"]
 
 _KIND_ORDER = ("filter", "tracker", "object", "classifier", "sorter", "sink")
-
-
-def type_name(ann) -> str:
-    """A short, user-facing name of a field's type: ``int``, ``float | None``, ``'fast' | 'exact'``, ``list[int]``."""
-    origin = get_origin(ann)
-    if origin in (Union, UnionType):
-        args = get_args(ann)
-        parts = [type_name(a) for a in args if a is not NoneType]
-        return " | ".join(parts) + (" | None" if NoneType in args else "")
-    if origin is Literal:
-        return " | ".join(repr(a) for a in get_args(ann))
-    if origin in (list, tuple, set, frozenset, dict):
-        args = [a for a in get_args(ann) if a is not Ellipsis]
-        inner = ", ".join(type_name(a) for a in args)
-        return f"{origin.__name__}[{inner}]" if inner else origin.__name__
-    if isinstance(ann, type):
-        if issubclass(ann, PurePath):
-            return "path"
-        if issubclass(ann, Enum):
-            return " | ".join(repr(m.value) for m in ann)
-        return ann.__name__
-    return str(ann).replace("typing.", "")
 
 
 def _jsonable(v: Any) -> Any:

@@ -31,18 +31,18 @@ import os
 import re
 import tomllib
 from dataclasses import dataclass
-from enum import Enum
-from pathlib import Path, PurePath
-from types import NoneType, UnionType
-from typing import Any, Iterable, Iterator, Literal, Union, get_args, get_origin
+from pathlib import Path
+from types import NoneType
+from typing import Any, Iterable, Iterator, get_origin
 
 import tomli_w
 from pydantic import Field, ValidationError
 
+from .annotations import is_path, is_textual, union_args
 from .errors import ConfigError, EvsortError, PluginError
 from .registry import StageRegistry, did_you_mean
 from .registry import registry as default_registry
-from .stages import Stage, StageConfig, StageKind, format_validation_error
+from .stages import Stage, StageConfig, StageKind, format_validation_error, validated
 
 __all__ = ["PipelineSettings", "Step", "Pipeline", "parse_override", "parse_value", "dump_toml"]
 
@@ -114,21 +114,6 @@ class Step:
 # value parsing (--set)
 
 
-def _union_args(ann) -> tuple:
-    return get_args(ann) if get_origin(ann) in (Union, UnionType) else (ann,)
-
-
-def _is_textual(ann) -> bool:
-    """Whether a field takes its value as text as typed (str, paths, string choices)."""
-    if ann is str or (isinstance(ann, type) and issubclass(ann, PurePath)):
-        return True
-    if get_origin(ann) is Literal:
-        return all(isinstance(a, str) for a in get_args(ann))
-    if isinstance(ann, type) and issubclass(ann, Enum):
-        return all(isinstance(m.value, str) for m in ann)
-    return False
-
-
 def _toml_value(raw: str):
     try:
         return True, tomllib.loads(f"v = {raw}")["v"]
@@ -146,7 +131,7 @@ def parse_value(raw: str, annotation) -> Any:
     then names the allowed range.
     """
     raw = raw.strip()
-    args = _union_args(annotation)
+    args = union_args(annotation)
     if NoneType in args and raw.lower() in ("none", "null", ""):
         return None
     args = tuple(a for a in args if a is not NoneType)
@@ -154,7 +139,7 @@ def parse_value(raw: str, annotation) -> Any:
         ok, v = _toml_value(raw)
         if ok and isinstance(v, str):
             return v
-    if args and all(_is_textual(a) for a in args):
+    if args and all(is_textual(a) for a in args):
         return raw
     ok, v = _toml_value(raw)
     if ok:
@@ -235,7 +220,7 @@ def _path_fields(cls: type[Stage]) -> set[str]:
     out = set()
     for k, f in cls.Config.model_fields.items():
         extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
-        if extra.get("path") or any(isinstance(a, type) and issubclass(a, PurePath) for a in _union_args(f.annotation)):
+        if extra.get("path") or is_path(f.annotation):
             out.add(k)
     return out
 
@@ -303,9 +288,9 @@ class Pipeline:
         if not isinstance(head, dict):
             raise ConfigError(f"{where}[pipeline] must be a table")
         try:
-            settings = PipelineSettings(**head)
-        except ValidationError as e:
-            raise ConfigError(where + format_validation_error("pipeline", e, PipelineSettings)) from None
+            settings = validated(PipelineSettings, "pipeline", head)
+        except ConfigError as e:
+            raise ConfigError(f"{where}{e}") from None
         if "packet_events" in head and "packet_us" in head:
             raise ConfigError(f"{where}[pipeline] gives both packet_us and packet_events; keep one")
         if "packet_events" in head:
@@ -457,10 +442,7 @@ class Pipeline:
                 v = params[k]
                 if isinstance(v, str) and v and not Path(v).is_absolute():
                     params[k] = str(self.base_dir / v)
-        try:
-            config = cls.Config(**params)
-        except ValidationError as e:
-            raise ConfigError(format_validation_error(label, e, cls.Config)) from None
+        config = validated(cls.Config, label, params)
         try:
             return cls(config)
         except EvsortError:
@@ -488,6 +470,22 @@ class Pipeline:
         self.steps = new
         self.revision += 1
         return step
+
+    def position_for(self, use: str | Stage | StageKind) -> int:
+        """Where a new stage of this kind belongs: the last position the order rule allows
+        (filters, tracker, object stages, classifier, sorters; sinks anywhere, so at the end)."""
+        if isinstance(use, StageKind):
+            kind = use
+        else:
+            kind = use.kind if isinstance(use, Stage) else self.registry.get(use).kind
+        if kind is StageKind.SINK:
+            return len(self.steps)
+        rank = _RANK[kind]
+        ranks = [None if s.kind is StageKind.SINK else _RANK[s.kind] for s in self.steps]
+        for i in range(len(ranks), -1, -1):
+            if all(r is None or r <= rank for r in ranks[:i]) and all(r is None or r >= rank for r in ranks[i:]):
+                return i
+        return len(self.steps)  # no place (a second tracker, say): insert() then says why
 
     def append(
         self, use: str | Stage, params: dict | None = None, *, id: str | None = None, enabled: bool = True

@@ -37,13 +37,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Iterator
 
-from pydantic import ValidationError
-
 from .errors import ConfigError, EvsortError, PluginError
 from .events import Events, RecordingChunk
 from .packets import Packet, packetize
 from .pipeline import Pipeline, PipelineSettings, Step
-from .stages import StageKind, StreamContext, format_validation_error
+from .stages import StageKind, StreamContext, validated
 
 __all__ = ["StageMeter", "RunStats", "PacketResult", "StageError", "Runner", "run_pipeline", "open_source"]
 
@@ -256,10 +254,8 @@ class Runner:
         if packet_us is not None and packet_events is not None:
             raise ConfigError("give packet_us or packet_events, not both")
         if packet_us is not None or packet_events is not None:
-            try:  # the same bounds as in a pipeline file
-                PipelineSettings(packet_us=packet_us, packet_events=packet_events)
-            except ValidationError as e:
-                raise ConfigError(format_validation_error("packet", e, PipelineSettings)) from None
+            # the same bounds as in a pipeline file
+            validated(PipelineSettings, "packet", {"packet_us": packet_us, "packet_events": packet_events})
         self.pipeline = pipeline
         self.perf = perf
         self.counts = counts or perf

@@ -19,11 +19,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
-from types import UnionType
-from typing import Any, ClassVar, Literal, Union, get_args, get_origin
+from typing import Any, ClassVar, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from .annotations import choices as annotation_choices
 from .errors import ConfigError
 
 __all__ = [
@@ -107,19 +107,16 @@ def format_validation_error(stage: str, err: ValidationError, schema: type[BaseM
     return "; ".join(lines)
 
 
-def _choices(ann) -> list:
-    """Allowed values of a Literal or Enum annotation (also inside ``X | None``), else []."""
-    origin = get_origin(ann)
-    if origin is Literal:
-        return list(get_args(ann))
-    if isinstance(ann, type) and issubclass(ann, Enum):
-        return [m.value for m in ann]
-    if origin in (Union, UnionType):
-        out = []
-        for a in get_args(ann):
-            out += _choices(a)
-        return out
-    return []
+M = TypeVar("M", bound=BaseModel)
+
+
+def validated(schema: type[M], label: str, data: dict) -> M:
+    """``schema(**data)``, or a :class:`ConfigError` that names ``label`` and the field (the one validation
+    message the pipeline file, ``--set``, the runner's arguments and the GUI's forms all give)."""
+    try:
+        return schema(**data)
+    except ValidationError as e:
+        raise ConfigError(format_validation_error(label, e, schema)) from None
 
 
 def describe_range(finfo) -> str:
@@ -134,7 +131,7 @@ def describe_range(finfo) -> str:
             v = getattr(m, attr, None)
             if v is not None:
                 parts.append(sym.format(v))
-    choices = _choices(finfo.annotation)
+    choices = annotation_choices(finfo.annotation)
     if choices:
         parts.append("one of " + ", ".join(repr(c) for c in choices))
     return ", ".join(parts)
@@ -156,15 +153,9 @@ class Stage:
     def make_config(cls, config: StageConfig | dict | None = None, **overrides: Any) -> StageConfig:
         """Validate ``config`` (+ ``overrides``) against :attr:`Config`; raise :class:`ConfigError` naming stage and
         field."""
-        try:
-            if isinstance(config, StageConfig):
-                data = config.model_dump()
-            else:
-                data = dict(config or {})
-            data.update(overrides)
-            return cls.Config(**data)
-        except ValidationError as e:
-            raise ConfigError(format_validation_error(cls.name or cls.__name__, e, cls.Config)) from None
+        data = config.model_dump() if isinstance(config, StageConfig) else dict(config or {})
+        data.update(overrides)
+        return validated(cls.Config, cls.name or cls.__name__, data)
 
     def configure(self, **changes: Any) -> None:
         """Change parameters while running (the GUI does this); invalid values leave the config as it was."""

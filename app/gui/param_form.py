@@ -10,7 +10,7 @@ shown in red under its field and never reaches the stage.
 from __future__ import annotations
 
 from enum import Enum
-from typing import Any, Literal, get_args, get_origin
+from typing import Any
 
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import (
@@ -23,25 +23,13 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from evsort.inspection.annotations import choices as annotation_choices
+from evsort.inspection.annotations import is_bool
 from evsort.inspection.errors import ConfigError
-from evsort.inspection.pipeline import _union_args, parse_value
+from evsort.inspection.pipeline import parse_value
 from evsort.inspection.stages import Stage, describe_range
 
 __all__ = ["StageForm", "format_value"]
-
-
-def _choices(ann) -> list | None:
-    for a in _union_args(ann):
-        if get_origin(a) is Literal:
-            return list(get_args(a))
-        if isinstance(a, type) and issubclass(a, Enum):
-            return [m.value for m in a]
-    return None
-
-
-def _is_bool(ann) -> bool:
-    args = [a for a in _union_args(ann) if a is not type(None)]
-    return args == [bool]
 
 
 def format_value(v: Any) -> str:
@@ -117,12 +105,12 @@ class StageForm(QWidget):
     def _editor(self, name: str, finfo) -> QWidget:
         value = getattr(self.stage.config, name)
         ann = finfo.annotation
-        if _is_bool(ann):
+        if is_bool(ann):
             w = QCheckBox()
             w.setChecked(bool(value))
             w.toggled.connect(lambda on, n=name: self._submit(n, bool(on)))
             return w
-        choices = _choices(ann)
+        choices = annotation_choices(ann)
         if choices:
             w = QComboBox()
             for c in choices:

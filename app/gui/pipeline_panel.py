@@ -29,7 +29,7 @@ from evsort.inspection import presets
 from evsort.inspection.errors import EvsortError
 from evsort.inspection.pipeline import Pipeline, PipelineSettings
 from evsort.inspection.registry import registry
-from evsort.inspection.stages import format_validation_error
+from evsort.inspection.stages import validated
 
 from .param_form import StageForm
 
@@ -50,16 +50,7 @@ class SettingsAsStage:
         return self.pipeline.settings
 
     def make_config(self, config, **changes) -> PipelineSettings:
-        from pydantic import ValidationError
-
-        from evsort.inspection.errors import ConfigError
-
-        data = config.model_dump()
-        data.update(changes)
-        try:
-            return PipelineSettings(**data)
-        except ValidationError as e:
-            raise ConfigError(format_validation_error("pipeline", e, PipelineSettings)) from None
+        return validated(PipelineSettings, "pipeline", {**config.model_dump(), **changes})
 
 
 class PipelinePanel(QWidget):
@@ -225,20 +216,7 @@ class PipelinePanel(QWidget):
             ids = {s.id for s in p.steps}
             sid = name if name not in ids else next(f"{name}_{k}" for k in range(2, 1000) if f"{name}_{k}" not in ids)
             explicit = None if sid == name else sid
-            if index is not None:
-                p.insert(index, name, params, id=explicit)
-                return
-            # the first place where the structure rules accept it, from the end
-            last_error = None
-            for i in range(len(p.steps), -1, -1):
-                try:
-                    p.insert(i, name, params, id=explicit)
-                    return
-                except EvsortError as e:
-                    last_error = e
-                    if "cannot come after" not in str(e):
-                        raise
-            raise last_error
+            p.insert(p.position_for(name) if index is None else index, name, params, id=explicit)
 
         self.apply(do, ("add", name))
 
