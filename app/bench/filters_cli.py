@@ -25,23 +25,7 @@ from typing import Callable, Optional
 import numpy as np
 import typer
 
-from .rows import BenchRow, emit
-
-
-def _best_of(fn: Callable[[], int], repeat: int) -> tuple[int, float, float]:
-    """Like :func:`evsort.app.bench.rows.best_of`, also returning the best CPU time of this process.
-
-    On a shared machine the wall time includes waiting for a core; the process's CPU
-    time does not, so rows carry both (``seconds`` is wall time, ``cpu_mev_s`` from CPU time).
-    """
-    best_wall = best_cpu = float("inf")
-    n = 0
-    for _ in range(repeat):
-        w0, c0 = time.perf_counter(), time.process_time()
-        n = fn()
-        best_cpu = min(best_cpu, time.process_time() - c0)
-        best_wall = min(best_wall, time.perf_counter() - w0)
-    return n, best_wall, best_cpu
+from .rows import BenchRow, best_times, emit
 
 
 def _row(task, impl, n, wall, cpu, extra) -> BenchRow:
@@ -176,7 +160,7 @@ def filters_rows(n_events: int = 10_000_000, *, width: int = 346, height: int = 
             progress(f"evsort {task} {note} ({cut})")
             _run_stages(make, packets[:2], ctx)()  # load the compiled kernels outside the timing
             run = _run_stages(make, packets, ctx)
-            n, wall, cpu = _best_of(run, repeat)
+            n, wall, cpu = best_times(run, repeat)
             rows.append(_row(task, "evsort", n, wall, cpu, {**common, "kept": run.kept, "note": note}))
     if peers:
         rows += _dv_rows(ev, mask, cuts, width, height, dt_us, roi, repeat, headline, all_cuts_for_all, progress)
@@ -247,7 +231,7 @@ def _dv_rows(ev, mask, cuts, width, height, dt_us, roi, repeat, headline, all_cu
                 continue
             progress(f"dv-processing {task} ({cut})")
             run = _run_dv(make, slices)
-            n, wall, cpu = _best_of(run, repeat)
+            n, wall, cpu = best_times(run, repeat)
             rows.append(_row(task, "dv-processing", n, wall, cpu, {**common, "kept": run.kept, "note": note}))
     return rows
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 
 @dataclass
@@ -39,15 +39,34 @@ class BenchRow:
         return d
 
 
-def best_of(fn: Callable[[], int], repeat: int = 3) -> tuple[int, float]:
-    """Run ``fn`` (which returns the number of events it handled) ``repeat`` times; return (events, best seconds)."""
-    best = float("inf")
+class Timing(NamedTuple):
+    """Best of several runs: events handled, wall seconds and this process's CPU seconds.
+
+    On a shared machine the wall time includes waiting for a core; the CPU time does not,
+    so rows can carry both.
+    """
+
+    events: int
+    wall: float
+    cpu: float
+
+
+def best_times(fn: Callable[[], int], repeat: int = 3) -> Timing:
+    """Run ``fn`` (which returns the number of events it handled) ``repeat`` times; the best wall and CPU times."""
+    best_wall = best_cpu = float("inf")
     n = 0
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         n = fn()
-        best = min(best, time.perf_counter() - t0)
-    return n, best
+        best_cpu = min(best_cpu, time.process_time() - c0)
+        best_wall = min(best_wall, time.perf_counter() - w0)
+    return Timing(n, best_wall, best_cpu)
+
+
+def best_of(fn: Callable[[], int], repeat: int = 3) -> tuple[int, float]:
+    """``(events, best wall seconds)`` of :func:`best_times`."""
+    n, wall, _ = best_times(fn, repeat)
+    return n, wall
 
 
 def emit(rows: Sequence[BenchRow], as_json: bool, title: str = "benchmark") -> None:
