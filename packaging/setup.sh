@@ -3,6 +3,7 @@
 #   bash packaging/setup.sh              # the product: GUI, viewer, classifiers, cluster runs
 #   bash packaging/setup.sh dev          # plus test tools and the peer libraries benchmarks compare against
 #   bash packaging/setup.sh dev --latest # newest releases within pyproject.toml's ranges instead of the lock
+#   bash packaging/setup.sh dev --oldest # the oldest releases the ranges admit (packaging/constraints-oldest.txt)
 # By default the exact versions of packaging/constraints.txt (what CI last passed with) are installed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,7 +20,8 @@ for arg in "$@"; do
     dev) extras="$extras,dev,bench" ;;
     # newest releases, but torch stays on the lock's pin (a newer one pulls a multi-GB CUDA build)
     --latest) lock=(-c .venv/torch-pin.txt --upgrade --upgrade-strategy eager) ;;
-    *) echo "setup.sh: unknown argument '$arg' (use: dev, --latest)" >&2; exit 2 ;;
+    --oldest) lock=(-c packaging/constraints-oldest.txt) ;;
+    *) echo "setup.sh: unknown argument '$arg' (use: dev, --latest, --oldest)" >&2; exit 2 ;;
   esac
 done
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
