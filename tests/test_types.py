@@ -21,10 +21,11 @@ def _mypy(src: Path, *targets: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "MYPYPATH": str(src)}
     cmd = [sys.executable, "-m", "mypy", "--config-file", str(REPO / "pyproject.toml"), "--cache-dir",
            str(src.parent / "mypy_cache"), "--python-executable", sys.executable, *targets]
-    return subprocess.run(cmd, capture_output=True, text=True, cwd=src, env=env, timeout=900)
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=src, env=env, timeout=1400)
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)  # ~80 CPU s on one idle core; a loaded machine takes several times that
 def test_mypy_resolves_every_evsort_import(tmp_path):
     res = _mypy(link_tree(tmp_path / "src"), "-p", "evsort")
     assert res.returncode == 0, res.stdout[-6000:] + res.stderr[-2000:]
