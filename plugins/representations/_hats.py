@@ -1,0 +1,115 @@
+"""Numba kernel of HATS (Sironi et al. 2018): histograms of averaged local-memory time surfaces.
+
+For each event ``i`` its local memory time surface sums, over the earlier
+same-polarity events ``j`` of its own cell at offset ``(dx, dy)`` (``|dx|, |dy| <= rho``)
+and at most ``memory`` µs older, ``exp(-(t_i - t_j) / tau)`` (or the linear
+``1 - (t_i - t_j) / (3 tau)``), plus 1 at the centre for the event itself. A cell's
+histogram is the sum of its events' surfaces divided by their number.
+
+Rather than looking back through the cell's memory for each event (tonic's
+``O(n x memory)``), each pixel keeps the sum of ``exp((t_j - base) / tau)`` over its
+events still in memory: the surface of event ``i`` at offset ``d`` is that sum at the
+pixel ``x_i + d`` times ``exp(-(t_i - base) / tau)``. Events leaving the memory are
+subtracted again (one pointer walks behind), and ``base`` moves forward before the
+exponent can overflow. Per event: two exponentials and ``(2 rho + 1)^2`` reads.
+The linear decay keeps per pixel the count and the sum of times instead.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Move the exponential's base before exp((t - base) / tau) passes e^REBASE (float64 holds e^709).
+REBASE = 300.0
+
+
+@numba.njit(cache=True, nogil=True)
+def hats_kernel(t, x, y, p, width, height, cell, rho, tau, memory, linear, hist, counts):
+    """Accumulate un-normalised HATS surfaces into ``hist`` (float64, ``(n_cells, 2, 2rho+1, 2rho+1)``).
+
+    ``counts`` (int64, ``(n_cells, 2)``) receives the events per cell and
+    polarity. ``memory < 0``: no limit on the age of the events looked back on.
+    """
+    n = t.shape[0]
+    if n == 0:
+        return
+    gw = (width + cell - 1) // cell
+    plane = width * height
+    sums = np.zeros(2 * plane, dtype=np.float64)  # exp: sum of e_j; linear: number of events
+    sum_t = np.zeros(2 * plane, dtype=np.float64)  # linear only: sum of (t_j - base)
+    base = t[0]
+    inv_tau = 1.0 / tau
+    inv_3tau = 1.0 / (3.0 * tau)
+    k = 0  # oldest event still in memory
+    for i in range(n):
+        ti = t[i]
+        if memory >= 0:
+            while t[k] < ti - memory:
+                ck = (1 if p[k] > 0 else 0) * plane + np.int64(y[k]) * width + np.int64(x[k])
+                if linear:
+                    sums[ck] -= 1.0
+                    sum_t[ck] -= t[k] - base
+                else:
+                    sums[ck] -= math.exp((t[k] - base) * inv_tau)
+                k += 1
+        if not linear and (ti - base) * inv_tau > REBASE:
+            f = math.exp(-(ti - base) * inv_tau)
+            for c in range(2 * plane):
+                sums[c] *= f
+            base = ti
+        pol = 1 if p[i] > 0 else 0
+        xi = np.int64(x[i])
+        yi = np.int64(y[i])
+        cx = xi // cell
+        cy = yi // cell
+        ci = cy * gw + cx
+        off = pol * plane
+        if linear:
+            dt_i = np.float64(ti - base)
+            for dy in range(-rho, rho + 1):
+                yy = yi + dy
+                if yy < 0 or yy >= height or yy // cell != cy:
+                    continue
+                for dx in range(-rho, rho + 1):
+                    xx = xi + dx
+                    if xx < 0 or xx >= width or xx // cell != cx:
+                        continue
+                    c = off + yy * width + xx
+                    m = sums[c]
+                    if m != 0.0:
+                        hist[ci, pol, dy + rho, dx + rho] += m - (m * dt_i - sum_t[c]) * inv_3tau
+        else:
+            inv_e = math.exp(-(ti - base) * inv_tau)
+            for dy in range(-rho, rho + 1):
+                yy = yi + dy
+                if yy < 0 or yy >= height or yy // cell != cy:
+                    continue
+                for dx in range(-rho, rho + 1):
+                    xx = xi + dx
+                    if xx < 0 or xx >= width or xx // cell != cx:
+                        continue
+                    s = sums[off + yy * width + xx]
+                    if s != 0.0:
+                        hist[ci, pol, dy + rho, dx + rho] += s * inv_e
+        hist[ci, pol, rho, rho] += 1.0
+        counts[ci, pol] += 1
+        c = off + yi * width + xi
+        if linear:
+            sums[c] += 1.0
+            sum_t[c] += ti - base
+        else:
+            sums[c] += math.exp((ti - base) * inv_tau)
+
+
+@numba.njit(cache=True, nogil=True)
+def hats_normalise_kernel(hist, counts, out):
+    """``out = hist / max(1, counts)`` per cell and polarity, cast to ``out``'s dtype."""
+    for c in range(hist.shape[0]):
+        for q in range(2):
+            inv = 1.0 / max(1, counts[c, q])
+            for a in range(hist.shape[2]):
+                for b in range(hist.shape[3]):
+                    out[c, q, a, b] = hist[c, q, a, b] * inv
