@@ -174,7 +174,7 @@ class HatsStage(RepresentationStage):
     """HATS histograms, as the ``(cells, 2, S, S)`` array or laid out as a ``(2, H', W')`` image (default)."""
 
     name = "hats"
-    summary = "Histograms of averaged time surfaces (Sironi et al.), K x K cells: image (2, H', W') or (cells, 2, S, S)."
+    summary = "Histograms of averaged time surfaces (Sironi et al.) over K x K cells: image (2, H', W') or cells."
     Config = HatsConfig
     params = ("cell_size", "rho", "tau_us", "memory_us", "decay")
 

@@ -14,10 +14,12 @@ __all__ = ["ContrastWindow", "FullWindow", "RandomWindow"]
 class CbwConfig(StageConfig):
     window_us: int = Field(2500, ge=1, le=10_000_000, description="Window length T (paper: 2500 balls, 1500 beans).",
                            json_schema_extra={"unit": "us"})
-    n_intervals: int = Field(1, ge=1, le=1000, description="N equal intervals of the span, one best window each (paper: 1).")
+    n_intervals: int = Field(1, ge=1, le=1000,
+                             description="N equal intervals of the span, one best window each (paper: 1).")
     rho: int = Field(1, ge=0, le=16, description="Neighbourhood radius of the opposite-polarity test (paper: 1).",
                      json_schema_extra={"unit": "px"})
-    step_us: int = Field(50, ge=1, le=1_000_000, description="Slide step of the window.", json_schema_extra={"unit": "us"})
+    step_us: int = Field(50, ge=1, le=1_000_000, description="Slide step of the window.",
+                         json_schema_extra={"unit": "us"})
     keep_curve: bool = Field(True, description="Keep the contrast curve in sample.features['cbw'] (plots, GUI).")
 
 
