@@ -37,9 +37,12 @@ def hats_kernel(t, x, y, p, width, height, cell, rho, tau, memory, linear, hist,
     if n == 0:
         return
     gw = (width + cell - 1) // cell
+    s = 2 * rho + 1
     plane = width * height
+    flat = hist.reshape(-1)
     sums = np.zeros(2 * plane, dtype=np.float64)  # exp: sum of e_j; linear: number of events
     sum_t = np.zeros(2 * plane, dtype=np.float64)  # linear only: sum of (t_j - base)
+    weight = np.empty(n, dtype=np.float64)  # exp: e_j as added, so that leaving the memory subtracts the same value
     base = t[0]
     inv_tau = 1.0 / tau
     inv_3tau = 1.0 / (3.0 * tau)
@@ -53,12 +56,14 @@ def hats_kernel(t, x, y, p, width, height, cell, rho, tau, memory, linear, hist,
                     sums[ck] -= 1.0
                     sum_t[ck] -= t[k] - base
                 else:
-                    sums[ck] -= math.exp((t[k] - base) * inv_tau)
+                    sums[ck] -= weight[k]
                 k += 1
         if not linear and (ti - base) * inv_tau > REBASE:
             f = math.exp(-(ti - base) * inv_tau)
             for c in range(2 * plane):
                 sums[c] *= f
+            for j in range(k, i):
+                weight[j] *= f
             base = ti
         pol = 1 if p[i] > 0 else 0
         xi = np.int64(x[i])
@@ -67,41 +72,36 @@ def hats_kernel(t, x, y, p, width, height, cell, rho, tau, memory, linear, hist,
         cy = yi // cell
         ci = cy * gw + cx
         off = pol * plane
+        # the neighbourhood clipped to the event's own cell and the sensor: no test per neighbour
+        x0 = max(xi - rho, cx * cell)
+        x1 = min(xi + rho, cx * cell + cell - 1, width - 1)
+        y0 = max(yi - rho, cy * cell)
+        y1 = min(yi + rho, cy * cell + cell - 1, height - 1)
+        h0 = (ci * 2 + pol) * s * s + (rho - yi) * s + (rho - xi)  # flat hist index of (dy, dx) = (yy - yi, xx - xi)
         if linear:
             dt_i = np.float64(ti - base)
-            for dy in range(-rho, rho + 1):
-                yy = yi + dy
-                if yy < 0 or yy >= height or yy // cell != cy:
-                    continue
-                for dx in range(-rho, rho + 1):
-                    xx = xi + dx
-                    if xx < 0 or xx >= width or xx // cell != cx:
-                        continue
+            for yy in range(y0, y1 + 1):
+                for xx in range(x0, x1 + 1):
                     c = off + yy * width + xx
                     m = sums[c]
-                    if m != 0.0:
-                        hist[ci, pol, dy + rho, dx + rho] += m - (m * dt_i - sum_t[c]) * inv_3tau
+                    flat[h0 + yy * s + xx] += m - (m * dt_i - sum_t[c]) * inv_3tau
         else:
-            inv_e = math.exp(-(ti - base) * inv_tau)
-            for dy in range(-rho, rho + 1):
-                yy = yi + dy
-                if yy < 0 or yy >= height or yy // cell != cy:
-                    continue
-                for dx in range(-rho, rho + 1):
-                    xx = xi + dx
-                    if xx < 0 or xx >= width or xx // cell != cx:
-                        continue
-                    s = sums[off + yy * width + xx]
-                    if s != 0.0:
-                        hist[ci, pol, dy + rho, dx + rho] += s * inv_e
-        hist[ci, pol, rho, rho] += 1.0
+            e_i = math.exp((ti - base) * inv_tau)
+            inv_e = 1.0 / e_i
+            for yy in range(y0, y1 + 1):
+                row = off + yy * width
+                hrow = h0 + yy * s
+                for xx in range(x0, x1 + 1):
+                    flat[hrow + xx] += sums[row + xx] * inv_e
+        flat[h0 + yi * s + xi] += 1.0
         counts[ci, pol] += 1
         c = off + yi * width + xi
         if linear:
             sums[c] += 1.0
             sum_t[c] += ti - base
         else:
-            sums[c] += math.exp((ti - base) * inv_tau)
+            sums[c] += e_i
+            weight[i] = e_i
 
 
 @numba.njit(cache=True, nogil=True)
