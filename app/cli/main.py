@@ -74,6 +74,10 @@ COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
         ("evsort.app.cli.dataset_cli", "evsort.app.cli.dataset_extract"),
         "Labelled object data sets: build from the synthetic scenes, describe, split.",
     ),
+    "render": (
+        ("evsort.app.cli.render",),
+        "Draw a labelled grid of object samples in one representation (and the CBW contrast curve).",
+    ),
     "calibrate": (("evsort.app.cli.calibrate",), "Learn per-camera calibration files (hot-pixel masks)."),
     "bench": ((), BENCH_HELP),
 }
@@ -100,6 +104,11 @@ BENCH: dict[str, tuple[tuple[str, ...], str]] = {
     "filters": (
         ("evsort.app.bench.filters_cli",),
         "Filter throughput on a simulated 346x260 conveyor recording, next to dv-processing.",
+    ),
+    "representations": (
+        ("evsort.app.bench.representations",),
+        "CBW and every representation per object sample (ms/sample), next to tonic's HATS, voxel grid, time "
+        "surface and frame.",
     ),
     "denoise-roc": (
         ("evsort.app.bench.filters_cli",),

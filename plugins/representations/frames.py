@@ -13,6 +13,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
+
 from evsort.inspection.errors import ConfigError
 
 from ._common import as_events, positive, reference_time, span

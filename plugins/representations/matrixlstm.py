@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from evsort.inspection.errors import ConfigError
 
 from ._common import as_events, span

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from evsort.inspection.errors import ConfigError
 
 from ._common import as_events, positive, reference_time

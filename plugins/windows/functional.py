@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from evsort.inspection.events import Events
 from evsort.plugins import representations as R
 

@@ -6,12 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
 from evsort.plugins import representations as R
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from .conftest import make, random_events
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
