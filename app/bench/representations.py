@@ -73,7 +73,8 @@ def bench_representations(samples: list, *, window_us: int = 2500, repeat: int =
 
     Returns rows ``task, implementation, events, seconds, mev_per_s`` with ``samples``,
     ``ms_per_sample``, ``cpu_ms_per_sample`` and, on evsort rows that have a tonic peer,
-    ``speedup_vs_tonic`` (tonic's seconds / evsort's, same samples, same run).
+    ``speedup_vs_tonic`` (tonic's CPU seconds / evsort's, same samples, same run; ``speedup_vs_tonic_wall``
+    the same from wall time).
     """
     from evsort.plugins import representations as R
     from evsort.plugins.windows import cbw, sample_span
@@ -152,7 +153,10 @@ def bench_representations(samples: list, *, window_us: int = 2500, repeat: int =
 
             mine = _row(name, "evsort", len(sub_ev), n_sub, *_time(run_mine, repeat), note="tonic's samples")
             rows.append(mine)
-        mine.extra["speedup_vs_tonic"] = wall / mine.seconds if mine.seconds > 0 else float("nan")
+        # CPU time: on a shared machine the wall time also counts the waits for a core
+        mine_cpu = mine.extra["cpu_ms_per_sample"] * mine.extra["samples"] / 1e3
+        mine.extra["speedup_vs_tonic"] = cpu / mine_cpu if mine_cpu > 0 else float("nan")
+        mine.extra["speedup_vs_tonic_wall"] = wall / mine.seconds if mine.seconds > 0 else float("nan")
     return rows
 
 

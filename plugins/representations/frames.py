@@ -141,9 +141,9 @@ def voxel_grid(events, *, n_bins: int = 5, t_start: int | None = None, t_end: in
     n_bins = int(n_bins)
     steps = (n_bins - 1) if convention == "e2vid" else n_bins
     scale = steps / (t1 - t0) if t1 > t0 else 0.0
-    acc = np.zeros((n_bins, ev.height, ev.width), np.float64)
-    voxel_grid_kernel(ev.t, ev.x, ev.y, ev.p, t0, scale, n_bins, acc)
-    return acc.astype(np.float32)
+    out = np.zeros((n_bins, ev.height, ev.width), np.float32)
+    voxel_grid_kernel(ev.t, ev.x, ev.y, ev.p, t0, scale, n_bins, out)
+    return out
 
 
 def spikes(events, *, n_bins: int = 25, t_start: int | None = None, t_end: int | None = None,
