@@ -129,7 +129,7 @@ def montage(samples: list, name: str, window: str, out: Path, *, window_us: int,
             axc.axvline((s.window_us[0] - t0) / 1e3, color="tab:red", lw=0.8)
             axc.tick_params(labelsize=5)
             axc.set_xlabel("window start, ms", fontsize=5, labelpad=1)
-    fig.suptitle(title or f"{name}, {window} window of {window_us} us ({caption})", fontsize=9)
+    fig.suptitle(title or f"{name}, {window} window of {window_us} us ({caption})", fontsize=9, y=1.02)
     fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
 
