@@ -15,14 +15,13 @@ process's CPU time (on a shared machine the wall time includes waiting for a cor
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
 import typer
 
-from .rows import BenchRow, emit
+from .rows import BenchRow, best_times, emit
 
 __all__ = ["bench_representations", "simulated_samples"]
 
@@ -42,13 +41,14 @@ def simulated_samples(n: int, *, scene: str = "freefall", roi: int = 60, seed: i
 
 
 def _time(fn: Callable[[], None], repeat: int) -> tuple[float, float]:
-    best_wall = best_cpu = float("inf")
-    for _ in range(max(1, repeat)):
-        w0, c0 = time.perf_counter(), time.process_time()
+    """Best (wall, CPU) seconds of ``fn`` over ``repeat`` runs (the benches' one timer)."""
+
+    def counted() -> int:
         fn()
-        best_cpu = min(best_cpu, time.process_time() - c0)
-        best_wall = min(best_wall, time.perf_counter() - w0)
-    return best_wall, best_cpu
+        return 0
+
+    _, wall, cpu = best_times(counted, max(1, repeat))
+    return wall, cpu
 
 
 def _row(task: str, impl: str, n_samples: int, n_events: int, wall: float, cpu: float, **extra) -> BenchRow:
