@@ -104,7 +104,8 @@ def montage(samples: list, name: str, window: str, out: Path, *, window_us: int,
     rows = int(np.ceil(n / cols))
     per = 2 if curve else 1
     fig = plt.figure(figsize=(2.0 * cols, (2.3 + (0.8 if curve else 0)) * rows), dpi=80)
-    grid = fig.add_gridspec(rows * per, cols, height_ratios=([3, 1] if curve else [1]) * rows, hspace=0.45)
+    grid = fig.add_gridspec(rows * per, cols, height_ratios=([3, 1] if curve else [1]) * rows,
+                          hspace=0.8 if curve else 0.45)
     for k, s in enumerate(samples):
         r, c = divmod(k, cols)
         res = cbw(s, window_us=window_us) if (window == "cbw" or curve) else None
