@@ -149,10 +149,11 @@ def filter_file(
     with ExitStack() as stack:
         reader = stack.enter_context(open_reader(src, in_format, repair))
         try:
-            # encoding and compressing in a thread of its own overlap the reading and filtering
-            writer = BackgroundWriter(
-                open_writer(dst, reader.width, reader.height, out_format, metadata=dict(reader.info.metadata))
-            )
+            writer = open_writer(dst, reader.width, reader.height, out_format, metadata=dict(reader.info.metadata))
+            # encoding and compressing in a thread of its own overlap the reading and filtering, when a core is
+            # free for it; on a busy machine the two threads only queue for the GIL (measured slower: 2 cores,
+            # load 8, 8.8 s plain vs 9.7 s in the background)
+            writer = BackgroundWriter(writer) if _spare_core() else _Counting(writer)
         except OSError as e:
             raise FormatError(dst, f"cannot create: {e.strerror or e}") from None
         keep = [k for k in _SIDE_STREAMS if k in writer.streams]
@@ -205,6 +206,44 @@ def filter_file(
         _fill(report, runner, reader)
         report.events_out = writer.events_written
     return report
+
+
+def _spare_core() -> bool:
+    """Whether a core is idle for a second thread: two or more usable, and the load leaves one free."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # Windows
+        load = 0.0
+    return cores >= 2 and load <= cores - 1
+
+
+class _Counting:
+    """A writer seen with BackgroundWriter's ``events_written`` count, writing in the caller's thread."""
+
+    def __init__(self, writer):
+        self.writer = writer
+        self.events_written = 0
+
+    def __getattr__(self, name):
+        return getattr(self.writer, name)
+
+    def write(self, chunk) -> None:
+        self.writer.write(chunk)
+        self.events_written += len(chunk.events)
+
+    def close(self) -> None:
+        self.writer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
 
 
 def _fill(report: FilterReport, runner, reader) -> None:

@@ -60,13 +60,22 @@ def pipe_file(tmp_path, global_toys):
     return p
 
 
+@pytest.fixture(params=[False, True], ids=["writer-in-caller", "writer-thread"])
+def writer_thread(request, monkeypatch):
+    """Both ways evsort filter writes: in its own thread (a core free) or in the caller's (a busy machine)."""
+    from evsort.app.cli import pipeline_cli
+
+    monkeypatch.setattr(pipeline_cli, "_spare_core", lambda: request.param)
+    return request.param
+
+
 def run_cli(capsys, *args):
     code = main([str(a) for a in args])
     out, err = capsys.readouterr()
     return code, out, err
 
 
-def test_filter_writes_the_filtered_stream_and_a_summary(recording, pipe_file, tmp_path, capsys):
+def test_filter_writes_the_filtered_stream_and_a_summary(recording, pipe_file, tmp_path, capsys, writer_thread):
     src, ev = recording
     dst = tmp_path / "out.npz"
     code, out, err = run_cli(capsys, "filter", src, dst, "--config", pipe_file, "--set", "toy_min_x.min_x=10")
@@ -102,7 +111,9 @@ def test_filter_with_perf_prints_timing_columns(recording, pipe_file, tmp_path, 
     assert "latency per packet: packet span 1000 us + processing" in out
 
 
-def test_a_failing_stage_stops_with_one_line_and_a_readable_output(recording, tmp_path, global_toys, capsys):
+def test_a_failing_stage_stops_with_one_line_and_a_readable_output(
+    recording, tmp_path, global_toys, capsys, writer_thread
+):
     src, ev = recording
     cfg = tmp_path / "boom.toml"
     cfg.write_text('[[stage]]\nuse = "toy_boom"\n[stage.params]\nat_us = 600000\n')
@@ -135,7 +146,7 @@ class _BrokenAfterFirstChunk(io_base.Reader):
         raise self.error("record is truncated", offset=1234)
 
 
-def test_an_input_error_midway_closes_the_output(tmp_path, pipe_file, capsys, monkeypatch):
+def test_an_input_error_midway_closes_the_output(tmp_path, pipe_file, capsys, monkeypatch, writer_thread):
     monkeypatch.setitem(io_base.READERS, "toybroken", _BrokenAfterFirstChunk)
     src = tmp_path / "bad.toybroken"
     src.write_bytes(b"x")
