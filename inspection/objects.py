@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -10,6 +12,74 @@ from evsort.inspection.events import Events, Frames
 
 #: Columns of :attr:`ObjectSample.track`.
 TRACK_COLUMNS = ("t_us", "x_px", "y_px", "vx_px_per_ms", "vy_px_per_ms")
+
+
+class TrackState(NamedTuple):
+    """One filtered (not smoothed) state of an object's track, as the tracker knew it at ``t_us``.
+
+    Positions are the ROI centre on the sensor (pixel ``x`` has its centre at
+    ``x``); time in the derivatives is in ms. ``covariance[a]`` is the 3 × 3
+    covariance of (position, velocity, acceleration) on axis ``a`` (0: x, 1: y);
+    with a constant-velocity model the acceleration and its row and column are 0.
+    """
+
+    object_id: int
+    t_us: float
+    x_px: float
+    y_px: float
+    vx_px_per_ms: float
+    vy_px_per_ms: float
+    ax_px_per_ms2: float
+    ay_px_per_ms2: float
+    covariance: np.ndarray
+
+    def position_at(self, t_us: float) -> tuple[float, float]:
+        """Centre extrapolated to ``t_us`` with the state's velocity and acceleration."""
+        dt = (t_us - self.t_us) / 1000.0
+        return (self.x_px + self.vx_px_per_ms * dt + 0.5 * self.ax_px_per_ms2 * dt * dt,
+                self.y_px + self.vy_px_per_ms * dt + 0.5 * self.ay_px_per_ms2 * dt * dt)
+
+
+@dataclass
+class ObjectUpdate:
+    """A later state of an object whose sample was already handed on; ``final`` when its track ended."""
+
+    state: TrackState
+    final: bool = False
+
+    @property
+    def object_id(self) -> int:
+        return self.state.object_id
+
+
+class ObjectUpdates:
+    """Where a tracker publishes :class:`ObjectUpdate` s and later stages (sorters) subscribe to them.
+
+    One per stream (:attr:`~evsort.inspection.stages.StreamContext.updates`). A
+    subscriber is called synchronously from inside the tracker's ``process``, so
+    it must be quick and must not raise.
+    """
+
+    def __init__(self) -> None:
+        self._subscribers: list[Callable[[ObjectUpdate], None]] = []
+
+    def subscribe(self, fn: Callable[[ObjectUpdate], None]) -> None:
+        """Call ``fn(update)`` for every update from now on (subscribing twice is once)."""
+        if fn not in self._subscribers:
+            self._subscribers.append(fn)
+
+    def unsubscribe(self, fn: Callable[[ObjectUpdate], None]) -> None:
+        if fn in self._subscribers:
+            self._subscribers.remove(fn)
+
+    @property
+    def wanted(self) -> bool:
+        """Whether anyone listens (trackers skip building updates otherwise)."""
+        return bool(self._subscribers)
+
+    def publish(self, update: ObjectUpdate) -> None:
+        for fn in self._subscribers:
+            fn(update)
 
 
 @dataclass
@@ -44,6 +114,13 @@ class ObjectSample:
         The span a windowing stage picked.
     features : dict
         Representations computed by later stages, by stage name.
+    handoff_us : int or None
+        Stream time at which the tracker handed the sample on: the end of the
+        packet in which the ROI started to leave the sensor (early hand-off), or
+        the packet in which the track ended; None from trackers that do not say.
+    handoff_state : TrackState or None
+        The track's filtered state at the hand-off; later states come as
+        :class:`ObjectUpdate` s (see :class:`ObjectUpdates`).
     """
 
     object_id: int
@@ -59,6 +136,8 @@ class ObjectSample:
     sensor_size: tuple[int, int] = (0, 0)
     window_us: tuple[int, int] | None = None
     features: dict = field(default_factory=dict)
+    handoff_us: int | None = None
+    handoff_state: TrackState | None = None
 
     def __post_init__(self):
         self.track = np.asarray(self.track, dtype=np.float64).reshape(-1, len(TRACK_COLUMNS))

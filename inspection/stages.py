@@ -25,6 +25,7 @@ from typing import Any, ClassVar, Literal, Union, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from evsort.inspection.errors import ConfigError
+from evsort.inspection.objects import ObjectUpdates
 
 __all__ = [
     "StageKind",
@@ -74,6 +75,8 @@ class StreamContext:
     source: str | None = None
     packet_span_us: int | None = 500
     metadata: dict = field(default_factory=dict)
+    #: Later states of objects already handed on (trackers publish, sorters subscribe).
+    updates: ObjectUpdates = field(default_factory=ObjectUpdates, compare=False, repr=False)
 
 
 def format_validation_error(stage: str, err: ValidationError, schema: type[BaseModel] | None = None) -> str:

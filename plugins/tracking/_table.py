@@ -23,14 +23,45 @@ import numpy as np
 from evsort.inspection.numba_cache import drop_stale_cache
 from evsort.plugins.tracking import _density
 from evsort.plugins.tracking._density import detect
+from evsort.plugins.tracking._layout import Layout
 
-ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV = range(10)
-S0 = 10  # s[a, i] at S0 + 3a + i
-P0 = 16  # P[a, i, j] at P0 + 9a + 3i + j
-HROW = 34  # history row of the slot's latest step (where its events of this packet are recorded)
-NCOL = 35
-H_OFF, H_CNT = 26, 27  # event-log segment of a history row: offset and count
-HCOL = 28  # uid, t, s (6), P (18), event offset, event count
+#: Track table: one row per slot. The state holds 2 axes × (position, velocity, acceleration), the
+#: covariance 2 axes × 3 × 3 (constant velocity uses the leading 2 × 2). ``hrow`` is the history row
+#: of the slot's latest step (where its events of this packet are recorded); ``fv_seen`` is 1 once
+#: the ROI was wholly on the sensor; ``handoff`` the time the sample was handed on (0: not yet).
+TRACK = Layout("track table", ("alive", "uid", "oid", "hits", "tf", "last_hit", "t_first", "t_prev", "x_prev", "y_prev",
+                               ("state", 6), ("cov", 18), "hrow", "fv_seen", "handoff"))
+(ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV, STATE, COV, HROW, FV_SEEN,
+ HANDOFF) = TRACK.offsets()
+TRACK.verify(globals())
+NCOL = TRACK.size
+
+#: History log: one row per track step, for the smoother and the sample: the step's time, filtered
+#: state and covariance (as in the track table), and the segment of the event log (offset, count)
+#: holding the events its packet gave the track.
+HISTORY = Layout("history log", ("uid", "t", ("state", 6), ("cov", 18), "off", "cnt"))
+H_UID, H_T, H_STATE, H_COV, H_OFF, H_CNT = HISTORY.offsets()
+HISTORY.verify(globals(), "H_")
+HCOL = HISTORY.size
+
+#: What happened to a track during a packet (rows of ``ended``): its uid, object id, ``kind`` —
+#: :data:`DROPPED` (ended, no sample), :data:`EMIT` (ended, sample now), :data:`HANDOFF_NOW` (sample
+#: now, the track lives on), :data:`GONE` (ended after its hand-off: last update) — and its filtered
+#: state then (the slot may be reused by a birth in the same packet).
+EVENT = Layout("track event", ("uid", "oid", "kind", "t", ("state", 6), ("cov", 18)))
+E_UID, E_OID, E_KIND, E_T, E_STATE, E_COV = EVENT.offsets()
+EVENT.verify(globals(), "E_")
+DROPPED, EMIT, HANDOFF_NOW, GONE = range(4)
+
+#: Parameter vector of :func:`track_packet` (built once per configuration by the stage); ``handoff``
+#: is 1 to hand samples off when their fully-visible span ends, 0 to emit them when the track ends.
+PARAMS = Layout("tracker parameters", ("w", "h", "cell", "tscale", "bw", "block", "seedmin", "half", "merge", "radius",
+                                       "minev", "maxit", "ext", "order", "q", "r", "gate", "conf", "coast", "minlife",
+                                       "vx0", "vy0", "vstd", "margin", "handoff"))
+(PW, PH, PCELL, PTSCALE, PBW, PBLOCK, PSEEDMIN, PHALF, PMERGE, PRADIUS, PMINEV, PMAXIT, PEXT, PORDER, PQ, PR,
+ PGATE, PCONF, PCOAST, PMINLIFE, PVX0, PVY0, PVSTD, PMARGIN, PHANDOFF) = PARAMS.offsets()
+PARAMS.verify(globals(), "P")
+NPARAM = PARAMS.size
 
 
 @numba.njit(cache=True, nogil=True)
@@ -65,13 +96,13 @@ def _predict_row(T, k, order, dt, q, F, Q):
     """
     d = order
     for a in range(2):
-        s = S0 + 3 * a
+        s = STATE + 3 * a
         for i in range(d):  # s <- F s
             acc = 0.0
             for j in range(i, d):
                 acc += F[i, j] * T[k, s + j]
             T[k, s + i] = acc
-        base = P0 + 9 * a
+        base = COV + 9 * a
         for i in range(d):  # P <- F P
             for j in range(d):
                 acc = 0.0
@@ -96,12 +127,12 @@ def _update_row(T, k, order, zx, zy, r):
     d = order
     for a in range(2):
         z = zx if a == 0 else zy
-        base = P0 + 9 * a
+        base = COV + 9 * a
         S = T[k, base] + r
-        innov = z - T[k, S0 + 3 * a]
+        innov = z - T[k, STATE + 3 * a]
         for i in range(d - 1, -1, -1):
             K = T[k, base + 3 * i] / S
-            T[k, S0 + 3 * a + i] += K * innov
+            T[k, STATE + 3 * a + i] += K * innov
             for j in range(d):
                 T[k, base + 3 * i + j] -= K * T[k, base + j]
 
@@ -109,10 +140,10 @@ def _update_row(T, k, order, zx, zy, r):
 @numba.njit(cache=True, nogil=True)
 def _log(T, k, t, hist, hn):
     """Append slot ``k``'s state at ``t`` to the history (with an empty event segment); return the new length."""
-    hist[hn, 0] = T[k, UID]
-    hist[hn, 1] = t
+    hist[hn, H_UID] = T[k, UID]
+    hist[hn, H_T] = t
     for i in range(24):
-        hist[hn, 2 + i] = T[k, S0 + i]
+        hist[hn, H_STATE + i] = T[k, STATE + i]
     hist[hn, H_OFF] = 0.0
     hist[hn, H_CNT] = 0.0
     T[k, HROW] = hn
@@ -133,14 +164,14 @@ def _birth(T, k, uid, oid, t, zx, zy, t_start, r, vx0, vy0, vstd):
     T[k, T_PREV] = t_start
     T[k, X_PREV] = zx
     T[k, Y_PREV] = zy
-    T[k, S0 + 0] = zx
-    T[k, S0 + 1] = vx0
-    T[k, S0 + 3] = zy
-    T[k, S0 + 4] = vy0
+    T[k, STATE + 0] = zx
+    T[k, STATE + 1] = vx0
+    T[k, STATE + 3] = zy
+    T[k, STATE + 4] = vy0
     for a in range(2):
-        T[k, P0 + 9 * a + 0] = r
-        T[k, P0 + 9 * a + 4] = vstd * vstd
-        T[k, P0 + 9 * a + 8] = 0.05 * 0.05
+        T[k, COV + 9 * a + 0] = r
+        T[k, COV + 9 * a + 4] = vstd * vstd
+        T[k, COV + 9 * a + 8] = 0.05 * 0.05
 
 
 @numba.njit(cache=True, nogil=True)
@@ -153,23 +184,80 @@ def predicted_centres(T, t_end):
             continue
         dt = (t_end - T[k, TF]) / 1000.0
         for a in range(2):
-            out[k, a] = T[k, S0 + 3 * a] + T[k, S0 + 3 * a + 1] * dt + 0.5 * T[k, S0 + 3 * a + 2] * dt * dt
+            out[k, a] = T[k, STATE + 3 * a] + T[k, STATE + 3 * a + 1] * dt + 0.5 * T[k, STATE + 3 * a + 2] * dt * dt
     return out
 
 
+#: Geometry shared with the simulator and the data-set cropper: pixel ``x`` has its centre at
+#: coordinate ``x``; the ROI of side ``roi`` centred on ``cx`` starts at column ``ceil(cx - roi/2)``
+#: (``CORNER_EPS`` keeps a centre exactly on a half pixel stable).
+CORNER_EPS = 1e-6
+
+
 @numba.njit(cache=True, nogil=True)
-def step_tracks(T, hi, preds, meas, ages, t_start, t_end, order, q, r, gate, confirmations, max_coast, min_life,
-                width, height, half_roi, vx0, vy0, vstd, ids, hist, hn, ended):
+def roi_on_sensor(cx, cy, half, width, height):
+    """Whether the ROI of half side ``half`` centred on ``(cx, cy)`` lies wholly on the sensor."""
+    roi = 2.0 * half
+    left = math.ceil(cx - half - CORNER_EPS)
+    top = math.ceil(cy - half - CORNER_EPS)
+    return left >= 0 and left + roi <= width and top >= 0 and top + roi <= height
+
+
+@numba.njit(cache=True, nogil=True)
+def _report(T, k, kind, ended, n_end):
+    """Write slot ``k``'s :data:`EVENT` row of ``kind`` at ``ended[n_end]``; return ``n_end + 1``."""
+    ended[n_end, E_UID] = T[k, UID]
+    ended[n_end, E_OID] = T[k, OID]
+    ended[n_end, E_KIND] = kind
+    ended[n_end, E_T] = T[k, TF]
+    for i in range(24):  # state and covariance, contiguous in both layouts
+        ended[n_end, E_STATE + i] = T[k, STATE + i]
+    return n_end + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _check_handoff(T, k, t_end, P, ended, n_end):
+    """Mark slot ``k`` handed off (and report it in ``ended``) when its fully-visible span just ended.
+
+    The span is the time the ROI around the filtered centre lies wholly on the
+    sensor; it ends at the first packet after it in which the ROI does not. Only
+    confirmed objects that lived ``minlife`` are handed off. Returns the new ``n_end``.
+    """
+    if T[k, HANDOFF] != 0.0 or T[k, OID] == 0 or T[k, HITS] < P[PCONF]:
+        return n_end
+    if roi_on_sensor(T[k, STATE], T[k, STATE + 3], P[PHALF], P[PW], P[PH]):
+        T[k, FV_SEEN] = 1.0
+    elif T[k, FV_SEEN] != 0.0 and T[k, LAST_HIT] - T[k, T_FIRST] >= P[PMINLIFE]:
+        T[k, HANDOFF] = t_end
+        n_end = _report(T, k, HANDOFF_NOW, ended, n_end)
+    return n_end
+
+
+@numba.njit(cache=True, nogil=True)
+def step_tracks(T, hi, preds, meas, ages, t_start, t_end, P, ids, hist, hn, ended):
     """Advance every track by one packet.
 
     Live tracks occupy slots below ``hi`` only (``preds`` has their predictions);
-    births take the lowest free slots. ``ids`` is ``[next_uid, next_oid,
-    dropped]`` (updated in place). Ended tracks are written to ``ended`` rows
-    ``(uid, oid, emit)``; returns ``(hn, n_ended, hi)`` with ``hi`` bounding the
-    live slots afterwards. Assignment is greedy by distance within ``gate`` —
+    births take the lowest free slots. ``P`` is the :data:`PARAMS` vector. ``ids`` is ``[next_uid, next_oid,
+    dropped]`` (updated in place). What happened to tracks is written to ``ended``
+    rows (:data:`EVENT`: uid, oid, kind); returns ``(hn, n_ended, hi)`` with ``hi`` bounding the
+    live slots afterwards. With ``P[PHANDOFF]`` set, a track is handed off when
+    its fully-visible span ends (:func:`_check_handoff`) and lives on without
+    logging history or events. Assignment is greedy by distance within ``gate`` —
     nearest pairs first, which is optimal whenever objects are further apart
     than the gate.
     """
+    order = int(P[PORDER])
+    q = P[PQ]
+    r = P[PR]
+    gate = P[PGATE]
+    confirmations = int(P[PCONF])
+    max_coast = P[PCOAST]
+    min_life = P[PMINLIFE]
+    width = int(P[PW])
+    height = int(P[PH])
+    half_roi = P[PHALF]
+    handoff = P[PHANDOFF] != 0.0
     C = hi
     M = meas.shape[0]
     F = np.zeros((3, 3))
@@ -203,8 +291,8 @@ def step_tracks(T, hi, preds, meas, ages, t_start, t_end, order, q, r, gate, con
         if T[k, ALIVE] == 0:
             continue
         T[k, T_PREV] = T[k, TF]
-        T[k, X_PREV] = T[k, S0]
-        T[k, Y_PREV] = T[k, S0 + 3]
+        T[k, X_PREV] = T[k, STATE]
+        T[k, Y_PREV] = T[k, STATE + 3]
         m = track_meas[k]
         if m >= 0:
             t_meas = max(T[k, TF] + 1.0, t_end - ages[m])
@@ -217,7 +305,12 @@ def step_tracks(T, hi, preds, meas, ages, t_start, t_end, order, q, r, gate, con
             if T[k, OID] == 0 and T[k, HITS] >= confirmations:
                 T[k, OID] = ids[1]
                 ids[1] += 1
-            hn = _log(T, k, t_meas, hist, hn)
+            if T[k, HANDOFF] == 0.0:
+                hn = _log(T, k, t_meas, hist, hn)
+            else:
+                T[k, HROW] = -1.0  # handed off: no history, no events
+            if handoff:
+                n_end = _check_handoff(T, k, t_end, P, ended, n_end)
             continue
         confirmed = T[k, HITS] >= confirmations
         px = preds[k, 0]
@@ -225,15 +318,23 @@ def step_tracks(T, hi, preds, meas, ages, t_start, t_end, order, q, r, gate, con
         outside = px < -half_roi or py < -half_roi or px > width + half_roi or py > height + half_roi
         if not confirmed or t_end - T[k, LAST_HIT] > max_coast or outside:
             T[k, ALIVE] = 0.0
-            ended[n_end, 0] = T[k, UID]
-            ended[n_end, 1] = T[k, OID]
-            ended[n_end, 2] = 1.0 if (confirmed and T[k, OID] > 0 and T[k, LAST_HIT] - T[k, T_FIRST] >= min_life) else 0.0
-            n_end += 1
+            if T[k, HANDOFF] != 0.0:
+                kind = GONE
+            elif confirmed and T[k, OID] > 0 and T[k, LAST_HIT] - T[k, T_FIRST] >= min_life:
+                kind = EMIT
+            else:
+                kind = DROPPED
+            n_end = _report(T, k, kind, ended, n_end)
             continue
         _fq(order, (t_end - T[k, TF]) / 1000.0, q, F, Q)
         _predict_row(T, k, order, (t_end - T[k, TF]) / 1000.0, q, F, Q)
         T[k, TF] = t_end
-        hn = _log(T, k, t_end, hist, hn)
+        if T[k, HANDOFF] == 0.0:
+            hn = _log(T, k, t_end, hist, hn)
+        else:
+            T[k, HROW] = -1.0
+        if handoff:
+            n_end = _check_handoff(T, k, t_end, P, ended, n_end)
     # births
     slot = 0
     for m in range(M):
@@ -248,7 +349,7 @@ def step_tracks(T, hi, preds, meas, ages, t_start, t_end, order, q, r, gate, con
         if confirmations <= 1:
             oid = ids[1]
             ids[1] += 1
-        _birth(T, slot, ids[0], oid, t_end - ages[m], meas[m, 0], meas[m, 1], t_start, r, vx0, vy0, vstd)
+        _birth(T, slot, ids[0], oid, t_end - ages[m], meas[m, 0], meas[m, 1], t_start, r, P[PVX0], P[PVY0], P[PVSTD])
         ids[0] += 1
         hn = _log(T, slot, t_end - ages[m], hist, hn)
         hi = max(hi, slot + 1)
@@ -291,18 +392,18 @@ def gather_into(x, y, t, p, T, half, hist, lt, lx, ly, lp, n):
     cap = lt.shape[0]
     m = x.shape[0]
     for k in range(T.shape[0]):
-        if T[k, ALIVE] == 0:
+        row = int(T[k, HROW])
+        if T[k, ALIVE] == 0 or row < 0:  # dead, or handed off (no history row this packet)
             continue
         if n + m > cap:
             return -1
         # the box in whole pixels (events have integer coordinates)
-        x0 = int(math.ceil(min(T[k, X_PREV], T[k, S0]) - half))
-        x1 = int(math.floor(max(T[k, X_PREV], T[k, S0]) + half))
-        y0 = int(math.ceil(min(T[k, Y_PREV], T[k, S0 + 3]) - half))
-        y1 = int(math.floor(max(T[k, Y_PREV], T[k, S0 + 3]) + half))
+        x0 = int(math.ceil(min(T[k, X_PREV], T[k, STATE]) - half))
+        x1 = int(math.floor(max(T[k, X_PREV], T[k, STATE]) + half))
+        y0 = int(math.ceil(min(T[k, Y_PREV], T[k, STATE + 3]) - half))
+        y1 = int(math.floor(max(T[k, Y_PREV], T[k, STATE + 3]) + half))
         start = n
         n = _box_into(x, y, t, p, x0, x1, y0, y1, lt, lx, ly, lp, n)
-        row = int(T[k, HROW])
         hist[row, H_OFF] = start
         hist[row, H_CNT] = n - start
     return n
@@ -319,7 +420,7 @@ def compact_logs(hist, hn, alive_uids, lt, lx, ly, lp):
     na = alive_uids.shape[0]
     kept = 0
     for r in range(hn):
-        u = hist[r, 0]
+        u = hist[r, H_UID]
         j = np.searchsorted(alive_uids, u)
         if j < na and alive_uids[j] == u:
             if kept != r:
@@ -349,7 +450,7 @@ def track_rows(hist, hn, uid):
     rows = np.empty(hn, np.int64)
     k = 0
     for r in range(hn):
-        if hist[r, 0] == uid:
+        if hist[r, H_UID] == uid:
             rows[k] = r
             k += 1
     return rows[:k]
@@ -401,10 +502,10 @@ def smooth_rows(hist, rows, order, q):
     ts = np.empty(n)
     out = np.zeros((n, 2, 3))
     for i in range(n):
-        ts[i] = hist[rows[i], 1]
+        ts[i] = hist[rows[i], H_T]
         for a in range(2):
             for j in range(3):
-                out[i, a, j] = hist[rows[i], 2 + 3 * a + j]
+                out[i, a, j] = hist[rows[i], H_STATE + 3 * a + j]
     d = order
     F = np.zeros((3, 3))
     Q = np.zeros((3, 3))
@@ -420,12 +521,12 @@ def smooth_rows(hist, rows, order, q):
         for a in range(2):
             for i in range(d):
                 for j in range(d):
-                    Pk[i, j] = hist[r, 8 + 9 * a + 3 * i + j]
+                    Pk[i, j] = hist[r, H_COV + 9 * a + 3 * i + j]
             # sp = F s_k (filtered state, before smoothing), PF = P_k Fᵀ, Pp = F P_k Fᵀ + Q
             for i in range(d):
                 acc = 0.0
                 for j in range(d):
-                    acc += F[i, j] * hist[r, 2 + 3 * a + j]
+                    acc += F[i, j] * hist[r, H_STATE + 3 * a + j]
                 sp[i] = acc
             for i in range(d):
                 for j in range(d):
@@ -444,14 +545,8 @@ def smooth_rows(hist, rows, order, q):
                 acc = 0.0
                 for j in range(d):
                     acc += G[i, j] * (out[k + 1, a, j] - sp[j])
-                out[k, a, i] = hist[r, 2 + 3 * a + i] + acc
+                out[k, a, i] = hist[r, H_STATE + 3 * a + i] + acc
     return ts, out
-
-
-# parameter vector of track_packet (built once per configuration)
-(PW, PH, PCELL, PTSCALE, PBW, PBLOCK, PSEEDMIN, PHALF, PMERGE, PRADIUS, PMINEV, PMAXIT, PEXT, PORDER, PQ, PR,
- PGATE, PCONF, PCOAST, PMINLIFE, PVX0, PVY0, PVSTD, PMARGIN) = range(24)
-NPARAM = 24
 
 
 @numba.njit(cache=True, nogil=True)
@@ -484,9 +579,7 @@ def track_packet(x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, 
     else:
         meas = np.empty((0, 2))
         ages = np.empty(0)
-    hn, n_end, hi = step_tracks(T, hi, preds, meas, ages, float(t_start), float(t_end), int(P[PORDER]), P[PQ], P[PR],
-                                P[PGATE], int(P[PCONF]), P[PCOAST], P[PMINLIFE], int(P[PW]), int(P[PH]), P[PHALF],
-                                P[PVX0], P[PVY0], P[PVSTD], ids, hist, hn, ended)
+    hn, n_end, hi = step_tracks(T, hi, preds, meas, ages, float(t_start), float(t_end), P, ids, hist, hn, ended)
     if x.shape[0]:
         ln = gather_into(x, y, t, p, T[:hi], P[PHALF] + P[PMARGIN], hist, lt, lx, ly, lp, ln)
     live = 0

@@ -59,7 +59,7 @@ class CentreFilter:
     @property
     def s(self) -> np.ndarray:
         """State (2 axes × order): position, velocity[, acceleration]."""
-        return self._T[0, _table.S0 : _table.S0 + 6].reshape(2, 3)[:, : self.order]
+        return self._T[0, _table.STATE : _table.STATE + 6].reshape(2, 3)[:, : self.order]
 
     def predicted(self, t_us: float) -> np.ndarray:
         """Centre (x, y) predicted at ``t_us`` without changing the filter."""

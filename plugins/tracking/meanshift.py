@@ -8,17 +8,21 @@ nearest-pair assignment within a gate; each track's centre is Kalman-filtered
 (constant velocity or constant acceleration). A new cluster becomes an object
 after ``confirmations`` successive packets with at least ``min_events``
 events; a track coasts through gaps up to ``max_coast_us`` and ends when it
-leaves the sensor or stays unsupported. The object sample is emitted then.
+leaves the sensor or stays unsupported. The object sample is handed on as
+soon as its fully-visible span ends (the ROI starts to leave the sensor), with
+the track state at that moment; the track's later states are published as
+:class:`~evsort.inspection.objects.ObjectUpdate` s until it ends
+(``handoff = "track_end"``: the sample is emitted when the track ends instead).
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from pydantic import Field
 
-from evsort.inspection.objects import ObjectSample
+from evsort.inspection.objects import ObjectSample, ObjectUpdate, TrackState
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
 from evsort.plugins.tracking import _density
@@ -48,6 +52,17 @@ class MeanShiftConfig(StageConfig):
     max_iter: int = Field(20, ge=1, le=200, description="Mean-shift iterations per seed")
     margin_px: float = Field(8.0, ge=0, le=200, description="Extra border kept around the ROI while a track lives (motion within a packet)", json_schema_extra={"unit": "px"})
     max_tracks: int = Field(64, ge=1, le=4096, description="Tracks (tentative ones included) alive at once; further clusters are ignored and counted")
+    handoff: Literal["visible_end", "track_end"] = Field("visible_end", description="When an object's sample is handed on: as soon as its fully-visible span ends (the ROI starts to leave the sensor; later states follow as object updates), or when its track ends")
+
+
+class PacketTables(NamedTuple):
+    """The packet kernel's fixed inputs, built once per configuration and sensor (see ``MeanShiftTracker._prepare``)."""
+
+    params: np.ndarray  # the _table.PARAMS vector
+    time_weights: np.ndarray  # _density.time_weight_table
+    cell_of: np.ndarray  # _density.cell_table
+    grid: np.ndarray  # density grid (_density.GROWS × cells), zero between packets
+    touched: np.ndarray  # cells a packet touched
 
 
 class MeanShiftTracker(TrackerStage):
@@ -68,7 +83,8 @@ class MeanShiftTracker(TrackerStage):
     def reset(self) -> None:
         c = self.config
         self._T = np.zeros((c.max_tracks, _table.NCOL))
-        self._ended = np.zeros((c.max_tracks, 3))
+        self._ended = np.zeros((c.max_tracks, _table.EVENT.size))
+        self._t_end = 0  # end of the last packet
         self._ids = np.array([1, 1, 0], np.int64)  # next uid, next object id, measurements dropped (table full)
         self._hist = np.zeros((1024, _table.HCOL))
         self._hn = 0
@@ -77,7 +93,7 @@ class MeanShiftTracker(TrackerStage):
         self._ln = 0
         self._frames: dict[int, list] = {}
         self._live = 0
-        self._kernel = None  # (parameters, weight table, cell table, grid, touched), built on the first packet
+        self._kernel: PacketTables | None = None  # built on the first packet
 
     def on_config_changed(self) -> None:
         if self._T.shape[0] != self.config.max_tracks:
@@ -106,17 +122,17 @@ class MeanShiftTracker(TrackerStage):
         c = self.config
         w, h = self.context.width, self.context.height
         old = self._kernel
-        n = max(1024, old[1].shape[0] if old is not None else 0)
+        n = max(1024, old.time_weights.shape[0] if old is not None else 0)
         while n <= span_us:
             n *= 2
         lut = _density.time_weight_table(float(c.time_scale_us), n)
         if old is not None:
-            self._kernel = (old[0], lut) + old[2:]
+            self._kernel = old._replace(time_weights=lut)
             return self._kernel
         gw = -(-w // c.cell_px)
         gh = -(-h // c.cell_px)
-        self._kernel = (self._params(), lut, _density.cell_table(w, h, c.cell_px),
-                        np.zeros((_density.GROWS, gw * gh)), np.zeros(gw * gh, np.int64))
+        self._kernel = PacketTables(self._params(), lut, _density.cell_table(w, h, c.cell_px),
+                                    np.zeros((_density.GROWS, gw * gh)), np.zeros(gw * gh, np.int64))
         return self._kernel
 
     def _reserve(self, n_events: int) -> None:
@@ -142,28 +158,26 @@ class MeanShiftTracker(TrackerStage):
         self._log = [np.concatenate([a[: self._ln], np.zeros(size - self._ln, a.dtype)]) for a in self._log]
 
     def _compact(self) -> None:
-        """Drop log rows of tracks that are gone."""
-        alive = np.sort(self._T[self._T[:, _table.ALIVE] != 0, _table.UID])
+        """Drop log rows of tracks that are gone or handed off (their samples are built)."""
+        T = self._T
+        alive = np.sort(T[(T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] == 0), _table.UID])
         self._hn, self._ln = _table.compact_logs(self._hist, self._hn, alive, *self._log)
 
     def _params(self) -> np.ndarray:
-        """The configuration as the parameter vector of the packet kernel."""
+        """The configuration as the parameter vector of the packet kernel (:data:`._table.PARAMS`)."""
         c = self.config
         half = c.roi_size / 2.0
         bw = self._radius(c.bandwidth_px, c.roi_size / 3.0)
-        P = np.zeros(_table.NPARAM)
-        P[_table.PW], P[_table.PH] = self.context.width, self.context.height
-        P[_table.PCELL], P[_table.PTSCALE], P[_table.PBW] = c.cell_px, c.time_scale_us, bw
-        P[_table.PBLOCK], P[_table.PSEEDMIN] = max(1, int(round(bw / c.cell_px))), max(1, c.min_events // 4)
-        P[_table.PHALF], P[_table.PMERGE] = half, self._radius(c.merge_px, bw)
-        P[_table.PRADIUS], P[_table.PMINEV], P[_table.PMAXIT] = self._radius(c.support_radius_px, half), c.min_events, c.max_iter
-        P[_table.PEXT] = c.extent_percentile if c.centre == "extent" else 0.0
-        P[_table.PORDER], P[_table.PQ], P[_table.PR] = 2 if c.motion_model == "cv" else 3, c.process_noise, c.measurement_px**2
-        P[_table.PGATE], P[_table.PCONF] = self._radius(c.gate_px, half), c.confirmations
-        P[_table.PCOAST], P[_table.PMINLIFE] = c.max_coast_us, c.min_lifetime_us
-        P[_table.PVX0], P[_table.PVY0] = c.initial_velocity_px_per_ms
-        P[_table.PVSTD], P[_table.PMARGIN] = c.initial_velocity_std, c.margin_px
-        return P
+        return _table.PARAMS.pack(
+            w=self.context.width, h=self.context.height, cell=c.cell_px, tscale=c.time_scale_us, bw=bw,
+            block=max(1, int(round(bw / c.cell_px))), seedmin=max(1, c.min_events // 4), half=half,
+            merge=self._radius(c.merge_px, bw), radius=self._radius(c.support_radius_px, half), minev=c.min_events,
+            maxit=c.max_iter, ext=c.extent_percentile if c.centre == "extent" else 0.0,
+            order=2 if c.motion_model == "cv" else 3, q=c.process_noise, r=c.measurement_px**2,
+            gate=self._radius(c.gate_px, half), conf=c.confirmations, coast=c.max_coast_us, minlife=c.min_lifetime_us,
+            vx0=c.initial_velocity_px_per_ms[0], vy0=c.initial_velocity_px_per_ms[1], vstd=c.initial_velocity_std,
+            margin=c.margin_px, handoff=1.0 if c.handoff == "visible_end" else 0.0,
+        )
 
     # processing --------------------------------------------------------------------
     def process(self, packet: Packet) -> list[ObjectSample]:
@@ -173,7 +187,7 @@ class MeanShiftTracker(TrackerStage):
             return []
         t_start, t_end = int(packet.t_start), int(packet.t_end)
         kernel = self._kernel
-        if kernel is None or t_end - t_start >= kernel[1].shape[0]:
+        if kernel is None or t_end - t_start >= kernel.time_weights.shape[0]:
             if self.context is None:
                 self.setup(StreamContext(ev.width, ev.height))
             kernel = self._prepare(t_end - t_start)
@@ -192,22 +206,53 @@ class MeanShiftTracker(TrackerStage):
             ln = _table.gather_into(ev.x, ev.y, ev.t, ev.p, self._T, P[_table.PHALF] + P[_table.PMARGIN],
                                     self._hist, lt, lx, ly, lp, ln0)
         self._ln = ln
+        self._t_end = t_end
+        T = self._T
         if packet.frames is not None and len(packet.frames):
-            for uid in self._T[self._T[:, _table.ALIVE] != 0, _table.UID].astype(np.int64):
+            for uid in T[(T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] == 0), _table.UID].astype(np.int64):
                 self._frames.setdefault(int(uid), []).extend(zip(packet.frames.t.tolist(), packet.frames.images))
+        updates = self.context.updates if self.context is not None and self.context.updates.wanted else None
+        if updates is not None:
+            self._publish_updates(updates, t_end)
         if not n_end:
             return []
         done = []
-        for uid, oid, emit in self._ended[:n_end]:
-            frames = self._frames.pop(int(uid), [])
-            if emit:
-                done.append(self._build(int(uid), int(oid), frames))
+        for row in self._ended[:n_end]:
+            uid, kind = int(row[_table.E_UID]), row[_table.E_KIND]
+            if kind == _table.DROPPED:
+                self._frames.pop(uid, None)
+            elif kind == _table.GONE:
+                if updates is not None:
+                    updates.publish(ObjectUpdate(self._state(row, _table.E_OID, _table.E_T, _table.E_STATE, _table.E_COV), final=True))
+            else:  # EMIT or HANDOFF_NOW
+                state = self._state(row, _table.E_OID, _table.E_T, _table.E_STATE, _table.E_COV)
+                done.append(self._build(uid, state, self._frames.pop(uid, []), t_end))
         return done
+
+    def _state(self, row: np.ndarray, oid: int = _table.OID, t: int = _table.TF, state: int = _table.STATE,
+               cov: int = _table.COV) -> TrackState:
+        """The filtered state in ``row``: a track table row, or (with the columns named) an event row."""
+        s = row[state : state + 6]
+        cov_ = row[cov : cov + 18].reshape(2, 3, 3).copy()
+        if self.config.motion_model == "cv":  # the acceleration slots are unused
+            cov_[:, 2, :] = 0.0
+            cov_[:, :, 2] = 0.0
+            ax = ay = 0.0
+        else:
+            ax, ay = float(s[2]), float(s[5])
+        return TrackState(int(row[oid]), float(row[t]), float(s[0]), float(s[3]), float(s[1]), float(s[4]), ax, ay, cov_)
+
+    def _publish_updates(self, updates, t_end: int) -> None:
+        """One update per live track handed off before this packet (the state after this packet's step)."""
+        T = self._T
+        for k in np.flatnonzero((T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] != 0) & (T[:, _table.HANDOFF] < t_end)):
+            updates.publish(ObjectUpdate(self._state(T[k])))
 
     def _radius(self, value, default):
         return float(value) if value is not None else default
 
-    def _build(self, uid: int, oid: int, frames) -> ObjectSample:
+    def _build(self, uid: int, state: TrackState, frames, handoff_us: int) -> ObjectSample:
+        """The sample of track ``uid`` from its history so far; ``state`` is its filtered state now."""
         c = self.config
         hist = self._hist
         rows = _table.track_rows(hist, self._hn, float(uid))
@@ -218,18 +263,26 @@ class MeanShiftTracker(TrackerStage):
         def roi_events(tt, cx, cy):
             return roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, c.roi_size)
 
-        return build_sample(oid, c.roi_size, (self.context.width, self.context.height), ts, states, roi_events, frames,
-                            self.context.source if self.context else None)
+        sample = build_sample(state.object_id, c.roi_size, (self.context.width, self.context.height), ts, states, roi_events, frames,
+                              self.context.source if self.context else None)
+        sample.handoff_us = int(handoff_us)
+        sample.handoff_state = state
+        return sample
 
     def finish(self) -> list[ObjectSample]:
         c = self.config
         out = []
         T = self._T
+        updates = self.context.updates if self.context is not None and self.context.updates.wanted else None
         for k in np.flatnonzero(T[:, _table.ALIVE] != 0):
-            ok = T[k, _table.HITS] >= c.confirmations and T[k, _table.OID] > 0 and T[k, _table.LAST_HIT] - T[k, _table.T_FIRST] >= c.min_lifetime_us
             uid = int(T[k, _table.UID])
             frames = self._frames.pop(uid, [])
+            if T[k, _table.HANDOFF] != 0:
+                if updates is not None:
+                    updates.publish(ObjectUpdate(self._state(T[k]), final=True))
+                continue
+            ok = T[k, _table.HITS] >= c.confirmations and T[k, _table.OID] > 0 and T[k, _table.LAST_HIT] - T[k, _table.T_FIRST] >= c.min_lifetime_us
             if ok:
-                out.append(self._build(uid, int(T[k, _table.OID]), frames))
+                out.append(self._build(uid, self._state(T[k]), frames, self._t_end))
         self.reset()
         return out

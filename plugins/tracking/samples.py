@@ -18,15 +18,11 @@ from evsort.inspection.events import Events, Frames
 from evsort.inspection.objects import ObjectSample
 from evsort.plugins.tracking import _table
 from evsort.inspection.numba_cache import drop_stale_cache
-from evsort.plugins.tracking._table import H_CNT, H_OFF
+from evsort.plugins.tracking._table import CORNER_EPS, H_CNT, H_OFF
 from evsort.plugins.tracking.kalman import CentreFilter
 
 #: Time step of the grid on which the fully-visible span is resolved.
 SPAN_RESOLUTION_US = 50
-#: Geometry shared with the simulator and the data-set cropper: pixel ``x`` has its centre
-#: at coordinate ``x``; the ROI of side ``roi`` centred on ``cx`` starts at column
-#: ``ceil(cx - roi/2)`` (``CORNER_EPS`` keeps a centre exactly on a half pixel stable).
-CORNER_EPS = 1e-6
 
 
 def roi_corner(cx, roi: int):

@@ -29,8 +29,8 @@ def test_predict_and_update_rows_are_the_kalman_equations(order):
     s = rng.normal(0, 3, (2, 3))
     A = rng.normal(0, 1, (2, 3, 3))
     P = A @ A.transpose(0, 2, 1) + np.eye(3)  # symmetric positive definite
-    T[1, TB.S0 : TB.S0 + 6] = s.ravel()
-    T[1, TB.P0 : TB.P0 + 18] = P.ravel()
+    T[1, TB.STATE : TB.STATE + 6] = s.ravel()
+    T[1, TB.COV : TB.COV + 18] = P.ravel()
     dt, q, r, z = 0.7, 0.05, 1.3, (4.0, -2.0)
     F3, Q3 = np.zeros((3, 3)), np.zeros((3, 3))
     TB._fq(order, dt, q, F3, Q3)
@@ -46,8 +46,8 @@ def test_predict_and_update_rows_are_the_kalman_equations(order):
         K = Pp @ H.T / (H @ Pp @ H.T + r)
         want_s = sp + (K * (z[a] - sp[0])).ravel()
         want_P = (np.eye(d) - K @ H) @ Pp
-        got_s = T[1, TB.S0 + 3 * a : TB.S0 + 3 * a + d]
-        got_P = T[1, TB.P0 + 9 * a : TB.P0 + 9 * a + 9].reshape(3, 3)[:d, :d]
+        got_s = T[1, TB.STATE + 3 * a : TB.STATE + 3 * a + d]
+        got_P = T[1, TB.COV + 9 * a : TB.COV + 9 * a + 9].reshape(3, 3)[:d, :d]
         assert np.allclose(got_s, want_s, rtol=1e-12, atol=1e-12)
         assert np.allclose(got_P, want_P, rtol=1e-12, atol=1e-12)
     assert not T[0].any()  # other slots untouched
@@ -90,8 +90,8 @@ def _two_tracks():
     hn = 0
     for k, (uid, cx, cy) in ((1, (7.0, 20.0, 20.0)), (3, (9.0, 60.0, 20.0))):
         T[k, TB.ALIVE], T[k, TB.UID] = 1.0, uid
-        T[k, TB.X_PREV], T[k, TB.S0] = cx - 2, cx  # moved 2 px right during the packet
-        T[k, TB.Y_PREV], T[k, TB.S0 + 3] = cy, cy
+        T[k, TB.X_PREV], T[k, TB.STATE] = cx - 2, cx  # moved 2 px right during the packet
+        T[k, TB.Y_PREV], T[k, TB.STATE + 3] = cy, cy
         hn = TB._log(T, k, 1000.0, hist, hn)
     return T, hist, hn
 
