@@ -16,6 +16,7 @@ def sample_record(s: ObjectSample) -> dict:
         "fully_visible_us": list(s.fully_visible_us) if s.fully_visible_us else None,
         "n_events": int(s.n_events),
         "roi_size": int(s.roi_size),
+        "handoff_us": int(s.handoff_us) if s.handoff_us is not None else None,
         "label": s.label,
         "source": s.source,
         "track": [[int(round(r[0])), round(float(r[1]), 3), round(float(r[2]), 3), round(float(r[3]), 4), round(float(r[4]), 4)] for r in s.track],

@@ -199,3 +199,23 @@ def test_a_changed_callee_file_drops_the_callers_cache(tmp_path):
     assert run_g() == "1"
     (pkg / "dep.py").write_text(dep.format(2))
     assert run_g() == "2"
+
+
+def test_layouts_name_every_column_once():
+    from evsort.plugins.tracking._layout import Layout
+
+    for lay in (TB.TRACK, TB.HISTORY, TB.EVENT, TB.PARAMS):
+        cols = sorted(c for f, w in lay.fields for c in range(lay.offset(f), lay.offset(f) + w))
+        assert cols == list(range(lay.size))
+    # state and covariance are contiguous and in the same order in the table, the history and the events
+    assert TB.COV - TB.STATE == TB.H_COV - TB.H_STATE == TB.E_COV - TB.E_STATE == 6
+    row = np.arange(TB.NCOL, dtype=float)
+    d = TB.TRACK.describe(row)
+    assert d["uid"] == TB.UID and d["state"] == list(range(TB.STATE, TB.STATE + 6)) and d["handoff"] == TB.HANDOFF
+    with pytest.raises(ValueError, match="missing"):
+        TB.PARAMS.pack(w=1)
+    with pytest.raises(ValueError, match="twice"):
+        Layout("x", ("a", "a"))
+    bad = {"A": 0, "B": 2}
+    with pytest.raises(RuntimeError, match="constant B"):
+        Layout("x", ("a", "b")).verify(bad)
