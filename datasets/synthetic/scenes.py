@@ -15,7 +15,10 @@ Conveyor (``conveyor``)
     left to right at the belt speed (1.1 m/s) over a dark belt whose faint
     texture makes background events. Arrivals are random (a minimum gap plus an
     exponential one), so two beans are sometimes in view at once. Labels
-    ``white``, ``borlotti``.
+    ``white``, ``borlotti``. Crowded belt (``beans_per_m`` > 0): beans are
+    strewn over the belt at that mean density (a Poisson stream along the
+    belt, uniform across it), several in view at once, neighbours
+    ``min_gap_px`` apart or, with ``contact``, touching.
 
 Ground truth (:attr:`ScenePlan.truth`, the ``.truth.json`` schema)
     Top level: ``scene``, ``seed``, ``sensor`` ``[w, h]``, ``duration_us``,
@@ -472,6 +475,10 @@ class ConveyorScene(Scene):
         "light_tilt_deg": Spec((0.0, 20.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0),
         "min_gap_px": Spec(8.0, "minimum clearance between consecutive beans along the belt, px"),
         "mean_gap_ms": Spec(60.0, "mean of the exponential extra gap between beans, ms"),
+        "beans_per_m": Spec(0.0, "crowded belt: mean beans per metre of belt, placed anywhere across it (0: one after "
+                                 "another, min_gap_px and mean_gap_ms apart)", minimum=0.0),
+        "contact": Spec(False, "crowded belt: beans may touch (their bounding circles may meet; else they stay "
+                               "min_gap_px apart)", kind="bool"),
     }
 
     @classmethod
@@ -496,22 +503,41 @@ class ConveyorScene(Scene):
         settle = plan.settle_us
         t_entry = float(round(plan.resolved["lead_in_us"]))
         prev_r = None
+        crowded = plan.params["beans_per_m"] > 0
+        if crowded and v_belt <= 0:
+            raise ConfigError("conveyor: the belt must move (belt_speed_m_s > 0)")
+        placed: list[tuple] = []  # crowded belt: (belt position px, yc, r, half length, half width, angle) so far
+        u_next = 0.0
         for i, lab in enumerate(labels):
             length = pick("length_mm") * s / 1000.0
             width = length * pick("aspect")
             r = 0.56 * length + 1.0  # bounds the bent, wobbly outline at any angle
-            v = v_belt * (1.0 + rng.normal(0.0, pick("bean_slip")))
-            if v <= 0:
-                raise ConfigError("conveyor: the belt must move (belt_speed_m_s > 0)")
-            if prev_r is not None:
-                t_entry += float(math.ceil(((prev_r + r + pick("min_gap_px")) / v) * 1e6
-                                           + rng.exponential(max(pick("mean_gap_ms"), 1e-9)) * 1000.0))
-            prev_r = r
             half_roi = cls.roi_size / 2
-            yc = rng.uniform(max(y0 + r, half_roi), min(y1 - r, H - 1 - half_roi))
+            y_lo, y_hi = max(y0 + r, half_roi), min(y1 - r, H - 1 - half_roi)
+            if crowded:
+                # beans ride the belt without slip (neighbours keep their distance); the belt position u
+                # (px behind the first bean) sets the entry time
+                v = v_belt
+                u_next += rng.exponential(s / plan.params["beans_per_m"])
+                yc = rng.uniform(y_lo, y_hi)
+                angle = rng.uniform(0, 2 * math.pi)
+                bean = (yc, r, length / 2, width / 2, angle)
+                u = _free_belt_position(placed, u_next, bean, plan.params["contact"], pick("min_gap_px"))
+                placed.append((u, *bean))
+                t_entry = float(round(plan.resolved["lead_in_us"] + u / v * 1e6))
+            else:
+                v = v_belt * (1.0 + rng.normal(0.0, pick("bean_slip")))
+                if v <= 0:
+                    raise ConfigError("conveyor: the belt must move (belt_speed_m_s > 0)")
+                if prev_r is not None:
+                    t_entry += float(math.ceil(((prev_r + r + pick("min_gap_px")) / v) * 1e6
+                                               + rng.exponential(max(pick("mean_gap_ms"), 1e-9)) * 1000.0))
+                prev_r = r
+                yc = rng.uniform(y_lo, y_hi)
             x_start = -r - 2.0
             t_gone = (W - 0.5 + r + 1 - x_start) / v
-            angle = rng.uniform(0, 2 * math.pi)
+            if not crowded:
+                angle = rng.uniform(0, 2 * math.pi)
             ang_vel = math.radians(pick("rotation_deg_s"))
             albedo = pick("white_albedo") if lab == "white" else pick("borlotti_albedo")
             pattern = pick("pattern_albedo")
@@ -553,6 +579,43 @@ class ConveyorScene(Scene):
             plan.objects.append(PlannedObject(i, lab, row, truth, sprite_args=args))
         last = max((o.t_off for o in plan.objects), default=plan.resolved["lead_in_us"])
         plan.duration_us = int(math.ceil(last + plan.resolved["tail_us"]))
+
+
+def _bean_reach(half_len: float, half_wid: float, angle: float, direction: float) -> float:
+    """How far a bean's outline reaches from its centre in ``direction`` (radians): its ellipse, 8 % larger for the
+    bent, wobbly outline, plus half a pixel."""
+    phi = direction - angle
+    a, b = half_len, half_wid
+    return 1.08 * a * b / math.hypot(b * math.cos(phi), a * math.sin(phi)) + 0.5
+
+
+def _free_belt_position(placed: list[tuple], u: float, bean: tuple, contact: bool, gap: float) -> float:
+    """The first belt position from ``u`` on where ``bean`` (``yc, r, half length, half width, angle``) overlaps
+    none of ``placed``.
+
+    Without ``contact`` the bounding circles (radius ``r``) stay ``gap`` apart;
+    with it the outlines, approximated by their reach along the line between
+    the centres (:func:`_bean_reach`), may touch — side by side or end to end.
+    """
+    yc, r, hl, hw, ang = bean
+    while True:
+        for pu, py, pr, phl, phw, pang in placed:
+            dy = yc - py
+            du = u - pu
+            need = pr + r + (0.0 if contact else gap)
+            if abs(dy) >= need or abs(du) >= need or math.hypot(du, dy) >= need:
+                continue
+            if not contact:
+                u = pu + math.sqrt(need * need - dy * dy) + 1e-6  # just behind it
+                break
+            # the belt position grows along -x of the image (a bean further back enters later), so the
+            # direction from the placed bean to this one in image coordinates is (-du, dy)
+            d = math.atan2(dy, -du)
+            if math.hypot(du, dy) < _bean_reach(phl, phw, pang, d) + _bean_reach(hl, hw, ang, d + math.pi):
+                u += 0.5
+                break
+        else:
+            return u
 
 
 #: The scenes by name.
