@@ -122,7 +122,7 @@ def _hist_percentile(h, lo, total, q):
 
 @numba.njit(cache=True, nogil=True)
 def extent_centres(x, y, t, t_end, modes, radius_px, pct):
-    """Centre of each cluster as the midpoint of its robust extent, and its events' mean age.
+    """Centre of each cluster as the midpoint of its robust extent, its events' mean age, and the extent's half sides.
 
     The ``pct`` and ``100 - pct`` percentiles of the events' x and y within
     ``radius_px`` of the mode bound the object; their midpoint is its geometric
@@ -134,8 +134,9 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
     m = modes.shape[0]
     out = modes.copy()
     age = np.zeros(m)
+    half = np.zeros((m, 2))
     if m == 0:
-        return out, age
+        return out, age, half
     r2 = radius_px * radius_px
     span = int(2 * radius_px) + 3
     # one flat histogram per axis, mode s at [s * span, (s + 1) * span)
@@ -182,15 +183,26 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
         k = hx[s * span : (s + 1) * span].sum()
         if k == 0:
             continue
-        out[s, 0] = _robust_midpoint(hx[s * span : (s + 1) * span], lox[s] + s * span, k, pct)
-        out[s, 1] = _robust_midpoint(hy[s * span : (s + 1) * span], loy[s] + s * span, k, pct)
+        a, b = _robust_bounds(hx[s * span : (s + 1) * span], lox[s] + s * span, k, pct)
+        out[s, 0] = 0.5 * (a + b)
+        half[s, 0] = 0.5 * (b - a)
+        a, b = _robust_bounds(hy[s * span : (s + 1) * span], loy[s] + s * span, k, pct)
+        out[s, 1] = 0.5 * (a + b)
+        half[s, 1] = 0.5 * (b - a)
         age[s] = ha[s * span : (s + 1) * span].sum() / k
-    return out, age
+    return out, age, half
 
 
 @numba.njit(cache=True, nogil=True)
 def _robust_midpoint(h, lo, total, pct):
-    """Midpoint of the ``pct`` and ``100 - pct`` percentiles of histogrammed pixel coordinates, outliers left out.
+    """Midpoint of the ``pct`` and ``100 - pct`` percentiles of histogrammed pixel coordinates (:func:`_robust_bounds`)."""
+    a, b = _robust_bounds(h, lo, total, pct)
+    return 0.5 * (a + b)
+
+
+@numba.njit(cache=True, nogil=True)
+def _robust_bounds(h, lo, total, pct):
+    """The ``pct`` and ``100 - pct`` percentiles of histogrammed pixel coordinates, outliers left out.
 
     A group of bins cut off from the rest by an empty gap (at least 4 px and 8 mean
     spacings of the events) and holding under a third of the events is another
@@ -226,21 +238,49 @@ def _robust_midpoint(h, lo, total, pct):
     if 3 * (total - best_n) >= total:  # the cut-off part is not small: keep everything
         best_a, best_b, best_n = first, last, total
     seg = h[best_a : best_b + 1]
-    return 0.5 * (_hist_percentile(seg, lo + best_a, best_n, pct) + _hist_percentile(seg, lo + best_a, best_n, 100.0 - pct))
+    return _hist_percentile(seg, lo + best_a, best_n, pct), _hist_percentile(seg, lo + best_a, best_n, 100.0 - pct)
 
 
 @numba.njit(cache=True, nogil=True)
-def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, width, height, cell, time_scale_us,
-           bandwidth, block, seed_min, exclude_px, merge_px, radius_px, min_events, max_iter, extent_pct):
+def _inside_any(px, py, preds, half, n, margin, exclude_px):
+    """Whether ``(px, py)`` lies within a tracked object: inside the box of one of the first ``n`` ``preds``.
+
+    The box has the half sides ``half`` of the object's last measured extent
+    plus ``margin``; an object measured without extent (centroid measurement,
+    or not yet) is a disc of radius ``exclude_px``.
+    """
+    ex2 = exclude_px * exclude_px
+    for j in range(n):
+        dx = px - preds[j, 0]
+        dy = py - preds[j, 1]
+        if half[j, 0] > 0.0:
+            if abs(dx) <= half[j, 0] + margin and abs(dy) <= half[j, 1] + margin:
+                return True
+        elif dx * dx + dy * dy <= ex2:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, pred_half, width, height, cell, time_scale_us,
+           bandwidth, block, seed_min, exclude_px, merge_px, radius_px, min_events, max_iter, extent_pct, split):
     """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
 
     ``t_end`` is the packet's end (whole µs); ``lut``, ``cell_of``, ``grid`` and
     ``touched`` are the reusable tables of :func:`bin_packet` (``grid`` is zero
     on entry and on return). Returns centres ``(m, 2)`` of clusters with at least
-    ``min_events`` events within ``radius_px`` and their mean age (µs before
-    ``t_end``). With ``extent_pct`` > 0 the centre is the midpoint of the
-    cluster's robust extent (see :func:`extent_centres`), else its
-    kernel-weighted centroid.
+    ``min_events`` events within ``radius_px``, their mean age (µs before
+    ``t_end``) and the half sides of their extent (0 for centroid measurements).
+    With ``extent_pct`` > 0 the centre is the midpoint of the cluster's robust
+    extent (see :func:`extent_centres`), else its kernel-weighted centroid.
+
+    ``pred_half`` holds the half sides of each track's last extent. With
+    ``split`` (touching objects), a track's prediction is its mode as it
+    stands — no mean-shift can carry it onto a touching neighbour, and the
+    extent pass measures the centre from there, each event going to the
+    nearest object — and new objects are seeded wherever no tracked object's
+    last extent reaches. Without it, every seed climbs by mean-shift and new
+    objects are seeded beyond ``exclude_px`` of every prediction.
     """
     gw = (width + cell - 1) // cell
     gh = (height + cell - 1) // cell
@@ -249,45 +289,69 @@ def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, width, height, ce
     k = bin_packet(x, y, t, t_end, lut, time_scale_us, cell_of, width, height, gw, grid, touched, extent_pct <= 0)
     cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grid, touched, k, gw)
     dens = density_seeds(cn, ccx, ccy, gw, gh, block, seed_min)
-    seeds = np.empty((preds.shape[0] + dens.shape[0], 2))
-    m = 0
+    # the tracks in view, in slot order
+    pv = np.empty((preds.shape[0], 2))
+    hv = np.zeros((preds.shape[0], 2))
+    npv = 0
     for i in range(preds.shape[0]):
         if 0 <= preds[i, 0] < width and 0 <= preds[i, 1] < height:
-            seeds[m] = preds[i]
-            m += 1
-    ex2 = exclude_px * exclude_px
+            pv[npv] = preds[i]
+            if split:
+                hv[npv] = pred_half[i]
+            npv += 1
+    seeds = np.empty((npv + dens.shape[0], 2))
+    m = 0
+    if not split:
+        seeds[:npv] = pv[:npv]
+        m = npv
     for i in range(dens.shape[0]):
         sx = dens[i, 0] * cell
         sy = dens[i, 1] * cell
-        near = False
-        for j in range(preds.shape[0]):
-            if (sx - preds[j, 0]) ** 2 + (sy - preds[j, 1]) ** 2 <= ex2:
-                near = True
-                break
-        if not near:
+        if not _inside_any(sx, sy, pv, hv, npv, 0.0, exclude_px):
             seeds[m, 0] = sx
             seeds[m, 1] = sy
             m += 1
-    if m == 0:
-        return np.empty((0, 2)), np.empty(0)
+    if m == 0 and (not split or npv == 0):
+        return np.empty((0, 2)), np.empty(0), np.empty((0, 2))
     # the mode only has to find the object: the extent pass then measures its centre exactly
     modes = mean_shift(cw, cpx, cpy, seeds[:m], bandwidth, max_iter, 0.5)
     modes = merge_modes(modes, merge_px)
+    if split:
+        # the tracks first (of two closer than merge_px, one object tracked twice, the older slot
+        # stays), then the new modes no tracked object's extent reaches
+        both = np.empty((npv + modes.shape[0], 2))
+        nb = 0
+        m2 = merge_px * merge_px
+        for i in range(npv):
+            dup = False
+            for j in range(nb):
+                if (pv[i, 0] - both[j, 0]) ** 2 + (pv[i, 1] - both[j, 1]) ** 2 <= m2:
+                    dup = True
+                    break
+            if not dup:
+                both[nb] = pv[i]
+                nb += 1
+        for i in range(modes.shape[0]):
+            if not _inside_any(modes[i, 0], modes[i, 1], pv, hv, npv, 0.0, exclude_px):
+                both[nb] = modes[i]
+                nb += 1
+        modes = both[:nb]
     count, cen, age = support(cn, cw, cpx, cpy, cwt, ccx, ccy, modes, float(cell), radius_px)
     ok = count >= min_events
     if extent_pct > 0:
         # twice: the second pass is centred on the first one's estimate, so a mode that sat
         # off-centre (on a ring-shaped object's rim) still gets the whole object
         first = modes[ok].copy()
-        centre_on_predictions(first, preds, bandwidth)
-        cen2, age2 = extent_centres(x, y, t, t_end, first, radius_px, extent_pct)
+        if not split:
+            centre_on_predictions(first, preds, bandwidth)
+        cen2, age2, half2 = extent_centres(x, y, t, t_end, first, radius_px, extent_pct)
         moved = 0.0
         for s in range(first.shape[0]):
             moved = max(moved, abs(cen2[s, 0] - first[s, 0]) + abs(cen2[s, 1] - first[s, 1]))
         if moved < 2.0:
-            return cen2, age2
+            return cen2, age2, half2
         return extent_centres(x, y, t, t_end, cen2, radius_px, extent_pct)
-    return cen[ok].copy(), age[ok].copy()
+    return cen[ok].copy(), age[ok].copy(), np.zeros((int(ok.sum()), 2))
 
 
 @numba.njit(cache=True, nogil=True)

@@ -28,11 +28,12 @@ from evsort.plugins.tracking._layout import Layout
 #: Track table: one row per slot. The state holds 2 axes × (position, velocity, acceleration), the
 #: covariance 2 axes × 3 × 3 (constant velocity uses the leading 2 × 2). ``hrow`` is the history row
 #: of the slot's latest step (where its events of this packet are recorded); ``fv_seen`` is 1 once
-#: the ROI was wholly on the sensor; ``handoff`` the time the sample was handed on (0: not yet).
+#: the ROI was wholly on the sensor; ``handoff`` the time the sample was handed on (0: not yet);
+#: ``half`` the half sides (x, y) of the object's last measured extent (0: none).
 TRACK = Layout("track table", ("alive", "uid", "oid", "hits", "tf", "last_hit", "t_first", "t_prev", "x_prev", "y_prev",
-                               ("state", 6), ("cov", 18), "hrow", "fv_seen", "handoff"))
+                               ("state", 6), ("cov", 18), "hrow", "fv_seen", "handoff", ("half", 2)))
 (ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV, STATE, COV, HROW, FV_SEEN,
- HANDOFF) = TRACK.offsets()
+ HANDOFF, HALF) = TRACK.offsets()
 TRACK.verify(globals())
 NCOL = TRACK.size
 
@@ -54,12 +55,15 @@ EVENT.verify(globals(), "E_")
 DROPPED, EMIT, HANDOFF_NOW, GONE = range(4)
 
 #: Parameter vector of :func:`track_packet` (built once per configuration by the stage); ``handoff``
-#: is 1 to hand samples off when their fully-visible span ends, 0 to emit them when the track ends.
+#: is 1 to hand samples off when their fully-visible span ends, 0 to emit them when the track ends;
+#: ``exclude`` the distance from a track's prediction within which no new object is seeded (when
+#: its extent is unknown); ``split`` is 1 to keep touching objects apart (see ``_density.detect``);
+#: ``span`` says which fully-visible span ends the hand-off: 0 the ROI's, 1 the object's own extent.
 PARAMS = Layout("tracker parameters", ("w", "h", "cell", "tscale", "bw", "block", "seedmin", "half", "merge", "radius",
                                        "minev", "maxit", "ext", "order", "q", "r", "gate", "conf", "coast", "minlife",
-                                       "vx0", "vy0", "vstd", "margin", "handoff"))
+                                       "vx0", "vy0", "vstd", "margin", "handoff", "exclude", "split", "span"))
 (PW, PH, PCELL, PTSCALE, PBW, PBLOCK, PSEEDMIN, PHALF, PMERGE, PRADIUS, PMINEV, PMAXIT, PEXT, PORDER, PQ, PR,
- PGATE, PCONF, PCOAST, PMINLIFE, PVX0, PVY0, PVSTD, PMARGIN, PHANDOFF) = PARAMS.offsets()
+ PGATE, PCONF, PCOAST, PMINLIFE, PVX0, PVY0, PVSTD, PMARGIN, PHANDOFF, PEXCLUDE, PSPLIT, PSPAN) = PARAMS.offsets()
 PARAMS.verify(globals(), "P")
 NPARAM = PARAMS.size
 
@@ -220,12 +224,23 @@ def _check_handoff(T, k, t_end, P, ended, n_end):
     """Mark slot ``k`` handed off (and report it in ``ended``) when its fully-visible span just ended.
 
     The span is the time the ROI around the filtered centre lies wholly on the
-    sensor; it ends at the first packet after it in which the ROI does not. Only
+    sensor (with ``P[PSPAN]`` set: the object's own last measured extent); it
+    ends at the first packet after it in which it does not. Only
     confirmed objects that lived ``minlife`` are handed off. Returns the new ``n_end``.
     """
     if T[k, HANDOFF] != 0.0 or T[k, OID] == 0 or T[k, HITS] < P[PCONF]:
         return n_end
-    if roi_on_sensor(T[k, STATE], T[k, STATE + 3], P[PHALF], P[PW], P[PH]):
+    inside = roi_on_sensor(T[k, STATE], T[k, STATE + 3], P[PHALF], P[PW], P[PH])
+    if P[PSPAN] != 0.0 and T[k, FV_SEEN] != 0.0 and T[k, HALF] > 0.0:
+        # once wholly seen (an entering object's extent is cut by the border, so it cannot say), the
+        # span lasts while the object's own last measured extent, a pixel more on each side, is on
+        # the sensor
+        cx = T[k, STATE]
+        cy = T[k, STATE + 3]
+        hx = T[k, HALF] + 1.0
+        hy = T[k, HALF + 1] + 1.0
+        inside = cx - hx >= -0.5 and cy - hy >= -0.5 and cx + hx <= P[PW] - 0.5 and cy + hy <= P[PH] - 0.5
+    if inside:
         T[k, FV_SEEN] = 1.0
     elif T[k, FV_SEEN] != 0.0 and T[k, LAST_HIT] - T[k, T_FIRST] >= P[PMINLIFE]:
         T[k, HANDOFF] = t_end
@@ -234,7 +249,7 @@ def _check_handoff(T, k, t_end, P, ended, n_end):
 
 
 @numba.njit(cache=True, nogil=True)
-def step_tracks(T, hi, preds, meas, ages, t_start, t_end, P, ids, hist, hn, ended):
+def step_tracks(T, hi, preds, meas, ages, halves, t_start, t_end, P, ids, hist, hn, ended):
     """Advance every track by one packet.
 
     Live tracks occupy slots below ``hi`` only (``preds`` has their predictions);
@@ -299,6 +314,8 @@ def step_tracks(T, hi, preds, meas, ages, t_start, t_end, P, ids, hist, hn, ende
             _fq(order, (t_meas - T[k, TF]) / 1000.0, q, F, Q)
             _predict_row(T, k, order, (t_meas - T[k, TF]) / 1000.0, q, F, Q)
             _update_row(T, k, order, meas[m, 0], meas[m, 1], r)
+            T[k, HALF] = halves[m, 0]
+            T[k, HALF + 1] = halves[m, 1]
             T[k, TF] = t_meas
             T[k, HITS] += 1.0
             T[k, LAST_HIT] = t_meas
@@ -350,6 +367,8 @@ def step_tracks(T, hi, preds, meas, ages, t_start, t_end, P, ids, hist, hn, ende
             oid = ids[1]
             ids[1] += 1
         _birth(T, slot, ids[0], oid, t_end - ages[m], meas[m, 0], meas[m, 1], t_start, r, P[PVX0], P[PVY0], P[PVSTD])
+        T[slot, HALF] = halves[m, 0]
+        T[slot, HALF + 1] = halves[m, 1]
         ids[0] += 1
         hn = _log(T, slot, t_end - ages[m], hist, hn)
         hi = max(hi, slot + 1)
@@ -573,13 +592,15 @@ def track_packet(x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, 
     hi = _live_bound(T, T.shape[0])
     preds = predicted_centres(T[:hi], float(t_end))
     if x.shape[0] >= P[PMINEV]:
-        meas, ages = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, int(P[PW]), int(P[PH]), int(P[PCELL]),
-                            P[PTSCALE], P[PBW], int(P[PBLOCK]), int(P[PSEEDMIN]), P[PHALF], P[PMERGE], P[PRADIUS],
-                            int(P[PMINEV]), int(P[PMAXIT]), P[PEXT])
+        meas, ages, halves = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, T[:hi, HALF : HALF + 2],
+                                    int(P[PW]), int(P[PH]), int(P[PCELL]), P[PTSCALE], P[PBW], int(P[PBLOCK]),
+                                    int(P[PSEEDMIN]), P[PEXCLUDE], P[PMERGE], P[PRADIUS], int(P[PMINEV]),
+                                    int(P[PMAXIT]), P[PEXT], P[PSPLIT] != 0.0)
     else:
         meas = np.empty((0, 2))
         ages = np.empty(0)
-    hn, n_end, hi = step_tracks(T, hi, preds, meas, ages, float(t_start), float(t_end), P, ids, hist, hn, ended)
+        halves = np.empty((0, 2))
+    hn, n_end, hi = step_tracks(T, hi, preds, meas, ages, halves, float(t_start), float(t_end), P, ids, hist, hn, ended)
     if x.shape[0]:
         ln = gather_into(x, y, t, p, T[:hi], P[PHALF] + P[PMARGIN], hist, lt, lx, ly, lp, ln)
     live = 0

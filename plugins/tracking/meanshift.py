@@ -39,6 +39,8 @@ class MeanShiftConfig(StageConfig):
     confirmations: int = Field(1, ge=1, le=100, description="Successive packets with a measurement before a cluster becomes an object")
     support_radius_px: float | None = Field(None, gt=0, description="Radius counted as a cluster's support (default: half the ROI)", json_schema_extra={"unit": "px"})
     gate_px: float | None = Field(None, gt=0, description="Largest distance between a track's prediction and a measurement it may take (default: half the ROI)", json_schema_extra={"unit": "px"})
+    split_touching: bool = Field(False, description="Keep touching objects apart: a tracked object's predicted centre is its mode (no mean-shift onto a neighbour), each event goes to the nearest object, and new objects are seeded wherever no tracked object's last extent reaches (crowded belts)")
+    seed_exclusion_px: float | None = Field(None, gt=0, description="No new object is seeded within this distance of a tracked object whose extent is not known (default: half the ROI)", json_schema_extra={"unit": "px"})
     merge_px: float | None = Field(None, gt=0, description="Modes closer than this are one cluster (default: the bandwidth)", json_schema_extra={"unit": "px"})
     max_coast_us: int = Field(3000, ge=0, le=10_000_000, description="How long a confirmed track survives without measurements", json_schema_extra={"unit": "us"})
     min_lifetime_us: int = Field(2000, ge=0, description="Shorter tracks are dropped as noise", json_schema_extra={"unit": "us"})
@@ -52,6 +54,7 @@ class MeanShiftConfig(StageConfig):
     max_iter: int = Field(20, ge=1, le=200, description="Mean-shift iterations per seed")
     margin_px: float = Field(8.0, ge=0, le=200, description="Extra border kept around the ROI while a track lives (motion within a packet)", json_schema_extra={"unit": "px"})
     max_tracks: int = Field(64, ge=1, le=4096, description="Tracks (tentative ones included) alive at once; further clusters are ignored and counted")
+    handoff_span: Literal["roi", "object"] = Field("roi", description="Which fully-visible span ends at the hand-off: the ROI's (wholly on the sensor; the sample's fully_visible_us) or the object's own measured extent (later by (ROI - object size) / 2 / speed; needs centre = extent)")
     handoff: Literal["visible_end", "track_end"] = Field("visible_end", description="When an object's sample is handed on: as soon as its fully-visible span ends (the ROI starts to leave the sensor; later states follow as object updates), or when its track ends")
 
 
@@ -177,6 +180,8 @@ class MeanShiftTracker(TrackerStage):
             gate=self._radius(c.gate_px, half), conf=c.confirmations, coast=c.max_coast_us, minlife=c.min_lifetime_us,
             vx0=c.initial_velocity_px_per_ms[0], vy0=c.initial_velocity_px_per_ms[1], vstd=c.initial_velocity_std,
             margin=c.margin_px, handoff=1.0 if c.handoff == "visible_end" else 0.0,
+            exclude=self._radius(c.seed_exclusion_px, half), split=1.0 if c.split_touching else 0.0,
+            span=1.0 if c.handoff_span == "object" else 0.0,
         )
 
     # processing --------------------------------------------------------------------

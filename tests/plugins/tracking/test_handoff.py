@@ -117,3 +117,14 @@ def test_result_does_not_depend_on_how_the_stream_is_cut(disc_stream):
         dx = np.interp(grid, s.track[:, 0], s.track[:, 1]) - np.interp(grid, s2.track[:, 0], s2.track[:, 1])
         dy = np.interp(grid, s.track[:, 0], s.track[:, 2]) - np.interp(grid, s2.track[:, 0], s2.track[:, 2])
         assert np.sqrt(np.mean(dx**2 + dy**2)) < 0.5
+
+
+def test_object_extent_span_hands_off_when_the_object_itself_starts_to_leave(crossing):
+    # the disc (radius 20, rim events ~0.7 px spread) reaches the right edge (345.5) at x = 325: t ~ 88.8 ms;
+    # the ROI (60) starts to leave at x = 316: t = 86.5 ms
+    roi_out = run(MeanShiftTracker(roi_size=60, min_events=30), [RecordingChunk(crossing)])
+    obj_out = run(MeanShiftTracker(roi_size=60, min_events=30, handoff_span="object"), [RecordingChunk(crossing)])
+    assert len(roi_out) == len(obj_out) == 1
+    h_roi, h_obj = roi_out[0][0].handoff_us, obj_out[0][0].handoff_us
+    assert 86_500 <= h_roi <= 88_500
+    assert 88_000 <= h_obj <= 91_000 and h_obj > h_roi
