@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from evsort.inspection.events import Events, Frames
+from .events import Events, Frames
 
 #: Columns of :attr:`ObjectSample.track`.
 TRACK_COLUMNS = ("t_us", "x_px", "y_px", "vx_px_per_ms", "vy_px_per_ms")
@@ -36,8 +36,10 @@ class TrackState(NamedTuple):
     def position_at(self, t_us: float) -> tuple[float, float]:
         """Centre extrapolated to ``t_us`` with the state's velocity and acceleration."""
         dt = (t_us - self.t_us) / 1000.0
-        return (self.x_px + self.vx_px_per_ms * dt + 0.5 * self.ax_px_per_ms2 * dt * dt,
-                self.y_px + self.vy_px_per_ms * dt + 0.5 * self.ay_px_per_ms2 * dt * dt)
+        return (
+            self.x_px + self.vx_px_per_ms * dt + 0.5 * self.ax_px_per_ms2 * dt * dt,
+            self.y_px + self.vy_px_per_ms * dt + 0.5 * self.ay_px_per_ms2 * dt * dt,
+        )
 
 
 @dataclass

@@ -31,17 +31,18 @@ import os
 import re
 import tomllib
 from dataclasses import dataclass
-from enum import Enum
-from pathlib import Path, PurePath
-from types import NoneType, UnionType
-from typing import Any, Iterable, Iterator, Literal, Union, get_args, get_origin
+from pathlib import Path
+from types import NoneType
+from typing import Any, Iterable, Iterator, get_origin
 
 import tomli_w
 from pydantic import Field, ValidationError
 
-from evsort.inspection.errors import ConfigError, EvsortError, PluginError
-from evsort.inspection.registry import StageRegistry, did_you_mean, registry as default_registry
-from evsort.inspection.stages import Stage, StageConfig, StageKind, format_validation_error
+from .annotations import is_path, is_textual, union_args
+from .errors import ConfigError, EvsortError, PluginError
+from .registry import StageRegistry, did_you_mean
+from .registry import registry as default_registry
+from .stages import Stage, StageConfig, StageKind, format_validation_error, validated
 
 __all__ = ["PipelineSettings", "Step", "Pipeline", "parse_override", "parse_value", "dump_toml"]
 
@@ -113,21 +114,6 @@ class Step:
 # value parsing (--set)
 
 
-def _union_args(ann) -> tuple:
-    return get_args(ann) if get_origin(ann) in (Union, UnionType) else (ann,)
-
-
-def _is_textual(ann) -> bool:
-    """Whether a field takes its value as text as typed (str, paths, string choices)."""
-    if ann is str or (isinstance(ann, type) and issubclass(ann, PurePath)):
-        return True
-    if get_origin(ann) is Literal:
-        return all(isinstance(a, str) for a in get_args(ann))
-    if isinstance(ann, type) and issubclass(ann, Enum):
-        return all(isinstance(m.value, str) for m in ann)
-    return False
-
-
 def _toml_value(raw: str):
     try:
         return True, tomllib.loads(f"v = {raw}")["v"]
@@ -145,7 +131,7 @@ def parse_value(raw: str, annotation) -> Any:
     then names the allowed range.
     """
     raw = raw.strip()
-    args = _union_args(annotation)
+    args = union_args(annotation)
     if NoneType in args and raw.lower() in ("none", "null", ""):
         return None
     args = tuple(a for a in args if a is not NoneType)
@@ -153,7 +139,7 @@ def parse_value(raw: str, annotation) -> Any:
         ok, v = _toml_value(raw)
         if ok and isinstance(v, str):
             return v
-    if args and all(_is_textual(a) for a in args):
+    if args and all(is_textual(a) for a in args):
         return raw
     ok, v = _toml_value(raw)
     if ok:
@@ -234,7 +220,7 @@ def _path_fields(cls: type[Stage]) -> set[str]:
     out = set()
     for k, f in cls.Config.model_fields.items():
         extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
-        if extra.get("path") or any(isinstance(a, type) and issubclass(a, PurePath) for a in _union_args(f.annotation)):
+        if extra.get("path") or is_path(f.annotation):
             out.add(k)
     return out
 
@@ -295,14 +281,16 @@ class Pipeline:
             raise ConfigError(f"{where}a pipeline is a table with [pipeline] and [[stage]] entries")
         for k in spec:
             if k not in _TOP_KEYS:
-                raise ConfigError(f"{where}unknown top-level key {k!r}{did_you_mean(k, _TOP_KEYS)} (known: [pipeline], [[stage]])")
+                raise ConfigError(
+                    f"{where}unknown top-level key {k!r}{did_you_mean(k, _TOP_KEYS)} (known: [pipeline], [[stage]])"
+                )
         head = spec.get("pipeline", {})
         if not isinstance(head, dict):
             raise ConfigError(f"{where}[pipeline] must be a table")
         try:
-            settings = PipelineSettings(**head)
-        except ValidationError as e:
-            raise ConfigError(where + format_validation_error("pipeline", e, PipelineSettings)) from None
+            settings = validated(PipelineSettings, "pipeline", head)
+        except ConfigError as e:
+            raise ConfigError(f"{where}{e}") from None
         if "packet_events" in head and "packet_us" in head:
             raise ConfigError(f"{where}[pipeline] gives both packet_us and packet_events; keep one")
         if "packet_events" in head:
@@ -319,7 +307,10 @@ class Pipeline:
             for k in st:
                 if k not in _STAGE_KEYS:
                     extra = " — parameters go under [stage.params]" if k not in ("name", "type") else ""
-                    raise ConfigError(f"{label}: unknown key {k!r}{did_you_mean(k, _STAGE_KEYS)}{extra} (known: {', '.join(_STAGE_KEYS)})")
+                    raise ConfigError(
+                        f"{label}: unknown key {k!r}{did_you_mean(k, _STAGE_KEYS)}{extra} (known: "
+                        f"{', '.join(_STAGE_KEYS)})"
+                    )
             if not isinstance(use, str) or not use:
                 raise ConfigError(f"{label}: needs `use = \"STAGE_NAME\"`")
             enabled = st.get("enabled", True)
@@ -347,7 +338,7 @@ class Pipeline:
     @classmethod
     def load(cls, config: str | os.PathLike, *, registry: StageRegistry | None = None) -> "Pipeline":
         """A preset by name (``"freefall"``) or a pipeline TOML file by path."""
-        from evsort.inspection.presets import resolve
+        from .presets import resolve
 
         text, source, base_dir = resolve(config)
         pipe = cls.from_toml(text, source=source, registry=registry, base_dir=base_dir)
@@ -451,10 +442,7 @@ class Pipeline:
                 v = params[k]
                 if isinstance(v, str) and v and not Path(v).is_absolute():
                     params[k] = str(self.base_dir / v)
-        try:
-            config = cls.Config(**params)
-        except ValidationError as e:
-            raise ConfigError(format_validation_error(label, e, cls.Config)) from None
+        config = validated(cls.Config, label, params)
         try:
             return cls(config)
         except EvsortError:
@@ -483,7 +471,25 @@ class Pipeline:
         self.revision += 1
         return step
 
-    def append(self, use: str | Stage, params: dict | None = None, *, id: str | None = None, enabled: bool = True) -> Step:
+    def position_for(self, use: str | Stage | StageKind) -> int:
+        """Where a new stage of this kind belongs: the last position the order rule allows
+        (filters, tracker, object stages, classifier, sorters; sinks anywhere, so at the end)."""
+        if isinstance(use, StageKind):
+            kind = use
+        else:
+            kind = use.kind if isinstance(use, Stage) else self.registry.get(use).kind
+        if kind is StageKind.SINK:
+            return len(self.steps)
+        rank = _RANK[kind]
+        ranks = [None if s.kind is StageKind.SINK else _RANK[s.kind] for s in self.steps]
+        for i in range(len(ranks), -1, -1):
+            if all(r is None or r <= rank for r in ranks[:i]) and all(r is None or r >= rank for r in ranks[i:]):
+                return i
+        return len(self.steps)  # no place (a second tracker, say): insert() then says why
+
+    def append(
+        self, use: str | Stage, params: dict | None = None, *, id: str | None = None, enabled: bool = True
+    ) -> Step:
         return self.insert(len(self.steps), use, params, id=id, enabled=enabled)
 
     def remove(self, address: str) -> Step:
@@ -538,7 +544,9 @@ class Pipeline:
             return
         if field not in fields:
             hint = did_you_mean(field, list(fields) + ["enabled"])
-            raise ConfigError(f"{step.id}.{field}: unknown parameter of stage {step.use!r}{hint} (known: {', '.join(fields)})")
+            raise ConfigError(
+                f"{step.id}.{field}: unknown parameter of stage {step.use!r}{hint} (known: {', '.join(fields)})"
+            )
         try:
             config = step.stage.make_config(step.stage.config, **{field: value})
         except ConfigError as e:
@@ -552,7 +560,9 @@ class Pipeline:
     def _set_setting(self, field: str, value: Any) -> None:
         fields = PipelineSettings.model_fields
         if field not in fields:
-            raise ConfigError(f"pipeline.{field}: unknown setting{did_you_mean(field, fields)} (known: {', '.join(fields)})")
+            raise ConfigError(
+                f"pipeline.{field}: unknown setting{did_you_mean(field, fields)} (known: {', '.join(fields)})"
+            )
         if isinstance(value, str):
             value = parse_value(value, fields[field].annotation)
         try:
@@ -603,7 +613,8 @@ class Pipeline:
             r = _RANK[k]
             if r < rank:
                 raise ConfigError(
-                    f"stage #{i} ({s.id!r}, a {k.value}) cannot come after stage #{where[0]} ({where[1]!r}, a {where[2]}): "
+                    f"stage #{i} ({s.id!r}, a {k.value}) cannot come after stage #{where[0]} ({where[1]!r}, a "
+                    f"{where[2]}): "
                     "the order is filters, tracker, object stages, classifier, sorters"
                 )
             rank, where = r, (i, s.id, k.value)

@@ -49,11 +49,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from evsort.datasets.synthetic import render as R
-from evsort.datasets.synthetic.noise import HotPixel
-from evsort.datasets.synthetic.params import Spec, draw, resolve
-from evsort.datasets.synthetic.pixel_model import PixelParams
 from evsort.inspection.errors import ConfigError
+
+from . import render as R
+from .noise import HotPixel
+from .params import Spec, draw, resolve
+from .pixel_model import PixelParams
 
 G = 9.81
 #: Grid on which spans are searched, µs.
@@ -81,7 +82,9 @@ SENSOR_SPECS: dict[str, Spec] = {
     "noise_on_fraction": Spec((0.5, 0.7), "share of ON events in the background activity", maximum=1.0),
     "hot_pixels": Spec((0, 4), "number of hot pixels", integer=True),
     "hot_rate_hz": Spec((100.0, 1500.0), "rate of each hot pixel, Hz (drawn per hot pixel)", per_object=True),
-    "hot_on_fraction": Spec((0.7, 1.0), "share of ON events of a hot pixel (drawn per hot pixel)", per_object=True, maximum=1.0),
+    "hot_on_fraction": Spec(
+        (0.7, 1.0), "share of ON events of a hot pixel (drawn per hot pixel)", per_object=True, maximum=1.0
+    ),
     "frames": Spec(True, "render DAVIS APS frames", kind="bool"),
     "fps": Spec(25.0, "APS frame rate", minimum=0.1),
     "exposure_us": Spec((1000.0, 4000.0), "APS exposure time, µs", minimum=1.0),
@@ -89,8 +92,12 @@ SENSOR_SPECS: dict[str, Spec] = {
     "read_noise_dn": Spec(1.5, "APS read noise, grey values (standard deviation)"),
     "lead_in_us": Spec(10000.0, "time before the first object enters, µs"),
     "tail_us": Spec(10000.0, "time after the last object has left, µs"),
-    "labels": Spec(None, "labels of the objects (default: all of the scene's classes); balanced: the objects cycle "
-                   "through this list, so one label per object gives exactly that multiset", kind="labels"),
+    "labels": Spec(
+        None,
+        "labels of the objects (default: all of the scene's classes); balanced: the objects cycle "
+        "through this list, so one label per object gives exactly that multiset",
+        kind="labels",
+    ),
     "balanced": Spec(True, "labels cycle through the list, then shuffled (instead of independent draws)", kind="bool"),
 }
 
@@ -188,7 +195,9 @@ class Scene:
             raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
         width, height = int(width), int(height)
         if width < cls.roi_size or height < cls.roi_size or width > 65535 or height > 65535:
-            raise ConfigError(f"sensor {width}x{height} cannot show a {cls.roi_size}x{cls.roi_size} ROI of the {cls.name} scene")
+            raise ConfigError(
+                f"sensor {width}x{height} cannot show a {cls.roi_size}x{cls.roi_size} ROI of the {cls.name} scene"
+            )
         params = resolve(cls.specs(), given)
         labels = tuple(params["labels"] or cls.labels)
         bad = [lab for lab in labels if lab not in cls.labels]
@@ -203,9 +212,15 @@ class Scene:
         def pick(name):
             sp = specs[name]
             return draw(params[name], sp, rng) if sp.per_object else res[name]
+
         pixel = PixelParams(
-            threshold_on=res["threshold_on"], threshold_off=res["threshold_off"], threshold_sigma=res["threshold_sigma"],
-            refractory_us=res["refractory_us"], cutoff_hz=res["cutoff_hz"], jitter_us=res["jitter_us"], dark=res["dark"],
+            threshold_on=res["threshold_on"],
+            threshold_off=res["threshold_off"],
+            threshold_sigma=res["threshold_sigma"],
+            refractory_us=res["refractory_us"],
+            cutoff_hz=res["cutoff_hz"],
+            jitter_us=res["jitter_us"],
+            dark=res["dark"],
         )
         hot = []
         taken = set()
@@ -222,11 +237,29 @@ class Scene:
         else:
             seq = [labels[int(i)] for i in rng.integers(0, len(labels), objects)]
         plan = ScenePlan(
-            scene=cls.name, seed=int(seed), width=width, height=height, duration_us=0, params=params, resolved=res,
-            pixel=pixel, noise_hz=res["noise_hz"], noise_on_fraction=res["noise_on_fraction"], hot=hot,
-            frames=bool(params["frames"]), fps=res["fps"], exposure_us=min(res["exposure_us"], 1e6 / res["fps"]),
-            frame_gain=res["frame_gain"], read_noise_dn=res["read_noise_dn"], step_us=0.0, belt_every=1,
-            background=0.0, belt=None, objects=[], roi_size=cls.roi_size, labels=cls.labels,
+            scene=cls.name,
+            seed=int(seed),
+            width=width,
+            height=height,
+            duration_us=0,
+            params=params,
+            resolved=res,
+            pixel=pixel,
+            noise_hz=res["noise_hz"],
+            noise_on_fraction=res["noise_on_fraction"],
+            hot=hot,
+            frames=bool(params["frames"]),
+            fps=res["fps"],
+            exposure_us=min(res["exposure_us"], 1e6 / res["fps"]),
+            frame_gain=res["frame_gain"],
+            read_noise_dn=res["read_noise_dn"],
+            step_us=0.0,
+            belt_every=1,
+            background=0.0,
+            belt=None,
+            objects=[],
+            roi_size=cls.roi_size,
+            labels=cls.labels,
         )
         cls._plan_scene(plan, seq, rng, pick)
         plan.truth = cls._truth(plan)
@@ -283,8 +316,11 @@ class Scene:
             "hot_pixels": [[h.x, h.y, round(h.rate_hz, 3)] for h in plan.hot],
             "frames": {"fps": plan.fps, "exposure_us": plan.exposure_us} if plan.frames else None,
             "params": params,
-            "resolved": {**{k: (round(v, 6) if isinstance(v, float) else v) for k, v in plan.resolved.items()},
-                         "step_us": plan.step_us, "belt_every": plan.belt_every},
+            "resolved": {
+                **{k: (round(v, 6) if isinstance(v, float) else v) for k, v in plan.resolved.items()},
+                "step_us": plan.step_us,
+                "belt_every": plan.belt_every,
+            },
             "objects": objs,
         }
 
@@ -316,20 +352,33 @@ class FreeFallScene(Scene):
         "step_us": Spec(100.0, "render step, µs", minimum=1.0),
         "px_per_m": Spec(3500.0, "image scale at the ball plane, px/m", minimum=1.0),
         "diameter_px": Spec((36.0, 44.0), "ball diameter on the sensor, px", per_object=True, minimum=4.0),
-        "exit_speed_m_s": Spec((1.2, 1.4), "speed when the ball leaves the fully visible region, m/s", per_object=True, minimum=0.01),
-        "angle_deg": Spec((10.0, 28.0), "angle of the exit velocity from vertical, degrees", per_object=True, maximum=80.0),
+        "exit_speed_m_s": Spec(
+            (1.2, 1.4), "speed when the ball leaves the fully visible region, m/s", per_object=True, minimum=0.01
+        ),
+        "angle_deg": Spec(
+            (10.0, 28.0), "angle of the exit velocity from vertical, degrees", per_object=True, maximum=80.0
+        ),
         "spin_hz": Spec((10.0, 35.0), "spin rate, revolutions per second", per_object=True),
         "min_gap_ms": Spec(40.0, "minimum time between two balls entering, ms"),
         "mean_gap_ms": Spec(30.0, "mean of the exponential extra gap between balls, ms"),
         "background_level": Spec((0.01, 0.03), "linear intensity of the black background"),
         "wood_albedo": Spec((0.45, 0.65), "reflectance of the wood", per_object=True, maximum=1.0),
         "ring_albedo": Spec((0.06, 0.14), "reflectance of the paint", per_object=True, maximum=1.0),
-        "ring_halfwidth": Spec((0.10, 0.16), "ring half-width along the ring axis, in ball radii", per_object=True, maximum=0.3),
-        "ring_spacing": Spec((0.45, 0.6), "distance between ring centres along the ring axis, in ball radii", per_object=True, maximum=0.6),
+        "ring_halfwidth": Spec(
+            (0.10, 0.16), "ring half-width along the ring axis, in ball radii", per_object=True, maximum=0.3
+        ),
+        "ring_spacing": Spec(
+            (0.45, 0.6),
+            "distance between ring centres along the ring axis, in ball radii",
+            per_object=True,
+            maximum=0.6,
+        ),
         "grain_amp": Spec((0.03, 0.08), "relative amplitude of the wood grain", per_object=True, maximum=0.5),
         "grain_freq": Spec((10.0, 25.0), "spatial frequency of the grain, radians per radius", per_object=True),
         "ambient": Spec((0.45, 0.65), "diffuse share of the dome light", per_object=True, maximum=1.0),
-        "light_tilt_deg": Spec((0.0, 25.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0),
+        "light_tilt_deg": Spec(
+            (0.0, 25.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0
+        ),
     }
 
     @classmethod
@@ -368,8 +417,10 @@ class FreeFallScene(Scene):
                 if hi > lo:
                     break
             else:
-                raise ConfigError("free fall: no ball path enters from the top and keeps the ROI inside the sensor; "
-                                  "lower angle_deg or raise exit_speed_m_s")
+                raise ConfigError(
+                    "free fall: no ball path enters from the top and keeps the ROI inside the sensor; "
+                    "lower angle_deg or raise exit_speed_m_s"
+                )
             sign = 1.0 if rng.random() < 0.5 else -1.0
             x_a = rng.uniform(lo, hi)
             if sign < 0:
@@ -398,10 +449,10 @@ class FreeFallScene(Scene):
             row[R.P_T_ON] = t_entry - plan.step_us
             row[R.P_T_OFF] = t_entry + t_gone * 1e6 + settle
             row[R.P_RADIUS] = r
-            row[R.P_KX:R.P_KZ + 1] = spin
+            row[R.P_KX : R.P_KZ + 1] = spin
             row[R.P_OMEGA] = omega
             row[R.P_PHASE] = rng.uniform(0, 2 * math.pi)
-            row[R.P_RAX:R.P_RAZ + 1] = ring_axis
+            row[R.P_RAX : R.P_RAZ + 1] = ring_axis
             row[R.P_NRINGS] = n_rings
             for k in range(n_rings):
                 row[R.P_RC0 + k] = centres[k]
@@ -410,9 +461,9 @@ class FreeFallScene(Scene):
             row[R.P_RING_ALBEDO] = pick("ring_albedo")
             row[R.P_GRAIN_AMP] = pick("grain_amp")
             row[R.P_GRAIN_FREQ] = pick("grain_freq")
-            row[R.P_GX:R.P_GZ + 1] = grain
-            row[R.P_HX:R.P_HZ + 1] = warp
-            row[R.P_LX:R.P_LZ + 1] = light
+            row[R.P_GX : R.P_GZ + 1] = grain
+            row[R.P_HX : R.P_HZ + 1] = warp
+            row[R.P_LX : R.P_LZ + 1] = light
             row[R.P_AMBIENT] = pick("ambient")
             row[R.P_EDGE_SOFT] = max(R.DEFAULT_EDGE_SOFT, 1.0 / r)
             truth = {
@@ -457,7 +508,9 @@ class ConveyorScene(Scene):
         "belt_every": Spec(4, "the belt is rendered every this many steps", integer=True, minimum=1),
         "px_per_m": Spec(4000.0, "image scale on the belt, px/m", minimum=1.0),
         "belt_speed_m_s": Spec(1.1, "belt speed, m/s", minimum=0.0),
-        "bean_slip": Spec(0.01, "relative spread of a bean's speed around the belt speed (standard deviation)", maximum=0.5),
+        "bean_slip": Spec(
+            0.01, "relative spread of a bean's speed around the belt speed (standard deviation)", maximum=0.5
+        ),
         "belt_top": Spec(30, "first sensor row of the belt", integer=True),
         "belt_bottom": Spec(230, "last sensor row of the belt", integer=True),
         "belt_level": Spec((0.04, 0.07), "mean linear intensity of the belt"),
@@ -468,17 +521,32 @@ class ConveyorScene(Scene):
         "length_mm": Spec((13.0, 17.0), "bean length, mm", per_object=True, minimum=1.0),
         "aspect": Spec((0.55, 0.7), "bean width / length", per_object=True, maximum=1.0),
         "white_albedo": Spec((0.8, 0.92), "reflectance of a white bean", per_object=True, maximum=1.0),
-        "borlotti_albedo": Spec((0.65, 0.8), "reflectance of a Borlotti bean's cream coat", per_object=True, maximum=1.0),
-        "pattern_albedo": Spec((0.15, 0.35), "reflectance of the Borlotti dots and streaks", per_object=True, maximum=1.0),
-        "rotation_deg_s": Spec((-30.0, 30.0), "in-plane rotation rate of a bean, degrees/s", per_object=True, minimum=None),
+        "borlotti_albedo": Spec(
+            (0.65, 0.8), "reflectance of a Borlotti bean's cream coat", per_object=True, maximum=1.0
+        ),
+        "pattern_albedo": Spec(
+            (0.15, 0.35), "reflectance of the Borlotti dots and streaks", per_object=True, maximum=1.0
+        ),
+        "rotation_deg_s": Spec(
+            (-30.0, 30.0), "in-plane rotation rate of a bean, degrees/s", per_object=True, minimum=None
+        ),
         "ambient": Spec((0.5, 0.7), "diffuse share of the ring light", per_object=True, maximum=1.0),
-        "light_tilt_deg": Spec((0.0, 20.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0),
+        "light_tilt_deg": Spec(
+            (0.0, 20.0), "tilt of the main light from the optical axis, degrees", per_object=True, maximum=80.0
+        ),
         "min_gap_px": Spec(8.0, "minimum clearance between consecutive beans along the belt, px"),
         "mean_gap_ms": Spec(60.0, "mean of the exponential extra gap between beans, ms"),
-        "beans_per_m": Spec(0.0, "crowded belt: mean beans per metre of belt, placed anywhere across it (0: one after "
-                                 "another, min_gap_px and mean_gap_ms apart)", minimum=0.0),
-        "contact": Spec(False, "crowded belt: beans may touch (their bounding circles may meet; else they stay "
-                               "min_gap_px apart)", kind="bool"),
+        "beans_per_m": Spec(
+            0.0,
+            "crowded belt: mean beans per metre of belt, placed anywhere across it (0: one after "
+            "another, min_gap_px and mean_gap_ms apart)",
+            minimum=0.0,
+        ),
+        "contact": Spec(
+            False,
+            "crowded belt: beans may touch (their bounding circles may meet; else they stay min_gap_px apart)",
+            kind="bool",
+        ),
     }
 
     @classmethod
@@ -494,9 +562,14 @@ class ConveyorScene(Scene):
         if y1 - y0 + 1 < cls.roi_size:
             raise ConfigError(f"conveyor: belt rows {y0}..{y1} are narrower than a bean ROI ({cls.roi_size} px)")
         plan.belt = {
-            "y0": y0, "rows": y1 - y0 + 1, "period": max(4096, 2 * W), "speed_px_s": v_belt,
-            "level": pick("belt_level"), "contrast": pick("belt_contrast"),
-            "specks_per_kpx": pick("belt_specks_per_kpx"), "speck_contrast": pick("belt_speck_contrast"),
+            "y0": y0,
+            "rows": y1 - y0 + 1,
+            "period": max(4096, 2 * W),
+            "speed_px_s": v_belt,
+            "level": pick("belt_level"),
+            "contrast": pick("belt_contrast"),
+            "specks_per_kpx": pick("belt_specks_per_kpx"),
+            "speck_contrast": pick("belt_speck_contrast"),
         }
         plan.resolved.update({k: plan.belt[k] for k in ("level", "contrast", "specks_per_kpx", "speck_contrast")})
         plan.resolved["background_level"] = plan.background
@@ -530,8 +603,12 @@ class ConveyorScene(Scene):
                 if v <= 0:
                     raise ConfigError("conveyor: the belt must move (belt_speed_m_s > 0)")
                 if prev_r is not None:
-                    t_entry += float(math.ceil(((prev_r + r + pick("min_gap_px")) / v) * 1e6
-                                               + rng.exponential(max(pick("mean_gap_ms"), 1e-9)) * 1000.0))
+                    t_entry += float(
+                        math.ceil(
+                            ((prev_r + r + pick("min_gap_px")) / v) * 1e6
+                            + rng.exponential(max(pick("mean_gap_ms"), 1e-9)) * 1000.0
+                        )
+                    )
                 prev_r = r
                 yc = rng.uniform(y_lo, y_hi)
             x_start = -r - 2.0
@@ -555,8 +632,15 @@ class ConveyorScene(Scene):
             row[R.P_ANGLE] = angle
             row[R.P_ANG_VEL] = ang_vel
             row[R.P_SPRITE_OS] = R.BEAN_OVERSAMPLE
-            args = {"seed": sprite_seed, "length_px": length, "width_px": width, "albedo": albedo, "pattern_albedo": pattern,
-                    "light": tuple(float(c) for c in light), "ambient": ambient}
+            args = {
+                "seed": sprite_seed,
+                "length_px": length,
+                "width_px": width,
+                "albedo": albedo,
+                "pattern_albedo": pattern,
+                "light": tuple(float(c) for c in light),
+                "ambient": ambient,
+            }
             truth = {
                 "motion": {
                     "model": "belt",

@@ -13,7 +13,6 @@ import math
 import numba
 import numpy as np
 
-
 #: Rows of the density grid: one row per quantity, one column per cell (flat ``cy * gw + cx``).
 G_N, G_W, G_WX, G_WY, G_WT = range(5)
 GROWS = 5
@@ -195,7 +194,7 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
 
 @numba.njit(cache=True, nogil=True)
 def _robust_midpoint(h, lo, total, pct):
-    """Midpoint of the ``pct`` and ``100 - pct`` percentiles of histogrammed pixel coordinates (:func:`_robust_bounds`)."""
+    """Midpoint of the ``pct`` and ``100 - pct`` percentiles of histogrammed coordinates (:func:`_robust_bounds`)."""
     a, b = _robust_bounds(h, lo, total, pct)
     return 0.5 * (a + b)
 
@@ -262,8 +261,32 @@ def _inside_any(px, py, preds, half, n, margin, exclude_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, pred_half, width, height, cell, time_scale_us,
-           bandwidth, block, seed_min, exclude_px, merge_px, radius_px, min_events, max_iter, extent_pct, split):
+def detect(
+    x,
+    y,
+    t,
+    t_end,
+    lut,
+    cell_of,
+    grid,
+    touched,
+    preds,
+    pred_half,
+    width,
+    height,
+    cell,
+    time_scale_us,
+    bandwidth,
+    block,
+    seed_min,
+    exclude_px,
+    merge_px,
+    radius_px,
+    min_events,
+    max_iter,
+    extent_pct,
+    split,
+):
     """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
 
     ``t_end`` is the packet's end (whole µs); ``lut``, ``cell_of``, ``grid`` and
@@ -546,7 +569,8 @@ def mean_shift(cw, cpx, cpy, seeds_px, sigma_px, max_iter, tol_px):
 
 @numba.njit(cache=True, nogil=True)
 def support(cn, cw, cpx, cpy, cwt, ccx, ccy, modes_px, cell, radius_px):
-    """Per mode: events in cells whose centre lies within ``radius_px``, their weighted centroid and mean age (µs before t_end)."""
+    """Per mode: events in cells whose centre lies within ``radius_px``, their weighted centroid and mean age (µs
+    before t_end)."""
     m = modes_px.shape[0]
     count = np.zeros(m, np.int64)
     cen = np.zeros((m, 2), np.float64)

@@ -27,7 +27,9 @@ class Layout:
 
     def __init__(self, name: str, fields: Sequence[str | tuple[str, int]]):
         self.name = name
-        self.fields: tuple[tuple[str, int], ...] = tuple((f, 1) if isinstance(f, str) else (f[0], int(f[1])) for f in fields)
+        self.fields: tuple[tuple[str, int], ...] = tuple(
+            (f, 1) if isinstance(f, str) else (f[0], int(f[1])) for f in fields
+        )
         self._offset: dict[str, int] = {}
         at = 0
         for field, width in self.fields:
@@ -56,7 +58,8 @@ class Layout:
         for field, _ in self.fields:
             key = prefix + field.upper()
             if constants.get(key) != self._offset[field]:
-                raise RuntimeError(f"layout {self.name}: constant {key} is {constants.get(key)!r}, field {field!r} is at {self._offset[field]}")
+                at = self._offset[field]
+                raise RuntimeError(f"layout {self.name}: constant {key} is {constants.get(key)!r}, field {field!r} is at {at}")
 
     def pack(self, **values: float) -> np.ndarray:
         """A row with every scalar field set by name (all of them must be given)."""

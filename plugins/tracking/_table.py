@@ -21,19 +21,40 @@ import numba
 import numpy as np
 
 from evsort.inspection.numba_cache import drop_stale_cache
-from evsort.plugins.tracking import _density
-from evsort.plugins.tracking._density import detect
-from evsort.plugins.tracking._layout import Layout
+
+from . import _density
+from ._density import detect
+from ._layout import Layout
 
 #: Track table: one row per slot. The state holds 2 axes × (position, velocity, acceleration), the
 #: covariance 2 axes × 3 × 3 (constant velocity uses the leading 2 × 2). ``hrow`` is the history row
 #: of the slot's latest step (where its events of this packet are recorded); ``fv_seen`` is 1 once
 #: the ROI was wholly on the sensor; ``handoff`` the time the sample was handed on (0: not yet);
 #: ``half`` the half sides (x, y) of the object's last measured extent (0: none).
-TRACK = Layout("track table", ("alive", "uid", "oid", "hits", "tf", "last_hit", "t_first", "t_prev", "x_prev", "y_prev",
-                               ("state", 6), ("cov", 18), "hrow", "fv_seen", "handoff", ("half", 2)))
-(ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV, STATE, COV, HROW, FV_SEEN,
- HANDOFF, HALF) = TRACK.offsets()
+TRACK = Layout(
+    "track table",
+    (
+        "alive",
+        "uid",
+        "oid",
+        "hits",
+        "tf",
+        "last_hit",
+        "t_first",
+        "t_prev",
+        "x_prev",
+        "y_prev",
+        ("state", 6),
+        ("cov", 18),
+        "hrow",
+        "fv_seen",
+        "handoff",
+        ("half", 2),
+    ),
+)
+(ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV, STATE, COV, HROW, FV_SEEN, HANDOFF, HALF) = (
+    TRACK.offsets()
+)
 TRACK.verify(globals())
 NCOL = TRACK.size
 
@@ -59,11 +80,69 @@ DROPPED, EMIT, HANDOFF_NOW, GONE = range(4)
 #: ``exclude`` the distance from a track's prediction within which no new object is seeded (when
 #: its extent is unknown); ``split`` is 1 to keep touching objects apart (see ``_density.detect``);
 #: ``span`` says which fully-visible span ends the hand-off: 0 the ROI's, 1 the object's own extent.
-PARAMS = Layout("tracker parameters", ("w", "h", "cell", "tscale", "bw", "block", "seedmin", "half", "merge", "radius",
-                                       "minev", "maxit", "ext", "order", "q", "r", "gate", "conf", "coast", "minlife",
-                                       "vx0", "vy0", "vstd", "margin", "handoff", "exclude", "split", "span"))
-(PW, PH, PCELL, PTSCALE, PBW, PBLOCK, PSEEDMIN, PHALF, PMERGE, PRADIUS, PMINEV, PMAXIT, PEXT, PORDER, PQ, PR,
- PGATE, PCONF, PCOAST, PMINLIFE, PVX0, PVY0, PVSTD, PMARGIN, PHANDOFF, PEXCLUDE, PSPLIT, PSPAN) = PARAMS.offsets()
+PARAMS = Layout(
+    "tracker parameters",
+    (
+        "w",
+        "h",
+        "cell",
+        "tscale",
+        "bw",
+        "block",
+        "seedmin",
+        "half",
+        "merge",
+        "radius",
+        "minev",
+        "maxit",
+        "ext",
+        "order",
+        "q",
+        "r",
+        "gate",
+        "conf",
+        "coast",
+        "minlife",
+        "vx0",
+        "vy0",
+        "vstd",
+        "margin",
+        "handoff",
+        "exclude",
+        "split",
+        "span",
+    ),
+)
+(
+    PW,
+    PH,
+    PCELL,
+    PTSCALE,
+    PBW,
+    PBLOCK,
+    PSEEDMIN,
+    PHALF,
+    PMERGE,
+    PRADIUS,
+    PMINEV,
+    PMAXIT,
+    PEXT,
+    PORDER,
+    PQ,
+    PR,
+    PGATE,
+    PCONF,
+    PCOAST,
+    PMINLIFE,
+    PVX0,
+    PVY0,
+    PVSTD,
+    PMARGIN,
+    PHANDOFF,
+    PEXCLUDE,
+    PSPLIT,
+    PSPAN,
+) = PARAMS.offsets()
 PARAMS.verify(globals(), "P")
 NPARAM = PARAMS.size
 
@@ -577,8 +656,9 @@ def _live_bound(T, hi):
 
 
 @numba.njit(cache=True, nogil=True)
-def track_packet(x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, ids, hist, hn, ended,
-                 lt, lx, ly, lp, ln):
+def track_packet(
+    x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, ids, hist, hn, ended, lt, lx, ly, lp, ln
+):
     """One packet through the whole mean-shift tracker in a single call.
 
     Detection (:func:`~._density.detect`), the track table step and the ROI
@@ -592,10 +672,32 @@ def track_packet(x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, 
     hi = _live_bound(T, T.shape[0])
     preds = predicted_centres(T[:hi], float(t_end))
     if x.shape[0] >= P[PMINEV]:
-        meas, ages, halves = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, T[:hi, HALF : HALF + 2],
-                                    int(P[PW]), int(P[PH]), int(P[PCELL]), P[PTSCALE], P[PBW], int(P[PBLOCK]),
-                                    int(P[PSEEDMIN]), P[PEXCLUDE], P[PMERGE], P[PRADIUS], int(P[PMINEV]),
-                                    int(P[PMAXIT]), P[PEXT], P[PSPLIT] != 0.0)
+        meas, ages, halves = detect(
+            x,
+            y,
+            t,
+            t_end,
+            lut,
+            cell_of,
+            grid,
+            touched,
+            preds,
+            T[:hi, HALF : HALF + 2],
+            int(P[PW]),
+            int(P[PH]),
+            int(P[PCELL]),
+            P[PTSCALE],
+            P[PBW],
+            int(P[PBLOCK]),
+            int(P[PSEEDMIN]),
+            P[PEXCLUDE],
+            P[PMERGE],
+            P[PRADIUS],
+            int(P[PMINEV]),
+            int(P[PMAXIT]),
+            P[PEXT],
+            P[PSPLIT] != 0.0,
+        )
     else:
         meas = np.empty((0, 2))
         ages = np.empty(0)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from evsort.plugins.tracking import _table
+from . import _table
 
 
 class CentreFilter:
@@ -41,8 +41,20 @@ class CentreFilter:
         self.q = float(process)
         self.r = float(measurement_px) ** 2
         self._T = np.zeros((1, _table.NCOL))
-        _table._birth(self._T, 0, 1.0, 1.0, float(t_us), float(xy[0]), float(xy[1]), float(t_us), self.r,
-                      float(velocity[0]), float(velocity[1]), float(velocity_std))
+        _table._birth(
+            self._T,
+            0,
+            1.0,
+            1.0,
+            float(t_us),
+            float(xy[0]),
+            float(xy[1]),
+            float(t_us),
+            self.r,
+            float(velocity[0]),
+            float(velocity[1]),
+            float(velocity_std),
+        )
         self._F = np.zeros((3, 3))
         self._Q = np.zeros((3, 3))
         self._hist = np.zeros((64, _table.HCOL))

@@ -25,41 +25,152 @@ from pydantic import Field
 from evsort.inspection.objects import ObjectSample, ObjectUpdate, TrackState
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
-from evsort.plugins.tracking import _density
-from evsort.plugins.tracking import _table
-from evsort.plugins.tracking.samples import build_sample, roi_events_from_log
+
+from . import _density, _table
+from .samples import build_sample, roi_events_from_log
 
 
 class MeanShiftConfig(StageConfig):
-    roi_size: int = Field(60, ge=4, le=1024, description="Side of the square ROI around each object", json_schema_extra={"unit": "px"})
-    bandwidth_px: float | None = Field(None, gt=0.5, le=200, description="Spatial standard deviation of the mean-shift Gaussian kernel (default: a third of the ROI, so a ring-shaped object still has its mode at the centre)", json_schema_extra={"unit": "px"})
-    time_scale_us: float = Field(1000.0, gt=0, le=1e6, description="Temporal scale of the kernel: events this much older than the packet end weigh exp(-1/2)", json_schema_extra={"unit": "us"})
-    cell_px: int = Field(4, ge=1, le=16, description="Bin size of the density grid mean-shift runs on", json_schema_extra={"unit": "px"})
-    min_events: int = Field(50, ge=1, description="Events a cluster needs in one packet to count as a measurement", json_schema_extra={"unit": "events"})
-    confirmations: int = Field(1, ge=1, le=100, description="Successive packets with a measurement before a cluster becomes an object")
-    support_radius_px: float | None = Field(None, gt=0, description="Radius counted as a cluster's support (default: half the ROI)", json_schema_extra={"unit": "px"})
-    gate_px: float | None = Field(None, gt=0, description="Largest distance between a track's prediction and a measurement it may take (default: half the ROI)", json_schema_extra={"unit": "px"})
-    split_touching: bool = Field(False, description="Keep touching objects apart: a tracked object's predicted centre is its mode (no mean-shift onto a neighbour), each event goes to the nearest object, and new objects are seeded wherever no tracked object's last extent reaches (crowded belts)")
-    seed_exclusion_px: float | None = Field(None, gt=0, description="No new object is seeded within this distance of a tracked object whose extent is not known (default: half the ROI)", json_schema_extra={"unit": "px"})
-    merge_px: float | None = Field(None, gt=0, description="Modes closer than this are one cluster (default: the bandwidth)", json_schema_extra={"unit": "px"})
-    max_coast_us: int = Field(3000, ge=0, le=10_000_000, description="How long a confirmed track survives without measurements", json_schema_extra={"unit": "us"})
-    min_lifetime_us: int = Field(2000, ge=0, description="Shorter tracks are dropped as noise", json_schema_extra={"unit": "us"})
-    motion_model: Literal["cv", "ca"] = Field("cv", description="Kalman model: constant velocity (cv) or constant acceleration (ca, free fall)")
-    measurement_px: float = Field(1.0, gt=0, le=100, description="Standard deviation of a centre measurement", json_schema_extra={"unit": "px"})
-    process_noise: float = Field(0.05, gt=0, le=1e4, description="Spectral density of the white noise driving the motion model")
-    initial_velocity_px_per_ms: tuple[float, float] = Field((0.0, 0.0), description="Typical velocity of new objects (vx, vy)", json_schema_extra={"unit": "px/ms"})
-    initial_velocity_std: float = Field(5.0, gt=0, description="Uncertainty of that guess", json_schema_extra={"unit": "px/ms"})
-    centre: Literal["extent", "centroid"] = Field("extent", description="Object centre: midpoint of the events' robust extent (texture-proof) or their kernel-weighted centroid")
-    extent_percentile: float = Field(3.0, gt=0, lt=50, description="Percentile that bounds the extent on each side (robust to stray events)", json_schema_extra={"unit": "%"})
+    roi_size: int = Field(
+        60, ge=4, le=1024, description="Side of the square ROI around each object", json_schema_extra={"unit": "px"}
+    )
+    bandwidth_px: float | None = Field(
+        None,
+        gt=0.5,
+        le=200,
+        description=(
+            "Spatial standard deviation of the mean-shift Gaussian kernel (default: a third of the ROI, so a "
+            "ring-shaped object still has its mode at the centre)"
+        ),
+        json_schema_extra={"unit": "px"},
+    )
+    time_scale_us: float = Field(
+        1000.0,
+        gt=0,
+        le=1e6,
+        description="Temporal scale of the kernel: events this much older than the packet end weigh exp(-1/2)",
+        json_schema_extra={"unit": "us"},
+    )
+    cell_px: int = Field(
+        4, ge=1, le=16, description="Bin size of the density grid mean-shift runs on", json_schema_extra={"unit": "px"}
+    )
+    min_events: int = Field(
+        50,
+        ge=1,
+        description="Events a cluster needs in one packet to count as a measurement",
+        json_schema_extra={"unit": "events"},
+    )
+    confirmations: int = Field(
+        1, ge=1, le=100, description="Successive packets with a measurement before a cluster becomes an object"
+    )
+    support_radius_px: float | None = Field(
+        None,
+        gt=0,
+        description="Radius counted as a cluster's support (default: half the ROI)",
+        json_schema_extra={"unit": "px"},
+    )
+    gate_px: float | None = Field(
+        None,
+        gt=0,
+        description=(
+            "Largest distance between a track's prediction and a measurement it may take (default: half the ROI)"
+        ),
+        json_schema_extra={"unit": "px"},
+    )
+    split_touching: bool = Field(
+        False,
+        description=(
+            "Keep touching objects apart: a tracked object's predicted centre is its mode (no mean-shift onto a "
+            "neighbour), each event goes to the nearest object, and new objects are seeded wherever no tracked "
+            "object's last extent reaches (crowded belts)"
+        ),
+    )
+    seed_exclusion_px: float | None = Field(
+        None,
+        gt=0,
+        description=(
+            "No new object is seeded within this distance of a tracked object whose extent is not known (default: "
+            "half the ROI)"
+        ),
+        json_schema_extra={"unit": "px"},
+    )
+    merge_px: float | None = Field(
+        None,
+        gt=0,
+        description="Modes closer than this are one cluster (default: the bandwidth)",
+        json_schema_extra={"unit": "px"},
+    )
+    max_coast_us: int = Field(
+        3000,
+        ge=0,
+        le=10_000_000,
+        description="How long a confirmed track survives without measurements",
+        json_schema_extra={"unit": "us"},
+    )
+    min_lifetime_us: int = Field(
+        2000, ge=0, description="Shorter tracks are dropped as noise", json_schema_extra={"unit": "us"}
+    )
+    motion_model: Literal["cv", "ca"] = Field(
+        "cv", description="Kalman model: constant velocity (cv) or constant acceleration (ca, free fall)"
+    )
+    measurement_px: float = Field(
+        1.0, gt=0, le=100, description="Standard deviation of a centre measurement", json_schema_extra={"unit": "px"}
+    )
+    process_noise: float = Field(
+        0.05, gt=0, le=1e4, description="Spectral density of the white noise driving the motion model"
+    )
+    initial_velocity_px_per_ms: tuple[float, float] = Field(
+        (0.0, 0.0), description="Typical velocity of new objects (vx, vy)", json_schema_extra={"unit": "px/ms"}
+    )
+    initial_velocity_std: float = Field(
+        5.0, gt=0, description="Uncertainty of that guess", json_schema_extra={"unit": "px/ms"}
+    )
+    centre: Literal["extent", "centroid"] = Field(
+        "extent",
+        description=(
+            "Object centre: midpoint of the events' robust extent (texture-proof) or their kernel-weighted centroid"
+        ),
+    )
+    extent_percentile: float = Field(
+        3.0,
+        gt=0,
+        lt=50,
+        description="Percentile that bounds the extent on each side (robust to stray events)",
+        json_schema_extra={"unit": "%"},
+    )
     max_iter: int = Field(20, ge=1, le=200, description="Mean-shift iterations per seed")
-    margin_px: float = Field(8.0, ge=0, le=200, description="Extra border kept around the ROI while a track lives (motion within a packet)", json_schema_extra={"unit": "px"})
-    max_tracks: int = Field(64, ge=1, le=4096, description="Tracks (tentative ones included) alive at once; further clusters are ignored and counted")
-    handoff_span: Literal["roi", "object"] = Field("roi", description="Which fully-visible span ends at the hand-off: the ROI's (wholly on the sensor; the sample's fully_visible_us) or the object's own measured extent (later by (ROI - object size) / 2 / speed; needs centre = extent)")
-    handoff: Literal["visible_end", "track_end"] = Field("visible_end", description="When an object's sample is handed on: as soon as its fully-visible span ends (the ROI starts to leave the sensor; later states follow as object updates), or when its track ends")
+    margin_px: float = Field(
+        8.0,
+        ge=0,
+        le=200,
+        description="Extra border kept around the ROI while a track lives (motion within a packet)",
+        json_schema_extra={"unit": "px"},
+    )
+    max_tracks: int = Field(
+        64,
+        ge=1,
+        le=4096,
+        description="Tracks (tentative ones included) alive at once; further clusters are ignored and counted",
+    )
+    handoff_span: Literal["roi", "object"] = Field(
+        "roi",
+        description=(
+            "Which fully-visible span ends at the hand-off: the ROI's (wholly on the sensor; the sample's "
+            "fully_visible_us) or the object's own measured extent (later by (ROI - object size) / 2 / speed; needs "
+            "centre = extent)"
+        ),
+    )
+    handoff: Literal["visible_end", "track_end"] = Field(
+        "visible_end",
+        description=(
+            "When an object's sample is handed on: as soon as its fully-visible span ends (the ROI starts to leave "
+            "the sensor; later states follow as object updates), or when its track ends"
+        ),
+    )
 
 
 class PacketTables(NamedTuple):
-    """The packet kernel's fixed inputs, built once per configuration and sensor (see ``MeanShiftTracker._prepare``)."""
+    """The packet kernel's fixed inputs, built once per configuration and sensor (``MeanShiftTracker._prepare``)."""
 
     params: np.ndarray  # the _table.PARAMS vector
     time_weights: np.ndarray  # _density.time_weight_table
@@ -91,8 +202,12 @@ class MeanShiftTracker(TrackerStage):
         self._ids = np.array([1, 1, 0], np.int64)  # next uid, next object id, measurements dropped (table full)
         self._hist = np.zeros((1024, _table.HCOL))
         self._hn = 0
-        self._log = [np.zeros(1 << 16, np.int64), np.zeros(1 << 16, np.uint16), np.zeros(1 << 16, np.uint16),
-                     np.zeros(1 << 16, np.int8)]
+        self._log = [
+            np.zeros(1 << 16, np.int64),
+            np.zeros(1 << 16, np.uint16),
+            np.zeros(1 << 16, np.uint16),
+            np.zeros(1 << 16, np.int8),
+        ]
         self._ln = 0
         self._frames: dict[int, list] = {}
         self._live = 0
@@ -134,8 +249,13 @@ class MeanShiftTracker(TrackerStage):
             return self._kernel
         gw = -(-w // c.cell_px)
         gh = -(-h // c.cell_px)
-        self._kernel = PacketTables(self._params(), lut, _density.cell_table(w, h, c.cell_px),
-                                    np.zeros((_density.GROWS, gw * gh)), np.zeros(gw * gh, np.int64))
+        self._kernel = PacketTables(
+            self._params(),
+            lut,
+            _density.cell_table(w, h, c.cell_px),
+            np.zeros((_density.GROWS, gw * gh)),
+            np.zeros(gw * gh, np.int64),
+        )
         return self._kernel
 
     def _reserve(self, n_events: int) -> None:
@@ -172,15 +292,33 @@ class MeanShiftTracker(TrackerStage):
         half = c.roi_size / 2.0
         bw = self._radius(c.bandwidth_px, c.roi_size / 3.0)
         return _table.PARAMS.pack(
-            w=self.context.width, h=self.context.height, cell=c.cell_px, tscale=c.time_scale_us, bw=bw,
-            block=max(1, int(round(bw / c.cell_px))), seedmin=max(1, c.min_events // 4), half=half,
-            merge=self._radius(c.merge_px, bw), radius=self._radius(c.support_radius_px, half), minev=c.min_events,
-            maxit=c.max_iter, ext=c.extent_percentile if c.centre == "extent" else 0.0,
-            order=2 if c.motion_model == "cv" else 3, q=c.process_noise, r=c.measurement_px**2,
-            gate=self._radius(c.gate_px, half), conf=c.confirmations, coast=c.max_coast_us, minlife=c.min_lifetime_us,
-            vx0=c.initial_velocity_px_per_ms[0], vy0=c.initial_velocity_px_per_ms[1], vstd=c.initial_velocity_std,
-            margin=c.margin_px, handoff=1.0 if c.handoff == "visible_end" else 0.0,
-            exclude=self._radius(c.seed_exclusion_px, half), split=1.0 if c.split_touching else 0.0,
+            w=self.context.width,
+            h=self.context.height,
+            cell=c.cell_px,
+            tscale=c.time_scale_us,
+            bw=bw,
+            block=max(1, int(round(bw / c.cell_px))),
+            seedmin=max(1, c.min_events // 4),
+            half=half,
+            merge=self._radius(c.merge_px, bw),
+            radius=self._radius(c.support_radius_px, half),
+            minev=c.min_events,
+            maxit=c.max_iter,
+            ext=c.extent_percentile if c.centre == "extent" else 0.0,
+            order=2 if c.motion_model == "cv" else 3,
+            q=c.process_noise,
+            r=c.measurement_px**2,
+            gate=self._radius(c.gate_px, half),
+            conf=c.confirmations,
+            coast=c.max_coast_us,
+            minlife=c.min_lifetime_us,
+            vx0=c.initial_velocity_px_per_ms[0],
+            vy0=c.initial_velocity_px_per_ms[1],
+            vstd=c.initial_velocity_std,
+            margin=c.margin_px,
+            handoff=1.0 if c.handoff == "visible_end" else 0.0,
+            exclude=self._radius(c.seed_exclusion_px, half),
+            split=1.0 if c.split_touching else 0.0,
             span=1.0 if c.handoff_span == "object" else 0.0,
         )
 
@@ -196,20 +334,43 @@ class MeanShiftTracker(TrackerStage):
             if self.context is None:
                 self.setup(StreamContext(ev.width, ev.height))
             kernel = self._prepare(t_end - t_start)
-        if self._hn + self._T.shape[0] >= self._hist.shape[0] or self._ln + n * (self._live + 1) > self._log[0].shape[0]:
+        if (
+            self._hn + self._T.shape[0] >= self._hist.shape[0]
+            or self._ln + n * (self._live + 1) > self._log[0].shape[0]
+        ):
             self._reserve(n)
         P, lut, cell_of, grid, touched = kernel
         lt, lx, ly, lp = self._log
         ln0 = self._ln
         self._hn, n_end, ln, self._live = _table.track_packet(
-            ev.x, ev.y, ev.t, ev.p, t_start, t_end, self._T, P, lut, cell_of, grid, touched,
-            self._ids, self._hist, self._hn, self._ended, lt, lx, ly, lp, ln0,
+            ev.x,
+            ev.y,
+            ev.t,
+            ev.p,
+            t_start,
+            t_end,
+            self._T,
+            P,
+            lut,
+            cell_of,
+            grid,
+            touched,
+            self._ids,
+            self._hist,
+            self._hn,
+            self._ended,
+            lt,
+            lx,
+            ly,
+            lp,
+            ln0,
         )
         while ln < 0:  # more events near tracks than the log had room for: grow it, hand them out again
             self._grow_log(ln0 + n * (self._live + 1))
             lt, lx, ly, lp = self._log
-            ln = _table.gather_into(ev.x, ev.y, ev.t, ev.p, self._T, P[_table.PHALF] + P[_table.PMARGIN],
-                                    self._hist, lt, lx, ly, lp, ln0)
+            ln = _table.gather_into(
+                ev.x, ev.y, ev.t, ev.p, self._T, P[_table.PHALF] + P[_table.PMARGIN], self._hist, lt, lx, ly, lp, ln0
+            )
         self._ln = ln
         self._t_end = t_end
         T = self._T
@@ -228,14 +389,24 @@ class MeanShiftTracker(TrackerStage):
                 self._frames.pop(uid, None)
             elif kind == _table.GONE:
                 if updates is not None:
-                    updates.publish(ObjectUpdate(self._state(row, _table.E_OID, _table.E_T, _table.E_STATE, _table.E_COV), final=True))
+                    updates.publish(
+                        ObjectUpdate(
+                            self._state(row, _table.E_OID, _table.E_T, _table.E_STATE, _table.E_COV), final=True
+                        )
+                    )
             else:  # EMIT or HANDOFF_NOW
                 state = self._state(row, _table.E_OID, _table.E_T, _table.E_STATE, _table.E_COV)
                 done.append(self._build(uid, state, self._frames.pop(uid, []), t_end))
         return done
 
-    def _state(self, row: np.ndarray, oid: int = _table.OID, t: int = _table.TF, state: int = _table.STATE,
-               cov: int = _table.COV) -> TrackState:
+    def _state(
+        self,
+        row: np.ndarray,
+        oid: int = _table.OID,
+        t: int = _table.TF,
+        state: int = _table.STATE,
+        cov: int = _table.COV,
+    ) -> TrackState:
         """The filtered state in ``row``: a track table row, or (with the columns named) an event row."""
         s = row[state : state + 6]
         cov_ = row[cov : cov + 18].reshape(2, 3, 3).copy()
@@ -245,12 +416,16 @@ class MeanShiftTracker(TrackerStage):
             ax = ay = 0.0
         else:
             ax, ay = float(s[2]), float(s[5])
-        return TrackState(int(row[oid]), float(row[t]), float(s[0]), float(s[3]), float(s[1]), float(s[4]), ax, ay, cov_)
+        return TrackState(
+            int(row[oid]), float(row[t]), float(s[0]), float(s[3]), float(s[1]), float(s[4]), ax, ay, cov_
+        )
 
     def _publish_updates(self, updates, t_end: int) -> None:
         """One update per live track handed off before this packet (the state after this packet's step)."""
         T = self._T
-        for k in np.flatnonzero((T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] != 0) & (T[:, _table.HANDOFF] < t_end)):
+        for k in np.flatnonzero(
+            (T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] != 0) & (T[:, _table.HANDOFF] < t_end)
+        ):
             updates.publish(ObjectUpdate(self._state(T[k])))
 
     def _radius(self, value, default):
@@ -268,8 +443,16 @@ class MeanShiftTracker(TrackerStage):
         def roi_events(tt, cx, cy):
             return roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, c.roi_size)
 
-        sample = build_sample(state.object_id, c.roi_size, (self.context.width, self.context.height), ts, states, roi_events, frames,
-                              self.context.source if self.context else None)
+        sample = build_sample(
+            state.object_id,
+            c.roi_size,
+            (self.context.width, self.context.height),
+            ts,
+            states,
+            roi_events,
+            frames,
+            self.context.source if self.context else None,
+        )
         sample.handoff_us = int(handoff_us)
         sample.handoff_state = state
         return sample
@@ -286,7 +469,11 @@ class MeanShiftTracker(TrackerStage):
                 if updates is not None:
                     updates.publish(ObjectUpdate(self._state(T[k]), final=True))
                 continue
-            ok = T[k, _table.HITS] >= c.confirmations and T[k, _table.OID] > 0 and T[k, _table.LAST_HIT] - T[k, _table.T_FIRST] >= c.min_lifetime_us
+            ok = (
+                T[k, _table.HITS] >= c.confirmations
+                and T[k, _table.OID] > 0
+                and T[k, _table.LAST_HIT] - T[k, _table.T_FIRST] >= c.min_lifetime_us
+            )
             if ok:
                 out.append(self._build(uid, self._state(T[k]), frames, self._t_end))
         self.reset()

@@ -15,11 +15,12 @@ import numba
 import numpy as np
 
 from evsort.inspection.events import Events, Frames
-from evsort.inspection.objects import ObjectSample
-from evsort.plugins.tracking import _table
 from evsort.inspection.numba_cache import drop_stale_cache
-from evsort.plugins.tracking._table import CORNER_EPS, H_CNT, H_OFF
-from evsort.plugins.tracking.kalman import CentreFilter
+from evsort.inspection.objects import ObjectSample
+
+from . import _table
+from ._table import CORNER_EPS, H_CNT, H_OFF
+from .kalman import CentreFilter
 
 #: Time step of the grid on which the fully-visible span is resolved.
 SPAN_RESOLUTION_US = 50
@@ -97,7 +98,9 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
                 tb = min(max(float(t[b - 1]), t_first), t_last)
                 left = _corner(ta, tj, cx[j], vx, half)
                 upper = _corner(ta, tj, cy[j], vy, half)
-                if b - a > 8 and (left != _corner(tb, tj, cx[j], vx, half) or upper != _corner(tb, tj, cy[j], vy, half)):
+                if b - a > 8 and (
+                    left != _corner(tb, tj, cx[j], vx, half) or upper != _corner(tb, tj, cy[j], vy, half)
+                ):
                     mid = (a + b) // 2
                     stack[top + 1, 0] = mid  # the later half waits, so the output stays in time order
                     stack[top + 1, 1] = b
@@ -258,8 +261,16 @@ def dense_track(ts: np.ndarray, states: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def build_sample(object_id: int, roi_size: int, sensor: tuple[int, int], ts: np.ndarray, states: np.ndarray,
-                 ev, frames: list, source: str | None) -> ObjectSample:
+def build_sample(
+    object_id: int,
+    roi_size: int,
+    sensor: tuple[int, int],
+    ts: np.ndarray,
+    states: np.ndarray,
+    ev,
+    frames: list,
+    source: str | None,
+) -> ObjectSample:
     """The object sample of a finished track.
 
     ``ts``/``states`` are the smoothed centre states (n, 2, ≥2: position, velocity

@@ -67,7 +67,9 @@ def test_sample_is_handed_on_when_the_roi_starts_to_leave(crossing):
 
 def test_track_end_mode_emits_when_the_track_ends_without_updates(crossing):
     updates: list[ObjectUpdate] = []
-    out = run(MeanShiftTracker(roi_size=60, min_events=30, handoff="track_end"), [RecordingChunk(crossing)], updates=updates)
+    out = run(
+        MeanShiftTracker(roi_size=60, min_events=30, handoff="track_end"), [RecordingChunk(crossing)], updates=updates
+    )
     assert len(out) == 1
     s, emitted_at = out[0]
     assert s.handoff_us >= 101_500 and (emitted_at is None or emitted_at == s.handoff_us)
@@ -108,7 +110,9 @@ def test_result_does_not_depend_on_how_the_stream_is_cut(disc_stream):
     # another packet span: the same objects within the documented tolerance
     other = run(MeanShiftTracker(roi_size=60, min_events=30), [RecordingChunk(ev)], span=400)
     assert len(other) == 2
-    for (s, _), (s2, _) in zip(sorted(ref, key=lambda r: r[0].t_start_us), sorted(other, key=lambda r: r[0].t_start_us)):
+    for (s, _), (s2, _) in zip(
+        sorted(ref, key=lambda r: r[0].t_start_us), sorted(other, key=lambda r: r[0].t_start_us)
+    ):
         assert abs(s.fully_visible_us[0] - s2.fully_visible_us[0]) <= 500
         assert abs(s.fully_visible_us[1] - s2.fully_visible_us[1]) <= 500
         assert abs(s.handoff_us - s2.handoff_us) <= 500

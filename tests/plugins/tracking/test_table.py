@@ -141,8 +141,18 @@ def test_track_rows_lists_one_tracks_history_in_order():
 
 
 def _samples(out):
-    return [(s.object_id, s.t_start_us, s.t_end_us, s.fully_visible_us, s.events.t.tolist(), s.events.x.tolist(),
-             s.track.tolist()) for s in out]
+    return [
+        (
+            s.object_id,
+            s.t_start_us,
+            s.t_end_us,
+            s.fully_visible_us,
+            s.events.t.tolist(),
+            s.events.x.tolist(),
+            s.track.tolist(),
+        )
+        for s in out
+    ]
 
 
 def line(x0, y0, vx, vy):
@@ -179,7 +189,8 @@ def test_a_changed_callee_file_drops_the_callers_cache(tmp_path):
     (pkg / "__init__.py").write_text("")
     dep = "import numba\n\n\n@numba.njit(cache=True)\ndef f():\n    return {}\n"
     (pkg / "dep.py").write_text(dep.format(1))
-    (pkg / "main.py").write_text(textwrap.dedent("""
+    (pkg / "main.py").write_text(
+        textwrap.dedent("""
         import numba
         from stalecheck import dep
         from evsort.inspection.numba_cache import drop_stale_cache
@@ -189,12 +200,14 @@ def test_a_changed_callee_file_drops_the_callers_cache(tmp_path):
             return dep.f()
 
         drop_stale_cache([g], [dep.__file__])
-    """))
+    """)
+    )
 
     def run_g():
         code = "import stalecheck.main as m; print(m.g())"
-        return subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
-                              check=True).stdout.strip()
+        return subprocess.run(
+            [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True
+        ).stdout.strip()
 
     assert run_g() == "1"
     (pkg / "dep.py").write_text(dep.format(2))
