@@ -59,7 +59,8 @@ class Layout:
             key = prefix + field.upper()
             if constants.get(key) != self._offset[field]:
                 at = self._offset[field]
-                raise RuntimeError(f"layout {self.name}: constant {key} is {constants.get(key)!r}, field {field!r} is at {at}")
+                got = constants.get(key)
+                raise RuntimeError(f"layout {self.name}: constant {key} is {got!r}, field {field!r} is at {at}")
 
     def pack(self, **values: float) -> np.ndarray:
         """A row with every scalar field set by name (all of them must be given)."""
