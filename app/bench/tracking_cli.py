@@ -4,7 +4,9 @@ Each scene is simulated (noise and hot pixels on), cleaned by the scene's
 background-activity filter, and tracked; the rows report the tracker's own
 throughput (filtering excluded) and, in extra columns, the quality figures
 against the truth: recall, precision, centre RMS over the fully-visible span,
-identity switches and the worst fully-visible-span boundary errors.
+identity switches and the worst fully-visible-span boundary errors. ``crowded``
+is the conveyor with beans strewn over the belt (40 per metre, touching
+allowed), tracked with ``split_touching``.
 """
 
 from __future__ import annotations
@@ -23,6 +25,18 @@ from .rows import BenchRow, emit
 SCENE_TRACKERS = {
     "freefall": {"stc_dt_us": 2000, "tracker": {"roi_size": 60, "min_events": 50, "motion_model": "ca"}},
     "conveyor": {"stc_dt_us": 500, "tracker": {"roi_size": 90, "min_events": 250, "confirmations": 5}},
+    "crowded": {
+        "simulate": ("conveyor", {"beans_per_m": 40.0, "contact": True}),
+        "stc_dt_us": 500,
+        "tracker": {
+            "roi_size": 90,
+            "min_events": 250,
+            "confirmations": 5,
+            "split_touching": True,
+            "bandwidth_px": 15.0,
+            "merge_px": 30.0,
+        },
+    },
 }
 
 
@@ -42,7 +56,8 @@ def simulated(scene: str, objects: int, seed: int, cache: Path | None):
         if rec_path.exists() and truth_path.exists():
             truth = json.loads(truth_path.read_text())
     if truth is None:
-        rec = simulate(scene=scene, objects=objects, seed=seed)
+        sim_scene, sim_params = SCENE_TRACKERS[scene].get("simulate", (scene, {}))
+        rec = simulate(scene=sim_scene, objects=objects, seed=seed, **sim_params)
         truth = rec.truth
         if rec_path is not None:
             with open_writer(rec_path, rec.width, rec.height) as w:
@@ -121,9 +136,27 @@ def register(app: typer.Typer) -> None:
                 out, dt = track_packets(sc, packets, truth, overrides)
                 best = min(best, dt)
             score = score_tracking(out, truth)
-            rows.append(BenchRow(f"track {sc}", "evsort meanshift", n, best, extra={
-                "recall": score.recall, "precision": score.precision, "centre_rms_px": score.centre_rms_px,
-                "id_switches": score.identity_switches, "span_start_err_ms": score.span_start_error_us / 1000,
-                "span_end_err_ms": score.span_end_error_us / 1000, "objects": score.truth_objects,
-            }))
+            per_rms = [o["rms_px"] for o in score.per_object]
+            rows.append(
+                BenchRow(
+                    f"track {sc}",
+                    "evsort meanshift",
+                    n,
+                    best,
+                    extra={
+                        "scene": sc,
+                        "recall": score.recall,
+                        "precision": score.precision,
+                        "rmse_px": score.centre_rms_px,
+                        "worst_object_rmse_px": max(per_rms) if per_rms else float("nan"),
+                        "id_switches": score.identity_switches,
+                        "span_err_ms": max(score.span_start_error_us, score.span_end_error_us) / 1000,
+                        "span_start_err_ms": score.span_start_error_us / 1000,
+                        "span_end_err_ms": score.span_end_error_us / 1000,
+                        "objects": score.truth_objects,
+                        # recording time over tracker time: how many times faster than the camera
+                        "realtime_factor": truth["duration_us"] / 1e6 / best,
+                    },
+                )
+            )
         emit(rows, as_json, title="tracking (after the background-activity filter)")

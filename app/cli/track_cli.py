@@ -82,14 +82,16 @@ def register(app: typer.Typer) -> None:
             return
         con = Console()
         table = Table(title=f"{file.name}: {len(samples)} objects")
-        for c in ("id", "t start ms", "t end ms", "fully visible ms", "events", "mean v px/ms"):
+        for c in ("id", "t start ms", "t end ms", "fully visible ms", "handoff ms", "events", "mean v px/ms"):
             table.add_column(c, justify="right")
         for s in samples:
             fv = s.fully_visible_us
             v = s.track[:, 3:5].mean(axis=0) if len(s.track) else (0, 0)
             table.add_row(
                 str(s.object_id), f"{s.t_start_us / 1000:.1f}", f"{s.t_end_us / 1000:.1f}",
-                f"{fv[0] / 1000:.1f}–{fv[1] / 1000:.1f}" if fv else "—", f"{s.n_events:,}", f"({v[0]:.2f}, {v[1]:.2f})",
+                f"{fv[0] / 1000:.1f}–{fv[1] / 1000:.1f}" if fv else "—",
+                f"{s.handoff_us / 1000:.1f}" if s.handoff_us is not None else "—",
+                f"{s.n_events:,}", f"({v[0]:.2f}, {v[1]:.2f})",
             )
         con.print(table)
         if score is not None:
