@@ -9,8 +9,10 @@ state ``s`` (2 axes × 3) and covariance ``P`` (2 × 3 × 3); constant velocity 
 the leading 2 × 2 of each. The history log keeps ``(uid, t, s, P)`` per step for
 the smoother, plus where that step's ROI events lie in the event log
 (offset, count): a finished track's events are read from its own segments, not
-found by scanning the whole log. Both logs are compacted when tracks end, so
-memory follows the live tracks.
+found by scanning the whole log. Both logs are compacted when tracks end (or
+are handed off), so memory follows the live tracks. Every row layout (table,
+history, track events, parameters) is declared once below as a
+:class:`~._layout.Layout`; the index constants are unpacked from it.
 """
 
 from __future__ import annotations

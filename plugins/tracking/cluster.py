@@ -22,12 +22,16 @@ from evsort.inspection.objects import ObjectSample
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
 
+from ._layout import Layout
 from .kalman import CentreFilter
 from .samples import ObjectBuilder, hand_out_events
 
-# cluster state columns
-X, Y, VX, VY, LAST_T, MASS, BIRTH, NEV, UID, ALIVE, PX, PY = range(12)
-NCOL = 12
+#: Cluster state: centre, velocity (px/µs), time of the last update, support (decaying mass), birth time,
+#: events taken, uid, alive flag, and the centre at the last interval (its pull corrects the velocity).
+CLUSTER = Layout("cluster state", ("x", "y", "vx", "vy", "last_t", "mass", "birth", "nev", "uid", "alive", "px", "py"))
+X, Y, VX, VY, LAST_T, MASS, BIRTH, NEV, UID, ALIVE, PX, PY = CLUSTER.offsets()
+CLUSTER.verify(globals())
+NCOL = CLUSTER.size
 
 
 class ClusterConfig(StageConfig):
