@@ -119,3 +119,44 @@ def test_one_label_per_object_gives_that_multiset():
     wanted = ["rings_3", "rings_0", "rings_3", "rings_1", "rings_3"]
     plan = SCENES["freefall"].plan(5, seed=6, labels=wanted)
     assert sorted(o["label"] for o in plan.truth["objects"]) == sorted(wanted)
+
+
+def _belt_layout(plan):
+    """(belt position px, centre row, bounding radius, angle) of each bean of a crowded conveyor plan."""
+    from evsort.datasets.synthetic import render as R
+
+    v = plan.belt["speed_px_s"] / 1e6
+    lead = plan.resolved["lead_in_us"]
+    return [((o.row[R.P_T0] - lead) * v, o.row[R.P_Y0], o.row[R.P_RADIUS]) for o in plan.objects]
+
+
+def test_crowded_belt_keeps_its_density_and_the_gap_between_beans():
+    plan = SCENES["conveyor"].plan(40, 4, beans_per_m=40, contact=False, min_gap_px=8.0)
+    beans = _belt_layout(plan)
+    u = np.sort([b[0] for b in beans])
+    # a Poisson stream of 40 per metre (4000 px/m: 100 px apart on average), thinned only by the gaps
+    assert 100 * 0.6 < np.mean(np.diff(u)) < 100 * 2.5
+    # several beans side by side: some pairs are closer along the belt than one bean is long
+    assert np.sum(np.diff(u) < 40) >= 3
+    for i, (ua, ya, ra) in enumerate(beans):
+        for ub, yb, rb in beans[i + 1 :]:
+            assert math.hypot(ua - ub, ya - yb) >= ra + rb + 8.0 - 0.01  # entry times are whole µs (0.0044 px)
+
+
+def test_crowded_belt_with_contact_lets_beans_touch_without_overlapping():
+    from evsort.datasets.synthetic.scenes import _bean_reach
+
+    plan = SCENES["conveyor"].plan(40, 4, beans_per_m=60, contact=True)
+    beans = [(u, y, r, o.truth["appearance"], math.radians(o.truth["motion"]["angle_deg"]))
+             for (u, y, r), o in zip(_belt_layout(plan), plan.objects)]
+    closest = np.inf
+    for i, (ua, ya, _, aa, anga) in enumerate(beans):
+        for ub, yb, _, ab, angb in beans[i + 1 :]:
+            d = math.hypot(ua - ub, ya - yb)
+            direction = math.atan2(yb - ya, -(ub - ua))  # image x runs against the belt position
+            reach = _bean_reach(aa["length_px"] / 2, aa["width_px"] / 2, anga, direction) + _bean_reach(
+                ab["length_px"] / 2, ab["width_px"] / 2, angb, direction + math.pi
+            )
+            assert d >= reach - 0.6  # placed half a pixel at a time
+            closest = min(closest, d - reach)
+    assert closest < 1.0  # some beans touch
