@@ -59,6 +59,8 @@ def test_track_writes_one_json_line_per_object(tmp_path, capsys):
     assert abs(a - 15_000) <= 1000 and abs(b - 86_500) <= 1000
     sel = (tr[:, 0] >= a) & (tr[:, 0] <= b)
     assert np.abs(tr[sel, 1] - (-30 + 4.0 * tr[sel, 0] / 1000)).max() < 2.0
+    # handed on when the ROI starts to leave the sensor (x = 316 at 86.5 ms), within a couple of packets
+    assert 86_500 <= o["handoff_us"] <= 88_500 and o["t_end_us"] <= o["handoff_us"]
 
 
 def test_track_without_a_tracker_is_a_clear_error(tmp_path, capsys):
