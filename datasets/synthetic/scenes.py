@@ -544,7 +544,7 @@ class ConveyorScene(Scene):
         ),
         "contact": Spec(
             False,
-            "crowded belt: beans may touch (their bounding circles may meet; else they stay min_gap_px apart)",
+            "crowded belt: beans may touch (their outlines may meet; else their bounding circles stay min_gap_px apart)",
             kind="bool",
         ),
     }
