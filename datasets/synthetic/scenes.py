@@ -544,7 +544,8 @@ class ConveyorScene(Scene):
         ),
         "contact": Spec(
             False,
-            "crowded belt: beans may touch (their outlines may meet; else their bounding circles stay min_gap_px apart)",
+            "crowded belt: beans may touch (their outlines may meet; else their bounding circles stay "
+            "min_gap_px apart)",
             kind="bool",
         ),
     }
