@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .annotations import choices as annotation_choices
 from .errors import ConfigError
+from .objects import ObjectUpdates
 
 __all__ = [
     "StageKind",
@@ -74,6 +75,8 @@ class StreamContext:
     source: str | None = None
     packet_span_us: int | None = 500
     metadata: dict = field(default_factory=dict)
+    #: Later states of objects already handed on (trackers publish, sorters subscribe).
+    updates: ObjectUpdates = field(default_factory=ObjectUpdates, compare=False, repr=False)
 
 
 def format_validation_error(stage: str, err: ValidationError, schema: type[BaseModel] | None = None) -> str:
