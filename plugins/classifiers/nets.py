@@ -1,0 +1,263 @@
+"""The torch networks: ResNet-18, MatrixLSTM, a surrogate-gradient SNN and a compact recency CNN.
+
+Plain torch (torchvision is not used). Every network is built from a JSON-able
+``hyper`` dict, stored in the model file, so loading rebuilds the same
+architecture and then reads the weights (``load_state_dict`` from safetensors
+arrays: no pickle).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+__all__ = ["ResNet18", "MatrixLSTM", "SurrogateSNN", "CompactCNN", "build_network", "parameter_count"]
+
+
+class BasicBlock(nn.Module):
+    """ResNet's two 3x3 convolutions with a shortcut (He et al. 2016)."""
+
+    expansion = 1
+
+    def __init__(self, c_in: int, c_out: int, stride: int = 1):
+        super().__init__()
+        self.conv1 = nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(c_out)
+        self.conv2 = nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(c_out)
+        self.downsample = None
+        if stride != 1 or c_in != c_out:
+            self.downsample = nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out))
+
+    def forward(self, x):
+        identity = x if self.downsample is None else self.downsample(x)
+        out = F.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        return F.relu(out + identity)
+
+
+class ResNet18(nn.Module):
+    """ResNet-18: stem, four stages of two basic blocks (64, 128, 256, 512 channels), global average pool, linear.
+
+    Parameters
+    ----------
+    in_channels : int
+        Channels of the input representation (ImageNet: 3).
+    num_classes : int
+        Outputs (ImageNet: 1000).
+    stem : {"imagenet", "small"}
+        ``imagenet``: the reference 7x7 stride-2 convolution and 3x3 stride-2 max pool
+        (11.69 M parameters for 3 channels, 1000 classes); ``small``: a 3x3
+        stride-1 convolution and the max pool, which keeps more resolution for
+        60-90 px ROIs at about 4x the compute.
+    """
+
+    def __init__(self, in_channels: int = 3, num_classes: int = 1000, stem: str = "imagenet"):
+        super().__init__()
+        if stem == "imagenet":
+            self.conv1 = nn.Conv2d(in_channels, 64, 7, 2, 3, bias=False)
+        elif stem == "small":
+            self.conv1 = nn.Conv2d(in_channels, 64, 3, 1, 1, bias=False)
+        else:
+            raise ValueError(f"unknown ResNet stem {stem!r}")
+        self.bn1 = nn.BatchNorm2d(64)
+        self.maxpool = nn.MaxPool2d(3, 2, 1)
+        layers = []
+        c = 64
+        for i, width in enumerate((64, 128, 256, 512)):
+            stride = 1 if i == 0 else 2
+            layers.append(nn.Sequential(BasicBlock(c, width, stride), BasicBlock(width, width)))
+            c = width
+        self.layer1, self.layer2, self.layer3, self.layer4 = layers
+        self.fc = nn.Linear(512, num_classes)
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+
+    def forward(self, x):
+        x = self.maxpool(F.relu(self.bn1(self.conv1(x))))
+        x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        return self.fc(torch.flatten(F.adaptive_avg_pool2d(x, 1), 1))
+
+
+# --------------------------------------------------------------------------------------------
+# MatrixLSTM
+
+
+def pixel_sequences(batch: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], roi: int, max_per_pixel: int):
+    """Group each sample's events by pixel into padded sequences of MatrixLSTM features.
+
+    Features per event (Cannici et al., the ResNet18-Ev2Vid setting): polarity and
+    the time since the previous event at the same pixel, normalised by the
+    sample's duration (0 for a pixel's first event). Only the last
+    ``max_per_pixel`` events of a pixel are kept (older ones barely move the
+    LSTM's final state and would make the padded batch long).
+
+    Returns
+    -------
+    feats : ndarray (n_seq, L, 2) float32
+    lengths : ndarray (n_seq,) int64
+    flat : ndarray (n_seq,) int64
+        ``sample * roi * roi + y * roi + x`` of each sequence.
+    """
+    all_feats, all_len, all_flat = [], [], []
+    for k, (t, x, y, p) in enumerate(batch):
+        if t.shape[0] == 0:
+            continue
+        pix = y.astype(np.int64) * roi + x.astype(np.int64)
+        order = np.lexsort((t, pix))  # by pixel, then time
+        pix_s, t_s, p_s = pix[order], t[order].astype(np.float64), p[order].astype(np.float32)
+        starts = np.flatnonzero(np.r_[True, pix_s[1:] != pix_s[:-1]])
+        counts = np.diff(np.r_[starts, pix_s.shape[0]])
+        dur = max(1.0, float(t.max() - t.min()))
+        dt = np.r_[0.0, np.diff(t_s)] / dur
+        dt[starts] = 0.0
+        # rank of each event within its pixel, counted from the pixel's last event
+        rank_from_end = np.repeat(starts + counts, counts) - np.arange(pix_s.shape[0]) - 1
+        keep = rank_from_end < max_per_pixel
+        lens = np.minimum(counts, max_per_pixel)
+        L = int(lens.max())
+        seq = np.repeat(np.arange(starts.shape[0]), counts)[keep]
+        pos = (lens[seq] - 1 - rank_from_end[keep]).astype(np.int64)
+        f = np.zeros((starts.shape[0], L, 2), np.float32)
+        f[seq, pos, 0] = p_s[keep]
+        f[seq, pos, 1] = dt[keep]
+        all_feats.append(f)
+        all_len.append(lens)
+        all_flat.append(k * roi * roi + pix_s[starts])
+    if not all_feats:
+        return np.zeros((0, 1, 2), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    L = max(f.shape[1] for f in all_feats)
+    feats = np.concatenate([np.pad(f, ((0, 0), (0, L - f.shape[1]), (0, 0))) for f in all_feats])
+    return feats, np.concatenate(all_len).astype(np.int64), np.concatenate(all_flat)
+
+
+class MatrixLSTM(nn.Module):
+    """One LSTM shared by every pixel, run over each pixel's event sequence; its last output forms an image for ResNet-18.
+
+    All active pixels of a batch go through one packed LSTM call.
+    """
+
+    def __init__(self, roi: int, num_classes: int, channels: int = 3, max_per_pixel: int = 32, stem: str = "imagenet"):
+        super().__init__()
+        self.roi = int(roi)
+        self.channels = int(channels)
+        self.max_per_pixel = int(max_per_pixel)
+        self.lstm = nn.LSTM(2, self.channels, batch_first=True)
+        self.resnet = ResNet18(self.channels, num_classes, stem)
+
+    def surface(self, batch) -> torch.Tensor:
+        """The ``(n, channels, roi, roi)`` feature image of a batch of ``(t, x, y, p)`` event columns."""
+        feats, lengths, flat = pixel_sequences(batch, self.roi, self.max_per_pixel)
+        n = len(batch)
+        img = torch.zeros(n * self.roi * self.roi, self.channels)
+        if lengths.shape[0]:
+            packed = nn.utils.rnn.pack_padded_sequence(torch.from_numpy(feats), torch.from_numpy(lengths), batch_first=True, enforce_sorted=False)
+            _, (h, _) = self.lstm(packed)
+            img = img.index_put((torch.from_numpy(flat),), h[-1])
+        return img.view(n, self.roi, self.roi, self.channels).permute(0, 3, 1, 2)
+
+    def forward(self, batch):
+        return self.resnet(self.surface(batch))
+
+
+# --------------------------------------------------------------------------------------------
+# surrogate-gradient SNN
+
+
+class _SpikeFn(torch.autograd.Function):
+    """Heaviside step forward, fast-sigmoid derivative backward (Zenke & Ganguli's SuperSpike)."""
+
+    scale = 10.0
+
+    @staticmethod
+    def forward(ctx, v):
+        ctx.save_for_backward(v)
+        return (v > 0).to(v.dtype)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (v,) = ctx.saved_tensors
+        return grad / (_SpikeFn.scale * v.abs() + 1.0) ** 2
+
+
+class SurrogateSNN(nn.Module):
+    """Two convolutional LIF layers and a leaky integrating readout, trained through surrogate gradients.
+
+    Input: a spike tensor ``(n, T, h, w)``; each time step drives the network once;
+    the logits are the readout membrane averaged over time.
+    """
+
+    def __init__(self, in_side: int, num_classes: int, channels: int = 16, beta: float = 0.9, threshold: float = 1.0):
+        super().__init__()
+        self.beta = float(beta)
+        self.threshold = float(threshold)
+        self.conv1 = nn.Conv2d(1, channels, 5, 2, 2)
+        self.conv2 = nn.Conv2d(channels, 2 * channels, 3, 2, 1)
+        side = math.ceil(math.ceil(in_side / 2) / 2)
+        self.pool = nn.AdaptiveAvgPool2d(min(side, 8))
+        self.fc = nn.Linear(2 * channels * min(side, 8) ** 2, num_classes)
+
+    def forward(self, x):
+        n, steps = x.shape[:2]
+        v1 = v2 = None
+        vo = torch.zeros(n, self.fc.out_features)
+        acc = torch.zeros_like(vo)
+        for k in range(steps):
+            c1 = self.conv1(x[:, k : k + 1])
+            v1 = c1 if v1 is None else self.beta * v1 + c1
+            s1 = _SpikeFn.apply(v1 - self.threshold)
+            v1 = v1 - s1 * self.threshold
+            c2 = self.conv2(s1)
+            v2 = c2 if v2 is None else self.beta * v2 + c2
+            s2 = _SpikeFn.apply(v2 - self.threshold)
+            v2 = v2 - s2 * self.threshold
+            vo = self.beta * vo + self.fc(torch.flatten(self.pool(s2), 1))
+            acc = acc + vo
+        return acc / steps
+
+
+# --------------------------------------------------------------------------------------------
+# compact CNN (seed 000)
+
+
+class CompactCNN(nn.Module):
+    """Three 3x3 convolution blocks (16, 32, 64 channels, max pooling), global average pool, linear."""
+
+    def __init__(self, in_channels: int, num_classes: int, width: int = 16):
+        super().__init__()
+        layers = []
+        c = in_channels
+        for w in (width, 2 * width, 4 * width):
+            layers += [nn.Conv2d(c, w, 3, 1, 1, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True), nn.MaxPool2d(2)]
+            c = w
+        self.features = nn.Sequential(*layers)
+        self.fc = nn.Linear(c, num_classes)
+
+    def forward(self, x):
+        return self.fc(torch.flatten(F.adaptive_avg_pool2d(self.features(x), 1), 1))
+
+
+def build_network(kind: str, hyper: dict) -> nn.Module:
+    """The network of a model file's ``hyper`` (``kind`` is the method's network name)."""
+    h = dict(hyper)
+    if kind == "resnet18":
+        return ResNet18(int(h["in_channels"]), int(h["num_classes"]), str(h.get("stem", "imagenet")))
+    if kind == "matrixlstm":
+        return MatrixLSTM(int(h["roi"]), int(h["num_classes"]), int(h.get("channels", 3)), int(h.get("max_per_pixel", 32)), str(h.get("stem", "imagenet")))
+    if kind == "snn_surrogate":
+        return SurrogateSNN(int(h["in_side"]), int(h["num_classes"]), int(h.get("channels", 16)), float(h.get("beta", 0.9)))
+    if kind == "cnn_recency":
+        return CompactCNN(int(h["in_channels"]), int(h["num_classes"]), int(h.get("width", 16)))
+    raise ValueError(f"unknown network {kind!r}")
+
+
+def parameter_count(module: nn.Module) -> int:
+    return int(sum(p.numel() for p in module.parameters()))

@@ -1,0 +1,206 @@
+"""The training protocol shared by the classifiers: split, early stopping, seeded, interruptible.
+
+The paper's protocol (ALGORITHMS.md §7): a stratified 80/20 train/test split,
+10 % of the training part held out for validation, Adam with learning rate
+1e-4, cross-entropy, early stopping once the validation accuracy has not
+improved for 5 epochs, at most 50 epochs. The best epoch's weights are kept;
+Ctrl-C stops training and keeps them too.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from evsort.datasets.splits import stratified_split
+from evsort.inspection.errors import ConfigError
+
+__all__ = ["TrainOptions", "Split", "split_dataset", "dataset_fingerprint", "FitResult", "fit_torch", "augment_square", "Progress"]
+
+#: ``progress(epoch, epochs, batch, batches, loss, val_accuracy)``; val_accuracy is None until an epoch ends.
+Progress = Callable[[int, int, int, int, float, "float | None"], None]
+
+
+@dataclass
+class TrainOptions:
+    """What ``evsort train`` sets; the defaults are the paper's protocol."""
+
+    method: str
+    representation: str | None = None
+    window: str | None = None
+    window_length_us: int | None = None
+    repr_params: dict = field(default_factory=dict)
+    hyper: dict = field(default_factory=dict)
+    epochs: int = 50
+    patience: int = 5
+    lr: float = 1e-4
+    batch_size: int = 32
+    seed: int = 0
+    test_fraction: float = 0.2
+    val_fraction: float = 0.1
+    augment: bool = True
+    max_train: int | None = None
+    progress: Progress | None = None
+    command: str | None = None
+
+    def __post_init__(self):
+        if self.epochs < 1:
+            raise ConfigError(f"--epochs must be at least 1, not {self.epochs}")
+        if self.patience < 1:
+            raise ConfigError(f"patience must be at least 1 epoch, not {self.patience}")
+        if not 0.0 <= self.test_fraction < 1.0 or not 0.0 <= self.val_fraction < 1.0:
+            raise ConfigError("test and validation fractions must lie in [0, 1)")
+        if self.batch_size < 1:
+            raise ConfigError(f"batch size must be at least 1, not {self.batch_size}")
+
+
+@dataclass
+class Split:
+    """Sample indices of the three parts (into the data set), and how they were drawn."""
+
+    train: np.ndarray
+    val: np.ndarray
+    test: np.ndarray
+    seed: int
+    fractions: tuple[float, float, float]
+    test_fraction: float = 0.2
+    val_fraction: float = 0.1
+
+    def describe(self) -> dict:
+        return {
+            "seed": self.seed,
+            "test_fraction": self.test_fraction,
+            "val_fraction": self.val_fraction,
+            "fractions": list(self.fractions),
+            "counts": [len(self.train), len(self.val), len(self.test)],
+        }
+
+
+def split_dataset(labels: np.ndarray, seed: int, test_fraction: float = 0.2, val_fraction: float = 0.1) -> Split:
+    """The paper's split: ``test_fraction`` for testing, ``val_fraction`` of the rest for validation (stratified, seeded)."""
+    train_share = 1.0 - test_fraction
+    fractions = (train_share * (1.0 - val_fraction), train_share * val_fraction, test_fraction)
+    labelled = np.flatnonzero(labels >= 0)
+    parts = stratified_split(labels[labelled], fractions, seed)
+    return Split(*(labelled[p] for p in parts), seed=int(seed), fractions=fractions, test_fraction=test_fraction, val_fraction=val_fraction)
+
+
+def dataset_fingerprint(ds) -> str:
+    """SHA-256 of what identifies a data set's content: classes, generator metadata and the sample index."""
+    h = hashlib.sha256()
+    h.update(json.dumps(ds.class_names).encode())
+    h.update(json.dumps(ds.generator, sort_keys=True, default=str).encode())
+    h.update(np.ascontiguousarray(ds.index).tobytes())
+    return h.hexdigest()[:32]
+
+
+def augment_square(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Random flips and quarter turns of the last two (square) axes, per sample: the objects' orientation carries no class."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        a = x[i]
+        k = int(rng.integers(4))
+        if k:
+            a = np.rot90(a, k, axes=(-2, -1))
+        if rng.integers(2):
+            a = a[..., ::-1]
+        out[i] = a
+    return out
+
+
+@dataclass
+class FitResult:
+    state: dict
+    epochs_run: int
+    best_epoch: int
+    best_val_accuracy: float
+    history: list[dict]
+    interrupted: bool
+    seconds: float
+
+
+def fit_torch(
+    net,
+    train_batch: Callable[[np.ndarray, np.random.Generator | None], tuple],
+    train_targets: np.ndarray,
+    val_batch: Callable[[np.ndarray], tuple],
+    n_val: int,
+    options: TrainOptions,
+) -> FitResult:
+    """Train ``net`` with Adam and cross-entropy, early stopping on validation accuracy.
+
+    ``train_batch(indices, rng)`` and ``val_batch(indices)`` return ``(input, targets)``
+    for the given positions (``rng`` is None when no augmentation is wanted).
+    The network ends up holding the best epoch's weights.
+    """
+    import torch
+    from torch.nn import functional as F
+
+    torch.manual_seed(options.seed)
+    rng = np.random.default_rng(options.seed)
+    opt = torch.optim.Adam(net.parameters(), lr=options.lr)
+    n = train_targets.shape[0]
+    if n == 0:
+        raise ConfigError("no training samples (the data set is too small for the split)")
+    batches = -(-n // options.batch_size)
+    best = -1.0
+    best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    best_epoch = 0
+    history: list[dict] = []
+    since_best = 0
+    interrupted = False
+    t0 = time.perf_counter()
+    epoch = 0
+    try:
+        for epoch in range(1, options.epochs + 1):
+            net.train()
+            order = rng.permutation(n)
+            total = 0.0
+            for b in range(batches):
+                idx = order[b * options.batch_size : (b + 1) * options.batch_size]
+                if idx.shape[0] < 2 and n > 1:
+                    continue  # batch norm cannot train on one sample
+                x, y = train_batch(idx, rng if options.augment else None)
+                opt.zero_grad()
+                loss = F.cross_entropy(net(x), y)
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * idx.shape[0]
+                if options.progress is not None:
+                    options.progress(epoch, options.epochs, b + 1, batches, float(loss.detach()), None)
+            val_acc = evaluate_torch(net, val_batch, n_val, options.batch_size) if n_val else float("nan")
+            history.append({"epoch": epoch, "loss": total / n, "val_accuracy": val_acc})
+            if options.progress is not None:
+                options.progress(epoch, options.epochs, batches, batches, total / n, val_acc)
+            score = val_acc if n_val else -total / n
+            if score > best:
+                best, best_epoch, since_best = score, epoch, 0
+                best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            else:
+                since_best += 1
+                if since_best >= options.patience:
+                    break
+    except KeyboardInterrupt:
+        interrupted = True
+    net.load_state_dict(best_state)
+    net.eval()
+    return FitResult(best_state, epoch, best_epoch, float(best) if n_val else float("nan"), history, interrupted, time.perf_counter() - t0)
+
+
+def evaluate_torch(net, batch: Callable[[np.ndarray], tuple], n: int, batch_size: int) -> float:
+    """Accuracy of ``net`` over ``n`` samples served by ``batch(indices)``."""
+    import torch
+
+    net.eval()
+    correct = 0
+    with torch.no_grad():
+        for s in range(0, n, batch_size):
+            idx = np.arange(s, min(n, s + batch_size))
+            x, y = batch(idx)
+            correct += int((net(x).argmax(1) == y).sum())
+    return correct / max(1, n)
