@@ -31,23 +31,22 @@ from __future__ import annotations
 import json
 import os
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
-
 from evsort.inspection.errors import ConfigError, FormatError, PluginError
 from evsort.inspection.objects import Decision, ObjectSample
 
 __all__ = [
     "MODEL_FORMAT",
     "MODEL_FORMAT_VERSION",
-    "ModelFile",
-    "write_model_file",
-    "read_model_file",
     "Classifier",
+    "ModelFile",
     "load_model",
+    "read_model_file",
+    "write_model_file",
 ]
 
 MODEL_FORMAT = "evsort.model"
@@ -92,9 +91,8 @@ def write_model_file(path, tensors: dict[str, np.ndarray], metadata: dict) -> Pa
     ``metadata`` must hold at least ``method`` and ``classes``; ``format``,
     ``format_version`` and ``evsort_version`` are filled in.
     """
-    from safetensors.numpy import save_file
-
     from evsort.inspection import __version__
+    from safetensors.numpy import save_file
 
     path = Path(path)
     if path.is_dir():

@@ -20,7 +20,7 @@ def cbw_select(ev: Events, roi: int, window: dict) -> tuple[int, int]:
 
 def representation(name: str):
     """The function ``(events, roi, params, sample) -> array`` of a plugin representation, or None."""
-    return None
+    return
 
 
 def representation_names() -> list[str]:

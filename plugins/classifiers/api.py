@@ -12,11 +12,10 @@ from __future__ import annotations
 import os
 import platform
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
-
 from evsort.datasets.objects_h5 import ObjectDataset
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.models import Classifier, load_model
@@ -25,7 +24,7 @@ from .evaluation import confusion_matrix, far_recall, summary
 from .methods import get_method
 from .training import TrainOptions, dataset_fingerprint, split_dataset
 
-__all__ = ["train", "evaluate", "predict_dataset"]
+__all__ = ["evaluate", "predict_dataset", "train"]
 
 
 def _set_threads(n: int | None) -> None:
@@ -90,7 +89,7 @@ def predict_dataset(ds: ObjectDataset, clf: Classifier, indices: Sequence[int] |
     """Scores ``(n, classes)`` and true labels of the chosen samples, mapped onto the model's classes."""
     sel = ds if indices is None else ds.subset(np.asarray(indices, np.int64))
     names = sel.class_names
-    unknown = sorted(set(n for n, k in sel.class_counts().items() if n is not None and k) - set(clf.classes))
+    unknown = sorted({n for n, k in sel.class_counts().items() if n is not None and k} - set(clf.classes))
     if unknown:
         raise ConfigError(f"{ds.path}: classes {unknown} are not among the model's {clf.classes}")
     remap = np.array([clf.classes.index(n) if n in clf.classes else -1 for n in names] + [-1], np.int64)

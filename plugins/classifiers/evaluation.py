@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
-__all__ = ["confusion_matrix", "summary", "far_recall", "draw_confusion"]
+__all__ = ["confusion_matrix", "draw_confusion", "far_recall", "summary"]
 
 
 def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> np.ndarray:

@@ -15,16 +15,15 @@ and the spec's ``seed``: the same sample always gets the same window.
 from __future__ import annotations
 
 import zlib
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numba
 import numpy as np
-
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
 
-__all__ = ["REPRESENTATIONS", "WINDOW_KINDS", "default_spec", "window_events", "represent", "make_inputs", "input_shape"]
+__all__ = ["REPRESENTATIONS", "WINDOW_KINDS", "default_spec", "input_shape", "make_inputs", "represent", "window_events"]
 
 WINDOW_KINDS = ("cbw", "random", "full")
 

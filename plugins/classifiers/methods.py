@@ -15,10 +15,9 @@ method             model                                  input (default)       
 from __future__ import annotations
 
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
-
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.models import Classifier, ModelFile
 from evsort.inspection.objects import ObjectSample
@@ -119,7 +118,7 @@ class HatsSvm(Method):
             intercept[missing] = -1e9  # a class absent from training is never predicted
         meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": list(inputs.input_shape(spec))}, "hyper": {"C": C}}
         clf = SvmClassifier(ModelFile(meta, {"coef": coef.astype(np.float32), "intercept": intercept.astype(np.float32)}))
-        return clf, {"seconds": time.perf_counter() - t0, "train_samples": int(len(idx))}
+        return clf, {"seconds": time.perf_counter() - t0, "train_samples": len(idx)}
 
     def load(self, mf):
         return SvmClassifier(mf)
@@ -212,7 +211,7 @@ class _ImageMethod(Method):
         res = fit_torch(net, train_batch, y_tr, val_batch, len(split.val), options)
         meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": list(shape)}, "hyper": hyper}
         clf = self.classifier(ModelFile(meta, {}), net=net)
-        return clf, {**_fit_meta(res), "representation_seconds": prep, "train_samples": int(len(tr))}
+        return clf, {**_fit_meta(res), "representation_seconds": prep, "train_samples": len(tr)}
 
     def load(self, mf):
         return self.classifier(mf)
@@ -331,7 +330,7 @@ class CnnRecency(_ImageMethod):
 
         res = fit_torch(net, train_batch, y_tr, lambda idx: (torch.from_numpy(x_va[idx]), torch.from_numpy(y_va[idx])), len(y_va), options)
         meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": [1, ds.roi_size, ds.roi_size]}, "hyper": hyper}
-        return RecencyClassifier(ModelFile(meta, {}), net=net), {**_fit_meta(res), "representation_seconds": prep, "train_samples": int(len(tr))}
+        return RecencyClassifier(ModelFile(meta, {}), net=net), {**_fit_meta(res), "representation_seconds": prep, "train_samples": len(tr)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -406,7 +405,7 @@ class MatrixLstmMethod(Method):
 
         res = fit_torch(net, train_batch, y_tr, lambda idx: ([ev_va[i] for i in idx], torch.from_numpy(y_va[idx])), len(y_va), options)
         meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": [hyper["channels"], roi, roi]}, "hyper": hyper}
-        return MatrixLstmClassifier(ModelFile(meta, {}), net=net), {**_fit_meta(res), "train_samples": int(len(tr))}
+        return MatrixLstmClassifier(ModelFile(meta, {}), net=net), {**_fit_meta(res), "train_samples": len(tr)}
 
     def load(self, mf):
         return MatrixLstmClassifier(mf)
@@ -500,7 +499,7 @@ class SnnSpa(Method):
             interrupted = True
         net.w = best_w
         meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": list(inputs.input_shape(spec))}, "hyper": hyper}
-        fit = {"epochs_run": epoch, "best_epoch": best_epoch, "best_val_accuracy": best, "interrupted": interrupted, "seconds": time.perf_counter() - t0, "history": history, "representation_seconds": prep, "train_samples": int(len(tr))}
+        fit = {"epochs_run": epoch, "best_epoch": best_epoch, "best_val_accuracy": best, "interrupted": interrupted, "seconds": time.perf_counter() - t0, "history": history, "representation_seconds": prep, "train_samples": len(tr)}
         return SpaClassifier(ModelFile(meta, {"w": net.w}), network=net), fit
 
     def load(self, mf):

@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-__all__ = ["ResNet18", "MatrixLSTM", "SurrogateSNN", "CompactCNN", "build_network", "parameter_count"]
+__all__ = ["CompactCNN", "MatrixLSTM", "ResNet18", "SurrogateSNN", "build_network", "parameter_count"]
 
 
 class BasicBlock(nn.Module):

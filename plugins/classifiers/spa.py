@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["gabor_bank", "c1_traces", "SpaNetwork"]
+__all__ = ["SpaNetwork", "c1_traces", "gabor_bank"]
 
 
 def gabor_bank(size: int = 5, wavelength: float = 4.0, sigma: float = 1.5, gamma: float = 0.5) -> np.ndarray:
@@ -44,8 +44,8 @@ def gabor_bank(size: int = 5, wavelength: float = 4.0, sigma: float = 1.5, gamma
 
 def _conv_same(frames: np.ndarray, kernels: np.ndarray) -> np.ndarray:
     """``(steps, h, w)`` spikes convolved with ``(k, s, s)`` kernels → ``(steps, k, h, w)`` (zero padding)."""
-    steps, h, w = frames.shape
-    k, s, _ = kernels.shape
+    _steps, _h, _w = frames.shape
+    _k, s, _ = kernels.shape
     pad = s // 2
     padded = np.pad(frames, ((0, 0), (pad, pad), (pad, pad)))
     win = np.lib.stride_tricks.sliding_window_view(padded, (s, s), axis=(1, 2))  # steps, h, w, s, s
@@ -96,7 +96,7 @@ class SpaNetwork:
         v_max, t_max = self.peaks(traces)
         r = np.logaddexp(0.0, v_max - threshold) + 1e-9
         total = r.sum(axis=1, keepdims=True)
-        n, c = r.shape
+        n, _c = r.shape
         onehot = np.zeros_like(r)
         onehot[np.arange(n), targets] = 1.0
         dl_dr = 1.0 / total - onehot / r[np.arange(n), targets][:, None]

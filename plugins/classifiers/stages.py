@@ -19,7 +19,7 @@ from evsort.inspection.models import Classifier, ModelFile, load_model
 from evsort.inspection.objects import Decision, ObjectSample
 from evsort.inspection.stages import ClassifierStage, Field, StageConfig, StreamContext
 
-__all__ = ["ModelClassifierConfig", "ModelClassifierStage", "HatsSvmStage", "ResNet18Stage", "MatrixLstmStage", "SnnSpaStage", "SnnSurrogateStage", "CnnRecencyStage"]
+__all__ = ["CnnRecencyStage", "HatsSvmStage", "MatrixLstmStage", "ModelClassifierConfig", "ModelClassifierStage", "ResNet18Stage", "SnnSpaStage", "SnnSurrogateStage"]
 
 
 class ModelClassifierConfig(StageConfig):

@@ -12,15 +12,14 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
-
 from evsort.datasets.splits import stratified_split
 from evsort.inspection.errors import ConfigError
 
-__all__ = ["TrainOptions", "Split", "split_dataset", "dataset_fingerprint", "FitResult", "fit_torch", "augment_square", "Progress"]
+__all__ = ["FitResult", "Progress", "Split", "TrainOptions", "augment_square", "dataset_fingerprint", "fit_torch", "split_dataset"]
 
 #: ``progress(epoch, epochs, batch, batches, loss, val_accuracy)``; val_accuracy is None until an epoch ends.
 Progress = Callable[[int, int, int, int, float, "float | None"], None]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from evsort.datasets.objects_h5 import ObjectDatasetWriter
 from evsort.inspection.events import Events, Frames
 from evsort.inspection.objects import ObjectSample

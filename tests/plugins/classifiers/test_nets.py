@@ -1,0 +1,83 @@
+"""The networks: ResNet-18's size, MatrixLSTM's per-pixel sequences, the SPA building blocks."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from evsort.plugins.classifiers.nets import MatrixLSTM, ResNet18, SurrogateSNN, parameter_count, pixel_sequences
+from evsort.plugins.classifiers.spa import SpaNetwork, c1_traces, gabor_bank
+
+
+def test_resnet18_has_the_reference_parameter_count():
+    # torchvision's resnet18(): 11,689,512 parameters for 3x224x224 inputs and 1000 classes
+    assert parameter_count(ResNet18(3, 1000)) == 11_689_512
+    net = ResNet18(2, 4).eval()
+    with torch.no_grad():
+        assert net(torch.zeros(3, 2, 60, 60)).shape == (3, 4)
+        assert ResNet18(1, 2, stem="small").eval()(torch.zeros(1, 1, 32, 32)).shape == (1, 2)
+
+
+def test_pixel_sequences_group_by_pixel_in_time_order_and_keep_the_last_events():
+    roi = 4
+    # pixel (1, 0) gets events at t = 0, 10, 30; pixel (2, 3) one event at t = 20
+    t = np.array([0, 10, 20, 30], np.int64)
+    x = np.array([1, 1, 2, 1], np.uint16)
+    y = np.array([0, 0, 3, 0], np.uint16)
+    p = np.array([1, -1, 1, 1], np.int8)
+    feats, lengths, flat = pixel_sequences([(t, x, y, p)], roi, max_per_pixel=2)
+    assert flat.tolist() == [1, 14]  # y * roi + x
+    assert lengths.tolist() == [2, 1]
+    # the last two events of pixel 1: t = 10 (p -1, dt 10/30) then t = 30 (p +1, dt 20/30)
+    np.testing.assert_allclose(feats[0], [[-1, 10 / 30], [1, 20 / 30]], rtol=1e-6)
+    np.testing.assert_allclose(feats[1, 0], [1, 0])
+    # a second sample's sequences are offset by roi * roi
+    _, _, flat2 = pixel_sequences([(t, x, y, p), (t[:1], x[:1], y[:1], p[:1])], roi, 8)
+    assert flat2.tolist() == [1, 14, 16 + 1]
+
+
+def test_matrixlstm_writes_each_pixel_state_at_its_place():
+    torch.manual_seed(0)
+    net = MatrixLSTM(8, 2).eval()
+    ev = (np.array([0, 5], np.int64), np.array([3, 3], np.uint16), np.array([2, 2], np.uint16), np.array([1, 1], np.int8))
+    with torch.no_grad():
+        img = net.surface([ev, (ev[0][:0], ev[1][:0], ev[2][:0], ev[3][:0])])
+    assert img.shape == (2, 3, 8, 8)
+    nz = torch.nonzero(img.abs().sum(1))
+    assert nz.tolist() == [[0, 2, 3]]  # sample 0, row y=2, column x=3; the empty sample stays zero
+
+
+def test_surrogate_snn_passes_gradients_through_spikes():
+    net = SurrogateSNN(16, 3)
+    x = (torch.rand(2, 5, 16, 16) > 0.7).float()
+    net(x).sum().backward()
+    assert net.conv1.weight.grad is not None and net.conv1.weight.grad.abs().sum() > 0
+
+
+def test_gabor_bank_is_four_zero_mean_unit_kernels():
+    g = gabor_bank()
+    assert g.shape == (4, 5, 5)
+    np.testing.assert_allclose(g.sum(axis=(1, 2)), 0, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(g.reshape(4, -1), axis=1), 1, rtol=1e-5)
+    # 0° and 90° kernels are transposes of each other
+    np.testing.assert_allclose(g[0], g[2].T, atol=1e-6)
+
+
+def test_c1_fires_where_an_oriented_bar_is_and_spa_learns_two_patterns():
+    bank = gabor_bank()
+    bar = np.zeros((3, 12, 12), np.float32)
+    bar[:, :, 6] = 1  # a vertical bar at every step
+    tr = c1_traces(bar, pool=4, s1_threshold=1.0, decay=0.9, bank=bank)
+    assert tr.shape == (3, 4 * 3 * 3)
+    assert tr[-1].max() > 0 and tr[0].min() >= 0
+    # SPA on two linearly separable trace patterns reaches both classes
+    rng = np.random.default_rng(0)
+    a = np.zeros((20, 4, 6), np.float32)
+    a[:10, :, :3] = 1
+    a[10:, :, 3:] = 1
+    a += rng.uniform(0, 0.1, a.shape).astype(np.float32)
+    y = np.r_[np.zeros(10, int), np.ones(10, int)]
+    net = SpaNetwork(6, 2, seed=0)
+    losses = [net.step(a, y, lr=0.5, threshold=2.0) for _ in range(100)]
+    assert losses[-1] < losses[0]
+    assert (net.predict_proba(a, 1.0).argmax(1) == y).all()
