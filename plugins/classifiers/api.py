@@ -46,6 +46,7 @@ def train(dataset, options: TrainOptions, out=None, *, threads: int | None = Non
     ds = dataset if isinstance(dataset, ObjectDataset) else ObjectDataset(dataset)
     if len(ds.class_names) < 2:
         raise ConfigError(f"{ds.path}: a classifier needs at least two classes, the data set has {ds.class_names}")
+    method.spec(options, ds.roi_size)  # an unknown representation or window fails here, before any work
     split = split_dataset(ds.labels, options.seed, options.test_fraction, options.val_fraction)
     for part, idx in (("training", split.train), ("test", split.test)):
         if len(idx) == 0 and (part == "training" or options.test_fraction > 0):

@@ -17,7 +17,6 @@ from __future__ import annotations
 import zlib
 from collections.abc import Callable, Sequence
 
-import numba
 import numpy as np
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
@@ -29,80 +28,99 @@ WINDOW_KINDS = ("cbw", "random", "full")
 
 
 # --------------------------------------------------------------------------------------------
-# windows
+# windows (the window plugin's functions)
 
 
-def _random_window(sample: ObjectSample, ev: Events, length_us: int, seed: int) -> Events:
-    if len(ev) == 0:
-        return ev
-    t0, t1 = int(ev.t[0]), int(ev.t[-1])
-    span = max(0, t1 - t0 - length_us)
-    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(sample.object_id) & 0xFFFFFFFF, zlib.crc32((sample.source or "").encode())])
-    start = t0 + int(rng.integers(0, span + 1))
-    return ev.time_slice(start, start + length_us)
+def _random_generator(sample: ObjectSample, seed: int) -> np.random.Generator:
+    # per object, so neighbouring samples do not share one offset; crc32, not hash(): the same in every process
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(sample.object_id) & 0xFFFFFFFF, zlib.crc32((sample.source or "").encode())])
 
 
-def _cbw_window(ev: Events, roi: int, window: dict) -> Events:
-    from evsort.plugins.classifiers._backend import cbw_select
+def window_span(sample: ObjectSample, window: dict) -> tuple[int, int] | None:
+    """The ``(t0, t1)`` the window spec picks in the sample's fully-visible span (None for a sample without events)."""
+    from evsort.plugins.windows import cbw, full_window, random_window, sample_span
 
-    start, stop = cbw_select(ev, roi, window)
-    return ev.time_slice(start, stop)
-
-
-def _visible_events(sample: ObjectSample) -> Events:
-    if sample.fully_visible_us is None:
-        return sample.events
-    return sample.events.time_slice(sample.fully_visible_us[0], sample.fully_visible_us[1] + 1)
+    kind = window.get("kind", "full")
+    if kind not in WINDOW_KINDS:
+        raise ConfigError(f"unknown window kind {kind!r}; use one of {', '.join(WINDOW_KINDS)}")
+    if len(sample.events) == 0:
+        return None
+    a, b = sample_span(sample)
+    if b <= a:
+        return None
+    if kind == "full":
+        return full_window(sample)
+    length = int(window.get("length_us", 2500))
+    if kind == "random":
+        return random_window(sample, window_us=length, seed=_random_generator(sample, int(window.get("seed", 0))))
+    return cbw(sample, window_us=length, n_intervals=int(window.get("intervals", 1)), rho=int(window.get("rho", 1)),
+               step_us=int(window.get("step_us", 50))).best
 
 
 def window_events(sample: ObjectSample, window: dict) -> Events:
     """The events of ``sample`` the window spec selects (within the fully-visible span, when known)."""
-    kind = window.get("kind", "full")
-    if kind == "full":
-        return _visible_events(sample)
-    length = int(window.get("length_us", 2500))
-    if kind == "random":
-        return _random_window(sample, _visible_events(sample), length, int(window.get("seed", 0)))
-    if kind == "cbw":
-        return _cbw_window(_visible_events(sample), sample.roi_size, window)
-    raise ConfigError(f"unknown window kind {kind!r}; use one of {', '.join(WINDOW_KINDS)}")
+    span = window_span(sample, window)
+    if span is None:
+        return sample.events[:0]
+    return sample.events.time_slice(span[0], span[1])
 
 
 # --------------------------------------------------------------------------------------------
-# representations that need nothing but the events (the others come from the representation plugins)
+# representations: (windowed events, roi, params, sample) -> float32 (channels, h, w), values about [0, 1]
 
 
-@numba.njit(cache=True)
-def _histogram(x, y, p, roi, out):
-    for i in range(x.shape[0]):
-        out[1 if p[i] > 0 else 0, y[i], x[i]] += 1.0
+def _scaled(a: np.ndarray) -> np.ndarray:
+    m = float(np.abs(a).max()) if a.size else 0.0
+    return a / m if m > 0 else a
 
 
 def histogram(ev: Events, roi: int, params: dict, sample: ObjectSample) -> np.ndarray:
-    """Event counts per pixel and polarity, ``(2, roi, roi)``, scaled by the largest count."""
-    out = np.zeros((2, roi, roi), np.float32)
-    _histogram(ev.x, ev.y, ev.p, roi, out)
-    m = out.max()
-    return out / m if m > 0 else out
+    """Event counts per polarity (0 = OFF, 1 = ON), ``(2, roi, roi)``, scaled by the largest count."""
+    from evsort.plugins import representations as R
+
+    return _scaled(R.histogram(ev))
 
 
-@numba.njit(cache=True)
-def _last_times(t, x, y, roi, last):
-    for i in range(t.shape[0]):
-        last[y[i], x[i]] = t[i]
+def time_surface(ev, roi, params, sample):
+    from evsort.plugins import representations as R
+
+    return R.time_surface(ev, tau_us=float(params.get("tau_us", 1000.0)))
 
 
 def recency(ev: Events, roi: int, params: dict, sample: ObjectSample) -> np.ndarray:
-    """Polarity-agnostic recency image (seed 000): ``exp(-(t_end - t_last) / Ts)``, ``(1, roi, roi)`` in [0, 1]."""
-    ts = float(params.get("ts_us", 20_000))
-    last = np.full((roi, roi), np.iinfo(np.int64).min, np.int64)
-    out = np.zeros((1, roi, roi), np.float32)
+    """Polarity-agnostic recency image (seed 000), ``(1, roi, roi)`` in [0, 1]."""
+    from evsort.plugins import representations as R
+
     if len(ev) == 0:
-        return out
-    _last_times(ev.t, ev.x, ev.y, roi, last)
-    seen = last > np.iinfo(np.int64).min
-    out[0][seen] = np.exp(-(float(ev.t[-1]) - last[seen]) / ts)
-    return out
+        return np.zeros((1, roi, roi), np.float32)
+    return (R.recency(ev, ts_us=float(params.get("ts_us", 20_000.0))).astype(np.float32) / 255.0)[None]
+
+
+def voxel_grid(ev, roi, params, sample):
+    from evsort.plugins import representations as R
+
+    n_bins = int(params.get("n_bins", 5))
+    if len(ev) == 0:
+        return np.zeros((n_bins, roi, roi), np.float32)
+    return _scaled(R.voxel_grid(ev, n_bins=n_bins))
+
+
+def reconstruction(ev, roi, params, sample):
+    """Complementary-filter reconstruction (mid-grey 0.5), ``(1, roi, roi)``."""
+    from evsort.plugins import representations as R
+
+    if len(ev) == 0:
+        return np.full((1, roi, roi), 0.5, np.float32)
+    return R.reconstruction(ev, alpha_per_s=float(params.get("alpha_per_s", 400.0)), sigma=float(params.get("sigma", 32.0)))[None]
+
+
+def hats(ev, roi, params, sample):
+    """HATS histograms in their image layout, ``(2, roi, roi)`` for K = 3, ρ = 1 (cells of K x K, each (2ρ+1)² bins)."""
+    from evsort.plugins import representations as R
+
+    k = int(params.get("cell_size", 3))
+    h = R.hats(ev, cell_size=k, rho=int(params.get("rho", 1)), tau_us=float(params.get("tau_us", 1000.0)))
+    return R.hats_image(h, roi, roi, k)
 
 
 def frames(ev: Events, roi: int, params: dict, sample: ObjectSample) -> np.ndarray:
@@ -121,31 +139,24 @@ def frames(ev: Events, roi: int, params: dict, sample: ObjectSample) -> np.ndarr
     return out
 
 
-@numba.njit(cache=True)
-def _spikes(t, x, y, t0, bin_us, bins, out):
-    for i in range(t.shape[0]):
-        b = (t[i] - t0) // bin_us
-        if b >= bins:
-            b = bins - 1
-        out[b, y[i], x[i]] = 1.0
-
-
 def spikes(ev: Events, roi: int, params: dict, sample: ObjectSample) -> np.ndarray:
-    """Binary spike tensor ``(bins, roi', roi')`` (polarity-agnostic), the window cut into ``bins`` time steps.
+    """Binary spike tensor ``(bins, roi', roi')``, polarity-agnostic, the window cut into ``bins`` time steps.
 
-    ``pool`` (default 1) merges ``pool x pool`` pixels into one input neuron.
+    ``pool`` (default 1) merges ``pool x pool`` pixels into one input neuron (a spike where any of them fired).
     """
+    from evsort.plugins import representations as R
+
     bins = int(params.get("bins", 16))
     pool = int(params.get("pool", 1))
     side = -(-roi // pool)
-    out = np.zeros((bins, side, side), np.float32)
     if len(ev) == 0:
-        return out
-    t0 = int(ev.t[0])
-    length = int(params.get("length_us", 0)) or max(1, int(ev.t[-1]) - t0 + 1)
-    bin_us = max(1, -(-length // bins))
-    _spikes(ev.t, (ev.x // pool).astype(np.int64), (ev.y // pool).astype(np.int64), t0, bin_us, bins, out)
-    return out
+        return np.zeros((bins, side, side), np.float32)
+    s = R.spikes(ev, n_bins=bins).max(axis=1)  # bins, h, w
+    if pool > 1:
+        padded = np.zeros((bins, side * pool, side * pool), s.dtype)
+        padded[:, :roi, :roi] = s
+        s = padded.reshape(bins, side, pool, side, pool).max(axis=(2, 4))
+    return s.astype(np.float32)
 
 
 Representation = Callable[[Events, int, dict, ObjectSample], np.ndarray]
@@ -153,7 +164,11 @@ Representation = Callable[[Events, int, dict, ObjectSample], np.ndarray]
 #: name → function(events, roi, params, sample) -> float32 array (channels, h, w).
 REPRESENTATIONS: dict[str, Representation] = {
     "histogram": histogram,
+    "time_surface": time_surface,
     "recency": recency,
+    "voxel_grid": voxel_grid,
+    "reconstruction": reconstruction,
+    "hats": hats,
     "frames": frames,
     "spikes": spikes,
 }
@@ -162,19 +177,8 @@ REPRESENTATIONS: dict[str, Representation] = {
 def _lookup(name: str) -> Representation:
     fn = REPRESENTATIONS.get(name)
     if fn is None:
-        from evsort.plugins.classifiers import _backend
-
-        fn = _backend.representation(name)
-    if fn is None:
-        known = sorted(set(REPRESENTATIONS) | set(_backend_names()))
-        raise ConfigError(f"unknown representation {name!r}; use one of {', '.join(known)}")
+        raise ConfigError(f"unknown representation {name!r}; use one of {', '.join(REPRESENTATIONS)}")
     return fn
-
-
-def _backend_names() -> list[str]:
-    from evsort.plugins.classifiers import _backend
-
-    return _backend.representation_names()
 
 
 def represent(ev: Events, sample: ObjectSample, spec: dict) -> np.ndarray:

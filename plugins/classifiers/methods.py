@@ -197,6 +197,7 @@ class _ImageMethod(Method):
         prep = time.perf_counter() - t0
         shape = tuple(x_tr.shape[1:]) if len(tr) else inputs.input_shape(spec)
         hyper = self.hyper(options, shape, len(ds.class_names), ds.roi_size)
+        torch.manual_seed(options.seed)  # the initial weights too: the same seed gives the same model
         net = build_network(self.network, hyper)
 
         def train_batch(idx, rng):
@@ -320,6 +321,7 @@ class CnnRecency(_ImageMethod):
         y_va = np.repeat(ds.labels[split.val], k)
         prep = time.perf_counter() - t0
         hyper = self.hyper(options, x_tr.shape[1:], len(ds.class_names), ds.roi_size)
+        torch.manual_seed(options.seed)  # the initial weights too: the same seed gives the same model
         net = build_network(self.network, hyper)
 
         def train_batch(idx, rng):
@@ -337,25 +339,23 @@ class CnnRecency(_ImageMethod):
 # MatrixLSTM
 
 
-def _event_columns(samples, spec) -> list[tuple]:
-    out = []
-    for s in samples:
-        ev = inputs.window_events(s, spec["window"])
-        out.append((ev.t, ev.x, ev.y, ev.p))
-    return out
+def _event_columns(samples, spec) -> list:
+    return [inputs.window_events(s, spec["window"]) for s in samples]
 
 
-def _flip_events(cols, roi: int, rng) -> tuple:
-    t, x, y, p = cols
-    x = x.astype(np.int64)
-    y = y.astype(np.int64)
+def _flip_events(ev, roi: int, rng):
+    """The same flips and transposition for events that :func:`augment_square` does for images."""
+    from evsort.inspection.events import Events
+
+    x = ev.x.astype(np.int64)
+    y = ev.y.astype(np.int64)
     if rng.integers(2):
         x = roi - 1 - x
     if rng.integers(2):
         y = roi - 1 - y
     if rng.integers(2):
         x, y = y, x
-    return t, x.astype(np.uint16), y.astype(np.uint16), p
+    return Events(ev.t, x, y, ev.p, roi, roi)
 
 
 class MatrixLstmClassifier(TorchClassifier):
@@ -395,6 +395,7 @@ class MatrixLstmMethod(Method):
             "max_per_pixel": int(options.hyper.get("max_per_pixel", 32)),
             "stem": options.hyper.get("stem", "imagenet"),
         }
+        torch.manual_seed(options.seed)  # the initial weights too: the same seed gives the same model
         net = build_network(self.network, hyper)
 
         def train_batch(idx, rng):

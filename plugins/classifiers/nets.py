@@ -91,14 +91,19 @@ class ResNet18(nn.Module):
 # MatrixLSTM
 
 
-def pixel_sequences(batch: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], roi: int, max_per_pixel: int):
-    """Group each sample's events by pixel into padded sequences of MatrixLSTM features.
+def pixel_sequences(batch, roi: int, max_per_pixel: int):
+    """Each sample's events grouped by pixel into padded sequences of MatrixLSTM features, the whole batch together.
 
-    Features per event (Cannici et al., the ResNet18-Ev2Vid setting): polarity and
-    the time since the previous event at the same pixel, normalised by the
-    sample's duration (0 for a pixel's first event). Only the last
-    ``max_per_pixel`` events of a pixel are kept (older ones barely move the
-    LSTM's final state and would make the padded batch long).
+    Features per event come from :func:`evsort.plugins.representations.matrixlstm_input`
+    (the ResNet18-Ev2Vid setting: polarity and the normalised time since the
+    previous event at that pixel). Only the last ``max_per_pixel`` events of a
+    pixel are kept: older ones barely move the LSTM's final state and would
+    make the padded batch long.
+
+    Parameters
+    ----------
+    batch : list of Events
+        ROI events of each sample.
 
     Returns
     -------
@@ -107,35 +112,21 @@ def pixel_sequences(batch: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     flat : ndarray (n_seq,) int64
         ``sample * roi * roi + y * roi + x`` of each sequence.
     """
+    from evsort.plugins.representations import matrixlstm_input
+
     all_feats, all_len, all_flat = [], [], []
-    for k, (t, x, y, p) in enumerate(batch):
-        if t.shape[0] == 0:
+    for k, ev in enumerate(batch):
+        if len(ev) == 0:
             continue
-        pix = y.astype(np.int64) * roi + x.astype(np.int64)
-        order = np.lexsort((t, pix))  # by pixel, then time
-        pix_s, t_s, p_s = pix[order], t[order].astype(np.float64), p[order].astype(np.float32)
-        starts = np.flatnonzero(np.r_[True, pix_s[1:] != pix_s[:-1]])
-        counts = np.diff(np.r_[starts, pix_s.shape[0]])
-        dur = max(1.0, float(t.max() - t.min()))
-        dt = np.r_[0.0, np.diff(t_s)] / dur
-        dt[starts] = 0.0
-        # rank of each event within its pixel, counted from the pixel's last event
-        rank_from_end = np.repeat(starts + counts, counts) - np.arange(pix_s.shape[0]) - 1
-        keep = rank_from_end < max_per_pixel
-        lens = np.minimum(counts, max_per_pixel)
-        L = int(lens.max())
-        seq = np.repeat(np.arange(starts.shape[0]), counts)[keep]
-        pos = (lens[seq] - 1 - rank_from_end[keep]).astype(np.int64)
-        f = np.zeros((starts.shape[0], L, 2), np.float32)
-        f[seq, pos, 0] = p_s[keep]
-        f[seq, pos, 1] = dt[keep]
+        seq = matrixlstm_input(ev)
+        f, lengths = seq.padded(max_per_pixel)
         all_feats.append(f)
-        all_len.append(lens)
-        all_flat.append(k * roi * roi + pix_s[starts])
+        all_len.append(lengths)
+        all_flat.append(k * roi * roi + seq.pixels)
     if not all_feats:
         return np.zeros((0, 1, 2), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64)
-    L = max(f.shape[1] for f in all_feats)
-    feats = np.concatenate([np.pad(f, ((0, 0), (0, L - f.shape[1]), (0, 0))) for f in all_feats])
+    longest = max(f.shape[1] for f in all_feats)
+    feats = np.concatenate([np.pad(f, ((0, 0), (0, longest - f.shape[1]), (0, 0))) for f in all_feats])
     return feats, np.concatenate(all_len).astype(np.int64), np.concatenate(all_flat)
 
 
@@ -154,7 +145,7 @@ class MatrixLSTM(nn.Module):
         self.resnet = ResNet18(self.channels, num_classes, stem)
 
     def surface(self, batch) -> torch.Tensor:
-        """The ``(n, channels, roi, roi)`` feature image of a batch of ``(t, x, y, p)`` event columns."""
+        """The ``(n, channels, roi, roi)`` feature image of a batch (list of ROI :class:`Events`)."""
         feats, lengths, flat = pixel_sequences(batch, self.roi, self.max_per_pixel)
         n = len(batch)
         img = torch.zeros(n * self.roi * self.roi, self.channels)

@@ -9,9 +9,13 @@ import sys
 
 import numpy as np
 import pytest
-
 from evsort.inspection.errors import FormatError, PluginError
-from evsort.inspection.models import MODEL_FORMAT_VERSION, load_model, read_model_file, write_model_file
+from evsort.inspection.models import (
+    MODEL_FORMAT_VERSION,
+    load_model,
+    read_model_file,
+    write_model_file,
+)
 
 META = {"method": "hats_svm", "classes": ["a", "b"], "input": {"roi_size": 16, "representation": "histogram", "params": {}, "window": {"kind": "full"}}}
 
@@ -68,5 +72,5 @@ def test_load_model_of_an_unknown_method_names_it(tmp_path):
 
 def test_engine_does_not_import_torch():
     code = "import sys, evsort.inspection.models, evsort.inspection.registry; print('torch' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert out.stdout.strip() == "False", out.stderr

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from evsort.datasets.objects_h5 import ObjectDataset
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.models import load_model, read_model_file
@@ -15,13 +14,13 @@ from evsort.plugins.classifiers.training import TrainOptions, split_dataset
 
 from .conftest import make_object
 
-# the window and representation each method is smoke-tested with (CBW/HATS come from the representation plugins)
+# the window and representation each method is smoke-tested with (the tiny objects last 20 ms: windows of 5-10 ms)
 SMOKE = {
-    "hats_svm": dict(representation="histogram", window="full"),
-    "resnet18": dict(representation="histogram", window="random", window_length_us=10_000),
+    "hats_svm": {"window_length_us": 5000},  # the paper's setting: CBW, HATS
+    "resnet18": {"representation": "reconstruction", "window": "random", "window_length_us": 10_000},
     "matrixlstm": {},
-    "snn_spa": dict(window="full", lr=1e-3),
-    "snn_surrogate": dict(window="full"),
+    "snn_spa": {"window": "full", "lr": 1e-3},
+    "snn_surrogate": {"window": "full"},
     "cnn_recency": {},
 }
 
@@ -84,8 +83,8 @@ def test_same_seed_gives_the_same_model(tiny_dataset, tmp_path):
     import torch
 
     torch.set_num_threads(1)
-    a, _ = train(tiny_dataset, TrainOptions("cnn_recency", epochs=1, seed=3), out=tmp_path / "a.safetensors")
-    b, _ = train(tiny_dataset, TrainOptions("cnn_recency", epochs=1, seed=3), out=tmp_path / "b.safetensors")
+    _a, _ = train(tiny_dataset, TrainOptions("cnn_recency", epochs=1, seed=3), out=tmp_path / "a.safetensors")
+    _b, _ = train(tiny_dataset, TrainOptions("cnn_recency", epochs=1, seed=3), out=tmp_path / "b.safetensors")
     ta, tb = read_model_file(tmp_path / "a.safetensors").tensors, read_model_file(tmp_path / "b.safetensors").tensors
     assert ta.keys() == tb.keys() and all(np.array_equal(ta[k], tb[k]) for k in ta)
 
@@ -123,7 +122,7 @@ def test_stage_refuses_a_model_of_another_method_and_no_model(trained):
         registry.get("resnet18")().setup(StreamContext(64, 64))
 
 
-def test_too_few_classes_or_samples_are_refused(tmp_path):
+def test_too_few_classes_or_samples_are_refused(tmp_path, tiny_dataset):
     from evsort.datasets.objects_h5 import ObjectDatasetWriter
 
     rng = np.random.default_rng(0)
@@ -133,6 +132,46 @@ def test_too_few_classes_or_samples_are_refused(tmp_path):
             w.append(make_object(rng, i, "blob"))
     with pytest.raises(ConfigError, match="at least two classes"):
         train(p, TrainOptions("hats_svm", representation="histogram", window="full"))
+    with pytest.raises(ConfigError, match="unknown representation 'hat'"):
+        train(tiny_dataset, TrainOptions("resnet18", representation="hat"))
+
+
+@pytest.mark.parametrize(
+    "representation, params, shape",
+    [
+        ("histogram", {}, (2, 16, 16)),
+        ("time_surface", {}, (2, 16, 16)),
+        ("recency", {}, (1, 16, 16)),
+        ("voxel_grid", {"n_bins": 3}, (3, 16, 16)),
+        ("reconstruction", {}, (1, 16, 16)),
+        ("hats", {}, (2, 18, 18)),  # 6 x 6 cells of 3 x 3 bins (16 px rounds up to 6 cells)
+        ("frames", {}, (1, 16, 16)),
+        ("spikes", {"bins": 4, "pool": 2}, (4, 8, 8)),
+    ],
+)
+def test_every_representation_gives_its_shape_for_full_and_empty_samples(representation, params, shape):
+    from evsort.plugins.classifiers import inputs
+
+    spec = inputs.default_spec(16, representation, "cbw", length_us=5000, params=params)
+    rng = np.random.default_rng(2)
+    x = inputs.make_inputs([make_object(rng, 1, "ring"), make_object(rng, 2, "blob", n=0)], spec)
+    assert x.shape == (2, *shape) and x.dtype == np.float32
+    assert np.isfinite(x).all() and np.abs(x[0]).max() > 0
+    assert inputs.input_shape(spec) == shape
+
+
+def test_windows_pick_spans_of_the_given_length_inside_the_visible_span():
+    from evsort.plugins.classifiers import inputs
+
+    s = make_object(np.random.default_rng(3), 4, "ring")
+    a, b = s.fully_visible_us
+    for kind in ("cbw", "random"):
+        t0, t1 = inputs.window_span(s, {"kind": kind, "length_us": 5000, "seed": 1})
+        assert t1 - t0 == 5000 and a <= t0 <= b
+    assert inputs.window_span(s, {"kind": "random", "length_us": 5000, "seed": 1}) == inputs.window_span(s, {"kind": "random", "length_us": 5000, "seed": 1})
+    assert inputs.window_span(s, {"kind": "full"})[0] == a
+    with pytest.raises(ConfigError, match="unknown window kind"):
+        inputs.window_span(s, {"kind": "best"})
     with pytest.raises(ConfigError, match="epochs"):
         TrainOptions("resnet18", epochs=0)
 

@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
-from evsort.plugins.classifiers.nets import MatrixLSTM, ResNet18, SurrogateSNN, parameter_count, pixel_sequences
+from evsort.inspection.events import Events
+from evsort.plugins.classifiers.nets import (
+    MatrixLSTM,
+    ResNet18,
+    SurrogateSNN,
+    parameter_count,
+    pixel_sequences,
+)
 from evsort.plugins.classifiers.spa import SpaNetwork, c1_traces, gabor_bank
 
 
@@ -21,27 +27,25 @@ def test_resnet18_has_the_reference_parameter_count():
 def test_pixel_sequences_group_by_pixel_in_time_order_and_keep_the_last_events():
     roi = 4
     # pixel (1, 0) gets events at t = 0, 10, 30; pixel (2, 3) one event at t = 20
-    t = np.array([0, 10, 20, 30], np.int64)
-    x = np.array([1, 1, 2, 1], np.uint16)
-    y = np.array([0, 0, 3, 0], np.uint16)
-    p = np.array([1, -1, 1, 1], np.int8)
-    feats, lengths, flat = pixel_sequences([(t, x, y, p)], roi, max_per_pixel=2)
+    ev = Events(np.array([0, 10, 20, 30]), np.array([1, 1, 2, 1]), np.array([0, 0, 3, 0]), np.array([1, -1, 1, 1], np.int8), roi, roi)
+    feats, lengths, flat = pixel_sequences([ev], roi, max_per_pixel=2)
     assert flat.tolist() == [1, 14]  # y * roi + x
     assert lengths.tolist() == [2, 1]
-    # the last two events of pixel 1: t = 10 (p -1, dt 10/30) then t = 30 (p +1, dt 20/30)
-    np.testing.assert_allclose(feats[0], [[-1, 10 / 30], [1, 20 / 30]], rtol=1e-6)
-    np.testing.assert_allclose(feats[1, 0], [1, 0])
+    # the last two events of pixel 1 in time order: t = 10 (p -1), then t = 30 (p +1, twice the gap of t = 10)
+    assert feats[0, :, 0].tolist() == [-1, 1]
+    assert np.isclose(feats[0, 1, 1], 2 * feats[0, 0, 1]) and feats[0, 0, 1] > 0
+    assert feats[1, 0, 0] == 1
     # a second sample's sequences are offset by roi * roi
-    _, _, flat2 = pixel_sequences([(t, x, y, p), (t[:1], x[:1], y[:1], p[:1])], roi, 8)
+    _, _, flat2 = pixel_sequences([ev, ev[:1]], roi, 8)
     assert flat2.tolist() == [1, 14, 16 + 1]
 
 
 def test_matrixlstm_writes_each_pixel_state_at_its_place():
     torch.manual_seed(0)
     net = MatrixLSTM(8, 2).eval()
-    ev = (np.array([0, 5], np.int64), np.array([3, 3], np.uint16), np.array([2, 2], np.uint16), np.array([1, 1], np.int8))
+    ev = Events(np.array([0, 5]), np.array([3, 3]), np.array([2, 2]), np.array([1, 1], np.int8), 8, 8)
     with torch.no_grad():
-        img = net.surface([ev, (ev[0][:0], ev[1][:0], ev[2][:0], ev[3][:0])])
+        img = net.surface([ev, ev[:0]])
     assert img.shape == (2, 3, 8, 8)
     nz = torch.nonzero(img.abs().sum(1))
     assert nz.tolist() == [[0, 2, 3]]  # sample 0, row y=2, column x=3; the empty sample stays zero
