@@ -1,0 +1,167 @@
+"""The paper's Tables 1 and 2, reproduced on object data sets (``evsort experiment table1|table2``).
+
+Table 1: HATS + linear SVM, the random window against the contrast-based window.
+Table 2: ResNet-18 on DAVIS frames, reconstructed frames and HATS (all after CBW),
+MatrixLSTM over the whole stream, and the SPA-trained SNN; our surrogate-gradient
+SNN and the recency CNN are added below the paper's rows.
+
+Each run trains on the data set's training split (seeded, stratified, the
+paper's protocol), reports the held-out test accuracy from the confusion matrix,
+and writes ``tableN.md`` (the paper's numbers beside ours), ``tableN.json`` and
+one confusion-matrix PNG per method and data set. Given data sets generated
+outside the training ranges (``--ood-balls`` / ``--ood-beans``), each model is
+also evaluated on all of their samples.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from evsort.inspection.errors import ConfigError
+
+from .api import evaluate, train
+from .evaluation import draw_confusion
+from .training import TrainOptions
+
+__all__ = ["TABLES", "Row", "run_experiment"]
+
+
+@dataclass(frozen=True)
+class Row:
+    """One line of a table: a configuration and the paper's accuracies (None: not in the paper)."""
+
+    key: str
+    label: str
+    method: str
+    classifier: str
+    paper_balls: float | None
+    paper_beans: float | None
+    options: dict = field(default_factory=dict)
+
+
+TABLES: dict[str, list[Row]] = {
+    "table1": [
+        Row("hats_svm_random", "HATS, random window", "hats_svm", "linear SVM", 68.37, 97.77, {"window": "random"}),
+        Row("hats_svm_cbw", "HATS, CBW", "hats_svm", "linear SVM", 88.69, 98.01, {"window": "cbw"}),
+    ],
+    "table2": [
+        Row("frames_resnet18", "Intensity frames", "resnet18", "ResNet-18", 81.37, 100.0, {"representation": "frames", "window": "cbw"}),
+        Row("reconstruction_resnet18", "Reconstructed frames", "resnet18", "ResNet-18", 92.37, 98.86, {"representation": "reconstruction", "window": "cbw"}),
+        Row("hats_resnet18", "HATS", "resnet18", "ResNet-18", 90.69, 99.04, {"representation": "hats", "window": "cbw"}),
+        Row("matrixlstm", "Matrix-LSTM", "matrixlstm", "ResNet18-Ev2Vid", 89.06, 99.44, {}),
+        Row("snn_spa", "SPA", "snn_spa", "SNN", 58.69, 64.47, {}),
+        Row("snn_surrogate", "Surrogate-gradient SNN (ours)", "snn_surrogate", "SNN", None, None, {}),
+        Row("cnn_recency", "Recency + compact CNN, voting (ours)", "cnn_recency", "CNN", None, None, {}),
+    ],
+}
+
+
+def _pct(v: float | None) -> str:
+    return "–" if v is None else f"{v:.2f}"
+
+
+def run_experiment(
+    table: str,
+    datasets: dict[str, str | Path],
+    out_dir,
+    *,
+    models_dir=None,
+    ood: dict[str, str | Path] | None = None,
+    epochs: int = 50,
+    seed: int = 0,
+    only: list[str] | None = None,
+    max_train: int | None = None,
+    command: str | None = None,
+    log: Callable[[str], None] | None = None,
+    progress=None,
+) -> dict:
+    """Train and test every row of ``table`` on each data set (``{"balls": path, "beans": path}``); write the results.
+
+    Returns the results as written to ``tableN.json``.
+    """
+    rows = TABLES.get(table)
+    if rows is None:
+        raise ConfigError(f"unknown experiment {table!r}; use one of {', '.join(TABLES)}")
+    if only:
+        unknown = sorted(set(only) - {r.key for r in rows})
+        if unknown:
+            raise ConfigError(f"unknown row(s) {', '.join(unknown)} of {table}; rows: {', '.join(r.key for r in rows)}")
+        rows = [r for r in rows if r.key in only]
+    if not datasets:
+        raise ConfigError("give at least one data set (--balls and/or --beans)")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    models_dir = Path(models_dir) if models_dir is not None else out_dir / "models"
+    models_dir.mkdir(parents=True, exist_ok=True)
+    ood = dict(ood or {})
+    results: dict = {"table": table, "command": command, "seed": seed, "epochs": epochs, "max_train": max_train,
+                     "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "rows": {}}
+    for row in rows:
+        entry: dict = {"label": row.label, "method": row.method, "classifier": row.classifier,
+                       "paper": {"balls": row.paper_balls, "beans": row.paper_beans}, "ours": {}}
+        for name, path in datasets.items():
+            if log:
+                log(f"{table} {row.key} on {name}: training")
+            opts = TrainOptions(row.method, epochs=epochs, seed=seed, max_train=max_train, progress=progress,
+                                command=f"{command} [row {row.key}, {name}]" if command else None, **row.options)
+            model_path = models_dir / f"{name}_{row.key}.safetensors"
+            t0 = time.perf_counter()
+            clf, report = train(path, opts, out=model_path)
+            seconds = time.perf_counter() - t0
+            test = report["test"]
+            png = draw_confusion(test["confusion"], test["classes"], out_dir / f"{table}_{name}_{row.key}.png",
+                                 title=f"{row.label} ({row.classifier}), {name}: {100 * test['accuracy']:.2f} %")
+            res = {
+                "accuracy": test["accuracy"],
+                "samples": test["samples"],
+                "confusion": test["confusion"],
+                "per_class": test["per_class"],
+                "train_seconds": seconds,
+                "epochs_run": report["fit"].get("epochs_run"),
+                "model": str(model_path),
+                "png": png.name,
+            }
+            if name in ood:
+                o = evaluate(ood[name], clf, split="all")
+                res["ood"] = {"accuracy": o["accuracy"], "samples": o["samples"], "confusion": o["confusion"], "dataset": str(ood[name])}
+            entry["ours"][name] = res
+            if log:
+                extra = f", out of range {100 * res['ood']['accuracy']:.2f} %" if "ood" in res else ""
+                log(f"{table} {row.key} on {name}: {100 * test['accuracy']:.2f} % ({test['samples']} test samples, {seconds:.0f} s){extra}")
+        results["rows"][row.key] = entry
+        _write(out_dir, table, results, datasets, ood)
+    return results
+
+
+def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) -> None:
+    (out_dir / f"{table}.json").write_text(json.dumps(results, indent=1, default=str))
+    names = list(datasets)
+    head = ["method", "classifier"]
+    for n in names:
+        head += [f"{n}: paper %", f"{n}: ours %"]
+        if n in ood:
+            head.append(f"{n}: ours, out of range %")
+    lines = [f"# {table.capitalize()} on the synthetic scenes", ""]
+    if results.get("command"):
+        lines += ["Made by:", "", "```", str(results["command"]), "```", ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for entry in results["rows"].values():
+        cells = [entry["label"], entry["classifier"]]
+        for n in names:
+            ours = entry["ours"].get(n)
+            cells += [_pct(entry["paper"].get(n)), _pct(100 * ours["accuracy"]) if ours else "–"]
+            if n in ood:
+                cells.append(_pct(100 * ours["ood"]["accuracy"]) if ours and "ood" in ours else "–")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Test samples, training time (this machine) and epochs run:", ""]
+    for key, entry in results["rows"].items():
+        for n, ours in entry["ours"].items():
+            lines.append(f"- {entry['label']}, {n}: {ours['samples']} test samples, {ours['train_seconds']:.0f} s, "
+                         f"{ours['epochs_run'] if ours['epochs_run'] is not None else '-'} epochs; confusion: ![{key} {n}]({ours['png']})")
+    (out_dir / f"{table}.md").write_text("\n".join(lines) + "\n")
+
