@@ -36,8 +36,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from evsort.inspection.errors import ConfigError, FormatError, PluginError
-from evsort.inspection.objects import Decision, ObjectSample
+
+from .errors import ConfigError, FormatError, PluginError
+from .objects import Decision, ObjectSample
 
 __all__ = [
     "MODEL_FORMAT",
@@ -91,8 +92,9 @@ def write_model_file(path, tensors: dict[str, np.ndarray], metadata: dict) -> Pa
     ``metadata`` must hold at least ``method`` and ``classes``; ``format``,
     ``format_version`` and ``evsort_version`` are filled in.
     """
-    from evsort.inspection import __version__
     from safetensors.numpy import save_file
+
+    from . import __version__
 
     path = Path(path)
     if path.is_dir():
@@ -163,7 +165,9 @@ def read_model_file(path, *, tensors: bool = True) -> ModelFile:
         raise FormatError(path, "a safetensors file, but not an evsort model (metadata format is not evsort.model)")
     version = meta.get("format_version")
     if version != MODEL_FORMAT_VERSION:
-        raise FormatError(path, f"evsort model format version {version}; this evsort reads version {MODEL_FORMAT_VERSION}")
+        raise FormatError(
+            path, f"evsort model format version {version}; this evsort reads version {MODEL_FORMAT_VERSION}"
+        )
     for key, kind in (("method", str), ("classes", list), ("input", dict)):
         if not isinstance(meta.get(key), kind):
             raise FormatError(path, f"evsort model metadata lacks {key!r} (or it is not a {kind.__name__})")
@@ -280,8 +284,8 @@ def load_model(path) -> Classifier:
     PluginError
         The method is not installed (e.g. a model of a plugin that is missing).
     """
-    from evsort.inspection.registry import registry
-    from evsort.inspection.stages import StageKind
+    from .registry import registry
+    from .stages import StageKind
 
     mf = read_model_file(path)
     try:

@@ -1,4 +1,6 @@
-"""Accuracy, per-class precision and recall, confusion matrices (JSON and a PNG drawn like the paper's Figures 11-18)."""
+"""Accuracy, per-class precision and recall, confusion matrices.
+
+Confusion matrices come as JSON and as a PNG drawn like the paper's Figures 11-18."""
 
 from __future__ import annotations
 

@@ -3,7 +3,8 @@
 An *input spec* (a JSON object stored in every model file) says how:
 
 ``roi_size``        the ROI the model was trained on
-``window``          ``{"kind": "cbw", "length_us": 2500, ...}``, ``{"kind": "random", "length_us": 2500}`` or ``{"kind": "full"}``
+``window``          ``{"kind": "cbw", "length_us": 2500, ...}``, ``{"kind": "random", "length_us": 2500}``
+                    or ``{"kind": "full"}``
 ``representation``  name of a representation (:data:`REPRESENTATIONS`)
 ``params``          that representation's parameters
 
@@ -18,11 +19,20 @@ import zlib
 from collections.abc import Callable, Sequence
 
 import numpy as np
+
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
 
-__all__ = ["REPRESENTATIONS", "WINDOW_KINDS", "default_spec", "input_shape", "make_inputs", "represent", "window_events"]
+__all__ = [
+    "REPRESENTATIONS",
+    "WINDOW_KINDS",
+    "default_spec",
+    "input_shape",
+    "make_inputs",
+    "represent",
+    "window_events",
+]
 
 WINDOW_KINDS = ("cbw", "random", "full")
 
@@ -33,7 +43,9 @@ WINDOW_KINDS = ("cbw", "random", "full")
 
 def _random_generator(sample: ObjectSample, seed: int) -> np.random.Generator:
     # per object, so neighbouring samples do not share one offset; crc32, not hash(): the same in every process
-    return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(sample.object_id) & 0xFFFFFFFF, zlib.crc32((sample.source or "").encode())])
+    return np.random.default_rng(
+        [int(seed) & 0xFFFFFFFF, int(sample.object_id) & 0xFFFFFFFF, zlib.crc32((sample.source or "").encode())]
+    )
 
 
 def window_span(sample: ObjectSample, window: dict) -> tuple[int, int] | None:
@@ -53,8 +65,13 @@ def window_span(sample: ObjectSample, window: dict) -> tuple[int, int] | None:
     length = int(window.get("length_us", 2500))
     if kind == "random":
         return random_window(sample, window_us=length, seed=_random_generator(sample, int(window.get("seed", 0))))
-    return cbw(sample, window_us=length, n_intervals=int(window.get("intervals", 1)), rho=int(window.get("rho", 1)),
-               step_us=int(window.get("step_us", 50))).best
+    return cbw(
+        sample,
+        window_us=length,
+        n_intervals=int(window.get("intervals", 1)),
+        rho=int(window.get("rho", 1)),
+        step_us=int(window.get("step_us", 50)),
+    ).best
 
 
 def window_events(sample: ObjectSample, window: dict) -> Events:
@@ -111,7 +128,9 @@ def reconstruction(ev, roi, params, sample):
 
     if len(ev) == 0:
         return np.full((1, roi, roi), 0.5, np.float32)
-    return R.reconstruction(ev, alpha_per_s=float(params.get("alpha_per_s", 400.0)), sigma=float(params.get("sigma", 32.0)))[None]
+    return R.reconstruction(
+        ev, alpha_per_s=float(params.get("alpha_per_s", 400.0)), sigma=float(params.get("sigma", 32.0))
+    )[None]
 
 
 def hats(ev, roi, params, sample):
@@ -124,7 +143,7 @@ def hats(ev, roi, params, sample):
 
 
 def frames(ev: Events, roi: int, params: dict, sample: ObjectSample) -> np.ndarray:
-    """The DAVIS frame crop nearest the window's middle, ``(1, roi, roi)`` in [0, 1] (zeros when the sample has none)."""
+    """The DAVIS frame crop nearest the window's middle, ``(1, roi, roi)`` in [0, 1] (zeros without frames)."""
     out = np.zeros((1, roi, roi), np.float32)
     fr = sample.frames
     if fr is None or len(fr) == 0:
@@ -202,7 +221,15 @@ def input_shape(spec: dict) -> tuple[int, ...]:
     return tuple(represent(empty.events, empty, spec).shape)
 
 
-def default_spec(roi_size: int, representation: str, window: str = "cbw", *, length_us: int | None = None, params: dict | None = None, seed: int = 0) -> dict:
+def default_spec(
+    roi_size: int,
+    representation: str,
+    window: str = "cbw",
+    *,
+    length_us: int | None = None,
+    params: dict | None = None,
+    seed: int = 0,
+) -> dict:
     """An input spec with the paper's defaults: CBW T = 2500 µs (ROI ≤ 60, balls) or 1500 µs (beans), ρ = 1."""
     if window not in WINDOW_KINDS:
         raise ConfigError(f"unknown window kind {window!r}; use one of {', '.join(WINDOW_KINDS)}")

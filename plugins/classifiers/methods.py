@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
+
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.models import Classifier, ModelFile
 from evsort.inspection.objects import ObjectSample
@@ -76,12 +77,16 @@ class SvmClassifier(Classifier):
         self.coef = np.asarray(mf.tensors["coef"], np.float64)
         self.intercept = np.asarray(mf.tensors["intercept"], np.float64)
         if self.coef.shape[0] != len(self.classes) or self.intercept.shape != (len(self.classes),):
-            raise ValueError(f"SVM weights {self.coef.shape} / {self.intercept.shape} do not match {len(self.classes)} classes")
+            raise ValueError(
+                f"SVM weights {self.coef.shape} / {self.intercept.shape} do not match {len(self.classes)} classes"
+            )
 
     def margins(self, samples: Sequence[ObjectSample]) -> np.ndarray:
         x = inputs.make_inputs(samples, self.input_spec).reshape(len(samples), -1).astype(np.float64)
         if x.shape[1] != self.coef.shape[1]:
-            raise ConfigError(f"model {self.method}: input has {x.shape[1]} features, the SVM was trained on {self.coef.shape[1]}")
+            raise ConfigError(
+                f"model {self.method}: input has {x.shape[1]} features, the SVM was trained on {self.coef.shape[1]}"
+            )
         return x @ self.coef.T + self.intercept
 
     def scores(self, samples):
@@ -116,8 +121,15 @@ class HatsSvm(Method):
             coef[present], intercept[present] = svm.coef_, svm.intercept_
             missing = np.setdiff1d(np.arange(n_classes), present)
             intercept[missing] = -1e9  # a class absent from training is never predicted
-        meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": list(inputs.input_shape(spec))}, "hyper": {"C": C}}
-        clf = SvmClassifier(ModelFile(meta, {"coef": coef.astype(np.float32), "intercept": intercept.astype(np.float32)}))
+        meta = {
+            "method": self.name,
+            "classes": ds.class_names,
+            "input": {**spec, "shape": list(inputs.input_shape(spec))},
+            "hyper": {"C": C},
+        }
+        clf = SvmClassifier(
+            ModelFile(meta, {"coef": coef.astype(np.float32), "intercept": intercept.astype(np.float32)})
+        )
         return clf, {"seconds": time.perf_counter() - t0, "train_samples": len(idx)}
 
     def load(self, mf):
@@ -144,7 +156,9 @@ class TorchClassifier(Classifier):
             state = {k: torch.from_numpy(np.array(v)) for k, v in mf.tensors.items()}
             missing, unexpected = self.net.load_state_dict(state, strict=False)
             if missing or unexpected:
-                raise ValueError(f"weights do not fit the network: missing {list(missing)[:3]}, unexpected {list(unexpected)[:3]}")
+                raise ValueError(
+                    f"weights do not fit the network: missing {list(missing)[:3]}, unexpected {list(unexpected)[:3]}"
+                )
         self.net.eval()
 
     def batch_input(self, samples: Sequence[ObjectSample]):
@@ -246,7 +260,12 @@ class SnnSurrogate(_ImageMethod):
         return _spec(options, roi, "spikes", self.window, {"bins": 12, "pool": 2})
 
     def hyper(self, options, shape, n_classes, roi):
-        return {"in_side": int(shape[-1]), "num_classes": n_classes, "channels": int(options.hyper.get("channels", 16)), "beta": float(options.hyper.get("beta", 0.9))}
+        return {
+            "in_side": int(shape[-1]),
+            "num_classes": n_classes,
+            "channels": int(options.hyper.get("channels", 16)),
+            "beta": float(options.hyper.get("beta", 0.9)),
+        }
 
 
 # --------------------------------------------------------------------------------------------
@@ -276,7 +295,8 @@ class RecencyClassifier(TorchClassifier):
 
 
 def _recency_frames(samples, spec) -> np.ndarray:
-    """``(n * frames, 1, roi, roi)``: each sample's visible span cut into ``frames`` equal windows, one recency image each."""
+    """``(n * frames, 1, roi, roi)``: each sample's visible span cut into ``frames`` equal windows, one recency image
+    each."""
     params = dict(spec["params"])
     k = int(params.get("frames", 4))
     roi = int(spec["roi_size"])
@@ -330,9 +350,25 @@ class CnnRecency(_ImageMethod):
                 x = augment_square(x, rng)
             return torch.from_numpy(np.ascontiguousarray(x)), torch.from_numpy(y_tr[idx])
 
-        res = fit_torch(net, train_batch, y_tr, lambda idx: (torch.from_numpy(x_va[idx]), torch.from_numpy(y_va[idx])), len(y_va), options)
-        meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": [1, ds.roi_size, ds.roi_size]}, "hyper": hyper}
-        return RecencyClassifier(ModelFile(meta, {}), net=net), {**_fit_meta(res), "representation_seconds": prep, "train_samples": len(tr)}
+        res = fit_torch(
+            net,
+            train_batch,
+            y_tr,
+            lambda idx: (torch.from_numpy(x_va[idx]), torch.from_numpy(y_va[idx])),
+            len(y_va),
+            options,
+        )
+        meta = {
+            "method": self.name,
+            "classes": ds.class_names,
+            "input": {**spec, "shape": [1, ds.roi_size, ds.roi_size]},
+            "hyper": hyper,
+        }
+        return RecencyClassifier(ModelFile(meta, {}), net=net), {
+            **_fit_meta(res),
+            "representation_seconds": prep,
+            "train_samples": len(tr),
+        }
 
 
 # --------------------------------------------------------------------------------------------
@@ -374,7 +410,9 @@ class MatrixLstmMethod(Method):
     def spec(self, options, roi):
         win: dict = {"kind": options.window or "full"}
         if win["kind"] != "full":
-            win = inputs.default_spec(roi, "histogram", win["kind"], length_us=options.window_length_us, seed=options.seed)["window"]
+            win = inputs.default_spec(
+                roi, "histogram", win["kind"], length_us=options.window_length_us, seed=options.seed
+            )["window"]
         return {"roi_size": int(roi), "window": win, "representation": "events", "params": {}}
 
     def train(self, ds, split, options):
@@ -404,8 +442,20 @@ class MatrixLstmMethod(Method):
                 b = [_flip_events(c, roi, rng) for c in b]
             return b, torch.from_numpy(y_tr[idx])
 
-        res = fit_torch(net, train_batch, y_tr, lambda idx: ([ev_va[i] for i in idx], torch.from_numpy(y_va[idx])), len(y_va), options)
-        meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": [hyper["channels"], roi, roi]}, "hyper": hyper}
+        res = fit_torch(
+            net,
+            train_batch,
+            y_tr,
+            lambda idx: ([ev_va[i] for i in idx], torch.from_numpy(y_va[idx])),
+            len(y_va),
+            options,
+        )
+        meta = {
+            "method": self.name,
+            "classes": ds.class_names,
+            "input": {**spec, "shape": [hyper["channels"], roi, roi]},
+            "hyper": hyper,
+        }
         return MatrixLstmClassifier(ModelFile(meta, {}), net=net), {**_fit_meta(res), "train_samples": len(tr)}
 
     def load(self, mf):
@@ -442,7 +492,16 @@ def _spa_traces(spikes: np.ndarray, hyper: dict, bank) -> np.ndarray:
 
     # τ_m = T: the window of T is cut in `steps` bins, so one bin decays by exp(-1/steps)
     decay = float(np.exp(-1.0 / spikes.shape[1])) if spikes.ndim == 4 else 0.9
-    return np.stack([c1_traces(s, pool=int(hyper["pool"]), s1_threshold=float(hyper["s1_threshold"]), decay=decay, bank=bank) for s in spikes]) if len(spikes) else np.zeros((0, 1, 1), np.float32)
+    return (
+        np.stack(
+            [
+                c1_traces(s, pool=int(hyper["pool"]), s1_threshold=float(hyper["s1_threshold"]), decay=decay, bank=bank)
+                for s in spikes
+            ]
+        )
+        if len(spikes)
+        else np.zeros((0, 1, 1), np.float32)
+    )
 
 
 class SnnSpa(Method):
@@ -485,8 +544,14 @@ class SnnSpa(Method):
                     losses.append(net.step(tr_tr[idx], y_tr[idx], hyper["lr"], hyper["train_threshold"]))
                     if options.progress is not None:
                         options.progress(epoch, options.epochs, b + 1, nb, losses[-1], None)
-                val = float((net.predict_proba(tr_va, hyper["test_threshold"]).argmax(1) == y_va).mean()) if len(y_va) else float("nan")
-                history.append({"epoch": epoch, "loss": float(np.mean(losses)) if losses else float("nan"), "val_accuracy": val})
+                val = (
+                    float((net.predict_proba(tr_va, hyper["test_threshold"]).argmax(1) == y_va).mean())
+                    if len(y_va)
+                    else float("nan")
+                )
+                history.append(
+                    {"epoch": epoch, "loss": float(np.mean(losses)) if losses else float("nan"), "val_accuracy": val}
+                )
                 if options.progress is not None:
                     options.progress(epoch, options.epochs, nb, nb, history[-1]["loss"], val)
                 score = val if len(y_va) else -history[-1]["loss"]
@@ -499,15 +564,31 @@ class SnnSpa(Method):
         except KeyboardInterrupt:
             interrupted = True
         net.w = best_w
-        meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": list(inputs.input_shape(spec))}, "hyper": hyper}
-        fit = {"epochs_run": epoch, "best_epoch": best_epoch, "best_val_accuracy": best, "interrupted": interrupted, "seconds": time.perf_counter() - t0, "history": history, "representation_seconds": prep, "train_samples": len(tr)}
+        meta = {
+            "method": self.name,
+            "classes": ds.class_names,
+            "input": {**spec, "shape": list(inputs.input_shape(spec))},
+            "hyper": hyper,
+        }
+        fit = {
+            "epochs_run": epoch,
+            "best_epoch": best_epoch,
+            "best_val_accuracy": best,
+            "interrupted": interrupted,
+            "seconds": time.perf_counter() - t0,
+            "history": history,
+            "representation_seconds": prep,
+            "train_samples": len(tr),
+        }
         return SpaClassifier(ModelFile(meta, {"w": net.w}), network=net), fit
 
     def load(self, mf):
         return SpaClassifier(mf)
 
 
-METHODS: dict[str, Method] = {m.name: m for m in (HatsSvm(), ResNet18Method(), MatrixLstmMethod(), SnnSpa(), SnnSurrogate(), CnnRecency())}
+METHODS: dict[str, Method] = {
+    m.name: m for m in (HatsSvm(), ResNet18Method(), MatrixLstmMethod(), SnnSpa(), SnnSurrogate(), CnnRecency())
+}
 
 
 def get_method(name: str) -> Method:

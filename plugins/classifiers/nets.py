@@ -131,7 +131,8 @@ def pixel_sequences(batch, roi: int, max_per_pixel: int):
 
 
 class MatrixLSTM(nn.Module):
-    """One LSTM shared by every pixel, run over each pixel's event sequence; its last output forms an image for ResNet-18.
+    """One LSTM shared by every pixel, run over each pixel's event sequence; the last outputs make
+    an image for ResNet-18.
 
     All active pixels of a batch go through one packed LSTM call.
     """
@@ -150,7 +151,9 @@ class MatrixLSTM(nn.Module):
         n = len(batch)
         img = torch.zeros(n * self.roi * self.roi, self.channels)
         if lengths.shape[0]:
-            packed = nn.utils.rnn.pack_padded_sequence(torch.from_numpy(feats), torch.from_numpy(lengths), batch_first=True, enforce_sorted=False)
+            packed = nn.utils.rnn.pack_padded_sequence(
+                torch.from_numpy(feats), torch.from_numpy(lengths), batch_first=True, enforce_sorted=False
+            )
             _, (h, _) = self.lstm(packed)
             img = img.index_put((torch.from_numpy(flat),), h[-1])
         return img.view(n, self.roi, self.roi, self.channels).permute(0, 3, 1, 2)
@@ -242,9 +245,17 @@ def build_network(kind: str, hyper: dict) -> nn.Module:
     if kind == "resnet18":
         return ResNet18(int(h["in_channels"]), int(h["num_classes"]), str(h.get("stem", "imagenet")))
     if kind == "matrixlstm":
-        return MatrixLSTM(int(h["roi"]), int(h["num_classes"]), int(h.get("channels", 3)), int(h.get("max_per_pixel", 32)), str(h.get("stem", "imagenet")))
+        return MatrixLSTM(
+            int(h["roi"]),
+            int(h["num_classes"]),
+            int(h.get("channels", 3)),
+            int(h.get("max_per_pixel", 32)),
+            str(h.get("stem", "imagenet")),
+        )
     if kind == "snn_surrogate":
-        return SurrogateSNN(int(h["in_side"]), int(h["num_classes"]), int(h.get("channels", 16)), float(h.get("beta", 0.9)))
+        return SurrogateSNN(
+            int(h["in_side"]), int(h["num_classes"]), int(h.get("channels", 16)), float(h.get("beta", 0.9))
+        )
     if kind == "cnn_recency":
         return CompactCNN(int(h["in_channels"]), int(h["num_classes"]), int(h.get("width", 16)))
     raise ValueError(f"unknown network {kind!r}")

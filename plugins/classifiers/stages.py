@@ -19,12 +19,23 @@ from evsort.inspection.models import Classifier, ModelFile, load_model
 from evsort.inspection.objects import Decision, ObjectSample
 from evsort.inspection.stages import ClassifierStage, Field, StageConfig, StreamContext
 
-__all__ = ["CnnRecencyStage", "HatsSvmStage", "MatrixLstmStage", "ModelClassifierConfig", "ModelClassifierStage", "ResNet18Stage", "SnnSpaStage", "SnnSurrogateStage"]
+__all__ = [
+    "CnnRecencyStage",
+    "HatsSvmStage",
+    "MatrixLstmStage",
+    "ModelClassifierConfig",
+    "ModelClassifierStage",
+    "ResNet18Stage",
+    "SnnSpaStage",
+    "SnnSurrogateStage",
+]
 
 
 class ModelClassifierConfig(StageConfig):
     model: str = Field("", description="Model file written by `evsort train` (.safetensors).")
-    unsure_below: float = Field(0.0, ge=0.0, le=1.0, description="Confidence under which the decision is 'unsure' (no label).")
+    unsure_below: float = Field(
+        0.0, ge=0.0, le=1.0, description="Confidence under which the decision is 'unsure' (no label)."
+    )
 
 
 class ModelClassifierStage(ClassifierStage):
@@ -51,10 +62,14 @@ class ModelClassifierStage(ClassifierStage):
     def _ensure_loaded(self) -> Classifier:
         if self.classifier is None:
             if not self.config.model:
-                raise ConfigError(f"{self.name}.model: no model file given (train one with `evsort train --method {self.name}`)")
+                raise ConfigError(
+                    f"{self.name}.model: no model file given (train one with `evsort train --method {self.name}`)"
+                )
             clf = load_model(self.config.model)
             if clf.method != self.name:
-                raise ConfigError(f"{self.name}.model: {self.config.model} is a {clf.method} model; use stage {clf.method!r} for it")
+                raise ConfigError(
+                    f"{self.name}.model: {self.config.model} is a {clf.method} model; use stage {clf.method!r} for it"
+                )
             self.classifier = clf
             self._loaded_from = self.config.model
         return self.classifier

@@ -1,5 +1,9 @@
 """The training protocol shared by the classifiers: split, early stopping, seeded, interruptible.
 
+Data-set reading and the split live in :mod:`evsort.datasets.classify`; the
+methods here see a data set only through its ``labels``, ``class_names``,
+``roi_size`` and ``subset(indices)``.
+
 The paper's protocol (ALGORITHMS.md §7): a stratified 80/20 train/test split,
 10 % of the training part held out for validation, Adam with learning rate
 1e-4, cross-entropy, early stopping once the validation accuracy has not
@@ -9,17 +13,22 @@ Ctrl-C stops training and keeps them too.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from evsort.datasets.splits import stratified_split
+
 from evsort.inspection.errors import ConfigError
 
-__all__ = ["FitResult", "Progress", "Split", "TrainOptions", "augment_square", "dataset_fingerprint", "fit_torch", "split_dataset"]
+__all__ = [
+    "FitResult",
+    "Progress",
+    "Split",
+    "TrainOptions",
+    "augment_square",
+    "fit_torch",
+]
 
 #: ``progress(epoch, epochs, batch, batches, loss, val_accuracy)``; val_accuracy is None until an epoch ends.
 Progress = Callable[[int, int, int, int, float, "float | None"], None]
@@ -80,26 +89,11 @@ class Split:
         }
 
 
-def split_dataset(labels: np.ndarray, seed: int, test_fraction: float = 0.2, val_fraction: float = 0.1) -> Split:
-    """The paper's split: ``test_fraction`` for testing, ``val_fraction`` of the rest for validation (stratified, seeded)."""
-    train_share = 1.0 - test_fraction
-    fractions = (train_share * (1.0 - val_fraction), train_share * val_fraction, test_fraction)
-    labelled = np.flatnonzero(labels >= 0)
-    parts = stratified_split(labels[labelled], fractions, seed)
-    return Split(*(labelled[p] for p in parts), seed=int(seed), fractions=fractions, test_fraction=test_fraction, val_fraction=val_fraction)
-
-
-def dataset_fingerprint(ds) -> str:
-    """SHA-256 of what identifies a data set's content: classes, generator metadata and the sample index."""
-    h = hashlib.sha256()
-    h.update(json.dumps(ds.class_names).encode())
-    h.update(json.dumps(ds.generator, sort_keys=True, default=str).encode())
-    h.update(np.ascontiguousarray(ds.index).tobytes())
-    return h.hexdigest()[:32]
-
-
 def augment_square(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Random flips and quarter turns of the last two (square) axes, per sample: the objects' orientation carries no class."""
+    """Random flips and quarter turns of the last two (square) axes, per sample.
+
+    The objects' orientation carries no class (balls spin, beans lie any way).
+    """
     out = np.empty_like(x)
     for i in range(x.shape[0]):
         a = x[i]
@@ -188,7 +182,15 @@ def fit_torch(
         interrupted = True
     net.load_state_dict(best_state)
     net.eval()
-    return FitResult(best_state, epoch, best_epoch, float(best) if n_val else float("nan"), history, interrupted, time.perf_counter() - t0)
+    return FitResult(
+        best_state,
+        epoch,
+        best_epoch,
+        float(best) if n_val else float("nan"),
+        history,
+        interrupted,
+        time.perf_counter() - t0,
+    )
 
 
 def evaluate_torch(net, batch: Callable[[np.ndarray], tuple], n: int, batch_size: int) -> float:

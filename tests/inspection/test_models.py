@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from evsort.inspection.errors import FormatError, PluginError
 from evsort.inspection.models import (
     MODEL_FORMAT_VERSION,
@@ -17,12 +18,18 @@ from evsort.inspection.models import (
     write_model_file,
 )
 
-META = {"method": "hats_svm", "classes": ["a", "b"], "input": {"roi_size": 16, "representation": "histogram", "params": {}, "window": {"kind": "full"}}}
+META = {
+    "method": "hats_svm",
+    "classes": ["a", "b"],
+    "input": {"roi_size": 16, "representation": "histogram", "params": {}, "window": {"kind": "full"}},
+}
 
 
 def test_round_trip_keeps_weights_and_metadata(tmp_path):
     w = np.arange(12, dtype=np.float32).reshape(3, 4)
-    p = write_model_file(tmp_path / "m.safetensors", {"w": w, "b": np.array([1, 2], np.int64)}, {**META, "metrics": {"acc": 0.5}})
+    p = write_model_file(
+        tmp_path / "m.safetensors", {"w": w, "b": np.array([1, 2], np.int64)}, {**META, "metrics": {"acc": 0.5}}
+    )
     mf = read_model_file(p)
     assert mf.method == "hats_svm" and mf.classes == ["a", "b"]
     assert mf.metadata["metrics"] == {"acc": 0.5}
@@ -47,13 +54,26 @@ def _safetensors_with(tmp_path, meta: dict | None) -> str:
         (lambda d: d / "missing.safetensors", "no such model file"),
         (lambda d: d, "is a directory"),
         (lambda d: (d / "short.bin").write_bytes(b"abc") and d / "short.bin", "too short"),
-        (lambda d: (d / "rand.bin").write_bytes(np.random.default_rng(0).bytes(4096)) and d / "rand.bin", "no safetensors header"),
+        (
+            lambda d: (d / "rand.bin").write_bytes(np.random.default_rng(0).bytes(4096)) and d / "rand.bin",
+            "no safetensors header",
+        ),
         (lambda d: (d / "j.bin").write_bytes(struct.pack("<Q", 4) + b"\xff\xfe{}") and d / "j.bin", "not JSON"),
         (lambda d: _safetensors_with(d, None), "no evsort_model metadata"),
         (lambda d: _safetensors_with(d, {"evsort_model": "{not json"}), "not valid JSON"),
         (lambda d: _safetensors_with(d, {"evsort_model": json.dumps({"format": "other"})}), "not an evsort model"),
-        (lambda d: _safetensors_with(d, {"evsort_model": json.dumps({**META, "format": "evsort.model", "format_version": 99})}), "format version 99"),
-        (lambda d: _safetensors_with(d, {"evsort_model": json.dumps({"format": "evsort.model", "format_version": 1, "classes": []})}), "lacks 'method'"),
+        (
+            lambda d: _safetensors_with(
+                d, {"evsort_model": json.dumps({**META, "format": "evsort.model", "format_version": 99})}
+            ),
+            "format version 99",
+        ),
+        (
+            lambda d: _safetensors_with(
+                d, {"evsort_model": json.dumps({"format": "evsort.model", "format_version": 1, "classes": []})}
+            ),
+            "lacks 'method'",
+        ),
     ],
 )
 def test_foreign_or_broken_files_give_one_clear_error(tmp_path, make, message):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from evsort.datasets.objects_h5 import ObjectDatasetWriter
 from evsort.inspection.events import Events, Frames
 from evsort.inspection.objects import ObjectSample
@@ -52,7 +53,9 @@ def make_object(rng: np.random.Generator, i: int, label: str, roi: int = ROI, n:
 
 def write_tiny(path, per_class: int = 20, seed: int = 0, roi: int = ROI):
     rng = np.random.default_rng(seed)
-    with ObjectDatasetWriter(path, roi, (64, 64), class_names=CLASSES, generator={"builder": "tests", "seed": seed}) as w:
+    with ObjectDatasetWriter(
+        path, roi, (64, 64), class_names=CLASSES, generator={"builder": "tests", "seed": seed}
+    ) as w:
         for i in range(per_class * len(CLASSES)):
             w.append(make_object(rng, i, CLASSES[i % len(CLASSES)], roi))
     return path

@@ -6,6 +6,9 @@ import json
 
 import numpy as np
 import pytest
+from PIL import Image
+
+from evsort.datasets.experiment import run_experiment
 from evsort.inspection.errors import ConfigError
 from evsort.plugins.classifiers.evaluation import (
     confusion_matrix,
@@ -13,8 +16,6 @@ from evsort.plugins.classifiers.evaluation import (
     far_recall,
     summary,
 )
-from evsort.plugins.classifiers.experiment import run_experiment
-from PIL import Image
 
 from .conftest import write_tiny
 
@@ -52,7 +53,14 @@ def test_confusion_png_is_drawn(tmp_path):
 
 def test_table1_runs_on_a_tiny_set_and_writes_markdown_json_png(tmp_path, tiny_dataset):
     ood = write_tiny(tmp_path / "ood.h5", per_class=4, seed=9)
-    res = run_experiment("table1", {"balls": tiny_dataset}, tmp_path / "out", ood={"balls": ood}, epochs=1, command="evsort experiment table1 ...")
+    res = run_experiment(
+        "table1",
+        {"balls": tiny_dataset},
+        tmp_path / "out",
+        ood={"balls": ood},
+        epochs=1,
+        command="evsort experiment table1 ...",
+    )
     md = (tmp_path / "out" / "table1.md").read_text()
     assert "68.37" in md and "88.69" in md and "evsort experiment table1" in md
     data = json.loads((tmp_path / "out" / "table1.json").read_text())

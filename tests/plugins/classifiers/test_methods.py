@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from evsort.datasets.classify import evaluate, split_dataset, train
 from evsort.datasets.objects_h5 import ObjectDataset
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.models import load_model, read_model_file
 from evsort.inspection.registry import registry
 from evsort.inspection.stages import StageKind, StreamContext
-from evsort.plugins.classifiers.api import evaluate, train
-from evsort.plugins.classifiers.training import TrainOptions, split_dataset
+from evsort.plugins.classifiers.training import TrainOptions
 
 from .conftest import make_object
 
@@ -33,7 +34,9 @@ def trained(tiny_dataset, tmp_path_factory):
     out = {}
     d = tmp_path_factory.mktemp("models")
     for method, kw in SMOKE.items():
-        opts = TrainOptions(method, epochs=3, batch_size=8, lr=kw.pop("lr", 3e-3), seed=1, **kw, command=f"test {method}")
+        opts = TrainOptions(
+            method, epochs=3, batch_size=8, lr=kw.pop("lr", 3e-3), seed=1, **kw, command=f"test {method}"
+        )
         path = d / f"{method}.safetensors"
         clf, report = train(tiny_dataset, opts, out=path)
         out[method] = (clf, report, path)
@@ -168,10 +171,11 @@ def test_windows_pick_spans_of_the_given_length_inside_the_visible_span():
     for kind in ("cbw", "random"):
         t0, t1 = inputs.window_span(s, {"kind": kind, "length_us": 5000, "seed": 1})
         assert t1 - t0 == 5000 and a <= t0 <= b
-    assert inputs.window_span(s, {"kind": "random", "length_us": 5000, "seed": 1}) == inputs.window_span(s, {"kind": "random", "length_us": 5000, "seed": 1})
+    assert inputs.window_span(s, {"kind": "random", "length_us": 5000, "seed": 1}) == inputs.window_span(
+        s, {"kind": "random", "length_us": 5000, "seed": 1}
+    )
     assert inputs.window_span(s, {"kind": "full"})[0] == a
     with pytest.raises(ConfigError, match="unknown window kind"):
         inputs.window_span(s, {"kind": "best"})
     with pytest.raises(ConfigError, match="epochs"):
         TrainOptions("resnet18", epochs=0)
-

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+
 from evsort.inspection.events import Events
 from evsort.plugins.classifiers.nets import (
     MatrixLSTM,
@@ -27,7 +28,14 @@ def test_resnet18_has_the_reference_parameter_count():
 def test_pixel_sequences_group_by_pixel_in_time_order_and_keep_the_last_events():
     roi = 4
     # pixel (1, 0) gets events at t = 0, 10, 30; pixel (2, 3) one event at t = 20
-    ev = Events(np.array([0, 10, 20, 30]), np.array([1, 1, 2, 1]), np.array([0, 0, 3, 0]), np.array([1, -1, 1, 1], np.int8), roi, roi)
+    ev = Events(
+        np.array([0, 10, 20, 30]),
+        np.array([1, 1, 2, 1]),
+        np.array([0, 0, 3, 0]),
+        np.array([1, -1, 1, 1], np.int8),
+        roi,
+        roi,
+    )
     feats, lengths, flat = pixel_sequences([ev], roi, max_per_pixel=2)
     assert flat.tolist() == [1, 14]  # y * roi + x
     assert lengths.tolist() == [2, 1]

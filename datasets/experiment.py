@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from evsort.inspection.errors import ConfigError
+from evsort.plugins.classifiers.evaluation import draw_confusion
+from evsort.plugins.classifiers.training import TrainOptions
 
-from .api import evaluate, train
-from .evaluation import draw_confusion
-from .training import TrainOptions
+from .classify import evaluate, train
 
 __all__ = ["TABLES", "Row", "run_experiment"]
 
@@ -50,9 +50,27 @@ TABLES: dict[str, list[Row]] = {
         Row("hats_svm_cbw", "HATS, CBW", "hats_svm", "linear SVM", 88.69, 98.01, {"window": "cbw"}),
     ],
     "table2": [
-        Row("frames_resnet18", "Intensity frames", "resnet18", "ResNet-18", 81.37, 100.0, {"representation": "frames", "window": "cbw"}),
-        Row("reconstruction_resnet18", "Reconstructed frames", "resnet18", "ResNet-18", 92.37, 98.86, {"representation": "reconstruction", "window": "cbw"}),
-        Row("hats_resnet18", "HATS", "resnet18", "ResNet-18", 90.69, 99.04, {"representation": "hats", "window": "cbw"}),
+        Row(
+            "frames_resnet18",
+            "Intensity frames",
+            "resnet18",
+            "ResNet-18",
+            81.37,
+            100.0,
+            {"representation": "frames", "window": "cbw"},
+        ),
+        Row(
+            "reconstruction_resnet18",
+            "Reconstructed frames",
+            "resnet18",
+            "ResNet-18",
+            92.37,
+            98.86,
+            {"representation": "reconstruction", "window": "cbw"},
+        ),
+        Row(
+            "hats_resnet18", "HATS", "resnet18", "ResNet-18", 90.69, 99.04, {"representation": "hats", "window": "cbw"}
+        ),
         Row("matrixlstm", "Matrix-LSTM", "matrixlstm", "ResNet18-Ev2Vid", 89.06, 99.44, {}),
         Row("snn_spa", "SPA", "snn_spa", "SNN", 58.69, 64.47, {}),
         Row("snn_surrogate", "Surrogate-gradient SNN (ours)", "snn_surrogate", "SNN", None, None, {}),
@@ -99,23 +117,46 @@ def run_experiment(
     models_dir = Path(models_dir) if models_dir is not None else out_dir / "models"
     models_dir.mkdir(parents=True, exist_ok=True)
     ood = dict(ood or {})
-    results: dict = {"table": table, "command": command, "seed": seed, "epochs": epochs, "max_train": max_train,
-                     "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "rows": {}}
+    results: dict = {
+        "table": table,
+        "command": command,
+        "seed": seed,
+        "epochs": epochs,
+        "max_train": max_train,
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "rows": {},
+    }
     for row in rows:
-        entry: dict = {"label": row.label, "method": row.method, "classifier": row.classifier,
-                       "paper": {"balls": row.paper_balls, "beans": row.paper_beans}, "ours": {}}
+        entry: dict = {
+            "label": row.label,
+            "method": row.method,
+            "classifier": row.classifier,
+            "paper": {"balls": row.paper_balls, "beans": row.paper_beans},
+            "ours": {},
+        }
         for name, path in datasets.items():
             if log:
                 log(f"{table} {row.key} on {name}: training")
-            opts = TrainOptions(row.method, epochs=epochs, seed=seed, max_train=max_train, progress=progress,
-                                command=f"{command} [row {row.key}, {name}]" if command else None, **row.options)
+            opts = TrainOptions(
+                row.method,
+                epochs=epochs,
+                seed=seed,
+                max_train=max_train,
+                progress=progress,
+                command=f"{command} [row {row.key}, {name}]" if command else None,
+                **row.options,
+            )
             model_path = models_dir / f"{name}_{row.key}.safetensors"
             t0 = time.perf_counter()
             clf, report = train(path, opts, out=model_path)
             seconds = time.perf_counter() - t0
             test = report["test"]
-            png = draw_confusion(test["confusion"], test["classes"], out_dir / f"{table}_{name}_{row.key}.png",
-                                 title=f"{row.label} ({row.classifier}), {name}: {100 * test['accuracy']:.2f} %")
+            png = draw_confusion(
+                test["confusion"],
+                test["classes"],
+                out_dir / f"{table}_{name}_{row.key}.png",
+                title=f"{row.label} ({row.classifier}), {name}: {100 * test['accuracy']:.2f} %",
+            )
             res = {
                 "accuracy": test["accuracy"],
                 "samples": test["samples"],
@@ -128,11 +169,19 @@ def run_experiment(
             }
             if name in ood:
                 o = evaluate(ood[name], clf, split="all")
-                res["ood"] = {"accuracy": o["accuracy"], "samples": o["samples"], "confusion": o["confusion"], "dataset": str(ood[name])}
+                res["ood"] = {
+                    "accuracy": o["accuracy"],
+                    "samples": o["samples"],
+                    "confusion": o["confusion"],
+                    "dataset": str(ood[name]),
+                }
             entry["ours"][name] = res
             if log:
                 extra = f", out of range {100 * res['ood']['accuracy']:.2f} %" if "ood" in res else ""
-                log(f"{table} {row.key} on {name}: {100 * test['accuracy']:.2f} % ({test['samples']} test samples, {seconds:.0f} s){extra}")
+                log(
+                    f"{table} {row.key} on {name}: {100 * test['accuracy']:.2f} % "
+                    f"({test['samples']} test samples, {seconds:.0f} s){extra}"
+                )
         results["rows"][row.key] = entry
         _write(out_dir, table, results, datasets, ood)
     return results
@@ -161,7 +210,9 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
     lines += ["", "Test samples, training time (this machine) and epochs run:", ""]
     for key, entry in results["rows"].items():
         for n, ours in entry["ours"].items():
-            lines.append(f"- {entry['label']}, {n}: {ours['samples']} test samples, {ours['train_seconds']:.0f} s, "
-                         f"{ours['epochs_run'] if ours['epochs_run'] is not None else '-'} epochs; confusion: ![{key} {n}]({ours['png']})")
+            lines.append(
+                f"- {entry['label']}, {n}: {ours['samples']} test samples, {ours['train_seconds']:.0f} s, "
+                f"{ours['epochs_run'] if ours['epochs_run'] is not None else '-'} epochs; "
+                f"confusion: ![{key} {n}]({ours['png']})"
+            )
     (out_dir / f"{table}.md").write_text("\n".join(lines) + "\n")
-

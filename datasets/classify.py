@@ -1,6 +1,6 @@
 """Train and evaluate classifiers on object data sets (what ``evsort train`` / ``evaluate`` / ``experiment`` call).
 
->>> from evsort.plugins.classifiers.api import train, evaluate
+>>> from evsort.datasets.classify import train, evaluate
 >>> from evsort.plugins.classifiers.training import TrainOptions
 >>> clf, report = train("balls.h5", TrainOptions("hats_svm"), out="balls_hats_svm.safetensors")
 >>> result = evaluate("balls.h5", clf)          # the held-out test split of balls.h5
@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import platform
 import time
@@ -16,15 +18,44 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from evsort.datasets.objects_h5 import ObjectDataset
+
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.models import Classifier, load_model
+from evsort.plugins.classifiers.evaluation import confusion_matrix, far_recall, summary
+from evsort.plugins.classifiers.methods import get_method
+from evsort.plugins.classifiers.training import Split, TrainOptions
 
-from .evaluation import confusion_matrix, far_recall, summary
-from .methods import get_method
-from .training import TrainOptions, dataset_fingerprint, split_dataset
+from .objects_h5 import ObjectDataset
+from .splits import stratified_split
 
-__all__ = ["evaluate", "predict_dataset", "train"]
+__all__ = ["dataset_fingerprint", "evaluate", "predict_dataset", "split_dataset", "train"]
+
+
+def split_dataset(labels: np.ndarray, seed: int, test_fraction: float = 0.2, val_fraction: float = 0.1) -> Split:
+    """The paper's split: ``test_fraction`` for testing, ``val_fraction`` of the rest for validation.
+
+    Stratified and seeded (:func:`~evsort.datasets.splits.stratified_split`).
+    """
+    train_share = 1.0 - test_fraction
+    fractions = (train_share * (1.0 - val_fraction), train_share * val_fraction, test_fraction)
+    labelled = np.flatnonzero(labels >= 0)
+    parts = stratified_split(labels[labelled], fractions, seed)
+    return Split(
+        *(labelled[p] for p in parts),
+        seed=int(seed),
+        fractions=fractions,
+        test_fraction=test_fraction,
+        val_fraction=val_fraction,
+    )
+
+
+def dataset_fingerprint(ds) -> str:
+    """SHA-256 of what identifies a data set's content: classes, generator metadata and the sample index."""
+    h = hashlib.sha256()
+    h.update(json.dumps(ds.class_names).encode())
+    h.update(json.dumps(ds.generator, sort_keys=True, default=str).encode())
+    h.update(np.ascontiguousarray(ds.index).tobytes())
+    return h.hexdigest()[:32]
 
 
 def _set_threads(n: int | None) -> None:
@@ -78,15 +109,27 @@ def train(dataset, options: TrainOptions, out=None, *, threads: int | None = Non
         "history": history,
         **fit,
     }
-    meta["metrics"] = {"test": {k: test[k] for k in ("accuracy", "samples", "confusion", "per_class")} if test else None, "val_accuracy": fit.get("best_val_accuracy")}
+    meta["metrics"] = {
+        "test": {k: test[k] for k in ("accuracy", "samples", "confusion", "per_class")} if test else None,
+        "val_accuracy": fit.get("best_val_accuracy"),
+    }
     if out is not None:
         clf.save(out)
         clf.model_file.path = Path(out)
-    report = {"method": options.method, "split": split.describe(), "train_seconds": train_seconds, "fit": fit, "test": test, "history": history}
+    report = {
+        "method": options.method,
+        "split": split.describe(),
+        "train_seconds": train_seconds,
+        "fit": fit,
+        "test": test,
+        "history": history,
+    }
     return clf, report
 
 
-def predict_dataset(ds: ObjectDataset, clf: Classifier, indices: Sequence[int] | None = None, batch_size: int = 64) -> tuple[np.ndarray, np.ndarray]:
+def predict_dataset(
+    ds: ObjectDataset, clf: Classifier, indices: Sequence[int] | None = None, batch_size: int = 64
+) -> tuple[np.ndarray, np.ndarray]:
     """Scores ``(n, classes)`` and true labels of the chosen samples, mapped onto the model's classes."""
     sel = ds if indices is None else ds.subset(np.asarray(indices, np.int64))
     names = sel.class_names
@@ -102,7 +145,9 @@ def predict_dataset(ds: ObjectDataset, clf: Classifier, indices: Sequence[int] |
     return s, labels
 
 
-def evaluate(dataset, model, *, indices: Sequence[int] | None = None, split: str = "auto", threshold: float | None = None) -> dict:
+def evaluate(
+    dataset, model, *, indices: Sequence[int] | None = None, split: str = "auto", threshold: float | None = None
+) -> dict:
     """Accuracy, per-class precision/recall and the confusion matrix of a model on a data set.
 
     Parameters
@@ -124,7 +169,10 @@ def evaluate(dataset, model, *, indices: Sequence[int] | None = None, split: str
         trained_on = clf.metadata.get("dataset", {}).get("fingerprint")
         same = trained_on is not None and trained_on == dataset_fingerprint(ds)
         if split == "test" and not same:
-            raise ConfigError(f"{ds.path} is not the data set the model was trained on, so it has no held-out test split; use --split all")
+            raise ConfigError(
+                f"{ds.path} is not the data set the model was trained on, so it has no held-out test split; "
+                "use --split all"
+            )
         if split in ("auto", "test") and same:
             tr = clf.metadata["training"]["split"]
             indices = split_dataset(ds.labels, tr["seed"], tr["test_fraction"], tr["val_fraction"]).test
@@ -137,7 +185,9 @@ def evaluate(dataset, model, *, indices: Sequence[int] | None = None, split: str
     scores, labels = predict_dataset(ds, clf, indices)
     seconds = time.perf_counter() - t0
     keep = labels >= 0
-    m = confusion_matrix(labels[keep], scores[keep].argmax(axis=1) if keep.any() else np.empty(0, np.int64), len(clf.classes))
+    m = confusion_matrix(
+        labels[keep], scores[keep].argmax(axis=1) if keep.any() else np.empty(0, np.int64), len(clf.classes)
+    )
     out = summary(m, clf.classes)
     out.update(method=clf.method, split=used, seconds=seconds, per_object_ms=1e3 * seconds / max(1, len(labels)))
     if threshold is not None:
