@@ -75,6 +75,18 @@ COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
         "Labelled object data sets: build from the synthetic scenes, describe, split.",
     ),
     "calibrate": (("evsort.app.cli.calibrate",), "Learn per-camera calibration files (hot-pixel masks)."),
+    "train": (
+        ("evsort.app.cli.classify_cli",),
+        "Train a classifier on a data set's training split; report its test accuracy; write the model file.",
+    ),
+    "evaluate": (
+        ("evsort.app.cli.classify_cli",),
+        "Accuracy, per-class precision/recall and the confusion matrix of a model on a data set.",
+    ),
+    "experiment": (
+        ("evsort.app.cli.classify_cli",),
+        "Run the paper's Table 1 or 2 on data sets; write a markdown table (paper vs ours), JSON and PNGs.",
+    ),
     "bench": ((), BENCH_HELP),
 }
 
@@ -109,6 +121,10 @@ BENCH: dict[str, tuple[tuple[str, ...], str]] = {
         ("evsort.app.cli.simulate",),
         "Simulator throughput: wall time and objects per second to render recordings of N objects (events kept "
         "in memory, not written).",
+    ),
+    "classifiers": (
+        ("evsort.app.bench.classifiers_cli",),
+        "Per-object inference on one core (window + representation + classifier) of each classifier method.",
     ),
     "gui": (
         ("evsort.app.cli.gui_cli",),
@@ -189,10 +205,16 @@ def fail(message: str, code: int = 2) -> "typer.Exit":
     return typer.Exit(code)
 
 
+#: The arguments of the command running now (commands that record how their output was made read them).
+current_argv: list[str] = []
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; return its exit code."""
+    global current_argv
     if argv is None:
         argv = sys.argv[1:]
+    current_argv = list(argv)
     cli = _for(list(argv))
     try:
         # without standalone mode click returns (not raises) a typer.Exit's code

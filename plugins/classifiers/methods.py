@@ -596,3 +596,43 @@ def get_method(name: str) -> Method:
     if m is None:
         raise ConfigError(f"unknown classifier method {name!r}; use one of {', '.join(METHODS)}")
     return m
+
+
+def untrained_classifier(
+    name: str, roi: int, classes: Sequence[str], options: TrainOptions | None = None
+) -> Classifier:
+    """A classifier of method ``name`` with initial (untrained) weights, for timing inference without a training run.
+
+    Its input spec, network and cost per object are those a trained model of the same options has.
+    """
+    method = get_method(name)
+    options = options or TrainOptions(name)
+    spec = method.spec(options, roi)
+    n = len(classes)
+    meta = {"method": name, "classes": list(classes), "input": dict(spec)}
+    if name == "hats_svm":
+        features = int(np.prod(inputs.input_shape(spec)))
+        return SvmClassifier(
+            ModelFile(meta, {"coef": np.zeros((n, features), np.float32), "intercept": np.zeros(n, np.float32)})
+        )
+    if name == "snn_spa":
+        from .spa import SpaNetwork
+
+        pool = int(options.hyper.get("pool", 4))
+        side = -(-inputs.input_shape(spec)[-1] // pool)
+        hyper = {"pool": pool, "s1_threshold": 1.0, "train_threshold": 2.0, "test_threshold": 1.0, "lr": 0.05}
+        return SpaClassifier(ModelFile({**meta, "hyper": hyper}, {}), network=SpaNetwork(4 * side * side, n))
+    import torch
+
+    from .nets import build_network
+
+    if name == "matrixlstm":
+        hyper = {"roi": roi, "num_classes": n, "channels": 3, "max_per_pixel": 32, "stem": "imagenet"}
+        cls: type[TorchClassifier] = MatrixLstmClassifier
+    else:
+        shape = inputs.input_shape(spec)
+        m = method
+        hyper = m.hyper(options, shape, n, roi)  # type: ignore[attr-defined]
+        cls = m.classifier  # type: ignore[attr-defined]
+    torch.manual_seed(0)
+    return cls(ModelFile({**meta, "hyper": hyper}, {}), net=build_network(method.network, hyper))
