@@ -195,7 +195,7 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
         head += [f"{n}: paper %", f"{n}: ours %"]
         if n in ood:
             head.append(f"{n}: ours, out of range %")
-    lines = [f"# {table.capitalize()} on the synthetic scenes", ""]
+    lines = [f"# Table {table.removeprefix('table')} on the synthetic scenes", ""]
     if results.get("command"):
         lines += ["Made by:", "", "```", str(results["command"]), "```", ""]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

@@ -109,7 +109,12 @@ class HatsSvm(Method):
         y = ds.labels[idx]
         C = float(options.hyper.get("C", 1.0))
         svm = LinearSVC(C=C, dual="auto", max_iter=int(options.hyper.get("max_iter", 5000)), random_state=options.seed)
-        svm.fit(x, y)
+        # standardised features (HATS bins differ in scale by orders of magnitude); the scaling is folded into the
+        # weights below, so inference stays one matrix product on the raw features
+        mean = x.mean(axis=0)
+        scale = x.std(axis=0)
+        scale[scale == 0] = 1.0
+        svm.fit((x - mean) / scale, y)
         n_classes = len(ds.class_names)
         coef = np.zeros((n_classes, x.shape[1]))
         intercept = np.zeros(n_classes)
@@ -121,6 +126,8 @@ class HatsSvm(Method):
             coef[present], intercept[present] = svm.coef_, svm.intercept_
             missing = np.setdiff1d(np.arange(n_classes), present)
             intercept[missing] = -1e9  # a class absent from training is never predicted
+        intercept = intercept - coef @ (mean / scale)
+        coef = coef / scale
         meta = {
             "method": self.name,
             "classes": ds.class_names,
