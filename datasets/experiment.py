@@ -125,7 +125,18 @@ def run_experiment(
         "max_train": max_train,
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "rows": {},
+        "commands": [command] if command else [],
     }
+    previous = out_dir / f"{table}.json"
+    if only and previous.exists():
+        # a run of some rows updates those rows of the table already there and keeps the others
+        try:
+            old = json.loads(previous.read_text())
+            results["rows"] = {k: v for k, v in old.get("rows", {}).items() if k in {r.key for r in TABLES[table]}}
+            results["commands"] = [c for c in old.get("commands", []) if c] + results["commands"]
+        except (OSError, ValueError):
+            pass
+    order = [r.key for r in TABLES[table]]
     for row in rows:
         entry: dict = {
             "label": row.label,
@@ -183,6 +194,7 @@ def run_experiment(
                     f"({test['samples']} test samples, {seconds:.0f} s){extra}"
                 )
         results["rows"][row.key] = entry
+        results["rows"] = {k: results["rows"][k] for k in order if k in results["rows"]}
         _write(out_dir, table, results, datasets, ood)
     return results
 
@@ -196,8 +208,8 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
         if n in ood:
             head.append(f"{n}: ours, out of range %")
     lines = [f"# Table {table.removeprefix('table')} on the synthetic scenes", ""]
-    if results.get("command"):
-        lines += ["Made by:", "", "```", str(results["command"]), "```", ""]
+    if results.get("commands"):
+        lines += ["Made by:", "", "```", *map(str, results["commands"]), "```", ""]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for entry in results["rows"].values():
         cells = [entry["label"], entry["classifier"]]
