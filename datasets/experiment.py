@@ -91,6 +91,7 @@ def run_experiment(
     models_dir=None,
     ood: dict[str, str | Path] | None = None,
     epochs: int = 50,
+    lr: float = 1e-4,
     seed: int = 0,
     only: list[str] | None = None,
     max_train: int | None = None,
@@ -151,6 +152,7 @@ def run_experiment(
             opts = TrainOptions(
                 row.method,
                 epochs=epochs,
+                lr=lr,
                 seed=seed,
                 max_train=max_train,
                 progress=progress,
@@ -175,6 +177,8 @@ def run_experiment(
                 "per_class": test["per_class"],
                 "train_seconds": seconds,
                 "epochs_run": report["fit"].get("epochs_run"),
+                "lr": lr,
+                "max_train": max_train,
                 "model": str(model_path),
                 "png": png.name,
             }
@@ -224,7 +228,8 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
         for n, ours in entry["ours"].items():
             lines.append(
                 f"- {entry['label']}, {n}: {ours['samples']} test samples, {ours['train_seconds']:.0f} s, "
-                f"{ours['epochs_run'] if ours['epochs_run'] is not None else '-'} epochs; "
+                f"{ours['epochs_run'] if ours['epochs_run'] is not None else '-'} epochs, lr {ours.get('lr', 1e-4):g}"
+                f"{', at most ' + str(ours['max_train']) + ' training samples' if ours.get('max_train') else ''}; "
                 f"confusion: ![{key} {n}]({ours['png']})"
             )
     (out_dir / f"{table}.md").write_text("\n".join(lines) + "\n")
