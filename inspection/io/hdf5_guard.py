@@ -448,10 +448,25 @@ def _decode(payload: bytes) -> "Hdf5Layout | _OpenFailed":
         raise ValueError(f"not a walk result: {e}") from None
 
 
+def _without_metadata(dtype: np.dtype) -> np.dtype:
+    """The same layout without h5py's marks (numpy < 2 writes them into nested fields' descriptions)."""
+    if dtype.names is not None:
+        return np.dtype({
+            "names": list(dtype.names),
+            "formats": [_without_metadata(dtype.fields[n][0]) for n in dtype.names],
+            "offsets": [dtype.fields[n][1] for n in dtype.names],
+            "itemsize": dtype.itemsize,
+        })
+    if dtype.subdtype is not None:
+        base, shape = dtype.subdtype
+        return np.dtype((_without_metadata(base), shape))
+    return np.dtype(dtype.str) if dtype.metadata else dtype
+
+
 def _dtype_descr(dtype: np.dtype):
     with warnings.catch_warnings():  # h5py's marks on object dtypes (vlen str) are not carried
         warnings.simplefilter("ignore", UserWarning)
-        return np.lib.format.dtype_to_descr(dtype)
+        return np.lib.format.dtype_to_descr(_without_metadata(dtype))
 
 
 def _descr(v):
