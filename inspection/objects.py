@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from evsort.inspection.events import Events, Frames
 
 #: Columns of :attr:`ObjectSample.track`.
@@ -75,12 +74,127 @@ class ObjectSample:
 
 
 @dataclass
+class TrackState:
+    """Where an object is and how it moves at one instant: what a sorter predicts from.
+
+    Units are the tracker's: pixels, px/ms, px/ms², time in µs. ``model`` says
+    which motion the tracker fitted: ``"cv"`` (constant velocity: ``ax = ay = 0``)
+    or ``"ca"`` (constant acceleration).
+    """
+
+    t_us: float
+    x_px: float
+    y_px: float
+    vx_px_per_ms: float
+    vy_px_per_ms: float
+    ax_px_per_ms2: float = 0.0
+    ay_px_per_ms2: float = 0.0
+    model: str = "cv"
+
+    def at(self, t_us: float) -> tuple[float, float]:
+        """Centre (x, y) extrapolated to ``t_us`` with this state's motion model."""
+        dt = (t_us - self.t_us) / 1000.0
+        return (self.x_px + self.vx_px_per_ms * dt + 0.5 * self.ax_px_per_ms2 * dt * dt,
+                self.y_px + self.vy_px_per_ms * dt + 0.5 * self.ay_px_per_ms2 * dt * dt)
+
+
+@dataclass
+class ObjectSummary:
+    """What a sorter and the result sinks need of one object, without its events (bounded memory).
+
+    This is the sorter's whole input besides the class: a tracker's early
+    hand-off can build one straight from its live track state, and
+    :meth:`from_sample` builds one from a finished :class:`ObjectSample`.
+
+    Attributes
+    ----------
+    object_id : int
+    source : str or None
+    t_start_us, t_end_us : int
+        First and last time the object was seen.
+    window_us : (int, int) or None
+        The span the classifier looked at (None: the whole object).
+    n_events : int
+    state : TrackState
+        The track state the sorter predicts from, at its own time.
+    """
+
+    object_id: int
+    source: str | None
+    t_start_us: int
+    t_end_us: int
+    window_us: tuple[int, int] | None
+    n_events: int
+    state: TrackState
+
+    @property
+    def window_end_us(self) -> int:
+        """End of the chosen window (the object's end when no window was chosen)."""
+        return int(self.window_us[1]) if self.window_us is not None else int(self.t_end_us)
+
+    @classmethod
+    def from_sample(cls, sample: ObjectSample, model: str | None = None) -> ObjectSummary:
+        """Summary of a finished sample, with the track state fitted over its fully-visible span.
+
+        An object entering or leaving the view shows only part of itself, so its
+        measured centre lags and its speed reads low; the whole object is seen
+        only in the fully-visible span. The state is a least-squares polynomial
+        fitted to the track rows of that span — a straight line per axis for
+        constant velocity (``model="cv"``), a parabola for constant acceleration
+        (``"ca"``) — evaluated at the span's last row. Fitting the whole span
+        rather than taking the Kalman state of one row averages the centre's
+        jitter out (on the bundled demos the crossing 100 px past the view comes
+        within 0.5 ms of the truth this way, ~1 ms with the last row's state).
+        ``model`` defaults to the sample's ``features["motion_model"]`` (the
+        tracker's), else ``"cv"``. Samples without a fully-visible span use their
+        whole track.
+        """
+        tr = sample.track
+        model = model or sample.features.get("motion_model") or "cv"
+        fv = sample.fully_visible_us
+        if fv is not None:
+            inside = tr[(tr[:, 0] >= fv[0]) & (tr[:, 0] <= fv[1])]
+            if inside.shape[0] >= 3:
+                tr = inside
+        deg = 2 if model == "ca" else 1
+        if tr.shape[0] == 0:
+            st = TrackState(float(sample.t_end_us), float("nan"), float("nan"), 0.0, 0.0, 0.0, 0.0, model)
+        elif tr.shape[0] <= deg:
+            last = tr[-1]
+            st = TrackState(float(last[0]), float(last[1]), float(last[2]), float(last[3]), float(last[4]), 0.0, 0.0, model)
+        else:
+            t_ref = float(tr[-1, 0])
+            tm = (tr[:, 0] - t_ref) / 1000.0
+            px = np.polyfit(tm, tr[:, 1], deg)
+            py = np.polyfit(tm, tr[:, 2], deg)
+            if deg == 1:
+                st = TrackState(t_ref, float(px[1]), float(py[1]), float(px[0]), float(py[0]), 0.0, 0.0, model)
+            else:
+                st = TrackState(t_ref, float(px[2]), float(py[2]), float(px[1]), float(py[1]),
+                                float(2 * px[0]), float(2 * py[0]), model)
+        return cls(sample.object_id, sample.source, int(sample.t_start_us), int(sample.t_end_us),
+                   tuple(sample.window_us) if sample.window_us is not None else None, int(sample.n_events), st)
+
+
+@dataclass
 class Decision:
     """A classifier's verdict on one object and, once a sorter has seen it, the action to take.
 
     ``action`` is ``"eject"``, ``"pass"`` or ``"unsure"``; ``actuate_at_us`` and
     ``nozzle`` say when and where the actuator acts; ``latency_us`` is the time from
     the object's last useful event to the decision.
+
+    The ``eject`` sorter also sets ``action`` to ``"late"`` (the object reaches the
+    line, or its valve would have to open, before the decision) or ``"no_crossing"``
+    (its predicted path never meets the line), and fills the crossing, the
+    nozzles and both latencies:
+
+    * ``stream_latency_us``: decision time in the stream's clock − end of the object's window;
+    * ``processing_latency_us``: wall-clock time from the arrival of the packet
+      that closed the window to the decision.
+
+    ``object`` is the object's summary (track state included); the runner fills
+    it from the sample when the classifier did not.
     """
 
     object_id: int
@@ -94,3 +208,10 @@ class Decision:
     t_decision_us: int | None = None
     source: str | None = None
     extra: dict = field(default_factory=dict)
+    object: ObjectSummary | None = None
+    cross_t_us: float | None = None
+    cross_x_px: float | None = None
+    cross_y_px: float | None = None
+    nozzles: tuple[int, ...] = ()
+    stream_latency_us: float | None = None
+    processing_latency_us: float | None = None

@@ -38,7 +38,9 @@ from dataclasses import dataclass, field
 from typing import Iterator
 
 from evsort.inspection.errors import ConfigError, EvsortError, PluginError
+from evsort.inspection.clock import StreamClock
 from evsort.inspection.events import Events, RecordingChunk
+from evsort.inspection.objects import ObjectSummary
 from evsort.inspection.packets import Packet, packetize
 from pydantic import ValidationError
 
@@ -265,6 +267,7 @@ class Runner:
         self.emit_empty = emit_empty
         self.stats = RunStats()
         self.context: StreamContext | None = None
+        self.clock: StreamClock | None = None
         #: Why the last change of the pipeline's structure made while running was not applied (None: it was).
         self.structure_error: str | None = None
         self._meters: dict[int, StageMeter] = {}
@@ -452,6 +455,10 @@ class Runner:
                 return sample, None
             if kind is StageKind.CLASSIFIER:
                 is_decision = True
+                if getattr(out, "object", False) is None:  # sorters and sinks read the track state from here
+                    out.object = ObjectSummary.from_sample(item)
+                    if out.source is None:
+                        out.source = item.source
             item = out
         if is_decision:
             return sample, item
@@ -507,7 +514,8 @@ class Runner:
             self._edge_meters = [StageMeter("(source)", "(source)", "source"), StageMeter("(runner)", "(runner)", "runner")]
         self._compile()
         cut = self._cut()
-        self.context = StreamContext(width, height, label, cut["span_us"], meta)
+        self.clock = clock = StreamClock()
+        self.context = StreamContext(width, height, label, cut["span_us"], meta, clock)
         stats.packet_span_us = cut["span_us"]
         self._setup_new()
         packets = self._packets(items, are_packets)
@@ -535,6 +543,8 @@ class Runner:
                     calls, tracker, index_of, rev = self._packet_calls, self._tracker, self._index_of, self._revision
                 if perf:
                     tp = time.perf_counter_ns()
+                if tracker is not None:  # decisions need the stream time and the packet's arrival
+                    clock.tick(raw.t_end, tp if perf else time.perf_counter_ns())
                 try:
                     for cur in calls:
                         pkt = cur(pkt)

@@ -74,6 +74,9 @@ class StreamContext:
     source: str | None = None
     packet_span_us: int | None = 500
     metadata: dict = field(default_factory=dict)
+    #: The stream's clock (stream time, packet arrivals), ticked by the runner once per packet;
+    #: sorters read it for the decision time and the latencies. None outside a runner.
+    clock: Any = None
 
 
 def format_validation_error(stage: str, err: ValidationError, schema: type[BaseModel] | None = None) -> str:

@@ -218,8 +218,10 @@ class MeanShiftTracker(TrackerStage):
         def roi_events(tt, cx, cy):
             return roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, c.roi_size)
 
-        return build_sample(oid, c.roi_size, (self.context.width, self.context.height), ts, states, roi_events, frames,
-                            self.context.source if self.context else None)
+        sample = build_sample(oid, c.roi_size, (self.context.width, self.context.height), ts, states, roi_events, frames,
+                              self.context.source if self.context else None)
+        sample.features["motion_model"] = c.motion_model  # the sorter extrapolates with the same model
+        return sample
 
     def finish(self) -> list[ObjectSample]:
         c = self.config

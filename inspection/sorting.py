@@ -1,0 +1,152 @@
+"""Sorting geometry: where and when an object's centre crosses the ejection line, and which nozzles cover it.
+
+The ejection line is a segment ``p0 → p1`` in sensor pixels (usually outside the
+view: the actuator sits downstream of the camera). The nozzle bar lies along it:
+nozzle ``k`` is centred ``offset + k·pitch`` from ``p0`` along the line and
+covers ``pitch`` of it. An object's centre follows its track state
+(:class:`~evsort.inspection.objects.TrackState`) with constant velocity, or
+constant acceleration, and crosses the line where the signed distance
+
+    g(τ) = n·(p + v·τ + ½·a·τ²  −  p0)
+
+first becomes zero (``n`` the line's unit normal, ``τ`` in ms after the state's
+time). This module is pure arithmetic shared by the ``eject`` sorter stage and
+:mod:`~evsort.inspection.sorting_sim`, which applies it to the ground-truth
+motion.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from evsort.inspection.errors import ConfigError
+from evsort.inspection.objects import TrackState
+
+__all__ = ["Crossing", "EjectionLine", "crossing_roots", "predict_crossing"]
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """Where and when the centre meets the line: time (µs), point (px), and position along the line (px from p0)."""
+
+    t_us: float
+    x_px: float
+    y_px: float
+    along_px: float
+
+
+@dataclass(frozen=True)
+class EjectionLine:
+    """The ejection line in sensor pixels, with its nozzle bar.
+
+    Parameters
+    ----------
+    p0, p1 : (float, float)
+        End points in pixels (distinct).
+    nozzles : int
+        Nozzles on the bar.
+    pitch_px : float
+        Distance between neighbouring nozzles (each covers this much of the line).
+    offset_px : float
+        Distance along the line from ``p0`` to the centre of nozzle 0.
+    """
+
+    p0: tuple[float, float]
+    p1: tuple[float, float]
+    nozzles: int = 1
+    pitch_px: float = 1.0
+    offset_px: float = 0.0
+
+    def __post_init__(self):
+        if math.hypot(self.p1[0] - self.p0[0], self.p1[1] - self.p0[1]) <= 0:
+            raise ConfigError(f"ejection line: its two points must differ, got {self.p0} and {self.p1}")
+
+    @classmethod
+    def from_units(cls, p0, p1, nozzles: int, pitch: float, offset: float, px_per_unit: float = 1.0) -> EjectionLine:
+        """The line from points, pitch and offset given in millimetres (or any unit) with a px-per-unit calibration."""
+        k = float(px_per_unit)
+        return cls((p0[0] * k, p0[1] * k), (p1[0] * k, p1[1] * k), int(nozzles), pitch * k, offset * k)
+
+    @property
+    def length_px(self) -> float:
+        return math.hypot(self.p1[0] - self.p0[0], self.p1[1] - self.p0[1])
+
+    @property
+    def direction(self) -> tuple[float, float]:
+        """Unit vector from p0 to p1."""
+        L = self.length_px
+        return ((self.p1[0] - self.p0[0]) / L, (self.p1[1] - self.p0[1]) / L)
+
+    @property
+    def normal(self) -> tuple[float, float]:
+        """Unit normal (the direction rotated by +90°)."""
+        ux, uy = self.direction
+        return (-uy, ux)
+
+    def signed_distance(self, x: float, y: float) -> float:
+        nx, ny = self.normal
+        return nx * (x - self.p0[0]) + ny * (y - self.p0[1])
+
+    def along(self, x: float, y: float) -> float:
+        ux, uy = self.direction
+        return ux * (x - self.p0[0]) + uy * (y - self.p0[1])
+
+    def nozzles_for(self, along_px: float, width_px: float = 0.0) -> tuple[int, ...]:
+        """Nozzles whose stretch of the line overlaps ``[along − width/2, along + width/2]`` (may be empty)."""
+        lo = along_px - width_px / 2.0
+        hi = along_px + width_px / 2.0
+        # nozzle k covers [offset + (k - ½)·pitch, offset + (k + ½)·pitch)
+        k0 = math.floor((lo - self.offset_px) / self.pitch_px + 0.5)
+        k1 = math.floor((hi - self.offset_px) / self.pitch_px + 0.5)
+        if width_px > 0 and (hi - self.offset_px) / self.pitch_px + 0.5 == k1:
+            k1 -= 1  # an extent ending exactly on a border does not reach the next nozzle
+        k0, k1 = max(k0, 0), min(k1, self.nozzles - 1)
+        return tuple(range(k0, k1 + 1)) if k0 <= k1 else ()
+
+
+def crossing_roots(c: float, b: float, a2: float) -> list[float]:
+    """Real roots ``τ`` of ``c + b·τ + a2·τ²`` in increasing order."""
+    if abs(a2) < 1e-15:
+        return [] if b == 0 else [-c / b]
+    disc = b * b - 4 * a2 * c
+    if disc < 0:
+        return []
+    r = math.sqrt(disc)
+    # the numerically stable pair (no cancellation when b ≫ a2·c)
+    q = -0.5 * (b + math.copysign(r, b)) if b != 0 else -0.5 * r
+    roots = [q / a2] if q == 0 else [q / a2, c / q]
+    return sorted(roots)
+
+
+def predict_crossing(state: TrackState, line: EjectionLine, model: str | None = None,
+                     past_us: float = 0.0) -> Crossing | None:
+    """When and where the centre following ``state`` meets ``line``.
+
+    ``model`` ``"cv"`` ignores the state's acceleration, ``"ca"`` uses it, None
+    follows ``state.model``. The first crossing at or after the state's time
+    counts; failing that, the last one within ``past_us`` before it (an object
+    already over the line); None when the path never meets the (infinite) line.
+    """
+    model = model or state.model
+    ax, ay = (state.ax_px_per_ms2, state.ay_px_per_ms2) if model == "ca" else (0.0, 0.0)
+    nx, ny = line.normal
+    c = line.signed_distance(state.x_px, state.y_px)
+    b = nx * state.vx_px_per_ms + ny * state.vy_px_per_ms
+    a2 = 0.5 * (nx * ax + ny * ay)
+    if not math.isfinite(c):
+        return None
+    roots = crossing_roots(c, b, a2)
+    tau = None
+    for r in roots:
+        if r >= 0:
+            tau = r
+            break
+    if tau is None:
+        past = [r for r in roots if -past_us / 1000.0 <= r < 0]
+        if not past:
+            return None
+        tau = past[-1]
+    t = state.t_us + tau * 1000.0
+    x, y = TrackState(state.t_us, state.x_px, state.y_px, state.vx_px_per_ms, state.vy_px_per_ms, ax, ay).at(t)
+    return Crossing(t, x, y, line.along(x, y))
