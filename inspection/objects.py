@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from evsort.inspection.events import Events, Frames
@@ -73,15 +74,16 @@ class ObjectSample:
         return self.events.time_slice(self.window_us[0], self.window_us[1])
 
 
-@dataclass
-class TrackState:
+class TrackState(NamedTuple):
     """Where an object is and how it moves at one instant: what a sorter predicts from.
 
-    Units are the tracker's: pixels, px/ms, px/ms², time in µs. ``model`` says
-    which motion the tracker fitted: ``"cv"`` (constant velocity: ``ax = ay = 0``)
-    or ``"ca"`` (constant acceleration).
+    The same record as the tracker's early hand-off publishes (tracking2): units
+    are pixels, px/ms, px/ms², time in µs; the accelerations are 0 for a
+    constant-velocity state. ``covariance`` (2, 3, 3) — per axis the covariance
+    of (position, velocity, acceleration) — is None when not known (a fitted state).
     """
 
+    object_id: int
     t_us: float
     x_px: float
     y_px: float
@@ -89,13 +91,7 @@ class TrackState:
     vy_px_per_ms: float
     ax_px_per_ms2: float = 0.0
     ay_px_per_ms2: float = 0.0
-    model: str = "cv"
-
-    def at(self, t_us: float) -> tuple[float, float]:
-        """Centre (x, y) extrapolated to ``t_us`` with this state's motion model."""
-        dt = (t_us - self.t_us) / 1000.0
-        return (self.x_px + self.vx_px_per_ms * dt + 0.5 * self.ax_px_per_ms2 * dt * dt,
-                self.y_px + self.vy_px_per_ms * dt + 0.5 * self.ay_px_per_ms2 * dt * dt)
+    covariance: np.ndarray | None = None
 
 
 @dataclass
@@ -157,21 +153,22 @@ class ObjectSummary:
             if inside.shape[0] >= 3:
                 tr = inside
         deg = 2 if model == "ca" else 1
+        oid = int(sample.object_id)
         if tr.shape[0] == 0:
-            st = TrackState(float(sample.t_end_us), float("nan"), float("nan"), 0.0, 0.0, 0.0, 0.0, model)
+            st = TrackState(oid, float(sample.t_end_us), float("nan"), float("nan"), 0.0, 0.0)
         elif tr.shape[0] <= deg:
             last = tr[-1]
-            st = TrackState(float(last[0]), float(last[1]), float(last[2]), float(last[3]), float(last[4]), 0.0, 0.0, model)
+            st = TrackState(oid, float(last[0]), float(last[1]), float(last[2]), float(last[3]), float(last[4]))
         else:
             t_ref = float(tr[-1, 0])
             tm = (tr[:, 0] - t_ref) / 1000.0
             px = np.polyfit(tm, tr[:, 1], deg)
             py = np.polyfit(tm, tr[:, 2], deg)
             if deg == 1:
-                st = TrackState(t_ref, float(px[1]), float(py[1]), float(px[0]), float(py[0]), 0.0, 0.0, model)
+                st = TrackState(oid, t_ref, float(px[1]), float(py[1]), float(px[0]), float(py[0]))
             else:
-                st = TrackState(t_ref, float(px[2]), float(py[2]), float(px[1]), float(py[1]),
-                                float(2 * px[0]), float(2 * py[0]), model)
+                st = TrackState(oid, t_ref, float(px[2]), float(py[2]), float(px[1]), float(py[1]),
+                                float(2 * px[0]), float(2 * py[0]))
         return cls(sample.object_id, sample.source, int(sample.t_start_us), int(sample.t_end_us),
                    tuple(sample.window_us) if sample.window_us is not None else None, int(sample.n_events), st)
 

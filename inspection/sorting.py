@@ -119,17 +119,25 @@ def crossing_roots(c: float, b: float, a2: float) -> list[float]:
     return sorted(roots)
 
 
+def extrapolate(state: TrackState, t_us: float, accelerate: bool = True) -> tuple[float, float]:
+    """Centre (x, y) at ``t_us`` following ``state`` (its acceleration ignored unless ``accelerate``)."""
+    dt = (t_us - state.t_us) / 1000.0
+    ax, ay = (state.ax_px_per_ms2, state.ay_px_per_ms2) if accelerate else (0.0, 0.0)
+    return (state.x_px + state.vx_px_per_ms * dt + 0.5 * ax * dt * dt,
+            state.y_px + state.vy_px_per_ms * dt + 0.5 * ay * dt * dt)
+
+
 def predict_crossing(state: TrackState, line: EjectionLine, model: str | None = None,
                      past_us: float = 0.0) -> Crossing | None:
     """When and where the centre following ``state`` meets ``line``.
 
-    ``model`` ``"cv"`` ignores the state's acceleration, ``"ca"`` uses it, None
-    follows ``state.model``. The first crossing at or after the state's time
+    ``model`` ``"cv"`` ignores the state's acceleration; ``"ca"`` or None use it
+    (a constant-velocity tracker's state has none). The first crossing at or after the state's time
     counts; failing that, the last one within ``past_us`` before it (an object
     already over the line); None when the path never meets the (infinite) line.
     """
-    model = model or state.model
-    ax, ay = (state.ax_px_per_ms2, state.ay_px_per_ms2) if model == "ca" else (0.0, 0.0)
+    accelerate = model != "cv"
+    ax, ay = (state.ax_px_per_ms2, state.ay_px_per_ms2) if accelerate else (0.0, 0.0)
     nx, ny = line.normal
     c = line.signed_distance(state.x_px, state.y_px)
     b = nx * state.vx_px_per_ms + ny * state.vy_px_per_ms
@@ -148,5 +156,5 @@ def predict_crossing(state: TrackState, line: EjectionLine, model: str | None = 
             return None
         tau = past[-1]
     t = state.t_us + tau * 1000.0
-    x, y = TrackState(state.t_us, state.x_px, state.y_px, state.vx_px_per_ms, state.vy_px_per_ms, ax, ay).at(t)
+    x, y = extrapolate(state, t, accelerate)
     return Crossing(t, x, y, line.along(x, y))

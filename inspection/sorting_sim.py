@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.objects import TrackState
-from evsort.inspection.sorting import EjectionLine, predict_crossing
+from evsort.inspection.sorting import EjectionLine, extrapolate, predict_crossing
 from scipy.optimize import linear_sum_assignment
 
 __all__ = ["SortingScore", "SortingSimulator", "load_truth", "true_state"]
@@ -52,8 +52,8 @@ def true_state(obj: dict) -> TrackState:
     """The truth object's motion as a track state (px, px/ms, px/ms²) at its ``t0_us``."""
     m = obj["motion"]
     v, a = m["v0_px_s"], m.get("a_px_s2", (0.0, 0.0))
-    return TrackState(float(m["t0_us"]), float(m["p0_px"][0]), float(m["p0_px"][1]), v[0] / 1e3, v[1] / 1e3,
-                      a[0] / 1e6, a[1] / 1e6, "ca")
+    return TrackState(int(obj.get("id", -1)), float(m["t0_us"]), float(m["p0_px"][0]), float(m["p0_px"][1]),
+                      v[0] / 1e3, v[1] / 1e3, a[0] / 1e6, a[1] / 1e6)
 
 
 def _pct(x: np.ndarray, q: float) -> float | None:
@@ -131,7 +131,7 @@ class SortingSimulator:
                 span = self.objects[j].get("t_in_view_us")
                 if span and not (span[0] - 5000 <= t <= span[1] + 5000):
                     continue
-                tx, ty = st.at(t)
+                tx, ty = extrapolate(st, t)
                 d = float(np.hypot(x - tx, y - ty))
                 if d <= self.gate_px:
                     cost[i, j] = d
