@@ -128,13 +128,16 @@ def extrapolate(state: TrackState, t_us: float, accelerate: bool = True) -> tupl
 
 
 def predict_crossing(state: TrackState, line: EjectionLine, model: str | None = None,
-                     past_us: float = 0.0) -> Crossing | None:
+                     past_us: float = 0.0, upstream: tuple[float, float] | None = None) -> Crossing | None:
     """When and where the centre following ``state`` meets ``line``.
 
     ``model`` ``"cv"`` ignores the state's acceleration; ``"ca"`` or None use it
     (a constant-velocity tracker's state has none). The first crossing at or after the state's time
     counts; failing that, the last one within ``past_us`` before it (an object
     already over the line); None when the path never meets the (infinite) line.
+    With ``upstream`` (a point on the camera's side, e.g. the sensor's centre)
+    only crossings away from that side count: an object never crosses back
+    towards the camera.
     """
     accelerate = model != "cv"
     ax, ay = (state.ax_px_per_ms2, state.ay_px_per_ms2) if accelerate else (0.0, 0.0)
@@ -145,6 +148,9 @@ def predict_crossing(state: TrackState, line: EjectionLine, model: str | None = 
     if not math.isfinite(c):
         return None
     roots = crossing_roots(c, b, a2)
+    if upstream is not None:
+        side = line.signed_distance(*upstream)
+        roots = [r for r in roots if (b + 2 * a2 * r) * side < 0]
     tau = None
     for r in roots:
         if r >= 0:

@@ -115,7 +115,8 @@ class SortingSimulator:
         return cls(truth, line, config.eject_classes, **kwargs)
 
     def true_crossing_us(self, index: int) -> float | None:
-        c = predict_crossing(self.states[index], self.line, "ca")
+        w, h = self.truth.get("sensor", (0, 0))
+        c = predict_crossing(self.states[index], self.line, "ca", upstream=(w / 2.0, h / 2.0) if w else None)
         return c.t_us if c is not None else None
 
     def _match(self, rows: list[dict]) -> dict[int, int]:

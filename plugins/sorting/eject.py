@@ -6,8 +6,8 @@ line (:func:`~evsort.inspection.sorting.predict_crossing`), picks the nozzles of
 the bar that cover the object there, and tells the valve to open
 ``valve_delay_us`` before the crossing for ``pulse_us``. An object whose valve
 would have to open — or whose centre crosses — before the decision is made is
-reported as ``late``, never dropped. Objects below ``min_confidence`` are
-``unsure`` and handled by the ``unsure`` policy: ejected, passed, or sent to a
+reported as ``late``, never dropped. Objects below ``min_confidence`` (or
+without a label: the classifier's own "unsure") are ``unsure`` and handled by the ``unsure`` policy: ejected, passed, or sent to a
 third bin (action ``"unsure"``, fired like an ejection on the third bin's valves).
 
 Every decision carries its two latencies: ``stream_latency_us`` (the stream
@@ -79,7 +79,7 @@ class EjectSorter(SorterStage):
 
     def _intended(self, d: Decision) -> str:
         c = self.config
-        if d.confidence < c.min_confidence:
+        if d.label is None or d.confidence < c.min_confidence:  # a classifier's own "unsure" has no label
             return {"eject": "eject", "pass": "pass", "bin": "unsure"}[c.unsure]
         return "eject" if d.label in self._eject else "pass"
 
@@ -102,7 +102,10 @@ class EjectSorter(SorterStage):
         if obj is None:
             d.action = "no_crossing"
             return d
-        cross = predict_crossing(obj.state, self.line, None if c.motion == "auto" else c.motion, PAST_CROSSING_US)
+        ctx = self.context
+        upstream = (ctx.width / 2.0, ctx.height / 2.0) if ctx is not None and ctx.width else None
+        cross = predict_crossing(obj.state, self.line, None if c.motion == "auto" else c.motion, PAST_CROSSING_US,
+                                 upstream)
         if cross is None:
             d.action = "no_crossing"
             return d
