@@ -14,19 +14,24 @@ from evsort.inspection.results import decision_row
 from evsort.inspection.runner import Runner
 from evsort.inspection.sorting_sim import SortingSimulator, load_truth
 
-SCENES = {
-    "conveyor": ([[446.0, 0.0], [446.0, 260.0]], ["borlotti"]),
-    "freefall": ([[0.0, 360.0], [346.0, 360.0]], ["rings_2", "rings_3"]),
-}
+SCENES = ("conveyor", "freefall")
 
 
-@pytest.fixture(scope="module", params=list(SCENES))
+def test_presets_eject_100_px_past_the_view_in_the_direction_of_motion():
+    conveyor = Pipeline.load("conveyor").step("eject")
+    freefall = Pipeline.load("freefall").step("eject")
+    assert not conveyor.enabled and not freefall.enabled  # switched on where a classifier runs
+    assert conveyor.config.line == ((446.0, 0.0), (446.0, 260.0))  # right edge (346) + 100, across the belt
+    assert freefall.config.line == ((0.0, 360.0), (346.0, 360.0))  # bottom edge (260) + 100
+    assert (conveyor.config.motion, freefall.config.motion) == ("cv", "ca")
+
+
+@pytest.fixture(scope="module", params=SCENES)
 def scene_run(request):
     scene = request.param
-    line, eject = SCENES[scene]
     pipe = Pipeline.load(scene)
-    pipe.append("truth_label", {"truth": str(demo.truth_path(scene))})
-    pipe.append("eject", {"line": line, "eject_classes": eject, "nozzles": 35, "valve_delay_us": 2000})
+    pipe.insert(pipe.index("eject"), "truth_label", {"truth": str(demo.truth_path(scene))})
+    pipe.enable("eject")
     rows = []
     with open_recording(demo.path(scene)) as reader:
         for res in Runner(pipe).run(reader):
@@ -53,7 +58,7 @@ def test_eject_time_within_half_a_millisecond_of_the_true_crossing(scene_run):
 
 
 def test_rows_carry_the_valve_command_and_both_latencies(scene_run):
-    scene, pipe, rows, sim = scene_run
+    _, _, rows, _ = scene_run
     for r in rows:
         assert r["decision"] in ("eject", "pass")
         assert r["stream_latency_us"] >= 0 and r["processing_latency_us"] > 0
