@@ -359,3 +359,43 @@ def summarize(results: list[RecordingResult]) -> dict:
         "processing_latency_us": {"p50": pct("processing_latency_us", 50), "p99": pct("processing_latency_us", 99)},
         "columns": list(ALL_COLUMNS),
     }
+
+
+def prepare_pipeline(config: str | os.PathLike, overrides: Iterable[str] = (), model: str | os.PathLike | None = None):
+    """The pipeline a sorting command runs: a preset or file, its model, its overrides, its sorters on.
+
+    ``model`` goes to the pipeline's classifier stage (its ``model`` parameter);
+    a pipeline without one gets the stage the model file names (its method),
+    in front of the sorters. Sorter stages that a preset ships switched off (so
+    that ``evsort track`` runs without a model) are switched on once a
+    classifier is there, unless an override says otherwise.
+    """
+    from evsort.inspection.pipeline import Pipeline
+    from evsort.inspection.stages import StageKind
+
+    overrides = list(overrides)
+    pipe = Pipeline.load(config)
+    if model is not None:
+        model = str(model)
+        if not Path(model).exists():
+            raise ConfigError(f"--model {model}: no such file")
+        clf = [s for s in pipe.steps if s.kind is StageKind.CLASSIFIER]
+        if clf:
+            pipe.set(clf[0].id, "model", model)
+            pipe.enable(clf[0].id)
+        else:
+            try:
+                from evsort.inspection.models import read_model_file
+            except ImportError:  # pragma: no cover - the models module ships with the classifiers
+                raise ConfigError("--model needs the classifier stages (evsort.inspection.models)") from None
+            method = read_model_file(model, tensors=False).method
+            at = next((i for i, s in enumerate(pipe.steps) if s.kind is StageKind.SORTER), len(pipe.steps))
+            pipe.insert(at, method, {"model": model})
+    pipe.apply_overrides(overrides)
+    if any(s.kind is StageKind.CLASSIFIER for s in pipe.enabled_steps()):
+        for s in pipe.steps:
+            told = any(o.replace(" ", "").startswith(f"{s.id}.enabled=") for o in overrides)
+            if s.kind is StageKind.SORTER and not s.enabled and not told:
+                pipe.enable(s.id)
+    pipe.validate()
+    return pipe

@@ -44,3 +44,18 @@ def truth_path(name: str) -> Path:
 
 def names() -> tuple[str, ...]:
     return tuple(FILES)
+
+
+#: Scene name → bundled model (HATS + linear SVM), trained by ``python -m evsort.app.demo_models``.
+MODELS = {"freefall": "models/balls_hats_svm.safetensors", "conveyor": "models/beans_hats_svm.safetensors"}
+
+
+def model_path(name: str) -> Path:
+    """The bundled classifier model of scene ``name``."""
+    try:
+        p = HERE / MODELS[name]
+    except KeyError:
+        raise ConfigError(f"no demo model for {name!r}; choose one of {', '.join(MODELS)}") from None
+    if not p.exists():
+        raise ConfigError(f"demo model {p} is missing; train it with `python -m evsort.app.demo_models`")
+    return p
