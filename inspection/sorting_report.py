@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_report", "svg_histogram"]
+__all__ = ["svg_histogram", "write_report"]
 
 _CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:980px;color:#222}
 table{border-collapse:collapse;margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:.25em .6em;text-align:right}

@@ -22,13 +22,11 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Optional
 
 import typer
-
 from evsort.inspection.errors import ConfigError
 
-__all__ = ["register", "summary_table", "score_table"]
+__all__ = ["register", "score_table", "summary_table"]
 
 
 def summary_table(summary: dict, title: str = "summary"):
@@ -77,10 +75,14 @@ def _sinks(outs: list[str], append: bool = False):
 
 def classify_command(inputs, config, model, out, db, jobs, engine, scheduler, resume, overrides, as_json,
                      quiet=False) -> int:
+    from evsort.inspection.batch import (
+        BatchJob,
+        expand_inputs,
+        prepare_pipeline,
+        summarize,
+    )
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-    from evsort.inspection.batch import BatchJob, expand_inputs, prepare_pipeline, summarize
 
     con = Console(stderr=True, quiet=quiet or as_json)
     pipe = prepare_pipeline(config, overrides, model)
@@ -129,12 +131,12 @@ def register(app: typer.Typer) -> None:
     def classify(
         inputs: list[Path] = typer.Argument(..., help="Recordings, or folders of recordings."),
         config: str = typer.Option(..., "--config", "-c", help="Preset name (freefall, conveyor) or pipeline TOML file."),
-        model: Optional[Path] = typer.Option(None, "--model", "-m", help="Model file for the classifier stage (evsort train)."),
+        model: Path | None = typer.Option(None, "--model", "-m", help="Model file for the classifier stage (evsort train)."),
         out: Path = typer.Option(Path("results.csv"), "--out", "-o", help="CSV written with one row per object."),
-        db: Optional[Path] = typer.Option(None, "--db", help="Also write a SQLite database (runs, objects, failed tables)."),
+        db: Path | None = typer.Option(None, "--db", help="Also write a SQLite database (runs, objects, failed tables)."),
         jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes (local) or LocalCluster workers (dask)."),
         engine: str = typer.Option("local", "--engine", help="local (process pool) or dask."),
-        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (default: a LocalCluster)."),
+        scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address (default: a LocalCluster)."),
         resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run (recordings already committed are kept)."),
         set_: list[str] = typer.Option([], "--set", help="Override a parameter: stage.field=value (repeatable)."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -146,8 +148,8 @@ def register(app: typer.Typer) -> None:
     def score_sorting(
         results: Path = typer.Argument(..., help="Results CSV (evsort classify / run)."),
         truth: Path = typer.Option(..., "--truth", help="The recording's ground truth (.truth.json)."),
-        config: Optional[str] = typer.Option(None, "--config", "-c", help="Pipeline whose eject stage sorted (default: the truth's scene preset)."),
-        recording: Optional[str] = typer.Option(None, "--recording", help="Only rows of this recording (default: the one named like the truth file)."),
+        config: str | None = typer.Option(None, "--config", "-c", help="Pipeline whose eject stage sorted (default: the truth's scene preset)."),
+        recording: str | None = typer.Option(None, "--recording", help="Only rows of this recording (default: the one named like the truth file)."),
         set_: list[str] = typer.Option([], "--set", help="Override a parameter: stage.field=value (repeatable)."),
         as_json: bool = typer.Option(False, "--json", help="Print the score as JSON."),
     ):
@@ -174,7 +176,7 @@ def register(app: typer.Typer) -> None:
     def run(
         source: str = typer.Option(..., "--source", "-s", help="tcp://HOST:PORT (a DV network event stream) or a recording."),
         config: str = typer.Option(..., "--config", "-c", help="Preset name or pipeline TOML file."),
-        model: Optional[Path] = typer.Option(None, "--model", "-m", help="Model file for the classifier stage."),
+        model: Path | None = typer.Option(None, "--model", "-m", help="Model file for the classifier stage."),
         sink: list[str] = typer.Option([], "--sink", help="Where decisions go: FILE.csv, FILE.jsonl, FILE.sqlite, udp://HOST:PORT, stdout (repeatable; default stdout)."),
         set_: list[str] = typer.Option([], "--set", help="Override a parameter: stage.field=value (repeatable)."),
         stall_s: float = typer.Option(2.0, "--stall-s", help="End a live stream after this long without events."),

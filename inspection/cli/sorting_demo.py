@@ -12,15 +12,12 @@ the command that opens the same recording with it in the GUI is printed.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 
 def run_demo(scenes: list[str], out_dir: Path, model_for=None, console=None) -> dict:
     """Run the demo; returns ``{scene: {"rows", "score", "summary", "pipeline"}}``."""
-    from rich.console import Console
-
     from evsort.datasets import demo as bundled
     from evsort.inspection.batch import classify_recording, prepare_pipeline, summarize
     from evsort.inspection.cli.sorting_cli import score_table, summary_table
@@ -28,6 +25,7 @@ def run_demo(scenes: list[str], out_dir: Path, model_for=None, console=None) -> 
     from evsort.inspection.sinks import CsvSink
     from evsort.inspection.sorting_report import write_report
     from evsort.inspection.sorting_sim import SortingSimulator, load_truth
+    from rich.console import Console
 
     con = console or Console()
     model_for = model_for or bundled.model_path
@@ -69,7 +67,7 @@ def run_demo(scenes: list[str], out_dir: Path, model_for=None, console=None) -> 
 def register(app: typer.Typer) -> None:
     @app.command("demo")
     def demo(
-        scene: Optional[str] = typer.Option(None, "--scene", help="Only this scene (freefall or conveyor)."),
+        scene: str | None = typer.Option(None, "--scene", help="Only this scene (freefall or conveyor)."),
         out_dir: Path = typer.Option(Path("evsort-demo"), "--out-dir", help="Where results.csv, report.html and the pipelines go."),
     ):
         """Sort the objects of the bundled demo recordings with the bundled models; score, report, GUI command."""
