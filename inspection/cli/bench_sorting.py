@@ -1,0 +1,181 @@
+"""``evsort bench pipeline``: the whole sorting pipeline's figures — real-time factor, latency, eject timing, memory, Dask scaling.
+
+Every row times a whole process (``evsort classify`` started as a subprocess,
+start-up included) on one core (``taskset`` to CPU 0 when available,
+``NUMBA_NUM_THREADS=1``), with the scene's preset and its HATS + linear SVM
+model (the bundled demo models unless ``--model-dir`` says otherwise):
+
+* ``pipeline-<scene>``: a bundled demo recording; ``real_time_factor`` = stream
+  duration / wall time; ``processing_latency_p99_us``, ``eject_error_abs_max_us``
+  (predicted − true crossing of the preset's line, 100 px past the view);
+* ``pipeline-dense-conveyor``: a dense conveyor recording (``--dense FILE``, or one
+  simulated with the belt background on and cached in ``--work``);
+* ``memory-10x``: the conveyor demo and the same repeated 10× end to end; ``peak_ratio``;
+* ``dask-2-vs-1``: ``--recordings`` copies on a LocalCluster of 1 and of 2 workers
+  (cluster start-up excluded); ``speedup``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import typer
+from evsort.inspection.bench import BenchRow, emit
+
+
+def _one_core_cmd(args: list[str]) -> list[str]:
+    if shutil.which("taskset"):
+        return ["taskset", "-c", "0", *args]
+    return args
+
+
+def _env() -> dict:
+    return dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+
+
+_PEAK = "import resource, subprocess, sys, json; p = subprocess.run(sys.argv[1:]); " \
+        "print(json.dumps({'rc': p.returncode, 'peak_kib': resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss}), file=sys.stderr)"
+
+
+def classify_process(recordings: list[Path], config: str, model: Path, out: Path) -> dict:
+    """``evsort classify`` as a whole process on one core: wall seconds, peak RSS (MiB), its JSON summary."""
+    cmd = [sys.executable, "-c", _PEAK, sys.executable, "-m", "evsort.inspection", "classify",
+           *map(str, recordings), "--config", config, "--model", str(model), "--out", str(out), "--json"]
+    t0 = time.perf_counter()
+    p = subprocess.run(_one_core_cmd(cmd), env=_env(), capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    peak = json.loads(p.stderr.strip().splitlines()[-1])
+    if peak["rc"] not in (0,):
+        raise RuntimeError(f"evsort classify failed ({peak['rc']}): {p.stderr[-2000:]}")
+    return {"wall_s": wall, "peak_mib": peak["peak_kib"] / 1024, "summary": json.loads(p.stdout)}
+
+
+def _score(out: Path, truth: Path, config: str) -> dict:
+    from evsort.inspection.cli.sorting_cli import score_results
+
+    return score_results(out, truth, config, None).eject_time_error_us
+
+
+def repeated_recording(src: Path, dst: Path, times: int) -> Path:
+    """``src`` played ``times`` times end to end (events and frames shifted in time), written to ``dst``."""
+    from evsort.inspection.events import RecordingChunk
+    from evsort.inspection.io import open_recording, open_writer
+
+    with open_recording(src) as r:
+        info = r.info
+        dur = (info.duration_us or 0) + 1000
+        with open_writer(dst, info.width, info.height) as w:
+            for k in range(times):
+                with open_recording(src) as rr:
+                    for ch in rr.chunks():
+                        ev = ch.events
+                        shifted = type(ev)(ev.t + k * dur, ev.x, ev.y, ev.p, ev.width, ev.height)
+                        frames = ch.frames
+                        if frames is not None and len(frames):
+                            frames = type(frames)(frames.t + k * dur, frames.images)
+                        w.write(RecordingChunk(shifted, frames=frames))
+    return dst
+
+
+def dense_conveyor(work: Path, seconds: float) -> Path:
+    """A dense conveyor recording (belt background on), simulated once and cached."""
+    out = work / f"dense_conveyor_{seconds:g}s.aedat4"
+    if not out.exists():
+        n = max(1, int(seconds / 0.06))
+        subprocess.run([sys.executable, "-m", "evsort.inspection", "simulate", "--scene", "conveyor", "-n", str(n),
+                        "--seed", "7", "--out", str(out), "-q", "-p", "belt_every=1", "-p", "belt_contrast=0.08",
+                        "-p", "belt_specks_per_kpx=3"], check=True, env=_env())
+    return out
+
+
+def dask_speedup(recs: list[Path], config: str, model: Path) -> dict:
+    from dask.distributed import LocalCluster
+    from evsort.inspection.batch import BatchJob, prepare_pipeline
+
+    spec = prepare_pipeline(config, (), model).to_spec()
+    walls = {}
+    for n in (1, 2):
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+            out = recs[0].parent / f"dask{n}.csv"
+            # warm every worker (imports, numba caches) so that the timing is the work
+            BatchJob(recs[:n], spec, out, engine="dask", scheduler=cl.scheduler_address, jobs=n).run()
+            t0 = time.perf_counter()
+            BatchJob(recs, spec, out, engine="dask", scheduler=cl.scheduler_address, jobs=n).run()
+            walls[n] = time.perf_counter() - t0
+    return {"one_worker_s": walls[1], "two_workers_s": walls[2], "speedup": walls[1] / walls[2]}
+
+
+def register(app: typer.Typer) -> None:
+    from evsort.inspection.cli.main import bench_app
+
+    @bench_app.command("pipeline")
+    def bench_pipeline(
+        model_dir: Path | None = typer.Option(None, "--model-dir", help="Folder with beans_hats_svm / balls_hats_svm models (default: the bundled ones)."),
+        dense: Path | None = typer.Option(None, "--dense", help="A dense conveyor recording (default: simulate one into --work)."),
+        dense_s: float = typer.Option(10.0, "--dense-s", help="Length of the simulated dense recording, s."),
+        work: Path = typer.Option(Path("bench-pipeline-work"), "--work", help="Scratch folder (recordings, results)."),
+        recordings: int = typer.Option(4, "--recordings", help="Recordings in the Dask comparison."),
+        skip: list[str] = typer.Option([], "--skip", help="Leave out rows: dense, memory, dask (repeatable)."),
+        as_json: bool = typer.Option(False, "--json", help="Rows as a JSON list."),
+    ):
+        """Whole-pipeline figures (HATS + SVM): real-time factor, processing latency, eject-time error, memory, Dask."""
+        from evsort.datasets import demo
+        from evsort.inspection.sorting_sim import load_truth
+
+        work.mkdir(parents=True, exist_ok=True)
+
+        def model_of(scene):
+            if model_dir is None:
+                return demo.model_path(scene)
+            return model_dir / Path(demo.MODELS[scene]).name
+
+        rows = []
+        for scene in demo.names():
+            rec = demo.path(scene)
+            out = work / f"{scene}.csv"
+            r = classify_process([rec], scene, model_of(scene), out)
+            s = r["summary"]
+            err = _score(out, demo.truth_path(scene), scene)
+            dur = load_truth(demo.truth_path(scene))["duration_us"] / 1e6
+            rows.append(BenchRow(f"pipeline-{scene}", "evsort", s["events"], r["wall_s"], extra={
+                "real_time_factor": dur / r["wall_s"], "objects": s["objects"], "peak_mib": r["peak_mib"],
+                "processing_latency_p99_us": s["processing_latency_us"]["p99"],
+                "stream_latency_p99_us": s["stream_latency_us"]["p99"],
+                "eject_error_abs_max_us": err["abs_max"], "eject_error_abs_p99_us": err["abs_p99"]}))
+        if "dense" not in skip:
+            rec = dense or dense_conveyor(work, dense_s)
+            r = classify_process([rec], "conveyor", model_of("conveyor"), work / "dense.csv")
+            s = r["summary"]
+            from evsort.inspection.io import open_recording
+
+            with open_recording(rec) as rd:
+                dur = (rd.info.duration_us or 0) / 1e6
+            rows.append(BenchRow("pipeline-dense-conveyor", "evsort", s["events"], r["wall_s"], extra={
+                "real_time_factor": dur / r["wall_s"] if dur else None, "events_per_s_stream": s["events"] / dur if dur else None,
+                "objects": s["objects"], "peak_mib": r["peak_mib"],
+                "processing_latency_p99_us": s["processing_latency_us"]["p99"]}))
+        if "memory" not in skip:
+            long = work / "conveyor_x10.aedat4"
+            if not long.exists():
+                repeated_recording(demo.path("conveyor"), long, 10)
+            one = classify_process([demo.path("conveyor")], "conveyor", model_of("conveyor"), work / "m1.csv")
+            ten = classify_process([long], "conveyor", model_of("conveyor"), work / "m10.csv")
+            rows.append(BenchRow("memory-10x", "evsort", ten["summary"]["events"], ten["wall_s"], extra={
+                "peak_mib_1x": one["peak_mib"], "peak_mib_10x": ten["peak_mib"], "peak_ratio": ten["peak_mib"] / one["peak_mib"],
+                "objects_10x": ten["summary"]["objects"]}))
+        if "dask" not in skip:
+            recs = []
+            for k in range(recordings):
+                p = work / f"dask_rec{k}.aedat4"
+                if not p.exists():
+                    shutil.copy(demo.path("conveyor"), p)
+                recs.append(p)
+            d = dask_speedup(recs, "conveyor", model_of("conveyor"))
+            rows.append(BenchRow("dask-2-vs-1", "evsort", 0, d["two_workers_s"], extra=d))
+        emit(rows, as_json, "whole sorting pipeline (one core per process)")
