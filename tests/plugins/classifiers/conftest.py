@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from evsort.datasets.objects_h5 import ObjectDatasetWriter
 from evsort.inspection.events import Events, Frames
 from evsort.inspection.objects import ObjectSample
@@ -34,14 +35,15 @@ def make_object(rng: np.random.Generator, i: int, label: str, roi: int = ROI, n:
     img = np.zeros((1, roi, roi), np.uint8)
     img[0, y, x] = 200
     frames = Frames(np.array([t0 + 10_000]), img)
+    first, last = (int(tt[0]), int(tt[-1])) if n else (t0, t0)
     return ObjectSample(
         object_id=i,
         roi_size=roi,
         events=ev,
-        t_start_us=int(tt[0]),
-        t_end_us=int(tt[-1]),
+        t_start_us=first,
+        t_end_us=last,
         track=np.zeros((1, 5)),
-        fully_visible_us=(int(tt[0]), int(tt[-1])),
+        fully_visible_us=(first, last),
         frames=frames,
         label=label,
         source="tiny",
@@ -51,7 +53,9 @@ def make_object(rng: np.random.Generator, i: int, label: str, roi: int = ROI, n:
 
 def write_tiny(path, per_class: int = 20, seed: int = 0, roi: int = ROI):
     rng = np.random.default_rng(seed)
-    with ObjectDatasetWriter(path, roi, (64, 64), class_names=CLASSES, generator={"builder": "tests", "seed": seed}) as w:
+    with ObjectDatasetWriter(
+        path, roi, (64, 64), class_names=CLASSES, generator={"builder": "tests", "seed": seed}
+    ) as w:
         for i in range(per_class * len(CLASSES)):
             w.append(make_object(rng, i, CLASSES[i % len(CLASSES)], roi))
     return path
