@@ -24,7 +24,7 @@ def train_demo_models(per_class: int = 120, seed: int = 1, work: Path | None = N
                       jobs: int = 1, out_dir: Path | None = None) -> dict:
     from evsort.datasets import demo
     from evsort.datasets.make import build_dataset
-    from evsort.plugins.classifiers.api import train
+    from evsort.datasets.classify import train
     from evsort.plugins.classifiers.training import TrainOptions
 
     work = Path(work or Path.cwd() / "demo-models-work")
