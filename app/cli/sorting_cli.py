@@ -44,7 +44,10 @@ def summary_table(summary: dict, title: str = "summary"):
         return "—" if x is None else f"{x:,.{nd}f}"
 
     t.add_row("events/s", fmt(summary["events_per_s"], 0))
-    t.add_row("real-time factor", fmt(summary["real_time_factor"]) + "×" if summary["real_time_factor"] else "—")
+    rtf = summary["real_time_factor"]
+    t.add_row("real-time factor (per recording)", "—" if not rtf else fmt(rtf, 1 if rtf >= 1 else 3) + "×")
+    if summary.get("job_wall_s"):
+        t.add_row("job wall time (s)", fmt(summary["job_wall_s"], 2))
     sl, pl = summary["stream_latency_us"], summary["processing_latency_us"]
     t.add_row("stream latency p50 / p99 (µs)", f"{fmt(sl['p50'])} / {fmt(sl['p99'])}")
     t.add_row("processing latency p50 / p99 (µs)", f"{fmt(pl['p50'])} / {fmt(pl['p99'])}")
