@@ -58,9 +58,10 @@ def run_demo(scenes: list[str], out_dir: Path, model_for=None, console=None) -> 
                           [{"name": n, "rows": d["rows"], "score": d["score"], "summary": d["summary"]} for n, d in done.items()],
                           "evsort demo")
     con.rule()
-    con.print(f"results: {out_dir / 'results.csv'}\nreport:  {report}")
+    # plain print: a console would wrap long paths, and these lines are meant to be copied
+    print(f"results: {out_dir / 'results.csv'}\nreport:  {report}")
     for name, d in done.items():
-        con.print(f"open {name} in the GUI:  evsort gui {d['recording']} --config {d['pipeline']}")
+        print(f"open {name} in the GUI:  evsort gui {d['recording']} --config {d['pipeline']}")
     return done
 
 

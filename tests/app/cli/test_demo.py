@@ -30,7 +30,7 @@ def test_demo_sorts_both_scenes_and_writes_results_and_report(tmp_path, capsys):
     report = (out / "report.html").read_text()
     assert "Confusion" in report and "eject-time error" in report and "<svg" in report
     for scene in demo.names():
-        assert f"evsort gui {demo.path(scene)} --config {out / (scene + '.toml')}" in text.replace("\n", "")
+        assert f"evsort gui {demo.path(scene)} --config {out / (scene + '.toml')}" in text
         assert (out / f"{scene}.toml").exists()
 
 
