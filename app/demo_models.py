@@ -20,11 +20,17 @@ from pathlib import Path
 SCENES = {"conveyor": ("beans", "beans_hats_svm.safetensors"), "freefall": ("balls", "balls_hats_svm.safetensors")}
 
 
-def train_demo_models(per_class: int = 120, seed: int = 1, work: Path | None = None, scenes=tuple(SCENES),
-                      jobs: int = 1, out_dir: Path | None = None) -> dict:
+def train_demo_models(
+    per_class: int = 120,
+    seed: int = 1,
+    work: Path | None = None,
+    scenes=tuple(SCENES),
+    jobs: int = 1,
+    out_dir: Path | None = None,
+) -> dict:
     from evsort.datasets import demo
-    from evsort.datasets.make import build_dataset
     from evsort.datasets.classify import train
+    from evsort.datasets.make import build_dataset
     from evsort.plugins.classifiers.training import TrainOptions
 
     work = Path(work or Path.cwd() / "demo-models-work")
@@ -37,12 +43,17 @@ def train_demo_models(per_class: int = 120, seed: int = 1, work: Path | None = N
         data = work / f"{ds_scene}_{per_class}.h5"
         if not data.exists():
             build_dataset(ds_scene, data, per_class=per_class, seed=seed, jobs=jobs, progress=print)
-        cmd = (f"python -m evsort.app.demo_models --per-class {per_class} --seed {seed}  "
-               f"(evsort dataset make --scene {ds_scene} --per-class {per_class} --seed {seed}; hats_svm)")
+        cmd = (
+            f"python -m evsort.app.demo_models --per-class {per_class} --seed {seed}  "
+            f"(evsort dataset make --scene {ds_scene} --per-class {per_class} --seed {seed}; hats_svm)"
+        )
         _, report = train(data, TrainOptions("hats_svm", seed=seed, command=cmd), out=out_dir / fname)
         test = report.get("metrics", {}).get("test") or report.get("test") or {}
-        reports[scene] = {"model": str(out_dir / fname), "test_accuracy": test.get("accuracy"),
-                          "bytes": (out_dir / fname).stat().st_size}
+        reports[scene] = {
+            "model": str(out_dir / fname),
+            "test_accuracy": test.get("accuracy"),
+            "bytes": (out_dir / fname).stat().st_size,
+        }
         print(json.dumps({scene: reports[scene]}))
     return reports
 
@@ -51,7 +62,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m evsort.app.demo_models", description=__doc__.splitlines()[0])
     ap.add_argument("--per-class", type=int, default=120)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--work", type=Path, default=None, help="Where the data sets are written (default ./demo-models-work)")
+    ap.add_argument(
+        "--work", type=Path, default=None, help="Where the data sets are written (default ./demo-models-work)"
+    )
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--scene", action="append", choices=list(SCENES))
     a = ap.parse_args(argv)

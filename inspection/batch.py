@@ -33,9 +33,9 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from evsort.inspection.errors import ConfigError, EvsortError
-from evsort.inspection.results import ALL_COLUMNS, decision_row
-from evsort.inspection.sinks import CsvSink, RunInfo, SinkSet, SqliteSink
+from .errors import ConfigError, EvsortError
+from .results import ALL_COLUMNS, decision_row
+from .sinks import CsvSink, RunInfo, SinkSet, SqliteSink
 
 __all__ = ["BatchJob", "RecordingResult", "classify_recording", "config_hash", "expand_inputs"]
 
@@ -68,15 +68,18 @@ def config_hash(spec: dict) -> str:
 
 def expand_inputs(inputs: Iterable[str | os.PathLike]) -> list[Path]:
     """Files as given, directories as the recordings in them (sorted, by the readers' extensions)."""
-    from evsort.inspection.io import READERS
+    from .io import READERS
 
     exts = sorted({e for c in READERS.values() for e in c.extensions}, key=len, reverse=True)
     out: list[Path] = []
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            found = sorted(f for f in p.rglob("*") if f.is_file() and any(f.name.lower().endswith(e) for e in exts)
-                           and not f.name.endswith(".truth.json"))
+            found = sorted(
+                f
+                for f in p.rglob("*")
+                if f.is_file() and any(f.name.lower().endswith(e) for e in exts) and not f.name.endswith(".truth.json")
+            )
             if not found:
                 raise ConfigError(f"{p}: no recordings in this folder (looked for {', '.join(exts)})")
             out += found
@@ -85,12 +88,13 @@ def expand_inputs(inputs: Iterable[str | os.PathLike]) -> list[Path]:
     return out
 
 
-def classify_recording(path: str, spec: dict, base_dir: str | None = None,
-                       progress: Callable[[str, float], None] | None = None) -> RecordingResult:
+def classify_recording(
+    path: str, spec: dict, base_dir: str | None = None, progress: Callable[[str, float], None] | None = None
+) -> RecordingResult:
     """Run the pipeline ``spec`` over one recording; never raises for a bad recording (``error`` says why)."""
-    from evsort.inspection.io import open_recording
-    from evsort.inspection.pipeline import Pipeline
-    from evsort.inspection.runner import Runner
+    from .io import open_recording
+    from .pipeline import Pipeline
+    from .runner import Runner
 
     res = RecordingResult(str(path), started=time.time())
     t0 = time.perf_counter()
@@ -159,9 +163,21 @@ class BatchJob:
         Where relative paths in the pipeline's parameters are relative to.
     """
 
-    def __init__(self, inputs: list[Path], spec: dict, out: Path, *, db: Path | None = None, jobs: int = 1,
-                 engine: str = "local", scheduler: str | None = None, resume: bool = False, model: str = "",
-                 base_dir: str | None = None, on_error: Callable[[str, str], None] | None = None):
+    def __init__(
+        self,
+        inputs: list[Path],
+        spec: dict,
+        out: Path,
+        *,
+        db: Path | None = None,
+        jobs: int = 1,
+        engine: str = "local",
+        scheduler: str | None = None,
+        resume: bool = False,
+        model: str = "",
+        base_dir: str | None = None,
+        on_error: Callable[[str, str], None] | None = None,
+    ):
         if engine not in ("local", "dask"):
             raise ConfigError(f"--engine {engine!r}: choose local or dask")
         if jobs < 1:
@@ -192,11 +208,15 @@ class BatchJob:
         if self.resume and man_path.exists():
             man = json.loads(man_path.read_text())
             if man.get("config_hash") != self.hash:
-                raise ConfigError(f"--resume: {self.parts} was written with another pipeline configuration "
-                                  f"({man.get('config_hash')} vs {self.hash}); run without --resume to start again")
+                raise ConfigError(
+                    f"--resume: {self.parts} was written with another pipeline configuration "
+                    f"({man.get('config_hash')} vs {self.hash}); run without --resume to start again"
+                )
             if man.get("inputs") != [str(p) for p in self.inputs]:
-                raise ConfigError(f"--resume: {self.parts} was written for other recordings; give the same inputs "
-                                  "or run without --resume")
+                raise ConfigError(
+                    f"--resume: {self.parts} was written for other recordings; give the same inputs "
+                    "or run without --resume"
+                )
             self.job_id = man["job"]
         else:
             if self.parts.exists():
@@ -235,8 +255,11 @@ class BatchJob:
         self.results[index] = res
 
     # running ---------------------------------------------------------------------
-    def run(self, on_result: Callable[[int, RecordingResult], None] | None = None,
-            progress: Callable[[str, float], None] | None = None) -> list[RecordingResult]:
+    def run(
+        self,
+        on_result: Callable[[int, RecordingResult], None] | None = None,
+        progress: Callable[[str, float], None] | None = None,
+    ) -> list[RecordingResult]:
         """Run what is left, commit each recording as it finishes, write the CSV; results in input order."""
         todo = self._prepare()
         sinks = SinkSet([SqliteSink(self.db)] if self.db is not None else [], on_error=self._on_error)
@@ -304,8 +327,17 @@ class BatchJob:
             cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None)
             client = Client(cluster)
         try:
-            futures = {client.submit(classify_recording, str(self.inputs[i]), self.spec, self.base_dir,
-                                     key=f"evsort-{self.job_id}-{i}", pure=False): i for i in todo}
+            futures = {
+                client.submit(
+                    classify_recording,
+                    str(self.inputs[i]),
+                    self.spec,
+                    self.base_dir,
+                    key=f"evsort-{self.job_id}-{i}",
+                    pure=False,
+                ): i
+                for i in todo
+            }
             for fut in as_completed(list(futures)):
                 i = futures[fut]
                 yield i, fut.result()
@@ -351,10 +383,14 @@ def summarize(results: list[RecordingResult]) -> dict:
         return float(np.percentile(v, q)) if v.size else None
 
     return {
-        "recordings": len(results), "failed": [{"recording": r.recording, "error": r.error} for r in results if not r.ok],
-        "objects": len(rows), "by_class_decision": {f"{k[0]}/{k[1]}": v for k, v in sorted(by.items())},
-        "events": events, "events_per_s": events / wall if wall else None,
-        "real_time_factor": dur / 1e6 / wall if wall else None, "wall_s": wall,
+        "recordings": len(results),
+        "failed": [{"recording": r.recording, "error": r.error} for r in results if not r.ok],
+        "objects": len(rows),
+        "by_class_decision": {f"{k[0]}/{k[1]}": v for k, v in sorted(by.items())},
+        "events": events,
+        "events_per_s": events / wall if wall else None,
+        "real_time_factor": dur / 1e6 / wall if wall else None,
+        "wall_s": wall,
         "stream_latency_us": {"p50": pct("stream_latency_us", 50), "p99": pct("stream_latency_us", 99)},
         "processing_latency_us": {"p50": pct("processing_latency_us", 50), "p99": pct("processing_latency_us", 99)},
         "columns": list(ALL_COLUMNS),
@@ -370,8 +406,8 @@ def prepare_pipeline(config: str | os.PathLike, overrides: Iterable[str] = (), m
     that ``evsort track`` runs without a model) are switched on once a
     classifier is there, unless an override says otherwise.
     """
-    from evsort.inspection.pipeline import Pipeline
-    from evsort.inspection.stages import StageKind
+    from .pipeline import Pipeline
+    from .stages import StageKind
 
     overrides = list(overrides)
     pipe = Pipeline.load(config)
@@ -385,7 +421,7 @@ def prepare_pipeline(config: str | os.PathLike, overrides: Iterable[str] = (), m
             pipe.enable(clf[0].id)
         else:
             try:
-                from evsort.inspection.models import read_model_file
+                from .models import read_model_file
             except ImportError:  # pragma: no cover - the models module ships with the classifiers
                 raise ConfigError("--model needs the classifier stages (evsort.inspection.models)") from None
             method = read_model_file(model, tensors=False).method

@@ -168,10 +168,25 @@ class ObjectSummary:
             if deg == 1:
                 st = TrackState(oid, t_ref, float(px[1]), float(py[1]), float(px[0]), float(py[0]))
             else:
-                st = TrackState(oid, t_ref, float(px[2]), float(py[2]), float(px[1]), float(py[1]),
-                                float(2 * px[0]), float(2 * py[0]))
-        return cls(sample.object_id, sample.source, int(sample.t_start_us), int(sample.t_end_us),
-                   tuple(sample.window_us) if sample.window_us is not None else None, int(sample.n_events), st)
+                st = TrackState(
+                    oid,
+                    t_ref,
+                    float(px[2]),
+                    float(py[2]),
+                    float(px[1]),
+                    float(py[1]),
+                    float(2 * px[0]),
+                    float(2 * py[0]),
+                )
+        return cls(
+            sample.object_id,
+            sample.source,
+            int(sample.t_start_us),
+            int(sample.t_end_us),
+            tuple(sample.window_us) if sample.window_us is not None else None,
+            int(sample.n_events),
+            st,
+        )
 
 
 @dataclass

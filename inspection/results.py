@@ -21,27 +21,64 @@ from __future__ import annotations
 
 import math
 
-from evsort.inspection.objects import Decision
+from .objects import Decision
 
 __all__ = ["ALL_COLUMNS", "COLUMN_TYPES", "EXTRA_COLUMNS", "RESULT_COLUMNS", "compare_key", "decision_row"]
 
 RESULT_COLUMNS = (
-    "recording", "object_id", "t_start_us", "t_end_us", "x_px", "y_px", "vx_px_per_ms", "vy_px_per_ms",
-    "label", "confidence", "decision", "cross_t_us", "cross_x_px", "cross_y_px", "eject_t_us", "nozzle",
-    "stream_latency_us", "processing_latency_us",
+    "recording",
+    "object_id",
+    "t_start_us",
+    "t_end_us",
+    "x_px",
+    "y_px",
+    "vx_px_per_ms",
+    "vy_px_per_ms",
+    "label",
+    "confidence",
+    "decision",
+    "cross_t_us",
+    "cross_x_px",
+    "cross_y_px",
+    "eject_t_us",
+    "nozzle",
+    "stream_latency_us",
+    "processing_latency_us",
 )
 EXTRA_COLUMNS = (
-    "state_t_us", "ax_px_per_ms2", "ay_px_per_ms2", "nozzles", "valve_close_us", "window_start_us", "window_end_us",
-    "t_decision_us", "intended", "n_events",
+    "state_t_us",
+    "ax_px_per_ms2",
+    "ay_px_per_ms2",
+    "nozzles",
+    "valve_close_us",
+    "window_start_us",
+    "window_end_us",
+    "t_decision_us",
+    "intended",
+    "n_events",
 )
 ALL_COLUMNS = RESULT_COLUMNS + EXTRA_COLUMNS
 
 #: SQL type of each column (also what the CSV reader converts back to).
 COLUMN_TYPES = {c: "REAL" for c in ALL_COLUMNS}
 COLUMN_TYPES.update({c: "TEXT" for c in ("recording", "label", "decision", "nozzles", "intended")})
-COLUMN_TYPES.update({c: "INTEGER" for c in ("object_id", "t_start_us", "t_end_us", "eject_t_us", "nozzle",
-                                            "valve_close_us", "window_start_us", "window_end_us", "t_decision_us",
-                                            "n_events")})
+COLUMN_TYPES.update(
+    {
+        c: "INTEGER"
+        for c in (
+            "object_id",
+            "t_start_us",
+            "t_end_us",
+            "eject_t_us",
+            "nozzle",
+            "valve_close_us",
+            "window_start_us",
+            "window_end_us",
+            "t_decision_us",
+            "n_events",
+        )
+    }
+)
 
 
 def _num(v, nd: int = 3):

@@ -85,8 +85,10 @@ class StageMeter:
         return d
 
     def __repr__(self) -> str:
-        return (f"StageMeter({self.id}: calls={self.calls}, events {self.events_in}->{self.events_out}, "
-                f"items {self.items_in}->{self.items_out}, {self.ns / 1e6:.3f} ms)")
+        return (
+            f"StageMeter({self.id}: calls={self.calls}, events {self.events_in}->{self.events_out}, "
+            f"items {self.items_in}->{self.items_out}, {self.ns / 1e6:.3f} ms)"
+        )
 
 
 @dataclass
@@ -129,9 +131,24 @@ class RunStats:
         return None
 
     def as_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in ("source", "width", "height", "packets", "samples", "decisions",
-                                           "t_first_us", "t_end_us", "wall_s", "packet_span_us", "processing_ns",
-                                           "processing_ns_max", "consumer_ns")}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "source",
+                "width",
+                "height",
+                "packets",
+                "samples",
+                "decisions",
+                "t_first_us",
+                "t_end_us",
+                "wall_s",
+                "packet_span_us",
+                "processing_ns",
+                "processing_ns_max",
+                "consumer_ns",
+            )
+        }
         d["meters"] = [m.as_dict() for m in self.meters]
         return d
 
@@ -231,8 +248,10 @@ class StageError(PluginError):
 
 def _pass_through():
     """A fresh identity call (each has its own id: the runner maps calls back to stages by id)."""
+
     def passed(item):
         return item
+
     return passed
 
 
@@ -253,8 +272,16 @@ class Runner:
         Yield packets of empty time spans too; default true unless all enabled stages are filters.
     """
 
-    def __init__(self, pipeline: Pipeline, *, counts: bool = False, perf: bool = False,
-                 packet_us: int | None = None, packet_events: int | None = None, emit_empty: bool | None = None):
+    def __init__(
+        self,
+        pipeline: Pipeline,
+        *,
+        counts: bool = False,
+        perf: bool = False,
+        packet_us: int | None = None,
+        packet_events: int | None = None,
+        emit_empty: bool | None = None,
+    ):
         if packet_us is not None and packet_events is not None:
             raise ConfigError("give packet_us or packet_events, not both")
         if packet_us is not None or packet_events is not None:
@@ -309,6 +336,7 @@ class Runner:
         ns = time.perf_counter_ns if self.perf else _zero
         m = meter
         if kind is StageKind.FILTER:
+
             def metered(pkt, _p=proc, _m=m, _ns=ns):
                 n = pkt.events.t.shape[0]
                 t0 = _ns()
@@ -322,6 +350,7 @@ class Runner:
                     _m.events_out += _n_events(out)
                 return out
         elif kind is StageKind.TRACKER:
+
             def metered(pkt, _p=proc, _m=m, _ns=ns):
                 n = pkt.events.t.shape[0]
                 t0 = _ns()
@@ -335,6 +364,7 @@ class Runner:
                     _m.events_out += sum(_n_events(s) for s in out)
                 return out
         else:
+
             def metered(item, _p=proc, _m=m, _ns=ns):
                 n = _n_events(item)
                 t0 = _ns()
@@ -347,6 +377,7 @@ class Runner:
                     _m.items_out += 1
                     _m.events_out += _n_events(out)
                 return out
+
         return metered
 
     def _compile(self) -> None:

@@ -26,8 +26,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from evsort.inspection.errors import ConfigError
-from evsort.inspection.results import ALL_COLUMNS, COLUMN_TYPES
+from .errors import ConfigError
+from .results import ALL_COLUMNS, COLUMN_TYPES
 
 __all__ = [
     "DEFAULT_UDP_HOST",
@@ -159,8 +159,10 @@ class SqliteSink(ResultSink):
         self._db = sqlite3.connect(self.path)
         cols = ", ".join(f'"{c}" {COLUMN_TYPES[c]}' for c in ALL_COLUMNS)
         with self._db:
-            self._db.execute("CREATE TABLE IF NOT EXISTS runs (run_id TEXT PRIMARY KEY, job TEXT, recording TEXT, "
-                             "config_hash TEXT, model TEXT, started REAL, ended REAL, evsort_version TEXT)")
+            self._db.execute(
+                "CREATE TABLE IF NOT EXISTS runs (run_id TEXT PRIMARY KEY, job TEXT, recording TEXT, "
+                "config_hash TEXT, model TEXT, started REAL, ended REAL, evsort_version TEXT)"
+            )
             self._db.execute(f"CREATE TABLE IF NOT EXISTS objects (run_id TEXT, {cols})")
             self._db.execute("CREATE TABLE IF NOT EXISTS failed (run_id TEXT PRIMARY KEY, recording TEXT, error TEXT)")
             self._db.execute("CREATE INDEX IF NOT EXISTS objects_run ON objects (run_id)")
@@ -168,8 +170,16 @@ class SqliteSink(ResultSink):
 
     def _run_row(self, run):
         d = asdict(run)
-        return (d["run_id"], d["job"], d["recording"], d["config_hash"], d["model"], d["started"], d["ended"],
-                d["evsort_version"])
+        return (
+            d["run_id"],
+            d["job"],
+            d["recording"],
+            d["config_hash"],
+            d["model"],
+            d["started"],
+            d["ended"],
+            d["evsort_version"],
+        )
 
     def write(self, run, rows):
         q = ", ".join("?" * (len(ALL_COLUMNS) + 1))
@@ -179,8 +189,9 @@ class SqliteSink(ResultSink):
                 self._db.execute("DELETE FROM failed WHERE run_id = ?", (run.run_id,))
                 self._seen.add(run.run_id)
             self._db.execute("INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?)", self._run_row(run))
-            self._db.executemany(f"INSERT INTO objects VALUES ({q})",
-                                 [(run.run_id, *(r.get(c) for c in ALL_COLUMNS)) for r in rows])
+            self._db.executemany(
+                f"INSERT INTO objects VALUES ({q})", [(run.run_id, *(r.get(c) for c in ALL_COLUMNS)) for r in rows]
+            )
 
     def write_failed(self, run, error):
         with self._db:

@@ -20,8 +20,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from evsort.inspection.errors import ConfigError
-from evsort.inspection.objects import TrackState
+from .errors import ConfigError
+from .objects import TrackState
 
 __all__ = ["Crossing", "EjectionLine", "crossing_roots", "predict_crossing"]
 
@@ -123,12 +123,19 @@ def extrapolate(state: TrackState, t_us: float, accelerate: bool = True) -> tupl
     """Centre (x, y) at ``t_us`` following ``state`` (its acceleration ignored unless ``accelerate``)."""
     dt = (t_us - state.t_us) / 1000.0
     ax, ay = (state.ax_px_per_ms2, state.ay_px_per_ms2) if accelerate else (0.0, 0.0)
-    return (state.x_px + state.vx_px_per_ms * dt + 0.5 * ax * dt * dt,
-            state.y_px + state.vy_px_per_ms * dt + 0.5 * ay * dt * dt)
+    return (
+        state.x_px + state.vx_px_per_ms * dt + 0.5 * ax * dt * dt,
+        state.y_px + state.vy_px_per_ms * dt + 0.5 * ay * dt * dt,
+    )
 
 
-def predict_crossing(state: TrackState, line: EjectionLine, model: str | None = None,
-                     past_us: float = 0.0, upstream: tuple[float, float] | None = None) -> Crossing | None:
+def predict_crossing(
+    state: TrackState,
+    line: EjectionLine,
+    model: str | None = None,
+    past_us: float = 0.0,
+    upstream: tuple[float, float] | None = None,
+) -> Crossing | None:
     """When and where the centre following ``state`` meets ``line``.
 
     ``model`` ``"cv"`` ignores the state's acceleration; ``"ca"`` or None use it

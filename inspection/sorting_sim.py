@@ -26,15 +26,23 @@ import os
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from evsort.inspection.errors import ConfigError
-from evsort.inspection.objects import TrackState
-from evsort.inspection.sorting import EjectionLine, extrapolate, predict_crossing
 from scipy.optimize import linear_sum_assignment
+
+from .errors import ConfigError
+from .objects import TrackState
+from .sorting import EjectionLine, extrapolate, predict_crossing
 
 __all__ = ["SortingScore", "SortingSimulator", "load_truth", "true_state"]
 
 #: Bins objects end in, by row decision.
-BIN_OF = {"eject": "eject", "pass": "pass", "late": "pass", "off_bar": "pass", "no_crossing": "pass", "unsure": "unsure"}
+BIN_OF = {
+    "eject": "eject",
+    "pass": "pass",
+    "late": "pass",
+    "off_bar": "pass",
+    "no_crossing": "pass",
+    "unsure": "unsure",
+}
 
 
 def load_truth(path: str | os.PathLike) -> dict:
@@ -52,8 +60,16 @@ def true_state(obj: dict) -> TrackState:
     """The truth object's motion as a track state (px, px/ms, px/ms²) at its ``t0_us``."""
     m = obj["motion"]
     v, a = m["v0_px_s"], m.get("a_px_s2", (0.0, 0.0))
-    return TrackState(int(obj.get("id", -1)), float(m["t0_us"]), float(m["p0_px"][0]), float(m["p0_px"][1]),
-                      v[0] / 1e3, v[1] / 1e3, a[0] / 1e6, a[1] / 1e6)
+    return TrackState(
+        int(obj.get("id", -1)),
+        float(m["t0_us"]),
+        float(m["p0_px"][0]),
+        float(m["p0_px"][1]),
+        v[0] / 1e3,
+        v[1] / 1e3,
+        a[0] / 1e6,
+        a[1] / 1e6,
+    )
 
 
 def _pct(x: np.ndarray, q: float) -> float | None:
@@ -110,8 +126,9 @@ class SortingSimulator:
     def from_sorter_config(cls, truth: dict, config, **kwargs) -> SortingSimulator:
         """From an ``eject`` stage's config (its line, units and eject classes)."""
         k = config.px_per_mm if config.units == "mm" else 1.0
-        line = EjectionLine.from_units(config.line[0], config.line[1], config.nozzles, config.nozzle_pitch,
-                                       config.nozzle_offset, k)
+        line = EjectionLine.from_units(
+            config.line[0], config.line[1], config.nozzles, config.nozzle_pitch, config.nozzle_offset, k
+        )
         return cls(truth, line, config.eject_classes, **kwargs)
 
     def true_crossing_us(self, index: int) -> float | None:
@@ -184,19 +201,33 @@ class SortingSimulator:
             if r is not None and r.get("cross_t_us") is not None and t_true is not None:
                 err = float(r["cross_t_us"]) - t_true
                 errors.append(err)
-            per_object.append({"truth_id": obj["id"], "label": label, "object_id": r["object_id"] if r else None,
-                               "predicted": r.get("label") if r else None, "decision": decision, "outcome": outcome,
-                               "true_cross_t_us": t_true, "cross_t_error_us": err})
+            per_object.append(
+                {
+                    "truth_id": obj["id"],
+                    "label": label,
+                    "object_id": r["object_id"] if r else None,
+                    "predicted": r.get("label") if r else None,
+                    "decision": decision,
+                    "outcome": outcome,
+                    "true_cross_t_us": t_true,
+                    "cross_t_error_us": err,
+                }
+            )
         labelled: dict[str, int] = {}
         right: dict[str, int] = {}
         for j, r in by_truth.items():
             labelled[r.get("label")] = labelled.get(r.get("label"), 0) + 1
             if r.get("label") == self.objects[j]["label"]:
                 right[r["label"]] = right.get(r["label"], 0) + 1
-        per_class = {c: {"objects": of_class.get(c, 0),
-                         "yield": in_bin.get(c, 0) / of_class[c] if of_class.get(c) else None,
-                         "purity": right.get(c, 0) / labelled[c] if labelled.get(c) else None,
-                         "bin": "eject" if c in self.eject_classes else "pass"} for c in classes}
+        per_class = {
+            c: {
+                "objects": of_class.get(c, 0),
+                "yield": in_bin.get(c, 0) / of_class[c] if of_class.get(c) else None,
+                "purity": right.get(c, 0) / labelled[c] if labelled.get(c) else None,
+                "bin": "eject" if c in self.eject_classes else "pass",
+            }
+            for c in classes
+        }
         bin_purity = {}
         for b, members in bins.items():
             total = sum(members.values())
@@ -205,9 +236,22 @@ class SortingSimulator:
             ok = sum(v for k, v in members.items() if (k in self.eject_classes) == (b == "eject"))
             bin_purity[b] = ok / total
         e = np.asarray(errors, np.float64)
-        err = {"n": int(e.size), "mean": float(e.mean()) if e.size else None,
-               "abs_p50": _pct(np.abs(e), 50), "abs_p99": _pct(np.abs(e), 99),
-               "abs_max": float(np.abs(e).max()) if e.size else None}
-        return SortingScore(len(self.objects), len(rows), len(match), len(rows) - len(match), per_class=per_class,
-                            bin_purity=bin_purity, confusion=confusion, eject_time_error_us=err,
-                            per_object=per_object, **counts)
+        err = {
+            "n": int(e.size),
+            "mean": float(e.mean()) if e.size else None,
+            "abs_p50": _pct(np.abs(e), 50),
+            "abs_p99": _pct(np.abs(e), 99),
+            "abs_max": float(np.abs(e).max()) if e.size else None,
+        }
+        return SortingScore(
+            len(self.objects),
+            len(rows),
+            len(match),
+            len(rows) - len(match),
+            per_class=per_class,
+            bin_purity=bin_purity,
+            confusion=confusion,
+            eject_time_error_us=err,
+            per_object=per_object,
+            **counts,
+        )

@@ -1,4 +1,6 @@
-"""``evsort bench pipeline``: the whole sorting pipeline's figures — real-time factor, latency, eject timing, memory, Dask scaling.
+"""``evsort bench pipeline``: the whole sorting pipeline's figures.
+
+Real-time factor, latency, eject timing, memory, Dask scaling.
 
 Every row times a whole process (``evsort classify`` started as a subprocess,
 start-up included) on one core (``taskset`` to CPU 0 when available,
@@ -26,6 +28,7 @@ import time
 from pathlib import Path
 
 import typer
+
 from .rows import BenchRow, emit
 
 
@@ -39,14 +42,32 @@ def _env() -> dict:
     return dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
 
 
-_PEAK = "import resource, subprocess, sys, json; p = subprocess.run(sys.argv[1:]); " \
-        "print(json.dumps({'rc': p.returncode, 'peak_kib': resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss}), file=sys.stderr)"
+_PEAK = (
+    "import resource, subprocess, sys, json; p = subprocess.run(sys.argv[1:]); "
+    "peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss; "
+    "print(json.dumps({'rc': p.returncode, 'peak_kib': peak}), file=sys.stderr)"
+)
 
 
 def classify_process(recordings: list[Path], config: str, model: Path, out: Path) -> dict:
     """``evsort classify`` as a whole process on one core: wall seconds, peak RSS (MiB), its JSON summary."""
-    cmd = [sys.executable, "-c", _PEAK, sys.executable, "-m", "evsort.app", "classify",
-           *map(str, recordings), "--config", config, "--model", str(model), "--out", str(out), "--json"]
+    cmd = [
+        sys.executable,
+        "-c",
+        _PEAK,
+        sys.executable,
+        "-m",
+        "evsort.app",
+        "classify",
+        *map(str, recordings),
+        "--config",
+        config,
+        "--model",
+        str(model),
+        "--out",
+        str(out),
+        "--json",
+    ]
     t0 = time.perf_counter()
     p = subprocess.run(_one_core_cmd(cmd), env=_env(), capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -88,14 +109,37 @@ def dense_conveyor(work: Path, seconds: float) -> Path:
     out = work / f"dense_conveyor_{seconds:g}s.aedat4"
     if not out.exists():
         n = max(1, int(seconds / 0.06))
-        subprocess.run([sys.executable, "-m", "evsort.app", "simulate", "--scene", "conveyor", "-n", str(n),
-                        "--seed", "7", "--out", str(out), "-q", "-p", "belt_every=1", "-p", "belt_contrast=0.08",
-                        "-p", "belt_specks_per_kpx=3"], check=True, env=_env())
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "evsort.app",
+                "simulate",
+                "--scene",
+                "conveyor",
+                "-n",
+                str(n),
+                "--seed",
+                "7",
+                "--out",
+                str(out),
+                "-q",
+                "-p",
+                "belt_every=1",
+                "-p",
+                "belt_contrast=0.08",
+                "-p",
+                "belt_specks_per_kpx=3",
+            ],
+            check=True,
+            env=_env(),
+        )
     return out
 
 
 def dask_speedup(recs: list[Path], config: str, model: Path) -> dict:
     from dask.distributed import LocalCluster
+
     from evsort.inspection.batch import BatchJob, prepare_pipeline
 
     spec = prepare_pipeline(config, (), model).to_spec()
@@ -116,8 +160,12 @@ def register(app: typer.Typer) -> None:
 
     @bench_app.command("pipeline")
     def bench_pipeline(
-        model_dir: Path | None = typer.Option(None, "--model-dir", help="Folder with beans_hats_svm / balls_hats_svm models (default: the bundled ones)."),
-        dense: Path | None = typer.Option(None, "--dense", help="A dense conveyor recording (default: simulate one into --work)."),
+        model_dir: Path | None = typer.Option(
+            None, "--model-dir", help="Folder with beans_hats_svm / balls_hats_svm models (default: the bundled ones)."
+        ),
+        dense: Path | None = typer.Option(
+            None, "--dense", help="A dense conveyor recording (default: simulate one into --work)."
+        ),
         dense_s: float = typer.Option(10.0, "--dense-s", help="Length of the simulated dense recording, s."),
         work: Path = typer.Option(Path("bench-pipeline-work"), "--work", help="Scratch folder (recordings, results)."),
         recordings: int = typer.Option(4, "--recordings", help="Recordings in the Dask comparison."),
@@ -143,11 +191,23 @@ def register(app: typer.Typer) -> None:
             s = r["summary"]
             err = _score(out, demo.truth_path(scene), scene)
             dur = load_truth(demo.truth_path(scene))["duration_us"] / 1e6
-            rows.append(BenchRow(f"pipeline-{scene}", "evsort", s["events"], r["wall_s"], extra={
-                "real_time_factor": dur / r["wall_s"], "objects": s["objects"], "peak_mib": r["peak_mib"],
-                "processing_latency_p99_us": s["processing_latency_us"]["p99"],
-                "stream_latency_p99_us": s["stream_latency_us"]["p99"],
-                "eject_error_abs_max_us": err["abs_max"], "eject_error_abs_p99_us": err["abs_p99"]}))
+            rows.append(
+                BenchRow(
+                    f"pipeline-{scene}",
+                    "evsort",
+                    s["events"],
+                    r["wall_s"],
+                    extra={
+                        "real_time_factor": dur / r["wall_s"],
+                        "objects": s["objects"],
+                        "peak_mib": r["peak_mib"],
+                        "processing_latency_p99_us": s["processing_latency_us"]["p99"],
+                        "stream_latency_p99_us": s["stream_latency_us"]["p99"],
+                        "eject_error_abs_max_us": err["abs_max"],
+                        "eject_error_abs_p99_us": err["abs_p99"],
+                    },
+                )
+            )
         if "dense" not in skip:
             rec = dense or dense_conveyor(work, dense_s)
             r = classify_process([rec], "conveyor", model_of("conveyor"), work / "dense.csv")
@@ -156,19 +216,41 @@ def register(app: typer.Typer) -> None:
 
             with open_recording(rec) as rd:
                 dur = (rd.info.duration_us or 0) / 1e6
-            rows.append(BenchRow("pipeline-dense-conveyor", "evsort", s["events"], r["wall_s"], extra={
-                "real_time_factor": dur / r["wall_s"] if dur else None, "events_per_s_stream": s["events"] / dur if dur else None,
-                "objects": s["objects"], "peak_mib": r["peak_mib"],
-                "processing_latency_p99_us": s["processing_latency_us"]["p99"]}))
+            rows.append(
+                BenchRow(
+                    "pipeline-dense-conveyor",
+                    "evsort",
+                    s["events"],
+                    r["wall_s"],
+                    extra={
+                        "real_time_factor": dur / r["wall_s"] if dur else None,
+                        "events_per_s_stream": s["events"] / dur if dur else None,
+                        "objects": s["objects"],
+                        "peak_mib": r["peak_mib"],
+                        "processing_latency_p99_us": s["processing_latency_us"]["p99"],
+                    },
+                )
+            )
         if "memory" not in skip:
             long = work / "conveyor_x10.aedat4"
             if not long.exists():
                 repeated_recording(demo.path("conveyor"), long, 10)
             one = classify_process([demo.path("conveyor")], "conveyor", model_of("conveyor"), work / "m1.csv")
             ten = classify_process([long], "conveyor", model_of("conveyor"), work / "m10.csv")
-            rows.append(BenchRow("memory-10x", "evsort", ten["summary"]["events"], ten["wall_s"], extra={
-                "peak_mib_1x": one["peak_mib"], "peak_mib_10x": ten["peak_mib"], "peak_ratio": ten["peak_mib"] / one["peak_mib"],
-                "objects_10x": ten["summary"]["objects"]}))
+            rows.append(
+                BenchRow(
+                    "memory-10x",
+                    "evsort",
+                    ten["summary"]["events"],
+                    ten["wall_s"],
+                    extra={
+                        "peak_mib_1x": one["peak_mib"],
+                        "peak_mib_10x": ten["peak_mib"],
+                        "peak_ratio": ten["peak_mib"] / one["peak_mib"],
+                        "objects_10x": ten["summary"]["objects"],
+                    },
+                )
+            )
         if "dask" not in skip:
             recs = []
             for k in range(recordings):

@@ -18,14 +18,16 @@ import typer
 
 def run_demo(scenes: list[str], out_dir: Path, model_for=None, console=None) -> dict:
     """Run the demo; returns ``{scene: {"rows", "score", "summary", "pipeline"}}``."""
+    from rich.console import Console
+
     from evsort.datasets import demo as bundled
     from evsort.inspection.batch import classify_recording, prepare_pipeline, summarize
-    from .sorting_cli import score_table, summary_table
     from evsort.inspection.errors import ConfigError
     from evsort.inspection.sinks import CsvSink
     from evsort.inspection.sorting_report import write_report
     from evsort.inspection.sorting_sim import SortingSimulator, load_truth
-    from rich.console import Console
+
+    from .sorting_cli import score_table, summary_table
 
     con = console or Console()
     model_for = model_for or bundled.model_path
@@ -54,9 +56,11 @@ def run_demo(scenes: list[str], out_dir: Path, model_for=None, console=None) -> 
     for d in done.values():
         csv.write(None, d["rows"])
     csv.close()
-    report = write_report(out_dir / "report.html",
-                          [{"name": n, "rows": d["rows"], "score": d["score"], "summary": d["summary"]} for n, d in done.items()],
-                          "evsort demo")
+    report = write_report(
+        out_dir / "report.html",
+        [{"name": n, "rows": d["rows"], "score": d["score"], "summary": d["summary"]} for n, d in done.items()],
+        "evsort demo",
+    )
     con.rule()
     # plain print: a console would wrap long paths, and these lines are meant to be copied
     print(f"results: {out_dir / 'results.csv'}\nreport:  {report}")
@@ -69,7 +73,9 @@ def register(app: typer.Typer) -> None:
     @app.command("demo")
     def demo(
         scene: str | None = typer.Option(None, "--scene", help="Only this scene (freefall or conveyor)."),
-        out_dir: Path = typer.Option(Path("evsort-demo"), "--out-dir", help="Where results.csv, report.html and the pipelines go."),
+        out_dir: Path = typer.Option(
+            Path("evsort-demo"), "--out-dir", help="Where results.csv, report.html and the pipelines go."
+        ),
     ):
         """Sort the objects of the bundled demo recordings with the bundled models; score, report, GUI command."""
         from evsort.datasets import demo as bundled

@@ -1,4 +1,4 @@
-"""``evsort classify``, ``evsort score-sorting`` and ``evsort run``: sorting decisions for files, folders and live streams.
+"""``evsort classify``, ``score-sorting`` and ``run``: sorting decisions for files, folders and live streams.
 
 ``evsort classify FILE_OR_DIR... --config PRESET --model MODEL --out results.csv``
 runs the whole pipeline (filters, tracker, classifier, sorter) over every
@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import typer
+
 from evsort.inspection.errors import ConfigError
 
 __all__ = ["register", "score_table", "summary_table"]
@@ -62,11 +63,28 @@ def score_table(score, title: str = "against the ground truth"):
     from rich.table import Table
 
     t = Table(title=title)
-    for c in ("truth objects", "matched", "correct", "wrongly ejected", "missed", "late", "unsure", "eject-time error |p99| (µs)"):
+    for c in (
+        "truth objects",
+        "matched",
+        "correct",
+        "wrongly ejected",
+        "missed",
+        "late",
+        "unsure",
+        "eject-time error |p99| (µs)",
+    ):
         t.add_column(c, justify="right")
     e = score.eject_time_error_us
-    t.add_row(str(score.truth_objects), str(score.matched), str(score.correct), str(score.wrongly_ejected),
-              str(score.missed), str(score.late), str(score.unsure), "—" if e["abs_p99"] is None else f"{e['abs_p99']:.0f}")
+    t.add_row(
+        str(score.truth_objects),
+        str(score.matched),
+        str(score.correct),
+        str(score.wrongly_ejected),
+        str(score.missed),
+        str(score.late),
+        str(score.unsure),
+        "—" if e["abs_p99"] is None else f"{e['abs_p99']:.0f}",
+    )
     return t
 
 
@@ -76,27 +94,46 @@ def _sinks(outs: list[str], append: bool = False):
     return SinkSet([open_sink(o, append) for o in outs])
 
 
-def classify_command(inputs, config, model, out, db, jobs, engine, scheduler, resume, overrides, as_json,
-                     quiet=False) -> int:
+def classify_command(
+    inputs, config, model, out, db, jobs, engine, scheduler, resume, overrides, as_json, quiet=False
+) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
     from evsort.inspection.batch import (
         BatchJob,
         expand_inputs,
         prepare_pipeline,
         summarize,
     )
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     con = Console(stderr=True, quiet=quiet or as_json)
     pipe = prepare_pipeline(config, overrides, model)
     paths = expand_inputs(inputs)
     if not paths:
         raise ConfigError("no recordings given")
-    job = BatchJob(paths, pipe.to_spec(), out, db=db, jobs=jobs, engine=engine, scheduler=scheduler, resume=resume,
-                   model=str(model or ""), base_dir=str(pipe.base_dir) if pipe.base_dir else None)
+    job = BatchJob(
+        paths,
+        pipe.to_spec(),
+        out,
+        db=db,
+        jobs=jobs,
+        engine=engine,
+        scheduler=scheduler,
+        resume=resume,
+        model=str(model or ""),
+        base_dir=str(pipe.base_dir) if pipe.base_dir else None,
+    )
     t0 = time.perf_counter()
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeRemainingColumn(), console=con, transient=True, disable=quiet or as_json) as bars:
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeRemainingColumn(),
+        console=con,
+        transient=True,
+        disable=quiet or as_json,
+    ) as bars:
         files = bars.add_task(f"{len(paths)} recordings", total=len(paths))
         per_file: dict[str, int] = {}
 
@@ -122,8 +159,12 @@ def classify_command(inputs, config, model, out, db, jobs, engine, scheduler, re
     if as_json:
         print(json.dumps(summ, indent=2))
     elif not quiet:
-        Console().print(summary_table(summ, f"{summ['objects']} objects in {len(results)} recordings "
-                                            f"({len(job.skipped)} already done) → {out}"))
+        Console().print(
+            summary_table(
+                summ,
+                f"{summ['objects']} objects in {len(results)} recordings ({len(job.skipped)} already done) → {out}",
+            )
+        )
     return 1 if job.failed else 0
 
 
@@ -131,30 +172,47 @@ def register(app: typer.Typer) -> None:
     @app.command("classify")
     def classify(
         inputs: list[Path] = typer.Argument(..., help="Recordings, or folders of recordings."),
-        config: str = typer.Option(..., "--config", "-c", help="Preset name (freefall, conveyor) or pipeline TOML file."),
-        model: Path | None = typer.Option(None, "--model", "-m", help="Model file for the classifier stage (evsort train)."),
+        config: str = typer.Option(
+            ..., "--config", "-c", help="Preset name (freefall, conveyor) or pipeline TOML file."
+        ),
+        model: Path | None = typer.Option(
+            None, "--model", "-m", help="Model file for the classifier stage (evsort train)."
+        ),
         out: Path = typer.Option(Path("results.csv"), "--out", "-o", help="CSV written with one row per object."),
-        db: Path | None = typer.Option(None, "--db", help="Also write a SQLite database (runs, objects, failed tables)."),
+        db: Path | None = typer.Option(
+            None, "--db", help="Also write a SQLite database (runs, objects, failed tables)."
+        ),
         jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes (local) or LocalCluster workers (dask)."),
         engine: str = typer.Option("local", "--engine", help="local (process pool) or dask."),
-        scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address (default: a LocalCluster)."),
-        resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run (recordings already committed are kept)."),
+        scheduler: str | None = typer.Option(
+            None, "--scheduler", help="Dask scheduler address (default: a LocalCluster)."
+        ),
+        resume: bool = typer.Option(
+            False, "--resume", help="Continue an interrupted run (recordings already committed are kept)."
+        ),
         set_: list[str] = typer.Option([], "--set", help="Override a parameter: stage.field=value (repeatable)."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
     ):
         """Classify and sort every object in recordings; one row per object, committed per recording."""
-        raise typer.Exit(classify_command(inputs, config, model, out, db, jobs, engine, scheduler, resume, set_, as_json))
+        raise typer.Exit(
+            classify_command(inputs, config, model, out, db, jobs, engine, scheduler, resume, set_, as_json)
+        )
 
     @app.command("score-sorting")
     def score_sorting(
         results: Path = typer.Argument(..., help="Results CSV (evsort classify / run)."),
         truth: Path = typer.Option(..., "--truth", help="The recording's ground truth (.truth.json)."),
-        config: str | None = typer.Option(None, "--config", "-c", help="Pipeline whose eject stage sorted (default: the truth's scene preset)."),
-        recording: str | None = typer.Option(None, "--recording", help="Only rows of this recording (default: the one named like the truth file)."),
+        config: str | None = typer.Option(
+            None, "--config", "-c", help="Pipeline whose eject stage sorted (default: the truth's scene preset)."
+        ),
+        recording: str | None = typer.Option(
+            None, "--recording", help="Only rows of this recording (default: the one named like the truth file)."
+        ),
         set_: list[str] = typer.Option([], "--set", help="Override a parameter: stage.field=value (repeatable)."),
         as_json: bool = typer.Option(False, "--json", help="Print the score as JSON."),
     ):
-        """Score sorting results against ground truth: correct, wrongly ejected, missed, late, purity, yield, eject-time error."""
+        """Score sorting results against ground truth: correct, wrongly ejected, missed, late, purity, yield,
+        eject-time error."""
         from rich.console import Console
 
         score = score_results(results, truth, config, recording, set_)
@@ -169,16 +227,28 @@ def register(app: typer.Typer) -> None:
         for c in ("class", "bin", "objects", "yield", "purity"):
             t.add_column(c, justify="right")
         for c, v in score.per_class.items():
-            t.add_row(c, v["bin"], str(v["objects"]), "—" if v["yield"] is None else f"{v['yield']:.0%}",
-                      "—" if v["purity"] is None else f"{v['purity']:.0%}")
+            t.add_row(
+                c,
+                v["bin"],
+                str(v["objects"]),
+                "—" if v["yield"] is None else f"{v['yield']:.0%}",
+                "—" if v["purity"] is None else f"{v['purity']:.0%}",
+            )
         con.print(t)
 
     @app.command("run")
     def run(
-        source: str = typer.Option(..., "--source", "-s", help="tcp://HOST:PORT (a DV network event stream) or a recording."),
+        source: str = typer.Option(
+            ..., "--source", "-s", help="tcp://HOST:PORT (a DV network event stream) or a recording."
+        ),
         config: str = typer.Option(..., "--config", "-c", help="Preset name or pipeline TOML file."),
         model: Path | None = typer.Option(None, "--model", "-m", help="Model file for the classifier stage."),
-        sink: list[str] = typer.Option([], "--sink", help="Where decisions go: FILE.csv, FILE.jsonl, FILE.sqlite, udp://HOST:PORT, stdout (repeatable; default stdout)."),
+        sink: list[str] = typer.Option(
+            [],
+            "--sink",
+            help="Where decisions go: FILE.csv, FILE.jsonl, FILE.sqlite, udp://HOST:PORT, stdout "
+            "(repeatable; default stdout).",
+        ),
         set_: list[str] = typer.Option([], "--set", help="Override a parameter: stage.field=value (repeatable)."),
         stall_s: float = typer.Option(2.0, "--stall-s", help="End a live stream after this long without events."),
         connect_s: float = typer.Option(10.0, "--connect-s", help="Keep trying to connect this long."),
@@ -210,7 +280,9 @@ def score_results(results: Path, truth: Path, config: str | None, recording: str
             raise ConfigError(f"{results} holds {len(recs)} recordings; pick one with --recording ({', '.join(recs)})")
         recording = hits[0]
     if recording is not None:
-        rows = [r for r in rows if str(r.get("recording")) == recording or Path(str(r.get("recording"))).name == recording]
+        rows = [
+            r for r in rows if str(r.get("recording")) == recording or Path(str(r.get("recording"))).name == recording
+        ]
     return SortingSimulator.from_sorter_config(tr, sorters[0].stage.config).score(rows)
 
 
@@ -227,7 +299,11 @@ def run_command(source: str, config: str, model, sinks: list[str], overrides, st
 
     pipe = prepare_pipeline(config, overrides, model)
     out = _sinks(sinks)
-    src = NetworkSource(source, stall_s=stall_s, connect_s=connect_s) if is_network_url(source) else open_recording(source)
+    src = (
+        NetworkSource(source, stall_s=stall_s, connect_s=connect_s)
+        if is_network_url(source)
+        else open_recording(source)
+    )
     run = RunInfo(uuid.uuid4().hex[:12], source, config_hash(pipe.to_spec()), str(model or ""))
     n = 0
     try:

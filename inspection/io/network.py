@@ -18,9 +18,9 @@ import time
 from collections.abc import Iterator
 from urllib.parse import urlparse
 
-from evsort.inspection.errors import ConfigError
-from evsort.inspection.events import Events, RecordingChunk
-from evsort.inspection.io.base import StreamInfo
+from ..errors import ConfigError
+from ..events import Events, RecordingChunk
+from .base import StreamInfo
 
 __all__ = ["NetworkSource", "is_network_url", "parse_tcp_url", "serve_recording"]
 
@@ -62,8 +62,15 @@ class NetworkSource:
         per tiny network packet.
     """
 
-    def __init__(self, url: str, *, stall_s: float = 2.0, connect_s: float = 10.0, min_chunk_events: int = 20_000,
-                 max_wait_s: float = 0.002):
+    def __init__(
+        self,
+        url: str,
+        *,
+        stall_s: float = 2.0,
+        connect_s: float = 10.0,
+        min_chunk_events: int = 20_000,
+        max_wait_s: float = 0.002,
+    ):
         dv = _dv()
         self.url = url
         self.host, self.port = parse_tcp_url(url)
@@ -86,8 +93,7 @@ class NetworkSource:
         if not self._reader.isEventStreamAvailable():
             raise ConfigError(f"{url}: the server sends no event stream")
         w, h = self._reader.getEventResolution()
-        self.info = StreamInfo(url, "dv-network", int(w), int(h), ["events"],
-                               {"camera": self._reader.getCameraName()})
+        self.info = StreamInfo(url, "dv-network", int(w), int(h), ["events"], {"camera": self._reader.getCameraName()})
 
     def chunks(self) -> Iterator[RecordingChunk]:
         r = self._reader
@@ -137,8 +143,15 @@ def _from_store(store, width: int, height: int) -> Events:
     return Events(arr["timestamp"], arr["x"], arr["y"], arr["polarity"].astype("int8") * 2 - 1, width, height)
 
 
-def serve_recording(path, port: int, host: str = "127.0.0.1", *, wait_client_s: float = 30.0,
-                    realtime: bool = False, hold_s: float = 0.0) -> int:
+def serve_recording(
+    path,
+    port: int,
+    host: str = "127.0.0.1",
+    *,
+    wait_client_s: float = 30.0,
+    realtime: bool = False,
+    hold_s: float = 0.0,
+) -> int:
     """Replay a recording as a DV TCP event stream (for testing a live setup); returns the events sent.
 
     Waits for one client, sends every chunk (paced by the stream's own clock
@@ -147,7 +160,7 @@ def serve_recording(path, port: int, host: str = "127.0.0.1", *, wait_client_s: 
     right after (``os._exit``): the writer's destructor may wait for its client.
     """
     dv = _dv()
-    from evsort.inspection.io import open_recording
+    from . import open_recording
 
     with open_recording(path) as reader:
         info = reader.info

@@ -7,8 +7,9 @@ the bar that cover the object there, and tells the valve to open
 ``valve_delay_us`` before the crossing for ``pulse_us``. An object whose valve
 would have to open — or whose centre crosses — before the decision is made is
 reported as ``late``, never dropped. Objects below ``min_confidence`` (or
-without a label: the classifier's own "unsure") are ``unsure`` and handled by the ``unsure`` policy: ejected, passed, or sent to a
-third bin (action ``"unsure"``, fired like an ejection on the third bin's valves).
+without a label: the classifier's own "unsure") are ``unsure`` and handled by
+the ``unsure`` policy: ejected, passed, or sent to a third bin (action
+``"unsure"``, fired like an ejection on the third bin's valves).
 
 Every decision carries its two latencies: ``stream_latency_us`` (the stream
 time at the decision − the end of the object's window) and
@@ -22,10 +23,11 @@ from __future__ import annotations
 import time
 from typing import Literal
 
+from pydantic import Field, model_validator
+
 from evsort.inspection.objects import Decision
 from evsort.inspection.sorting import EjectionLine, predict_crossing
 from evsort.inspection.stages import SorterStage, StageConfig
-from pydantic import Field, model_validator
 
 __all__ = ["EjectConfig", "EjectSorter"]
 
@@ -36,20 +38,39 @@ PAST_CROSSING_US = 1_000_000
 class EjectConfig(StageConfig):
     line: tuple[tuple[float, float], tuple[float, float]] = Field(
         ((446.0, 0.0), (446.0, 260.0)),
-        description="Ejection line: two points [[x0, y0], [x1, y1]] in `units` (sensor coordinates; may lie outside the view)",
+        description="Ejection line: two points [[x0, y0], [x1, y1]] in `units` (sensor coordinates, "
+        "may lie outside the view)",
     )
     units: Literal["px", "mm"] = Field("px", description="Unit of line, nozzle_pitch, nozzle_offset and object_width")
-    px_per_mm: float = Field(4.0, gt=0, le=1e4, description="Calibration used when units = 'mm'", json_schema_extra={"unit": "px/mm"})
+    px_per_mm: float = Field(
+        4.0, gt=0, le=1e4, description="Calibration used when units = 'mm'", json_schema_extra={"unit": "px/mm"}
+    )
     nozzles: int = Field(26, ge=1, le=4096, description="Nozzles on the bar along the line")
     nozzle_pitch: float = Field(10.0, gt=0, description="Distance between neighbouring nozzles (in `units`)")
-    nozzle_offset: float = Field(5.0, description="Distance along the line from its first point to the centre of nozzle 0 (in `units`)")
-    object_width: float = Field(0.0, ge=0, description="Width fired at, centred on the object (0: the one nozzle under the centre)")
-    valve_delay_us: int = Field(2000, ge=0, le=10_000_000, description="Time from the command to the valve being open", json_schema_extra={"unit": "us"})
-    pulse_us: int = Field(3000, ge=1, le=10_000_000, description="How long the valve stays open", json_schema_extra={"unit": "us"})
+    nozzle_offset: float = Field(
+        5.0, description="Distance along the line from its first point to the centre of nozzle 0 (in `units`)"
+    )
+    object_width: float = Field(
+        0.0, ge=0, description="Width fired at, centred on the object (0: the one nozzle under the centre)"
+    )
+    valve_delay_us: int = Field(
+        2000,
+        ge=0,
+        le=10_000_000,
+        description="Time from the command to the valve being open",
+        json_schema_extra={"unit": "us"},
+    )
+    pulse_us: int = Field(
+        3000, ge=1, le=10_000_000, description="How long the valve stays open", json_schema_extra={"unit": "us"}
+    )
     eject_classes: list[str] = Field(default_factory=list, description="Classes that are ejected (all others pass)")
     min_confidence: float = Field(0.0, ge=0, le=1, description="Below this confidence an object is unsure")
-    unsure: Literal["eject", "pass", "bin"] = Field("bin", description="What happens to unsure objects: eject, pass, or a third bin")
-    motion: Literal["auto", "cv", "ca"] = Field("auto", description="Extrapolation: the tracker's model (auto), constant velocity or constant acceleration")
+    unsure: Literal["eject", "pass", "bin"] = Field(
+        "bin", description="What happens to unsure objects: eject, pass, or a third bin"
+    )
+    motion: Literal["auto", "cv", "ca"] = Field(
+        "auto", description="Extrapolation: the tracker's model (auto), constant velocity or constant acceleration"
+    )
 
     @model_validator(mode="after")
     def _distinct_points(self):
@@ -63,7 +84,9 @@ class EjectSorter(SorterStage):
     """Predicts each object's crossing of the ejection line and which nozzles fire when."""
 
     name = "eject"
-    summary = "Ejection line with a nozzle bar: crossing time and place from the track state, valve timing, late objects"
+    summary = (
+        "Ejection line with a nozzle bar: crossing time and place from the track state, valve timing, late objects"
+    )
     Config = EjectConfig
 
     def __init__(self, config=None, **overrides):
@@ -104,8 +127,9 @@ class EjectSorter(SorterStage):
             return d
         ctx = self.context
         upstream = (ctx.width / 2.0, ctx.height / 2.0) if ctx is not None and ctx.width else None
-        cross = predict_crossing(obj.state, self.line, None if c.motion == "auto" else c.motion, PAST_CROSSING_US,
-                                 upstream)
+        cross = predict_crossing(
+            obj.state, self.line, None if c.motion == "auto" else c.motion, PAST_CROSSING_US, upstream
+        )
         if cross is None:
             d.action = "no_crossing"
             return d

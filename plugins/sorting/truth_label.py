@@ -13,12 +13,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from pydantic import Field
+
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.objects import Decision, ObjectSample
 from evsort.inspection.sorting import extrapolate
 from evsort.inspection.sorting_sim import load_truth, true_state
 from evsort.inspection.stages import ClassifierStage, StageConfig, StreamContext
-from pydantic import Field
 
 __all__ = ["TruthLabel", "truth_beside"]
 
@@ -30,9 +31,14 @@ def truth_beside(recording: str | Path) -> Path:
 
 
 class TruthLabelConfig(StageConfig):
-    truth: str | None = Field(None, description="Ground-truth file (default: NAME.truth.json beside the recording)",
-                              json_schema_extra={"path": True})
-    gate_px: float = Field(20.0, gt=0, description="Largest median distance to a truth object", json_schema_extra={"unit": "px"})
+    truth: str | None = Field(
+        None,
+        description="Ground-truth file (default: NAME.truth.json beside the recording)",
+        json_schema_extra={"path": True},
+    )
+    gate_px: float = Field(
+        20.0, gt=0, description="Largest median distance to a truth object", json_schema_extra={"unit": "px"}
+    )
 
 
 class TruthLabel(ClassifierStage):
@@ -46,7 +52,9 @@ class TruthLabel(ClassifierStage):
         super().setup(context)
         path = self.config.truth or (truth_beside(context.source) if context.source else None)
         if path is None:
-            raise ConfigError("truth_label.truth: no truth file given and the stream has no file name to find one beside")
+            raise ConfigError(
+                "truth_label.truth: no truth file given and the stream has no file name to find one beside"
+            )
         if not Path(path).exists():
             raise ConfigError(f"truth_label.truth: {path} does not exist")
         truth = load_truth(path)

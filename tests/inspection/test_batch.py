@@ -10,6 +10,7 @@ import sys
 import time
 
 import pytest
+
 from evsort.datasets import demo
 from evsort.inspection.batch import (
     BatchJob,

@@ -6,6 +6,7 @@ import socket
 import sqlite3
 
 import pytest
+
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.results import ALL_COLUMNS, RESULT_COLUMNS, compare_key
 from evsort.inspection.sinks import (
@@ -26,11 +27,25 @@ def _rows(recording="a.aedat4", n=3):
     out = []
     for k in range(n):
         r = dict.fromkeys(ALL_COLUMNS)
-        r.update(recording=recording, object_id=k + 1, t_start_us=1000 * k, t_end_us=1000 * k + 500, x_px=1.5 * k,
-                 y_px=2.0, vx_px_per_ms=4.25, vy_px_per_ms=0.0, label="white" if k % 2 else "borlotti",
-                 confidence=0.875, decision="eject" if k % 2 == 0 else "pass", cross_t_us=9000.5, eject_t_us=7000 + k,
-                 nozzle=3 if k % 2 == 0 else None, nozzles="3;4" if k % 2 == 0 else None, stream_latency_us=500.0,
-                 processing_latency_us=12.5)
+        r.update(
+            recording=recording,
+            object_id=k + 1,
+            t_start_us=1000 * k,
+            t_end_us=1000 * k + 500,
+            x_px=1.5 * k,
+            y_px=2.0,
+            vx_px_per_ms=4.25,
+            vy_px_per_ms=0.0,
+            label="white" if k % 2 else "borlotti",
+            confidence=0.875,
+            decision="eject" if k % 2 == 0 else "pass",
+            cross_t_us=9000.5,
+            eject_t_us=7000 + k,
+            nozzle=3 if k % 2 == 0 else None,
+            nozzles="3;4" if k % 2 == 0 else None,
+            stream_latency_us=500.0,
+            processing_latency_us=12.5,
+        )
         out.append(r)
     return out
 
@@ -68,16 +83,25 @@ def test_sqlite_runs_and_objects_tables_and_rewriting_a_run_replaces_it(tmp_path
     s.write_failed(RunInfo("run-3", "bad.aedat4"), "FormatError: bad magic")
     s.close()
     con = sqlite3.connect(db)
-    runs = con.execute("SELECT run_id, recording, config_hash, model, evsort_version FROM runs ORDER BY run_id").fetchall()
-    assert [r[:4] for r in runs] == [("run-1", "a.aedat4", "abc", "m.safetensors"), ("run-2", "b.aedat4", "", ""),
-                                     ("run-3", "bad.aedat4", "", "")]
+    runs = con.execute(
+        "SELECT run_id, recording, config_hash, model, evsort_version FROM runs ORDER BY run_id"
+    ).fetchall()
+    assert [r[:4] for r in runs] == [
+        ("run-1", "a.aedat4", "abc", "m.safetensors"),
+        ("run-2", "b.aedat4", "", ""),
+        ("run-3", "bad.aedat4", "", ""),
+    ]
     assert runs[0][4]
     assert con.execute("SELECT run_id, count(*) FROM objects GROUP BY run_id ORDER BY run_id").fetchall() == [
-        ("run-1", 3), ("run-2", 2)]
+        ("run-1", 3),
+        ("run-2", 2),
+    ]
     cols = [d[1] for d in con.execute("PRAGMA table_info(objects)").fetchall()]
     assert tuple(cols[1 : 1 + len(RESULT_COLUMNS)]) == RESULT_COLUMNS
     assert con.execute("SELECT recording, error FROM failed").fetchall() == [("bad.aedat4", "FormatError: bad magic")]
-    assert con.execute("SELECT nozzle, confidence FROM objects WHERE object_id = 1 AND run_id = 'run-1'").fetchone() == (3, 0.875)
+    assert con.execute(
+        "SELECT nozzle, confidence FROM objects WHERE object_id = 1 AND run_id = 'run-1'"
+    ).fetchone() == (3, 0.875)
 
 
 def test_udp_datagrams_reach_a_listener_on_loopback():

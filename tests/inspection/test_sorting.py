@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from evsort.inspection.clock import RING, StreamClock
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events

@@ -1,6 +1,7 @@
 """SortingSimulator: outcomes, yield, purity and eject-time error from rows built on the truth's own motion."""
 
 import pytest
+
 from evsort.datasets import demo
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.sorting import EjectionLine, extrapolate, predict_crossing
@@ -14,8 +15,15 @@ def _row(obj, label, decision, cross_shift_us=0.0):
     t = sum(obj["t_fully_visible_us"]) / 2
     x, y = extrapolate(st, t)
     c = predict_crossing(st, LINE)
-    return {"object_id": obj["id"] + 100, "state_t_us": t, "x_px": x + 1.0, "y_px": y, "label": label,
-            "decision": decision, "cross_t_us": c.t_us + cross_shift_us}
+    return {
+        "object_id": obj["id"] + 100,
+        "state_t_us": t,
+        "x_px": x + 1.0,
+        "y_px": y,
+        "label": label,
+        "decision": decision,
+        "cross_t_us": c.t_us + cross_shift_us,
+    }
 
 
 def test_outcomes_against_the_conveyor_truth():
@@ -41,7 +49,14 @@ def test_outcomes_against_the_conveyor_truth():
     assert s.confusion["white"] == {"borlotti": 1, "white": 1, "None": 1}
     assert s.eject_time_error_us["n"] == 5
     assert s.eject_time_error_us["abs_max"] == pytest.approx(200.0, abs=1e-6)
-    assert [p["outcome"] for p in s.per_object] == ["correct", "missed", "wrongly_ejected", "correct", "unsure", "missed"]
+    assert [p["outcome"] for p in s.per_object] == [
+        "correct",
+        "missed",
+        "wrongly_ejected",
+        "correct",
+        "unsure",
+        "missed",
+    ]
 
 
 def test_true_crossing_follows_the_ballistic_motion():

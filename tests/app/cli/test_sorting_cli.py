@@ -1,16 +1,17 @@
-"""The sorting commands' functions: classify (folders, failures, exit code), run (file source to sinks), score-sorting."""
+"""The sorting commands: classify (folders, failures, exit code), run (file source to sinks), score-sorting."""
 
 import json
 import shutil
 
 import pytest
-from evsort.datasets import demo
-from evsort.inspection.batch import prepare_pipeline
+
 from evsort.app.cli.sorting_cli import (
     classify_command,
     run_command,
     score_results,
 )
+from evsort.datasets import demo
+from evsort.inspection.batch import prepare_pipeline
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.pipeline import Pipeline
 from evsort.inspection.sinks import read_csv_rows
@@ -50,8 +51,11 @@ def test_prepare_pipeline_inserts_the_stage_a_model_file_names(tmp_path):
     np = pytest.importorskip("numpy")
     from evsort.inspection.models import write_model_file
 
-    model = write_model_file(tmp_path / "m.safetensors", {"coef": np.zeros((2, 4), np.float32)},
-                             {"method": "hats_svm", "classes": ["white", "borlotti"], "input": {"roi_size": 90}})
+    model = write_model_file(
+        tmp_path / "m.safetensors",
+        {"coef": np.zeros((2, 4), np.float32)},
+        {"method": "hats_svm", "classes": ["white", "borlotti"], "input": {"roi_size": 90}},
+    )
     pipe = prepare_pipeline("conveyor", (), model)
     assert [s.use for s in pipe.enabled_steps()][-2:] == ["hats_svm", "eject"]
     assert pipe.step("hats_svm").config.model == str(model)
@@ -84,8 +88,19 @@ def test_run_a_file_source_writes_every_sink_and_scores(sorting_toml, folder, tm
 
 def test_score_needs_a_recording_when_the_file_holds_several(sorting_toml, folder, tmp_path):
     out = tmp_path / "r.csv"
-    classify_command([folder / "belt0.aedat4", folder / "belt1.aedat4"], str(sorting_toml), None, out, None, 1,
-                     "local", None, False, [], True)
+    classify_command(
+        [folder / "belt0.aedat4", folder / "belt1.aedat4"],
+        str(sorting_toml),
+        None,
+        out,
+        None,
+        1,
+        "local",
+        None,
+        False,
+        [],
+        True,
+    )
     with pytest.raises(ConfigError, match="pick one with --recording"):
         score_results(out, demo.truth_path("conveyor"), str(sorting_toml), None)
     s = score_results(out, demo.truth_path("conveyor"), str(sorting_toml), "belt1.aedat4")

@@ -1,6 +1,7 @@
 """The eject sorter: actions, valve timing, nozzles, late objects, the unsure policy and both latencies."""
 
 import pytest
+
 from evsort.inspection.clock import StreamClock
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.objects import Decision, ObjectSummary, TrackState
@@ -17,8 +18,18 @@ def _decision(label="bad", confidence=0.9, x=300.0, y=100.0, vx=4.0, t=50_000.0,
 
 
 def _sorter(now_us=None, **params):
-    s = EjectSorter({"line": LINE, "eject_classes": ["bad"], "valve_delay_us": 2000, "pulse_us": 3000,
-                     "nozzles": 26, "nozzle_pitch": 10.0, "nozzle_offset": 5.0, **params})
+    s = EjectSorter(
+        {
+            "line": LINE,
+            "eject_classes": ["bad"],
+            "valve_delay_us": 2000,
+            "pulse_us": 3000,
+            "nozzles": 26,
+            "nozzle_pitch": 10.0,
+            "nozzle_offset": 5.0,
+            **params,
+        }
+    )
     clock = StreamClock()
     if now_us is not None:
         clock.tick(51_000, 1_000)
@@ -78,8 +89,9 @@ def test_objects_moving_away_and_off_the_bar():
 def test_object_width_fires_neighbouring_nozzles_and_millimetres_scale():
     d = _sorter(53_000, object_width=20.0).process(_decision(y=100.0))
     assert d.nozzles == (9, 10)  # [90, 110]
-    mm = _sorter(53_000, units="mm", px_per_mm=2.0, line=((223.0, 0.0), (223.0, 130.0)), nozzle_pitch=5.0,
-                 nozzle_offset=2.5)
+    mm = _sorter(
+        53_000, units="mm", px_per_mm=2.0, line=((223.0, 0.0), (223.0, 130.0)), nozzle_pitch=5.0, nozzle_offset=2.5
+    )
     d = mm.process(_decision())
     assert d.cross_x_px == pytest.approx(446.0)
     assert d.nozzle == 10

@@ -7,6 +7,7 @@ true crossing.
 """
 
 import pytest
+
 from evsort.datasets import demo
 from evsort.inspection.io import open_recording
 from evsort.inspection.pipeline import Pipeline
