@@ -1,6 +1,9 @@
 """Train the bundled demo models: HATS + linear SVM for each demo scene (the paper's Table 1 pairing).
 
-    python -m evsort.app.demo_models [--per-class N] [--seed S] [--work DIR]
+    python -m evsort.app.demo_models [--scene conveyor|freefall] [--per-class N] [--seed S] [--work DIR]
+
+The bundled models were made with the defaults: conveyor (beans) 120 samples
+per class, free fall (balls) 60 per class, seed 1.
 
 For each scene it makes a labelled object data set from the synthetic
 simulator (``evsort dataset make --scene beans|balls --per-class N --seed S``;
@@ -16,12 +19,15 @@ import argparse
 import json
 from pathlib import Path
 
-#: Demo scene → (data-set scene, model file name).
-SCENES = {"conveyor": ("beans", "beans_hats_svm.safetensors"), "freefall": ("balls", "balls_hats_svm.safetensors")}
+#: Demo scene → (data-set scene, model file name, samples per class of the bundled model).
+SCENES = {
+    "conveyor": ("beans", "beans_hats_svm.safetensors", 120),
+    "freefall": ("balls", "balls_hats_svm.safetensors", 60),
+}
 
 
 def train_demo_models(
-    per_class: int = 120,
+    per_class: int | None = None,
     seed: int = 1,
     work: Path | None = None,
     scenes=tuple(SCENES),
@@ -39,13 +45,14 @@ def train_demo_models(
     out_dir.mkdir(parents=True, exist_ok=True)
     reports = {}
     for scene in scenes:
-        ds_scene, fname = SCENES[scene]
-        data = work / f"{ds_scene}_{per_class}.h5"
+        ds_scene, fname, default_n = SCENES[scene]
+        n = per_class or default_n
+        data = work / f"{ds_scene}_{n}.h5"
         if not data.exists():
-            build_dataset(ds_scene, data, per_class=per_class, seed=seed, jobs=jobs, progress=print)
+            build_dataset(ds_scene, data, per_class=n, seed=seed, jobs=jobs, progress=print)
         cmd = (
-            f"python -m evsort.app.demo_models --per-class {per_class} --seed {seed}  "
-            f"(evsort dataset make --scene {ds_scene} --per-class {per_class} --seed {seed}; hats_svm)"
+            f"python -m evsort.app.demo_models --scene {scene} --per-class {n} --seed {seed}  "
+            f"(evsort dataset make --scene {ds_scene} --per-class {n} --seed {seed}; hats_svm)"
         )
         _, report = train(data, TrainOptions("hats_svm", seed=seed, command=cmd), out=out_dir / fname)
         test = report.get("metrics", {}).get("test") or report.get("test") or {}
@@ -60,7 +67,7 @@ def train_demo_models(
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m evsort.app.demo_models", description=__doc__.splitlines()[0])
-    ap.add_argument("--per-class", type=int, default=120)
+    ap.add_argument("--per-class", type=int, default=None, help="Samples per class (default: per scene, see above)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument(
         "--work", type=Path, default=None, help="Where the data sets are written (default ./demo-models-work)"
