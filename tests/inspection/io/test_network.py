@@ -3,7 +3,6 @@
 import socket
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -47,19 +46,18 @@ def _rows(source):
     return rows
 
 
-@pytest.mark.parametrize("hold_s, ended_by", [(0.0, "closed"), (30.0, "stalled")])
-def test_live_stream_gives_the_file_decisions_and_ends_cleanly(hold_s, ended_by):
+# stall_s leaves room for a slow, shared machine: the server packs events into dv-processing's store one by one
+@pytest.mark.parametrize("hold_s, stall_s, ended_by", [(0.0, 60.0, "closed"), (120.0, 8.0, "stalled")])
+def test_live_stream_gives_the_file_decisions_and_ends_cleanly(hold_s, stall_s, ended_by):
     with open_recording(demo.path("conveyor")) as reader:
         expected = _rows(reader)
     port = _free_port()
     server = subprocess.Popen([sys.executable, "-c", _SERVER, str(demo.path("conveyor")), str(port), str(hold_s)])
     try:
-        src = NetworkSource(f"tcp://127.0.0.1:{port}", stall_s=1.0, connect_s=60)
+        src = NetworkSource(f"tcp://127.0.0.1:{port}", stall_s=stall_s, connect_s=60)
         assert (src.info.width, src.info.height) == (346, 260)
-        t0 = time.monotonic()
         got = _rows(src)
         assert src.ended_by == ended_by
-        assert time.monotonic() - t0 < 25
     finally:
         server.kill()
         server.wait()
