@@ -7,6 +7,8 @@ start-up included) on one core (``taskset`` to CPU 0 when available,
 ``NUMBA_NUM_THREADS=1``), with the scene's preset and its HATS + linear SVM
 model (the bundled demo models unless ``--model-dir`` says otherwise):
 
+* ``pipeline-<scene>-warm``: the same in this process after a first run (start-up
+  excluded: what a running line sees), best of 3;
 * ``pipeline-<scene>``: a bundled demo recording; ``real_time_factor`` = stream
   duration / wall time; ``processing_latency_p99_us``, ``eject_error_abs_max_us``
   (predicted − true crossing of the preset's line, 100 px past the view);
@@ -75,6 +77,31 @@ def classify_process(recordings: list[Path], config: str, model: Path, out: Path
     if peak["rc"] not in (0,):
         raise RuntimeError(f"evsort classify failed ({peak['rc']}): {p.stderr[-2000:]}")
     return {"wall_s": wall, "peak_mib": peak["peak_kib"] / 1024, "summary": json.loads(p.stdout)}
+
+
+def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict:
+    """The pipeline in this process after a first run (imports, numba caches, model loaded): best of ``repeat``.
+
+    What a running sorting line sees once started; the whole-process rows add the start-up.
+    """
+    from evsort.inspection.batch import classify_recording, prepare_pipeline
+
+    spec = prepare_pipeline(config, (), model).to_spec()
+    classify_recording(str(recording), spec)
+    best = None
+    for _ in range(repeat):
+        res = classify_recording(str(recording), spec)
+        if best is None or res.wall_s < best.wall_s:
+            best = res
+    lat = sorted(r["processing_latency_us"] for r in best.rows if r["processing_latency_us"] is not None)
+    p99 = lat[min(len(lat) - 1, int(round(0.99 * (len(lat) - 1))))] if lat else None
+    return {
+        "wall_s": best.wall_s,
+        "duration_s": best.duration_us / 1e6,
+        "events": best.events,
+        "processing_latency_p99_us": p99,
+        "processing_latency_max_us": lat[-1] if lat else None,
+    }
 
 
 def _score(out: Path, truth: Path, config: str) -> dict:
@@ -169,7 +196,7 @@ def register(app: typer.Typer) -> None:
         dense_s: float = typer.Option(10.0, "--dense-s", help="Length of the simulated dense recording, s."),
         work: Path = typer.Option(Path("bench-pipeline-work"), "--work", help="Scratch folder (recordings, results)."),
         recordings: int = typer.Option(4, "--recordings", help="Recordings in the Dask comparison."),
-        skip: list[str] = typer.Option([], "--skip", help="Leave out rows: dense, memory, dask (repeatable)."),
+        skip: list[str] = typer.Option([], "--skip", help="Leave out rows: demo, dense, memory, dask (repeatable)."),
         as_json: bool = typer.Option(False, "--json", help="Rows as a JSON list."),
     ):
         """Whole-pipeline figures (HATS + SVM): real-time factor, processing latency, eject-time error, memory, Dask."""
@@ -184,7 +211,7 @@ def register(app: typer.Typer) -> None:
             return model_dir / Path(demo.MODELS[scene]).name
 
         rows = []
-        for scene in demo.names():
+        for scene in demo.names() if "demo" not in skip else ():
             rec = demo.path(scene)
             out = work / f"{scene}.csv"
             r = classify_process([rec], scene, model_of(scene), out)
@@ -205,6 +232,20 @@ def register(app: typer.Typer) -> None:
                         "stream_latency_p99_us": s["stream_latency_us"]["p99"],
                         "eject_error_abs_max_us": err["abs_max"],
                         "eject_error_abs_p99_us": err["abs_p99"],
+                    },
+                )
+            )
+            w = warm_run(rec, scene, model_of(scene))
+            rows.append(
+                BenchRow(
+                    f"pipeline-{scene}-warm",
+                    "evsort",
+                    w["events"],
+                    w["wall_s"],
+                    extra={
+                        "real_time_factor": w["duration_s"] / w["wall_s"],
+                        "processing_latency_p99_us": w["processing_latency_p99_us"],
+                        "processing_latency_max_us": w["processing_latency_max_us"],
                     },
                 )
             )
