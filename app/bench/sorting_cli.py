@@ -257,6 +257,8 @@ def register(app: typer.Typer) -> None:
 
             with open_recording(rec) as rd:
                 dur = (rd.info.duration_us or 0) / 1e6
+            if not dur and s["real_time_factor"]:  # the header did not say: the span the run covered
+                dur = s["real_time_factor"] * s["wall_s"]
             rows.append(
                 BenchRow(
                     "pipeline-dense-conveyor",
