@@ -41,8 +41,20 @@ class CentreFilter:
         self.q = float(process)
         self.r = float(measurement_px) ** 2
         self._T = np.zeros((1, _table.NCOL))
-        _table._birth(self._T, 0, 1.0, 1.0, float(t_us), float(xy[0]), float(xy[1]), float(t_us), self.r,
-                      float(velocity[0]), float(velocity[1]), float(velocity_std))
+        _table._birth(
+            self._T,
+            0,
+            1.0,
+            1.0,
+            float(t_us),
+            float(xy[0]),
+            float(xy[1]),
+            float(t_us),
+            self.r,
+            float(velocity[0]),
+            float(velocity[1]),
+            float(velocity_std),
+        )
         self._F = np.zeros((3, 3))
         self._Q = np.zeros((3, 3))
         self._hist = np.zeros((64, _table.HCOL))
@@ -59,7 +71,7 @@ class CentreFilter:
     @property
     def s(self) -> np.ndarray:
         """State (2 axes × order): position, velocity[, acceleration]."""
-        return self._T[0, _table.S0 : _table.S0 + 6].reshape(2, 3)[:, : self.order]
+        return self._T[0, _table.STATE : _table.STATE + 6].reshape(2, 3)[:, : self.order]
 
     def predicted(self, t_us: float) -> np.ndarray:
         """Centre (x, y) predicted at ``t_us`` without changing the filter."""

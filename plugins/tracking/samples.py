@@ -19,15 +19,11 @@ from evsort.inspection.numba_cache import drop_stale_cache
 from evsort.inspection.objects import ObjectSample
 
 from . import _table
-from ._table import H_CNT, H_OFF
+from ._table import CORNER_EPS, H_CNT, H_OFF
 from .kalman import CentreFilter
 
 #: Time step of the grid on which the fully-visible span is resolved.
 SPAN_RESOLUTION_US = 50
-#: Geometry shared with the simulator and the data-set cropper: pixel ``x`` has its centre
-#: at coordinate ``x``; the ROI of side ``roi`` centred on ``cx`` starts at column
-#: ``ceil(cx - roi/2)`` (``CORNER_EPS`` keeps a centre exactly on a half pixel stable).
-CORNER_EPS = 1e-6
 
 
 def roi_corner(cx, roi: int):
@@ -265,8 +261,16 @@ def dense_track(ts: np.ndarray, states: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def build_sample(object_id: int, roi_size: int, sensor: tuple[int, int], ts: np.ndarray, states: np.ndarray,
-                 ev, frames: list, source: str | None) -> ObjectSample:
+def build_sample(
+    object_id: int,
+    roi_size: int,
+    sensor: tuple[int, int],
+    ts: np.ndarray,
+    states: np.ndarray,
+    ev,
+    frames: list,
+    source: str | None,
+) -> ObjectSample:
     """The object sample of a finished track.
 
     ``ts``/``states`` are the smoothed centre states (n, 2, ≥2: position, velocity
@@ -306,7 +310,7 @@ def hand_out_events(packet, builders, moves, half: float) -> None:
     ``moves[k]`` is ``(t0, t1, centre0, centre1)``: builder ``k``'s centre moved
     linearly from centre0 at t0 to centre1 at t1 within the packet.
     """
-    from ._density import gather_rois
+    from evsort.plugins.tracking._density import gather_rois
 
     ev = packet.events
     if len(ev):
