@@ -37,8 +37,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Iterator
 
+from .clock import StreamClock
 from .errors import ConfigError, EvsortError, PluginError
 from .events import Events, RecordingChunk
+from .objects import ObjectSummary
 from .packets import Packet, packetize
 from .pipeline import Pipeline, PipelineSettings, Step
 from .stages import StageKind, StreamContext, validated
@@ -81,8 +83,10 @@ class StageMeter:
         return d
 
     def __repr__(self) -> str:
-        return (f"StageMeter({self.id}: calls={self.calls}, events {self.events_in}->{self.events_out}, "
-                f"items {self.items_in}->{self.items_out}, {self.ns / 1e6:.3f} ms)")
+        return (
+            f"StageMeter({self.id}: calls={self.calls}, events {self.events_in}->{self.events_out}, "
+            f"items {self.items_in}->{self.items_out}, {self.ns / 1e6:.3f} ms)"
+        )
 
 
 @dataclass
@@ -125,9 +129,24 @@ class RunStats:
         return None
 
     def as_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in ("source", "width", "height", "packets", "samples", "decisions",
-                                           "t_first_us", "t_end_us", "wall_s", "packet_span_us", "processing_ns",
-                                           "processing_ns_max", "consumer_ns")}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "source",
+                "width",
+                "height",
+                "packets",
+                "samples",
+                "decisions",
+                "t_first_us",
+                "t_end_us",
+                "wall_s",
+                "packet_span_us",
+                "processing_ns",
+                "processing_ns_max",
+                "consumer_ns",
+            )
+        }
         d["meters"] = [m.as_dict() for m in self.meters]
         return d
 
@@ -227,8 +246,10 @@ class StageError(PluginError):
 
 def _pass_through():
     """A fresh identity call (each has its own id: the runner maps calls back to stages by id)."""
+
     def passed(item):
         return item
+
     return passed
 
 
@@ -249,8 +270,16 @@ class Runner:
         Yield packets of empty time spans too; default true unless all enabled stages are filters.
     """
 
-    def __init__(self, pipeline: Pipeline, *, counts: bool = False, perf: bool = False,
-                 packet_us: int | None = None, packet_events: int | None = None, emit_empty: bool | None = None):
+    def __init__(
+        self,
+        pipeline: Pipeline,
+        *,
+        counts: bool = False,
+        perf: bool = False,
+        packet_us: int | None = None,
+        packet_events: int | None = None,
+        emit_empty: bool | None = None,
+    ):
         if packet_us is not None and packet_events is not None:
             raise ConfigError("give packet_us or packet_events, not both")
         if packet_us is not None or packet_events is not None:
@@ -264,6 +293,7 @@ class Runner:
         self.emit_empty = emit_empty
         self.stats = RunStats()
         self.context: StreamContext | None = None
+        self.clock: StreamClock | None = None
         #: Why the last change of the pipeline's structure made while running was not applied (None: it was).
         self.structure_error: str | None = None
         self._meters: dict[int, StageMeter] = {}
@@ -302,6 +332,7 @@ class Runner:
         ns = time.perf_counter_ns if self.perf else _zero
         m = meter
         if kind is StageKind.FILTER:
+
             def metered(pkt, _p=proc, _m=m, _ns=ns):
                 n = pkt.events.t.shape[0]
                 t0 = _ns()
@@ -315,6 +346,7 @@ class Runner:
                     _m.events_out += _n_events(out)
                 return out
         elif kind is StageKind.TRACKER:
+
             def metered(pkt, _p=proc, _m=m, _ns=ns):
                 n = pkt.events.t.shape[0]
                 t0 = _ns()
@@ -328,6 +360,7 @@ class Runner:
                     _m.events_out += sum(_n_events(s) for s in out)
                 return out
         else:
+
             def metered(item, _p=proc, _m=m, _ns=ns):
                 n = _n_events(item)
                 t0 = _ns()
@@ -340,6 +373,7 @@ class Runner:
                     _m.items_out += 1
                     _m.events_out += _n_events(out)
                 return out
+
         return metered
 
     def _compile(self) -> None:
@@ -458,6 +492,10 @@ class Runner:
                 return sample, None
             if kind is StageKind.CLASSIFIER:
                 is_decision = True
+                if getattr(out, "object", False) is None:  # sorters and sinks read the track state from here
+                    out.object = ObjectSummary.from_sample(item)
+                    if out.source is None:
+                        out.source = item.source
             item = out
         if is_decision:
             return sample, item
@@ -516,7 +554,8 @@ class Runner:
             ]
         self._compile()
         cut = self._cut()
-        self.context = StreamContext(width, height, label, cut["span_us"], meta)
+        self.clock = clock = StreamClock()
+        self.context = StreamContext(width, height, label, cut["span_us"], meta, clock=clock)
         stats.packet_span_us = cut["span_us"]
         self._setup_new()
         packets = self._packets(items, are_packets)
@@ -544,6 +583,8 @@ class Runner:
                     calls, tracker, index_of, rev = self._packet_calls, self._tracker, self._index_of, self._revision
                 if perf:
                     tp = time.perf_counter_ns()
+                if tracker is not None:  # decisions need the stream time and the packet's arrival
+                    clock.tick(raw.t_end, tp if perf else time.perf_counter_ns())
                 try:
                     for cur in calls:
                         pkt = cur(pkt)

@@ -75,6 +75,9 @@ class StreamContext:
     source: str | None = None
     packet_span_us: int | None = 500
     metadata: dict = field(default_factory=dict)
+    #: The stream's clock (stream time, packet arrivals), ticked by the runner once per packet;
+    #: sorters read it for the decision time and the latencies. None outside a runner.
+    clock: Any = None
     #: Later states of objects already handed on (trackers publish, sorters subscribe).
     updates: ObjectUpdates = field(default_factory=ObjectUpdates, compare=False, repr=False)
 

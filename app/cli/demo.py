@@ -1,82 +1,83 @@
-"""``evsort demo``: the README's main job on the bundled demo recordings.
+"""``evsort demo``: the README's main job — the whole pipeline on the bundled recordings with the bundled models.
 
-For each bundled scene it shows what the file holds (``evsort info``), runs the
-scene's preset pipeline — hot pixels, background-activity filter, tracker — and
-lists the objects found, scored against the recording's ground truth.
+For each bundled scene: filters, tracker, classifier (the bundled HATS + linear
+SVM model), sorter; the objects' rows go to ``OUT_DIR/results.csv``, the score
+against the recording's ground truth and the figures (objects per class and
+decision, events/s, real-time factor, latencies) are printed, and
+``OUT_DIR/report.html`` shows counts, the confusion matrix, the eject-time error
+and latency histograms. The pipeline each scene ran is saved beside them, and
+the command that opens the same recording with it in the GUI is printed.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
-SCENES = {"freefall": "freefall", "conveyor": "conveyor"}
+
+def run_demo(scenes: list[str], out_dir: Path, model_for=None, console=None) -> dict:
+    """Run the demo; returns ``{scene: {"rows", "score", "summary", "pipeline"}}``."""
+    from rich.console import Console
+
+    from evsort.datasets import demo as bundled
+    from evsort.inspection.batch import classify_recording, prepare_pipeline, summarize
+    from evsort.inspection.errors import ConfigError
+    from evsort.inspection.sinks import CsvSink
+    from evsort.inspection.sorting_report import write_report
+    from evsort.inspection.sorting_sim import SortingSimulator, load_truth
+
+    from .sorting_cli import score_table, summary_table
+
+    con = console or Console()
+    model_for = model_for or bundled.model_path
+    out_dir.mkdir(parents=True, exist_ok=True)
+    done = {}
+    for name in scenes:
+        if name not in bundled.names():
+            raise ConfigError(f"unknown demo scene {name!r}; choose one of {', '.join(bundled.names())}")
+        rec = bundled.path(name)
+        model = model_for(name)
+        pipe = prepare_pipeline(name, (), model)
+        pipe_file = out_dir / f"{name}.toml"
+        pipe.save(pipe_file)
+        con.rule(f"[bold]{name}[/]: {rec.name}, model {Path(model).name}")
+        con.print("pipeline: " + " → ".join(s.id for s in pipe.enabled_steps()))
+        res = classify_recording(str(rec), pipe.to_spec(), str(pipe.base_dir) if pipe.base_dir else None)
+        if not res.ok:
+            raise ConfigError(f"demo {name}: {res.error}")
+        summ = summarize([res])
+        truth = load_truth(bundled.truth_path(name))
+        score = SortingSimulator.from_sorter_config(truth, pipe.step("eject").stage.config).score(res.rows)
+        con.print(summary_table(summ, f"{summ['objects']} objects"))
+        con.print(score_table(score))
+        done[name] = {"rows": res.rows, "score": score, "summary": summ, "pipeline": pipe_file, "recording": rec}
+    csv = CsvSink(out_dir / "results.csv")
+    for d in done.values():
+        csv.write(None, d["rows"])
+    csv.close()
+    report = write_report(
+        out_dir / "report.html",
+        [{"name": n, "rows": d["rows"], "score": d["score"], "summary": d["summary"]} for n, d in done.items()],
+        "evsort demo",
+    )
+    con.rule()
+    # plain print: a console would wrap long paths, and these lines are meant to be copied
+    print(f"results: {out_dir / 'results.csv'}\nreport:  {report}")
+    for name, d in done.items():
+        print(f"open {name} in the GUI:  evsort gui {d['recording']} --config {d['pipeline']}")
+    return done
 
 
 def register(app: typer.Typer) -> None:
     @app.command("demo")
     def demo(
-        scene: Optional[str] = typer.Option(None, "--scene", help="Only this scene (freefall or conveyor)."),
-        out_dir: Optional[Path] = typer.Option(None, "--out-dir", help="Also write tracks.jsonl per scene here."),
+        scene: str | None = typer.Option(None, "--scene", help="Only this scene (freefall or conveyor)."),
+        out_dir: Path = typer.Option(
+            Path("evsort-demo"), "--out-dir", help="Where results.csv, report.html and the pipelines go."
+        ),
     ):
-        """Track the objects in the bundled demo recordings and score them against their ground truth."""
-        from rich.console import Console
-        from rich.table import Table
-
+        """Sort the objects of the bundled demo recordings with the bundled models; score, report, GUI command."""
         from evsort.datasets import demo as bundled
-        from evsort.inspection.errors import ConfigError
-        from evsort.inspection.track_eval import score_tracking
-        from evsort.inspection.tracks_jsonl import write_record
 
-        from .info import inspect_file
-        from .track_cli import track_file
-
-        con = Console()
-        names = [scene] if scene else list(SCENES)
-        for name in names:
-            if name not in SCENES:
-                raise ConfigError(f"unknown demo scene {name!r}; choose one of {', '.join(SCENES)}")
-            rec = bundled.path(name)
-            info = inspect_file(rec)
-            con.rule(f"[bold]{name}[/]: {rec.name}")
-            streams = info["streams"]
-            streams = [f"{k} {v:,}" for k, v in streams.items()] if isinstance(streams, dict) else list(streams)
-            con.print(
-                f"{info['format']}, {info['width']}×{info['height']}, {info['events']:,} events over "
-                f"{info['duration_us'] / 1e6:.3f} s, streams: {', '.join(streams)}"
-            )
-            fh = None
-            if out_dir is not None:
-                out_dir.mkdir(parents=True, exist_ok=True)
-                fh = open(out_dir / f"{name}.tracks.jsonl", "w", encoding="utf-8")
-            try:
-                samples, stats = track_file(
-                    rec, SCENES[name], on_sample=(lambda s: write_record(fh, s)) if fh else None
-                )
-            finally:
-                if fh is not None:
-                    fh.close()
-            truth = json.loads(bundled.truth_path(name).read_text())
-            score = score_tracking(samples, truth)
-            by_id = {p["object_id"]: p for p in score.per_object}
-            table = Table(title=f"{len(samples)} objects tracked with preset '{SCENES[name]}'")
-            for c in ("id", "true class", "fully visible (ms)", "events", "centre RMS (px)"):
-                table.add_column(c, justify="right")
-            for s in samples:
-                fv = s.fully_visible_us
-                p = by_id.get(s.object_id, {})
-                table.add_row(
-                    str(s.object_id), str(p.get("label", "—")),
-                    f"{fv[0] / 1000:.1f}–{fv[1] / 1000:.1f}" if fv else "—", f"{s.n_events:,}",
-                    f"{p['rms_px']:.2f}" if p else "—",
-                )
-            con.print(table)
-            con.print(
-                f"against ground truth: {score.matched}/{score.truth_objects} objects found "
-                f"(recall {score.recall:.0%}, precision {score.precision:.0%}), centre RMS {score.centre_rms_px:.2f} "
-                "px, "
-                f"identity switches {score.identity_switches}"
-            )
+        run_demo([scene] if scene else list(bundled.names()), out_dir)

@@ -50,7 +50,20 @@ COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
     ),
     "demo": (
         ("evsort.app.cli.demo",),
-        "Track the objects in the bundled demo recordings and score them against their ground truth.",
+        "Sort the objects of the bundled demo recordings with the bundled models; score, report, GUI command.",
+    ),
+    "classify": (
+        ("evsort.app.cli.sorting_cli",),
+        "Classify and sort every object in recordings; one row per object, committed per recording.",
+    ),
+    "score-sorting": (
+        ("evsort.app.cli.sorting_cli",),
+        "Score sorting results against ground truth: correct, wrongly ejected, missed, late, purity, yield, "
+        "eject-time error.",
+    ),
+    "run": (
+        ("evsort.app.cli.sorting_cli",),
+        "Sort a live network stream (or a file) in real time, writing every decision to the sinks as it is made.",
     ),
     "filter": (
         ("evsort.app.cli.pipeline_cli",),
@@ -138,6 +151,10 @@ BENCH: dict[str, tuple[tuple[str, ...], str]] = {
     "classifiers": (
         ("evsort.app.bench.classifiers_cli",),
         "Per-object inference on one core (window + representation + classifier) of each classifier method.",
+    ),
+    "pipeline": (
+        ("evsort.app.bench.sorting_cli",),
+        "Whole-pipeline figures (HATS + SVM): real-time factor, processing latency, eject-time error, memory, Dask.",
     ),
     "gui": (
         ("evsort.app.cli.gui_cli",),

@@ -455,6 +455,7 @@ class MeanShiftTracker(TrackerStage):
         )
         sample.handoff_us = int(handoff_us)
         sample.handoff_state = state
+        sample.features["motion_model"] = c.motion_model  # the sorter extrapolates with the same model
         return sample
 
     def finish(self) -> list[ObjectSample]:
