@@ -39,8 +39,10 @@ from typing import Iterator
 
 from pydantic import ValidationError
 
+from .clock import StreamClock
 from .errors import ConfigError, EvsortError, PluginError
 from .events import Events, RecordingChunk
+from .objects import ObjectSummary
 from .packets import Packet, packetize
 from .pipeline import Pipeline, PipelineSettings, Step
 from .stages import StageKind, StreamContext, format_validation_error
@@ -268,6 +270,7 @@ class Runner:
         self.emit_empty = emit_empty
         self.stats = RunStats()
         self.context: StreamContext | None = None
+        self.clock: StreamClock | None = None
         #: Why the last change of the pipeline's structure made while running was not applied (None: it was).
         self.structure_error: str | None = None
         self._meters: dict[int, StageMeter] = {}
@@ -462,6 +465,10 @@ class Runner:
                 return sample, None
             if kind is StageKind.CLASSIFIER:
                 is_decision = True
+                if getattr(out, "object", False) is None:  # sorters and sinks read the track state from here
+                    out.object = ObjectSummary.from_sample(item)
+                    if out.source is None:
+                        out.source = item.source
             item = out
         if is_decision:
             return sample, item
@@ -520,7 +527,8 @@ class Runner:
             ]
         self._compile()
         cut = self._cut()
-        self.context = StreamContext(width, height, label, cut["span_us"], meta)
+        self.clock = clock = StreamClock()
+        self.context = StreamContext(width, height, label, cut["span_us"], meta, clock)
         stats.packet_span_us = cut["span_us"]
         self._setup_new()
         packets = self._packets(items, are_packets)
@@ -548,6 +556,8 @@ class Runner:
                     calls, tracker, index_of, rev = self._packet_calls, self._tracker, self._index_of, self._revision
                 if perf:
                     tp = time.perf_counter_ns()
+                if tracker is not None:  # decisions need the stream time and the packet's arrival
+                    clock.tick(raw.t_end, tp if perf else time.perf_counter_ns())
                 try:
                     for cur in calls:
                         pkt = cur(pkt)
