@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from evsort.inspection.errors import ConfigError, FormatError, PluginError
 from evsort.inspection.objects import Decision, ObjectSample
 
@@ -91,8 +92,9 @@ def write_model_file(path, tensors: dict[str, np.ndarray], metadata: dict) -> Pa
     ``metadata`` must hold at least ``method`` and ``classes``; ``format``,
     ``format_version`` and ``evsort_version`` are filled in.
     """
-    from evsort.inspection import __version__
     from safetensors.numpy import save_file
+
+    from evsort.inspection import __version__
 
     path = Path(path)
     if path.is_dir():

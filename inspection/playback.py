@@ -7,8 +7,10 @@ hands on only once they have left the view — are known while they are still on
 screen. Packets wait in a buffer until the display reaches their end; then their
 filtered events go into a :class:`~evsort.inspection.render.FrameAccumulator`.
 
-Readers only stream forward, so a seek re-opens the recording and skips the
-chunks before the target (less a warm-up span for the stages' memory). Any
+Readers stream forward, so a seek re-opens the recording: at the latest point
+of its :class:`~evsort.inspection.seek_index.SeekIndex` before the target (a
+file table, or points gathered while reading), else at the start, and skips
+the chunks before the target (less a warm-up span for the stages' memory). Any
 change of the pipeline is followed by a seek to the displayed time: buffered
 packets were processed with the old settings, and the picture must show the
 new ones at once.
@@ -29,6 +31,7 @@ from .objects import ObjectSample
 from .pipeline import Pipeline
 from .render import FrameAccumulator
 from .runner import Runner
+from .seek_index import SeekIndex
 
 __all__ = ["Playback", "MeterSnapshot"]
 
@@ -59,10 +62,13 @@ class Playback:
         Span of the event frame.
     lookahead_us : int
         How far processing runs ahead of the display.
+    seek_index : SeekIndex, optional
+        Seek points (shared with a background reader that fills it); default: the file's table, else
+        an index filled as this playback reads.
     """
 
     def __init__(self, open_reader: Callable[[], object], pipeline: Pipeline, *, accumulation_us: int = 10_000,
-                 lookahead_us: int = 250_000):
+                 lookahead_us: int = 250_000, seek_index: SeekIndex | None = None):
         self.open_reader = open_reader
         self.pipeline = pipeline
         self.lookahead_us = int(lookahead_us)
@@ -72,25 +78,41 @@ class Playback:
             self.width, self.height = int(info.width), int(info.height)
             self.path = str(info.path)
             self.has_frames = "frames" in (info.streams or [])
+            self.seek_index = seek_index if seek_index is not None else SeekIndex.for_reader(reader)
         finally:
             _close(reader)
         self.accumulator = FrameAccumulator(self.width, self.height, accumulation_us)
         #: First event time of the recording (None until the first packet was read).
         self.t_first: int | None = None
+        if self.seek_index.source == "table" and len(self.seek_index):
+            self.t_first = self.seek_index.points()[0][0].item()  # the first event packet's start
         self._t_last_seen: int | None = None  # latest event time read so far (skipped chunks included)
         #: Displayed time: the accumulator holds what happened up to here.
         self.t_display: int | None = None
         self.error: str | None = None
         self._new_samples: list[ObjectSample] = []
         self._raw_window: deque = deque()  # (t_end, raw event times) of displayed packets
+        #: chunks the readers delivered so far (a seek that used the index reads few)
+        self.chunks_read = 0
+        self.resumed_from: tuple[int, int] | None = None
         self.restart(None)
 
     # running -----------------------------------------------------------------------
     def _chunks_from(self, t_skip: int | None) -> Iterator[RecordingChunk]:
         reader = self.open_reader()
+        index = self.seek_index
+        # the seek point this run started from (None: the start); tests and benches read it
+        self.resumed_from = None
+        if t_skip is not None:
+            point = index.point_before(t_skip)
+            if point is not None and self.t_first is not None:
+                reader.resume_at(point[1])
+                self.resumed_from = point
         try:
             for chunk in reader.chunks():
                 ev = chunk.events
+                index.add_from_chunk(reader, chunk)
+                self.chunks_read += 1
                 if self.t_first is None and len(ev):
                     self.t_first = int(ev.t[0])
                 if len(ev):

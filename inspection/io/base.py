@@ -157,6 +157,24 @@ class Reader(ABC):
             triggers=Triggers.concatenate(c.triggers for c in parts),
         )
 
+    # seeking (see :mod:`evsort.inspection.seek_index`) ---------------------------------
+    def packet_index(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Seek points from a table in the file: ``(first event time, resume token)`` int64 arrays, or None.
+
+        Reading a token back with :meth:`resume_at` restarts the stream there, and
+        every event at or after the point's time comes at or after the token.
+        Formats without such a table return None (the default).
+        """
+        return None
+
+    def resume_points(self, chunk: RecordingChunk) -> tuple[np.ndarray, np.ndarray] | None:
+        """Seek points found while reading ``chunk`` (same meaning as :meth:`packet_index`), or None."""
+        return None
+
+    def resume_at(self, token: int) -> None:
+        """Make the next :meth:`chunks` start at a token from :meth:`packet_index` or :meth:`resume_points`."""
+        raise self.error("this format cannot resume in the middle (no seek points)")
+
     def close(self) -> None:
         """Release the file; readers holding handles override this."""
 

@@ -205,11 +205,29 @@ class EvsortHdf5Reader(Reader):
             return Imu(t, g["accel"][i0:i1], g["gyro"][i0:i1], temp)
         return Triggers(t, g["kind"][i0:i1])
 
+    # seeking: a token is an event index -------------------------------------------------
+    #: events between the seek points handed on while reading
+    SEEK_POINT_EVENTS = 1 << 15
+
+    def resume_points(self, chunk: RecordingChunk) -> tuple[np.ndarray, np.ndarray] | None:
+        ev = chunk.events
+        if not len(ev):
+            return None
+        k = np.arange(0, len(ev), self.SEEK_POINT_EVENTS, dtype=np.int64)
+        return ev.t[k].astype(np.int64), k + int(chunk.extra.get("event_index", 0))
+
+    def resume_at(self, token: int) -> None:
+        n = self._h["events"]["t"].shape[0] if self._h is not None else 0
+        if not 0 <= int(token) < max(n, 1):
+            raise self.error(f"seek point /events[{int(token)}] lies outside the {n} events")
+        self._start_index = int(token)
+
     def _chunks(self) -> Iterator[RecordingChunk]:
         if self._h is None:
             raise self.error("reader is closed")
         g = self._h["events"]
         n = g["t"].shape[0]
+        start = getattr(self, "_start_index", 0)
         w, h = self.width, self.height
         try:
             side = {s: self._side(s) for s in ("frames", "imu", "triggers")}
@@ -217,9 +235,13 @@ class EvsortHdf5Reader(Reader):
         except (OSError, RuntimeError, KeyError, ValueError, TypeError) as e:
             raise self.error(f"cannot read data (corrupt or truncated file?): {e}") from None
         side_pos = {s: 0 for s in side}
+        if start:  # resumed at a seek point: side data from its first event's time on
+            t_start = int(g["t"][start])
+            side_pos = {s: int(np.searchsorted(ts, t_start, "left")) if ts is not None else 0
+                        for s, ts in side_t.items()}
         step = self.chunk_events
         try:
-            for a in range(0, max(n, 1), step):
+            for a in range(start, max(n, 1), step):
                 b = min(n, a + step)
                 ev = Events(g["t"][a:b], g["x"][a:b], g["y"][a:b], g["p"][a:b], w, h)
                 last = b >= n

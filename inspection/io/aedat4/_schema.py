@@ -383,6 +383,40 @@ def _table_totals(buf, ids, first, last, index, size, column, row_size):
     return 0, 0, True, packets, elements, t0, t1, all_n, all_t
 
 
+@numba.njit(cache=True, nogil=True)
+def _table_rows(buf, index, size, column, row_size):
+    code, start, count = _root_vector(buf, _FTAB, 4)
+    out = np.zeros((max(count, 0), 3), np.int64)
+    if code:
+        return code, start, out[:0]
+    rows = np.zeros((count, row_size), np.uint8)
+    present = np.zeros((count, index.shape[0]), np.bool_)
+    code, where = _table_fields(buf, start, count, index, size, column, rows, present)
+    if code:
+        return 100 + code, where, out[:0]
+    for i in range(count):
+        r = rows[i]
+        out[i, 0] = _row_int(r, column[0], size[0])
+        out[i, 1] = _row_int(r, column[1], size[1])
+        # a packet without a start time cannot be a seek point
+        out[i, 2] = _row_int(r, column[3], size[3]) if present[i, 3] else np.iinfo(np.int64).min
+    return 0, 0, out
+
+
+def data_table_rows(buf) -> np.ndarray:
+    """``(n, 3)`` int64 ``[byte offset of the payload, stream id, start time or int64 min]`` of the FTAB entries.
+
+    Raises :class:`FlatbufferError` for a malformed table (as :func:`data_table_totals`).
+    """
+    u8 = np.frombuffer(buf, np.uint8)
+    code, where, rows = _table_rows(u8, _FTAB_INDEX, _FTAB_SIZE, _FTAB_COLUMN, _FTAB_ROW)
+    if code >= 100:
+        raise FlatbufferError(f"{_TABLE_ERRORS[code - 100]} lies outside the {len(buf)}-byte buffer", int(where))
+    if code:
+        raise root_error(buf, b"FTAB", code, where)
+    return rows
+
+
 def data_table_totals(buf, ids: np.ndarray, first: int, last: int):
     """Per declared stream (sorted ``ids``), in one pass over the FTAB packet: its entries' fields, summed.
 
@@ -566,6 +600,7 @@ __all__ = [
     "DATA_TABLE_DTYPE",
     "DecodedFrame",
     "Table",
+    "data_table_rows",
     "data_table_totals",
     "decode_frame",
     "decode_header",

@@ -53,6 +53,7 @@ from ._lz4frame import FRAME_ERROR, FRAME_TRAILING, FrameDecoder
 from ._pending import PendingChunk
 from ._prefetch import ordered_map, prefetch
 from ._schema import (
+    data_table_rows,
     data_table_totals,
     decode_frame,
     decode_header,
@@ -347,6 +348,44 @@ class Aedat4Reader(Reader):
             event_count=count,
             duration_us=duration,
         )
+
+    # seeking -----------------------------------------------------------------------
+    def packet_index(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Event packets' start times and header offsets from the file data table (None: no usable table)."""
+        ev = self._chosen.get("EVTS")
+        if ev is None or not self._has_table:
+            return None
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self._table_position)
+                raw = f.read(self._size - self._table_position)
+            rows = data_table_rows(self._decompress(raw))
+        except (OSError, CodecError, FlatbufferError):
+            return None  # streaming reports a broken table; seeking just goes without it
+        rows = rows[(rows[:, 1] == ev.id) & (rows[:, 2] != np.iinfo(np.int64).min)]
+        token = rows[:, 0] - 8  # the table points at the payload, past the 8-byte packet header
+        t = rows[:, 2]
+        ok = (token >= self._data_start) & (token < self._data_end)
+        if not ok.all() or np.any(np.diff(t[ok]) < 0):
+            return None  # not this file's packets in order: do not trust it
+        return t, token
+
+    def resume_points(self, chunk: RecordingChunk) -> tuple[np.ndarray, np.ndarray] | None:
+        offsets = chunk.extra.get("packet_offsets")
+        starts = chunk.extra.get("packet_starts")
+        ev = chunk.events
+        if offsets is None or starts is None or not len(offsets) or not len(ev):
+            return None
+        # a packet begun in the previous chunk is listed with start 0: its recorded time is this
+        # chunk's first, later than its true start, which keeps "all events from t on come after it" true
+        keep = starts < len(ev)
+        return ev.t[starts[keep]].astype(np.int64), offsets[keep].astype(np.int64)
+
+    def resume_at(self, token: int) -> None:
+        token = int(token)
+        if not self._data_start <= token < self._data_end:
+            raise self.error(f"seek point {token} lies outside the packets", offset=token)
+        self._data_start = token
 
     # streaming ---------------------------------------------------------------------
     def _open_at_packets(self):
