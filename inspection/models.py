@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
 from evsort.inspection.errors import ConfigError, FormatError, PluginError
 from evsort.inspection.objects import Decision, ObjectSample
 
@@ -92,9 +91,8 @@ def write_model_file(path, tensors: dict[str, np.ndarray], metadata: dict) -> Pa
     ``metadata`` must hold at least ``method`` and ``classes``; ``format``,
     ``format_version`` and ``evsort_version`` are filled in.
     """
-    from safetensors.numpy import save_file
-
     from evsort.inspection import __version__
+    from safetensors.numpy import save_file
 
     path = Path(path)
     if path.is_dir():

@@ -26,11 +26,10 @@ import os
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-
 from evsort.inspection.errors import ConfigError
 from evsort.inspection.objects import TrackState
 from evsort.inspection.sorting import EjectionLine, extrapolate, predict_crossing
+from scipy.optimize import linear_sum_assignment
 
 __all__ = ["SortingScore", "SortingSimulator", "load_truth", "true_state"]
 
