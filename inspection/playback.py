@@ -224,18 +224,40 @@ class Playback:
             return self.t_display
         return self.advance_to(self._buffer[0].raw.t_end - 1)
 
-    def seek(self, t_us: int) -> int | None:
-        """Jump to ``t_us`` (backwards or forwards) and show it."""
+    def seek(self, t_us: int, *, lookahead: bool = True) -> int | None:
+        """Jump to ``t_us`` (backwards or forwards) and show it.
+
+        With ``lookahead=False`` processing stops as soon as the target can be
+        shown (a responsive seek); :meth:`fill_lookahead` catches up later.
+        """
         t_us = int(t_us)
         if self.t_display is not None and self.t_processed is not None and self.t_display <= t_us <= self.t_processed:
             return self.advance_to(t_us)  # already processed ahead: keep going
         self.restart(t_us)
-        t = self.advance_to(t_us)
-        if self.exhausted and self.t_processed is None and self._t_last_seen is not None and t_us > self._t_last_seen:
-            # past the end: everything was skipped; show the recording's last moment instead
-            self.restart(self._t_last_seen)
-            t = self.advance_to(self._t_last_seen)
+        ahead = self.lookahead_us
+        if not lookahead:
+            self.lookahead_us = 1
+        try:
+            t = self.advance_to(t_us)
+            if (self.exhausted and self.t_processed is None and self._t_last_seen is not None
+                    and t_us > self._t_last_seen):
+                # past the end: everything was skipped; show the recording's last moment instead
+                self.restart(self._t_last_seen)
+                t = self.advance_to(self._t_last_seen)
+        finally:
+            self.lookahead_us = ahead
         return t
+
+    def lookahead_missing(self) -> bool:
+        """Whether processing is less than the look-ahead in front of the display (after a quick seek)."""
+        if self.exhausted or self.t_display is None:
+            return False
+        return self.t_processed is None or self.t_processed < self.t_display + self.lookahead_us
+
+    def fill_lookahead(self, *, deadline_s: float | None = None) -> None:
+        """Process on to the look-ahead in front of the displayed time (the display stays)."""
+        if self.t_display is not None:
+            self.advance_to(self.t_display, deadline_s=deadline_s)
 
     def changed(self) -> None:
         """The pipeline was edited: show the displayed time again, processed with the new settings."""

@@ -156,6 +156,12 @@ def register(app: typer.Typer) -> None:
         config: str = typer.Option("freefall", "--config", "-c", help="Pipeline preset name or TOML file."),
         size: str = typer.Option("640x480", "--sensor", help="Sensor size WxH of the synthetic recording."),
         json_out: bool = typer.Option(False, "--json", help="Print JSON rows."),
+        seek_hours: float = typer.Option(
+            1.0, "--seek-hours", min=0.0, help="Length of the recording the seek row jumps around in (0: no seek row)."
+        ),
+        seek_rate: float = typer.Option(
+            10_000.0, "--seek-rate", min=1.0, help="Event rate of that long recording (events/s)."
+        ),
     ):
         """Event-loop stalls of the window while it plays a recording at RATE events/s (max and 95th percentile, ms)."""
         from evsort.inspection.synthetic_recording import write_synthetic
@@ -188,4 +194,48 @@ def register(app: typer.Typer) -> None:
                 if k not in ("wall_s", "events_processed")
             },
         )
-        emit([row], json_out, title="GUI responsiveness")
+        rows = [row]
+        if seek_hours > 0:
+            rows.append(_seek_row(tmp, seek_hours, seek_rate, config))
+        emit(rows, json_out, title="GUI responsiveness")
+
+
+def _long_recording(path: Path, hours: float, rate: float) -> Path:
+    """An AEDAT4 recording of ``hours`` of uniform noise at ``rate`` (written in 1M-event chunks)."""
+    from evsort.inspection.io.aedat4.writer import Aedat4Writer
+    from evsort.inspection.synthetic_recording import synthetic_chunks
+
+    n = int(hours * 3600 * rate)
+    with Aedat4Writer(path, 346, 260) as w:
+        for ev in synthetic_chunks(n, 346, 260, rate_hz=rate, chunk_events=1 << 20):
+            w.write(ev)
+    return path
+
+
+def _seek_row(tmp: Path, hours: float, rate: float, config: str):
+    """Seeks anywhere in a long recording: the time from the request to the frame that shows the target."""
+    import time
+
+    from ..bench.rows import BenchRow
+    from ..gui.main_window import MainWindow, settings_for
+    from ..gui.stall_bench import measure_seeks
+
+    t0 = time.perf_counter()
+    path = _long_recording(tmp / "long.aedat4", hours, rate)
+    write_s = time.perf_counter() - t0
+    win = MainWindow(settings_for(str(tmp / "settings-seek.ini")), config=config)
+    win.resize(1400, 900)
+    win.show()
+    try:
+        r = measure_seeks(win, path)
+    finally:
+        win.close()
+        path.unlink(missing_ok=True)
+    r["write_s"] = write_s
+    return BenchRow(
+        f"gui seek in {hours:g} h at {rate / 1e3:g} kev/s ({config})",
+        "evsort gui",
+        0,  # not a throughput row: the figures are the seek times
+        r["seek_max_ms"] / 1e3,
+        extra={k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()},
+    )

@@ -283,7 +283,7 @@ class MainWindow(QMainWindow):
         self.player.edit_done.connect(self._edit_done)
         self.player.failed.connect(lambda msg: self.show_error("Processing stopped", msg))
         self.player.start()
-        self.scanner = ScanThread(lambda: open_recording(path))
+        self.scanner = ScanThread(lambda: open_recording(path), seek_index=playback.seek_index)
         self.scanner.scanned.connect(self._on_scanned)
         self.scanner.progress.connect(self._on_scan_progress)
         self.scanner.failed.connect(lambda msg: self.statusBar().showMessage(f"timeline: {msg}"))

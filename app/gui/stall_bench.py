@@ -15,7 +15,7 @@ import time
 import numpy as np
 from PySide6.QtCore import QCoreApplication, QElapsedTimer, QTimer
 
-__all__ = ["measure_stalls"]
+__all__ = ["measure_stalls", "measure_seeks"]
 
 TICK_MS = 5
 
@@ -88,4 +88,45 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
         "wall_s": wall,
         "events_processed": int(events),
         "realtime_factor": played_us / 1e6 / wall if wall > 0 else 0.0,
+    }
+
+
+def measure_seeks(window, path, *, seeks: int = 12, seed: int = 0) -> dict:
+    """Open ``path``, seek to ``seeks`` times spread over the recording (the last at its end) and time each.
+
+    A seek's time runs from the request in the UI thread to the arrival of the
+    frame that shows the target time.
+    """
+    if not window.open_file(path):
+        raise RuntimeError(getattr(window, "last_error", "cannot open"))
+    if window.wait_frame(timeout_ms=60_000) is None:
+        raise RuntimeError("no frame from the player")
+    pb = window.playback
+    t_first = pb.t_first
+    info_end = None
+    if pb.seek_index.complete and len(pb.seek_index):
+        info_end = int(pb.seek_index.points()[0][-1])
+    if info_end is None:  # no table: the timeline scan gathers the points (and finds the end)
+        scan = window.wait_scan(timeout_ms=600_000)
+        info_end = int(scan["t_last"])
+    rng = np.random.default_rng(seed)
+    targets = sorted(rng.integers(t_first, info_end, seeks - 1).tolist()) + [info_end]
+    rng.shuffle(targets)  # forward and backward jumps
+    times = []
+    for target in targets:
+        t0 = time.perf_counter()
+        window.seek(int(target))
+        vf = window.wait_frame(lambda vf, t=int(target): vf.t_us is not None and (vf.t_us >= t - 1 or vf.ended),
+                              timeout_ms=60_000)
+        times.append((time.perf_counter() - t0) * 1e3)
+        if vf is None:
+            raise RuntimeError(f"seek to {target} us showed nothing")
+    a = np.asarray(times)
+    return {
+        "seek_max_ms": float(a.max()),
+        "seek_median_ms": float(np.median(a)),
+        "seeks": len(times),
+        "recording_s": (info_end - t_first) / 1e6,
+        "seek_points": len(pb.seek_index),
+        "seek_points_from": pb.seek_index.source,
     }

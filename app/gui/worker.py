@@ -121,7 +121,8 @@ class PlayerThread(QThread):
             self.playing = False
             pb.step()
         elif name == "seek":
-            pb.seek(args[0])
+            # show the target first; the look-ahead (objects still on screen) follows between commands
+            pb.seek(args[0], lookahead=False)
             self._last_wall = time.perf_counter()
         elif name == "speed":
             self.speed = min(MAX_SPEED, max(MIN_SPEED, args[0]))
@@ -172,6 +173,10 @@ class PlayerThread(QThread):
                     pass
                 if self._stop:
                     break
+                if not self.playing and pb.lookahead_missing() and self._drawn.is_set() and not self._dirty:
+                    # after a quick seek: catch up on the look-ahead in slices, so commands are not held up
+                    pb.fill_lookahead(deadline_s=time.perf_counter() + 0.02)
+                    self._dirty = True
                 if self.playing:
                     now = time.perf_counter()
                     dt = now - self._last_wall
@@ -207,10 +212,12 @@ class ScanThread(QThread):
 
     PROGRESS_S = 1.0
 
-    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None):
+    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None, seek_index=None):
         super().__init__(parent)
         self.open_reader = open_reader
         self.bin_us = int(bin_us)
+        #: the player's seek points, filled here for formats without a table (one read serves both)
+        self.seek_index = seek_index
         self._stop = False
 
     def stop(self) -> None:
@@ -228,6 +235,8 @@ class ScanThread(QThread):
                 for chunk in reader.chunks():
                     if self._stop:
                         return
+                    if self.seek_index is not None:
+                        self.seek_index.add_from_chunk(reader, chunk)
                     if chunk.frames is not None:
                         frames += len(chunk.frames)
                     ev = chunk.events
@@ -259,6 +268,8 @@ class ScanThread(QThread):
                 close = getattr(reader, "close", None)
                 if close:
                     close()
+            if self.seek_index is not None:
+                self.seek_index.complete = True
             self.scanned.emit(
                 dict(t_first=t_first, t_last=t_last, bin_us=self.bin_us, counts=counts, events=total, frames=frames)
             )

@@ -122,6 +122,10 @@ def _frame_reason(outcome: int, result: int) -> str:
     return "frame is truncated"
 
 
+#: events per chunk after :meth:`Aedat4Reader.resume_at`
+RESUMED_CHUNK_EVENTS = 1 << 16
+
+
 @register_reader
 class Aedat4Reader(Reader):
     """Read AEDAT 4.0: events, frames, IMU samples and triggers of one camera.
@@ -386,6 +390,8 @@ class Aedat4Reader(Reader):
         if not self._data_start <= token < self._data_end:
             raise self.error(f"seek point {token} lies outside the packets", offset=token)
         self._data_start = token
+        # a seek wants its first events soon: in a sparse stream a full chunk would span minutes
+        self._chunk_cap = RESUMED_CHUNK_EVENTS
 
     # streaming ---------------------------------------------------------------------
     def _open_at_packets(self):
@@ -488,7 +494,8 @@ class Aedat4Reader(Reader):
     def _chunks(self) -> Iterator[RecordingChunk]:
         ev_decl = self._chosen.get("EVTS")
         ev_total = (self._table_totals or {}).get(ev_decl.id, {}).get("elements") if ev_decl is not None else 0
-        pending = PendingChunk(self._width, self._height, self._chosen.get("FRME"), ev_total, MAX_CHUNK_EVENTS)
+        cap = getattr(self, "_chunk_cap", MAX_CHUNK_EVENTS)
+        pending = PendingChunk(self._width, self._height, self._chosen.get("FRME"), ev_total, cap)
         body = self._chunks_by_runs(pending) if self._runs_possible() else self._chunks_by_packet(pending)
         try:
             yield from body
