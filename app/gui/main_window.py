@@ -7,6 +7,7 @@ theirs the same way without touching the player.
 
 from __future__ import annotations
 
+import json
 import time
 from collections import deque
 from pathlib import Path
@@ -32,6 +33,7 @@ from evsort.inspection.errors import EvsortError
 from evsort.inspection.io import open_recording
 from evsort.inspection.pipeline import Pipeline
 from evsort.inspection.playback import Playback
+from evsort.inspection.preset_choice import choose_preset, sensor_key
 
 from .calibration_wizard import CalibrationWizard
 from .objects_panel import ObjectsPanel
@@ -44,6 +46,8 @@ from .worker import MAX_SPEED, MIN_SPEED, PlayerThread, ScanThread, ViewFrame
 __all__ = ["MainWindow", "settings_for"]
 
 MAX_RECENT = 10
+#: files whose preset the window remembers (the oldest are forgotten)
+MAX_REMEMBERED = 500
 VIEW_LABELS = {"events": "Event frame", "time_surface": "Time surface", "recency": "Recency", "frame": "DAVIS frame"}
 SEEK_STEP_US = 100_000
 
@@ -87,7 +91,11 @@ class MainWindow(QMainWindow):
         self._preview_mask = None
         self._shown_error: str | None = None
         self.last_error: str | None = None
+        self._opening = False
+        self.preset_reason = "given" if config else "the last one used"
 
+        # an explicit config (``evsort gui FILE --config X``) is for the first file; later files get their match
+        self._forced_config = config
         config = config or self.settings.value("last_preset", "freefall")
         try:
             pipeline = Pipeline.load(config)
@@ -252,7 +260,11 @@ class MainWindow(QMainWindow):
         path = str(path)
         try:
             reader = open_recording(path)
+            info = reader.info
             reader.close()
+            forced, self._forced_config = self._forced_config, None
+            if forced is None:
+                self._use_matching_preset(path, info)
             playback = Playback(lambda: open_recording(path), self.pipeline_panel.pipeline,
                                 accumulation_us=self.accumulation.value() * 1000)
         except EvsortError as e:
@@ -294,10 +306,43 @@ class MainWindow(QMainWindow):
         self.mode_box.model().item(i).setEnabled(has_frames)
         if not has_frames and self.mode_box.currentData() == "frame":
             self.mode_box.setCurrentIndex(0)
+        self._remember_preset(path, playback.width, playback.height, self.config)
         self.statusBar().showMessage(
             f"{path}: {playback.width}x{playback.height}" + (", with frames" if has_frames else "")
+            + f"; pipeline {Path(self.config).stem} ({self.preset_reason})"
         )
         return True
+
+    # presets per recording -------------------------------------------------------------------------
+    def _memory(self, key: str) -> dict:
+        try:
+            v = json.loads(str(self.settings.value(key, "{}")))
+        except ValueError:  # a hand-edited settings file: start afresh
+            return {}
+        return v if isinstance(v, dict) else {}
+
+    def _remember_preset(self, path: str, width: int, height: int, preset: str) -> None:
+        by_file = self._memory("presets/by_file")
+        by_file[str(Path(path).resolve())] = preset
+        if len(by_file) > MAX_REMEMBERED:
+            by_file = dict(list(by_file.items())[-MAX_REMEMBERED:])
+        self.settings.setValue("presets/by_file", json.dumps(by_file))
+        by_sensor = self._memory("presets/by_sensor")
+        by_sensor[sensor_key(width, height)] = preset
+        self.settings.setValue("presets/by_sensor", json.dumps(by_sensor))
+
+    def _use_matching_preset(self, path: str, info) -> None:
+        """Switch to the preset that matches the recording (see :mod:`evsort.inspection.preset_choice`)."""
+        choice = choose_preset(path, info.width, info.height, info.metadata,
+                               remembered=self._memory("presets/by_file"),
+                               by_sensor=self._memory("presets/by_sensor"), last=self.config)
+        self.preset_reason = choice.reason
+        if choice.preset != self.config:
+            self._opening = True  # not a choice of the user's for the previous file
+            try:
+                self.pipeline_panel.load(choice.preset)
+            finally:
+                self._opening = False
 
     def show_error(self, title: str, message: str) -> None:
         self.statusBar().showMessage(message)
@@ -465,6 +510,9 @@ class MainWindow(QMainWindow):
     def _pipeline_replaced(self, pipeline: Pipeline, source: str) -> None:
         self.config = source
         self.settings.setValue("last_preset", source)
+        if self.path is not None and self.playback is not None and not self._opening:
+            # the user picked it for this recording: open it with this one next time
+            self._remember_preset(self.path, self.playback.width, self.playback.height, source)
         if self.player is not None:
             def swap(pb, pipeline=pipeline):
                 pb.pipeline = pipeline
