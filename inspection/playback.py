@@ -78,6 +78,7 @@ class Playback:
             self.width, self.height = int(info.width), int(info.height)
             self.path = str(info.path)
             self.has_frames = "frames" in (info.streams or [])
+            self.info = info
             self.seek_index = seek_index if seek_index is not None else SeekIndex.for_reader(reader)
         finally:
             _close(reader)
@@ -91,6 +92,7 @@ class Playback:
         self.t_display: int | None = None
         self.error: str | None = None
         self._new_samples: list[ObjectSample] = []
+        self._new_decisions: list[tuple] = []
         self._raw_window: deque = deque()  # (t_end, raw event times) of displayed packets
         #: chunks the readers delivered so far (a seek that used the index reads few)
         self.chunks_read = 0
@@ -135,7 +137,8 @@ class Playback:
         t_skip = None if t_target is None else t_target - self.accumulator.accumulation_us - WARMUP_US
         if t_skip is not None and self.t_first is not None and t_skip <= self.t_first:
             t_skip = None
-        self._results = self.runner.run(self._chunks_from(t_skip))
+        # with the reader's info, so stages see the recording's name (e.g. to find its ground truth beside it)
+        self._results = self.runner.run(_Source(self.info, self._chunks_from(t_skip)))
         self._buffer: deque = deque()
         #: Events of the buffer's first packet up to this time are on screen already (None: none).
         self._head_shown_to: int | None = None
@@ -165,6 +168,10 @@ class Playback:
             return False
         if res.samples:
             self._new_samples.extend(res.samples)
+        if res.decisions:
+            # each decision with the sample it was made on (same packet, same tracker id)
+            by_id = {smp.object_id: smp for smp in res.samples}
+            self._new_decisions.extend((by_id.get(d.object_id), d) for d in res.decisions)
         if res.raw is not None:
             self.t_processed = res.raw.t_end
             self._buffer.append(res)
@@ -288,6 +295,30 @@ class Playback:
         out, self._new_samples = self._new_samples, []
         return out
 
+    def take_decisions(self) -> list[tuple]:
+        """``(sample or None, Decision)`` pairs the classifier and sorter made since the last call."""
+        out, self._new_decisions = self._new_decisions, []
+        return out
+
+    def sorter_geometry(self) -> list[dict]:
+        """Ejection lines of the enabled sorter stages, in sensor pixels, for drawing.
+
+        One dict per stage: ``p0``, ``p1`` (line end points), ``nozzles`` (``(n, 2)``
+        nozzle centres), ``pulse_us`` (how long a valve stays open).
+        """
+        out = []
+        for step in self.pipeline.enabled_steps():
+            line = getattr(step.stage, "line", None)
+            if line is None or not hasattr(line, "p0") or not hasattr(line, "direction"):
+                continue
+            ux, uy = line.direction
+            along = line.offset_px + line.pitch_px * np.arange(line.nozzles)
+            nozzles = np.column_stack([line.p0[0] + ux * along, line.p0[1] + uy * along])
+            pulse = getattr(getattr(step.stage, "config", None), "pulse_us", 0)
+            out.append({"id": step.id, "p0": tuple(line.p0), "p1": tuple(line.p1), "nozzles": nozzles,
+                        "pulse_us": int(pulse or 0)})
+        return out
+
     def raw_events_in_window(self) -> int:
         """Raw (unfiltered) events of the displayed accumulation window."""
         if self.t_display is None:
@@ -326,6 +357,17 @@ class Playback:
         if not out:
             return None
         return np.concatenate(out)
+
+
+class _Source:
+    """A stream for the runner: the recording's info and the chunks of one run."""
+
+    def __init__(self, info, chunks: Iterator[RecordingChunk]):
+        self.info = info
+        self._chunks = chunks
+
+    def chunks(self) -> Iterator[RecordingChunk]:
+        return self._chunks
 
 
 def _close(reader) -> None:

@@ -52,6 +52,10 @@ def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None) 
     else:
         window.step()
         window.wait_frame()
+    for _ in range(200):  # after a seek the look-ahead (objects still on screen, their decisions) fills in
+        if window.playback is None or not window.playback.lookahead_missing():
+            break
+        window.wait_frame(timeout_ms=100)
     window.wait_frame(timeout_ms=300)  # let the last overlays settle
     return window.grab_png(out)
 
@@ -78,6 +82,9 @@ def register(app: typer.Typer) -> None:
         settings: Optional[Path] = typer.Option(
             None, "--settings", help="Keep settings in this ini file instead of the user's."
         ),
+        model: Optional[Path] = typer.Option(
+            None, "--model", "-m", help="Classifier model (.safetensors): classify and sort with it."
+        ),
     ):
         """The desktop program: play a recording through a pipeline, inspect and label objects."""
         from evsort.inspection.errors import ConfigError
@@ -91,7 +98,10 @@ def register(app: typer.Typer) -> None:
             # the user's current pipeline, but a headless run leaves the user's settings (layout, recent files) alone
             config = config or settings_for().value("last_preset", None)
             settings = Path(tempfile.mkdtemp(prefix="evsort-gui-")) / "settings.ini"
-        win = MainWindow(settings_for(str(settings) if settings else None), config=config)
+        if model is not None and not model.is_file():
+            raise ConfigError(f"--model {model}: no such file")
+        win = MainWindow(settings_for(str(settings) if settings else None), config=config,
+                         model=str(model) if model else None)
         if shot is not None:
             try:
                 w, h = (int(v) for v in size.lower().split("x"))

@@ -70,7 +70,7 @@ class MainWindow(QMainWindow):
         Pipeline preset name or TOML path (default: the last one used, else ``freefall``).
     """
 
-    def __init__(self, settings: QSettings | None = None, config: str | None = None):
+    def __init__(self, settings: QSettings | None = None, config: str | None = None, model: str | None = None):
         super().__init__()
         self.settings = settings or settings_for()
         self.setWindowTitle("evsort")
@@ -97,8 +97,10 @@ class MainWindow(QMainWindow):
         # an explicit config (``evsort gui FILE --config X``) is for the first file; later files get their match
         self._forced_config = config
         config = config or self.settings.value("last_preset", "freefall")
+        #: the classifier's model file every preset gets (``--model``), or None
+        self.model_path: str | None = str(model) if model else None
         try:
-            pipeline = Pipeline.load(config)
+            pipeline = self._pipeline_for(config)
             self.config = str(config)
         except EvsortError as e:
             self.statusBar().showMessage(f"pipeline {config}: {e}; using freefall")
@@ -223,6 +225,9 @@ class MainWindow(QMainWindow):
 
         tools = bar.addMenu("&Tools")
         self.menus["tools"] = tools
+        act = QAction("Load classifier &model…", self)
+        act.triggered.connect(self._model_dialog)
+        tools.addAction(act)
         act = QAction("&Hot-pixel calibration…", self)
         act.triggered.connect(self.open_calibration)
         tools.addAction(act)
@@ -340,9 +345,54 @@ class MainWindow(QMainWindow):
         if choice.preset != self.config:
             self._opening = True  # not a choice of the user's for the previous file
             try:
-                self.pipeline_panel.load(choice.preset)
+                self.use_preset(choice.preset)
             finally:
                 self._opening = False
+
+    def _pipeline_for(self, config: str) -> Pipeline:
+        """The preset or file ``config`` with the window's model in its classifier stage (sorters then on)."""
+        if self.model_path is None:
+            return Pipeline.load(config)
+        from evsort.inspection.batch import prepare_pipeline
+
+        return prepare_pipeline(config, model=self.model_path)
+
+    def use_preset(self, config: str) -> None:
+        """Replace the pipeline by a preset or file (with the window's model, when one is chosen)."""
+        if self.model_path is None:
+            self.pipeline_panel.load(config)
+            return
+        try:
+            pipe = self._pipeline_for(config)
+        except EvsortError as e:
+            self.pipeline_panel.error.setText(str(e))
+            return
+        self.pipeline_panel.pipeline = pipe
+        self.pipeline_panel.refresh()
+        self.pipeline_panel.pipeline_replaced.emit(pipe, str(config))
+
+    def load_model(self, path: str) -> bool:
+        """Use a classifier model in the current preset; its classes, method and metrics go to the status bar."""
+        try:
+            from evsort.inspection.models import read_model_file
+
+            meta = read_model_file(path, tensors=False).metadata
+        except (EvsortError, ImportError) as e:
+            self.show_error("Cannot load model", str(e))
+            return False
+        self.model_path = str(path)
+        self.use_preset(self.config)
+        acc = ((meta.get("metrics") or {}).get("test") or {}).get("accuracy")
+        self.model_info = meta
+        rep = (meta.get("input") or {}).get("representation")
+        text = f"model {Path(path).name}: {meta.get('method')} on {rep}, classes {', '.join(meta.get('classes') or [])}"
+        self.statusBar().showMessage(text + (f", test accuracy {acc:.3f}" if acc is not None else ""))
+        return True
+
+    def _model_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Load classifier model", "", "Models (*.safetensors)")
+        if path:
+            self.load_model(path)
 
     def show_error(self, title: str, message: str) -> None:
         self.statusBar().showMessage(message)
@@ -445,6 +495,8 @@ class MainWindow(QMainWindow):
             self.view.set_image(vf.image, vf.mode)
             if vf.samples:
                 self.objects_panel.add_samples(vf.samples)
+            if vf.decisions:
+                self.objects_panel.add_decisions(vf.decisions)
             self._draw_overlays(vf)
             self.timeline.set_time(vf.t_us)
             if vf.t_first is not None and self.timeline.t_first is None:
@@ -475,6 +527,22 @@ class MainWindow(QMainWindow):
         self.view.set_hot_pixels(hot)
         objs = self.objects_panel.store.at(vf.t_us) if vf.t_us is not None else []
         self.view.set_objects(objs, vf.t_us)
+        self.view.set_sorters(vf.sorters, self._firing(vf))
+
+    def _firing(self, vf: ViewFrame) -> list[tuple[int, tuple[int, ...]]]:
+        """``(sorter index, nozzles)`` whose valves are open at the displayed time."""
+        if not vf.sorters or vf.t_us is None:
+            return []
+        ids = [g["id"] for g in vf.sorters]
+        out = []
+        for o in self.objects_panel.store.objects:
+            d = o.decision
+            if d is None or d.actuate_at_us is None or not d.nozzles or d.action not in ("eject", "unsure"):
+                continue
+            k = ids.index(d.source) if d.source in ids else 0
+            if d.actuate_at_us <= vf.t_us <= d.actuate_at_us + vf.sorters[k]["pulse_us"]:
+                out.append((k, tuple(d.nozzles)))
+        return out
 
     def _on_scan_progress(self, part: dict) -> None:
         if self.scan is None and part["t_first"] is not None:

@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import QAbstractTableModel, QModelIndex, Qt, Signal
-from PySide6.QtGui import QImage, QPixmap
+from PySide6.QtGui import QColor, QImage, QPixmap
 from PySide6.QtWidgets import (
     QAbstractItemView,
+    QComboBox,
     QFileDialog,
     QHBoxLayout,
     QHeaderView,
@@ -62,6 +63,8 @@ class TrackedObject:
     n_events: int = 0
     thumb: np.ndarray | None = None
     events_dropped: bool = False
+    #: the classifier's (and sorter's) verdict, once made
+    decision: object | None = None
 
     @property
     def jump_time_us(self) -> int:
@@ -206,8 +209,21 @@ def _pixmap(rgb: np.ndarray) -> QPixmap:
     return QPixmap.fromImage(QImage(rgb.data, w, h, 3 * w, QImage.Format_RGB888).copy())
 
 
+#: colours of the sorter's actions, shared with the view's overlays
+DECISION_COLOURS = {
+    "eject": (70, 200, 255),
+    "pass": (60, 220, 90),
+    "unsure": (255, 220, 40),
+    "late": (255, 70, 70),
+    "off_bar": (200, 120, 255),
+    "no_crossing": (160, 160, 160),
+}
+ANY = "(any)"
+
+
 class ObjectTableModel(QAbstractTableModel):
-    COLUMNS = ("", "id", "label", "start [ms]", "end [ms]", "fully visible [ms]", "events", "size [px]")
+    COLUMNS = ("", "id", "label", "start [ms]", "end [ms]", "fully visible [ms]", "events", "size [px]",
+               "class", "confidence", "decision", "fires [ms]")
 
     def __init__(self, store: ObjectStore, parent=None):
         super().__init__(parent)
@@ -260,6 +276,19 @@ class ObjectTableModel(QAbstractTableModel):
                 return str(o.n_events) + (" (not in memory)" if o.events_dropped else "")
             if c == 7:
                 return f"{o.size_px[0]}×{o.size_px[1]}"
+            d = o.decision
+            if d is not None:
+                if c == 8:
+                    return d.label or "(unsure)"
+                if c == 9:
+                    return f"{d.confidence:.2f}"
+                if c == 10:
+                    return d.action or ""
+                if c == 11:
+                    return self._ms(d.actuate_at_us) if d.actuate_at_us is not None else ""
+        if role == Qt.ForegroundRole and c == 10 and o.decision is not None:
+            colour = DECISION_COLOURS.get(o.decision.action or "")
+            return QColor(*colour) if colour else None
         if role == Qt.SizeHintRole and c == 0:
             from PySide6.QtCore import QSize
 
@@ -301,6 +330,20 @@ class ObjectsPanel(QWidget):
         )
         row.addWidget(self.classes_edit, 1)
         lay.addLayout(row)
+        filters = QHBoxLayout()
+        filters.addWidget(QLabel("Show class:"))
+        self.class_filter = QComboBox()
+        self.class_filter.setObjectName("class_filter")
+        self.class_filter.addItem(ANY)
+        filters.addWidget(self.class_filter, 1)
+        filters.addWidget(QLabel("decision:"))
+        self.decision_filter = QComboBox()
+        self.decision_filter.setObjectName("decision_filter")
+        self.decision_filter.addItems([ANY, *DECISION_COLOURS])
+        filters.addWidget(self.decision_filter, 1)
+        self.class_filter.currentTextChanged.connect(lambda _: self.apply_filters())
+        self.decision_filter.currentTextChanged.connect(lambda _: self.apply_filters())
+        lay.addLayout(filters)
         self.table = QTableView()
         self.table.setObjectName("objects_table")
         self.table.setModel(self.model)
@@ -349,6 +392,8 @@ class ObjectsPanel(QWidget):
                 self.model.row_changed(self.store.objects.index(seen))
         if samples:
             self._update_summary()
+            if new and (self.class_filter.currentText() != ANY or self.decision_filter.currentText() != ANY):
+                self.apply_filters()
             if new and len(self.store) - new <= 20:  # fit the columns to the first rows, then leave them to the user
                 self.table.resizeColumnsToContents()
         return new
@@ -357,6 +402,37 @@ class ObjectsPanel(QWidget):
         self.store.clear()
         self.model.refresh()
         self._update_summary()
+
+    def add_decisions(self, pairs) -> int:
+        """Attach the classifier's decisions to their objects; return how many found their object."""
+        found = 0
+        for sample, d in pairs:
+            o = self.store.find(sample) if sample is not None else None
+            if o is None:
+                continue
+            o.decision = d
+            found += 1
+            row = self.store.objects.index(o)
+            self.model.row_changed(row)
+            if d.label and self.class_filter.findText(d.label) < 0:
+                self.class_filter.addItem(d.label)
+        if found:
+            self.apply_filters()
+        return found
+
+    def row_shown(self, o: TrackedObject) -> bool:
+        """Whether the filters let object ``o`` through."""
+        want_class, want_action = self.class_filter.currentText(), self.decision_filter.currentText()
+        d = o.decision
+        if want_class != ANY and (d is None or d.label != want_class):
+            return False
+        if want_action != ANY and (d is None or d.action != want_action):
+            return False
+        return True
+
+    def apply_filters(self) -> None:
+        for row, o in enumerate(self.store.objects):
+            self.table.setRowHidden(row, not self.row_shown(o))
 
     def _update_summary(self) -> None:
         n = len(self.store)

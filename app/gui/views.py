@@ -8,7 +8,7 @@ from PySide6.QtCore import QRectF, Qt, Signal
 from PySide6.QtGui import QColor, QPen
 from PySide6.QtWidgets import QGraphicsRectItem
 
-from .objects_panel import TrackedObject, centre_at
+from .objects_panel import DECISION_COLOURS, TrackedObject, centre_at
 
 pg.setConfigOptions(imageAxisOrder="row-major", antialias=False)
 
@@ -21,6 +21,8 @@ OVERLAYS = {
     "tracks": "Track paths",
     "velocity": "Velocity arrows",
     "ids": "Object ids",
+    "decisions": "Classes and decisions",
+    "sorter": "Ejection line and nozzles",
 }
 
 _VISIBLE = QColor(60, 220, 90)  # ROI wholly inside the sensor
@@ -48,6 +50,19 @@ class EventView(pg.GraphicsLayoutWidget):
         self._heads: list[pg.ArrowItem] = []
         self._labels: list[pg.TextItem] = []
         self._size: tuple[int, int] | None = None
+        # the sorters' ejection lines, nozzle bars and the nozzles firing now
+        self._lines: list[pg.PlotDataItem] = []
+        self.nozzle_bar = pg.ScatterPlotItem(symbol="s", size=6, pxMode=True, pen=pg.mkPen(200, 200, 200),
+                                             brush=pg.mkBrush(60, 60, 60))
+        self.nozzle_bar.setZValue(12)
+        self.box.addItem(self.nozzle_bar)
+        self.firing = pg.ScatterPlotItem(symbol="t1", size=16, pxMode=True, pen=pg.mkPen(255, 255, 255),
+                                         brush=pg.mkBrush(255, 60, 60))
+        self.firing.setZValue(13)
+        self.box.addItem(self.firing)
+        self._geometry_key = None
+        #: nozzle indices (per sorter) drawn as firing last (tests read it)
+        self.firing_nozzles: list[int] = []
         #: What was drawn last: ``(uid, x, y, fully visible)`` per object (tests read it).
         self.drawn_objects: list[tuple[int, float, float, bool]] = []
 
@@ -61,6 +76,7 @@ class EventView(pg.GraphicsLayoutWidget):
         size = (img.shape[1], img.shape[0])
         if size != self._size:
             self._size = size
+            self._geometry_key = None  # fit the ejection line in again
             self.image.setRect(QRectF(0, 0, size[0], size[1]))
             self.box.setRange(QRectF(0, 0, size[0], size[1]), padding=0.02)
 
@@ -98,7 +114,7 @@ class EventView(pg.GraphicsLayoutWidget):
         heads = self._pool(self._heads, n if self.overlays_on["velocity"] else 0, self._make_head)
         labels = self._pool(
             self._labels,
-            n if self.overlays_on["ids"] else 0,
+            n if (self.overlays_on["ids"] or self.overlays_on["decisions"]) else 0,
             lambda: pg.TextItem(color=(255, 255, 255), anchor=(0, 0), fill=(0, 0, 0, 150)),
         )
         for k, o in enumerate(objs):
@@ -127,13 +143,64 @@ class EventView(pg.GraphicsLayoutWidget):
                 # ArrowItem's 0° points left and its angle turns clockwise on screen; the view's y axis points down
                 heads[k].setStyle(angle=float(np.degrees(np.arctan2(-vy, -vx))))
                 heads[k].setVisible(bool(vx or vy))
-            if self.overlays_on["ids"]:
+            d = o.decision if self.overlays_on["decisions"] else None
+            if d is not None and self.overlays_on["rois"]:
+                # the box takes the decision's colour: late and unsure objects stand out
+                pen = QPen(QColor(*DECISION_COLOURS.get(d.action or "", (255, 255, 255))))
+                pen.setWidthF(2.0)
+                pen.setCosmetic(True)
+                rects[k].setPen(pen)
+            if self.overlays_on["ids"] or d is not None:
                 lab = labels[k]
-                lab.setText(f"#{o.uid}" + (f" {o.label}" if o.label else ""))
+                text = f"#{o.uid}" + (f" {o.label}" if o.label else "")
+                if d is not None:
+                    text += f" {d.label or '?'} {d.confidence:.2f}" + (f" {d.action}" if d.action else "")
+                    colour = QColor(*DECISION_COLOURS.get(d.action or "", (255, 255, 255)))
+                lab.setText(text)
                 lab.setColor(colour)
+            elif k < len(labels):
+                labels[k].setText("")
                 # inside the box's top-left corner, kept on the sensor when the box sticks out of it
                 w, h = self._size or (0, 0)
                 lab.setPos(min(max(x - half, 0.0), max(w - 20.0, 0.0)), min(max(y - half, 0.0), max(h - 8.0, 0.0)))
+
+    def set_sorters(self, sorters: list[dict], firing: list[tuple[int, tuple[int, ...]]]) -> None:
+        """Draw each sorter's ejection line and nozzle bar; ``firing``: ``(sorter index, nozzles)`` open now."""
+        on = self.overlays_on["sorter"]
+        lines = self._pool(self._lines, len(sorters) if on else 0,
+                           lambda: pg.PlotDataItem(pen=pg.mkPen(255, 200, 60, width=2, style=Qt.DashLine)))
+        self.firing_nozzles = []
+        if not on or not sorters:
+            self.nozzle_bar.setData([], [])
+            self.firing.setData([], [])
+            return
+        bars, fire = [], []
+        for k, g in enumerate(sorters):
+            lines[k].setData([g["p0"][0], g["p1"][0]], [g["p0"][1], g["p1"][1]])
+            bars.append(g["nozzles"])
+        for k, nozzles in firing:
+            bar = sorters[k]["nozzles"]
+            for j in nozzles:
+                if 0 <= j < len(bar):
+                    fire.append(bar[j])
+                    self.firing_nozzles.append(int(j))
+        pts = np.concatenate(bars)
+        key = (pts.shape, float(pts.sum()))
+        if key != self._geometry_key:  # the bar moves only when a sorter is edited
+            self._geometry_key = key
+            self.nozzle_bar.setData(x=pts[:, 0], y=pts[:, 1])
+            self._fit_sorters(pts)
+        f = np.asarray(fire).reshape(-1, 2)
+        self.firing.setData(x=f[:, 0], y=f[:, 1])
+
+    def _fit_sorters(self, pts: np.ndarray) -> None:
+        """Show the sensor and the ejection line (it often lies past the edge of the view)."""
+        if self._size is None:
+            return
+        w, h = self._size
+        x0, y0 = min(0.0, float(pts[:, 0].min())), min(0.0, float(pts[:, 1].min()))
+        x1, y1 = max(float(w), float(pts[:, 0].max())), max(float(h), float(pts[:, 1].max()))
+        self.box.setRange(QRectF(x0, y0, x1 - x0, y1 - y0), padding=0.03)
 
     def _make_head(self) -> pg.ArrowItem:
         a = pg.ArrowItem(

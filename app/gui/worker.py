@@ -43,6 +43,10 @@ class ViewFrame:
     samples: list = field(default_factory=list)
     hot_pixels: np.ndarray | None = None
     error: str | None = None
+    #: ``(sample, Decision)`` pairs made since the previous frame
+    decisions: list = field(default_factory=list)
+    #: ejection lines and nozzle bars of the enabled sorters (:meth:`Playback.sorter_geometry`)
+    sorters: list = field(default_factory=list)
 
 
 class PlayerThread(QThread):
@@ -152,6 +156,7 @@ class PlayerThread(QThread):
             events_shown=acc.window_count(),
             events_raw=pb.raw_events_in_window(), playing=self.playing, ended=pb.ended, meters=pb.meters(),
             samples=pb.take_samples(), hot_pixels=pb.hot_pixels(), error=pb.error,
+            decisions=pb.take_decisions(), sorters=pb.sorter_geometry(),
         )
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
