@@ -158,11 +158,11 @@ class EventView(pg.GraphicsLayoutWidget):
                     colour = QColor(*DECISION_COLOURS.get(d.action or "", (255, 255, 255)))
                 lab.setText(text)
                 lab.setColor(colour)
-            elif k < len(labels):
-                labels[k].setText("")
                 # inside the box's top-left corner, kept on the sensor when the box sticks out of it
                 w, h = self._size or (0, 0)
                 lab.setPos(min(max(x - half, 0.0), max(w - 20.0, 0.0)), min(max(y - half, 0.0), max(h - 8.0, 0.0)))
+            elif k < len(labels):
+                labels[k].setText("")
 
     def set_sorters(self, sorters: list[dict], firing: list[tuple[int, tuple[int, ...]]]) -> None:
         """Draw each sorter's ejection line and nozzle bar; ``firing``: ``(sorter index, nozzles)`` open now."""
