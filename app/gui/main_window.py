@@ -228,6 +228,9 @@ class MainWindow(QMainWindow):
         act = QAction("Load classifier &model…", self)
         act.triggered.connect(self._model_dialog)
         tools.addAction(act)
+        act = QAction("&Batch classification…", self)
+        act.triggered.connect(self.open_batch)
+        tools.addAction(act)
         act = QAction("&Hot-pixel calibration…", self)
         act.triggered.connect(self.open_calibration)
         tools.addAction(act)
@@ -587,6 +590,17 @@ class MainWindow(QMainWindow):
                 pb.changed()
 
             self.player.call(swap)
+
+    def open_batch(self):
+        """The batch dialog, with this window's preset and model filled in."""
+        from .batch_dialog import BatchDialog
+
+        dlg = BatchDialog(self, preset=self.config, model=self.model_path)
+        if self.path:
+            dlg.set_inputs([self.path])
+        self.batch_dialog = dlg
+        dlg.show()
+        return dlg
 
     # calibration ------------------------------------------------------------------------------------
     def open_calibration(self) -> CalibrationWizard | None:

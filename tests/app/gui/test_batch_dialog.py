@@ -1,0 +1,69 @@
+"""The batch dialog: the demo recordings through classify's engine, results table, CSV, cancel."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from evsort.inspection.pipeline import Pipeline
+
+
+@pytest.fixture
+def sorting_config(tmp_path):
+    pipe = Pipeline.load("freefall")
+    at = next(i for i, s in enumerate(pipe.steps) if s.use == "eject")
+    pipe.insert(at, "truth_label")  # the stand-in classifier: labels from the ground truth beside the recording
+    path = tmp_path / "sorting.toml"
+    pipe.save(path)
+    return str(path)
+
+
+def _wait(qtbot, dlg, timeout=300_000):
+    qtbot.waitUntil(lambda: not dlg.running(), timeout=timeout)
+
+
+def test_a_small_batch_fills_the_table_and_exports_csv(qtbot, tmp_path, sorting_config, freefall_demo):
+    from evsort.app.gui.batch_dialog import TABLE_COLUMNS, BatchDialog
+
+    dlg = BatchDialog(preset=sorting_config)
+    qtbot.addWidget(dlg)
+    path, truth = freefall_demo
+    assert dlg.set_inputs([path, tmp_path / "missing.aedat4"]) == 2
+    assert dlg.start()
+    _wait(qtbot, dlg)
+    assert dlg.rows, dlg.status.text()
+    assert dlg.table.rowCount() == len(dlg.rows)
+    labels = {dlg.table.item(r, TABLE_COLUMNS.index("label")).text() for r in range(dlg.table.rowCount())}
+    assert labels <= {"rings_0", "rings_1", "rings_2", "rings_3"} and labels
+    assert {r["decision"] for r in dlg.rows} <= {"eject", "pass", "unsure", "late", "off_bar", "no_crossing"}
+    assert "missing.aedat4" in dlg.status.text()  # the broken input is listed, the other one completed
+    out = tmp_path / "results.csv"
+    assert dlg.export_csv(out) == len(dlg.rows)
+    with open(out, newline="") as f:
+        back = list(csv.DictReader(f))
+    assert len(back) == len(dlg.rows) and back[0]["label"] == dlg.rows[0]["label"]
+
+
+def test_cancel_stops_the_batch(qtbot, sorting_config, freefall_demo):
+    from evsort.app.gui.batch_dialog import BatchDialog
+
+    dlg = BatchDialog(preset=sorting_config)
+    qtbot.addWidget(dlg)
+    path, _ = freefall_demo
+    dlg.set_inputs([path] * 6)
+    assert dlg.start()
+    dlg.cancel()
+    _wait(qtbot, dlg)
+    assert dlg.status.text().startswith("cancelled")
+    assert len({r["recording"] for r in dlg.rows}) < 6 or not dlg.rows
+
+
+def test_a_bad_preset_is_reported_not_run(qtbot):
+    from evsort.app.gui.batch_dialog import BatchDialog
+
+    dlg = BatchDialog(preset="no_such_preset")
+    qtbot.addWidget(dlg)
+    dlg.inputs = ["x.aedat4"]
+    assert not dlg.start()
+    assert "no_such_preset" in dlg.status.text()
