@@ -228,6 +228,9 @@ class MainWindow(QMainWindow):
         act = QAction("Load classifier &model…", self)
         act.triggered.connect(self._model_dialog)
         tools.addAction(act)
+        act = QAction("&Train / evaluate…", self)
+        act.triggered.connect(self.open_training)
+        tools.addAction(act)
         act = QAction("&Batch classification…", self)
         act.triggered.connect(self.open_batch)
         tools.addAction(act)
@@ -590,6 +593,16 @@ class MainWindow(QMainWindow):
                 pb.changed()
 
             self.player.call(swap)
+
+    def open_training(self):
+        """The train/evaluate dialog; a saved model can be used here at once."""
+        from .train_dialog import TrainDialog
+
+        dlg = TrainDialog(self)
+        dlg.model_saved.connect(self.load_model)
+        self.train_dialog = dlg
+        dlg.show()
+        return dlg
 
     def open_batch(self):
         """The batch dialog, with this window's preset and model filled in."""
