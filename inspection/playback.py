@@ -107,7 +107,7 @@ class Playback:
         self.resumed_from = None
         if t_skip is not None:
             point = index.point_before(t_skip)
-            if point is not None and self.t_first is not None:
+            if point is not None and self.t_first is not None and hasattr(reader, "resume_at"):
                 reader.resume_at(point[1])
                 self.resumed_from = point
         try:

@@ -64,7 +64,8 @@ class SeekIndex:
     def for_reader(cls, reader, spacing_us: int = MIN_SPACING_US) -> "SeekIndex":
         """An index from the reader's file table when it has one, else an empty one to fill while reading."""
         index = cls(spacing_us)
-        table = reader.packet_index()
+        packet_index = getattr(reader, "packet_index", None)  # a stream that is not a Reader has no table
+        table = packet_index() if packet_index is not None else None
         if table is not None:
             index.add(*table)
             index.complete = True
@@ -88,7 +89,8 @@ class SeekIndex:
         """Add the points ``reader`` reports for ``chunk`` (nothing for readers that cannot resume)."""
         if self.complete and self.source == "table":
             return
-        pts = reader.resume_points(chunk)
+        resume_points = getattr(reader, "resume_points", None)
+        pts = resume_points(chunk) if resume_points is not None else None
         if pts is not None:
             self.add(*pts)
 

@@ -125,3 +125,19 @@ def test_seeking_back_to_the_start_needs_no_point(long_aedat4):
     pb.seek(pb.t_first + 1_000_000)
     pb.seek(pb.t_first + 1_000)
     assert pb.resumed_from is None and pb.t_display == pb.t_first + 1_000
+
+
+def test_a_stream_that_is_not_a_reader_plays_without_seek_points(long_h5):
+    class Stream:  # chunks() and info only, like a network source
+        def __init__(self):
+            self._r = open_recording(long_h5)
+            self.info = self._r.info
+
+        def chunks(self):
+            return self._r.chunks()
+
+    pipe = Pipeline.from_toml('[pipeline]\nname = "t"\npacket_us = 500\n[[stage]]\nuse = "refractory"\n')
+    pb = Playback(Stream, pipe, accumulation_us=5_000, lookahead_us=20_000)
+    assert pb.seek_index.source == "none"
+    pb.step()
+    assert pb.seek(pb.t_first + 1_000_000) == pb.t_first + 1_000_000 and pb.resumed_from is None
