@@ -136,6 +136,10 @@ BENCH: dict[str, tuple[tuple[str, ...], str]] = {
         ("evsort.app.bench.sorting_cli",),
         "Whole-pipeline figures (HATS + SVM): real-time factor, processing latency, eject-time error, memory, Dask.",
     ),
+    "e2e": (
+        ("evsort.app.bench.e2e",),
+        "Whole process read AEDAT4 -> STC k=1 -> write AEDAT4: evsort filter next to dv-processing.",
+    ),
     "gui": (
         ("evsort.app.cli.gui_cli",),
         "Event-loop stalls of the window while it plays a recording at RATE events/s (max and 95th percentile, ms).",
