@@ -7,8 +7,10 @@ hands on only once they have left the view — are known while they are still on
 screen. Packets wait in a buffer until the display reaches their end; then their
 filtered events go into a :class:`~evsort.inspection.render.FrameAccumulator`.
 
-Readers only stream forward, so a seek re-opens the recording and skips the
-chunks before the target (less a warm-up span for the stages' memory). Any
+Readers stream forward, so a seek re-opens the recording: at the latest point
+of its :class:`~evsort.inspection.seek_index.SeekIndex` before the target (a
+file table, or points gathered while reading), else at the start, and skips
+the chunks before the target (less a warm-up span for the stages' memory). Any
 change of the pipeline is followed by a seek to the displayed time: buffered
 packets were processed with the old settings, and the picture must show the
 new ones at once.
@@ -29,6 +31,7 @@ from .objects import ObjectSample
 from .pipeline import Pipeline
 from .render import FrameAccumulator
 from .runner import Runner
+from .seek_index import SeekIndex
 
 __all__ = ["Playback", "MeterSnapshot"]
 
@@ -59,10 +62,13 @@ class Playback:
         Span of the event frame.
     lookahead_us : int
         How far processing runs ahead of the display.
+    seek_index : SeekIndex, optional
+        Seek points (shared with a background reader that fills it); default: the file's table, else
+        an index filled as this playback reads.
     """
 
     def __init__(self, open_reader: Callable[[], object], pipeline: Pipeline, *, accumulation_us: int = 10_000,
-                 lookahead_us: int = 250_000):
+                 lookahead_us: int = 250_000, seek_index: SeekIndex | None = None):
         self.open_reader = open_reader
         self.pipeline = pipeline
         self.lookahead_us = int(lookahead_us)
@@ -72,25 +78,43 @@ class Playback:
             self.width, self.height = int(info.width), int(info.height)
             self.path = str(info.path)
             self.has_frames = "frames" in (info.streams or [])
+            self.info = info
+            self.seek_index = seek_index if seek_index is not None else SeekIndex.for_reader(reader)
         finally:
             _close(reader)
         self.accumulator = FrameAccumulator(self.width, self.height, accumulation_us)
         #: First event time of the recording (None until the first packet was read).
         self.t_first: int | None = None
+        if self.seek_index.source == "table" and len(self.seek_index):
+            self.t_first = self.seek_index.points()[0][0].item()  # the first event packet's start
         self._t_last_seen: int | None = None  # latest event time read so far (skipped chunks included)
         #: Displayed time: the accumulator holds what happened up to here.
         self.t_display: int | None = None
         self.error: str | None = None
         self._new_samples: list[ObjectSample] = []
+        self._new_decisions: list[tuple] = []
         self._raw_window: deque = deque()  # (t_end, raw event times) of displayed packets
+        #: chunks the readers delivered so far (a seek that used the index reads few)
+        self.chunks_read = 0
+        self.resumed_from: tuple[int, int] | None = None
         self.restart(None)
 
     # running -----------------------------------------------------------------------
     def _chunks_from(self, t_skip: int | None) -> Iterator[RecordingChunk]:
         reader = self.open_reader()
+        index = self.seek_index
+        # the seek point this run started from (None: the start); tests and benches read it
+        self.resumed_from = None
+        if t_skip is not None:
+            point = index.point_before(t_skip)
+            if point is not None and self.t_first is not None and hasattr(reader, "resume_at"):
+                reader.resume_at(point[1])
+                self.resumed_from = point
         try:
             for chunk in reader.chunks():
                 ev = chunk.events
+                index.add_from_chunk(reader, chunk)
+                self.chunks_read += 1
                 if self.t_first is None and len(ev):
                     self.t_first = int(ev.t[0])
                 if len(ev):
@@ -113,7 +137,8 @@ class Playback:
         t_skip = None if t_target is None else t_target - self.accumulator.accumulation_us - WARMUP_US
         if t_skip is not None and self.t_first is not None and t_skip <= self.t_first:
             t_skip = None
-        self._results = self.runner.run(self._chunks_from(t_skip))
+        # with the reader's info, so stages see the recording's name (e.g. to find its ground truth beside it)
+        self._results = self.runner.run(_Source(self.info, self._chunks_from(t_skip)))
         self._buffer: deque = deque()
         #: Events of the buffer's first packet up to this time are on screen already (None: none).
         self._head_shown_to: int | None = None
@@ -143,6 +168,10 @@ class Playback:
             return False
         if res.samples:
             self._new_samples.extend(res.samples)
+        if res.decisions:
+            # each decision with the sample it was made on (same packet, same tracker id)
+            by_id = {smp.object_id: smp for smp in res.samples}
+            self._new_decisions.extend((by_id.get(d.object_id), d) for d in res.decisions)
         if res.raw is not None:
             self.t_processed = res.raw.t_end
             self._buffer.append(res)
@@ -202,18 +231,40 @@ class Playback:
             return self.t_display
         return self.advance_to(self._buffer[0].raw.t_end - 1)
 
-    def seek(self, t_us: int) -> int | None:
-        """Jump to ``t_us`` (backwards or forwards) and show it."""
+    def seek(self, t_us: int, *, lookahead: bool = True) -> int | None:
+        """Jump to ``t_us`` (backwards or forwards) and show it.
+
+        With ``lookahead=False`` processing stops as soon as the target can be
+        shown (a responsive seek); :meth:`fill_lookahead` catches up later.
+        """
         t_us = int(t_us)
         if self.t_display is not None and self.t_processed is not None and self.t_display <= t_us <= self.t_processed:
             return self.advance_to(t_us)  # already processed ahead: keep going
         self.restart(t_us)
-        t = self.advance_to(t_us)
-        if self.exhausted and self.t_processed is None and self._t_last_seen is not None and t_us > self._t_last_seen:
-            # past the end: everything was skipped; show the recording's last moment instead
-            self.restart(self._t_last_seen)
-            t = self.advance_to(self._t_last_seen)
+        ahead = self.lookahead_us
+        if not lookahead:
+            self.lookahead_us = 1
+        try:
+            t = self.advance_to(t_us)
+            if (self.exhausted and self.t_processed is None and self._t_last_seen is not None
+                    and t_us > self._t_last_seen):
+                # past the end: everything was skipped; show the recording's last moment instead
+                self.restart(self._t_last_seen)
+                t = self.advance_to(self._t_last_seen)
+        finally:
+            self.lookahead_us = ahead
         return t
+
+    def lookahead_missing(self) -> bool:
+        """Whether processing is less than the look-ahead in front of the display (after a quick seek)."""
+        if self.exhausted or self.t_display is None:
+            return False
+        return self.t_processed is None or self.t_processed < self.t_display + self.lookahead_us
+
+    def fill_lookahead(self, *, deadline_s: float | None = None) -> None:
+        """Process on to the look-ahead in front of the displayed time (the display stays)."""
+        if self.t_display is not None:
+            self.advance_to(self.t_display, deadline_s=deadline_s)
 
     def changed(self) -> None:
         """The pipeline was edited: show the displayed time again, processed with the new settings."""
@@ -242,6 +293,30 @@ class Playback:
     def take_samples(self) -> list[ObjectSample]:
         """Objects the tracker handed on since the last call."""
         out, self._new_samples = self._new_samples, []
+        return out
+
+    def take_decisions(self) -> list[tuple]:
+        """``(sample or None, Decision)`` pairs the classifier and sorter made since the last call."""
+        out, self._new_decisions = self._new_decisions, []
+        return out
+
+    def sorter_geometry(self) -> list[dict]:
+        """Ejection lines of the enabled sorter stages, in sensor pixels, for drawing.
+
+        One dict per stage: ``p0``, ``p1`` (line end points), ``nozzles`` (``(n, 2)``
+        nozzle centres), ``pulse_us`` (how long a valve stays open).
+        """
+        out = []
+        for step in self.pipeline.enabled_steps():
+            line = getattr(step.stage, "line", None)
+            if line is None or not hasattr(line, "p0") or not hasattr(line, "direction"):
+                continue
+            ux, uy = line.direction
+            along = line.offset_px + line.pitch_px * np.arange(line.nozzles)
+            nozzles = np.column_stack([line.p0[0] + ux * along, line.p0[1] + uy * along])
+            pulse = getattr(getattr(step.stage, "config", None), "pulse_us", 0)
+            out.append({"id": step.id, "p0": tuple(line.p0), "p1": tuple(line.p1), "nozzles": nozzles,
+                        "pulse_us": int(pulse or 0)})
         return out
 
     def raw_events_in_window(self) -> int:
@@ -282,6 +357,17 @@ class Playback:
         if not out:
             return None
         return np.concatenate(out)
+
+
+class _Source:
+    """A stream for the runner: the recording's info and the chunks of one run."""
+
+    def __init__(self, info, chunks: Iterator[RecordingChunk]):
+        self.info = info
+        self._chunks = chunks
+
+    def chunks(self) -> Iterator[RecordingChunk]:
+        return self._chunks
 
 
 def _close(reader) -> None:

@@ -52,6 +52,10 @@ def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None) 
     else:
         window.step()
         window.wait_frame()
+    for _ in range(200):  # after a seek the look-ahead (objects still on screen, their decisions) fills in
+        if window.playback is None or not window.playback.lookahead_missing():
+            break
+        window.wait_frame(timeout_ms=100)
     window.wait_frame(timeout_ms=300)  # let the last overlays settle
     return window.grab_png(out)
 
@@ -78,6 +82,9 @@ def register(app: typer.Typer) -> None:
         settings: Optional[Path] = typer.Option(
             None, "--settings", help="Keep settings in this ini file instead of the user's."
         ),
+        model: Optional[Path] = typer.Option(
+            None, "--model", "-m", help="Classifier model (.safetensors): classify and sort with it."
+        ),
     ):
         """The desktop program: play a recording through a pipeline, inspect and label objects."""
         from evsort.inspection.errors import ConfigError
@@ -91,7 +98,10 @@ def register(app: typer.Typer) -> None:
             # the user's current pipeline, but a headless run leaves the user's settings (layout, recent files) alone
             config = config or settings_for().value("last_preset", None)
             settings = Path(tempfile.mkdtemp(prefix="evsort-gui-")) / "settings.ini"
-        win = MainWindow(settings_for(str(settings) if settings else None), config=config)
+        if model is not None and not model.is_file():
+            raise ConfigError(f"--model {model}: no such file")
+        win = MainWindow(settings_for(str(settings) if settings else None), config=config,
+                         model=str(model) if model else None)
         if shot is not None:
             try:
                 w, h = (int(v) for v in size.lower().split("x"))
@@ -156,6 +166,12 @@ def register(app: typer.Typer) -> None:
         config: str = typer.Option("freefall", "--config", "-c", help="Pipeline preset name or TOML file."),
         size: str = typer.Option("640x480", "--sensor", help="Sensor size WxH of the synthetic recording."),
         json_out: bool = typer.Option(False, "--json", help="Print JSON rows."),
+        seek_hours: float = typer.Option(
+            1.0, "--seek-hours", min=0.0, help="Length of the recording the seek row jumps around in (0: no seek row)."
+        ),
+        seek_rate: float = typer.Option(
+            10_000.0, "--seek-rate", min=1.0, help="Event rate of that long recording (events/s)."
+        ),
     ):
         """Event-loop stalls of the window while it plays a recording at RATE events/s (max and 95th percentile, ms)."""
         from evsort.inspection.synthetic_recording import write_synthetic
@@ -188,4 +204,48 @@ def register(app: typer.Typer) -> None:
                 if k not in ("wall_s", "events_processed")
             },
         )
-        emit([row], json_out, title="GUI responsiveness")
+        rows = [row]
+        if seek_hours > 0:
+            rows.append(_seek_row(tmp, seek_hours, seek_rate, config))
+        emit(rows, json_out, title="GUI responsiveness")
+
+
+def _long_recording(path: Path, hours: float, rate: float) -> Path:
+    """An AEDAT4 recording of ``hours`` of uniform noise at ``rate`` (written in 1M-event chunks)."""
+    from evsort.inspection.io.aedat4.writer import Aedat4Writer
+    from evsort.inspection.synthetic_recording import synthetic_chunks
+
+    n = int(hours * 3600 * rate)
+    with Aedat4Writer(path, 346, 260) as w:
+        for ev in synthetic_chunks(n, 346, 260, rate_hz=rate, chunk_events=1 << 20):
+            w.write(ev)
+    return path
+
+
+def _seek_row(tmp: Path, hours: float, rate: float, config: str):
+    """Seeks anywhere in a long recording: the time from the request to the frame that shows the target."""
+    import time
+
+    from ..bench.rows import BenchRow
+    from ..gui.main_window import MainWindow, settings_for
+    from ..gui.stall_bench import measure_seeks
+
+    t0 = time.perf_counter()
+    path = _long_recording(tmp / "long.aedat4", hours, rate)
+    write_s = time.perf_counter() - t0
+    win = MainWindow(settings_for(str(tmp / "settings-seek.ini")), config=config)
+    win.resize(1400, 900)
+    win.show()
+    try:
+        r = measure_seeks(win, path)
+    finally:
+        win.close()
+        path.unlink(missing_ok=True)
+    r["write_s"] = write_s
+    return BenchRow(
+        f"gui seek in {hours:g} h at {rate / 1e3:g} kev/s ({config})",
+        "evsort gui",
+        0,  # not a throughput row: the figures are the seek times
+        r["seek_max_ms"] / 1e3,
+        extra={k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()},
+    )

@@ -7,6 +7,7 @@ theirs the same way without touching the player.
 
 from __future__ import annotations
 
+import json
 import time
 from collections import deque
 from pathlib import Path
@@ -32,6 +33,7 @@ from evsort.inspection.errors import EvsortError
 from evsort.inspection.io import open_recording
 from evsort.inspection.pipeline import Pipeline
 from evsort.inspection.playback import Playback
+from evsort.inspection.preset_choice import choose_preset, sensor_key
 
 from .calibration_wizard import CalibrationWizard
 from .objects_panel import ObjectsPanel
@@ -44,6 +46,8 @@ from .worker import MAX_SPEED, MIN_SPEED, PlayerThread, ScanThread, ViewFrame
 __all__ = ["MainWindow", "settings_for"]
 
 MAX_RECENT = 10
+#: files whose preset the window remembers (the oldest are forgotten)
+MAX_REMEMBERED = 500
 VIEW_LABELS = {"events": "Event frame", "time_surface": "Time surface", "recency": "Recency", "frame": "DAVIS frame"}
 SEEK_STEP_US = 100_000
 
@@ -66,7 +70,7 @@ class MainWindow(QMainWindow):
         Pipeline preset name or TOML path (default: the last one used, else ``freefall``).
     """
 
-    def __init__(self, settings: QSettings | None = None, config: str | None = None):
+    def __init__(self, settings: QSettings | None = None, config: str | None = None, model: str | None = None):
         super().__init__()
         self.settings = settings or settings_for()
         self.setWindowTitle("evsort")
@@ -87,10 +91,16 @@ class MainWindow(QMainWindow):
         self._preview_mask = None
         self._shown_error: str | None = None
         self.last_error: str | None = None
+        self._opening = False
+        self.preset_reason = "given" if config else "the last one used"
 
+        # an explicit config (``evsort gui FILE --config X``) is for the first file; later files get their match
+        self._forced_config = config
         config = config or self.settings.value("last_preset", "freefall")
+        #: the classifier's model file every preset gets (``--model``), or None
+        self.model_path: str | None = str(model) if model else None
         try:
-            pipeline = Pipeline.load(config)
+            pipeline = self._pipeline_for(config)
             self.config = str(config)
         except EvsortError as e:
             self.statusBar().showMessage(f"pipeline {config}: {e}; using freefall")
@@ -215,6 +225,15 @@ class MainWindow(QMainWindow):
 
         tools = bar.addMenu("&Tools")
         self.menus["tools"] = tools
+        act = QAction("Load classifier &model…", self)
+        act.triggered.connect(self._model_dialog)
+        tools.addAction(act)
+        act = QAction("&Train / evaluate…", self)
+        act.triggered.connect(self.open_training)
+        tools.addAction(act)
+        act = QAction("&Batch classification…", self)
+        act.triggered.connect(self.open_batch)
+        tools.addAction(act)
         act = QAction("&Hot-pixel calibration…", self)
         act.triggered.connect(self.open_calibration)
         tools.addAction(act)
@@ -252,7 +271,11 @@ class MainWindow(QMainWindow):
         path = str(path)
         try:
             reader = open_recording(path)
+            info = reader.info
             reader.close()
+            forced, self._forced_config = self._forced_config, None
+            if forced is None:
+                self._use_matching_preset(path, info)
             playback = Playback(lambda: open_recording(path), self.pipeline_panel.pipeline,
                                 accumulation_us=self.accumulation.value() * 1000)
         except EvsortError as e:
@@ -283,7 +306,7 @@ class MainWindow(QMainWindow):
         self.player.edit_done.connect(self._edit_done)
         self.player.failed.connect(lambda msg: self.show_error("Processing stopped", msg))
         self.player.start()
-        self.scanner = ScanThread(lambda: open_recording(path))
+        self.scanner = ScanThread(lambda: open_recording(path), seek_index=playback.seek_index)
         self.scanner.scanned.connect(self._on_scanned)
         self.scanner.progress.connect(self._on_scan_progress)
         self.scanner.failed.connect(lambda msg: self.statusBar().showMessage(f"timeline: {msg}"))
@@ -294,10 +317,88 @@ class MainWindow(QMainWindow):
         self.mode_box.model().item(i).setEnabled(has_frames)
         if not has_frames and self.mode_box.currentData() == "frame":
             self.mode_box.setCurrentIndex(0)
+        self._remember_preset(path, playback.width, playback.height, self.config)
         self.statusBar().showMessage(
             f"{path}: {playback.width}x{playback.height}" + (", with frames" if has_frames else "")
+            + f"; pipeline {Path(self.config).stem} ({self.preset_reason})"
         )
         return True
+
+    # presets per recording -------------------------------------------------------------------------
+    def _memory(self, key: str) -> dict:
+        try:
+            v = json.loads(str(self.settings.value(key, "{}")))
+        except ValueError:  # a hand-edited settings file: start afresh
+            return {}
+        return v if isinstance(v, dict) else {}
+
+    def _remember_preset(self, path: str, width: int, height: int, preset: str) -> None:
+        by_file = self._memory("presets/by_file")
+        by_file[str(Path(path).resolve())] = preset
+        if len(by_file) > MAX_REMEMBERED:
+            by_file = dict(list(by_file.items())[-MAX_REMEMBERED:])
+        self.settings.setValue("presets/by_file", json.dumps(by_file))
+        by_sensor = self._memory("presets/by_sensor")
+        by_sensor[sensor_key(width, height)] = preset
+        self.settings.setValue("presets/by_sensor", json.dumps(by_sensor))
+
+    def _use_matching_preset(self, path: str, info) -> None:
+        """Switch to the preset that matches the recording (see :mod:`evsort.inspection.preset_choice`)."""
+        choice = choose_preset(path, info.width, info.height, info.metadata,
+                               remembered=self._memory("presets/by_file"),
+                               by_sensor=self._memory("presets/by_sensor"), last=self.config)
+        self.preset_reason = choice.reason
+        if choice.preset != self.config:
+            self._opening = True  # not a choice of the user's for the previous file
+            try:
+                self.use_preset(choice.preset)
+            finally:
+                self._opening = False
+
+    def _pipeline_for(self, config: str) -> Pipeline:
+        """The preset or file ``config`` with the window's model in its classifier stage (sorters then on)."""
+        if self.model_path is None:
+            return Pipeline.load(config)
+        from evsort.inspection.batch import prepare_pipeline
+
+        return prepare_pipeline(config, model=self.model_path)
+
+    def use_preset(self, config: str) -> None:
+        """Replace the pipeline by a preset or file (with the window's model, when one is chosen)."""
+        if self.model_path is None:
+            self.pipeline_panel.load(config)
+            return
+        try:
+            pipe = self._pipeline_for(config)
+        except EvsortError as e:
+            self.pipeline_panel.error.setText(str(e))
+            return
+        self.pipeline_panel.pipeline = pipe
+        self.pipeline_panel.refresh()
+        self.pipeline_panel.pipeline_replaced.emit(pipe, str(config))
+
+    def load_model(self, path: str) -> bool:
+        """Use a classifier model in the current preset; its classes, method and metrics go to the status bar."""
+        try:
+            from evsort.inspection.models import read_model_file
+
+            meta = read_model_file(path, tensors=False).metadata
+        except (EvsortError, ImportError) as e:
+            self.show_error("Cannot load model", str(e))
+            return False
+        self.model_path = str(path)
+        self.use_preset(self.config)
+        acc = ((meta.get("metrics") or {}).get("test") or {}).get("accuracy")
+        self.model_info = meta
+        rep = (meta.get("input") or {}).get("representation")
+        text = f"model {Path(path).name}: {meta.get('method')} on {rep}, classes {', '.join(meta.get('classes') or [])}"
+        self.statusBar().showMessage(text + (f", test accuracy {acc:.3f}" if acc is not None else ""))
+        return True
+
+    def _model_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Load classifier model", "", "Models (*.safetensors)")
+        if path:
+            self.load_model(path)
 
     def show_error(self, title: str, message: str) -> None:
         self.statusBar().showMessage(message)
@@ -400,6 +501,8 @@ class MainWindow(QMainWindow):
             self.view.set_image(vf.image, vf.mode)
             if vf.samples:
                 self.objects_panel.add_samples(vf.samples)
+            if vf.decisions:
+                self.objects_panel.add_decisions(vf.decisions)
             self._draw_overlays(vf)
             self.timeline.set_time(vf.t_us)
             if vf.t_first is not None and self.timeline.t_first is None:
@@ -430,6 +533,22 @@ class MainWindow(QMainWindow):
         self.view.set_hot_pixels(hot)
         objs = self.objects_panel.store.at(vf.t_us) if vf.t_us is not None else []
         self.view.set_objects(objs, vf.t_us)
+        self.view.set_sorters(vf.sorters, self._firing(vf))
+
+    def _firing(self, vf: ViewFrame) -> list[tuple[int, tuple[int, ...]]]:
+        """``(sorter index, nozzles)`` whose valves are open at the displayed time."""
+        if not vf.sorters or vf.t_us is None:
+            return []
+        ids = [g["id"] for g in vf.sorters]
+        out = []
+        for o in self.objects_panel.store.objects:
+            d = o.decision
+            if d is None or d.actuate_at_us is None or not d.nozzles or d.action not in ("eject", "unsure"):
+                continue
+            k = ids.index(d.source) if d.source in ids else 0
+            if d.actuate_at_us <= vf.t_us <= d.actuate_at_us + vf.sorters[k]["pulse_us"]:
+                out.append((k, tuple(d.nozzles)))
+        return out
 
     def _on_scan_progress(self, part: dict) -> None:
         if self.scan is None and part["t_first"] is not None:
@@ -465,12 +584,36 @@ class MainWindow(QMainWindow):
     def _pipeline_replaced(self, pipeline: Pipeline, source: str) -> None:
         self.config = source
         self.settings.setValue("last_preset", source)
+        if self.path is not None and self.playback is not None and not self._opening:
+            # the user picked it for this recording: open it with this one next time
+            self._remember_preset(self.path, self.playback.width, self.playback.height, source)
         if self.player is not None:
             def swap(pb, pipeline=pipeline):
                 pb.pipeline = pipeline
                 pb.changed()
 
             self.player.call(swap)
+
+    def open_training(self):
+        """The train/evaluate dialog; a saved model can be used here at once."""
+        from .train_dialog import TrainDialog
+
+        dlg = TrainDialog(self)
+        dlg.model_saved.connect(self.load_model)
+        self.train_dialog = dlg
+        dlg.show()
+        return dlg
+
+    def open_batch(self):
+        """The batch dialog, with this window's preset and model filled in."""
+        from .batch_dialog import BatchDialog
+
+        dlg = BatchDialog(self, preset=self.config, model=self.model_path)
+        if self.path:
+            dlg.set_inputs([self.path])
+        self.batch_dialog = dlg
+        dlg.show()
+        return dlg
 
     # calibration ------------------------------------------------------------------------------------
     def open_calibration(self) -> CalibrationWizard | None:

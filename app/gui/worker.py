@@ -43,6 +43,10 @@ class ViewFrame:
     samples: list = field(default_factory=list)
     hot_pixels: np.ndarray | None = None
     error: str | None = None
+    #: ``(sample, Decision)`` pairs made since the previous frame
+    decisions: list = field(default_factory=list)
+    #: ejection lines and nozzle bars of the enabled sorters (:meth:`Playback.sorter_geometry`)
+    sorters: list = field(default_factory=list)
 
 
 class PlayerThread(QThread):
@@ -121,7 +125,8 @@ class PlayerThread(QThread):
             self.playing = False
             pb.step()
         elif name == "seek":
-            pb.seek(args[0])
+            # show the target first; the look-ahead (objects still on screen) follows between commands
+            pb.seek(args[0], lookahead=False)
             self._last_wall = time.perf_counter()
         elif name == "speed":
             self.speed = min(MAX_SPEED, max(MIN_SPEED, args[0]))
@@ -151,6 +156,7 @@ class PlayerThread(QThread):
             events_shown=acc.window_count(),
             events_raw=pb.raw_events_in_window(), playing=self.playing, ended=pb.ended, meters=pb.meters(),
             samples=pb.take_samples(), hot_pixels=pb.hot_pixels(), error=pb.error,
+            decisions=pb.take_decisions(), sorters=pb.sorter_geometry(),
         )
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
@@ -172,6 +178,10 @@ class PlayerThread(QThread):
                     pass
                 if self._stop:
                     break
+                if not self.playing and pb.lookahead_missing() and self._drawn.is_set() and not self._dirty:
+                    # after a quick seek: catch up on the look-ahead in slices, so commands are not held up
+                    pb.fill_lookahead(deadline_s=time.perf_counter() + 0.02)
+                    self._dirty = True
                 if self.playing:
                     now = time.perf_counter()
                     dt = now - self._last_wall
@@ -207,10 +217,12 @@ class ScanThread(QThread):
 
     PROGRESS_S = 1.0
 
-    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None):
+    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None, seek_index=None):
         super().__init__(parent)
         self.open_reader = open_reader
         self.bin_us = int(bin_us)
+        #: the player's seek points, filled here for formats without a table (one read serves both)
+        self.seek_index = seek_index
         self._stop = False
 
     def stop(self) -> None:
@@ -228,6 +240,8 @@ class ScanThread(QThread):
                 for chunk in reader.chunks():
                     if self._stop:
                         return
+                    if self.seek_index is not None:
+                        self.seek_index.add_from_chunk(reader, chunk)
                     if chunk.frames is not None:
                         frames += len(chunk.frames)
                     ev = chunk.events
@@ -259,6 +273,8 @@ class ScanThread(QThread):
                 close = getattr(reader, "close", None)
                 if close:
                     close()
+            if self.seek_index is not None:
+                self.seek_index.complete = True
             self.scanned.emit(
                 dict(t_first=t_first, t_last=t_last, bin_us=self.bin_us, counts=counts, events=total, frames=frames)
             )

@@ -30,6 +30,7 @@ from ._flatbuffers import FlatbufferError
 from ._pending import PendingChunk
 from ._prefetch import ordered_map, prefetch
 from ._schema import (
+    data_table_rows,
     data_table_totals,
     decode_frame,
     decode_imu,
@@ -49,6 +50,10 @@ _PREFETCH_MIN_BYTES = 4 << 20
 _PREFETCH_BATCH_BYTES = 1 << 20
 #: at most this many threads decompress packets (when the machine has that many spare cores)
 _MAX_DECODE_THREADS = 4
+
+
+#: events per chunk after :meth:`Aedat4Reader.resume_at`
+RESUMED_CHUNK_EVENTS = 1 << 16
 
 
 @register_reader
@@ -231,6 +236,46 @@ class Aedat4Reader(HeaderPaths, EventPaths, Reader):
             duration_us=duration,
         )
 
+    # seeking -----------------------------------------------------------------------
+    def packet_index(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Event packets' start times and header offsets from the file data table (None: no usable table)."""
+        ev = self._chosen.get("EVTS")
+        if ev is None or not self._has_table:
+            return None
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self._table_position)
+                raw = f.read(self._size - self._table_position)
+            rows = data_table_rows(self._decompress(raw))
+        except (OSError, CodecError, FlatbufferError):
+            return None  # streaming reports a broken table; seeking just goes without it
+        rows = rows[(rows[:, 1] == ev.id) & (rows[:, 2] != np.iinfo(np.int64).min)]
+        token = rows[:, 0] - 8  # the table points at the payload, past the 8-byte packet header
+        t = rows[:, 2]
+        ok = (token >= self._data_start) & (token < self._data_end)
+        if not ok.all() or np.any(np.diff(t[ok]) < 0):
+            return None  # not this file's packets in order: do not trust it
+        return t, token
+
+    def resume_points(self, chunk: RecordingChunk) -> tuple[np.ndarray, np.ndarray] | None:
+        offsets = chunk.extra.get("packet_offsets")
+        starts = chunk.extra.get("packet_starts")
+        ev = chunk.events
+        if offsets is None or starts is None or not len(offsets) or not len(ev):
+            return None
+        # a packet begun in the previous chunk is listed with start 0: its recorded time is this
+        # chunk's first, later than its true start, which keeps "all events from t on come after it" true
+        keep = starts < len(ev)
+        return ev.t[starts[keep]].astype(np.int64), offsets[keep].astype(np.int64)
+
+    def resume_at(self, token: int) -> None:
+        token = int(token)
+        if not self._data_start <= token < self._data_end:
+            raise self.error(f"seek point {token} lies outside the packets", offset=token)
+        self._data_start = token
+        # a seek wants its first events soon: in a sparse stream a full chunk would span minutes
+        self._chunk_cap = RESUMED_CHUNK_EVENTS
+
     # streaming ---------------------------------------------------------------------
     def _open_at_packets(self):
         """The file, placed at its first packet: the handle the header was read with, when no stream took it yet."""
@@ -332,7 +377,8 @@ class Aedat4Reader(HeaderPaths, EventPaths, Reader):
     def _chunks(self) -> Iterator[RecordingChunk]:
         ev_decl = self._chosen.get("EVTS")
         ev_total = (self._table_totals or {}).get(ev_decl.id, {}).get("elements") if ev_decl is not None else 0
-        pending = PendingChunk(self._width, self._height, self._chosen.get("FRME"), ev_total, MAX_CHUNK_EVENTS)
+        cap = getattr(self, "_chunk_cap", MAX_CHUNK_EVENTS)
+        pending = PendingChunk(self._width, self._height, self._chosen.get("FRME"), ev_total, cap)
         body = self._event_body(pending)  # the fast path or the checked one (.fastpath)
         try:
             yield from body
