@@ -89,6 +89,10 @@ BENCH: dict[str, tuple[tuple[str, ...], str]] = {
         ("evsort.app.bench.tracking_cli",),
         "Tracker throughput and quality (recall, precision, centre RMS, identity switches) on simulated scenes.",
     ),
+    "memory": (
+        ("evsort.app.bench.memory_cli",),
+        "Peak memory of the commands that find objects, on a recording and on one with 10× the objects.",
+    ),
     "runner": (
         ("evsort.app.cli.pipeline_cli",),
         "Per-packet cost of the pipeline runner with no-op stages (plain, counts, --perf), and of packet cutting.",

@@ -1,0 +1,205 @@
+"""``evsort bench memory``: peak memory of the commands that find objects, on a recording and one with 10× the objects.
+
+Each command runs in a fresh interpreter (:func:`command_memory`): it runs once on
+the short recording (imports, numba kernels, caches), then the process's peak
+resident set is reset (``/proc/self/clear_refs``) and the command runs on the
+measured recording. The figure is how far the resident set's peak rose above
+its size just before that run. A command whose memory does not grow with the
+recording's length shows the same figure for 1× and 10× the objects; one that
+keeps every object's events shows ~10×.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import typer
+
+from evsort.inspection.errors import ConfigError
+
+__all__ = ["command_memory", "make_recordings", "memory_rows", "COMMANDS"]
+
+_CHILD = r"""
+import json, os, sys
+
+def status_bytes(key):
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(key):
+                return int(line.split()[1]) * 1024
+    raise OSError(key)
+
+warm, args, out = json.loads(sys.argv[1]), json.loads(sys.argv[2]), sys.argv[3]
+mode, chunk = sys.argv[4], int(sys.argv[5])
+if chunk:
+    # readers stream in chunks of at most `chunk` events, so a short recording already
+    # reaches the readers' steady state and only what the command keeps can differ
+    from evsort.inspection import io
+    from evsort.inspection.io.base import READERS
+    for cls in READERS.values():
+        kw = cls.__init__.__kwdefaults__
+        if kw and "chunk_events" in kw:
+            kw["chunk_events"] = chunk
+if mode == "gui":
+    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    from evsort.app.gui.objects_panel import fill_store_headless as run
+else:
+    from evsort.app.cli.main import main as run
+rc = run(warm)
+if rc:
+    sys.exit(f"warm-up run failed with exit code {rc}")
+with open("/proc/self/clear_refs", "w") as f:  # resets VmHWM to the current resident set
+    f.write("5")
+base = status_bytes("VmRSS:")
+rc = run(args)
+if rc:
+    sys.exit(f"measured run failed with exit code {rc}")
+peak = status_bytes("VmHWM:")
+with open(out, "w") as f:
+    json.dump({"base": base, "peak": peak, "rss_growth": max(0, peak - base)}, f)
+"""
+
+
+def command_memory(args: list[str], warm: list[str] | None = None, *, gui: bool = False, chunk_events: int = 0,
+                   timeout_s: float = 900):
+    """Run ``evsort ARGS`` in a fresh interpreter after ``evsort WARM`` once; return its memory (bytes).
+
+    Returns a dict with ``base`` (resident set before the measured run), ``peak``
+    (its high-water mark during the run) and ``rss_growth`` (``peak - base``).
+    ``gui=True`` runs :func:`evsort.app.gui.objects_panel.fill_store_headless` instead
+    of the CLI (``args`` are its arguments). ``chunk_events`` > 0 makes the readers that
+    take that option read chunks of at most that many events (their default is
+    ``MAX_CHUNK_EVENTS``, 1 Mi events: a recording shorter than that is one chunk, so
+    its chunk, and the memory, grows with its length up to there). Linux only (``/proc``).
+    """
+    if not Path("/proc/self/clear_refs").exists():
+        raise ConfigError("memory measurement needs Linux's /proc/self/clear_refs")
+    with tempfile.TemporaryDirectory(prefix="evsort-mem-") as tmp:
+        out = Path(tmp) / "mem.json"
+        cmd = [sys.executable, "-c", _CHILD, json.dumps(list(warm or args)), json.dumps(list(args)), str(out)]
+        cmd += ["gui" if gui else "cli", str(int(chunk_events))]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+        if res.returncode != 0 or not out.exists():
+            tail = (res.stderr.strip() or res.stdout.strip()).splitlines()
+            raise RuntimeError(tail[-1] if tail else f"exit code {res.returncode}")
+        return json.loads(out.read_text())
+
+
+def make_recordings(folder: Path, objects: int, *, scene: str = "freefall", width: int = 128, height: int = 96,
+                    seed: int = 1) -> tuple[Path, Path]:
+    """``evsort simulate`` a recording of ``objects`` and one of ``10 × objects`` (no frames, little noise)."""
+    from evsort.app.cli.main import main
+
+    out = []
+    for k, n in ((1, objects), (10, 10 * objects)):
+        path = folder / f"{scene}_{n}.h5"
+        if not path.exists():
+            rc = main(["simulate", "-s", scene, "-n", str(n), "--seed", str(seed + k), "-o", str(path), "--no-frames",
+                       "-q", "--noise-hz", "0.05", "--hot-pixels", "0", "--width", str(width),
+                       "--height", str(height), "--json"])
+            if rc:
+                raise RuntimeError(f"evsort simulate failed with exit code {rc}")
+        out.append(path)
+    return out[0], out[1]
+
+
+def _truth(path: Path) -> Path:
+    return path.with_name(path.name.split(".")[0] + ".truth.json")
+
+
+def _track(rec: Path, tmp: Path, config: str) -> list[str]:
+    return ["track", str(rec), "-c", config, "--truth", str(_truth(rec)), "-o", str(tmp / "tracks.jsonl"), "--json"]
+
+
+def _extract(rec: Path, tmp: Path, config: str) -> list[str]:
+    return ["dataset", "extract", str(rec), "-c", config, "--truth", str(_truth(rec)), "-o", str(tmp / "objects.h5")]
+
+
+def _view(rec: Path, tmp: Path, config: str) -> list[str]:
+    return ["view", str(rec), "-c", config, "--rerun", "--save", str(tmp / "run.rrd")]
+
+
+def _gui(rec: Path, tmp: Path, config: str) -> list[str]:
+    return [str(rec), config]
+
+
+#: The measured commands: name -> (arguments for a recording, scratch folder and config; runs the GUI's store).
+COMMANDS = {
+    "track": (_track, False),
+    "dataset extract": (_extract, False),
+    "view --rerun": (_view, False),
+    "gui objects": (_gui, True),
+}
+
+
+#: Reader chunk size of the measurements: well below the short recording's length.
+CHUNK_EVENTS = 1 << 15
+
+
+def measure(name: str, small: Path, big: Path, config: str = "freefall", chunk_events: int = CHUNK_EVENTS):
+    """Memory of command ``name`` (a key of :data:`COMMANDS`) on ``small`` and on ``big``: two dicts."""
+    make_args, gui = COMMANDS[name]
+    with tempfile.TemporaryDirectory(prefix="evsort-mem-") as tmp:
+        t = Path(tmp)
+        warm = make_args(small, t, config)
+        a = command_memory(make_args(small, t, config), warm, gui=gui, chunk_events=chunk_events)
+        b = command_memory(make_args(big, t, config), warm, gui=gui, chunk_events=chunk_events)
+    return a, b
+
+
+def memory_rows(folder: Path, objects: int, names=None, config: str = "freefall") -> list:
+    """One row per command: ``task = memory <command>``, peaks on 1× and 10× the objects."""
+    from .rows import BenchRow
+
+    small, big = make_recordings(folder, objects)
+    rows = []
+    for name in names or COMMANDS:
+        a, b = measure(name, small, big, config)
+        rows.append(
+            BenchRow(
+                f"memory {name}",
+                "evsort",
+                0,
+                0.0,
+                extra={
+                    "objects": f"{objects}→{10 * objects}",
+                    "growth_1x_MiB": round(a["rss_growth"] / 2**20, 1),
+                    "growth_10x_MiB": round(b["rss_growth"] / 2**20, 1),
+                    "peak_1x_MiB": round(a["peak"] / 2**20, 1),
+                    "peak_10x_MiB": round(b["peak"] / 2**20, 1),
+                    "peak_x10": round(b["peak"] / a["peak"], 3) if a["peak"] else float("nan"),
+                },
+            )
+        )
+    return rows
+
+
+def bench_memory(
+    objects: int = typer.Option(3, "--objects", "-n", help="Objects in the shorter recording (the other has 10×)."),
+    command: list[str] = typer.Option(
+        None, "--command", help=f"Measure only these ({', '.join(COMMANDS)}); repeatable."
+    ),
+    config: str = typer.Option("freefall", "--config", "-c", help="Pipeline preset or TOML with a tracker."),
+    as_json: bool = typer.Option(False, "--json", help="Print the rows as one JSON list."),
+):
+    """Peak memory of the commands that find objects, on a recording and on one with 10× the objects."""
+    from .rows import emit
+
+    if objects <= 0:
+        raise ConfigError("--objects must be positive")
+    unknown = [c for c in command or () if c not in COMMANDS]
+    if unknown:
+        raise ConfigError(f"unknown command {unknown[0]!r} (one of: {', '.join(COMMANDS)})")
+    with tempfile.TemporaryDirectory(prefix="evsort-bench-mem-") as tmp:
+        rows = memory_rows(Path(tmp), objects, command or None, config)
+    emit(rows, as_json, title="Peak memory, 1× and 10× the objects")
+
+
+def register(app: typer.Typer) -> None:
+    from ..cli import main
+
+    main.bench_app.command("memory")(bench_memory)
