@@ -91,7 +91,12 @@ def command_memory(args: list[str], warm: list[str] | None = None, *, gui: bool 
 
 def make_recordings(folder: Path, objects: int, *, scene: str = "freefall", width: int = 128, height: int = 96,
                     seed: int = 1) -> tuple[Path, Path]:
-    """``evsort simulate`` a recording of ``objects`` and one of ``10 × objects`` (no frames, little noise)."""
+    """``evsort simulate`` a recording of ``objects`` and one of ``10 × objects`` (no frames, little noise).
+
+    Objects follow each other at a fixed gap long enough that no two are in view at
+    once: how many objects live together is then the same in both recordings, and so
+    is the tracker's working state; only what a command keeps of finished objects differs.
+    """
     from evsort.app.cli.main import main
 
     out = []
@@ -100,7 +105,7 @@ def make_recordings(folder: Path, objects: int, *, scene: str = "freefall", widt
         if not path.exists():
             rc = main(["simulate", "-s", scene, "-n", str(n), "--seed", str(seed + k), "-o", str(path), "--no-frames",
                        "-q", "--noise-hz", "0.05", "--hot-pixels", "0", "--width", str(width),
-                       "--height", str(height), "--json"])
+                       "--height", str(height), "-p", "min_gap_ms=110", "-p", "mean_gap_ms=1", "--json"])
             if rc:
                 raise RuntimeError(f"evsort simulate failed with exit code {rc}")
         out.append(path)

@@ -1,0 +1,73 @@
+"""The commands that find objects run in memory that does not grow with the number of objects.
+
+A simulated recording of 3 objects and one of 30 (``evsort simulate``, one object
+in view at a time, so the tracker's working state is the same) go through each
+command in a fresh interpreter (:func:`evsort.app.bench.memory_cli.measure`). The
+rise of the resident set's peak above its size before the measured run must stay
+within 1.1× that of the short recording plus 1 MiB; keeping every sample's events,
+as ``evsort track`` did before, rose 2.3 → 9.4 MiB here.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from evsort.app.bench.memory_cli import make_recordings, measure
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+OBJECTS = 3
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    return make_recordings(tmp_path_factory.mktemp("mem-objects"), OBJECTS)
+
+
+def _check(name, recordings):
+    small, big = recordings
+    a, b = measure(name, small, big)
+    assert b["rss_growth"] <= 1.1 * a["rss_growth"] + (1 << 20), (
+        f"{name}: peak rose {a['rss_growth'] / 2**20:.1f} MiB for {OBJECTS} objects, "
+        f"{b['rss_growth'] / 2**20:.1f} MiB for {10 * OBJECTS}"
+    )
+
+
+def test_track_memory_does_not_grow_with_objects(recordings):
+    _check("track", recordings)
+
+
+@pytest.mark.slow
+def test_dataset_extract_memory_does_not_grow_with_objects(recordings):
+    _check("dataset extract", recordings)
+
+
+@pytest.mark.slow
+def test_gui_objects_memory_does_not_grow_with_objects(recordings):
+    pytest.importorskip("PySide6")
+    _check("gui objects", recordings)
+
+
+def test_bench_memory_row(capsys, monkeypatch, tmp_path):
+    import json
+
+    from evsort.app.bench import memory_cli
+    from evsort.app.cli.main import main
+
+    calls = []
+    monkeypatch.setattr(memory_cli, "make_recordings", lambda folder, objects: (tmp_path / "a.h5", tmp_path / "b.h5"))
+
+    def fake_measure(name, small, big, config):
+        calls.append((name, small.name, big.name, config))
+        return {"base": 200 << 20, "peak": 202 << 20, "rss_growth": 2 << 20}, {
+            "base": 200 << 20, "peak": 203 << 20, "rss_growth": 3 << 20}
+
+    monkeypatch.setattr(memory_cli, "measure", fake_measure)
+    assert main(["bench", "memory", "--command", "track", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert calls == [("track", "a.h5", "b.h5", "freefall")]
+    assert row["task"] == "memory track" and row["objects"] == "3→30"
+    assert (row["peak_1x_MiB"], row["peak_10x_MiB"], row["growth_1x_MiB"], row["growth_10x_MiB"]) == (202, 203, 2, 3)
+    assert main(["bench", "memory", "--command", "nope"]) == 2
