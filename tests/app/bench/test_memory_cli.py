@@ -5,7 +5,11 @@ in view at a time, so the tracker's working state is the same) go through each
 command in a fresh interpreter (:func:`evsort.app.bench.memory_cli.measure`). The
 rise of the resident set's peak above its size before the measured run must stay
 within 1.1× that of the short recording plus 1 MiB; keeping every sample's events,
-as ``evsort track`` did before, rose 2.3 → 9.4 MiB here.
+as ``evsort track`` did before, rose 2.3 → 9.4 MiB here. Commands that write object
+data sets get 8 MiB more: HDF5 keeps a chunk cache of up to 1 MiB per data set of an
+open file (events t/x/y/p, tracks, index, ...; the output and the scratch file), which
+the 3-object recording does not fill (2.0 → 4.7 MiB for 3 → 30 objects; Python and
+numpy memory alone, as tracemalloc sees it, 3.7 → 4.5 MiB).
 """
 
 from __future__ import annotations
@@ -26,10 +30,10 @@ def recordings(tmp_path_factory):
     return make_recordings(tmp_path_factory.mktemp("mem-objects"), OBJECTS)
 
 
-def _check(name, recordings):
+def _check(name, recordings, slack_mib=1):
     small, big = recordings
     a, b = measure(name, small, big)
-    assert b["rss_growth"] <= 1.1 * a["rss_growth"] + (1 << 20), (
+    assert b["rss_growth"] <= 1.1 * a["rss_growth"] + (slack_mib << 20), (
         f"{name}: peak rose {a['rss_growth'] / 2**20:.1f} MiB for {OBJECTS} objects, "
         f"{b['rss_growth'] / 2**20:.1f} MiB for {10 * OBJECTS}"
     )
@@ -41,7 +45,7 @@ def test_track_memory_does_not_grow_with_objects(recordings):
 
 @pytest.mark.slow
 def test_dataset_extract_memory_does_not_grow_with_objects(recordings):
-    _check("dataset extract", recordings)
+    _check("dataset extract", recordings, slack_mib=1 + 8)
 
 
 @pytest.mark.slow
