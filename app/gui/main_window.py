@@ -273,6 +273,7 @@ class MainWindow(QMainWindow):
         self.timeline.t_first = None
         self.objects_panel.clear()
         self.objects_panel.source = path
+        self.objects_panel.read_back_from = (lambda: open_recording(path), lambda: self.pipeline_panel.pipeline)
         self.stats_panel.reset()
         self.scan = None
         self.setWindowTitle(f"evsort — {Path(path).name}")

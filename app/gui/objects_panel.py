@@ -28,7 +28,9 @@ from PySide6.QtWidgets import (
 )
 
 from evsort.inspection.errors import EvsortError
+from evsort.inspection.object_record import ObjectRecord
 from evsort.inspection.objects import ObjectSample
+from evsort.inspection.playback import WARMUP_US
 from evsort.inspection.render import object_image_rgb
 
 __all__ = ["TrackedObject", "ObjectStore", "ObjectTableModel", "ObjectsPanel", "centre_at"]
@@ -36,6 +38,12 @@ __all__ = ["TrackedObject", "ObjectStore", "ObjectTableModel", "ObjectsPanel", "
 #: Two samples ending this close in time (and place) are the same object seen again.
 SAME_END_US = 5_000
 THUMB_PX = 48
+#: Track rows each object's record keeps at most (overlays, recognising a returning object).
+GUI_TRACK_POINTS = 64
+#: Stream time read past an object's end when its events are read back, so the tracker ends and hands it on.
+READ_BACK_TAIL_US = 100_000
+#: Thumbnails converted to pixmaps and kept for the table at most.
+PIXMAP_CACHE = 512
 
 
 def centre_at(sample: ObjectSample, t_us: float) -> tuple[float, float, float, float]:
@@ -49,24 +57,37 @@ def centre_at(sample: ObjectSample, t_us: float) -> tuple[float, float, float, f
 
 @dataclasses.dataclass
 class TrackedObject:
-    """One object in the store: a number shown to the user, the latest sample, the label given.
+    """One object in the store: a number shown to the user, its record, the label given.
 
-    ``thumb`` is a small RGB picture of its ROI events, made when it arrives, so
-    the table keeps it after the events themselves were let go (see :class:`ObjectStore`).
+    ``record`` (an :class:`ObjectRecord`: times, spans, a bounded track) and ``thumb``
+    (a small RGB picture of its ROI events, made when it arrives) stay as long as
+    the object is listed. ``held`` is the full sample with its events while the
+    store's event budget allows (see :class:`ObjectStore`); without it, the
+    events are read back from the recording when asked (:meth:`ObjectStore.read_back`).
     """
 
     uid: int
-    sample: ObjectSample
+    record: ObjectRecord
     label: str | None = None
     size_px: tuple[int, int] = (0, 0)
     n_events: int = 0
     thumb: np.ndarray | None = None
-    events_dropped: bool = False
+    held: ObjectSample | None = None
+
+    @property
+    def sample(self) -> ObjectSample | ObjectRecord:
+        """What the overlays read (times, fully-visible span, track, ROI): the held sample, else the record."""
+        return self.held if self.held is not None else self.record
+
+    @property
+    def events_dropped(self) -> bool:
+        """Whether the object's events are not in memory (read back to export it)."""
+        return self.held is None
 
     @property
     def jump_time_us(self) -> int:
         """Where clicking the object seeks: the middle of its fully visible span (else of its life)."""
-        s = self.sample
+        s = self.record
         a, b = s.fully_visible_us if s.fully_visible_us is not None else (s.t_start_us, s.t_end_us)
         return int((a + b) // 2)
 
@@ -88,21 +109,39 @@ def thumbnail_rgb(sample: ObjectSample, px: int = THUMB_PX) -> np.ndarray:
     return np.ascontiguousarray(rgb[idx][:, idx])
 
 
+def _same_object(q, s) -> bool:
+    """Whether ``s`` (a sample or record) is a second sighting of ``q``: same end time within a few ms, same place."""
+    if abs(q.t_end_us - s.t_end_us) > SAME_END_US:
+        return False
+    t = min(q.t_end_us, s.t_end_us)
+    ax, ay, _, _ = centre_at(q, t)
+    bx, by, _, _ = centre_at(s, t)
+    return bool(np.hypot(ax - bx, ay - by) <= max(q.roi_size, s.roi_size) / 3)
+
+
 class ObjectStore:
     """The objects of one recording, in order of appearance.
+
+    Every object keeps its :class:`ObjectRecord` and thumbnail (~10 kB); the full
+    samples with their events are held only within an event budget, most recent
+    first, so memory does not grow with the recording's length beyond that.
 
     Parameters
     ----------
     max_events : int
-        Events of all stored samples kept in memory at most (~13 bytes each).
-        Beyond it the oldest *unlabelled* objects let their events go (their
-        row, track and thumbnail stay); seeking over them again brings them back.
+        Events of all held samples at most (~13 bytes each). Beyond it the oldest
+        objects let their events go (their row, record and thumbnail stay);
+        seeking over them again, or :meth:`read_back`, brings them back.
+    track_points : int
+        Track rows a record keeps at most (for the overlays and for recognising
+        an object seen again).
     """
 
-    def __init__(self, max_events: int = 20_000_000):
+    def __init__(self, max_events: int = 2_000_000, track_points: int = GUI_TRACK_POINTS):
         self.objects: list[TrackedObject] = []
         self._next = 1
         self.max_events = int(max_events)
+        self.track_points = int(track_points)
         self.held_events = 0
 
     def __len__(self) -> int:
@@ -116,61 +155,121 @@ class ObjectStore:
     def find(self, s: ObjectSample) -> TrackedObject | None:
         """The stored object ``s`` is a second sighting of, if any."""
         for o in self.objects:
-            q = o.sample
-            if abs(q.t_end_us - s.t_end_us) > SAME_END_US:
-                continue
-            t = min(q.t_end_us, s.t_end_us)
-            ax, ay, _, _ = centre_at(q, t)
-            bx, by, _, _ = centre_at(s, t)
-            if np.hypot(ax - bx, ay - by) <= max(q.roi_size, s.roi_size) / 3:
+            if _same_object(o.record, s):
                 return o
         return None
+
+    def _hold(self, o: TrackedObject, sample: ObjectSample) -> None:
+        self.held_events += sample.n_events - (len(o.held.events) if o.held is not None else 0)
+        o.held = sample
 
     def add(self, sample: ObjectSample) -> tuple[TrackedObject, bool]:
         """Add a sample, or refresh the object it is a second sighting of; (object, whether it is new)."""
         o = self.find(sample)
         if o is not None:
-            if sample.n_events >= o.n_events or o.events_dropped:  # a run from further back saw more of it
-                self.held_events += sample.n_events - len(o.sample.events)
-                o.sample = sample
+            if sample.n_events >= o.n_events or o.held is None:  # a run from further back saw more of it
+                o.record = ObjectRecord.from_sample(sample, self.track_points)
                 o.n_events = sample.n_events
                 o.size_px = _extent(sample)
                 o.thumb = thumbnail_rgb(sample)
-                o.events_dropped = False
+                self._hold(o, sample)
                 self._keep_budget(o)
             return o, False
-        o = TrackedObject(self._next, sample, sample.label, _extent(sample), sample.n_events, thumbnail_rgb(sample))
+        o = TrackedObject(self._next, ObjectRecord.from_sample(sample, self.track_points), sample.label,
+                          _extent(sample), sample.n_events, thumbnail_rgb(sample))
         self._next += 1
         self.objects.append(o)
-        self.held_events += sample.n_events
+        self._hold(o, sample)
         self._keep_budget(o)
         return o, True
 
-    def _keep_budget(self, keep: TrackedObject) -> None:
-        for o in self.objects:
-            if self.held_events <= self.max_events:
-                return
-            if o is keep or o.label or o.events_dropped:
-                continue
-            s = o.sample
-            self.held_events -= len(s.events)
-            o.sample = dataclasses.replace(s, events=s.events[:0], frames=None)
-            o.events_dropped = True
+    def _keep_budget(self, keep: TrackedObject | None) -> None:
+        # unlabelled objects go first, then labelled ones (their events can be read back for the export)
+        for labelled in (False, True):
+            for o in self.objects:
+                if self.held_events <= self.max_events:
+                    return
+                if o is keep or o.held is None or bool(o.label) != labelled:
+                    continue
+                self.held_events -= len(o.held.events)
+                o.held = None
 
     def at(self, t_us: int) -> list[TrackedObject]:
         """Objects alive at ``t_us``."""
-        return [o for o in self.objects if o.sample.t_start_us <= t_us <= o.sample.t_end_us]
+        return [o for o in self.objects if o.record.t_start_us <= t_us <= o.record.t_end_us]
 
     def labelled(self) -> list[TrackedObject]:
         return [o for o in self.objects if o.label]
 
-    def export(self, path, class_names: list[str] | None = None, *, source: str | None = None) -> int:
+    def read_back(self, objects, open_reader, pipeline) -> list[TrackedObject]:
+        """Bring back the events of ``objects`` not held, by running ``pipeline`` over their spans again.
+
+        Parameters
+        ----------
+        objects : iterable of TrackedObject
+        open_reader : callable
+            Returns a fresh reader of the recording.
+        pipeline : Pipeline
+            The stages that found the objects; a clone runs (the caller's stays untouched).
+
+        Returns
+        -------
+        list of TrackedObject
+            Those whose sample was not found again (their events stay unavailable).
+
+        Notes
+        -----
+        Objects close in time are read back in one pass from
+        ``WARMUP_US`` before the first to ``READ_BACK_TAIL_US`` after the last; the
+        samples come back one at a time and are held regardless of the budget until
+        the caller let them go (:meth:`release`), so an export holds at most its own objects.
+        """
+        from evsort.inspection.runner import Runner
+
+        todo = sorted((o for o in objects if o.held is None), key=lambda o: o.record.t_start_us)
+        groups: list[list[TrackedObject]] = []
+        group_end = 0
+        for o in todo:
+            if groups and o.record.t_start_us - WARMUP_US <= group_end + READ_BACK_TAIL_US:
+                groups[-1].append(o)
+                group_end = max(group_end, o.record.t_end_us)
+            else:
+                groups.append([o])
+                group_end = o.record.t_end_us
+        missing: list[TrackedObject] = []
+        for group in groups:
+            a = group[0].record.t_start_us - WARMUP_US
+            b = max(o.record.t_end_us for o in group) + READ_BACK_TAIL_US
+            waiting = list(group)
+            runner = Runner(pipeline.clone())
+            for res in runner.run(_chunks_between(open_reader, a, b)):
+                for s in res.samples:
+                    for o in waiting:
+                        if _same_object(o.record, s):
+                            self._hold(o, s)
+                            waiting.remove(o)
+                            break
+                if not waiting:
+                    break
+            missing.extend(waiting)
+        return missing
+
+    def release(self) -> None:
+        """Let held events go down to the budget again (after an export read some back)."""
+        self._keep_budget(None)
+
+    def export(self, path, class_names: list[str] | None = None, *, source: str | None = None,
+               read_back=None) -> int:
         """Write the labelled objects as an object data set (:class:`ObjectDatasetWriter`); return how many.
+
+        ``read_back(objects) -> missing`` brings back the events of labelled objects the
+        store let go (the objects panel passes :meth:`read_back` bound to the recording
+        and the pipeline); without it such objects are refused.
 
         Raises
         ------
         ConfigError
-            No labelled object, or labelled objects of several ROI sizes.
+            No labelled object, labelled objects whose events are gone, or several ROI sizes.
         """
         from evsort.datasets.objects_h5 import ObjectDatasetWriter
         from evsort.inspection.errors import ConfigError
@@ -178,27 +277,60 @@ class ObjectStore:
         todo = self.labelled()
         if not todo:
             raise ConfigError("no labelled object to export: select objects and press 1-9 to label them")
-        gone = [o.uid for o in todo if o.events_dropped]
-        if gone:
-            raise ConfigError(
-                f"objects {', '.join(map(str, gone[:10]))}{' ...' if len(gone) > 10 else ''} were labelled after "
-                "their events were let go (memory limit): seek over them once more, then export"
-            )
-        sizes = Counter(o.sample.roi_size for o in todo)
+        sizes = Counter(o.record.roi_size for o in todo)
         if len(sizes) > 1:
             raise ConfigError(
                 f"labelled objects have several ROI sizes ({', '.join(map(str, sizes))}); a data set holds one"
             )
-        first = todo[0].sample
-        names = list(class_names or [])
-        for o in todo:
-            if o.label not in names:
-                names.append(o.label)
-        generator = {"tool": "evsort gui", "source": source, "labelled_by": "user"}
-        with ObjectDatasetWriter(path, first.roi_size, first.sensor_size, class_names=names, generator=generator) as w:
+        try:
+            gone = [o for o in todo if o.held is None]
+            if gone and read_back is not None:
+                gone = read_back(gone)
+            if gone:
+                ids = [o.uid for o in gone]
+                raise ConfigError(
+                    f"objects {', '.join(map(str, ids[:10]))}{' ...' if len(ids) > 10 else ''} were labelled after "
+                    "their events were let go (memory limit) and could not be read back: seek over them once "
+                    "more, then export"
+                )
+            first = todo[0].record
+            names = list(class_names or [])
             for o in todo:
-                w.append(dataclasses.replace(o.sample, label=o.label, source=o.sample.source or source))
+                if o.label not in names:
+                    names.append(o.label)
+            generator = {"tool": "evsort gui", "source": source, "labelled_by": "user"}
+            with ObjectDatasetWriter(path, first.roi_size, first.sensor_size, class_names=names,
+                                     generator=generator) as w:
+                for o in todo:
+                    s = o.held
+                    w.append(dataclasses.replace(s, label=o.label, source=s.source or source))
+        finally:
+            self.release()
         return len(todo)
+
+
+def _chunks_between(open_reader, t_from: int, t_to: int):
+    """The recording's chunks from ``t_from`` to ``t_to`` (events outside cut off)."""
+    from evsort.inspection.events import RecordingChunk
+
+    reader = open_reader()
+    try:
+        for chunk in reader.chunks():
+            ev = chunk.events
+            if not len(ev):
+                continue
+            if int(ev.t[-1]) < t_from:
+                continue
+            if int(ev.t[0]) > t_to:
+                break
+            if int(ev.t[0]) < t_from or int(ev.t[-1]) > t_to:
+                chunk = RecordingChunk(ev.time_slice(t_from, t_to + 1), chunk.frames, chunk.imu, chunk.triggers,
+                                       chunk.extra)
+            yield chunk
+    finally:
+        close = getattr(reader, "close", None)
+        if close is not None:
+            close()
 
 
 def _pixmap(rgb: np.ndarray) -> QPixmap:
@@ -242,6 +374,8 @@ class ObjectTableModel(QAbstractTableModel):
             hit = self._thumbs.get(o.uid)
             if hit is None or hit[0] != key:
                 hit = (key, _pixmap(o.thumb))
+                if len(self._thumbs) >= PIXMAP_CACHE:  # the rows on screen are few: forget the oldest pixmap
+                    self._thumbs.pop(next(iter(self._thumbs)))
                 self._thumbs[o.uid] = hit
             return hit[1]
         if role == Qt.DisplayRole:
@@ -290,6 +424,9 @@ class ObjectsPanel(QWidget):
         super().__init__(parent)
         self.store = store or ObjectStore()
         self.source: str | None = None
+        #: ``(open_reader, pipeline)`` of the recording the objects come from: lets the export read
+        #: back the events of objects the store let go (set by the main window when it opens a file).
+        self.read_back_from: tuple | None = None
         self.model = ObjectTableModel(self.store)
         lay = QVBoxLayout(self)
         row = QHBoxLayout()
@@ -396,7 +533,14 @@ class ObjectsPanel(QWidget):
 
     def export(self, path) -> int | None:
         try:
-            n = self.store.export(path, self.class_names, source=self.source)
+            rb = None
+            if self.read_back_from is not None:
+                open_reader, pipeline = self.read_back_from
+
+                def rb(objs):
+                    return self.store.read_back(objs, open_reader, pipeline() if callable(pipeline) else pipeline)
+
+            n = self.store.export(path, self.class_names, source=self.source, read_back=rb)
         except EvsortError as e:
             self.message.setText(str(e))
             return None
@@ -407,3 +551,29 @@ class ObjectsPanel(QWidget):
         path, _ = QFileDialog.getSaveFileName(self, "Export labelled objects", "objects.h5", "Object data sets (*.h5)")
         if path:
             self.export(Path(path))
+
+
+def fill_store_headless(args: list[str]) -> int:
+    """Run pipeline ``args[1]`` over recording ``args[0]`` into an :class:`ObjectsPanel` off screen; return 0.
+
+    What the window does with the objects of a whole recording played through,
+    without the player: for ``evsort bench memory`` (``QT_QPA_PLATFORM=offscreen``).
+    """
+    from PySide6.QtWidgets import QApplication
+
+    from evsort.inspection.io import open_recording
+    from evsort.inspection.pipeline import Pipeline
+    from evsort.inspection.runner import Runner
+
+    path, config = args
+    app = QApplication.instance() or QApplication([])
+    panel = ObjectsPanel()
+    runner = Runner(Pipeline.load(config))
+    with open_recording(path) as reader:
+        for res in runner.run(reader):
+            if res.samples:
+                panel.add_samples(res.samples)
+                for row in range(len(panel.store)):  # the table paints every row's thumbnail
+                    panel.model.data(panel.model.index(row, 0), Qt.DecorationRole)
+    app.processEvents()
+    return 0

@@ -109,7 +109,7 @@ def test_store_lets_old_unlabelled_events_go_beyond_its_budget():
         track = np.array([[t[0], 50.0 + i * 30, 50, 0, 0], [t[-1], 50.0 + i * 30, 60, 0, 0]])
         return ObjectSample(i, 20, ev, int(t[0]), int(t[-1]), track, sensor_size=(346, 260))
 
-    store = ObjectStore(max_events=2500)
+    store = ObjectStore(max_events=2500, track_points=64)
     store.add(sample(0))
     store.objects[0].label = "keep"
     for i in (1, 2, 3):
@@ -118,5 +118,44 @@ def test_store_lets_old_unlabelled_events_go_beyond_its_budget():
     dropped = [o.uid for o in store.objects if o.events_dropped]
     assert dropped == [2, 3] and not store.objects[0].events_dropped  # oldest unlabelled first; labels kept
     assert store.objects[1].n_events == 1000 and store.objects[1].thumb.any()  # row and thumbnail stay
+    assert store.objects[1].sample is store.objects[1].record  # the overlays read the record
     o, new = store.add(sample(1))  # seen again (a seek): its events come back
-    assert not new and not o.events_dropped and len(o.sample.events) == 1000
+    assert not new and not o.events_dropped and len(o.sample.events) == 1000 and o.held is o.sample
+    # past the budget with only labelled objects left to drop, labelled ones go too (they can be read back)
+    store.objects[1].label = "keep"
+    store.objects[2].label = "keep"
+    store.add(sample(4))
+    assert store.held_events <= 2500 and store.objects[0].events_dropped
+
+
+def test_export_reads_back_the_events_the_store_let_go(freefall_demo, tmp_path):
+    from evsort.app.gui.objects_panel import ObjectStore
+    from evsort.datasets.objects_h5 import ObjectDataset
+    from evsort.inspection.errors import ConfigError
+    from evsort.inspection.io import open_recording
+    from evsort.inspection.pipeline import Pipeline
+    from evsort.inspection.runner import Runner
+
+    path, _ = freefall_demo
+    pipe = Pipeline.load("freefall")
+    store = ObjectStore(max_events=0)  # holds the newest object's events only: rows, records and thumbnails
+    first = {}
+    for res in Runner(pipe).run(open_recording(path)):
+        for s in res.samples:
+            o, _ = store.add(s)
+            first[o.uid] = s.n_events
+    newest = store.objects[-1]
+    assert len(store) >= 6 and store.held_events == newest.n_events
+    assert all(o.events_dropped for o in store.objects[:-1])
+    store.objects[1].label = "a"
+    store.objects[4].label = "b"
+    with pytest.raises(ConfigError, match="could not be read back"):
+        store.export(tmp_path / "no.h5")  # no recording to read back from
+    out = tmp_path / "objects.h5"
+    assert store.export(out, read_back=lambda objs: store.read_back(objs, lambda: open_recording(path), pipe)) == 2
+    ds = ObjectDataset(out)
+    assert ds.class_names == ["a", "b"] and len(ds) == 2
+    for s, o in zip(ds, (store.objects[1], store.objects[4])):
+        assert abs(s.n_events - first[o.uid]) <= 0.02 * first[o.uid]  # the tracker starts a warm-up before it
+        assert abs(s.t_end_us - o.record.t_end_us) <= 5000
+    assert store.held_events == 0  # let go again after the export, down to the budget
