@@ -128,8 +128,13 @@ def _view(rec: Path, tmp: Path, config: str) -> list[str]:
     return ["view", str(rec), "-c", config, "--rerun", "--save", str(tmp / "run.rrd")]
 
 
+#: The GUI store's event budget in the measurement: below the short recording's events, so that both runs
+#: fill it (the budget is a fixed amount, 2 Mi events by default; what is measured is what grows beyond it).
+GUI_BUDGET_EVENTS = 20_000
+
+
 def _gui(rec: Path, tmp: Path, config: str) -> list[str]:
-    return [str(rec), config]
+    return [str(rec), config, str(GUI_BUDGET_EVENTS)]
 
 
 #: The measured commands: name -> (arguments for a recording, scratch folder and config; runs the GUI's store).

@@ -558,6 +558,7 @@ def fill_store_headless(args: list[str]) -> int:
 
     What the window does with the objects of a whole recording played through,
     without the player: for ``evsort bench memory`` (``QT_QPA_PLATFORM=offscreen``).
+    ``args[2]``, when given, is the store's event budget (``max_events``).
     """
     from PySide6.QtWidgets import QApplication
 
@@ -565,9 +566,9 @@ def fill_store_headless(args: list[str]) -> int:
     from evsort.inspection.pipeline import Pipeline
     from evsort.inspection.runner import Runner
 
-    path, config = args
+    path, config = args[:2]
     app = QApplication.instance() or QApplication([])
-    panel = ObjectsPanel()
+    panel = ObjectsPanel(ObjectStore(max_events=int(args[2])) if len(args) > 2 else None)
     runner = Runner(Pipeline.load(config))
     with open_recording(path) as reader:
         for res in runner.run(reader):
