@@ -422,7 +422,7 @@ class ObjectsPanel(QWidget):
 
     def __init__(self, store: ObjectStore | None = None, parent=None):
         super().__init__(parent)
-        self.store = store or ObjectStore()
+        self.store = store if store is not None else ObjectStore()  # an empty store is falsy (len 0)
         self.source: str | None = None
         #: ``(open_reader, pipeline)`` of the recording the objects come from: lets the export read
         #: back the events of objects the store let go (set by the main window when it opens a file).
