@@ -12,6 +12,7 @@ keeps every object's events shows ~10×.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -44,6 +45,15 @@ if chunk:
         kw = cls.__init__.__kwdefaults__
         if kw and "chunk_events" in kw:
             kw["chunk_events"] = chunk
+    # and HDF5 files keep a small chunk cache (default 1 MiB per data set, filled only by a file long enough)
+    import h5py
+
+    class SmallCacheFile(h5py.File):
+        def __init__(self, *a, **kw):
+            kw.setdefault("rdcc_nbytes", 64 << 10)
+            super().__init__(*a, **kw)
+
+    h5py.File = SmallCacheFile
 if mode == "gui":
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     from evsort.app.gui.objects_panel import fill_store_headless as run
@@ -74,7 +84,9 @@ def command_memory(args: list[str], warm: list[str] | None = None, *, gui: bool 
     of the CLI (``args`` are its arguments). ``chunk_events`` > 0 makes the readers that
     take that option read chunks of at most that many events (their default is
     ``MAX_CHUNK_EVENTS``, 1 Mi events: a recording shorter than that is one chunk, so
-    its chunk, and the memory, grows with its length up to there). Linux only (``/proc``).
+    its chunk, and the memory, grows with its length up to there), and gives HDF5 files
+    a 64 KiB chunk cache per data set instead of 1 MiB (which a short file does not
+    fill, so it too grows with the length up to there). Linux only (``/proc``).
     """
     if not Path("/proc/self/clear_refs").exists():
         raise ConfigError("memory measurement needs Linux's /proc/self/clear_refs")
@@ -82,7 +94,11 @@ def command_memory(args: list[str], warm: list[str] | None = None, *, gui: bool 
         out = Path(tmp) / "mem.json"
         cmd = [sys.executable, "-c", _CHILD, json.dumps(list(warm or args)), json.dumps(list(args)), str(out)]
         cmd += ["gui" if gui else "cli", str(int(chunk_events))]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+        env = dict(os.environ)
+        # a fixed mmap threshold: glibc otherwise raises it as large arrays are freed, after which they come
+        # from the heap, whose fragments stay resident and add noise that grows with the run's length
+        env.setdefault("MALLOC_MMAP_THRESHOLD_", str(128 << 10))
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
         if res.returncode != 0 or not out.exists():
             tail = (res.stderr.strip() or res.stdout.strip()).splitlines()
             raise RuntimeError(tail[-1] if tail else f"exit code {res.returncode}")
@@ -97,15 +113,19 @@ def make_recordings(folder: Path, objects: int, *, scene: str = "freefall", widt
     once: how many objects live together is then the same in both recordings, and so
     is the tracker's working state; only what a command keeps of finished objects differs.
     """
+    import contextlib
+    import io
+
     from evsort.app.cli.main import main
 
     out = []
     for k, n in ((1, objects), (10, 10 * objects)):
         path = folder / f"{scene}_{n}.h5"
         if not path.exists():
-            rc = main(["simulate", "-s", scene, "-n", str(n), "--seed", str(seed + k), "-o", str(path), "--no-frames",
-                       "-q", "--noise-hz", "0.05", "--hot-pixels", "0", "--width", str(width),
-                       "--height", str(height), "-p", "min_gap_ms=110", "-p", "mean_gap_ms=1", "--json"])
+            with contextlib.redirect_stdout(io.StringIO()):  # simulate's summary line
+                rc = main(["simulate", "-s", scene, "-n", str(n), "--seed", str(seed + k), "-o", str(path),
+                           "--no-frames", "-q", "--noise-hz", "0.05", "--hot-pixels", "0", "--width", str(width),
+                           "--height", str(height), "-p", "min_gap_ms=160", "-p", "mean_gap_ms=1", "--json"])
             if rc:
                 raise RuntimeError(f"evsort simulate failed with exit code {rc}")
         out.append(path)

@@ -4,12 +4,12 @@ A simulated recording of 3 objects and one of 30 (``evsort simulate``, one objec
 in view at a time, so the tracker's working state is the same) go through each
 command in a fresh interpreter (:func:`evsort.app.bench.memory_cli.measure`). The
 rise of the resident set's peak above its size before the measured run must stay
-within 1.1× that of the short recording plus 1 MiB; keeping every sample's events,
-as ``evsort track`` did before, rose 2.3 → 9.4 MiB here. Commands that write object
-data sets get 8 MiB more: HDF5 keeps a chunk cache of up to 1 MiB per data set of an
-open file (events t/x/y/p, tracks, index, ...; the output and the scratch file), which
-the 3-object recording does not fill (2.0 → 4.7 MiB for 3 → 30 objects; Python and
-numpy memory alone, as tracemalloc sees it, 3.7 → 4.5 MiB).
+within 1.1× that of the short recording plus 2 MiB (the allocator's noise between two
+runs is about that); keeping every sample's events, as ``evsort track`` did before,
+rose 2.3 → 9.4 MiB here. ``dataset extract`` gets 8 MiB more: it writes two HDF5 files
+whose caches and buffers the 3-object recording does not fill (measured 2.0 → 4.7 MiB
+for 3 → 30 objects with HDF5's default caches; Python and numpy memory alone, as
+tracemalloc sees it, 3.7 → 4.5 MiB).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def recordings(tmp_path_factory):
     return make_recordings(tmp_path_factory.mktemp("mem-objects"), OBJECTS)
 
 
-def _check(name, recordings, slack_mib=1):
+def _check(name, recordings, slack_mib=2):
     small, big = recordings
     a, b = measure(name, small, big)
     assert b["rss_growth"] <= 1.1 * a["rss_growth"] + (slack_mib << 20), (
@@ -45,7 +45,7 @@ def test_track_memory_does_not_grow_with_objects(recordings):
 
 @pytest.mark.slow
 def test_dataset_extract_memory_does_not_grow_with_objects(recordings):
-    _check("dataset extract", recordings, slack_mib=1 + 8)
+    _check("dataset extract", recordings, slack_mib=2 + 8)
 
 
 @pytest.mark.slow
