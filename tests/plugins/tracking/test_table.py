@@ -29,8 +29,8 @@ def test_predict_and_update_rows_are_the_kalman_equations(order):
     s = rng.normal(0, 3, (2, 3))
     A = rng.normal(0, 1, (2, 3, 3))
     P = A @ A.transpose(0, 2, 1) + np.eye(3)  # symmetric positive definite
-    T[1, TB.S0 : TB.S0 + 6] = s.ravel()
-    T[1, TB.P0 : TB.P0 + 18] = P.ravel()
+    T[1, TB.STATE : TB.STATE + 6] = s.ravel()
+    T[1, TB.COV : TB.COV + 18] = P.ravel()
     dt, q, r, z = 0.7, 0.05, 1.3, (4.0, -2.0)
     F3, Q3 = np.zeros((3, 3)), np.zeros((3, 3))
     TB._fq(order, dt, q, F3, Q3)
@@ -46,8 +46,8 @@ def test_predict_and_update_rows_are_the_kalman_equations(order):
         K = Pp @ H.T / (H @ Pp @ H.T + r)
         want_s = sp + (K * (z[a] - sp[0])).ravel()
         want_P = (np.eye(d) - K @ H) @ Pp
-        got_s = T[1, TB.S0 + 3 * a : TB.S0 + 3 * a + d]
-        got_P = T[1, TB.P0 + 9 * a : TB.P0 + 9 * a + 9].reshape(3, 3)[:d, :d]
+        got_s = T[1, TB.STATE + 3 * a : TB.STATE + 3 * a + d]
+        got_P = T[1, TB.COV + 9 * a : TB.COV + 9 * a + 9].reshape(3, 3)[:d, :d]
         assert np.allclose(got_s, want_s, rtol=1e-12, atol=1e-12)
         assert np.allclose(got_P, want_P, rtol=1e-12, atol=1e-12)
     assert not T[0].any()  # other slots untouched
@@ -90,8 +90,8 @@ def _two_tracks():
     hn = 0
     for k, (uid, cx, cy) in ((1, (7.0, 20.0, 20.0)), (3, (9.0, 60.0, 20.0))):
         T[k, TB.ALIVE], T[k, TB.UID] = 1.0, uid
-        T[k, TB.X_PREV], T[k, TB.S0] = cx - 2, cx  # moved 2 px right during the packet
-        T[k, TB.Y_PREV], T[k, TB.S0 + 3] = cy, cy
+        T[k, TB.X_PREV], T[k, TB.STATE] = cx - 2, cx  # moved 2 px right during the packet
+        T[k, TB.Y_PREV], T[k, TB.STATE + 3] = cy, cy
         hn = TB._log(T, k, 1000.0, hist, hn)
     return T, hist, hn
 
@@ -141,8 +141,18 @@ def test_track_rows_lists_one_tracks_history_in_order():
 
 
 def _samples(out):
-    return [(s.object_id, s.t_start_us, s.t_end_us, s.fully_visible_us, s.events.t.tolist(), s.events.x.tolist(),
-             s.track.tolist()) for s in out]
+    return [
+        (
+            s.object_id,
+            s.t_start_us,
+            s.t_end_us,
+            s.fully_visible_us,
+            s.events.t.tolist(),
+            s.events.x.tolist(),
+            s.track.tolist(),
+        )
+        for s in out
+    ]
 
 
 def line(x0, y0, vx, vy):
@@ -179,7 +189,8 @@ def test_a_changed_callee_file_drops_the_callers_cache(tmp_path):
     (pkg / "__init__.py").write_text("")
     dep = "import numba\n\n\n@numba.njit(cache=True)\ndef f():\n    return {}\n"
     (pkg / "dep.py").write_text(dep.format(1))
-    (pkg / "main.py").write_text(textwrap.dedent("""
+    (pkg / "main.py").write_text(
+        textwrap.dedent("""
         import numba
         from stalecheck import dep
         from evsort.inspection.numba_cache import drop_stale_cache
@@ -189,13 +200,35 @@ def test_a_changed_callee_file_drops_the_callers_cache(tmp_path):
             return dep.f()
 
         drop_stale_cache([g], [dep.__file__])
-    """))
+    """)
+    )
 
     def run_g():
         code = "import stalecheck.main as m; print(m.g())"
-        return subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
-                              check=True).stdout.strip()
+        return subprocess.run(
+            [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True
+        ).stdout.strip()
 
     assert run_g() == "1"
     (pkg / "dep.py").write_text(dep.format(2))
     assert run_g() == "2"
+
+
+def test_layouts_name_every_column_once():
+    from evsort.plugins.tracking._layout import Layout
+
+    for lay in (TB.TRACK, TB.HISTORY, TB.EVENT, TB.PARAMS):
+        cols = sorted(c for f, w in lay.fields for c in range(lay.offset(f), lay.offset(f) + w))
+        assert cols == list(range(lay.size))
+    # state and covariance are contiguous and in the same order in the table, the history and the events
+    assert TB.COV - TB.STATE == TB.H_COV - TB.H_STATE == TB.E_COV - TB.E_STATE == 6
+    row = np.arange(TB.NCOL, dtype=float)
+    d = TB.TRACK.describe(row)
+    assert d["uid"] == TB.UID and d["state"] == list(range(TB.STATE, TB.STATE + 6)) and d["handoff"] == TB.HANDOFF
+    with pytest.raises(ValueError, match="missing"):
+        TB.PARAMS.pack(w=1)
+    with pytest.raises(ValueError, match="twice"):
+        Layout("x", ("a", "a"))
+    bad = {"A": 0, "B": 2}
+    with pytest.raises(RuntimeError, match="constant B"):
+        Layout("x", ("a", "b")).verify(bad)
