@@ -1,7 +1,8 @@
 """``evsort track`` on the bundled demos prints what it printed before it kept only object records.
 
-The golden files in ``data/`` were captured with the version that kept every
-sample (``evsort track DEMO -c SCENE --truth DEMO.truth.json`` and ``... --json``).
+The golden files in ``data/`` were captured with main's ``evsort track`` that kept every
+sample (``evsort track DEMO -c SCENE --truth DEMO.truth.json`` and ``... --json``), after
+tracking2's early hand-off landed (the table's hand-off column).
 """
 
 from __future__ import annotations
