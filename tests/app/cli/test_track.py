@@ -131,3 +131,19 @@ def test_dataset_extract_needs_one_label_source(tmp_path, capsys):
     _discs(rec)
     assert main(["dataset", "extract", str(rec), "--out", str(tmp_path / "x.h5")]) == 2
     assert "exactly one of --truth" in capsys.readouterr().err
+
+
+def test_dataset_extract_leaves_no_scratch_file(tmp_path):
+    rec = tmp_path / "discs.npz"
+    _discs(rec)
+    cfg = tmp_path / "discs.toml"
+    cfg.write_text(PIPE)
+    truth = tmp_path / "discs.truth.json"
+    _truth(truth)
+    out = tmp_path / "out"
+    out.mkdir()
+    ds = out / "ds.h5"
+    assert main(["dataset", "extract", str(rec), "--truth", str(truth), "--config", str(cfg), "--out", str(ds)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["ds.h5"]  # the samples waited in a scratch file, now gone
+    assert main(["dataset", "extract", str(rec), "--truth", str(truth), "--config", str(cfg),
+                 "--out", str(tmp_path / "nowhere" / "ds.h5")]) == 2
