@@ -175,9 +175,12 @@ def measure(name: str, small: Path, big: Path, config: str = "freefall", chunk_e
     make_args, gui = COMMANDS[name]
     with tempfile.TemporaryDirectory(prefix="evsort-mem-") as tmp:
         t = Path(tmp)
-        warm = make_args(small, t, config)
-        a = command_memory(make_args(small, t, config), warm, gui=gui, chunk_events=chunk_events)
-        b = command_memory(make_args(big, t, config), warm, gui=gui, chunk_events=chunk_events)
+        # each warm-up runs the measured input itself: a longer recording reaches code paths (and numba
+        # specialisations) the short one does not, and compiling them inside the measured run would count
+        # LLVM's memory (~25 MiB seen with an empty kernel cache) as the command's
+        small_args, big_args = make_args(small, t, config), make_args(big, t, config)
+        a = command_memory(small_args, small_args, gui=gui, chunk_events=chunk_events)
+        b = command_memory(big_args, big_args, gui=gui, chunk_events=chunk_events)
     return a, b
 
 

@@ -1,6 +1,6 @@
 """The train/evaluate dialog: a data set and a method → ``evsort train``'s code path in the background.
 
-:func:`evsort.plugins.classifiers.api.train` runs in a worker thread with the
+:func:`evsort.datasets.classify.train` runs in a worker thread with the
 dialog's :class:`~evsort.plugins.classifiers.training.TrainOptions`; its
 ``progress`` callback feeds live loss and validation-accuracy curves
 (pyqtgraph) and is where a cancel takes effect (methods that fit in one call,
@@ -68,7 +68,7 @@ class TrainThread(QThread):
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
         try:
-            from evsort.plugins.classifiers.api import train
+            from evsort.datasets.classify import train
             from evsort.plugins.classifiers.training import TrainOptions
 
             opts = TrainOptions(self.method, epochs=self.epochs, seed=self.seed, progress=self._progress,
