@@ -7,6 +7,18 @@ fixed stride, so the viewer keeps up with fast sensors (the rates logged are
 always the true ones). Objects arrive when the tracker hands them on — after
 they left the view — and are logged back at the times of their track rows.
 
+Memory stays flat over hours of recording, for two reasons. Objects are logged
+into a fixed set of entity slots (``camera/objects/<k>``, ``camera/tracks/<k>``,
+``objects/<k>``; the label names the object): rerun's SDK keeps a few kB per
+entity path it has seen, so one path per object grew by ~2.5 kB an object.
+And the logger waits for rerun's writer (a blocking flush) after every
+``flush_bytes`` of logged data: the SDK queues without bound when logging
+outpaces its file or network sink, and on a busy machine that queue was the
+growth (30 000 batches of 5000 points at load 10: 105 -> 630 MB; 105 -> 124 MB
+with a flush every 100 batches). What is left is the SDK's own: ``evsort view``
+on 3 and 30 simulated objects (``evsort bench memory``) rises 6.7 and ~11 MiB
+(14.5 before the slots), all of it with event batches logged, none without.
+
 A recording stream is made with ``send_properties=False`` (no environment
 facts sent along) and never spawns or serves anything unless asked. Used by
 ``evsort view FILE --rerun`` and the GUI's rerun actions.
@@ -154,10 +166,16 @@ class RerunLogger:
         Events per second of stream time logged at most (the rest thinned out).
     batch_us : int
         Stream time gathered into one logged batch.
+    object_slots : int
+        Entity slots objects are logged into (more than ever live at once; a slot is reused once its
+        last object has ended).
+    flush_bytes : int
+        Logged bytes after which the logger waits for rerun's writer to catch up.
     """
 
     def __init__(self, name: str, width: int, height: int, *, save=None, spawn: bool = False,
-                 max_points_per_s: int = 500_000, batch_us: int = 10_000):
+                 max_points_per_s: int = 500_000, batch_us: int = 10_000, object_slots: int = 32,
+                 flush_bytes: int = 8 << 20):
         import rerun as rr
 
         if not save and not spawn:
@@ -180,6 +198,11 @@ class RerunLogger:
         self._batch_end: int | None = None
         self.logged_points = 0
         self.logged_objects = 0
+        if object_slots < 1 or flush_bytes < 1:
+            raise ConfigError("rerun logging: object_slots and flush_bytes must be at least 1")
+        self._slot_end = np.full(int(object_slots), np.iinfo(np.int64).min, dtype=np.int64)
+        self.flush_bytes = int(flush_bytes)
+        self._unflushed = 0
         self.rec.log(
             "camera", rr.Boxes2D(mins=[0, 0], sizes=[self.width, self.height], colors=[(90, 90, 90)]), static=True
         )
@@ -222,6 +245,7 @@ class RerunLogger:
             pos = np.stack([x.astype(np.float32) + 0.5, y.astype(np.float32) + 0.5], axis=1)
             self.rec.log("camera/events", rr.Points2D(pos, colors=colours, radii=0.5))
             self.logged_points += len(x)
+            self._logged(pos.nbytes + colours.nbytes)
         else:
             self.rec.log("camera/events", rr.Clear(recursive=False))
         for pkt in self._batch:
@@ -229,6 +253,7 @@ class RerunLogger:
             if fr is not None and len(fr):
                 self._time(int(fr.t[-1]))
                 self.rec.log("camera/frame", rr.Image(fr.images[-1]))
+                self._logged(fr.images[-1].nbytes)
         self._time(t_end)
         self.rec.log("rates/raw", rr.Scalars(self._raw / span_s))
         self.rec.log("rates/filtered", rr.Scalars(n / span_s))
@@ -240,7 +265,8 @@ class RerunLogger:
         rr = self.rr
         if self.t0 is None:
             self.t0 = s.t_start_us
-        path = f"camera/objects/{s.object_id}"
+        slot = self._slot_for(int(s.t_start_us), int(s.t_end_us))
+        path = f"camera/objects/{slot}"
         tr = s.track
         step = max(1, int(np.ceil(len(tr) / max(1, (s.t_end_us - s.t_start_us) / self.batch_us))))
         half = s.roi_size / 2
@@ -255,9 +281,24 @@ class RerunLogger:
         self._time(s.t_end_us)
         self.rec.log(path, rr.Clear(recursive=False))
         if len(tr) >= 2:
-            self.rec.log(f"camera/tracks/{s.object_id}", rr.LineStrips2D([tr[:, 1:3]], colors=[(255, 255, 255)]))
-        self.rec.log(f"objects/{s.object_id}", rr.Image(object_image_rgb(s)))
+            self.rec.log(f"camera/tracks/{slot}", rr.LineStrips2D([tr[:, 1:3]], colors=[(255, 255, 255)]))
+        thumb = object_image_rgb(s)
+        self.rec.log(f"objects/{slot}", rr.Image(thumb))
         self.logged_objects += 1
+        self._logged(thumb.nbytes + tr.nbytes)
+
+    def _slot_for(self, t_start: int, t_end: int) -> int:
+        """The entity slot of an object living from ``t_start`` to ``t_end``: a free one, else the longest-ended."""
+        free = np.flatnonzero(self._slot_end < t_start)
+        k = int(free[0]) if len(free) else int(np.argmin(self._slot_end))
+        self._slot_end[k] = t_end
+        return k
+
+    def _logged(self, nbytes: int) -> None:
+        self._unflushed += int(nbytes)
+        if self._unflushed >= self.flush_bytes:
+            self.rec.flush()
+            self._unflushed = 0
 
     def close(self) -> None:
         self._flush_batch()

@@ -58,3 +58,40 @@ def test_view_cli_saves_rrd(tmp_path, real, rerun_on):
                "--set", "stc.dt_us=1000"])
     assert rc == 0 and out.stat().st_size > 0
     assert main(["view", str(real("aedat2/davis240c_IMU_translBoxes.aedat"))]) == 2  # --rerun is required
+
+
+def test_objects_share_a_fixed_set_of_entity_slots(tmp_path, rerun_on):
+    """Four objects into two slots: the .rrd holds two object paths, never one per object."""
+    import re
+    import subprocess
+
+    from evsort.datasets.synthetic import simulate
+    from evsort.inspection.pipeline import Pipeline
+    from evsort.inspection.rerun_log import rerun_binary
+    from evsort.inspection.runner import Runner
+
+    binary = rerun_binary()
+    if binary is None:
+        pytest.skip("the rerun program is not installed beside rerun-sdk")
+    rec = simulate("freefall", objects=4, seed=3, frames=False)
+    out = tmp_path / "slots.rrd"
+    logger = RerunLogger("sim", rec.width, rec.height, save=out, object_slots=2)
+    log_run(Runner(Pipeline.load("freefall")), rec.chunks(), logger)
+    assert logger.logged_objects == 4
+    listing = subprocess.run([binary, "rrd", "print", str(out)], capture_output=True, text=True, check=True).stdout
+    paths = set(re.findall(r" - (/(?:camera/objects|camera/tracks|objects)/[^ ]+) - ", listing))
+    assert paths == {f"/{kind}/{k}" for kind in ("camera/objects", "camera/tracks", "objects") for k in (0, 1)}
+
+
+def test_a_slot_is_reused_only_after_its_object_ended(tmp_path, rerun_on):
+    from evsort.inspection.errors import ConfigError
+
+    logger = RerunLogger("x", 4, 4, save=tmp_path / "x.rrd", object_slots=2)
+    assert logger._slot_for(0, 100) == 0
+    assert logger._slot_for(50, 150) == 1  # 0 is still busy
+    assert logger._slot_for(120, 200) == 0  # 0 ended at 100
+    assert logger._slot_for(130, 300) == 1  # 1 ended at 150
+    # more objects at once than slots: the one that ended longest ago gives way
+    assert logger._slot_for(140, 400) == 0
+    with pytest.raises(ConfigError, match="object_slots"):
+        RerunLogger("x", 4, 4, save=tmp_path / "y.rrd", object_slots=0)
