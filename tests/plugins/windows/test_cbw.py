@@ -119,3 +119,32 @@ def test_full_window_and_bad_input():
         cbw(ev, window_us=0)
     with pytest.raises(ConfigError, match="unknown window method"):
         select_window(ObjectSample(1, 8, ev, 0, 1000, np.zeros((0, 5))), "best")
+
+
+def _clustered(rng, n, size, span):
+    """Bursts of events at a few places and times (many opposite pairs, gaps between bursts), repeated timestamps."""
+    centres = rng.integers(0, span, max(1, n // 40))
+    t = np.sort(np.clip(rng.choice(centres, n) + rng.integers(-300, 300, n), 0, span - 1))
+    if rng.random() < 0.5:
+        t = (t // int(rng.integers(1, 60))) * int(rng.integers(1, 60))
+        t = np.sort(np.clip(t, 0, span - 1))
+    cx, cy = rng.integers(0, size, 2)
+    x = np.clip(cx + rng.integers(-3, 4, n), 0, size - 1)
+    y = np.clip(cy + rng.integers(-3, 4, n), 0, size - 1)
+    on = rng.random()  # uneven polarity mixes: long runs of one polarity, so gaps appear
+    return Events(t, x, y, rng.choice([-1, 1], n, p=[1 - on, on]), size, size)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_curve_equals_the_brute_force_count_on_random_streams(seed):
+    """Random sizes, radii, window lengths, steps that do not divide T, spans starting before or after the first
+    event: every window's contrast equals the direct O(n^2) count of Eq. 4."""
+    rng = np.random.default_rng(9000 + seed)
+    size, span = int(rng.integers(1, 24)), int(rng.integers(1, 8000))
+    n = int(rng.integers(0, 600))
+    ev = _clustered(rng, n, size, span) if seed % 2 else _random(n, size=size, span=span, seed=seed)
+    window, step, rho = int(rng.integers(1, 3000)), int(rng.integers(1, 500)), int(rng.integers(0, 4))
+    lo = int(rng.integers(-500, 500))
+    starts, counts = contrast_curve(ev, (lo, lo + span), window_us=window, rho=rho, step_us=step)
+    ref = [contrast_of_window_reference(ev.t, ev.x, ev.y, ev.p, rho, w, w + window) for w in starts]
+    assert counts.tolist() == ref
