@@ -11,6 +11,14 @@ An *input spec* (a JSON object stored in every model file) says how:
 The same spec is applied at training and at inference, so a model always sees
 what it was trained on. The random window draws its start from the object id
 and the spec's ``seed``: the same sample always gets the same window.
+
+Reuse: when window and representation stages ran earlier in the pipeline, their
+results are taken instead of computed again — the window when the window stage's
+recorded spec (``features["window_spec"]``) equals the model's (CBW with the same
+T, N, ρ and step, or the full span), the representation when the stage's record
+(``features["made_by"]``) names the same representation, the same parameters and
+the same window (:data:`REUSABLE`). Anything else is computed here, so both
+paths give the same array and the same decision.
 """
 
 from __future__ import annotations
@@ -31,7 +39,10 @@ __all__ = [
     "input_shape",
     "make_inputs",
     "represent",
+    "representation_from_stage",
+    "sample_input",
     "window_events",
+    "window_from_stage",
 ]
 
 WINDOW_KINDS = ("cbw", "random", "full")
@@ -48,6 +59,34 @@ def _random_generator(sample: ObjectSample, seed: int) -> np.random.Generator:
     )
 
 
+def _cbw_params(window: dict) -> dict:
+    """A CBW window spec's parameters with their defaults filled in (the form two specs are compared in)."""
+    return {
+        "window_us": int(window.get("length_us", 2500)),
+        "n_intervals": int(window.get("intervals", 1)),
+        "rho": int(window.get("rho", 1)),
+        "step_us": int(window.get("step_us", 50)),
+    }
+
+
+def _same_window(a: dict, b: dict) -> bool:
+    """Whether two window specs choose the same window on every sample (CBW and full only: deterministic)."""
+    kind = a.get("kind")
+    if kind != b.get("kind") or kind not in ("cbw", "full"):
+        return False
+    return kind == "full" or _cbw_params(a) == _cbw_params(b)
+
+
+def window_from_stage(sample: ObjectSample, window: dict) -> tuple[int, int] | None:
+    """The window a window stage already chose for ``sample``, when its recorded spec equals ``window``; else None."""
+    from evsort.plugins.windows.stages import WINDOW_SPEC_KEY
+
+    rec = sample.features.get(WINDOW_SPEC_KEY)
+    if not isinstance(rec, dict) or sample.window_us is None or tuple(rec.get("window_us", ())) != sample.window_us:
+        return None  # no record, or window_us was changed after the stage that recorded it
+    return tuple(sample.window_us) if _same_window(rec.get("spec", {}), window) else None
+
+
 def window_span(sample: ObjectSample, window: dict) -> tuple[int, int] | None:
     """The ``(t0, t1)`` the window spec picks in the sample's fully-visible span (None for a sample without events)."""
     from evsort.plugins.windows import cbw, full_window, random_window, sample_span
@@ -60,18 +99,15 @@ def window_span(sample: ObjectSample, window: dict) -> tuple[int, int] | None:
     a, b = sample_span(sample)
     if b <= a:
         return None
+    chosen = window_from_stage(sample, window)
+    if chosen is not None:
+        return chosen
     if kind == "full":
         return full_window(sample)
     length = int(window.get("length_us", 2500))
     if kind == "random":
         return random_window(sample, window_us=length, seed=_random_generator(sample, int(window.get("seed", 0))))
-    return cbw(
-        sample,
-        window_us=length,
-        n_intervals=int(window.get("intervals", 1)),
-        rho=int(window.get("rho", 1)),
-        step_us=int(window.get("step_us", 50)),
-    ).best
+    return cbw(sample, **_cbw_params(window)).best
 
 
 def window_events(sample: ObjectSample, window: dict) -> Events:
@@ -206,9 +242,55 @@ def represent(ev: Events, sample: ObjectSample, spec: dict) -> np.ndarray:
     return np.ascontiguousarray(fn(ev, int(spec["roi_size"]), dict(spec.get("params", {})), sample), dtype=np.float32)
 
 
+def _hats_stage_params(params: dict) -> dict:
+    return {
+        "cell_size": int(params.get("cell_size", 3)),
+        "rho": int(params.get("rho", 1)),
+        "tau_us": float(params.get("tau_us", 1000.0)),
+        "memory_us": None,
+        "decay": "exp",
+        "layout": "image",
+    }
+
+
+#: representation → (stage whose array it can reuse, that stage's parameters for the spec's params, what turns the
+#: stage's array into this representation). The others differ from their stage in read-out time or scaling.
+REUSABLE: dict[str, tuple[str, Callable[[dict], dict], Callable[[np.ndarray], np.ndarray]]] = {
+    "hats": ("hats", _hats_stage_params, lambda a: a),
+    "histogram": ("histogram", lambda params: {}, _scaled),
+}
+
+
+def representation_from_stage(sample: ObjectSample, spec: dict) -> np.ndarray | None:
+    """The spec's representation taken from a representation stage's output in ``sample.features``, else None."""
+    from evsort.plugins.representations.stages import MADE_BY_KEY
+
+    reuse = REUSABLE.get(spec["representation"])
+    made_by = sample.features.get(MADE_BY_KEY)
+    if reuse is None or not isinstance(made_by, dict):
+        return None
+    stage, stage_params, finish = reuse
+    wanted = stage_params(dict(spec.get("params", {})))
+    for key, rec in made_by.items():
+        if rec.get("stage") != stage or rec.get("params") != wanted or key not in sample.features:
+            continue
+        if rec.get("window_us") is None or rec["window_us"] != window_span(sample, spec["window"]):
+            continue
+        return np.ascontiguousarray(finish(np.asarray(sample.features[key])), dtype=np.float32)
+    return None
+
+
+def sample_input(sample: ObjectSample, spec: dict) -> np.ndarray:
+    """Window + representation of one sample: reused from earlier stages when they match the spec, else computed."""
+    reused = representation_from_stage(sample, spec)
+    if reused is not None:
+        return reused
+    return represent(window_events(sample, spec["window"]), sample, spec)
+
+
 def make_inputs(samples: Sequence[ObjectSample], spec: dict) -> np.ndarray:
     """Window + representation of every sample, stacked: ``(n, channels, h, w)`` float32."""
-    arrs = [represent(window_events(s, spec["window"]), s, spec) for s in samples]
+    arrs = [sample_input(s, spec) for s in samples]
     if not arrs:
         return np.empty((0, *input_shape(spec)), np.float32)
     return np.stack(arrs)

@@ -18,6 +18,7 @@ from .matrixlstm import matrixlstm_input
 from .reconstruction import reconstruction
 
 __all__ = [
+    "MADE_BY_KEY",
     "HatsStage",
     "HistogramStage",
     "MatrixLstmInputStage",
@@ -28,6 +29,11 @@ __all__ = [
     "TimeSurfaceStage",
     "VoxelGridStage",
 ]
+
+
+#: ``sample.features[MADE_BY_KEY][key]``: which stage computed ``features[key]``, with which parameters and on which
+#: window — so a classifier can reuse the array when it matches its model's input spec.
+MADE_BY_KEY = "made_by"
 
 
 def _key_field():
@@ -45,8 +51,16 @@ class RepresentationStage(ObjectStage):
     def kwargs(self) -> dict:
         return {k: getattr(self.config, k) for k in self.params}
 
+    def made_with(self) -> dict:
+        """The parameters that shape the array (:meth:`kwargs` and any output option), for ``MADE_BY_KEY``."""
+        return self.kwargs()
+
     def process(self, sample: ObjectSample) -> ObjectSample:
-        sample.features[getattr(self.config, "key", None) or self.name] = self.compute(sample)
+        key = getattr(self.config, "key", None) or self.name
+        sample.features[key] = self.compute(sample)
+        sample.features.setdefault(MADE_BY_KEY, {})[key] = {
+            "stage": self.name, "params": self.made_with(), "window_us": sample.window_us,
+        }
         return sample
 
 
@@ -178,6 +192,9 @@ class HatsStage(RepresentationStage):
     Config = HatsConfig
     params = ("cell_size", "rho", "tau_us", "memory_us", "decay")
 
+    def made_with(self):
+        return {**self.kwargs(), "layout": self.config.layout}
+
     def compute(self, sample):
         h = hats(sample, **self.kwargs())
         if self.config.layout == "cells":
@@ -197,6 +214,9 @@ class MatrixLstmInputStage(RepresentationStage):
     name = "matrixlstm_input"
     summary = "Per-pixel event sequences packed for one LSTM over all pixels (MatrixLSTM input)."
     Config = MatrixLstmConfig
+
+    def made_with(self):
+        return {"use_window": self.config.use_window}
 
     def compute(self, sample):
         if self.config.use_window:

@@ -9,7 +9,18 @@ from evsort.inspection.stages import Field, ObjectStage, StageConfig
 
 from .functional import cbw, full_window, random_window
 
-__all__ = ["ContrastWindow", "FullWindow", "RandomWindow"]
+__all__ = ["WINDOW_SPEC_KEY", "ContrastWindow", "FullWindow", "RandomWindow", "record_window"]
+
+#: ``sample.features[WINDOW_SPEC_KEY]``: how the current ``window_us`` was chosen, ``{"spec": ..., "window_us": ...}``.
+#: ``spec`` is written like a model's input window (:mod:`evsort.plugins.classifiers.inputs`), so a classifier
+#: after the window stage can take the window instead of searching it again.
+WINDOW_SPEC_KEY = "window_spec"
+
+
+def record_window(sample: ObjectSample, window: tuple[int, int], spec: dict) -> None:
+    """Set ``sample.window_us`` and note how it was chosen (kept only while ``window_us`` stays this window)."""
+    sample.window_us = (int(window[0]), int(window[1]))
+    sample.features[WINDOW_SPEC_KEY] = {"spec": dict(spec), "window_us": sample.window_us}
 
 
 class CbwConfig(StageConfig):
@@ -42,7 +53,8 @@ class ContrastWindow(ObjectStage):
     def process(self, sample: ObjectSample) -> ObjectSample:
         c = self.config
         res = cbw(sample, window_us=c.window_us, n_intervals=c.n_intervals, rho=c.rho, step_us=c.step_us)
-        sample.window_us = res.best
+        record_window(sample, res.best, {"kind": "cbw", "length_us": c.window_us, "intervals": c.n_intervals,
+                                         "rho": c.rho, "step_us": c.step_us})
         if c.keep_curve:
             sample.features[self.name] = res
         return sample
@@ -67,7 +79,9 @@ class RandomWindow(ObjectStage):
 
     def process(self, sample: ObjectSample) -> ObjectSample:
         rng = np.random.default_rng([int(self.config.seed), int(sample.object_id) & 0xFFFFFFFF])
-        sample.window_us = random_window(sample, window_us=self.config.window_us, seed=rng)
+        # seeded by (seed, object id), not like a model's random window (which also hashes the source): another kind
+        record_window(sample, random_window(sample, window_us=self.config.window_us, seed=rng),
+                      {"kind": "random_window", "length_us": self.config.window_us, "seed": self.config.seed})
         return sample
 
 
@@ -78,5 +92,5 @@ class FullWindow(ObjectStage):
     summary = "Window = the sample's whole fully-visible span."
 
     def process(self, sample: ObjectSample) -> ObjectSample:
-        sample.window_us = full_window(sample)
+        record_window(sample, full_window(sample), {"kind": "full"})
         return sample
