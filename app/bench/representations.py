@@ -11,6 +11,13 @@ on the first ``tonic_hats_samples`` samples only, and evsort's HATS row for the
 comparison runs on exactly those samples too. Each row is the best of
 ``repeat`` runs over all its samples; ``cpu_ms_per_sample`` comes from the
 process's CPU time (on a shared machine the wall time includes waiting for a core).
+
+With the simulated balls the bench also times a *dense* ball set (``set`` column
+``balls_dense``): the same scene with a DVS of lower contrast threshold (0.08),
+a 50 µs refractory period and a 3 kHz photoreceptor bandwidth, so a 60x60 sample
+holds ~200k events over its fully-visible span (the issue's CBW case) and a
+2.5 ms CBW window ~10k events (the representations' case); today's default
+simulator gives ~50k and ~2.3k.
 """
 
 from __future__ import annotations
@@ -26,15 +33,21 @@ from .rows import BenchRow, best_times, emit
 __all__ = ["bench_representations", "simulated_samples"]
 
 
-def simulated_samples(n: int, *, scene: str = "freefall", roi: int = 60, seed: int = 0) -> list:
-    """``n`` object samples cut from a simulated recording (their ``fully_visible_us`` set)."""
+#: Sensor settings of the dense ball set: ~200k events per 60x60 sample's fully-visible span.
+DENSE_SENSOR = {"threshold_on": 0.08, "threshold_off": 0.08, "threshold_sigma": 0.005, "refractory_us": 50.0,
+                "cutoff_hz": 3000.0}
+
+
+def simulated_samples(n: int, *, scene: str = "freefall", roi: int = 60, seed: int = 0, **sensor) -> list:
+    """``n`` object samples cut from a simulated recording (their ``fully_visible_us`` set); ``sensor``: scene
+    parameters such as :data:`DENSE_SENSOR`."""
     from evsort.datasets.cropping import crop_recording
     from evsort.datasets.synthetic import simulate
 
     out: list = []
     k = 0
     while len(out) < n:
-        rec = simulate(scene=scene, objects=min(n - len(out) + 2, 20), seed=seed + k, frames=False)
+        rec = simulate(scene=scene, objects=min(n - len(out) + 2, 20), seed=seed + k, frames=False, **sensor)
         out += [s for s in crop_recording(rec, roi, span="in_view") if s.fully_visible_us is not None]
         k += 1
     return out[:n]
@@ -54,8 +67,10 @@ def _time(fn: Callable[[], None], repeat: int) -> tuple[float, float]:
 def _row(task: str, impl: str, n_samples: int, n_events: int, wall: float, cpu: float, **extra) -> BenchRow:
     return BenchRow(task, impl, n_events, wall, extra={
         "samples": n_samples,
+        "events_per_sample": round(n_events / max(n_samples, 1)),
         "ms_per_sample": wall * 1e3 / max(n_samples, 1),
         "cpu_ms_per_sample": cpu * 1e3 / max(n_samples, 1),
+        "cpu_ns_per_event": cpu * 1e9 / max(n_events, 1),
         **extra,
     })
 
@@ -68,11 +83,12 @@ def _tonic_array(ev) -> np.ndarray:
 
 def bench_representations(samples: list, *, window_us: int = 2500, repeat: int = 3, tonic: bool = True,
                           tonic_hats_samples: int = 3, hats_tau_us: float = 1000.0,
-                          voxel_bins: int = 5) -> list[BenchRow]:
+                          voxel_bins: int = 5, label: str | None = None) -> list[BenchRow]:
     """Time CBW over each sample's fully-visible span, then each representation on the CBW windows.
 
     Returns rows ``task, implementation, events, seconds, mev_per_s`` with ``samples``,
-    ``ms_per_sample``, ``cpu_ms_per_sample`` and, on evsort rows that have a tonic peer,
+    ``ms_per_sample``, ``cpu_ms_per_sample``, ``events_per_sample``, ``set`` (``label``) and, on evsort rows that
+    have a tonic peer,
     ``speedup_vs_tonic`` (tonic's CPU seconds / evsort's, same samples, same run; ``speedup_vs_tonic_wall``
     the same from wall time).
     """
@@ -115,11 +131,11 @@ def bench_representations(samples: list, *, window_us: int = 2500, repeat: int =
         evsort_rows[name] = _row(name, "evsort", len(win), n_win, *_time(run, repeat))
         rows.append(evsort_rows[name])
     if not tonic:
-        return rows
+        return _labelled(rows, label)
     try:
         import tonic.functional as T
     except ImportError:  # the bench extra is optional
-        return rows
+        return _labelled(rows, label)
     sensor = (roi_w, roi_h, 2)
     arrays = [_tonic_array(e) for e in win]
     peers: dict[str, tuple[Callable, int]] = {
@@ -157,6 +173,13 @@ def bench_representations(samples: list, *, window_us: int = 2500, repeat: int =
         mine_cpu = mine.extra["cpu_ms_per_sample"] * mine.extra["samples"] / 1e3
         mine.extra["speedup_vs_tonic"] = cpu / mine_cpu if mine_cpu > 0 else float("nan")
         mine.extra["speedup_vs_tonic_wall"] = wall / mine.seconds if mine.seconds > 0 else float("nan")
+    return _labelled(rows, label)
+
+
+def _labelled(rows: list[BenchRow], label: str | None) -> list[BenchRow]:
+    if label is not None:
+        for r in rows:
+            r.extra["set"] = label
     return rows
 
 
@@ -198,11 +221,18 @@ def register(app: typer.Typer) -> None:
         tonic: bool = typer.Option(True, "--tonic/--no-tonic", help="Time tonic beside evsort when installed."),
         tonic_hats_samples: int = typer.Option(3, "--tonic-hats-samples", min=1,
                                                help="Samples for tonic's (slow) HATS and evsort's beside it."),
+        dense: int = typer.Option(2, "--dense", min=0, help="Samples of the dense ball set (~200k events each; "
+                                  "simulated balls only; 0: none)."),
         as_json: bool = typer.Option(False, "--json", help="Rows as a JSON list."),
     ):
         """CBW and every representation per object sample (ms/sample), next to tonic's HATS, voxel grid, time
         surface and frame."""
         chosen = load_samples(dataset, samples, scene, seed)
         rows = bench_representations(chosen, window_us=window_us, repeat=repeat, tonic=tonic,
-                                     tonic_hats_samples=tonic_hats_samples)
+                                     tonic_hats_samples=tonic_hats_samples,
+                                     label=dataset.name if dataset is not None else scene)
+        if dataset is None and scene == "balls" and dense:
+            heavy = simulated_samples(dense, scene="freefall", roi=60, seed=seed, **DENSE_SENSOR)
+            rows += bench_representations(heavy, window_us=window_us, repeat=repeat, tonic=tonic,
+                                          tonic_hats_samples=1, label="balls_dense")
         emit(rows, as_json, title="representations (ms_per_sample: wall; cpu_ms_per_sample: this process's CPU)")

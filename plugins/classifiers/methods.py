@@ -167,6 +167,18 @@ class TorchClassifier(Classifier):
                     f"weights do not fit the network: missing {list(missing)[:3]}, unexpected {list(unexpected)[:3]}"
                 )
         self.net.eval()
+        self._inference_net = None
+
+    def inference_net(self):
+        """The network for prediction: an evaluation copy with batch norms folded into the convolutions (built once).
+
+        :attr:`net` stays as it is for training and saving.
+        """
+        if self._inference_net is None:
+            from .nets import folded_for_inference
+
+            self._inference_net = folded_for_inference(self.net)
+        return self._inference_net
 
     def batch_input(self, samples: Sequence[ObjectSample]):
         import torch
@@ -176,8 +188,8 @@ class TorchClassifier(Classifier):
     def scores(self, samples):
         import torch
 
-        with torch.no_grad():
-            out = self.net(self.batch_input(samples))
+        with torch.inference_mode():
+            out = self.inference_net()(self.batch_input(samples))
         return torch.softmax(out.double(), 1).numpy()
 
     def to_model_file(self) -> ModelFile:
@@ -296,8 +308,8 @@ class RecencyClassifier(TorchClassifier):
 
         k = int(self.input_spec["params"].get("frames", 4))
         x = self.frames_of(samples)
-        with torch.no_grad():
-            p = torch.softmax(self.net(torch.from_numpy(x)).double(), 1).numpy()
+        with torch.inference_mode():
+            p = torch.softmax(self.inference_net()(torch.from_numpy(x)).double(), 1).numpy()
         return p.reshape(len(samples), k, -1).mean(axis=1)
 
 

@@ -18,13 +18,14 @@ def _sample(k: int, roi: int = 20) -> ObjectSample:
 
 
 def test_rows_cover_cbw_every_representation_and_tonic_on_the_same_samples():
-    rows = bench_representations([_sample(k) for k in range(3)], repeat=1, tonic_hats_samples=1)
+    rows = bench_representations([_sample(k) for k in range(3)], repeat=1, tonic_hats_samples=1, label="few")
     by = {(r.task, r.implementation, r.extra.get("note")): r for r in rows}
     tasks = {r.task for r in rows if r.implementation == "evsort"}
     assert tasks == {"cbw", "histogram", "time_surface", "recency", "voxel_grid", "spikes", "reconstruction", "hats",
                      "matrixlstm_input"}
     cbw = by[("cbw", "evsort", None)]
-    assert cbw.extra["samples"] == 3 and cbw.events == 6000
+    assert cbw.extra["samples"] == 3 and cbw.events == 6000 and cbw.extra["events_per_sample"] == 2000
+    assert {r.extra["set"] for r in rows} == {"few"}
     for r in rows:
         assert {"samples", "ms_per_sample", "cpu_ms_per_sample"} <= set(r.extra) and r.seconds > 0
         d = r.as_dict()

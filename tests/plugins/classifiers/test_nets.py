@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from evsort.inspection.events import Events
@@ -93,3 +94,33 @@ def test_c1_fires_where_an_oriented_bar_is_and_spa_learns_two_patterns():
     losses = [net.step(a, y, lr=0.5, threshold=2.0) for _ in range(100)]
     assert losses[-1] < losses[0]
     assert (net.predict_proba(a, 1.0).argmax(1) == y).all()
+
+
+@pytest.mark.parametrize("kind", ["resnet18", "cnn_recency", "matrixlstm"])
+def test_batch_norms_folded_for_inference_give_the_same_outputs(kind):
+    from torch import nn
+
+    from evsort.plugins.classifiers.nets import build_network, folded_for_inference
+
+    torch.manual_seed(0)
+    hyper = {"in_channels": 2, "num_classes": 3, "roi": 16}
+    net = build_network(kind, hyper)
+    for m in net.modules():  # batch norms that do something: trained-like statistics and affine parameters
+        if isinstance(m, nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            nn.init.uniform_(m.weight, 0.5, 1.5)
+            nn.init.uniform_(m.bias, -0.2, 0.2)
+    net.eval()
+    fast = folded_for_inference(net)
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in fast.modules())
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in net.modules()) > 0  # the original is untouched
+    if kind == "matrixlstm":
+        rng = np.random.default_rng(0)
+        n = 300
+        x = [Events(np.sort(rng.integers(0, 10_000, n)), rng.integers(0, 16, n), rng.integers(0, 16, n),
+                    rng.choice([-1, 1], n), 16, 16)]
+    else:
+        x = torch.rand(2, 2, 16, 16)
+    with torch.inference_mode():
+        torch.testing.assert_close(fast(x), net(x), rtol=1e-4, atol=1e-5)
