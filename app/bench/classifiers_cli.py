@@ -46,17 +46,21 @@ def _samples(dataset: Path | None, scene: str, objects: int, seed: int) -> list:
     return list(crop_recording(rec, spec.roi_size, span="fully_visible"))[:objects]
 
 
-def _best_of(fn, samples, repeat: int) -> float:
-    """Median over objects of the best of ``repeat`` runs per object, seconds."""
-    times = []
+def _best_of(fn, samples, repeat: int) -> tuple[float, float]:
+    """Median over objects of the best of ``repeat`` runs per object, seconds: (wall, this process's CPU).
+
+    On a shared machine the wall time also counts the waits for a core; the CPU time does not.
+    """
+    walls, cpus = [], []
     for s in samples:
-        best = float("inf")
+        wall = cpu = float("inf")
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn(s)
-            best = min(best, time.perf_counter() - t0)
-        times.append(best)
-    return float(np.median(times))
+            wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+        walls.append(wall)
+        cpus.append(cpu)
+    return float(np.median(walls)), float(np.median(cpus))
 
 
 def bench_classifiers(samples: list, methods: list[str], models: dict[str, Path], repeat: int = 3) -> list[dict]:
@@ -99,8 +103,10 @@ def bench_classifiers(samples: list, methods: list[str], models: dict[str, Path]
                 "window": spec["window"]["kind"],
                 "roi": roi,
                 "objects": len(samples),
-                "ms_per_object": 1e3 * total,
-                "window_and_representation_ms": 1e3 * rep,
+                "ms_per_object": 1e3 * total[0],
+                "cpu_ms_per_object": 1e3 * total[1],
+                "window_and_representation_ms": 1e3 * rep[0],
+                "window_and_representation_cpu_ms": 1e3 * rep[1],
                 "target_ms": target,
                 "trained": m in models,
             }
@@ -137,6 +143,7 @@ def register(app: typer.Typer) -> None:
             target = f" (target {r['target_ms']} ms)" if r["target_ms"] is not None else ""
             print(
                 f"{r['method']:14s} {r['representation']:10s} {r['window']:6s} ROI {r['roi']}: "
-                f"{r['ms_per_object']:8.2f} ms/object{target}, window + representation "
-                f"{r['window_and_representation_ms']:.2f} ms"
+                f"{r['ms_per_object']:8.2f} ms/object ({r['cpu_ms_per_object']:.2f} CPU){target}, "
+                f"window + representation {r['window_and_representation_ms']:.2f} ms "
+                f"({r['window_and_representation_cpu_ms']:.2f} CPU)"
             )

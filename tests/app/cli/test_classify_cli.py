@@ -99,3 +99,4 @@ def test_bench_classifiers_json(tiny, capsys):
     rows = json.loads(capsys.readouterr().out)
     assert [r["method"] for r in rows] == ["hats_svm", "snn_spa"]
     assert all(r["ms_per_object"] > 0 and r["window_and_representation_ms"] > 0 and r["objects"] == 2 for r in rows)
+    assert all(r["cpu_ms_per_object"] > 0 and r["window_and_representation_cpu_ms"] >= 0 for r in rows)
