@@ -41,6 +41,14 @@ def _u(i):
     return np.uint64(i)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cells(x, y, p, pw, plane, rho):
+    """First cell of the event's row in its own polarity's plane and of its column in the other plane."""
+    corner = np.int64(y) * pw + np.int64(x)  # top-left cell of the neighbourhood in the padded map
+    on = p > 0
+    return corner + rho * pw + (plane if on else 0), corner + rho + (0 if on else plane)
+
+
 @numba.njit(cache=True, nogil=True)
 def _first_bins(t0, a, window, step):
     """``(ka, kb, next_a, next_b)`` of an event at ``t0``: window indices and the times where each next rises."""
@@ -62,10 +70,7 @@ def _forward(t, x, y, p, pw, plane, rho, window, a, step, gap_start, seen):
         while ti >= next_b:
             kb += 1
             next_b += step
-        on = p[i] > 0
-        corner = np.int64(y[i]) * pw + np.int64(x[i])  # top-left cell of the neighbourhood, padded map
-        row = corner + rho * pw + (plane if on else 0)  # own row, own polarity
-        col = corner + rho + (0 if on else plane)  # own column, opposite polarity
+        row, col = _cells(x[i], y[i], p[i], pw, plane, rho)
         v = np.int32(ka)
         if rho == 1:  # the paper's neighbourhood, unrolled
             seen[_u(row)] = v
@@ -95,10 +100,7 @@ def _backward(t, x, y, p, pw, plane, rho, window, a, step, gap_start, seen, bins
         while ti < next_b - step:
             kb -= 1
             next_b -= step
-        on = p[i] > 0
-        corner = np.int64(y[i]) * pw + np.int64(x[i])
-        row = corner + rho * pw + (plane if on else 0)
-        col = corner + rho + (0 if on else plane)
+        row, col = _cells(x[i], y[i], p[i], pw, plane, rho)
         v = np.int32(kb)
         if rho == 1:
             seen[_u(row)] = v
