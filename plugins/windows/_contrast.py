@@ -89,7 +89,11 @@ def _forward(t, x, y, p, pw, plane, rho, window, a, step, gap_start, seen):
 
 @numba.njit(cache=True, nogil=True)
 def _backward(t, x, y, p, pw, plane, rho, window, a, step, gap_start, seen, bins, last, diff):
-    """Close each event's gap at ``min(ka, kb_next)`` (clamped to the last window) into the difference array."""
+    """Close each event's gap at ``min(ka, kb_next)`` (clamped to the last window) into the difference array.
+
+    The forward pass's neighbourhood code with min for max: one helper writing ``-kb`` and taking a max measured
+    ~25 % slower in A/B runs, so the two stay written out.
+    """
     ka, kb, next_a, next_b = bins
     side = 2 * rho + 1
     for i in range(t.shape[0] - 1, -1, -1):
