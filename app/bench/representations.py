@@ -13,7 +13,7 @@ comparison runs on exactly those samples too. Each row is the best of
 process's CPU time (on a shared machine the wall time includes waiting for a core).
 
 With the simulated balls the bench also times a *dense* ball set (``set`` column
-``balls_dense``): the same scene with a DVS of lower contrast threshold (0.08),
+``balls_dense``): the same scene with a DVS of lower contrast threshold (0.1),
 a 50 µs refractory period and a 3 kHz photoreceptor bandwidth, so a 60x60 sample
 holds ~200k events over its fully-visible span (the issue's CBW case) and a
 2.5 ms CBW window ~10k events (the representations' case); today's default
@@ -34,7 +34,7 @@ __all__ = ["bench_representations", "simulated_samples"]
 
 
 #: Sensor settings of the dense ball set: ~200k events per 60x60 sample's fully-visible span.
-DENSE_SENSOR = {"threshold_on": 0.08, "threshold_off": 0.08, "threshold_sigma": 0.005, "refractory_us": 50.0,
+DENSE_SENSOR = {"threshold_on": 0.1, "threshold_off": 0.1, "threshold_sigma": 0.005, "refractory_us": 50.0,
                 "cutoff_hz": 3000.0}
 
 

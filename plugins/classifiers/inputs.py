@@ -110,9 +110,13 @@ def window_span(sample: ObjectSample, window: dict) -> tuple[int, int] | None:
     return cbw(sample, **_cbw_params(window)).best
 
 
-def window_events(sample: ObjectSample, window: dict) -> Events:
-    """The events of ``sample`` the window spec selects (within the fully-visible span, when known)."""
-    span = window_span(sample, window)
+def window_events(sample: ObjectSample, window: dict, span: tuple[int, int] | None = ()) -> Events:
+    """The events of ``sample`` the window spec selects (within the fully-visible span, when known).
+
+    ``span``: the window already found by :func:`window_span` (searched here when not given).
+    """
+    if span == ():
+        span = window_span(sample, window)
     if span is None:
         return sample.events[:0]
     return sample.events.time_slice(span[0], span[1])
@@ -261,8 +265,11 @@ REUSABLE: dict[str, tuple[str, Callable[[dict], dict], Callable[[np.ndarray], np
 }
 
 
-def representation_from_stage(sample: ObjectSample, spec: dict) -> np.ndarray | None:
-    """The spec's representation taken from a representation stage's output in ``sample.features``, else None."""
+def representation_from_stage(sample: ObjectSample, spec: dict, span: tuple[int, int] | None = ()) -> np.ndarray | None:
+    """The spec's representation taken from a representation stage's output in ``sample.features``, else None.
+
+    ``span``: the spec's window for the sample, when already found (:func:`window_span`).
+    """
     from evsort.plugins.representations.stages import MADE_BY_KEY
 
     reuse = REUSABLE.get(spec["representation"])
@@ -274,7 +281,9 @@ def representation_from_stage(sample: ObjectSample, spec: dict) -> np.ndarray | 
     for key, rec in made_by.items():
         if rec.get("stage") != stage or rec.get("params") != wanted or key not in sample.features:
             continue
-        if rec.get("window_us") is None or rec["window_us"] != window_span(sample, spec["window"]):
+        if span == ():
+            span = window_span(sample, spec["window"])
+        if rec.get("window_us") is None or rec["window_us"] != span:
             continue
         return np.ascontiguousarray(finish(np.asarray(sample.features[key])), dtype=np.float32)
     return None
@@ -282,10 +291,11 @@ def representation_from_stage(sample: ObjectSample, spec: dict) -> np.ndarray | 
 
 def sample_input(sample: ObjectSample, spec: dict) -> np.ndarray:
     """Window + representation of one sample: reused from earlier stages when they match the spec, else computed."""
-    reused = representation_from_stage(sample, spec)
+    span = window_span(sample, spec["window"])  # once: reused from a window stage or searched here
+    reused = representation_from_stage(sample, spec, span)
     if reused is not None:
         return reused
-    return represent(window_events(sample, spec["window"]), sample, spec)
+    return represent(window_events(sample, spec["window"], span), sample, spec)
 
 
 def make_inputs(samples: Sequence[ObjectSample], spec: dict) -> np.ndarray:
