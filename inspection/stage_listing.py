@@ -2,15 +2,15 @@
 
 Describing the stages means importing every plugin (numba kernels, pydantic schemas): about
 a second. The description only changes when an installed distribution does, so it is kept
-in the user's cache folder under a fingerprint of the ``evsort.stages`` distributions — name,
-version, and for editable installs the modification times of their source files — and
-read back in a few milliseconds. Stages registered in-process are never cached.
+in the user's cache folder under a fingerprint of the installed distributions — their metadata
+folders and the modification times of their ``RECORD`` files, and for editable installs that
+declare stages the modification times of their source files — and read back in a few milliseconds.
+Stages registered in-process are never cached.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata as md
 import json
 import os
 import sys
@@ -23,15 +23,23 @@ ENTRY_POINT_GROUP = "evsort.stages"
 _SKIP_DIRS = {".git", ".venv", "venv", "node_modules", "build", "dist", "__pycache__", ".hypothesis"}
 
 
-def _editable_root(dist: md.Distribution) -> Path | None:
+def _editable_root(dist_info: Path) -> Path | None:
+    """The source folder of an editable install (``direct_url.json``), else None."""
     try:
-        info = json.loads(dist.read_text("direct_url.json") or "{}")
-    except ValueError:
+        info = json.loads((dist_info / "direct_url.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
         return None
-    if not info.get("dir_info", {}).get("editable"):
+    if not isinstance(info, dict) or not info.get("dir_info", {}).get("editable"):
         return None
     url = urlparse(info.get("url", ""))
     return Path(unquote(url.path)) if url.scheme == "file" else None
+
+
+def _declares_stages(dist_info: Path, group: str) -> bool:
+    try:
+        return f"[{group}]" in (dist_info / "entry_points.txt").read_text(encoding="utf-8")
+    except OSError:
+        return False
 
 
 def _source_stamp(root: Path) -> str:
@@ -49,21 +57,41 @@ def _source_stamp(root: Path) -> str:
     return f"{newest}:{count}"
 
 
+def _installed() -> list[tuple[str, str, int]]:
+    """(path entry, metadata folder, its RECORD's modification time) of every distribution on ``sys.path``."""
+    found = []
+    for entry in dict.fromkeys(sys.path):
+        try:
+            with os.scandir(entry or ".") as it:
+                names = sorted(e.name for e in it if e.name.endswith((".dist-info", ".egg-info")))
+        except OSError:
+            continue  # a zip file or a folder that does not exist
+        for name in names:
+            folder = os.path.join(entry or ".", name)
+            try:
+                mtime = os.stat(os.path.join(folder, "RECORD")).st_mtime_ns
+            except OSError:
+                mtime = 0
+            found.append((entry, name, mtime))
+    return found
+
+
 def fingerprint(group: str = ENTRY_POINT_GROUP) -> str:
-    """Changes whenever a distribution that declares stages is installed, removed, upgraded or edited."""
-    parts, dists = [], {}
-    for ep in md.entry_points(group=group):
-        dist = ep.dist
-        name = f"{dist.metadata['Name']} {dist.version}" if dist is not None else "?"
-        parts.append(f"{ep.name}={ep.value}@{name}")
-        if dist is not None:
-            dists[name] = dist
+    """Changes whenever a distribution is installed, removed, upgraded or reinstalled, or an editable one edited.
+
+    Costs a directory listing per ``sys.path`` entry and a stat per distribution (no metadata
+    is parsed; ``importlib.metadata`` alone takes ~0.1 s to import), plus a walk of the source
+    folder of each editable install that declares stages.
+    """
+    installed = _installed()
     roots = {}
-    for dist in dists.values():
-        root = _editable_root(dist)
-        if root is not None:
-            roots[str(root)] = _source_stamp(root)
-    blob = json.dumps([sorted(parts), sorted(roots.items())])
+    for entry, name, _ in installed:
+        folder = Path(entry or ".") / name
+        if name.endswith(".dist-info") and (folder / "direct_url.json").exists() and _declares_stages(folder, group):
+            root = _editable_root(folder)
+            if root is not None:
+                roots[str(root)] = _source_stamp(root)
+    blob = json.dumps([group, installed, sorted(roots.items())])
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 

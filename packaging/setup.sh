@@ -4,6 +4,8 @@
 #   bash packaging/setup.sh dev          # plus test tools and the peer libraries benchmarks compare against
 #   bash packaging/setup.sh dev --latest # newest releases within pyproject.toml's ranges instead of the lock
 #   bash packaging/setup.sh dev --oldest # the oldest releases the ranges admit (packaging/constraints-oldest.txt)
+#   bash packaging/setup.sh --no-warmup  # skip compiling the kernels now (each command then compiles its own
+#                                        # on its first run: 30-130 s); EVSORT_NO_WARMUP=1 does the same
 # By default the exact versions of packaging/constraints.txt (what CI last passed with) are installed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,13 +17,15 @@ if sys.version_info < (3, 11):
 PYEOF
 extras="gui,viz,dist,ml"
 lock=(-c packaging/constraints.txt)
+warmup=${EVSORT_NO_WARMUP:+no}
 for arg in "$@"; do
   case "$arg" in
     dev) extras="$extras,dev,bench" ;;
     # newest releases, but torch stays on the lock's pin (a newer one pulls a multi-GB CUDA build)
     --latest) lock=(-c .venv/torch-pin.txt --upgrade --upgrade-strategy eager) ;;
     --oldest) lock=(-c packaging/constraints-oldest.txt) ;;
-    *) echo "setup.sh: unknown argument '$arg' (use: dev, --latest, --oldest)" >&2; exit 2 ;;
+    --no-warmup) warmup=no ;;
+    *) echo "setup.sh: unknown argument '$arg' (use: dev, --latest, --oldest, --no-warmup)" >&2; exit 2 ;;
   esac
 done
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
@@ -30,3 +34,8 @@ PIP=(.venv/bin/python -m pip install --disable-pip-version-check -q)
 "${PIP[@]}" --upgrade "pip>=24" "setuptools>=69" wheel
 "${PIP[@]}" "${lock[@]}" -e ".[$extras]"
 echo "evsort installed in $(pwd)/.venv (extras: $extras; constraints: ${lock[1]})"
+# Compile every kernel the commands run into the user's kernel cache now, in parallel (a few minutes on
+# 2 cores), so that no command pays compilation on its first run. A failure here leaves evsort usable.
+if [ "$warmup" != no ]; then
+  .venv/bin/evsort warmup || echo "setup.sh: evsort warmup failed; commands will compile their kernels on first use" >&2
+fi

@@ -104,8 +104,20 @@ COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
         ("evsort.app.cli.classify_cli",),
         "Run the paper's Table 1 or 2 on data sets; write a markdown table (paper vs ours), JSON and PNGs.",
     ),
+    "warmup": (
+        ("evsort.app.cli.warmup_cli",),
+        "Compile every kernel the commands run into the user's kernel cache (setup.sh runs this once).",
+    ),
     "bench": ((), BENCH_HELP),
 }
+
+#: Commands that run numba kernels: their process starts numba with
+#: :func:`evsort.inspection.numba_start.quick_start` before the command's modules load (cached kernels load
+#: in ~0.2 CPU s instead of ~0.85 s). Benchmarks are left out: they time kernels, not start-up.
+KERNEL_COMMANDS = frozenset({
+    "info", "convert", "track", "demo", "classify", "run", "filter", "simulate", "gui", "view", "dataset",
+    "render", "calibrate", "train", "evaluate", "experiment",
+})
 
 #: ``evsort bench NAME``: the same, for the benchmarks.
 BENCH: dict[str, tuple[tuple[str, ...], str]] = {
@@ -229,6 +241,10 @@ def _for(argv: list[str]) -> typer.Typer:
         sub = words[1] if len(words) > 1 else None
         return load(BENCH[sub][0]) if sub in BENCH else _listing(bench=True)
     if command in COMMANDS:
+        if command in KERNEL_COMMANDS and not {"-h", "--help"} & set(argv):
+            from evsort.inspection.numba_start import quick_start
+
+            quick_start()
         return load(COMMANDS[command][0])
     return _listing(bench=False)
 

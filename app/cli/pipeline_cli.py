@@ -21,6 +21,9 @@ import typer
 from evsort.inspection.errors import ConfigError, EvsortError, FormatError
 
 _SIDE_STREAMS = ("frames", "imu", "triggers")
+#: StageKind's values, spelled out: importing evsort.inspection.stages imports pydantic (~0.25 s of a listing's
+#: start). tests/app/cli/test_pipeline_cli.py checks they are StageKind's.
+STAGE_KINDS = ("filter", "tracker", "object", "classifier", "sorter", "sink")
 #: Filtered events are gathered up to this many before each write (few, large writes).
 WRITE_BATCH_EVENTS = 1 << 18
 
@@ -309,29 +312,42 @@ def print_report(r: FilterReport) -> None:
 # plugins / config
 
 
-def _print_stage(d: dict, con) -> None:
-    """A stage as a few lines that read well at any terminal width."""
-    from rich.markup import escape
+class _Lines:
+    """Plain lines on stdout, styled with ANSI codes on a colour terminal; rich's import alone costs ~0.15 s."""
 
+    _CODES = {"bold": "1", "dim": "2", "red": "31", "cyan": "36"}
+
+    def __init__(self):
+        out = sys.stdout
+        self.color = out.isatty() and not os.environ.get("NO_COLOR") and os.environ.get("TERM") != "dumb"
+
+    def s(self, text: str, style: str) -> str:
+        return f"\x1b[{self._CODES[style]}m{text}\x1b[0m" if self.color else text
+
+    def print(self, line: str = "") -> None:
+        print(line)
+
+
+def _print_stage(d: dict, con: _Lines) -> None:
+    """A stage as a few lines: name, kind and summary; where it comes from; one line per parameter and its help."""
+    s = con.s
     if d["broken"]:
-        con.print(
-            f"[bold]{escape(d['name'])}[/bold]  [red]broken[/red]  ({escape(d['distribution'])}): {escape(d['error'])}"
-        )
+        con.print(f"{s(d['name'], 'bold')}  {s('broken', 'red')}  ({d['distribution']}): {d['error']}")
         return
-    con.print(f"[bold]{escape(d['name'])}[/bold]  [cyan]{d['kind']}[/cyan]  {escape(d['summary'])}")
-    con.print(f"  [dim]from {escape(d['origin'])}[/dim]")
+    con.print(f"{s(d['name'], 'bold')}  {s(d['kind'], 'cyan')}  {d['summary']}")
+    con.print(f"  {s('from ' + d['origin'], 'dim')}")
     if not d["fields"]:
         con.print("  (no parameters)")
     for f in d["fields"]:
         default = "required" if f["required"] else ("none" if f["default"] is None else json.dumps(f["default"]))
-        bits = [f"  [bold]{escape(f['name'])}[/bold]: {escape(f['type'])} = {escape(default)}"]
+        bits = [f"  {s(f['name'], 'bold')}: {f['type']} = {default}"]
         if f["range"]:
-            bits.append(f"[{escape(f['range'])}]")
+            bits.append(f"[{f['range']}]")
         if f["unit"]:
-            bits.append(escape(f["unit"]))
+            bits.append(f["unit"])
         con.print("  ".join(bits))
         if f["help"]:
-            con.print(f"      {escape(f['help'])}", style="dim")
+            con.print(s(f"      {f['help']}", "dim"))
 
 
 def plugins_list(
@@ -342,11 +358,9 @@ def plugins_list(
     ),
 ):
     """List every registered pipeline stage with its parameters (type, default, range, unit, help)."""
-    from rich.console import Console
-
     from evsort.inspection.stage_listing import describe_stages
 
-    kinds = ["filter", "tracker", "object", "classifier", "sorter", "sink"]  # StageKind's values (no pydantic)
+    kinds = STAGE_KINDS
     if kind is not None and kind not in kinds:
         from evsort.inspection.registry import did_you_mean
 
@@ -366,7 +380,7 @@ def plugins_list(
     if as_json:
         print(json.dumps(described, indent=1))
         return
-    con = Console(highlight=False)
+    con = _Lines()
     if not described:
         con.print("no stages registered")
     for d in described:
@@ -383,8 +397,6 @@ def plugins_show(
     """Show one stage: kind, origin, description and parameters."""
     import inspect
 
-    from rich.console import Console
-
     from evsort.inspection.config_docs import describe_entry
     from evsort.inspection.registry import registry
 
@@ -395,7 +407,7 @@ def plugins_show(
     if as_json:
         print(json.dumps(d, indent=1))
         return
-    con = Console(highlight=False)
+    con = _Lines()
     _print_stage(d, con)
     if d.get("description"):
         con.print()
@@ -480,9 +492,6 @@ def filter_cmd(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
 ):
     """Run a pipeline's filter stages over a recording and write the filtered events."""
-    from evsort.inspection.numba_start import quick_start
-
-    quick_start()  # before the first kernel loads: this process only runs cached kernels
     from ._reading import print_error, progress_enabled
 
     try:

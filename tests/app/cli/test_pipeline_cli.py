@@ -264,3 +264,16 @@ def test_filter_on_a_real_recording_does_not_depend_on_packet_cutting(real, tmp_
     whole = stc.process(Packet(ev, int(ev.t[0]), int(ev.t[-1]) + 1)).events
     assert outs[0] == whole  # one packet holding everything gives the same answer
     assert 0.005 < len(whole) / len(ev) < 0.95  # sparse scene: few events have 2 supporters within 2 ms
+
+
+def test_the_spelled_out_stage_kinds_are_stage_kinds_values():
+    from evsort.app.cli.pipeline_cli import STAGE_KINDS
+    from evsort.inspection.stages import StageKind
+
+    assert list(STAGE_KINDS) == [k.value for k in StageKind]
+
+
+def test_plugins_list_names_the_kinds_on_an_unknown_kind(capsys):
+    assert main(["plugins", "list", "--kind", "filters"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("evsort: error: --kind 'filters': unknown kind") and "filter, tracker, object" in err

@@ -60,7 +60,7 @@ _KEY_AT = np.cumsum([0] + [len(k) for k in KEYS]).astype(np.int64)
 _OTHER, _DV, _OUT, _STREAM, _INFO_NODE = 0, 1, 2, 3, 4
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _at(buf, n, i, lit):
     """Whether ``buf[i:]`` starts with ``lit``."""
     m = lit.shape[0]
@@ -72,14 +72,14 @@ def _at(buf, n, i, lit):
     return True
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _ws(buf, n, i):
     while i < n and (buf[i] == 32 or buf[i] == 10 or buf[i] == 9 or buf[i] == 13):
         i += 1
     return i
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _value(buf, n, i):
     """End of an attribute value starting at ``i`` (at its closing quote), or -1 when it holds a byte not accepted."""
     while i < n:
@@ -92,7 +92,7 @@ def _value(buf, n, i):
     return -1
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _text(buf, n, i):
     """End of element text starting at ``i`` (at the next ``<``), or -1 when it holds a byte not accepted."""
     while i < n:
@@ -105,7 +105,7 @@ def _text(buf, n, i):
     return -1
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _same(buf, a, b, lit, la, lb):
     if b - a != lb - la:
         return False
@@ -115,7 +115,7 @@ def _same(buf, a, b, lit, la, lb):
     return True
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _close_tag(buf, n, i, lit):
     """Position after ``lit`` + whitespace + ``>`` at ``i``, or -1."""
     if not _at(buf, n, i, lit):
@@ -126,7 +126,7 @@ def _close_tag(buf, n, i, lit):
     return i + 1
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _tag_end(buf, n, i, optional):
     """Past an optional attribute ``optional="..."``, whitespace and ``>`` at ``i``, or -1."""
     if _at(buf, n, i, optional):
