@@ -211,17 +211,43 @@ def filter_file(
     return report
 
 
+_LOADAVG = "/proc/loadavg"
+
+
+def _runnable_now(loadavg: str) -> int | None:
+    """Threads running or ready to run at this instant (``/proc/loadavg``'s 4th field, ``running/total``)."""
+    try:
+        return int(loadavg.split()[3].split("/")[0])
+    except (IndexError, ValueError):
+        return None
+
+
 def _spare_core() -> bool:
-    """Whether a core is idle for a second thread: two or more usable, and the load leaves one free."""
+    """Whether a core is idle for a second thread: two or more usable, and nothing but this process runs on one.
+
+    Linux counts the threads runnable at this instant (this one included); elsewhere the
+    1-minute load average stands in. The average alone misjudged ``evsort bench e2e`` on an
+    idle 2-core machine: the runs just before (dv-processing keeps two threads busy) had lifted
+    it above 1, so the writer thread stayed off exactly where it pays.
+    """
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cores = os.cpu_count() or 1
+    if cores < 2:
+        return False
+    try:
+        with open(_LOADAVG, encoding="ascii") as f:
+            runnable = _runnable_now(f.read())
+    except OSError:
+        runnable = None
+    if runnable is not None:
+        return runnable - 1 <= cores - 2  # the others leave at least one core free
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):  # Windows
         load = 0.0
-    return cores >= 2 and load <= cores - 1
+    return load <= cores - 1
 
 
 class _Counting:

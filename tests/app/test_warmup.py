@@ -30,12 +30,36 @@ def test_every_task_runs_commands_of_the_cli_on_files_that_exist(tmp_path):
                     assert Path(word).is_file(), (name, word)  # inputs: the bundled demo recordings
 
 
+def _parse(cli, argv: list[str]) -> None:
+    """Parse ``evsort ARGV`` down to its command, as the CLI would, without running it (raises on a bad option)."""
+    import click
+
+    ctx = cli.make_context("evsort", list(argv))
+    cmd = cli
+    while isinstance(cmd, click.Group):
+        args = ctx.protected_args + ctx.args
+        _, cmd, rest = cmd.resolve_command(ctx, args)
+        ctx = cmd.make_context(cmd.name, rest, parent=ctx)
+
+
+def test_every_task_command_line_parses(tmp_path):
+    import typer.main
+
+    cli = typer.main.get_command(cli_main.build())
+    for name, task in warmup.TASKS.items():
+        for argv in task.commands(tmp_path):
+            for word in argv:
+                if word.startswith(str(tmp_path)) and Path(word).suffix:  # files a task makes before reading them
+                    Path(word).touch()
+            _parse(cli, argv)
+
+
 def test_convert_task_covers_every_writer(tmp_path):
     from evsort.inspection.io import WRITERS
 
     runs = warmup.TASKS["convert"].commands(tmp_path)
     written = {argv[argv.index("--format") + 1] for argv in runs if argv[0] == "convert"}
-    read = {argv[argv.index("--input-format") + 1] for argv in runs if argv[0] == "info"}
+    read = {argv[argv.index("--format") + 1] for argv in runs if argv[0] == "info"}
     assert written == read == set(WRITERS)
 
 

@@ -277,3 +277,20 @@ def test_plugins_list_names_the_kinds_on_an_unknown_kind(capsys):
     assert main(["plugins", "list", "--kind", "filters"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("evsort: error: --kind 'filters': unknown kind") and "filter, tracker, object" in err
+
+
+@pytest.mark.parametrize(("cores", "loadavg", "spare"), [
+    (2, "1.90 1.50 1.00 1/300 77", True),  # only this process runs: the trailing average does not matter
+    (2, "0.10 0.10 0.10 2/300 77", False),  # another thread runs now
+    (4, "3.00 3.00 3.00 3/300 77", True),  # two others on four cores leave one free
+    (1, "0.00 0.00 0.00 1/300 77", False),  # one core: no second thread
+    (2, "0.50 0.40 0.30", True),  # no runnable count: the 1-minute average (0.5 <= 1)
+])
+def test_the_writer_thread_runs_when_a_core_is_free_now(monkeypatch, tmp_path, cores, loadavg, spare):
+    from evsort.app.cli import pipeline_cli
+
+    (tmp_path / "loadavg").write_text(loadavg + "\n")
+    monkeypatch.setattr(pipeline_cli, "_LOADAVG", str(tmp_path / "loadavg"))
+    monkeypatch.setattr(pipeline_cli.os, "sched_getaffinity", lambda pid: set(range(cores)), raising=False)
+    monkeypatch.setattr(pipeline_cli.os, "getloadavg", lambda: tuple(float(v) for v in loadavg.split()[:3]))
+    assert pipeline_cli._spare_core() is spare
