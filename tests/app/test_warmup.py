@@ -31,15 +31,11 @@ def test_every_task_runs_commands_of_the_cli_on_files_that_exist(tmp_path):
 
 
 def _parse(cli, argv: list[str]) -> None:
-    """Parse ``evsort ARGV`` down to its command, as the CLI would, without running it (raises on a bad option)."""
-    import click
-
-    ctx = cli.make_context("evsort", list(argv))
-    cmd = cli
-    while isinstance(cmd, click.Group):
-        args = ctx.protected_args + ctx.args
-        _, cmd, rest = cmd.resolve_command(ctx, args)
-        ctx = cmd.make_context(cmd.name, rest, parent=ctx)
+    """Parse ``evsort ARGV`` as the CLI would, without running it (raises on an unknown option or a bad value)."""
+    cmd, i = cli, 0
+    while hasattr(cmd, "commands"):  # a group: the next word names the sub-command
+        cmd, i = cmd.commands[argv[i]], i + 1
+    cmd.make_context(cmd.name, list(argv[i:]))
 
 
 def test_every_task_command_line_parses(tmp_path):
