@@ -75,7 +75,7 @@ def _convert(scratch: Path) -> list[list[str]]:
     for name, cls in sorted(WRITERS.items()):
         out = scratch / f"demo_{name}{cls.extensions[0] if cls.extensions else '.bin'}"
         runs.append(["convert", str(FREEFALL), str(out), "--format", name, "--to-s", "0.05", "--quiet"])
-        runs.append(["info", "--format", name, str(out)])
+        runs.append(["info", str(out)])  # detected, as a user runs it (a writer's name need not be a reader's)
     return runs
 
 

@@ -54,9 +54,9 @@ def test_convert_task_covers_every_writer(tmp_path):
     from evsort.inspection.io import WRITERS
 
     runs = warmup.TASKS["convert"].commands(tmp_path)
-    written = {argv[argv.index("--format") + 1] for argv in runs if argv[0] == "convert"}
-    read = {argv[argv.index("--format") + 1] for argv in runs if argv[0] == "info"}
-    assert written == read == set(WRITERS)
+    written = {argv[argv.index("--format") + 1]: argv[2] for argv in runs if argv[0] == "convert"}
+    read = {argv[1] for argv in runs if argv[0] == "info"}
+    assert set(written) == set(WRITERS) and set(written.values()) == read
 
 
 _COUNT = """
