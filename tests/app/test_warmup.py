@@ -108,6 +108,7 @@ def test_after_warmup_a_fresh_process_compiles_nothing(tmp_path):
     assert [json.loads(line)["compiled"] for line in res.stdout.splitlines()] == [0, 0]
 
 
+@pytest.mark.slow
 def test_compilations_counts_what_an_empty_cache_compiles_and_a_warm_one_does_not(tmp_path):
     """In fresh processes: the first ``evsort info`` on a tiny text recording compiles, the second loads."""
     rec = tmp_path / "tiny.txt"
