@@ -105,6 +105,7 @@ def classify_recording(
             dur = reader.info.duration_us
             t_origin = None
             last = 0.0
+            at: dict[int, int] = {}  # object id -> its row
             for r in runner.run(reader):
                 raw = r.raw
                 if raw is not None:
@@ -117,7 +118,12 @@ def classify_recording(
                             last = now
                             progress(str(path), min(1.0, (raw.t_end - t_origin) / dur))
                 for d in r.decisions:
+                    at[d.object_id] = len(res.rows)
                     res.rows.append(decision_row(d, str(path)))
+                for d in r.revisions:  # a refined firing time replaces the object's row
+                    i = at.get(d.object_id)
+                    if i is not None:
+                        res.rows[i] = decision_row(d, str(path))
         st = runner.stats
         if st.t_first_us is not None and st.t_end_us is not None:
             res.duration_us = int(st.t_end_us - st.t_first_us)

@@ -31,7 +31,7 @@ class TrackState(NamedTuple):
     vy_px_per_ms: float
     ax_px_per_ms2: float = 0.0
     ay_px_per_ms2: float = 0.0
-    #: None when not known (a state fitted to a finished track, :meth:`ObjectSummary.from_sample`)
+    #: None when not known; a state fitted to track rows carries the fit's (:mod:`~evsort.inspection.track_fit`)
     covariance: np.ndarray | None = None
 
     def position_at(self, t_us: float) -> tuple[float, float]:
@@ -175,6 +175,12 @@ class ObjectSummary:
     n_events : int
     state : TrackState
         The track state the sorter predicts from, at its own time.
+    fit_rows : ndarray, shape (n, 3), or None
+        The track rows (t µs, x px, y px) ``state`` was fitted to: the sorter refits
+        them with the tracker's later states (and lets them go once it stops).
+    half_extent_px : float or None
+        Half the object's own length along its motion (2nd–98th percentile of its
+        events): how far inside the view its centre must be for all of it to be seen.
     """
 
     object_id: int
@@ -184,6 +190,8 @@ class ObjectSummary:
     window_us: tuple[int, int] | None
     n_events: int
     state: TrackState
+    fit_rows: np.ndarray | None = field(default=None, repr=False, compare=False)
+    half_extent_px: float | None = None
 
     @property
     def window_end_us(self) -> int:
@@ -205,8 +213,11 @@ class ObjectSummary:
         within 0.5 ms of the truth this way, ~1 ms with the last row's state).
         ``model`` defaults to the sample's ``features["motion_model"]`` (the
         tracker's), else ``"cv"``. Samples without a fully-visible span use their
-        whole track.
+        whole track. The state carries the fit's covariance
+        (:func:`~evsort.inspection.track_fit.fit_state`).
         """
+        from .track_fit import fit_state
+
         tr = sample.track
         model = model or sample.features.get("motion_model") or "cv"
         fv = sample.fully_visible_us
@@ -218,27 +229,8 @@ class ObjectSummary:
         oid = int(sample.object_id)
         if tr.shape[0] == 0:
             st = TrackState(oid, float(sample.t_end_us), float("nan"), float("nan"), 0.0, 0.0)
-        elif tr.shape[0] <= deg:
-            last = tr[-1]
-            st = TrackState(oid, float(last[0]), float(last[1]), float(last[2]), float(last[3]), float(last[4]))
         else:
-            t_ref = float(tr[-1, 0])
-            tm = (tr[:, 0] - t_ref) / 1000.0
-            px = np.polyfit(tm, tr[:, 1], deg)
-            py = np.polyfit(tm, tr[:, 2], deg)
-            if deg == 1:
-                st = TrackState(oid, t_ref, float(px[1]), float(py[1]), float(px[0]), float(py[0]))
-            else:
-                st = TrackState(
-                    oid,
-                    t_ref,
-                    float(px[2]),
-                    float(py[2]),
-                    float(px[1]),
-                    float(py[1]),
-                    float(2 * px[0]),
-                    float(2 * py[0]),
-                )
+            st = fit_state(tr, deg, oid)
         return cls(
             sample.object_id,
             sample.source,
@@ -247,7 +239,23 @@ class ObjectSummary:
             tuple(sample.window_us) if sample.window_us is not None else None,
             int(sample.n_events),
             st,
+            np.ascontiguousarray(tr[:, :3]) if tr.shape[0] else None,
+            _half_extent_px(sample, st),
         )
+
+
+def _half_extent_px(sample: ObjectSample, state: TrackState) -> float | None:
+    """Half the object's length along its velocity, from the spread of its (motion-compensated) events."""
+    ev = sample.events
+    speed = float(np.hypot(state.vx_px_per_ms, state.vy_px_per_ms))
+    if len(ev) < 10 or not np.isfinite(speed) or speed <= 0:
+        return None
+    ux, uy = state.vx_px_per_ms / speed, state.vy_px_per_ms / speed
+    step = max(1, len(ev) // 4096)  # a few thousand events give the percentiles to a pixel
+    c = sample.roi_size / 2.0
+    along = (ev.x[::step].astype(np.float64) - c) * ux + (ev.y[::step].astype(np.float64) - c) * uy
+    lo, hi = np.percentile(along, (2.0, 98.0))
+    return float(max(-lo, hi))
 
 
 @dataclass
@@ -289,3 +297,5 @@ class Decision:
     nozzles: tuple[int, ...] = ()
     stream_latency_us: float | None = None
     processing_latency_us: float | None = None
+    #: 0 for the first decision on an object; k for its k-th refinement (the sorter's correction record)
+    revision: int = 0

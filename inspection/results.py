@@ -14,7 +14,13 @@ eject_t_us, nozzle, stream_latency_us, processing_latency_us``.
 * latencies in µs: stream (decision time in the stream's clock − end of the window)
   and processing (wall time from the arrival of the packet that closed the window).
 
-:data:`EXTRA_COLUMNS` follow.
+:data:`EXTRA_COLUMNS` follow; among them ``revision`` (0: the first decision; k: the
+sorter refined the crossing k times from the tracker's later states, see the
+``eject`` stage) and ``cross_t0_us`` / ``eject_t0_us`` (the first decision's crossing
+and firing time). A batch run (``evsort classify``) writes each object's latest
+revision; a live run (``evsort run``) writes every revision as it is made (a
+correction record: same object, higher ``revision``). :func:`latest_revisions`
+keeps the newest row per object.
 """
 
 from __future__ import annotations
@@ -23,7 +29,15 @@ import math
 
 from .objects import Decision
 
-__all__ = ["ALL_COLUMNS", "COLUMN_TYPES", "EXTRA_COLUMNS", "RESULT_COLUMNS", "compare_key", "decision_row"]
+__all__ = [
+    "ALL_COLUMNS",
+    "COLUMN_TYPES",
+    "EXTRA_COLUMNS",
+    "RESULT_COLUMNS",
+    "compare_key",
+    "decision_row",
+    "latest_revisions",
+]
 
 RESULT_COLUMNS = (
     "recording",
@@ -56,6 +70,9 @@ EXTRA_COLUMNS = (
     "t_decision_us",
     "intended",
     "n_events",
+    "revision",
+    "cross_t0_us",
+    "eject_t0_us",
 )
 ALL_COLUMNS = RESULT_COLUMNS + EXTRA_COLUMNS
 
@@ -76,6 +93,8 @@ COLUMN_TYPES.update(
             "window_end_us",
             "t_decision_us",
             "n_events",
+            "revision",
+            "eject_t0_us",
         )
     }
 )
@@ -121,6 +140,9 @@ def decision_row(d: Decision, recording: str | None = None) -> dict:
         "t_decision_us": d.t_decision_us,
         "intended": d.extra.get("intended"),
         "n_events": o.n_events if o else None,
+        "revision": d.revision,
+        "cross_t0_us": _num(d.extra.get("cross_t0_us"), 1),
+        "eject_t0_us": d.extra.get("eject_t0_us"),
     }
     return row
 
@@ -128,3 +150,14 @@ def decision_row(d: Decision, recording: str | None = None) -> dict:
 def compare_key(row: dict) -> tuple:
     """A row without its wall-clock column: equal for equal decisions however fast the machine ran."""
     return tuple(row.get(c) for c in ALL_COLUMNS if c != "processing_latency_us")
+
+
+def latest_revisions(rows: list[dict]) -> list[dict]:
+    """One row per (recording, object): the highest ``revision``, in the order objects were first decided."""
+    best: dict[tuple, dict] = {}
+    for r in rows:
+        key = (r.get("recording"), r.get("object_id"))
+        old = best.get(key)
+        if old is None or (r.get("revision") or 0) >= (old.get("revision") or 0):
+            best[key] = r
+    return list(best.values())

@@ -164,17 +164,21 @@ class PacketResult:
         Samples that passed the object stages during this packet.
     decisions : sequence of Decision
         Decisions (after the sorters) made during this packet.
+    revisions : sequence of Decision
+        Earlier decisions revised during this packet (``revision`` > 0; a sorter's
+        refined firing time), after the stages that follow their sorter.
     final : bool
         True for results of the stages' ``finish()`` at the end of the stream.
     """
 
-    __slots__ = ("raw", "packet", "samples", "decisions", "final")
+    __slots__ = ("raw", "packet", "samples", "decisions", "final", "revisions")
 
-    def __init__(self, raw, packet, samples=_NONE, decisions=_NONE, final=False):
+    def __init__(self, raw, packet, samples=_NONE, decisions=_NONE, final=False, revisions=_NONE):
         self.raw = raw
         self.packet = packet
         self.samples = samples
         self.decisions = decisions
+        self.revisions = revisions
         self.final = final
 
     def __repr__(self) -> str:
@@ -391,6 +395,7 @@ class Runner:
         self._packet_calls = self._calls[:t_idx]
         self._tracker = self._calls[t_idx] if t_idx < len(steps) else None
         self._tracker_index = t_idx
+        self._sorters = [(i, s.stage) for i, s in enumerate(steps) if s.kind is StageKind.SORTER]
         inner = [self._meters[id(s)] for s in self.pipeline.steps if id(s) in self._meters]
         extra = [m for k, m in self._meters.items() if m not in inner]  # stages removed while running
         self.stats.meters = [*self._edge_meters[:1], *inner, *extra, *self._edge_meters[1:]]
@@ -512,6 +517,16 @@ class Runner:
                 decisions.append(d)
         return samples, decisions
 
+    def _revisions(self, pkt) -> list:
+        """Decisions the sorters revised during this packet, through the stages after each sorter."""
+        out = []
+        for i, stage in self._sorters:
+            for d in stage.take_revisions():
+                _, rev = self._downstream(d, i + 1, pkt, True)
+                if rev is not None:
+                    out.append(rev)
+        return out
+
     def _packet_from(self, pkt: Packet, start: int) -> PacketResult:
         """A leftover packet from a filter's ``finish()``, through steps ``start...``."""
         for j in range(start, len(self._packet_calls)):
@@ -527,7 +542,7 @@ class Runner:
         except Exception as e:
             raise self._packet_error(self._tracker_index, e, pkt) from e
         s, d = self._from_tracker(found or (), pkt)
-        return PacketResult(None, pkt, s, d, final=True)
+        return PacketResult(None, pkt, s, d, final=True, revisions=self._revisions(pkt) if self._sorters else _NONE)
 
     # the run ----------------------------------------------------------------------------
     def run(self, source) -> Iterator[PacketResult]:
@@ -568,6 +583,7 @@ class Runner:
         calls = self._packet_calls
         tracker = self._tracker
         index_of = self._index_of
+        sorters = self._sorters
         perf = self.perf
         consumer_ns = 0
         ok = False
@@ -581,6 +597,7 @@ class Runner:
                 if pipe.revision != rev:
                     self._restructure()
                     calls, tracker, index_of, rev = self._packet_calls, self._tracker, self._index_of, self._revision
+                    sorters = self._sorters
                 if perf:
                     tp = time.perf_counter_ns()
                 if tracker is not None:  # decisions need the stream time and the packet's arrival
@@ -602,6 +619,10 @@ class Runner:
                             res = PacketResult(raw, pkt, s, d)
                         else:
                             res = PacketResult(raw, pkt)
+                        if sorters:
+                            revs = self._revisions(pkt)
+                            if revs:
+                                res.revisions = revs
                 except StageError:
                     raise
                 except Exception as e:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from .errors import ConfigError
 from .objects import TrackState
 
-__all__ = ["Crossing", "EjectionLine", "crossing_roots", "predict_crossing"]
+__all__ = ["Crossing", "EjectionLine", "crossing_roots", "crossing_sigma_us", "predict_crossing"]
 
 
 @dataclass(frozen=True)
@@ -171,3 +171,30 @@ def predict_crossing(
     t = state.t_us + tau * 1000.0
     x, y = extrapolate(state, t, accelerate)
     return Crossing(t, x, y, line.along(x, y))
+
+
+def crossing_sigma_us(
+    state: TrackState, line: EjectionLine, crossing: Crossing, model: str | None = None
+) -> float | None:
+    """Standard deviation (µs) of the predicted crossing time, from the state's covariance.
+
+    The spread of the centre's signed distance to the line at the crossing,
+    ``var g(τ) = Σ_axis n_a² · bᵀ C_a b`` with ``b = (1, τ, τ²/2)``, divided by
+    the speed across the line there. None when the state has no covariance or
+    the path runs along the line.
+    """
+    cov = state.covariance
+    if cov is None:
+        return None
+    accelerate = model != "cv"
+    tau = (crossing.t_us - state.t_us) / 1000.0
+    b = (1.0, tau, 0.5 * tau * tau if accelerate else 0.0)
+    nx, ny = line.normal
+    var = 0.0
+    for n_a, C in ((nx, cov[0]), (ny, cov[1])):
+        var += n_a * n_a * sum(b[i] * C[i][j] * b[j] for i in range(3) for j in range(3))
+    ax, ay = (state.ax_px_per_ms2, state.ay_px_per_ms2) if accelerate else (0.0, 0.0)
+    speed = abs(nx * (state.vx_px_per_ms + ax * tau) + ny * (state.vy_px_per_ms + ay * tau))
+    if speed <= 1e-12 or not math.isfinite(var):
+        return None
+    return 1000.0 * math.sqrt(max(var, 0.0)) / speed

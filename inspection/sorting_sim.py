@@ -30,6 +30,7 @@ from scipy.optimize import linear_sum_assignment
 
 from .errors import ConfigError
 from .objects import TrackState
+from .results import latest_revisions
 from .sorting import EjectionLine, extrapolate, predict_crossing
 
 __all__ = ["SortingScore", "SortingSimulator", "load_truth", "true_state"]
@@ -76,6 +77,18 @@ def _pct(x: np.ndarray, q: float) -> float | None:
     return float(np.percentile(x, q)) if x.size else None
 
 
+def _error_figures(errors: list[float]) -> dict:
+    e = np.asarray(errors, np.float64)
+    return {
+        "n": int(e.size),
+        "mean": float(e.mean()) if e.size else None,
+        "abs_mean": float(np.abs(e).mean()) if e.size else None,
+        "abs_p50": _pct(np.abs(e), 50),
+        "abs_p99": _pct(np.abs(e), 99),
+        "abs_max": float(np.abs(e).max()) if e.size else None,
+    }
+
+
 @dataclass
 class SortingScore:
     """What a sorting run achieved against ground truth (counts of truth objects; times in µs)."""
@@ -94,6 +107,9 @@ class SortingScore:
     confusion: dict = field(default_factory=dict)
     eject_time_error_us: dict = field(default_factory=dict)
     per_object: list = field(default_factory=list)
+    #: the same error of the first decisions (before the sorter refined them from the tracker's later states)
+    first_eject_time_error_us: dict = field(default_factory=dict)
+    revised: int = 0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -159,7 +175,7 @@ class SortingSimulator:
 
     def score(self, rows: list[dict]) -> SortingScore:
         """Score the rows of one recording (result rows as written by the sinks)."""
-        rows = [r for r in rows if r.get("decision") is not None]
+        rows = [r for r in latest_revisions(rows) if r.get("decision") is not None]
         match = self._match(rows)
         by_truth = {j: rows[i] for i, j in match.items()}
         counts = {"correct": 0, "wrongly_ejected": 0, "missed": 0, "late": 0, "unsure": 0}
@@ -169,6 +185,7 @@ class SortingSimulator:
         bins: dict[str, dict[str, int]] = {}
         confusion: dict[str, dict[str, int]] = {c: {} for c in classes}
         errors = []
+        first_errors = []
         per_object = []
         for j, obj in enumerate(self.objects):
             label = obj["label"]
@@ -201,6 +218,8 @@ class SortingSimulator:
             if r is not None and r.get("cross_t_us") is not None and t_true is not None:
                 err = float(r["cross_t_us"]) - t_true
                 errors.append(err)
+                t0 = r.get("cross_t0_us")
+                first_errors.append(float(t0) - t_true if t0 is not None else err)
             per_object.append(
                 {
                     "truth_id": obj["id"],
@@ -235,14 +254,7 @@ class SortingSimulator:
                 continue
             ok = sum(v for k, v in members.items() if (k in self.eject_classes) == (b == "eject"))
             bin_purity[b] = ok / total
-        e = np.asarray(errors, np.float64)
-        err = {
-            "n": int(e.size),
-            "mean": float(e.mean()) if e.size else None,
-            "abs_p50": _pct(np.abs(e), 50),
-            "abs_p99": _pct(np.abs(e), 99),
-            "abs_max": float(np.abs(e).max()) if e.size else None,
-        }
+        err = _error_figures(errors)
         return SortingScore(
             len(self.objects),
             len(rows),
@@ -253,5 +265,7 @@ class SortingSimulator:
             confusion=confusion,
             eject_time_error_us=err,
             per_object=per_object,
+            first_eject_time_error_us=_error_figures(first_errors),
+            revised=sum(1 for r in by_truth.values() if (r.get("revision") or 0) > 0),
             **counts,
         )

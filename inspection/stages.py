@@ -228,6 +228,12 @@ class SorterStage(Stage):
 
     kind = StageKind.SORTER
 
+    def take_revisions(self) -> list:
+        """Decisions revised since the last call (a refined firing time, say): new :class:`Decision` objects with
+        ``revision`` > 0 for objects decided earlier. The runner asks after every packet and hands them to the
+        stages after this one. Default: none."""
+        return []
+
 
 class SinkStage(Stage):
     """Decision → side effect (file, database, network, viewer)."""

@@ -309,9 +309,10 @@ def run_command(source: str, config: str, model, sinks: list[str], overrides, st
     try:
         with src:
             for res in Runner(pipe).run(src):
-                if res.decisions:
-                    rows = [decision_row(d, source) for d in res.decisions]
-                    n += len(rows)
+                if res.decisions or res.revisions:
+                    # revisions are correction records: the same object again, with the refined firing time
+                    rows = [decision_row(d, source) for d in (*res.decisions, *res.revisions)]
+                    n += len(res.decisions)
                     out.write(run, rows)
     except KeyboardInterrupt:
         print("evsort: interrupted; decisions so far are kept", file=sys.stderr)

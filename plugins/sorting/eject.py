@@ -11,6 +11,20 @@ without a label: the classifier's own "unsure") are ``unsure`` and handled by
 the ``unsure`` policy: ejected, passed, or sent to a third bin (action
 ``"unsure"``, fired like an ejection on the third bin's valves).
 
+While the object is still wholly in view after the decision, the tracker's
+later :class:`~evsort.inspection.objects.ObjectUpdate` s refine the valve time
+(``refine``): each new state is appended to the rows the crossing was fitted
+to (the newest ``refine_window_us`` of them are refitted), and when the refitted
+crossing moves by more than ``refine_sigma`` standard deviations of the two
+predictions (and at least ``refine_min_change_us``) before the valve is due, the
+stage emits a revised decision — the same object, ``revision`` one higher, the
+new crossing, nozzles and firing time; the first ones stay in ``extra``
+(``cross_t0_us``, ``eject_t0_us``). The runner hands revisions to the stages
+after the sorter and yields them in :attr:`PacketResult.revisions`. Refinement
+stops for an object once its centre comes within its own half length (plus
+``refine_margin_px``) of the edge it leaves by: from there on only part of it is
+seen and its measured centre lags. Objects that pass are not refined (no valve).
+
 Every decision carries its two latencies: ``stream_latency_us`` (the stream
 time at the decision − the end of the object's window) and
 ``processing_latency_us`` (wall time from the arrival of the packet that closed
@@ -20,14 +34,18 @@ the window to the decision), read from the runner's
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from typing import Literal
 
+import numpy as np
 from pydantic import Field, model_validator
 
-from evsort.inspection.objects import Decision
-from evsort.inspection.sorting import EjectionLine, predict_crossing
-from evsort.inspection.stages import SorterStage, StageConfig
+from evsort.inspection.objects import Decision, ObjectUpdate, TrackState
+from evsort.inspection.sorting import Crossing, EjectionLine, crossing_sigma_us, predict_crossing
+from evsort.inspection.stages import SorterStage, StageConfig, StreamContext
+from evsort.inspection.track_fit import fit_state
 
 __all__ = ["EjectConfig", "EjectSorter"]
 
@@ -72,6 +90,30 @@ class EjectConfig(StageConfig):
         "auto", description="Extrapolation: the tracker's model (auto), constant velocity or constant acceleration"
     )
 
+    refine: bool = Field(
+        True, description="Refine the valve time with the tracker's later states while the object is in view"
+    )
+    refine_window_us: int = Field(
+        30_000,
+        ge=1000,
+        le=10_000_000,
+        description="Refits use the track rows of this last stretch of time",
+        json_schema_extra={"unit": "us"},
+    )
+    refine_sigma: float = Field(
+        3.0, ge=0, le=100, description="A revision is emitted when the crossing moves by more than this many sigmas"
+    )
+    refine_min_change_us: int = Field(
+        20, ge=0, le=1_000_000, description="...and by at least this much", json_schema_extra={"unit": "us"}
+    )
+    refine_margin_px: float = Field(
+        5.0,
+        ge=0,
+        le=1000,
+        description="Stop refining when the object's leading edge comes this close to the view's border",
+        json_schema_extra={"unit": "px"},
+    )
+
     @model_validator(mode="after")
     def _distinct_points(self):
         (x0, y0), (x1, y1) = self.line
@@ -92,6 +134,26 @@ class EjectSorter(SorterStage):
     def __init__(self, config=None, **overrides):
         super().__init__(config, **overrides)
         self.on_config_changed()
+        self._pending: dict[int, _Pending] = {}
+        self._revisions: list[Decision] = []
+
+    def setup(self, context: StreamContext) -> None:
+        super().setup(context)
+        self.reset()
+        context.updates.subscribe(self._on_update)
+
+    def reset(self) -> None:
+        self._pending = {}
+        self._revisions = []
+
+    def finish(self) -> list:
+        self._pending.clear()
+        return []
+
+    def take_revisions(self) -> list[Decision]:
+        """Revised decisions made since the last call (the runner collects them after every packet)."""
+        out, self._revisions = self._revisions, []
+        return out
 
     def on_config_changed(self) -> None:
         c = self.config
@@ -133,6 +195,27 @@ class EjectSorter(SorterStage):
         if cross is None:
             d.action = "no_crossing"
             return d
+        self._apply(d, cross, now_us)
+        d.extra["cross_t0_us"] = d.cross_t_us
+        d.extra["eject_t0_us"] = d.actuate_at_us
+        rows, obj.fit_rows = obj.fit_rows, None  # the sorter keeps its own copy while it refines
+        he = obj.half_extent_px
+        if c.refine and d.actuate_at_us is not None and d.action == intended and rows is not None and he is not None:
+            st = obj.state
+            sigma = crossing_sigma_us(st, self.line, cross, self._model(st))
+            self._pending[int(d.object_id)] = _Pending(d, np.array(rows, np.float64), he, sigma)
+        return d
+
+    def _model(self, state: TrackState) -> str:
+        m = self.config.motion
+        if m != "auto":
+            return m
+        return "ca" if (state.ax_px_per_ms2 or state.ay_px_per_ms2) else "cv"
+
+    def _apply(self, d: Decision, cross: Crossing, now_us) -> None:
+        """Crossing, nozzles, firing time and action of ``d`` from ``cross`` at stream time ``now_us``."""
+        c = self.config
+        intended = d.extra["intended"]
         d.cross_t_us, d.cross_x_px, d.cross_y_px = cross.t_us, cross.x_px, cross.y_px
         fires = intended in ("eject", "unsure")
         if fires:
@@ -147,4 +230,75 @@ class EjectSorter(SorterStage):
             d.action = "off_bar"  # crosses the line beyond the nozzle bar's reach
         else:
             d.action = intended
-        return d
+
+    # refinement --------------------------------------------------------------------
+    def _inside_px(self, st: TrackState) -> float:
+        """Distance from the centre to the view's border along the direction of motion."""
+        ctx = self.context
+        speed = math.hypot(st.vx_px_per_ms, st.vy_px_per_ms)
+        if ctx is None or not ctx.width or speed <= 0:
+            return math.inf
+        ux, uy = st.vx_px_per_ms / speed, st.vy_px_per_ms / speed
+        out = math.inf
+        for u, p, size in ((ux, st.x_px, ctx.width), (uy, st.y_px, ctx.height)):
+            if u > 1e-9:
+                out = min(out, (size - 0.5 - p) / u)
+            elif u < -1e-9:
+                out = min(out, (p + 0.5) / -u)
+        return out
+
+    def _on_update(self, u: ObjectUpdate) -> None:
+        p = self._pending.get(u.object_id)
+        if p is None:
+            return
+        c = self.config
+        clock = self.context.clock if self.context is not None else None
+        now = clock.now_us if clock is not None else None
+        d = p.decision
+        st = u.state
+        if (
+            u.final
+            or (now is not None and now >= d.actuate_at_us)
+            or not math.isfinite(st.x_px)
+            or self._inside_px(st) < p.half_extent + c.refine_margin_px
+        ):
+            del self._pending[u.object_id]  # fired, gone, or leaving the view: its centre is no longer all of it
+            return
+        if st.t_us <= p.rows[-1, 0]:
+            return
+        rows = np.vstack([p.rows, [[st.t_us, st.x_px, st.y_px]]])
+        p.rows = rows[rows[:, 0] >= st.t_us - c.refine_window_us]
+        first = d.object.state
+        model = self._model(first)
+        fit = fit_state(p.rows, 2 if model == "ca" else 1, int(u.object_id))
+        ctx = self.context
+        upstream = (ctx.width / 2.0, ctx.height / 2.0) if ctx is not None and ctx.width else None
+        cross = predict_crossing(fit, self.line, model, PAST_CROSSING_US, upstream)
+        if cross is None:
+            return
+        sigma = crossing_sigma_us(fit, self.line, cross, model)
+        spread = math.hypot(sigma or 0.0, p.sigma_us or 0.0)
+        moved = abs(cross.t_us - d.cross_t_us)
+        if moved < max(c.refine_min_change_us, c.refine_sigma * spread):
+            return
+        new_fire = round(cross.t_us - c.valve_delay_us)
+        if now is not None and new_fire < now:
+            return  # the better time has already gone by: the valve keeps the time it was told
+        rev = dataclasses.replace(
+            d, extra=dict(d.extra), revision=d.revision + 1, object=dataclasses.replace(d.object, state=fit)
+        )
+        rev.t_decision_us = now
+        rev.extra["revised_at_us"] = now
+        self._apply(rev, cross, now)
+        p.decision, p.sigma_us = rev, sigma
+        self._revisions.append(rev)
+
+
+@dataclasses.dataclass
+class _Pending:
+    """A firing decision still being refined: its latest version and the rows its crossing is fitted to."""
+
+    decision: Decision
+    rows: np.ndarray
+    half_extent: float
+    sigma_us: float | None
