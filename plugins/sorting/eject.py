@@ -15,8 +15,8 @@ While the object is still wholly in view after the decision, the tracker's
 later :class:`~evsort.inspection.objects.ObjectUpdate` s refine the valve time
 (``refine``): each new state is appended to the rows the crossing was fitted
 to (the newest ``refine_window_us`` of them are refitted), and when the refitted
-crossing moves by more than ``refine_sigma`` standard deviations of the two
-predictions (and at least ``refine_min_change_us``) before the valve is due, the
+crossing moves by more than ``refine_sigma`` standard deviations of the refit's
+prediction (and at least ``refine_min_change_us``) before the valve is due, the
 stage emits a revised decision — the same object, ``revision`` one higher, the
 new crossing, nozzles and firing time; the first ones stay in ``extra``
 (``cross_t0_us``, ``eject_t0_us``). The runner hands revisions to the stages
@@ -94,7 +94,7 @@ class EjectConfig(StageConfig):
         True, description="Refine the valve time with the tracker's later states while the object is in view"
     )
     refine_window_us: int = Field(
-        30_000,
+        60_000,
         ge=1000,
         le=10_000_000,
         description="Refits use the track rows of this last stretch of time",
@@ -201,9 +201,7 @@ class EjectSorter(SorterStage):
         rows, obj.fit_rows = obj.fit_rows, None  # the sorter keeps its own copy while it refines
         he = obj.half_extent_px
         if c.refine and d.actuate_at_us is not None and d.action == intended and rows is not None and he is not None:
-            st = obj.state
-            sigma = crossing_sigma_us(st, self.line, cross, self._model(st))
-            self._pending[int(d.object_id)] = _Pending(d, np.array(rows, np.float64), he, sigma)
+            self._pending[int(d.object_id)] = _Pending(d, np.array(rows, np.float64), he)
         return d
 
     def _model(self, state: TrackState) -> str:
@@ -276,11 +274,10 @@ class EjectSorter(SorterStage):
         cross = predict_crossing(fit, self.line, model, PAST_CROSSING_US, upstream)
         if cross is None:
             return
-        sigma = crossing_sigma_us(fit, self.line, cross, model)
-        spread = math.hypot(sigma or 0.0, p.sigma_us or 0.0)
+        sigma = crossing_sigma_us(fit, self.line, cross, model) or 0.0
         moved = abs(cross.t_us - d.cross_t_us)
-        if moved < max(c.refine_min_change_us, c.refine_sigma * spread):
-            return
+        if moved < max(c.refine_min_change_us, c.refine_sigma * sigma):
+            return  # the new fit does not show, beyond its own spread, that the time it was told is wrong
         new_fire = round(cross.t_us - c.valve_delay_us)
         if now is not None and new_fire < now:
             return  # the better time has already gone by: the valve keeps the time it was told
@@ -290,7 +287,7 @@ class EjectSorter(SorterStage):
         rev.t_decision_us = now
         rev.extra["revised_at_us"] = now
         self._apply(rev, cross, now)
-        p.decision, p.sigma_us = rev, sigma
+        p.decision = rev
         self._revisions.append(rev)
 
 
@@ -301,4 +298,3 @@ class _Pending:
     decision: Decision
     rows: np.ndarray
     half_extent: float
-    sigma_us: float | None

@@ -1,0 +1,176 @@
+"""The eject sorter refines the valve time from the tracker's later states (hand-made tracks, known crossings)."""
+
+import numpy as np
+import pytest
+
+from evsort.inspection.clock import StreamClock
+from evsort.inspection.events import Events
+from evsort.inspection.objects import Decision, ObjectSample, ObjectSummary, ObjectUpdate, TrackState
+from evsort.inspection.pipeline import Pipeline
+from evsort.inspection.runner import Runner
+from evsort.inspection.stages import ClassifierStage, SinkStage, StreamContext, TrackerStage
+from evsort.plugins.sorting.eject import EjectSorter
+
+W, H = 346, 260
+LINE = ((446.0, 0.0), (446.0, 260.0))
+T0, T_HANDOFF, V1 = 10_000, 40_000, 4.0  # px/ms before the hand-off
+X_HANDOFF = 50.0 + V1 * (T_HANDOFF - T0) / 1000  # 170 px
+
+
+def _blob(n=200, half=5):
+    """Events of a small object at the ROI's centre, ``half`` px either side along x."""
+    rng = np.random.default_rng(0)
+    x = 45 + rng.integers(-half, half + 1, n)
+    return Events(np.sort(rng.integers(T0, T_HANDOFF, n)), x, np.full(n, 45), np.ones(n, np.int8), 90, 90)
+
+
+def _sample() -> ObjectSample:
+    t = np.arange(T0, T_HANDOFF + 1, 500, dtype=np.float64)
+    x = 50.0 + V1 * (t - T0) / 1000
+    track = np.column_stack([t, x, np.full_like(t, 100.0), np.full_like(t, V1), np.zeros_like(t)])
+    return ObjectSample(1, 90, _blob(), T0, T_HANDOFF, track, fully_visible_us=(T0, T_HANDOFF), source="rec")
+
+
+def _sorter(**params):
+    s = EjectSorter({"line": LINE, "eject_classes": ["bad"], "valve_delay_us": 2000, **params})
+    clock = StreamClock()
+    ctx = StreamContext(W, H, clock=clock)
+    s.setup(ctx)
+    return s, ctx, clock
+
+
+def _decide(s, clock):
+    clock.tick(T_HANDOFF + 500, 1_000)
+    return s.process(Decision(1, "bad", 0.9, object=ObjectSummary.from_sample(_sample())))
+
+
+def _updates(ctx, clock, v, until_x=335.0, t_from=T_HANDOFF + 500, x0=X_HANDOFF):
+    """The object at speed ``v`` after the hand-off, one update per 500 µs packet while x < ``until_x``."""
+    t = t_from
+    while True:
+        x = x0 + v * (t - T_HANDOFF) / 1000
+        if x >= until_x:
+            return
+        clock.tick(t, 1_000 + t)
+        ctx.updates.publish(ObjectUpdate(TrackState(1, float(t), x, 100.0, v, 0.0)))
+        t += 500
+
+
+def test_first_decision_follows_the_track_fitted_so_far():
+    s, ctx, clock = _sorter()
+    d = _decide(s, clock)
+    assert d.action == "eject" and d.revision == 0
+    assert d.cross_t_us == pytest.approx(T_HANDOFF + (446 - X_HANDOFF) / V1 * 1000, abs=0.5)  # 109 000
+    assert d.extra["cross_t0_us"] == d.cross_t_us and d.extra["eject_t0_us"] == d.actuate_at_us
+
+
+def test_a_faster_object_gets_a_refined_firing_time_before_its_valve_opens():
+    s, ctx, clock = _sorter(refine_window_us=5000)
+    first = _decide(s, clock)
+    _updates(ctx, clock, 5.0)
+    revs = s.take_revisions()
+    assert revs, "the new speed must revise the crossing"
+    true_cross = T_HANDOFF + (446 - X_HANDOFF) / 5.0 * 1000  # 95 200
+    last = revs[-1]
+    assert last.cross_t_us == pytest.approx(true_cross, abs=1.0)
+    assert last.actuate_at_us == round(true_cross - 2000)
+    assert [r.revision for r in revs] == list(range(1, len(revs) + 1))
+    for r in revs:
+        assert r.t_decision_us < r.actuate_at_us  # each correction comes before the valve is due
+        assert r.extra["cross_t0_us"] == first.cross_t_us and r.extra["eject_t0_us"] == first.actuate_at_us
+        assert r.object_id == 1 and r.action == "eject" and r.object.state.vx_px_per_ms == pytest.approx(5.0, 0.2)
+    assert first.revision == 0 and first.cross_t_us == pytest.approx(109_000, abs=0.5)  # the first stays as it was
+    assert s.take_revisions() == []
+
+
+def test_the_same_motion_revises_nothing():
+    s, ctx, clock = _sorter()
+    _decide(s, clock)
+    _updates(ctx, clock, V1)
+    assert s.take_revisions() == []
+
+
+def test_states_of_an_object_leaving_the_view_are_not_used():
+    s, ctx, clock = _sorter(refine_window_us=5000)
+    _decide(s, clock)
+    # the centre is already within half the object (5 px) + the margin (5 px) of the right edge
+    t = T_HANDOFF + 500
+    clock.tick(t, 2_000)
+    ctx.updates.publish(ObjectUpdate(TrackState(1, float(t), 338.0, 100.0, 1.0, 0.0)))
+    assert s.take_revisions() == []
+    assert 1 not in s._pending  # refinement has stopped for good
+    _updates(ctx, clock, 5.0, t_from=t + 500)
+    assert s.take_revisions() == []
+
+
+def test_nothing_is_revised_once_the_valve_is_due():
+    s, ctx, clock = _sorter(refine_window_us=5000)
+    d = _decide(s, clock)
+    late_t = d.actuate_at_us
+    clock.tick(late_t, 3_000)
+    ctx.updates.publish(ObjectUpdate(TrackState(1, float(late_t), 200.0, 100.0, 9.0, 0.0)))
+    assert s.take_revisions() == []
+
+
+def test_refine_off_keeps_the_first_decision():
+    s, ctx, clock = _sorter(refine=False, refine_window_us=5000)
+    _decide(s, clock)
+    _updates(ctx, clock, 5.0)
+    assert s.take_revisions() == []
+
+
+# ---- through the runner: revisions reach the stages after the sorter and PacketResult.revisions -----------------
+
+
+class ScriptedTracker(TrackerStage):
+    """Hands off the sample at the hand-off packet, then publishes the object at 5 px/ms while it is in view."""
+
+    name = "scripted_tracker"
+    summary = "test"
+
+    def process(self, packet):
+        t = packet.t_end
+        if t == T_HANDOFF + 500:
+            return [_sample()]
+        x = X_HANDOFF + 5.0 * (t - T_HANDOFF) / 1000
+        if t > T_HANDOFF + 500 and x < 335 and self.context.updates.wanted:
+            self.context.updates.publish(ObjectUpdate(TrackState(1, float(t), x, 100.0, 5.0, 0.0)))
+        return []
+
+
+class AllBad(ClassifierStage):
+    name = "all_bad"
+    summary = "test"
+
+    def process(self, sample):
+        return Decision(sample.object_id, "bad", 0.9)
+
+
+class Collect(SinkStage):
+    name = "collect"
+    summary = "test"
+
+    def setup(self, context):
+        super().setup(context)
+        self.seen = []
+
+    def process(self, item):
+        self.seen.append(item)
+
+
+def test_the_runner_hands_revisions_to_the_sinks_and_yields_them():
+    pipe = Pipeline()
+    pipe.append(ScriptedTracker())
+    pipe.append(AllBad())
+    pipe.append(EjectSorter({"line": LINE, "eject_classes": ["bad"], "refine_window_us": 5000}), id="eject")
+    sink = Collect()
+    pipe.append(sink)
+    t = np.arange(T0, 120_000, 100, dtype=np.int64)
+    ev = Events(t, np.full(t.size, 10), np.full(t.size, 10), np.ones(t.size, np.int8), W, H)
+    decisions, revisions = [], []
+    for res in Runner(pipe).run([ev]):
+        decisions += res.decisions
+        revisions += res.revisions
+    assert len(decisions) == 1 and decisions[0].revision == 0
+    assert revisions and revisions[-1].cross_t_us == pytest.approx(95_200, abs=1.0)
+    assert [d.revision for d in sink.seen] == [0, *range(1, len(revisions) + 1)]
