@@ -167,6 +167,9 @@ class BatchJob:
         Recorded in the ``runs`` table.
     base_dir : str, optional
         Where relative paths in the pipeline's parameters are relative to.
+    sinks : list of ResultSink, optional
+        More sinks fed each recording's rows as it is committed (the pipeline's
+        sink stages, taken out of it); closed at the end.
     """
 
     def __init__(
@@ -183,6 +186,7 @@ class BatchJob:
         model: str = "",
         base_dir: str | None = None,
         on_error: Callable[[str, str], None] | None = None,
+        sinks: list | None = None,
     ):
         if engine not in ("local", "dask"):
             raise ConfigError(f"--engine {engine!r}: choose local or dask")
@@ -203,6 +207,9 @@ class BatchJob:
         self.results: dict[int, RecordingResult] = {}
         self.skipped: list[int] = []
         self._on_error = on_error
+        self._extra_sinks = list(sinks or [])
+        #: sinks that failed during :meth:`run`, by name: why
+        self.sink_errors: dict[str, str] = {}
 
     # bookkeeping -----------------------------------------------------------------
     def _manifest(self) -> dict:
@@ -268,7 +275,8 @@ class BatchJob:
     ) -> list[RecordingResult]:
         """Run what is left, commit each recording as it finishes, write the CSV; results in input order."""
         todo = self._prepare()
-        sinks = SinkSet([SqliteSink(self.db)] if self.db is not None else [], on_error=self._on_error)
+        own = [SqliteSink(self.db)] if self.db is not None else []
+        sinks = SinkSet(own + self._extra_sinks, on_error=self._on_error)
         try:
             if todo:
                 runner = self._run_dask if self.engine == "dask" else self._run_local
@@ -278,6 +286,7 @@ class BatchJob:
                         on_result(i, res)
         finally:
             sinks.close()
+            self.sink_errors = dict(sinks.errors)
         self._write_csv()
         return [self.results[i] for i in range(len(self.inputs)) if i in self.results]
 

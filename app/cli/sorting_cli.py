@@ -106,12 +106,14 @@ def classify_command(
         prepare_pipeline,
         summarize,
     )
+    from evsort.plugins.sinks.stages import take_result_sinks
 
     con = Console(stderr=True, quiet=quiet or as_json)
     pipe = prepare_pipeline(config, overrides, model)
     paths = expand_inputs(inputs)
     if not paths:
         raise ConfigError("no recordings given")
+    stage_sinks = take_result_sinks(pipe, append=resume)  # the job writes them, one recording at a time
     job = BatchJob(
         paths,
         pipe.to_spec(),
@@ -123,6 +125,7 @@ def classify_command(
         resume=resume,
         model=str(model or ""),
         base_dir=str(pipe.base_dir) if pipe.base_dir else None,
+        sinks=stage_sinks,
     )
     t0 = time.perf_counter()
     with Progress(
@@ -156,6 +159,7 @@ def classify_command(
     summ = summarize(results)
     summ["job_wall_s"] = wall
     summ["skipped_as_done"] = len(job.skipped)
+    summ["failed_sinks"] = job.sink_errors
     if as_json:
         print(json.dumps(summ, indent=2))
     elif not quiet:
@@ -247,14 +251,14 @@ def register(app: typer.Typer) -> None:
             [],
             "--sink",
             help="Where decisions go: FILE.csv, FILE.jsonl, FILE.sqlite, udp://HOST:PORT, stdout "
-            "(repeatable; default stdout).",
+            "(repeatable; default: the pipeline's sink stages, else stdout).",
         ),
         set_: list[str] = typer.Option([], "--set", help="Override a parameter: stage.field=value (repeatable)."),
         stall_s: float = typer.Option(2.0, "--stall-s", help="End a live stream after this long without events."),
         connect_s: float = typer.Option(10.0, "--connect-s", help="Keep trying to connect this long."),
     ):
         """Sort a live network stream (or a file) in real time, writing every decision to the sinks as it is made."""
-        rc = run_command(source, config, model, sink or ["stdout"], set_, stall_s, connect_s)
+        rc = run_command(source, config, model, sink, set_, stall_s, connect_s)
         raise typer.Exit(rc)
 
 
@@ -296,9 +300,14 @@ def run_command(source: str, config: str, model, sinks: list[str], overrides, st
     from evsort.inspection.results import decision_row
     from evsort.inspection.runner import Runner
     from evsort.inspection.sinks import RunInfo
+    from evsort.plugins.sinks.stages import take_result_sinks
 
     pipe = prepare_pipeline(config, overrides, model)
+    stage_sinks = take_result_sinks(pipe)
+    if not sinks and not stage_sinks:
+        sinks = ["stdout"]
     out = _sinks(sinks)
+    out.sinks += stage_sinks
     src = (
         NetworkSource(source, stall_s=stall_s, connect_s=connect_s)
         if is_network_url(source)

@@ -105,3 +105,21 @@ def test_score_needs_a_recording_when_the_file_holds_several(sorting_toml, folde
         score_results(out, demo.truth_path("conveyor"), str(sorting_toml), None)
     s = score_results(out, demo.truth_path("conveyor"), str(sorting_toml), "belt1.aedat4")
     assert s.matched == 6
+
+
+def test_classify_and_run_write_the_sink_stages_of_the_pipeline_file(sorting_toml, folder, tmp_path, capsys):
+    pipe = Pipeline.load(str(sorting_toml))
+    pipe.append("csv_sink", {"path": str(tmp_path / "staged.csv")})
+    pipe.append("jsonl_sink", {"path": str(tmp_path / "no_dir" / "x.jsonl")}, id="broken")
+    toml = tmp_path / "with_sinks.toml"
+    pipe.save(toml)
+    recs = [folder / "belt0.aedat4", folder / "belt1.aedat4"]
+    out = tmp_path / "r.csv"
+    assert classify_command(recs, str(toml), None, out, None, 1, "local", None, False, [], True) == 0
+    assert "broken (jsonl_sink) failed" in capsys.readouterr().err
+    assert read_csv_rows(tmp_path / "staged.csv") == read_csv_rows(out)  # the stage got every row, once
+    live = tmp_path / "staged.csv"
+    assert run_command(str(recs[0]), str(toml), None, [], [], 1.0, 1.0) == 0
+    captured = capsys.readouterr()
+    assert captured.out == ""  # the pipeline names its sinks: no default stdout
+    assert len(read_csv_rows(live)) == 6

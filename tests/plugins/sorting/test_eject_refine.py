@@ -1,34 +1,17 @@
 """The eject sorter refines the valve time from the tracker's later states (hand-made tracks, known crossings)."""
 
-import numpy as np
 import pytest
 
 from evsort.inspection.clock import StreamClock
-from evsort.inspection.events import Events
-from evsort.inspection.objects import Decision, ObjectSample, ObjectSummary, ObjectUpdate, TrackState
+from evsort.inspection.objects import Decision, ObjectSummary, ObjectUpdate, TrackState
 from evsort.inspection.pipeline import Pipeline
 from evsort.inspection.runner import Runner
-from evsort.inspection.stages import ClassifierStage, SinkStage, StreamContext, TrackerStage
+from evsort.inspection.stages import StreamContext
 from evsort.plugins.sorting.eject import EjectSorter
 
-W, H = 346, 260
+from ..conftest import T_HANDOFF, V1, X_HANDOFF, H, W, handoff_sample
+
 LINE = ((446.0, 0.0), (446.0, 260.0))
-T0, T_HANDOFF, V1 = 10_000, 40_000, 4.0  # px/ms before the hand-off
-X_HANDOFF = 50.0 + V1 * (T_HANDOFF - T0) / 1000  # 170 px
-
-
-def _blob(n=200, half=5):
-    """Events of a small object at the ROI's centre, ``half`` px either side along x."""
-    rng = np.random.default_rng(0)
-    x = 45 + rng.integers(-half, half + 1, n)
-    return Events(np.sort(rng.integers(T0, T_HANDOFF, n)), x, np.full(n, 45), np.ones(n, np.int8), 90, 90)
-
-
-def _sample() -> ObjectSample:
-    t = np.arange(T0, T_HANDOFF + 1, 500, dtype=np.float64)
-    x = 50.0 + V1 * (t - T0) / 1000
-    track = np.column_stack([t, x, np.full_like(t, 100.0), np.full_like(t, V1), np.zeros_like(t)])
-    return ObjectSample(1, 90, _blob(), T0, T_HANDOFF, track, fully_visible_us=(T0, T_HANDOFF), source="rec")
 
 
 def _sorter(**params):
@@ -41,7 +24,7 @@ def _sorter(**params):
 
 def _decide(s, clock):
     clock.tick(T_HANDOFF + 500, 1_000)
-    return s.process(Decision(1, "bad", 0.9, object=ObjectSummary.from_sample(_sample())))
+    return s.process(Decision(1, "bad", 0.9, object=ObjectSummary.from_sample(handoff_sample())))
 
 
 def _updates(ctx, clock, v, until_x=335.0, t_from=T_HANDOFF + 500, x0=X_HANDOFF):
@@ -122,53 +105,15 @@ def test_refine_off_keeps_the_first_decision():
 # ---- through the runner: revisions reach the stages after the sorter and PacketResult.revisions -----------------
 
 
-class ScriptedTracker(TrackerStage):
-    """Hands off the sample at the hand-off packet, then publishes the object at 5 px/ms while it is in view."""
-
-    name = "scripted_tracker"
-    summary = "test"
-
-    def process(self, packet):
-        t = packet.t_end
-        if t == T_HANDOFF + 500:
-            return [_sample()]
-        x = X_HANDOFF + 5.0 * (t - T_HANDOFF) / 1000
-        if t > T_HANDOFF + 500 and x < 335 and self.context.updates.wanted:
-            self.context.updates.publish(ObjectUpdate(TrackState(1, float(t), x, 100.0, 5.0, 0.0)))
-        return []
-
-
-class AllBad(ClassifierStage):
-    name = "all_bad"
-    summary = "test"
-
-    def process(self, sample):
-        return Decision(sample.object_id, "bad", 0.9)
-
-
-class Collect(SinkStage):
-    name = "collect"
-    summary = "test"
-
-    def setup(self, context):
-        super().setup(context)
-        self.seen = []
-
-    def process(self, item):
-        self.seen.append(item)
-
-
-def test_the_runner_hands_revisions_to_the_sinks_and_yields_them():
+def test_the_runner_hands_revisions_to_the_sinks_and_yields_them(handoff_toys):
     pipe = Pipeline()
-    pipe.append(ScriptedTracker())
-    pipe.append(AllBad())
+    pipe.append(handoff_toys.ScriptedTracker())
+    pipe.append(handoff_toys.AllBad())
     pipe.append(EjectSorter({"line": LINE, "eject_classes": ["bad"], "refine_window_us": 5000}), id="eject")
-    sink = Collect()
+    sink = handoff_toys.Collect()
     pipe.append(sink)
-    t = np.arange(T0, 120_000, 100, dtype=np.int64)
-    ev = Events(t, np.full(t.size, 10), np.full(t.size, 10), np.ones(t.size, np.int8), W, H)
     decisions, revisions = [], []
-    for res in Runner(pipe).run([ev]):
+    for res in Runner(pipe).run([handoff_toys.events()]):
         decisions += res.decisions
         revisions += res.revisions
     assert len(decisions) == 1 and decisions[0].revision == 0
