@@ -148,6 +148,20 @@ def _view(rec: Path, tmp: Path, config: str) -> list[str]:
     return ["view", str(rec), "-c", config, "--rerun", "--save", str(tmp / "run.rrd")]
 
 
+def _model(config: str) -> str:
+    from evsort.datasets import demo
+
+    return str(demo.model_path(config))
+
+
+def _classify(rec: Path, tmp: Path, config: str) -> list[str]:
+    return ["classify", str(rec), "-c", config, "--model", _model(config), "--out", str(tmp / "results.csv"), "--json"]
+
+
+def _run(rec: Path, tmp: Path, config: str) -> list[str]:
+    return ["run", "--source", str(rec), "-c", config, "--model", _model(config), "--sink", str(tmp / "live.csv")]
+
+
 #: The GUI store's event budget in the measurement: below the short recording's events, so that both runs
 #: fill it (the budget is a fixed amount, 2 Mi events by default; what is measured is what grows beyond it).
 GUI_BUDGET_EVENTS = 20_000
@@ -163,6 +177,8 @@ COMMANDS = {
     "dataset extract": (_extract, False),
     "view --rerun": (_view, False),
     "gui objects": (_gui, True),
+    "classify": (_classify, False),
+    "run": (_run, False),
 }
 
 

@@ -10,8 +10,17 @@ model (the bundled demo models unless ``--model-dir`` says otherwise):
 * ``pipeline-<scene>-warm``: the same in this process after a first run (start-up
   excluded: what a running line sees), best of 3;
 * ``pipeline-<scene>``: a bundled demo recording; ``real_time_factor`` = stream
-  duration / wall time; ``processing_latency_p99_us``, ``eject_error_abs_max_us``
-  (predicted − true crossing of the preset's line, 100 px past the view);
+  duration / the whole process's wall time, ``real_time_factor_no_startup`` = stream
+  duration / the recording's own task time (``startup_s`` is the difference: a
+  recording of a few seconds cannot reach 20× while the interpreter and numba take
+  ~1 s to start); ``processing_latency_p99_us``, ``eject_error_abs_max_us``
+  (predicted − true crossing of the preset's line, 100 px past the view; the
+  ``eject_error_first_*`` figures are the first decisions', before the sorter's
+  refinement from the tracker's later states, ``revised_objects`` how many it revised);
+* ``startup-<scene>``: where a fresh process's start-up goes (bare interpreter,
+  numba import, building the pipeline, the first run's extra over the second);
+* ``stages-<scene>``: seconds per stage of a warm run (reader, filters, tracker,
+  window, representation, classifier, sorter, the runner itself);
 * ``pipeline-dense-conveyor``: a dense conveyor recording (``--dense FILE``, or one
   simulated with the belt background on and cached in ``--work``);
 * ``memory-10x``: the conveyor demo and the same repeated 10× end to end; ``peak_ratio``;
@@ -105,9 +114,81 @@ def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict
 
 
 def _score(out: Path, truth: Path, config: str) -> dict:
+    """Eject-time error of the results (refined) and of the first decisions, and how many were revised."""
     from ..cli.sorting_cli import score_results
 
-    return score_results(out, truth, config, None).eject_time_error_us
+    sc = score_results(out, truth, config, None)
+    e, f = sc.eject_time_error_us, sc.first_eject_time_error_us
+    return {
+        "eject_error_abs_max_us": e["abs_max"],
+        "eject_error_abs_p99_us": e["abs_p99"],
+        "eject_error_abs_mean_us": e["abs_mean"],
+        "eject_error_first_abs_max_us": f["abs_max"],
+        "eject_error_first_abs_mean_us": f["abs_mean"],
+        "revised_objects": sc.revised,
+    }
+
+
+def _rtf(duration_s: float, process_wall_s: float, summary: dict) -> dict:
+    """Real-time factor of the whole process and of the work alone (start-up = the difference)."""
+    work = summary.get("wall_s") or 0.0
+    return {
+        "real_time_factor": duration_s / process_wall_s if process_wall_s else None,
+        "real_time_factor_no_startup": duration_s / work if work else None,
+        "startup_s": process_wall_s - work,
+        "work_s": work,
+    }
+
+
+_STARTUP = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import numba  # noqa: F401
+t1 = time.perf_counter()
+from evsort.inspection.batch import classify_recording, prepare_pipeline
+spec = prepare_pipeline(sys.argv[1], (), sys.argv[2]).to_spec()
+t2 = time.perf_counter()
+classify_recording(sys.argv[3], spec)
+t3 = time.perf_counter()
+classify_recording(sys.argv[3], spec)
+t4 = time.perf_counter()
+print(json.dumps({"numba_import_s": t1 - t0, "pipeline_build_s": t2 - t1, "first_run_s": t3 - t2,
+                  "second_run_s": t4 - t3}))
+"""
+
+
+def startup_profile(recording: Path, config: str, model: Path) -> dict:
+    """Where a fresh process's start-up goes (one core): bare interpreter, numba import, building the pipeline
+    (stage imports, model file), and the first run's extra over a second one (kernels loaded, first calls)."""
+    t0 = time.perf_counter()
+    subprocess.run(_one_core_cmd([sys.executable, "-c", "pass"]), env=_env(), check=True)
+    bare = time.perf_counter() - t0
+    p = subprocess.run(
+        _one_core_cmd([sys.executable, "-c", _STARTUP, config, str(model), str(recording)]),
+        env=_env(), capture_output=True, text=True, check=True,
+    )
+    d = json.loads(p.stdout.strip().splitlines()[-1])
+    d["python_start_s"] = bare
+    d["first_run_extra_s"] = d["first_run_s"] - d["second_run_s"]
+    return d
+
+
+def stage_profile(recording: Path, config: str, model: Path) -> dict:
+    """Seconds per stage of a warm run (the runner's ``perf`` meters), with reading and the runner's own share."""
+    from evsort.inspection.batch import prepare_pipeline
+    from evsort.inspection.io import open_recording
+    from evsort.inspection.runner import Runner
+
+    pipe = prepare_pipeline(config, (), model)
+    for _ in range(2):  # the first run loads kernels and warms caches
+        runner = Runner(pipe, perf=True)
+        with open_recording(recording) as r:
+            runner.run_all(r)
+    out = {m.id: m.ns / 1e9 for m in runner.stats.meters}
+    out["(consumer)"] = runner.stats.consumer_ns / 1e9
+    out["total_s"] = runner.stats.wall_s
+    out["objects"] = runner.stats.decisions
+    return out
 
 
 def repeated_recording(src: Path, dst: Path, times: int) -> Path:
@@ -196,7 +277,9 @@ def register(app: typer.Typer) -> None:
         dense_s: float = typer.Option(10.0, "--dense-s", help="Length of the simulated dense recording, s."),
         work: Path = typer.Option(Path("bench-pipeline-work"), "--work", help="Scratch folder (recordings, results)."),
         recordings: int = typer.Option(4, "--recordings", help="Recordings in the Dask comparison."),
-        skip: list[str] = typer.Option([], "--skip", help="Leave out rows: demo, dense, memory, dask (repeatable)."),
+        skip: list[str] = typer.Option(
+            [], "--skip", help="Leave out rows: demo, profile, dense, memory, dask (repeatable)."
+        ),
         as_json: bool = typer.Option(False, "--json", help="Rows as a JSON list."),
     ):
         """Whole-pipeline figures (HATS + SVM): real-time factor, processing latency, eject-time error, memory, Dask."""
@@ -216,7 +299,6 @@ def register(app: typer.Typer) -> None:
             out = work / f"{scene}.csv"
             r = classify_process([rec], scene, model_of(scene), out)
             s = r["summary"]
-            err = _score(out, demo.truth_path(scene), scene)
             dur = load_truth(demo.truth_path(scene))["duration_us"] / 1e6
             rows.append(
                 BenchRow(
@@ -225,16 +307,21 @@ def register(app: typer.Typer) -> None:
                     s["events"],
                     r["wall_s"],
                     extra={
-                        "real_time_factor": dur / r["wall_s"],
+                        **_rtf(dur, r["wall_s"], s),
                         "objects": s["objects"],
                         "peak_mib": r["peak_mib"],
                         "processing_latency_p99_us": s["processing_latency_us"]["p99"],
                         "stream_latency_p99_us": s["stream_latency_us"]["p99"],
-                        "eject_error_abs_max_us": err["abs_max"],
-                        "eject_error_abs_p99_us": err["abs_p99"],
+                        **_score(out, demo.truth_path(scene), scene),
                     },
                 )
             )
+            if "profile" not in skip:
+                rows.append(
+                    BenchRow(f"startup-{scene}", "evsort", 0, 0.0, extra=startup_profile(rec, scene, model_of(scene)))
+                )
+                prof = stage_profile(rec, scene, model_of(scene))
+                rows.append(BenchRow(f"stages-{scene}", "evsort", s["events"], prof["total_s"], extra=prof))
             w = warm_run(rec, scene, model_of(scene))
             rows.append(
                 BenchRow(
@@ -266,7 +353,7 @@ def register(app: typer.Typer) -> None:
                     s["events"],
                     r["wall_s"],
                     extra={
-                        "real_time_factor": dur / r["wall_s"] if dur else None,
+                        **_rtf(dur, r["wall_s"], s),
                         "events_per_s_stream": s["events"] / dur if dur else None,
                         "objects": s["objects"],
                         "peak_mib": r["peak_mib"],
