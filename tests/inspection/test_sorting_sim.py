@@ -77,3 +77,16 @@ def test_bad_truth_file(tmp_path):
         load_truth(p)
     with pytest.raises(ConfigError, match="cannot read"):
         load_truth(tmp_path / "missing.json")
+
+
+def test_a_correction_record_replaces_its_object_and_the_first_error_is_kept_beside():
+    truth = load_truth(demo.truth_path("conveyor"))
+    obj = truth["objects"][0]
+    first = _row(obj, "borlotti", "eject", 400.0) | {"revision": 0, "recording": "r"}
+    first["cross_t0_us"] = first["cross_t_us"]
+    revised = _row(obj, "borlotti", "eject", -50.0) | {"revision": 1, "recording": "r"}
+    revised["cross_t0_us"] = first["cross_t_us"]
+    s = SortingSimulator(truth, LINE, ["borlotti"]).score([first, revised])
+    assert (s.decided, s.matched, s.revised) == (1, 1, 1) and s.per_object[0]["outcome"] == "correct"
+    assert s.eject_time_error_us["abs_max"] == pytest.approx(50.0, abs=1e-6)
+    assert s.first_eject_time_error_us["abs_max"] == pytest.approx(400.0, abs=1e-6)
