@@ -55,8 +55,9 @@ def _env() -> dict:
 
 _PEAK = (
     "import resource, subprocess, sys, json; p = subprocess.run(sys.argv[1:]); "
-    "peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss; "
-    "print(json.dumps({'rc': p.returncode, 'peak_kib': peak}), file=sys.stderr)"
+    "u = resource.getrusage(resource.RUSAGE_CHILDREN); "
+    "print(json.dumps({'rc': p.returncode, 'peak_kib': u.ru_maxrss, 'cpu_s': u.ru_utime + u.ru_stime}), "
+    "file=sys.stderr)"
 )
 
 
@@ -85,7 +86,8 @@ def classify_process(recordings: list[Path], config: str, model: Path, out: Path
     peak = json.loads(p.stderr.strip().splitlines()[-1])
     if peak["rc"] not in (0,):
         raise RuntimeError(f"evsort classify failed ({peak['rc']}): {p.stderr[-2000:]}")
-    return {"wall_s": wall, "peak_mib": peak["peak_kib"] / 1024, "summary": json.loads(p.stdout)}
+    return {"wall_s": wall, "cpu_s": peak["cpu_s"], "peak_mib": peak["peak_kib"] / 1024,
+            "summary": json.loads(p.stdout)}
 
 
 def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict:
@@ -97,15 +99,19 @@ def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict
 
     spec = prepare_pipeline(config, (), model).to_spec()
     classify_recording(str(recording), spec)
-    best = None
+    best, best_cpu = None, None
     for _ in range(repeat):
+        c0 = time.process_time()
         res = classify_recording(str(recording), spec)
+        cpu = time.process_time() - c0
         if best is None or res.wall_s < best.wall_s:
             best = res
+        best_cpu = cpu if best_cpu is None else min(best_cpu, cpu)
     lat = sorted(r["processing_latency_us"] for r in best.rows if r["processing_latency_us"] is not None)
     p99 = lat[min(len(lat) - 1, int(round(0.99 * (len(lat) - 1))))] if lat else None
     return {
         "wall_s": best.wall_s,
+        "cpu_s": best_cpu,
         "duration_s": best.duration_us / 1e6,
         "events": best.events,
         "processing_latency_p99_us": p99,
@@ -129,14 +135,18 @@ def _score(out: Path, truth: Path, config: str) -> dict:
     }
 
 
-def _rtf(duration_s: float, process_wall_s: float, summary: dict) -> dict:
-    """Real-time factor of the whole process and of the work alone (start-up = the difference)."""
-    work = summary.get("wall_s") or 0.0
+def _rtf(duration_s: float, process: dict) -> dict:
+    """Real-time factor of the whole process and of the work alone (start-up = the difference), by wall time and,
+    for a loaded machine where wall time includes waiting for a core, by the process's CPU time."""
+    wall, cpu = process["wall_s"], process.get("cpu_s")
+    work = process["summary"].get("wall_s") or 0.0
     return {
-        "real_time_factor": duration_s / process_wall_s if process_wall_s else None,
+        "real_time_factor": duration_s / wall if wall else None,
         "real_time_factor_no_startup": duration_s / work if work else None,
-        "startup_s": process_wall_s - work,
+        "startup_s": wall - work,
         "work_s": work,
+        "cpu_s": cpu,
+        "real_time_factor_cpu": duration_s / cpu if cpu else None,
     }
 
 
@@ -182,11 +192,14 @@ def stage_profile(recording: Path, config: str, model: Path) -> dict:
     pipe = prepare_pipeline(config, (), model)
     for _ in range(2):  # the first run loads kernels and warms caches
         runner = Runner(pipe, perf=True)
+        c0 = time.process_time()
         with open_recording(recording) as r:
             runner.run_all(r)
+        cpu = time.process_time() - c0
     out = {m.id: m.ns / 1e9 for m in runner.stats.meters}
     out["(consumer)"] = runner.stats.consumer_ns / 1e9
     out["total_s"] = runner.stats.wall_s
+    out["total_cpu_s"] = cpu
     out["objects"] = runner.stats.decisions
     return out
 
@@ -307,7 +320,7 @@ def register(app: typer.Typer) -> None:
                     s["events"],
                     r["wall_s"],
                     extra={
-                        **_rtf(dur, r["wall_s"], s),
+                        **_rtf(dur, r),
                         "objects": s["objects"],
                         "peak_mib": r["peak_mib"],
                         "processing_latency_p99_us": s["processing_latency_us"]["p99"],
@@ -331,6 +344,7 @@ def register(app: typer.Typer) -> None:
                     w["wall_s"],
                     extra={
                         "real_time_factor": w["duration_s"] / w["wall_s"],
+                        "real_time_factor_cpu": w["duration_s"] / w["cpu_s"] if w["cpu_s"] else None,
                         "processing_latency_p99_us": w["processing_latency_p99_us"],
                         "processing_latency_max_us": w["processing_latency_max_us"],
                     },
@@ -353,7 +367,7 @@ def register(app: typer.Typer) -> None:
                     s["events"],
                     r["wall_s"],
                     extra={
-                        **_rtf(dur, r["wall_s"], s),
+                        **_rtf(dur, r),
                         "events_per_s_stream": s["events"] / dur if dur else None,
                         "objects": s["objects"],
                         "peak_mib": r["peak_mib"],
