@@ -140,18 +140,32 @@ class EjectSorter(SorterStage):
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
         self.reset()
-        context.updates.subscribe(self._on_update)
 
     def reset(self) -> None:
         self._pending = {}
         self._revisions = []
+        self._listen(False)
 
     def finish(self) -> list:
         self._pending.clear()
+        self._listen(False)
         return []
+
+    def _listen(self, on: bool) -> None:
+        """Subscribe to the tracker's updates only while a decision is being refined: the tracker builds them
+        only for a listener (on the conveyor demo that work was a fifth of the tracker's time)."""
+        ctx = self.context
+        if ctx is None:
+            return
+        if on:
+            ctx.updates.subscribe(self._on_update)
+        else:
+            ctx.updates.unsubscribe(self._on_update)
 
     def take_revisions(self) -> list[Decision]:
         """Revised decisions made since the last call (the runner collects them after every packet)."""
+        if not self._pending:
+            self._listen(False)  # here, not inside the tracker's publishing loop
         out, self._revisions = self._revisions, []
         return out
 
@@ -202,6 +216,7 @@ class EjectSorter(SorterStage):
         he = obj.half_extent_px
         if c.refine and d.actuate_at_us is not None and d.action == intended and rows is not None and he is not None:
             self._pending[int(d.object_id)] = _Pending(d, np.array(rows, np.float64), he)
+            self._listen(True)
         return d
 
     def _model(self, state: TrackState) -> str:
