@@ -54,6 +54,13 @@ def test_gui_objects_memory_does_not_grow_with_objects(recordings):
     _check("gui objects", recordings)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["classify", "run"])
+def test_sorting_commands_memory_does_not_grow_with_objects(recordings, command):
+    # the whole pipeline with the bundled balls model (HATS + SVM) and the sorter; rows are one small dict each
+    _check(command, recordings)
+
+
 def test_bench_memory_row(capsys, monkeypatch, tmp_path):
     import json
 
