@@ -10,8 +10,17 @@ model (the bundled demo models unless ``--model-dir`` says otherwise):
 * ``pipeline-<scene>-warm``: the same in this process after a first run (start-up
   excluded: what a running line sees), best of 3;
 * ``pipeline-<scene>``: a bundled demo recording; ``real_time_factor`` = stream
-  duration / wall time; ``processing_latency_p99_us``, ``eject_error_abs_max_us``
-  (predicted − true crossing of the preset's line, 100 px past the view);
+  duration / the whole process's wall time, ``real_time_factor_no_startup`` = stream
+  duration / the recording's own task time (``startup_s`` is the difference: a
+  recording of a few seconds cannot reach 20× while the interpreter and numba take
+  ~1 s to start); ``processing_latency_p99_us``, ``eject_error_abs_max_us``
+  (predicted − true crossing of the preset's line, 100 px past the view; the
+  ``eject_error_first_*`` figures are the first decisions', before the sorter's
+  refinement from the tracker's later states, ``revised_objects`` how many it revised);
+* ``startup-<scene>``: where a fresh process's start-up goes (bare interpreter,
+  numba import, building the pipeline, the first run's extra over the second);
+* ``stages-<scene>``: seconds per stage of a warm run (reader, filters, tracker,
+  window, representation, classifier, sorter, the runner itself);
 * ``pipeline-dense-conveyor``: a dense conveyor recording (``--dense FILE``, or one
   simulated with the belt background on and cached in ``--work``);
 * ``memory-10x``: the conveyor demo and the same repeated 10× end to end; ``peak_ratio``;
@@ -46,8 +55,9 @@ def _env() -> dict:
 
 _PEAK = (
     "import resource, subprocess, sys, json; p = subprocess.run(sys.argv[1:]); "
-    "peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss; "
-    "print(json.dumps({'rc': p.returncode, 'peak_kib': peak}), file=sys.stderr)"
+    "u = resource.getrusage(resource.RUSAGE_CHILDREN); "
+    "print(json.dumps({'rc': p.returncode, 'peak_kib': u.ru_maxrss, 'cpu_s': u.ru_utime + u.ru_stime}), "
+    "file=sys.stderr)"
 )
 
 
@@ -76,7 +86,8 @@ def classify_process(recordings: list[Path], config: str, model: Path, out: Path
     peak = json.loads(p.stderr.strip().splitlines()[-1])
     if peak["rc"] not in (0,):
         raise RuntimeError(f"evsort classify failed ({peak['rc']}): {p.stderr[-2000:]}")
-    return {"wall_s": wall, "peak_mib": peak["peak_kib"] / 1024, "summary": json.loads(p.stdout)}
+    return {"wall_s": wall, "cpu_s": peak["cpu_s"], "peak_mib": peak["peak_kib"] / 1024,
+            "summary": json.loads(p.stdout)}
 
 
 def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict:
@@ -88,15 +99,19 @@ def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict
 
     spec = prepare_pipeline(config, (), model).to_spec()
     classify_recording(str(recording), spec)
-    best = None
+    best, best_cpu = None, None
     for _ in range(repeat):
+        c0 = time.process_time()
         res = classify_recording(str(recording), spec)
+        cpu = time.process_time() - c0
         if best is None or res.wall_s < best.wall_s:
             best = res
+        best_cpu = cpu if best_cpu is None else min(best_cpu, cpu)
     lat = sorted(r["processing_latency_us"] for r in best.rows if r["processing_latency_us"] is not None)
     p99 = lat[min(len(lat) - 1, int(round(0.99 * (len(lat) - 1))))] if lat else None
     return {
         "wall_s": best.wall_s,
+        "cpu_s": best_cpu,
         "duration_s": best.duration_us / 1e6,
         "events": best.events,
         "processing_latency_p99_us": p99,
@@ -105,9 +120,88 @@ def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict
 
 
 def _score(out: Path, truth: Path, config: str) -> dict:
+    """Eject-time error of the results (refined) and of the first decisions, and how many were revised."""
     from ..cli.sorting_cli import score_results
 
-    return score_results(out, truth, config, None).eject_time_error_us
+    sc = score_results(out, truth, config, None)
+    e, f = sc.eject_time_error_us, sc.first_eject_time_error_us
+    return {
+        "eject_error_abs_max_us": e["abs_max"],
+        "eject_error_abs_p99_us": e["abs_p99"],
+        "eject_error_abs_mean_us": e["abs_mean"],
+        "eject_error_first_abs_max_us": f["abs_max"],
+        "eject_error_first_abs_mean_us": f["abs_mean"],
+        "revised_objects": sc.revised,
+    }
+
+
+def _rtf(duration_s: float, process: dict) -> dict:
+    """Real-time factor of the whole process and of the work alone (start-up = the difference), by wall time and,
+    for a loaded machine where wall time includes waiting for a core, by the process's CPU time."""
+    wall, cpu = process["wall_s"], process.get("cpu_s")
+    work = process["summary"].get("wall_s") or 0.0
+    return {
+        "real_time_factor": duration_s / wall if wall else None,
+        "real_time_factor_no_startup": duration_s / work if work else None,
+        "startup_s": wall - work,
+        "work_s": work,
+        "cpu_s": cpu,
+        "real_time_factor_cpu": duration_s / cpu if cpu else None,
+    }
+
+
+_STARTUP = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import numba  # noqa: F401
+t1 = time.perf_counter()
+from evsort.inspection.batch import classify_recording, prepare_pipeline
+spec = prepare_pipeline(sys.argv[1], (), sys.argv[2]).to_spec()
+t2 = time.perf_counter()
+classify_recording(sys.argv[3], spec)
+t3 = time.perf_counter()
+classify_recording(sys.argv[3], spec)
+t4 = time.perf_counter()
+print(json.dumps({"numba_import_s": t1 - t0, "pipeline_build_s": t2 - t1, "first_run_s": t3 - t2,
+                  "second_run_s": t4 - t3}))
+"""
+
+
+def startup_profile(recording: Path, config: str, model: Path) -> dict:
+    """Where a fresh process's start-up goes (one core): bare interpreter, numba import, building the pipeline
+    (stage imports, model file), and the first run's extra over a second one (kernels loaded, first calls)."""
+    t0 = time.perf_counter()
+    subprocess.run(_one_core_cmd([sys.executable, "-c", "pass"]), env=_env(), check=True)
+    bare = time.perf_counter() - t0
+    p = subprocess.run(
+        _one_core_cmd([sys.executable, "-c", _STARTUP, config, str(model), str(recording)]),
+        env=_env(), capture_output=True, text=True, check=True,
+    )
+    d = json.loads(p.stdout.strip().splitlines()[-1])
+    d["python_start_s"] = bare
+    d["first_run_extra_s"] = d["first_run_s"] - d["second_run_s"]
+    return d
+
+
+def stage_profile(recording: Path, config: str, model: Path) -> dict:
+    """Seconds per stage of a warm run (the runner's ``perf`` meters), with reading and the runner's own share."""
+    from evsort.inspection.batch import prepare_pipeline
+    from evsort.inspection.io import open_recording
+    from evsort.inspection.runner import Runner
+
+    pipe = prepare_pipeline(config, (), model)
+    for _ in range(2):  # the first run loads kernels and warms caches
+        runner = Runner(pipe, perf=True)
+        c0 = time.process_time()
+        with open_recording(recording) as r:
+            runner.run_all(r)
+        cpu = time.process_time() - c0
+    out = {m.id: m.ns / 1e9 for m in runner.stats.meters}
+    out["(consumer)"] = runner.stats.consumer_ns / 1e9
+    out["total_s"] = runner.stats.wall_s
+    out["total_cpu_s"] = cpu
+    out["objects"] = runner.stats.decisions
+    return out
 
 
 def repeated_recording(src: Path, dst: Path, times: int) -> Path:
@@ -196,7 +290,9 @@ def register(app: typer.Typer) -> None:
         dense_s: float = typer.Option(10.0, "--dense-s", help="Length of the simulated dense recording, s."),
         work: Path = typer.Option(Path("bench-pipeline-work"), "--work", help="Scratch folder (recordings, results)."),
         recordings: int = typer.Option(4, "--recordings", help="Recordings in the Dask comparison."),
-        skip: list[str] = typer.Option([], "--skip", help="Leave out rows: demo, dense, memory, dask (repeatable)."),
+        skip: list[str] = typer.Option(
+            [], "--skip", help="Leave out rows: demo, profile, dense, memory, dask (repeatable)."
+        ),
         as_json: bool = typer.Option(False, "--json", help="Rows as a JSON list."),
     ):
         """Whole-pipeline figures (HATS + SVM): real-time factor, processing latency, eject-time error, memory, Dask."""
@@ -216,7 +312,6 @@ def register(app: typer.Typer) -> None:
             out = work / f"{scene}.csv"
             r = classify_process([rec], scene, model_of(scene), out)
             s = r["summary"]
-            err = _score(out, demo.truth_path(scene), scene)
             dur = load_truth(demo.truth_path(scene))["duration_us"] / 1e6
             rows.append(
                 BenchRow(
@@ -225,16 +320,21 @@ def register(app: typer.Typer) -> None:
                     s["events"],
                     r["wall_s"],
                     extra={
-                        "real_time_factor": dur / r["wall_s"],
+                        **_rtf(dur, r),
                         "objects": s["objects"],
                         "peak_mib": r["peak_mib"],
                         "processing_latency_p99_us": s["processing_latency_us"]["p99"],
                         "stream_latency_p99_us": s["stream_latency_us"]["p99"],
-                        "eject_error_abs_max_us": err["abs_max"],
-                        "eject_error_abs_p99_us": err["abs_p99"],
+                        **_score(out, demo.truth_path(scene), scene),
                     },
                 )
             )
+            if "profile" not in skip:
+                rows.append(
+                    BenchRow(f"startup-{scene}", "evsort", 0, 0.0, extra=startup_profile(rec, scene, model_of(scene)))
+                )
+                prof = stage_profile(rec, scene, model_of(scene))
+                rows.append(BenchRow(f"stages-{scene}", "evsort", s["events"], prof["total_s"], extra=prof))
             w = warm_run(rec, scene, model_of(scene))
             rows.append(
                 BenchRow(
@@ -244,6 +344,7 @@ def register(app: typer.Typer) -> None:
                     w["wall_s"],
                     extra={
                         "real_time_factor": w["duration_s"] / w["wall_s"],
+                        "real_time_factor_cpu": w["duration_s"] / w["cpu_s"] if w["cpu_s"] else None,
                         "processing_latency_p99_us": w["processing_latency_p99_us"],
                         "processing_latency_max_us": w["processing_latency_max_us"],
                     },
@@ -266,7 +367,7 @@ def register(app: typer.Typer) -> None:
                     s["events"],
                     r["wall_s"],
                     extra={
-                        "real_time_factor": dur / r["wall_s"] if dur else None,
+                        **_rtf(dur, r),
                         "events_per_s_stream": s["events"] / dur if dur else None,
                         "objects": s["objects"],
                         "peak_mib": r["peak_mib"],
