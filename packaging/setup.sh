@@ -17,7 +17,7 @@ extras="gui,viz,dist,ml"
 lock=(-c packaging/constraints.txt)
 for arg in "$@"; do
   case "$arg" in
-    dev) extras="$extras,dev,bench" ;;
+    dev) extras="$extras,dev,bench,bundle" ;;
     # newest releases, but torch stays on the lock's pin (a newer one pulls a multi-GB CUDA build)
     --latest) lock=(-c .venv/torch-pin.txt --upgrade --upgrade-strategy eager) ;;
     --oldest) lock=(-c packaging/constraints-oldest.txt) ;;
