@@ -4,6 +4,7 @@ Builds with ``bash packaging/build_bundle.sh`` into a scratch folder (PyInstalle
 kernel warm-up that fills the shipped numba seed), then runs the bundled executable only — no
 Python of the test environment is involved — with a fresh user cache, as a new user would.
 Slow (minutes of CPU: PyInstaller's analysis and the first compilation of the kernels).
+``EVSORT_TEST_BUNDLE=dist/evsort`` runs the same checks on a bundle built before.
 """
 
 from __future__ import annotations
@@ -38,6 +39,9 @@ def _run(cmd, env=None, cwd=None, timeout=1800):
 
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory) -> Path:
+    """The bundle built here; ``EVSORT_TEST_BUNDLE=dist/evsort`` tests one built before instead."""
+    if os.environ.get("EVSORT_TEST_BUNDLE"):
+        return Path(os.environ["EVSORT_TEST_BUNDLE"]).resolve()
     pytest.importorskip("PyInstaller", reason="PyInstaller is not installed (the [bundle] extra)")
     if shutil.which("git") is None or not (REPO / ".git").exists():
         pytest.skip("the build script lists the package's files with git")
