@@ -30,7 +30,7 @@ for f in sorted((SITE / "evsort").rglob("*")):
         datas.append((str(f), str(rel.parent)))
 datas.append((str(DIST_INFO), DIST_INFO.name))  # `evsort plugins list` reads the entry points from here
 
-version = DIST_INFO.name.split("-")[1]
+version = DIST_INFO.name[len("evsort-"):-len(".dist-info")]
 info = WORK / "bundle_info.json"
 info.write_text(json.dumps({"id": f"{version}-{digest.hexdigest()[:12]}", "version": version}))
 datas.append((str(info), "."))
