@@ -35,29 +35,29 @@ B=$OUT/evsort
 INTERNAL=$B/_internal
 NICE=(nice -n 10)
 if [ "$BUILD" = 1 ]; then
-rm -rf "$WORK" "$B"
-mkdir -p "$WORK/src"
+  rm -rf "$WORK" "$B"
+  mkdir -p "$WORK/src"
 
-# 1. evsort as pip installs it (a wheel of the tracked files: no stale build/ or egg-info leaks in)
-git ls-files --cached --others --exclude-standard -z | while IFS= read -r -d '' f; do
-  [ -f "$f" ] && install -D -m 644 "$f" "$WORK/src/$f"
-done
-"${NICE[@]}" "$PY" -m pip wheel -q --no-deps --no-build-isolation -w "$WORK/wheel" "$WORK/src"
-"$PY" -m pip install -q --no-deps --no-index --target "$WORK/site" "$WORK"/wheel/evsort-*.whl
+  # 1. evsort as pip installs it (a wheel of the tracked files: no stale build/ or egg-info leaks in)
+  git ls-files --cached --others --exclude-standard -z | while IFS= read -r -d '' f; do
+    [ -f "$f" ] && install -D -m 644 "$f" "$WORK/src/$f"
+  done
+  "${NICE[@]}" "$PY" -m pip wheel -q --no-deps --no-build-isolation -w "$WORK/wheel" "$WORK/src"
+  "$PY" -m pip install -q --no-deps --no-index --target "$WORK/site" "$WORK"/wheel/evsort-*.whl
 
-# 2. the bundle
-EVSORT_BUNDLE_SITE=$WORK/site EVSORT_BUNDLE_WORK=$WORK "${NICE[@]}" "$PY" -m PyInstaller --noconfirm --log-level WARN \
-  --distpath "$OUT" --workpath "$WORK/pyinstaller" packaging/bundle/evsort.spec
+  # 2. the bundle
+  EVSORT_BUNDLE_SITE=$WORK/site EVSORT_BUNDLE_WORK=$WORK "${NICE[@]}" "$PY" -m PyInstaller --noconfirm --log-level WARN \
+    --distpath "$OUT" --workpath "$WORK/pyinstaller" packaging/bundle/evsort.spec
 
-# 3. fixed source times, then bytecode: numba's cache stamps and the .pyc files compare modification times,
-#    which must not depend on when or where the bundle is unpacked (tar keeps them)
-STAMP=$(git log -1 --format=%ct 2>/dev/null || date +%s)
-find "$INTERNAL/evsort" "$INTERNAL/evsort_bundle_cache.py" -name '*.py' -exec touch -d "@$STAMP" {} +
-"${NICE[@]}" "$PY" -m compileall -q "$INTERNAL/evsort" "$INTERNAL/evsort_bundle_cache.py"
+  # 3. fixed source times, then bytecode: numba's cache stamps and the .pyc files compare modification times,
+  #    which must not depend on when or where the bundle is unpacked (tar keeps them)
+  STAMP=$(git log -1 --format=%ct 2>/dev/null || date +%s)
+  find "$INTERNAL/evsort" "$INTERNAL/evsort_bundle_cache.py" -name '*.py' -exec touch -d "@$STAMP" {} +
+  "${NICE[@]}" "$PY" -m compileall -q "$INTERNAL/evsort" "$INTERNAL/evsort_bundle_cache.py"
 
-# 4. desktop entry and icon (install-desktop.sh writes the entry with the bundle's real path)
-cp packaging/bundle/evsort.png packaging/bundle/evsort.svg packaging/bundle/evsort.desktop "$B/"
-cat > "$B/install-desktop.sh" <<'INSTALL'
+  # 4. desktop entry and icon (install-desktop.sh writes the entry with the bundle's real path)
+  cp packaging/bundle/evsort.png packaging/bundle/evsort.svg packaging/bundle/evsort.desktop "$B/"
+  cat > "$B/install-desktop.sh" <<'INSTALL'
 #!/usr/bin/env bash
 # Add evsort to the desktop's application menu (this user): ~/.local/share/applications/evsort.desktop
 set -euo pipefail
@@ -67,7 +67,7 @@ mkdir -p "$dest"
 sed "s|@BUNDLE@|$here|g" "$here/evsort.desktop" > "$dest/evsort.desktop"
 echo "installed $dest/evsort.desktop"
 INSTALL
-chmod +x "$B/install-desktop.sh"
+  chmod +x "$B/install-desktop.sh"
 fi
 [ -x "$B/evsort" ] || { echo "build_bundle.sh: no bundle at $B to warm up" >&2; exit 2; }
 
