@@ -13,6 +13,23 @@ import math
 import numba
 import numpy as np
 
+from ._layout import (
+    PBLOCK,
+    PBW,
+    PCELL,
+    PEXCLUDE,
+    PEXT,
+    PH,
+    PMAXIT,
+    PMERGE,
+    PMINEV,
+    PRADIUS,
+    PSEEDMIN,
+    PSPLIT,
+    PTSCALE,
+    PW,
+)
+
 #: Rows of the density grid: one row per quantity, one column per cell (flat ``cy * gw + cx``).
 G_N, G_W, G_WX, G_WY, G_WT = range(5)
 GROWS = 5
@@ -261,32 +278,7 @@ def _inside_any(px, py, preds, half, n, margin, exclude_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def detect(
-    x,
-    y,
-    t,
-    t_end,
-    lut,
-    cell_of,
-    grid,
-    touched,
-    preds,
-    pred_half,
-    width,
-    height,
-    cell,
-    time_scale_us,
-    bandwidth,
-    block,
-    seed_min,
-    exclude_px,
-    merge_px,
-    radius_px,
-    min_events,
-    max_iter,
-    extent_pct,
-    split,
-):
+def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, pred_half, P):
     """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
 
     ``t_end`` is the packet's end (whole µs); ``lut``, ``cell_of``, ``grid`` and
@@ -304,7 +296,24 @@ def detect(
     nearest object — and new objects are seeded wherever no tracked object's
     last extent reaches. Without it, every seed climbs by mean-shift and new
     objects are seeded beyond ``exclude_px`` of every prediction.
+
+    ``P`` is the tracker's :data:`~._layout.PARAMS` vector (sensor size, cell,
+    kernel, seeding, support and extent settings).
     """
+    width = int(P[PW])
+    height = int(P[PH])
+    cell = int(P[PCELL])
+    time_scale_us = P[PTSCALE]
+    bandwidth = P[PBW]
+    block = int(P[PBLOCK])
+    seed_min = int(P[PSEEDMIN])
+    exclude_px = P[PEXCLUDE]
+    merge_px = P[PMERGE]
+    radius_px = P[PRADIUS]
+    min_events = int(P[PMINEV])
+    max_iter = int(P[PMAXIT])
+    extent_pct = P[PEXT]
+    split = P[PSPLIT] != 0.0
     gw = (width + cell - 1) // cell
     gh = (height + cell - 1) // cell
     # the weighted age of the cells serves the centroid measurement only (the extent one times

@@ -83,3 +83,76 @@ class Layout:
             a = self._offset[field]
             out[field] = float(row[a]) if width == 1 else row[a : a + width].tolist()
         return out
+
+
+#: Parameter vector of the packet kernel (:func:`._table.track_packet`, read by :func:`._density.detect` too),
+#: built once per configuration by the stage. ``handoff`` is 1 to hand samples off when their
+#: fully-visible span ends, 0 to emit them when the track ends; ``exclude`` the distance from a
+#: track's prediction within which no new object is seeded (when its extent is unknown); ``split``
+#: is 1 to keep touching objects apart (see ``_density.detect``); ``span`` says which fully-visible
+#: span ends the hand-off: 0 the ROI's, 1 the object's own extent.
+PARAMS = Layout(
+    "tracker parameters",
+    (
+        "w",
+        "h",
+        "cell",
+        "tscale",
+        "bw",
+        "block",
+        "seedmin",
+        "half",
+        "merge",
+        "radius",
+        "minev",
+        "maxit",
+        "ext",
+        "order",
+        "q",
+        "r",
+        "gate",
+        "conf",
+        "coast",
+        "minlife",
+        "vx0",
+        "vy0",
+        "vstd",
+        "margin",
+        "handoff",
+        "exclude",
+        "split",
+        "span",
+    ),
+)
+(
+    PW,
+    PH,
+    PCELL,
+    PTSCALE,
+    PBW,
+    PBLOCK,
+    PSEEDMIN,
+    PHALF,
+    PMERGE,
+    PRADIUS,
+    PMINEV,
+    PMAXIT,
+    PEXT,
+    PORDER,
+    PQ,
+    PR,
+    PGATE,
+    PCONF,
+    PCOAST,
+    PMINLIFE,
+    PVX0,
+    PVY0,
+    PVSTD,
+    PMARGIN,
+    PHANDOFF,
+    PEXCLUDE,
+    PSPLIT,
+    PSPAN,
+) = PARAMS.offsets()
+PARAMS.verify(globals(), "P")
+NPARAM = PARAMS.size

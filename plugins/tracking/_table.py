@@ -26,7 +26,26 @@ from evsort.inspection.numba_cache import drop_stale_cache
 
 from . import _density
 from ._density import detect
-from ._layout import Layout
+from ._layout import (  # the parameter vector is declared there (detection reads it too); re-exported
+    PCOAST,
+    PCONF,
+    PGATE,
+    PH,
+    PHALF,
+    PHANDOFF,
+    PMARGIN,
+    PMINEV,
+    PMINLIFE,
+    PORDER,
+    PQ,
+    PR,
+    PSPAN,
+    PVSTD,
+    PVX0,
+    PVY0,
+    PW,
+    Layout,
+)
 
 #: Track table: one row per slot. The state holds 2 axes × (position, velocity, acceleration), the
 #: covariance 2 axes × 3 × 3 (constant velocity uses the leading 2 × 2). ``hrow`` is the history row
@@ -76,77 +95,6 @@ EVENT = Layout("track event", ("uid", "oid", "kind", "t", ("state", 6), ("cov", 
 E_UID, E_OID, E_KIND, E_T, E_STATE, E_COV = EVENT.offsets()
 EVENT.verify(globals(), "E_")
 DROPPED, EMIT, HANDOFF_NOW, GONE = range(4)
-
-#: Parameter vector of :func:`track_packet` (built once per configuration by the stage); ``handoff``
-#: is 1 to hand samples off when their fully-visible span ends, 0 to emit them when the track ends;
-#: ``exclude`` the distance from a track's prediction within which no new object is seeded (when
-#: its extent is unknown); ``split`` is 1 to keep touching objects apart (see ``_density.detect``);
-#: ``span`` says which fully-visible span ends the hand-off: 0 the ROI's, 1 the object's own extent.
-PARAMS = Layout(
-    "tracker parameters",
-    (
-        "w",
-        "h",
-        "cell",
-        "tscale",
-        "bw",
-        "block",
-        "seedmin",
-        "half",
-        "merge",
-        "radius",
-        "minev",
-        "maxit",
-        "ext",
-        "order",
-        "q",
-        "r",
-        "gate",
-        "conf",
-        "coast",
-        "minlife",
-        "vx0",
-        "vy0",
-        "vstd",
-        "margin",
-        "handoff",
-        "exclude",
-        "split",
-        "span",
-    ),
-)
-(
-    PW,
-    PH,
-    PCELL,
-    PTSCALE,
-    PBW,
-    PBLOCK,
-    PSEEDMIN,
-    PHALF,
-    PMERGE,
-    PRADIUS,
-    PMINEV,
-    PMAXIT,
-    PEXT,
-    PORDER,
-    PQ,
-    PR,
-    PGATE,
-    PCONF,
-    PCOAST,
-    PMINLIFE,
-    PVX0,
-    PVY0,
-    PVSTD,
-    PMARGIN,
-    PHANDOFF,
-    PEXCLUDE,
-    PSPLIT,
-    PSPAN,
-) = PARAMS.offsets()
-PARAMS.verify(globals(), "P")
-NPARAM = PARAMS.size
 
 
 @numba.njit(cache=True, nogil=True)
@@ -674,32 +622,7 @@ def track_packet(
     hi = _live_bound(T, T.shape[0])
     preds = predicted_centres(T[:hi], float(t_end))
     if x.shape[0] >= P[PMINEV]:
-        meas, ages, halves = detect(
-            x,
-            y,
-            t,
-            t_end,
-            lut,
-            cell_of,
-            grid,
-            touched,
-            preds,
-            T[:hi, HALF : HALF + 2],
-            int(P[PW]),
-            int(P[PH]),
-            int(P[PCELL]),
-            P[PTSCALE],
-            P[PBW],
-            int(P[PBLOCK]),
-            int(P[PSEEDMIN]),
-            P[PEXCLUDE],
-            P[PMERGE],
-            P[PRADIUS],
-            int(P[PMINEV]),
-            int(P[PMAXIT]),
-            P[PEXT],
-            P[PSPLIT] != 0.0,
-        )
+        meas, ages, halves = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, T[:hi, HALF : HALF + 2], P)
     else:
         meas = np.empty((0, 2))
         ages = np.empty(0)
