@@ -26,7 +26,7 @@ from evsort.inspection.numba_cache import drop_stale_cache
 
 from . import _density
 from ._density import detect
-from ._layout import (  # the parameter vector is declared there (detection reads it too); re-exported
+from ._layout import (  # the parameter vector (PARAMS) is declared there: detection reads it too
     PCOAST,
     PCONF,
     PGATE,

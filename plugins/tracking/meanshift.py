@@ -26,7 +26,7 @@ from evsort.inspection.objects import ObjectSample, ObjectUpdate, TrackState
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
 
-from . import _density, _table
+from . import _density, _layout, _table
 from .samples import build_sample, roi_events_from_log
 
 
@@ -172,7 +172,7 @@ class MeanShiftConfig(StageConfig):
 class PacketTables(NamedTuple):
     """The packet kernel's fixed inputs, built once per configuration and sensor (``MeanShiftTracker._prepare``)."""
 
-    params: np.ndarray  # the _table.PARAMS vector
+    params: np.ndarray  # the _layout.PARAMS vector
     time_weights: np.ndarray  # _density.time_weight_table
     cell_of: np.ndarray  # _density.cell_table
     grid: np.ndarray  # density grid (_density.GROWS × cells), zero between packets
@@ -287,11 +287,11 @@ class MeanShiftTracker(TrackerStage):
         self._hn, self._ln = _table.compact_logs(self._hist, self._hn, alive, *self._log)
 
     def _params(self) -> np.ndarray:
-        """The configuration as the parameter vector of the packet kernel (:data:`._table.PARAMS`)."""
+        """The configuration as the parameter vector of the packet kernel (:data:`._layout.PARAMS`)."""
         c = self.config
         half = c.roi_size / 2.0
         bw = self._radius(c.bandwidth_px, c.roi_size / 3.0)
-        return _table.PARAMS.pack(
+        return _layout.PARAMS.pack(
             w=self.context.width,
             h=self.context.height,
             cell=c.cell_px,
@@ -369,7 +369,7 @@ class MeanShiftTracker(TrackerStage):
             self._grow_log(ln0 + n * (self._live + 1))
             lt, lx, ly, lp = self._log
             ln = _table.gather_into(
-                ev.x, ev.y, ev.t, ev.p, self._T, P[_table.PHALF] + P[_table.PMARGIN], self._hist, lt, lx, ly, lp, ln0
+                ev.x, ev.y, ev.t, ev.p, self._T, P[_layout.PHALF] + P[_layout.PMARGIN], self._hist, lt, lx, ly, lp, ln0
             )
         self._ln = ln
         self._t_end = t_end

@@ -215,9 +215,9 @@ def test_a_changed_callee_file_drops_the_callers_cache(tmp_path):
 
 
 def test_layouts_name_every_column_once():
-    from evsort.plugins.tracking._layout import Layout
+    from evsort.plugins.tracking._layout import PARAMS, Layout
 
-    for lay in (TB.TRACK, TB.HISTORY, TB.EVENT, TB.PARAMS):
+    for lay in (TB.TRACK, TB.HISTORY, TB.EVENT, PARAMS):
         cols = sorted(c for f, w in lay.fields for c in range(lay.offset(f), lay.offset(f) + w))
         assert cols == list(range(lay.size))
     # state and covariance are contiguous and in the same order in the table, the history and the events
@@ -226,7 +226,7 @@ def test_layouts_name_every_column_once():
     d = TB.TRACK.describe(row)
     assert d["uid"] == TB.UID and d["state"] == list(range(TB.STATE, TB.STATE + 6)) and d["handoff"] == TB.HANDOFF
     with pytest.raises(ValueError, match="missing"):
-        TB.PARAMS.pack(w=1)
+        PARAMS.pack(w=1)
     with pytest.raises(ValueError, match="twice"):
         Layout("x", ("a", "a"))
     bad = {"A": 0, "B": 2}
