@@ -18,11 +18,13 @@ blur = mean of the sub-frames rendered inside the exposure).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from evsort.inspection.numba_cache import drop_stale_cache
+from evsort.plugins.tracking._layout import Layout
 
 from . import pixel_model, render
 from .pixel_model import MAX_EVENTS_PER_STEP, pixel_sample
@@ -97,20 +99,118 @@ def _active_objects(obj, t, settle_us, width, height, act, cx, cy, cs, sn, rects
     return n_act
 
 
-class Scratch:
+#: Scalar settings of the render-and-detect loop, one float64 vector (built once per recording by
+#: :meth:`~.simulator.SimulatedRecording.chunks`): the render step, the belt's sampling (every
+#: ``belt_every``-th step), the sensor size, the pixel model's time constants and dark level, the
+#: background level, the belt strip (first sensor row, speed in px/µs), and the APS frames (on when
+#: ``frames_on`` is 1: a sub-frame every ``sub_every`` steps during each exposure).
+STEP = Layout(
+    "simulator step settings",
+    (
+        "dt_us",
+        "belt_every",
+        "width",
+        "height",
+        "tau_us",
+        "refractory_us",
+        "jitter_us",
+        "settle_us",
+        "dark",
+        "bg_level",
+        "belt_y0",
+        "belt_speed_px_us",
+        "frames_on",
+        "frame_period_us",
+        "exposure_us",
+        "sub_every",
+    ),
+)
+(
+    S_DT_US,
+    S_BELT_EVERY,
+    S_WIDTH,
+    S_HEIGHT,
+    S_TAU_US,
+    S_REFRACTORY_US,
+    S_JITTER_US,
+    S_SETTLE_US,
+    S_DARK,
+    S_BG_LEVEL,
+    S_BELT_Y0,
+    S_BELT_SPEED_PX_US,
+    S_FRAMES_ON,
+    S_FRAME_PERIOD_US,
+    S_EXPOSURE_US,
+    S_SUB_EVERY,
+) = STEP.offsets()
+STEP.verify(globals(), "S_")
+
+
+class PixelState(NamedTuple):
+    """Per-pixel arrays (flat, ``height * width``) the loop updates in place.
+
+    ``u, y, r, ts, tl, n`` and the thresholds ``c_on, c_off`` are the pixel model's
+    state (see :func:`.pixel_model.pixel_sample`); ``img`` holds each pixel's last
+    rendered linear intensity (float32) and ``stamp`` the last step it was sampled at.
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    r: np.ndarray
+    ts: np.ndarray
+    tl: np.ndarray
+    n: np.ndarray
+    c_on: np.ndarray
+    c_off: np.ndarray
+    img: np.ndarray
+    stamp: np.ndarray
+
+
+class Scene(NamedTuple):
+    """What is rendered: the belt texture (zero rows: no belt; row 0 is sensor row ``belt_y0``), the object
+    parameter rows (:data:`.render.N_PARAMS` columns) and the stacked bean sprites (intensity, alpha)."""
+
+    belt: np.ndarray
+    obj: np.ndarray
+    spr_int: np.ndarray
+    spr_alpha: np.ndarray
+
+
+class FrameBuffer(NamedTuple):
+    """APS frame accumulation: the running exposure sum (float64, one per pixel), ``(sub-frames summed, frame
+    index)`` (int64[2]), and the finished frames (float32, capacity × pixels) with their exposure starts."""
+
+    acc: np.ndarray
+    state: np.ndarray
+    frames: np.ndarray
+    t: np.ndarray
+
+
+class EventBuffer(NamedTuple):
+    """Output events: time (µs, float64), flat pixel index (int64), polarity (int8)."""
+
+    t: np.ndarray
+    i: np.ndarray
+    p: np.ndarray
+
+
+class Scratch(NamedTuple):
     """Per-object work arrays of the kernels (allocated outside: the kernels run without reference counting)."""
 
-    def __init__(self, n_objects: int):
-        n = max(int(n_objects), 1)
-        self.act = np.empty(n, np.int64)
-        self.cx = np.empty(n)
-        self.cy = np.empty(n)
-        self.cs = np.empty(n)
-        self.sn = np.empty(n)
-        self.rects = np.empty((n, 4), np.int64)
+    act: np.ndarray
+    cx: np.ndarray
+    cy: np.ndarray
+    cs: np.ndarray
+    sn: np.ndarray
+    rects: np.ndarray
 
-    def arrays(self):
-        return self.act, self.cx, self.cy, self.cs, self.sn, self.rects
+    @classmethod
+    def empty(cls, n_objects: int) -> "Scratch":
+        """Scratch for ``n_objects`` objects (at least one row)."""
+        n = max(int(n_objects), 1)
+        return cls(
+            np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 4), np.int64)
+        )
 
 
 # The kernels are compiled without numba's reference counting (_nrt=False): with
@@ -120,11 +220,19 @@ _KERNEL = dict(cache=True, nogil=True, error_model="numpy", _nrt=False)
 
 
 @numba.njit(**_KERNEL)
-def render_frame(t, width, height, bg_level, belt, belt_y0, belt_speed_px_us, obj, spr_int, spr_alpha, settle_us, img,
-                 act, cx, cy, cs, sn, rects):
-    """Render the whole sensor at time ``t`` into ``img`` (flat, linear intensity)."""
-    n_act = _active_objects(obj, t, settle_us, width, height, act, cx, cy, cs, sn, rects)
-    base = belt_base(belt, belt_speed_px_us * t) if belt.shape[0] > 0 else 0.0
+def render_frame(t, S, scene, img, scratch):
+    """Render the whole sensor at time ``t`` into ``img`` (flat, linear intensity).
+
+    ``S`` is the :data:`STEP` vector, ``scene`` a :class:`Scene`, ``scratch`` a :class:`Scratch`.
+    """
+    width = int(S[S_WIDTH])
+    height = int(S[S_HEIGHT])
+    bg_level = S[S_BG_LEVEL]
+    belt_y0 = int(S[S_BELT_Y0])
+    belt, obj, spr_int, spr_alpha = scene
+    act, cx, cy, cs, sn, rects = scratch
+    n_act = _active_objects(obj, t, S[S_SETTLE_US], width, height, act, cx, cy, cs, sn, rects)
+    base = belt_base(belt, S[S_BELT_SPEED_PX_US] * t) if belt.shape[0] > 0 else 0.0
     for y in range(height):
         for x in range(width):
             img[y * width + x] = _scene_pixel(
@@ -133,47 +241,56 @@ def render_frame(t, width, height, bg_level, belt, belt_y0, belt_speed_px_us, ob
 
 
 @numba.njit(**_KERNEL)
-def run_steps(k0, k1, dt_us, belt_every, width, height,
-              st_u, st_y, st_r, st_ts, st_tl, st_n, c_on, c_off, img, stamp,
-              tau_us, refractory_us, jitter_us, settle_us, dark, seed,
-              bg_level, belt, belt_y0, belt_speed_px_us,
-              obj, spr_int, spr_alpha,
-              frames_on, frame_period_us, exposure_us, sub_every, acc, acc_state,
-              out_t, out_i, out_p, n_out, fr_out, fr_t, n_fr,
-              act, cx, cy, cs, sn, rects):
+def run_steps(k0, k1, S, seed, pixels, scene, frames, out, n_out, n_fr, scratch):
     """Run render steps ``k0 .. k1-1``; stop early when an output buffer could overflow.
 
     Parameters
     ----------
     k0, k1 : int
         Step range; step ``k`` renders time ``k * dt_us``.
-    st_u, st_y, st_r, st_ts, st_tl, st_n, c_on, c_off : 1-D arrays (height*width)
-        Pixel state and thresholds (see :func:`.pixel_model.pixel_sample`).
-    img : 1-D float32 array (height*width)
-        Last rendered linear intensity of each pixel.
-    stamp : 1-D int64 array (height*width)
-        Last step at which each pixel was sampled.
-    belt : 2-D float32 array
-        Belt texture (zero rows: no belt); its row 0 is sensor row ``belt_y0``.
-    obj, spr_int, spr_alpha : arrays
-        Object parameter rows and bean sprites.
-    frames_on : bool
-        Accumulate APS frames: exposure ``[f·period, f·period + exposure)``,
-        a sub-frame every ``sub_every`` steps.
-    acc : 1-D float64 array (height*width), acc_state : int64[2]
-        Running exposure sum, and (sub-frames summed, frame index).
-    out_t, out_i, out_p : arrays
-        Event buffers: time (µs, float), flat pixel index, polarity.
-    fr_out : 2-D float32 array (capacity, height*width), fr_t : int64 array
-        Finished frames (mean intensity over the exposure) and their exposure start.
-
-    act, cx, cy, cs, sn, rects : arrays
-        Scratch of at least ``len(obj)`` rows (:class:`Scratch`).
+    S : 1-D float64 array
+        The :data:`STEP` settings.
+    seed : uint64
+        Key of the pixel model's random draws.
+    pixels : PixelState
+        Pixel state, thresholds, last intensities and sample stamps (updated in place).
+    scene : Scene
+        Belt texture, object rows and sprites.
+    frames : FrameBuffer
+        APS accumulation (used when ``S[S_FRAMES_ON]`` is 1): exposure
+        ``[f·period, f·period + exposure)``, a sub-frame every ``sub_every`` steps;
+        finished frames (mean intensity over the exposure) go to ``frames.frames``
+        from row ``n_fr`` on.
+    out : EventBuffer
+        Event buffers, filled from ``n_out`` on.
+    scratch : Scratch
+        At least ``len(scene.obj)`` rows.
 
     Returns
     -------
     (k, n_out, n_fr) : the first step not run, and the buffer fills.
     """
+    dt_us = S[S_DT_US]
+    belt_every = int(S[S_BELT_EVERY])
+    width = int(S[S_WIDTH])
+    height = int(S[S_HEIGHT])
+    tau_us = S[S_TAU_US]
+    refractory_us = S[S_REFRACTORY_US]
+    jitter_us = S[S_JITTER_US]
+    settle_us = S[S_SETTLE_US]
+    dark = S[S_DARK]
+    bg_level = S[S_BG_LEVEL]
+    belt_y0 = int(S[S_BELT_Y0])
+    belt_speed_px_us = S[S_BELT_SPEED_PX_US]
+    frames_on = S[S_FRAMES_ON] != 0.0
+    frame_period_us = S[S_FRAME_PERIOD_US]
+    exposure_us = S[S_EXPOSURE_US]
+    sub_every = int(S[S_SUB_EVERY])
+    st_u, st_y, st_r, st_ts, st_tl, st_n, c_on, c_off, img, stamp = pixels
+    belt, obj, spr_int, spr_alpha = scene
+    acc, acc_state, fr_out, fr_t = frames
+    out_t, out_i, out_p = out
+    act, cx, cy, cs, sn, rects = scratch
     npx = width * height
     cap = out_t.shape[0]
     h_max = belt_every * dt_us

@@ -25,7 +25,7 @@ from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events, Frames, RecordingChunk
 
 from . import render as R
-from .kernel import Scratch, render_frame, run_steps
+from .kernel import STEP, EventBuffer, FrameBuffer, PixelState, Scene, Scratch, render_frame, run_steps
 from .noise import HotPixelSource, background_activity
 from .pixel_model import NEVER, draw_thresholds
 from .scenes import (
@@ -154,13 +154,21 @@ class SimulatedRecording:
         k_pre = int(math.ceil(p.pre_roll_us / dt)) if p.belt is not None else 0
         t_init = -k_pre * dt
         img = np.empty(npx, np.float32)
+        frames_on = bool(p.frames)
+        period = 1e6 / p.fps
+        sub_every = max(1, int(round(250.0 / dt)))  # ≤ 4 sub-frames per ms is smooth blur at these speeds
+        settings = STEP.pack(
+            dt_us=dt, belt_every=p.belt_every, width=W, height=H, tau_us=tau, refractory_us=float(px.refractory_us),
+            jitter_us=float(px.jitter_us), settle_us=settle, dark=float(px.dark), bg_level=float(p.background),
+            belt_y0=belt_y0, belt_speed_px_us=belt_speed, frames_on=float(frames_on), frame_period_us=period,
+            exposure_us=float(p.exposure_us), sub_every=sub_every,
+        )
         objs0 = [o for o in p.objects if o.t_on <= t_init <= o.t_off]
         sprites: dict[int, tuple[np.ndarray, np.ndarray]] = {
             o.id: o.sprite() for o in objs0 if o.sprite_args is not None
         }
         rows, spr_i, spr_a = self._pack(objs0, sprites)
-        render_frame(t_init, W, H, p.background, belt, belt_y0, belt_speed, rows, spr_i, spr_a, settle, img,
-                     *Scratch(len(rows)).arrays())
+        render_frame(t_init, settings, Scene(belt, rows, spr_i, spr_a), img, Scratch.empty(len(rows)))
         st_u = np.log(img.astype(np.float64) + px.dark)
         st_y = st_u.copy()
         st_r = st_u - (rng_px.random(npx) * (c_on + c_off) - c_off)
@@ -169,13 +177,12 @@ class SimulatedRecording:
         st_n = np.zeros(npx, np.uint64)
         stamp = np.full(npx, np.iinfo(np.int64).min, np.int64)
         prnu = 1.0 + 0.01 * rng_px.standard_normal((H, W))
-        frames_on = bool(p.frames)
-        period = 1e6 / p.fps
-        sub_every = max(1, int(round(250.0 / dt)))  # ≤ 4 sub-frames per ms is smooth blur at these speeds
+        pixels = PixelState(st_u, st_y, st_r, st_ts, st_tl, st_n, c_on, c_off, img, stamp)
         acc = np.zeros(npx if frames_on else 1)
         acc_state = np.zeros(2, np.int64)
         fr_out = np.empty((_FRAME_BUFFER, npx if frames_on else 1), np.float32)
         fr_t = np.empty(_FRAME_BUFFER, np.int64)
+        frame_buffer = FrameBuffer(acc, acc_state, fr_out, fr_t)
 
         cap = _BUFFER_EVENTS  # grows below when one step could hold more (large sensors)
         out_t = np.empty(cap, np.float64)
@@ -204,19 +211,15 @@ class SimulatedRecording:
             for oid in [i for i in sprites if i not in {o.id for o in live}]:
                 del sprites[oid]
             rows, spr_i, spr_a = self._pack(live, sprites)
-            scratch = Scratch(len(rows)).arrays()
+            scene = Scene(belt, rows, spr_i, spr_a)
+            scratch = Scratch.empty(len(rows))
             parts_t, parts_i, parts_p = [], [], []
             frames_t, frames_img = [], []
             while k_next < k_end:
                 k_before = k_next
                 k_next, n_out, n_fr = run_steps(
-                    k_next, k_end, dt, p.belt_every, W, H,
-                    st_u, st_y, st_r, st_ts, st_tl, st_n, c_on, c_off, img, stamp,
-                    tau, float(px.refractory_us), float(px.jitter_us), settle, float(px.dark), seed64,
-                    float(p.background), belt, belt_y0, belt_speed,
-                    rows, spr_i, spr_a,
-                    frames_on, period, float(p.exposure_us), sub_every, acc, acc_state,
-                    out_t, out_i, out_p, 0, fr_out, fr_t, 0, *scratch)
+                    k_next, k_end, settings, seed64, pixels, scene, frame_buffer, EventBuffer(out_t, out_i, out_p), 0,
+                    0, scratch)
                 if k_next == k_before and n_out == 0 and n_fr == 0:
                     # many overlapping objects: one step could overflow the buffer; grow it
                     cap *= 2
