@@ -13,6 +13,9 @@ import math
 import numba
 import numpy as np
 
+from evsort.inspection.numba_cache import drop_stale_cache
+
+from . import _layout
 from ._layout import (
     PBLOCK,
     PBW,
@@ -665,3 +668,7 @@ def gather_rois(x, y, t, p, t0s, t1s, c0s, c1s, half):
                 op[j] = p[i]
                 j += 1
     return ot, ox, oy, op, off
+
+
+# detect reads the parameter constants of _layout.py (see drop_stale_cache)
+drop_stale_cache([detect], [_layout.__file__])

@@ -22,9 +22,9 @@ import math
 import numba
 import numpy as np
 
-from evsort.inspection.numba_cache import drop_stale_cache
+from evsort.inspection.numba_cache import cached_kernels, drop_stale_cache
 
-from . import _density
+from . import _density, _layout
 from ._density import detect
 from ._layout import (  # the parameter vector (PARAMS) is declared there: detection reads it too
     PCOAST,
@@ -637,5 +637,7 @@ def track_packet(
     return hn, n_end, ln, live
 
 
-# track_packet embeds the detection kernels of _density.py (see drop_stale_cache)
-drop_stale_cache([track_packet], [_density.__file__])
+# the kernels here read the parameter constants of _layout.py, and track_packet embeds the
+# detection kernels of _density.py (see drop_stale_cache)
+drop_stale_cache(cached_kernels(globals()), [_layout.__file__])
+drop_stale_cache([track_packet], [_density.__file__, _layout.__file__])
