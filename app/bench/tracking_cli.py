@@ -89,11 +89,11 @@ def track_packets(scene: str, packets, truth, overrides: dict | None = None):
     tr = MeanShiftTracker(**params)
     tr.setup(StreamContext(*truth["sensor"]))
     out = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for p in packets:
         out += tr.process(p)
     out += tr.finish()
-    return out, time.perf_counter() - t0
+    return out, time.perf_counter() - t0, time.process_time() - c0
 
 
 def register(app: typer.Typer) -> None:
@@ -131,10 +131,11 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"unknown scene {sc!r}; choose from {', '.join(SCENE_TRACKERS)}")
             packets, truth, raw = simulated(sc, objects, seed, cache)
             n = sum(len(p.events) for p in packets)
-            best = float("inf")
+            best = best_cpu = float("inf")
             for _ in range(repeat):
-                out, dt = track_packets(sc, packets, truth, overrides)
+                out, dt, cpu = track_packets(sc, packets, truth, overrides)
                 best = min(best, dt)
+                best_cpu = min(best_cpu, cpu)
             score = score_tracking(out, truth)
             per_rms = [o["rms_px"] for o in score.per_object]
             rows.append(
@@ -154,6 +155,9 @@ def register(app: typer.Typer) -> None:
                         "span_start_err_ms": score.span_start_error_us / 1000,
                         "span_end_err_ms": score.span_end_error_us / 1000,
                         "objects": score.truth_objects,
+                        # CPU time of this process: on a shared machine wall time includes waiting for a core
+                        "cpu_s": best_cpu,
+                        "mev_per_cpu_s": n / best_cpu / 1e6 if best_cpu > 0 else float("nan"),
                         # recording time over tracker time: how many times faster than the camera
                         "realtime_factor": truth["duration_us"] / 1e6 / best,
                     },
