@@ -4,15 +4,21 @@ Each recording goes through :func:`evsort.inspection.batch.classify_recording`
 (the task ``evsort classify`` runs per recording) in a worker thread, with a
 progress bar over the files and within the current one. Cancel stops at the
 next progress report; the rows so far stay in the table and can be exported
-as CSV (the columns of ``evsort classify --out``).
+as CSV (the columns of ``evsort classify --out``). With a database chosen (as
+``evsort classify --db``), each finished recording is written to its ``runs``,
+``objects`` and ``failed`` tables, and "Open database folder" shows where the
+file lies in the desktop's file manager.
 """
 
 from __future__ import annotations
 
 import csv
+import sqlite3
+import uuid
 from pathlib import Path
 
-from PySide6.QtCore import QThread, Signal
+from PySide6.QtCore import QThread, QUrl, Signal
+from PySide6.QtGui import QDesktopServices
 from PySide6.QtWidgets import (
     QComboBox,
     QDialog,
@@ -30,7 +36,7 @@ from PySide6.QtWidgets import (
 from evsort.inspection import presets
 from evsort.inspection.errors import EvsortError
 
-__all__ = ["BatchDialog", "BatchThread", "TABLE_COLUMNS"]
+__all__ = ["BatchDialog", "BatchThread", "TABLE_COLUMNS", "open_folder"]
 
 #: Columns the results table shows (all columns go to the CSV).
 TABLE_COLUMNS = ("recording", "object_id", "label", "confidence", "decision", "eject_t_us", "nozzle")
@@ -40,26 +46,58 @@ class _Cancelled(Exception):
     pass
 
 
+def open_folder(path: Path) -> bool:
+    """Show ``path`` (a folder) in the desktop's file manager; False when the desktop could not."""
+    return bool(QDesktopServices.openUrl(QUrl.fromLocalFile(str(path))))
+
+
 class BatchThread(QThread):
     """Classifies recordings one after the other; ``rows`` of each finished one are handed on."""
 
     progress = Signal(int, float)  # (recording index, fraction of it done)
     recording_done = Signal(int, object)  # (index, RecordingResult)
     all_done = Signal(bool)  # cancelled?
+    sink_error = Signal(str, str)  # (sink name, message): the database could not take a recording
 
-    def __init__(self, inputs: list[Path], spec: dict, base_dir: str | None = None, parent=None):
+    def __init__(self, inputs: list[Path], spec: dict, base_dir: str | None = None, parent=None, *,
+                 db: Path | None = None, model: str = ""):
         super().__init__(parent)
         self.inputs = list(inputs)
         self.spec = spec
         self.base_dir = base_dir
+        self.db = Path(db) if db is not None else None
+        self.model = model
         self._cancel = False
 
     def cancel(self) -> None:
         self._cancel = True
 
-    def run(self) -> None:  # noqa: D401 - QThread entry point
-        from evsort.inspection.batch import RecordingResult, classify_recording
+    def _sinks(self):
+        """The database sinks (none without a database), opened in this thread: SQLite handles stay in theirs."""
+        from evsort.inspection.sinks import SinkSet, SqliteSink
 
+        sinks = [SqliteSink(self.db)] if self.db is not None else []
+        return SinkSet(sinks, on_error=self.sink_error.emit)
+
+    def run(self) -> None:  # noqa: D401 - QThread entry point
+        try:
+            sinks = self._sinks()
+        except (EvsortError, OSError, sqlite3.Error) as e:
+            self.sink_error.emit(f"sqlite:{self.db}", str(e))
+            self.all_done.emit(self._cancel)
+            return
+        try:
+            self._run_all(sinks)
+        finally:
+            sinks.close()
+        self.all_done.emit(self._cancel)
+
+    def _run_all(self, sinks) -> None:
+        from evsort.inspection.batch import RecordingResult, classify_recording, config_hash
+        from evsort.inspection.sinks import RunInfo
+
+        job = uuid.uuid4().hex[:12]
+        spec_hash = config_hash(self.spec)
         for i, path in enumerate(self.inputs):
             if self._cancel:
                 break
@@ -75,9 +113,13 @@ class BatchThread(QThread):
                 res = RecordingResult(str(path), error="cancelled")
             if self._cancel:
                 res.error = res.error or "cancelled"
+            run = RunInfo(f"{job}-{i:06d}", res.recording, spec_hash, self.model, res.started, res.ended, job=job)
+            if res.ok:
+                sinks.write(run, res.rows)
+            elif res.error != "cancelled":
+                sinks.write_failed(run, res.error or "")
             self.recording_done.emit(i, res)
             self.progress.emit(i, 1.0)
-        self.all_done.emit(self._cancel)
 
 
 class BatchDialog(QDialog):
@@ -122,6 +164,17 @@ class BatchDialog(QDialog):
         lay.addLayout(row)
 
         row = QHBoxLayout()
+        row.addWidget(QLabel("Database:"))
+        self.db_edit = QLineEdit("")
+        self.db_edit.setObjectName("batch_db")
+        self.db_edit.setPlaceholderText("none: results only in the table (as evsort classify --db FILE.sqlite)")
+        row.addWidget(self.db_edit, 1)
+        pick_db = QPushButton("…")
+        pick_db.clicked.connect(self._db_dialog)
+        row.addWidget(pick_db)
+        lay.addLayout(row)
+
+        row = QHBoxLayout()
         self.run_button = QPushButton("Run")
         self.run_button.setObjectName("batch_run")
         self.run_button.clicked.connect(self.start)
@@ -147,8 +200,16 @@ class BatchDialog(QDialog):
         self.status.setWordWrap(True)
         export = QPushButton("Export CSV…")
         export.clicked.connect(self._export_dialog)
+        #: the database the last run wrote (None: no run with a database yet)
+        self.db_written: Path | None = None
+        self.open_db_button = QPushButton("Open database folder")
+        self.open_db_button.setObjectName("batch_open_db")
+        self.open_db_button.setToolTip("show the folder of the SQLite file the last run wrote")
+        self.open_db_button.setEnabled(False)
+        self.open_db_button.clicked.connect(self.open_db_folder)
         row.addWidget(self.status, 1)
         row.addWidget(export)
+        row.addWidget(self.open_db_button)
         lay.addLayout(row)
 
     # inputs ---------------------------------------------------------------------------------
@@ -182,6 +243,23 @@ class BatchDialog(QDialog):
         if path:
             self.model_edit.setText(path)
 
+    def _db_dialog(self) -> None:
+        path, _ = QFileDialog.getSaveFileName(self, "SQLite database", "results.sqlite",
+                                              "SQLite (*.sqlite *.db);;All files (*)",
+                                              options=QFileDialog.Option.DontConfirmOverwrite)
+        if path:
+            self.db_edit.setText(path)
+
+    def open_db_folder(self) -> bool:
+        """Open the folder of the database the last run wrote in the file manager."""
+        if self.db_written is None:
+            return False
+        folder = self.db_written.resolve().parent
+        if not open_folder(folder):
+            self.status.setText(f"could not open {folder} (no file manager?)")
+            return False
+        return True
+
     # running --------------------------------------------------------------------------------
     def start(self) -> bool:
         """Start the run in the background; False (and a message) when the settings are not usable."""
@@ -200,10 +278,18 @@ class BatchDialog(QDialog):
             self.status.setText(str(e))
             return False
         base = str(Path(config).parent) if Path(config).is_file() else None
+        db_text = self.db_edit.text().strip()
+        db = Path(db_text).expanduser() if db_text else None
+        if db is not None and not db.parent.is_dir():
+            self.status.setText(f"database {db}: folder {db.parent} does not exist")
+            return False
         self.rows, self.failed = [], []
         self.table.setRowCount(0)
         self.progress.setValue(0)
-        self.thread = BatchThread(self.inputs, pipe.to_spec(), base)
+        self.db_written = None
+        self.open_db_button.setEnabled(False)
+        self.thread = BatchThread(self.inputs, pipe.to_spec(), base, db=db, model=model or "")
+        self.thread.sink_error.connect(self._sink_error)
         self.thread.progress.connect(self._progress)
         self.thread.recording_done.connect(self._recording_done)
         self.thread.all_done.connect(self._all_done)
@@ -217,6 +303,9 @@ class BatchDialog(QDialog):
         if self.thread is not None:
             self.thread.cancel()
             self.status.setText("cancelling…")
+
+    def _sink_error(self, name: str, message: str) -> None:
+        self.failed.append((f"database ({name})", message))
 
     def _progress(self, i: int, fraction: float) -> None:
         n = max(len(self.inputs), 1)
@@ -238,8 +327,12 @@ class BatchDialog(QDialog):
                 self.table.setItem(k, c, QTableWidgetItem("" if v is None else str(v)))
 
     def _all_done(self, cancelled: bool) -> None:
-        if self.thread is not None:
-            self.thread.wait(5000)
+        thread = self.thread
+        if thread is not None:
+            thread.wait(5000)
+            if thread.db is not None and thread.db.exists():
+                self.db_written = thread.db
+                self.open_db_button.setEnabled(True)
         self.thread = None
         self.run_button.setEnabled(True)
         self.cancel_button.setEnabled(False)

@@ -67,3 +67,47 @@ def test_a_bad_preset_is_reported_not_run(qtbot):
     dlg.inputs = ["x.aedat4"]
     assert not dlg.start()
     assert "no_such_preset" in dlg.status.text()
+
+
+def test_a_run_with_a_database_writes_it_and_opens_its_folder(qtbot, tmp_path, monkeypatch, sorting_config,
+                                                              freefall_demo):
+    import sqlite3
+
+    from PySide6.QtGui import QDesktopServices
+
+    from evsort.app.gui.batch_dialog import BatchDialog
+
+    opened = []
+    monkeypatch.setattr(QDesktopServices, "openUrl", staticmethod(lambda url: opened.append(url) or True))
+    dlg = BatchDialog(preset=sorting_config)
+    qtbot.addWidget(dlg)
+    assert not dlg.open_db_button.isEnabled() and not dlg.open_db_folder()  # nothing written yet
+    path, _ = freefall_demo
+    db = tmp_path / "out" / "results.sqlite"
+    db.parent.mkdir()
+    dlg.set_inputs([path, tmp_path / "missing.aedat4"])
+    dlg.db_edit.setText(str(db))
+    assert dlg.start()
+    _wait(qtbot, dlg)
+    assert dlg.rows, dlg.status.text()
+    with sqlite3.connect(db) as con:
+        objects = con.execute("SELECT COUNT(*) FROM objects").fetchone()[0]
+        runs = con.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+        failed = con.execute("SELECT recording FROM failed").fetchall()
+    assert objects == len(dlg.rows) and runs == 2  # one run per recording, the failed one too
+    assert [r[0] for r in failed] == [str(tmp_path / "missing.aedat4")]
+    assert dlg.open_db_button.isEnabled()
+    dlg.open_db_button.click()
+    assert len(opened) == 1
+    assert opened[0].isLocalFile() and opened[0].toLocalFile() == str(db.parent.resolve())
+
+
+def test_a_database_in_a_missing_folder_is_refused(qtbot, tmp_path, sorting_config):
+    from evsort.app.gui.batch_dialog import BatchDialog
+
+    dlg = BatchDialog(preset=sorting_config)
+    qtbot.addWidget(dlg)
+    dlg.inputs = [tmp_path / "x.aedat4"]
+    dlg.db_edit.setText(str(tmp_path / "nowhere" / "r.sqlite"))
+    assert not dlg.start()
+    assert "does not exist" in dlg.status.text() and not dlg.open_db_button.isEnabled()
