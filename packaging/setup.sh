@@ -24,6 +24,22 @@ for arg in "$@"; do
     *) echo "setup.sh: unknown argument '$arg' (use: dev, --latest, --oldest)" >&2; exit 2 ;;
   esac
 done
+# dev: Xvfb and the X libraries Qt's xcb platform plugin loads (the real-window GUI test), on Debian/Ubuntu
+# as root; quiet, only what is missing, and a failure (no network, other distribution) only skips that test
+XCB_PACKAGES="xvfb xauth libxkbcommon-x11-0 libxcb-cursor0 libxcb-icccm4 libxcb-image0 libxcb-keysyms1 libxcb-randr0
+  libxcb-render-util0 libxcb-shape0 libxcb-xfixes0 libxcb-xkb1 libxcb-sync1 libxcb-shm0 libxcb-glx0 libx11-xcb1
+  libegl1 libgl1 libfontconfig1 libdbus-1-3"
+if [[ ",$extras," == *",dev,"* ]] && [ "$(id -u)" = 0 ] && command -v apt-get > /dev/null; then
+  missing=""
+  for p in $XCB_PACKAGES; do
+    dpkg-query -W -f='${Status}' "$p" 2> /dev/null | grep -q "install ok installed" || missing="$missing $p"
+  done
+  if [ -n "$missing" ]; then
+    echo "installing system packages for the real-window GUI test:$missing"
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $missing; } \
+      > /dev/null 2>&1 || echo "setup.sh: could not install$missing (the Xvfb GUI test will skip)" >&2
+  fi
+fi
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 grep -E '^torch==' packaging/constraints.txt > .venv/torch-pin.txt
 PIP=(.venv/bin/python -m pip install --disable-pip-version-check -q)

@@ -31,8 +31,11 @@ def _first_run_demo() -> Path | None:
         return None
 
 
-def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None) -> Path:
-    """Render ``window`` (with a recording open) at ``at_ms`` after the first event and save a PNG."""
+def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None, *, from_screen: bool = False) -> Path:
+    """Render ``window`` (with a recording open) at ``at_ms`` after the first event and save a PNG.
+
+    ``from_screen`` grabs what the display shows instead of rendering the widgets (a real window).
+    """
     from evsort.inspection.errors import ConfigError
 
     first = window.wait_frame(timeout_ms=60_000)
@@ -57,7 +60,7 @@ def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None) 
             break
         window.wait_frame(timeout_ms=100)
     window.wait_frame(timeout_ms=300)  # let the last overlays settle
-    return window.grab_png(out)
+    return window.grab_png(out, from_screen=from_screen)
 
 
 def register(app: typer.Typer) -> None:
@@ -79,6 +82,11 @@ def register(app: typer.Typer) -> None:
             None, "--view", help="With --screenshot: events, time_surface, recency or frame."
         ),
         size: str = typer.Option("1400x900", "--size", help="With --screenshot: window size WxH."),
+        from_screen: bool = typer.Option(
+            False, "--from-screen",
+            help="With --screenshot: grab the pixels the display shows (a real window, e.g. QT_QPA_PLATFORM=xcb "
+                 "under Xvfb) instead of rendering the widgets offscreen.",
+        ),
         settings: Optional[Path] = typer.Option(
             None, "--settings", help="Keep settings in this ini file instead of the user's."
         ),
@@ -117,7 +125,7 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(win.last_error)
         if shot is not None:
             try:
-                out = screenshot(win, shot, at_ms, view)
+                out = screenshot(win, shot, at_ms, view, from_screen=from_screen)
             finally:
                 win.close()
             print(f"wrote {out}")

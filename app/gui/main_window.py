@@ -664,9 +664,25 @@ class MainWindow(QMainWindow):
         self._apply_edit(do, ("use_mask", path))
 
     # screenshots and settings -----------------------------------------------------------------------
-    def grab_png(self, path: str | Path) -> Path:
+    def grab_png(self, path: str | Path, *, from_screen: bool = False) -> Path:
+        """Save the window as a PNG: rendered from the widgets, or ``from_screen`` as the display server shows it.
+
+        ``from_screen`` reads the pixels back from the screen (on X11 the server's own copy of the
+        window), so it shows whether a real window was mapped and painted — a check the offscreen
+        platform cannot make.
+        """
         path = Path(path)
-        self.grab().save(str(path), "PNG")
+        if from_screen:
+            from PySide6.QtWidgets import QApplication
+
+            QApplication.processEvents()
+            image = self.screen().grabWindow(self.winId())
+        else:
+            image = self.grab()
+        if not image.save(str(path), "PNG"):
+            from evsort.inspection.errors import ConfigError
+
+            raise ConfigError(f"--screenshot {path}: cannot write the PNG there")
         return path
 
     def _screenshot_dialog(self) -> None:
