@@ -14,6 +14,12 @@ the chunks before the target (less a warm-up span for the stages' memory). Any
 change of the pipeline is followed by a seek to the displayed time: buffered
 packets were processed with the old settings, and the picture must show the
 new ones at once.
+
+A *live* stream (one with ``live = True``, e.g. a
+:class:`~evsort.inspection.live_feed.LiveFeed`) is opened once and never read
+again: there is no look-ahead and no seeking; :meth:`Playback.advance_live`
+processes what has arrived and shows the newest time; a pipeline edit starts a
+fresh runner on the continuing stream.
 """
 
 from __future__ import annotations
@@ -73,6 +79,8 @@ class Playback:
         self.pipeline = pipeline
         self.lookahead_us = int(lookahead_us)
         reader = open_reader()
+        #: the live stream (None: a recording, re-opened on every seek)
+        self.live_feed = reader if getattr(reader, "live", False) else None
         try:
             info = reader.info
             self.width, self.height = int(info.width), int(info.height)
@@ -81,7 +89,11 @@ class Playback:
             self.info = info
             self.seek_index = seek_index if seek_index is not None else SeekIndex.for_reader(reader)
         finally:
-            _close(reader)
+            if self.live_feed is None:
+                _close(reader)
+        if self.live_feed is not None:
+            self.lookahead_us = 0  # objects are shown as the tracker hands them on
+            self._live_chunks = self.live_feed.chunks()
         self.accumulator = FrameAccumulator(self.width, self.height, accumulation_us)
         #: First event time of the recording (None until the first packet was read).
         self.t_first: int | None = None
@@ -100,7 +112,26 @@ class Playback:
         self.restart(None)
 
     # running -----------------------------------------------------------------------
+    @property
+    def live(self) -> bool:
+        return self.live_feed is not None
+
+    def _live_from(self) -> Iterator[RecordingChunk]:
+        """The live stream's chunks from here on; closing this generator leaves the stream open (edits restart)."""
+        self.resumed_from = None
+        for chunk in self._live_chunks:
+            ev = chunk.events
+            self.chunks_read += 1
+            if len(ev):
+                if self.t_first is None:
+                    self.t_first = int(ev.t[0])
+                self._t_last_seen = int(ev.t[-1])
+            yield chunk
+
     def _chunks_from(self, t_skip: int | None) -> Iterator[RecordingChunk]:
+        if self.live_feed is not None:
+            yield from self._live_from()
+            return
         reader = self.open_reader()
         index = self.seek_index
         # the seek point this run started from (None: the start); tests and benches read it
@@ -130,8 +161,8 @@ class Playback:
             _close(reader)
 
     def restart(self, t_target: int | None) -> None:
-        """Start processing anew so that the display can show ``t_target`` (None: the beginning)."""
-        self.close()
+        """Start processing anew so that the display can show ``t_target`` (None: the beginning; live: now)."""
+        self._end_run()
         self.pipeline.reset()
         self.runner = Runner(self.pipeline, counts=True)
         t_skip = None if t_target is None else t_target - self.accumulator.accumulation_us - WARMUP_US
@@ -238,6 +269,8 @@ class Playback:
         shown (a responsive seek); :meth:`fill_lookahead` catches up later.
         """
         t_us = int(t_us)
+        if self.live_feed is not None:  # a live stream has no past to go back to, nor a future to skip to
+            return self.t_display
         if self.t_display is not None and self.t_processed is not None and self.t_display <= t_us <= self.t_processed:
             return self.advance_to(t_us)  # already processed ahead: keep going
         self.restart(t_us)
@@ -255,6 +288,26 @@ class Playback:
             self.lookahead_us = ahead
         return t
 
+    def advance_live(self, *, deadline_s: float | None = None) -> int | None:
+        """Process what the live stream has delivered (until ``deadline_s``) and show its newest time."""
+        feed = self.live_feed
+        while not self.exhausted and (feed.pending() or feed.ended):
+            if not self._pull():
+                break
+            if deadline_s is not None and time.perf_counter() > deadline_s:
+                break
+        if self.t_processed is None:
+            return self.t_display
+        return self.advance_to(self.t_processed - 1)
+
+    def live_behind_us(self) -> int | None:
+        """How far the display is behind the newest event that arrived (stream µs), live streams only."""
+        feed = self.live_feed
+        t_in = feed.stream_time_received() if feed is not None else None
+        if t_in is None or self.t_display is None:
+            return None
+        return max(0, t_in - self.t_display)
+
     def lookahead_missing(self) -> bool:
         """Whether processing is less than the look-ahead in front of the display (after a quick seek)."""
         if self.exhausted or self.t_display is None:
@@ -267,23 +320,35 @@ class Playback:
             self.advance_to(self.t_display, deadline_s=deadline_s)
 
     def changed(self) -> None:
-        """The pipeline was edited: show the displayed time again, processed with the new settings."""
+        """The pipeline was edited: show the displayed time again, processed with the new settings.
+
+        Live: a fresh runner goes on with the stream (what the old one had buffered is not shown again).
+        """
+        if self.live_feed is not None:
+            self.restart(None)
+            return
         t = self.t_display
         self.restart(t)
         if t is not None:
             self.advance_to(t)
 
+    def _end_run(self) -> None:
+        results = getattr(self, "_results", None)
+        if results is not None:
+            results.close()
+            self._results = iter(())
+
     def close(self) -> None:
-        """Close the reader of the current run, in the calling thread.
+        """Close the reader of the current run (and a live stream), in the calling thread.
 
         Call it from the thread that ran the playback: some readers (SQLite
         bags) must be closed in the thread that opened them, which garbage
         collection in another thread would not do.
         """
-        results = getattr(self, "_results", None)
-        if results is not None:
-            results.close()
-            self._results = iter(())
+        self._end_run()
+        if self.live_feed is not None:
+            self._live_chunks.close()
+            self.live_feed.close()
 
     @property
     def ended(self) -> bool:

@@ -93,10 +93,24 @@ def register(app: typer.Typer) -> None:
         model: Optional[Path] = typer.Option(
             None, "--model", "-m", help="Classifier model (.safetensors): classify and sort with it."
         ),
+        source: Optional[str] = typer.Option(
+            None, "--source", help="Show and sort a live DV network stream, tcp://HOST:PORT, instead of a FILE."
+        ),
+        stall_s: float = typer.Option(
+            10.0, "--stall-s", min=0.1, help="With --source: end the stream after this long without events (s)."
+        ),
     ):
-        """The desktop program: play a recording through a pipeline, inspect and label objects."""
+        """The desktop program: play a recording (or a live stream) through a pipeline, inspect and label objects."""
         from evsort.inspection.errors import ConfigError
 
+        if source is not None:
+            from evsort.inspection.io.network import parse_tcp_url
+
+            parse_tcp_url(source)  # a malformed URL is a user mistake: one line, before any window opens
+            if file is not None:
+                raise ConfigError("give a FILE or --source URL, not both")
+            if shot is not None:
+                raise ConfigError("--screenshot shows a FILE; a live --source has no time to show")
         if shot is not None and file is None:
             raise ConfigError("--screenshot needs a FILE to show")
         qapp = _qt_app(headless=shot is not None)
@@ -117,7 +131,9 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"--size {size!r}: expected WxH, e.g. 1400x900") from None
             win.resize(w, h)
         win.show()
-        if file is None and shot is None and not win.recent_files():
+        if source is not None:
+            win.open_source(source, stall_s=stall_s)
+        elif file is None and shot is None and not win.recent_files():
             file = _first_run_demo()
         if file is not None and not win.open_file(file):
             if shot is not None:

@@ -284,29 +284,8 @@ class MainWindow(QMainWindow):
         except Exception as e:  # a reader bug must not take the window down
             self.show_error("Cannot open recording", f"{path}: {type(e).__name__}: {e}")
             return False
-        self._stop_threads()
-        if self.wizard is not None:  # it calibrates the previous recording
-            self.wizard.close()
-            self.wizard = None
-        self.playing = False
-        self._update_play_button()
-        self.path = path
-        self.playback = playback
-        self.last_frame = None
-        self.timeline.t_first = None
-        self.objects_panel.clear()
-        self.objects_panel.source = path
+        self._start_player(playback, path, Path(path).name)
         self.objects_panel.read_back_from = (lambda: open_recording(path), lambda: self.pipeline_panel.pipeline)
-        self.stats_panel.reset()
-        self.scan = None
-        self.setWindowTitle(f"evsort — {Path(path).name}")
-        self.player = PlayerThread(playback)
-        self.player.mode = self.mode_box.currentData()
-        self.player.speed = self.speed.value()
-        self.player.frame_ready.connect(self._on_frame)
-        self.player.edit_done.connect(self._edit_done)
-        self.player.failed.connect(lambda msg: self.show_error("Processing stopped", msg))
-        self.player.start()
         self.scanner = ScanThread(lambda: open_recording(path), seek_index=playback.seek_index)
         self.scanner.scanned.connect(self._on_scanned)
         self.scanner.progress.connect(self._on_scan_progress)
@@ -324,6 +303,73 @@ class MainWindow(QMainWindow):
             + f"; pipeline {Path(self.config).stem} ({self.preset_reason})"
         )
         return True
+
+    def _start_player(self, playback: Playback, path: str, title: str) -> None:
+        """Show ``playback`` (a recording or a live stream) in place of what was shown."""
+        self._stop_threads()
+        if self.wizard is not None:  # it calibrates the previous recording
+            self.wizard.close()
+            self.wizard = None
+        self.playing = playback.live
+        self._update_play_button()
+        self.path = path
+        self.playback = playback
+        self.last_frame = None
+        self.timeline.t_first = None
+        self.objects_panel.clear()
+        self.objects_panel.source = path
+        self.objects_panel.read_back_from = None
+        self.stats_panel.reset()
+        self.scan = None
+        self.setWindowTitle(f"evsort — {title}")
+        self.player = PlayerThread(playback)
+        self.player.mode = self.mode_box.currentData()
+        self.player.speed = self.speed.value()
+        self.player.frame_ready.connect(self._on_frame)
+        self.player.edit_done.connect(self._edit_done)
+        self.player.failed.connect(lambda msg: self.show_error("Processing stopped", msg))
+        self.player.start()
+
+    def open_source(self, url: str, *, stall_s: float = 10.0, connect_s: float = 10.0) -> bool:
+        """Show and sort a live DV network stream (``tcp://HOST:PORT``) through the current pipeline.
+
+        The stream is read in the background (:class:`~evsort.inspection.live_feed.LiveFeed`);
+        the player processes what arrived and shows the newest time. It cannot be sought, and its
+        objects cannot be read back for an export once their events were let go. The stream ends
+        when the server closes it, or after ``stall_s`` seconds without events.
+        """
+        from evsort.inspection.io.network import NetworkSource
+        from evsort.inspection.live_feed import LiveFeed
+
+        try:
+            feed = LiveFeed(NetworkSource(url, stall_s=stall_s, connect_s=connect_s))
+        except EvsortError as e:
+            self.show_error("Cannot open live stream", str(e))
+            return False
+        try:
+            playback = Playback(lambda: feed, self.pipeline_panel.pipeline,
+                                accumulation_us=self.accumulation.value() * 1000)
+        except EvsortError as e:
+            feed.close()
+            self.show_error("Cannot open live stream", str(e))
+            return False
+        self._start_player(playback, url, f"live {url}")
+        self.statusBar().showMessage(f"live {url}: {playback.width}x{playback.height}, waiting for events…")
+        return True
+
+    def _show_live(self, live: dict) -> None:
+        """The live stream's state in the status bar: keeping up, behind, dropping pictures, ended."""
+        if live["ended_by"] is not None:
+            how = {"closed": "the server closed it", "stalled": "no events came", "stopped": "stopped"}
+            text = f"live {live['url']}: ended ({how.get(live['ended_by'], live['ended_by'])})"
+        else:
+            behind = live["behind_ms"]
+            text = f"live {live['url']}" + (f": display {behind:.0f} ms behind the stream" if behind is not None
+                                             else ": waiting for events")
+        text += f"; {live['received']:,} events"
+        if live["dropped_frames"]:
+            text += f"; {live['dropped_frames']} frames dropped (the view could not keep up)"
+        self.statusBar().showMessage(text)
 
     # presets per recording -------------------------------------------------------------------------
     def _memory(self, key: str) -> dict:
@@ -516,6 +562,8 @@ class MainWindow(QMainWindow):
                 f"{vf.events_shown} events shown of {vf.events_raw} raw in {self.accumulation.value()} ms"
             )
             self.stats_panel.update_meters(vf.meters)
+            if vf.live is not None:
+                self._show_live(vf.live)
             if vf.error and vf.error != self._shown_error:
                 self.show_error("Processing stopped", vf.error)
             self._shown_error = vf.error

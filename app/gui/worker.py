@@ -5,6 +5,9 @@ pause, step, seek, speed, pipeline edits) to :class:`PlayerThread`; the thread
 applies them between packets — so a stage is never edited while it processes —
 and sends back a :class:`ViewFrame` at most ``fps`` times a second, and only
 when the UI has drawn the previous one (no queue of stale pictures builds up).
+A picture the UI was too busy to take is dropped, not queued; on a live
+stream the thread counts those and how far the display is behind the stream,
+and every frame carries them (:attr:`ViewFrame.live`) for the status bar.
 """
 
 from __future__ import annotations
@@ -47,6 +50,10 @@ class ViewFrame:
     decisions: list = field(default_factory=list)
     #: ejection lines and nozzle bars of the enabled sorters (:meth:`Playback.sorter_geometry`)
     sorters: list = field(default_factory=list)
+    #: live streams only: ``url``, ``received`` (events), ``behind_ms`` (display behind the newest
+    #: event that arrived), ``queued`` (chunks waiting), ``dropped_frames`` (pictures the UI was too
+    #: busy to take), ``ended_by`` (None while the stream runs)
+    live: dict | None = None
 
 
 class PlayerThread(QThread):
@@ -68,6 +75,10 @@ class PlayerThread(QThread):
         self._drawn.set()
         self._stop = False
         self._dirty = True
+        #: pictures due while the UI was still drawing the previous one (not sent: the view skips them)
+        self.dropped_frames = 0
+        if playback.live:
+            self.playing = True  # a live stream runs from the start, it cannot wait
 
     # called from the UI thread --------------------------------------------------------
     def post(self, name: str, *args) -> None:
@@ -108,14 +119,19 @@ class PlayerThread(QThread):
 
     def stop(self) -> None:
         self._stop = True
+        feed = self.playback.live_feed
+        if feed is not None:  # the thread may wait for the network: end the stream so that it returns
+            feed.stop()
         self._commands.put(("noop", ()))
         self.wait(5000)
 
     # the thread ---------------------------------------------------------------------------
     def _apply(self, name: str, args: tuple) -> None:
         pb = self.playback
+        if pb.live and name in ("step", "seek"):
+            return  # a live stream cannot be stepped or sought
         if name == "play":
-            if pb.ended:
+            if pb.ended and not pb.live:
                 pb.restart(None)
             self.playing = True
             self._last_wall = time.perf_counter()
@@ -156,14 +172,24 @@ class PlayerThread(QThread):
             events_shown=acc.window_count(),
             events_raw=pb.raw_events_in_window(), playing=self.playing, ended=pb.ended, meters=pb.meters(),
             samples=pb.take_samples(), hot_pixels=pb.hot_pixels(), error=pb.error,
-            decisions=pb.take_decisions(), sorters=pb.sorter_geometry(),
+            decisions=pb.take_decisions(), sorters=pb.sorter_geometry(), live=self._live_facts(),
         )
+
+    def _live_facts(self) -> dict | None:
+        pb = self.playback
+        feed = pb.live_feed
+        if feed is None:
+            return None
+        behind = pb.live_behind_us()
+        return {"url": str(pb.info.path), "received": feed.received_events, "queued": feed.pending(),
+                "behind_ms": None if behind is None else behind / 1000.0, "dropped_frames": self.dropped_frames,
+                "ended_by": feed.ended_by if pb.ended else None}
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
         pb = self.playback
         period = 1.0 / self.fps
         self._last_wall = time.perf_counter()
-        last_emit = 0.0
+        last_emit = last_drop = 0.0
         try:
             pb.advance_to(None)
             while not self._stop:
@@ -182,7 +208,12 @@ class PlayerThread(QThread):
                     # after a quick seek: catch up on the look-ahead in slices, so commands are not held up
                     pb.fill_lookahead(deadline_s=time.perf_counter() + 0.02)
                     self._dirty = True
-                if self.playing:
+                if self.playing and pb.live:
+                    pb.advance_live(deadline_s=time.perf_counter() + 0.8 * period)
+                    self._dirty = True
+                    if pb.ended or pb.error:
+                        self.playing = False
+                elif self.playing:
                     now = time.perf_counter()
                     dt = now - self._last_wall
                     self._last_wall = now
@@ -192,6 +223,9 @@ class PlayerThread(QThread):
                     if pb.ended or pb.error:
                         self.playing = False
                 now = time.perf_counter()
+                if pb.live and self._dirty and not self._drawn.is_set() and now - max(last_emit, last_drop) >= period:
+                    self.dropped_frames += 1  # the UI is still drawing: this picture is skipped
+                    last_drop = now
                 if self._dirty and self._drawn.is_set() and (now - last_emit >= period or not self.playing):
                     self._drawn.clear()
                     self._dirty = False

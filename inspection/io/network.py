@@ -77,8 +77,9 @@ class NetworkSource:
         self.stall_s = float(stall_s)
         self.min_chunk_events = int(min_chunk_events)
         self.max_wait_s = float(max_wait_s)
-        #: Why the stream ended: "closed" (the server ended it) or "stalled".
+        #: Why the stream ended: "closed" (the server ended it), "stalled" or "stopped" (:meth:`stop`).
         self.ended_by: str | None = None
+        self._stop = False
         deadline = time.monotonic() + connect_s
         err = None
         while True:
@@ -103,6 +104,9 @@ class NetworkSource:
         n = 0
         first_at = 0.0
         while True:
+            if self._stop:
+                self.ended_by = "stopped"
+                return
             try:
                 batch = r.getNextEventBatch()
             except RuntimeError:  # the connection broke: as good as closed
@@ -127,6 +131,10 @@ class NetworkSource:
                 self.ended_by = "stalled"
                 return
             time.sleep(0.0005)
+
+    def stop(self) -> None:
+        """End :meth:`chunks` at its next poll (from another thread): what arrived so far is handed on first."""
+        self._stop = True
 
     def close(self) -> None:
         self._reader = None
