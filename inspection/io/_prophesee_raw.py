@@ -109,6 +109,10 @@ class PropheseeRawReader(Reader):
     word_dtype: ClassVar[np.dtype]
     #: the numba block decoder (see module docstring)
     kernel: ClassVar[Callable]
+    #: ``(words, start, state) -> (index, time, high)``: a word where decoding can start afresh (seek points)
+    resume_kernel: ClassVar[Callable]
+    #: low bits of a seek token that hold the word index; the encoding's state (``high``) sits above
+    token_word_bits: ClassVar[int]
 
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:
@@ -188,13 +192,43 @@ class PropheseeRawReader(Reader):
             metadata=meta,
         )
 
+    # seeking: a token is a word index, plus the decoder state there in the bits above it ---------
+    @staticmethod
+    def _resume_state(high: int, state: np.ndarray) -> None:
+        """Put the state packed in a token's ``high`` bits into a fresh decoder ``state``."""
+        raise NotImplementedError  # each encoding defines it
+
+    def resume_points(self, chunk: RecordingChunk) -> tuple[np.ndarray, np.ndarray] | None:
+        point = chunk.extra.get("resume_point")
+        if point is None:
+            return None
+        return np.array([point[0]], np.int64), np.array([point[1]], np.int64)
+
+    def resume_at(self, token: int) -> None:
+        token = int(token)
+        word = token & ((1 << self.token_word_bits) - 1)
+        if token < 0 or word >= self.n_words:
+            raise self.error(f"seek point {token} lies outside the {self.n_words} words of data")
+        self._resume_token = token
+
+    def _resume_point(self, words: np.ndarray, start: int, before: np.ndarray, word0: int):
+        """``(time, token)`` of a word from ``words[start]`` on where decoding can start afresh, or None."""
+        k, t, high = type(self).resume_kernel(words, start, before)
+        if k < 0:
+            return None
+        word = word0 + int(k)
+        if word >= 1 << self.token_word_bits:
+            return None
+        return int(t), (int(high) << self.token_word_bits) | word
+
     # streaming ---------------------------------------------------------------------
-    def _blocks(self, state: np.ndarray, capacity: int) -> Iterator[tuple]:
+    def _blocks(self, state: np.ndarray, capacity: int, first_word: int = 0) -> Iterator[tuple]:
         """Decode the file block by block.
 
         Yields ``(byte_offset, columns, n_events, n_triggers, words, start, state_before)``;
         ``words[start:]`` and ``state_before`` let :meth:`_locate` re-decode the
-        call when one of its events turns out to be bad.
+        call when one of its events turns out to be bad. ``first_word``: where to
+        begin (a seek point).
         """
         wb = self.word_bytes
         small = self.header.whole_file
@@ -205,7 +239,7 @@ class PropheseeRawReader(Reader):
             words = np.frombuffer(small, dtype=self.word_dtype, count=self.n_words, offset=self.data_offset)
             if not (words.flags.writeable and words.flags.aligned):
                 words = words.copy()
-            yield from self._decode_block(words, 0, state, capacity)
+            yield from self._decode_block(words, 0, state, capacity, first_word)
             return
         buf = np.empty(min(BLOCK_WORDS, max(self.n_words, 1)) * wb, dtype=np.uint8)
         try:
@@ -213,8 +247,8 @@ class PropheseeRawReader(Reader):
         except OSError as e:
             raise self.error(f"cannot open: {e.strerror}") from None
         with f:
-            f.seek(self.data_offset)
-            word0 = 0
+            f.seek(self.data_offset + first_word * wb)
+            word0 = first_word
             while word0 < self.n_words:
                 want = min(BLOCK_WORDS, self.n_words - word0)
                 got = f.readinto(memoryview(buf)[: want * wb])
@@ -223,11 +257,11 @@ class PropheseeRawReader(Reader):
                 yield from self._decode_block(buf[: want * wb].view(self.word_dtype), word0, state, capacity)
                 word0 += want
 
-    def _decode_block(self, words: np.ndarray, word0: int, state: np.ndarray, capacity: int) -> Iterator[tuple]:
-        """Decode one block (file words ``word0`` on) in kernel calls of at most ``capacity`` events."""
+    def _decode_block(self, words: np.ndarray, word0: int, state: np.ndarray, capacity: int,
+                      pos: int = 0) -> Iterator[tuple]:
+        """Decode one block (file words ``word0`` on, from ``words[pos]``) in calls of at most ``capacity`` events."""
         kernel = type(self).kernel
         want = len(words)
-        pos = 0
         while pos < want:
             # Most words carry at most one event: size the columns for the words
             # left (the kernel stops early, and continues next call, if vectors fill them).
@@ -248,10 +282,17 @@ class PropheseeRawReader(Reader):
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.info.width, self.info.height
         state = new_state()
+        first_word = 0
+        token = getattr(self, "_resume_token", None)
+        if token is not None:  # a seek point: its word, with the state the token carries
+            first_word = token & ((1 << self.token_word_bits) - 1)
+            type(self)._resume_state(token >> self.token_word_bits, state)
         t_prev = _T_MIN
-        for offset, cols, n, nt, words, start, before in self._blocks(state, CHUNK_EVENTS):
+        wb = self.word_bytes
+        for offset, cols, n, nt, words, start, before in self._blocks(state, CHUNK_EVENTS, first_word):
             if n == 0 and nt == 0:
                 continue
+            point = self._resume_point(words, start, before, (offset - self.data_offset) // wb - start)
             t, x, y, p, tt, tk = cols
             ev = Events._trusted(t[:n], x[:n], y[:n], p[:n], w, h)  # the kernel's own columns
             # One vectorised pass checks the chunk; chunks() then skips its own check.
@@ -268,7 +309,10 @@ class PropheseeRawReader(Reader):
             if n:
                 t_prev = int(t[n - 1])
             trig = Triggers(tt[:nt].copy(), tk[:nt].copy()) if nt else None
-            yield RecordingChunk(events=ev, triggers=trig, extra={"byte_offset": offset, "validated": clean})
+            extra = {"byte_offset": offset, "validated": clean}
+            if point is not None:
+                extra["resume_point"] = point
+            yield RecordingChunk(events=ev, triggers=trig, extra=extra)
         self.stats = {k: int(state[i]) for k, i in STATE_SLOTS.items()}
 
     def _locate(self, words: np.ndarray, start: int, before: np.ndarray, k: int, capacity: int) -> int:

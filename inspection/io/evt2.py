@@ -98,6 +98,29 @@ def decode_evt2(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     return n, nt, i
 
 
+#: Bits of an EVT 2.0 seek token that hold the word index; the wrap count sits above them.
+_WORD_BITS = 40
+
+
+@numba.njit(cache=True, nogil=True)
+def evt2_resume_point(words, start, before):
+    """The first TIME_HIGH word at or after ``start``: ``(index, time, token bits above the word)`` or ``(-1, 0, 0)``.
+
+    Decoding from a TIME_HIGH word needs only the wrap count: every event after it is
+    ``TIME_HIGH * 64 + time low`` plus the wraps. ``before`` is the decoder state at ``start``.
+    """
+    th = before[_TH]
+    wrap = before[_WRAP]
+    for i in range(start, words.shape[0]):
+        w = np.int64(words[i])
+        if (w >> 28) == 8:
+            h = (w & 0x0FFFFFFF) << 6
+            if th >= 0 and th - h >= (_HIGH_RANGE >> 1):
+                wrap += _HIGH_RANGE
+            return i, h + wrap, wrap // _HIGH_RANGE
+    return -1, 0, 0
+
+
 @register_reader
 class Evt2Reader(PropheseeRawReader):
     """Prophesee RAW files in EVT 2.0 encoding (Gen3/Gen4/IMX636 cameras)."""
@@ -107,6 +130,12 @@ class Evt2Reader(PropheseeRawReader):
     evt_version = "2.0"
     word_dtype = np.dtype("<u4")
     kernel = staticmethod(decode_evt2)
+    resume_kernel = staticmethod(evt2_resume_point)
+    token_word_bits = _WORD_BITS
+
+    @staticmethod
+    def _resume_state(high: int, state: np.ndarray) -> None:
+        state[_WRAP] = int(high) * _HIGH_RANGE
 
 
 # encoder (spec-conformant words; the tests' round trips and `evsort simulate` use it) ----------

@@ -168,6 +168,58 @@ def decode_evt3(words, start, state, t_out, x_out, y_out, p_out, trig_t, trig_ki
     return n, nt, i
 
 
+#: Bits of an EVT 3.0 seek token that hold the word index (2**36 words: 128 GiB).
+_WORD_BITS = 36
+#: Bits of the loop count (2**15 loops of 16.8 s: 6 days).
+_LOOP_BITS = 15
+
+
+@numba.njit(cache=True, nogil=True)
+def evt3_resume_point(words, start, before):
+    """A word at or after ``start`` where decoding can begin anew: ``(index, time, token bits above the word)``.
+
+    It is a TIME_HIGH word that changes the time high (so TIME_LOW restarts at 0) and after
+    which a VECT_BASE_X comes before any vector word (so the vector base and polarity do
+    not matter). Decoding from there needs the loop count and the current row (``y`` and
+    whether it is a CD row), which go into the token: loops (15 bits), y (11), CD (1).
+    ``(-1, 0, 0)`` when this call's words hold no such word (or its vectors are undetermined).
+    """
+    n = words.shape[0]
+    th = before[_TH]
+    loop = before[_LOOP]
+    y = before[_Y]
+    cd = before[_CD]
+    for i in range(start, n):
+        w = np.int64(words[i])
+        ty = w >> 12
+        if ty <= 1:
+            if th >= 0:  # before the first time base the decoder skips row words too
+                y = w & 0x7FF
+                cd = 1 - ty
+        elif ty == 8:
+            h = w & 0xFFF
+            if th >= 0 and h == th:
+                continue  # a repeated TIME_HIGH keeps TIME_LOW: not a fresh start
+            if th >= 0 and th - h >= 2048:
+                loop += 1 << 24
+            th = h
+            based = False
+            for j in range(i + 1, n):
+                tj = np.int64(words[j]) >> 12
+                if tj == 3:
+                    based = True
+                    break
+                if tj == 4 or tj == 5:
+                    return -1, 0, 0  # a vector continuing the previous base
+            if not based:
+                return -1, 0, 0  # the call's words end first: undetermined, the next call tries again
+            loops = loop >> 24
+            if loops >= (1 << _LOOP_BITS):
+                return -1, 0, 0
+            return i, loop + (h << 12), loops | (y << _LOOP_BITS) | (cd << (_LOOP_BITS + 11))
+    return -1, 0, 0
+
+
 @register_reader
 class Evt3Reader(PropheseeRawReader):
     """Prophesee RAW files in EVT 3.0 encoding (Gen4/IMX636/GenX320 cameras)."""
@@ -177,6 +229,14 @@ class Evt3Reader(PropheseeRawReader):
     evt_version = "3.0"
     word_dtype = np.dtype("<u2")
     kernel = staticmethod(decode_evt3)
+    resume_kernel = staticmethod(evt3_resume_point)
+    token_word_bits = _WORD_BITS
+
+    @staticmethod
+    def _resume_state(high: int, state: np.ndarray) -> None:
+        state[_LOOP] = (int(high) & ((1 << _LOOP_BITS) - 1)) << 24
+        state[_Y] = (int(high) >> _LOOP_BITS) & 0x7FF
+        state[_CD] = (int(high) >> (_LOOP_BITS + 11)) & 1
 
 
 # encoder (spec-conformant words; the tests' round trips and `evsort simulate` use it) ----------
