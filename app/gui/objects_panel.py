@@ -34,6 +34,8 @@ from evsort.inspection.objects import ObjectSample
 from evsort.inspection.playback import WARMUP_US
 from evsort.inspection.render import object_image_rgb
 
+from .contrast_plot import ContrastCurve, ContrastPlot, compact_curve
+
 __all__ = ["TrackedObject", "ObjectStore", "ObjectTableModel", "ObjectsPanel", "centre_at"]
 
 #: Two samples ending this close in time (and place) are the same object seen again.
@@ -76,6 +78,8 @@ class TrackedObject:
     held: ObjectSample | None = None
     #: the classifier's (and sorter's) verdict, once made
     decision: object | None = None
+    #: the CBW window stage's contrast curve (a small copy: it outlives the held sample)
+    contrast: ContrastCurve | None = None
 
     @property
     def sample(self) -> ObjectSample | ObjectRecord:
@@ -175,11 +179,13 @@ class ObjectStore:
                 o.n_events = sample.n_events
                 o.size_px = _extent(sample)
                 o.thumb = thumbnail_rgb(sample)
+                o.contrast = compact_curve(sample.features.get("cbw")) or o.contrast
                 self._hold(o, sample)
                 self._keep_budget(o)
             return o, False
         o = TrackedObject(self._next, ObjectRecord.from_sample(sample, self.track_points), sample.label,
-                          _extent(sample), sample.n_events, thumbnail_rgb(sample))
+                          _extent(sample), sample.n_events, thumbnail_rgb(sample),
+                          contrast=compact_curve(sample.features.get("cbw")))
         self._next += 1
         self.objects.append(o)
         self._hold(o, sample)
@@ -491,7 +497,10 @@ class ObjectsPanel(QWidget):
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.Interactive)
         self.table.horizontalHeader().setStretchLastSection(True)
         self.table.clicked.connect(self._clicked)
+        self.table.selectionModel().currentRowChanged.connect(lambda cur, _prev: self.show_contrast(cur.row()))
         lay.addWidget(self.table, 1)
+        self.contrast_plot = ContrastPlot()
+        lay.addWidget(self.contrast_plot)
         bottom = QHBoxLayout()
         self.summary = QLabel("no objects yet")
         bottom.addWidget(self.summary, 1)
@@ -539,6 +548,7 @@ class ObjectsPanel(QWidget):
         self.store.clear()
         self.model.refresh()
         self._update_summary()
+        self.contrast_plot.show_curve(None, None)
 
     def add_decisions(self, pairs) -> int:
         """Attach the classifier's decisions to their objects; return how many found their object."""
@@ -576,6 +586,14 @@ class ObjectsPanel(QWidget):
         counts = Counter(o.label for o in self.store.objects if o.label)
         lab = ", ".join(f"{k}: {v}" for k, v in counts.items())
         self.summary.setText(f"{n} objects" + (f"; labelled {lab}" if lab else ""))
+
+    def show_contrast(self, row: int) -> None:
+        """Show the CBW contrast curve of the object in ``row`` (-1: none selected)."""
+        if not 0 <= row < len(self.store):
+            self.contrast_plot.show_curve(None, None)
+            return
+        o = self.store.objects[row]
+        self.contrast_plot.show_curve(o.uid, o.contrast, self.model.t_first)
 
     def _clicked(self, index) -> None:
         if index.isValid():
