@@ -764,6 +764,7 @@ class MainWindow(QMainWindow):
         self.settings.setValue("last_preset", self.config)
         self.settings.sync()
         self._stop_threads()
+        self.objects_panel.stop_export()
         self.rerun.close()
         super().closeEvent(ev)
 

@@ -8,11 +8,12 @@ same objects once more, so :class:`ObjectStore` recognises a returning object
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QAbstractTableModel, QModelIndex, Qt, Signal
+from PySide6.QtCore import QAbstractTableModel, QModelIndex, Qt, QThread, Signal
 from PySide6.QtGui import QColor, QImage, QPixmap
 from PySide6.QtWidgets import (
     QAbstractItemView,
@@ -22,6 +23,7 @@ from PySide6.QtWidgets import (
     QHeaderView,
     QLabel,
     QLineEdit,
+    QProgressBar,
     QPushButton,
     QTableView,
     QVBoxLayout,
@@ -36,7 +38,7 @@ from evsort.inspection.render import object_image_rgb
 
 from .contrast_plot import ContrastCurve, ContrastPlot, compact_curve
 
-__all__ = ["TrackedObject", "ObjectStore", "ObjectTableModel", "ObjectsPanel", "centre_at"]
+__all__ = ["TrackedObject", "ObjectStore", "ObjectTableModel", "ObjectsPanel", "ExportThread", "centre_at"]
 
 #: Two samples ending this close in time (and place) are the same object seen again.
 SAME_END_US = 5_000
@@ -210,7 +212,8 @@ class ObjectStore:
     def labelled(self) -> list[TrackedObject]:
         return [o for o in self.objects if o.label]
 
-    def read_back(self, objects, open_reader, pipeline) -> list[TrackedObject]:
+    def read_back(self, objects, open_reader, pipeline, *, found: dict | None = None,
+                  progress=None) -> list[TrackedObject]:
         """Bring back the events of ``objects`` not held, by running ``pipeline`` over their spans again.
 
         Parameters
@@ -220,6 +223,12 @@ class ObjectStore:
             Returns a fresh reader of the recording.
         pipeline : Pipeline
             The stages that found the objects; a clone runs (the caller's stays untouched).
+        found : dict, optional
+            Put the samples found here (``uid -> sample``) instead of holding them in the
+            store: the store is not touched, so another thread may read back while the
+            window goes on (the export worker).
+        progress : callable, optional
+            ``progress(fraction)`` as the spans are read; an exception it raises stops the reading.
 
         Returns
         -------
@@ -246,6 +255,9 @@ class ObjectStore:
                 groups.append([o])
                 group_end = o.record.t_end_us
         missing: list[TrackedObject] = []
+        total_us = sum(max(o.record.t_end_us for o in g) - g[0].record.t_start_us + WARMUP_US + READ_BACK_TAIL_US
+                       for g in groups) or 1
+        done_us = 0
         for group in groups:
             a = group[0].record.t_start_us - WARMUP_US
             b = max(o.record.t_end_us for o in group) + READ_BACK_TAIL_US
@@ -255,11 +267,17 @@ class ObjectStore:
                 for s in res.samples:
                     for o in waiting:
                         if _same_object(o.record, s):
-                            self._hold(o, s)
+                            if found is None:
+                                self._hold(o, s)
+                            else:
+                                found[o.uid] = s
                             waiting.remove(o)
                             break
+                if progress is not None and res.raw is not None:
+                    progress((done_us + min(b, res.raw.t_end) - a) / total_us)
                 if not waiting:
                     break
+            done_us += b - a
             missing.extend(waiting)
         return missing
 
@@ -280,7 +298,24 @@ class ObjectStore:
         ConfigError
             No labelled object, labelled objects whose events are gone, or several ROI sizes.
         """
-        from evsort.datasets.objects_h5 import ObjectDatasetWriter
+        plan = self.export_plan()
+        try:
+            gone = [o for o, smp, _ in plan if smp is None]
+            if gone and read_back is not None:
+                gone = read_back(gone)
+            _refuse_gone(gone)
+            return write_export(path, [(o, o.held, label) for o, _, label in plan], class_names, source)
+        finally:
+            self.release()
+
+    def export_plan(self) -> list[tuple[TrackedObject, ObjectSample | None, str]]:
+        """What an export writes: ``(object, held sample or None, label)`` of every labelled object, taken now.
+
+        Raises
+        ------
+        ConfigError
+            No labelled object, or several ROI sizes.
+        """
         from evsort.inspection.errors import ConfigError
 
         todo = self.labelled()
@@ -291,31 +326,94 @@ class ObjectStore:
             raise ConfigError(
                 f"labelled objects have several ROI sizes ({', '.join(map(str, sizes))}); a data set holds one"
             )
+        return [(o, o.held, o.label) for o in todo]
+
+
+def _refuse_gone(gone) -> None:
+    from evsort.inspection.errors import ConfigError
+
+    if gone:
+        ids = [o.uid for o in gone]
+        raise ConfigError(
+            f"objects {', '.join(map(str, ids[:10]))}{' ...' if len(ids) > 10 else ''} were labelled after "
+            "their events were let go (memory limit) and could not be read back: seek over them once "
+            "more, then export"
+        )
+
+
+def write_export(path, items, class_names: list[str] | None, source: str | None, progress=None) -> int:
+    """Write ``(object, sample, label)`` items as an object data set; ``progress(fraction)`` per object."""
+    from evsort.datasets.objects_h5 import ObjectDatasetWriter
+
+    first = items[0][0].record
+    names = list(class_names or [])
+    for _, _, label in items:
+        if label not in names:
+            names.append(label)
+    generator = {"tool": "evsort gui", "source": source, "labelled_by": "user"}
+    with ObjectDatasetWriter(path, first.roi_size, first.sensor_size, class_names=names, generator=generator) as w:
+        for k, (_, s, label) in enumerate(items):
+            w.append(dataclasses.replace(s, label=label, source=s.source or source))
+            if progress is not None:
+                progress((k + 1) / len(items))
+    return len(items)
+
+
+class _Cancelled(Exception):
+    pass
+
+
+class ExportThread(QThread):
+    """Exports labelled objects in the background: reads back let-go events, writes the data set, reports progress.
+
+    It works on a plan taken in the window's thread (:meth:`ObjectStore.export_plan`) and
+    never changes the store: samples read back stay with the export. The file appears
+    only when complete (written beside it, then renamed); a cancel leaves no file.
+    """
+
+    progress = Signal(float)
+    done = Signal(object, str)  # (objects written or None, message)
+
+    def __init__(self, store: ObjectStore, plan, path: Path, class_names, source, read_back_from=None, parent=None):
+        super().__init__(parent)
+        self.store, self.plan, self.path = store, plan, Path(path)
+        self.class_names, self.source = class_names, source
+        #: ``(open_reader, pipeline)``: where let-go events are read back from (None: they cannot be)
+        self.read_back_from = read_back_from
+        self._cancel = False
+
+    def cancel(self) -> None:
+        self._cancel = True
+
+    def _report(self, fraction: float) -> None:
+        if self._cancel:
+            raise _Cancelled()
+        self.progress.emit(float(fraction))
+
+    def run(self) -> None:  # noqa: D401 - QThread entry point
+        part = self.path.with_name(f"{self.path.stem}.exporting{self.path.suffix}")
         try:
-            gone = [o for o in todo if o.held is None]
-            if gone and read_back is not None:
-                gone = read_back(gone)
-            if gone:
-                ids = [o.uid for o in gone]
-                raise ConfigError(
-                    f"objects {', '.join(map(str, ids[:10]))}{' ...' if len(ids) > 10 else ''} were labelled after "
-                    "their events were let go (memory limit) and could not be read back: seek over them once "
-                    "more, then export"
-                )
-            first = todo[0].record
-            names = list(class_names or [])
-            for o in todo:
-                if o.label not in names:
-                    names.append(o.label)
-            generator = {"tool": "evsort gui", "source": source, "labelled_by": "user"}
-            with ObjectDatasetWriter(path, first.roi_size, first.sensor_size, class_names=names,
-                                     generator=generator) as w:
-                for o in todo:
-                    s = o.held
-                    w.append(dataclasses.replace(s, label=o.label, source=s.source or source))
-        finally:
-            self.release()
-        return len(todo)
+            gone = [o for o, smp, _ in self.plan if smp is None]
+            found: dict = {}
+            if gone and self.read_back_from is not None:
+                open_reader, pipeline = self.read_back_from
+                gone = self.store.read_back(gone, open_reader, pipeline, found=found,
+                                            progress=lambda f: self._report(0.9 * f))
+            _refuse_gone(gone)
+            items = [(o, smp if smp is not None else found[o.uid], label) for o, smp, label in self.plan]
+            n = write_export(part, items, self.class_names, self.source, progress=lambda f: self._report(0.9 + 0.1 * f))
+            os.replace(part, self.path)
+        except _Cancelled:
+            part.unlink(missing_ok=True)
+            self.done.emit(None, "export cancelled")
+        except EvsortError as e:
+            part.unlink(missing_ok=True)
+            self.done.emit(None, str(e))
+        except Exception as e:  # noqa: BLE001 - a failing write must not take the window down
+            part.unlink(missing_ok=True)
+            self.done.emit(None, f"export failed: {type(e).__name__}: {e}")
+        else:
+            self.done.emit(n, f"exported {n} labelled objects to {self.path}")
 
 
 def _chunks_between(open_reader, t_from: int, t_to: int):
@@ -506,8 +604,23 @@ class ObjectsPanel(QWidget):
         bottom.addWidget(self.summary, 1)
         export = QPushButton("Export labelled…")
         export.clicked.connect(self._export_dialog)
+        self.export_button = export
         bottom.addWidget(export)
         lay.addLayout(bottom)
+        working = QHBoxLayout()
+        self.export_progress = QProgressBar()
+        self.export_progress.setObjectName("export_progress")
+        self.export_progress.setRange(0, 1000)
+        self.export_cancel = QPushButton("Cancel export")
+        self.export_cancel.clicked.connect(self.cancel_export)
+        working.addWidget(self.export_progress, 1)
+        working.addWidget(self.export_cancel)
+        lay.addLayout(working)
+        self.export_progress.hide()
+        self.export_cancel.hide()
+        #: the export running in the background (None: none), and what the last one wrote (None: nothing)
+        self.export_thread: ExportThread | None = None
+        self.last_export: int | None = None
         self.message = QLabel()
         self.message.setWordWrap(True)
         self.message.setObjectName("objects_message")
@@ -641,10 +754,62 @@ class ObjectsPanel(QWidget):
         self.message.setText(f"exported {n} labelled objects to {path}")
         return n
 
+    def start_export(self, path) -> bool:
+        """Export in the background (progress bar, cancel); False, with the reason shown, when it cannot start."""
+        if self.export_thread is not None:
+            self.message.setText("an export is running: wait for it or cancel it")
+            return False
+        try:
+            plan = self.store.export_plan()
+        except EvsortError as e:
+            self.message.setText(str(e))
+            return False
+        read_back_from = None
+        if self.read_back_from is not None:
+            open_reader, pipeline = self.read_back_from
+            # a copy taken here: the player's thread may edit the pipeline meanwhile
+            read_back_from = (open_reader, (pipeline() if callable(pipeline) else pipeline).clone())
+        self.export_thread = ExportThread(self.store, plan, Path(path), self.class_names, self.source,
+                                          read_back_from)
+        self.export_thread.progress.connect(lambda f: self.export_progress.setValue(int(1000 * f)))
+        self.export_thread.done.connect(self._export_done)
+        self.export_progress.setValue(0)
+        self.export_progress.show()
+        self.export_cancel.show()
+        self.export_button.setEnabled(False)
+        self.message.setText(f"exporting {len(plan)} labelled objects to {path}…")
+        self.export_thread.start()
+        return True
+
+    def cancel_export(self) -> None:
+        if self.export_thread is not None:
+            self.export_thread.cancel()
+            self.message.setText("cancelling the export…")
+
+    def exporting(self) -> bool:
+        return self.export_thread is not None
+
+    def stop_export(self) -> None:
+        """Cancel a running export and wait for its thread (the window is closing)."""
+        thread = self.export_thread
+        if thread is not None:
+            thread.cancel()
+            thread.wait(10_000)
+
+    def _export_done(self, n, message: str) -> None:
+        thread, self.export_thread = self.export_thread, None
+        if thread is not None:
+            thread.wait(5000)
+        self.export_progress.hide()
+        self.export_cancel.hide()
+        self.export_button.setEnabled(True)
+        self.message.setText(message)
+        self.last_export = n
+
     def _export_dialog(self) -> None:
         path, _ = QFileDialog.getSaveFileName(self, "Export labelled objects", "objects.h5", "Object data sets (*.h5)")
         if path:
-            self.export(Path(path))
+            self.start_export(Path(path))
 
 
 def fill_store_headless(args: list[str]) -> int:

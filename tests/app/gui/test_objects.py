@@ -159,3 +159,63 @@ def test_export_reads_back_the_events_the_store_let_go(freefall_demo, tmp_path):
         assert abs(s.n_events - first[o.uid]) <= 0.02 * first[o.uid]  # the tracker starts a warm-up before it
         assert abs(s.t_end_us - o.record.t_end_us) <= 5000
     assert store.held_events == 0  # let go again after the export, down to the budget
+
+
+def _store_with_let_go_labels(path):
+    from evsort.app.gui.objects_panel import ObjectStore
+    from evsort.inspection.io import open_recording
+    from evsort.inspection.pipeline import Pipeline
+    from evsort.inspection.runner import Runner
+
+    pipe = Pipeline.load("freefall")
+    store = ObjectStore(max_events=0)  # every object but the newest lets its events go
+    for res in Runner(pipe).run(open_recording(path)):
+        for s in res.samples:
+            store.add(s)
+    store.objects[1].label = "a"
+    store.objects[4].label = "b"
+    return store, pipe
+
+
+def test_the_export_runs_in_the_background_with_progress(qtbot, freefall_demo, tmp_path):
+    from evsort.app.gui.objects_panel import ObjectsPanel
+    from evsort.datasets.objects_h5 import ObjectDataset
+    from evsort.inspection.io import open_recording
+
+    path, _ = freefall_demo
+    store, pipe = _store_with_let_go_labels(path)
+    panel = ObjectsPanel(store)
+    qtbot.addWidget(panel)
+    panel.read_back_from = (lambda: open_recording(path), lambda: pipe)
+    seen = []
+    out = tmp_path / "objects.h5"
+    assert panel.start_export(out)
+    panel.export_thread.progress.connect(seen.append)
+    assert panel.exporting() and not panel.export_button.isEnabled()
+    assert not panel.start_export(tmp_path / "other.h5")  # one at a time
+    qtbot.waitUntil(lambda: not panel.exporting(), timeout=300_000)
+    assert panel.last_export == 2, panel.message.text()
+    assert "exported 2 labelled objects" in panel.message.text()
+    assert seen and seen[-1] == 1.0 and all(0 <= f <= 1 for f in seen)
+    ds = ObjectDataset(out)
+    assert ds.class_names == ["good", "bad", "a", "b"] and len(ds) == 2  # the panel's classes, then the others
+    assert [s.label for s in ds] == ["a", "b"]
+    assert store.held_events == store.objects[-1].n_events  # the read-back samples stayed with the export
+    assert panel.export_button.isEnabled() and not list(tmp_path.glob("*.exporting*"))
+
+
+def test_a_cancelled_export_leaves_no_file(qtbot, freefall_demo, tmp_path):
+    from evsort.app.gui.objects_panel import ObjectsPanel
+    from evsort.inspection.io import open_recording
+
+    path, _ = freefall_demo
+    store, pipe = _store_with_let_go_labels(path)
+    panel = ObjectsPanel(store)
+    qtbot.addWidget(panel)
+    panel.read_back_from = (lambda: open_recording(path), lambda: pipe)
+    out = tmp_path / "objects.h5"
+    assert panel.start_export(out)
+    panel.cancel_export()
+    qtbot.waitUntil(lambda: not panel.exporting(), timeout=300_000)
+    assert panel.message.text() == "export cancelled" and panel.last_export is None
+    assert not out.exists() and not list(tmp_path.glob("*.exporting*"))
