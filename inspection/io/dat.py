@@ -32,6 +32,10 @@ from ._prophesee_header import read_header, sniffed_header
 from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 
 RECORD_BYTES = 8
+#: Records between the seek points handed on while reading.
+SEEK_POINT_RECORDS = 1 << 15
+#: Low bits of a seek token: the record index; the bits above count the 32-bit time wraps before it.
+_TOKEN_RECORD_BITS = 40
 _TYPES = {0x00: "Event2d", 0x0C: "EventCD"}
 
 
@@ -177,17 +181,18 @@ class DatReader(Reader):
 
     def _records(self) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(record index, n×2 uint32 view)`` blocks of at most :attr:`chunk_events` records."""
+        first = getattr(self, "_start_record", 0)
         small = self.header.whole_file
         if small is not None and len(small) >= self.data_offset + self.n_records * RECORD_BYTES:
             # the header read took the whole (small) file
             rec = np.frombuffer(small, "<u4", count=2 * self.n_records, offset=self.data_offset)
-            yield 0, rec.reshape(self.n_records, 2)
+            yield first, rec.reshape(self.n_records, 2)[first:]
             return
         step = self.chunk_events
         buf = np.empty(min(step, max(self.n_records, 1)) * RECORD_BYTES, dtype=np.uint8)
         with open(self.path, "rb") as f:
-            f.seek(self.data_offset)
-            i = 0
+            f.seek(self.data_offset + first * RECORD_BYTES)
+            i = first
             while i < self.n_records:
                 n = min(step, self.n_records - i)
                 got = f.readinto(memoryview(buf)[: n * RECORD_BYTES])
@@ -202,8 +207,23 @@ class DatReader(Reader):
             mx, my = dat_max_xy(rec, self.version, mx, my)
         return int(mx) + 1, int(my) + 1
 
+    # seeking: a token is a record index, with the 32-bit wraps before it in the bits above ------------
+    def resume_points(self, chunk: RecordingChunk) -> tuple[np.ndarray, np.ndarray] | None:
+        return chunk.extra.get("resume_points")
+
+    def resume_at(self, token: int) -> None:
+        token = int(token)
+        record = token & ((1 << _TOKEN_RECORD_BITS) - 1)
+        if token < 0 or record >= self.n_records:
+            raise self.error(f"seek point {token} lies outside the {self.n_records} records")
+        self._start_record = record
+        self._start_wraps = token >> _TOKEN_RECORD_BITS
+
     def _chunks(self) -> Iterator[RecordingChunk]:
         state = np.array([0, np.iinfo(np.int64).min // 2], dtype=np.int64)
+        if getattr(self, "_start_record", 0):
+            # the wraps before the seek point; its own time is no step back from their offset
+            state[0] = state[1] = np.int64(self._start_wraps) << 32
         w, h = self.info.width, self.info.height
         for i, rec in self._records():
             n = rec.shape[0]
@@ -212,7 +232,11 @@ class DatReader(Reader):
             y = np.empty(n, np.uint16)
             p = np.empty(n, np.int8)
             decode_dat(rec, self.version, state, t, x, y, p)
+            k = np.arange(0, n, SEEK_POINT_RECORDS, dtype=np.int64)
+            wraps = (t[k] - rec[k, 0].astype(np.int64)) >> 32
+            points = (t[k], (k + i) | (wraps << _TOKEN_RECORD_BITS))
             yield RecordingChunk(
                 events=Events(t, x, y, p, w, h),
-                extra={"byte_offset": self.data_offset + i * RECORD_BYTES, "bytes_per_event": RECORD_BYTES},
+                extra={"byte_offset": self.data_offset + i * RECORD_BYTES, "bytes_per_event": RECORD_BYTES,
+                       "resume_points": points},
             )

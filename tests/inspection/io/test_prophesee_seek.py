@@ -1,4 +1,4 @@
-"""Seek points of Prophesee RAW files (EVT 2.0, EVT 3.0): resuming at any of them gives the full decode's events."""
+"""Seek points of Prophesee RAW (EVT 2.0, EVT 3.0) and DAT files: resuming at any of them gives the full decode."""
 
 from __future__ import annotations
 
@@ -70,3 +70,41 @@ def test_a_seek_token_outside_the_data_is_refused(tmp_path, encoding):
     with open_recording(path) as reader:
         with pytest.raises(FormatError, match="outside"):
             reader.resume_at(10**9)
+
+
+def test_dat_seek_points_across_the_32_bit_wrap_give_the_full_decode(tmp_path):
+    from evsort.inspection.io import dat
+
+    # 2.5 wraps of the 32-bit µs counter (71.6 min each), 200 k events
+    n = 200_000
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.integers(0, int(2.5 * (1 << 32)), n))
+    x, y, p = rng.integers(0, 640, n), rng.integers(0, 480, n), rng.integers(0, 2, n)
+    rec = np.empty((n, 2), "<u4")
+    rec[:, 0] = t & 0xFFFFFFFF
+    rec[:, 1] = x | (y << 14) | (p << 28)
+    path = tmp_path / "e.dat"
+    path.write_bytes(b"% Data file containing EventCD events.\n% Version 2\n% Width 640\n% Height 480\n"
+                     + bytes([0x0C, 8]) + rec.tobytes())
+    with open_recording(path) as reader:
+        reader.chunk_events = 50_000  # several chunks, each with its points
+        index = SeekIndex(spacing_us=1)
+        full = []
+        for c in reader.chunks():
+            index.add_from_chunk(reader, c)
+            full.append(np.column_stack([c.events.t, c.events.x, c.events.y, c.events.p]))
+        full = np.concatenate(full)
+    assert np.array_equal(full[:, 0], t)
+    pts_t, pts_token = index.points()
+    assert len(pts_t) == 4 * 2  # 4 chunks of 50 000 records, a point every SEEK_POINT_RECORDS in each
+    assert dat.SEEK_POINT_RECORDS == 32_768
+    assert (pts_token >> 40).max() == 2  # points after both wraps carry them
+    for pt, tok in zip(pts_t.tolist(), pts_token.tolist()):
+        with open_recording(path) as reader:
+            reader.resume_at(tok)
+            got = _read(reader)
+        assert np.array_equal(got, full[full[:, 0] >= pt]), (pt, tok)
+    from evsort.inspection.errors import FormatError
+
+    with open_recording(path) as reader, pytest.raises(FormatError, match="outside"):
+        reader.resume_at(n)
