@@ -85,8 +85,27 @@ def main() -> int:
     w.wait_frame(timeout_ms=300)
     w.grab_png(HERE / "conveyor_statistics.png")
     w.close()
+    objects_cbw(window, at)
     del app
     return 0
+
+
+def objects_cbw(window, at) -> None:
+    """The objects dock with the CBW contrast curve of the selected object (free fall, a cbw stage added)."""
+    from evsort.datasets import demo
+    from evsort.inspection.pipeline import Pipeline
+
+    pipe = Pipeline.load("freefall")
+    pipe.insert(pipe.index("meanshift") + 1, "cbw")
+    toml = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "freefall_cbw.toml"
+    pipe.save(toml)
+    w = window(str(toml))
+    w.open_file(demo.path("freefall"))
+    at(w, 520)
+    w.objects_panel.table.selectRow(1)
+    w.wait_frame(timeout_ms=300)
+    w.grab_png(HERE / "objects_cbw.png")
+    w.close()
 
 
 if __name__ == "__main__":
