@@ -119,6 +119,7 @@ class MainWindow(QMainWindow):
         self.add_dock("objects", "Objects", self.objects_panel, Qt.RightDockWidgetArea)
         self.add_dock("statistics", "Statistics", self.stats_panel, Qt.RightDockWidgetArea)
         self.tabifyDockWidget(self.docks["objects"], self.docks["statistics"])
+        self.docks["statistics"].visibilityChanged.connect(lambda shown: shown and self.stats_panel.redraw_if_stale())
         self.docks["objects"].raise_()
         self.rerun = RerunActions(self)
         self._build_menus()

@@ -2,10 +2,17 @@
 
 Rates are differences of the runner's cumulative meters over the last
 ``window_s`` of *stream* time, so they read the same at any playback speed.
+
+The rates are computed on every frame (:attr:`StatsPanel.last`), but the table is
+redrawn only while the dock is visible, at most :data:`REDRAW_S` apart, and only
+the cells whose text changed: a table that resizes its columns to their contents
+re-measures itself on every cell set, which took most of the UI thread's time
+per frame (80 % in a profile of ``evsort bench gui``) even with the dock hidden.
 """
 
 from __future__ import annotations
 
+import time
 from collections import deque
 
 from PySide6.QtWidgets import (
@@ -20,6 +27,9 @@ from PySide6.QtWidgets import (
 from evsort.inspection.playback import MeterSnapshot
 
 __all__ = ["StatsPanel", "rates"]
+
+#: Shortest wall time between two redraws of the table (rates over 1 s do not need more).
+REDRAW_S = 0.25
 
 
 def rates(old: MeterSnapshot, new: MeterSnapshot) -> tuple[list[tuple[str, str, float, float]], float]:
@@ -63,9 +73,24 @@ class StatsPanel(QWidget):
         #: Last computed rows (tests and the rerun logger read them).
         self.last: list[tuple[str, str, float, float]] = []
         self.objects_per_s = 0.0
+        self._drawn_at = float("-inf")
+        self._stale = False
 
     def reset(self) -> None:
         self._snaps.clear()
+
+    def showEvent(self, ev) -> None:
+        super().showEvent(ev)
+        self.redraw_if_stale()
+
+    def redraw_if_stale(self) -> None:
+        """Draw rates computed while the table could not be seen (the dock's tab was just raised)."""
+        if self._stale:
+            self.redraw()
+
+    def seen(self) -> bool:
+        """Whether any of the table can be seen: a dock behind another tab is "visible" to Qt but shows nothing."""
+        return self.isVisible() and not self.visibleRegion().isEmpty()
 
     def update_meters(self, snap: MeterSnapshot) -> None:
         s = self._snaps
@@ -80,11 +105,25 @@ class StatsPanel(QWidget):
         if not rows:
             return
         self.last, self.objects_per_s = rows, obj
-        self.table.setRowCount(len(rows))
+        self._stale = True
+        if self.seen() and time.perf_counter() - self._drawn_at >= REDRAW_S:
+            self.redraw()
+
+    def redraw(self) -> None:
+        """Show :attr:`last` in the table (cells whose text is unchanged are left alone)."""
+        self._drawn_at = time.perf_counter()
+        self._stale = False
+        rows = self.last
+        if self.table.rowCount() != len(rows):
+            self.table.setRowCount(len(rows))
         for i, (sid, kind, rin, rout) in enumerate(rows):
             kept = f"{100 * rout / rin:.1f} %" if rin > 0 and kind == "filter" else ""
             # a tracker's "out" counts its objects' events over their whole life: not a rate worth showing
             shown_out = _fmt(rout) if kind in ("filter", "object") else ""
             for j, text in enumerate((sid, _fmt(rin), shown_out, kept)):
-                self.table.setItem(i, j, QTableWidgetItem(text))
-        self.objects.setText(f"objects: {obj:.1f} /s")
+                item = self.table.item(i, j)
+                if item is None:
+                    self.table.setItem(i, j, QTableWidgetItem(text))
+                elif item.text() != text:
+                    item.setText(text)
+        self.objects.setText(f"objects: {self.objects_per_s:.1f} /s")
