@@ -86,8 +86,35 @@ def main() -> int:
     w.grab_png(HERE / "conveyor_statistics.png")
     w.close()
     objects_cbw(window, at)
+    batch_dialog()
     del app
     return 0
+
+
+def batch_dialog() -> None:
+    """The batch dialog after a run over both demos into a database (stand-in classifier: the ground truth)."""
+    from PySide6.QtCore import QCoreApplication, QThread
+
+    from evsort.app.gui.batch_dialog import BatchDialog
+    from evsort.datasets import demo
+    from evsort.inspection.pipeline import Pipeline
+
+    tmp = Path(tempfile.mkdtemp(prefix="evsort-shots-"))
+    pipe = Pipeline.load("freefall")
+    pipe.insert(pipe.index("eject"), "truth_label")
+    pipe.enable("eject")
+    pipe.save(tmp / "freefall_sorting.toml")
+    dlg = BatchDialog(preset=str(tmp / "freefall_sorting.toml"))
+    dlg.resize(1000, 560)
+    dlg.show()
+    dlg.set_inputs([demo.path("freefall"), demo.path("freefall")])
+    dlg.db_edit.setText(str(tmp / "results.sqlite"))
+    dlg.start()
+    while dlg.running():
+        QCoreApplication.processEvents()
+        QThread.msleep(20)
+    dlg.grab().save(str(HERE / "batch.png"))
+    dlg.close()
 
 
 def objects_cbw(window, at) -> None:
