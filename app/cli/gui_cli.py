@@ -100,7 +100,7 @@ def register(app: typer.Typer) -> None:
             10.0, "--stall-s", min=0.1, help="With --source: end the stream after this long without events (s)."
         ),
     ):
-        """The desktop program: play a recording (or a live stream) through a pipeline, inspect and label objects."""
+        """The desktop program: play a recording through a pipeline, inspect and label objects."""
         from evsort.inspection.errors import ConfigError
 
         if source is not None:
