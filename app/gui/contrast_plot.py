@@ -82,6 +82,7 @@ class ContrastPlot(QWidget):
         self.plot.addItem(self.window)
         self.window.hide()
         lay.addWidget(self.plot)
+        self.plot.hide()  # until there is a curve to show: the table keeps the room
         #: the curve shown and the time (µs) its x axis counts from (tests read them)
         self.shown: ContrastCurve | None = None
         self.t_first = 0
@@ -89,6 +90,7 @@ class ContrastPlot(QWidget):
     def show_curve(self, uid: int | None, curve: ContrastCurve | None, t_first: int = 0) -> None:
         """Show object ``uid``'s curve (None: say why there is none)."""
         self.shown, self.t_first = curve, int(t_first)
+        self.plot.setVisible(curve is not None)
         if curve is None:
             self.curve.setData([], [])
             self.window.hide()

@@ -52,7 +52,7 @@ def test_the_selected_objects_curve_is_shown_with_its_window(qtbot, freefall_dem
     assert np.allclose(x, (o.contrast.starts_us - t_first) / 1000) and np.array_equal(y, o.contrast.contrast)
     a, b = plot.window.getRegion()
     assert np.isclose(a, (feature.best[0] - t_first) / 1000) and np.isclose(b, (feature.best[1] - t_first) / 1000)
-    assert plot.window.isVisible() or not panel.isVisible()
+    assert not plot.plot.isHidden() and plot.window.isVisible()
     assert f"object {o.uid}: window" in plot.caption.text()
     # the curve outlives the events: an object let go (memory budget) still shows it
     o.held = None
@@ -71,5 +71,5 @@ def test_an_object_without_a_cbw_stage_says_so(qtbot, freefall_demo):
         for res in Runner(Pipeline.load("freefall")).run(reader):
             panel.add_samples(res.samples)
     panel.table.selectRow(0)
-    assert panel.contrast_plot.shown is None
+    assert panel.contrast_plot.shown is None and panel.contrast_plot.plot.isHidden()
     assert "no cbw window stage" in panel.contrast_plot.caption.text()
