@@ -31,8 +31,11 @@ def _first_run_demo() -> Path | None:
         return None
 
 
-def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None) -> Path:
-    """Render ``window`` (with a recording open) at ``at_ms`` after the first event and save a PNG."""
+def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None, *, from_screen: bool = False) -> Path:
+    """Render ``window`` (with a recording open) at ``at_ms`` after the first event and save a PNG.
+
+    ``from_screen`` grabs what the display shows instead of rendering the widgets (a real window).
+    """
     from evsort.inspection.errors import ConfigError
 
     first = window.wait_frame(timeout_ms=60_000)
@@ -57,7 +60,7 @@ def screenshot(window, out: Path, at_ms: float | None, mode: str | None = None) 
             break
         window.wait_frame(timeout_ms=100)
     window.wait_frame(timeout_ms=300)  # let the last overlays settle
-    return window.grab_png(out)
+    return window.grab_png(out, from_screen=from_screen)
 
 
 def register(app: typer.Typer) -> None:
@@ -79,16 +82,35 @@ def register(app: typer.Typer) -> None:
             None, "--view", help="With --screenshot: events, time_surface, recency or frame."
         ),
         size: str = typer.Option("1400x900", "--size", help="With --screenshot: window size WxH."),
+        from_screen: bool = typer.Option(
+            False, "--from-screen",
+            help="With --screenshot: grab the pixels the display shows (a real window, e.g. QT_QPA_PLATFORM=xcb "
+                 "under Xvfb) instead of rendering the widgets offscreen.",
+        ),
         settings: Optional[Path] = typer.Option(
             None, "--settings", help="Keep settings in this ini file instead of the user's."
         ),
         model: Optional[Path] = typer.Option(
             None, "--model", "-m", help="Classifier model (.safetensors): classify and sort with it."
         ),
+        source: Optional[str] = typer.Option(
+            None, "--source", help="Show and sort a live DV network stream, tcp://HOST:PORT, instead of a FILE."
+        ),
+        stall_s: float = typer.Option(
+            10.0, "--stall-s", min=0.1, help="With --source: end the stream after this long without events (s)."
+        ),
     ):
         """The desktop program: play a recording through a pipeline, inspect and label objects."""
         from evsort.inspection.errors import ConfigError
 
+        if source is not None:
+            from evsort.inspection.io.network import parse_tcp_url
+
+            parse_tcp_url(source)  # a malformed URL is a user mistake: one line, before any window opens
+            if file is not None:
+                raise ConfigError("give a FILE or --source URL, not both")
+            if shot is not None:
+                raise ConfigError("--screenshot shows a FILE; a live --source has no time to show")
         if shot is not None and file is None:
             raise ConfigError("--screenshot needs a FILE to show")
         qapp = _qt_app(headless=shot is not None)
@@ -109,7 +131,9 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"--size {size!r}: expected WxH, e.g. 1400x900") from None
             win.resize(w, h)
         win.show()
-        if file is None and shot is None and not win.recent_files():
+        if source is not None:
+            win.open_source(source, stall_s=stall_s)
+        elif file is None and shot is None and not win.recent_files():
             file = _first_run_demo()
         if file is not None and not win.open_file(file):
             if shot is not None:
@@ -117,7 +141,7 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(win.last_error)
         if shot is not None:
             try:
-                out = screenshot(win, shot, at_ms, view)
+                out = screenshot(win, shot, at_ms, view, from_screen=from_screen)
             finally:
                 win.close()
             print(f"wrote {out}")

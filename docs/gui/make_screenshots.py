@@ -85,8 +85,54 @@ def main() -> int:
     w.wait_frame(timeout_ms=300)
     w.grab_png(HERE / "conveyor_statistics.png")
     w.close()
+    objects_cbw(window, at)
+    batch_dialog()
     del app
     return 0
+
+
+def batch_dialog() -> None:
+    """The batch dialog after a run over both demos into a database (stand-in classifier: the ground truth)."""
+    from PySide6.QtCore import QCoreApplication, QThread
+
+    from evsort.app.gui.batch_dialog import BatchDialog
+    from evsort.datasets import demo
+    from evsort.inspection.pipeline import Pipeline
+
+    tmp = Path(tempfile.mkdtemp(prefix="evsort-shots-"))
+    pipe = Pipeline.load("freefall")
+    pipe.insert(pipe.index("eject"), "truth_label")
+    pipe.enable("eject")
+    pipe.save(tmp / "freefall_sorting.toml")
+    dlg = BatchDialog(preset=str(tmp / "freefall_sorting.toml"))
+    dlg.resize(1000, 560)
+    dlg.show()
+    dlg.set_inputs([demo.path("freefall"), demo.path("freefall")])
+    dlg.db_edit.setText(str(tmp / "results.sqlite"))
+    dlg.start()
+    while dlg.running():
+        QCoreApplication.processEvents()
+        QThread.msleep(20)
+    dlg.grab().save(str(HERE / "batch.png"))
+    dlg.close()
+
+
+def objects_cbw(window, at) -> None:
+    """The objects dock with the CBW contrast curve of the selected object (free fall, a cbw stage added)."""
+    from evsort.datasets import demo
+    from evsort.inspection.pipeline import Pipeline
+
+    pipe = Pipeline.load("freefall")
+    pipe.insert(pipe.index("meanshift") + 1, "cbw")
+    toml = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "freefall_cbw.toml"
+    pipe.save(toml)
+    w = window(str(toml))
+    w.open_file(demo.path("freefall"))
+    at(w, 520)
+    w.objects_panel.table.selectRow(1)
+    w.wait_frame(timeout_ms=300)
+    w.grab_png(HERE / "objects_cbw.png")
+    w.close()
 
 
 if __name__ == "__main__":
