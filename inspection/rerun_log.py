@@ -176,7 +176,11 @@ class RerunLogger:
     def __init__(self, name: str, width: int, height: int, *, save=None, spawn: bool = False,
                  max_points_per_s: int = 500_000, batch_us: int = 10_000, object_slots: int = 32,
                  flush_bytes: int = 8 << 20):
-        import rerun as rr
+        try:
+            import rerun as rr
+        except ImportError as exc:  # the desktop bundle and installs without the [viz] extra
+            raise ConfigError(f"rerun logging needs rerun-sdk, which is not installed here ({exc}); "
+                              "install evsort's [viz] extra") from None
 
         if not save and not spawn:
             raise ConfigError("rerun logging needs a place to go: save to an .rrd file or spawn a viewer")

@@ -83,8 +83,11 @@ if [ "$WARM" = 1 ]; then
     line=${line//\{bundle\}/$INTERNAL}
     line=${line//\{tmp\}/$TMPD}
     echo "warm-up: evsort $line"
+    # NUMBA_CACHE_DIR too: one inherited from the caller (evsort sets it in its own process, so a build
+    # started from evsort's tests or tools has it) would win over EVSORT_CACHE_DIR and the seed stay empty
     # shellcheck disable=SC2086  # the line is a command line
-    EVSORT_CACHE_DIR=$CACHE QT_QPA_PLATFORM=offscreen NUMBA_NUM_THREADS=${NUMBA_NUM_THREADS:-1} \
+    EVSORT_CACHE_DIR=$CACHE NUMBA_CACHE_DIR=$CACHE/numba QT_QPA_PLATFORM=offscreen \
+      NUMBA_NUM_THREADS=${NUMBA_NUM_THREADS:-1} \
       "${NICE[@]}" "$B/evsort" $line > "$TMPD/warmup.log" 2>&1 || {
       echo "build_bundle.sh: warm-up 'evsort $line' failed:" >&2; tail -20 "$TMPD/warmup.log" >&2; exit 1; }
   done

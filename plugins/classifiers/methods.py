@@ -26,6 +26,18 @@ from evsort.inspection.objects import ObjectSample
 from . import inputs
 from .training import FitResult, Split, TrainOptions, augment_square, fit_torch
 
+
+def require_torch():
+    """torch, or one clear error where it is not installed (the desktop bundle and installs without ``[ml]``)."""
+    try:
+        import torch
+    except ImportError as exc:
+        raise ConfigError(
+            f"this model needs torch, which is not installed here ({exc}); install evsort's [ml] extra "
+            "(the desktop bundle ships without it: use a HATS + SVM model there)"
+        ) from None
+    return torch
+
 __all__ = ["METHODS", "Method", "get_method", "softmax"]
 
 
@@ -154,7 +166,7 @@ class TorchClassifier(Classifier):
 
     def __init__(self, mf: ModelFile, net=None):
         super().__init__(mf)
-        import torch
+        torch = require_torch()
 
         from .nets import build_network
 
@@ -217,7 +229,7 @@ class _ImageMethod(Method):
         raise NotImplementedError
 
     def train(self, ds, split, options):
-        import torch
+        torch = require_torch()
 
         from .nets import build_network
 
@@ -346,7 +358,7 @@ class CnnRecency(_ImageMethod):
         return {"in_channels": 1, "num_classes": n_classes, "width": int(options.hyper.get("width", 16))}
 
     def train(self, ds, split, options):
-        import torch
+        torch = require_torch()
 
         from .nets import build_network
 
@@ -435,7 +447,7 @@ class MatrixLstmMethod(Method):
         return {"roi_size": int(roi), "window": win, "representation": "events", "params": {}}
 
     def train(self, ds, split, options):
-        import torch
+        torch = require_torch()
 
         from .nets import build_network
 

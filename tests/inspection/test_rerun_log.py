@@ -95,3 +95,13 @@ def test_a_slot_is_reused_only_after_its_object_ended(tmp_path, rerun_on):
     assert logger._slot_for(140, 400) == 0
     with pytest.raises(ConfigError, match="object_slots"):
         RerunLogger("x", 4, 4, save=tmp_path / "y.rrd", object_slots=0)
+
+
+def test_without_rerun_sdk_logging_is_one_clear_error(monkeypatch, tmp_path, rerun_on):
+    import sys
+
+    from evsort.inspection.errors import ConfigError
+
+    monkeypatch.setitem(sys.modules, "rerun", None)
+    with pytest.raises(ConfigError, match=r"needs rerun-sdk.*\[viz\]"):
+        RerunLogger("x", 4, 4, save=tmp_path / "x.rrd")

@@ -179,3 +179,15 @@ def test_windows_pick_spans_of_the_given_length_inside_the_visible_span():
         inputs.window_span(s, {"kind": "best"})
     with pytest.raises(ConfigError, match="epochs"):
         TrainOptions("resnet18", epochs=0)
+
+
+def test_a_torch_model_without_torch_is_one_clear_error(monkeypatch):
+    """Where torch is not installed (the desktop bundle), a torch model says so instead of a traceback."""
+    import sys
+
+    from evsort.inspection.errors import ConfigError
+    from evsort.plugins.classifiers.methods import require_torch
+
+    monkeypatch.setitem(sys.modules, "torch", None)  # what `import torch` meets when it is not installed
+    with pytest.raises(ConfigError, match=r"needs torch.*\[ml\]"):
+        require_torch()
