@@ -122,6 +122,7 @@ PARAMS = Layout(
         "exclude",
         "split",
         "span",
+        "objpx",
     ),
 )
 (
@@ -153,6 +154,7 @@ PARAMS = Layout(
     PEXCLUDE,
     PSPLIT,
     PSPAN,
+    POBJPX,
 ) = PARAMS.offsets()
 PARAMS.verify(globals(), "P")
 NPARAM = PARAMS.size

@@ -24,11 +24,12 @@ import numpy as np
 
 from evsort.inspection.numba_cache import cached_kernels, drop_stale_cache
 
-from . import _density, _layout
+from . import _density, _layout, _split
 from ._density import detect
 from ._layout import (  # the parameter vector (PARAMS) is declared there: detection reads it too
     PCOAST,
     PCONF,
+    PEXT,
     PGATE,
     PH,
     PHALF,
@@ -36,16 +37,19 @@ from ._layout import (  # the parameter vector (PARAMS) is declared there: detec
     PMARGIN,
     PMINEV,
     PMINLIFE,
+    POBJPX,
     PORDER,
     PQ,
     PR,
     PSPAN,
+    PSPLIT,
     PVSTD,
     PVX0,
     PVY0,
     PW,
     Layout,
 )
+from ._split import split_clusters
 
 #: Track table: one row per slot. The state holds 2 axes × (position, velocity, acceleration), the
 #: covariance 2 axes × 3 × 3 (constant velocity uses the leading 2 × 2). ``hrow`` is the history row
@@ -623,6 +627,10 @@ def track_packet(
     preds = predicted_centres(T[:hi], float(t_end))
     if x.shape[0] >= P[PMINEV]:
         meas, ages, halves = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, T[:hi, HALF : HALF + 2], P)
+        if P[PSPLIT] != 0.0 and P[POBJPX] > 0.0 and P[PEXT] > 0.0:
+            meas, ages, halves = split_clusters(
+                x, y, t, t_end, meas, ages, halves, P[POBJPX], 0.5 * P[PMINEV], P[PEXT]
+            )
     else:
         meas = np.empty((0, 2))
         ages = np.empty(0)
@@ -640,4 +648,4 @@ def track_packet(
 # the kernels here read the parameter constants of _layout.py, and track_packet embeds the
 # detection kernels of _density.py (see drop_stale_cache)
 drop_stale_cache(cached_kernels(globals()), [_layout.__file__])
-drop_stale_cache([track_packet], [_density.__file__, _layout.__file__])
+drop_stale_cache([track_packet], [_density.__file__, _layout.__file__, _split.__file__])

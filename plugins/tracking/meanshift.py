@@ -85,6 +85,15 @@ class MeanShiftConfig(StageConfig):
             "object's last extent reaches (crowded belts)"
         ),
     )
+    object_px: float | None = Field(
+        None,
+        gt=0,
+        description=(
+            "Largest side of one object; with split_touching, a cluster whose extent is larger is split into the "
+            "connected components of its event image (default: no split)"
+        ),
+        json_schema_extra={"unit": "px"},
+    )
     seed_exclusion_px: float | None = Field(
         None,
         gt=0,
@@ -320,6 +329,7 @@ class MeanShiftTracker(TrackerStage):
             exclude=self._radius(c.seed_exclusion_px, half),
             split=1.0 if c.split_touching else 0.0,
             span=1.0 if c.handoff_span == "object" else 0.0,
+            objpx=c.object_px or 0.0,
         )
 
     # processing --------------------------------------------------------------------
