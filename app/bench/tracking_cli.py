@@ -6,7 +6,8 @@ throughput (filtering excluded) and, in extra columns, the quality figures
 against the truth: recall, precision, centre RMS over the fully-visible span,
 identity switches and the worst fully-visible-span boundary errors. ``crowded``
 is the conveyor with beans strewn over the belt (40 per metre, touching
-allowed), tracked with ``split_touching``.
+allowed), tracked with ``split_touching`` and ``object_px`` (oversized clusters are split
+into their connected components).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ SCENE_TRACKERS = {
             "split_touching": True,
             "bandwidth_px": 15.0,
             "merge_px": 30.0,
+            # the longest bean (17 mm, 68 px) measures under this at any pose; side-by-side pairs exceed it
+            "object_px": 72.0,
         },
     },
 }
