@@ -38,6 +38,8 @@ SCENE_TRACKERS = {
             "merge_px": 30.0,
             # the longest bean (17 mm, 68 px) measures under this at any pose; side-by-side pairs exceed it
             "object_px": 72.0,
+            # a bean crosses the view in ~80 ms; the shorter tracks are phantoms between neighbours
+            "min_lifetime_us": 30000,
         },
     },
 }
