@@ -129,6 +129,7 @@ def objects_cbw(window, at) -> None:
     w = window(str(toml))
     w.open_file(demo.path("freefall"))
     at(w, 520)
+    w.docks["objects"].raise_()  # tabbed with the statistics, which an earlier shot raised
     w.objects_panel.table.selectRow(1)
     w.wait_frame(timeout_ms=300)
     w.grab_png(HERE / "objects_cbw.png")
