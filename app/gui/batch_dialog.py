@@ -154,24 +154,14 @@ class BatchDialog(QDialog):
         self.preset_box.addItems(presets.names())
         self.preset_box.setCurrentText(preset)
         row.addWidget(self.preset_box, 1)
-        row.addWidget(QLabel("Model:"))
-        self.model_edit = QLineEdit(model or "")
-        self.model_edit.setPlaceholderText("none: the preset's own classifier (if any)")
-        row.addWidget(self.model_edit, 2)
-        pick = QPushButton("…")
-        pick.clicked.connect(self._model_dialog)
-        row.addWidget(pick)
+        self.model_edit = _path_field(row, "Model:", model or "", "none: the preset's own classifier (if any)",
+                                      self._model_dialog, stretch=2)
         lay.addLayout(row)
 
         row = QHBoxLayout()
-        row.addWidget(QLabel("Database:"))
-        self.db_edit = QLineEdit("")
+        self.db_edit = _path_field(row, "Database:", "", "none: results only in the table (as evsort classify --db "
+                                   "FILE.sqlite)", self._db_dialog)
         self.db_edit.setObjectName("batch_db")
-        self.db_edit.setPlaceholderText("none: results only in the table (as evsort classify --db FILE.sqlite)")
-        row.addWidget(self.db_edit, 1)
-        pick_db = QPushButton("…")
-        pick_db.clicked.connect(self._db_dialog)
-        row.addWidget(pick_db)
         lay.addLayout(row)
 
         row = QHBoxLayout()
@@ -368,3 +358,15 @@ class BatchDialog(QDialog):
             self.thread.cancel()
             self.thread.wait(10_000)
         super().closeEvent(ev)
+
+
+def _path_field(row, label: str, text: str, placeholder: str, pick, stretch: int = 1) -> QLineEdit:
+    """A labelled path field with a "…" button that calls ``pick``, added to ``row``."""
+    row.addWidget(QLabel(label))
+    edit = QLineEdit(text)
+    edit.setPlaceholderText(placeholder)
+    row.addWidget(edit, stretch)
+    button = QPushButton("…")
+    button.clicked.connect(pick)
+    row.addWidget(button)
+    return edit
