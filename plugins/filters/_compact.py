@@ -53,8 +53,13 @@ def columns(out):
 
 
 @numba.njit(nogil=True)
-def store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j0, j1, j2, j3):
-    """Copy events ``i .. i+3`` to output slots ``j0 .. j3``, column by column (stores pair up)."""
+def store4(src, i, dst, j0, j1, j2, j3):
+    """Copy events ``i .. i+3`` of ``src`` to slots ``j0 .. j3`` of ``dst``, column by column (stores pair up).
+
+    ``src`` and ``dst`` are ``(t, x, y, p)`` column tuples (``dst`` as :func:`columns` returns it).
+    """
+    t, x, y, p = src
+    out_t, out_x, out_y, out_p = dst
     i1 = i + U1
     i2 = i + U2
     i3 = i + U3
@@ -77,7 +82,10 @@ def store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j0, j1, j2, j3):
 
 
 @numba.njit(nogil=True)
-def store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j):
+def store1(src, i, dst, j):
+    """Copy event ``i`` of ``src`` to slot ``j`` of ``dst`` (column tuples as in :func:`store4`)."""
+    t, x, y, p = src
+    out_t, out_x, out_y, out_p = dst
     out_t[j] = t[i]
     out_x[j] = x[i]
     out_y[j] = y[i]
@@ -94,7 +102,8 @@ def _pixel_keep(x, y, pixels, w, keep_value, i):
 def filter_by_pixel(t, x, y, p, pixels, width, keep_value, out, at=0):
     """Write the events with ``(pixels[y*width + x] != 0) == keep_value`` to ``out`` from slot ``at`` on; return their
     number."""
-    out_t, out_x, out_y, out_p = columns(out)
+    src = (t, x, y, p)
+    dst = columns(out)
     w = np.uint64(width)
     n = np.uint64(t.shape[0])
     j = np.uint64(at)
@@ -104,11 +113,11 @@ def filter_by_pixel(t, x, y, p, pixels, width, keep_value, out, at=0):
         j2 = j1 + _pixel_keep(x, y, pixels, w, keep_value, i + U1)
         j3 = j2 + _pixel_keep(x, y, pixels, w, keep_value, i + U2)
         j4 = j3 + _pixel_keep(x, y, pixels, w, keep_value, i + U3)
-        store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
+        store4(src, i, dst, j, j1, j2, j3)
         j = j4
         i += U4
     while i < n:
-        store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
+        store1(src, i, dst, j)
         j += _pixel_keep(x, y, pixels, w, keep_value, i)
         i += U1
     return np.int64(j) - at
@@ -117,7 +126,8 @@ def filter_by_pixel(t, x, y, p, pixels, width, keep_value, out, at=0):
 @numba.njit(cache=True, nogil=True)
 def filter_by_polarity(t, x, y, p, want, out, at=0):
     """Write the events with ``p == want`` to ``out`` from slot ``at`` on; return their number."""
-    out_t, out_x, out_y, out_p = columns(out)
+    src = (t, x, y, p)
+    dst = columns(out)
     n = np.uint64(t.shape[0])
     j = np.uint64(at)
     i = U0
@@ -126,11 +136,11 @@ def filter_by_polarity(t, x, y, p, want, out, at=0):
         j2 = j1 + (U1 if p[i + U1] == want else U0)
         j3 = j2 + (U1 if p[i + U2] == want else U0)
         j4 = j3 + (U1 if p[i + U3] == want else U0)
-        store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
+        store4(src, i, dst, j, j1, j2, j3)
         j = j4
         i += U4
     while i < n:
-        store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
+        store1(src, i, dst, j)
         j += U1 if p[i] == want else U0
         i += U1
     return np.int64(j) - at

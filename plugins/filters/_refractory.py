@@ -57,7 +57,8 @@ def decide_refractory(t, x, y, last, width, period, restart_on_dropped, keep):
 @numba.njit(cache=True, nogil=True)
 def filter_refractory(t, x, y, p, last, width, period, restart_on_dropped, out, at=0):
     """:func:`decide_refractory`, writing the kept events to ``out`` from slot ``at`` on; returns their number."""
-    out_t, out_x, out_y, out_p = columns(out)
+    src = (t, x, y, p)
+    dst = columns(out)
     w = np.uint64(width)
     n = np.uint64(t.shape[0])
     j = np.uint64(at)
@@ -67,12 +68,12 @@ def filter_refractory(t, x, y, p, last, width, period, restart_on_dropped, out, 
         j2 = j1 + _passes(t, x, y, last, w, period, restart_on_dropped, i + U1)
         j3 = j2 + _passes(t, x, y, last, w, period, restart_on_dropped, i + U2)
         j4 = j3 + _passes(t, x, y, last, w, period, restart_on_dropped, i + U3)
-        store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
+        store4(src, i, dst, j, j1, j2, j3)
         j = j4
         i += U4
     while i < n:
         kept = _passes(t, x, y, last, w, period, restart_on_dropped, i)
-        store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
+        store1(src, i, dst, j)
         j += kept
         i += U1
     return np.int64(j) - at

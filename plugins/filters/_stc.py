@@ -156,8 +156,13 @@ def _plane_offset_impl(prm, p, i, two_planes):
 
 
 @numba.njit(nogil=True)
-def _supported(t, x, y, ts, S, base, dt32, k, i, plane_offset, radius):
-    """Decision (0/1) for event ``i``; updates the map."""
+def _supported(t, x, y, ts, rule, i, plane_offset, radius):
+    """Decision (0/1) for event ``i``; updates the map.
+
+    ``rule`` is ``(S, base, dt32, k)``: the map's row stride, the packet's time base, the support window as int32
+    and the number of supporting neighbours needed, as the drivers below build it from ``prm``.
+    """
+    S, base, dt32, k = rule
     R = np.uint64(radius)
     c = (np.uint64(y[i]) + R) * S + np.uint64(x[i]) + R + plane_offset
     own = ts[c]
@@ -173,39 +178,36 @@ def _decide(t, x, y, p, ts, prm, keep, radius, two_planes):
     base = prepare(t, ts, prm)
     if base < 0:
         return np.int64(-1)
-    S = np.uint64(prm[P_STRIDE])
-    dt32 = np.int32(prm[P_DT])
-    k = prm[P_K]
+    rule = (np.uint64(prm[P_STRIDE]), base, np.int32(prm[P_DT]), prm[P_K])
     for i in range(t.shape[0]):
         ui = np.uint64(i)
-        keep[i] = np.uint8(_supported(t, x, y, ts, S, base, dt32, k, ui, _plane_offset(prm, p, ui, two_planes), radius))
+        keep[i] = np.uint8(_supported(t, x, y, ts, rule, ui, _plane_offset(prm, p, ui, two_planes), radius))
     return np.int64(0)
 
 
 @numba.njit(nogil=True, inline="always")
 def _filter(t, x, y, p, ts, prm, out, radius, two_planes):
-    out_t, out_x, out_y, out_p = columns(out)
+    src = (t, x, y, p)
+    dst = columns(out)
     base = prepare(t, ts, prm)
     if base < 0:
         return np.int64(-1)
-    S = np.uint64(prm[P_STRIDE])
-    dt32 = np.int32(prm[P_DT])
-    k = prm[P_K]
+    rule = (np.uint64(prm[P_STRIDE]), base, np.int32(prm[P_DT]), prm[P_K])
     at = prm[P_OUT]
     n = np.uint64(t.shape[0])
     j = np.uint64(at)
     i = U0
     while i + U4 <= n:
-        j1 = j + _supported(t, x, y, ts, S, base, dt32, k, i, _plane_offset(prm, p, i, two_planes), radius)
-        j2 = j1 + _supported(t, x, y, ts, S, base, dt32, k, i + U1, _plane_offset(prm, p, i + U1, two_planes), radius)
-        j3 = j2 + _supported(t, x, y, ts, S, base, dt32, k, i + U2, _plane_offset(prm, p, i + U2, two_planes), radius)
-        j4 = j3 + _supported(t, x, y, ts, S, base, dt32, k, i + U3, _plane_offset(prm, p, i + U3, two_planes), radius)
-        store4(t, x, y, p, i, out_t, out_x, out_y, out_p, j, j1, j2, j3)
+        j1 = j + _supported(t, x, y, ts, rule, i, _plane_offset(prm, p, i, two_planes), radius)
+        j2 = j1 + _supported(t, x, y, ts, rule, i + U1, _plane_offset(prm, p, i + U1, two_planes), radius)
+        j3 = j2 + _supported(t, x, y, ts, rule, i + U2, _plane_offset(prm, p, i + U2, two_planes), radius)
+        j4 = j3 + _supported(t, x, y, ts, rule, i + U3, _plane_offset(prm, p, i + U3, two_planes), radius)
+        store4(src, i, dst, j, j1, j2, j3)
         j = j4
         i += U4
     while i < n:
-        kept = _supported(t, x, y, ts, S, base, dt32, k, i, _plane_offset(prm, p, i, two_planes), radius)
-        store1(t, x, y, p, i, out_t, out_x, out_y, out_p, j)
+        kept = _supported(t, x, y, ts, rule, i, _plane_offset(prm, p, i, two_planes), radius)
+        store1(src, i, dst, j)
         j += kept
         i += U1
     return np.int64(j) - at

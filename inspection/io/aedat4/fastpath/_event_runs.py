@@ -57,14 +57,14 @@ def _i32(b, i):
 
 
 @numba.njit(cache=True, nogil=True)
-def inflate_packets(block, pos, valid, block_at, data_end, kinds, compressed, fn, ctx, sizes, opts,
-                    slab, used, entries, n):
+def inflate_packets(window, pos, data_end, kinds, compressed, decoder, dest, used, n):
     """Decompress packets from ``block[pos:valid]`` into ``slab`` until the block or the slab runs out.
 
     Parameters
     ----------
-    block : ndarray, uint8
-        File bytes; ``block[0]`` is file byte ``block_at``; ``valid`` bytes hold data.
+    window : tuple
+        ``(block, valid, block_at)``: file bytes (uint8) of which ``valid`` hold data; ``block[0]`` is file byte
+        ``block_at``.
     pos : int
         Index in ``block`` of the next packet header.
     data_end : int
@@ -73,12 +73,11 @@ def inflate_packets(block, pos, valid, block_at, data_end, kinds, compressed, fn
         ``KIND_*`` of each stream id (ids past its end are undeclared).
     compressed : bool
         LZ4 frames (else raw flatbuffers).
-    fn, ctx, sizes, opts
-        The :class:`~._lz4frame.FrameDecoder`'s fields (unused when not compressed).
-    slab : ndarray, uint8
-        Receives the packets' bytes from ``used`` on (8-byte aligned each).
-    entries : ndarray, int64, (m, 4)
-        Receives one row per packet from row ``n`` on (see :data:`ENTRY_FIELDS`).
+    decoder : tuple
+        ``(fn, ctx, sizes, opts)``: the :class:`~._lz4frame.FrameDecoder`'s fields (unused when not compressed).
+    dest : tuple
+        ``(slab, entries)``: ``slab`` (uint8) receives the packets' bytes from ``used`` on (8-byte aligned each),
+        ``entries`` (int64, (m, 4)) one row per packet from row ``n`` on (see :data:`ENTRY_FIELDS`).
 
     Returns
     -------
@@ -88,6 +87,9 @@ def inflate_packets(block, pos, valid, block_at, data_end, kinds, compressed, fn
         After :data:`INFLATE_BAD_FRAME` and after :data:`INFLATE_NO_ROOM` of a
         compressed packet the decompression context must be renewed.
     """
+    block, valid, block_at = window
+    fn, ctx, sizes, opts = decoder
+    slab, entries = dest
     while True:
         at = block_at + pos
         if at >= data_end:
@@ -136,14 +138,19 @@ def inflate_packets(block, pos, valid, block_at, data_end, kinds, compressed, fn
 
 
 @numba.njit(cache=True, nogil=True)
-def unpack_packets(slab, entries, i, n, kinds, done, t, x, y, p, k, width, height, last, rec_at, rec_k):
+def unpack_packets(run, i, n, kinds, done, columns, k, sensor, last, records):
     """Unpack the event packets of ``entries[i:n]`` into the columns from ``k`` on.
 
-    ``done`` events of entry ``i`` were unpacked before (after :data:`UNPACK_FULL`).
-    Records, per packet with events unpacked, its file offset and first column
-    index in ``rec_at``/``rec_k``. Returns ``(outcome, i, k, last, bad, records,
-    done, d1, d2)`` with an ``UNPACK_*`` code.
+    ``run`` is ``(slab, entries)`` as :func:`inflate_packets` filled them, ``columns`` the chunk's ``(t, x, y, p)``
+    and ``sensor`` its ``(width, height)``. ``done`` events of entry ``i`` were unpacked before (after
+    :data:`UNPACK_FULL`). Records, per packet with events unpacked, its file offset and first column index in
+    ``records = (rec_at, rec_k)``. Returns ``(outcome, i, k, last, bad, records, done, d1, d2)`` with an
+    ``UNPACK_*`` code.
     """
+    slab, entries = run
+    t, x, y, p = columns
+    width, height = sensor
+    rec_at, rec_k = records
     bad = False
     nrec = 0
     while i < n:

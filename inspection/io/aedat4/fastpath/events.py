@@ -122,7 +122,8 @@ class EventPaths:
         slabs = self._slabs(kinds, free)
         rec_at = np.empty(_RUN_RECORDS, np.int64)
         rec_k = np.empty(_RUN_RECORDS, np.int64)
-        width, height = self._width, self._height
+        sensor = (self._width, self._height)
+        records = (rec_at, rec_k)
         done = 0
         try:
             for slab in slabs:
@@ -133,8 +134,8 @@ class EventPaths:
                         yield full
                         continue
                     outcome, i, k, last, bad, nrec, done, d1, d2 = unpack_packets(
-                        data, entries, i, n, kinds, done, pending.t, pending.x, pending.y, pending.p, pending.k,
-                        width, height, pending.last_t, rec_at, rec_k)
+                        (data, entries), i, n, kinds, done, (pending.t, pending.x, pending.y, pending.p), pending.k,
+                        sensor, pending.last_t, records)
                     pending.absorb_run(k, last, bad, rec_at[:nrec], rec_k[:nrec])
                     if outcome == UNPACK_FULL:
                         full = pending.take()
@@ -190,8 +191,8 @@ class EventPaths:
             slab.used = slab.n = 0
             while True:
                 outcome, pos, slab.used, slab.n, d1, d2 = inflate_packets(
-                    block, pos, valid, block_at, end, kinds, compressed, fn, dec.ctx if dec else 0, sizes, opts,
-                    slab.data, slab.used, slab.entries, slab.n)
+                    (block, valid, block_at), pos, end, kinds, compressed, (fn, dec.ctx if dec else 0, sizes, opts),
+                    (slab.data, slab.entries), slab.used, slab.n)
                 at = block_at + pos
                 if outcome == INFLATE_DATA_END:
                     if slab.n:
