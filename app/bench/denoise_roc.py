@@ -22,7 +22,7 @@ import csv
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, NamedTuple, Sequence
 
 import numba
 import numpy as np
@@ -66,19 +66,40 @@ class LabelledEvents:
 # --- clean scene ------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, nogil=True)
-def _scene_kernel(width, height, duration_us, step_us, obj_t0, obj_y, obj_r, obj_v, obj_pol, stripes,
-                  events_per_crossing, spread_us, seed, cap):
-    """Edge-crossing events of discs moving in +x; returns (t, x, y, p, n) unsorted.
+class Discs(NamedTuple):
+    """The discs of :func:`_scene_kernel`, one array entry per disc."""
 
-    A disc ``i`` enters at the left at ``obj_t0[i]`` with its centre ``obj_r[i]``
-    left of the sensor and moves at ``obj_v[i]`` px/µs. Its outline and its
-    internal stripes (offsets ``stripes[i, :] * r`` from the centre, NaN = none)
-    are edges; an edge that crosses a pixel centre during a step emits
-    ``events_per_crossing`` events there, spread over ``spread_us`` µs.
-    Leading outline: polarity ``obj_pol[i]``; trailing outline: the opposite;
-    stripes alternate.
+    t0: np.ndarray  #: time (µs, float) at which the disc's centre is one radius left of the sensor
+    y: np.ndarray  #: row of its centre (px)
+    r: np.ndarray  #: radius (px)
+    v: np.ndarray  #: speed in +x (px/µs)
+    pol: np.ndarray  #: polarity of its leading outline (int8, ±1)
+    stripes: np.ndarray  #: (n, k) stripe offsets as fractions of the radius; NaN = none
+
+
+class Emission(NamedTuple):
+    """How :func:`_scene_kernel` turns edge crossings into events."""
+
+    width: int
+    height: int
+    duration_us: float
+    step_us: float  #: motion step: edges move linearly within one
+    events_per_crossing: int  #: events an edge emits at each pixel centre it crosses
+    spread_us: float  #: those events spread uniformly over this long
+
+
+@numba.njit(cache=True, nogil=True)
+def _scene_kernel(scene, discs, seed, cap):
+    """Edge-crossing events of discs moving in +x; returns (t, x, y, p, n) unsorted, n = -1 when ``cap`` is short.
+
+    ``scene`` is an :class:`Emission`, ``discs`` :class:`Discs`. A disc ``i`` enters at the left at ``t0[i]`` with
+    its centre ``r[i]`` left of the sensor and moves at ``v[i]`` px/µs. Its outline and its internal stripes
+    (offsets ``stripes[i, :] * r`` from the centre, NaN = none) are edges; an edge that crosses a pixel centre during
+    a step emits ``events_per_crossing`` events there, spread over ``spread_us`` µs. Leading outline: polarity
+    ``pol[i]``; trailing outline: the opposite; stripes alternate.
     """
+    width, height, duration_us, step_us, events_per_crossing, spread_us = scene
+    obj_t0, obj_y, obj_r, obj_v, obj_pol, stripes = discs
     np.random.seed(seed)
     t = np.empty(cap, np.int64)
     x = np.empty(cap, np.uint16)
@@ -195,8 +216,8 @@ def moving_scene(
     cap = 4_000_000
     while True:
         tt, xx, yy, pp, n = _scene_kernel(
-            width, height, float(duration_us), step, t0, yc, r, vel, pol, stripes,
-            int(events_per_crossing), 40.0, int(seed), cap,
+            Emission(int(width), int(height), float(duration_us), step, int(events_per_crossing), 40.0),
+            Discs(t0, yc, r, vel, pol, stripes), int(seed), cap,
         )
         if n >= 0:
             break

@@ -44,12 +44,14 @@ _S_STATE, _S_T, _S_X, _S_Y, _S_POL, _S_TC, _S_START = range(7)
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode(buf, base, atis, height, state, t, x, y, p, offs, counts):
-    """Run the DVS/ATIS byte state machine over ``buf`` (file offset ``base``).
+def _decode(buf, base, atis, height, state, columns, offs, counts):
+    """Run the DVS/ATIS byte state machine over ``buf`` (file offset ``base``) into ``columns = (t, x, y, p)``.
 
-    ``state`` carries the machine between blocks. Returns the number of events.
+    ``state`` carries the machine between blocks; ``offs`` receives each event's file offset. Returns the number
+    of events.
     ``counts[0]`` accumulates skipped exposure (threshold-crossing) events.
     """
+    t, x, y, p = columns
     k = 0
     st = state[_S_STATE]
     tt = state[_S_T]
@@ -168,7 +170,7 @@ class EventStreamReader(Reader):
                 y = np.empty(n, np.uint16)
                 p = np.empty(n, np.int8)
                 offs = np.empty(n, np.int64)
-                k = _decode(buf, base, self.atis, h, state, t, x, y, p, offs, counts)
+                k = _decode(buf, base, self.atis, h, state, (t, x, y, p), offs, counts)
                 base += len(b)
                 if k:
                     yield RecordingChunk(Events(t[:k], x[:k], y[:k], p[:k], w, h),
