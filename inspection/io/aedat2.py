@@ -84,8 +84,13 @@ def _unwrap(raw, state):
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode_dvs128(buf, addr_bytes, state, t, x, y, p, ri, tt, tk, counts):
-    """Decode big-endian (address, timestamp) records of the DVS128 layout."""
+def _decode_dvs128(buf, addr_bytes, state, events, triggers, counts):
+    """Decode big-endian (address, timestamp) records of the DVS128 layout.
+
+    ``events`` is ``(t, x, y, p, ri)`` (``ri``: each event's record index in ``buf``), ``triggers`` ``(tt, tk)``.
+    """
+    t, x, y, p, ri = events
+    tt, tk = triggers
     rec = addr_bytes + 4
     n = buf.shape[0] // rec
     ne = 0
@@ -123,12 +128,17 @@ def _decode_dvs128(buf, addr_bytes, state, t, x, y, p, ri, tt, tk, counts):
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode_davis(buf, width, height, state, t, x, y, p, ri, tt, tk, it, imu_raw, counts, final):
+def _decode_davis(buf, sensor, state, events, triggers, imu, counts, final):
     """Decode big-endian (address, timestamp) records of the DAVIS layout.
 
-    Returns the number of records consumed: an IMU sample cut by the end of
-    ``buf`` is left for the next call unless ``final``.
+    ``sensor`` is ``(width, height)``, ``events``, ``triggers`` as in :func:`_decode_dvs128`, ``imu``
+    ``(it, imu_raw)``. Returns the number of records consumed: an IMU sample cut by the end of ``buf`` is left for
+    the next call unless ``final``.
     """
+    width, height = sensor
+    t, x, y, p, ri = events
+    tt, tk = triggers
+    it, imu_raw = imu
     n = buf.shape[0] // 8
     ne = 0
     nt = 0
@@ -424,13 +434,13 @@ class Aedat2Reader(Reader):
                 tk = np.empty(n, np.int16)
                 ri = np.empty(n, np.int32)
                 if self.layout == LAYOUT_DVS128:
-                    used = _decode_dvs128(buf, self.addr_bytes, state, t, x, y, p, ri, tt, tk, counts)
+                    used = _decode_dvs128(buf, self.addr_bytes, state, (t, x, y, p, ri), (tt, tk), counts)
                     ni = 0
                     it = imu_raw = None
                 else:
                     it = np.empty(n // 7 + 1, np.int64)
                     imu_raw = np.empty((n // 7 + 1, 7), np.int32)
-                    used = _decode_davis(buf, w, h, state, t, x, y, p, ri, tt, tk, it, imu_raw, counts, final)
+                    used = _decode_davis(buf, (w, h), state, (t, x, y, p, ri), (tt, tk), (it, imu_raw), counts, final)
                     ni = int(counts[_N_IMU])
                 ne, nt = int(counts[_N_EVENTS]), int(counts[_N_TRIG])
                 chunk = RecordingChunk(
