@@ -17,6 +17,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from evsort.inspection.events import Events
 from evsort.inspection.io.raw_writer import write_raw
 
 from .rows import BenchRow, best_of
@@ -147,7 +148,7 @@ def bench_prophesee(
         with tempfile.TemporaryDirectory(prefix="evsort-bench-") as tmp:
             for enc in ("evt2", "evt3"):
                 f = Path(tmp) / f"synthetic_{enc}.raw"
-                write_raw(f, enc, t, x, y, pol, 1280, 720)
+                write_raw(f, enc, Events(t, x, y, pol, 1280, 720))
                 rows += _bench_file(f, enc, f"synthetic {synthetic_events_n / 1e6:g}M events", repeat)
                 f.unlink()
     return rows

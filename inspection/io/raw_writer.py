@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..events import Events, Triggers
 from .evt2 import encode_evt2, evt2_words_bound
 from .evt3 import encode_evt3, evt3_words_bound
 
@@ -31,30 +32,22 @@ def raw_header(encoding: str, width: int, height: int) -> bytes:
 def write_raw(
     path,
     encoding: str,
-    t,
-    x,
-    y,
-    p,
-    width: int,
-    height: int,
+    events: Events,
     *,
-    trig_t=None,
-    trig_kind=None,
+    triggers: Triggers | None = None,
     header: bytes | None = None,
     chunk: int = 1 << 20,
 ) -> int:
     """Write events (and triggers) as a RAW file; returns the number of words.
 
-    ``encoding`` is ``"evt2"`` or ``"evt3"``. Events are encoded ``chunk`` at a
-    time (bounded memory); triggers are merged into the first chunks by time.
+    ``encoding`` is ``"evt2"`` or ``"evt3"``; the header names ``events``' sensor size unless ``header`` replaces
+    it. Events are encoded ``chunk`` at a time (bounded memory); triggers are merged into the first chunks by time.
     """
     enc, dtype = {"evt2": (encode_evt2, np.uint32), "evt3": (encode_evt3, np.uint16)}[encoding]
-    t = np.ascontiguousarray(t, np.int64)
-    x = np.ascontiguousarray(x, np.uint16)
-    y = np.ascontiguousarray(y, np.uint16)
-    p = np.ascontiguousarray(p, np.int8)
-    trig_t = np.ascontiguousarray(np.empty(0) if trig_t is None else trig_t, np.int64)
-    trig_kind = np.ascontiguousarray(np.empty(0) if trig_kind is None else trig_kind, np.int64)
+    t, x, y, p = events.t, events.x, events.y, events.p
+    width, height = events.width, events.height
+    trig_t = np.ascontiguousarray(np.empty(0) if triggers is None else triggers.t, np.int64)
+    trig_kind = np.ascontiguousarray(np.empty(0) if triggers is None else triggers.kind, np.int64)
     state = np.array([-1, 0, -1], np.int64)
     total = 0
     with open(path, "wb") as f:

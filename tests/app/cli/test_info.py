@@ -290,7 +290,8 @@ def test_corrupted_real_samples_each_give_one_error_line(tmp_path, cli):
 @pytest.mark.parametrize("enc", [e for e in ("evt2", "evt3") if e in READERS])
 def test_prophesee_event_outside_the_sensor(enc, tmp_path, cli):
     """RAW files with an event beyond the header's geometry: exit 2 naming the byte; --repair drops it."""
-    from evsort.inspection.io import raw_writer as bench
+    from evsort.inspection.events import Events
+    from evsort.inspection.io.raw_writer import write_raw
     n = 4000
     t = np.arange(n, dtype=np.int64) * 3 + 100
     x = (np.arange(n) % 600).astype(np.uint16)
@@ -298,7 +299,7 @@ def test_prophesee_event_outside_the_sensor(enc, tmp_path, cli):
     p = np.where(np.arange(n) % 3, 1, -1).astype(np.int8)
     x[1500] = 700  # the header says 640 wide
     path = tmp_path / f"out_{enc}.raw"
-    bench.write_raw(path, enc, t, x, y, p, 640, 480)
+    write_raw(path, enc, Events(t, x, y, p, 640, 480))
     res = cli("info", "--json", path)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     (line,) = res.stderr.strip().splitlines()

@@ -14,6 +14,7 @@ import pytest
 
 from evsort.app.bench.prophesee import bench_prophesee, synthetic_events
 from evsort.inspection.errors import FormatError
+from evsort.inspection.events import Events, Triggers
 from evsort.inspection.io import _prophesee_raw, detect_format, open_recording
 from evsort.inspection.io.dat import DatReader
 from evsort.inspection.io.evt3 import Evt3Reader
@@ -222,7 +223,7 @@ def test_round_trip_with_triggers_and_wraps(tmp_path, encoding):
     tt = np.array([0, t[100], t[-1]], np.int64)
     tk = np.array([1, 6, 3])
     f = tmp_path / f"s.{encoding}.raw"
-    write_raw(f, encoding, t, x, y, p, 1280, 720, trig_t=tt, trig_kind=tk)
+    write_raw(f, encoding, Events(t, x, y, p, 1280, 720), triggers=Triggers(tt, tk))
     assert detect_format(f) == encoding
     rec, r = read(f)
     assert rec.events == type(rec.events)(t, x, y, p, 1280, 720)
@@ -234,7 +235,7 @@ def test_evt2_round_trip_across_34_bit_wrap(tmp_path):
     t = np.array([5, (1 << 34) - 3, (1 << 34) + 70, (3 << 34) + 1], np.int64)
     x = np.array([1, 2, 3, 4], np.uint16)
     f = tmp_path / "w.raw"
-    write_raw(f, "evt2", t, x, x, np.array([1, -1, 1, -1], np.int8), 640, 480)
+    write_raw(f, "evt2", Events(t, x, x, np.array([1, -1, 1, -1], np.int8), 640, 480))
     assert np.array_equal(read(f)[0].events.t, t)
 
 
@@ -242,7 +243,7 @@ def test_evt2_round_trip_across_34_bit_wrap(tmp_path):
 def test_state_carries_across_tiny_blocks(tmp_path, monkeypatch, encoding):
     t, x, y, p = _events_with_gaps(3000, seed=2)
     f = tmp_path / "b.raw"
-    write_raw(f, encoding, t, x, y, p, 1280, 720)
+    write_raw(f, encoding, Events(t, x, y, p, 1280, 720))
     ref = read(f)[0].events
     monkeypatch.setattr(_prophesee_raw, "BLOCK_WORDS", 7)
     monkeypatch.setattr(_prophesee_raw, "CHUNK_EVENTS", 16)
@@ -284,7 +285,7 @@ def test_synthetic_files_decode_identically_in_faery(tmp_path):
     t, x, y, p = _events_with_gaps(5000, seed=3)
     for enc in ("evt2", "evt3"):
         f = tmp_path / f"{enc}.raw"
-        write_raw(f, enc, t, x, y, p, 1280, 720)
+        write_raw(f, enc, Events(t, x, y, p, 1280, 720))
         fa = faery_decode(f)
         assert np.array_equal(fa["t"].astype(np.int64), t)
         assert np.array_equal(fa["x"], x) and np.array_equal(fa["y"], y)
@@ -293,7 +294,7 @@ def test_synthetic_files_decode_identically_in_faery(tmp_path):
 def test_raw_without_size_scans_for_it(tmp_path):
     t, x, y, p = synthetic_events(500, 300, 200, seed=4)
     f = tmp_path / "n.raw"
-    write_raw(f, "evt3", t, x, y, p, 300, 200, header=b"% evt 3.0\n% plugin_name unknown_plugin\n")
+    write_raw(f, "evt3", Events(t, x, y, p, 300, 200), header=b"% evt 3.0\n% plugin_name unknown_plugin\n")
     r = open_recording(f)
     assert (r.width, r.height) == (int(x.max()) + 1, int(y.max()) + 1)
     assert r.info.metadata["sensor_size_source"].startswith("scan")
@@ -332,7 +333,7 @@ def test_evt3_file_opened_as_evt2(tmp_path):
 
 def _write_evt2(tmp_path):
     f = tmp_path / "e2.raw"
-    write_raw(f, "evt2", np.array([1]), np.array([1]), np.array([1]), np.array([1]), 640, 480)
+    write_raw(f, "evt2", Events(np.array([1]), np.array([1]), np.array([1]), np.array([1]), 640, 480))
     return f
 
 

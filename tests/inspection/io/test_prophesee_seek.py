@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from evsort.inspection.events import Events
 from evsort.inspection.io import open_recording
 from evsort.inspection.io.raw_writer import write_raw
 from evsort.inspection.seek_index import SeekIndex
@@ -38,7 +39,7 @@ def test_resuming_at_every_seek_point_gives_the_full_decode_from_there(tmp_path,
     # 40 s crosses two EVT 3.0 loops of the 24-bit time base (16.8 s each)
     t, x, y, p = _events(3, 400_000, 40_000_000)
     path = tmp_path / f"rec_{encoding}.raw"
-    write_raw(path, encoding, t, x, y, p, 640, 480)
+    write_raw(path, encoding, Events(t, x, y, p, 640, 480))
     with open_recording(path) as reader:
         assert reader.format == encoding
         index = SeekIndex(spacing_us=1)  # keep every point the reader hands on
@@ -66,7 +67,7 @@ def test_a_seek_token_outside_the_data_is_refused(tmp_path, encoding):
 
     t, x, y, p = _events(1, 2000, 100_000)
     path = tmp_path / "r.raw"
-    write_raw(path, encoding, t, x, y, p, 640, 480)
+    write_raw(path, encoding, Events(t, x, y, p, 640, 480))
     with open_recording(path) as reader:
         with pytest.raises(FormatError, match="outside"):
             reader.resume_at(10**9)
