@@ -201,7 +201,7 @@ def _lock_cache_writes() -> bool:
             finally:
                 fcntl.flock(lock, fcntl.LOCK_UN)
 
-    caching.IndexDataCacheFile.save = locked_save
+    caching.IndexDataCacheFile.save = locked_save  # type: ignore[method-assign]  # (the patch is the point)
     return True
 
 

@@ -581,6 +581,11 @@ class ObjectDataset:
     handed to worker processes (e.g. a torch ``DataLoader`` with workers).
     """
 
+    metadata: dict
+    _handle: "_Handle"
+    _index_all: np.ndarray
+    _sources: list[str]
+
     def __init__(self, path, *, _rows: np.ndarray | None = None, _parent: "ObjectDataset | None" = None):
         self.path = Path(path)
         if _parent is not None:

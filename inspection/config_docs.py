@@ -64,7 +64,7 @@ def field_docs(config_cls: type[BaseModel]) -> list[dict]:
 
 def describe_entry(entry: StageEntry) -> dict:
     """Everything ``plugins list --json`` says about one registered stage."""
-    d = {
+    d: dict[str, object] = {
         "name": entry.name,
         "kind": None,
         "summary": "",

@@ -233,6 +233,8 @@ class Playback:
             if self.t_processed is None and not self._pull():
                 return self.t_display
             t_us = self._buffer[0].raw.t_end - 1 if self._buffer else self.t_processed
+            if t_us is None:  # (a pull that succeeded has processed a packet)
+                return self.t_display
         while not self.exhausted and (self.t_processed is None or self.t_processed < t_us + self.lookahead_us):
             if not self._pull():
                 break

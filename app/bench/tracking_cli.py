@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import typer
 
@@ -23,7 +23,7 @@ from .rows import BenchRow, emit
 
 #: Tracker parameters of each scene (the seed paper's: ROI 60 balls / 90 beans; 50 events,
 #: or 250 events confirmed in 5 packets; free fall is better served by constant acceleration).
-SCENE_TRACKERS = {
+SCENE_TRACKERS: dict[str, dict[str, Any]] = {
     "freefall": {"stc_dt_us": 2000, "tracker": {"roi_size": 60, "min_events": 50, "motion_model": "ca"}},
     "conveyor": {"stc_dt_us": 500, "tracker": {"roi_size": 90, "min_events": 250, "confirmations": 5}},
     "crowded": {

@@ -76,10 +76,10 @@ class CalibrationWizard(QDialog):
         self.min_count.setValue(5)
         form.addRow("min. events", self.min_count)
         lay.addLayout(form)
-        self.result = QLabel("not learned yet")
-        self.result.setObjectName("calibration_result")
-        self.result.setWordWrap(True)
-        lay.addWidget(self.result)
+        self.result_label = QLabel("not learned yet")
+        self.result_label.setObjectName("calibration_result")
+        self.result_label.setWordWrap(True)
+        lay.addWidget(self.result_label)
         row = QHBoxLayout()
         self.learn_button = QPushButton("Learn")
         self.learn_button.clicked.connect(lambda: self.learn())
@@ -117,10 +117,10 @@ class CalibrationWizard(QDialog):
         try:
             params = self._params()
         except ValueError:
-            self.result.setText(f"rate must be a number, got {self.rate_hz.text()!r}")
+            self.result_label.setText(f"rate must be a number, got {self.rate_hz.text()!r}")
             return
         self.learn_button.setEnabled(False)
-        self.result.setText("learning…")
+        self.result_label.setText("learning…")
         self._done.clear()
 
         def work():
@@ -144,14 +144,14 @@ class CalibrationWizard(QDialog):
         self.learn_button.setEnabled(True)
         if error:
             self.report = None
-            self.result.setText(error)
+            self.result_label.setText(error)
             self.save_button.setEnabled(False)
             self.use_button.setEnabled(False)
             return
         self.report = report
         m = report.mask
         top = ", ".join(f"({x}, {y}) {r:.0f} Hz" for x, y, _, r in report.top(3))
-        self.result.setText(f"{len(m)} hot pixels ({report.describe()}); busiest: {top}")
+        self.result_label.setText(f"{len(m)} hot pixels ({report.describe()}); busiest: {top}")
         self.save_button.setEnabled(True)
         self.use_button.setEnabled(True)
         self.preview.emit(m)
@@ -163,10 +163,10 @@ class CalibrationWizard(QDialog):
         try:
             self.report.mask.save(path)
         except (EvsortError, OSError) as e:
-            self.result.setText(f"cannot save: {e}")
+            self.result_label.setText(f"cannot save: {e}")
             return None
         self.saved_path = str(Path(path).resolve())
-        self.result.setText(self.result.text() + f"\nsaved to {self.saved_path}")
+        self.result_label.setText(self.result_label.text() + f"\nsaved to {self.saved_path}")
         return self.saved_path
 
     def _save_dialog(self) -> bool:

@@ -128,9 +128,9 @@ class PipelinePanel(QWidget):
         self.error.setWordWrap(True)
         ul.addWidget(self.error)
         split.addWidget(upper)
-        self.scroll = QScrollArea()
-        self.scroll.setWidgetResizable(True)
-        split.addWidget(self.scroll)
+        self.form_area = QScrollArea()
+        self.form_area.setWidgetResizable(True)
+        split.addWidget(self.form_area)
         self.refresh()
 
     # views -----------------------------------------------------------------------------
@@ -187,12 +187,12 @@ class PipelinePanel(QWidget):
     def _show_form(self, row: int) -> None:
         if row < 0 or row >= len(self.pipeline.steps):
             self.form = None
-            self.scroll.setWidget(QLabel("No stage selected"))
+            self.form_area.setWidget(QLabel("No stage selected"))
             return
         step = self.pipeline.steps[row]
         self.form = StageForm(step.stage, step.id)
         self.form.edit_requested.connect(lambda f, v, sid=step.id: self._set(sid, f, v))
-        self.scroll.setWidget(self.form)
+        self.form_area.setWidget(self.form)
 
     # edits -------------------------------------------------------------------------------
     def _set(self, stage_id: str, field: str, value) -> None:

@@ -247,10 +247,16 @@ class SimulatedRecording:
             if p.noise_hz > 0:
                 bt, bx, by, bp = background_activity(stream(p.seed, TAG_NOISE, seg), s0, s1 if s1 > s0 else s0 + 1,
                                                      W, H, p.noise_hz, p.noise_on_fraction)
-                t_parts.append(bt), x_parts.append(bx), y_parts.append(by), p_parts.append(bp)
+                t_parts.append(bt)
+                x_parts.append(bx)
+                y_parts.append(by)
+                p_parts.append(bp)
             if p.hot:
                 ht, hx, hy, hp = hot.events(s0, s1)
-                t_parts.append(ht), x_parts.append(hx), y_parts.append(hy), p_parts.append(hp)
+                t_parts.append(ht)
+                x_parts.append(hx)
+                y_parts.append(hy)
+                p_parts.append(hp)
             t = np.concatenate(t_parts)
             np.clip(t, 0, p.duration_us, out=t)
             order_idx = np.argsort(t, kind="stable")

@@ -281,7 +281,10 @@ class EjectSorter(SorterStage):
             return
         rows = np.vstack([p.rows, [[st.t_us, st.x_px, st.y_px]]])
         p.rows = rows[rows[:, 0] >= st.t_us - c.refine_window_us]
-        first = d.object.state
+        obj = d.object
+        if obj is None:  # (a decision is pending only for an object it was made for)
+            return
+        first = obj.state
         model = self._model(first)
         fit = fit_state(p.rows, 2 if model == "ca" else 1, int(u.object_id))
         ctx = self.context
@@ -297,7 +300,7 @@ class EjectSorter(SorterStage):
         if now is not None and new_fire < now:
             return  # the better time has already gone by: the valve keeps the time it was told
         rev = dataclasses.replace(
-            d, extra=dict(d.extra), revision=d.revision + 1, object=dataclasses.replace(d.object, state=fit)
+            d, extra=dict(d.extra), revision=d.revision + 1, object=dataclasses.replace(obj, state=fit)
         )
         rev.t_decision_us = now
         rev.extra["revised_at_us"] = now

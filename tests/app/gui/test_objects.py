@@ -83,7 +83,7 @@ def test_calibration_wizard_learns_previews_saves_and_uses(window, freefall_demo
     window.wait_frame(timeout_ms=200)
     assert wiz.report is not None
     assert {tuple(p) for p in wiz.report.mask.pixels} == hot
-    assert "2 hot pixels" in wiz.result.text()
+    assert "2 hot pixels" in wiz.result_label.text()
     assert len(window.view.hot.data) == 2  # previewed on the view
     mask = tmp_path / "mask.json"
     assert wiz.save(mask)
