@@ -179,30 +179,35 @@ class TorchClassifier(Classifier):
                     f"weights do not fit the network: missing {list(missing)[:3]}, unexpected {list(unexpected)[:3]}"
                 )
         self.net.eval()
-        self._inference_net = None
+        self._runner = None
 
-    def inference_net(self):
-        """The network for prediction: an evaluation copy with batch norms folded into the convolutions (built once).
+    def runner_network(self):
+        """The part of :attr:`net` that the inference runtime runs on :meth:`batch_input`'s arrays."""
+        return self.net
 
-        :attr:`net` stays as it is for training and saving.
-        """
-        if self._inference_net is None:
-            from .nets import folded_for_inference
+    def runner_input_shape(self) -> tuple[int, ...]:
+        """Shape of one of :meth:`batch_input`'s inputs, without the batch axis."""
+        shape = self.input_spec.get("shape")
+        return tuple(int(s) for s in shape) if shape else inputs.input_shape(self.input_spec)
 
-            self._inference_net = folded_for_inference(self.net)
-        return self._inference_net
+    def runner(self):
+        """The network as the inference runtime runs it (:func:`.runtime.make_runner`: onnxruntime where
+        installed, else torch, batch norms folded), built once; :attr:`net` stays as it is for training and saving."""
+        if self._runner is None:
+            from .runtime import make_runner
 
-    def batch_input(self, samples: Sequence[ObjectSample]):
-        import torch
+            self._runner = make_runner(self.runner_network(), self.runner_input_shape())
+        return self._runner
 
-        return torch.from_numpy(inputs.make_inputs(samples, self.input_spec))
+    def prepare(self) -> None:
+        """Build the inference runtime now (the stage calls this at set-up, so the first object does not wait)."""
+        self.runner()
+
+    def batch_input(self, samples: Sequence[ObjectSample]) -> np.ndarray:
+        return inputs.make_inputs(samples, self.input_spec)
 
     def scores(self, samples):
-        import torch
-
-        with torch.inference_mode():
-            out = self.inference_net()(self.batch_input(samples))
-        return torch.softmax(out.double(), 1).numpy()
+        return softmax(self.runner()(self.batch_input(samples)).astype(np.float64))
 
     def to_model_file(self) -> ModelFile:
         tensors = {k: v.detach().cpu().numpy() for k, v in self.net.state_dict().items()}
@@ -315,14 +320,12 @@ class RecencyClassifier(TorchClassifier):
     def frames_of(self, samples) -> np.ndarray:
         return _recency_frames(samples, self.input_spec)
 
-    def scores(self, samples):
-        import torch
+    def batch_input(self, samples) -> np.ndarray:
+        return self.frames_of(samples)
 
+    def scores(self, samples):
         k = int(self.input_spec["params"].get("frames", 4))
-        x = self.frames_of(samples)
-        with torch.inference_mode():
-            p = torch.softmax(self.inference_net()(torch.from_numpy(x)).double(), 1).numpy()
-        return p.reshape(len(samples), k, -1).mean(axis=1)
+        return super().scores(samples).reshape(len(samples), k, -1).mean(axis=1)
 
 
 def _recency_frames(samples, spec) -> np.ndarray:
@@ -426,10 +429,37 @@ def _flip_events(ev, roi: int, rng):
 
 
 class MatrixLstmClassifier(TorchClassifier):
+    """MatrixLSTM at inference: the shared LSTM in numba (:mod:`._lstm`), its ResNet-18 in the inference runtime."""
+
     network = "matrixlstm"
 
-    def batch_input(self, samples):
-        return _event_columns(samples, self.input_spec)
+    def __init__(self, mf: ModelFile, net=None):
+        super().__init__(mf, net)
+        self._lstm_weights = None
+
+    def runner_network(self):
+        return self.net.resnet
+
+    def runner_input_shape(self):
+        return (self.net.channels, self.net.roi, self.net.roi)
+
+    def prepare(self) -> None:
+        super().prepare()
+        self.lstm_weights()
+
+    def lstm_weights(self):
+        """The LSTM's weights for the numba forward (taken once, like the runner)."""
+        if self._lstm_weights is None:
+            from ._lstm import LstmWeights
+
+            self._lstm_weights = LstmWeights(self.net.lstm)
+        return self._lstm_weights
+
+    def batch_input(self, samples) -> np.ndarray:
+        from ._lstm import lstm_surfaces
+
+        net = self.net
+        return lstm_surfaces(_event_columns(samples, self.input_spec), net.roi, net.max_per_pixel, self.lstm_weights())
 
 
 class MatrixLstmMethod(Method):

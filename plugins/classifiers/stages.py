@@ -76,7 +76,9 @@ class ModelClassifierStage(ClassifierStage):
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
-        self._ensure_loaded()
+        prepare = getattr(self._ensure_loaded(), "prepare", None)
+        if prepare is not None:  # torch models: export to the inference runtime before the first object
+            prepare()
 
     def process(self, sample: ObjectSample) -> Decision:
         return self._ensure_loaded().decide(sample, unsure_below=self.config.unsure_below)
