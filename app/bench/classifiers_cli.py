@@ -9,7 +9,9 @@ and the time of the window + representation alone is measured beside the total.
 from __future__ import annotations
 
 import json
+import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Optional
 
@@ -46,71 +48,138 @@ def _samples(dataset: Path | None, scene: str, objects: int, seed: int) -> list:
     return list(crop_recording(rec, spec.roi_size, span="fully_visible"))[:objects]
 
 
-def _best_of(fn, samples, repeat: int) -> tuple[float, float]:
-    """Median over objects of the best of ``repeat`` runs per object, seconds: (wall, this process's CPU).
+def _best_of(fns: dict, samples, repeat: int) -> dict[str, tuple[float, float]]:
+    """Per function: median over objects of the best of ``repeat`` runs per object, seconds (wall, this process's CPU).
 
-    On a shared machine the wall time also counts the waits for a core; the CPU time does not.
+    The functions take turns on each object (a, b, a, b, ...), so a machine that gets busier or quieter during
+    the run moves them alike. On a shared machine the wall time also counts the waits for a core; the CPU time
+    does not.
     """
-    walls, cpus = [], []
+    walls: dict[str, list[float]] = {k: [] for k in fns}
+    cpus: dict[str, list[float]] = {k: [] for k in fns}
     for s in samples:
-        wall = cpu = float("inf")
+        wall = dict.fromkeys(fns, float("inf"))
+        cpu = dict.fromkeys(fns, float("inf"))
         for _ in range(repeat):
-            t0, c0 = time.perf_counter(), time.process_time()
-            fn(s)
-            wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
-        walls.append(wall)
-        cpus.append(cpu)
-    return float(np.median(walls)), float(np.median(cpus))
+            for k, fn in fns.items():
+                t0, c0 = time.perf_counter(), time.process_time()
+                fn(s)
+                wall[k] = min(wall[k], time.perf_counter() - t0)
+                cpu[k] = min(cpu[k], time.process_time() - c0)
+        for k in fns:
+            walls[k].append(wall[k])
+            cpus[k].append(cpu[k])
+    return {k: (float(np.median(walls[k])), float(np.median(cpus[k]))) for k in fns}
 
 
-def bench_classifiers(samples: list, methods: list[str], models: dict[str, Path], repeat: int = 3) -> list[dict]:
-    """One row per method: ms per object in total and for window + representation alone."""
+def _prep(clf):
+    """Window + representation alone, as the classifier computes them."""
+    from evsort.plugins.classifiers import inputs
+    from evsort.plugins.classifiers.methods import MatrixLstmClassifier, RecencyClassifier
+
+    spec = clf.input_spec
+    if isinstance(clf, MatrixLstmClassifier):
+        return lambda s: inputs.window_events(s, spec["window"])
+    if isinstance(clf, RecencyClassifier):
+        return lambda s: clf.frames_of([s])
+    return lambda s: inputs.make_inputs([s], spec)
+
+
+def _fed_by_stages(clf, samples) -> list | None:
+    """The samples after ``cbw`` and ``hats`` stages set as the model's spec (what a pipeline feeds the classifier),
+    or None when the model's input is not one those stages make."""
+    import copy
+
+    from evsort.inspection.registry import registry
+    from evsort.inspection.stages import StreamContext
+    from evsort.plugins.classifiers import inputs
+
+    spec = clf.input_spec
+    if spec.get("representation") != "hats" or spec["window"].get("kind") != "cbw":
+        return None
+    stages = [
+        registry.get("cbw")(inputs._cbw_params(spec["window"])),
+        registry.get("hats")(inputs._hats_stage_params(dict(spec.get("params", {})))),
+    ]
+    for st in stages:
+        st.setup(StreamContext(samples[0].roi_size, samples[0].roi_size))
+    out = []
+    for s in samples:
+        s = copy.copy(s)
+        s.features = dict(s.features)
+        for st in stages:
+            s = st.process(s) or s
+        out.append(s)
+    return out
+
+
+def bench_classifiers(
+    samples: list, methods: list[str], models: dict[str, Path], repeat: int = 3, runtimes: Sequence[str] = ("auto",)
+) -> list[dict]:
+    """One row per method and inference runtime: ms per object in total and for window + representation alone.
+
+    The runtimes of one method take turns on each object (:func:`_best_of`). HATS + SVM rows also give the
+    classifier step alone when ``cbw`` + ``hats`` stages fed the sample (the pipeline's reuse path).
+    """
     import torch
 
     from evsort.inspection.models import load_model
-    from evsort.plugins.classifiers import inputs
-    from evsort.plugins.classifiers.methods import MatrixLstmClassifier, RecencyClassifier, untrained_classifier
+    from evsort.plugins.classifiers.methods import TorchClassifier, untrained_classifier
+    from evsort.plugins.classifiers.runtime import RUNTIME_ENV, requested_runtime
 
     torch.set_num_threads(1)
     if not samples:
         raise ConfigError("no objects to time")
+    runtimes = [requested_runtime(r) for r in runtimes]
     roi = samples[0].roi_size
     rows = []
-    for m in methods:
-        clf = load_model(models[m]) if m in models else untrained_classifier(m, roi, ["a", "b", "c", "d"])
-        spec = clf.input_spec
-        if isinstance(clf, MatrixLstmClassifier):
-
-            def prep(s, spec=spec):
-                inputs.window_events(s, spec["window"])
-        elif isinstance(clf, RecencyClassifier):
-
-            def prep(s, clf=clf):
-                clf.frames_of([s])
+    previous = os.environ.get(RUNTIME_ENV)
+    try:
+        for m in methods:
+            classifiers = {}
+            for r in runtimes:
+                os.environ[RUNTIME_ENV] = r
+                clf = load_model(models[m]) if m in models else untrained_classifier(m, roi, ["a", "b", "c", "d"])
+                t0 = time.process_time()
+                if isinstance(clf, TorchClassifier):
+                    clf.prepare()  # the export to the runtime, timed apart: a stage does it at set-up
+                prepare_s = time.process_time() - t0
+                clf.predict_scores(samples[:1])  # warm-up: numba compilation, the runtime's first-call set-up
+                name = clf.runner().name if isinstance(clf, TorchClassifier) else "numpy"
+                classifiers.setdefault(name, (clf, prepare_s))  # auto and its choice are one runtime
+            fns = {k: (lambda s, c=c: c.predict_scores([s])) for k, (c, _) in classifiers.items()}
+            some = next(iter(classifiers.values()))[0]
+            fns["prep"] = _prep(some)
+            fed = _fed_by_stages(some, samples)
+            times = _best_of(fns, samples, repeat)
+            after = _best_of({"after": lambda s: some.predict_scores([s])}, fed, repeat)["after"] if fed else None
+            spec = some.input_spec
+            for name, (_, prepare_s) in classifiers.items():
+                total, rep = times[name], times["prep"]
+                row = {
+                    "method": m,
+                    "runtime": name,
+                    "representation": spec.get("representation"),
+                    "window": spec["window"]["kind"],
+                    "roi": roi,
+                    "objects": len(samples),
+                    "ms_per_object": 1e3 * total[0],
+                    "cpu_ms_per_object": 1e3 * total[1],
+                    "window_and_representation_ms": 1e3 * rep[0],
+                    "window_and_representation_cpu_ms": 1e3 * rep[1],
+                    "prepare_cpu_s": prepare_s,
+                    "target_ms": TARGETS_MS.get(m),
+                    "trained": m in models,
+                }
+                if after is not None:
+                    row["classifier_after_stages_ms"] = 1e3 * after[0]
+                    row["classifier_after_stages_cpu_ms"] = 1e3 * after[1]
+                rows.append(row)
+    finally:
+        if previous is None:
+            os.environ.pop(RUNTIME_ENV, None)
         else:
-
-            def prep(s, spec=spec):
-                inputs.make_inputs([s], spec)
-
-        clf.predict_scores(samples[:1])  # warm-up: numba compilation, torch's first-call set-up
-        total = _best_of(lambda s, c=clf: c.predict_scores([s]), samples, repeat)
-        rep = _best_of(prep, samples, repeat)
-        target = TARGETS_MS.get(m)
-        rows.append(
-            {
-                "method": m,
-                "representation": spec.get("representation"),
-                "window": spec["window"]["kind"],
-                "roi": roi,
-                "objects": len(samples),
-                "ms_per_object": 1e3 * total[0],
-                "cpu_ms_per_object": 1e3 * total[1],
-                "window_and_representation_ms": 1e3 * rep[0],
-                "window_and_representation_cpu_ms": 1e3 * rep[1],
-                "target_ms": target,
-                "trained": m in models,
-            }
-        )
+            os.environ[RUNTIME_ENV] = previous
     return rows
 
 
@@ -125,6 +194,9 @@ def register(app: typer.Typer) -> None:
         method: list[str] = typer.Option(list(TARGETS_MS), "--method", help="Methods to time (repeatable)."),
         model: list[Path] = typer.Option([], "--model", help="Trained model file to time instead (repeatable)."),
         repeat: int = typer.Option(3, "--repeat", min=1, help="Runs per object; the best counts."),
+        runtime: list[str] = typer.Option(
+            ["auto"], "--runtime", help="Inference runtime of the torch models: auto, onnxruntime, torch (repeatable)."
+        ),
         seed: int = typer.Option(1, "--seed", help="Simulation seed."),
         as_json: bool = typer.Option(False, "--json", help="Rows as a JSON list."),
     ):
@@ -135,15 +207,17 @@ def register(app: typer.Typer) -> None:
         unknown = sorted(set(method) - set(TARGETS_MS))
         if unknown:
             raise ConfigError(f"unknown method(s) {', '.join(unknown)}; use {', '.join(TARGETS_MS)}")
-        rows = bench_classifiers(_samples(dataset, scene, objects, seed), list(method), models, repeat)
+        rows = bench_classifiers(_samples(dataset, scene, objects, seed), list(method), models, repeat, runtime)
         if as_json:
             print(json.dumps(rows))
             return
         for r in rows:
             target = f" (target {r['target_ms']} ms)" if r["target_ms"] is not None else ""
+            after = r.get("classifier_after_stages_ms")
+            fed = f", after cbw + hats stages {after:.3f} ms" if after is not None else ""
             print(
-                f"{r['method']:14s} {r['representation']:10s} {r['window']:6s} ROI {r['roi']}: "
+                f"{r['method']:14s} {r['runtime']:11s} {r['representation']:10s} {r['window']:6s} ROI {r['roi']}: "
                 f"{r['ms_per_object']:8.2f} ms/object ({r['cpu_ms_per_object']:.2f} CPU){target}, "
                 f"window + representation {r['window_and_representation_ms']:.2f} ms "
-                f"({r['window_and_representation_cpu_ms']:.2f} CPU)"
+                f"({r['window_and_representation_cpu_ms']:.2f} CPU){fed}"
             )

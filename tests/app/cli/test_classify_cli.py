@@ -98,5 +98,18 @@ def test_bench_classifiers_json(tiny, capsys):
     )
     rows = json.loads(capsys.readouterr().out)
     assert [r["method"] for r in rows] == ["hats_svm", "snn_spa"]
+    assert [r["runtime"] for r in rows] == ["numpy", "numpy"]
+    # HATS + SVM also times the classifier step on samples that cbw + hats stages fed (the reuse path)
+    assert 0 < rows[0]["classifier_after_stages_ms"] and "classifier_after_stages_ms" not in rows[1]
+
+
+def test_bench_classifiers_times_both_runtimes_of_a_torch_model(tiny, capsys):
+    pytest.importorskip("onnxruntime")
+    argv = ["bench", "classifiers", "--dataset", str(tiny), "-n", "2", "--repeat", "1", "--method", "cnn_recency"]
+    assert main([*argv, "--runtime", "torch", "--runtime", "onnxruntime", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["method"], r["runtime"]) for r in rows] == [("cnn_recency", "torch"), ("cnn_recency", "onnxruntime")]
+    assert all(r["ms_per_object"] > 0 and r["prepare_cpu_s"] >= 0 for r in rows)
+    assert main([*argv, "--runtime", "tensorrt"]) == 2
     assert all(r["ms_per_object"] > 0 and r["window_and_representation_ms"] > 0 and r["objects"] == 2 for r in rows)
     assert all(r["cpu_ms_per_object"] > 0 and r["window_and_representation_cpu_ms"] >= 0 for r in rows)

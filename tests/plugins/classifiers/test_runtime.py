@@ -158,3 +158,17 @@ def test_numba_lstm_gives_torch_s_packed_lstm_states(monkeypatch):
     assert got.shape == (3, 3, ROI, ROI) and np.abs(got[1]).max() == 0
     assert np.count_nonzero(np.abs(got).sum(1)) == np.count_nonzero(np.abs(expected).sum(1)) > 0
     np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_the_simd_sigmoid_and_tanh_hold_1e_7_over_the_whole_float_range():
+    from evsort.plugins.classifiers._lstm import _sigmoid, _tanh
+
+    extremes = [-1e30, -100.0, -88.0, 0.0, 88.0, 100.0, 1e30]
+    x = np.concatenate([np.linspace(-30, 30, 20_001), extremes]).astype(np.float32)
+    out, tmp, bits = np.empty_like(x), np.empty_like(x), np.empty(x.shape, np.int32)
+    x64 = x.astype(np.float64)
+    _sigmoid(x, out, tmp, bits, x.shape[0])
+    np.testing.assert_allclose(out, 0.5 * (1 + np.tanh(x64 / 2)), atol=2e-7)
+    _tanh(x, out, tmp, bits, x.shape[0])
+    np.testing.assert_allclose(out, np.tanh(x64), atol=2e-7)
+    assert np.isfinite(out).all()
