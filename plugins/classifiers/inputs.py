@@ -96,12 +96,12 @@ def window_span(sample: ObjectSample, window: dict) -> tuple[int, int] | None:
         raise ConfigError(f"unknown window kind {kind!r}; use one of {', '.join(WINDOW_KINDS)}")
     if len(sample.events) == 0:
         return None
+    chosen = window_from_stage(sample, window)  # first: a pipeline's window stage has usually chosen already
+    if chosen is not None:
+        return chosen
     a, b = sample_span(sample)
     if b <= a:
         return None
-    chosen = window_from_stage(sample, window)
-    if chosen is not None:
-        return chosen
     if kind == "full":
         return full_window(sample)
     length = int(window.get("length_us", 2500))
@@ -303,7 +303,7 @@ def make_inputs(samples: Sequence[ObjectSample], spec: dict) -> np.ndarray:
     arrs = [sample_input(s, spec) for s in samples]
     if not arrs:
         return np.empty((0, *input_shape(spec)), np.float32)
-    return np.stack(arrs)
+    return arrs[0][None] if len(arrs) == 1 else np.stack(arrs)  # one object at a time is a sorter's usual call
 
 
 def input_shape(spec: dict) -> tuple[int, ...]:
