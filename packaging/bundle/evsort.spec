@@ -40,7 +40,7 @@ datas += collect_data_files("pyqtgraph", includes=["**/*.png", "**/*.svg"])
 # HATS + linear SVM, numpy only), the rerun viewer (~530 MB), dask (cluster runs use a pip install),
 # the benchmark peers and the test tools.
 excludes = [
-    "torch", "torchvision", "rerun", "rerun_bindings", "rerun_cli", "dask", "distributed",
+    "torch", "torchvision", "onnx", "onnxruntime", "rerun", "rerun_bindings", "rerun_cli", "dask", "distributed",
     "dv_processing", "faery", "tonic", "expelliarmus", "matplotlib", "IPython", "jupyter_client",
     "pytest", "hypothesis", "_pytest", "pytestqt", "mypy", "ruff", "tkinter", "rosbags", "hdf5plugin",
 ]
