@@ -1,10 +1,12 @@
-"""MatrixLSTM's shared per-pixel LSTM for inference: one numba pass over every active pixel's events.
+"""MatrixLSTM's shared per-pixel LSTM for inference, in numba: every active pixel's events in one call.
 
 torch runs a packed LSTM one time step at a time over the whole batch of pixels; with 2 inputs
 and 3 hidden units each step is a few hundred floating-point operations per pixel, so on one core
-its per-step overhead is most of the cost (7-21 ms for a ~50k-event ball sample against ~0.3 ms
-here, docs/benchmarks.md). Training keeps torch's LSTM (it needs the gradients); this forward
-gives the same last states (tests: 1e-5).
+its 15 exp / tanh per pixel and step are most of the cost (torch 7-21 ms for a ~45k-event ball sample, a
+pixel-at-a-time numba loop about as slow). Here every pixel advances together, each gate a row over the
+pixels, with float32 exp / sigmoid / tanh written so LLVM vectorises them (2.6-5.5 ms, loaded;
+docs/classifiers.md § Speed). Training keeps torch's LSTM (it needs the gradients); this forward gives the
+same last states (tests: 1e-5).
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ def _tanh(x, out, tmp, bits, n):
         out[r] = t if x[r] >= 0 else -t
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=True)
 def _last_states_kernel(features, offsets, max_len, w_ih, w_hh, bias, out):
     """``out[k]`` = the last hidden state of the LSTM run over sequence ``k``'s last ``max_len`` events.
 
@@ -102,14 +104,18 @@ def _last_states_kernel(features, offsets, max_len, w_ih, w_hh, bias, out):
         for i in range(n_in):
             for r in range(active):
                 x[i, r] = features[first[r] + t, i]
-        for j in range(4 * n_hidden):
+        for j in range(4 * n_hidden):  # the sequences innermost, so each update is one SIMD loop over a row
+            row = gates[j]
             for r in range(active):
-                acc = bias[j]
-                for i in range(n_in):
-                    acc += w_ih[j, i] * x[i, r]
-                for i in range(n_hidden):
-                    acc += w_hh[j, i] * h[i, r]
-                gates[j, r] = acc
+                row[r] = bias[j]
+            for i in range(n_in):
+                w = w_ih[j, i]
+                for r in range(active):
+                    row[r] += w * x[i, r]
+            for i in range(n_hidden):
+                w = w_hh[j, i]
+                for r in range(active):
+                    row[r] += w * h[i, r]
         for j in range(n_hidden):
             _sigmoid(gates[j], act[0], tmp, bits, active)
             _sigmoid(gates[n_hidden + j], act[1], tmp, bits, active)
