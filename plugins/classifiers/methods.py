@@ -14,6 +14,7 @@ method             model                                  input (default)       
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 
@@ -159,6 +160,17 @@ class HatsSvm(Method):
 # torch networks
 
 
+def _file_identity(path) -> tuple | None:
+    """(resolved path, modification time, size) of a model file, None when there is none to stat."""
+    if path is None:
+        return None
+    try:
+        st = os.stat(path)
+        return (os.path.realpath(path), st.st_mtime_ns, st.st_size)
+    except OSError:
+        return None
+
+
 class TorchClassifier(Classifier):
     """A torch network over the spec's representation; scores are the softmax of its outputs."""
 
@@ -180,6 +192,7 @@ class TorchClassifier(Classifier):
                 )
         self.net.eval()
         self._runner = None
+        self._file_identity = _file_identity(mf.path) if net is None else None
 
     def runner_network(self):
         """The part of :attr:`net` that the inference runtime runs on :meth:`batch_input`'s arrays."""
@@ -192,11 +205,13 @@ class TorchClassifier(Classifier):
 
     def runner(self):
         """The network as the inference runtime runs it (:func:`.runtime.make_runner`: onnxruntime where
-        installed, else torch, batch norms folded), built once; :attr:`net` stays as it is for training and saving."""
+        installed, else torch, batch norms folded), built once, and shared by later loads of the same unchanged
+        model file (:func:`.runtime.cached_runner`); :attr:`net` stays as it is for training and saving."""
         if self._runner is None:
-            from .runtime import make_runner
+            from .runtime import cached_runner, make_runner
 
-            self._runner = make_runner(self.runner_network(), self.runner_input_shape())
+            key = None if self._file_identity is None else (*self._file_identity, type(self).__name__)
+            self._runner = cached_runner(key, lambda: make_runner(self.runner_network(), self.runner_input_shape()))
         return self._runner
 
     def prepare(self) -> None:

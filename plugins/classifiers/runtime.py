@@ -22,13 +22,14 @@ from __future__ import annotations
 import io
 import os
 import warnings
-from collections.abc import Callable, Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Sequence
 
 import numpy as np
 
 from evsort.inspection.errors import ConfigError
 
-__all__ = ["RUNTIMES", "RUNTIME_ENV", "OnnxRunner", "TorchRunner", "make_runner", "requested_runtime"]
+__all__ = ["RUNTIMES", "RUNTIME_ENV", "OnnxRunner", "TorchRunner", "cached_runner", "make_runner", "requested_runtime"]
 
 #: environment variable that picks the runtime
 RUNTIME_ENV = "EVSORT_INFERENCE_RUNTIME"
@@ -146,3 +147,29 @@ def make_runner(net, example_shape: Sequence[int], runtime: str | None = None) -
                 if choice == "onnxruntime":
                     raise ConfigError(f"inference runtime onnxruntime cannot run {type(net).__name__}: {exc}") from None
     return TorchRunner(net)
+
+
+#: runners of models loaded from files, newest last: a batch run builds one pipeline per recording in the same
+#: worker process, and each would otherwise export the same network again (0.1-0.9 CPU s each)
+_RUNNERS: OrderedDict = OrderedDict()
+_RUNNERS_KEPT = 4
+
+
+def cached_runner(key: Hashable | None, build: Callable[[], TorchRunner | OnnxRunner]) -> TorchRunner | OnnxRunner:
+    """``build()``, or the runner built before for the same ``key`` (None: never cached), runtime and threads.
+
+    ``key`` must change whenever the weights may have: the classifiers pass the model file's resolved path,
+    modification time and size, taken when they read it.
+    """
+    if key is None:
+        return build()
+    import torch
+
+    full = (key, requested_runtime(), torch.get_num_threads())
+    runner = _RUNNERS.pop(full, None)
+    if runner is None:
+        runner = build()
+    _RUNNERS[full] = runner
+    while len(_RUNNERS) > _RUNNERS_KEPT:
+        _RUNNERS.popitem(last=False)
+    return runner

@@ -172,3 +172,21 @@ def test_the_simd_sigmoid_and_tanh_hold_1e_7_over_the_whole_float_range():
     _tanh(x, out, tmp, bits, x.shape[0])
     np.testing.assert_allclose(out, np.tanh(x64), atol=2e-7)
     assert np.isfinite(out).all()
+
+
+def test_loads_of_one_model_file_share_one_runner_until_the_file_changes(tmp_path, monkeypatch):
+    monkeypatch.setenv(runtime.RUNTIME_ENV, "torch")
+    path = untrained_classifier("cnn_recency", ROI, ["a", "b"]).save(tmp_path / "c.safetensors")
+    first, second = load_model(path), load_model(path)
+    assert first.runner() is second.runner()  # a batch run's next pipeline does not export again
+    sample = make_object(np.random.default_rng(0), 0, "blob")
+    before = first.predict_scores([sample])
+    other = untrained_classifier("cnn_recency", ROI, ["a", "b"])
+    with torch.no_grad():
+        other.net.fc.bias.copy_(torch.tensor([5.0, -5.0]))  # other weights, same file name and size
+    other.save(path)
+    third = load_model(path)
+    assert third.runner() is not first.runner()
+    assert third.predict_scores([sample])[0, 0] > before[0, 0]
+    monkeypatch.setenv(runtime.RUNTIME_ENV, "auto")  # another runtime is another runner
+    assert load_model(path).runner() is not third.runner()
