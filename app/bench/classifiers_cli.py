@@ -118,8 +118,9 @@ def bench_classifiers(
 ) -> list[dict]:
     """One row per method and inference runtime: ms per object in total and for window + representation alone.
 
-    The runtimes of one method take turns on each object (:func:`_best_of`). HATS + SVM rows also give the
-    classifier step alone when ``cbw`` + ``hats`` stages fed the sample (the pipeline's reuse path).
+    The runtimes of one method take turns on each object (:func:`_best_of`). Models on HATS after CBW (HATS + SVM,
+    ResNet-18's default) also give the classifier step alone when ``cbw`` + ``hats`` stages fed the sample (the
+    pipeline's reuse path).
     """
     import torch
 
@@ -152,7 +153,7 @@ def bench_classifiers(
             fns["prep"] = _prep(some)
             fed = _fed_by_stages(some, samples)
             times = _best_of(fns, samples, repeat)
-            after = _best_of({"after": lambda s: some.predict_scores([s])}, fed, repeat)["after"] if fed else None
+            after = _best_of({k: fns[k] for k in classifiers}, fed, repeat) if fed else None
             spec = some.input_spec
             for name, (_, prepare_s) in classifiers.items():
                 total, rep = times[name], times["prep"]
@@ -172,8 +173,8 @@ def bench_classifiers(
                     "trained": m in models,
                 }
                 if after is not None:
-                    row["classifier_after_stages_ms"] = 1e3 * after[0]
-                    row["classifier_after_stages_cpu_ms"] = 1e3 * after[1]
+                    row["classifier_after_stages_ms"] = 1e3 * after[name][0]
+                    row["classifier_after_stages_cpu_ms"] = 1e3 * after[name][1]
                 rows.append(row)
     finally:
         if previous is None:
