@@ -15,9 +15,17 @@ And the logger waits for rerun's writer (a blocking flush) after every
 ``flush_bytes`` of logged data: the SDK queues without bound when logging
 outpaces its file or network sink, and on a busy machine that queue was the
 growth (30 000 batches of 5000 points at load 10: 105 -> 630 MB; 105 -> 124 MB
-with a flush every 100 batches). What is left is the SDK's own: ``evsort view``
-on 3 and 30 simulated objects (``evsort bench memory``) rises 6.7 and ~11 MiB
-(14.5 before the slots), all of it with event batches logged, none without.
+with a flush every 100 batches). And rerun-sdk's Rust core allocates through
+its own copy of mimalloc, which keeps freed pages resident for a purge delay
+(1 s in rerun-sdk 0.47's build; ``MIMALLOC_VERBOSE=1`` prints it) and purges
+only when that thread allocates again: the SDK's batcher and writer threads free
+each logged batch and then wait, so their freed pages piled up with the batches
+logged (``evsort view`` on 3 and 30 simulated objects rose
+~7 and 11-13 MiB; tracemalloc saw 0.1 MiB of Python memory left and a 4 MiB
+Python peak either way, ``MALLOC_ARENA_MAX=1``, arrow's system allocator and
+flushing more often changed nothing). :func:`import_rerun` loads the SDK with
+``MIMALLOC_PURGE_DELAY=0`` (pages go back at once): 3 → 30 objects rise ~7 and
+~8 MiB, the same as the pipeline alone without logging, at no measurable CPU cost.
 
 A recording stream is made with ``send_properties=False`` (no environment
 facts sent along) and never spawns or serves anything unless asked. Used by
@@ -40,6 +48,7 @@ from .render import OFF_COLOUR, ON_COLOUR, object_image_rgb
 
 __all__ = [
     "RerunLogger",
+    "import_rerun",
     "decimate",
     "rerun_binary",
     "can_spawn_viewer",
@@ -50,6 +59,35 @@ __all__ = [
 ]
 
 TIMELINE = "stream_time"
+
+
+def import_rerun():
+    """Import rerun-sdk with its allocator set to hand freed pages back at once; return the module.
+
+    The SDK's mimalloc reads ``MIMALLOC_PURGE_DELAY`` when its library loads, so
+    the variable is set for the import only (a value already in the environment
+    wins) and taken away afterwards: the viewer and other children keep their defaults.
+
+    Raises
+    ------
+    ConfigError
+        rerun-sdk is not installed.
+    """
+    loaded = sys.modules.get("rerun")
+    if loaded is not None:  # its allocator is set up already, whatever the environment says now
+        return loaded
+    had = "MIMALLOC_PURGE_DELAY" in os.environ
+    if not had:
+        os.environ["MIMALLOC_PURGE_DELAY"] = "0"
+    try:
+        import rerun
+    except ImportError as exc:  # the desktop bundle and installs without the [viz] extra
+        raise ConfigError(f"rerun logging needs rerun-sdk, which is not installed here ({exc}); "
+                          "install evsort's [viz] extra") from None
+    finally:
+        if not had:
+            del os.environ["MIMALLOC_PURGE_DELAY"]
+    return rerun
 
 
 def decimate(n: int, budget: int) -> np.ndarray | slice:
@@ -176,12 +214,7 @@ class RerunLogger:
     def __init__(self, name: str, width: int, height: int, *, save=None, spawn: bool = False,
                  max_points_per_s: int = 500_000, batch_us: int = 10_000, object_slots: int = 32,
                  flush_bytes: int = 8 << 20):
-        try:
-            import rerun as rr
-        except ImportError as exc:  # the desktop bundle and installs without the [viz] extra
-            raise ConfigError(f"rerun logging needs rerun-sdk, which is not installed here ({exc}); "
-                              "install evsort's [viz] extra") from None
-
+        rr = import_rerun()
         if not save and not spawn:
             raise ConfigError("rerun logging needs a place to go: save to an .rrd file or spawn a viewer")
         if os.environ.get("RERUN", "").strip().lower() in ("0", "off", "false", "no"):

@@ -105,3 +105,21 @@ def test_without_rerun_sdk_logging_is_one_clear_error(monkeypatch, tmp_path, rer
     monkeypatch.setitem(sys.modules, "rerun", None)
     with pytest.raises(ConfigError, match=r"needs rerun-sdk.*\[viz\]"):
         RerunLogger("x", 4, 4, save=tmp_path / "x.rrd")
+
+
+def test_rerun_is_imported_with_its_allocator_purging_at_once():
+    # rerun-sdk's mimalloc kept freed pages for 1 s, which made `evsort view` grow with the batches logged;
+    # mimalloc prints its options when MIMALLOC_VERBOSE is set, in a fresh interpreter that loads the SDK
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os; from evsort.inspection.rerun_log import import_rerun; import_rerun(); "
+            "print('left in environment:', 'MIMALLOC_PURGE_DELAY' in os.environ)")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MIMALLOC_")}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env={**env, "MIMALLOC_VERBOSE": "1"})
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "left in environment: False" in res.stdout
+    delays = [line for line in res.stderr.splitlines() if "'purge_delay'" in line]
+    assert delays and all(line.split(":")[-1].strip() == "0" for line in delays), delays

@@ -9,7 +9,8 @@ runs is about that); keeping every sample's events, as ``evsort track`` did befo
 rose 2.3 → 9.4 MiB here. ``dataset extract`` gets 8 MiB more: it writes two HDF5 files
 whose caches and buffers the 3-object recording does not fill (measured 2.0 → 4.7 MiB
 for 3 → 30 objects with HDF5's default caches; Python and numpy memory alone, as
-tracemalloc sees it, 3.7 → 4.5 MiB).
+tracemalloc sees it, 3.7 → 4.5 MiB). ``view --rerun`` logs to an ``.rrd`` file (see
+:mod:`evsort.inspection.rerun_log` for what kept its memory growing with the logged batches).
 """
 
 from __future__ import annotations
@@ -59,6 +60,14 @@ def test_gui_objects_memory_does_not_grow_with_objects(recordings):
 def test_sorting_commands_memory_does_not_grow_with_objects(recordings, command):
     # the whole pipeline with the bundled balls model (HATS + SVM) and the sorter; rows are one small dict each
     _check(command, recordings)
+
+
+@pytest.mark.slow
+def test_view_rerun_memory_does_not_grow_with_objects(recordings):
+    # events, rates, ROI boxes, tracks and thumbnails logged to an .rrd file; the SDK's own allocator kept the
+    # freed batches resident before `import_rerun` (3 → 30 objects rose ~7 → 11-13 MiB, now ~7 → ~8)
+    pytest.importorskip("rerun")
+    _check("view --rerun", recordings)
 
 
 def test_bench_memory_row(capsys, monkeypatch, tmp_path):
