@@ -52,6 +52,11 @@ _PREFETCH_BATCH_BYTES = 1 << 20
 _MAX_DECODE_THREADS = 4
 
 
+#: events per chunk at most. What the reader holds is a few chunks' columns (those the consumer still uses and the
+#: pooled sets, 13 bytes an event each), so it is this bound, reached only by a recording longer than a few chunks:
+#: at ``MAX_CHUNK_EVENTS`` (1 Mi) the 0.75 M-event conveyor demo stayed below it and the demo played 10× peaked
+#: 1.15× higher in ``evsort filter`` (179 → 204 MiB); at 256 Ki both reach it (177 → 180 MiB), for the same CPU time
+CHUNK_EVENTS = MAX_CHUNK_EVENTS // 4
 #: events per chunk after :meth:`Aedat4Reader.resume_at`
 RESUMED_CHUNK_EVENTS = 1 << 16
 
@@ -377,7 +382,7 @@ class Aedat4Reader(HeaderPaths, EventPaths, Reader):
     def _chunks(self) -> Iterator[RecordingChunk]:
         ev_decl = self._chosen.get("EVTS")
         ev_total = (self._table_totals or {}).get(ev_decl.id, {}).get("elements") if ev_decl is not None else 0
-        cap = getattr(self, "_chunk_cap", MAX_CHUNK_EVENTS)
+        cap = getattr(self, "_chunk_cap", CHUNK_EVENTS)
         pending = PendingChunk(self._width, self._height, self._chosen.get("FRME"), ev_total, cap)
         body = self._event_body(pending)  # the fast path or the checked one (.fastpath)
         try:

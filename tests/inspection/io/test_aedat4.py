@@ -388,7 +388,7 @@ def test_writer_close_twice_and_write_after_close(tmp_path):
 def test_chunks_are_bounded_and_split_big_packets(tmp_path, monkeypatch):
     chunk = _synthetic(n=50000)
     path = _write(tmp_path / "bounded.aedat4", chunk, packet_events=7000)
-    monkeypatch.setattr(reader_module, "MAX_CHUNK_EVENTS", 3000)
+    monkeypatch.setattr(reader_module, "CHUNK_EVENTS", 3000)
     with Aedat4Reader(path) as r:
         sizes = [len(c.events) for c in r.chunks()]
         assert max(sizes) <= 3000 and sum(sizes) == 50000
@@ -550,7 +550,7 @@ def test_fuzzed_bytes_give_only_format_errors(tmp_path, compression, data):
     try:
         with Aedat4Reader(p) as r:
             for c in r.chunks():
-                assert len(c.events) <= reader_module.MAX_CHUNK_EVENTS
+                assert len(c.events) <= reader_module.CHUNK_EVENTS
     except EvsortError as e:
         assert isinstance(e, FormatError) and (e.offset is not None or e.line is not None), str(e)
 

@@ -97,7 +97,7 @@ def test_boundaries_of_chunks_blocks_slabs_and_records(tmp_path, monkeypatch):
     chunk = _recording(n=40000)
     path = _write(tmp_path / "small_parts.aedat4", chunk, packet_events=700)
     want = _chunks(path, False, monkeypatch)
-    monkeypatch.setattr(reader_module, "MAX_CHUNK_EVENTS", 1000)  # chunks end inside packets
+    monkeypatch.setattr(reader_module, "CHUNK_EVENTS", 1000)  # chunks end inside packets
     monkeypatch.setattr(events_module, "_RUN_BLOCK_BYTES", 3000)  # packets straddle blocks; longer ones grow it
     monkeypatch.setattr(events_module, "_RUN_SLAB_BYTES", 5000)  # slabs hold one packet; bigger ones grow
     monkeypatch.setattr(events_module, "_RUN_SLAB_ENTRIES", 3)
@@ -232,7 +232,7 @@ def test_a_file_that_shrinks_while_read_is_an_error_not_a_crash(tmp_path, monkey
     path = _write(tmp_path / "shrinks.aedat4", chunk, packet_events=700)
     monkeypatch.setattr(events_module, "_RUN_BLOCK_BYTES", 20000)
     monkeypatch.setattr(events_module, "_RUN_SLAB_BYTES", 20000)  # a slab fills before the file is read
-    monkeypatch.setattr(reader_module, "MAX_CHUNK_EVENTS", 2000)
+    monkeypatch.setattr(reader_module, "CHUNK_EVENTS", 2000)
     chunks = Aedat4Reader(path).chunks()
     first = next(chunks)
     assert len(first.events) > 0
