@@ -3,12 +3,15 @@
 Seeking makes the tracker run over the same stretch again and hand on the
 same objects once more, so :class:`ObjectStore` recognises a returning object
 (same end time within a few ms, same place) and keeps its number and label.
+It finds it through an index of end times, and the objects alive at a time
+through an index of life spans, so neither costs more on an hour of objects.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import zlib
 from collections import Counter
 from pathlib import Path
 
@@ -49,6 +52,8 @@ GUI_TRACK_POINTS = 64
 READ_BACK_TAIL_US = 100_000
 #: Thumbnails converted to pixmaps and kept for the table at most.
 PIXMAP_CACHE = 512
+#: Stream time per bucket of the store's index of life spans (:meth:`ObjectStore.at`): a few objects live in each.
+SPAN_BUCKET_US = 50_000
 
 
 def centre_at(sample: ObjectSample, t_us: float) -> tuple[float, float, float, float]:
@@ -60,15 +65,16 @@ def centre_at(sample: ObjectSample, t_us: float) -> tuple[float, float, float, f
     return tuple(float(np.interp(t_us, t, tr[:, k])) for k in (1, 2, 3, 4))  # type: ignore[return-value]
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(slots=True)
 class TrackedObject:
     """One object in the store: a number shown to the user, its record, the label given.
 
-    ``record`` (an :class:`ObjectRecord`: times, spans, a bounded track) and ``thumb``
-    (a small RGB picture of its ROI events, made when it arrives) stay as long as
-    the object is listed. ``held`` is the full sample with its events while the
-    store's event budget allows (see :class:`ObjectStore`); without it, the
-    events are read back from the recording when asked (:meth:`ObjectStore.read_back`).
+    ``record`` (an :class:`ObjectRecord`: times, spans, a bounded track) and the
+    thumbnail (a small RGB picture of its ROI events, made when it arrives; kept
+    zlib-compressed, ``thumb`` unpacks it) stay as long as the object is listed.
+    ``held`` is the full sample with its events while the store's event budget
+    allows (see :class:`ObjectStore`); without it, the events are read back from
+    the recording when asked (:meth:`ObjectStore.read_back`).
     """
 
     uid: int
@@ -76,12 +82,20 @@ class TrackedObject:
     label: str | None = None
     size_px: tuple[int, int] = (0, 0)
     n_events: int = 0
-    thumb: np.ndarray | None = None
+    #: the thumbnail's pixels, zlib-compressed (a dark picture with a blob: ~6.9 kB raw, ~0.6 kB packed)
+    thumb_z: bytes | None = None
     held: ObjectSample | None = None
     #: the classifier's (and sorter's) verdict, once made
     decision: object | None = None
     #: the CBW window stage's contrast curve (a small copy: it outlives the held sample)
     contrast: ContrastCurve | None = None
+
+    @property
+    def thumb(self) -> np.ndarray | None:
+        """The thumbnail, ``(THUMB_PX, THUMB_PX, 3)`` uint8 (unpacked on each call), or None."""
+        if self.thumb_z is None:
+            return None
+        return np.frombuffer(zlib.decompress(self.thumb_z), np.uint8).reshape(THUMB_PX, THUMB_PX, 3)
 
     @property
     def sample(self) -> ObjectSample | ObjectRecord:
@@ -118,6 +132,11 @@ def thumbnail_rgb(sample: ObjectSample, px: int = THUMB_PX) -> np.ndarray:
     return np.ascontiguousarray(rgb[idx][:, idx])
 
 
+def _packed_thumbnail(sample: ObjectSample) -> bytes:
+    # level 1: as small as level 6 on these pictures within a few %, at a third of the time
+    return zlib.compress(thumbnail_rgb(sample).tobytes(), 1)
+
+
 def _same_object(q, s) -> bool:
     """Whether ``s`` (a sample or record) is a second sighting of ``q``: same end time within a few ms, same place."""
     if abs(q.t_end_us - s.t_end_us) > SAME_END_US:
@@ -131,9 +150,13 @@ def _same_object(q, s) -> bool:
 class ObjectStore:
     """The objects of one recording, in order of appearance.
 
-    Every object keeps its :class:`ObjectRecord` and thumbnail (~10 kB); the full
-    samples with their events are held only within an event budget, most recent
-    first, so memory does not grow with the recording's length beyond that.
+    Every object keeps its :class:`ObjectRecord`, a compressed thumbnail and its
+    decision (~4 kB, ~7 kB with a CBW contrast curve); the full samples with their events
+    are held only within an event budget, the most recently seen first, so memory
+    does not grow with the recording's length beyond that. An object's row is
+    ``uid - 1`` (:meth:`row_of`); returning objects are found through an index of
+    end times (:meth:`find`), the objects alive at a time through one of life
+    spans (:meth:`at`): both look at a few candidates however many objects there are.
 
     Parameters
     ----------
@@ -148,10 +171,9 @@ class ObjectStore:
 
     def __init__(self, max_events: int = 2_000_000, track_points: int = GUI_TRACK_POINTS):
         self.objects: list[TrackedObject] = []
-        self._next = 1
         self.max_events = int(max_events)
         self.track_points = int(track_points)
-        self.held_events = 0
+        self.clear()
 
     def __len__(self) -> int:
         return len(self.objects)
@@ -160,54 +182,97 @@ class ObjectStore:
         self.objects.clear()
         self._next = 1
         self.held_events = 0
+        #: objects holding their events, least recently held first (what the budget lets go first)
+        self._held: dict[int, TrackedObject] = {}
+        #: ``t_end_us // SAME_END_US`` -> objects ending then (a second sighting ends in the same or a next bucket)
+        self._by_end: dict[int, list[TrackedObject]] = {}
+        #: ``t // SPAN_BUCKET_US`` -> objects alive at some time of that bucket
+        self._by_span: dict[int, list[TrackedObject]] = {}
+
+    def row_of(self, o: TrackedObject) -> int:
+        """The table row of a stored object (objects are numbered in order and never removed, but by :meth:`clear`)."""
+        return o.uid - 1
 
     def find(self, s: ObjectSample) -> TrackedObject | None:
-        """The stored object ``s`` is a second sighting of, if any."""
-        for o in self.objects:
+        """The stored object ``s`` is a second sighting of, if any (the first listed when several qualify)."""
+        k = int(s.t_end_us) // SAME_END_US
+        near = [o for b in (k - 1, k, k + 1) for o in self._by_end.get(b, ())]
+        for o in sorted(near, key=lambda o: o.uid):
             if _same_object(o.record, s):
                 return o
         return None
 
+    @staticmethod
+    def _span_buckets(rec: ObjectRecord) -> range:
+        return range(int(rec.t_start_us) // SPAN_BUCKET_US, int(rec.t_end_us) // SPAN_BUCKET_US + 1)
+
+    def _index(self, o: TrackedObject) -> None:
+        self._by_end.setdefault(int(o.record.t_end_us) // SAME_END_US, []).append(o)
+        for b in self._span_buckets(o.record):
+            self._by_span.setdefault(b, []).append(o)
+
+    def _unindex(self, o: TrackedObject) -> None:
+        for index, keys in ((self._by_end, (int(o.record.t_end_us) // SAME_END_US,)),
+                            (self._by_span, self._span_buckets(o.record))):
+            for b in keys:
+                bucket = index[b]
+                bucket.remove(o)
+                if not bucket:
+                    del index[b]
+
     def _hold(self, o: TrackedObject, sample: ObjectSample) -> None:
         self.held_events += sample.n_events - (len(o.held.events) if o.held is not None else 0)
         o.held = sample
+        self._held.pop(o.uid, None)  # seen again: now the most recently held
+        self._held[o.uid] = o
+
+    def _let_go(self, o: TrackedObject) -> None:
+        self.held_events -= len(o.held.events)
+        o.held = None
+        del self._held[o.uid]
 
     def add(self, sample: ObjectSample) -> tuple[TrackedObject, bool]:
         """Add a sample, or refresh the object it is a second sighting of; (object, whether it is new)."""
         o = self.find(sample)
         if o is not None:
             if sample.n_events >= o.n_events or o.held is None:  # a run from further back saw more of it
+                self._unindex(o)
                 o.record = ObjectRecord.from_sample(sample, self.track_points)
+                self._index(o)
                 o.n_events = sample.n_events
                 o.size_px = _extent(sample)
-                o.thumb = thumbnail_rgb(sample)
+                o.thumb_z = _packed_thumbnail(sample)
                 o.contrast = compact_curve(sample.features.get("cbw")) or o.contrast
                 self._hold(o, sample)
                 self._keep_budget(o)
             return o, False
         o = TrackedObject(self._next, ObjectRecord.from_sample(sample, self.track_points), sample.label,
-                          _extent(sample), sample.n_events, thumbnail_rgb(sample),
+                          _extent(sample), sample.n_events, _packed_thumbnail(sample),
                           contrast=compact_curve(sample.features.get("cbw")))
         self._next += 1
         self.objects.append(o)
+        self._index(o)
         self._hold(o, sample)
         self._keep_budget(o)
         return o, True
 
     def _keep_budget(self, keep: TrackedObject | None) -> None:
-        # unlabelled objects go first, then labelled ones (their events can be read back for the export)
+        # unlabelled objects go first, then labelled ones (their events can be read back for the export);
+        # within each, the least recently held
         for labelled in (False, True):
-            for o in self.objects:
+            if self.held_events <= self.max_events:
+                return
+            for o in list(self._held.values()):
                 if self.held_events <= self.max_events:
                     return
-                if o is keep or o.held is None or bool(o.label) != labelled:
-                    continue
-                self.held_events -= len(o.held.events)
-                o.held = None
+                if o is not keep and bool(o.label) == labelled:
+                    self._let_go(o)
 
     def at(self, t_us: int) -> list[TrackedObject]:
-        """Objects alive at ``t_us``."""
-        return [o for o in self.objects if o.record.t_start_us <= t_us <= o.record.t_end_us]
+        """Objects alive at ``t_us``, in order of appearance."""
+        alive = [o for o in self._by_span.get(int(t_us) // SPAN_BUCKET_US, ())
+                 if o.record.t_start_us <= t_us <= o.record.t_end_us]
+        return sorted(alive, key=lambda o: o.uid)
 
     def labelled(self) -> list[TrackedObject]:
         return [o for o in self.objects if o.label]
@@ -488,9 +553,9 @@ class ObjectTableModel(QAbstractTableModel):
         s = o.sample
         c = index.column()
         if role == Qt.DecorationRole and c == 0:
-            if o.thumb is None:
+            if o.thumb_z is None:
                 return None
-            key = id(o.thumb)
+            key = id(o.thumb_z)
             hit = self._thumbs.get(o.uid)
             if hit is None or hit[0] != key:
                 hit = (key, _pixmap(o.thumb))
@@ -648,7 +713,7 @@ class ObjectsPanel(QWidget):
                 new += 1
             else:
                 self.store.add(s)
-                self.model.row_changed(self.store.objects.index(seen))
+                self.model.row_changed(self.store.row_of(seen))
         if samples:
             self._update_summary()
             if new and (self.class_filter.currentText() != ANY or self.decision_filter.currentText() != ANY):
@@ -672,8 +737,7 @@ class ObjectsPanel(QWidget):
                 continue
             o.decision = d
             found += 1
-            row = self.store.objects.index(o)
-            self.model.row_changed(row)
+            self.model.row_changed(self.store.row_of(o))
             if d.label and self.class_filter.findText(d.label) < 0:
                 self.class_filter.addItem(d.label)
         if found:
