@@ -22,7 +22,7 @@ import typer
 
 from evsort.inspection.errors import ConfigError
 
-__all__ = ["command_memory", "make_recordings", "memory_rows", "COMMANDS"]
+__all__ = ["command_memory", "make_recordings", "memory_rows", "gui_bytes_per_object", "COMMANDS"]
 
 _CHILD = r"""
 import json, os, sys
@@ -200,6 +200,39 @@ def measure(name: str, small: Path, big: Path, config: str = "freefall", chunk_e
     return a, b
 
 
+def gui_bytes_per_object(recording: Path, config: str = "freefall") -> float:
+    """Bytes the GUI's objects store keeps per object of ``recording`` beside held events (tracemalloc).
+
+    The pipeline runs over the recording first; then every sample it handed on goes
+    into a store with an event budget of 0 (it holds the newest sample only), and what
+    the store allocated and kept is divided by the objects listed.
+    """
+    import tracemalloc
+
+    from evsort.app.gui.objects_panel import ObjectStore
+    from evsort.inspection.io import open_recording
+    from evsort.inspection.pipeline import Pipeline
+    from evsort.inspection.runner import Runner
+
+    samples = []
+    with open_recording(recording) as reader:
+        for res in Runner(Pipeline.load(config)).run(reader):
+            samples.extend(res.samples)
+    if not samples:
+        return float("nan")
+    ObjectStore(max_events=0).add(samples[0])  # thumbnail kernels compiled outside the measurement
+    store = ObjectStore(max_events=0)
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for sample in samples:
+            store.add(sample)
+        kept = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    return kept / len(store)
+
+
 def memory_rows(folder: Path, objects: int, names=None, config: str = "freefall") -> list:
     """One row per command: ``task = memory <command>``, peaks on 1× and 10× the objects."""
     from .rows import BenchRow
@@ -208,6 +241,10 @@ def memory_rows(folder: Path, objects: int, names=None, config: str = "freefall"
     rows = []
     for name in names or COMMANDS:
         a, b = measure(name, small, big, config)
+        extra = {}
+        if name == "gui objects":
+            extra = {f"bytes_per_object_{k}": round(gui_bytes_per_object(rec, config)) for k, rec in
+                     (("1x", small), ("10x", big))}
         rows.append(
             BenchRow(
                 f"memory {name}",
@@ -215,6 +252,7 @@ def memory_rows(folder: Path, objects: int, names=None, config: str = "freefall"
                 0,
                 0.0,
                 extra={
+                    **extra,
                     "objects": f"{objects}→{10 * objects}",
                     "growth_1x_MiB": round(a["rss_growth"] / 2**20, 1),
                     "growth_10x_MiB": round(b["rss_growth"] / 2**20, 1),

@@ -56,6 +56,16 @@ def test_gui_objects_memory_does_not_grow_with_objects(recordings):
 
 
 @pytest.mark.slow
+def test_gui_objects_keep_a_few_kb_each_on_ten_times_the_objects(recordings):
+    pytest.importorskip("PySide6")
+    from evsort.app.bench.memory_cli import gui_bytes_per_object
+
+    small, big = (gui_bytes_per_object(r) for r in recordings)
+    # record (track of 25 rows here), packed thumbnail (~0.9 kB) and the Python objects: 2.9 kB (8.7 kB before)
+    assert big <= 4_000 and big <= 1.1 * small, f"{small:.0f} -> {big:.0f} bytes per object"
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["classify", "run"])
 def test_sorting_commands_memory_does_not_grow_with_objects(recordings, command):
     # the whole pipeline with the bundled balls model (HATS + SVM) and the sorter; rows are one small dict each
