@@ -9,7 +9,8 @@ runs is about that); keeping every sample's events, as ``evsort track`` did befo
 rose 2.3 → 9.4 MiB here. ``dataset extract`` gets 8 MiB more: it writes two HDF5 files
 whose caches and buffers the 3-object recording does not fill (measured 2.0 → 4.7 MiB
 for 3 → 30 objects with HDF5's default caches; Python and numpy memory alone, as
-tracemalloc sees it, 3.7 → 4.5 MiB).
+tracemalloc sees it, 3.7 → 4.5 MiB). ``view --rerun`` logs to an ``.rrd`` file (see
+:mod:`evsort.inspection.rerun_log` for what kept its memory growing with the logged batches).
 """
 
 from __future__ import annotations
@@ -55,10 +56,28 @@ def test_gui_objects_memory_does_not_grow_with_objects(recordings):
 
 
 @pytest.mark.slow
+def test_gui_objects_keep_a_few_kb_each_on_ten_times_the_objects(recordings):
+    pytest.importorskip("PySide6")
+    from evsort.app.bench.memory_cli import gui_bytes_per_object
+
+    small, big = (gui_bytes_per_object(r) for r in recordings)
+    # record (track of 25 rows here), packed thumbnail (~0.9 kB) and the Python objects: 2.9 kB (8.7 kB before)
+    assert big <= 4_000 and big <= 1.1 * small, f"{small:.0f} -> {big:.0f} bytes per object"
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["classify", "run"])
 def test_sorting_commands_memory_does_not_grow_with_objects(recordings, command):
     # the whole pipeline with the bundled balls model (HATS + SVM) and the sorter; rows are one small dict each
     _check(command, recordings)
+
+
+@pytest.mark.slow
+def test_view_rerun_memory_does_not_grow_with_objects(recordings):
+    # events, rates, ROI boxes, tracks and thumbnails logged to an .rrd file; the SDK's own allocator kept the
+    # freed batches resident before `import_rerun` (3 → 30 objects rose ~7 → 11-13 MiB, now ~7 → ~8)
+    pytest.importorskip("rerun")
+    _check("view --rerun", recordings)
 
 
 def test_bench_memory_row(capsys, monkeypatch, tmp_path):
