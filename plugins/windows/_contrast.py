@@ -8,145 +8,325 @@ window ``k`` exactly when ``kb_i < k <= ka_i`` with ``ka = floor((t - a) / step)
 and ``kb = floor((t - T - a) / step)``. Let ``prev`` be its latest opposite-polarity
 neighbour at or before it and ``next`` the earliest one at or after it (in event
 order). ``i`` lies in a window without any opposite neighbour exactly for
-``k`` in the *gap* ``(max(kb_i, ka_prev), min(ka_i, kb_next)]`` (one interval:
-the latest past and the earliest future neighbour cover the most). So
+``k`` in the *gap* ``[g0, e)`` with ``g0 = max(kb_i, ka_prev) + 1`` and
+``e = max(min(ka_i, kb_next) + 1, g0)`` (one interval: the latest past and the
+earliest future neighbour cover the most). So
 
     contrast(k) = events in window k - events whose gap holds k,
 
-where the first term is two binary searches per position and the second a
-difference array with one interval per event. ``ka_prev`` and ``kb_next`` come
-from a forward and a backward pass over per-pixel maps of window indices
-(int32, sized to the ROI plus a ``rho`` border, one plane per polarity: 31 KB for
-a 60x60 ROI, so they stay in L1/L2). Within a pass the value written is monotone
-(``ka`` rises forward, ``kb`` falls backward), so "the latest write wins" equals
-"the max (min) over the neighbourhood": each event writes its value into the
-``2 rho + 1`` cells of its row and reads the ``2 rho + 1`` cells of its column in
-the other polarity's plane (``3 + 3`` accesses instead of ``9 + 1``). Indices are
-cast to unsigned before indexing so numba emits no negative-index wrap-around.
+the second term a difference array with ``-1`` at ``g0`` and ``+1`` at ``e`` per event.
+
+How it is laid out, and why (each measured in A/B runs, see docs/benchmarks.md):
+
+* **Segments.** ``ka`` and ``kb`` only change at the times ``a + k*step`` and
+  ``a + T + k*step``; a galloping search finds where (:func:`segments`, one row of
+  :data:`SEGMENT` per run of events with constant ``ka, kb``). The per-event loops
+  then hold both as constants, and the events in window ``k`` come from the same
+  table (no binary search per position).
+* **One packed cell code per event** (:func:`pack`, a vectorised pass): the first
+  cell of the event's row in its own polarity's plane and of its column in the
+  other plane, ``row | col << shift`` (uint32 while both fit 16 bits, else uint64).
+* **Two passes over per-pixel maps of window indices** (int32, sized to the ROI
+  plus a ``rho`` border, one plane per polarity: 31 KB for a 60x60 ROI). Within a
+  pass the value written is monotone (``ka`` rises forward, ``kb`` falls
+  backward), so "the latest write wins" equals "the max (min) over the
+  neighbourhood": each event writes its value into the ``2 rho + 1`` cells of
+  its row and reads the ``2 rho + 1`` cells of its column in the other plane. The
+  forward pass stores the neighbourhood's ``ka + 1`` per event; the backward pass
+  finishes ``g0`` and ``e`` and updates the difference array.
+* **No unpredictable branches.** The selects are written in 32-bit arithmetic and
+  zero-extended into indices; LLVM's x86 "cmov to branch" pass then leaves them as
+  ``cmov`` (it converted the 64-bit form in the per-segment loops into a branch
+  taken about half the time: 1.7x slower overall). Indices are unsigned, so numba
+  emits no negative-index wrap-around.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
+from ..tracking._layout import Layout
+
 #: Map value before any event of a pass: no neighbour before (forward) / after (backward).
-_NONE_BEFORE = -(2**30)
-_NONE_AFTER = 2**30
+_NONE_BEFORE = np.int32(-(2**30))
+_NONE_AFTER = np.int32(2**30)
+
+#: One row per run of events with constant window indices: the run's first event, ``ka`` and ``kb``. The table ends
+#: with a row whose ``start`` is the number of events.
+SEGMENT = Layout("CBW segment", ("start", "ka", "kb"))
+(SEG_START, SEG_KA, SEG_KB) = SEGMENT.offsets()
+SEGMENT.verify(globals(), "SEG_")
+SEG_COLUMNS = SEGMENT.size
+
+
+class Grid(NamedTuple):
+    """The window positions searched and the ROI they are counted over (µs, pixels).
+
+    Windows ``[start_us + k*step_us, start_us + k*step_us + window_us)`` for
+    ``k < positions``; neighbours lie within ``rho`` pixels in x and in y on a
+    ``width x height`` ROI.
+    """
+
+    width: int
+    height: int
+    rho: int
+    window_us: int
+    start_us: int
+    step_us: int
+    positions: int
+
+
+class _Maps(NamedTuple):
+    """Geometry of the two padded per-pixel planes and of the packed cell codes."""
+
+    pw: int  # padded row length
+    plane: int  # cells per plane
+    rho: int
+    shift: int  # code = row | col << shift
+    mask: int  # row = code & mask
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _u(i):
-    """``i`` as an unsigned index: numba then skips its negative-index wrap-around (all indices here are >= 0)."""
+    """``i`` (>= 0) as an unsigned index: numba then skips its negative-index wrap-around."""
     return np.uint64(i)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _cells(x, y, p, pw, plane, rho):
-    """First cell of the event's row in its own polarity's plane and of its column in the other plane."""
-    corner = np.int64(y) * pw + np.int64(x)  # top-left cell of the neighbourhood in the padded map
-    on = p > 0
-    return corner + rho * pw + (plane if on else 0), corner + rho + (0 if on else plane)
+def _z(i):
+    """A non-negative 32-bit value zero-extended into an index (keeps the selects before it branch-free)."""
+    return np.uint64(np.uint32(i))
 
 
 @numba.njit(cache=True, nogil=True)
-def _first_bins(t0, a, window, step):
-    """``(ka, kb, next_a, next_b)`` of an event at ``t0``: window indices and the times where each next rises."""
-    ka = (t0 - a) // step
-    kb = (t0 - window - a) // step
-    return ka, kb, a + (ka + 1) * step, a + window + (kb + 1) * step
+def pack(x, y, p, maps, code):
+    """``code[i] = row | col << shift``: first cell of the event's row in its own plane, of its column in the other.
 
-
-@numba.njit(cache=True, nogil=True)
-def _forward(t, x, y, p, pw, plane, rho, window, a, step, gap_start, seen):
-    """Gap start ``max(kb, ka_prev) + 1`` (clamped at 0) of every event into ``gap_start``; returns the last bins."""
-    ka, kb, next_a, next_b = _first_bins(t[0], a, window, step)
-    side = 2 * rho + 1
-    for i in range(t.shape[0]):
-        ti = t[i]
-        while ti >= next_a:
-            ka += 1
-            next_a += step
-        while ti >= next_b:
-            kb += 1
-            next_b += step
-        row, col = _cells(x[i], y[i], p[i], pw, plane, rho)
-        v = np.int32(ka)
-        if rho == 1:  # the paper's neighbourhood, unrolled
-            seen[_u(row)] = v
-            seen[_u(row + 1)] = v
-            seen[_u(row + 2)] = v
-            before = max(max(seen[_u(col)], seen[_u(col + pw)]), seen[_u(col + 2 * pw)])
-        else:
-            for d in range(side):
-                seen[_u(row + d)] = v
-            before = np.int32(_NONE_BEFORE)
-            for d in range(side):
-                before = max(before, seen[_u(col + d * pw)])
-        gap_start[i] = max(max(kb, np.int64(before)) + 1, 0)
-    return ka, kb, next_a, next_b
-
-
-@numba.njit(cache=True, nogil=True)
-def _backward(t, x, y, p, pw, plane, rho, window, a, step, gap_start, seen, bins, last, diff):
-    """Close each event's gap at ``min(ka, kb_next)`` (clamped to the last window) into the difference array.
-
-    The forward pass's neighbourhood code with min for max: one helper writing ``-kb`` and taking a max measured
-    ~25 % slower in A/B runs, so the two stay written out.
+    Plane 0 holds OFF events, plane 1 ON events; ``row`` starts ``rho`` rows below the
+    neighbourhood's corner, ``col`` ``rho`` columns right of it.
     """
-    ka, kb, next_a, next_b = bins
-    side = 2 * rho + 1
-    for i in range(t.shape[0] - 1, -1, -1):
-        ti = t[i]
-        while ti < next_a - step:
-            ka -= 1
-            next_a -= step
-        while ti < next_b - step:
-            kb -= 1
-            next_b -= step
-        row, col = _cells(x[i], y[i], p[i], pw, plane, rho)
-        v = np.int32(kb)
-        if rho == 1:
-            seen[_u(row)] = v
-            seen[_u(row + 1)] = v
-            seen[_u(row + 2)] = v
-            after = min(min(seen[_u(col)], seen[_u(col + pw)]), seen[_u(col + 2 * pw)])
-        else:
-            for d in range(side):
-                seen[_u(row + d)] = v
-            after = np.int32(_NONE_AFTER)
-            for d in range(side):
-                after = min(after, seen[_u(col + d * pw)])
-        g0 = np.int64(gap_start[i])
-        g1 = min(min(ka, np.int64(after)), last)
-        gap = np.int64(g0 <= g1)  # branch-free: an empty gap adds 0 at two harmless cells
-        diff[_u(min(g0, last + 1))] -= gap
-        diff[_u(max(g1 + 1, 0))] += gap
+    pw, plane, rho, shift, _ = maps
+    row0 = rho * pw
+    for i in range(x.shape[0]):
+        corner = np.int64(y[i]) * pw + np.int64(x[i])
+        on = np.int64(p[i] > 0)
+        own = on * plane
+        code[i] = (corner + row0 + own) | ((corner + rho + plane - own) << shift)
 
 
 @numba.njit(cache=True, nogil=True)
-def contrast_curve_kernel(t, x, y, p, width, height, rho, window, a, step, n_pos, counts):
-    """Contrast of the windows ``[a + k*step, a + k*step + window)``, ``k < n_pos``, into ``counts`` (int64).
-
-    ``t`` sorted with ``t[0] >= a``; events after all windows may be present (they count nowhere).
-    """
+def _lower_bound(t, lo, value):
+    """First index ``>= lo`` with ``t[index] >= value`` (``t`` sorted): galloping right from ``lo``, then halving."""
     n = t.shape[0]
-    last = n_pos - 1
-    pw = width + 2 * rho
-    plane = pw * (height + 2 * rho)
-    diff = np.zeros(n_pos + 1, dtype=np.int64)
-    if n:
-        gap_start = np.empty(n, dtype=np.int32)
-        seen = np.full(2 * plane, _NONE_BEFORE, dtype=np.int32)
-        bins = _forward(t, x, y, p, pw, plane, rho, window, a, step, gap_start, seen)
-        seen[:] = _NONE_AFTER
-        _backward(t, x, y, p, pw, plane, rho, window, a, step, gap_start, seen, bins, last, diff)
-    starts = a + step * np.arange(n_pos)
-    inside = np.searchsorted(t, starts + window) - np.searchsorted(t, starts)
+    if lo >= n or t[lo] >= value:
+        return lo
+    step = 1
+    while lo + step < n and t[lo + step] < value:
+        lo += step
+        step *= 2
+    hi = min(lo + step, n)
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if t[mid] < value:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _bound_near(t, guess, lo, value):
+    """:func:`_lower_bound` from ``lo`` for a boundary expected near ``guess``: gallops left or right of the guess.
+
+    Consecutive bins hold about as many events, so the previous bin's count is a
+    good guess: a few probes instead of a search from ``lo``.
+    """
+    g = min(guess, t.shape[0])
+    if g > lo and t[g - 1] >= value:
+        hi = g - 1  # t[hi] >= value: the answer is in [lo, hi]
+        step = 1
+        while hi - step > lo and t[hi - step] >= value:
+            hi -= step
+            step *= 2
+        below = max(hi - step, lo)
+        if t[below] >= value:
+            return below
+        while hi - below > 1:
+            mid = (below + hi) >> 1
+            if t[mid] < value:
+                below = mid
+            else:
+                hi = mid
+        return hi
+    return _lower_bound(t, max(g - 1, lo), value)
+
+
+@numba.njit(cache=True, nogil=True)
+def segments(t, grid):
+    """The :data:`SEGMENT` table of ``t`` (sorted, ``t[0] >= start_us``): runs of constant ``(ka, kb)``, in order.
+
+    Every bin ``k = 0 .. ka(t[-1])`` gets one row (two when ``step`` does not divide
+    ``T``: ``kb`` rises ``T mod step`` µs into the bin), empty runs included, so
+    the table also gives the first event of every window position.
+    """
+    a, window, step = grid.start_us, grid.window_us, grid.step_us
+    rest = window % step
+    whole = window // step
+    n = t.shape[0]
+    n_bins = (t[n - 1] - a) // step + 1
+    out = np.empty((2 * n_bins + 1, SEG_COLUMNS), dtype=np.int64)
+    m = 0
+    lo = 0
+    per_bin = 0
+    for k in range(n_bins):
+        s = a + k * step
+        first = _bound_near(t, lo + per_bin, lo, s)
+        per_bin = first - lo
+        lo = first
+        if rest:
+            out[m, SEG_START] = lo
+            out[m, SEG_KA] = k
+            out[m, SEG_KB] = k - whole - 1
+            m += 1
+            lo = _lower_bound(t, lo, s + rest)
+        out[m, SEG_START] = lo
+        out[m, SEG_KA] = k
+        out[m, SEG_KB] = k - whole
+        m += 1
+    out[m, SEG_START] = n
+    out[m, SEG_KA] = n_bins
+    out[m, SEG_KB] = n_bins - whole
+    return out[: m + 1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _forward(code, seg, maps, seen, before):
+    """Per event, ``1 +`` the latest ``ka`` of an opposite-polarity neighbour at or before it into ``before``."""
+    pw, _, rho, shift, mask = maps
+    upw = _u(pw)
+    side = 2 * rho + 1
+    for j in range(seg.shape[0] - 1):
+        lo, hi = seg[j, SEG_START], seg[j + 1, SEG_START]
+        v = np.int32(seg[j, SEG_KA] + 1)
+        if rho == 1:  # the paper's neighbourhood, unrolled
+            for i in range(lo, hi):
+                w = code[_u(i)]
+                row = _u(w & mask)
+                col = _u(w >> shift)
+                seen[row] = v
+                seen[row + _u(1)] = v
+                seen[row + _u(2)] = v
+                before[_u(i)] = max(max(seen[col], seen[col + upw]), seen[col + _u(2) * upw])
+        else:
+            for i in range(lo, hi):
+                w = code[_u(i)]
+                row = _u(w & mask)
+                col = _u(w >> shift)
+                for d in range(side):
+                    seen[row + _u(d)] = v
+                b = _NONE_BEFORE
+                for d in range(side):
+                    b = max(b, seen[col + _u(d) * upw])
+                before[_u(i)] = b
+
+
+@numba.njit(cache=True, nogil=True)
+def _backward(code, seg, maps, seen, before, last, diff):
+    """Finish each event's gap ``[g0, e)`` from the earliest ``kb`` of an opposite neighbour at or after it.
+
+    ``diff[g0] -= 1`` and ``diff[e] += 1`` (an empty gap has ``e == g0``);
+    ``e <= last + 1`` unless ``g0`` is past the last window.
+    """
+    pw, _, rho, shift, mask = maps
+    upw = _u(pw)
+    side = 2 * rho + 1
+    for j in range(seg.shape[0] - 2, -1, -1):
+        lo, hi = seg[j, SEG_START], seg[j + 1, SEG_START]
+        end = np.int32(min(seg[j, SEG_KA], last) + 1)  # the gap ends by the event's own last window
+        v = np.int32(seg[j, SEG_KB] + 1)
+        start = np.int32(max(seg[j, SEG_KB] + 1, 0))  # ... and starts after the window it left
+        if rho == 1:
+            for i in range(hi - 1, lo - 1, -1):
+                w = code[_u(i)]
+                row = _u(w & mask)
+                col = _u(w >> shift)
+                seen[row] = v
+                seen[row + _u(1)] = v
+                seen[row + _u(2)] = v
+                after = min(min(seen[col], seen[col + upw]), seen[col + _u(2) * upw])
+                g0 = max(before[_u(i)], start)
+                e = max(min(end, after), g0)
+                diff[_z(g0)] -= 1
+                diff[_z(e)] += 1
+        else:
+            for i in range(hi - 1, lo - 1, -1):
+                w = code[_u(i)]
+                row = _u(w & mask)
+                col = _u(w >> shift)
+                for d in range(side):
+                    seen[row + _u(d)] = v
+                after = _NONE_AFTER
+                for d in range(side):
+                    after = min(after, seen[col + _u(d) * upw])
+                g0 = max(before[_u(i)], start)
+                e = max(min(end, after), g0)
+                diff[_z(g0)] -= 1
+                diff[_z(e)] += 1
+
+
+@numba.njit(cache=True, nogil=True)
+def curve_from_segments(seg, diff, n, counts):
+    """``counts[k]`` = events in window ``k`` (from the segment table) + the running sum of ``diff``."""
+    n_pos = counts.shape[0]
+    first_in = np.full(n_pos, n, dtype=np.int64)  # first event with ka >= k
+    first_out = np.full(n_pos, n, dtype=np.int64)  # first event with kb >= k (it left window k)
+    for j in range(seg.shape[0] - 2, -1, -1):
+        ka, kb, lo = seg[j, SEG_KA], seg[j, SEG_KB], seg[j, SEG_START]
+        if ka < n_pos:
+            first_in[ka] = lo
+        if 0 <= kb < n_pos:
+            first_out[kb] = lo
     run = np.int64(0)
     for k in range(n_pos):
         run += diff[k]
-        counts[k] = inside[k] + run
+        counts[k] = first_out[k] - first_in[k] + run
+
+
+@numba.njit(cache=True, nogil=True)
+def contrast_curve_kernel(t, x, y, p, grid, counts):
+    """Contrast of every window of ``grid`` (a :class:`Grid`) into ``counts`` (int64, ``grid.positions``).
+
+    ``t`` sorted with ``t[0] >= grid.start_us``; events after all windows may be present (they count nowhere).
+    """
+    n = t.shape[0]
+    if n == 0:
+        counts[:] = 0
+        return
+    pw = grid.width + 2 * grid.rho
+    plane = pw * (grid.height + 2 * grid.rho)
+    if 2 * plane <= 0xFFFF:  # both cells of a code fit 16 bits
+        _curve(t, x, y, p, grid, _Maps(pw, plane, grid.rho, 16, 0xFFFF), np.empty(n, np.uint32), counts)
+    else:
+        _curve(t, x, y, p, grid, _Maps(pw, plane, grid.rho, 32, 0xFFFFFFFF), np.empty(n, np.uint64), counts)
+
+
+@numba.njit(cache=True, nogil=True)
+def _curve(t, x, y, p, grid, maps, code, counts):
+    """:func:`contrast_curve_kernel` with the map geometry chosen and ``code`` (one per event) allocated."""
+    n = t.shape[0]
+    last = grid.positions - 1
+    seg = segments(t, grid)
+    pack(x, y, p, maps, code)
+    before = np.empty(n, dtype=np.int32)
+    seen = np.full(2 * maps.plane, _NONE_BEFORE, dtype=np.int32)
+    _forward(code, seg, maps, seen, before)
+    seen[:] = _NONE_AFTER
+    diff = np.zeros(max(seg[-1, SEG_KA], grid.positions) + 2, dtype=np.int32)
+    _backward(code, seg, maps, seen, before, last, diff)
+    curve_from_segments(seg, diff, n, counts)
 
 
 @numba.njit(cache=True, nogil=True)
