@@ -18,6 +18,7 @@ The linear decay keeps per pixel the count and the sum of times instead.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -26,16 +27,31 @@ import numpy as np
 REBASE = 300.0
 
 
+class HatsSettings(NamedTuple):
+    """What :func:`hats_kernel` computes: the ROI (pixels), cells of ``cell x cell`` pixels, the surface radius
+    ``rho``, the decay ``tau_us`` (exponential, or linear when ``linear``) and the memory (µs; ``< 0``: no limit on
+    the age of the events looked back on)."""
+
+    width: int
+    height: int
+    cell: int
+    rho: int
+    tau_us: float
+    memory_us: int
+    linear: bool
+
+
 @numba.njit(cache=True, nogil=True)
-def hats_kernel(t, x, y, p, width, height, cell, rho, tau, memory, linear, hist, counts):
+def hats_kernel(t, x, y, p, settings, hist, counts):
     """Accumulate un-normalised HATS surfaces into ``hist`` (float64, ``(n_cells, 2, 2rho+1, 2rho+1)``).
 
-    ``counts`` (int64, ``(n_cells, 2)``) receives the events per cell and
-    polarity. ``memory < 0``: no limit on the age of the events looked back on.
+    ``settings`` is a :class:`HatsSettings`; ``counts`` (int64, ``(n_cells, 2)``)
+    receives the events per cell and polarity.
     """
     n = t.shape[0]
     if n == 0:
         return
+    width, height, cell, rho, tau, memory, linear = settings
     gw = (width + cell - 1) // cell
     s = 2 * rho + 1
     plane = width * height

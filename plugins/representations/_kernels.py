@@ -9,6 +9,7 @@ so a stream cut into packets gives the same result as the whole stream.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -121,15 +122,36 @@ def reconstruction_readout_kernel(level, t_last, t_ref, alpha, out):
             out[k] = level[k] * math.exp(-alpha * d) if d > 0 else level[k]
 
 
+class SequenceFrame(NamedTuple):
+    """How :func:`pixel_sequences_kernel` indexes and scales: the ROI width and pixel count (``width * height``),
+    the window start ``t0`` (µs: a pixel's first event counts its time from there) and ``1 / window length``."""
+
+    width: int
+    n_pixels: int
+    t0: int
+    inv_span: float
+
+
+class PackedSequences(NamedTuple):
+    """:func:`pixel_sequences_kernel`'s output arrays: ``offsets`` (``n_pixels + 1`` int64, CSR over all pixels),
+    ``order_pixels`` (int64, each packed event's flat pixel) and ``features`` (``(n, 2)``: polarity, normalised
+    time since the pixel's previous event)."""
+
+    offsets: np.ndarray
+    order_pixels: np.ndarray
+    features: np.ndarray
+
+
 @numba.njit(cache=True, nogil=True)
-def pixel_sequences_kernel(t, x, y, p, width, t0, inv_span, n_pixels, offsets, order_pixels, features):
+def pixel_sequences_kernel(t, x, y, p, frame, out):
     """Pack events by pixel (counting sort, time order kept within a pixel) with MatrixLSTM's two features.
 
-    ``offsets`` (``n_pixels + 1`` int64) receives the CSR offsets over all
-    pixels; ``features[k] = (polarity, (t - t_prev) * inv_span)`` for the k-th
-    packed event, ``t_prev`` the pixel's previous event or ``t0`` for its first.
-    ``order_pixels`` (int64, n) receives each packed event's flat pixel.
+    ``frame`` is a :class:`SequenceFrame`, ``out`` a :class:`PackedSequences`:
+    ``features[k] = (polarity, (t - t_prev) * inv_span)`` for the k-th packed
+    event, ``t_prev`` the pixel's previous event or ``t0`` for its first.
     """
+    width, n_pixels, t0, inv_span = frame
+    offsets, order_pixels, features = out
     n = t.shape[0]
     counts = np.zeros(n_pixels + 1, dtype=np.int64)
     for i in range(n):

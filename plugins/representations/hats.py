@@ -7,7 +7,7 @@ import numpy as np
 from evsort.inspection.errors import ConfigError
 
 from ._common import as_events, positive
-from ._hats import hats_kernel, hats_normalise_kernel
+from ._hats import HatsSettings, hats_kernel, hats_normalise_kernel
 
 __all__ = ["hats", "hats_grid", "hats_image"]
 
@@ -73,7 +73,8 @@ def hats(events, *, cell_size: int = 3, rho: int = 1, tau_us: float = 1000.0, me
     s = 2 * rho + 1
     acc = np.zeros((gw * gh, 2, s, s), np.float64)
     counts = np.zeros((gw * gh, 2), np.int64)
-    hats_kernel(ev.t, ev.x, ev.y, ev.p, ev.width, ev.height, cell_size, rho, float(tau_us), memory, linear, acc, counts)
+    settings = HatsSettings(int(ev.width), int(ev.height), cell_size, rho, float(tau_us), memory, linear)
+    hats_kernel(ev.t, ev.x, ev.y, ev.p, settings, acc, counts)
     out = np.empty(acc.shape, np.float32)
     hats_normalise_kernel(acc, counts, out)
     return out

@@ -9,7 +9,7 @@ import numpy as np
 from evsort.inspection.errors import ConfigError
 
 from ._common import as_events, span
-from ._kernels import pixel_sequences_kernel
+from ._kernels import PackedSequences, SequenceFrame, pixel_sequences_kernel
 
 __all__ = ["FEATURES", "PixelSequences", "matrixlstm_input"]
 
@@ -106,7 +106,8 @@ def matrixlstm_input(events, *, t_start: int | None = None, t_end: int | None = 
     order = np.empty(n, np.int64)
     feats = np.empty((n, 2), np.float32)
     inv = 1.0 / (t1 - t0) if t1 > t0 else 1.0
-    pixel_sequences_kernel(ev.t, ev.x, ev.y, ev.p, ev.width, t0, inv, n_pix, offsets, order, feats)
+    pixel_sequences_kernel(ev.t, ev.x, ev.y, ev.p, SequenceFrame(int(ev.width), n_pix, int(t0), float(inv)),
+                           PackedSequences(offsets, order, feats))
     counts = np.diff(offsets)
     active = np.flatnonzero(counts).astype(np.int64)
     packed_offsets = np.concatenate(([0], np.cumsum(counts[active]))).astype(np.int64)
