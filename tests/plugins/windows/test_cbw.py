@@ -9,7 +9,7 @@ from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
 from evsort.plugins.windows import cbw, contrast_curve, full_window, random_window, sample_span, select_window
-from evsort.plugins.windows._contrast import contrast_of_window_reference
+from evsort.plugins.windows._contrast import SEGMENT, Grid, contrast_of_window_reference, segments
 
 
 def _random(n, size=8, span=5000, seed=0):
@@ -148,3 +148,25 @@ def test_curve_equals_the_brute_force_count_on_random_streams(seed):
     starts, counts = contrast_curve(ev, (lo, lo + span), window_us=window, rho=rho, step_us=step)
     ref = [contrast_of_window_reference(ev.t, ev.x, ev.y, ev.p, rho, w, w + window) for w in starts]
     assert counts.tolist() == ref
+
+
+@pytest.mark.parametrize("rho", [1, 2])
+def test_a_wide_roi_gives_the_brute_force_count_too(rho):
+    """A 200x200 ROI: two padded planes pass 16-bit cell indices, so the kernel packs 64-bit cell codes."""
+    rng = np.random.default_rng(77 + rho)
+    ev = _clustered(rng, 500, 200, 6000)
+    starts, counts = contrast_curve(ev, (0, 6000), window_us=700, rho=rho, step_us=90)
+    ref = [contrast_of_window_reference(ev.t, ev.x, ev.y, ev.p, rho, w, w + 700) for w in starts]
+    assert counts.tolist() == ref and max(ref) > 0
+
+
+@pytest.mark.parametrize("window, rows", [
+    # step 50 divides T = 100: one row per bin, kb = ka - 2
+    (100, [(0, 0, -2), (2, 1, -1), (3, 2, 0), (4, 3, 1)]),
+    # T = 120 = 2 steps + 20 us: kb rises 20 us into each bin, so every bin has two rows
+    (120, [(0, 0, -3), (2, 0, -2), (2, 1, -2), (3, 1, -1), (3, 2, -1), (3, 2, 0), (4, 3, 1)]),
+])
+def test_segment_table_by_hand(window, rows):
+    t = np.array([0, 10, 60, 130], np.int64)
+    seg = segments(t, Grid(8, 8, 1, window, 0, 50, 1))
+    assert [tuple(SEGMENT.describe(r).values()) for r in seg] == rows
