@@ -25,7 +25,8 @@ How it is laid out, and why (each measured in A/B runs, see docs/benchmarks.md):
   table (no binary search per position).
 * **One packed cell code per event** (:func:`pack`, a vectorised pass): the first
   cell of the event's row in its own polarity's plane and of its column in the
-  other plane, ``row | col << shift`` (uint32 while both fit 16 bits, else uint64).
+  other plane, ``row | col << shift`` (uint32 while both fit 16 bits, else uint64:
+  :func:`cell_codes` picks the dtype, so only the one in use is compiled).
 * **Two passes over per-pixel maps of window indices** (int32, sized to the ROI
   plus a ``rho`` border, one plane per polarity: 31 KB for a 60x60 ROI). Within a
   pass the value written is monotone (``ka`` rises forward, ``kb`` falls
@@ -295,11 +296,20 @@ def curve_from_segments(seg, diff, n, counts):
         counts[k] = first_out[k] - first_in[k] + run
 
 
+def cell_codes(n: int, grid: Grid) -> np.ndarray:
+    """Room for the packed cell codes of ``n`` events on ``grid``: uint32 while both cells of a code fit 16 bits
+    (ROIs up to about 125 x 125), else uint64. Chosen here so that only the dtype in use gets compiled."""
+    pw = int(grid.width) + 2 * int(grid.rho)
+    plane = pw * (int(grid.height) + 2 * int(grid.rho))
+    return np.empty(n, np.uint32 if 2 * plane <= 0xFFFF else np.uint64)
+
+
 @numba.njit(cache=True, nogil=True)
-def contrast_curve_kernel(t, x, y, p, grid, counts):
+def contrast_curve_kernel(t, x, y, p, grid, code, counts):
     """Contrast of every window of ``grid`` (a :class:`Grid`) into ``counts`` (int64, ``grid.positions``).
 
     ``t`` sorted with ``t[0] >= grid.start_us``; events after all windows may be present (they count nowhere).
+    ``code`` is scratch from :func:`cell_codes`, one per event.
     """
     n = t.shape[0]
     if n == 0:
@@ -307,21 +317,13 @@ def contrast_curve_kernel(t, x, y, p, grid, counts):
         return
     pw = grid.width + 2 * grid.rho
     plane = pw * (grid.height + 2 * grid.rho)
-    if 2 * plane <= 0xFFFF:  # both cells of a code fit 16 bits
-        _curve(t, x, y, p, grid, _Maps(pw, plane, grid.rho, 16, 0xFFFF), np.empty(n, np.uint32), counts)
-    else:
-        _curve(t, x, y, p, grid, _Maps(pw, plane, grid.rho, 32, 0xFFFFFFFF), np.empty(n, np.uint64), counts)
-
-
-@numba.njit(cache=True, nogil=True)
-def _curve(t, x, y, p, grid, maps, code, counts):
-    """:func:`contrast_curve_kernel` with the map geometry chosen and ``code`` (one per event) allocated."""
-    n = t.shape[0]
+    shift = 4 * code.itemsize  # each cell index takes half a code
+    maps = _Maps(pw, plane, grid.rho, shift, (1 << shift) - 1)
     last = grid.positions - 1
     seg = segments(t, grid)
     pack(x, y, p, maps, code)
     before = np.empty(n, dtype=np.int32)
-    seen = np.full(2 * maps.plane, _NONE_BEFORE, dtype=np.int32)
+    seen = np.full(2 * plane, _NONE_BEFORE, dtype=np.int32)
     _forward(code, seg, maps, seen, before)
     seen[:] = _NONE_AFTER
     diff = np.zeros(max(seg[-1, SEG_KA], grid.positions) + 2, dtype=np.int32)
