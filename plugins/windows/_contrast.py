@@ -25,8 +25,8 @@ How it is laid out, and why (each measured in A/B runs, see docs/benchmarks.md):
   table (no binary search per position).
 * **One packed cell code per event** (:func:`pack`, a vectorised pass): the first
   cell of the event's row in its own polarity's plane and of its column in the
-  other plane, ``row | col << shift`` (uint32 while both fit 16 bits, else uint64:
-  :func:`cell_codes` picks the dtype, so only the one in use is compiled).
+  other plane, ``row | col << shift`` (uint32 while both fit 16 bits, else uint64),
+  in per-thread buffers reused between calls (:func:`scratch_for`).
 * **Two passes over per-pixel maps of window indices** (int32, sized to the ROI
   plus a ``rho`` border, one plane per polarity: 31 KB for a 60x60 ROI). Within a
   pass the value written is monotone (``ka`` rises forward, ``kb`` falls
@@ -44,6 +44,7 @@ How it is laid out, and why (each measured in A/B runs, see docs/benchmarks.md):
 
 from __future__ import annotations
 
+import threading
 from typing import NamedTuple
 
 import numba
@@ -296,20 +297,43 @@ def curve_from_segments(seg, diff, n, counts):
         counts[k] = first_out[k] - first_in[k] + run
 
 
-def cell_codes(n: int, grid: Grid) -> np.ndarray:
-    """Room for the packed cell codes of ``n`` events on ``grid``: uint32 while both cells of a code fit 16 bits
-    (ROIs up to about 125 x 125), else uint64. Chosen here so that only the dtype in use gets compiled."""
+class Scratch(NamedTuple):
+    """Per-event work arrays of :func:`contrast_curve_kernel`: the packed cell codes (uint32 while both cells of a
+    code fit 16 bits, ROIs up to about 125 x 125, else uint64) and the forward pass's result (int32)."""
+
+    code: np.ndarray
+    before: np.ndarray
+
+
+_per_thread = threading.local()
+
+
+def scratch_for(n: int, grid: Grid) -> Scratch:
+    """:class:`Scratch` for ``n`` events on ``grid``, reused by later calls in the same thread.
+
+    Fresh arrays cost more than the kernel's forward pass: the first touch of their
+    pages took 0.85 of 3.1 ms for a 229k-event sample (A/B, same run). The buffers
+    grow to the largest sample seen (8 bytes an event) and stay per thread, so
+    kernels in several threads never share one. The code dtype is chosen here so
+    that only the one in use gets compiled.
+    """
     pw = int(grid.width) + 2 * int(grid.rho)
     plane = pw * (int(grid.height) + 2 * int(grid.rho))
-    return np.empty(n, np.uint32 if 2 * plane <= 0xFFFF else np.uint64)
+    dtype = np.dtype(np.uint32 if 2 * plane <= 0xFFFF else np.uint64)
+    held: Scratch | None = getattr(_per_thread, "scratch", None)
+    if held is None or held.code.shape[0] < n or held.code.dtype != dtype:
+        size = max(int(n), 2 * held.code.shape[0] if held is not None else 0)
+        held = Scratch(np.empty(size, dtype), np.empty(size, np.int32))
+        _per_thread.scratch = held
+    return Scratch(held.code[:n], held.before[:n])
 
 
 @numba.njit(cache=True, nogil=True)
-def contrast_curve_kernel(t, x, y, p, grid, code, counts):
+def contrast_curve_kernel(t, x, y, p, grid, scratch, counts):
     """Contrast of every window of ``grid`` (a :class:`Grid`) into ``counts`` (int64, ``grid.positions``).
 
     ``t`` sorted with ``t[0] >= grid.start_us``; events after all windows may be present (they count nowhere).
-    ``code`` is scratch from :func:`cell_codes`, one per event.
+    ``scratch`` is a :class:`Scratch` of one entry per event (:func:`scratch_for`).
     """
     n = t.shape[0]
     if n == 0:
@@ -317,12 +341,12 @@ def contrast_curve_kernel(t, x, y, p, grid, code, counts):
         return
     pw = grid.width + 2 * grid.rho
     plane = pw * (grid.height + 2 * grid.rho)
+    code, before = scratch
     shift = 4 * code.itemsize  # each cell index takes half a code
     maps = _Maps(pw, plane, grid.rho, shift, (1 << shift) - 1)
     last = grid.positions - 1
     seg = segments(t, grid)
     pack(x, y, p, maps, code)
-    before = np.empty(n, dtype=np.int32)
     seen = np.full(2 * plane, _NONE_BEFORE, dtype=np.int32)
     _forward(code, seg, maps, seen, before)
     seen[:] = _NONE_AFTER

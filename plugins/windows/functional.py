@@ -16,7 +16,7 @@ from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
 
-from ._contrast import Grid, cell_codes, contrast_curve_kernel
+from ._contrast import Grid, contrast_curve_kernel, scratch_for
 
 __all__ = ["CBWResult", "cbw", "contrast_curve", "full_window", "random_window", "sample_span", "select_window"]
 
@@ -133,7 +133,7 @@ def contrast_curve(events: Events, span: tuple[int, int], *, window_us: int = 25
     sub = ev.time_slice(a, int(starts[-1]) + int(window_us))
     if len(sub):
         grid = Grid(int(sub.width), int(sub.height), int(rho), int(window_us), a, int(step_us), int(starts.shape[0]))
-        contrast_curve_kernel(sub.t, sub.x, sub.y, sub.p, grid, cell_codes(len(sub), grid), counts)
+        contrast_curve_kernel(sub.t, sub.x, sub.y, sub.p, grid, scratch_for(len(sub), grid), counts)
     return starts, counts
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from evsort.inspection.errors import ConfigError
 from evsort.inspection.events import Events
 from evsort.inspection.objects import ObjectSample
 from evsort.plugins.windows import cbw, contrast_curve, full_window, random_window, sample_span, select_window
-from evsort.plugins.windows._contrast import SEGMENT, Grid, contrast_of_window_reference, segments
+from evsort.plugins.windows._contrast import SEGMENT, Grid, contrast_of_window_reference, scratch_for, segments
 
 
 def _random(n, size=8, span=5000, seed=0):
@@ -170,3 +172,17 @@ def test_segment_table_by_hand(window, rows):
     t = np.array([0, 10, 60, 130], np.int64)
     seg = segments(t, Grid(8, 8, 1, window, 0, 50, 1))
     assert [tuple(SEGMENT.describe(r).values()) for r in seg] == rows
+
+
+def test_scratch_is_reused_per_thread_and_sized_to_the_roi():
+    small, wide = Grid(60, 60, 1, 2500, 0, 50, 10), Grid(200, 200, 1, 2500, 0, 50, 10)
+    a = scratch_for(1000, small)
+    b = scratch_for(10, small)
+    assert a.code.dtype == np.uint32 and a.before.dtype == np.int32 and len(b.code) == 10
+    assert np.shares_memory(a.code, b.code) and np.shares_memory(a.before, b.before)
+    assert scratch_for(10, wide).code.dtype == np.uint64  # 16-bit cell indices no longer fit
+    other = []
+    thread = threading.Thread(target=lambda: other.append(scratch_for(10, wide)))
+    thread.start()
+    thread.join()
+    assert not np.shares_memory(other[0].code, scratch_for(10, wide).code)
