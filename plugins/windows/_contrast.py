@@ -16,7 +16,7 @@ earliest future neighbour cover the most). So
 
 the second term a difference array with ``-1`` at ``g0`` and ``+1`` at ``e`` per event.
 
-How it is laid out, and why (each measured in A/B runs, see docs/benchmarks.md):
+How it is laid out, and why (each measured in A/B runs; figures in docs/representations.md):
 
 * **Segments.** ``ka`` and ``kb`` only change at the times ``a + k*step`` and
   ``a + T + k*step``; a galloping search finds where (:func:`segments`, one row of
