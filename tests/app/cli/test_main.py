@@ -7,7 +7,9 @@ import os
 import subprocess
 import sys
 
+import typer
 import typer.main
+from packaging.version import Version
 
 from evsort.app.cli import main as cli_main
 
@@ -64,6 +66,7 @@ from evsort.app.cli.main import main
 with contextlib.redirect_stdout(io.StringIO()) as out:
     rc = main({argv!r})
 print(json.dumps({{"rc": rc, "out": out.getvalue(), "numba": "numba" in sys.modules,
+                  "pydantic": "pydantic" in sys.modules,
                   "plugins": sorted(m for m in sys.modules if m.startswith("evsort.plugins"))}}))
 """
 
@@ -84,6 +87,8 @@ def test_plugins_list_reads_its_cache_on_the_second_run(tmp_path):
     assert first["numba"] and list((tmp_path / "stages").glob("*.json"))
     second = _child(_PROBE.format(argv=["plugins", "list", "--json"]), env)
     assert not second["numba"] and second["plugins"] == []
+    if Version(typer.__version__) < Version("0.29"):  # 0.29 builds every option's parser with pydantic
+        assert not second["pydantic"]
     assert json.loads(second["out"]) == json.loads(first["out"])
     assert {"stc", "meanshift", "hot_pixels"} <= {d["name"] for d in json.loads(second["out"])}
 
