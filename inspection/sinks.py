@@ -143,6 +143,17 @@ class JsonlSink(ResultSink):
         self._fh.close()
 
 
+#: The SQLite sink's tables: column -> SQL type, in the order rows are written.
+_SQLITE_TABLES = {
+    "runs": {
+        "run_id": "TEXT PRIMARY KEY", "job": "TEXT", "recording": "TEXT", "config_hash": "TEXT", "model": "TEXT",
+        "started": "REAL", "ended": "REAL", "evsort_version": "TEXT",
+    },
+    "objects": {"run_id": "TEXT", **{c: COLUMN_TYPES[c] for c in ALL_COLUMNS}},
+    "failed": {"run_id": "TEXT PRIMARY KEY", "recording": "TEXT", "error": "TEXT"},
+}
+
+
 class SqliteSink(ResultSink):
     """A ``runs`` table (one row per recording run) and an ``objects`` table (one row per object).
 
@@ -150,54 +161,56 @@ class SqliteSink(ResultSink):
     seconds), evsort_version. ``objects``: run_id then the result columns.
     ``failed``: run_id, recording, error. Each :meth:`write` is one transaction;
     writing the same run again replaces its rows (a resumed batch never
-    duplicates them).
+    duplicates them). A file from an older evsort gains the columns added since
+    (``ALTER TABLE ... ADD COLUMN``), so a ``--resume`` into it keeps its rows.
     """
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         self.name = f"sqlite:{self.path}"
         self._db = sqlite3.connect(self.path)
-        cols = ", ".join(f'"{c}" {COLUMN_TYPES[c]}' for c in ALL_COLUMNS)
         with self._db:
-            self._db.execute(
-                "CREATE TABLE IF NOT EXISTS runs (run_id TEXT PRIMARY KEY, job TEXT, recording TEXT, "
-                "config_hash TEXT, model TEXT, started REAL, ended REAL, evsort_version TEXT)"
-            )
-            self._db.execute(f"CREATE TABLE IF NOT EXISTS objects (run_id TEXT, {cols})")
-            self._db.execute("CREATE TABLE IF NOT EXISTS failed (run_id TEXT PRIMARY KEY, recording TEXT, error TEXT)")
+            for table, columns in _SQLITE_TABLES.items():
+                spec = ", ".join(f'"{c}" {t}' for c, t in columns.items())
+                self._db.execute(f"CREATE TABLE IF NOT EXISTS {table} ({spec})")
+                self._add_missing_columns(table, columns)
             self._db.execute("CREATE INDEX IF NOT EXISTS objects_run ON objects (run_id)")
         self._seen: set[str] = set()
 
+    def _add_missing_columns(self, table: str, columns: dict[str, str]) -> None:
+        """Bring a file written by an older evsort up to today's columns (rows it holds get NULL there).
+
+        Rows are inserted by column name, so the appended columns' position does not matter.
+        """
+        present = {row[1] for row in self._db.execute(f"PRAGMA table_info({table})")}
+        for name, sql_type in columns.items():
+            if name not in present:
+                self._db.execute(f'ALTER TABLE {table} ADD COLUMN "{name}" {sql_type}')
+
+    def _insert(self, table: str, verb: str = "INSERT") -> str:
+        names = ", ".join(f'"{c}"' for c in _SQLITE_TABLES[table])
+        return f"{verb} INTO {table} ({names}) VALUES ({', '.join('?' * len(_SQLITE_TABLES[table]))})"
+
     def _run_row(self, run):
         d = asdict(run)
-        return (
-            d["run_id"],
-            d["job"],
-            d["recording"],
-            d["config_hash"],
-            d["model"],
-            d["started"],
-            d["ended"],
-            d["evsort_version"],
-        )
+        return tuple(d[c] for c in _SQLITE_TABLES["runs"])
 
     def write(self, run, rows):
-        q = ", ".join("?" * (len(ALL_COLUMNS) + 1))
         with self._db:  # one transaction: the recording's rows land together or not at all
             if run.run_id not in self._seen:
                 self._db.execute("DELETE FROM objects WHERE run_id = ?", (run.run_id,))
                 self._db.execute("DELETE FROM failed WHERE run_id = ?", (run.run_id,))
                 self._seen.add(run.run_id)
-            self._db.execute("INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?)", self._run_row(run))
+            self._db.execute(self._insert("runs", "INSERT OR REPLACE"), self._run_row(run))
             self._db.executemany(
-                f"INSERT INTO objects VALUES ({q})", [(run.run_id, *(r.get(c) for c in ALL_COLUMNS)) for r in rows]
+                self._insert("objects"), [(run.run_id, *(r.get(c) for c in ALL_COLUMNS)) for r in rows]
             )
 
     def write_failed(self, run, error):
         with self._db:
             self._db.execute("DELETE FROM objects WHERE run_id = ?", (run.run_id,))
-            self._db.execute("INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?)", self._run_row(run))
-            self._db.execute("INSERT OR REPLACE INTO failed VALUES (?, ?, ?)", (run.run_id, run.recording, error))
+            self._db.execute(self._insert("runs", "INSERT OR REPLACE"), self._run_row(run))
+            self._db.execute(self._insert("failed", "INSERT OR REPLACE"), (run.run_id, run.recording, error))
 
     def close(self):
         self._db.close()

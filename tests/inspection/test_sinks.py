@@ -146,3 +146,55 @@ def test_open_sink_by_text(tmp_path):
         open_sink("udp://host:abc")
     with pytest.raises(ConfigError, match="cannot open"):
         open_sink(str(tmp_path / "missing" / "x.csv"))
+
+
+#: The objects columns of a file written before rows carried revisions (evsort of 2026-12-20, first half).
+_OLD_OBJECT_COLUMNS = [c for c in ALL_COLUMNS if c not in ("revision", "cross_t0_us", "eject_t0_us")]
+
+
+def _old_schema_file(path):
+    """A results file as the older SqliteSink wrote it, holding one run of two objects."""
+    con = sqlite3.connect(path)
+    with con:
+        con.execute(
+            "CREATE TABLE runs (run_id TEXT PRIMARY KEY, job TEXT, recording TEXT, "
+            "config_hash TEXT, model TEXT, started REAL, ended REAL, evsort_version TEXT)"
+        )
+        con.execute(f"CREATE TABLE objects (run_id TEXT, {', '.join(repr(c) for c in _OLD_OBJECT_COLUMNS)})")
+        con.execute("CREATE TABLE failed (run_id TEXT PRIMARY KEY, recording TEXT, error TEXT)")
+        con.execute("INSERT INTO runs VALUES ('old-1', '', 'old.aedat4', 'abc', '', 1.0, 2.0, '0.0.9')")
+        for r in _rows("old.aedat4", 2):
+            con.execute(
+                f"INSERT INTO objects VALUES ({', '.join('?' * (len(_OLD_OBJECT_COLUMNS) + 1))})",
+                ("old-1", *(r[c] for c in _OLD_OBJECT_COLUMNS)),
+            )
+    con.close()
+
+
+def test_sqlite_file_from_an_older_evsort_gains_the_new_columns_and_keeps_its_rows(tmp_path):
+    db = tmp_path / "old.sqlite"
+    _old_schema_file(db)
+    rows = _rows()
+    for k, r in enumerate(rows):
+        r.update(revision=k, cross_t0_us=9000.0 + k, eject_t0_us=6990 + k)
+    s = SqliteSink(db)
+    s.write(RUN, rows)
+    s.close()
+    con = sqlite3.connect(db)
+    cols = [d[1] for d in con.execute("PRAGMA table_info(objects)").fetchall()]
+    assert set(cols) == {"run_id", *ALL_COLUMNS} and len(cols) == len(ALL_COLUMNS) + 1
+    got = con.execute(
+        "SELECT run_id, object_id, label, nozzle, revision, cross_t0_us, eject_t0_us FROM objects "
+        "ORDER BY run_id, object_id"
+    ).fetchall()
+    assert got == [
+        ("old-1", 1, "borlotti", 3, None, None, None),
+        ("old-1", 2, "white", None, None, None, None),
+        ("run-1", 1, "borlotti", 3, 0, 9000.0, 6990),
+        ("run-1", 2, "white", None, 1, 9001.0, 6991),
+        ("run-1", 3, "borlotti", 3, 2, 9002.0, 6992),
+    ]
+    assert con.execute("SELECT run_id, evsort_version FROM runs WHERE run_id = 'old-1'").fetchone() == (
+        "old-1",
+        "0.0.9",
+    )
