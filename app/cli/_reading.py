@@ -8,12 +8,13 @@ import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
 from evsort.inspection.errors import ConfigError, FormatError
-from evsort.inspection.events import RecordingChunk
-from evsort.inspection.io import open_recording
-from evsort.inspection.io.base import Reader
+
+if TYPE_CHECKING:  # the readers import numba; `evsort info` on a clean AEDAT4 file never loads them
+    from evsort.inspection.events import RecordingChunk
+    from evsort.inspection.io.base import Reader
 
 
 def error_line(path, err: BaseException) -> str:
@@ -29,6 +30,8 @@ def error_line(path, err: BaseException) -> str:
 
 def open_reader(path, format: str | None, repair: bool) -> Reader:
     """Open ``path`` for streaming; OS errors become :class:`FormatError`."""
+    from evsort.inspection.io import open_recording
+
     try:
         return open_recording(path, format, repair=repair)
     except OSError as e:

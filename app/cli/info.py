@@ -3,6 +3,10 @@
 Each file is streamed once through :class:`~evsort.inspection.recording_stats.RecordingStats`
 (bounded memory, whatever its length). A bad file prints its error line and the
 others are still reported; the exit code is then 2.
+
+A clean AEDAT4 file up to :data:`PLAIN_MAX_BYTES` is described without numba
+(:mod:`evsort.inspection.aedat4_summary`: the same output, measured in
+``docs/benchmarks.md``); numba starts only when a file needs the compiled readers.
 """
 
 from __future__ import annotations
@@ -14,19 +18,26 @@ from pathlib import Path
 import typer
 
 from evsort.inspection.errors import EvsortError
-from evsort.inspection.recording_stats import (
-    DEFAULT_BINS_US,
-    RecordingStats,
-    StatsSummary,
-)
+from evsort.inspection.stats_summary import DEFAULT_BINS_US, StatsSummary
 
-from ._reading import (
-    guarded,
-    open_reader,
-    print_error,
-    progress_enabled,
-    reading_progress,
-)
+#: Files up to this size go the numba-free way (no progress bar there; a larger file's reading
+#: outlasts numba's start, and the compiled readers are faster per event).
+PLAIN_MAX_BYTES = 64 << 20
+
+
+def plain_description(path: Path, *, format: str | None = None, repair: bool = False) -> dict | None:
+    """:func:`inspect_file`'s answer for a clean AEDAT4 file, without numba; None for every other file."""
+    if repair or format not in (None, "aedat4"):
+        return None
+    try:
+        if path.stat().st_size > PLAIN_MAX_BYTES:
+            return None
+        from evsort.inspection.aedat4_summary import summarize
+
+        s = summarize(path)
+    except OSError:
+        return None  # the compiled way reports it
+    return None if s is None else describe(path, s, s.stats)
 
 
 def inspect_file(path: Path, *, format: str | None = None, repair: bool = False, show_progress: bool = False) -> dict:
@@ -37,6 +48,10 @@ def inspect_file(path: Path, *, format: str | None = None, repair: bool = False,
     EvsortError
         The file cannot be read (see :class:`~evsort.inspection.errors.FormatError`).
     """
+    from evsort.inspection.recording_stats import RecordingStats
+
+    from ._reading import guarded, open_reader, reading_progress
+
     with open_reader(path, format, repair) as reader:
         stats = RecordingStats(DEFAULT_BINS_US)
         with reading_progress(path, reader, f"reading {path.name}", show_progress) as bar:
@@ -155,12 +170,19 @@ def info(
     file."""
     from rich.console import Console
 
+    from ._reading import print_error, progress_enabled
+
     console = Console()
     failed = 0
     show = progress_enabled(quiet)
     for path in files:
         try:
-            d = inspect_file(path, format=format, repair=repair, show_progress=show)
+            d = plain_description(path, format=format, repair=repair)
+            if d is None:
+                from evsort.inspection.numba_start import quick_start
+
+                quick_start()  # before the readers' kernels load (this command owns its process)
+                d = inspect_file(path, format=format, repair=repair, show_progress=show)
         except (EvsortError, OSError) as e:
             print_error(path, e)
             failed += 1

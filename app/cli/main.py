@@ -113,9 +113,10 @@ COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
 
 #: Commands that run numba kernels: their process starts numba with
 #: :func:`evsort.inspection.numba_start.quick_start` before the command's modules load (cached kernels load
-#: in ~0.2 CPU s instead of ~0.85 s). Benchmarks are left out: they time kernels, not start-up.
+#: in ~0.2 CPU s instead of ~0.85 s). Benchmarks are left out: they time kernels, not start-up. ``info``
+#: starts numba itself, only for a file that needs the compiled readers (a clean AEDAT4 file does not).
 KERNEL_COMMANDS = frozenset({
-    "info", "convert", "track", "demo", "classify", "run", "filter", "simulate", "gui", "view", "dataset",
+    "convert", "track", "demo", "classify", "run", "filter", "simulate", "gui", "view", "dataset",
     "render", "calibrate", "train", "evaluate", "experiment",
 })
 

@@ -7,24 +7,17 @@ The IOHeader's ``compression`` enum: 0 NONE, 1 LZ4, 2 LZ4_HIGH, 3 ZSTD, 4 ZSTD_H
 
 from __future__ import annotations
 
-import threading
-
 import lz4.frame
 import zstandard
 
+from ...aedat4_plain import COMPRESSION_NAMES, CodecError, decompress_lz4_python, decompress_zstd
 from . import _lz4frame
 
-#: IOHeader enum value -> name (the name DV writes in the infoNode ``compression`` attribute).
-COMPRESSION_NAMES = {0: "NONE", 1: "LZ4", 2: "LZ4_HIGH", 3: "ZSTD", 4: "ZSTD_HIGH"}
 COMPRESSION_CODES = {v: k for k, v in COMPRESSION_NAMES.items()}
 
 # Levels for writing: LZ4 fast mode, LZ4HC's default level, zstd's default and a high level.
 _LZ4_LEVEL = {1: 0, 2: 9}
 _ZSTD_LEVEL = {3: 3, 4: 19}
-
-
-class CodecError(ValueError):
-    """Compressed data that does not decompress (corrupt or truncated frame)."""
 
 
 def compression_code(name: str) -> int:
@@ -35,10 +28,6 @@ def compression_code(name: str) -> int:
             f"unknown AEDAT4 compression {name!r}; choose one of {', '.join(n.lower() for n in COMPRESSION_CODES)}"
         )
     return COMPRESSION_CODES[key]
-
-
-#: one zstd context per thread, shared by the files it reads (zstandard's contexts are not thread-safe)
-_zstd_local = threading.local()
 
 
 class Decompressor:
@@ -56,17 +45,7 @@ class Decompressor:
             return data
         if self.code in (1, 2):
             return decompress_lz4_checked(data)
-        dctx = getattr(_zstd_local, "dctx", None)
-        if dctx is None:
-            dctx = _zstd_local.dctx = zstandard.ZstdDecompressor()
-        try:
-            obj = dctx.decompressobj()
-            out = obj.decompress(data)
-        except zstandard.ZstdError as e:
-            raise CodecError(f"Zstandard frame does not decompress: {e}") from None
-        if not obj.eof:
-            raise CodecError("Zstandard frame is truncated")
-        return out
+        return decompress_zstd(data)
 
 
 def decompress_lz4_checked(data) -> bytes | memoryview:
@@ -79,13 +58,7 @@ def decompress_lz4_checked(data) -> bytes | memoryview:
             return _lz4frame.decompress(data)
         except _lz4frame.LZ4FrameError as e:
             raise CodecError(f"LZ4 frame does not decompress: {e}") from None
-    try:
-        out, read = lz4.frame.decompress(data, return_bytes_read=True)
-    except (RuntimeError, ValueError) as e:  # lz4 reports frame errors as RuntimeError
-        raise CodecError(f"LZ4 frame does not decompress: {e}") from None
-    if read != len(data):
-        raise CodecError(f"{len(data) - read} bytes follow the LZ4 frame")
-    return out
+    return decompress_lz4_python(data)
 
 
 class Compressor:

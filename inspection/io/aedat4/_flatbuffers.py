@@ -14,151 +14,17 @@ forward, as the flatbuffers rules require.
 
 from __future__ import annotations
 
-import functools
 import struct
 
 import numba
 import numpy as np
 
-_U16 = struct.Struct("<H")
+from ...aedat4_plain import FlatbufferError, Table, root  # noqa: F401  (the numba-free reading, re-exported)
+
 _U32 = struct.Struct("<I")
-_I32 = struct.Struct("<i")
-_SCALARS: dict[str, struct.Struct] = {}  # scalar field formats, compiled once
-
-
-class FlatbufferError(ValueError):
-    """A flatbuffer whose offsets or sizes point outside the buffer.
-
-    Parameters
-    ----------
-    reason : str
-        What is wrong.
-    position : int
-        Byte position inside the buffer where the bad value was read.
-    """
-
-    def __init__(self, reason: str, position: int):
-        self.reason = reason
-        self.position = position
-        super().__init__(f"{reason} (byte {position} of the flatbuffer)")
 
 
 # reading ----------------------------------------------------------------------------
-@functools.lru_cache(maxsize=64)
-def _vtable_struct(fields: int) -> struct.Struct:
-    return struct.Struct(f"<{fields}H")
-
-
-def _need(buf, pos: int, size: int, what: str) -> None:
-    if pos < 0 or pos + size > len(buf):
-        raise FlatbufferError(f"{what} at {pos} (+{size} bytes) lies outside the {len(buf)}-byte buffer", max(pos, 0))
-
-
-class Table:
-    """One flatbuffer table: its position and the field offsets of its vtable.
-
-    Parameters
-    ----------
-    buf : bytes-like
-        The whole buffer.
-    pos : int
-        Position of the table (where its ``soffset`` to the vtable is stored).
-    """
-
-    __slots__ = ("buf", "pos", "size", "_fields")
-
-    def __init__(self, buf, pos: int):
-        _need(buf, pos, 4, "table")
-        vt = pos - _I32.unpack_from(buf, pos)[0]
-        _need(buf, vt, 4, "vtable")
-        vlen, tlen = struct.unpack_from("<HH", buf, vt)
-        if vlen < 4 or vlen % 2:
-            raise FlatbufferError(f"vtable length {vlen} is invalid", vt)
-        _need(buf, vt, vlen, "vtable")
-        _need(buf, pos, tlen, "table body")
-        self.buf = buf
-        self.pos = pos
-        self.size = tlen
-        self._fields = _vtable_struct((vlen - 4) // 2).unpack_from(buf, vt + 4)
-        for i, off in enumerate(self._fields):
-            if off and off < 4:
-                raise FlatbufferError(f"field {i} offset {off} overlaps the table's vtable offset", vt + 4 + 2 * i)
-
-    def has(self, index: int) -> bool:
-        """Whether field ``index`` is present (absent fields take the schema default)."""
-        return index < len(self._fields) and self._fields[index] != 0
-
-    def _field_pos(self, index: int, size: int) -> int | None:
-        # Like flatbuffers' own verifier, a field must lie inside the buffer; some
-        # writers record a table size that leaves out the last inline struct.
-        if not self.has(index):
-            return None
-        p = self.pos + self._fields[index]
-        _need(self.buf, p, size, f"field {index}")
-        return p
-
-    def scalar(self, index: int, fmt: str, default=0):
-        """Value of scalar field ``index`` (``fmt`` is a :mod:`struct` code), or ``default``."""
-        s = _SCALARS.get(fmt) or _SCALARS.setdefault(fmt, struct.Struct("<" + fmt))
-        p = self._field_pos(index, s.size)
-        return default if p is None else s.unpack_from(self.buf, p)[0]
-
-    def _target(self, index: int, what: str) -> int | None:
-        p = self._field_pos(index, 4)
-        if p is None:
-            return None
-        target = p + _U32.unpack_from(self.buf, p)[0]
-        _need(self.buf, target, 4, what)
-        return target
-
-    def vector(self, index: int, elem_size: int) -> tuple[int, int]:
-        """``(start of the elements, count)`` of vector field ``index``; ``(0, 0)`` when absent."""
-        v = self._target(index, "vector")
-        if v is None:
-            return 0, 0
-        n = _U32.unpack_from(self.buf, v)[0]
-        _need(self.buf, v + 4, n * elem_size, f"vector of {n} x {elem_size} bytes")
-        return v + 4, n
-
-    def string(self, index: int) -> bytes | None:
-        """Bytes of string field ``index`` (without the trailing NUL), or None when absent."""
-        start, n = self.vector(index, 1)
-        if not start:
-            return None
-        return bytes(self.buf[start : start + n])
-
-    def table(self, index: int) -> "Table | None":
-        """Sub-table of field ``index``, or None when absent."""
-        t = self._target(index, "sub-table")
-        return None if t is None else Table(self.buf, t)
-
-
-def root(buf, identifier: bytes | None = None, *, size_prefixed: bool = False) -> Table:
-    """The root table of ``buf``, checking the size prefix and the 4-byte file identifier.
-
-    Parameters
-    ----------
-    buf : bytes-like
-        The buffer.
-    identifier : bytes, optional
-        Expected file identifier (e.g. ``b"EVTS"``).
-    size_prefixed : bool
-        Whether ``buf`` starts with the ``uint32`` length of the rest.
-    """
-    base = 0
-    if size_prefixed:
-        _need(buf, 0, 4, "size prefix")
-        size = _U32.unpack_from(buf, 0)[0]
-        if size + 4 > len(buf):
-            raise FlatbufferError(f"size prefix says {size} bytes but only {len(buf) - 4} follow", 0)
-        base = 4
-    _need(buf, base, 8 if identifier else 4, "root offset")
-    if identifier is not None and bytes(buf[base + 4 : base + 8]) != identifier:
-        found = bytes(buf[base + 4 : base + 8])
-        raise FlatbufferError(f"file identifier is {found!r}, expected {identifier!r}", base + 4)
-    return Table(buf, base + _U32.unpack_from(buf, base)[0])
-
-
 @numba.njit(cache=True, nogil=True)
 def _u16(b, p):
     return np.int64(b[p]) | (np.int64(b[p + 1]) << 8)

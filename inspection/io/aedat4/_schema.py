@@ -29,11 +29,18 @@ from __future__ import annotations
 
 import struct
 import threading
-from dataclasses import dataclass
 
 import numba
 import numpy as np
 
+from ...aedat4_plain import (  # the numba-free decoders (re-exported)
+    DATA_TABLE_FIELDS,
+    IMU_FIELDS,
+    TRIGGER_FIELDS,
+    DecodedFrame,
+    decode_frame,
+    decode_header,
+)
 from ...numba_cache import drop_stale_cache
 from . import _flatbuffers, _lz4frame
 from ._flatbuffers import (
@@ -46,7 +53,6 @@ from ._flatbuffers import (
     finish_prefixed,
     pad_to,
     prefixed_head,
-    root,
     root_error,
     root_vector,
     vtable,
@@ -147,78 +153,6 @@ def encode_events(t: np.ndarray, x: np.ndarray, y: np.ndarray, p: np.ndarray) ->
 
 # frames ------------------------------------------------------------------------------
 
-#: OpenCV depth code -> numpy dtype (AEDAT4 frames use 8U and 16U only)
-_DEPTHS = {0: np.dtype(np.uint8), 2: np.dtype("<u2")}
-
-
-@dataclass
-class DecodedFrame:
-    """One FRME packet."""
-
-    timestamp: int
-    start_of_frame: int
-    end_of_frame: int
-    start_of_exposure: int
-    end_of_exposure: int
-    has_exposure: bool
-    format: int
-    position_x: int
-    position_y: int
-    image: np.ndarray  # (sizeY, sizeX) or (sizeY, sizeX, channels)
-    #: (positionX, positionY, sizeX, sizeY) when the frame is a region of interest
-    roi: tuple[int, int, int, int] | None = None
-
-    @property
-    def t(self) -> int:
-        """The frame's time as dv-processing reports it: exposure start when recorded."""
-        return self.start_of_exposure if self.has_exposure else self.timestamp
-
-    @property
-    def exposure_us(self) -> int:
-        return self.end_of_exposure - self.start_of_exposure if self.has_exposure else 0
-
-
-def frame_layout(code: int) -> tuple[np.dtype, int]:
-    """``(pixel dtype, channels)`` of an OpenCV type code; ValueError when not an 8/16-bit one."""
-    depth, channels = code & 7, (code >> 3) + 1
-    if depth not in _DEPTHS or code < 0:
-        raise ValueError(f"frame format {code} is not an 8- or 16-bit OpenCV image type")
-    return _DEPTHS[depth], channels
-
-
-def decode_frame(buf) -> DecodedFrame:
-    """Decode a FRME packet; the image is copied out of the packet buffer."""
-    t = root(buf, b"FRME", size_prefixed=True)
-    code = t.scalar(5, "b")
-    try:
-        dtype, channels = frame_layout(code)
-    except ValueError as e:
-        raise FlatbufferError(str(e), t.pos) from None
-    sx, sy = t.scalar(6, "h"), t.scalar(7, "h")
-    if sx < 0 or sy < 0:
-        raise FlatbufferError(f"frame size {sx}x{sy} is negative", t.pos)
-    start, n = t.vector(10, 1)
-    need = sx * sy * channels * dtype.itemsize
-    if n != need:
-        raise FlatbufferError(
-            f"frame of {sx}x{sy}x{channels} ({dtype}) needs {need} pixel bytes, packet has {n}", start
-        )
-    px = np.frombuffer(buf, dtype=dtype, count=sx * sy * channels, offset=start) if need else np.zeros(0, dtype)
-    shape = (sy, sx) if channels == 1 else (sy, sx, channels)
-    return DecodedFrame(
-        timestamp=t.scalar(0, "q"),
-        start_of_frame=t.scalar(1, "q"),
-        end_of_frame=t.scalar(2, "q"),
-        start_of_exposure=t.scalar(3, "q"),
-        end_of_exposure=t.scalar(4, "q"),
-        has_exposure=t.has(3) or t.has(4),
-        format=code,
-        position_x=t.scalar(8, "h"),
-        position_y=t.scalar(9, "h"),
-        image=px.reshape(shape).astype(dtype.newbyteorder("="), copy=True),
-    )
-
-
 def frame_code(image: np.ndarray) -> int:
     """OpenCV type code for an image array; ValueError for what AEDAT4 cannot store."""
     if image.dtype == np.uint8:
@@ -279,31 +213,9 @@ def encode_frame(image: np.ndarray, t: int, exposure_us: int, position=(0, 0)) -
 
 # vectors of tables (IMU, triggers, file data table) -------------------------------------
 # packed rows: t @0, temperature @8, accelerometer @12, gyroscope @24, magnetometer @36
-_IMU_LAYOUT = TableLayout(
-    {
-        "t": (0, "<i8"),
-        "temperature": (1, "<f4"),
-        "ax": (2, "<f4"),
-        "ay": (3, "<f4"),
-        "az": (4, "<f4"),
-        "gx": (5, "<f4"),
-        "gy": (6, "<f4"),
-        "gz": (7, "<f4"),
-        "mx": (8, "<f4"),
-        "my": (9, "<f4"),
-        "mz": (10, "<f4"),
-    }
-)
-_TRIGGER_LAYOUT = TableLayout({"t": (0, "<i8"), "kind": (1, "i1")})
-_DATA_TABLE_LAYOUT = TableLayout(
-    {
-        "byte_offset": (0, "<i8"),
-        "stream_id": (1, "<i4"),  # first member of the inline PacketInfo struct
-        "num_elements": (2, "<i8"),
-        "t_start": (3, "<i8"),
-        "t_end": (4, "<i8"),
-    }
-)
+_IMU_LAYOUT = TableLayout(IMU_FIELDS)
+_TRIGGER_LAYOUT = TableLayout(TRIGGER_FIELDS)
+_DATA_TABLE_LAYOUT = TableLayout(DATA_TABLE_FIELDS)
 
 
 def _element_vector(buf, identifier: bytes) -> tuple[int, int]:
@@ -585,15 +497,6 @@ def encode_header(
         buf += bytes(total_size - len(buf))
         struct.pack_into("<I", buf, 0, total_size - 4)
     return buf
-
-
-def decode_header(buf) -> tuple[int, int, bytes]:
-    """``(compression, dataTablePosition, infoNode bytes)`` of an IOHeader buffer (no prefix)."""
-    t = root(buf, b"IOHE")
-    info = t.string(2)
-    if info is None:
-        raise FlatbufferError("IOHeader has no infoNode (the stream description)", t.pos)
-    return t.scalar(0, "i"), t.scalar(1, "q", -1), info
 
 
 __all__ = [

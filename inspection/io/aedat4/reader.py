@@ -21,6 +21,7 @@ from typing import Iterator
 
 import numpy as np
 
+from ...aedat4_plain import chosen_streams, stream_metadata, totals_by_stream
 from ...errors import ConfigError
 from ...events import RecordingChunk
 from ..base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
@@ -132,11 +133,7 @@ class Aedat4Reader(HeaderPaths, EventPaths, Reader):
         self._has_table = has_table and table_pos < self._size
         self._streams = streams
         self._by_id = {s.id: s for s in streams}
-        chosen: dict[str, StreamDecl] = {}
-        for s in sorted(streams, key=lambda s: s.id):
-            if s.type in KNOWN_TYPES and s.type not in chosen:
-                chosen[s.type] = s
-        self._chosen = chosen
+        self._chosen = chosen = chosen_streams(streams)
         size_from = chosen.get("EVTS") or chosen.get("FRME")
         if size_from is None:
             raise self.error("header declares neither an event nor a frame stream", offset=at)
@@ -179,52 +176,14 @@ class Aedat4Reader(HeaderPaths, EventPaths, Reader):
             self._table_note = "inconsistent with the packets (ignored)"
             return None
         self._table_note = "present"
-        totals: dict[int, dict] = {}
-        for j, sid in enumerate(ids.tolist()):
-            if not packets[j]:
-                continue
-            entry: dict = {"packets": int(packets[j])}
-            if has_el[j]:
-                entry["elements"] = int(elements[j])
-            if has_t[j]:
-                entry["t_start"] = int(t0[j])
-                entry["t_end"] = int(t1[j])
-            totals[sid] = entry
-        return totals
+        return totals_by_stream(ids, packets, elements, t0, t1, has_el, has_t)
 
     def _stream_info(self, totals: dict | None) -> StreamInfo:
         chosen = self._chosen
         streams = [KNOWN_TYPES[k] for k in ("EVTS", "FRME", "IMUS", "TRIG") if k in chosen]
-        first = chosen.get("EVTS") or chosen.get("FRME")
-        described = [s.as_dict() for s in self._streams]
-        meta: dict = {
-            "camera": first.source,
-            "compression": COMPRESSION_NAMES[self._compression],
-            "streams": described,
-            "data_table": self._table_note,
-        }
-        if first.ts_offset is not None:
-            meta["ts_offset_us"] = first.ts_offset
-        skipped = [dict(d) for s, d in zip(self._streams, described) if chosen.get(s.type) is not s]
-        if skipped:
-            meta["skipped_streams"] = skipped
-        count = duration = None
-        if totals is not None:
-            counts = {}
-            for kind, s in chosen.items():
-                tot = totals.get(s.id, {"elements": 0})
-                if "elements" in tot:
-                    counts[KNOWN_TYPES[kind]] = tot["elements"]
-            if counts:
-                meta["counts"] = counts
-            ev = chosen.get("EVTS")
-            if ev is not None:
-                tot = totals.get(ev.id, {"elements": 0})
-                count = tot.get("elements")
-                if "t_start" in tot:
-                    duration = tot["t_end"] - tot["t_start"]
-                elif count == 0:
-                    duration = 0
+        meta, count, duration = stream_metadata(
+            self._streams, chosen, self._compression, self._table_note, totals
+        )
         return StreamInfo(
             path=str(self.path),
             format=self.format,

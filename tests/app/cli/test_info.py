@@ -307,3 +307,31 @@ def test_prophesee_event_outside_the_sensor(enc, tmp_path, cli):
     assert fixed.returncode == 0, fixed.stderr
     (d,) = _json_lines(fixed.stdout)
     assert d["events"] == n - 1 and d["repaired"] == {"pixel outside the sensor": 1}
+
+
+_PLAIN_PROBE = """
+import contextlib, io, json, sys
+from pathlib import Path
+from evsort.app.cli.main import main
+with contextlib.redirect_stdout(io.StringIO()) as out:
+    rc = main(["info", "--json", {path!r}])
+numba = "numba" in sys.modules
+from evsort.app.cli.info import inspect_file
+compiled = json.loads(json.dumps(inspect_file(Path({path!r}))))
+print(json.dumps({{"rc": rc, "numba": numba, "plain": json.loads(out.getvalue()), "compiled": compiled}}))
+"""
+
+
+@pytest.mark.parametrize("scene", ["freefall", "conveyor"])
+def test_info_on_a_demo_recording_imports_no_numba_and_prints_what_the_compiled_readers_give(scene):
+    import subprocess
+    import sys
+
+    from evsort.datasets import demo
+
+    res = subprocess.run([sys.executable, "-c", _PLAIN_PROBE.format(path=str(demo.path(scene)))],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    assert got["rc"] == 0 and not got["numba"]
+    assert got["plain"] == got["compiled"] and got["plain"]["events"] > 500_000

@@ -24,9 +24,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-#: Keys read from a stream node's attrs (first three) and from its info node (the rest).
-KEYS = ("compression", "originalOutputName", "typeIdentifier", "sizeX", "sizeY", "source", "tsOffset")
-STREAM_KEYS = 3
+from ....aedat4_plain import INFO_KEYS as KEYS
+from ....aedat4_plain import INFO_STREAM_KEYS as STREAM_KEYS
+
 #: Columns of a row of :func:`scan_info`'s output: name span, then a span per key (-1: absent).
 COLUMNS = 2 + 2 * len(KEYS)
 #: Streams and nesting depth the scanner handles (deeper or more: the fallback parser's job).
