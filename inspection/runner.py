@@ -40,10 +40,12 @@ from typing import Iterator
 from .clock import StreamClock
 from .errors import ConfigError, EvsortError, PluginError
 from .events import Events, RecordingChunk
+from .numba_preload import preload_kernels
 from .objects import ObjectSummary
 from .packets import Packet, packetize
 from .pipeline import Pipeline, PipelineSettings, Step
 from .stages import StageKind, StreamContext, validated
+from .warm_up import warm_up_object_stages
 
 __all__ = ["StageMeter", "RunStats", "PacketResult", "StageError", "Runner", "run_pipeline", "open_source"]
 
@@ -110,6 +112,8 @@ class RunStats:
     processing_ns_max: int = 0
     #: With ``perf``: time the consumer of :meth:`Runner.run` spent between results (writing, drawing).
     consumer_ns: int = 0
+    #: Seconds spent loading the stages' cached kernels before the first packet (:mod:`.numba_preload`).
+    preload_s: float = 0.0
 
     @property
     def mean_processing_us(self) -> float:
@@ -272,6 +276,9 @@ class Runner:
         Override the pipeline's packet cutting.
     emit_empty : bool, optional
         Yield packets of empty time spans too; default true unless all enabled stages are filters.
+    warm_up : bool
+        Before the first packet, pass one synthetic sample through the object and classifier
+        stages (:mod:`.warm_up`) so that their first real samples do not pay their start.
     """
 
     def __init__(
@@ -283,6 +290,7 @@ class Runner:
         packet_us: int | None = None,
         packet_events: int | None = None,
         emit_empty: bool | None = None,
+        warm_up: bool = True,
     ):
         if packet_us is not None and packet_events is not None:
             raise ConfigError("give packet_us or packet_events, not both")
@@ -295,6 +303,7 @@ class Runner:
         self.packet_us = packet_us
         self.packet_events = packet_events
         self.emit_empty = emit_empty
+        self.warm_up = warm_up
         self.stats = RunStats()
         self.context: StreamContext | None = None
         self.clock: StreamClock | None = None
@@ -437,6 +446,22 @@ class Runner:
                 raise self._error(i, e, where) from e
             self._set_up[id(s)] = s
 
+    def _preload(self) -> float:
+        """Warm the per-object stages and load the cached kernels of the stages' packages (seconds spent).
+
+        One synthetic sample through the window, representation and classifier stages
+        (:mod:`.warm_up`) makes their lazy imports and kernel loads happen now; the
+        sorters' and filters' kernels load from the cache (:mod:`.numba_preload`). That
+        cost then lies before the first packet instead of in the first objects' latency.
+        """
+        t0 = time.perf_counter()
+        if self.warm_up:
+            warm_up_object_stages(self._steps, (self.context.width, self.context.height))
+        # the stage's package two levels deep (evsort.plugins.): a classifier uses the representations' kernels
+        packages = {".".join(type(s.stage).__module__.split(".")[:2]) + "." for s in self._steps}
+        preload_kernels(tuple(sorted(packages)))
+        return time.perf_counter() - t0
+
     def _restructure(self) -> None:
         """Follow a change of the pipeline's structure made while running (the GUI's switches).
 
@@ -453,6 +478,7 @@ class Runner:
         self.structure_error = None
         self._compile()
         self._setup_new("in setup (enabled while running)")
+        self.stats.preload_s += self._preload()
 
     # errors -------------------------------------------------------------------------
     def _error(self, index: int, exc: BaseException, where: str, span=None, object_id=None) -> StageError:
@@ -573,6 +599,7 @@ class Runner:
         self.context = StreamContext(width, height, label, cut["span_us"], meta, clock=clock)
         stats.packet_span_us = cut["span_us"]
         self._setup_new()
+        stats.preload_s = self._preload()
         packets = self._packets(items, are_packets)
         runner_meter = None
         if self.counts:
