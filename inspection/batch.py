@@ -53,6 +53,8 @@ class RecordingResult:
     events: int = 0
     duration_us: int = 0
     wall_s: float = 0.0
+    #: CPU seconds of the process that ran it, over the task (pipeline build and set-up included)
+    cpu_s: float = 0.0
     started: float = 0.0
     ended: float = 0.0
 
@@ -97,7 +99,7 @@ def classify_recording(
     from .runner import Runner
 
     res = RecordingResult(str(path), started=time.time())
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         pipe = Pipeline.from_spec(spec, base_dir=base_dir)
         runner = Runner(pipe)
@@ -132,6 +134,7 @@ def classify_recording(
     except (OSError, ValueError, MemoryError) as e:
         res.error = f"{type(e).__name__}: {e}"
     res.wall_s = time.perf_counter() - t0
+    res.cpu_s = time.process_time() - c0
     res.ended = time.time()
     if progress is not None and res.ok:
         progress(str(path), 1.0)

@@ -22,6 +22,12 @@ kernel's accounting of the finished child (``wait4``). A row gives the median
 wall time; ``x_dv`` is dv-processing's median over evsort's (above 1: evsort is
 faster).
 
+Two more rows, measured in the same alternation, are the floors: ``evsort (imports only)``
+starts the process as ``evsort filter`` does (numba's quick start, the command line, the
+readers and writers, the filter stages) and stops; ``dv-processing (import only)`` imports
+dv_processing. A whole run minus its floor is its work (read, filter, write); the floors
+show how much of the gap is start-up (``docs/benchmarks.md``).
+
 The input is made by ``evsort simulate`` (conveyor scene with a high-contrast
 belt texture: 16 beans, 8.2 M events in 1.44 s) unless ``--input`` names a file;
 it is kept in the user's cache folder for the next run.
@@ -73,6 +79,14 @@ while recording.isRunning():
 del writer  # closes the file (writes the data table)
 print(n_in, n_out)
 '''
+
+
+#: What ``evsort filter`` imports before its first event (the floor of its whole process).
+EVSORT_IMPORTS = (
+    "from evsort.inspection.numba_start import quick_start; quick_start(); "
+    "import evsort.app.cli.main, evsort.app.cli.pipeline_cli, evsort.inspection.io, evsort.inspection.runner, "
+    "evsort.inspection.io.background, evsort.plugins.filters.noise, evsort.plugins.filters.hot_pixels"
+)
 
 
 def default_input(progress: Callable[[str], None] = lambda s: None) -> Path:
@@ -164,6 +178,9 @@ def e2e_rows(src: Path, *, repeat: int = 5, dt_us: int = 500, peers: bool = True
             progress("dv-processing is not installed: no peer row")
         else:
             sides["dv-processing"] = [sys.executable, "-c", DV_SCRIPT, str(src), str(out_dv), str(dt_us)]
+    sides["evsort (imports only)"] = [sys.executable, "-c", EVSORT_IMPORTS]
+    if "dv-processing" in sides:
+        sides["dv-processing (import only)"] = [sys.executable, "-c", "import dv_processing"]
     runs: dict[str, list[dict]] = {k: [] for k in sides}
     kept: dict[str, int] = {}
     try:
@@ -195,7 +212,7 @@ def e2e_rows(src: Path, *, repeat: int = 5, dt_us: int = 500, peers: bool = True
             "events_out": kept.get(name),
         }))
     if "dv-processing" in runs:
-        dv_wall = rows[1].seconds
+        dv_wall = next(r.seconds for r in rows if r.implementation == "dv-processing")
         for r in rows:
             r.extra["x_dv"] = round(dv_wall / r.seconds, 3)
     return rows

@@ -258,22 +258,55 @@ def dense_conveyor(work: Path, seconds: float) -> Path:
     return out
 
 
+def _dask_job(recs: list[Path], spec: dict, out: Path, cluster, n: int) -> dict:
+    """One BatchJob on ``cluster``: wall, CPU of this process (client + in-process scheduler), of the workers'
+    processes, and of the tasks themselves (their ``cpu_s``: pipeline build, set-up, reading, stages)."""
+    from dask.distributed import Client
+
+    from evsort.inspection.batch import BatchJob
+
+    with Client(cluster) as probe:
+        before = probe.run(time.process_time)
+        t0, c0 = time.perf_counter(), time.process_time()
+        results = BatchJob(recs, spec, out, engine="dask", scheduler=cluster.scheduler_address, jobs=n).run()
+        wall, client_cpu = time.perf_counter() - t0, time.process_time() - c0
+        after = probe.run(time.process_time)
+    return {
+        "wall_s": wall,
+        "client_cpu_s": client_cpu,
+        "worker_cpu_s": sum(after[w] - before[w] for w in after),
+        "task_cpu_s": sum(r.cpu_s for r in results),
+        "task_wall_s": sum(r.wall_s for r in results),
+    }
+
+
 def dask_speedup(recs: list[Path], config: str, model: Path) -> dict:
+    """1 vs 2 local workers on ``recs``: cold (cluster start-up and each worker's first task included) and warm
+    (each worker has run a task: imports done, kernels loaded, as on a cluster in use), with the CPU accounting
+    that says where the rest of the time goes."""
     from dask.distributed import LocalCluster
 
-    from evsort.inspection.batch import BatchJob, prepare_pipeline
+    from evsort.inspection.batch import prepare_pipeline
 
     spec = prepare_pipeline(config, (), model).to_spec()
-    walls = {}
+    out: dict = {}
     for n in (1, 2):
+        t0 = time.perf_counter()
         with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
-            out = recs[0].parent / f"dask{n}.csv"
-            # warm every worker (imports, numba caches) so that the timing is the work
-            BatchJob(recs[:n], spec, out, engine="dask", scheduler=cl.scheduler_address, jobs=n).run()
-            t0 = time.perf_counter()
-            BatchJob(recs, spec, out, engine="dask", scheduler=cl.scheduler_address, jobs=n).run()
-            walls[n] = time.perf_counter() - t0
-    return {"one_worker_s": walls[1], "two_workers_s": walls[2], "speedup": walls[1] / walls[2]}
+            started = time.perf_counter() - t0
+            cold = _dask_job(recs, spec, recs[0].parent / f"dask{n}.csv", cl, n)
+            warm = _dask_job(recs, spec, recs[0].parent / f"dask{n}.csv", cl, n)
+        out[f"cold_{n}"] = {"cluster_start_s": started, **cold}
+        out[f"warm_{n}"] = warm
+    r = lambda d: {k: round(v, 3) for k, v in d.items()}  # noqa: E731
+    return {
+        "one_worker_s": out["warm_1"]["wall_s"],
+        "two_workers_s": out["warm_2"]["wall_s"],
+        "speedup": out["warm_1"]["wall_s"] / out["warm_2"]["wall_s"],
+        "speedup_cold": (out["cold_1"]["cluster_start_s"] + out["cold_1"]["wall_s"])
+        / (out["cold_2"]["cluster_start_s"] + out["cold_2"]["wall_s"]),
+        **{k: r(v) for k, v in out.items()},
+    }
 
 
 def register(app: typer.Typer) -> None:

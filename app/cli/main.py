@@ -165,6 +165,10 @@ BENCH: dict[str, tuple[tuple[str, ...], str]] = {
         ("evsort.app.bench.e2e",),
         "Whole process read AEDAT4 -> STC k=1 -> write AEDAT4: evsort filter next to dv-processing.",
     ),
+    "startup": (
+        ("evsort.app.bench.startup",),
+        "Whole-process time of --help, plugins list and info on the demo, beside the import floors.",
+    ),
     "classifiers": (
         ("evsort.app.bench.classifiers_cli",),
         "Per-object inference on one core (window + representation + classifier) of each classifier method.",

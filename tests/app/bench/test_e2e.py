@@ -39,7 +39,10 @@ def test_rows_of_both_processes_on_a_small_file(tmp_path):
     with open_writer(src, 64, 48) as w:
         w.write(ev)
     rows = e2e.e2e_rows(src, repeat=1)
-    assert [r.implementation for r in rows] == ["evsort", "dv-processing"]
+    assert [r.implementation for r in rows] == [
+        "evsort", "dv-processing", "evsort (imports only)", "dv-processing (import only)"
+    ]
+    assert rows[2].extra["events_out"] is None and rows[3].extra["events_out"] is None  # the floors read nothing
     for r in rows:
         d = r.as_dict()
         assert d["task"] == e2e.TASK and d["events"] == n and d["runs"] == 1
