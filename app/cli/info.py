@@ -168,11 +168,9 @@ def info(
 ):
     """Format, sensor size, duration, event count, ON/OFF balance, event rates, other streams and metadata of each
     file."""
-    from rich.console import Console
-
     from ._reading import print_error, progress_enabled
 
-    console = Console()
+    console = None  # rich's console only for the panels (its import is ~0.05 s of a --json run)
     failed = 0
     show = progress_enabled(quiet)
     for path in files:
@@ -191,6 +189,10 @@ def info(
             sys.stdout.write(json.dumps(d, default=_json_default) + "\n")
             sys.stdout.flush()
         else:
+            if console is None:
+                from rich.console import Console
+
+                console = Console()
             console.print(render(d))
     if failed:
         raise typer.Exit(2)
