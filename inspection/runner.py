@@ -277,8 +277,9 @@ class Runner:
     emit_empty : bool, optional
         Yield packets of empty time spans too; default true unless all enabled stages are filters.
     warm_up : bool
-        Before the first packet, pass one synthetic sample through the object and classifier
-        stages (:mod:`.warm_up`) so that their first real samples do not pay their start.
+        Before the first packet of a pipeline with a tracker, pass one synthetic sample through the
+        object and classifier stages (:mod:`.warm_up`) and load the stages' cached kernels
+        (:mod:`.numba_preload`), so that the first objects' decisions do not pay their start.
     """
 
     def __init__(
@@ -454,9 +455,10 @@ class Runner:
         sorters' and filters' kernels load from the cache (:mod:`.numba_preload`). That
         cost then lies before the first packet instead of in the first objects' latency.
         """
+        if not self.warm_up or not any(s.kind is StageKind.TRACKER for s in self._steps):
+            return 0.0  # no objects, no decisions, no latency: the kernels load at their first calls as before
         t0 = time.perf_counter()
-        if self.warm_up:
-            warm_up_object_stages(self._steps, (self.context.width, self.context.height))
+        warm_up_object_stages(self._steps, (self.context.width, self.context.height))
         # the stage's package two levels deep (evsort.plugins.): a classifier uses the representations' kernels
         packages = {".".join(type(s.stage).__module__.split(".")[:2]) + "." for s in self._steps}
         preload_kernels(tuple(sorted(packages)))
