@@ -7,7 +7,10 @@ objects, so their processing latency (packet arrival → decision) carried the
 loading of every window, representation, classifier and sorter kernel: p99
 167–247 ms in a whole process against 7–12 ms warm. :func:`preload_kernels`
 loads them up front — every specialisation on disk of every kernel defined in
-the imported plugin modules — so that this cost is start-up, not latency.
+the given modules that no other kernel of its module calls (a callee is compiled
+into its caller's library, so loading it on its own is wasted: on the free-fall
+pipeline 17 loads instead of 53, +0.1 instead of +0.4 CPU s of start-up) — so
+that this cost is start-up, not latency.
 
 Only what the cache holds for the current source is loaded (the cache's own
 index key is checked first); nothing is compiled here. A kernel with no cache
@@ -23,7 +26,7 @@ from dataclasses import dataclass
 
 __all__ = ["PreloadReport", "preload_kernels"]
 
-#: Modules whose kernels the runner loads up front: the stages and what they import of the plugins.
+#: Default modules: the built-in plugins (the runner passes the packages of its tracker and sorters).
 PLUGIN_PREFIXES = ("evsort.plugins.",)
 
 _visited: set[str] = set()
@@ -69,8 +72,13 @@ def preload_kernels(prefixes: tuple[str, ...] = PLUGIN_PREFIXES) -> PreloadRepor
             continue
         _visited.add(name)
         report.modules += 1
-        for obj in list(vars(module).values()):
-            if not isinstance(obj, Dispatcher) or getattr(obj, "__module__", None) != name:
+        kernels = [obj for obj in list(vars(module).values())
+                   if isinstance(obj, Dispatcher) and getattr(obj, "__module__", None) == name]
+        # a kernel that another kernel of its module calls is compiled into that caller's library; loading it on
+        # its own (numba caches callees too) costs as much as a root and is rarely needed: roots only
+        called = {callee for k in kernels for callee in getattr(k.py_func, "__code__", None).co_names}
+        for obj in kernels:
+            if obj.py_func.__name__ in called:
                 continue
             report.kernels += 1
             for sig in _cached_signatures(obj):

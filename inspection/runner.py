@@ -459,8 +459,11 @@ class Runner:
             return 0.0  # no objects, no decisions, no latency: the kernels load at their first calls as before
         t0 = time.perf_counter()
         warm_up_object_stages(self._steps, (self.context.width, self.context.height))
-        # the stage's package two levels deep (evsort.plugins.): a classifier uses the representations' kernels
-        packages = {".".join(type(s.stage).__module__.split(".")[:2]) + "." for s in self._steps}
+        # the tracker's and the sorters' packages: their kernels that run only once an object is handed on (sample
+        # building, the sorter's prediction) would otherwise load at the first decision; the object stages' ones
+        # loaded with the synthetic sample, the filters' run from the first packet (no decision waits on them)
+        packages = {type(s.stage).__module__.rsplit(".", 1)[0] + "." for s in self._steps
+                    if s.kind in (StageKind.TRACKER, StageKind.SORTER)}
         preload_kernels(tuple(sorted(packages)))
         return time.perf_counter() - t0
 
