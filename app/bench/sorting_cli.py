@@ -24,8 +24,10 @@ model (the bundled demo models unless ``--model-dir`` says otherwise):
 * ``pipeline-dense-conveyor``: a dense conveyor recording (``--dense FILE``, or one
   simulated with the belt background on and cached in ``--work``);
 * ``memory-10x``: the conveyor demo and the same repeated 10× end to end; ``peak_ratio``;
-* ``dask-2-vs-1``: ``--recordings`` copies on a LocalCluster of 1 and of 2 workers
-  (cluster start-up excluded); ``speedup``.
+* ``dask-2-vs-1``: ``--recordings`` copies on a LocalCluster of 1 and of 2 workers;
+  ``speedup`` warm (every worker has run a task), ``speedup_cold`` with the cluster's
+  start-up and the workers' first tasks, and per run the CPU of the client process
+  (client and in-process scheduler), of the workers and of the tasks.
 """
 
 from __future__ import annotations
