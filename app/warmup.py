@@ -49,7 +49,9 @@ CONVEYOR = _DEMO / "conveyor_demo.aedat4"
 
 
 def _info(scratch: Path) -> list[list[str]]:
-    return [["info", str(FREEFALL), str(CONVEYOR)], ["info", "--json", str(FREEFALL)]]
+    # a clean AEDAT4 file is described without kernels; --repair takes the compiled reader and statistics (what
+    # every other format, a damaged file and a file over info.PLAIN_MAX_BYTES use, and filter/track read with)
+    return [["info", str(FREEFALL), str(CONVEYOR)], ["info", "--json", "--repair", str(FREEFALL), str(CONVEYOR)]]
 
 
 def _filter(scratch: Path) -> list[list[str]]:

@@ -22,7 +22,8 @@ def test_every_task_runs_commands_of_the_cli_on_files_that_exist(tmp_path):
         runs = task.commands(tmp_path)
         assert runs, name
         for argv in runs:
-            assert argv[0] in cli_main.KERNEL_COMMANDS, (name, argv)  # a command that runs kernels
+            # a command that runs kernels (info starts numba itself, for the files it reads the compiled way)
+            assert argv[0] in cli_main.KERNEL_COMMANDS | {"info"}, (name, argv)
             if "--config" in argv:
                 assert argv[argv.index("--config") + 1] in presets.names(), argv
             for word in argv[1:]:
@@ -102,7 +103,7 @@ def test_after_warmup_a_fresh_process_compiles_nothing(tmp_path):
     rows = {r["task"]: r for r in map(json.loads, res.stdout.splitlines())}
     assert set(rows) == {"info", "simulate"} and all(r["compiled"] > 0 and r["error"] is None for r in rows.values())
     assert len(list((cache / "numba").rglob("*.nbi"))) >= 10  # numba's index files, in the cache folder given
-    assert _compilations(["info", str(warmup.CONVEYOR)], cache) == 0  # a later command loads everything
+    assert _compilations(["info", "--repair", str(warmup.CONVEYOR)], cache) == 0  # a later command loads all
     res = _cli(["warmup", "--only", "info", "--only", "simulate", "--check", "--json"], cache)
     assert res.returncode == 0, res.stderr
     assert [json.loads(line)["compiled"] for line in res.stdout.splitlines()] == [0, 0]
