@@ -20,8 +20,10 @@ import typer
 from evsort.inspection.errors import EvsortError
 from evsort.inspection.stats_summary import DEFAULT_BINS_US, StatsSummary
 
-#: Files up to this size go the numba-free way (no progress bar there; a larger file's reading
-#: outlasts numba's start, and the compiled readers are faster per event).
+#: Files up to this size go the numba-free way. numpy costs ~70 ns/event there against ~22 for the compiled
+#: readers, but those first pay ~1.2 CPU s to start numba and load their kernels (an 8.2 M-event, 61 MB file: 0.57
+#: vs 0.18 CPU s once started; 2-core AMD EPYC, loaded): numpy is ahead up to ~25 M events. Larger files keep the
+#: compiled readers and their progress bar (the numba-free way has none).
 PLAIN_MAX_BYTES = 64 << 20
 
 
