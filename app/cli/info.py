@@ -3,6 +3,10 @@
 Each file is streamed once through :class:`~evsort.inspection.recording_stats.RecordingStats`
 (bounded memory, whatever its length). A bad file prints its error line and the
 others are still reported; the exit code is then 2.
+
+A clean AEDAT4 file up to :data:`PLAIN_MAX_BYTES` is described without numba
+(:mod:`evsort.inspection.aedat4_summary`: the same output, measured in
+``docs/benchmarks.md``); numba starts only when a file needs the compiled readers.
 """
 
 from __future__ import annotations
@@ -14,19 +18,28 @@ from pathlib import Path
 import typer
 
 from evsort.inspection.errors import EvsortError
-from evsort.inspection.recording_stats import (
-    DEFAULT_BINS_US,
-    RecordingStats,
-    StatsSummary,
-)
+from evsort.inspection.stats_summary import DEFAULT_BINS_US, StatsSummary
 
-from ._reading import (
-    guarded,
-    open_reader,
-    print_error,
-    progress_enabled,
-    reading_progress,
-)
+#: Files up to this size go the numba-free way. numpy costs ~70 ns/event there against ~22 for the compiled
+#: readers, but those first pay ~1.2 CPU s to start numba and load their kernels (an 8.2 M-event, 61 MB file: 0.57
+#: vs 0.18 CPU s once started; 2-core AMD EPYC, loaded): numpy is ahead up to ~25 M events. Larger files keep the
+#: compiled readers and their progress bar (the numba-free way has none).
+PLAIN_MAX_BYTES = 64 << 20
+
+
+def plain_description(path: Path, *, format: str | None = None, repair: bool = False) -> dict | None:
+    """:func:`inspect_file`'s answer for a clean AEDAT4 file, without numba; None for every other file."""
+    if repair or format not in (None, "aedat4"):
+        return None
+    try:
+        if path.stat().st_size > PLAIN_MAX_BYTES:
+            return None
+        from evsort.inspection.aedat4_summary import summarize
+
+        s = summarize(path)
+    except OSError:
+        return None  # the compiled way reports it
+    return None if s is None else describe(path, s, s.stats)
 
 
 def inspect_file(path: Path, *, format: str | None = None, repair: bool = False, show_progress: bool = False) -> dict:
@@ -37,6 +50,10 @@ def inspect_file(path: Path, *, format: str | None = None, repair: bool = False,
     EvsortError
         The file cannot be read (see :class:`~evsort.inspection.errors.FormatError`).
     """
+    from evsort.inspection.recording_stats import RecordingStats
+
+    from ._reading import guarded, open_reader, reading_progress
+
     with open_reader(path, format, repair) as reader:
         stats = RecordingStats(DEFAULT_BINS_US)
         with reading_progress(path, reader, f"reading {path.name}", show_progress) as bar:
@@ -153,14 +170,19 @@ def info(
 ):
     """Format, sensor size, duration, event count, ON/OFF balance, event rates, other streams and metadata of each
     file."""
-    from rich.console import Console
+    from ._reading import print_error, progress_enabled
 
-    console = Console()
+    console = None  # rich's console only for the panels (its import is ~0.05 s of a --json run)
     failed = 0
     show = progress_enabled(quiet)
     for path in files:
         try:
-            d = inspect_file(path, format=format, repair=repair, show_progress=show)
+            d = plain_description(path, format=format, repair=repair)
+            if d is None:
+                from evsort.inspection.numba_start import quick_start
+
+                quick_start()  # before the readers' kernels load (this command owns its process)
+                d = inspect_file(path, format=format, repair=repair, show_progress=show)
         except (EvsortError, OSError) as e:
             print_error(path, e)
             failed += 1
@@ -169,6 +191,10 @@ def info(
             sys.stdout.write(json.dumps(d, default=_json_default) + "\n")
             sys.stdout.flush()
         else:
+            if console is None:
+                from rich.console import Console
+
+                console = Console()
             console.print(render(d))
     if failed:
         raise typer.Exit(2)
