@@ -168,8 +168,12 @@ class Reader(ABC):
         return None
 
     def resume_points(self, chunk: RecordingChunk) -> tuple[np.ndarray, np.ndarray] | None:
-        """Seek points found while reading ``chunk`` (same meaning as :meth:`packet_index`), or None."""
-        return None
+        """Seek points found while reading ``chunk`` (same meaning as :meth:`packet_index`), or None.
+
+        Readers that find them while decoding put them in ``chunk.extra["resume_points"]``
+        (taken before any repair drops events, so rows and offsets are the file's own).
+        """
+        return chunk.extra.get("resume_points")
 
     def resume_at(self, token: int) -> None:
         """Make the next :meth:`chunks` start at a token from :meth:`packet_index` or :meth:`resume_points`."""

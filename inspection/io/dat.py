@@ -208,9 +208,6 @@ class DatReader(Reader):
         return int(mx) + 1, int(my) + 1
 
     # seeking: a token is a record index, with the 32-bit wraps before it in the bits above ------------
-    def resume_points(self, chunk: RecordingChunk) -> tuple[np.ndarray, np.ndarray] | None:
-        return chunk.extra.get("resume_points")
-
     def resume_at(self, token: int) -> None:
         token = int(token)
         record = token & ((1 << _TOKEN_RECORD_BITS) - 1)

@@ -44,6 +44,7 @@ import os
 import tokenize
 import zipfile
 import zlib
+from dataclasses import fields
 from pathlib import Path
 from typing import Iterator
 
@@ -59,6 +60,7 @@ from .base import (
     register_reader,
     register_writer,
 )
+from .seek_points import SEEK_POINT_EVENTS, row_points
 
 NPY_MAGIC = b"\x93NUMPY"
 ZIP_MAGIC = b"PK\x03\x04"
@@ -402,6 +404,33 @@ class NumpyReader(Reader):
             tr = Triggers(s["triggers_t"], s["triggers_kind"])
         return fr, im, tr
 
+    # seeking: a token is a row --------------------------------------------------------
+    def packet_index(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Seek points of arrays that can be read anywhere (every ``.npy``, loaded ``.npz`` members).
+
+        A point every :data:`~evsort.inspection.io.seek_points.SEEK_POINT_EVENTS` rows, read
+        with the row before it: one whose time equals the row before's is left out, so the
+        events from a point on are exactly those at or after its time. A streamed
+        (compressed) archive has no table: its points come while it is read.
+        """
+        cols = self._cols
+        if isinstance(cols, _ZipColumns) or cols.n == 0:
+            return None
+        rows = np.arange(0, cols.n, SEEK_POINT_EVENTS, dtype=np.int64)
+        t_col = cols.get(0, cols.n)[0]
+        try:
+            t_at = time_to_us(np.asarray(t_col[rows]))
+            t_prev = time_to_us(np.asarray(t_col[np.maximum(rows - 1, 0)]))
+        except _MEMBER_ERRORS as e:
+            raise self.error(f"cannot read the event times: {e}") from None
+        keep = (rows == 0) | (t_at > t_prev)
+        return t_at[keep], rows[keep]
+
+    def resume_at(self, token: int) -> None:
+        if not 0 <= int(token) < max(self._cols.n, 1):
+            raise self.error(f"seek point at row {int(token)} lies outside the {self._cols.n} events")
+        self._start_row = int(token)
+
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.width, self.height
         cols = self._cols
@@ -410,7 +439,10 @@ class NumpyReader(Reader):
             fr, im, tr = self._side_streams()
         except (KeyError,) + _MEMBER_ERRORS as e:
             raise self.error(f"incomplete or damaged side stream in the archive: {e}") from None
-        for a in range(0, max(cols.n, 1), step):
+        start = getattr(self, "_start_row", 0)
+        streamed = isinstance(cols, _ZipColumns)
+        t_before = None
+        for a in range(start, max(cols.n, 1), step):
             try:
                 t, x, y, p = cols.get(a, a + step)
             except _MEMBER_ERRORS as e:
@@ -439,8 +471,15 @@ class NumpyReader(Reader):
                     "byte_offset": self.data_offset + a * cols.bytes_per_event,
                     "bytes_per_event": cols.bytes_per_event,
                 }
-            first = a == 0
-            yield RecordingChunk(ev, fr if first else None, im if first else None, tr if first else None, extra)
+            if streamed:
+                pts_t, pts_k = row_points(ev.t, t_before)
+                extra["resume_points"] = (pts_t, pts_k + a)
+            if len(ev):
+                t_before = int(ev.t[-1])
+            side = (fr, im, tr) if a == start else (None, None, None)
+            if start and a == start:  # resumed at a seek point: side data from its first event's time on
+                side = tuple(_from_time(s, int(ev.t[0])) if len(ev) else s for s in side)
+            yield RecordingChunk(ev, *side, extra)
 
     def close(self) -> None:
         if isinstance(getattr(self, "_cols", None), _ZipColumns):
@@ -532,3 +571,13 @@ class NpzWriter(Writer):
             if tmp.exists():
                 tmp.unlink()
         self._events = self._frames = self._imu = self._trig = []
+
+
+def _from_time(stream, t_us: int):
+    """``stream`` (frames, IMU or triggers, or None) from ``t_us`` on; None when nothing is left."""
+    if stream is None:
+        return None
+    i = int(np.searchsorted(stream.t, t_us, "left"))
+    if i >= len(stream.t):
+        return None
+    return type(stream)(*(None if v is None else v[i:] for v in (getattr(stream, f.name) for f in fields(stream))))

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..events import Events, RecordingChunk
 from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from .seek_points import row_points
 
 #: Bytes parsed per block at most (lines are never split between blocks); a reader
 #: asked for small chunks reads smaller blocks: _BYTES_PER_LINE per event, at least _MIN_BLOCK_BYTES.
@@ -224,8 +225,8 @@ def _fast_line(buf, i, n, scale_digits):
 
 
 @numba.njit(cache=True, nogil=True)
-def _parse_block(buf, scale_digits, t, x, y, p, ln, max_events):
-    """Parse whole lines of ``buf`` into the columns.
+def _parse_block(buf, scale_digits, t, x, y, p, ln, bo, max_events):
+    """Parse whole lines of ``buf`` into the columns (``ln``: line index, ``bo``: byte offset of the line).
 
     Returns (events, lines consumed, bytes consumed, error code, error line index
     within the block). Stops after ``max_events`` events at a line end.
@@ -244,6 +245,7 @@ def _parse_block(buf, scale_digits, t, x, y, p, ln, max_events):
             y[k] = yv
             p[k] = 1 if pv == 1 else -1
             ln[k] = line
+            bo[k] = i
             k += 1
             i = nxt
             line += 1
@@ -282,6 +284,7 @@ def _parse_block(buf, scale_digits, t, x, y, p, ln, max_events):
         y[k] = yv
         p[k] = 1 if pv == 1 else -1
         ln[k] = line
+        bo[k] = i
         k += 1
         i = j + 1
         line += 1
@@ -362,11 +365,12 @@ class RpgTextReader(Reader):
             return end, number
         return 0, 0
 
-    def _blocks(self) -> Iterator[tuple[np.ndarray, int]]:
-        """(bytes of whole lines, byte offset) blocks of the file."""
+    def _blocks(self, start: int = 0) -> Iterator[tuple[np.ndarray, int]]:
+        """(bytes of whole lines, byte offset) blocks of the file from byte ``start`` (a line start) on."""
         block = min(BLOCK_BYTES, max(_MIN_BLOCK_BYTES, _BYTES_PER_LINE * self.chunk_events))
         with open(self.path, "rb") as f:
-            offset = 0
+            f.seek(start)
+            offset = start
             rest = b""
             while True:
                 data = f.read(block)
@@ -385,12 +389,16 @@ class RpgTextReader(Reader):
                 offset += cut
                 rest = data[cut:]
 
-    def _parse(self, w: int = 65536, h: int = 65536) -> Iterator[tuple[Events, np.ndarray]]:
-        """(events, 1-based line number of each event) of each parsed piece."""
+    def _parse(self, w: int = 65536, h: int = 65536, start: int = 0) -> Iterator[tuple[Events, np.ndarray, np.ndarray]]:
+        """(events, 1-based line number, byte offset of each event's line) of each parsed piece.
+
+        From a seek point (``start`` > 0) line numbers are not known: they count from 1 at
+        ``start``, and errors name the byte offset instead.
+        """
         line0 = 1
         cap = self.chunk_events
-        skip = self._skip_bytes
-        for buf, off in self._blocks():
+        skip = self._skip_bytes if start == 0 else 0
+        for buf, off in self._blocks(start):
             pos = 0
             if skip and off == 0:
                 if skip > buf.shape[0]:
@@ -403,10 +411,13 @@ class RpgTextReader(Reader):
                 y = np.empty(cap, np.uint16)
                 p = np.empty(cap, np.int8)
                 ln = np.empty(cap, np.int64)
-                k, lines, used, err, err_line = _parse_block(buf[pos:], self.scale_digits, t, x, y, p, ln, cap)
+                bo = np.empty(cap, np.int64)
+                k, lines, used, err, err_line = _parse_block(buf[pos:], self.scale_digits, t, x, y, p, ln, bo, cap)
+                if err and start:
+                    raise self.error(_ERRORS[err], offset=off + pos + used)
                 if err:
                     raise self.error(_ERRORS[err], line=line0 + err_line)
-                yield Events(t[:k], x[:k], y[:k], p[:k], w, h), ln[:k] + line0
+                yield Events(t[:k], x[:k], y[:k], p[:k], w, h), ln[:k] + line0, bo[:k] + (off + pos)
                 line0 += lines
                 pos += used
                 if used == 0:
@@ -415,21 +426,40 @@ class RpgTextReader(Reader):
     def _scan(self) -> tuple[int, int, int]:
         mx = my = -1
         n = 0
-        for ev, _ in self._parse():
+        for ev, _, _ in self._parse():
             if len(ev):
                 mx = max(mx, int(ev.x.max()))
                 my = max(my, int(ev.y.max()))
                 n += len(ev)
         return max(mx, 0), max(my, 0), n
 
+    # seeking: a token is the byte offset of a line start ---------------------------------
+    def resume_at(self, token: int) -> None:
+        size = self.file_stat.st_size
+        if not self._skip_bytes <= int(token) < max(size, 1):
+            raise self.error(f"seek point at byte {int(token)} lies outside the {size}-byte file")
+        self._start_byte = int(token)
+
     def _chunks(self) -> Iterator[RecordingChunk]:
-        for ev, lines in self._parse(self.width, self.height):
+        start = getattr(self, "_start_byte", 0)
+        t_before = None
+        for ev, lines, offsets in self._parse(self.width, self.height, start):
             if len(ev):
-                yield RecordingChunk(ev, extra={"line": int(lines[0]), "lines": lines})
+                pts_t, pts_k = row_points(ev.t, t_before)
+                extra = {"resume_points": (pts_t, offsets[pts_k])}
+                extra.update({"offsets": offsets} if start else {"line": int(lines[0]), "lines": lines})
+                t_before = int(ev.t[-1])
+                yield RecordingChunk(ev, extra=extra)
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
         # blank and comment lines make "first line + index" wrong: use each event's own line
         lines = chunk.extra.get("lines")
         if lines is not None:
             chunk.extra["line"] = int(lines[index]) - index
+        offsets = chunk.extra.get("offsets")
+        if offsets is not None:  # resumed at a seek point: line numbers are not known, byte offsets are
+            ev = chunk.events
+            raise self.error(f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, "
+                             f"sensor {ev.width}x{ev.height}); use --repair to drop such events",
+                             offset=int(offsets[index]))
         super()._raise_at(chunk, reason, index)
