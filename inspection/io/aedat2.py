@@ -42,6 +42,7 @@ import numpy as np
 
 from ..events import Events, Imu, RecordingChunk, Triggers
 from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from .seek_points import row_points
 
 MAGIC_2 = b"#!AER-DAT2.0"
 MAGIC_1 = b"#!AER-DAT1.0"
@@ -69,6 +70,9 @@ _ACCEL_LSB_PER_G = {2: 16384.0, 4: 8192.0, 8: 4096.0, 16: 2048.0}
 _GYRO_LSB_PER_DPS = {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}
 TEMP_C_PER_LSB = 1.0 / 340.0
 TEMP_OFFSET_C = 35.0
+
+#: bits of a seek token that hold the record index (the 32-bit time wraps before it go above)
+_TOKEN_RECORD_BITS = 40
 
 # word classes counted by the kernels
 _N_EVENTS, _N_TRIG, _N_IMU, _N_APS, _N_IMU_BAD = range(5)
@@ -396,16 +400,29 @@ class Aedat2Reader(Reader):
         raise self.error(f"{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, y={int(ev.y[index])}, "
                          f"sensor {ev.width}x{ev.height}); use --repair to drop such events", offset=offset)
 
+    # seeking: a token is the record of an event, with the 32-bit wraps before it in the bits above --------
+    def resume_at(self, token: int) -> None:
+        token = int(token)
+        record = token & ((1 << _TOKEN_RECORD_BITS) - 1)
+        if token < 0 or record >= self.n_records:
+            raise self.error(f"seek point {token} lies outside the {self.n_records} records")
+        self._start_record = record
+        self._start_wraps = token >> _TOKEN_RECORD_BITS
+
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.width, self.height
         state = np.array([-1, 0], np.int64)
+        start = getattr(self, "_start_record", 0)
+        if start:
+            state[1] = np.int64(self._start_wraps) << 32  # the first record after the point is not compared
         counts = self._counts
         counts[:] = 0
         cap = self.chunk_records
         rb = self.record_bytes
+        t_before = None
         with open(self.path, "rb") as f:
-            f.seek(self.data_offset)
-            offset = self.data_offset
+            f.seek(self.data_offset + start * rb)
+            offset = self.data_offset + start * rb
             pending = b""
             while True:
                 data = f.read(cap * rb - len(pending))
@@ -433,13 +450,19 @@ class Aedat2Reader(Reader):
                     used = _decode_davis(buf, w, h, state, t, x, y, p, ri, tt, tk, it, imu_raw, counts, final)
                     ni = int(counts[_N_IMU])
                 ne, nt = int(counts[_N_EVENTS]), int(counts[_N_TRIG])
+                # an event record starts nothing else (IMU samples are whole): decoding can begin there
+                pts_t, pts_k = row_points(t[:ne], t_before)
+                record0 = (offset - self.data_offset) // rb
+                tokens = (ri[pts_k].astype(np.int64) + record0) | ((pts_t >> 32) << _TOKEN_RECORD_BITS)
+                if ne:
+                    t_before = int(t[ne - 1])
                 chunk = RecordingChunk(
                     Events(t[:ne], x[:ne], y[:ne], p[:ne], w, h),
                     imu=imu_from_raw(imu_raw[:ni], it[:ni], self.accel_g_per_lsb, self.gyro_dps_per_lsb)
                     if ni
                     else None,
                     triggers=Triggers(tt[:nt], tk[:nt]) if nt else None,
-                    extra={"byte_offset": offset, "records": ri[:ne]},
+                    extra={"byte_offset": offset, "records": ri[:ne], "resume_points": (pts_t, tokens)},
                 )
                 yield chunk
                 offset += used * rb

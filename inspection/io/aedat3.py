@@ -171,9 +171,9 @@ class Aedat3Reader(Reader):
         return head.startswith(MAGICS)
 
     # packet walking -----------------------------------------------------------------
-    def _headers(self, f) -> Iterator[tuple[int, tuple]]:
-        """(offset, header fields) of each packet; checks that each body fits the file."""
-        off = self.data_offset
+    def _headers(self, f, start: int | None = None) -> Iterator[tuple[int, tuple]]:
+        """(offset, header fields) of each packet from ``start`` (a packet's offset) on; checks each body fits."""
+        off = self.data_offset if start is None else start
         while off < self.file_size:
             f.seek(off)
             raw = f.read(PACKET_HEADER.size)
@@ -214,9 +214,18 @@ class Aedat3Reader(Reader):
         self._max_xy = (max(mx, 0), max(my, 0))
         return types
 
+    # seeking: a token is the byte offset of a polarity packet ---------------------------
+    def resume_at(self, token: int) -> None:
+        if not self.data_offset <= int(token) < self.file_size:
+            raise self.error(f"seek point at byte {int(token)} lies outside the packets")
+        self._start_offset = int(token)
+
     # streaming ----------------------------------------------------------------------
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.width, self.height
+        # seek points: polarity packets whose first event is later than every event before them
+        points: list[tuple[int, int]] = []
+        t_last = None
         for k in self._counts:
             self._counts[k] = 0
         ev_parts: list[Events] = []
@@ -228,7 +237,7 @@ class Aedat3Reader(Reader):
         first_offset = None
 
         def flush():
-            nonlocal ev_parts, off_parts, frames, imu_parts, trig, n_pending, first_offset
+            nonlocal ev_parts, off_parts, frames, imu_parts, trig, n_pending, first_offset, points
             chunks = []
             events = Events.concatenate(ev_parts, w, h)
             fr = None
@@ -256,14 +265,15 @@ class Aedat3Reader(Reader):
                 else None
             )
             offsets = np.concatenate(off_parts) if off_parts else np.empty(0, np.int64)
-            out = [
-                RecordingChunk(events, fr, imu, tr, extra={"byte_offset": first_offset, "offsets": offsets})
-            ] + chunks
+            pts = np.array(points, np.int64).reshape(-1, 2)
+            extra = {"byte_offset": first_offset, "offsets": offsets, "resume_points": (pts[:, 0], pts[:, 1])}
+            out = [RecordingChunk(events, fr, imu, tr, extra=extra)] + chunks
             ev_parts, off_parts, frames, imu_parts, trig, n_pending, first_offset = [], [], [], [], [], 0, None
+            points = []
             return out
 
         with open(self.path, "rb") as f:
-            for off, hdr in self._headers(f):
+            for off, hdr in self._headers(f, getattr(self, "_start_offset", None)):
                 etype, _src, esize, tsoff, ovf, _cap, num, _valid = hdr
                 if first_offset is None:
                     first_offset = off
@@ -283,6 +293,10 @@ class Aedat3Reader(Reader):
                         idx = np.empty(cnt, np.int64)
                         k, bad = _decode_polarity(buf, esize, ovf, t, x, y, p, idx)
                         self._counts["invalid_events"] += int(bad)
+                        if k and start == 0 and (t_last is None or t[0] > t_last):
+                            points.append((int(t[0]), off))
+                        if k:
+                            t_last = int(t[k - 1])
                         if first_offset is None:
                             first_offset = body_off + start * esize
                         ev_parts.append(Events(t[:k], x[:k], y[:k], p[:k], w, h))

@@ -29,6 +29,7 @@ from ..events import Events, RecordingChunk, Triggers
 from . import hdf5_guard
 from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
 from .hdf5_guard import CorruptHdf5Error
+from .seek_points import row_points
 
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 #: HDF5 filter id of Prophesee's ECF event codec.
@@ -212,18 +213,33 @@ class PropheseeHdf5Reader(Reader):
                 my = max(my, int(rec["y"].max()))
         return mx + 1, my + 1
 
+    # seeking: a token is a record of CD/events ------------------------------------------
+    def resume_at(self, token: int) -> None:
+        n = self._cd.shape[0]
+        if not 0 <= int(token) < max(n, 1):
+            raise self.error(f"seek point at CD/events[{int(token)}] lies outside the {n} records")
+        self._start_record = int(token)
+
     def _chunks(self) -> Iterator[RecordingChunk]:
         cd = self._cd
         n = cd.shape[0]
         step = self.chunk_events
+        start = getattr(self, "_start_record", 0)
         # Triggers are few; stream them beside the events, each chunk taking those up to its last event.
         trig_n = self._trig.shape[0] if self._trig is not None else 0
         trig_pos = 0
+        if start and trig_n:  # resumed at a seek point: triggers from its time on
+            t_start = int(self._read(cd, start, start + 1)["t"][0])
+            trig_pos = int(np.searchsorted(self._read(self._trig, 0, trig_n)["t"], t_start, "left"))
         pending = None
+        t_before = None
         w, h = self.info.width, self.info.height
-        for i in range(0, n, step):
+        for i in range(start, n, step):
             rec = self._read(cd, i, min(n, i + step))
             ev = Events(rec["t"], rec["x"], rec["y"], np.where(rec["p"] > 0, 1, -1).astype(np.int8), w, h)
+            pts_t, pts_k = row_points(ev.t, t_before)
+            if len(ev):
+                t_before = int(ev.t[-1])
             last = i + step >= n
             triggers = []
             while self._trig is not None and (pending is not None or trig_pos < trig_n):
@@ -235,7 +251,8 @@ class PropheseeHdf5Reader(Reader):
                 pending = pending[k:] if k < len(pending) else None
                 if pending is not None:
                     break
-            yield RecordingChunk(events=ev, triggers=_triggers(triggers), extra={"event_index": i})
+            yield RecordingChunk(events=ev, triggers=_triggers(triggers),
+                                 extra={"event_index": i, "resume_points": (pts_t, pts_k + i)})
         if n == 0 and trig_n:
             rec = self._read(self._trig, 0, trig_n)
             yield RecordingChunk(events=Events.empty(w, h), triggers=_triggers([rec]))

@@ -230,11 +230,18 @@ class Rosbag2Reader(Reader):
         return msg
 
     def _messages(self) -> Iterator[tuple[int, dict]]:
+        """(id, parsed message) in receive order; from the seek point's message on after :meth:`resume_at`."""
         con = _connect(self.path)
+        start = getattr(self, "_start_message", None)
         try:
-            cur = con.execute(
-                "SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id", (self.topic_id,)
-            )
+            if start is None:
+                cur = con.execute(
+                    "SELECT id, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id", (self.topic_id,)
+                )
+            else:
+                cur = con.execute(
+                    "SELECT id, data FROM messages WHERE topic_id = ? AND (timestamp > ? OR (timestamp = ? AND "
+                    "id >= ?)) ORDER BY timestamp, id", (self.topic_id, start[1], start[1], start[0]))
             for msg_id, blob in cur:
                 msg = self._parse(msg_id, blob)
                 yield msg_id, msg
@@ -242,6 +249,24 @@ class Rosbag2Reader(Reader):
             raise self.error(f"cannot read messages: {e}") from None
         finally:
             con.close()
+
+    # seeking: a token is a message id; for evt3 also a restart word in it and the decoder state there ----
+    def resume_at(self, token: int) -> None:
+        token = int(token)
+        msg_id = token & ((1 << _TOKEN_MESSAGE_BITS) - 1) if self.encoding == "evt3" else token
+        try:
+            con = _connect(self.path)
+            try:
+                row = con.execute("SELECT timestamp FROM messages WHERE id = ? AND topic_id = ?",
+                                  (msg_id, self.topic_id)).fetchone()
+            finally:
+                con.close()
+        except (sqlite3.Error, OverflowError) as e:
+            raise self.error(f"cannot look up seek point {token}: {e}") from None
+        if token < 0 or row is None:
+            raise self.error(f"seek point {token} lies outside the messages of topic {self.topic}")
+        self._start_message = (msg_id, int(row[0]))
+        self._start_token = token
 
     def _chunks(self) -> Iterator[RecordingChunk]:
         if self.encoding == "evt3":
@@ -258,6 +283,8 @@ class Rosbag2Reader(Reader):
         parts: list[Events] = []
         n = 0
         first_msg = None
+        points: list[tuple[int, int]] = []  # messages whose first event is later than all before them
+        t_before = None
         for msg_id, msg in self._messages():
             self._check(msg_id, msg)
             body = np.frombuffer(msg["events"], np.uint8)
@@ -271,21 +298,31 @@ class Rosbag2Reader(Reader):
             y = np.empty(k, np.uint16)
             p = np.empty(k, np.int8)
             decode_libcaer(body, np.int64(msg["time_base"]), t, x, y, p)
+            if k and (t_before is None or t[0] > t_before):
+                points.append((int(t[0]), msg_id))  # each message decodes on its own: any can start a seek
+            if k:
+                t_before = int(t[-1])
             parts.append(Events(t, x, y, p, w, h))
             first_msg = msg_id if first_msg is None else first_msg
             n += k
             if n >= self.chunk_events:
-                yield RecordingChunk(Events.concatenate(parts, w, h), extra={"message": first_msg})
-                parts, n, first_msg = [], 0, None
+                yield RecordingChunk(Events.concatenate(parts, w, h), extra=_extra(first_msg, points))
+                parts, n, first_msg, points = [], 0, None, []
         if parts:
-            yield RecordingChunk(Events.concatenate(parts, w, h), extra={"message": first_msg})
+            yield RecordingChunk(Events.concatenate(parts, w, h), extra=_extra(first_msg, points))
 
     def _evt3_chunks(self) -> Iterator[RecordingChunk]:
         from ._prophesee_raw import new_state
-        from .evt3 import decode_evt3
+        from .evt3 import Evt3Reader, decode_evt3
 
         w, h = self.width, self.height
         state = new_state()
+        token = getattr(self, "_start_token", None)
+        first_word = 0
+        if token is not None:  # the restart word in the first message, with the decoder state there
+            first_word = (token >> _TOKEN_MESSAGE_BITS) & ((1 << _TOKEN_WORD_BITS) - 1)
+            Evt3Reader._resume_state(token >> (_TOKEN_MESSAGE_BITS + _TOKEN_WORD_BITS), state)
+        points: list[tuple[int, int]] = []
         cap = self.chunk_events
         tcap = 1 << 12
 
@@ -305,7 +342,10 @@ class Rosbag2Reader(Reader):
                 )
             words = np.frombuffer(raw, "<u2")
             first_msg = msg_id if first_msg is None else first_msg
-            start = 0
+            start, first_word = first_word, 0
+            point = _evt3_point(msg_id, words, start, state) if start == 0 else None
+            if point is not None:
+                points.append(point)
             while start < words.shape[0]:
                 k, kt, start = decode_evt3(words, start, state, t[n:], x[n:], y[n:], p[n:], tt[nt:], tk[nt:])
                 n += k
@@ -314,14 +354,15 @@ class Rosbag2Reader(Reader):
                     yield RecordingChunk(
                         Events(t[:n], x[:n], y[:n], p[:n], w, h),
                         triggers=Triggers(tt[:nt], tk[:nt]) if nt else None,
-                        extra={"message": first_msg},
+                        extra=_extra(first_msg, points),
                     )
                     t, x, y, p, tt, tk = fresh()
                     n = nt = 0
                     first_msg = msg_id
+                    points = []
         if n or nt:
             yield RecordingChunk(Events(t[:n], x[:n], y[:n], p[:n], w, h),
-                                 triggers=Triggers(tt[:nt], tk[:nt]) if nt else None, extra={"message": first_msg})
+                                 triggers=Triggers(tt[:nt], tk[:nt]) if nt else None, extra=_extra(first_msg, points))
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
         ev = chunk.events
@@ -329,3 +370,29 @@ class Rosbag2Reader(Reader):
         where = f"topic {self.topic}, from message {m}, event {index} of the chunk: " if m is not None else ""
         raise FormatError(self.path, f"{where}{reason} (t={int(ev.t[index])} us, x={int(ev.x[index])}, "
                           f"y={int(ev.y[index])}, sensor {ev.width}x{ev.height}); use --repair to drop such events")
+
+
+#: bits of an evt3 seek token: the message id, then the restart word in the message, then the decoder state
+_TOKEN_MESSAGE_BITS = 24
+_TOKEN_WORD_BITS = 12
+
+
+def _extra(first_msg, points: list[tuple[int, int]]) -> dict:
+    pts = np.array(points, np.int64).reshape(-1, 2)
+    return {"message": first_msg, "resume_points": (pts[:, 0], pts[:, 1])}
+
+
+def _evt3_point(msg_id: int, words: np.ndarray, start: int, state: np.ndarray) -> tuple[int, int] | None:
+    """A seek point in one message of an evt3 stream: ``(time, token)``, or None when it has none that fits.
+
+    The restart word is one where the EVT 3.0 reader's files restart too (a fresh time
+    high followed by a vector base); it must lie in the first 2**12 words of the
+    message, whose id must fit 24 bits, for the token to hold them and the state.
+    """
+    from .evt3 import Evt3Reader
+
+    k, t, high = Evt3Reader.resume_kernel(words, start, state)
+    if k < 0 or k >= 1 << _TOKEN_WORD_BITS or msg_id >= 1 << _TOKEN_MESSAGE_BITS or msg_id < 0:
+        return None
+    state_bits = int(high) << (_TOKEN_MESSAGE_BITS + _TOKEN_WORD_BITS)
+    return int(t), int(msg_id) | (int(k) << _TOKEN_MESSAGE_BITS) | state_bits

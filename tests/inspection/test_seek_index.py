@@ -30,6 +30,31 @@ def long_h5(tmp_path_factory):
     return write_synthetic(tmp_path_factory.mktemp("seek") / "long.h5", N_EVENTS, width=64, height=48, rate_hz=RATE)
 
 
+@pytest.fixture(scope="module")
+def long_text(tmp_path_factory):
+    """The same kind of recording as UZH/RPG text: its points (line starts) come only while reading."""
+    ev = open_recording(write_synthetic(tmp_path_factory.mktemp("seek") / "src.h5", N_EVENTS, width=64, height=48,
+                                        rate_hz=RATE)).read_all().events
+    path = tmp_path_factory.mktemp("seek") / "long.txt"
+    sec, us = np.divmod(ev.t, 1_000_000)
+    path.write_text("".join(f"{a}.{b:06d} {c} {d} {int(e > 0)}\n"
+                            for a, b, c, d, e in zip(sec.tolist(), us.tolist(), ev.x.tolist(), ev.y.tolist(),
+                                                     ev.p.tolist())))
+    return path
+
+
+@pytest.fixture(scope="module")
+def long_npy(tmp_path_factory):
+    """A structured .npy: its points come from a table of rows read up front."""
+    ev = open_recording(write_synthetic(tmp_path_factory.mktemp("seek") / "src.h5", N_EVENTS, width=64, height=48,
+                                        rate_hz=RATE)).read_all().events
+    arr = np.zeros(len(ev), [("t", "<i8"), ("x", "<u2"), ("y", "<u2"), ("p", "i1")])
+    arr["t"], arr["x"], arr["y"], arr["p"] = ev.t, ev.x, ev.y, ev.p
+    path = tmp_path_factory.mktemp("seek") / "long.npy"
+    np.save(path, arr)
+    return path
+
+
 class NoPoints(SeekIndex):
     """An index that keeps nothing: the player decodes from the start, as it did before seek points."""
 
@@ -88,7 +113,7 @@ def test_aedat4_resume_refuses_a_point_outside_the_packets(long_aedat4):
         reader.resume_at(1)
 
 
-@pytest.mark.parametrize("fixture", ["long_aedat4", "long_h5"])
+@pytest.mark.parametrize("fixture", ["long_aedat4", "long_h5", "long_text", "long_npy"])
 def test_seek_to_the_end_resumes_near_it_and_shows_the_same_picture(fixture, request):
     path = request.getfixturevalue(fixture)
     ev = all_events(path)

@@ -3,6 +3,8 @@ gives exactly the full decode's events from its time on."""
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import pytest
 
@@ -124,3 +126,117 @@ def test_numpy_points(tmp_path, kind):
             reader.resume_at(tok)
             trig = [c.triggers for c in reader.chunks() if c.triggers is not None]
         assert np.concatenate([tr.t for tr in trig]).tolist() == [v for v in trig_t.tolist() if v >= pt]
+
+
+def test_prophesee_hdf5_points_are_records(tmp_path):
+    h5py = pytest.importorskip("h5py")
+    t, x, y, p = _events(3)
+    path = tmp_path / "cd.hdf5"
+    with h5py.File(path, "w") as f:
+        f.attrs["geometry"] = "240x180"
+        cd = np.zeros(N, [("x", "<u2"), ("y", "<u2"), ("p", "<i2"), ("t", "<i8")])
+        cd["t"], cd["x"], cd["y"], cd["p"] = t, x, y, (p > 0)
+        f.create_dataset("CD/events", data=cd)
+        trig = np.zeros(3, [("p", "<i2"), ("t", "<i8"), ("id", "<i2")])
+        trig["t"] = [5, t[N // 2], t[-1]]
+        f.create_dataset("EXT_TRIGGER/events", data=trig)
+    index = check_every_point(path, 5, chunk=15_000)
+    pt, tok = index.point_before(int(t[N // 2]) + 1)
+    with _open(path, 15_000) as reader:
+        assert reader.format == "prophesee_hdf5"
+        reader.resume_at(tok)
+        got = np.concatenate([c.triggers.t for c in reader.chunks() if c.triggers is not None])
+    assert got.tolist() == [v for v in [5, int(t[N // 2]), int(t[-1])] if v >= pt]
+
+
+DAVIS_HEADER = b"#!AER-DAT2.0\r\n# AEChip: eu.seebetter.ini.chips.davis.DAVIS240C\r\n"
+
+
+def test_aedat2_points_across_the_32_bit_wrap_between_imu_samples(tmp_path):
+    n = 60_000
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.integers((1 << 32) - 2_000_000, (1 << 32) + 3_000_000, n))  # wraps in the middle
+    t[3000:3300] = t[3000]
+    t = np.sort(t)
+    rx, ry, on = rng.integers(0, 240, n), rng.integers(0, 180, n), rng.integers(0, 2, n)
+    addr = (ry << 22) | (rx << 12) | (on << 11)
+    rec = np.column_stack([addr, t & 0xFFFFFFFF]).astype(np.int64)
+    # an IMU sample (7 records of one time) every 500 events
+    parts = []
+    for a in range(0, n, 500):
+        parts.append(rec[a:a + 500])
+        ti = int(t[min(a + 499, n - 1)]) & 0xFFFFFFFF
+        parts.append(np.array([[0x80000C00 | (k << 28) | (7 << 12), ti] for k in range(7)], np.int64))
+    path = tmp_path / "davis.aedat"
+    path.write_bytes(DAVIS_HEADER + np.concatenate(parts).astype(">u4").tobytes())
+    index = check_every_point(path, 6, chunk=9_000)
+    _, tokens = index.points()
+    assert (tokens >> 40).max() == 1 and (tokens >> 40).min() == 0  # points before and after the wrap
+
+
+def _aedat3_polarity(t, x, y, on) -> bytes:
+    ovf = int(t[0]) >> 31
+    assert int(t[-1]) >> 31 == ovf
+    data = (x.astype(np.int64) << 17) | (y << 2) | (on << 1) | 1
+    body = np.column_stack([data, t & 0x7FFFFFFF]).astype("<u4").tobytes()
+    return struct.pack("<hhiiiiii", 1, 1, 8, 4, ovf, len(t), len(t), len(t)) + body
+
+
+def test_aedat3_points_are_polarity_packets(tmp_path):
+    t, x, y, p = _events(5, 50_000)
+    t = t + (1 << 31) - 2_000_000  # the overflow counter steps inside the recording
+    on = (p > 0).astype(np.int64)
+    cuts = list(range(0, 50_000, 700))
+    cuts = sorted(set(cuts) | {int(np.searchsorted(t, 1 << 31))}) + [50_000]
+    body = b""
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        body += _aedat3_polarity(t[a:b], x[a:b], y[a:b], on[a:b])
+        body += struct.pack("<hhiiiiii", 0, 1, 8, 4, int(t[b - 1]) >> 31, 1, 1, 1) + struct.pack(
+            "<Ii", (2 << 1) | 1, int(t[b - 1]) & 0x7FFFFFFF)  # a trigger packet between them
+    path = tmp_path / "rec.aedat"
+    path.write_bytes(b"#!AER-DAT3.1\r\n#Source 1: DAVIS240C\r\n#!END-HEADER\r\n" + body)
+    index = check_every_point(path, 30, chunk=4_000)
+    _, tokens = index.points()
+    assert all(path.read_bytes()[tok:tok + 2] == b"\x01\x00" for tok in tokens.tolist())  # polarity packet headers
+
+
+def _libcaer(t, x, y, on) -> bytes:
+    data = (x.astype(np.int64) << 17) | (y << 2) | (on << 1)
+    return np.column_stack([data, t]).astype("<u4").tobytes()
+
+
+def test_rosbag2_libcaer_points_are_messages(tmp_path, rosbag):
+    t, x, y, p = _events(6, 30_000)
+    on = (p > 0).astype(np.int64)
+    blobs = [rosbag.packet("libcaer", _libcaer(t[a:a + 300], x[a:a + 300], y[a:a + 300], on[a:a + 300]),
+                           240, 180, time_base=0) for a in range(0, 30_000, 300)]
+    path = tmp_path / "caer.db3"
+    rosbag.write(path, blobs)
+    index = check_every_point(path, 50, chunk=5_000)
+    assert index.source == "reading"
+
+
+def test_rosbag2_evt3_points_restart_the_decoder_inside_messages(tmp_path, rosbag):
+    from evsort.inspection.io.raw_writer import write_raw
+
+    # runs of neighbouring pixels at one time and row, which EVT 3.0 writes as vectors after a vector base
+    rng = np.random.default_rng(7)
+    m = 15_000
+    run = rng.integers(1, 8, m)
+    t = np.repeat(np.sort(rng.integers(0, 20_000_000, m)), run)
+    y = np.repeat(rng.integers(0, 180, m), run)
+    x = np.repeat(rng.integers(0, 232, m), run) + np.concatenate([np.arange(k) for k in run])
+    p = np.repeat(rng.choice([-1, 1], m), run)
+    order = np.lexsort((x, y, t))
+    t, x, y, p = t[order], x[order], y[order], p[order]
+    raw = tmp_path / "r.raw"
+    write_raw(raw, "evt3", t, x, y, p, 240, 180)
+    with open_recording(raw) as r:
+        words = np.frombuffer(raw.read_bytes()[r.data_offset:], "<u2")
+    # messages cut at arbitrary words: the decoder state (time high, row, vector base) crosses them
+    cuts = np.unique(np.concatenate([[0], np.random.default_rng(1).integers(1, len(words), 200), [len(words)]]))
+    path = tmp_path / "evt3.db3"
+    rosbag.write(path, [rosbag.packet("evt3", words[a:b].tobytes(), 240, 180) for a, b in zip(cuts[:-1], cuts[1:])])
+    index = check_every_point(path, 50, chunk=10_000)
+    _, tokens = index.points()
+    assert ((tokens >> 24) & 0xFFF).max() > 0  # restart words inside messages, not only at their start
