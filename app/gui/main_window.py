@@ -41,7 +41,7 @@ from .pipeline_panel import PipelinePanel
 from .rerun_actions import RerunActions
 from .stats_panel import StatsPanel
 from .views import OVERLAYS, EventView, Timeline
-from .worker import MAX_SPEED, MIN_SPEED, PlayerThread, ScanThread, ViewFrame
+from .worker import MAX_SPEED, MIN_SPEED, PlayerThread, ScanThread, ViewFrame, open_for_ui
 
 __all__ = ["MainWindow", "settings_for"]
 
@@ -277,7 +277,7 @@ class MainWindow(QMainWindow):
             forced, self._forced_config = self._forced_config, None
             if forced is None:
                 self._use_matching_preset(path, info)
-            playback = Playback(lambda: open_recording(path), self.pipeline_panel.pipeline,
+            playback = Playback(lambda: open_for_ui(path), self.pipeline_panel.pipeline,
                                 accumulation_us=self.accumulation.value() * 1000)
         except EvsortError as e:
             self.show_error("Cannot open recording", str(e))
@@ -287,7 +287,7 @@ class MainWindow(QMainWindow):
             return False
         self._start_player(playback, path, Path(path).name)
         self.objects_panel.read_back_from = (lambda: open_recording(path), lambda: self.pipeline_panel.pipeline)
-        self.scanner = ScanThread(lambda: open_recording(path), seek_index=playback.seek_index)
+        self.scanner = ScanThread(lambda: open_for_ui(path), seek_index=playback.seek_index)
         self.scanner.scanned.connect(self._on_scanned)
         self.scanner.progress.connect(self._on_scan_progress)
         self.scanner.failed.connect(lambda msg: self.statusBar().showMessage(f"timeline: {msg}"))

@@ -5,12 +5,26 @@ Each tick that comes late by more than the period shows how long the event loop
 was blocked (drawing, handling a frame); the figures reported are the largest
 and the 95th-percentile delay in ms. The UI thread's own time per frame
 (``ui_frame_*``) is reported beside them: the rest of a stall is the worker
-thread holding the interpreter lock, or other programs holding the cores.
+threads holding the interpreter lock, or other programs holding the cores.
+
+To tell those apart on a loaded machine, every tick also reads the UI thread's
+scheduler counters (``/proc/thread-self/schedstat``: time run, time waiting
+for a core). Of an interval between ticks, what is neither running nor waiting
+for a core nor the period itself the thread slept on a lock — the interpreter
+lock, held by another thread of this program (``stall_lock_*``); the time it
+waited for a core is the machine's other load (``stall_cpu_wait_*``). For the
+largest lock waits the tick notes where the other thread that ran most in the
+interval is now (``sys._current_frames``): just after the call that held the
+lock, since a thread gives it up at the first bytecode after a long C call
+returns. ``stall_sites`` sums the lock waits per such place.
 """
 
 from __future__ import annotations
 
+import sys
+import threading
 import time
+from collections import defaultdict
 
 import numpy as np
 from PySide6.QtCore import QCoreApplication, QElapsedTimer, QTimer
@@ -30,6 +44,55 @@ def _load() -> float:
         return float("nan")
 
 
+#: delays longer than this (ms) note where the thread that ran during them is
+SITE_DELAY_MS = 15.0
+
+
+def _schedstat() -> tuple[float, float] | None:
+    """(ms run, ms waited for a core) of the calling thread so far, or None where the kernel does not say."""
+    try:
+        with open("/proc/thread-self/schedstat") as f:
+            run_ns, wait_ns = f.read().split()[:2]
+        return int(run_ns) / 1e6, int(wait_ns) / 1e6
+    except (OSError, ValueError):
+        return None
+
+
+def _thread_clocks() -> dict[int, float]:
+    """CPU time (ms) of every thread of the process but the calling one, by thread id."""
+    me = threading.get_ident()
+    out = {}
+    for ident in sys._current_frames():  # every thread running Python, QThreads included
+        if ident == me:
+            continue
+        try:
+            out[ident] = time.clock_gettime(time.pthread_getcpuclockid(ident)) * 1e3
+        except (AttributeError, OSError, ProcessLookupError):  # not Linux, or the thread just ended
+            continue
+    return out
+
+
+def _thread_name(ident: int) -> str:
+    """A thread's name: the window's QThreads are named by the class whose ``run`` is on their stack."""
+    frame = sys._current_frames().get(ident)
+    while frame is not None:
+        if frame.f_code.co_name == "run" and "self" in frame.f_locals:
+            return type(frame.f_locals["self"]).__name__
+        frame = frame.f_back
+    return next((t.name for t in threading.enumerate() if t.ident == ident), "?")
+
+
+def _site(frame, depth: int = 3) -> str:
+    """``file:line function`` of the innermost frames of a stack, evsort's own named from the package."""
+    parts = []
+    while frame is not None and len(parts) < depth:
+        name = frame.f_code.co_filename.replace("\\", "/")
+        short = name.split("/evsort/")[-1] if "/evsort/" in name else name.rsplit("/", 1)[-1]
+        parts.append(f"{short}:{frame.f_lineno} {frame.f_code.co_name}")
+        frame = frame.f_back
+    return " < ".join(parts)
+
+
 def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) -> dict:
     """Open ``path`` in ``window``, play ``seconds`` of wall time at ``speed``; return stall figures and counts."""
     if not window.open_file(path):
@@ -39,15 +102,37 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
     if first is None:
         raise RuntimeError("no frame from the player")
     delays: list[float] = []
+    lock_waits: list[float] = []
+    cpu_waits: list[float] = []
+    sites: dict[str, list[float]] = defaultdict(lambda: [0, 0.0, 0.0])
     clock = QElapsedTimer()
     last = [None]
+    sched_before = [_schedstat()]
+    cpu_before = [_thread_clocks()]
     frames = [0]
 
     def tick():
         now = clock.nsecsElapsed() / 1e6
+        sched = _schedstat()
+        cpu = _thread_clocks()
         if last[0] is not None:
-            delays.append(max(0.0, now - last[0] - TICK_MS))
+            interval = now - last[0]
+            delay = max(0.0, interval - TICK_MS)
+            delays.append(delay)
+            if sched is not None and sched_before[0] is not None:
+                ran, waited = (a - b for a, b in zip(sched, sched_before[0]))
+                cpu_waits.append(min(delay, waited))
+                lock_waits.append(min(delay, max(0.0, interval - ran - waited - TICK_MS)))
+                others = {k: v - cpu_before[0].get(k, v) for k, v in cpu.items()}
+                holder = max(others, key=others.get, default=None)
+                if lock_waits[-1] > SITE_DELAY_MS and holder is not None:
+                    entry = sites[f"[{_thread_name(holder)}] {_site(sys._current_frames().get(holder))}"]
+                    entry[0] += 1
+                    entry[1] += lock_waits[-1]
+                    entry[2] = max(entry[2], lock_waits[-1])
         last[0] = now
+        sched_before[0] = sched
+        cpu_before[0] = cpu
 
     def count_frame(_vf):
         frames[0] += 1
@@ -75,10 +160,18 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
     if snap is not None and snap.rows:
         events = snap.rows[0][2]
     d = np.asarray(delays) if delays else np.zeros(1)
+    lk = np.asarray(lock_waits) if lock_waits else np.zeros(1)
+    cw = np.asarray(cpu_waits) if cpu_waits else np.zeros(1)
     f = np.asarray(window.frame_handling_ms) if window.frame_handling_ms else np.zeros(1)
+    top = sorted(sites.items(), key=lambda kv: kv[1][1], reverse=True)[:8]
     return {
         "stall_max_ms": float(d.max()),
         "stall_p95_ms": float(np.percentile(d, 95)),
+        "stall_lock_max_ms": float(lk.max()),
+        "stall_lock_p95_ms": float(np.percentile(lk, 95)),
+        "stall_cpu_wait_max_ms": float(cw.max()),
+        "stall_cpu_wait_p95_ms": float(np.percentile(cw, 95)),
+        "stall_sites": [f"{v[2]:.1f} ms max, {v[1]:.0f} ms in {int(v[0])}: {k}" for k, v in top],
         "ticks": len(delays),
         "ui_frame_max_ms": float(f.max()),
         "ui_frame_p95_ms": float(np.percentile(f, 95)),

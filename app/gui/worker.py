@@ -22,12 +22,26 @@ import numpy as np
 from PySide6.QtCore import QThread, Signal
 
 from evsort.inspection.errors import EvsortError
+from evsort.inspection.io import open_recording
 from evsort.inspection.playback import MeterSnapshot, Playback
 
-__all__ = ["ViewFrame", "PlayerThread", "ScanThread", "MIN_SPEED", "MAX_SPEED"]
+__all__ = ["ViewFrame", "PlayerThread", "ScanThread", "MIN_SPEED", "MAX_SPEED", "UI_CHUNK_EVENTS", "open_for_ui"]
 
 MIN_SPEED = 0.01
 MAX_SPEED = 10.0
+#: Events per chunk of the readers the window's threads use. A reader's call into a library that keeps the
+#: interpreter lock (h5py reads and decompresses a slice in one such call) stops the window for as long as it
+#: runs: measured, a 1 M-event HDF5 chunk held it 50 ms; 64 k events hold it ~3 ms.
+UI_CHUNK_EVENTS = 1 << 16
+
+
+def open_for_ui(path, format: str | None = None):
+    """Open a recording for a thread of the window: chunks of at most :data:`UI_CHUNK_EVENTS` events."""
+    reader = open_recording(path, format)
+    for name in ("chunk_events", "chunk_records"):  # AEDAT 2.0 counts records
+        if getattr(reader, name, 0) > UI_CHUNK_EVENTS:
+            setattr(reader, name, UI_CHUNK_EVENTS)
+    return reader
 
 
 @dataclass

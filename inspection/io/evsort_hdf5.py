@@ -55,6 +55,8 @@ FORMAT_NAME = "evsort-events"
 FORMAT_VERSION = 1
 #: Events per HDF5 chunk (and per buffered write).
 EVENT_CHUNK = 1 << 18
+#: HDF5 chunk cache of a reader's file (the default 1 MiB cannot hold one 2 MiB chunk of /events/t)
+READ_CACHE_BYTES = 16 << 20
 #: HDF5 file-format bounds of written files: the 1.10 format, the first with checksums on all metadata.
 LIBVER = ("v110", "v110")
 _EVENT_FIELDS = (("t", np.int64), ("x", np.uint16), ("y", np.uint16), ("p", np.int8))
@@ -114,7 +116,9 @@ class EvsortHdf5Reader(Reader):
         # The whole structure first, where a libhdf5 crash on corrupt metadata cannot kill this process.
         self._layout = hdf5_guard.inspect(self.path)
         try:
-            self._h = _h5py().File(self.path, "r")
+            # a chunk cache that holds one HDF5 chunk of every event column: a reader asked for smaller
+            # chunks (the window's threads) then inflates each HDF5 chunk once, not once per slice
+            self._h = _h5py().File(self.path, "r", rdcc_nbytes=READ_CACHE_BYTES)
         except OSError as e:
             raise self.error(f"cannot open HDF5 file: {e}") from None
         try:
@@ -241,9 +245,11 @@ class EvsortHdf5Reader(Reader):
                         for s, ts in side_t.items()}
         step = self.chunk_events
         try:
+            # the datasets opened once: each holds its own chunk cache
+            cols = [g[name] for name in ("t", "x", "y", "p")]
             for a in range(start, max(n, 1), step):
                 b = min(n, a + step)
-                ev = Events(g["t"][a:b], g["x"][a:b], g["y"][a:b], g["p"][a:b], w, h)
+                ev = Events(*(c[a:b] for c in cols), w, h)
                 last = b >= n
                 parts = {}
                 for s, ts in side_t.items():
