@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import tempfile
 from pathlib import Path
 from typing import Optional
@@ -196,6 +197,10 @@ def register(app: typer.Typer) -> None:
         seek_rate: float = typer.Option(
             10_000.0, "--seek-rate", min=1.0, help="Event rate of that long recording (events/s)."
         ),
+        switch_ms: Optional[float] = typer.Option(
+            None, "--switch-ms", min=0.01,
+            help="The interpreter's thread switch interval while playing (ms; Python's default is 5).",
+        ),
     ):
         """Event-loop stalls of the window while it plays a recording at RATE events/s (max and 95th percentile, ms)."""
         from evsort.inspection.synthetic_recording import write_synthetic
@@ -212,11 +217,16 @@ def register(app: typer.Typer) -> None:
         win = MainWindow(settings_for(str(tmp / "settings.ini")), config=config)
         win.resize(1400, 900)
         win.show()
+        before = sys.getswitchinterval()
+        if switch_ms is not None:
+            sys.setswitchinterval(switch_ms / 1e3)
         try:
             r = measure_stalls(win, path, seconds=seconds, speed=speed)
         finally:
+            sys.setswitchinterval(before)
             win.close()
             path.unlink(missing_ok=True)
+        r["switch_ms"] = sys.getswitchinterval() * 1e3 if switch_ms is None else switch_ms
         row = BenchRow(
             f"gui playback {rate / 1e6:g} Mev/s x{speed:g} ({config})",
             "evsort gui",

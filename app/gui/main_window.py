@@ -287,7 +287,8 @@ class MainWindow(QMainWindow):
             return False
         self._start_player(playback, path, Path(path).name)
         self.objects_panel.read_back_from = (lambda: open_recording(path), lambda: self.pipeline_panel.pipeline)
-        self.scanner = ScanThread(lambda: open_for_ui(path), seek_index=playback.seek_index)
+        self.scanner = ScanThread(lambda: open_for_ui(path), seek_index=playback.seek_index,
+                                  busy=lambda: self.playing)
         self.scanner.scanned.connect(self._on_scanned)
         self.scanner.progress.connect(self._on_scan_progress)
         self.scanner.failed.connect(lambda msg: self.statusBar().showMessage(f"timeline: {msg}"))

@@ -99,6 +99,8 @@ class TrainDialog(QDialog):
         self.setWindowTitle("Train / evaluate a classifier")
         self.resize(900, 650)
         self.thread: TrainThread | None = None
+        #: finished threads still returning from their run (kept alive until they have)
+        self._ending: list[TrainThread] = []
         self.model_file: str | None = None
         self.report: dict | None = None
         self.state = "idle"  # idle | training | done | cancelled | failed
@@ -220,9 +222,12 @@ class TrainDialog(QDialog):
         self.status.setText(f"epoch {epoch}: loss {loss:.4f}, validation accuracy {float(acc):.3f}")
 
     def _finish(self, state: str) -> None:
-        if self.thread is not None:
-            self.thread.wait(10_000)
-        self.thread = None
+        thread, self.thread = self.thread, None
+        if thread is not None and not thread.wait(10_000):
+            # still returning (a loaded machine): keep it referenced until it has, a QThread object
+            # deleted while its thread runs aborts the program
+            self._ending.append(thread)
+            thread.finished.connect(lambda: self._ending.remove(thread))
         self.state = state
         self.train_button.setEnabled(True)
         self.cancel_button.setEnabled(False)
@@ -276,4 +281,6 @@ class TrainDialog(QDialog):
         if self.thread is not None:
             self.thread.cancel()
             self.thread.wait(30_000)
+        for thread in list(self._ending):
+            thread.wait(30_000)
         super().closeEvent(ev)

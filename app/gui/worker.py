@@ -29,9 +29,10 @@ __all__ = ["ViewFrame", "PlayerThread", "ScanThread", "MIN_SPEED", "MAX_SPEED", 
 
 MIN_SPEED = 0.01
 MAX_SPEED = 10.0
-#: Events per chunk of the readers the window's threads use. A reader's call into a library that keeps the
-#: interpreter lock (h5py reads and decompresses a slice in one such call) stops the window for as long as it
-#: runs: measured, a 1 M-event HDF5 chunk held it 50 ms; 64 k events hold it ~3 ms.
+#: Events per chunk of the readers the window's threads use: what a thread does per chunk between giving the
+#: interpreter lock back (building the chunk's columns, binning them) stays short, and a chunk is at most a
+#: few MB. Measured with `evsort bench gui` on a loaded 2-core machine: the UI thread's longest wait for the
+#: lock 50-198 ms with 1 M-event chunks, 12-52 ms with 64 k (docs/benchmarks.md).
 UI_CHUNK_EVENTS = 1 << 16
 
 
@@ -264,13 +265,20 @@ class ScanThread(QThread):
     failed = Signal(str)
 
     PROGRESS_S = 1.0
+    #: pause after each chunk while :attr:`busy` says the player plays: the scan then leaves the interpreter
+    #: lock and the cores to the player and the window (a 64 k-event chunk takes ~5-15 ms to read and bin,
+    #: so the scan still runs several times faster than a 2 M events/s recording plays)
+    YIELD_S = 0.01
 
-    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None, seek_index=None):
+    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None, seek_index=None,
+                 busy: Callable[[], bool] | None = None):
         super().__init__(parent)
         self.open_reader = open_reader
         self.bin_us = int(bin_us)
         #: the player's seek points, filled here for formats without a table (one read serves both)
         self.seek_index = seek_index
+        #: True while the player plays (then the scan yields between chunks)
+        self.busy = busy
         self._stop = False
 
     def stop(self) -> None:
@@ -288,6 +296,8 @@ class ScanThread(QThread):
                 for chunk in reader.chunks():
                     if self._stop:
                         return
+                    if self.busy is not None and self.busy():
+                        time.sleep(self.YIELD_S)
                     if self.seek_index is not None:
                         self.seek_index.add_from_chunk(reader, chunk)
                     if chunk.frames is not None:

@@ -1,9 +1,12 @@
-"""Render the screenshots of docs/gui.md (run from the repository root; needs Qt, runs offscreen).
+"""Render every picture in docs/gui/ (run from the repository root; needs Qt, runs offscreen).
 
-Only the bundled synthetic demo recordings are shown: the real samples under
-../shared have licences that do not allow putting pictures of them here.
+They illustrate docs/gui.md, docs/user-guide.md, docs/plugins.md and the README.
+Only the bundled synthetic demo recordings (and a small simulated data set for
+the training dialog) are shown: the real samples under ../shared have licences
+that do not allow putting pictures of them here.
 
-    .venv/bin/python docs/gui/make_screenshots.py
+    .venv/bin/python docs/gui/make_screenshots.py            # all of them
+    .venv/bin/python docs/gui/make_screenshots.py sorting training   # some (names from SHOTS)
 """
 
 from __future__ import annotations
@@ -20,29 +23,49 @@ from PySide6.QtWidgets import QApplication  # noqa: E402
 HERE = Path(__file__).resolve().parent
 
 
-def main() -> int:
+def main(names: list[str]) -> int:
     app = QApplication.instance() or QApplication(sys.argv[:1])
     from evsort.app.gui.main_window import MainWindow, settings_for
-    from evsort.datasets import demo
 
+    unknown = sorted(set(names) - set(SHOTS))
+    if unknown:
+        print(f"unknown shots {', '.join(unknown)}; known: {', '.join(SHOTS)}", file=sys.stderr)
+        return 2
     ini = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "s.ini"
 
-    def window(config="freefall"):
-        w = MainWindow(settings_for(str(ini)), config=config)
-        w.resize(1500, 920)
+    def window(config="freefall", model=None, size=(1500, 920)):
+        w = MainWindow(settings_for(str(ini)), config=config, model=model)
+        w.resize(*size)
         w.show()
         return w
 
     def at(w, ms, mode=None):
-        if w.last_frame is None:
-            w.wait_frame()
-        w.wait_scan()
+        if w.last_frame is None and w.wait_frame(timeout_ms=300_000) is None:  # first frame: numba's first calls
+            raise RuntimeError(f"the player showed nothing: {w.last_error}")
+        w.wait_scan(timeout_ms=300_000)
         if mode:
             w.mode_box.setCurrentIndex(w.mode_box.findData(mode))
         t = w._t_first() + int(ms * 1000)
         w.seek(t)
-        w.wait_frame(lambda vf: vf.t_us >= t - 1000 and (mode is None or vf.mode == mode))
+        if w.wait_frame(lambda vf: vf.t_us >= t - 1000 and (mode is None or vf.mode == mode),
+                        timeout_ms=300_000) is None:
+            raise RuntimeError(f"no frame at {ms} ms: {w.last_error}")
+        for _ in range(200):  # after a seek the look-ahead (objects still on screen, their decisions) fills in
+            if w.playback is None or not w.playback.lookahead_missing():
+                break
+            w.wait_frame(timeout_ms=100)
         w.wait_frame(timeout_ms=300)
+
+    for name in names or SHOTS:
+        SHOTS[name](window, at)
+    del app
+    return 0
+
+
+def player(window, at) -> None:
+    """The player on both demos: free fall, time surface with a form error, DAVIS frames, the hot-pixel
+    wizard, the conveyor's statistics."""
+    from evsort.datasets import demo
 
     # 1. free fall: event frame, ROI boxes, tracks, velocity, object table with thumbnails
     w = window()
@@ -85,26 +108,106 @@ def main() -> int:
     w.wait_frame(timeout_ms=300)
     w.grab_png(HERE / "conveyor_statistics.png")
     w.close()
-    objects_cbw(window, at)
-    batch_dialog()
-    del app
-    return 0
 
 
-def batch_dialog() -> None:
+def _sorting_preset() -> str:
+    """The free-fall preset with the ground-truth classifier (a stand-in) in front of its switched-on sorter."""
+    from evsort.inspection.pipeline import Pipeline
+
+    pipe = Pipeline.load("freefall")
+    pipe.insert(pipe.index("eject"), "truth_label")
+    pipe.enable("eject")
+    path = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "freefall_sorting.toml"
+    pipe.save(path)
+    return str(path)
+
+
+def sorting_view(window, at) -> None:
+    """The sorting view (README, user guide): class, confidence and decision on each ROI, the nozzle bar."""
+    from evsort.datasets import demo
+
+    w = window(_sorting_preset(), size=(1400, 900))
+    w.open_file(demo.path("freefall"))
+    at(w, 205)
+    w.grab_png(HERE / "sorting.png")
+    w.close()
+
+
+def guide(window, at) -> None:
+    """The user guide's pictures: the conveyor demo, the free fall as a time surface, the bundled bean model."""
+    from evsort.datasets import demo
+
+    w = window("conveyor", size=(1400, 900))
+    w.open_file(demo.path("conveyor"))
+    at(w, 150)
+    w.grab_png(HERE / "guide_conveyor.png")
+    w.close()
+    w = window(size=(1400, 900))
+    w.open_file(demo.path("freefall"))
+    at(w, 160, "time_surface")
+    w.grab_png(HERE / "guide_time_surface.png")
+    w.close()
+    model = Path(demo.path("conveyor")).parent / "models" / "beans_hats_svm.safetensors"
+    w = window("conveyor", model=str(model), size=(1400, 900))
+    w.open_file(demo.path("conveyor"))
+    at(w, 300)
+    w.grab_png(HERE / "guide_trained_model.png")
+    w.close()
+
+
+def size_gate_plugin(window, at) -> None:
+    """docs/plugins.md: the example plugin's stage in the pipeline dock, its labels on the ROIs.
+
+    The example package is imported from packaging/examples and registered here, as its
+    entry point would be once installed.
+    """
+    from evsort.datasets import demo
+    from evsort.inspection.registry import register
+
+    example = HERE.parents[1] / "packaging" / "examples" / "evsort-size-gate"
+    sys.path.insert(0, str(example))
+    from evsort_size_gate.stage import SizeGate
+
+    register(SizeGate)
+    w = window(str(example / "size_gate.toml"), size=(1400, 900))
+    w.open_file(demo.path("conveyor"))
+    at(w, 150)
+    w.grab_png(HERE / "plugin_size_gate.png")
+    w.close()
+
+
+def training_dialog(window, at) -> None:
+    """The training dialog after training a small CNN on a small simulated ball data set (torch needed)."""
+    from PySide6.QtCore import QCoreApplication, QThread
+
+    from evsort.app.gui.train_dialog import TrainDialog
+    from evsort.datasets.make import build_dataset
+
+    data = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "balls_small.h5"
+    build_dataset("balls", data, per_class=12, seed=0)
+    dlg = TrainDialog(dataset=str(data))
+    dlg.resize(1000, 700)
+    dlg.show()
+    dlg.method_box.setCurrentText("cnn_recency")
+    dlg.epochs.setValue(8)
+    if not dlg.start():
+        raise RuntimeError(f"training did not start: {dlg.status.text()}")
+    while dlg.running():
+        QCoreApplication.processEvents()
+        QThread.msleep(20)
+    dlg.grab().save(str(HERE / "training.png"))
+    dlg.close()
+
+
+def batch_dialog(window, at) -> None:
     """The batch dialog after a run over both demos into a database (stand-in classifier: the ground truth)."""
     from PySide6.QtCore import QCoreApplication, QThread
 
     from evsort.app.gui.batch_dialog import BatchDialog
     from evsort.datasets import demo
-    from evsort.inspection.pipeline import Pipeline
 
     tmp = Path(tempfile.mkdtemp(prefix="evsort-shots-"))
-    pipe = Pipeline.load("freefall")
-    pipe.insert(pipe.index("eject"), "truth_label")
-    pipe.enable("eject")
-    pipe.save(tmp / "freefall_sorting.toml")
-    dlg = BatchDialog(preset=str(tmp / "freefall_sorting.toml"))
+    dlg = BatchDialog(preset=_sorting_preset())
     dlg.resize(1000, 560)
     dlg.show()
     dlg.set_inputs([demo.path("freefall"), demo.path("freefall")])
@@ -136,5 +239,9 @@ def objects_cbw(window, at) -> None:
     w.close()
 
 
+#: every picture's recipe, by name (each writes the files its docstring names)
+SHOTS = {"player": player, "objects_cbw": objects_cbw, "sorting": sorting_view, "guide": guide,
+         "size_gate": size_gate_plugin, "training": training_dialog, "batch": batch_dialog}
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))
