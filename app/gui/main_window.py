@@ -364,6 +364,8 @@ class MainWindow(QMainWindow):
         if live["ended_by"] is not None:
             how = {"closed": "the server closed it", "stalled": "no events came", "stopped": "stopped"}
             text = f"live {live['url']}: ended ({how.get(live['ended_by'], live['ended_by'])})"
+            if live.get("after_close"):
+                text += f"; {live['after_close']} batches came after the reader reported the close (kept)"
         else:
             behind = live["behind_ms"]
             text = f"live {live['url']}" + (f": display {behind:.0f} ms behind the stream" if behind is not None

@@ -67,7 +67,8 @@ class ViewFrame:
     sorters: list = field(default_factory=list)
     #: live streams only: ``url``, ``received`` (events), ``behind_ms`` (display behind the newest
     #: event that arrived), ``queued`` (chunks waiting), ``dropped_frames`` (pictures the UI was too
-    #: busy to take), ``ended_by`` (None while the stream runs)
+    #: busy to take), ``ended_by`` (None while the stream runs), ``after_close`` (batches dv-processing's
+    #: reader still handed on after it said the connection was closed: ending there would have lost them)
     live: dict | None = None
 
 
@@ -198,7 +199,8 @@ class PlayerThread(QThread):
         behind = pb.live_behind_us()
         return {"url": str(pb.info.path), "received": feed.received_events, "queued": feed.pending(),
                 "behind_ms": None if behind is None else behind / 1000.0, "dropped_frames": self.dropped_frames,
-                "ended_by": feed.ended_by if pb.ended else None}
+                "ended_by": feed.ended_by if pb.ended else None,
+                "after_close": getattr(getattr(feed, "source", None), "batches_after_close", 0)}
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
         pb = self.playback

@@ -65,11 +65,10 @@ def main(names: list[str]) -> int:
 def player(window, at) -> None:
     """The player on both demos: free fall, time surface with a form error, DAVIS frames, the hot-pixel
     wizard, the conveyor's statistics."""
-    from evsort.datasets import demo
 
     # 1. free fall: event frame, ROI boxes, tracks, velocity, object table with thumbnails
     w = window()
-    w.open_file(demo.path("freefall"))
+    w.open_file(_demo("freefall"))
     at(w, 300)
     at(w, 160)
     w.objects_panel.classes_edit.setText("maple, oak, beech")
@@ -98,7 +97,7 @@ def player(window, at) -> None:
     wiz.close()
     # 5. statistics after playing the conveyor demo
     w.pipeline_panel.load("conveyor")
-    w.open_file(demo.path("conveyor"))
+    w.open_file(_demo("conveyor"))
     w.wait_frame()
     w.mode_box.setCurrentIndex(w.mode_box.findData("events"))
     w.play()
@@ -108,6 +107,19 @@ def player(window, at) -> None:
     w.wait_frame(timeout_ms=300)
     w.grab_png(HERE / "conveyor_statistics.png")
     w.close()
+
+
+def _demo(name: str) -> str:
+    """A demo recording's path as the status bar should show it: from the repository root when run there."""
+    import os
+
+    from evsort.datasets import demo
+
+    path = Path(demo.path(name)).resolve()
+    try:
+        return os.path.relpath(path)
+    except ValueError:  # another drive
+        return str(path)
 
 
 def _sorting_preset() -> str:
@@ -124,11 +136,10 @@ def _sorting_preset() -> str:
 
 def sorting_view(window, at) -> None:
     """The sorting view (README, user guide): class, confidence and decision on each ROI, the nozzle bar."""
-    from evsort.datasets import demo
 
     w = window(_sorting_preset(), size=(1400, 900))
-    w.open_file(demo.path("freefall"))
-    at(w, 205)
+    w.open_file(_demo("freefall"))
+    at(w, 205, "events")
     w.grab_png(HERE / "sorting.png")
     w.close()
 
@@ -138,19 +149,19 @@ def guide(window, at) -> None:
     from evsort.datasets import demo
 
     w = window("conveyor", size=(1400, 900))
-    w.open_file(demo.path("conveyor"))
-    at(w, 150)
+    w.open_file(_demo("conveyor"))
+    at(w, 150, "events")
     w.grab_png(HERE / "guide_conveyor.png")
     w.close()
     w = window(size=(1400, 900))
-    w.open_file(demo.path("freefall"))
+    w.open_file(_demo("freefall"))
     at(w, 160, "time_surface")
     w.grab_png(HERE / "guide_time_surface.png")
     w.close()
     model = Path(demo.path("conveyor")).parent / "models" / "beans_hats_svm.safetensors"
     w = window("conveyor", model=str(model), size=(1400, 900))
-    w.open_file(demo.path("conveyor"))
-    at(w, 300)
+    w.open_file(_demo("conveyor"))
+    at(w, 300, "events")
     w.grab_png(HERE / "guide_trained_model.png")
     w.close()
 
@@ -161,7 +172,6 @@ def size_gate_plugin(window, at) -> None:
     The example package is imported from packaging/examples and registered here, as its
     entry point would be once installed.
     """
-    from evsort.datasets import demo
     from evsort.inspection.registry import register
 
     example = HERE.parents[1] / "packaging" / "examples" / "evsort-size-gate"
@@ -170,8 +180,8 @@ def size_gate_plugin(window, at) -> None:
 
     register(SizeGate)
     w = window(str(example / "size_gate.toml"), size=(1400, 900))
-    w.open_file(demo.path("conveyor"))
-    at(w, 150)
+    w.open_file(_demo("conveyor"))
+    at(w, 150, "events")
     w.grab_png(HERE / "plugin_size_gate.png")
     w.close()
 
@@ -204,13 +214,12 @@ def batch_dialog(window, at) -> None:
     from PySide6.QtCore import QCoreApplication, QThread
 
     from evsort.app.gui.batch_dialog import BatchDialog
-    from evsort.datasets import demo
 
     tmp = Path(tempfile.mkdtemp(prefix="evsort-shots-"))
     dlg = BatchDialog(preset=_sorting_preset())
     dlg.resize(1000, 560)
     dlg.show()
-    dlg.set_inputs([demo.path("freefall"), demo.path("freefall")])
+    dlg.set_inputs([_demo("freefall"), _demo("freefall")])
     dlg.db_edit.setText(str(tmp / "results.sqlite"))
     dlg.start()
     while dlg.running():
@@ -222,7 +231,6 @@ def batch_dialog(window, at) -> None:
 
 def objects_cbw(window, at) -> None:
     """The objects dock with the CBW contrast curve of the selected object (free fall, a cbw stage added)."""
-    from evsort.datasets import demo
     from evsort.inspection.pipeline import Pipeline
 
     pipe = Pipeline.load("freefall")
@@ -230,7 +238,7 @@ def objects_cbw(window, at) -> None:
     toml = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "freefall_cbw.toml"
     pipe.save(toml)
     w = window(str(toml))
-    w.open_file(demo.path("freefall"))
+    w.open_file(_demo("freefall"))
     at(w, 520)
     w.docks["objects"].raise_()  # tabbed with the statistics, which an earlier shot raised
     w.objects_panel.table.selectRow(1)

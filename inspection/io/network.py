@@ -22,7 +22,10 @@ from ..errors import ConfigError
 from ..events import Events, RecordingChunk
 from .base import StreamInfo
 
-__all__ = ["NetworkSource", "is_network_url", "parse_tcp_url", "serve_recording"]
+__all__ = ["NetworkSource", "is_network_url", "parse_tcp_url", "serve_recording", "DRAIN_S"]
+
+#: After the reader reports the connection closed, keep polling it this long for batches still queued.
+DRAIN_S = 0.25
 
 
 def is_network_url(text: str) -> bool:
@@ -77,6 +80,9 @@ class NetworkSource:
         self.stall_s = float(stall_s)
         self.min_chunk_events = int(min_chunk_events)
         self.max_wait_s = float(max_wait_s)
+        #: Batches that came after the reader said the connection was closed (its own thread was still
+        #: handing on what it had decoded): a stream that ended at the first such "closed" lost them.
+        self.batches_after_close = 0
         #: Why the stream ended: "closed" (the server ended it), "stalled" or "stopped" (:meth:`stop`).
         self.ended_by: str | None = None
         self._stop = False
@@ -103,6 +109,7 @@ class NetworkSource:
         parts: list[Events] = []
         n = 0
         first_at = 0.0
+        closed_at = None
         while True:
             if self._stop:
                 self.ended_by = "stopped"
@@ -113,6 +120,9 @@ class NetworkSource:
                 batch = None
             now = time.monotonic()
             if batch is not None and len(batch):
+                if closed_at is not None:
+                    self.batches_after_close += 1
+                    closed_at = now  # still draining: wait the whole grace again
                 if not parts:
                     first_at = now
                 parts.append(_from_store(batch, w, h))
@@ -125,6 +135,11 @@ class NetworkSource:
                 parts, n = [], 0
                 continue
             if not r.isRunning():
+                # the reader's thread may still queue batches it read before it saw the end: poll on a while
+                closed_at = now if closed_at is None else closed_at
+                if now - closed_at < DRAIN_S:
+                    time.sleep(0.0005)
+                    continue
                 self.ended_by = "closed"
                 return
             if now - last_data >= self.stall_s:

@@ -71,3 +71,44 @@ def test_bad_urls_and_no_server():
         parse_tcp_url("udp://1.2.3.4:5")
     with pytest.raises(ConfigError, match="cannot connect"):
         NetworkSource(f"tcp://127.0.0.1:{_free_port()}", connect_s=0.2)
+
+
+class _LateReader:
+    """A stand-in for dv-processing's NetworkReader that reports the connection closed while two batches it
+    read are still on their way (its own thread hands them on a few polls later), as seen under load."""
+
+    def __init__(self):
+        import numpy as np
+
+        dt = np.dtype([("timestamp", "<i8"), ("x", "<i2"), ("y", "<i2"), ("polarity", "u1")])
+        self.batches = []
+        for k in range(5):
+            a = np.zeros(100, dt)
+            a["timestamp"] = np.arange(100) + 100 * k
+            self.batches.append(type("Store", (), {"numpy": lambda self, a=a: a, "__len__": lambda self: 100})())
+        self.polls = 0
+
+    def getNextEventBatch(self):
+        self.polls += 1
+        if len(self.batches) > 2 or (self.batches and self.polls > 10):
+            return self.batches.pop(0)
+        return None
+
+    def isRunning(self):
+        return len(self.batches) > 2
+
+
+@pytest.mark.parametrize("drain_s, received", [(0.0, 300), (0.25, 500)])
+def test_batches_after_the_reported_close_are_kept(monkeypatch, drain_s, received):
+    from evsort.inspection.io import network
+    from evsort.inspection.io.base import StreamInfo
+
+    monkeypatch.setattr(network, "DRAIN_S", drain_s)
+    src = NetworkSource.__new__(NetworkSource)  # no connection: the stand-in reader instead
+    src.url, src.stall_s, src.min_chunk_events, src.max_wait_s = "tcp://test:1", 5.0, 1, 0.0
+    src.ended_by, src._stop, src.batches_after_close = None, False, 0
+    src._reader = _LateReader()
+    src.info = StreamInfo("tcp://test:1", "dv-network", 64, 48)
+    got = sum(len(c.events) for c in src.chunks())
+    assert got == received and src.ended_by == "closed"
+    assert src.batches_after_close == (2 if drain_s else 0)
