@@ -14,9 +14,11 @@ for a core nor the period itself the thread slept on a lock — the interpreter
 lock, held by another thread of this program (``stall_lock_*``); the time it
 waited for a core is the machine's other load (``stall_cpu_wait_*``). For the
 largest lock waits the tick notes where the other thread that ran most in the
-interval is now (``sys._current_frames``): just after the call that held the
-lock, since a thread gives it up at the first bytecode after a long C call
-returns. ``stall_sites`` sums the lock waits per such place.
+interval is now (``sys._current_frames``) — just after the call that held the
+lock when that thread held it, since a thread gives it up at the first bytecode
+after a long C call returns. That is a lead, not proof: a thread in a call that
+lets the lock go (h5py's reads, ``nogil`` kernels) runs too while the UI waits
+for a third one. ``stall_sites`` sums the lock waits per such place.
 """
 
 from __future__ import annotations

@@ -193,13 +193,14 @@ def training_dialog(window, at) -> None:
     from evsort.app.gui.train_dialog import TrainDialog
     from evsort.datasets.make import build_dataset
 
-    data = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "balls_small.h5"
-    build_dataset("balls", data, per_class=12, seed=0)
+    data = Path(tempfile.gettempdir()) / "evsort-shots" / "balls_small.h5"  # a short path for the picture
+    data.parent.mkdir(exist_ok=True)
+    build_dataset("balls", data, per_class=40, seed=0)
     dlg = TrainDialog(dataset=str(data))
     dlg.resize(1000, 700)
     dlg.show()
     dlg.method_box.setCurrentText("cnn_recency")
-    dlg.epochs.setValue(8)
+    dlg.epochs.setValue(12)
     if not dlg.start():
         raise RuntimeError(f"training did not start: {dlg.status.text()}")
     while dlg.running():
