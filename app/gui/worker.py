@@ -22,12 +22,27 @@ import numpy as np
 from PySide6.QtCore import QThread, Signal
 
 from evsort.inspection.errors import EvsortError
+from evsort.inspection.io import open_recording
 from evsort.inspection.playback import MeterSnapshot, Playback
 
-__all__ = ["ViewFrame", "PlayerThread", "ScanThread", "MIN_SPEED", "MAX_SPEED"]
+__all__ = ["ViewFrame", "PlayerThread", "ScanThread", "MIN_SPEED", "MAX_SPEED", "UI_CHUNK_EVENTS", "open_for_ui"]
 
 MIN_SPEED = 0.01
 MAX_SPEED = 10.0
+#: Events per chunk of the readers the window's threads use: what a thread does per chunk between giving the
+#: interpreter lock back (building the chunk's columns, binning them) stays short, and a chunk is at most a
+#: few MB. Measured with `evsort bench gui` on a loaded 2-core machine: the UI thread's longest wait for the
+#: lock 50-198 ms with 1 M-event chunks, 12-52 ms with 64 k (docs/benchmarks.md).
+UI_CHUNK_EVENTS = 1 << 16
+
+
+def open_for_ui(path, format: str | None = None):
+    """Open a recording for a thread of the window: chunks of at most :data:`UI_CHUNK_EVENTS` events."""
+    reader = open_recording(path, format)
+    for name in ("chunk_events", "chunk_records"):  # AEDAT 2.0 counts records
+        if getattr(reader, name, 0) > UI_CHUNK_EVENTS:
+            setattr(reader, name, UI_CHUNK_EVENTS)
+    return reader
 
 
 @dataclass
@@ -52,7 +67,8 @@ class ViewFrame:
     sorters: list = field(default_factory=list)
     #: live streams only: ``url``, ``received`` (events), ``behind_ms`` (display behind the newest
     #: event that arrived), ``queued`` (chunks waiting), ``dropped_frames`` (pictures the UI was too
-    #: busy to take), ``ended_by`` (None while the stream runs)
+    #: busy to take), ``ended_by`` (None while the stream runs), ``after_close`` (batches dv-processing's
+    #: reader still handed on after it said the connection was closed: ending there would have lost them)
     live: dict | None = None
 
 
@@ -183,7 +199,8 @@ class PlayerThread(QThread):
         behind = pb.live_behind_us()
         return {"url": str(pb.info.path), "received": feed.received_events, "queued": feed.pending(),
                 "behind_ms": None if behind is None else behind / 1000.0, "dropped_frames": self.dropped_frames,
-                "ended_by": feed.ended_by if pb.ended else None}
+                "ended_by": feed.ended_by if pb.ended else None,
+                "after_close": getattr(getattr(feed, "source", None), "batches_after_close", 0)}
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
         pb = self.playback
@@ -250,13 +267,20 @@ class ScanThread(QThread):
     failed = Signal(str)
 
     PROGRESS_S = 1.0
+    #: pause after each chunk while :attr:`busy` says the player plays: the scan then leaves the interpreter
+    #: lock and the cores to the player and the window (a 64 k-event chunk takes ~5-15 ms to read and bin,
+    #: so the scan still runs several times faster than a 2 M events/s recording plays)
+    YIELD_S = 0.01
 
-    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None, seek_index=None):
+    def __init__(self, open_reader: Callable[[], object], bin_us: int = 1000, parent=None, seek_index=None,
+                 busy: Callable[[], bool] | None = None):
         super().__init__(parent)
         self.open_reader = open_reader
         self.bin_us = int(bin_us)
         #: the player's seek points, filled here for formats without a table (one read serves both)
         self.seek_index = seek_index
+        #: True while the player plays (then the scan yields between chunks)
+        self.busy = busy
         self._stop = False
 
     def stop(self) -> None:
@@ -274,6 +298,8 @@ class ScanThread(QThread):
                 for chunk in reader.chunks():
                     if self._stop:
                         return
+                    if self.busy is not None and self.busy():
+                        time.sleep(self.YIELD_S)
                     if self.seek_index is not None:
                         self.seek_index.add_from_chunk(reader, chunk)
                     if chunk.frames is not None:
