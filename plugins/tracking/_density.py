@@ -31,6 +31,7 @@ from ._layout import (
     PSPLIT,
     PTSCALE,
     PW,
+    Measurements,
 )
 
 #: Rows of the density grid: one row per quantity, one column per cell (flat ``cy * gw + cx``).
@@ -64,18 +65,29 @@ def cell_table(width: int, height: int, cell: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def bin_packet(x, y, t, t_end, lut, time_scale_us, cell_of, width, height, gw, grid, touched, with_age):
-    """Accumulate a packet onto the (zeroed) cell grid; return how many cells it touched.
+def bin_packet(x, y, t, t_end, tables, gw, with_age):
+    """Accumulate a packet onto the (zeroed) cell grid of ``tables``; return how many cells it touched.
 
-    Each event's weight is ``exp(-0.5 * ((t_end - t) / time_scale_us)**2)`` — the
-    temporal part of the paper's kernel over ``(x, y, w·(t_end − t))`` — read from
-    ``lut`` (see :func:`time_weight_table`) for ages it covers. ``cell_of`` is the
-    :func:`cell_table` of the grid. Per cell, ``grid`` collects the event count
-    (row ``G_N``), weight sum (``G_W``), weighted x/y sums (``G_WX``/``G_WY``)
-    and, with ``with_age``, the weighted age sum (``G_WT``, µs before ``t_end``).
-    ``touched`` receives the flat index of each cell the packet reached, so that
-    only those are read and zeroed afterwards (:func:`occupied_cells`).
+    ``tables`` is the tracker's :class:`~._layout.PacketTables`; its parameter
+    vector gives the sensor size and the time scale. Each event's weight is
+    ``exp(-0.5 * ((t_end - t) / time_scale_us)**2)`` — the temporal part of the
+    paper's kernel over ``(x, y, w·(t_end − t))`` — read from
+    ``tables.time_weights`` (see :func:`time_weight_table`) for ages it covers.
+    ``tables.cell_of`` is the :func:`cell_table` of the grid, ``gw`` its width in
+    cells. Per cell, ``tables.grid`` collects the event count (row ``G_N``),
+    weight sum (``G_W``), weighted x/y sums (``G_WX``/``G_WY``) and, with
+    ``with_age``, the weighted age sum (``G_WT``, µs before ``t_end``).
+    ``tables.touched`` receives the flat index of each cell the packet reached,
+    so that only those are read and zeroed afterwards (:func:`occupied_cells`).
     """
+    P = tables.params
+    lut = tables.time_weights
+    cell_of = tables.cell_of
+    grid = tables.grid
+    touched = tables.touched
+    width = int(P[PW])
+    height = int(P[PH])
+    time_scale_us = P[PTSCALE]
     inv = 1.0 / time_scale_us
     nl = lut.shape[0]
     k = 0
@@ -281,14 +293,15 @@ def _inside_any(px, py, preds, half, n, margin, exclude_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, pred_half, P):
+def detect(x, y, t, t_end, tables, preds, pred_half):
     """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
 
-    ``t_end`` is the packet's end (whole µs); ``lut``, ``cell_of``, ``grid`` and
-    ``touched`` are the reusable tables of :func:`bin_packet` (``grid`` is zero
-    on entry and on return). Returns centres ``(m, 2)`` of clusters with at least
-    ``min_events`` events within ``radius_px``, their mean age (µs before
-    ``t_end``) and the half sides of their extent (0 for centroid measurements).
+    ``t_end`` is the packet's end (whole µs); ``tables`` the tracker's
+    :class:`~._layout.PacketTables` (its grid is zero on entry and on return).
+    Returns the :class:`~._layout.Measurements`: centres ``(m, 2)`` of clusters
+    with at least ``min_events`` events within ``radius_px``, their mean age (µs
+    before ``t_end``) and the half sides of their extent (0 for centroid
+    measurements).
     With ``extent_pct`` > 0 the centre is the midpoint of the cluster's robust
     extent (see :func:`extent_centres`), else its kernel-weighted centroid.
 
@@ -300,13 +313,13 @@ def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, pred_half, P):
     last extent reaches. Without it, every seed climbs by mean-shift and new
     objects are seeded beyond ``exclude_px`` of every prediction.
 
-    ``P`` is the tracker's :data:`~._layout.PARAMS` vector (sensor size, cell,
-    kernel, seeding, support and extent settings).
+    ``tables.params`` is the tracker's :data:`~._layout.PARAMS` vector (sensor
+    size, cell, kernel, seeding, support and extent settings).
     """
+    P = tables.params
     width = int(P[PW])
     height = int(P[PH])
     cell = int(P[PCELL])
-    time_scale_us = P[PTSCALE]
     bandwidth = P[PBW]
     block = int(P[PBLOCK])
     seed_min = int(P[PSEEDMIN])
@@ -321,8 +334,8 @@ def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, pred_half, P):
     gh = (height + cell - 1) // cell
     # the weighted age of the cells serves the centroid measurement only (the extent one times
     # its events itself)
-    k = bin_packet(x, y, t, t_end, lut, time_scale_us, cell_of, width, height, gw, grid, touched, extent_pct <= 0)
-    cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grid, touched, k, gw)
+    k = bin_packet(x, y, t, t_end, tables, gw, extent_pct <= 0)
+    cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(tables.grid, tables.touched, k, gw)
     dens = density_seeds(cn, ccx, ccy, gw, gh, block, seed_min)
     # the tracks in view, in slot order
     pv = np.empty((preds.shape[0], 2))
@@ -347,7 +360,7 @@ def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, pred_half, P):
             seeds[m, 1] = sy
             m += 1
     if m == 0 and (not split or npv == 0):
-        return np.empty((0, 2)), np.empty(0), np.empty((0, 2))
+        return Measurements(np.empty((0, 2)), np.empty(0), np.empty((0, 2)))
     # the mode only has to find the object: the extent pass then measures its centre exactly
     modes = mean_shift(cw, cpx, cpy, seeds[:m], bandwidth, max_iter, 0.5)
     modes = merge_modes(modes, merge_px)
@@ -384,9 +397,10 @@ def detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, pred_half, P):
         for s in range(first.shape[0]):
             moved = max(moved, abs(cen2[s, 0] - first[s, 0]) + abs(cen2[s, 1] - first[s, 1]))
         if moved < 2.0:
-            return cen2, age2, half2
-        return extent_centres(x, y, t, t_end, cen2, radius_px, extent_pct)
-    return cen[ok].copy(), age[ok].copy(), np.zeros((int(ok.sum()), 2))
+            return Measurements(cen2, age2, half2)
+        cen3, age3, half3 = extent_centres(x, y, t, t_end, cen2, radius_px, extent_pct)
+        return Measurements(cen3, age3, half3)
+    return Measurements(cen[ok].copy(), age[ok].copy(), np.zeros((int(ok.sum()), 2)))
 
 
 @numba.njit(cache=True, nogil=True)

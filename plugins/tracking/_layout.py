@@ -1,15 +1,19 @@
-"""Named columns of the float64 rows the tracker's numba kernels share (track table, logs, parameters).
+"""Named columns of the float64 rows the tracker's numba kernels share, and the tuples of arrays they pass.
 
 numba kernels index plain arrays with module-level integer constants (frozen
 into the compiled code). Each layout is declared once here as a tuple of
 ``(name, width)`` fields; the index constants are unpacked from it (in the
 declared order, checked by :meth:`Layout.verify` at import) and
-:meth:`Layout.describe` names the values of a row when debugging.
+:meth:`Layout.describe` names the values of a row when debugging. Arrays that
+travel together between the kernels (an event list's columns, the per-packet
+tables, the track state, the measurements) are :class:`~typing.NamedTuple` s,
+which numba passes and unpacks by field name like a plain tuple.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -158,3 +162,65 @@ PARAMS = Layout(
 ) = PARAMS.offsets()
 PARAMS.verify(globals(), "P")
 NPARAM = PARAMS.size
+
+
+class EventColumns(NamedTuple):
+    """An event list as the kernels read and write it: one contiguous array per column (a packet, the event log)."""
+
+    x: np.ndarray  # uint16 column
+    y: np.ndarray  # uint16 row
+    t: np.ndarray  # int64 µs
+    p: np.ndarray  # int8 polarity
+
+    def describe(self, n: int | None = None) -> dict[str, list]:
+        """The first ``n`` events (all by default) by column, for debugging."""
+        return {f: getattr(self, f)[:n].tolist() for f in self._fields}
+
+
+class PacketTables(NamedTuple):
+    """The packet kernel's fixed inputs, built once per configuration and sensor (``MeanShiftTracker._prepare``)."""
+
+    params: np.ndarray  # the PARAMS vector
+    time_weights: np.ndarray  # _density.time_weight_table
+    cell_of: np.ndarray  # _density.cell_table
+    grid: np.ndarray  # density grid (_density.GROWS × cells), zero between packets
+    touched: np.ndarray  # cells a packet touched
+
+    def describe(self) -> dict[str, object]:
+        """The parameters by name and the shapes of the tables, for debugging."""
+        out: dict[str, object] = {"params": PARAMS.describe(self.params)}
+        out.update({f: getattr(self, f).shape for f in self._fields[1:]})
+        return out
+
+
+class TrackTables(NamedTuple):
+    """What the packet kernel updates in place: the track table, the id counters and the report of the packet."""
+
+    table: np.ndarray  # slots × _table.TRACK rows
+    ids: np.ndarray  # int64 [next uid, next object id, measurements dropped because the table was full]
+    ended: np.ndarray  # slots × _table.EVENT rows: what happened to tracks during the packet
+
+
+class Measurements(NamedTuple):
+    """One packet's measurements: centres ``(m, 2)``, mean ages (µs before the packet end) ``(m,)``, half sides
+    of the extents ``(m, 2)`` (0 for centroid measurements)."""
+
+    centres: np.ndarray
+    ages: np.ndarray
+    halves: np.ndarray
+
+    def describe(self) -> list[dict[str, float]]:
+        """One dict per measurement, for debugging."""
+        return [
+            {"x": float(c[0]), "y": float(c[1]), "age_us": float(a), "half_x": float(h[0]), "half_y": float(h[1])}
+            for c, a, h in zip(self.centres, self.ages, self.halves)
+        ]
+
+
+class PixelBox(NamedTuple):
+    """A box of whole pixels, bounds included."""
+
+    x0: int
+    x1: int
+    y0: int
+    y1: int

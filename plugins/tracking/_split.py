@@ -18,6 +18,7 @@ import numba
 import numpy as np
 
 from ._density import _robust_bounds
+from ._layout import Measurements
 
 #: Side of the cells of the component image (px): fine enough that a gap of two pixels between
 #: two beans stays empty, coarse enough that one outline's events touch each other.
@@ -72,15 +73,22 @@ def _nearest(cen, px, py):
 
 
 @numba.njit(cache=True, nogil=True)
-def split_clusters(x, y, t, t_end, cen, age, half, object_px, min_part, pct):
-    """Measurements ``(centres, ages, half sides)`` with every oversized cluster split into its objects.
+def split_clusters(ev, t_end, measured, object_px, min_part, pct):
+    """The :class:`~._layout.Measurements` ``measured`` with every oversized cluster split into its objects.
 
     A cluster whose extent (``2 * half``) exceeds ``object_px`` on either axis is
     split when at least two groups of components, each fitting one object and
     holding ``min_part`` events or more, are found; otherwise it stays as it is.
     Only events nearer to this cluster's centre than to any other count for it.
-    ``pct`` is the extent percentile of :func:`~._density.extent_centres`.
+    ``ev`` are the packet's :class:`~._layout.EventColumns`, ``pct`` the
+    extent percentile of :func:`~._density.extent_centres`.
     """
+    x = ev.x
+    y = ev.y
+    t = ev.t
+    cen = measured.centres
+    age = measured.ages
+    half = measured.halves
     m = cen.shape[0]
     oc = np.empty((m * MAX_PARTS, 2))
     oa = np.empty(m * MAX_PARTS)
@@ -190,4 +198,198 @@ def split_clusters(x, y, t, t_end, cen, age, half, object_px, min_part, pct):
             oa[k] = ha[g] / tot
             k += 1
             done += 1
-    return oc[:k].copy(), oa[:k].copy(), oh[:k].copy()
+    return Measurements(oc[:k].copy(), oa[:k].copy(), oh[:k].copy())
+
+
+#: Pixels by which two objects' boxes may be apart and still touch, and by which a component given
+#: to an object may stick out of its box.
+TOUCH_PAD = 4
+#: A component goes whole to the object whose box holds most of its events, unless it sticks out of
+#: that box and another box holds at least this share as many of its events (a component that runs
+#: across a contact): then each of its events goes to the nearest object whose box holds it.
+SHARED = 0.5
+#: Fewest events an object needs from its own components to be re-measured from them.
+MIN_OWN = 20
+
+
+@numba.njit(cache=True, nogil=True)
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@numba.njit(cache=True, nogil=True)
+def _touching_groups(bc, bh, pad):
+    """Root of each box's group: boxes (centres ``bc``, half sides ``bh``) within ``pad`` of each other chain."""
+    m = bc.shape[0]
+    parent = np.arange(m)
+    for a in range(m):
+        for b in range(a + 1, m):
+            if abs(bc[a, 0] - bc[b, 0]) <= bh[a, 0] + bh[b, 0] + pad and abs(bc[a, 1] - bc[b, 1]) <= (
+                bh[a, 1] + bh[b, 1] + pad
+            ):
+                ra = _find(parent, a)
+                rb = _find(parent, b)
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+    for a in range(m):
+        parent[a] = _find(parent, a)
+    return parent
+
+
+@numba.njit(cache=True, nogil=True)
+def _object_boxes(meas, halves, preds, pred_half, near_px):
+    """Each measurement's box: the track's prediction and last extent when a track predicted it within ``near_px``.
+
+    A measurement of an object beside a neighbour is pulled toward it; the
+    track's prediction and its extent from the packets before are not.
+    """
+    m = meas.shape[0]
+    bc = meas.copy()
+    bh = halves.copy()
+    lim = near_px * near_px
+    for s in range(m):
+        best = -1
+        bd = lim
+        for j in range(preds.shape[0]):
+            if not (preds[j, 0] == preds[j, 0]) or pred_half[j, 0] <= 0.0:
+                continue
+            d2 = (preds[j, 0] - meas[s, 0]) ** 2 + (preds[j, 1] - meas[s, 1]) ** 2
+            if d2 < bd:
+                bd = d2
+                best = j
+        if best >= 0:
+            bc[s, 0] = preds[best, 0]
+            bc[s, 1] = preds[best, 1]
+            bh[s, 0] = pred_half[best, 0]
+            bh[s, 1] = pred_half[best, 1]
+    return bc, bh
+
+
+@numba.njit(cache=True, nogil=True)
+def partition_touching(ev, t_end, measured, preds, pred_half, pct):
+    """Re-measure, in place, every object whose box touches a neighbour's from its own outline components.
+
+    Objects of one kind on one background moving together make events of one
+    polarity on their leading edge and of the other on their trailing edge.
+    Where two such outlines touch, the edge of one faces the other's opposite
+    edge, so their events there differ in polarity: the 8-connected components
+    of the ON and of the OFF events, taken apart, do not run across the
+    contact. Each component goes whole to the object whose box (the track's
+    prediction and last extent, :func:`_object_boxes`) holds most of its
+    events; each object's centre and half sides are then the midpoint and half
+    sides of the robust extent (percentile ``pct``) of its own components'
+    events, and its age their mean age before ``t_end``. ``measured`` are the
+    :class:`~._layout.Measurements` of the packet's events ``ev``
+    (:class:`~._layout.EventColumns`); ``preds``/``pred_half`` the tracks'
+    predictions (NaN rows: dead slots) and last extents.
+    """
+    x, y, t, p = ev
+    meas = measured.centres
+    ages = measured.ages
+    halves = measured.halves
+    m = meas.shape[0]
+    if m < 2:
+        return
+    bc, bh = _object_boxes(meas, halves, preds, pred_half, 10.0)
+    root = _touching_groups(bc, bh, 2.0 * TOUCH_PAD)
+    members = np.empty(m, np.int64)
+    for r in range(m):
+        nm = 0
+        for s in range(m):
+            if root[s] == r:
+                members[nm] = s
+                nm += 1
+        if nm < 2:
+            continue
+        x0 = 1 << 30
+        y0 = 1 << 30
+        x1 = -(1 << 30)
+        y1 = -(1 << 30)
+        for q in range(nm):
+            s = members[q]
+            x0 = min(x0, int(math.floor(bc[s, 0] - bh[s, 0])) - 2 * TOUCH_PAD)
+            x1 = max(x1, int(math.ceil(bc[s, 0] + bh[s, 0])) + 2 * TOUCH_PAD)
+            y0 = min(y0, int(math.floor(bc[s, 1] - bh[s, 1])) - 2 * TOUCH_PAD)
+            y1 = max(y1, int(math.ceil(bc[s, 1] + bh[s, 1])) + 2 * TOUCH_PAD)
+        x0 = max(x0, 0)
+        y0 = max(y0, 0)
+        if x1 < x0 or y1 < y0:
+            continue
+        nx = x1 - x0 + 1
+        ny = y1 - y0 + 1
+        # one image per polarity, side by side: ON at columns [0, nx), OFF at [nx + 1, 2 nx + 1) (one
+        # empty column between, so that no component runs from one into the other)
+        img = np.zeros((ny, 2 * nx + 1), np.int64)
+        for i in range(x.shape[0]):
+            xi = np.int64(x[i])
+            yi = np.int64(y[i])
+            if x0 <= xi <= x1 and y0 <= yi <= y1:
+                img[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)] += 1
+        label = np.full(img.shape, -1, np.int64)
+        nc = _components(img, label)
+        # votes: events of each component inside each member's box (TOUCH_PAD more on each side)
+        votes = np.zeros((nc, nm), np.int64)
+        total = np.zeros(nc, np.int64)
+        for i in range(x.shape[0]):
+            xi = np.int64(x[i])
+            yi = np.int64(y[i])
+            if not (x0 <= xi <= x1 and y0 <= yi <= y1):
+                continue
+            c = label[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)]
+            total[c] += 1
+            for q in range(nm):
+                s = members[q]
+                if abs(xi - bc[s, 0]) <= bh[s, 0] + TOUCH_PAD and abs(yi - bc[s, 1]) <= bh[s, 1] + TOUCH_PAD:
+                    votes[c, q] += 1
+        owner = np.full(nc, -1, np.int64)  # member index, -1: no box holds it, -2: shared (per event)
+        for c in range(nc):
+            best = 0
+            for q in range(nm):
+                if votes[c, q] > votes[c, best]:
+                    best = q
+            if votes[c, best] == 0:
+                continue
+            owner[c] = best
+            if votes[c, best] < total[c]:
+                for q in range(nm):
+                    if q != best and votes[c, q] >= SHARED * votes[c, best]:
+                        owner[c] = -2
+        hx = np.zeros((nm, nx), np.int64)
+        hy = np.zeros((nm, ny), np.int64)
+        ha = np.zeros(nm)
+        for i in range(x.shape[0]):
+            xi = np.int64(x[i])
+            yi = np.int64(y[i])
+            if not (x0 <= xi <= x1 and y0 <= yi <= y1):
+                continue
+            c = label[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)]
+            q = owner[c]
+            if q == -2:  # the nearest member whose box holds the event
+                bd = math.inf
+                for j in range(nm):
+                    s = members[j]
+                    dx = xi - bc[s, 0]
+                    dy = yi - bc[s, 1]
+                    if abs(dx) <= bh[s, 0] + TOUCH_PAD and abs(dy) <= bh[s, 1] + TOUCH_PAD and dx * dx + dy * dy < bd:
+                        bd = dx * dx + dy * dy
+                        q = j
+            if q < 0:
+                continue
+            hx[q, xi - x0] += 1
+            hy[q, yi - y0] += 1
+            ha[q] += t_end - t[i]
+        for q in range(nm):
+            tot = hx[q].sum()
+            if tot < MIN_OWN:
+                continue
+            s = members[q]
+            a, b = _robust_bounds(hx[q], x0, tot, pct)
+            meas[s, 0] = 0.5 * (a + b)
+            halves[s, 0] = 0.5 * (b - a)
+            a, b = _robust_bounds(hy[q], y0, tot, pct)
+            meas[s, 1] = 0.5 * (a + b)
+            halves[s, 1] = 0.5 * (b - a)
+            ages[s] = ha[q] / tot

@@ -48,8 +48,10 @@ from ._layout import (  # the parameter vector (PARAMS) is declared there: detec
     PVY0,
     PW,
     Layout,
+    Measurements,
+    PixelBox,
 )
-from ._split import split_clusters
+from ._split import partition_touching, split_clusters
 
 #: Track table: one row per slot. The state holds 2 axes × (position, velocity, acceleration), the
 #: covariance 2 axes × 3 × 3 (constant velocity uses the leading 2 × 2). ``hrow`` is the history row
@@ -188,7 +190,15 @@ def _log(T, k, t, hist, hn):
 
 
 @numba.njit(cache=True, nogil=True)
-def _birth(T, k, uid, oid, t, zx, zy, t_start, r, vx0, vy0, vstd):
+def _birth(T, k, uid, oid, t, z, t_start, P):
+    """Start track ``uid`` (object id ``oid``, 0: tentative) in slot ``k`` at the measured centre ``z`` at ``t``.
+
+    The velocity starts at the configured initial velocity and spread (``P`` is the :data:`PARAMS` vector).
+    """
+    zx = z[0]
+    zy = z[1]
+    r = P[PR]
+    vstd = P[PVSTD]
     for c in range(NCOL):
         T[k, c] = 0.0
     T[k, ALIVE] = 1.0
@@ -202,9 +212,9 @@ def _birth(T, k, uid, oid, t, zx, zy, t_start, r, vx0, vy0, vstd):
     T[k, X_PREV] = zx
     T[k, Y_PREV] = zy
     T[k, STATE + 0] = zx
-    T[k, STATE + 1] = vx0
+    T[k, STATE + 1] = P[PVX0]
     T[k, STATE + 3] = zy
-    T[k, STATE + 4] = vy0
+    T[k, STATE + 4] = P[PVY0]
     for a in range(2):
         T[k, COV + 9 * a + 0] = r
         T[k, COV + 9 * a + 4] = vstd * vstd
@@ -282,12 +292,13 @@ def _check_handoff(T, k, t_end, P, ended, n_end):
 
 
 @numba.njit(cache=True, nogil=True)
-def step_tracks(T, hi, preds, meas, ages, halves, t_start, t_end, P, ids, hist, hn, ended):
-    """Advance every track by one packet.
+def step_tracks(state, hi, preds, measured, t_start, t_end, P, hist, hn):
+    """Advance every track of ``state`` (:class:`~._layout.TrackTables`) by one packet with its ``measured``
+    :class:`~._layout.Measurements`.
 
     Live tracks occupy slots below ``hi`` only (``preds`` has their predictions);
-    births take the lowest free slots. ``P`` is the :data:`PARAMS` vector. ``ids`` is ``[next_uid, next_oid,
-    dropped]`` (updated in place). What happened to tracks is written to ``ended``
+    births take the lowest free slots. ``P`` is the :data:`PARAMS` vector. ``state.ids`` is ``[next_uid, next_oid,
+    dropped]`` (updated in place). What happened to tracks is written to ``state.ended``
     rows (:data:`EVENT`: uid, oid, kind); returns ``(hn, n_ended, hi)`` with ``hi`` bounding the
     live slots afterwards. With ``P[PHANDOFF]`` set, a track is handed off when
     its fully-visible span ends (:func:`_check_handoff`) and lives on without
@@ -295,6 +306,12 @@ def step_tracks(T, hi, preds, meas, ages, halves, t_start, t_end, P, ids, hist, 
     nearest pairs first, which is optimal whenever objects are further apart
     than the gate.
     """
+    T = state.table
+    ids = state.ids
+    ended = state.ended
+    meas = measured.centres
+    ages = measured.ages
+    halves = measured.halves
     order = int(P[PORDER])
     q = P[PQ]
     r = P[PR]
@@ -399,7 +416,7 @@ def step_tracks(T, hi, preds, meas, ages, halves, t_start, t_end, P, ids, hist, 
         if confirmations <= 1:
             oid = ids[1]
             ids[1] += 1
-        _birth(T, slot, ids[0], oid, t_end - ages[m], meas[m, 0], meas[m, 1], t_start, r, P[PVX0], P[PVY0], P[PVSTD])
+        _birth(T, slot, ids[0], oid, t_end - ages[m], meas[m], t_start, P)
         T[slot, HALF] = halves[m, 0]
         T[slot, HALF + 1] = halves[m, 1]
         ids[0] += 1
@@ -409,13 +426,21 @@ def step_tracks(T, hi, preds, meas, ages, halves, t_start, t_end, P, ids, hist, 
 
 
 @numba.njit(cache=True, nogil=True)
-def _box_into(x, y, t, p, x0, x1, y0, y1, lt, lx, ly, lp, n):
-    """Append the events with ``x0 <= x <= x1`` and ``y0 <= y <= y1`` to the log at ``n``; return the new length.
+def _box_into(ev, box, log, n):
+    """Append the events of ``ev`` inside ``box`` (:class:`~._layout.PixelBox`) to ``log`` at ``n``; return the
+    new length.
 
-    Every event is written at the next free place and kept only if inside: no
-    branch to mispredict on the interleaved events of objects side by side (the
-    log needs room for all of them).
+    Both are :class:`~._layout.EventColumns`. Every event is written at the next
+    free place and kept only if inside: no branch to mispredict on the
+    interleaved events of objects side by side (the log needs room for all of
+    them).
     """
+    x, y, t, p = ev
+    lt = log.t
+    lx = log.x
+    ly = log.y
+    lp = log.p
+    x0, x1, y0, y1 = box
     for i in range(x.shape[0]):
         xi = np.int64(x[i])
         yi = np.int64(y[i])
@@ -428,8 +453,9 @@ def _box_into(x, y, t, p, x0, x1, y0, y1, lt, lx, ly, lp, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def gather_into(x, y, t, p, T, half, hist, lt, lx, ly, lp, n):
-    """Append to the event log the events each live track may own during this packet; return the new length.
+def gather_into(ev, T, half, hist, log, n):
+    """Append to the event ``log`` the events of ``ev`` each live track may own during this packet; return the new
+    length (both :class:`~._layout.EventColumns`).
 
     A track takes the events inside the box its ROI (half side ``half``, margin
     included) swept while its centre moved from ``(X_PREV, Y_PREV)`` to the
@@ -441,8 +467,8 @@ def gather_into(x, y, t, p, T, half, hist, lt, lx, ly, lp, n):
     that counts, when the log may be too small: each track needs room for the
     whole packet (grow the log and call again).
     """
-    cap = lt.shape[0]
-    m = x.shape[0]
+    cap = log.t.shape[0]
+    m = ev.x.shape[0]
     for k in range(T.shape[0]):
         row = int(T[k, HROW])
         if T[k, ALIVE] == 0 or row < 0:  # dead, or handed off (no history row this packet)
@@ -455,7 +481,7 @@ def gather_into(x, y, t, p, T, half, hist, lt, lx, ly, lp, n):
         y0 = int(math.ceil(min(T[k, Y_PREV], T[k, STATE + 3]) - half))
         y1 = int(math.floor(max(T[k, Y_PREV], T[k, STATE + 3]) + half))
         start = n
-        n = _box_into(x, y, t, p, x0, x1, y0, y1, lt, lx, ly, lp, n)
+        n = _box_into(ev, PixelBox(x0, x1, y0, y1), log, n)
         hist[row, H_OFF] = start
         hist[row, H_CNT] = n - start
     return n
@@ -610,34 +636,35 @@ def _live_bound(T, hi):
 
 
 @numba.njit(cache=True, nogil=True)
-def track_packet(
-    x, y, t, p, t_start, t_end, T, P, lut, cell_of, grid, touched, ids, hist, hn, ended, lt, lx, ly, lp, ln
-):
+def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
     """One packet through the whole mean-shift tracker in a single call.
 
-    Detection (:func:`~._density.detect`), the track table step and the ROI
-    event hand-out; ``t_start``/``t_end`` are whole µs. Returns
-    ``(hn, n_ended, ln, live)``; ``ln`` is -1 when the event log was too small
-    for this packet's events (everything else is done: grow the log and run
-    :func:`gather_into` again).
+    Detection (:func:`~._density.detect`) of the packet's events ``ev``
+    (:class:`~._layout.EventColumns`) with the :class:`~._layout.PacketTables`
+    ``tables``, the step of the track table in ``state``
+    (:class:`~._layout.TrackTables`) and the ROI event hand-out into ``log``;
+    ``t_start``/``t_end`` are whole µs, ``hn``/``ln`` the rows in use of the
+    history and the event log. Returns ``(hn, n_ended, ln, live)``; ``ln`` is -1
+    when the event log was too small for this packet's events (everything else
+    is done: grow the log and run :func:`gather_into` again).
     """
+    T = state.table
+    P = tables.params
     # live tracks sit in the lowest slots (births fill the first free one): every pass over the
     # table stops at the last live slot instead of reading all of it
     hi = _live_bound(T, T.shape[0])
     preds = predicted_centres(T[:hi], float(t_end))
-    if x.shape[0] >= P[PMINEV]:
-        meas, ages, halves = detect(x, y, t, t_end, lut, cell_of, grid, touched, preds, T[:hi, HALF : HALF + 2], P)
+    if ev.x.shape[0] >= P[PMINEV]:
+        measured = detect(ev.x, ev.y, ev.t, t_end, tables, preds, T[:hi, HALF : HALF + 2])
         if P[PSPLIT] != 0.0 and P[POBJPX] > 0.0 and P[PEXT] > 0.0:
-            meas, ages, halves = split_clusters(
-                x, y, t, t_end, meas, ages, halves, P[POBJPX], 0.5 * P[PMINEV], P[PEXT]
-            )
+            measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT])
+        if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
+            partition_touching(ev, t_end, measured, preds, T[:hi, HALF : HALF + 2], P[PEXT])
     else:
-        meas = np.empty((0, 2))
-        ages = np.empty(0)
-        halves = np.empty((0, 2))
-    hn, n_end, hi = step_tracks(T, hi, preds, meas, ages, halves, float(t_start), float(t_end), P, ids, hist, hn, ended)
-    if x.shape[0]:
-        ln = gather_into(x, y, t, p, T[:hi], P[PHALF] + P[PMARGIN], hist, lt, lx, ly, lp, ln)
+        measured = Measurements(np.empty((0, 2)), np.empty(0), np.empty((0, 2)))
+    hn, n_end, hi = step_tracks(state, hi, preds, measured, float(t_start), float(t_end), P, hist, hn)
+    if ev.x.shape[0]:
+        ln = gather_into(ev, T[:hi], P[PHALF] + P[PMARGIN], hist, log, ln)
     live = 0
     for k in range(hi):
         if T[k, ALIVE] != 0:

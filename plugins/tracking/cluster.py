@@ -33,6 +33,20 @@ X, Y, VX, VY, LAST_T, MASS, BIRTH, NEV, UID, ALIVE, PX, PY = CLUSTER.offsets()
 CLUSTER.verify(globals())
 NCOL = CLUSTER.size
 
+#: Settings vector of :func:`_run`, packed from the configuration: the radius that holds a cluster's
+#: events (px), the mixing factor, the velocity and support time constants (µs), the support below
+#: which a cluster is pruned and above which it is logged, and the update interval (µs).
+SETTINGS = Layout(
+    "cluster tracker settings", ("radius", "mixing", "vtau", "mtau", "min_mass", "visible_mass", "interval")
+)
+S_RADIUS, S_MIXING, S_VTAU, S_MTAU, S_MIN_MASS, S_VISIBLE_MASS, S_INTERVAL = SETTINGS.offsets()
+SETTINGS.verify(globals(), "S_")
+
+#: The clock :func:`_run` advances in place: the next cluster uid and the time of the next update (µs).
+CLOCK = Layout("cluster tracker clock", ("next_uid", "next_update"))
+C_NEXT_UID, C_NEXT_UPDATE = CLOCK.offsets()
+CLOCK.verify(globals(), "C_")
+
 
 class ClusterConfig(StageConfig):
     roi_size: int = Field(
@@ -79,8 +93,21 @@ class ClusterConfig(StageConfig):
 
 
 @numba.njit(cache=True, nogil=True)
-def _run(x, y, t, c, next_uid, next_update, radius, mixing, vtau, mtau, min_mass, visible_mass, interval, log):
-    """Advance the clusters ``c`` (max, NCOL) over a packet; append (t, uid, x, y, vx, vy) rows to ``log``."""
+def _run(x, y, t, c, clock, S, log):
+    """Advance the clusters ``c`` (max, NCOL) over a packet; write (t, uid, x, y, vx, vy) rows to ``log``.
+
+    ``S`` is the :data:`SETTINGS` vector; ``clock`` (:data:`CLOCK`) is advanced in
+    place. Returns the number of rows written.
+    """
+    radius = S[S_RADIUS]
+    mixing = S[S_MIXING]
+    vtau = S[S_VTAU]
+    mtau = S[S_MTAU]
+    min_mass = S[S_MIN_MASS]
+    visible_mass = S[S_VISIBLE_MASS]
+    interval = S[S_INTERVAL]
+    next_uid = clock[C_NEXT_UID]
+    next_update = clock[C_NEXT_UPDATE]
     r2 = radius * radius
     nl = 0
     m = c.shape[0]
@@ -174,7 +201,9 @@ def _run(x, y, t, c, next_uid, next_update, radius, mixing, vtau, mtau, min_mass
                     c[k, PY] = yi
                     next_uid += 1
                     break
-    return next_uid, next_update, nl
+    clock[C_NEXT_UID] = next_uid
+    clock[C_NEXT_UPDATE] = next_update
+    return nl
 
 
 class ClusterTracker(TrackerStage):
@@ -190,14 +219,16 @@ class ClusterTracker(TrackerStage):
 
     def reset(self) -> None:
         self._c = np.zeros((self.config.max_clusters, NCOL))
-        self._uid = 1
-        self._next_update = None
+        self._clock = CLOCK.pack(next_uid=1, next_update=0.0)
+        self._started = False  # the first update is due one interval after the first packet's start
+        self._S = self._settings()
         self._live: dict[int, ObjectBuilder] = {}
         self._next_id = 1
 
     def on_config_changed(self) -> None:
         if self._c.shape[0] != self.config.max_clusters:
             self.reset()
+        self._S = self._settings()
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
@@ -208,9 +239,10 @@ class ClusterTracker(TrackerStage):
             self.setup(StreamContext(packet.events.width, packet.events.height))
         cfg = self.config
         ev = packet.events
-        if self._next_update is None:
-            self._next_update = float(packet.t_start + cfg.update_interval_us)
-        n_upd = int((packet.t_end - self._next_update) // cfg.update_interval_us) + 2
+        if not self._started:
+            self._clock[C_NEXT_UPDATE] = float(packet.t_start + cfg.update_interval_us)
+            self._started = True
+        n_upd = int((packet.t_end - self._clock[C_NEXT_UPDATE]) // cfg.update_interval_us) + 2
         log = np.zeros((max(1, n_upd) * cfg.max_clusters, 6))
         # a trailing dummy time flushes the updates due inside this packet
         t = np.append(ev.t, packet.t_end - 1) if len(ev) == 0 or ev.t[-1] < packet.t_end - 1 else ev.t
@@ -222,20 +254,13 @@ class ClusterTracker(TrackerStage):
             y = y.astype(np.float64)
             x[-1] = -1e9
             y[-1] = -1e9
-        self._uid, self._next_update, nl = _run(
+        nl = _run(
             np.ascontiguousarray(x, np.float64),
             np.ascontiguousarray(y, np.float64),
             t,
             self._c,
-            self._uid,
-            self._next_update,
-            cfg.radius_px,
-            cfg.mixing,
-            cfg.velocity_tau_us,
-            cfg.mass_tau_us,
-            cfg.min_mass,
-            cfg.visible_mass,
-            float(cfg.update_interval_us),
+            self._clock,
+            self._S,
             log,
         )
         if len(t) != len(ev):
@@ -271,6 +296,19 @@ class ClusterTracker(TrackerStage):
         if live:
             hand_out_events(packet, [b for b, _ in live], [m for _, m in live], cfg.roi_size / 2.0 + cfg.margin_px)
         return done
+
+    def _settings(self) -> np.ndarray:
+        """The configuration as the :data:`SETTINGS` vector of :func:`_run`."""
+        cfg = self.config
+        return SETTINGS.pack(
+            radius=cfg.radius_px,
+            mixing=cfg.mixing,
+            vtau=cfg.velocity_tau_us,
+            mtau=cfg.mass_tau_us,
+            min_mass=cfg.min_mass,
+            visible_mass=cfg.visible_mass,
+            interval=float(cfg.update_interval_us),
+        )
 
     def _finish(self, b: ObjectBuilder) -> ObjectSample | None:
         if b.filter.t - b.filter.t_first < self.config.min_lifetime_us:

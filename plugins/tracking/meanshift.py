@@ -17,7 +17,7 @@ the track state at that moment; the track's later states are published as
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -27,6 +27,7 @@ from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
 
 from . import _density, _layout, _table
+from ._layout import EventColumns, PacketTables, TrackTables
 from .samples import build_sample, roi_events_from_log
 
 
@@ -178,16 +179,6 @@ class MeanShiftConfig(StageConfig):
     )
 
 
-class PacketTables(NamedTuple):
-    """The packet kernel's fixed inputs, built once per configuration and sensor (``MeanShiftTracker._prepare``)."""
-
-    params: np.ndarray  # the _layout.PARAMS vector
-    time_weights: np.ndarray  # _density.time_weight_table
-    cell_of: np.ndarray  # _density.cell_table
-    grid: np.ndarray  # density grid (_density.GROWS × cells), zero between packets
-    touched: np.ndarray  # cells a packet touched
-
-
 class MeanShiftTracker(TrackerStage):
     """Mean-shift detection with Kalman-filtered centres and a fixed ROI per object.
 
@@ -211,12 +202,13 @@ class MeanShiftTracker(TrackerStage):
         self._ids = np.array([1, 1, 0], np.int64)  # next uid, next object id, measurements dropped (table full)
         self._hist = np.zeros((1024, _table.HCOL))
         self._hn = 0
-        self._log = [
+        self._tracks = TrackTables(self._T, self._ids, self._ended)  # the same arrays, as the kernel takes them
+        self._log = EventColumns(
+            np.zeros(1 << 16, np.uint16),
+            np.zeros(1 << 16, np.uint16),
             np.zeros(1 << 16, np.int64),
-            np.zeros(1 << 16, np.uint16),
-            np.zeros(1 << 16, np.uint16),
             np.zeros(1 << 16, np.int8),
-        ]
+        )
         self._ln = 0
         self._frames: dict[int, list] = {}
         self._live = 0
@@ -287,13 +279,15 @@ class MeanShiftTracker(TrackerStage):
     def _grow_log(self, need: int) -> None:
         """Give the event log room for ``need`` events (at least doubling it), keeping what it holds."""
         size = max(2 * need, 2 * self._log[0].shape[0])
-        self._log = [np.concatenate([a[: self._ln], np.zeros(size - self._ln, a.dtype)]) for a in self._log]
+        grown = (np.concatenate([a[: self._ln], np.zeros(size - self._ln, a.dtype)]) for a in self._log)
+        self._log = EventColumns(*grown)
 
     def _compact(self) -> None:
         """Drop log rows of tracks that are gone or handed off (their samples are built)."""
         T = self._T
         alive = np.sort(T[(T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] == 0), _table.UID])
-        self._hn, self._ln = _table.compact_logs(self._hist, self._hn, alive, *self._log)
+        lg = self._log
+        self._hn, self._ln = _table.compact_logs(self._hist, self._hn, alive, lg.t, lg.x, lg.y, lg.p)
 
     def _params(self) -> np.ndarray:
         """The configuration as the parameter vector of the packet kernel (:data:`._layout.PARAMS`)."""
@@ -349,38 +343,16 @@ class MeanShiftTracker(TrackerStage):
             or self._ln + n * (self._live + 1) > self._log[0].shape[0]
         ):
             self._reserve(n)
-        P, lut, cell_of, grid, touched = kernel
-        lt, lx, ly, lp = self._log
+        columns = EventColumns(ev.x, ev.y, ev.t, ev.p)
         ln0 = self._ln
         self._hn, n_end, ln, self._live = _table.track_packet(
-            ev.x,
-            ev.y,
-            ev.t,
-            ev.p,
-            t_start,
-            t_end,
-            self._T,
-            P,
-            lut,
-            cell_of,
-            grid,
-            touched,
-            self._ids,
-            self._hist,
-            self._hn,
-            self._ended,
-            lt,
-            lx,
-            ly,
-            lp,
-            ln0,
+            columns, t_start, t_end, kernel, self._tracks, self._hist, self._hn, self._log, ln0
         )
         while ln < 0:  # more events near tracks than the log had room for: grow it, hand them out again
             self._grow_log(ln0 + n * (self._live + 1))
-            lt, lx, ly, lp = self._log
-            ln = _table.gather_into(
-                ev.x, ev.y, ev.t, ev.p, self._T, P[_layout.PHALF] + P[_layout.PMARGIN], self._hist, lt, lx, ly, lp, ln0
-            )
+            P = kernel.params
+            half = P[_layout.PHALF] + P[_layout.PMARGIN]
+            ln = _table.gather_into(columns, self._T, half, self._hist, self._log, ln0)
         self._ln = ln
         self._t_end = t_end
         T = self._T
@@ -448,10 +420,10 @@ class MeanShiftTracker(TrackerStage):
         rows = _table.track_rows(hist, self._hn, float(uid))
         order = 2 if c.motion_model == "cv" else 3
         ts, states = _table.smooth_rows(hist, rows, order, c.process_noise)
-        lt, lx, ly, lp = self._log
+        lg = self._log
 
         def roi_events(tt, cx, cy):
-            return roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, c.roi_size)
+            return roi_events_from_log(hist, rows, lg.t, lg.x, lg.y, lg.p, tt, cx, cy, c.roi_size)
 
         sample = build_sample(
             state.object_id,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from evsort.plugins.tracking import _density as D
+from evsort.plugins.tracking._layout import PARAMS, PacketTables
 
 
 def test_time_weight_table_is_the_temporal_gaussian():
@@ -36,9 +37,10 @@ def test_binning_matches_a_numpy_reference_and_leaves_the_grid_zero(cell):
     touched = np.zeros(gw * gh, np.int64)
     # a table shorter than the packet: the older events take the exp fallback
     lut = D.time_weight_table(tau, 200)
-    k = D.bin_packet(
-        x, y, t, t_end, lut, tau, D.cell_table(width, height, cell), width, height, gw, grid, touched, True
-    )
+    params = np.zeros(PARAMS.size)
+    params[PARAMS.offset("w")], params[PARAMS.offset("h")], params[PARAMS.offset("tscale")] = width, height, tau
+    tables = PacketTables(params, lut, D.cell_table(width, height, cell), grid, touched)
+    k = D.bin_packet(x, y, t, t_end, tables, gw, True)
     cn, cw, cpx, cpy, cwt, ccx, ccy = D.occupied_cells(grid, touched, k, gw)
     assert not grid.any()
 

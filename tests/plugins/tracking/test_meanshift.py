@@ -149,6 +149,6 @@ def test_packets_longer_than_the_weight_table(disc_stream):
     out = []
     for pk in packetize([RecordingChunk(ev)], span_us=1500):
         out += tr.process(pk)
-    assert tr._kernel[1].shape[0] > 1500
+    assert tr._kernel.time_weights.shape[0] > 1500
     out += tr.finish()
     assert len(out) == 1 and rms_on_visible(out[0], path) < 1.5

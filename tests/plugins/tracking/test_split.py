@@ -3,6 +3,7 @@
 import numpy as np
 
 from evsort.plugins.tracking import _split as S
+from evsort.plugins.tracking._layout import EventColumns, Measurements
 
 
 def _ring(cx, cy, a, b, n=600, arcs=False):
@@ -15,12 +16,17 @@ def _ring(cx, cy, a, b, n=600, arcs=False):
     return x, y
 
 
-def _split(parts, centre, half, object_px=60.0):
+def _events(parts):
     x = np.concatenate([p[0] for p in parts])
     y = np.concatenate([p[1] for p in parts])
     t = np.full(x.shape[0], 900, np.int64)
-    cen = np.array([centre], float)
-    return S.split_clusters(x, y, t, 1000, cen, np.zeros(1), np.array([half], float), object_px, 100.0, 3.0)
+    pol = np.concatenate([p[2] if len(p) > 2 else np.ones(len(p[0]), np.int8) for p in parts])
+    return EventColumns(x, y, t, pol)
+
+
+def _split(parts, centre, half, object_px=60.0):
+    measured = Measurements(np.array([centre], float), np.zeros(1), np.array([half], float))
+    return S.split_clusters(_events(parts), 1000, measured, object_px, 100.0, 3.0)
 
 
 def test_two_touching_outlines_side_by_side_become_two_objects_at_their_centres():
@@ -55,3 +61,42 @@ def test_a_small_third_component_does_not_become_an_object():
     speck = (np.full(20, 140, np.uint16), np.full(20, 96, np.uint16))
     cen, _, _ = _split([top, bottom, speck], (110.0, 96.5), (31.0, 31.5))
     assert cen.shape == (2, 2)
+
+
+def _moving_outline(cx, cy, r, n=720):
+    """Events of a bright disc moving along +x: its leading half ON, its trailing half OFF."""
+    phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    phi = phi[np.abs(np.cos(phi)) > 0.2]  # the flanks parallel to the motion give no events
+    x = np.rint(cx + r * np.cos(phi)).astype(np.uint16)
+    y = np.rint(cy + r * np.sin(phi)).astype(np.uint16)
+    return x, y, np.where(np.cos(phi) > 0, 1, -1).astype(np.int8)
+
+
+def _partition(parts, cen, half, preds, pred_half):
+    measured = Measurements(np.array(cen, float), np.zeros(len(cen)), np.array(half, float))
+    S.partition_touching(_events(parts), 1000, measured, np.array(preds, float), np.array(pred_half, float), 3.0)
+    return measured
+
+
+def test_two_discs_in_contact_are_measured_from_their_own_outlines():
+    # two r = 20 discs touching at x = 120 (no gap: one 8-connected outline); measured pulled 3 px toward
+    # each other with inflated extents, as the nearest-centre extent pass gives them
+    parts = [_moving_outline(100, 100, 20), _moving_outline(140, 100, 20)]
+    got = _partition(
+        parts, [(103, 100), (137, 100)], [(23, 20), (23, 20)], [(100.5, 100), (139.5, 100)], [(20, 20)] * 2
+    )
+    assert np.allclose(got.centres, [[100, 100], [140, 100]], atol=1.0)
+    assert np.allclose(got.halves, [[20, 20], [20, 20]], atol=1.5)
+    assert np.allclose(got.ages, 100.0)
+
+
+def test_touching_discs_without_tracks_are_separated_from_their_measured_boxes():
+    parts = [_moving_outline(100, 100, 20), _moving_outline(140, 100, 20)]
+    got = _partition(parts, [(102, 100), (138, 100)], [(22, 20), (22, 20)], np.empty((0, 2)), np.empty((0, 2)))
+    assert np.allclose(got.centres, [[100, 100], [140, 100]], atol=1.0)
+
+
+def test_discs_apart_are_left_as_measured():
+    parts = [_moving_outline(100, 100, 20), _moving_outline(200, 100, 20)]
+    got = _partition(parts, [(101, 100), (199, 100)], [(20, 20), (20, 20)], np.empty((0, 2)), np.empty((0, 2)))
+    assert got.centres.tolist() == [[101, 100], [199, 100]]

@@ -11,6 +11,7 @@ from evsort.inspection.events import RecordingChunk
 from evsort.inspection.packets import packetize
 from evsort.inspection.stages import StreamContext
 from evsort.plugins.tracking import _table as TB
+from evsort.plugins.tracking._layout import EventColumns
 from evsort.plugins.tracking.kalman import CentreFilter
 from evsort.plugins.tracking.meanshift import MeanShiftTracker
 
@@ -178,7 +179,7 @@ def test_tracker_recovers_when_the_event_log_overflows(disc_stream, monkeypatch)
     tr = MeanShiftTracker(roi_size=60, min_events=30)
     tr.setup(StreamContext(ev.width, ev.height))
     monkeypatch.setattr(MeanShiftTracker, "_reserve", lambda self, n: None)  # never room in advance
-    tr._log = [a[:16].copy() for a in tr._log]
+    tr._log = EventColumns(*(a[:16].copy() for a in tr._log))
     assert _samples(_track(tr, ev)) == want
 
 
