@@ -208,6 +208,8 @@ TOUCH_PAD = 4
 #: that box and another box holds at least this share as many of its events (a component that runs
 #: across a contact): then each of its events goes to the nearest object whose box holds it.
 SHARED = 0.5
+#: A measurement within this distance of a track's prediction is that track's object.
+NEAR_PX = 15.0
 #: Fewest events an object needs from its own components to be re-measured from them.
 MIN_OWN = 20
 
@@ -278,13 +280,13 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
     edge, so their events there differ in polarity: the 8-connected components
     of the ON and of the OFF events, taken apart, do not run across the
     contact. Each component goes whole to the object whose box (the track's
-    prediction and last extent, :func:`_object_boxes`) holds most of its
+    prediction and largest extent, :func:`_object_boxes`) holds most of its
     events; each object's centre and half sides are then the midpoint and half
     sides of the robust extent (percentile ``pct``) of its own components'
     events, and its age their mean age before ``t_end``. ``measured`` are the
     :class:`~._layout.Measurements` of the packet's events ``ev``
     (:class:`~._layout.EventColumns`); ``preds``/``pred_half`` the tracks'
-    predictions (NaN rows: dead slots) and last extents.
+    predictions (NaN rows: dead slots) and largest extents so far.
     """
     x, y, t, p = ev
     meas = measured.centres
@@ -293,7 +295,7 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
     m = meas.shape[0]
     if m < 2:
         return
-    bc, bh = _object_boxes(meas, halves, preds, pred_half, 10.0)
+    bc, bh = _object_boxes(meas, halves, preds, pred_half, NEAR_PX)
     root = _touching_groups(bc, bh, 2.0 * TOUCH_PAD)
     members = np.empty(m, np.int64)
     for r in range(m):

@@ -57,7 +57,9 @@ from ._split import partition_touching, split_clusters
 #: covariance 2 axes × 3 × 3 (constant velocity uses the leading 2 × 2). ``hrow`` is the history row
 #: of the slot's latest step (where its events of this packet are recorded); ``fv_seen`` is 1 once
 #: the ROI was wholly on the sensor; ``handoff`` the time the sample was handed on (0: not yet);
-#: ``half`` the half sides (x, y) of the object's last measured extent (0: none).
+#: ``half`` the half sides (x, y) of the object's last measured extent (0: none), ``half_max`` the
+#: largest it measured so far (at most half of ``object_px`` when that is set): a neighbour that
+#: takes part of the object in one packet must not shrink the box it is looked for in next.
 TRACK = Layout(
     "track table",
     (
@@ -77,11 +79,28 @@ TRACK = Layout(
         "fv_seen",
         "handoff",
         ("half", 2),
+        ("half_max", 2),
     ),
 )
-(ALIVE, UID, OID, HITS, TF, LAST_HIT, T_FIRST, T_PREV, X_PREV, Y_PREV, STATE, COV, HROW, FV_SEEN, HANDOFF, HALF) = (
-    TRACK.offsets()
-)
+(
+    ALIVE,
+    UID,
+    OID,
+    HITS,
+    TF,
+    LAST_HIT,
+    T_FIRST,
+    T_PREV,
+    X_PREV,
+    Y_PREV,
+    STATE,
+    COV,
+    HROW,
+    FV_SEEN,
+    HANDOFF,
+    HALF,
+    HALF_MAX,
+) = TRACK.offsets()
 TRACK.verify(globals())
 NCOL = TRACK.size
 
@@ -219,6 +238,16 @@ def _birth(T, k, uid, oid, t, z, t_start, P):
         T[k, COV + 9 * a + 0] = r
         T[k, COV + 9 * a + 4] = vstd * vstd
         T[k, COV + 9 * a + 8] = 0.05 * 0.05
+
+
+@numba.njit(cache=True, nogil=True)
+def _set_half(T, k, half, object_px):
+    """Record the measured extent's half sides ``half`` in slot ``k``: the last, and the largest so far (capped at
+    ``object_px / 2`` when ``object_px`` > 0)."""
+    for a in range(2):
+        T[k, HALF + a] = half[a]
+        cap = 0.5 * object_px if object_px > 0.0 else math.inf
+        T[k, HALF_MAX + a] = min(max(T[k, HALF_MAX + a], half[a]), cap)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -364,8 +393,7 @@ def step_tracks(state, hi, preds, measured, t_start, t_end, P, hist, hn):
             _fq(order, (t_meas - T[k, TF]) / 1000.0, q, F, Q)
             _predict_row(T, k, order, (t_meas - T[k, TF]) / 1000.0, q, F, Q)
             _update_row(T, k, order, meas[m, 0], meas[m, 1], r)
-            T[k, HALF] = halves[m, 0]
-            T[k, HALF + 1] = halves[m, 1]
+            _set_half(T, k, halves[m], P[POBJPX])
             T[k, TF] = t_meas
             T[k, HITS] += 1.0
             T[k, LAST_HIT] = t_meas
@@ -417,8 +445,7 @@ def step_tracks(state, hi, preds, measured, t_start, t_end, P, hist, hn):
             oid = ids[1]
             ids[1] += 1
         _birth(T, slot, ids[0], oid, t_end - ages[m], meas[m], t_start, P)
-        T[slot, HALF] = halves[m, 0]
-        T[slot, HALF + 1] = halves[m, 1]
+        _set_half(T, slot, halves[m], P[POBJPX])
         ids[0] += 1
         hn = _log(T, slot, t_end - ages[m], hist, hn)
         hi = max(hi, slot + 1)
@@ -659,7 +686,7 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
         if P[PSPLIT] != 0.0 and P[POBJPX] > 0.0 and P[PEXT] > 0.0:
             measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT])
         if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
-            partition_touching(ev, t_end, measured, preds, T[:hi, HALF : HALF + 2], P[PEXT])
+            partition_touching(ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT])
     else:
         measured = Measurements(np.empty((0, 2)), np.empty(0), np.empty((0, 2)))
     hn, n_end, hi = step_tracks(state, hi, preds, measured, float(t_start), float(t_end), P, hist, hn)
