@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _table
+from ._layout import PARAMS
 
 
 class CentreFilter:
@@ -41,20 +42,11 @@ class CentreFilter:
         self.q = float(process)
         self.r = float(measurement_px) ** 2
         self._T = np.zeros((1, _table.NCOL))
-        _table._birth(
-            self._T,
-            0,
-            1.0,
-            1.0,
-            float(t_us),
-            float(xy[0]),
-            float(xy[1]),
-            float(t_us),
-            self.r,
-            float(velocity[0]),
-            float(velocity[1]),
-            float(velocity_std),
-        )
+        # _birth reads the measurement variance and the initial velocity from the tracker's parameter vector
+        P = np.zeros(PARAMS.size)
+        for field, value in (("r", self.r), ("vx0", velocity[0]), ("vy0", velocity[1]), ("vstd", velocity_std)):
+            P[PARAMS.offset(field)] = float(value)
+        _table._birth(self._T, 0, 1.0, 1.0, float(t_us), np.array([float(xy[0]), float(xy[1])]), float(t_us), P)
         self._F = np.zeros((3, 3))
         self._Q = np.zeros((3, 3))
         self._hist = np.zeros((64, _table.HCOL))

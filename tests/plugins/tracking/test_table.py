@@ -103,14 +103,16 @@ def test_gather_gives_each_track_the_events_in_its_swept_box():
     y = np.array([20, 20, 20, 20, 20, 20, 20, 30], np.uint16)
     t = np.arange(8, dtype=np.int64)
     p = np.ones(8, np.int8)
-    log = [np.zeros(64, np.int64), np.zeros(64, np.uint16), np.zeros(64, np.uint16), np.zeros(64, np.int8)]
-    n = TB.gather_into(x, y, t, p, T, 10.0, hist, *log, 0)
+    log = EventColumns(np.zeros(64, np.uint16), np.zeros(64, np.uint16), np.zeros(64, np.int64), np.zeros(64, np.int8))
+    ev = EventColumns(x, y, t, p)
+    n = TB.gather_into(ev, T, 10.0, hist, log, 0)
     # track uid 7 swept x 18..20 (box 8..30, y 10..30); uid 9 swept 58..60 (box 48..70)
-    seg = lambda r: log[1][int(hist[r, TB.H_OFF]) : int(hist[r, TB.H_OFF] + hist[r, TB.H_CNT])].tolist()
+    seg = lambda r: log.x[int(hist[r, TB.H_OFF]) : int(hist[r, TB.H_OFF] + hist[r, TB.H_CNT])].tolist()
     assert seg(0) == [13, 23, 30, 21] and seg(1) == [50, 70] and n == 6
+    assert log.t[int(hist[0, TB.H_OFF]) : int(hist[0, TB.H_OFF]) + 4].tolist() == [1, 2, 3, 7]
     # too small a log: nothing counts, the caller grows it and asks again
-    small = [a[:7] for a in log]
-    assert TB.gather_into(x, y, t, p, T, 10.0, hist, *small, 0) == -1
+    small = EventColumns(*(a[:7] for a in log))
+    assert TB.gather_into(ev, T, 10.0, hist, small, 0) == -1
 
 
 def test_compaction_keeps_live_tracks_histories_and_events_in_order():
