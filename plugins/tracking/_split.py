@@ -73,6 +73,40 @@ def _nearest(cen, px, py):
 
 
 @numba.njit(cache=True, nogil=True)
+def _leads(gsx, gsy, gcn, csx, csy, cn, cpol, lead):
+    """Whether a component (coordinate sums ``csx``/``csy`` of ``cn`` events, ``cpol`` 1 ON / 0 OFF) may join a
+    group (sums and counts per polarity: ON at 0, OFF at 1) without its OFF part leading its ON part.
+
+    Objects moving together with one contrast all have their ON edge on the
+    same side (``lead``: the cluster's mean ON position minus its mean OFF
+    position). A leading arc of one object and the trailing arc of the one in
+    front of it, touching, would form a group whose OFF part lies ahead of
+    its ON part: refused.
+    """
+    if lead[0] == 0.0 and lead[1] == 0.0:
+        return True
+    on_x = gsx[0]
+    on_y = gsy[0]
+    on_n = gcn[0]
+    off_x = gsx[1]
+    off_y = gsy[1]
+    off_n = gcn[1]
+    if cpol == 1:
+        on_x += csx
+        on_y += csy
+        on_n += cn
+    else:
+        off_x += csx
+        off_y += csy
+        off_n += cn
+    if on_n == 0 or off_n == 0:
+        return True
+    dx = on_x / on_n - off_x / off_n
+    dy = on_y / on_n - off_y / off_n
+    return dx * lead[0] + dy * lead[1] > 0.0
+
+
+@numba.njit(cache=True, nogil=True)
 def split_clusters(ev, t_end, measured, object_px, min_part, pct):
     """The :class:`~._layout.Measurements` ``measured`` with every oversized cluster split into its objects.
 
@@ -83,9 +117,7 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
     ``ev`` are the packet's :class:`~._layout.EventColumns`, ``pct`` the
     extent percentile of :func:`~._density.extent_centres`.
     """
-    x = ev.x
-    y = ev.y
-    t = ev.t
+    x, y, t, p = ev
     cen = measured.centres
     age = measured.ages
     half = measured.halves
@@ -108,13 +140,16 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
         y1 = int(math.ceil(cen[s, 1] + half[s, 1])) + BOX_PAD
         nx = (x1 - x0) // C + 1
         ny = (y1 - y0) // C + 1
-        img = np.zeros((ny, nx), np.int64)
+        # ON and OFF events on two images side by side (one empty column between): touching outlines
+        # face each other with opposite polarities (see partition_touching)
+        off_col = nx + 1
+        img = np.zeros((ny, 2 * nx + 1), np.int64)
         for i in range(x.shape[0]):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
             if x0 <= xi <= x1 and y0 <= yi <= y1 and _nearest(cen, float(xi), float(yi)) == s:
-                img[(yi - y0) // C, (xi - x0) // C] += 1
-        label = np.full((ny, nx), -1, np.int64)
+                img[(yi - y0) // C, (xi - x0) // C + (0 if p[i] > 0 else off_col)] += 1
+        label = np.full(img.shape, -1, np.int64)
         nc = _components(img, label)
         count = np.zeros(nc, np.int64)
         bb = np.empty((nc, 4), np.int64)  # cell bounds x0, x1, y0, y1
@@ -122,41 +157,140 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
         bb[:, 1] = -1
         bb[:, 2] = ny
         bb[:, 3] = -1
+        # per component: polarity (1 ON, 0 OFF) and coordinate sums; over the cluster, the ON events'
+        # mean minus the OFF events' mean (the direction from an object's trailing to its leading edge)
+        pol = np.zeros(nc, np.int64)
+        sx = np.zeros(nc)
+        sy = np.zeros(nc)
+        lead = np.zeros(2)
+        n_on = 0
+        n_off = 0
         for cy in range(ny):
-            for cx in range(nx):
-                c = label[cy, cx]
+            for col in range(2 * nx + 1):
+                c = label[cy, col]
                 if c >= 0:
-                    count[c] += img[cy, cx]
+                    cx = col if col < nx else col - off_col
+                    v = img[cy, col]
+                    pol[c] = 1 if col < nx else 0
+                    sx[c] += v * cx
+                    sy[c] += v * cy
+                    if col < nx:
+                        lead[0] += v * cx
+                        lead[1] += v * cy
+                        n_on += v
+                    else:
+                        n_off += v
+                    count[c] += v
                     bb[c, 0] = min(bb[c, 0], cx)
                     bb[c, 1] = max(bb[c, 1], cx)
                     bb[c, 2] = min(bb[c, 2], cy)
                     bb[c, 3] = max(bb[c, 3], cy)
-        # the largest components first found the groups; each further one joins the first group
-        # it still fits one object with (the arcs of one outline), else it founds its own
+        # the largest components first found the groups; each further one joins the group it still
+        # fits one object with (the arcs of one outline) whose box grows least, else it founds its own
+        if n_on > 0 and n_off > 0:
+            mx_off = 0.0
+            my_off = 0.0
+            for c in range(nc):
+                if pol[c] == 0:
+                    mx_off += sx[c]
+                    my_off += sy[c]
+            lead[0] = lead[0] / n_on - mx_off / n_off
+            lead[1] = lead[1] / n_on - my_off / n_off
+        else:
+            lead[:] = 0.0
+        # per group: coordinate sums and counts of its ON (column 0) and OFF (column 1) events
+        gsx = np.zeros((nc, 2))
+        gsy = np.zeros((nc, 2))
+        gcn = np.zeros((nc, 2))
         order = np.argsort(-count)
         group = np.full(nc, -1, np.int64)
         gb = np.empty((nc, 4), np.int64)
         gn = np.zeros(nc, np.int64)
         ng = 0
         lim = object_px / C
+        # first the objects' two arcs: large ON and OFF components paired one to one, the pair that
+        # fits one object in the smallest box first, the ON part leading
+        big_on = 0
+        for c in range(nc):
+            if count[c] >= 0.5 * min_part and pol[c] == 1:
+                big_on += 1
+        npair = 0
+        pa = np.empty(big_on * nc + 1, np.int64)
+        pb = np.empty(big_on * nc + 1, np.int64)
+        pcost = np.empty(big_on * nc + 1)
+        for a in range(nc):
+            if count[a] < 0.5 * min_part or pol[a] != 1:
+                continue
+            for b in range(nc):
+                if count[b] < 0.5 * min_part or pol[b] != 0:
+                    continue
+                ux = max(bb[a, 1], bb[b, 1]) - min(bb[a, 0], bb[b, 0]) + 1
+                uy = max(bb[a, 3], bb[b, 3]) - min(bb[a, 2], bb[b, 2]) + 1
+                if ux > lim or uy > lim:
+                    continue
+                arc_x = np.array([sx[a], 0.0])
+                arc_y = np.array([sy[a], 0.0])
+                arc_n = np.array([float(count[a]), 0.0])
+                if not _leads(arc_x, arc_y, arc_n, sx[b], sy[b], count[b], 0, lead):
+                    continue
+                pa[npair] = a
+                pb[npair] = b
+                pcost[npair] = ux * uy
+                npair += 1
+        for q in np.argsort(pcost[:npair]):
+            a = pa[q]
+            b = pb[q]
+            if group[a] >= 0 or group[b] >= 0:
+                continue
+            g = ng
+            ng += 1
+            group[a] = g
+            group[b] = g
+            gb[g, 0] = min(bb[a, 0], bb[b, 0])
+            gb[g, 1] = max(bb[a, 1], bb[b, 1])
+            gb[g, 2] = min(bb[a, 2], bb[b, 2])
+            gb[g, 3] = max(bb[a, 3], bb[b, 3])
+            gn[g] = count[a] + count[b]
+            gsx[g, 0] = sx[a]
+            gsy[g, 0] = sy[a]
+            gcn[g, 0] = count[a]
+            gsx[g, 1] = sx[b]
+            gsy[g, 1] = sy[b]
+            gcn[g, 1] = count[b]
+        # then every other component, largest first
         for oi in range(nc):
             c = order[oi]
+            if group[c] >= 0:
+                continue
+            best = -1
+            grow = 0
             for g in range(ng):
                 ux = max(gb[g, 1], bb[c, 1]) - min(gb[g, 0], bb[c, 0]) + 1
                 uy = max(gb[g, 3], bb[c, 3]) - min(gb[g, 2], bb[c, 2]) + 1
-                if ux <= lim and uy <= lim:
-                    group[c] = g
-                    gb[g, 0] = min(gb[g, 0], bb[c, 0])
-                    gb[g, 1] = max(gb[g, 1], bb[c, 1])
-                    gb[g, 2] = min(gb[g, 2], bb[c, 2])
-                    gb[g, 3] = max(gb[g, 3], bb[c, 3])
-                    gn[g] += count[c]
-                    break
+                more = ux * uy - (gb[g, 1] - gb[g, 0] + 1) * (gb[g, 3] - gb[g, 2] + 1)
+                if not _leads(gsx[g], gsy[g], gcn[g], sx[c], sy[c], count[c], pol[c], lead):
+                    continue
+                if ux <= lim and uy <= lim and (best < 0 or more < grow):
+                    best = g
+                    grow = more
+            if best >= 0:
+                g = best
+                group[c] = g
+                gb[g, 0] = min(gb[g, 0], bb[c, 0])
+                gb[g, 1] = max(gb[g, 1], bb[c, 1])
+                gb[g, 2] = min(gb[g, 2], bb[c, 2])
+                gb[g, 3] = max(gb[g, 3], bb[c, 3])
+                gn[g] += count[c]
             if group[c] < 0 and ng < nc:
-                group[c] = ng
-                gb[ng] = bb[c]
-                gn[ng] = count[c]
+                g = ng
+                group[c] = g
+                gb[g] = bb[c]
+                gn[g] = count[c]
                 ng += 1
+            j = 1 - pol[c]
+            gsx[group[c], j] += sx[c]
+            gsy[group[c], j] += sy[c]
+            gcn[group[c], j] += count[c]
         big = 0
         for g in range(ng):
             if gn[g] >= min_part:
@@ -177,8 +311,9 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
             if x0 <= xi <= x1 and y0 <= yi <= y1:
-                c = label[(yi - y0) // C, (xi - x0) // C]
-                if c >= 0 and img[(yi - y0) // C, (xi - x0) // C] > 0:
+                col = (xi - x0) // C + (0 if p[i] > 0 else off_col)
+                c = label[(yi - y0) // C, col]
+                if c >= 0 and img[(yi - y0) // C, col] > 0:
                     g = group[c]
                     if gn[g] >= min_part:
                         hx[g, xi - x0] += 1

@@ -100,3 +100,14 @@ def test_discs_apart_are_left_as_measured():
     parts = [_moving_outline(100, 100, 20), _moving_outline(200, 100, 20)]
     got = _partition(parts, [(101, 100), (199, 100)], [(20, 20), (20, 20)], np.empty((0, 2)), np.empty((0, 2)))
     assert got.centres.tolist() == [[101, 100], [199, 100]]
+
+
+def test_one_cluster_over_two_discs_in_contact_is_split_at_their_centres():
+    # two r = 20 discs moving along +x that touch at x = 120 (one 8-connected outline), measured as one
+    # 80 x 40 px cluster: the ON and OFF components apart give each disc its own two arcs
+    parts = [_moving_outline(100, 100, 20), _moving_outline(140, 100, 20)]
+    cen, _, half = _split(parts, (120.0, 100.0), (40.0, 20.0))
+    assert cen.shape == (2, 2)
+    order = np.argsort(cen[:, 0])
+    assert np.allclose(cen[order], [[100, 100], [140, 100]], atol=1.0)
+    assert np.allclose(half, [[20, 20], [20, 20]], atol=1.5)
