@@ -7,7 +7,8 @@ against the truth: recall, precision, centre RMS over the fully-visible span,
 identity switches and the worst fully-visible-span boundary errors. ``crowded``
 is the conveyor with beans strewn over the belt (40 per metre, touching
 allowed), tracked with ``split_touching`` and ``object_px`` (oversized clusters are split
-into their connected components).
+into their ON/OFF components, touching objects re-measured from their own components:
+``plugins/tracking/_split.py``).
 """
 
 from __future__ import annotations

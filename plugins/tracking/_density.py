@@ -80,11 +80,7 @@ def bin_packet(x, y, t, t_end, tables, gw, with_age):
     ``tables.touched`` receives the flat index of each cell the packet reached,
     so that only those are read and zeroed afterwards (:func:`occupied_cells`).
     """
-    P = tables.params
-    lut = tables.time_weights
-    cell_of = tables.cell_of
-    grid = tables.grid
-    touched = tables.touched
+    P, lut, cell_of, grid, touched = tables
     width = int(P[PW])
     height = int(P[PH])
     time_scale_us = P[PTSCALE]
@@ -316,7 +312,7 @@ def detect(x, y, t, t_end, tables, preds, pred_half):
     ``tables.params`` is the tracker's :data:`~._layout.PARAMS` vector (sensor
     size, cell, kernel, seeding, support and extent settings).
     """
-    P = tables.params
+    P, _, _, grid, touched = tables  # unpacked: a plain tuple in the same field order serves as well
     width = int(P[PW])
     height = int(P[PH])
     cell = int(P[PCELL])
@@ -335,7 +331,7 @@ def detect(x, y, t, t_end, tables, preds, pred_half):
     # the weighted age of the cells serves the centroid measurement only (the extent one times
     # its events itself)
     k = bin_packet(x, y, t, t_end, tables, gw, extent_pct <= 0)
-    cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(tables.grid, tables.touched, k, gw)
+    cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grid, touched, k, gw)
     dens = density_seeds(cn, ccx, ccy, gw, gh, block, seed_min)
     # the tracks in view, in slot order
     pv = np.empty((preds.shape[0], 2))

@@ -118,9 +118,7 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
     extent percentile of :func:`~._density.extent_centres`.
     """
     x, y, t, p = ev
-    cen = measured.centres
-    age = measured.ages
-    half = measured.halves
+    cen, age, half = measured
     m = cen.shape[0]
     oc = np.empty((m * MAX_PARTS, 2))
     oa = np.empty(m * MAX_PARTS)
@@ -424,9 +422,7 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
     predictions (NaN rows: dead slots) and largest extents so far.
     """
     x, y, t, p = ev
-    meas = measured.centres
-    ages = measured.ages
-    halves = measured.halves
+    meas, ages, halves = measured
     m = meas.shape[0]
     if m < 2:
         return

@@ -335,12 +335,8 @@ def step_tracks(state, hi, preds, measured, t_start, t_end, P, hist, hn):
     nearest pairs first, which is optimal whenever objects are further apart
     than the gate.
     """
-    T = state.table
-    ids = state.ids
-    ended = state.ended
-    meas = measured.centres
-    ages = measured.ages
-    halves = measured.halves
+    T, ids, ended = state
+    meas, ages, halves = measured
     order = int(P[PORDER])
     q = P[PQ]
     r = P[PR]
@@ -463,10 +459,7 @@ def _box_into(ev, box, log, n):
     them).
     """
     x, y, t, p = ev
-    lt = log.t
-    lx = log.x
-    ly = log.y
-    lp = log.p
+    lx, ly, lt, lp = log
     x0, x1, y0, y1 = box
     for i in range(x.shape[0]):
         xi = np.int64(x[i])
@@ -494,8 +487,8 @@ def gather_into(ev, T, half, hist, log, n):
     that counts, when the log may be too small: each track needs room for the
     whole packet (grow the log and call again).
     """
-    cap = log.t.shape[0]
-    m = ev.x.shape[0]
+    cap = log[0].shape[0]
+    m = ev[0].shape[0]
     for k in range(T.shape[0]):
         row = int(T[k, HROW])
         if T[k, ALIVE] == 0 or row < 0:  # dead, or handed off (no history row this packet)
@@ -675,14 +668,15 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
     when the event log was too small for this packet's events (everything else
     is done: grow the log and run :func:`gather_into` again).
     """
-    T = state.table
-    P = tables.params
+    x, y, t, _ = ev
+    T = state[0]
+    P = tables[0]
     # live tracks sit in the lowest slots (births fill the first free one): every pass over the
     # table stops at the last live slot instead of reading all of it
     hi = _live_bound(T, T.shape[0])
     preds = predicted_centres(T[:hi], float(t_end))
-    if ev.x.shape[0] >= P[PMINEV]:
-        measured = detect(ev.x, ev.y, ev.t, t_end, tables, preds, T[:hi, HALF : HALF + 2])
+    if x.shape[0] >= P[PMINEV]:
+        measured = detect(x, y, t, t_end, tables, preds, T[:hi, HALF : HALF + 2])
         if P[PSPLIT] != 0.0 and P[POBJPX] > 0.0 and P[PEXT] > 0.0:
             measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT])
         if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
@@ -690,7 +684,7 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
     else:
         measured = Measurements(np.empty((0, 2)), np.empty(0), np.empty((0, 2)))
     hn, n_end, hi = step_tracks(state, hi, preds, measured, float(t_start), float(t_end), P, hist, hn)
-    if ev.x.shape[0]:
+    if x.shape[0]:
         ln = gather_into(ev, T[:hi], P[PHALF] + P[PMARGIN], hist, log, ln)
     live = 0
     for k in range(hi):

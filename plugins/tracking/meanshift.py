@@ -202,7 +202,9 @@ class MeanShiftTracker(TrackerStage):
         self._ids = np.array([1, 1, 0], np.int64)  # next uid, next object id, measurements dropped (table full)
         self._hist = np.zeros((1024, _table.HCOL))
         self._hn = 0
-        self._tracks = TrackTables(self._T, self._ids, self._ended)  # the same arrays, as the kernel takes them
+        # the kernels take these as plain tuples in the declared field order: numba's dispatcher
+        # needs ~3 µs more per NamedTuple argument than per plain tuple (measured), on every packet
+        self._tracks = tuple(TrackTables(self._T, self._ids, self._ended))
         self._log = EventColumns(
             np.zeros(1 << 16, np.uint16),
             np.zeros(1 << 16, np.uint16),
@@ -213,6 +215,7 @@ class MeanShiftTracker(TrackerStage):
         self._frames: dict[int, list] = {}
         self._live = 0
         self._kernel: PacketTables | None = None  # built on the first packet
+        self._kernel_args: tuple = ()  # the same, as a plain tuple
 
     def on_config_changed(self) -> None:
         if self._T.shape[0] != self.config.max_tracks:
@@ -247,6 +250,7 @@ class MeanShiftTracker(TrackerStage):
         lut = _density.time_weight_table(float(c.time_scale_us), n)
         if old is not None:
             self._kernel = old._replace(time_weights=lut)
+            self._kernel_args = tuple(self._kernel)
             return self._kernel
         gw = -(-w // c.cell_px)
         gh = -(-h // c.cell_px)
@@ -257,7 +261,18 @@ class MeanShiftTracker(TrackerStage):
             np.zeros((_density.GROWS, gw * gh)),
             np.zeros(gw * gh, np.int64),
         )
+        self._kernel_args = tuple(self._kernel)
         return self._kernel
+
+    @property
+    def _log(self) -> EventColumns:
+        """The event log (its columns as the kernels take them: ``_log_args``)."""
+        return self._event_log
+
+    @_log.setter
+    def _log(self, log: EventColumns) -> None:
+        self._event_log = log
+        self._log_args = tuple(log)
 
     def _reserve(self, n_events: int) -> None:
         """Make room in the logs for one more packet (compacting first, growing when that is not enough)."""
@@ -343,16 +358,16 @@ class MeanShiftTracker(TrackerStage):
             or self._ln + n * (self._live + 1) > self._log[0].shape[0]
         ):
             self._reserve(n)
-        columns = EventColumns(ev.x, ev.y, ev.t, ev.p)
+        columns = (ev.x, ev.y, ev.t, ev.p)  # EventColumns, as a plain tuple
         ln0 = self._ln
         self._hn, n_end, ln, self._live = _table.track_packet(
-            columns, t_start, t_end, kernel, self._tracks, self._hist, self._hn, self._log, ln0
+            columns, t_start, t_end, self._kernel_args, self._tracks, self._hist, self._hn, self._log_args, ln0
         )
         while ln < 0:  # more events near tracks than the log had room for: grow it, hand them out again
             self._grow_log(ln0 + n * (self._live + 1))
             P = kernel.params
             half = P[_layout.PHALF] + P[_layout.PMARGIN]
-            ln = _table.gather_into(columns, self._T, half, self._hist, self._log, ln0)
+            ln = _table.gather_into(columns, self._T, half, self._hist, self._log_args, ln0)
         self._ln = ln
         self._t_end = t_end
         T = self._T
