@@ -60,6 +60,20 @@ def _components(img, label):
 
 
 @numba.njit(cache=True, nogil=True)
+def _measure(hx, hy, age_sum, x0, y0, pct, centre, half):
+    """One object's centre and half sides (written into ``centre``/``half``) from the histograms of its events'
+    x (from ``x0``) and y (from ``y0``): the robust extent's midpoint and half sides; returns its mean age."""
+    tot = hx.sum()
+    a, b = _robust_bounds(hx, x0, tot, pct)
+    centre[0] = 0.5 * (a + b)
+    half[0] = 0.5 * (b - a)
+    a, b = _robust_bounds(hy, y0, tot, pct)
+    centre[1] = 0.5 * (a + b)
+    half[1] = 0.5 * (b - a)
+    return age_sum / tot
+
+
+@numba.njit(cache=True, nogil=True)
 def _nearest(cen, px, py):
     """Index of the centre nearest to ``(px, py)``."""
     best = 0
@@ -321,14 +335,7 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
         for g in range(ng):
             if gn[g] < min_part or done >= MAX_PARTS:
                 continue
-            tot = hx[g].sum()
-            a, b = _robust_bounds(hx[g], x0, tot, pct)
-            oc[k, 0] = 0.5 * (a + b)
-            oh[k, 0] = 0.5 * (b - a)
-            a, b = _robust_bounds(hy[g], y0, tot, pct)
-            oc[k, 1] = 0.5 * (a + b)
-            oh[k, 1] = 0.5 * (b - a)
-            oa[k] = ha[g] / tot
+            oa[k] = _measure(hx[g], hy[g], ha[g], x0, y0, pct, oc[k], oh[k])
             k += 1
             done += 1
     return Measurements(oc[:k].copy(), oa[:k].copy(), oh[:k].copy())
@@ -519,10 +526,4 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
             if tot < MIN_OWN:
                 continue
             s = members[q]
-            a, b = _robust_bounds(hx[q], x0, tot, pct)
-            meas[s, 0] = 0.5 * (a + b)
-            halves[s, 0] = 0.5 * (b - a)
-            a, b = _robust_bounds(hy[q], y0, tot, pct)
-            meas[s, 1] = 0.5 * (a + b)
-            halves[s, 1] = 0.5 * (b - a)
-            ages[s] = ha[q] / tot
+            ages[s] = _measure(hx[q], hy[q], ha[q], x0, y0, pct, meas[s], halves[s])
