@@ -18,6 +18,7 @@ import numba
 import numpy as np
 
 from ._density import _robust_bounds
+from ._layout import Measurements
 
 #: Side of the cells of the component image (px): fine enough that a gap of two pixels between
 #: two beans stays empty, coarse enough that one outline's events touch each other.
@@ -59,6 +60,20 @@ def _components(img, label):
 
 
 @numba.njit(cache=True, nogil=True)
+def _measure(hx, hy, age_sum, x0, y0, pct, centre, half):
+    """One object's centre and half sides (written into ``centre``/``half``) from the histograms of its events'
+    x (from ``x0``) and y (from ``y0``): the robust extent's midpoint and half sides; returns its mean age."""
+    tot = hx.sum()
+    a, b = _robust_bounds(hx, x0, tot, pct)
+    centre[0] = 0.5 * (a + b)
+    half[0] = 0.5 * (b - a)
+    a, b = _robust_bounds(hy, y0, tot, pct)
+    centre[1] = 0.5 * (a + b)
+    half[1] = 0.5 * (b - a)
+    return age_sum / tot
+
+
+@numba.njit(cache=True, nogil=True)
 def _nearest(cen, px, py):
     """Index of the centre nearest to ``(px, py)``."""
     best = 0
@@ -72,15 +87,52 @@ def _nearest(cen, px, py):
 
 
 @numba.njit(cache=True, nogil=True)
-def split_clusters(x, y, t, t_end, cen, age, half, object_px, min_part, pct):
-    """Measurements ``(centres, ages, half sides)`` with every oversized cluster split into its objects.
+def _leads(gsx, gsy, gcn, csx, csy, cn, cpol, lead):
+    """Whether a component (coordinate sums ``csx``/``csy`` of ``cn`` events, ``cpol`` 1 ON / 0 OFF) may join a
+    group (sums and counts per polarity: ON at 0, OFF at 1) without its OFF part leading its ON part.
+
+    Objects moving together with one contrast all have their ON edge on the
+    same side (``lead``: the cluster's mean ON position minus its mean OFF
+    position). A leading arc of one object and the trailing arc of the one in
+    front of it, touching, would form a group whose OFF part lies ahead of
+    its ON part: refused.
+    """
+    if lead[0] == 0.0 and lead[1] == 0.0:
+        return True
+    on_x = gsx[0]
+    on_y = gsy[0]
+    on_n = gcn[0]
+    off_x = gsx[1]
+    off_y = gsy[1]
+    off_n = gcn[1]
+    if cpol == 1:
+        on_x += csx
+        on_y += csy
+        on_n += cn
+    else:
+        off_x += csx
+        off_y += csy
+        off_n += cn
+    if on_n == 0 or off_n == 0:
+        return True
+    dx = on_x / on_n - off_x / off_n
+    dy = on_y / on_n - off_y / off_n
+    return dx * lead[0] + dy * lead[1] > 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def split_clusters(ev, t_end, measured, object_px, min_part, pct):
+    """The :class:`~._layout.Measurements` ``measured`` with every oversized cluster split into its objects.
 
     A cluster whose extent (``2 * half``) exceeds ``object_px`` on either axis is
     split when at least two groups of components, each fitting one object and
     holding ``min_part`` events or more, are found; otherwise it stays as it is.
     Only events nearer to this cluster's centre than to any other count for it.
-    ``pct`` is the extent percentile of :func:`~._density.extent_centres`.
+    ``ev`` are the packet's :class:`~._layout.EventColumns`, ``pct`` the
+    extent percentile of :func:`~._density.extent_centres`.
     """
+    x, y, t, p = ev
+    cen, age, half = measured
     m = cen.shape[0]
     oc = np.empty((m * MAX_PARTS, 2))
     oa = np.empty(m * MAX_PARTS)
@@ -100,13 +152,16 @@ def split_clusters(x, y, t, t_end, cen, age, half, object_px, min_part, pct):
         y1 = int(math.ceil(cen[s, 1] + half[s, 1])) + BOX_PAD
         nx = (x1 - x0) // C + 1
         ny = (y1 - y0) // C + 1
-        img = np.zeros((ny, nx), np.int64)
+        # ON and OFF events on two images side by side (one empty column between): touching outlines
+        # face each other with opposite polarities (see partition_touching)
+        off_col = nx + 1
+        img = np.zeros((ny, 2 * nx + 1), np.int64)
         for i in range(x.shape[0]):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
             if x0 <= xi <= x1 and y0 <= yi <= y1 and _nearest(cen, float(xi), float(yi)) == s:
-                img[(yi - y0) // C, (xi - x0) // C] += 1
-        label = np.full((ny, nx), -1, np.int64)
+                img[(yi - y0) // C, (xi - x0) // C + (0 if p[i] > 0 else off_col)] += 1
+        label = np.full(img.shape, -1, np.int64)
         nc = _components(img, label)
         count = np.zeros(nc, np.int64)
         bb = np.empty((nc, 4), np.int64)  # cell bounds x0, x1, y0, y1
@@ -114,41 +169,140 @@ def split_clusters(x, y, t, t_end, cen, age, half, object_px, min_part, pct):
         bb[:, 1] = -1
         bb[:, 2] = ny
         bb[:, 3] = -1
+        # per component: polarity (1 ON, 0 OFF) and coordinate sums; over the cluster, the ON events'
+        # mean minus the OFF events' mean (the direction from an object's trailing to its leading edge)
+        pol = np.zeros(nc, np.int64)
+        sx = np.zeros(nc)
+        sy = np.zeros(nc)
+        lead = np.zeros(2)
+        n_on = 0
+        n_off = 0
         for cy in range(ny):
-            for cx in range(nx):
-                c = label[cy, cx]
+            for col in range(2 * nx + 1):
+                c = label[cy, col]
                 if c >= 0:
-                    count[c] += img[cy, cx]
+                    cx = col if col < nx else col - off_col
+                    v = img[cy, col]
+                    pol[c] = 1 if col < nx else 0
+                    sx[c] += v * cx
+                    sy[c] += v * cy
+                    if col < nx:
+                        lead[0] += v * cx
+                        lead[1] += v * cy
+                        n_on += v
+                    else:
+                        n_off += v
+                    count[c] += v
                     bb[c, 0] = min(bb[c, 0], cx)
                     bb[c, 1] = max(bb[c, 1], cx)
                     bb[c, 2] = min(bb[c, 2], cy)
                     bb[c, 3] = max(bb[c, 3], cy)
-        # the largest components first found the groups; each further one joins the first group
-        # it still fits one object with (the arcs of one outline), else it founds its own
+        # the largest components first found the groups; each further one joins the group it still
+        # fits one object with (the arcs of one outline) whose box grows least, else it founds its own
+        if n_on > 0 and n_off > 0:
+            mx_off = 0.0
+            my_off = 0.0
+            for c in range(nc):
+                if pol[c] == 0:
+                    mx_off += sx[c]
+                    my_off += sy[c]
+            lead[0] = lead[0] / n_on - mx_off / n_off
+            lead[1] = lead[1] / n_on - my_off / n_off
+        else:
+            lead[:] = 0.0
+        # per group: coordinate sums and counts of its ON (column 0) and OFF (column 1) events
+        gsx = np.zeros((nc, 2))
+        gsy = np.zeros((nc, 2))
+        gcn = np.zeros((nc, 2))
         order = np.argsort(-count)
         group = np.full(nc, -1, np.int64)
         gb = np.empty((nc, 4), np.int64)
         gn = np.zeros(nc, np.int64)
         ng = 0
         lim = object_px / C
+        # first the objects' two arcs: large ON and OFF components paired one to one, the pair that
+        # fits one object in the smallest box first, the ON part leading
+        big_on = 0
+        for c in range(nc):
+            if count[c] >= 0.5 * min_part and pol[c] == 1:
+                big_on += 1
+        npair = 0
+        pa = np.empty(big_on * nc + 1, np.int64)
+        pb = np.empty(big_on * nc + 1, np.int64)
+        pcost = np.empty(big_on * nc + 1)
+        for a in range(nc):
+            if count[a] < 0.5 * min_part or pol[a] != 1:
+                continue
+            for b in range(nc):
+                if count[b] < 0.5 * min_part or pol[b] != 0:
+                    continue
+                ux = max(bb[a, 1], bb[b, 1]) - min(bb[a, 0], bb[b, 0]) + 1
+                uy = max(bb[a, 3], bb[b, 3]) - min(bb[a, 2], bb[b, 2]) + 1
+                if ux > lim or uy > lim:
+                    continue
+                arc_x = np.array([sx[a], 0.0])
+                arc_y = np.array([sy[a], 0.0])
+                arc_n = np.array([float(count[a]), 0.0])
+                if not _leads(arc_x, arc_y, arc_n, sx[b], sy[b], count[b], 0, lead):
+                    continue
+                pa[npair] = a
+                pb[npair] = b
+                pcost[npair] = ux * uy
+                npair += 1
+        for q in np.argsort(pcost[:npair]):
+            a = pa[q]
+            b = pb[q]
+            if group[a] >= 0 or group[b] >= 0:
+                continue
+            g = ng
+            ng += 1
+            group[a] = g
+            group[b] = g
+            gb[g, 0] = min(bb[a, 0], bb[b, 0])
+            gb[g, 1] = max(bb[a, 1], bb[b, 1])
+            gb[g, 2] = min(bb[a, 2], bb[b, 2])
+            gb[g, 3] = max(bb[a, 3], bb[b, 3])
+            gn[g] = count[a] + count[b]
+            gsx[g, 0] = sx[a]
+            gsy[g, 0] = sy[a]
+            gcn[g, 0] = count[a]
+            gsx[g, 1] = sx[b]
+            gsy[g, 1] = sy[b]
+            gcn[g, 1] = count[b]
+        # then every other component, largest first
         for oi in range(nc):
             c = order[oi]
+            if group[c] >= 0:
+                continue
+            best = -1
+            grow = 0
             for g in range(ng):
                 ux = max(gb[g, 1], bb[c, 1]) - min(gb[g, 0], bb[c, 0]) + 1
                 uy = max(gb[g, 3], bb[c, 3]) - min(gb[g, 2], bb[c, 2]) + 1
-                if ux <= lim and uy <= lim:
-                    group[c] = g
-                    gb[g, 0] = min(gb[g, 0], bb[c, 0])
-                    gb[g, 1] = max(gb[g, 1], bb[c, 1])
-                    gb[g, 2] = min(gb[g, 2], bb[c, 2])
-                    gb[g, 3] = max(gb[g, 3], bb[c, 3])
-                    gn[g] += count[c]
-                    break
+                more = ux * uy - (gb[g, 1] - gb[g, 0] + 1) * (gb[g, 3] - gb[g, 2] + 1)
+                if not _leads(gsx[g], gsy[g], gcn[g], sx[c], sy[c], count[c], pol[c], lead):
+                    continue
+                if ux <= lim and uy <= lim and (best < 0 or more < grow):
+                    best = g
+                    grow = more
+            if best >= 0:
+                g = best
+                group[c] = g
+                gb[g, 0] = min(gb[g, 0], bb[c, 0])
+                gb[g, 1] = max(gb[g, 1], bb[c, 1])
+                gb[g, 2] = min(gb[g, 2], bb[c, 2])
+                gb[g, 3] = max(gb[g, 3], bb[c, 3])
+                gn[g] += count[c]
             if group[c] < 0 and ng < nc:
-                group[c] = ng
-                gb[ng] = bb[c]
-                gn[ng] = count[c]
+                g = ng
+                group[c] = g
+                gb[g] = bb[c]
+                gn[g] = count[c]
                 ng += 1
+            j = 1 - pol[c]
+            gsx[group[c], j] += sx[c]
+            gsy[group[c], j] += sy[c]
+            gcn[group[c], j] += count[c]
         big = 0
         for g in range(ng):
             if gn[g] >= min_part:
@@ -169,8 +323,9 @@ def split_clusters(x, y, t, t_end, cen, age, half, object_px, min_part, pct):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
             if x0 <= xi <= x1 and y0 <= yi <= y1:
-                c = label[(yi - y0) // C, (xi - x0) // C]
-                if c >= 0 and img[(yi - y0) // C, (xi - x0) // C] > 0:
+                col = (xi - x0) // C + (0 if p[i] > 0 else off_col)
+                c = label[(yi - y0) // C, col]
+                if c >= 0 and img[(yi - y0) // C, col] > 0:
                     g = group[c]
                     if gn[g] >= min_part:
                         hx[g, xi - x0] += 1
@@ -180,14 +335,195 @@ def split_clusters(x, y, t, t_end, cen, age, half, object_px, min_part, pct):
         for g in range(ng):
             if gn[g] < min_part or done >= MAX_PARTS:
                 continue
-            tot = hx[g].sum()
-            a, b = _robust_bounds(hx[g], x0, tot, pct)
-            oc[k, 0] = 0.5 * (a + b)
-            oh[k, 0] = 0.5 * (b - a)
-            a, b = _robust_bounds(hy[g], y0, tot, pct)
-            oc[k, 1] = 0.5 * (a + b)
-            oh[k, 1] = 0.5 * (b - a)
-            oa[k] = ha[g] / tot
+            oa[k] = _measure(hx[g], hy[g], ha[g], x0, y0, pct, oc[k], oh[k])
             k += 1
             done += 1
-    return oc[:k].copy(), oa[:k].copy(), oh[:k].copy()
+    return Measurements(oc[:k].copy(), oa[:k].copy(), oh[:k].copy())
+
+
+#: Pixels by which two objects' boxes may be apart and still touch, and by which a component given
+#: to an object may stick out of its box.
+TOUCH_PAD = 4
+#: A component goes whole to the object whose box holds most of its events, unless it sticks out of
+#: that box and another box holds at least this share as many of its events (a component that runs
+#: across a contact): then each of its events goes to the nearest object whose box holds it.
+SHARED = 0.5
+#: A measurement within this distance of a track's prediction is that track's object.
+NEAR_PX = 15.0
+#: Fewest events an object needs from its own components to be re-measured from them.
+MIN_OWN = 20
+
+
+@numba.njit(cache=True, nogil=True)
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@numba.njit(cache=True, nogil=True)
+def _touching_groups(bc, bh, pad):
+    """Root of each box's group: boxes (centres ``bc``, half sides ``bh``) within ``pad`` of each other chain."""
+    m = bc.shape[0]
+    parent = np.arange(m)
+    for a in range(m):
+        for b in range(a + 1, m):
+            if abs(bc[a, 0] - bc[b, 0]) <= bh[a, 0] + bh[b, 0] + pad and abs(bc[a, 1] - bc[b, 1]) <= (
+                bh[a, 1] + bh[b, 1] + pad
+            ):
+                ra = _find(parent, a)
+                rb = _find(parent, b)
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+    for a in range(m):
+        parent[a] = _find(parent, a)
+    return parent
+
+
+@numba.njit(cache=True, nogil=True)
+def _object_boxes(meas, halves, preds, pred_half, near_px):
+    """Each measurement's box: the track's prediction and last extent when a track predicted it within ``near_px``.
+
+    A measurement of an object beside a neighbour is pulled toward it; the
+    track's prediction and its extent from the packets before are not.
+    """
+    m = meas.shape[0]
+    bc = meas.copy()
+    bh = halves.copy()
+    lim = near_px * near_px
+    for s in range(m):
+        best = -1
+        bd = lim
+        for j in range(preds.shape[0]):
+            if not (preds[j, 0] == preds[j, 0]) or pred_half[j, 0] <= 0.0:
+                continue
+            d2 = (preds[j, 0] - meas[s, 0]) ** 2 + (preds[j, 1] - meas[s, 1]) ** 2
+            if d2 < bd:
+                bd = d2
+                best = j
+        if best >= 0:
+            bc[s, 0] = preds[best, 0]
+            bc[s, 1] = preds[best, 1]
+            bh[s, 0] = pred_half[best, 0]
+            bh[s, 1] = pred_half[best, 1]
+    return bc, bh
+
+
+@numba.njit(cache=True, nogil=True)
+def partition_touching(ev, t_end, measured, preds, pred_half, pct):
+    """Re-measure, in place, every object whose box touches a neighbour's from its own outline components.
+
+    Objects of one kind on one background moving together make events of one
+    polarity on their leading edge and of the other on their trailing edge.
+    Where two such outlines touch, the edge of one faces the other's opposite
+    edge, so their events there differ in polarity: the 8-connected components
+    of the ON and of the OFF events, taken apart, do not run across the
+    contact. Each component goes whole to the object whose box (the track's
+    prediction and largest extent, :func:`_object_boxes`) holds most of its
+    events; each object's centre and half sides are then the midpoint and half
+    sides of the robust extent (percentile ``pct``) of its own components'
+    events, and its age their mean age before ``t_end``. ``measured`` are the
+    :class:`~._layout.Measurements` of the packet's events ``ev``
+    (:class:`~._layout.EventColumns`); ``preds``/``pred_half`` the tracks'
+    predictions (NaN rows: dead slots) and largest extents so far.
+    """
+    x, y, t, p = ev
+    meas, ages, halves = measured
+    m = meas.shape[0]
+    if m < 2:
+        return
+    bc, bh = _object_boxes(meas, halves, preds, pred_half, NEAR_PX)
+    root = _touching_groups(bc, bh, 2.0 * TOUCH_PAD)
+    members = np.empty(m, np.int64)
+    for r in range(m):
+        nm = 0
+        for s in range(m):
+            if root[s] == r:
+                members[nm] = s
+                nm += 1
+        if nm < 2:
+            continue
+        x0 = 1 << 30
+        y0 = 1 << 30
+        x1 = -(1 << 30)
+        y1 = -(1 << 30)
+        for q in range(nm):
+            s = members[q]
+            x0 = min(x0, int(math.floor(bc[s, 0] - bh[s, 0])) - 2 * TOUCH_PAD)
+            x1 = max(x1, int(math.ceil(bc[s, 0] + bh[s, 0])) + 2 * TOUCH_PAD)
+            y0 = min(y0, int(math.floor(bc[s, 1] - bh[s, 1])) - 2 * TOUCH_PAD)
+            y1 = max(y1, int(math.ceil(bc[s, 1] + bh[s, 1])) + 2 * TOUCH_PAD)
+        x0 = max(x0, 0)
+        y0 = max(y0, 0)
+        if x1 < x0 or y1 < y0:
+            continue
+        nx = x1 - x0 + 1
+        ny = y1 - y0 + 1
+        # one image per polarity, side by side: ON at columns [0, nx), OFF at [nx + 1, 2 nx + 1) (one
+        # empty column between, so that no component runs from one into the other)
+        img = np.zeros((ny, 2 * nx + 1), np.int64)
+        for i in range(x.shape[0]):
+            xi = np.int64(x[i])
+            yi = np.int64(y[i])
+            if x0 <= xi <= x1 and y0 <= yi <= y1:
+                img[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)] += 1
+        label = np.full(img.shape, -1, np.int64)
+        nc = _components(img, label)
+        # votes: events of each component inside each member's box (TOUCH_PAD more on each side)
+        votes = np.zeros((nc, nm), np.int64)
+        total = np.zeros(nc, np.int64)
+        for i in range(x.shape[0]):
+            xi = np.int64(x[i])
+            yi = np.int64(y[i])
+            if not (x0 <= xi <= x1 and y0 <= yi <= y1):
+                continue
+            c = label[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)]
+            total[c] += 1
+            for q in range(nm):
+                s = members[q]
+                if abs(xi - bc[s, 0]) <= bh[s, 0] + TOUCH_PAD and abs(yi - bc[s, 1]) <= bh[s, 1] + TOUCH_PAD:
+                    votes[c, q] += 1
+        owner = np.full(nc, -1, np.int64)  # member index, -1: no box holds it, -2: shared (per event)
+        for c in range(nc):
+            best = 0
+            for q in range(nm):
+                if votes[c, q] > votes[c, best]:
+                    best = q
+            if votes[c, best] == 0:
+                continue
+            owner[c] = best
+            if votes[c, best] < total[c]:
+                for q in range(nm):
+                    if q != best and votes[c, q] >= SHARED * votes[c, best]:
+                        owner[c] = -2
+        hx = np.zeros((nm, nx), np.int64)
+        hy = np.zeros((nm, ny), np.int64)
+        ha = np.zeros(nm)
+        for i in range(x.shape[0]):
+            xi = np.int64(x[i])
+            yi = np.int64(y[i])
+            if not (x0 <= xi <= x1 and y0 <= yi <= y1):
+                continue
+            c = label[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)]
+            q = owner[c]
+            if q == -2:  # the nearest member whose box holds the event
+                bd = math.inf
+                for j in range(nm):
+                    s = members[j]
+                    dx = xi - bc[s, 0]
+                    dy = yi - bc[s, 1]
+                    if abs(dx) <= bh[s, 0] + TOUCH_PAD and abs(dy) <= bh[s, 1] + TOUCH_PAD and dx * dx + dy * dy < bd:
+                        bd = dx * dx + dy * dy
+                        q = j
+            if q < 0:
+                continue
+            hx[q, xi - x0] += 1
+            hy[q, yi - y0] += 1
+            ha[q] += t_end - t[i]
+        for q in range(nm):
+            tot = hx[q].sum()
+            if tot < MIN_OWN:
+                continue
+            s = members[q]
+            ages[s] = _measure(hx[q], hy[q], ha[q], x0, y0, pct, meas[s], halves[s])
