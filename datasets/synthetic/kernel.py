@@ -23,8 +23,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from evsort.inspection.layout import Layout
 from evsort.inspection.numba_cache import drop_stale_cache
-from evsort.plugins.tracking._layout import Layout
 
 from . import pixel_model, render
 from .pixel_model import MAX_EVENTS_PER_STEP, pixel_sample

@@ -12,7 +12,7 @@ the smoother, plus where that step's ROI events lie in the event log
 found by scanning the whole log. Both logs are compacted when tracks end (or
 are handed off), so memory follows the live tracks. Every row layout (table,
 history, track events, parameters) is declared once below as a
-:class:`~._layout.Layout`; the index constants are unpacked from it.
+:class:`~evsort.inspection.layout.Layout`; the index constants are unpacked from it.
 """
 
 from __future__ import annotations

@@ -18,11 +18,11 @@ import numba
 import numpy as np
 from pydantic import Field
 
+from evsort.inspection.layout import Layout
 from evsort.inspection.objects import ObjectSample
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
 
-from ._layout import Layout
 from .kalman import CentreFilter
 from .samples import ObjectBuilder, hand_out_events
 

@@ -50,7 +50,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from ..tracking._layout import Layout
+from evsort.inspection.layout import Layout
 
 #: Map value before any event of a pass: no neighbour before (forward) / after (backward).
 _NONE_BEFORE = np.int32(-(2**30))

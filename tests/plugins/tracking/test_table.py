@@ -218,7 +218,8 @@ def test_a_changed_callee_file_drops_the_callers_cache(tmp_path):
 
 
 def test_layouts_name_every_column_once():
-    from evsort.plugins.tracking._layout import PARAMS, Layout
+    from evsort.inspection.layout import Layout
+    from evsort.plugins.tracking._layout import PARAMS
 
     for lay in (TB.TRACK, TB.HISTORY, TB.EVENT, PARAMS):
         cols = sorted(c for f, w in lay.fields for c in range(lay.offset(f), lay.offset(f) + w))
