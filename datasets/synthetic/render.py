@@ -13,8 +13,11 @@ Ball
     offset ``(dx, dy)`` has the unit normal ``n = (dx/r, dy/r, sqrt(1-..))`` (``z``
     towards the camera). The ball spins about a unit axis ``k`` at ``ω`` rad/s;
     the surface point's body coordinates are ``b = R(-θ(t)) n`` (Rodrigues).
-    Painted rings are bands ``|b·a - c_j| < w_j`` around a body axis ``a`` —
-    parallel circles all round the circumference, like hand-painted stripes.
+    Painted rings are bands ``|b·a_j - c_j| < w_j`` around body axes ``a_j``, each
+    all round the ball. Two layouts: *parallel* rings share one axis (latitude
+    bands, ``c_j`` spaced along it) and *great circles* each have their own axis
+    (``c_j = 0``; meridians through a common pole, like stripes drawn round the
+    ball's full circumference).
     Light is a diffuse dome: ``shade = ambient + (1-ambient)·max(n·l, 0)``.
 Bean
     A pre-rendered sprite (intensity and coverage, oversampled ×2) in the bean's
@@ -52,7 +55,7 @@ P_RADIUS = 10  # bounding radius, px
 P_KX, P_KY, P_KZ = 11, 12, 13  # spin axis (unit)
 P_OMEGA = 14  # spin rate, rad/s
 P_PHASE = 15  # spin angle at T0, rad
-P_RAX, P_RAY, P_RAZ = 16, 17, 18  # ring axis in body coordinates (unit)
+P_RAX, P_RAY, P_RAZ = 16, 17, 18  # parallel rings' axis / great circles' common pole, body coordinates (unit)
 P_NRINGS = 19
 P_RC0 = 20  # ring centres along the ring axis (3 slots), in units of the radius
 P_RW0 = 23  # ring half-widths (3 slots)
@@ -65,6 +68,8 @@ P_HX, P_HY, P_HZ = 33, 34, 35  # grain warp direction (body, unit)
 P_LX, P_LY, P_LZ = 36, 37, 38  # light direction (camera, unit)
 P_AMBIENT = 39
 P_EDGE_SOFT = 40  # ring edge softness in units of the radius
+P_RING_GREAT = 41  # 1: the rings are great circles with their own axes (else parallel rings around P_RA*)
+P_RING_AXES = 42  # great circles: each ring's axis in body coordinates (3 slots of 3)
 # bean
 P_ANGLE = 11  # orientation at T0, rad (body +u axis from the image +x axis, towards +y)
 P_ANG_VEL = 12  # in-plane rotation rate, rad/s
@@ -72,7 +77,7 @@ P_SPRITE = 13  # index into the sprite stack
 P_SPRITE_SIZE = 14  # side of the sprite in sprite pixels
 P_SPRITE_OS = 15  # sprite pixels per sensor pixel
 
-N_PARAMS = 41
+N_PARAMS = 51
 
 #: Ring edge softness used by default: about one pixel at the centre of a 40 px ball.
 DEFAULT_EDGE_SOFT = 0.05
@@ -154,10 +159,14 @@ def ball_pixel(obj, j, dx, dy, cos_t, sin_t):
         1.0 + obj[j, P_GRAIN_AMP] * math.sin(obj[j, P_GRAIN_FREQ] * g + 1.5 * math.sin(4.0 * h))
     )
     # painted rings
+    great = obj[j, P_RING_GREAT] != 0.0
     s_ax = bx * obj[j, P_RAX] + by * obj[j, P_RAY] + bz * obj[j, P_RAZ]
     soft = obj[j, P_EDGE_SOFT]
     cov = 0.0
     for i in range(int(obj[j, P_NRINGS])):
+        if great:
+            q = P_RING_AXES + 3 * i
+            s_ax = bx * obj[j, q] + by * obj[j, q + 1] + bz * obj[j, q + 2]
         e = abs(s_ax - obj[j, P_RC0 + i]) - obj[j, P_RW0 + i]
         c = _clamp01(0.5 - e / soft)
         if c > cov:

@@ -335,6 +335,20 @@ def _random_unit(rng: np.random.Generator) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def _meridian_axes(rng: np.random.Generator, pole: np.ndarray, n: int, jitter_deg: float) -> list[np.ndarray]:
+    """Axes of ``n`` great circles through ``pole`` (meridians), evenly spaced by 180°/n from a random start, each
+    moved by up to ``jitter_deg`` (a meridian's axis is perpendicular to the pole)."""
+    u = np.cross(pole, _random_unit(rng))
+    u /= np.linalg.norm(u)
+    v = np.cross(pole, u)
+    phi0 = rng.uniform(0.0, math.pi)
+    out = []
+    for k in range(n):
+        phi = phi0 + k * math.pi / max(n, 1) + math.radians(rng.uniform(-jitter_deg, jitter_deg))
+        out.append(math.cos(phi) * u + math.sin(phi) * v)
+    return out
+
+
 def _light(rng: np.random.Generator, tilt_deg: float) -> np.ndarray:
     tilt = math.radians(tilt_deg)
     az = rng.uniform(0, 2 * math.pi)
@@ -372,6 +386,18 @@ class FreeFallScene(Scene):
             "distance between ring centres along the ring axis, in ball radii",
             per_object=True,
             maximum=0.6,
+        ),
+        "great_circle_share": Spec(
+            0.0,
+            "probability that a ball's rings are great circles through a common pole (meridians, each round the "
+            "full circumference) instead of parallel rings around one axis",
+            maximum=1.0,
+        ),
+        "meridian_jitter_deg": Spec(
+            (0.0, 10.0),
+            "great circles: deviation of each meridian from even spacing (hand painting), degrees",
+            per_object=True,
+            maximum=90.0,
         ),
         "grain_amp": Spec((0.03, 0.08), "relative amplitude of the wood grain", per_object=True, maximum=0.5),
         "grain_freq": Spec((10.0, 25.0), "spatial frequency of the grain, radians per radius", per_object=True),
@@ -437,6 +463,12 @@ class FreeFallScene(Scene):
             spacing = pick("ring_spacing")
             centres = [spacing * (k - (n_rings - 1) / 2) for k in range(n_rings)]
             widths = [pick("ring_halfwidth") for _ in range(n_rings)]
+            share = pick("great_circle_share")
+            great = share >= 1.0 or (share > 0.0 and rng.random() < share)
+            axes = [ring_axis] * n_rings
+            if great:
+                axes = _meridian_axes(rng, ring_axis, n_rings, pick("meridian_jitter_deg"))
+                centres = [0.0] * n_rings
             grain = _random_unit(rng)
             warp = _random_unit(rng)
             light = _light(rng, pick("light_tilt_deg"))
@@ -454,9 +486,12 @@ class FreeFallScene(Scene):
             row[R.P_PHASE] = rng.uniform(0, 2 * math.pi)
             row[R.P_RAX : R.P_RAZ + 1] = ring_axis
             row[R.P_NRINGS] = n_rings
+            row[R.P_RING_GREAT] = float(great)
             for k in range(n_rings):
                 row[R.P_RC0 + k] = centres[k]
                 row[R.P_RW0 + k] = widths[k]
+                if great:
+                    row[R.P_RING_AXES + 3 * k : R.P_RING_AXES + 3 * k + 3] = axes[k]
             row[R.P_ALBEDO] = pick("wood_albedo")
             row[R.P_RING_ALBEDO] = pick("ring_albedo")
             row[R.P_GRAIN_AMP] = pick("grain_amp")
@@ -482,7 +517,9 @@ class FreeFallScene(Scene):
                 "appearance": {
                     "diameter_px": round(d, 4),
                     "rings": n_rings,
+                    "ring_layout": "great_circles" if great else "parallel",
                     "ring_axis": [round(v, 6) for v in ring_axis],
+                    "ring_axes": [[round(float(v), 6) for v in a] for a in axes],
                     "ring_centres": [round(c, 5) for c in centres],
                     "ring_halfwidths": [round(w, 5) for w in widths],
                     "wood_albedo": round(float(row[R.P_ALBEDO]), 5),

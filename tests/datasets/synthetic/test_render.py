@@ -52,6 +52,53 @@ def test_spinning_ball_shows_the_rings_only_sometimes():
     assert min(counts) < 3
 
 
+def _great_circle_ball(n_rings: int, pole=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """A still ball whose ``n_rings`` great circles pass through ``pole`` (body = camera frame), evenly spaced."""
+    from evsort.datasets.synthetic.scenes import _meridian_axes
+
+    row = _ball_facing_rings(0).copy()
+    row[R.P_NRINGS] = n_rings
+    row[R.P_RING_GREAT] = 1.0
+    row[R.P_RW0:R.P_RW0 + 3] = 0.12
+    row[R.P_RC0:R.P_RC0 + 3] = 0.0
+    pole = np.asarray(pole, float)
+    for k, a in enumerate(_meridian_axes(np.random.default_rng(0), pole, n_rings, 0.0)):
+        row[R.P_RING_AXES + 3 * k:R.P_RING_AXES + 3 * k + 3] = a
+    return row
+
+
+def _dark_runs_on_circle(img: np.ndarray, radius: float) -> int:
+    """Dark runs met going once round a circle about the image centre (a run through angle 0 counts once)."""
+    c = (img.shape[0] - 1) / 2
+    ang = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    prof = img[np.round(c + radius * np.sin(ang)).astype(int), np.round(c + radius * np.cos(ang)).astype(int)]
+    dark = prof < 0.6 * np.median(prof)
+    return int(np.count_nonzero(dark & ~np.roll(dark, 1)))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_great_circles_facing_their_pole_are_spokes(n):
+    """Great circles through a pole that faces the camera cross the disc as n diameters: 2n dark runs on a circle
+    round the centre, evenly spaced."""
+    row = _great_circle_ball(n)
+    img = R.render_object_image(row, row[R.P_T0], 60, background=0.0).astype(float)
+    assert _dark_runs_on_circle(img, 12.0) == 2 * n
+    # the pole itself (disc centre) lies on every ring: dark
+    assert img[30, 30] < 0.6 * img[20:41, 20:41].max()
+
+
+def test_a_great_circle_hides_at_the_limb():
+    """One great circle whose axis faces the camera runs along the limb: the disc's inside shows no ring, while
+    the same ring turned side-on crosses it."""
+    row = _great_circle_ball(1, pole=(1.0, 0.0, 0.0))
+    row[R.P_RING_AXES:R.P_RING_AXES + 3] = (0.0, 0.0, 1.0)
+    face_on = R.render_object_image(row, row[R.P_T0], 60, background=0.0).astype(float)
+    assert _dark_runs_on_circle(face_on, 12.0) == 0
+    row[R.P_RING_AXES:R.P_RING_AXES + 3] = (1.0, 0.0, 0.0)
+    side_on = R.render_object_image(row, row[R.P_T0], 60, background=0.0).astype(float)
+    assert _dark_runs_on_circle(side_on, 12.0) == 2
+
+
 def test_bean_sprites_borlotti_are_patterned_white_plain():
     rng = np.random.default_rng(0)
     kw = dict(length_px=60, width_px=38, albedo=0.8, pattern_albedo=0.25, light=(0.0, 0.0, 1.0), ambient=0.6)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from evsort.datasets.synthetic import SCENES, simulate
+from evsort.datasets.synthetic import render as R
 from evsort.datasets.synthetic.params import parse_cli_value
 from evsort.inspection.errors import ConfigError
 
@@ -90,6 +91,26 @@ def test_ranges_are_drawn_and_numbers_fixed():
     a = SCENES["freefall"].plan(1, seed=4).truth["resolved"]["noise_hz"]
     b = SCENES["freefall"].plan(1, seed=5).truth["resolved"]["noise_hz"]
     assert 0.05 <= a <= 0.3 and a != b
+
+
+def test_ring_layouts_parallel_by_default_great_circles_on_request():
+    default = SCENES["freefall"].plan(8, seed=3, labels=["rings_3"])
+    assert {o["appearance"]["ring_layout"] for o in default.truth["objects"]} == {"parallel"}
+    assert all(o.row[R.P_RING_GREAT] == 0.0 for o in default.objects)
+    great = SCENES["freefall"].plan(8, seed=3, labels=["rings_3"], great_circle_share=1.0, meridian_jitter_deg=0.0)
+    for o in great.truth["objects"]:
+        ap = o["appearance"]
+        assert ap["ring_layout"] == "great_circles" and ap["ring_centres"] == [0.0, 0.0, 0.0]
+        axes = np.asarray(ap["ring_axes"])
+        pole = np.asarray(ap["ring_axis"])
+        np.testing.assert_allclose(np.linalg.norm(axes, axis=1), 1.0, atol=1e-5)
+        np.testing.assert_allclose(axes @ pole, 0.0, atol=1e-5)  # meridians: every axis is perpendicular to the pole
+        # evenly spaced: 60 degrees between neighbouring meridians
+        cos = np.abs([axes[0] @ axes[1], axes[1] @ axes[2], axes[0] @ axes[2]])
+        np.testing.assert_allclose(cos, 0.5, atol=1e-4)
+    mixed = SCENES["freefall"].plan(40, seed=3, great_circle_share=0.5)
+    layouts = [o["appearance"]["ring_layout"] for o in mixed.truth["objects"]]
+    assert 5 < layouts.count("great_circles") < 35
 
 
 def test_labels_subset_and_unbalanced_draws():
