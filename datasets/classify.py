@@ -146,7 +146,13 @@ def predict_dataset(
 
 
 def evaluate(
-    dataset, model, *, indices: Sequence[int] | None = None, split: str = "auto", threshold: float | None = None
+    dataset,
+    model,
+    *,
+    indices: Sequence[int] | None = None,
+    split: str = "auto",
+    threshold: float | None = None,
+    per_sample: bool = False,
 ) -> dict:
     """Accuracy, per-class precision/recall and the confusion matrix of a model on a data set.
 
@@ -161,6 +167,9 @@ def evaluate(
         was trained on (same fingerprint), else every sample; ``test`` insists on it.
     threshold : float, optional
         Also report recall and false-acceptance rate at this confidence threshold.
+    per_sample : bool
+        Also return ``per_sample``: the data-set indices evaluated, their true and predicted
+        class indices (for paired comparisons of two models on the same samples).
     """
     ds = dataset if isinstance(dataset, ObjectDataset) else ObjectDataset(dataset)
     clf = model if isinstance(model, Classifier) else load_model(model)
@@ -181,6 +190,7 @@ def evaluate(
             raise ConfigError(f"unknown split {split!r}; use auto, test or all")
         else:
             used = "all"
+    evaluated = np.arange(len(ds)) if indices is None else np.asarray(indices, np.int64)
     t0 = time.perf_counter()
     scores, labels = predict_dataset(ds, clf, indices)
     seconds = time.perf_counter() - t0
@@ -192,4 +202,10 @@ def evaluate(
     out.update(method=clf.method, split=used, seconds=seconds, per_object_ms=1e3 * seconds / max(1, len(labels)))
     if threshold is not None:
         out["far_recall"] = far_recall(labels[keep], scores[keep], threshold)
+    if per_sample:
+        out["per_sample"] = {
+            "indices": evaluated[keep].tolist(),
+            "true": labels[keep].tolist(),
+            "predicted": scores[keep].argmax(axis=1).tolist() if keep.any() else [],
+        }
     return out

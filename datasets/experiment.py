@@ -16,6 +16,7 @@ also evaluated on all of their samples.
 from __future__ import annotations
 
 import json
+import math
 import platform
 import time
 from collections.abc import Callable
@@ -81,6 +82,38 @@ TABLES: dict[str, list[Row]] = {
 
 def _pct(v: float | None) -> str:
     return "–" if v is None else f"{v:.2f}"
+
+
+def wilson_interval(correct: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of an accuracy ``correct / n`` (95 % for ``z = 1.96``), as fractions."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = correct / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def paired_difference(a: dict, b: dict, z: float = 1.96) -> dict | None:
+    """Accuracy of ``b`` minus that of ``a`` on the test samples both were evaluated on, with a normal-approximation
+    interval of the mean paired difference (each sample counts +1, 0 or -1); None without common samples."""
+    ca = dict(zip(a["indices"], (int(t == p) for t, p in zip(a["true"], a["predicted"]))))
+    cb = dict(zip(b["indices"], (int(t == p) for t, p in zip(b["true"], b["predicted"]))))
+    common = sorted(set(ca) & set(cb))
+    if not common:
+        return None
+    d = [cb[i] - ca[i] for i in common]
+    n = len(d)
+    mean = sum(d) / n
+    var = sum((x - mean) ** 2 for x in d) / max(n - 1, 1)
+    half = z * math.sqrt(var / n)
+    return {
+        "difference": mean,
+        "ci95": [mean - half, mean + half],
+        "samples": n,
+        "only_b_right": sum(x > 0 for x in d),
+        "only_a_right": sum(x < 0 for x in d),
+    }
 
 
 def run_experiment(
@@ -164,6 +197,7 @@ def run_experiment(
             clf, report = train(path, opts, out=model_path)
             seconds = time.perf_counter() - t0
             test = report["test"]
+            paired = evaluate(path, clf, per_sample=True)["per_sample"]  # the same held-out split, per sample
             png = draw_confusion(
                 test["confusion"],
                 test["classes"],
@@ -173,6 +207,9 @@ def run_experiment(
             res = {
                 "accuracy": test["accuracy"],
                 "samples": test["samples"],
+                "ci95": list(wilson_interval(sum(t == p for t, p in zip(paired["true"], paired["predicted"])),
+                                             len(paired["true"]))),
+                "per_sample": paired,
                 "confusion": test["confusion"],
                 "per_class": test["per_class"],
                 "train_seconds": seconds,
@@ -219,10 +256,11 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
         cells = [entry["label"], entry["classifier"]]
         for n in names:
             ours = entry["ours"].get(n)
-            cells += [_pct(entry["paper"].get(n)), _pct(100 * ours["accuracy"]) if ours else "–"]
+            cells += [_pct(entry["paper"].get(n)), _ours_cell(ours)]
             if n in ood:
                 cells.append(_pct(100 * ours["ood"]["accuracy"]) if ours and "ood" in ours else "–")
         lines.append("| " + " | ".join(cells) + " |")
+    lines += _paired_lines(results, names)
     lines += ["", "Test samples, training time (this machine) and epochs run:", ""]
     for key, entry in results["rows"].items():
         for n, ours in entry["ours"].items():
@@ -233,3 +271,36 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
                 f"confusion: ![{key} {n}]({ours['png']})"
             )
     (out_dir / f"{table}.md").write_text("\n".join(lines) + "\n")
+
+
+def _ours_cell(ours: dict | None) -> str:
+    """Our accuracy, with its 95 % Wilson interval where known."""
+    if not ours:
+        return "–"
+    ci = ours.get("ci95")
+    text = _pct(100 * ours["accuracy"])
+    return f"{text} ({100 * ci[0]:.1f}–{100 * ci[1]:.1f})" if ci else text
+
+
+def _paired_lines(results: dict, names: list[str]) -> list[str]:
+    """Each row against the table's first row on the same test samples (the gain Table 1 is about)."""
+    entries = list(results["rows"].values())
+    lines = []
+    for n in names:
+        base = entries[0]["ours"].get(n) if entries else None
+        if not base or "per_sample" not in base:
+            continue
+        for entry in entries[1:]:
+            ours = entry["ours"].get(n)
+            d = paired_difference(base["per_sample"], ours["per_sample"]) if ours and "per_sample" in ours else None
+            if d is None:
+                continue
+            lines.append(
+                f"- {n}: {entry['label']} − {entries[0]['label']}: {100 * d['difference']:+.1f} points "
+                f"(95 % CI {100 * d['ci95'][0]:+.1f} to {100 * d['ci95'][1]:+.1f}, paired over the same "
+                f"{d['samples']} test samples; right with only this window {d['only_b_right']}, with only the "
+                f"other {d['only_a_right']})"
+            )
+    if not lines:
+        return []
+    return ["", "Ours: accuracy with its 95 % Wilson interval. Paired differences:", "", *lines]

@@ -67,6 +67,9 @@ def test_table1_runs_on_a_tiny_set_and_writes_markdown_json_png(tmp_path, tiny_d
     assert set(data["rows"]) == {"hats_svm_random", "hats_svm_cbw"}
     cbw = res["rows"]["hats_svm_cbw"]["ours"]["balls"]
     assert cbw["samples"] == 8 and cbw["ood"]["samples"] == 8
+    # a 95 % interval around the accuracy, and CBW against the random window on the same 8 test samples
+    assert cbw["ci95"][0] <= cbw["accuracy"] <= cbw["ci95"][1] and len(cbw["per_sample"]["indices"]) == 8
+    assert "HATS, CBW − HATS, random window" in md and "paired over the same 8 test samples" in md
     assert (tmp_path / "out" / cbw["png"]).exists()
     assert (tmp_path / "out" / "models" / "balls_hats_svm_cbw.safetensors").exists()
     with pytest.raises(ConfigError, match="unknown experiment"):
