@@ -44,8 +44,16 @@ from .render import (
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _scene_pixel(x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha):
-    """Linear intensity of pixel ``(x, y)``: background or belt, then the objects in order."""
+def _scene_pixel(x, y, ground, obj, active, sprites):
+    """Linear intensity of pixel ``(x, y)``: background or belt, then the objects in order.
+
+    ``ground`` is ``(bg_level, belt, belt_y0, base)`` (the belt texture, its first row and its offset now),
+    ``active`` ``(act, n_act, cx, cy, cs, sn)`` as :func:`_active_objects` filled it, ``sprites``
+    ``(spr_int, spr_alpha)``.
+    """
+    bg_level, belt, belt_y0, base = ground
+    act, n_act, cx, cy, cs, sn = active
+    spr_int, spr_alpha = sprites
     by = y - belt_y0
     if belt.shape[0] > 0 and by >= 0 and by < belt.shape[0]:
         val = belt_pixel(belt, by, float(x), base)
@@ -68,8 +76,13 @@ def _scene_pixel(x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, c
 
 
 @numba.njit(cache=True, nogil=True)
-def _active_objects(obj, t, settle_us, width, height, act, cx, cy, cs, sn, rects):
-    """Objects rendered at ``t``: their centres, pose and update rectangles. Returns the count."""
+def _active_objects(obj, t, settle_us, sensor, found):
+    """Objects rendered at ``t``: their centres, pose and update rectangles into ``found``. Returns the count.
+
+    ``sensor`` is ``(width, height)``, ``found`` ``(act, cx, cy, cs, sn, rects)``.
+    """
+    width, height = sensor
+    act, cx, cy, cs, sn, rects = found
     n_act = 0
     for j in range(obj.shape[0]):
         if t < obj[j, P_T_ON] or t > obj[j, P_T_OFF]:
@@ -231,12 +244,12 @@ def render_frame(t, S, scene, img, scratch):
     belt_y0 = int(S[S_BELT_Y0])
     belt, obj, spr_int, spr_alpha = scene
     act, cx, cy, cs, sn, rects = scratch
-    n_act = _active_objects(obj, t, S[S_SETTLE_US], width, height, act, cx, cy, cs, sn, rects)
+    n_act = _active_objects(obj, t, S[S_SETTLE_US], (width, height), (act, cx, cy, cs, sn, rects))
     base = belt_base(belt, S[S_BELT_SPEED_PX_US] * t) if belt.shape[0] > 0 else 0.0
     for y in range(height):
         for x in range(width):
             img[y * width + x] = _scene_pixel(
-                x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha
+                x, y, (bg_level, belt, belt_y0, base), obj, (act, n_act, cx, cy, cs, sn), (spr_int, spr_alpha)
             )
 
 
@@ -295,11 +308,15 @@ def run_steps(k0, k1, S, seed, pixels, scene, frames, out, n_out, n_fr, scratch)
     cap = out_t.shape[0]
     h_max = belt_every * dt_us
     e_max = math.exp(-h_max / tau_us) if tau_us > 0.0 else 0.0
+    camera = (h_max, e_max, tau_us, refractory_us, jitter_us, seed)
+    state = (st_u, st_y, st_r, st_ts, st_tl, st_n)
+    thresholds = (c_on, c_off)
+    sprites = (spr_int, spr_alpha)
     belt_rows = belt.shape[0]
     k = k0
     while k < k1:
         t = k * dt_us
-        n_act = _active_objects(obj, t, settle_us, width, height, act, cx, cy, cs, sn, rects)
+        n_act = _active_objects(obj, t, settle_us, (width, height), (act, cx, cy, cs, sn, rects))
         belt_step = belt_rows > 0 and (k % belt_every == 0)
         bound = 0
         if belt_step:
@@ -312,73 +329,27 @@ def run_steps(k0, k1, S, seed, pixels, scene, frames, out, n_out, n_fr, scratch)
         if frames_on and n_fr >= fr_out.shape[0]:
             break
         base = belt_base(belt, belt_speed_px_us * t) if belt_rows > 0 else 0.0
+        ground = (bg_level, belt, belt_y0, base)
+        active = (act, n_act, cx, cy, cs, sn)
         if belt_step:
             for by in range(belt_rows):
                 y = belt_y0 + by
                 for x in range(width):
                     i = y * width + x
-                    val = _scene_pixel(
-                        x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha
-                    )
+                    val = _scene_pixel(x, y, ground, obj, active, sprites)
                     img[i] = val
                     stamp[i] = k
-                    n_out = pixel_sample(
-                        i,
-                        math.log(val + dark),
-                        t,
-                        h_max,
-                        e_max,
-                        st_u,
-                        st_y,
-                        st_r,
-                        st_ts,
-                        st_tl,
-                        st_n,
-                        c_on,
-                        c_off,
-                        tau_us,
-                        refractory_us,
-                        jitter_us,
-                        seed,
-                        out_t,
-                        out_i,
-                        out_p,
-                        n_out,
-                    )
+                    n_out = pixel_sample(i, math.log(val + dark), t, camera, state, thresholds, out, n_out)
         for m in range(n_act):
             for y in range(rects[m, 1], rects[m, 3] + 1):
                 for x in range(rects[m, 0], rects[m, 2] + 1):
                     i = y * width + x
                     if stamp[i] == k:
                         continue
-                    val = _scene_pixel(
-                        x, y, bg_level, belt, belt_y0, base, obj, act, n_act, cx, cy, cs, sn, spr_int, spr_alpha
-                    )
+                    val = _scene_pixel(x, y, ground, obj, active, sprites)
                     img[i] = val
                     stamp[i] = k
-                    n_out = pixel_sample(
-                        i,
-                        math.log(val + dark),
-                        t,
-                        h_max,
-                        e_max,
-                        st_u,
-                        st_y,
-                        st_r,
-                        st_ts,
-                        st_tl,
-                        st_n,
-                        c_on,
-                        c_off,
-                        tau_us,
-                        refractory_us,
-                        jitter_us,
-                        seed,
-                        out_t,
-                        out_i,
-                        out_p,
-                        n_out,
-                    )
+                    n_out = pixel_sample(i, math.log(val + dark), t, camera, state, thresholds, out, n_out)
         if frames_on:
             f = int(t // frame_period_us)
             in_exp = (t - f * frame_period_us) < exposure_us

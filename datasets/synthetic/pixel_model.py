@@ -128,8 +128,7 @@ def hash_normal(key):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def pixel_sample(i, u_new, t_k, h_max, e_max, state_u, state_y, state_r, state_ts, state_tl, state_n, c_on, c_off,
-                 tau_us, refractory_us, jitter_us, seed, out_t, out_i, out_p, n_out):
+def pixel_sample(i, u_new, t_k, camera, state, thresholds, out, n_out):
     """Advance pixel ``i`` (flat index) to time ``t_k`` with log input ``u_new``; append its events.
 
     Parameters
@@ -140,22 +139,18 @@ def pixel_sample(i, u_new, t_k, h_max, e_max, state_u, state_y, state_r, state_t
         Log intensity at ``t_k``.
     t_k : float
         Sample time, µs.
-    h_max : float
-        Longest span over which the input is interpolated; before ``t_k - h_max``
-        the input is taken as constant at its previous value.
-    e_max : float
-        ``exp(-h_max / tau_us)``, precomputed (most samples span exactly ``h_max``).
-    state_* : 1-D arrays
-        Last input ``u``, filtered value ``y``, reference ``r``, sample time ``ts``,
-        last event time ``tl`` and event counter ``n`` of every pixel.
-    c_on, c_off : 1-D arrays
-        Per-pixel thresholds.
-    tau_us, refractory_us, jitter_us : float
-        Pixel parameters.
-    seed : uint64
-        Recording seed for the jitter.
-    out_t, out_i, out_p : arrays
-        Event buffers (time µs as float64, flat pixel index, polarity); must hold
+    camera : tuple
+        ``(h_max, e_max, tau_us, refractory_us, jitter_us, seed)``: the longest span over which the input is
+        interpolated (before ``t_k - h_max`` the input is taken as constant at its previous value),
+        ``exp(-h_max / tau_us)`` precomputed (most samples span exactly ``h_max``), the pixel parameters and the
+        recording seed (uint64) of the jitter.
+    state : tuple of 1-D arrays
+        ``(u, y, r, ts, tl, n)``: last input, filtered value, reference, sample time, last event time and event
+        counter of every pixel.
+    thresholds : tuple of 1-D arrays
+        ``(c_on, c_off)``: per-pixel thresholds.
+    out : tuple of arrays
+        ``(t, i, p)`` event buffers (time µs as float64, flat pixel index, polarity); must hold
         ``MAX_EVENTS_PER_STEP`` more events.
     n_out : int
         Events already in the buffers.
@@ -165,6 +160,10 @@ def pixel_sample(i, u_new, t_k, h_max, e_max, state_u, state_y, state_r, state_t
     int
         The new number of events in the buffers.
     """
+    h_max, e_max, tau_us, refractory_us, jitter_us, seed = camera
+    state_u, state_y, state_r, state_ts, state_tl, state_n = state
+    c_on, c_off = thresholds
+    out_t, out_i, out_p = out
     u_old = state_u[i]
     y_old = state_y[i]
     h_tot = t_k - state_ts[i]
@@ -251,7 +250,15 @@ def pixel_sample(i, u_new, t_k, h_max, e_max, state_u, state_y, state_r, state_t
 
 
 @numba.njit(cache=True, nogil=True)
-def _trace(t, u, c_on, c_off, tau_us, refractory_us, jitter_us, seed, r0, out_t, out_p):
+def _trace(t, u, thresholds, pixel, r0, out):
+    """One pixel driven by samples ``u`` at times ``t`` from reference ``r0``; returns the events in ``out``.
+
+    ``thresholds`` is ``(c_on, c_off)``, ``pixel`` ``(tau_us, refractory_us, jitter_us, seed)``, ``out``
+    ``(out_t, out_p)``.
+    """
+    c_on, c_off = thresholds
+    tau_us, refractory_us, jitter_us, seed = pixel
+    out_t, out_p = out
     su = np.array([u[0]])
     sy = np.array([u[0]])
     sr = np.array([r0])
@@ -266,29 +273,8 @@ def _trace(t, u, c_on, c_off, tau_us, refractory_us, jitter_us, seed, r0, out_t,
         if n + MAX_EVENTS_PER_STEP > out_t.shape[0]:
             break
         h = t[k] - t[k - 1]
-        n = pixel_sample(
-            0,
-            u[k],
-            t[k],
-            h,
-            math.exp(-h / tau_us) if tau_us > 0 else 0.0,
-            su,
-            sy,
-            sr,
-            sts,
-            stl,
-            sn,
-            con,
-            coff,
-            tau_us,
-            refractory_us,
-            jitter_us,
-            seed,
-            out_t,
-            oi,
-            out_p,
-            n,
-        )
+        camera = (h, math.exp(-h / tau_us) if tau_us > 0 else 0.0, tau_us, refractory_us, jitter_us, seed)
+        n = pixel_sample(0, u[k], t[k], camera, (su, sy, sr, sts, stl, sn), (con, coff), (out_t, oi, out_p), n)
     return n
 
 
@@ -336,14 +322,9 @@ def pixel_trace(
     n = _trace(
         t,
         u,
-        float(params.threshold_on if c_on is None else c_on),
-        float(params.threshold_off if c_off is None else c_off),
-        params.tau_us,
-        float(params.refractory_us),
-        float(params.jitter_us),
-        np.uint64(seed),
+        (float(params.threshold_on if c_on is None else c_on), float(params.threshold_off if c_off is None else c_off)),
+        (float(params.tau_us), float(params.refractory_us), float(params.jitter_us), np.uint64(seed)),
         float(u[0] if reference is None else reference),
-        out_t,
-        out_p,
+        (out_t, out_p),
     )
     return out_t[:n].copy(), out_p[:n].copy()

@@ -179,6 +179,10 @@ class FrameDecoder:
         self._ctx = _Context()
         self.ctx = self._ctx.ptr.value
 
+    def kernel_fields(self) -> tuple:
+        """``(fn, ctx, sizes, opts)``: what a kernel needs to call :func:`frame_into` with this context."""
+        return self.fn, self.ctx, self.sizes, self.opts
+
     @staticmethod
     def reason(result: int) -> str:
         """The words for a liblz4 error result of :func:`frame_into`."""

@@ -248,6 +248,8 @@ _FTAB_INDEX = _DATA_TABLE_LAYOUT.index
 _FTAB_SIZE = _DATA_TABLE_LAYOUT.size
 _FTAB_COLUMN = _DATA_TABLE_LAYOUT.column
 _FTAB_ROW = _DATA_TABLE_LAYOUT.row_size
+#: the four above as the kernels take them
+_FTAB_FIELDS = (_FTAB_INDEX, _FTAB_SIZE, _FTAB_COLUMN, _FTAB_ROW)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -261,7 +263,9 @@ def _row_int(row, at, size):
 
 
 @numba.njit(cache=True, nogil=True)
-def _table_totals(buf, ids, first, last, index, size, column, row_size):
+def _table_totals(buf, ids, first, last, table):
+    # ``table``: the packet-table element's field offsets and row size (_FTAB_FIELDS)
+    index, size, column, row_size = table
     m = ids.shape[0]
     packets = np.zeros(m, np.int64)
     elements = np.zeros(m, np.int64)
@@ -340,7 +344,7 @@ def data_table_totals(buf, ids: np.ndarray, first: int, last: int):
     dv-processing's whole open.
     """
     u8 = np.frombuffer(buf, np.uint8)
-    code, where, *rest = _table_totals(u8, ids, first, last, _FTAB_INDEX, _FTAB_SIZE, _FTAB_COLUMN, _FTAB_ROW)
+    code, where, *rest = _table_totals(u8, ids, first, last, _FTAB_FIELDS)
     if code >= 100:
         raise FlatbufferError(f"{_TABLE_ERRORS[code - 100]} lies outside the {len(buf)}-byte buffer", int(where))
     if code:
@@ -349,13 +353,15 @@ def data_table_totals(buf, ids: np.ndarray, first: int, last: int):
 
 
 @numba.njit(cache=True, nogil=True)
-def _lz4_table_totals(fn, ctx, src, scratch, sizes, opts, ids, first, last, index, size, column, row_size):
+def _lz4_table_totals(decoder, src, scratch, ids, first, last, table):
+    # ``decoder``: FrameDecoder.kernel_fields(); ``table`` as in _table_totals
+    fn, ctx, sizes, opts = decoder
     outcome, m, _ = _lz4frame.frame_into(fn, ctx, src, scratch, sizes, opts)
     if outcome != _lz4frame.FRAME_OK:
         z = np.zeros(0, np.int64)
         b = np.zeros(0, np.bool_)
         return -1, np.int64(outcome), False, z, z, z, z, b, b
-    return _table_totals(scratch[:m], ids, first, last, index, size, column, row_size)
+    return _table_totals(scratch[:m], ids, first, last, table)
 
 
 #: decompressed bytes of a data table that :func:`lz4_data_table_totals` takes (~28 per packet)
@@ -375,8 +381,8 @@ def lz4_data_table_totals(raw, ids: np.ndarray, first: int, last: int):
     scratch = getattr(_scratch, "buf", None)
     if scratch is None:
         scratch = _scratch.buf = np.empty(_TABLE_SCRATCH_BYTES, np.uint8)
-    code, where, *rest = _lz4_table_totals(dec.fn, dec.ctx, np.frombuffer(raw, np.uint8), scratch, dec.sizes, dec.opts,
-                                           ids, first, last, _FTAB_INDEX, _FTAB_SIZE, _FTAB_COLUMN, _FTAB_ROW)
+    code, where, *rest = _lz4_table_totals(dec.kernel_fields(), np.frombuffer(raw, np.uint8), scratch, ids, first,
+                                           last, _FTAB_FIELDS)
     if code == -1:
         dec.renew()  # a failed frame leaves the context mid-way
     return None if code else tuple(rest)
