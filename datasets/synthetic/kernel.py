@@ -254,13 +254,13 @@ def render_frame(t, S, scene, img, scratch):
 
 
 @numba.njit(**_KERNEL)
-def run_steps(k0, k1, S, seed, pixels, scene, frames, out, n_out, n_fr, scratch):
+def run_steps(steps, S, seed, pixels, scene, frames, out, filled, scratch):
     """Run render steps ``k0 .. k1-1``; stop early when an output buffer could overflow.
 
     Parameters
     ----------
-    k0, k1 : int
-        Step range; step ``k`` renders time ``k * dt_us``.
+    steps : (int, int)
+        Step range ``(k0, k1)``; step ``k`` renders time ``k * dt_us``.
     S : 1-D float64 array
         The :data:`STEP` settings.
     seed : uint64
@@ -276,6 +276,8 @@ def run_steps(k0, k1, S, seed, pixels, scene, frames, out, n_out, n_fr, scratch)
         from row ``n_fr`` on.
     out : EventBuffer
         Event buffers, filled from ``n_out`` on.
+    filled : (int, int)
+        ``(n_out, n_fr)``: events and frames already in the buffers.
     scratch : Scratch
         At least ``len(scene.obj)`` rows.
 
@@ -283,6 +285,8 @@ def run_steps(k0, k1, S, seed, pixels, scene, frames, out, n_out, n_fr, scratch)
     -------
     (k, n_out, n_fr) : the first step not run, and the buffer fills.
     """
+    k0, k1 = steps
+    n_out, n_fr = filled
     dt_us = S[S_DT_US]
     belt_every = int(S[S_BELT_EVERY])
     width = int(S[S_WIDTH])

@@ -218,8 +218,8 @@ class SimulatedRecording:
             while k_next < k_end:
                 k_before = k_next
                 k_next, n_out, n_fr = run_steps(
-                    k_next, k_end, settings, seed64, pixels, scene, frame_buffer, EventBuffer(out_t, out_i, out_p), 0,
-                    0, scratch)
+                    (k_next, k_end), settings, seed64, pixels, scene, frame_buffer, EventBuffer(out_t, out_i, out_p),
+                    (0, 0), scratch)
                 if k_next == k_before and n_out == 0 and n_fr == 0:
                     # many overlapping objects: one step could overflow the buffer; grow it
                     cap *= 2
