@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from evsort.inspection.errors import FormatError
+from evsort.inspection.events import Events
 from evsort.inspection.io import open_recording
 from evsort.inspection.io.seek_points import SEEK_POINT_EVENTS, row_points
 from evsort.inspection.seek_index import SeekIndex
@@ -230,7 +231,7 @@ def test_rosbag2_evt3_points_restart_the_decoder_inside_messages(tmp_path, rosba
     order = np.lexsort((x, y, t))
     t, x, y, p = t[order], x[order], y[order], p[order]
     raw = tmp_path / "r.raw"
-    write_raw(raw, "evt3", t, x, y, p, 240, 180)
+    write_raw(raw, "evt3", Events(t, x, y, p, 240, 180))
     with open_recording(raw) as r:
         words = np.frombuffer(raw.read_bytes()[r.data_offset:], "<u2")
     # messages cut at arbitrary words: the decoder state (time high, row, vector base) crosses them
