@@ -54,6 +54,9 @@ if chunk:
             super().__init__(*a, **kw)
 
     h5py.File = SmallCacheFile
+    # (the evsort HDF5 reader asks for a larger cache by name: one that holds a chunk of every column)
+    from evsort.inspection.io import evsort_hdf5
+    evsort_hdf5.READ_CACHE_BYTES = 64 << 10
 if mode == "gui":
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     from evsort.app.gui.objects_panel import fill_store_headless as run
