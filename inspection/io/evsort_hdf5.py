@@ -55,8 +55,10 @@ FORMAT_NAME = "evsort-events"
 FORMAT_VERSION = 1
 #: Events per HDF5 chunk (and per buffered write).
 EVENT_CHUNK = 1 << 18
-#: HDF5 chunk cache of a reader's file (the default 1 MiB cannot hold one 2 MiB chunk of /events/t)
-READ_CACHE_BYTES = 16 << 20
+#: HDF5 chunk cache of each data set a reader opens: one chunk of /events/t (2 MiB, which the default 1 MiB cannot
+#: hold, so 64 k-event slices inflated it four times) and a little room. Each column has a cache of its own, so a
+#: reader keeps ~8 MiB of them at most; 16 MiB each grew the reader's memory with the file by up to 64 MiB.
+READ_CACHE_BYTES = EVENT_CHUNK * 8 + (64 << 10)
 #: HDF5 file-format bounds of written files: the 1.10 format, the first with checksums on all metadata.
 LIBVER = ("v110", "v110")
 _EVENT_FIELDS = (("t", np.int64), ("x", np.uint16), ("y", np.uint16), ("p", np.int8))
