@@ -42,7 +42,7 @@ import numpy as np
 
 from ..events import Events, Imu, RecordingChunk, Triggers
 from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
-from .seek_points import row_points
+from .seek_points import RECORD_TOKEN_BITS, record_token, row_points
 
 MAGIC_2 = b"#!AER-DAT2.0"
 MAGIC_1 = b"#!AER-DAT1.0"
@@ -71,8 +71,6 @@ _GYRO_LSB_PER_DPS = {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}
 TEMP_C_PER_LSB = 1.0 / 340.0
 TEMP_OFFSET_C = 35.0
 
-#: bits of a seek token that hold the record index (the 32-bit time wraps before it go above)
-_TOKEN_RECORD_BITS = 40
 
 # word classes counted by the kernels
 _N_EVENTS, _N_TRIG, _N_IMU, _N_APS, _N_IMU_BAD = range(5)
@@ -412,12 +410,7 @@ class Aedat2Reader(Reader):
 
     # seeking: a token is the record of an event, with the 32-bit wraps before it in the bits above --------
     def resume_at(self, token: int) -> None:
-        token = int(token)
-        record = token & ((1 << _TOKEN_RECORD_BITS) - 1)
-        if token < 0 or record >= self.n_records:
-            raise self.error(f"seek point {token} lies outside the {self.n_records} records")
-        self._start_record = record
-        self._start_wraps = token >> _TOKEN_RECORD_BITS
+        self._start_record, self._start_wraps = record_token(self, token, self.n_records)
 
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.width, self.height
@@ -463,7 +456,7 @@ class Aedat2Reader(Reader):
                 # an event record starts nothing else (IMU samples are whole): decoding can begin there
                 pts_t, pts_k = row_points(t[:ne], t_before)
                 record0 = (offset - self.data_offset) // rb
-                tokens = (ri[pts_k].astype(np.int64) + record0) | ((pts_t >> 32) << _TOKEN_RECORD_BITS)
+                tokens = (ri[pts_k].astype(np.int64) + record0) | ((pts_t >> 32) << RECORD_TOKEN_BITS)
                 if ne:
                     t_before = int(t[ne - 1])
                 chunk = RecordingChunk(

@@ -30,12 +30,11 @@ import numpy as np
 from ..events import Events, RecordingChunk
 from ._prophesee_header import read_header, sniffed_header
 from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from .seek_points import RECORD_TOKEN_BITS, record_token
 
 RECORD_BYTES = 8
 #: Records between the seek points handed on while reading.
 SEEK_POINT_RECORDS = 1 << 15
-#: Low bits of a seek token: the record index; the bits above count the 32-bit time wraps before it.
-_TOKEN_RECORD_BITS = 40
 _TYPES = {0x00: "Event2d", 0x0C: "EventCD"}
 
 
@@ -209,12 +208,7 @@ class DatReader(Reader):
 
     # seeking: a token is a record index, with the 32-bit wraps before it in the bits above ------------
     def resume_at(self, token: int) -> None:
-        token = int(token)
-        record = token & ((1 << _TOKEN_RECORD_BITS) - 1)
-        if token < 0 or record >= self.n_records:
-            raise self.error(f"seek point {token} lies outside the {self.n_records} records")
-        self._start_record = record
-        self._start_wraps = token >> _TOKEN_RECORD_BITS
+        self._start_record, self._start_wraps = record_token(self, token, self.n_records)
 
     def _chunks(self) -> Iterator[RecordingChunk]:
         state = np.array([0, np.iinfo(np.int64).min // 2], dtype=np.int64)
@@ -231,7 +225,7 @@ class DatReader(Reader):
             decode_dat(rec, self.version, state, t, x, y, p)
             k = np.arange(0, n, SEEK_POINT_RECORDS, dtype=np.int64)
             wraps = (t[k] - rec[k, 0].astype(np.int64)) >> 32
-            points = (t[k], (k + i) | (wraps << _TOKEN_RECORD_BITS))
+            points = (t[k], (k + i) | (wraps << RECORD_TOKEN_BITS))
             yield RecordingChunk(
                 events=Events(t, x, y, p, w, h),
                 extra={"byte_offset": self.data_offset + i * RECORD_BYTES, "bytes_per_event": RECORD_BYTES,

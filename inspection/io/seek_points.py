@@ -12,10 +12,21 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SEEK_POINT_EVENTS", "row_points"]
+__all__ = ["SEEK_POINT_EVENTS", "RECORD_TOKEN_BITS", "record_token", "row_points"]
 
 #: events between the seek points handed on while reading (a seek decodes at most this many before its target)
 SEEK_POINT_EVENTS = 1 << 15
+#: bits of a record index in the seek token of a fixed-record format; the 32-bit time wraps before it lie above
+RECORD_TOKEN_BITS = 40
+
+
+def record_token(reader, token: int, n_records: int) -> tuple[int, int]:
+    """``(record, wraps)`` of a seek token of a fixed-record format (AEDAT 2.0, DAT), refused outside the file."""
+    token = int(token)
+    record = token & ((1 << RECORD_TOKEN_BITS) - 1)
+    if token < 0 or record >= n_records:
+        raise reader.error(f"seek point {token} lies outside the {n_records} records")
+    return record, token >> RECORD_TOKEN_BITS
 
 
 def row_points(t: np.ndarray, t_before: int | None, every: int = SEEK_POINT_EVENTS) -> tuple[np.ndarray, np.ndarray]:
