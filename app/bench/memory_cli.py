@@ -57,6 +57,9 @@ if chunk:
     # (the evsort HDF5 reader asks for a larger cache by name: one that holds a chunk of every column)
     from evsort.inspection.io import evsort_hdf5
     evsort_hdf5.READ_CACHE_BYTES = 64 << 10
+    # and the rerun logger waits for the SDK's writer after 1 MiB instead of 8 (what it may hold queued)
+    from evsort.inspection import rerun_log
+    rerun_log.RerunLogger.__init__.__kwdefaults__["flush_bytes"] = 1 << 20
 if mode == "gui":
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     from evsort.app.gui.objects_panel import fill_store_headless as run
