@@ -82,13 +82,11 @@ class Grid(NamedTuple):
 
 
 class _Maps(NamedTuple):
-    """Geometry of the two padded per-pixel planes and of the packed cell codes."""
+    """Geometry of the two padded per-pixel planes."""
 
     pw: int  # padded row length
     plane: int  # cells per plane
     rho: int
-    shift: int  # code = row | col << shift
-    mask: int  # row = code & mask
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -104,19 +102,19 @@ def _z(i):
 
 
 @numba.njit(cache=True, nogil=True)
-def pack(x, y, p, maps, code):
-    """``code[i] = row | col << shift``: first cell of the event's row in its own plane, of its column in the other.
+def pack(x, y, p, maps, cells):
+    """``cells[2i]``: first cell of event ``i``'s row in its own plane; ``cells[2i + 1]``: of its column in the other.
 
-    Plane 0 holds OFF events, plane 1 ON events; ``row`` starts ``rho`` rows below the
-    neighbourhood's corner, ``col`` ``rho`` columns right of it.
+    Plane 0 holds OFF events, plane 1 ON events; the row starts ``rho`` rows below the
+    neighbourhood's corner, the column ``rho`` columns right of it.
     """
-    pw, plane, rho, shift, _ = maps
+    pw, plane, rho = maps
     row0 = rho * pw
     for i in range(x.shape[0]):
         corner = np.int64(y[i]) * pw + np.int64(x[i])
-        on = np.int64(p[i] > 0)
-        own = on * plane
-        code[i] = (corner + row0 + own) | ((corner + rho + plane - own) << shift)
+        own = np.int64(p[i] > 0) * plane
+        cells[2 * i] = corner + row0 + own
+        cells[2 * i + 1] = corner + rho + plane - own
 
 
 @numba.njit(cache=True, nogil=True)
@@ -205,77 +203,80 @@ def segments(t, grid):
 
 
 @numba.njit(cache=True, nogil=True)
-def _forward(code, seg, maps, seen, before):
-    """Per event, ``1 +`` the latest ``ka`` of an opposite-polarity neighbour at or before it into ``before``."""
-    pw, _, rho, shift, mask = maps
+def _forward(cells, seg, maps, seen, g0):
+    """Per event, the first window of its gap: ``g0 = max(1 +`` the latest ``ka`` of an opposite-polarity neighbour
+    at or before it, the first window after the one it left, ``0)``."""
+    pw, _, rho = maps
     upw = _u(pw)
     side = 2 * rho + 1
     for j in range(seg.shape[0] - 1):
         lo, hi = seg[j, SEG_START], seg[j + 1, SEG_START]
         v = np.int32(seg[j, SEG_KA] + 1)
+        start = np.int32(max(seg[j, SEG_KB] + 1, 0))
         if rho == 1:  # the paper's neighbourhood, unrolled
             for i in range(lo, hi):
-                w = code[_u(i)]
-                row = _u(w & mask)
-                col = _u(w >> shift)
+                row = _u(cells[_u(2 * i)])
+                col = _u(cells[_u(2 * i + 1)])
                 seen[row] = v
                 seen[row + _u(1)] = v
                 seen[row + _u(2)] = v
-                before[_u(i)] = max(max(seen[col], seen[col + upw]), seen[col + _u(2) * upw])
+                b = max(max(seen[col], seen[col + upw]), seen[col + _u(2) * upw])
+                g0[_u(i)] = max(b, start)
         else:
             for i in range(lo, hi):
-                w = code[_u(i)]
-                row = _u(w & mask)
-                col = _u(w >> shift)
+                row = _u(cells[_u(2 * i)])
+                col = _u(cells[_u(2 * i + 1)])
                 for d in range(side):
                     seen[row + _u(d)] = v
-                b = _NONE_BEFORE
+                b = start
                 for d in range(side):
                     b = max(b, seen[col + _u(d) * upw])
-                before[_u(i)] = b
+                g0[_u(i)] = b
 
 
 @numba.njit(cache=True, nogil=True)
-def _backward(code, seg, maps, seen, before, last, diff):
+def _backward(cells, seg, maps, seen, g0, last, diff):
     """Finish each event's gap ``[g0, e)`` from the earliest ``kb`` of an opposite neighbour at or after it.
 
     ``diff[g0] -= 1`` and ``diff[e] += 1`` (an empty gap has ``e == g0``);
-    ``e <= last + 1`` unless ``g0`` is past the last window.
+    ``e <= last + 1`` unless ``g0`` is past the last window. The inner loops count
+    down with ``while`` (a reversed ``range`` kept two induction variables and
+    spilled registers in this loop).
     """
-    pw, _, rho, shift, mask = maps
+    pw, _, rho = maps
     upw = _u(pw)
     side = 2 * rho + 1
     for j in range(seg.shape[0] - 2, -1, -1):
         lo, hi = seg[j, SEG_START], seg[j + 1, SEG_START]
         end = np.int32(min(seg[j, SEG_KA], last) + 1)  # the gap ends by the event's own last window
         v = np.int32(seg[j, SEG_KB] + 1)
-        start = np.int32(max(seg[j, SEG_KB] + 1, 0))  # ... and starts after the window it left
+        i = hi
         if rho == 1:
-            for i in range(hi - 1, lo - 1, -1):
-                w = code[_u(i)]
-                row = _u(w & mask)
-                col = _u(w >> shift)
+            while i > lo:
+                i -= 1
+                row = _u(cells[_u(2 * i)])
+                col = _u(cells[_u(2 * i + 1)])
                 seen[row] = v
                 seen[row + _u(1)] = v
                 seen[row + _u(2)] = v
                 after = min(min(seen[col], seen[col + upw]), seen[col + _u(2) * upw])
-                g0 = max(before[_u(i)], start)
-                e = max(min(end, after), g0)
-                diff[_z(g0)] -= 1
+                g = g0[_u(i)]
+                e = max(min(end, after), g)
+                diff[_z(g)] -= 1
                 diff[_z(e)] += 1
         else:
-            for i in range(hi - 1, lo - 1, -1):
-                w = code[_u(i)]
-                row = _u(w & mask)
-                col = _u(w >> shift)
+            while i > lo:
+                i -= 1
+                row = _u(cells[_u(2 * i)])
+                col = _u(cells[_u(2 * i + 1)])
                 for d in range(side):
                     seen[row + _u(d)] = v
-                after = _NONE_AFTER
+                after = end
                 for d in range(side):
                     after = min(after, seen[col + _u(d) * upw])
-                g0 = max(before[_u(i)], start)
-                e = max(min(end, after), g0)
-                diff[_z(g0)] -= 1
+                g = g0[_u(i)]
+                e = max(after, g)
+                diff[_z(g)] -= 1
                 diff[_z(e)] += 1
 
 
@@ -298,11 +299,12 @@ def curve_from_segments(seg, diff, n, counts):
 
 
 class Scratch(NamedTuple):
-    """Per-event work arrays of :func:`contrast_curve_kernel`: the packed cell codes (uint32 while both cells of a
-    code fit 16 bits, ROIs up to about 125 x 125, else uint64) and the forward pass's result (int32)."""
+    """Per-event work arrays of :func:`contrast_curve_kernel`: two cell indices per event (``cells``, uint16 while
+    both planes have at most 65535 cells, ROIs up to about 125 x 125, else uint32) and the forward pass's first
+    gap window per event (``g0``, int32)."""
 
-    code: np.ndarray
-    before: np.ndarray
+    cells: np.ndarray
+    g0: np.ndarray
 
 
 _per_thread = threading.local()
@@ -313,19 +315,19 @@ def scratch_for(n: int, grid: Grid) -> Scratch:
 
     Fresh arrays cost more than the kernel's forward pass: the first touch of their
     pages took 0.85 of 3.1 ms for a 229k-event sample (A/B, same run). The buffers
-    grow to the largest sample seen (8 bytes an event) and stay per thread, so
-    kernels in several threads never share one. The code dtype is chosen here so
-    that only the one in use gets compiled.
+    grow to the largest sample seen (8 bytes an event for ROIs up to ~125 x 125)
+    and stay per thread, so kernels in several threads never share one. The cell
+    dtype is chosen here so that only the one in use gets compiled.
     """
     pw = int(grid.width) + 2 * int(grid.rho)
     plane = pw * (int(grid.height) + 2 * int(grid.rho))
-    dtype = np.dtype(np.uint32 if 2 * plane <= 0xFFFF else np.uint64)
+    dtype = np.dtype(np.uint16 if 2 * plane <= 0xFFFF else np.uint32)
     held: Scratch | None = getattr(_per_thread, "scratch", None)
-    if held is None or held.code.shape[0] < n or held.code.dtype != dtype:
-        size = max(int(n), 2 * held.code.shape[0] if held is not None else 0)
-        held = Scratch(np.empty(size, dtype), np.empty(size, np.int32))
+    if held is None or held.g0.shape[0] < n or held.cells.dtype != dtype:
+        size = max(int(n), 2 * held.g0.shape[0] if held is not None else 0)
+        held = Scratch(np.empty(2 * size, dtype), np.empty(size, np.int32))
         _per_thread.scratch = held
-    return Scratch(held.code[:n], held.before[:n])
+    return Scratch(held.cells[: 2 * n], held.g0[:n])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -333,25 +335,23 @@ def contrast_curve_kernel(t, x, y, p, grid, scratch, counts):
     """Contrast of every window of ``grid`` (a :class:`Grid`) into ``counts`` (int64, ``grid.positions``).
 
     ``t`` sorted with ``t[0] >= grid.start_us``; events after all windows may be present (they count nowhere).
-    ``scratch`` is a :class:`Scratch` of one entry per event (:func:`scratch_for`).
+    ``scratch`` is a :class:`Scratch` for the events (:func:`scratch_for`).
     """
     n = t.shape[0]
     if n == 0:
         counts[:] = 0
         return
     pw = grid.width + 2 * grid.rho
-    plane = pw * (grid.height + 2 * grid.rho)
-    code, before = scratch
-    shift = 4 * code.itemsize  # each cell index takes half a code
-    maps = _Maps(pw, plane, grid.rho, shift, (1 << shift) - 1)
+    maps = _Maps(pw, pw * (grid.height + 2 * grid.rho), grid.rho)
+    cells, g0 = scratch
     last = grid.positions - 1
     seg = segments(t, grid)
-    pack(x, y, p, maps, code)
-    seen = np.full(2 * plane, _NONE_BEFORE, dtype=np.int32)
-    _forward(code, seg, maps, seen, before)
+    pack(x, y, p, maps, cells)
+    seen = np.full(2 * maps.plane, _NONE_BEFORE, dtype=np.int32)
+    _forward(cells, seg, maps, seen, g0)
     seen[:] = _NONE_AFTER
     diff = np.zeros(max(seg[-1, SEG_KA], grid.positions) + 2, dtype=np.int32)
-    _backward(code, seg, maps, seen, before, last, diff)
+    _backward(cells, seg, maps, seen, g0, last, diff)
     curve_from_segments(seg, diff, n, counts)
 
 
