@@ -52,9 +52,10 @@ def hats_kernel(t, x, y, p, settings, hist, counts):
     full ``(2 rho + 1)^2`` neighbourhood (constant trip counts, unrolled for
     ``rho = 1``) and neighbours outside its cell are weighted 0: the clipped
     loops they replace had data-dependent trip counts (2 or 3 per axis for
-    ``K = 3``), whose mispredicted exits made the kernel 1.37x slower (same-run
-    A/B, both load orders). Weights are exactly 0 or 1, so the sums are
-    bit-identical to the clipped ones.
+    ``K = 3``) and took ~1.2-1.25x the CPU time (A/B on the dense balls' CBW
+    windows, docs/representations.md). Weights are exactly 0 or 1, so the sums
+    are bit-identical to the clipped ones. The weights are read with 2-D
+    indices: a row view per event is reference-counted and cost as much again.
     """
     n = t.shape[0]
     if n == 0:

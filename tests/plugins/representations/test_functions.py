@@ -125,7 +125,7 @@ def _hats_reference(ev, cell, rho, tau, memory, decay):
 
 @pytest.mark.parametrize("decay", ["exp", "lin"])
 @pytest.mark.parametrize("memory", [None, 700])
-@pytest.mark.parametrize("cell,rho", [(3, 1), (5, 2), (4, 1)])
+@pytest.mark.parametrize("cell,rho", [(3, 1), (5, 2), (4, 1), (2, 0)])
 def test_hats_equals_its_definition(decay, memory, cell, rho):
     ev = random_events(400, width=11, height=8, seed=cell + rho)
     got = R.hats(ev, cell_size=cell, rho=rho, tau_us=300.0, memory_us=memory, decay=decay)
