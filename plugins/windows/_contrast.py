@@ -23,18 +23,20 @@ How it is laid out, and why (each measured in A/B runs; figures in docs/represen
   :data:`SEGMENT` per run of events with constant ``ka, kb``). The per-event loops
   then hold both as constants, and the events in window ``k`` come from the same
   table (no binary search per position).
-* **One packed cell code per event** (:func:`pack`, a vectorised pass): the first
+* **Two cell indices per event** (:func:`pack`, a vectorised pass): the first
   cell of the event's row in its own polarity's plane and of its column in the
-  other plane, ``row | col << shift`` (uint32 while both fit 16 bits, else uint64),
-  in per-thread buffers reused between calls (:func:`scratch_for`).
+  other plane, side by side (uint16 while both planes have at most 65535 cells,
+  else uint32), in per-thread buffers reused between calls (:func:`scratch_for`).
+  Two 16-bit loads need no mask and shift registers in the loops (the packed
+  ``row | col << 16`` before did).
 * **Two passes over per-pixel maps of window indices** (int32, sized to the ROI
   plus a ``rho`` border, one plane per polarity: 31 KB for a 60x60 ROI). Within a
   pass the value written is monotone (``ka`` rises forward, ``kb`` falls
   backward), so "the latest write wins" equals "the max (min) over the
   neighbourhood": each event writes its value into the ``2 rho + 1`` cells of
   its row and reads the ``2 rho + 1`` cells of its column in the other plane. The
-  forward pass stores the neighbourhood's ``ka + 1`` per event; the backward pass
-  finishes ``g0`` and ``e`` and updates the difference array.
+  forward pass stores ``g0`` per event; the backward pass finds ``e`` and updates
+  the difference array.
 * **No unpredictable branches.** The selects are written in 32-bit arithmetic and
   zero-extended into indices; LLVM's x86 "cmov to branch" pass then leaves them as
   ``cmov`` (it converted the 64-bit form in the per-segment loops into a branch
@@ -311,39 +313,43 @@ _per_thread = threading.local()
 
 
 def scratch_for(n: int, grid: Grid) -> Scratch:
-    """:class:`Scratch` for ``n`` events on ``grid``, reused by later calls in the same thread.
+    """:class:`Scratch` for at least ``n`` events on ``grid``, reused by later calls in the same thread.
 
     Fresh arrays cost more than the kernel's forward pass: the first touch of their
     pages took 0.85 of 3.1 ms for a 229k-event sample (A/B, same run). The buffers
     grow to the largest sample seen (8 bytes an event for ROIs up to ~125 x 125)
-    and stay per thread, so kernels in several threads never share one. The cell
-    dtype is chosen here so that only the one in use gets compiled.
+    and stay per thread, so kernels in several threads never share one; they are
+    handed out whole (the kernel takes the part it needs). The cell dtype is
+    chosen here so that only the one in use gets compiled.
     """
     pw = int(grid.width) + 2 * int(grid.rho)
-    plane = pw * (int(grid.height) + 2 * int(grid.rho))
-    dtype = np.dtype(np.uint16 if 2 * plane <= 0xFFFF else np.uint32)
+    cell_bytes = 2 if 2 * pw * (int(grid.height) + 2 * int(grid.rho)) <= 0xFFFF else 4
     held: Scratch | None = getattr(_per_thread, "scratch", None)
-    if held is None or held.g0.shape[0] < n or held.cells.dtype != dtype:
+    if held is None or held.g0.shape[0] < n or held.cells.itemsize != cell_bytes:
         size = max(int(n), 2 * held.g0.shape[0] if held is not None else 0)
-        held = Scratch(np.empty(2 * size, dtype), np.empty(size, np.int32))
+        held = Scratch(np.empty(2 * size, np.uint16 if cell_bytes == 2 else np.uint32), np.empty(size, np.int32))
         _per_thread.scratch = held
-    return Scratch(held.cells[: 2 * n], held.g0[:n])
+    return held
 
 
 @numba.njit(cache=True, nogil=True)
 def contrast_curve_kernel(t, x, y, p, grid, scratch, counts):
     """Contrast of every window of ``grid`` (a :class:`Grid`) into ``counts`` (int64, ``grid.positions``).
 
-    ``t`` sorted with ``t[0] >= grid.start_us``; events after all windows may be present (they count nowhere).
-    ``scratch`` is a :class:`Scratch` for the events (:func:`scratch_for`).
+    ``t`` sorted; events before the first window or after the last may be present (the kernel cuts them off
+    itself: two numpy ``searchsorted`` calls and an ``Events`` slice cost the caller ~20 µs a call).
+    ``scratch`` is a :class:`Scratch` for at least the events inside the windows (:func:`scratch_for`).
     """
-    n = t.shape[0]
-    if n == 0:
+    i0 = np.searchsorted(t, grid.start_us)
+    i1 = np.searchsorted(t, grid.start_us + (grid.positions - 1) * grid.step_us + grid.window_us)
+    n = i1 - i0
+    if n <= 0:
         counts[:] = 0
         return
+    t, x, y, p = t[i0:i1], x[i0:i1], y[i0:i1], p[i0:i1]
     pw = grid.width + 2 * grid.rho
     maps = _Maps(pw, pw * (grid.height + 2 * grid.rho), grid.rho)
-    cells, g0 = scratch
+    cells, g0 = scratch.cells[: 2 * n], scratch.g0[:n]
     last = grid.positions - 1
     seg = segments(t, grid)
     pack(x, y, p, maps, cells)

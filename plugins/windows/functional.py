@@ -130,10 +130,9 @@ def contrast_curve(events: Events, span: tuple[int, int], *, window_us: int = 25
     a, b = int(span[0]), int(span[1])
     starts = _positions(a, b, int(window_us), int(step_us))
     counts = np.zeros(starts.shape[0], dtype=np.int64)
-    sub = ev.time_slice(a, int(starts[-1]) + int(window_us))
-    if len(sub):
-        grid = Grid(int(sub.width), int(sub.height), int(rho), int(window_us), a, int(step_us), int(starts.shape[0]))
-        contrast_curve_kernel(sub.t, sub.x, sub.y, sub.p, grid, scratch_for(len(sub), grid), counts)
+    if len(ev):  # the kernel cuts the events to the windows itself
+        grid = Grid(int(ev.width), int(ev.height), int(rho), int(window_us), a, int(step_us), int(starts.shape[0]))
+        contrast_curve_kernel(ev.t, ev.x, ev.y, ev.p, grid, scratch_for(len(ev), grid), counts)
     return starts, counts
 
 

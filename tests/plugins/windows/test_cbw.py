@@ -178,7 +178,7 @@ def test_scratch_is_reused_per_thread_and_sized_to_the_roi():
     small, wide = Grid(60, 60, 1, 2500, 0, 50, 10), Grid(200, 200, 1, 2500, 0, 50, 10)
     a = scratch_for(1000, small)
     b = scratch_for(10, small)
-    assert a.cells.dtype == np.uint16 and a.g0.dtype == np.int32 and len(b.cells) == 20 and len(b.g0) == 10
+    assert a.cells.dtype == np.uint16 and a.g0.dtype == np.int32 and len(b.cells) >= 20 and len(b.g0) >= 10
     assert np.shares_memory(a.cells, b.cells) and np.shares_memory(a.g0, b.g0)
     assert scratch_for(10, wide).cells.dtype == np.uint32  # 16-bit cell indices no longer fit
     other = []
