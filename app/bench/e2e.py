@@ -183,6 +183,7 @@ def e2e_rows(src: Path, *, repeat: int = 5, dt_us: int = 500, peers: bool = True
         sides["dv-processing (import only)"] = [sys.executable, "-c", "import dv_processing"]
     runs: dict[str, list[dict]] = {k: [] for k in sides}
     kept: dict[str, int] = {}
+    kept_settled: dict[str, int] = {}
     try:
         for name, cmd in sides.items():
             progress(f"{name}: a first run, not measured")
@@ -194,10 +195,11 @@ def e2e_rows(src: Path, *, repeat: int = 5, dt_us: int = 500, peers: bool = True
                 runs[name].append(r)
                 progress(f"{name} run {i + 1}/{repeat}: {r['wall']:.3f} s wall, {r['cpu']:.3f} s CPU, "
                          f"{r['peak_mib']:.0f} MiB")
+        with open_recording(src) as reader:
+            settled_us = int(next(reader.chunks()).events.t[0]) + dt_us
         for name, path in (("evsort", out_ev), ("dv-processing", out_dv)):
             if name in sides:
-                with open_recording(path) as reader:
-                    kept[name] = sum(len(c.events) for c in reader.chunks())
+                kept[name], kept_settled[name] = _kept_events(path, settled_us)
     finally:
         tmp.cleanup()
     rows = []
@@ -210,12 +212,34 @@ def e2e_rows(src: Path, *, repeat: int = 5, dt_us: int = 500, peers: bool = True
             "wall_max_s": round(max(r["wall"] for r in rs), 3),
             "runs": len(rs),
             "events_out": kept.get(name),
+            "events_out_after_dt": kept_settled.get(name),
         }))
     if "dv-processing" in runs:
         dv_wall = next(r.seconds for r in rows if r.implementation == "dv-processing")
         for r in rows:
             r.extra["x_dv"] = round(dv_wall / r.seconds, 3)
     return rows
+
+
+def _kept_events(path: Path, settled_us: int) -> tuple[int, int]:
+    """Events in a filtered file: all of them, and those from ``settled_us`` on.
+
+    dv-processing's timestamp map starts at t = 0, so in the first ``dt`` µs of a
+    recording every event with a neighbour looks supported to it (evsort's map
+    starts empty; ``tests/plugins/filters/test_stc.py``). From one ``dt`` after the
+    first event on the two rules decide alike, so the second count must agree.
+    """
+    import numpy as np
+
+    from evsort.inspection.io import open_recording
+
+    total = settled = 0
+    with open_recording(path) as reader:
+        for chunk in reader.chunks():
+            t = chunk.events.t
+            total += len(t)
+            settled += len(t) - int(np.searchsorted(t, settled_us))
+    return total, settled
 
 
 def register(app: typer.Typer) -> None:

@@ -50,3 +50,22 @@ def test_rows_of_both_processes_on_a_small_file(tmp_path):
     # evsort with dt - 1 makes dv-processing's decisions: the same events kept
     assert rows[0].extra["events_out"] == rows[1].extra["events_out"] > 0
     assert rows[1].extra["x_dv"] == 1.0
+
+
+def test_kept_counts_agree_after_dv_processings_start_up_window(tmp_path):
+    """A stream starting at t = 0: dv-processing keeps more in the first dt (its map starts at 0), the same after."""
+    pytest.importorskip("dv_processing")
+    rng = np.random.default_rng(7)
+    n = 60_000
+    t = np.sort(rng.integers(0, 100_000, n)).astype(np.int64)
+    t[0] = 0
+    ev = Events(t, rng.integers(0, 32, n).astype(np.uint16), rng.integers(0, 24, n).astype(np.uint16),
+                np.where(rng.random(n) < 0.5, 1, -1).astype(np.int8), 32, 24)
+    src = tmp_path / "in.aedat4"
+    with open_writer(src, 32, 24) as w:
+        w.write(ev)
+    rows = e2e.e2e_rows(src, repeat=1)
+    ours, dv = rows[0].extra, rows[1].extra
+    assert dv["events_out"] > ours["events_out"]  # the first 500 µs
+    assert ours["events_out_after_dt"] == dv["events_out_after_dt"] > 0
+    assert ours["events_out"] - ours["events_out_after_dt"] < dv["events_out"] - dv["events_out_after_dt"]
