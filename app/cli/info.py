@@ -123,29 +123,21 @@ def _duration(us: int) -> str:
     return f"{us} µs"
 
 
-def render(d: dict):
-    """A rich panel for one file's description."""
-    from rich.panel import Panel
-    from rich.table import Table
-
-    g = Table.grid(padding=(0, 2))
-    g.add_column(style="bold cyan", justify="right")
-    g.add_column()
-    g.add_row("format", d["format"])
-    g.add_row("sensor", f"{d['width']} × {d['height']}")
-    g.add_row("events", f"{d['events']:,}")
+def rows(d: dict) -> list[tuple[str, str]]:
+    """The (name, value) lines of one file's description, as the panel shows them."""
+    out = [("format", d["format"]), ("sensor", f"{d['width']} × {d['height']}"), ("events", f"{d['events']:,}")]
     if d["events"]:
-        g.add_row("time", f"{d['t_start_us']:,} … {d['t_end_us']:,} µs")
-    g.add_row("duration", _duration(d["duration_us"]))
+        out.append(("time", f"{d['t_start_us']:,} … {d['t_end_us']:,} µs"))
+    out.append(("duration", _duration(d["duration_us"])))
     if d["on_fraction"] is not None:
-        g.add_row("ON / OFF", f"{d['on_events']:,} / {d['off_events']:,}  ({100 * d['on_fraction']:.1f} % ON)")
-    g.add_row("mean rate", _rate(d["mean_rate_hz"]))
+        out.append(("ON / OFF", f"{d['on_events']:,} / {d['off_events']:,}  ({100 * d['on_fraction']:.1f} % ON)"))
+    out.append(("mean rate", _rate(d["mean_rate_hz"])))
     peaks = ", ".join(f"{_rate(v)} over {_duration(int(b))}" for b, v in d["peak_rate_hz_by_bin_us"].items())
-    g.add_row("peak rate", peaks if d["events"] else "—")
+    out.append(("peak rate", peaks if d["events"] else "—"))
     others = {k: v for k, v in d["streams"].items() if k != "events" and (v or k in d["declared_streams"])}
-    g.add_row("other streams", ", ".join(f"{k} {v:,}" for k, v in others.items()) or "none")
+    out.append(("other streams", ", ".join(f"{k} {v:,}" for k, v in others.items()) or "none"))
     if d["repaired"]:
-        g.add_row("repaired", ", ".join(f"{v:,} dropped: {k}" for k, v in d["repaired"].items()))
+        out.append(("repaired", ", ".join(f"{v:,} dropped: {k}" for k, v in d["repaired"].items())))
     for k, v in d["metadata"].items():
         text = v if isinstance(v, str) else json.dumps(v, default=_json_default)
         lines = text.strip().splitlines() or [""]
@@ -153,8 +145,60 @@ def render(d: dict):
             text = f"{lines[0]} … ({len(lines)} lines; all in --json)"
         if len(text) > 100:
             text = text[:97] + "..."
-        g.add_row(str(k), text)
-    return Panel(g, title=f"[bold]{d['path']}", title_align="left", expand=False)
+        out.append((str(k), text))
+    return out
+
+
+def _cells(text: str) -> int:
+    """Terminal cells ``text`` takes (East Asian wide characters take two)."""
+    if text.isascii():
+        return len(text)
+    import unicodedata
+
+    return sum(2 if unicodedata.east_asian_width(c) in "WF" else 1 for c in text)
+
+
+def _fit(text: str, cells: int) -> str:
+    """``text`` cut to ``cells`` terminal cells, ending in "…" when cut."""
+    if _cells(text) <= cells:
+        return text
+    while text and _cells(text) > cells - 1:
+        text = text[:-1]
+    return text + "…"
+
+
+def render(d: dict, *, color: bool = False, columns: int = 120) -> str:
+    """One file's description as a boxed table at most ``columns`` wide (names right-aligned, bold cyan with
+    ``color``); values too long for it end in "…" (``--json`` has them whole).
+
+    Drawn by hand rather than with rich: importing and laying out rich's panel cost
+    ~0.1 s of the ~0.6 s an ``evsort info`` takes on a demo recording.
+    """
+    lines = rows(d)
+    name_w = max(_cells(k) for k, _ in lines)
+    room = max(columns - 4 - name_w - 2, 20)
+    lines = [(k, _fit(v, room)) for k, v in lines]
+    body = [" " * (name_w - _cells(k)) + k + "  " + v for k, v in lines]
+    title = f" {d['path']} "
+    width = max(max(_cells(b) for b in body), _cells(title) + 1)
+    bold, cyan, off = ("\x1b[1m", "\x1b[1;36m", "\x1b[0m") if color else ("", "", "")
+    out = ["╭─" + bold + title + off + "─" * (width + 1 - _cells(title)) + "╮"]
+    for (k, v), b in zip(lines, body):
+        pad = " " * (width - _cells(b))
+        out.append("│ " + " " * (name_w - _cells(k)) + cyan + k + off + "  " + v + pad + " │")
+    out.append("╰" + "─" * (width + 2) + "╯")
+    return "\n".join(out)
+
+
+def _color(stream) -> bool:
+    """Colour as rich would decide it: a terminal, and neither NO_COLOR nor TERM=dumb."""
+    import os
+
+    if os.environ.get("NO_COLOR") or os.environ.get("TERM") == "dumb":
+        return False
+    if os.environ.get("FORCE_COLOR"):
+        return True
+    return hasattr(stream, "isatty") and stream.isatty()
 
 
 def info(
@@ -172,7 +216,6 @@ def info(
     file."""
     from ._reading import print_error, progress_enabled
 
-    console = None  # rich's console only for the panels (its import is ~0.05 s of a --json run)
     failed = 0
     show = progress_enabled(quiet)
     for path in files:
@@ -191,11 +234,11 @@ def info(
             sys.stdout.write(json.dumps(d, default=_json_default) + "\n")
             sys.stdout.flush()
         else:
-            if console is None:
-                from rich.console import Console
+            import shutil
 
-                console = Console()
-            console.print(render(d))
+            columns = shutil.get_terminal_size((80, 24)).columns
+            sys.stdout.write(render(d, color=_color(sys.stdout), columns=columns) + "\n")
+            sys.stdout.flush()
     if failed:
         raise typer.Exit(2)
 

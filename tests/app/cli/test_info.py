@@ -336,3 +336,61 @@ def test_info_on_a_demo_recording_imports_no_numba_and_prints_what_the_compiled_
     got = json.loads(res.stdout.strip().splitlines()[-1])
     assert got["rc"] == 0 and not got["numba"]
     assert got["plain"] == got["compiled"] and got["plain"]["events"] > 500_000
+
+
+def _described(**over):
+    d = {"path": "rec.aedat4", "format": "aedat4", "width": 346, "height": 260, "events": 1234,
+         "t_start_us": 10, "t_end_us": 2010, "duration_us": 2000, "on_fraction": 0.5, "on_events": 617,
+         "off_events": 617, "mean_rate_hz": 617_000.0, "peak_rate_hz_by_bin_us": {"1000": 1.2e6},
+         "streams": {"events": 1234, "frames": 3}, "declared_streams": ["events", "frames"], "repaired": {},
+         "metadata": {"camera": "DAVIS346"}}
+    d.update(over)
+    return d
+
+
+def test_the_panel_is_a_closed_box_with_one_line_per_figure():
+    from evsort.app.cli.info import render
+
+    text = render(_described())
+    lines = text.splitlines()
+    assert lines[0].startswith("╭─ rec.aedat4 ─") and lines[0].endswith("╮")
+    assert lines[-1].startswith("╰─") and lines[-1].endswith("╯")
+    assert len({len(line) for line in lines}) == 1  # every line as wide as the box (all one cell per character)
+    assert lines[1].split("│")[1].strip() == "format  aedat4"
+    body = dict(line[1:-1].strip().split("  ", 1) for line in lines[1:-1])
+    body = {k: v.strip() for k, v in body.items()}
+    assert body["sensor"] == "346 × 260" and body["events"] == "1,234" and body["duration"] == "2 ms"
+    assert body["other streams"] == "frames 3" and body["camera"] == "DAVIS346"
+    assert {line.index(k) + len(k) for line, k in zip(lines[1:-1], body)} == {len("│ other streams")}
+    assert "\x1b[" not in text
+
+
+def test_the_panel_fits_the_terminal_and_colours_only_when_asked():
+    from evsort.app.cli.info import render
+
+    long = _described(metadata={"note": "x" * 300, "wide": "漢字" * 40})
+    narrow = render(long, columns=60).splitlines()
+    assert {len(line) for line in narrow[:-1] if "漢" not in line} == {60}
+    assert any(line.rstrip(" │").endswith("…") for line in narrow if "xxx" in line)
+    wide_line = next(line for line in narrow if "漢" in line)
+    cells = sum(2 if "\u4e00" <= c <= "\u9fff" else 1 for c in wide_line)
+    assert cells == 60  # wide characters take two cells
+    colored = render(_described(), color=True)
+    assert "\x1b[1;36m" in colored and colored.count("\x1b[0m") == len(colored.splitlines()) - 1
+
+
+def test_info_on_the_demo_prints_its_panel_without_rich():
+    import subprocess
+    import sys
+
+    from evsort.datasets import demo
+
+    probe = ("import contextlib, io, sys\nfrom evsort.app.cli.main import main\n"
+             "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+             f"    rc = main(['info', {str(demo.path('freefall'))!r}])\n"
+             "print(rc, 'rich' in sys.modules, 'numba' in sys.modules)\nprint(out.getvalue())")
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    first, *panel = res.stdout.splitlines()
+    assert first == "0 False False"
+    assert "796,135" in "\n".join(panel) and panel[0].startswith("╭─")
