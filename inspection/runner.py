@@ -278,8 +278,9 @@ class Runner:
         Yield packets of empty time spans too; default true unless all enabled stages are filters.
     warm_up : bool
         Before the first packet of a pipeline with a tracker, pass one synthetic sample through the
-        object and classifier stages (:mod:`.warm_up`) and load the stages' cached kernels
-        (:mod:`.numba_preload`), so that the first objects' decisions do not pay their start.
+        object and classifier stages that opt in (``warm_up_sample``, :mod:`.warm_up`) and load the
+        other stages' cached kernels (:mod:`.numba_preload`), so that the first objects' decisions do
+        not pay their start.
     """
 
     def __init__(
@@ -451,19 +452,23 @@ class Runner:
         """Warm the per-object stages and load the cached kernels of the stages' packages (seconds spent).
 
         One synthetic sample through the window, representation and classifier stages
-        (:mod:`.warm_up`) makes their lazy imports and kernel loads happen now; the
-        sorters' and filters' kernels load from the cache (:mod:`.numba_preload`). That
-        cost then lies before the first packet instead of in the first objects' latency.
+        that opt in (:attr:`~evsort.inspection.stages.Stage.warm_up_sample`, :mod:`.warm_up`)
+        makes their lazy imports and kernel loads happen now; the tracker's, the
+        sorters' and the opted-out object stages' kernels load from the cache
+        (:mod:`.numba_preload`). That cost then lies before the first packet instead
+        of in the first objects' latency.
         """
         if not self.warm_up or not any(s.kind is StageKind.TRACKER for s in self._steps):
             return 0.0  # no objects, no decisions, no latency: the kernels load at their first calls as before
         t0 = time.perf_counter()
-        warm_up_object_stages(self._steps, (self.context.width, self.context.height))
+        done = warm_up_object_stages(self._steps, (self.context.width, self.context.height))
         # the tracker's and the sorters' packages: their kernels that run only once an object is handed on (sample
-        # building, the sorter's prediction) would otherwise load at the first decision; the object stages' ones
-        # loaded with the synthetic sample, the filters' run from the first packet (no decision waits on them)
+        # building, the sorter's prediction) would otherwise load at the first decision; so would those of an object
+        # stage that keeps state and so takes no synthetic sample. The filters' run from the first packet (no
+        # decision waits on them)
+        skipped = set(done.not_opted_in)
         packages = {type(s.stage).__module__.rsplit(".", 1)[0] + "." for s in self._steps
-                    if s.kind in (StageKind.TRACKER, StageKind.SORTER)}
+                    if s.kind in (StageKind.TRACKER, StageKind.SORTER) or s.id in skipped}
         preload_kernels(tuple(sorted(packages)))
         return time.perf_counter() - t0
 

@@ -9,7 +9,11 @@ A stage is a small class with
   overrides, the GUI's parameter form and ``evsort plugins list``;
 * ``process(item)`` for its kind, ``reset()`` to clear state between streams,
   ``setup(context)`` called once with the stream's facts before the first item, and
-  ``finish()`` called at the end of the stream (trackers emit their last objects).
+  ``finish()`` called at the end of the stream (trackers emit their last objects);
+* optionally ``warm_up_sample = True`` (object and classifier stages): the runner may
+  pass one synthetic sample through ``process`` before the first packet, so that the
+  first real objects' latency does not carry the stage's lazy start (see
+  :attr:`Stage.warm_up_sample`).
 
 Hot loops belong in plain numba functions beside the stage, testable on their own.
 Third-party stages are found through the ``evsort.stages`` entry-point group.
@@ -150,6 +154,13 @@ class Stage:
     summary: ClassVar[str] = ""
     kind: ClassVar[StageKind]
     Config: ClassVar[type[StageConfig]] = StageConfig
+    #: Opt-in to the runner's warm-up (:mod:`evsort.inspection.warm_up`; object and classifier stages only). True
+    #: says that :meth:`process` keeps nothing from one sample to the next, so the runner may call it once before the
+    #: first packet with a synthetic sample (``source == "(warm-up)"``, ``object_id`` 0) and throw the result away:
+    #: the stage's lazy imports and kernel loads then count as start-up instead of as the first objects' latency. A
+    #: stage that keeps state across samples (counts, running statistics, a file it writes) leaves it False (the
+    #: default): it never sees the sample, and the runner loads its package's cached numba kernels instead.
+    warm_up_sample: ClassVar[bool] = False
 
     def __init__(self, config: StageConfig | dict | None = None, **overrides: Any):
         self.config = self.make_config(config, **overrides)

@@ -8,15 +8,20 @@ events in the middle of a tracker-sized ROI — through the enabled object stage
 and the classifier, and throws the results away; the runner calls it at set-up, so
 the cost counts as start-up.
 
-Only stages of the per-sample kinds are called (``ObjectStage``: sample → sample,
-``ClassifierStage``: sample → decision), whose contract has no state carried from
-one sample to the next; sorters and sinks are not (their kernels are loaded from
-the cache by :mod:`.numba_preload`). A stage that raises on the synthetic sample
-(a model that expects another ROI, say) is skipped: its first real sample then
-pays its start as before.
+Only object and classifier stages that opt in through the stage protocol
+(:attr:`~evsort.inspection.stages.Stage.warm_up_sample`, built-in and third-party
+stages alike) are called: by setting it a stage says that its ``process`` carries
+nothing from one sample to the next. A stage that keeps state across samples
+leaves it unset and never sees the sample (it passes on to the next stage
+unchanged); the runner then loads its package's cached kernels instead
+(:mod:`.numba_preload`). Sorters and sinks never see it. A stage that raises on
+the synthetic sample (a model that expects another ROI, say) is skipped: its
+first real sample then pays its start as before.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -47,26 +52,37 @@ def synthetic_sample(roi_size: int, sensor_size: tuple[int, int], t0_us: int = 0
                         source="(warm-up)", sensor_size=sensor_size)
 
 
-def warm_up_object_stages(steps, sensor_size: tuple[int, int]) -> list[str]:
-    """Call the enabled object stages and the first classifier after the tracker once; return the ids called."""
+@dataclass
+class WarmUp:
+    """What :func:`warm_up_object_stages` did: the ids of the stages called, and of those that did not opt in."""
+
+    called: list[str] = field(default_factory=list)
+    not_opted_in: list[str] = field(default_factory=list)
+
+
+def warm_up_object_stages(steps, sensor_size: tuple[int, int]) -> WarmUp:
+    """Pass the synthetic sample through the opted-in object stages and the first classifier after the tracker."""
+    done = WarmUp()
     kinds = [s.kind for s in steps]
     if StageKind.TRACKER not in kinds:
-        return []
+        return done
     tracker = steps[kinds.index(StageKind.TRACKER)]
     roi = int(getattr(tracker.stage.config, "roi_size", DEFAULT_ROI) or DEFAULT_ROI)
     item = synthetic_sample(roi, sensor_size)
-    called = []
     for s in steps[kinds.index(StageKind.TRACKER) + 1 :]:
         if s.kind not in (StageKind.OBJECT, StageKind.CLASSIFIER):
             continue
+        if not getattr(s.stage, "warm_up_sample", False):
+            done.not_opted_in.append(s.id)
+            if s.kind is StageKind.CLASSIFIER:
+                break
+            continue  # the next stage gets the sample as this one would have been given it
         try:
             out = s.stage.process(item)
         except Exception:  # noqa: BLE001 - best effort: the stage starts at its first real sample instead
             continue
-        called.append(s.id)
-        if s.kind is StageKind.CLASSIFIER:
-            break
-        if out is None:
+        done.called.append(s.id)
+        if s.kind is StageKind.CLASSIFIER or out is None:
             break
         item = out
-    return called
+    return done

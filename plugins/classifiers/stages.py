@@ -42,6 +42,8 @@ class ModelClassifierStage(ClassifierStage):
     """Base of the classifier stages: loads ``config.model`` at set-up, then decides per sample."""
 
     Config = ModelClassifierConfig
+    #: A model's decision depends on the sample alone: the runner's synthetic warm-up sample may go through it.
+    warm_up_sample = True
 
     def __init__(self, config=None, **overrides):
         super().__init__(config, **overrides)
