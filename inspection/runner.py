@@ -732,6 +732,11 @@ class Runner:
                 self.stats.samples += len(res.samples)
                 self.stats.decisions += len(res.decisions)
                 yield res
+            if s.kind is StageKind.SORTER:  # revised at the end (the tracker's last updates, the sorter's own
+                # finish): through the stages after the sorter before they finish
+                revs = self._revisions(None)
+                if revs:
+                    yield PacketResult(None, None, final=True, revisions=revs)
         # sinks switched off while running still close their files
         running = {id(s) for s in self._steps}
         self._close_sinks(skip=running)

@@ -12,18 +12,29 @@ the ``unsure`` policy: ejected, passed, or sent to a third bin (action
 ``"unsure"``, fired like an ejection on the third bin's valves).
 
 While the object is still wholly in view after the decision, the tracker's
-later :class:`~evsort.inspection.objects.ObjectUpdate` s refine the valve time
+later :class:`~evsort.inspection.objects.ObjectUpdate` s refine the crossing
 (``refine``): each new state is appended to the rows the crossing was fitted
-to (the newest ``refine_window_us`` of them are refitted), and when the refitted
-crossing moves by more than ``refine_sigma`` standard deviations of the refit's
-prediction (and at least ``refine_min_change_us``) before the valve is due, the
-stage emits a revised decision — the same object, ``revision`` one higher, the
-new crossing, nozzles and firing time; the first ones stay in ``extra``
-(``cross_t0_us``, ``eject_t0_us``). The runner hands revisions to the stages
-after the sorter and yields them in :attr:`PacketResult.revisions`. Refinement
+to (the newest ``refine_window_us`` of them are refitted).
+
+* An object the valve fires at (ejected, or unsure into the third bin): when the
+  refitted crossing moves by more than ``refine_sigma`` standard deviations of the
+  refit's prediction (and at least ``refine_min_change_us``) before the valve is
+  due, the stage emits a revised decision — the same object, ``revision`` one
+  higher, the new crossing, nozzles and firing time; the first ones stay in
+  ``extra`` (``cross_t0_us``, ``eject_t0_us``). Each revision re-commands the
+  valve, so a change within the refit's own spread is not sent: such an object's
+  crossing stays the one its valve was timed to.
+* An object that passes (no valve): its crossing follows the newest state
+  without any threshold, and once refinement ends for it (it starts to leave the
+  view, its track ends, its predicted crossing comes, or the stream ends) one
+  revision carries the crossing of the latest state, when that moved by at least
+  ``refine_min_change_us``. Its action stays what it was.
+
+The runner hands revisions to the stages after the sorter and yields them in
+:attr:`PacketResult.revisions` (a batch run's row takes the latest). Refinement
 stops for an object once its centre comes within its own half length (plus
 ``refine_margin_px``) of the edge it leaves by: from there on only part of it is
-seen and its measured centre lags. Objects that pass are not refined (no valve).
+seen and its measured centre lags.
 
 Every decision carries its two latencies: ``stream_latency_us`` (the stream
 time at the decision − the end of the object's window) and
@@ -104,7 +115,8 @@ class EjectConfig(StageConfig):
         3.0, ge=0, le=100, description="A revision is emitted when the crossing moves by more than this many sigmas"
     )
     refine_min_change_us: int = Field(
-        20, ge=0, le=1_000_000, description="...and by at least this much", json_schema_extra={"unit": "us"}
+        20, ge=0, le=1_000_000, description="...and by at least this much (a passing object's crossing: this alone)",
+        json_schema_extra={"unit": "us"}
     )
     refine_margin_px: float = Field(
         5.0,
@@ -147,7 +159,8 @@ class EjectSorter(SorterStage):
         self._listen(False)
 
     def finish(self) -> list:
-        self._pending.clear()
+        for oid in list(self._pending):  # the stream ends: passing objects keep the latest crossing seen
+            self._stop_refining(oid)
         self._listen(False)
         return []
 
@@ -164,6 +177,12 @@ class EjectSorter(SorterStage):
 
     def take_revisions(self) -> list[Decision]:
         """Revised decisions made since the last call (the runner collects them after every packet)."""
+        clock = self.context.clock if self.context is not None else None
+        now = clock.now_us if clock is not None else None
+        if now is not None:
+            for oid, p in list(self._pending.items()):
+                if now >= p.due_us():  # fired or crossed, whether or not the tracker still says anything
+                    self._stop_refining(oid)
         if not self._pending:
             self._listen(False)  # here, not inside the tracker's publishing loop
         out, self._revisions = self._revisions, []
@@ -214,7 +233,7 @@ class EjectSorter(SorterStage):
         d.extra["eject_t0_us"] = d.actuate_at_us
         rows, obj.fit_rows = obj.fit_rows, None  # the sorter keeps its own copy while it refines
         he = obj.half_extent_px
-        if c.refine and d.actuate_at_us is not None and d.action == intended and rows is not None and he is not None:
+        if c.refine and d.action == intended and rows is not None and he is not None:
             self._pending[int(d.object_id)] = _Pending(d, np.array(rows, np.float64), he)
             self._listen(True)
         return d
@@ -268,14 +287,15 @@ class EjectSorter(SorterStage):
         clock = self.context.clock if self.context is not None else None
         now = clock.now_us if clock is not None else None
         d = p.decision
+        fires = d.actuate_at_us is not None
         st = u.state
         if (
             u.final
-            or (now is not None and now >= d.actuate_at_us)
+            or (now is not None and now >= p.due_us())
             or not math.isfinite(st.x_px)
             or self._inside_px(st) < p.half_extent + c.refine_margin_px
         ):
-            del self._pending[u.object_id]  # fired, gone, or leaving the view: its centre is no longer all of it
+            self._stop_refining(u.object_id)  # fired, crossed, gone, or leaving the view: its centre is no longer all
             return
         if st.t_us <= p.rows[-1, 0]:
             return
@@ -284,13 +304,15 @@ class EjectSorter(SorterStage):
         obj = d.object
         if obj is None:  # (a decision is pending only for an object it was made for)
             return
-        first = obj.state
-        model = self._model(first)
+        model = self._model(obj.state)
         fit = fit_state(p.rows, 2 if model == "ca" else 1, int(u.object_id))
         ctx = self.context
         upstream = (ctx.width / 2.0, ctx.height / 2.0) if ctx is not None and ctx.width else None
         cross = predict_crossing(fit, self.line, model, PAST_CROSSING_US, upstream)
         if cross is None:
+            return
+        if not fires:
+            p.latest = (fit, cross)  # no valve to re-command: told once, when refinement ends
             return
         sigma = crossing_sigma_us(fit, self.line, cross, model) or 0.0
         moved = abs(cross.t_us - d.cross_t_us)
@@ -299,20 +321,52 @@ class EjectSorter(SorterStage):
         new_fire = round(cross.t_us - c.valve_delay_us)
         if now is not None and new_fire < now:
             return  # the better time has already gone by: the valve keeps the time it was told
+        rev = self._revised(d, fit, now)
+        self._apply(rev, cross, now)
+        p.decision = rev
+        self._revisions.append(rev)
+
+    def _revised(self, d: Decision, fit: TrackState, now) -> Decision:
+        """A copy of ``d`` one revision higher, made at stream time ``now`` from the state ``fit``."""
+        obj = d.object
         rev = dataclasses.replace(
-            d, extra=dict(d.extra), revision=d.revision + 1, object=dataclasses.replace(obj, state=fit)
+            d, extra=dict(d.extra), revision=d.revision + 1,
+            object=dataclasses.replace(obj, state=fit) if obj is not None else None,
         )
         rev.t_decision_us = now
         rev.extra["revised_at_us"] = now
-        self._apply(rev, cross, now)
-        p.decision = rev
+        return rev
+
+    def _stop_refining(self, object_id: int) -> None:
+        """Refinement of ``object_id`` ends: a passing object's crossing is revised to its latest state's."""
+        p = self._pending.pop(object_id)
+        if p.latest is None or p.decision.actuate_at_us is not None:
+            return
+        fit, cross = p.latest
+        d = p.decision
+        if abs(cross.t_us - d.cross_t_us) < self.config.refine_min_change_us:
+            return
+        clock = self.context.clock if self.context is not None else None
+        rev = self._revised(d, fit, clock.now_us if clock is not None else None)
+        rev.cross_t_us, rev.cross_x_px, rev.cross_y_px = cross.t_us, cross.x_px, cross.y_px  # action as decided
         self._revisions.append(rev)
 
 
 @dataclasses.dataclass
 class _Pending:
-    """A firing decision still being refined: its latest version and the rows its crossing is fitted to."""
+    """A decision still being refined: its latest version, the rows its crossing is fitted to and (passing objects)
+    the newest refit and its crossing, not yet told."""
 
     decision: Decision
     rows: np.ndarray
     half_extent: float
+    latest: tuple[TrackState, Crossing] | None = None
+
+    def due_us(self) -> float:
+        """Stream time at which refining ends: the valve opens, or (passing) the centre crosses, as told or as seen
+        since."""
+        d = self.decision
+        if d.actuate_at_us is not None:
+            return d.actuate_at_us
+        told = d.cross_t_us if d.cross_t_us is not None else math.inf
+        return min(told, self.latest[1].t_us) if self.latest is not None else told

@@ -119,3 +119,97 @@ def test_the_runner_hands_revisions_to_the_sinks_and_yields_them(handoff_toys):
     assert len(decisions) == 1 and decisions[0].revision == 0
     assert revisions and revisions[-1].cross_t_us == pytest.approx(95_200, abs=1.0)
     assert [d.revision for d in sink.seen] == [0, *range(1, len(revisions) + 1)]
+
+
+# ---- passing objects: the crossing of the latest state, told once when refinement ends --------------------------
+
+
+def _pass_decision(s, clock):
+    clock.tick(T_HANDOFF + 500, 1_000)
+    return s.process(Decision(1, "good", 0.9, object=ObjectSummary.from_sample(handoff_sample())))
+
+
+def _leave(ctx, clock, t):
+    """The centre within the object's half length + margin of the right edge: refinement ends."""
+    clock.tick(t, 1_000 + t)
+    ctx.updates.publish(ObjectUpdate(TrackState(1, float(t), 338.0, 100.0, 5.0, 0.0)))
+
+
+def test_a_passing_object_gets_the_crossing_of_its_latest_state_when_it_leaves_the_view():
+    s, ctx, clock = _sorter(refine_window_us=5000)
+    first = _pass_decision(s, clock)
+    assert first.action == "pass" and first.actuate_at_us is None
+    assert first.cross_t_us == pytest.approx(109_000, abs=0.5)  # from the track before the hand-off (4 px/ms)
+    _updates(ctx, clock, 5.0)  # the known trajectory after the hand-off: 5 px/ms along y = 100
+    assert s.take_revisions() == []  # nothing told while it is still being refined
+    _leave(ctx, clock, T_HANDOFF + 33_500)
+    revs = s.take_revisions()
+    assert len(revs) == 1
+    r = revs[0]
+    true_cross = T_HANDOFF + (446 - X_HANDOFF) / 5.0 * 1000  # 95 200
+    assert r.revision == 1 and r.action == "pass" and r.actuate_at_us is None and r.nozzle is None
+    assert r.cross_t_us == pytest.approx(true_cross, abs=1.0)
+    assert r.cross_x_px == pytest.approx(446.0, abs=1e-6) and r.cross_y_px == pytest.approx(100.0, abs=1e-6)
+    assert r.object.state.vx_px_per_ms == pytest.approx(5.0, abs=1e-6)
+    assert r.extra["cross_t0_us"] == first.cross_t_us and first.revision == 0
+    assert 1 not in s._pending and s.take_revisions() == []
+
+
+def test_a_passing_object_on_its_predicted_path_is_not_revised():
+    s, ctx, clock = _sorter(refine_window_us=5000)
+    _pass_decision(s, clock)
+    _updates(ctx, clock, V1)
+    _leave(ctx, clock, T_HANDOFF + 42_000)
+    assert s.take_revisions() == []
+
+
+def test_a_passing_object_is_told_when_its_latest_crossing_comes_or_the_stream_ends():
+    s, ctx, clock = _sorter(refine_window_us=5000)
+    _pass_decision(s, clock)
+    _updates(ctx, clock, 5.0, until_x=300.0)  # the tracker then says nothing more
+    clock.tick(95_000, 2_000_000)
+    assert s.take_revisions() == []  # 95 200 not reached yet
+    clock.tick(95_500, 2_000_500)
+    (r,) = s.take_revisions()
+    assert r.cross_t_us == pytest.approx(95_200, abs=1.0) and r.t_decision_us == 95_500
+    s2, ctx2, clock2 = _sorter(refine_window_us=5000)
+    _pass_decision(s2, clock2)
+    _updates(ctx2, clock2, 5.0, until_x=300.0)
+    assert s2.finish() == []
+    (r2,) = s2.take_revisions()
+    assert r2.cross_t_us == pytest.approx(95_200, abs=1.0)
+
+
+def test_the_runner_yields_a_passing_objects_revision(handoff_toys):
+    class AllGood(handoff_toys.AllBad):
+        name = "all_good"
+
+        def process(self, sample):
+            return Decision(sample.object_id, "good", 0.9)
+
+    pipe = Pipeline()
+    pipe.append(handoff_toys.ScriptedTracker())
+    pipe.append(AllGood())
+    pipe.append(EjectSorter({"line": LINE, "eject_classes": ["bad"], "refine_window_us": 5000}), id="eject")
+    sink = handoff_toys.Collect()
+    pipe.append(sink)
+    decisions, revisions = [], []
+    for res in Runner(pipe).run([handoff_toys.events()]):
+        decisions += res.decisions
+        revisions += res.revisions
+    assert [d.action for d in decisions] == ["pass"] and decisions[0].cross_t_us == pytest.approx(109_000, abs=0.5)
+    assert len(revisions) == 1 and revisions[0].cross_t_us == pytest.approx(95_200, abs=1.0)
+    assert revisions[0].t_decision_us <= 96_000  # told at the packet its refined crossing comes in
+    assert [d.revision for d in sink.seen] == [0, 1]
+    # the stream ends before the crossing: the revision comes with the end-of-stream results, before the sink closes
+    pipe2 = Pipeline()
+    pipe2.append(handoff_toys.ScriptedTracker())
+    pipe2.append(AllGood())
+    pipe2.append(EjectSorter({"line": LINE, "eject_classes": ["bad"], "refine_window_us": 5000}), id="eject")
+    sink2 = handoff_toys.Collect()
+    pipe2.append(sink2)
+    ev = handoff_toys.events()
+    results = list(Runner(pipe2).run([ev.time_slice(int(ev.t[0]), 80_000)]))
+    finals = [r for res in results if res.final for r in res.revisions]
+    assert len(finals) == 1 and finals[0].cross_t_us == pytest.approx(95_200, abs=1.0)
+    assert [d.revision for d in sink2.seen] == [0, 1]
