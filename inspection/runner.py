@@ -33,6 +33,7 @@ metering the per-packet path is one call per stage and one result object.
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass, field
 from typing import Iterator
@@ -114,6 +115,14 @@ class RunStats:
     consumer_ns: int = 0
     #: Seconds spent loading the stages' cached kernels before the first packet (:mod:`.numba_preload`).
     preload_s: float = 0.0
+    #: With ``perf``: one dict per decision saying where its processing latency (the wall time from the arrival of
+    #: its hand-off packet to the decision) went, in ns — ``filters`` (this packet's filters), ``tracker`` (the
+    #: tracker's call on this packet: its tracking and the building of every sample it handed on), ``earlier``
+    #: (the stages' work on the objects handed on before this one in the same packet), one entry per stage after
+    #: the tracker by id (``stage:<id>``), ``summary`` (the runner's :class:`ObjectSummary` of the sample), ``gc``
+    #: (Python's garbage collector during the packet, already inside the others) — besides ``object_id`` and
+    #: ``processing_latency_us`` (as the sorter stated it; None without a sorter).
+    latency_parts: list[dict] = field(default_factory=list)
 
     @property
     def mean_processing_us(self) -> float:
@@ -271,7 +280,11 @@ class Runner:
     counts : bool
         Count calls, items and events per stage.
     perf : bool
-        Also time every stage call (implies ``counts``).
+        Also time every stage call (implies ``counts``), and record where each decision's latency went
+        (:attr:`RunStats.latency_parts`).
+    perf_clock : callable
+        The clock of those times (ns): wall time by default; ``time.thread_time_ns`` gives the CPU time of
+        the runner's thread, which a loaded machine does not inflate (the latencies stay wall time).
     packet_us, packet_events : int, optional
         Override the pipeline's packet cutting.
     emit_empty : bool, optional
@@ -293,6 +306,7 @@ class Runner:
         packet_events: int | None = None,
         emit_empty: bool | None = None,
         warm_up: bool = True,
+        perf_clock=time.perf_counter_ns,
     ):
         if packet_us is not None and packet_events is not None:
             raise ConfigError("give packet_us or packet_events, not both")
@@ -301,6 +315,7 @@ class Runner:
             validated(PipelineSettings, "packet", {"packet_us": packet_us, "packet_events": packet_events})
         self.pipeline = pipeline
         self.perf = perf
+        self.perf_clock = perf_clock
         self.counts = counts or perf
         self.packet_us = packet_us
         self.packet_events = packet_events
@@ -344,7 +359,7 @@ class Runner:
 
         if not self.counts:
             return proc
-        ns = time.perf_counter_ns if self.perf else _zero
+        ns = self.perf_clock if self.perf else _zero
         m = meter
         if kind is StageKind.FILTER:
 
@@ -534,7 +549,12 @@ class Runner:
             if kind is StageKind.CLASSIFIER:
                 is_decision = True
                 if getattr(out, "object", False) is None:  # sorters and sinks read the track state from here
-                    out.object = ObjectSummary.from_sample(item)
+                    if self.perf:
+                        t0 = self.perf_clock()
+                        out.object = ObjectSummary.from_sample(item)
+                        self._summary_ns = self.perf_clock() - t0
+                    else:
+                        out.object = ObjectSummary.from_sample(item)
                     if out.source is None:
                         out.source = item.source
             item = out
@@ -552,6 +572,45 @@ class Runner:
             if d is not None:
                 decisions.append(d)
         return samples, decisions
+
+    def _from_tracker_timed(self, found, pkt, arrived_ns: int, tracker_ns: tuple[int, int]):
+        """:meth:`_from_tracker` that also records each decision's :attr:`RunStats.latency_parts` (``perf``)."""
+        samples, decisions = [], []
+        start = self._tracker_index + 1
+        steps = self._steps[start:]
+        meters = [self._meters[id(st)] for st in steps]
+        t_tracker0, t_tracker1 = tracker_ns
+        for item in found:
+            t0 = self.perf_clock()
+            before = [m.ns for m in meters]
+            self._summary_ns = 0
+            s, d = self._downstream(item, start, pkt, False)
+            if s is not None:
+                samples.append(s)
+            if d is None:
+                continue
+            decisions.append(d)
+            parts = {
+                "object_id": int(d.object_id),
+                "processing_latency_us": getattr(d, "processing_latency_us", None),
+                "filters": t_tracker0 - arrived_ns,
+                "tracker": t_tracker1 - t_tracker0,
+                "earlier": t0 - t_tracker1,
+            }
+            for st, m, b in zip(steps, meters, before):
+                parts["stage:" + st.id] = m.ns - b
+            parts["summary"] = self._summary_ns
+            parts["gc"] = self._gc_ns - self._gc_at_packet
+            self.stats.latency_parts.append(parts)
+        return samples, decisions
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        """``gc.callbacks`` hook while a ``perf`` run goes on: the collector's time."""
+        if phase == "start":
+            self._gc_t0 = self.perf_clock()
+        elif self._gc_t0:
+            self._gc_ns += self.perf_clock() - self._gc_t0
+            self._gc_t0 = 0
 
     def _revisions(self, pkt) -> list:
         """Decisions the sorters revised during this packet, through the stages after each sorter."""
@@ -624,6 +683,9 @@ class Runner:
         perf = self.perf
         consumer_ns = 0
         ok = False
+        self._gc_ns = self._gc_at_packet = self._gc_t0 = self._summary_ns = 0
+        if perf:
+            gc.callbacks.append(self._on_gc)
         t_wall = time.perf_counter()
         try:
             n = 0
@@ -637,6 +699,7 @@ class Runner:
                     sorters = self._sorters
                 if perf:
                     tp = time.perf_counter_ns()
+                    tq = tp if self.perf_clock is time.perf_counter_ns else self.perf_clock()
                 if tracker is not None:  # decisions need the stream time and the packet's arrival
                     clock.tick(raw.t_end, tp if perf else time.perf_counter_ns())
                 try:
@@ -648,9 +711,19 @@ class Runner:
                         res = PacketResult(raw, pkt)
                     else:
                         cur = tracker
-                        found = tracker(pkt)
+                        if perf:
+                            self._gc_at_packet = self._gc_ns
+                            t_tracker0 = self.perf_clock()
+                            found = tracker(pkt)
+                            t_tracker1 = self.perf_clock()
+                        else:
+                            found = tracker(pkt)
                         if found:
-                            s, d = self._from_tracker(found, pkt)
+                            s, d = (
+                                self._from_tracker_timed(found, pkt, tq, (t_tracker0, t_tracker1))
+                                if perf
+                                else self._from_tracker(found, pkt)
+                            )
                             stats.samples += len(s)
                             stats.decisions += len(d)
                             res = PacketResult(raw, pkt, s, d)
@@ -688,6 +761,8 @@ class Runner:
             ok = True
         finally:
             stats.wall_s = time.perf_counter() - t_wall
+            if perf and self._on_gc in gc.callbacks:
+                gc.callbacks.remove(self._on_gc)
             if not ok:
                 self._close_sinks()
             stats.consumer_ns = consumer_ns
@@ -698,7 +773,7 @@ class Runner:
                     runner_meter.ns = max(0, int(stats.wall_s * 1e9) - busy - consumer_ns)
 
     def _metered_source(self, packets, m: StageMeter):
-        ns = time.perf_counter_ns if self.perf else _zero
+        ns = self.perf_clock if self.perf else _zero
         it = iter(packets)
         while True:
             t0 = ns()
