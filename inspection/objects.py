@@ -253,9 +253,28 @@ def _half_extent_px(sample: ObjectSample, state: TrackState) -> float | None:
     ux, uy = state.vx_px_per_ms / speed, state.vy_px_per_ms / speed
     step = max(1, len(ev) // 4096)  # a few thousand events give the percentiles to a pixel
     c = sample.roi_size / 2.0
-    along = (ev.x[::step].astype(np.float64) - c) * ux + (ev.y[::step].astype(np.float64) - c) * uy
-    lo, hi = np.percentile(along, (2.0, 98.0))
+    along = (ev.x[::step] - c) * ux + (ev.y[::step] - c) * uy
+    lo, hi = _percentiles(along, 2.0, 98.0)
     return float(max(-lo, hi))
+
+
+def _percentiles(a: np.ndarray, q_lo: float, q_hi: float) -> tuple[float, float]:
+    """``np.percentile(a, (q_lo, q_hi))`` (linear interpolation) from one partial sort.
+
+    :func:`numpy.percentile` costs ~4x this on a few thousand values (its per-call
+    set-up); it sits on the decision's path (:meth:`ObjectSummary.from_sample`).
+    """
+    n = a.shape[0]
+    pos = [q / 100.0 * (n - 1) for q in (q_lo, q_hi)]
+    idx = sorted({min(int(p) + k, n - 1) for p in pos for k in (0, 1)})
+    part = np.partition(a, idx)
+    out = []
+    for p in pos:
+        i = int(p)
+        lo, hi, t = float(part[i]), float(part[min(i + 1, n - 1)]), p - i
+        d = hi - lo  # numpy's _lerp: from the nearer end, so the result never leaves [lo, hi]
+        out.append(hi - d * (1.0 - t) if t >= 0.5 else lo + d * t)
+    return out[0], out[1]
 
 
 @dataclass

@@ -22,25 +22,40 @@ from .objects import TrackState
 __all__ = ["fit_state"]
 
 
-def _axis_fit(tm: np.ndarray, values: np.ndarray, deg: int) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients (constant first) and their 3 × 3 covariance in (position, velocity, acceleration) order."""
+def _state_and_cov(coef: np.ndarray, s2: float, inv: np.ndarray, deg: int) -> tuple[np.ndarray, np.ndarray]:
+    """One axis's state (position, velocity, acceleration) and its 3 × 3 covariance from its fitted coefficients."""
+    # state (p, v, a) = J · coef with J = diag(1, 1, 2): a = 2·c2
+    j = np.array([1.0, 1.0, 2.0])[: deg + 1]
+    cov = np.zeros((3, 3))
+    cov[: deg + 1, : deg + 1] = (s2 * inv) * np.outer(j, j)
+    state = np.zeros(3)
+    state[: deg + 1] = j * coef
+    return state, cov
+
+
+def _fit_axes(tm: np.ndarray, values: np.ndarray, deg: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """State and covariance per column of ``values`` (n × axes), by least squares on the columns 1, τ, τ².
+
+    Both axes share the design matrix, so one normal-equation inverse serves them
+    (the sorter fits at every decision and at every later track state while it
+    refines: ~10 numpy calls instead of ~40). A singular design (fewer distinct
+    times than coefficients) falls back to the minimum-norm :func:`numpy.linalg.lstsq`.
+    """
     X = np.vander(tm, deg + 1, increasing=True)  # columns 1, τ, τ²
-    coef, *_ = np.linalg.lstsq(X, values, rcond=None)
     n = tm.shape[0]
-    resid = values - X @ coef
-    dof = n - (deg + 1)
-    s2 = float(resid @ resid) / dof if dof > 0 else 0.0
+    gram = X.T @ X
     try:
-        inv = np.linalg.inv(X.T @ X)
+        inv = np.linalg.inv(gram)
+        coef = inv @ (X.T @ values)
+        if not np.all(np.isfinite(coef)):
+            raise np.linalg.LinAlgError
     except np.linalg.LinAlgError:
         inv = np.zeros((deg + 1, deg + 1))
-    # state (p, v, a) = J · coef with J = diag(1, 1, 2): a = 2·c2
-    J = np.diag([1.0, 1.0, 2.0])[: deg + 1, : deg + 1]
-    cov = np.zeros((3, 3))
-    cov[: deg + 1, : deg + 1] = J @ (s2 * inv) @ J.T
-    state = np.zeros(3)
-    state[: deg + 1] = J @ coef
-    return state, cov
+        coef = np.linalg.lstsq(X, values, rcond=None)[0]
+    resid = values - X @ coef
+    dof = n - (deg + 1)
+    s2 = (resid * resid).sum(axis=0) / dof if dof > 0 else np.zeros(values.shape[1])
+    return [_state_and_cov(coef[:, a], float(s2[a]), inv, deg) for a in range(values.shape[1])]
 
 
 def fit_state(rows: np.ndarray, deg: int, object_id: int) -> TrackState:
@@ -60,8 +75,7 @@ def fit_state(rows: np.ndarray, deg: int, object_id: int) -> TrackState:
         return TrackState(oid, float(last[0]), float(last[1]), float(last[2]), vx, vy)
     t_ref = float(rows[-1, 0])
     tm = (rows[:, 0] - t_ref) / 1000.0
-    sx, cx = _axis_fit(tm, rows[:, 1], deg)
-    sy, cy = _axis_fit(tm, rows[:, 2], deg)
+    (sx, cx), (sy, cy) = _fit_axes(tm, rows[:, 1:3], deg)
     return TrackState(
         oid, t_ref, float(sx[0]), float(sy[0]), float(sx[1]), float(sy[1]), float(sx[2]), float(sy[2]),
         np.stack([cx, cy]),
