@@ -199,7 +199,7 @@ class ObjectSummary:
         return int(self.window_us[1]) if self.window_us is not None else int(self.t_end_us)
 
     @classmethod
-    def from_sample(cls, sample: ObjectSample, model: str | None = None) -> ObjectSummary:
+    def from_sample(cls, sample: ObjectSample, model: str | None = None, extent: bool = True) -> ObjectSummary:
         """Summary of a finished sample, with the track state fitted over its fully-visible span.
 
         An object entering or leaving the view shows only part of itself, so its
@@ -214,7 +214,9 @@ class ObjectSummary:
         ``model`` defaults to the sample's ``features["motion_model"]`` (the
         tracker's), else ``"cv"``. Samples without a fully-visible span use their
         whole track. The state carries the fit's covariance
-        (:func:`~evsort.inspection.track_fit.fit_state`).
+        (:func:`~evsort.inspection.track_fit.fit_state`). ``extent=False`` leaves
+        :attr:`half_extent_px` to be measured later (:meth:`measure_extent`): the
+        runner does so after the decision, which does not need it.
         """
         from .track_fit import fit_state
 
@@ -240,8 +242,12 @@ class ObjectSummary:
             int(sample.n_events),
             st,
             np.ascontiguousarray(tr[:, :3]) if tr.shape[0] else None,
-            _half_extent_px(sample, st),
+            _half_extent_px(sample, st) if extent else None,
         )
+
+    def measure_extent(self, sample: ObjectSample) -> None:
+        """Fill :attr:`half_extent_px` from the sample's events (when :meth:`from_sample` left it out)."""
+        self.half_extent_px = _half_extent_px(sample, self.state)
 
 
 def _half_extent_px(sample: ObjectSample, state: TrackState) -> float | None:

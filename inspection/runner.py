@@ -329,6 +329,8 @@ class Runner:
         self._meters: dict[int, StageMeter] = {}
         self._set_up: dict[int, Step] = {}
         self._edge_meters: list[StageMeter] = []
+        #: Summaries built this packet whose half length is measured once its decisions are made.
+        self._extent_of: list = []
 
     # setting up ---------------------------------------------------------------------
     def _cut(self) -> dict:
@@ -549,12 +551,15 @@ class Runner:
             if kind is StageKind.CLASSIFIER:
                 is_decision = True
                 if getattr(out, "object", False) is None:  # sorters and sinks read the track state from here
+                    # the object's half length (only the sorter's refinement reads it, from the next packet on) is
+                    # measured after the decision (_measure_extent): off the processing latency
                     if self.perf:
                         t0 = self.perf_clock()
-                        out.object = ObjectSummary.from_sample(item)
+                        out.object = ObjectSummary.from_sample(item, extent=False)
                         self._summary_ns = self.perf_clock() - t0
                     else:
-                        out.object = ObjectSummary.from_sample(item)
+                        out.object = ObjectSummary.from_sample(item, extent=False)
+                    self._extent_of.append((out.object, item))
                     if out.source is None:
                         out.source = item.source
             item = out
@@ -571,7 +576,14 @@ class Runner:
                 samples.append(s)
             if d is not None:
                 decisions.append(d)
+        self._measure_extent()
         return samples, decisions
+
+    def _measure_extent(self) -> None:
+        """The half lengths of the objects decided in this packet, now that every decision of it is made."""
+        for summary, sample in self._extent_of:
+            summary.measure_extent(sample)
+        self._extent_of.clear()
 
     def _from_tracker_timed(self, found, pkt, arrived_ns: int, tracker_ns: tuple[int, int]):
         """:meth:`_from_tracker` that also records each decision's :attr:`RunStats.latency_parts` (``perf``)."""
@@ -602,6 +614,7 @@ class Runner:
             parts["summary"] = self._summary_ns
             parts["gc"] = self._gc_ns - self._gc_at_packet
             self.stats.latency_parts.append(parts)
+        self._measure_extent()
         return samples, decisions
 
     def _on_gc(self, phase: str, info: dict) -> None:
@@ -657,6 +670,7 @@ class Runner:
         self._meters: dict[int, StageMeter] = {}
         self._set_up: dict[int, Step] = {}
         self._edge_meters: list[StageMeter] = []
+        self._extent_of = []
         if self.counts:
             self._edge_meters = [
                 StageMeter("(source)", "(source)", "source"),

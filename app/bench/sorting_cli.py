@@ -21,6 +21,11 @@ model (the bundled demo models unless ``--model-dir`` says otherwise):
   numba import, building the pipeline, the first run's extra over the second);
 * ``stages-<scene>``: seconds per stage of a warm run (reader, filters, tracker,
   window, representation, classifier, sorter, the runner itself);
+* ``latency-<scene>``: where each decision's processing latency goes, warm (CPU
+  time per part, p50/p99: the hand-off packet's filters, the tracker's call — its
+  tracking plus building the samples it hands on, against ``tracker_per_packet_us``
+  —, objects handed on earlier in the same packet, each stage after the tracker,
+  the runner's object summary, the garbage collector);
 * ``pipeline-dense-conveyor``: a dense conveyor recording (``--dense FILE``, or one
   simulated with the belt background on and cached in ``--work``);
 * ``memory-10x``: the conveyor demo and the same repeated 10× end to end; ``peak_ratio``;
@@ -110,7 +115,7 @@ def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict
             best = res
         best_cpu = cpu if best_cpu is None else min(best_cpu, cpu)
     lat = sorted(r["processing_latency_us"] for r in best.rows if r["processing_latency_us"] is not None)
-    p99 = lat[min(len(lat) - 1, int(round(0.99 * (len(lat) - 1))))] if lat else None
+    p99 = _quantile(lat, 0.99)
     return {
         "wall_s": best.wall_s,
         "cpu_s": best_cpu,
@@ -203,6 +208,54 @@ def stage_profile(recording: Path, config: str, model: Path) -> dict:
     out["total_s"] = runner.stats.wall_s
     out["total_cpu_s"] = cpu
     out["objects"] = runner.stats.decisions
+    return out
+
+
+def _quantile(values: list[float], q: float) -> float | None:
+    """The ``q`` quantile by nearest rank (as the summaries' p50/p99), None for no values."""
+    v = sorted(values)
+    return v[min(len(v) - 1, int(round(q * (len(v) - 1))))] if v else None
+
+
+def latency_profile(recording: Path, config: str, model: Path, repeat: int = 3) -> dict:
+    """Where each decision's processing latency goes, warm (``Runner(perf=True)``'s ``latency_parts``).
+
+    The parts are CPU time of the runner's thread (``time.thread_time_ns``: a loaded
+    machine does not inflate them), the latency itself is wall time as the sorter
+    states it. Per part p50 and p99 over the decisions of ``repeat`` runs after a
+    first one; ``tracker_per_packet_us`` is the tracker's mean over all packets, so
+    ``tracker`` minus it is the building of the handed-on samples.
+    """
+    from evsort.inspection.batch import prepare_pipeline
+    from evsort.inspection.io import open_recording
+    from evsort.inspection.runner import Runner
+
+    pipe = prepare_pipeline(config, (), model)
+    tracker = next(s.id for s in pipe.enabled_steps() if s.kind.value == "tracker")
+    parts: list[dict] = []
+    per_packet = []
+    for k in range(repeat + 1):
+        runner = Runner(pipe, perf=True, perf_clock=time.thread_time_ns)
+        with open_recording(recording) as r:
+            runner.run_all(r)
+        if k == 0:
+            continue  # the first run loads kernels and warms caches
+        parts += runner.stats.latency_parts
+        m = runner.stats.meter(tracker)
+        per_packet.append(m.ns / m.calls / 1e3 if m is not None and m.calls else float("nan"))
+    out: dict = {"decisions": len(parts), "clock": "thread CPU time; latency wall", "tracker": tracker,
+                 "tracker_per_packet_us": min(per_packet) if per_packet else None}
+    keys = [k for k in (parts[0] if parts else {}) if k not in ("object_id", "processing_latency_us")]
+    lat = [p["processing_latency_us"] for p in parts if p["processing_latency_us"] is not None]
+    out["processing_latency_p50_us"] = _quantile(lat, 0.5)
+    out["processing_latency_p99_us"] = _quantile(lat, 0.99)
+    for key in keys:
+        vals = [p[key] / 1e3 for p in parts]
+        out[f"{key}_p50_us"] = _quantile(vals, 0.5)
+        out[f"{key}_p99_us"] = _quantile(vals, 0.99)
+    cpu = [sum(p[k] for k in keys if k != "gc") / 1e3 for p in parts]
+    out["cpu_to_decision_p50_us"] = _quantile(cpu, 0.5)
+    out["cpu_to_decision_p99_us"] = _quantile(cpu, 0.99)
     return out
 
 
@@ -370,6 +423,8 @@ def register(app: typer.Typer) -> None:
                 )
                 prof = stage_profile(rec, scene, model_of(scene))
                 rows.append(BenchRow(f"stages-{scene}", "evsort", s["events"], prof["total_s"], extra=prof))
+                lat = latency_profile(rec, scene, model_of(scene))
+                rows.append(BenchRow(f"latency-{scene}", "evsort", lat["decisions"], 0.0, extra=lat))
             w = warm_run(rec, scene, model_of(scene))
             rows.append(
                 BenchRow(

@@ -53,7 +53,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from evsort.inspection.objects import Decision, ObjectUpdate, TrackState
+from evsort.inspection.objects import Decision, ObjectSummary, ObjectUpdate, TrackState
 from evsort.inspection.sorting import Crossing, EjectionLine, crossing_sigma_us, predict_crossing
 from evsort.inspection.stages import SorterStage, StageConfig, StreamContext
 from evsort.inspection.track_fit import fit_state
@@ -232,9 +232,8 @@ class EjectSorter(SorterStage):
         d.extra["cross_t0_us"] = d.cross_t_us
         d.extra["eject_t0_us"] = d.actuate_at_us
         rows, obj.fit_rows = obj.fit_rows, None  # the sorter keeps its own copy while it refines
-        he = obj.half_extent_px
-        if c.refine and d.action == intended and rows is not None and he is not None:
-            self._pending[int(d.object_id)] = _Pending(d, np.array(rows, np.float64), he)
+        if c.refine and d.action == intended and rows is not None:
+            self._pending[int(d.object_id)] = _Pending(d, np.array(rows, np.float64), obj)
             self._listen(True)
         return d
 
@@ -293,7 +292,7 @@ class EjectSorter(SorterStage):
             u.final
             or (now is not None and now >= p.due_us())
             or not math.isfinite(st.x_px)
-            or self._inside_px(st) < p.half_extent + c.refine_margin_px
+            or self._inside_px(st) < p.half_extent() + c.refine_margin_px
         ):
             self._stop_refining(u.object_id)  # fired, crossed, gone, or leaving the view: its centre is no longer all
             return
@@ -359,8 +358,14 @@ class _Pending:
 
     decision: Decision
     rows: np.ndarray
-    half_extent: float
+    summary: ObjectSummary
     latest: tuple[TrackState, Crossing] | None = None
+
+    def half_extent(self) -> float:
+        """Half the object's length along its motion: read when needed, since the runner measures it after the
+        decision (0 when it could not be measured: the centre alone must stay inside)."""
+        he = self.summary.half_extent_px
+        return he if he is not None else 0.0
 
     def due_us(self) -> float:
         """Stream time at which refining ends: the valve opens, or (passing) the centre crosses, as told or as seen

@@ -118,6 +118,9 @@ def test_the_runner_hands_revisions_to_the_sinks_and_yields_them(handoff_toys):
         revisions += res.revisions
     assert len(decisions) == 1 and decisions[0].revision == 0
     assert revisions and revisions[-1].cross_t_us == pytest.approx(95_200, abs=1.0)
+    # the runner measures the object's half length after the decision (the refinement reads it from the next
+    # packet on): the same value as a summary built in one go
+    assert decisions[0].object.half_extent_px == ObjectSummary.from_sample(handoff_sample()).half_extent_px == 5.0
     assert [d.revision for d in sink.seen] == [0, *range(1, len(revisions) + 1)]
 
 
