@@ -102,7 +102,7 @@ class EjectConfig(StageConfig):
     )
 
     refine: bool = Field(
-        True, description="Refine the valve time with the tracker's later states while the object is in view"
+        True, description="Refine the crossing (and valve time) with the tracker's later states while it is in view"
     )
     refine_window_us: int = Field(
         60_000,
