@@ -115,12 +115,13 @@ def warm_run(recording: Path, config: str, model: Path, repeat: int = 3) -> dict
             best = res
         best_cpu = cpu if best_cpu is None else min(best_cpu, cpu)
     lat = sorted(r["processing_latency_us"] for r in best.rows if r["processing_latency_us"] is not None)
-    p99 = _quantile(lat, 0.99)
+    p50, p99 = _quantile(lat, 0.5), _quantile(lat, 0.99)
     return {
         "wall_s": best.wall_s,
         "cpu_s": best_cpu,
         "duration_s": best.duration_us / 1e6,
         "events": best.events,
+        "processing_latency_p50_us": p50,
         "processing_latency_p99_us": p99,
         "processing_latency_max_us": lat[-1] if lat else None,
     }
@@ -411,6 +412,7 @@ def register(app: typer.Typer) -> None:
                         **_rtf(dur, r),
                         "objects": s["objects"],
                         "peak_mib": r["peak_mib"],
+                        "processing_latency_p50_us": s["processing_latency_us"]["p50"],
                         "processing_latency_p99_us": s["processing_latency_us"]["p99"],
                         "stream_latency_p99_us": s["stream_latency_us"]["p99"],
                         **_score(out, demo.truth_path(scene), scene),
@@ -435,6 +437,7 @@ def register(app: typer.Typer) -> None:
                     extra={
                         "real_time_factor": w["duration_s"] / w["wall_s"],
                         "real_time_factor_cpu": w["duration_s"] / w["cpu_s"] if w["cpu_s"] else None,
+                        "processing_latency_p50_us": w["processing_latency_p50_us"],
                         "processing_latency_p99_us": w["processing_latency_p99_us"],
                         "processing_latency_max_us": w["processing_latency_max_us"],
                     },
@@ -461,6 +464,7 @@ def register(app: typer.Typer) -> None:
                         "events_per_s_stream": s["events"] / dur if dur else None,
                         "objects": s["objects"],
                         "peak_mib": r["peak_mib"],
+                        "processing_latency_p50_us": s["processing_latency_us"]["p50"],
                         "processing_latency_p99_us": s["processing_latency_us"]["p99"],
                     },
                 )
