@@ -46,7 +46,7 @@ from .objects import ObjectSummary
 from .packets import Packet, packetize
 from .pipeline import Pipeline, PipelineSettings, Step
 from .stages import StageKind, StreamContext, validated
-from .warm_up import warm_up_object_stages
+from .warm_up import DEFAULT_ROI, synthetic_sample, warm_up_object_stages
 
 __all__ = ["StageMeter", "RunStats", "PacketResult", "StageError", "Runner", "run_pipeline", "open_source"]
 
@@ -478,7 +478,10 @@ class Runner:
         if not self.warm_up or not any(s.kind is StageKind.TRACKER for s in self._steps):
             return 0.0  # no objects, no decisions, no latency: the kernels load at their first calls as before
         t0 = time.perf_counter()
-        done = warm_up_object_stages(self._steps, (self.context.width, self.context.height))
+        sensor = (self.context.width, self.context.height)
+        done = warm_up_object_stages(self._steps, sensor)
+        # the runner's own per-decision work: the summary's track-fit kernel loads (or compiles once) now
+        ObjectSummary.from_sample(synthetic_sample(DEFAULT_ROI, sensor))
         # the tracker's and the sorters' packages: their kernels that run only once an object is handed on (sample
         # building, the sorter's prediction) would otherwise load at the first decision; so would those of an object
         # stage that keeps state and so takes no synthetic sample. The filters' run from the first packet (no

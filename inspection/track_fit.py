@@ -15,6 +15,7 @@ the crossing time.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .objects import TrackState
@@ -58,6 +59,75 @@ def _fit_axes(tm: np.ndarray, values: np.ndarray, deg: int) -> list[tuple[np.nda
     return [_state_and_cov(coef[:, a], float(s2[a]), inv, deg) for a in range(values.shape[1])]
 
 
+@numba.njit(cache=True, nogil=True)
+def _fit_kernel(t, x, y, deg, states, covs):
+    """Least squares of ``x`` and ``y`` on 1, τ, τ² (τ ms before the last ``t``) into ``states`` (2, 3), ``covs``
+    (2, 3, 3), as :func:`_fit_axes` computes them; False (nothing written) when the design is singular.
+
+    One pass sums the normal equations of both axes, a Gauss–Jordan inverse (at most 3 × 3) solves them, a second
+    pass sums the residuals: the fit sits on the decision's path (numpy's per-call costs were ~0.3 ms of it).
+    """
+    n = t.shape[0]
+    d = deg + 1
+    t_ref = t[n - 1]
+    gram = np.zeros((3, 3))
+    rhs = np.zeros((3, 2))
+    pw = np.ones(3)
+    for i in range(n):
+        tau = (t[i] - t_ref) / 1000.0
+        pw[1] = tau
+        pw[2] = tau * tau
+        for a in range(d):
+            for b in range(d):
+                gram[a, b] += pw[a] * pw[b]
+            rhs[a, 0] += pw[a] * x[i]
+            rhs[a, 1] += pw[a] * y[i]
+    m = np.zeros((3, 6))
+    for a in range(d):
+        for b in range(d):
+            m[a, b] = gram[a, b]
+        m[a, d + a] = 1.0
+    for c in range(d):
+        piv = c
+        for r in range(c + 1, d):
+            if abs(m[r, c]) > abs(m[piv, c]):
+                piv = r
+        if m[piv, c] == 0.0:
+            return False
+        for k in range(2 * d):
+            m[c, k], m[piv, k] = m[piv, k], m[c, k]
+        f = m[c, c]
+        for k in range(2 * d):
+            m[c, k] /= f
+        for r in range(d):
+            if r != c:
+                g = m[r, c]
+                for k in range(2 * d):
+                    m[r, k] -= g * m[c, k]
+    coef = np.zeros((3, 2))
+    for a in range(d):
+        for b in range(d):
+            coef[a, 0] += m[a, d + b] * rhs[b, 0]
+            coef[a, 1] += m[a, d + b] * rhs[b, 1]
+    ss0 = 0.0
+    ss1 = 0.0
+    for i in range(n):
+        tau = (t[i] - t_ref) / 1000.0
+        r0 = x[i] - (coef[0, 0] + coef[1, 0] * tau + coef[2, 0] * tau * tau)
+        r1 = y[i] - (coef[0, 1] + coef[1, 1] * tau + coef[2, 1] * tau * tau)
+        ss0 += r0 * r0
+        ss1 += r1 * r1
+    dof = n - d
+    j = np.array([1.0, 1.0, 2.0])  # state (p, v, a) = J · coef with J = diag(1, 1, 2): a = 2·c2
+    for axis in range(2):
+        s2 = (ss0 if axis == 0 else ss1) / dof if dof > 0 else 0.0
+        for a in range(3):
+            states[axis, a] = j[a] * coef[a, axis] if a < d else 0.0
+            for b in range(3):
+                covs[axis, a, b] = s2 * m[a, d + b] * j[a] * j[b] if a < d and b < d else 0.0
+    return True
+
+
 def fit_state(rows: np.ndarray, deg: int, object_id: int) -> TrackState:
     """The state at the newest of ``rows`` (columns t µs, x px, y px, …) fitted with a degree-``deg`` polynomial.
 
@@ -74,8 +144,13 @@ def fit_state(rows: np.ndarray, deg: int, object_id: int) -> TrackState:
         vx, vy = (float(last[3]), float(last[4])) if rows.shape[1] >= 5 else (0.0, 0.0)
         return TrackState(oid, float(last[0]), float(last[1]), float(last[2]), vx, vy)
     t_ref = float(rows[-1, 0])
-    tm = (rows[:, 0] - t_ref) / 1000.0
-    (sx, cx), (sy, cy) = _fit_axes(tm, rows[:, 1:3], deg)
+    states, covs = np.empty((2, 3)), np.empty((2, 3, 3))
+    if _fit_kernel(np.ascontiguousarray(rows[:, 0]), np.ascontiguousarray(rows[:, 1]),
+                   np.ascontiguousarray(rows[:, 2]), int(deg), states, covs):
+        (sx, sy), (cx, cy) = states, covs
+    else:  # a singular design: the minimum-norm fit
+        tm = (rows[:, 0] - t_ref) / 1000.0
+        (sx, cx), (sy, cy) = _fit_axes(tm, rows[:, 1:3], deg)
     return TrackState(
         oid, t_ref, float(sx[0]), float(sy[0]), float(sx[1]), float(sy[1]), float(sx[2]), float(sy[2]),
         np.stack([cx, cy]),
