@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 from .errors import ConfigError
 from .objects import TrackState
@@ -68,17 +69,17 @@ class EjectionLine:
         k = float(px_per_unit)
         return cls((p0[0] * k, p0[1] * k), (p1[0] * k, p1[1] * k), int(nozzles), pitch * k, offset * k)
 
-    @property
+    @cached_property  # read several times per decision; the line is frozen
     def length_px(self) -> float:
         return math.hypot(self.p1[0] - self.p0[0], self.p1[1] - self.p0[1])
 
-    @property
+    @cached_property  # read several times per decision; the line is frozen
     def direction(self) -> tuple[float, float]:
         """Unit vector from p0 to p1."""
         L = self.length_px
         return ((self.p1[0] - self.p0[0]) / L, (self.p1[1] - self.p0[1]) / L)
 
-    @property
+    @cached_property  # read several times per decision; the line is frozen
     def normal(self) -> tuple[float, float]:
         """Unit normal (the direction rotated by +90°)."""
         ux, uy = self.direction
