@@ -199,7 +199,7 @@ class ObjectSummary:
         return int(self.window_us[1]) if self.window_us is not None else int(self.t_end_us)
 
     @classmethod
-    def from_sample(cls, sample: ObjectSample, model: str | None = None) -> ObjectSummary:
+    def from_sample(cls, sample: ObjectSample, model: str | None = None, extent: bool = True) -> ObjectSummary:
         """Summary of a finished sample, with the track state fitted over its fully-visible span.
 
         An object entering or leaving the view shows only part of itself, so its
@@ -214,7 +214,9 @@ class ObjectSummary:
         ``model`` defaults to the sample's ``features["motion_model"]`` (the
         tracker's), else ``"cv"``. Samples without a fully-visible span use their
         whole track. The state carries the fit's covariance
-        (:func:`~evsort.inspection.track_fit.fit_state`).
+        (:func:`~evsort.inspection.track_fit.fit_state`). ``extent=False`` leaves
+        :attr:`half_extent_px` to be measured later (:meth:`measure_extent`): the
+        runner does so after the decision, which does not need it.
         """
         from .track_fit import fit_state
 
@@ -240,8 +242,12 @@ class ObjectSummary:
             int(sample.n_events),
             st,
             np.ascontiguousarray(tr[:, :3]) if tr.shape[0] else None,
-            _half_extent_px(sample, st),
+            _half_extent_px(sample, st) if extent else None,
         )
+
+    def measure_extent(self, sample: ObjectSample) -> None:
+        """Fill :attr:`half_extent_px` from the sample's events (when :meth:`from_sample` left it out)."""
+        self.half_extent_px = _half_extent_px(sample, self.state)
 
 
 def _half_extent_px(sample: ObjectSample, state: TrackState) -> float | None:
@@ -253,9 +259,28 @@ def _half_extent_px(sample: ObjectSample, state: TrackState) -> float | None:
     ux, uy = state.vx_px_per_ms / speed, state.vy_px_per_ms / speed
     step = max(1, len(ev) // 4096)  # a few thousand events give the percentiles to a pixel
     c = sample.roi_size / 2.0
-    along = (ev.x[::step].astype(np.float64) - c) * ux + (ev.y[::step].astype(np.float64) - c) * uy
-    lo, hi = np.percentile(along, (2.0, 98.0))
+    along = (ev.x[::step] - c) * ux + (ev.y[::step] - c) * uy
+    lo, hi = _percentiles(along, 2.0, 98.0)
     return float(max(-lo, hi))
+
+
+def _percentiles(a: np.ndarray, q_lo: float, q_hi: float) -> tuple[float, float]:
+    """``np.percentile(a, (q_lo, q_hi))`` (linear interpolation) from one partial sort.
+
+    :func:`numpy.percentile` costs ~4x this on a few thousand values (its per-call
+    set-up); it sits on the decision's path (:meth:`ObjectSummary.from_sample`).
+    """
+    n = a.shape[0]
+    pos = [q / 100.0 * (n - 1) for q in (q_lo, q_hi)]
+    idx = sorted({min(int(p) + k, n - 1) for p in pos for k in (0, 1)})
+    part = np.partition(a, idx)
+    out = []
+    for p in pos:
+        i = int(p)
+        lo, hi, t = float(part[i]), float(part[min(i + 1, n - 1)]), p - i
+        d = hi - lo  # numpy's _lerp: from the nearer end, so the result never leaves [lo, hi]
+        out.append(hi - d * (1.0 - t) if t >= 0.5 else lo + d * t)
+    return out[0], out[1]
 
 
 @dataclass

@@ -33,6 +33,7 @@ metering the per-packet path is one call per stage and one result object.
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass, field
 from typing import Iterator
@@ -45,7 +46,7 @@ from .objects import ObjectSummary
 from .packets import Packet, packetize
 from .pipeline import Pipeline, PipelineSettings, Step
 from .stages import StageKind, StreamContext, validated
-from .warm_up import warm_up_object_stages
+from .warm_up import DEFAULT_ROI, synthetic_sample, warm_up_object_stages
 
 __all__ = ["StageMeter", "RunStats", "PacketResult", "StageError", "Runner", "run_pipeline", "open_source"]
 
@@ -114,6 +115,14 @@ class RunStats:
     consumer_ns: int = 0
     #: Seconds spent loading the stages' cached kernels before the first packet (:mod:`.numba_preload`).
     preload_s: float = 0.0
+    #: With ``perf``: one dict per decision saying where its processing latency (the wall time from the arrival of
+    #: its hand-off packet to the decision) went, in ns — ``filters`` (this packet's filters), ``tracker`` (the
+    #: tracker's call on this packet: its tracking and the building of every sample it handed on), ``earlier``
+    #: (the stages' work on the objects handed on before this one in the same packet), one entry per stage after
+    #: the tracker by id (``stage:<id>``), ``summary`` (the runner's :class:`ObjectSummary` of the sample), ``gc``
+    #: (Python's garbage collector during the packet, already inside the others) — besides ``object_id`` and
+    #: ``processing_latency_us`` (as the sorter stated it; None without a sorter).
+    latency_parts: list[dict] = field(default_factory=list)
 
     @property
     def mean_processing_us(self) -> float:
@@ -271,15 +280,20 @@ class Runner:
     counts : bool
         Count calls, items and events per stage.
     perf : bool
-        Also time every stage call (implies ``counts``).
+        Also time every stage call (implies ``counts``), and record where each decision's latency went
+        (:attr:`RunStats.latency_parts`).
+    perf_clock : callable
+        The clock of those times (ns): wall time by default; ``time.thread_time_ns`` gives the CPU time of
+        the runner's thread, which a loaded machine does not inflate (the latencies stay wall time).
     packet_us, packet_events : int, optional
         Override the pipeline's packet cutting.
     emit_empty : bool, optional
         Yield packets of empty time spans too; default true unless all enabled stages are filters.
     warm_up : bool
         Before the first packet of a pipeline with a tracker, pass one synthetic sample through the
-        object and classifier stages (:mod:`.warm_up`) and load the stages' cached kernels
-        (:mod:`.numba_preload`), so that the first objects' decisions do not pay their start.
+        object and classifier stages that opt in (``warm_up_sample``, :mod:`.warm_up`) and load the
+        other stages' cached kernels (:mod:`.numba_preload`), so that the first objects' decisions do
+        not pay their start.
     """
 
     def __init__(
@@ -292,6 +306,7 @@ class Runner:
         packet_events: int | None = None,
         emit_empty: bool | None = None,
         warm_up: bool = True,
+        perf_clock=time.perf_counter_ns,
     ):
         if packet_us is not None and packet_events is not None:
             raise ConfigError("give packet_us or packet_events, not both")
@@ -300,6 +315,7 @@ class Runner:
             validated(PipelineSettings, "packet", {"packet_us": packet_us, "packet_events": packet_events})
         self.pipeline = pipeline
         self.perf = perf
+        self.perf_clock = perf_clock
         self.counts = counts or perf
         self.packet_us = packet_us
         self.packet_events = packet_events
@@ -313,6 +329,8 @@ class Runner:
         self._meters: dict[int, StageMeter] = {}
         self._set_up: dict[int, Step] = {}
         self._edge_meters: list[StageMeter] = []
+        #: Summaries built this packet whose half length is measured once its decisions are made.
+        self._extent_of: list = []
 
     # setting up ---------------------------------------------------------------------
     def _cut(self) -> dict:
@@ -343,7 +361,7 @@ class Runner:
 
         if not self.counts:
             return proc
-        ns = time.perf_counter_ns if self.perf else _zero
+        ns = self.perf_clock if self.perf else _zero
         m = meter
         if kind is StageKind.FILTER:
 
@@ -451,19 +469,26 @@ class Runner:
         """Warm the per-object stages and load the cached kernels of the stages' packages (seconds spent).
 
         One synthetic sample through the window, representation and classifier stages
-        (:mod:`.warm_up`) makes their lazy imports and kernel loads happen now; the
-        sorters' and filters' kernels load from the cache (:mod:`.numba_preload`). That
-        cost then lies before the first packet instead of in the first objects' latency.
+        that opt in (:attr:`~evsort.inspection.stages.Stage.warm_up_sample`, :mod:`.warm_up`)
+        makes their lazy imports and kernel loads happen now; the tracker's, the
+        sorters' and the opted-out object stages' kernels load from the cache
+        (:mod:`.numba_preload`). That cost then lies before the first packet instead
+        of in the first objects' latency.
         """
         if not self.warm_up or not any(s.kind is StageKind.TRACKER for s in self._steps):
             return 0.0  # no objects, no decisions, no latency: the kernels load at their first calls as before
         t0 = time.perf_counter()
-        warm_up_object_stages(self._steps, (self.context.width, self.context.height))
+        sensor = (self.context.width, self.context.height)
+        done = warm_up_object_stages(self._steps, sensor)
+        # the runner's own per-decision work: the summary's track-fit kernel loads (or compiles once) now
+        ObjectSummary.from_sample(synthetic_sample(DEFAULT_ROI, sensor))
         # the tracker's and the sorters' packages: their kernels that run only once an object is handed on (sample
-        # building, the sorter's prediction) would otherwise load at the first decision; the object stages' ones
-        # loaded with the synthetic sample, the filters' run from the first packet (no decision waits on them)
+        # building, the sorter's prediction) would otherwise load at the first decision; so would those of an object
+        # stage that keeps state and so takes no synthetic sample. The filters' run from the first packet (no
+        # decision waits on them)
+        skipped = set(done.not_opted_in)
         packages = {type(s.stage).__module__.rsplit(".", 1)[0] + "." for s in self._steps
-                    if s.kind in (StageKind.TRACKER, StageKind.SORTER)}
+                    if s.kind in (StageKind.TRACKER, StageKind.SORTER) or s.id in skipped}
         preload_kernels(tuple(sorted(packages)))
         return time.perf_counter() - t0
 
@@ -529,7 +554,15 @@ class Runner:
             if kind is StageKind.CLASSIFIER:
                 is_decision = True
                 if getattr(out, "object", False) is None:  # sorters and sinks read the track state from here
-                    out.object = ObjectSummary.from_sample(item)
+                    # the object's half length (only the sorter's refinement reads it, from the next packet on) is
+                    # measured after the decision (_measure_extent): off the processing latency
+                    if self.perf:
+                        t0 = self.perf_clock()
+                        out.object = ObjectSummary.from_sample(item, extent=False)
+                        self._summary_ns = self.perf_clock() - t0
+                    else:
+                        out.object = ObjectSummary.from_sample(item, extent=False)
+                    self._extent_of.append((out.object, item))
                     if out.source is None:
                         out.source = item.source
             item = out
@@ -546,7 +579,54 @@ class Runner:
                 samples.append(s)
             if d is not None:
                 decisions.append(d)
+        self._measure_extent()
         return samples, decisions
+
+    def _measure_extent(self) -> None:
+        """The half lengths of the objects decided in this packet, now that every decision of it is made."""
+        for summary, sample in self._extent_of:
+            summary.measure_extent(sample)
+        self._extent_of.clear()
+
+    def _from_tracker_timed(self, found, pkt, arrived_ns: int, tracker_ns: tuple[int, int]):
+        """:meth:`_from_tracker` that also records each decision's :attr:`RunStats.latency_parts` (``perf``)."""
+        samples, decisions = [], []
+        start = self._tracker_index + 1
+        steps = self._steps[start:]
+        meters = [self._meters[id(st)] for st in steps]
+        t_tracker0, t_tracker1 = tracker_ns
+        for item in found:
+            t0 = self.perf_clock()
+            before = [m.ns for m in meters]
+            self._summary_ns = 0
+            s, d = self._downstream(item, start, pkt, False)
+            if s is not None:
+                samples.append(s)
+            if d is None:
+                continue
+            decisions.append(d)
+            parts = {
+                "object_id": int(d.object_id),
+                "processing_latency_us": getattr(d, "processing_latency_us", None),
+                "filters": t_tracker0 - arrived_ns,
+                "tracker": t_tracker1 - t_tracker0,
+                "earlier": t0 - t_tracker1,
+            }
+            for st, m, b in zip(steps, meters, before):
+                parts["stage:" + st.id] = m.ns - b
+            parts["summary"] = self._summary_ns
+            parts["gc"] = self._gc_ns - self._gc_at_packet
+            self.stats.latency_parts.append(parts)
+        self._measure_extent()
+        return samples, decisions
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        """``gc.callbacks`` hook while a ``perf`` run goes on: the collector's time."""
+        if phase == "start":
+            self._gc_t0 = self.perf_clock()
+        elif self._gc_t0:
+            self._gc_ns += self.perf_clock() - self._gc_t0
+            self._gc_t0 = 0
 
     def _revisions(self, pkt) -> list:
         """Decisions the sorters revised during this packet, through the stages after each sorter."""
@@ -593,6 +673,7 @@ class Runner:
         self._meters: dict[int, StageMeter] = {}
         self._set_up: dict[int, Step] = {}
         self._edge_meters: list[StageMeter] = []
+        self._extent_of = []
         if self.counts:
             self._edge_meters = [
                 StageMeter("(source)", "(source)", "source"),
@@ -619,6 +700,9 @@ class Runner:
         perf = self.perf
         consumer_ns = 0
         ok = False
+        self._gc_ns = self._gc_at_packet = self._gc_t0 = self._summary_ns = 0
+        if perf:
+            gc.callbacks.append(self._on_gc)
         t_wall = time.perf_counter()
         try:
             n = 0
@@ -632,6 +716,7 @@ class Runner:
                     sorters = self._sorters
                 if perf:
                     tp = time.perf_counter_ns()
+                    tq = tp if self.perf_clock is time.perf_counter_ns else self.perf_clock()
                 if tracker is not None:  # decisions need the stream time and the packet's arrival
                     clock.tick(raw.t_end, tp if perf else time.perf_counter_ns())
                 try:
@@ -643,9 +728,19 @@ class Runner:
                         res = PacketResult(raw, pkt)
                     else:
                         cur = tracker
-                        found = tracker(pkt)
+                        if perf:
+                            self._gc_at_packet = self._gc_ns
+                            t_tracker0 = self.perf_clock()
+                            found = tracker(pkt)
+                            t_tracker1 = self.perf_clock()
+                        else:
+                            found = tracker(pkt)
                         if found:
-                            s, d = self._from_tracker(found, pkt)
+                            s, d = (
+                                self._from_tracker_timed(found, pkt, tq, (t_tracker0, t_tracker1))
+                                if perf
+                                else self._from_tracker(found, pkt)
+                            )
                             stats.samples += len(s)
                             stats.decisions += len(d)
                             res = PacketResult(raw, pkt, s, d)
@@ -683,6 +778,8 @@ class Runner:
             ok = True
         finally:
             stats.wall_s = time.perf_counter() - t_wall
+            if perf and self._on_gc in gc.callbacks:
+                gc.callbacks.remove(self._on_gc)
             if not ok:
                 self._close_sinks()
             stats.consumer_ns = consumer_ns
@@ -693,7 +790,7 @@ class Runner:
                     runner_meter.ns = max(0, int(stats.wall_s * 1e9) - busy - consumer_ns)
 
     def _metered_source(self, packets, m: StageMeter):
-        ns = time.perf_counter_ns if self.perf else _zero
+        ns = self.perf_clock if self.perf else _zero
         it = iter(packets)
         while True:
             t0 = ns()
@@ -727,6 +824,11 @@ class Runner:
                 self.stats.samples += len(res.samples)
                 self.stats.decisions += len(res.decisions)
                 yield res
+            if s.kind is StageKind.SORTER:  # revised at the end (the tracker's last updates, the sorter's own
+                # finish): through the stages after the sorter before they finish
+                revs = self._revisions(None)
+                if revs:
+                    yield PacketResult(None, None, final=True, revisions=revs)
         # sinks switched off while running still close their files
         running = {id(s) for s in self._steps}
         self._close_sinks(skip=running)
