@@ -15,7 +15,13 @@ the convention rather than inventing another.
 The files carry no sensor size and no magic bytes (detected by the ``.bin``
 extension). Sensor size: ``width``/``height`` when given; else 34×34 when every
 coordinate fits (N-MNIST digits are 34×34 crops); else the largest x/y plus one
-(N-Caltech101 samples are crops of the 304×240 ATIS of varying size).
+(N-Caltech101 samples are crops of the 304×240 ATIS of varying size). That scan
+reads the whole file; its answer is remembered for the file (path, size, change
+time) so that re-opening it — every seek of the player does — costs nothing.
+
+Seek points: a token is the record of an event with the overflow markers before
+it in the bits above (:func:`~evsort.inspection.io.seek_points.record_token`);
+resuming there restores the time offset those markers added.
 """
 
 from __future__ import annotations
@@ -28,11 +34,17 @@ import numpy as np
 
 from ..events import Events, RecordingChunk
 from .base import MAX_CHUNK_EVENTS, Reader, StreamInfo, register_reader
+from .seek_points import RECORD_TOKEN_BITS, SEEK_POINT_EVENTS, record_token, row_points
 
 RECORD_BYTES = 5
 OVERFLOW_Y = 240
 OVERFLOW_STEP_US = 1 << 13
 NMNIST_SIZE = 34
+#: largest raw timestamp of a record (23 bits)
+RAW_T_LIMIT = 1 << 23
+#: sensor sizes scanned, by (path, size, change time): re-opening a file (each seek) does not scan it again
+_SCANNED: dict[tuple[str, int, int], tuple[int, int, str]] = {}
+_SCANNED_FILES = 64
 
 
 @numba.njit(cache=True, nogil=True)
@@ -74,6 +86,44 @@ def _max_xy(buf):
     return mx, my
 
 
+@numba.njit(cache=True, nogil=True)
+def _encode(t, x, y, p, out):
+    """Write events (t non-decreasing, ≥ 0) as 5-byte records into ``out``, overflow markers where the 23-bit
+    field runs out; returns the bytes written (``out`` needs ``5 * (len(t) + t[-1] // 8192 + 1)``)."""
+    off = np.int64(0)
+    k = 0
+    for i in range(t.shape[0]):
+        while t[i] - off >= RAW_T_LIMIT:
+            out[k] = 0
+            out[k + 1] = OVERFLOW_Y
+            out[k + 2] = 0
+            out[k + 3] = 0
+            out[k + 4] = 0
+            off += OVERFLOW_STEP_US
+            k += RECORD_BYTES
+        raw = t[i] - off
+        out[k] = x[i]
+        out[k + 1] = y[i]
+        out[k + 2] = ((raw >> 16) & 0x7F) | (0x80 if p[i] > 0 else 0)
+        out[k + 3] = (raw >> 8) & 0xFF
+        out[k + 4] = raw & 0xFF
+        k += RECORD_BYTES
+    return k
+
+
+def encode_bin(events: Events) -> bytes:
+    """The 40-bit ``.bin`` records of ``events`` (x < 256, y < 240, t ≥ 0; the tests' and benches' long files)."""
+    t = np.ascontiguousarray(events.t, np.int64)
+    if len(t) == 0:
+        return b""
+    if int(t[0]) < 0 or int(events.x.max()) > 255 or int(events.y.max()) >= OVERFLOW_Y:
+        raise ValueError("ATIS .bin holds t >= 0, x < 256 and y < 240 only")
+    out = np.empty(RECORD_BYTES * (len(t) + int(t[-1]) // OVERFLOW_STEP_US + 1), np.uint8)
+    n = _encode(t, np.ascontiguousarray(events.x), np.ascontiguousarray(events.y), np.ascontiguousarray(events.p),
+                out)
+    return out[:n].tobytes()
+
+
 @register_reader
 class AtisBinReader(Reader):
     """N-MNIST / N-Caltech101 40-bit ``.bin`` event files.
@@ -104,16 +154,11 @@ class AtisBinReader(Reader):
             raise self.error("file is empty", offset=0)
         self.n_records = size // RECORD_BYTES
         self.trailing = size % RECORD_BYTES
+        #: events between the seek points handed on while reading
+        self.seek_point_events = SEEK_POINT_EVENTS
         size_from = "given"
         if width is None or height is None:
-            mx = my = -1
-            for buf, _ in self._blocks():
-                a, b = _max_xy(buf)
-                mx, my = max(mx, int(a)), max(my, int(b))
-            if mx < NMNIST_SIZE and my < NMNIST_SIZE:
-                gw, gh, size_from = NMNIST_SIZE, NMNIST_SIZE, "N-MNIST 34x34 (all coordinates fit)"
-            else:
-                gw, gh, size_from = mx + 1, my + 1, "largest x/y + 1"
+            gw, gh, size_from = self._scanned_size()
             width = gw if width is None else width
             height = gh if height is None else height
         self.info = StreamInfo(str(self.path), self.format, int(width), int(height), ["events"],
@@ -122,6 +167,30 @@ class AtisBinReader(Reader):
     @classmethod
     def sniff(cls, head: bytes, path: Path) -> bool:
         return False
+
+    def _scanned_size(self) -> tuple[int, int, str]:
+        """``(width, height, how)`` from the largest coordinates in the file (remembered per file)."""
+        st = self.file_stat
+        key = (str(self.path.resolve()), int(st.st_size), int(st.st_mtime_ns))
+        known = _SCANNED.get(key)
+        if known is not None:
+            return known
+        mx = my = -1
+        for buf, _ in self._blocks():
+            a, b = _max_xy(buf)
+            mx, my = max(mx, int(a)), max(my, int(b))
+        if mx < NMNIST_SIZE and my < NMNIST_SIZE:
+            found = (NMNIST_SIZE, NMNIST_SIZE, "N-MNIST 34x34 (all coordinates fit)")
+        else:
+            found = (mx + 1, my + 1, "largest x/y + 1")
+        if len(_SCANNED) >= _SCANNED_FILES:
+            _SCANNED.pop(next(iter(_SCANNED)))
+        _SCANNED[key] = found
+        return found
+
+    # seeking: a token is the record of an event, with the overflow markers before it in the bits above ----
+    def resume_at(self, token: int) -> None:
+        self._start_record, self._start_markers = record_token(self, token, self.n_records)
 
     def _raise_at(self, chunk: RecordingChunk, reason: str, index: int):
         rec = chunk.extra.get("records")
@@ -132,10 +201,11 @@ class AtisBinReader(Reader):
                          f"sensor {ev.width}x{ev.height}); use --repair to drop such events",
                          offset=int(chunk.extra["byte_offset"]) + int(rec[index]) * RECORD_BYTES)
 
-    def _blocks(self) -> Iterator[tuple[np.ndarray, int]]:
+    def _blocks(self, first_record: int = 0) -> Iterator[tuple[np.ndarray, int]]:
         step = self.chunk_events * RECORD_BYTES
         with open(self.path, "rb") as f:
-            off = 0
+            off = first_record * RECORD_BYTES
+            f.seek(off)
             end = self.n_records * RECORD_BYTES
             while off < end:
                 b = f.read(min(step, end - off))
@@ -146,20 +216,30 @@ class AtisBinReader(Reader):
 
     def _chunks(self) -> Iterator[RecordingChunk]:
         w, h = self.width, self.height
-        t_off = np.int64(0)
-        overflow = 0
-        for buf, off in self._blocks():
+        start = getattr(self, "_start_record", 0)
+        overflow = getattr(self, "_start_markers", 0) if start else 0
+        t_off = np.int64(overflow * OVERFLOW_STEP_US)
+        t_before = None
+        for buf, off in self._blocks(start):
             n = buf.shape[0] // RECORD_BYTES
             t = np.empty(n, np.int64)
             x = np.empty(n, np.uint16)
             y = np.empty(n, np.uint16)
             p = np.empty(n, np.int8)
             k, t_off, ovf = _decode(buf, t_off, t, x, y, p)
-            overflow += int(ovf)
             extra = {"byte_offset": off, "bytes_per_event": RECORD_BYTES}
+            pts_t, pts_k = row_points(t[:k], t_before, self.seek_point_events)
+            records = pts_k
             if k != n:
                 # overflow markers shift records: errors need each event's own record
                 extra["records"] = np.flatnonzero(buf[1::RECORD_BYTES][:n] != OVERFLOW_Y)
+                records = extra["records"][pts_k]
+            # the markers before an event's record: those of earlier chunks and the chunk's records that are no event
+            markers = overflow + records - pts_k
+            extra["resume_points"] = (pts_t, (records + off // RECORD_BYTES) | (markers << RECORD_TOKEN_BITS))
+            overflow += int(ovf)
+            if k:
+                t_before = int(t[k - 1])
             yield RecordingChunk(Events(t[:k], x[:k], y[:k], p[:k], w, h), extra=extra)
         self.info.metadata["overflow_markers"] = overflow
         if self.trailing:
