@@ -197,12 +197,17 @@ def register(app: typer.Typer) -> None:
         seek_rate: float = typer.Option(
             10_000.0, "--seek-rate", min=1.0, help="Event rate of that long recording (events/s)."
         ),
+        seek_formats: list[str] = typer.Option(
+            ["aedat4"], "--seek-format",
+            help=f"Format of the long recording, one seek row each (repeatable): {', '.join(SEEK_FORMATS)}.",
+        ),
         switch_ms: Optional[float] = typer.Option(
             None, "--switch-ms", min=0.01,
             help="The interpreter's thread switch interval while playing (ms; Python's default is 5).",
         ),
     ):
         """Event-loop stalls of the window while it plays a recording at RATE events/s (max and 95th percentile, ms)."""
+        from evsort.inspection.errors import ConfigError
         from evsort.inspection.synthetic_recording import write_synthetic
 
         from ..bench.rows import BenchRow, emit
@@ -239,24 +244,46 @@ def register(app: typer.Typer) -> None:
             },
         )
         rows = [row]
-        if seek_hours > 0:
-            rows.append(_seek_row(tmp, seek_hours, seek_rate, config))
+        unknown = sorted(set(seek_formats) - set(SEEK_FORMATS))
+        if unknown:
+            raise ConfigError(f"--seek-format {unknown[0]!r} is not one of {', '.join(SEEK_FORMATS)}")
+        for fmt in dict.fromkeys(seek_formats) if seek_hours > 0 else ():
+            rows.append(_seek_row(tmp, seek_hours, seek_rate, config, fmt))
         emit(rows, json_out, title="GUI responsiveness")
 
 
-def _long_recording(path: Path, hours: float, rate: float) -> Path:
-    """An AEDAT4 recording of ``hours`` of uniform noise at ``rate`` (written in 1M-event chunks)."""
+#: formats of the seek row's long recording: file suffix and sensor size (ATIS .bin holds y < 240)
+SEEK_FORMATS = {"aedat4": (".aedat4", 346, 260), "atis-bin": (".bin", 240, 180), "event-stream": (".es", 346, 260)}
+
+
+def _long_recording(tmp: Path, hours: float, rate: float, fmt: str = "aedat4") -> Path:
+    """A recording of ``hours`` of uniform noise at ``rate`` in ``fmt`` (written in 1M-event chunks).
+
+    AEDAT4 with the product's writer; ATIS .bin and Event Stream (no writers) with the readers' encoders.
+    """
     from evsort.inspection.io.aedat4.writer import Aedat4Writer
+    from evsort.inspection.io.atis_bin import BinEncoder
+    from evsort.inspection.io.event_stream import EventStreamEncoder
     from evsort.inspection.synthetic_recording import synthetic_chunks
 
-    n = int(hours * 3600 * rate)
-    with Aedat4Writer(path, 346, 260) as w:
-        for ev in synthetic_chunks(n, 346, 260, rate_hz=rate, chunk_events=1 << 20):
-            w.write(ev)
+    suffix, w, h = SEEK_FORMATS[fmt]
+    path = tmp / f"long{suffix}"
+    chunks = synthetic_chunks(int(hours * 3600 * rate), w, h, rate_hz=rate, chunk_events=1 << 20)
+    if fmt == "aedat4":
+        with Aedat4Writer(path, w, h) as writer:
+            for ev in chunks:
+                writer.write(ev)
+        return path
+    encoder = BinEncoder() if fmt == "atis-bin" else EventStreamEncoder(w, h)
+    with open(path, "wb") as f:
+        if isinstance(encoder, EventStreamEncoder):
+            f.write(encoder.header())
+        for ev in chunks:
+            f.write(encoder.encode(ev))
     return path
 
 
-def _seek_row(tmp: Path, hours: float, rate: float, config: str):
+def _seek_row(tmp: Path, hours: float, rate: float, config: str, fmt: str = "aedat4"):
     """Seeks anywhere in a long recording: the time from the request to the frame that shows the target."""
     import time
 
@@ -265,7 +292,7 @@ def _seek_row(tmp: Path, hours: float, rate: float, config: str):
     from ..gui.stall_bench import measure_seeks
 
     t0 = time.perf_counter()
-    path = _long_recording(tmp / "long.aedat4", hours, rate)
+    path = _long_recording(tmp, hours, rate, fmt)
     write_s = time.perf_counter() - t0
     win = MainWindow(settings_for(str(tmp / "settings-seek.ini")), config=config)
     win.resize(1400, 900)
@@ -277,7 +304,7 @@ def _seek_row(tmp: Path, hours: float, rate: float, config: str):
         path.unlink(missing_ok=True)
     r["write_s"] = write_s
     return BenchRow(
-        f"gui seek in {hours:g} h at {rate / 1e3:g} kev/s ({config})",
+        f"gui seek in {hours:g} h at {rate / 1e3:g} kev/s ({fmt}, {config})",
         "evsort gui",
         0,  # not a throughput row: the figures are the seek times
         r["seek_max_ms"] / 1e3,

@@ -87,10 +87,11 @@ def _max_xy(buf):
 
 
 @numba.njit(cache=True, nogil=True)
-def _encode(t, x, y, p, out):
+def _encode(t, x, y, p, carry, out):
     """Write events (t non-decreasing, ≥ 0) as 5-byte records into ``out``, overflow markers where the 23-bit
-    field runs out; returns the bytes written (``out`` needs ``5 * (len(t) + t[-1] // 8192 + 1)``)."""
-    off = np.int64(0)
+    field runs out; ``carry[0]`` is the time the markers written so far added. Returns the bytes written
+    (``out`` needs ``5 * (len(t) + (t[-1] - carry[0]) // 8192 + 1)``)."""
+    off = carry[0]
     k = 0
     for i in range(t.shape[0]):
         while t[i] - off >= RAW_T_LIMIT:
@@ -108,20 +109,34 @@ def _encode(t, x, y, p, out):
         out[k + 3] = (raw >> 8) & 0xFF
         out[k + 4] = raw & 0xFF
         k += RECORD_BYTES
+    carry[0] = off
     return k
 
 
+class BinEncoder:
+    """Writes events as 40-bit ``.bin`` records, part after part (the tests' and benches' long files).
+
+    Only x < 256, y < 240 and t ≥ 0 fit the format; times must not go back between parts.
+    """
+
+    def __init__(self):
+        self._carry = np.zeros(1, np.int64)
+
+    def encode(self, events: Events) -> bytes:
+        t = np.ascontiguousarray(events.t, np.int64)
+        if len(t) == 0:
+            return b""
+        if int(t[0]) < self._carry[0] or int(events.x.max()) > 255 or int(events.y.max()) >= OVERFLOW_Y:
+            raise ValueError("ATIS .bin holds t >= 0 (not going back), x < 256 and y < 240 only")
+        out = np.empty(RECORD_BYTES * (len(t) + (int(t[-1]) - int(self._carry[0])) // OVERFLOW_STEP_US + 1), np.uint8)
+        n = _encode(t, np.ascontiguousarray(events.x), np.ascontiguousarray(events.y),
+                    np.ascontiguousarray(events.p), self._carry, out)
+        return out[:n].tobytes()
+
+
 def encode_bin(events: Events) -> bytes:
-    """The 40-bit ``.bin`` records of ``events`` (x < 256, y < 240, t ≥ 0; the tests' and benches' long files)."""
-    t = np.ascontiguousarray(events.t, np.int64)
-    if len(t) == 0:
-        return b""
-    if int(t[0]) < 0 or int(events.x.max()) > 255 or int(events.y.max()) >= OVERFLOW_Y:
-        raise ValueError("ATIS .bin holds t >= 0, x < 256 and y < 240 only")
-    out = np.empty(RECORD_BYTES * (len(t) + int(t[-1]) // OVERFLOW_STEP_US + 1), np.uint8)
-    n = _encode(t, np.ascontiguousarray(events.x), np.ascontiguousarray(events.y), np.ascontiguousarray(events.p),
-                out)
-    return out[:n].tobytes()
+    """A whole ``.bin`` file of ``events`` (see :class:`BinEncoder`)."""
+    return BinEncoder().encode(events)
 
 
 @register_reader

@@ -159,13 +159,14 @@ def _decode(buf, base, atis, height, state, columns, offs, counts, points):
 
 
 @numba.njit(cache=True, nogil=True)
-def _encode(t, x, y, p, height, atis, out):
-    """Write events (t non-decreasing, ≥ 0) into ``out`` as Event Stream DVS or ATIS bytes; returns bytes written.
+def _encode(t, x, y, p, height, atis, carry, out):
+    """Write events (t non-decreasing, ≥ ``carry[0]``, the time of the last event written) into ``out`` as
+    Event Stream DVS or ATIS bytes; returns the bytes written.
 
-    ``out`` needs ``5 * len(t) + t[-1] // 63 + 1`` bytes (overflow bytes cover gaps longer than one delta).
+    ``out`` needs ``5 * len(t) + (t[-1] - carry[0]) // 63 + 1`` bytes (overflow bytes cover gaps longer than a delta).
     """
     k = 0
-    prev = np.int64(0)
+    prev = carry[0]
     for i in range(t.shape[0]):
         d = t[i] - prev
         prev = t[i]
@@ -188,22 +189,40 @@ def _encode(t, x, y, p, height, atis, out):
         out[k + 3] = yy & 0xFF
         out[k + 4] = yy >> 8
         k += 5
+    carry[0] = prev
     return k
 
 
+class EventStreamEncoder:
+    """Writes an Event Stream 2.0 file (type DVS or ATIS), part after part: tests and benches.
+
+    :meth:`header` first, then :meth:`encode` for each part (times ≥ 0, never going back).
+    """
+
+    def __init__(self, width: int, height: int, *, atis: bool = False):
+        self.width, self.height, self.atis = int(width), int(height), bool(atis)
+        self._carry = np.zeros(1, np.int64)
+
+    def header(self) -> bytes:
+        return (MAGIC + bytes([2, 0, 0, TYPE_ATIS if self.atis else TYPE_DVS])
+                + self.width.to_bytes(2, "little") + self.height.to_bytes(2, "little"))
+
+    def encode(self, events: Events) -> bytes:
+        t = np.ascontiguousarray(events.t, np.int64)
+        if len(t) == 0:
+            return b""
+        if int(t[0]) < int(self._carry[0]):
+            raise ValueError("Event Stream times start at 0 and never go back")
+        out = np.empty(5 * len(t) + (int(t[-1]) - int(self._carry[0])) // 63 + 1, np.uint8)
+        n = _encode(t, np.ascontiguousarray(events.x), np.ascontiguousarray(events.y),
+                    np.ascontiguousarray(events.p), self.height, self.atis, self._carry, out)
+        return out[:n].tobytes()
+
+
 def encode_event_stream(events: Events, *, atis: bool = False) -> bytes:
-    """A whole Event Stream 2.0 file (header and body, type DVS or ATIS) of ``events`` (t ≥ 0): tests, benches."""
-    t = np.ascontiguousarray(events.t, np.int64)
-    head = MAGIC + bytes([2, 0, 0, TYPE_ATIS if atis else TYPE_DVS])
-    head += int(events.width).to_bytes(2, "little") + int(events.height).to_bytes(2, "little")
-    if len(t) == 0:
-        return head
-    if int(t[0]) < 0:
-        raise ValueError("Event Stream times start at 0 or later")
-    out = np.empty(5 * len(t) + int(t[-1]) // 63 + 1, np.uint8)
-    n = _encode(t, np.ascontiguousarray(events.x), np.ascontiguousarray(events.y), np.ascontiguousarray(events.p),
-                int(events.height), atis, out)
-    return head + out[:n].tobytes()
+    """A whole Event Stream file of ``events`` (see :class:`EventStreamEncoder`)."""
+    enc = EventStreamEncoder(events.width, events.height, atis=atis)
+    return enc.header() + enc.encode(events)
 
 
 @register_reader

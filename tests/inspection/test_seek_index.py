@@ -55,6 +55,28 @@ def long_npy(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="module")
+def long_bin(tmp_path_factory):
+    """An ATIS .bin (no table, 20 s: overflow markers between the events); points come while reading."""
+    from evsort.inspection.io.atis_bin import encode_bin
+
+    path = tmp_path_factory.mktemp("seek") / "long.bin"
+    path.write_bytes(encode_bin(all_events(write_synthetic(path.with_suffix(".h5"), N_EVENTS, width=64, height=48,
+                                                           rate_hz=RATE))))
+    return path
+
+
+@pytest.fixture(scope="module")
+def long_es(tmp_path_factory):
+    """An Event Stream (time deltas: a point needs the time base); points come while reading."""
+    from evsort.inspection.io.event_stream import encode_event_stream
+
+    path = tmp_path_factory.mktemp("seek") / "long.es"
+    path.write_bytes(encode_event_stream(all_events(write_synthetic(path.with_suffix(".h5"), N_EVENTS, width=64,
+                                                                    height=48, rate_hz=RATE))))
+    return path
+
+
 class NoPoints(SeekIndex):
     """An index that keeps nothing: the player decodes from the start, as it did before seek points."""
 
@@ -113,7 +135,7 @@ def test_aedat4_resume_refuses_a_point_outside_the_packets(long_aedat4):
         reader.resume_at(1)
 
 
-@pytest.mark.parametrize("fixture", ["long_aedat4", "long_h5", "long_text", "long_npy"])
+@pytest.mark.parametrize("fixture", ["long_aedat4", "long_h5", "long_text", "long_npy", "long_bin", "long_es"])
 def test_seek_to_the_end_resumes_near_it_and_shows_the_same_picture(fixture, request):
     path = request.getfixturevalue(fixture)
     ev = all_events(path)

@@ -1,5 +1,5 @@
-"""Seek points of text, NumPy, Prophesee HDF5, AEDAT 2.0/3.x and rosbag2 recordings: resuming at any point
-gives exactly the full decode's events from its time on."""
+"""Seek points of text, NumPy, Prophesee HDF5, AEDAT 2.0/3.x, rosbag2, ATIS .bin and Event Stream recordings:
+resuming at any point gives exactly the full decode's events from its time on."""
 
 from __future__ import annotations
 
@@ -31,18 +31,23 @@ def _columns(reader) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros((0, 4), np.int64)
 
 
-def _open(path, chunk: int):
+def _open(path, chunk: int, **settings):
     """The recording with chunks of ``chunk`` events (records for AEDAT 2.0), so that it has several."""
     reader = open_recording(path)
     for name in ("chunk_events", "chunk_records"):
         if hasattr(reader, name):
             setattr(reader, name, chunk)
+    for name, value in settings.items():
+        setattr(reader, name, value)
     return reader
 
 
-def check_every_point(path, min_points: int, chunk: int) -> SeekIndex:
-    """Read ``path`` once, gathering its seek points; resume at each: the events from there are the full decode's."""
-    with _open(path, chunk) as reader:
+def check_every_point(path, min_points: int, chunk: int, **settings) -> SeekIndex:
+    """Read ``path`` once, gathering its seek points; resume at each: the events from there are the full decode's.
+
+    ``settings`` are reader attributes set on every reader (e.g. a closer point spacing for a small real file).
+    """
+    with _open(path, chunk, **settings) as reader:
         index = SeekIndex.for_reader(reader, spacing_us=1)  # keep every point
         full = []
         for c in reader.chunks():
@@ -52,11 +57,11 @@ def check_every_point(path, min_points: int, chunk: int) -> SeekIndex:
     pts_t, pts_token = index.points()
     assert len(pts_t) >= min_points
     for pt, tok in zip(pts_t.tolist(), pts_token.tolist()):
-        with _open(path, chunk) as reader:
+        with _open(path, chunk, **settings) as reader:
             reader.resume_at(tok)
             got = _columns(reader)
         assert np.array_equal(got, full[full[:, 0] >= pt]), (pt, tok)
-    with _open(path, chunk) as reader, pytest.raises(FormatError, match="outside"):
+    with _open(path, chunk, **settings) as reader, pytest.raises(FormatError, match="outside"):
         reader.resume_at(10**15)
     return index
 
@@ -241,3 +246,77 @@ def test_rosbag2_evt3_points_restart_the_decoder_inside_messages(tmp_path, rosba
     index = check_every_point(path, 50, chunk=10_000)
     _, tokens = index.points()
     assert ((tokens >> 24) & 0xFFF).max() > 0  # restart words inside messages, not only at their start
+
+
+def _wide_events(seed: int, n: int, span_us: int, width=240, height=180) -> Events:
+    t, x, y, p = _events(seed, n, span_us, width, height)
+    return Events(t, x.astype(np.uint16), y.astype(np.uint16), p.astype(np.int8), width, height)
+
+
+def test_atis_bin_points_restore_the_overflow_markers_before_them(tmp_path):
+    from evsort.inspection.io.atis_bin import OVERFLOW_STEP_US, RAW_T_LIMIT, encode_bin
+    from evsort.inspection.io.seek_points import RECORD_TOKEN_BITS
+
+    ev = _wide_events(8, 120_000, 40_000_000)  # 40 s: past the 23-bit field, so markers lie between the events
+    path = tmp_path / "long.bin"
+    path.write_bytes(encode_bin(ev))
+    n_markers = path.stat().st_size // 5 - len(ev)
+    assert n_markers == (int(ev.t[-1]) - RAW_T_LIMIT) // OVERFLOW_STEP_US + 1
+    with open_recording(path) as reader:
+        assert np.array_equal(reader.read_all().events.t, ev.t)
+    index = check_every_point(path, 8, chunk=9_000, seek_point_events=4_000)
+    pts_t, tokens = index.points()
+    markers = tokens >> RECORD_TOKEN_BITS
+    assert markers.max() > 0 and markers.min() == 0
+    # a point's markers are those before its record: the raw 23-bit time there is its time less their offset
+    raw = pts_t - markers * OVERFLOW_STEP_US
+    assert np.all((raw >= 0) & (raw < RAW_T_LIMIT))
+
+
+@pytest.mark.parametrize("name", ["nmnist_tonic_sample.bin", "ncaltech101_faces_easy_0001.bin"])
+def test_atis_bin_points_of_real_files(real, name):
+    index = check_every_point(real(f"atis_bin/{name}"), 4, chunk=1_500, seek_point_events=500)
+    assert index.source == "reading"
+
+
+def _event_stream_with_exposures(tmp_path, ev: Events) -> tuple:
+    """An ATIS Event Stream of ``ev`` where every 7th event is a threshold crossing (skipped by the reader)."""
+    from evsort.inspection.io.event_stream import encode_event_stream
+
+    path = tmp_path / "atis.es"
+    data = bytearray(encode_event_stream(ev, atis=True))
+    path.write_bytes(bytes(data))
+    with open_recording(path) as reader:
+        first_bytes = np.concatenate([c.extra["offsets"] for c in reader.chunks()])
+    for o in first_bytes[::7].tolist():
+        data[o] |= 1  # is_tc
+    path.write_bytes(bytes(data))
+    return path, first_bytes
+
+
+@pytest.mark.parametrize("atis", [False, True], ids=["dvs", "atis"])
+def test_event_stream_points_restart_at_an_event_byte_with_its_time_base(tmp_path, atis):
+    from evsort.inspection.io.event_stream import SEEK_SLACK_BYTES, SEEK_WINDOW_BYTES, encode_event_stream, token_place
+
+    # long gaps (overflow bytes) and bursts of one time (a point may not fall inside one)
+    ev = _wide_events(9, 60_000, 90_000_000)
+    if atis:
+        path, first_bytes = _event_stream_with_exposures(tmp_path, ev)
+    else:
+        path = tmp_path / "dvs.es"
+        path.write_bytes(encode_event_stream(ev))
+        with open_recording(path) as reader:
+            assert np.array_equal(reader.read_all().events.t, ev.t)
+            first_bytes = np.concatenate([c.extra["offsets"] for c in reader.chunks()])
+    index = check_every_point(path, 50, chunk=7_000)
+    _, tokens = index.points()
+    places = np.array([token_place(tok) for tok in tokens.tolist()])
+    assert np.all(places[:, 0] % SEEK_WINDOW_BYTES < SEEK_SLACK_BYTES)
+    assert np.isin(places[:, 0], first_bytes).all()  # each is where an event begins
+    assert places[:, 1].max() > 60_000_000  # time bases far past what the byte offsets alone could say
+
+
+def test_event_stream_points_of_the_real_file(real):
+    path = real("es/atis_cropped_30x32_cpphots_trcl0.es")
+    index = check_every_point(path, 2, chunk=500)
+    assert index.source == "reading"
