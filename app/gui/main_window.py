@@ -110,6 +110,7 @@ class MainWindow(QMainWindow):
         self.pipeline_panel = PipelinePanel(pipeline, self._apply_edit)
         self.pipeline_panel.pipeline_replaced.connect(self._pipeline_replaced)
         self.objects_panel = ObjectsPanel()
+        self._class_keys_from_model(pipeline)
         self.objects_panel.jump_requested.connect(self.seek)
         self.objects_panel.labels_changed.connect(
             lambda: self.last_frame is not None and self._draw_overlays(self.last_frame)
@@ -627,14 +628,41 @@ class MainWindow(QMainWindow):
         try:
             fn(self.pipeline_panel.pipeline)
         except EvsortError as e:
-            self.pipeline_panel.edit_finished(tag, str(e))
+            self._edit_done(tag, str(e))
         else:
-            self.pipeline_panel.edit_finished(tag, None)
+            self._edit_done(tag, None)
 
     def _edit_done(self, tag, error) -> None:
         self.pipeline_panel.edit_finished(tag, error)
+        if error is None:
+            self._class_keys_from_model(self.pipeline_panel.pipeline)  # the model file may be another now
+
+    def _class_keys_from_model(self, pipeline: Pipeline) -> None:
+        """Name the objects panel's label keys after the classes of the pipeline's classifier model, if it has one.
+
+        Corrections typed with the keys then use the names the classifier predicts.
+        """
+        from evsort.inspection.stages import StageKind
+
+        for step in pipeline.enabled_steps():
+            model = getattr(step.stage.config, "model", None) if step.kind is StageKind.CLASSIFIER else None
+            if not model:
+                continue
+            path = Path(model)
+            if not path.is_absolute() and pipeline.base_dir is not None:
+                path = pipeline.base_dir / path
+            try:
+                from evsort.inspection.models import read_model_file
+
+                classes = read_model_file(path, tensors=False).metadata.get("classes") or []
+            except (EvsortError, ImportError, OSError):
+                return  # the stage itself reports a model it cannot read
+            if classes:
+                self.objects_panel.classes_edit.setText(", ".join(str(c) for c in classes))
+            return
 
     def _pipeline_replaced(self, pipeline: Pipeline, source: str) -> None:
+        self._class_keys_from_model(pipeline)
         self.config = source
         self.settings.setValue("last_preset", source)
         if self.path is not None and self.playback is not None and not self._opening:

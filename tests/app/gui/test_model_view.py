@@ -1,0 +1,78 @@
+"""A trained model in the window: chosen in the file dialog or given with ``--model``, its classes name the label
+keys, its predictions reach the objects panel and the ROI labels (the bundled demo model, as `evsort demo` uses)."""
+
+from __future__ import annotations
+
+import pytest
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture(scope="module")
+def balls_model():
+    from evsort.datasets import demo
+    from evsort.inspection.models import read_model_file
+
+    path = demo.model_path("freefall")
+    return str(path), list(read_model_file(path, tensors=False).metadata["classes"])
+
+
+def test_a_model_from_the_file_dialog_names_the_keys_and_labels_the_objects(window, freefall_demo, balls_model,
+                                                                            monkeypatch):
+    import evsort.app.gui.main_window as mw
+    from evsort.inspection.stages import StageKind
+
+    model, classes = balls_model
+    monkeypatch.setattr(mw.QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (model, "")))
+    assert window.objects_panel.class_names == ["good", "bad"]  # the default before a model
+    window._model_dialog()
+    status = window.statusBar().currentMessage()
+    assert "balls_hats_svm.safetensors" in status and ", ".join(classes) in status and "hats" in status
+    assert window.objects_panel.class_names == classes
+    steps = window.pipeline_panel.pipeline.enabled_steps()
+    assert [s.kind for s in steps if s.kind in (StageKind.CLASSIFIER, StageKind.SORTER)] == [
+        StageKind.CLASSIFIER, StageKind.SORTER]  # the sorter is switched on behind the classifier
+    path, _ = freefall_demo
+    assert window.open_file(path)
+    assert window.wait_frame(timeout_ms=300_000) is not None, window.last_error  # numba's first calls
+    window.speed.setValue(10.0)
+    window.play()
+    assert window.wait_frame(lambda vf: vf.ended, timeout_ms=300_000) is not None
+    window.wait_frame(timeout_ms=300)
+    panel = window.objects_panel
+    decided = [o for o in panel.store.objects if o.decision is not None]
+    assert len(decided) >= 3
+    assert {o.decision.label for o in decided} <= set(classes)
+    row = panel.store.objects.index(decided[0])
+    assert panel.model.data(panel.model.index(row, 8)) in classes
+    # a correction with key 1 uses the model's first class
+    panel.table.selectRow(row)
+    panel.label_selected(1)
+    assert panel.store.objects[row].label == classes[0]
+
+
+def test_gui_with_model_opens_with_it_and_the_screenshot_shows_its_decisions(qapp, tmp_path, freefall_demo,
+                                                                            balls_model, monkeypatch):
+    import evsort.app.cli.gui_cli as gui_cli
+    from evsort.app.cli.main import main
+
+    model, classes = balls_model
+    seen = {}
+    real_shot = gui_cli.screenshot
+
+    def shot(window, out, *args, **kw):
+        written = real_shot(window, out, *args, **kw)
+        seen["keys"] = window.objects_panel.class_names
+        seen["labels"] = [lab.toPlainText() for lab in window.view._labels if lab.isVisible()]
+        seen["config"] = window.config
+        return written
+
+    monkeypatch.setattr(gui_cli, "screenshot", shot)
+    path, _ = freefall_demo
+    out = tmp_path / "sorting.png"
+    rc = main(["gui", str(path), "--config", "freefall", "--model", model, "--screenshot", str(out), "--at-ms", "205",
+               "--size", "1200x760", "--settings", str(tmp_path / "s.ini")])
+    assert rc == 0 and out.stat().st_size > 0
+    assert seen["config"] == "freefall" and seen["keys"] == classes
+    # at 205 ms an object on screen carries the model's class, its confidence and the decision
+    assert any(any(c in text for c in classes) for text in seen["labels"]), seen["labels"]
