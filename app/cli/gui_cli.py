@@ -201,6 +201,11 @@ def register(app: typer.Typer) -> None:
             ["aedat4"], "--seek-format",
             help=f"Format of the long recording, one seek row each (repeatable): {', '.join(SEEK_FORMATS)}.",
         ),
+        thread_nice: Optional[str] = typer.Option(
+            None, "--thread-nice", metavar="PLAYER:SCAN",
+            help="Niceness the player and the timeline scan add to their threads (default: the window's own, "
+                 "see worker.PLAYER_NICE/SCAN_NICE; 0:0 = none).",
+        ),
         switch_ms: Optional[float] = typer.Option(
             None, "--switch-ms", min=0.01,
             help="The interpreter's thread switch interval while playing (ms; Python's default is 5).",
@@ -211,9 +216,15 @@ def register(app: typer.Typer) -> None:
         from evsort.inspection.synthetic_recording import write_synthetic
 
         from ..bench.rows import BenchRow, emit
+        from ..gui import worker
         from ..gui.main_window import MainWindow, settings_for
         from ..gui.stall_bench import measure_stalls
 
+        if thread_nice is not None:
+            try:
+                worker.PLAYER_NICE, worker.SCAN_NICE = (int(v) for v in thread_nice.split(":"))
+            except ValueError:
+                raise ConfigError(f"--thread-nice {thread_nice!r}: expected PLAYER:SCAN, e.g. 3:10") from None
         w, h = (int(v) for v in size.lower().split("x"))
         tmp = Path(tempfile.mkdtemp(prefix="evsort-bench-gui-"))
         n = int(rate * seconds * max(speed, 1.0) * 1.2)
@@ -232,6 +243,7 @@ def register(app: typer.Typer) -> None:
             win.close()
             path.unlink(missing_ok=True)
         r["switch_ms"] = sys.getswitchinterval() * 1e3 if switch_ms is None else switch_ms
+        r["thread_nice"] = f"{worker.PLAYER_NICE}:{worker.SCAN_NICE}"
         row = BenchRow(
             f"gui playback {rate / 1e6:g} Mev/s x{speed:g} ({config})",
             "evsort gui",

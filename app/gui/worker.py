@@ -12,7 +12,9 @@ and every frame carries them (:attr:`ViewFrame.live`) for the status bar.
 
 from __future__ import annotations
 
+import os
 import queue
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -34,6 +36,24 @@ MAX_SPEED = 10.0
 #: few MB. Measured with `evsort bench gui` on a loaded 2-core machine: the UI thread's longest wait for the
 #: lock 50-198 ms with 1 M-event chunks, 12-52 ms with 64 k (docs/benchmarks.md).
 UI_CHUNK_EVENTS = 1 << 16
+#: Niceness the player and the timeline scan add to their own thread (Linux keeps one per thread). With two
+#: busy workers on a 2-core machine the UI thread, woken every few ms by timers and input, otherwise waits
+#: for a core behind them (`bench gui`'s ``stall_cpu_wait_*``); a lower weight lets it in first. The player
+#: only a little (it makes the pictures; it still outweighs niced background jobs), the scan most.
+#: The interpreter lock is no inversion risk: a UI thread waiting for it sleeps, so the holder gets the core.
+PLAYER_NICE = 3
+SCAN_NICE = 10
+
+
+def lower_thread_priority(step: int) -> None:
+    """Add ``step`` to the calling thread's niceness (Linux only: elsewhere it would change the whole process)."""
+    if step <= 0 or not sys.platform.startswith("linux"):
+        return
+    tid = threading.get_native_id()
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + int(step)))
+    except OSError:  # a sandbox that forbids it: run at the process's priority
+        pass
 
 
 def open_for_ui(path, format: str | None = None):
@@ -203,6 +223,7 @@ class PlayerThread(QThread):
                 "after_close": getattr(getattr(feed, "source", None), "batches_after_close", 0)}
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
+        lower_thread_priority(PLAYER_NICE)
         pb = self.playback
         period = 1.0 / self.fps
         self._last_wall = time.perf_counter()
@@ -288,6 +309,7 @@ class ScanThread(QThread):
         self.wait(5000)
 
     def run(self) -> None:
+        lower_thread_priority(SCAN_NICE)
         try:
             reader = self.open_reader()
             counts = np.zeros(0, np.int64)

@@ -111,35 +111,41 @@ def player(window, at) -> None:
 
 def _demo(name: str) -> str:
     """A demo recording's path as the status bar should show it: from the repository root when run there."""
-    import os
-
     from evsort.datasets import demo
 
-    path = Path(demo.path(name)).resolve()
+    return _shown(demo.path(name))
+
+
+def _demo_model(name: str) -> str:
+    """The bundled model `evsort demo` uses for a scene, its path shown as :func:`_demo` shows recordings."""
+    from evsort.datasets import demo
+
+    return _shown(demo.model_path(name))
+
+
+def _shown(path) -> str:
+    """A bundled file's path from the repository root when run there (no local folders in the pictures)."""
+    import os
+
+    path = Path(path).resolve()
     try:
         return os.path.relpath(path)
     except ValueError:  # another drive
         return str(path)
 
 
-def _sorting_preset() -> str:
-    """The free-fall preset with the ground-truth classifier (a stand-in) in front of its switched-on sorter."""
-    from evsort.inspection.pipeline import Pipeline
-
-    pipe = Pipeline.load("freefall")
-    pipe.insert(pipe.index("eject"), "truth_label")
-    pipe.enable("eject")
-    path = Path(tempfile.mkdtemp(prefix="evsort-shots-")) / "freefall_sorting.toml"
-    pipe.save(path)
-    return str(path)
-
-
 def sorting_view(window, at) -> None:
-    """The sorting view (README, user guide): class, confidence and decision on each ROI, the nozzle bar."""
+    """The sorting view (README, user guide): class, confidence and decision on each ROI, the nozzle bar.
 
-    w = window(_sorting_preset(), size=(1400, 900))
+    The free-fall preset with the bundled HATS + SVM ball model, as `evsort demo` runs it (the model's classes
+    name the objects panel's label keys).
+    """
+    w = window("freefall", model=_demo_model("freefall"), size=(1400, 900))
     w.open_file(_demo("freefall"))
     at(w, 205, "events")
+    table = w.objects_panel.table
+    table.horizontalScrollBar().setValue(table.horizontalScrollBar().maximum())  # class, confidence, decision
+    w.wait_frame(timeout_ms=300)
     w.grab_png(HERE / "sorting.png")
     w.close()
 
@@ -211,13 +217,13 @@ def training_dialog(window, at) -> None:
 
 
 def batch_dialog(window, at) -> None:
-    """The batch dialog after a run over both demos into a database (stand-in classifier: the ground truth)."""
+    """The batch dialog after a run over the free-fall demo (twice) into a database, with the bundled ball model."""
     from PySide6.QtCore import QCoreApplication, QThread
 
     from evsort.app.gui.batch_dialog import BatchDialog
 
     tmp = Path(tempfile.mkdtemp(prefix="evsort-shots-"))
-    dlg = BatchDialog(preset=_sorting_preset())
+    dlg = BatchDialog(preset="freefall", model=_demo_model("freefall"))
     dlg.resize(1000, 560)
     dlg.show()
     dlg.set_inputs([_demo("freefall"), _demo("freefall")])
