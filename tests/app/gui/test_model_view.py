@@ -26,8 +26,9 @@ def test_a_model_from_the_file_dialog_names_the_keys_and_labels_the_objects(wind
     monkeypatch.setattr(mw.QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (model, "")))
     assert window.objects_panel.class_names == ["good", "bad"]  # the default before a model
     window._model_dialog()
-    status = window.statusBar().currentMessage()
-    assert "balls_hats_svm.safetensors" in status and ", ".join(classes) in status and "hats" in status
+    status = window.statusBar().currentMessage()  # the model's metadata: method, representation, classes, metrics
+    assert "balls_hats_svm.safetensors" in status and ", ".join(classes) in status and "hats_svm on hats" in status
+    assert "test accuracy" in status
     assert window.objects_panel.class_names == classes
     steps = window.pipeline_panel.pipeline.enabled_steps()
     assert [s.kind for s in steps if s.kind in (StageKind.CLASSIFIER, StageKind.SORTER)] == [
@@ -49,6 +50,38 @@ def test_a_model_from_the_file_dialog_names_the_keys_and_labels_the_objects(wind
     panel.table.selectRow(row)
     panel.label_selected(1)
     assert panel.store.objects[row].label == classes[0]
+    check_unsure_objects_stand_out(window, decided)
+
+
+def check_unsure_objects_stand_out(window, decided):
+    """Unsure objects: their own colour in the table and on the ROI box and label, the decision filter, the firing
+    time column (the bundled model is unsure of some balls of the demo)."""
+    from PySide6.QtCore import Qt
+    from PySide6.QtGui import QColor
+
+    from evsort.app.gui.objects_panel import DECISION_COLOURS
+
+    panel = window.objects_panel
+    unsure = [o for o in decided if o.decision.action == "unsure"]
+    assert unsure, [o.decision.action for o in decided]
+    o = unsure[0]
+    row = panel.store.objects.index(o)
+    colour = QColor(*DECISION_COLOURS["unsure"])
+    assert panel.model.data(panel.model.index(row, 10), Qt.ForegroundRole) == colour
+    fires_ms = (o.decision.actuate_at_us - panel.model.t_first) / 1000
+    assert panel.model.data(panel.model.index(row, 11)) == f"{fires_ms:.1f}"
+    panel.decision_filter.setCurrentText("unsure")
+    assert [r for r in range(len(panel.store)) if not panel.table.isRowHidden(r)] == [
+        r for r, x in enumerate(panel.store.objects) if x.decision is not None and x.decision.action == "unsure"]
+    panel.decision_filter.setCurrentIndex(0)
+    t = o.sample.t_end_us - 2_000
+    window.seek(t)
+    window.wait_frame(lambda vf: vf.t_us is not None and vf.t_us >= t - 1, timeout_ms=60_000)
+    window.wait_frame(timeout_ms=300)
+    view = window.view
+    k = next(i for i, d in enumerate(view.drawn_objects) if d[0] == o.uid)
+    assert view._rects[k].pen().color() == colour
+    assert view._labels[k].toPlainText().endswith("unsure")
 
 
 def test_gui_with_model_opens_with_it_and_the_screenshot_shows_its_decisions(qapp, tmp_path, freefall_demo,

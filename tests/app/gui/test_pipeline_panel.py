@@ -140,3 +140,20 @@ def test_packet_cutting_is_editable_too(window, real):
     window.step()
     b = window.wait_frame(lambda vf: vf.t_us > a.t_us)
     assert b is not None and b.t_us - a.t_us == 2000  # one step is one (new, longer) packet
+
+
+@pytest.mark.parametrize("name", ["full_window", "hats", "hats_svm", "truth_label", "eject"])
+def test_window_representation_classifier_and_sorter_stages_get_forms_from_their_schemas(window, name):
+    from evsort.inspection.registry import registry
+
+    panel = window.pipeline_panel
+    before = {s.id for s in panel.pipeline.steps}
+    panel.add_stage(name)
+    (sid,) = {s.id for s in panel.pipeline.steps} - before
+    assert panel.pipeline.step(sid).use == name
+    _select(panel, sid)
+    fields = registry.get(name).Config.model_fields
+    assert set(panel.form.editors) == set(fields)
+    for field, info in fields.items():  # the schema's description is the editor's tooltip
+        if info.description:
+            assert info.description in panel.form.editors[field].toolTip()
