@@ -50,3 +50,28 @@ def test_a_call_site_names_file_line_and_function():
     line = sys._getframe().f_lineno + 1
     site = stall_bench._site(sys._getframe(), depth=1)
     assert site == f"test_stall_bench.py:{line} test_a_call_site_names_file_line_and_function"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread niceness is Linux's")
+def test_a_worker_lowers_its_own_threads_priority_only():
+    import os
+
+    from evsort.app.gui.worker import lower_thread_priority
+
+    main_before = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    seen = {}
+
+    def work():
+        tid = threading.get_native_id()
+        before = os.getpriority(os.PRIO_PROCESS, tid)
+        lower_thread_priority(3)
+        seen["step"] = os.getpriority(os.PRIO_PROCESS, tid) - before
+        lower_thread_priority(0)  # nothing
+        seen["again"] = os.getpriority(os.PRIO_PROCESS, tid) - before
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    expected = min(3, 19 - main_before)
+    assert seen == {"step": expected, "again": expected}
+    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == main_before  # the UI thread keeps its own
