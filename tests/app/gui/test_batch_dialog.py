@@ -111,3 +111,37 @@ def test_a_database_in_a_missing_folder_is_refused(qtbot, tmp_path, sorting_conf
     dlg.db_edit.setText(str(tmp_path / "nowhere" / "r.sqlite"))
     assert not dlg.start()
     assert "does not exist" in dlg.status.text() and not dlg.open_db_button.isEnabled()
+
+
+def test_a_folder_with_the_bundled_model_gives_evsort_classifys_rows(qtbot, tmp_path, freefall_demo):
+    import shutil
+
+    from evsort.app.cli.main import main
+    from evsort.app.gui.batch_dialog import BatchDialog
+    from evsort.datasets import demo
+
+    path, truth = freefall_demo
+    folder = tmp_path / "recordings"
+    folder.mkdir()
+    shutil.copy(path, folder / path.name)
+    model = str(demo.model_path("freefall"))
+    dlg = BatchDialog(preset="freefall", model=model)
+    qtbot.addWidget(dlg)
+    assert dlg.set_inputs([folder]) == 1  # a folder is expanded like classify's arguments
+    seen = []
+    dlg.progress.valueChanged.connect(seen.append)
+    assert dlg.start()
+    _wait(qtbot, dlg)
+    assert dlg.rows and dlg.progress.value() == 1000
+    assert any(0 < v < 1000 for v in seen)  # the bar moved through the file
+    ours = tmp_path / "dialog.csv"
+    dlg.export_csv(ours)
+    cli = tmp_path / "cli.csv"
+    assert main(["classify", str(folder), "--config", "freefall", "--model", model, "--out", str(cli)]) == 0
+    keys = ("object_id", "label", "confidence", "decision", "eject_t_us", "nozzle")
+
+    def rows(p):
+        with open(p, newline="") as f:
+            return [tuple(r[k] for k in keys) for r in csv.DictReader(f)]
+
+    assert rows(ours) == rows(cli) and len(rows(cli)) == len(dlg.rows)
