@@ -67,12 +67,12 @@ def test_decisions_reach_the_panel_the_overlays_and_the_filters(sorting_window, 
     assert not any(panel.table.isRowHidden(r) for r in range(len(panel.store)))
     # while a valve is open the marker sits on its nozzles
     fired = [o.decision for o in decided if o.decision.action in ("eject", "unsure") and o.decision.nozzles]
-    if fired:
-        f = fired[0]
-        win.seek(f.actuate_at_us + 500)
-        win.wait_frame(lambda vf: vf.t_us is not None and vf.t_us >= f.actuate_at_us + 499, timeout_ms=60_000)
-        win.wait_frame(timeout_ms=300)
-        assert set(f.nozzles) <= set(win.view.firing_nozzles)
+    assert fired, "the stand-in classifier is sure of every ball: the demo's target class is ejected"
+    f = fired[0]
+    win.seek(f.actuate_at_us + 500)
+    win.wait_frame(lambda vf: vf.t_us is not None and vf.t_us >= f.actuate_at_us + 499, timeout_ms=60_000)
+    win.wait_frame(timeout_ms=300)
+    assert set(f.nozzles) <= set(win.view.firing_nozzles)
     # the ROI label carries class and confidence while the object is on screen
     o = decided[0]
     win.seek(o.sample.t_end_us - 2_000)
