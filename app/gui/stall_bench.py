@@ -190,7 +190,9 @@ def measure_seeks(window, path, *, seeks: int = 12, seed: int = 0) -> dict:
     """Open ``path``, seek to ``seeks`` times spread over the recording (the last at its end) and time each.
 
     A seek's time runs from the request in the UI thread to the arrival of the
-    frame that shows the target time.
+    frame that shows the target time; ``seek_cpu_*`` is the CPU time of the whole
+    program (every thread) over the same span, which other programs on the machine
+    do not inflate as they do the wall time.
     """
     if not window.open_file(path):
         raise RuntimeError(getattr(window, "last_error", "cannot open"))
@@ -207,19 +209,22 @@ def measure_seeks(window, path, *, seeks: int = 12, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     targets = sorted(rng.integers(t_first, info_end, seeks - 1).tolist()) + [info_end]
     rng.shuffle(targets)  # forward and backward jumps
-    times = []
+    times, cpu = [], []
     for target in targets:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         window.seek(int(target))
         vf = window.wait_frame(lambda vf, t=int(target): vf.t_us is not None and (vf.t_us >= t - 1 or vf.ended),
                               timeout_ms=60_000)
         times.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
         if vf is None:
             raise RuntimeError(f"seek to {target} us showed nothing")
     a = np.asarray(times)
     return {
         "seek_max_ms": float(a.max()),
         "seek_median_ms": float(np.median(a)),
+        "seek_cpu_max_ms": float(max(cpu)),
+        "seek_cpu_median_ms": float(np.median(cpu)),
         "seeks": len(times),
         "recording_s": (info_end - t_first) / 1e6,
         "seek_points": len(pb.seek_index),

@@ -54,5 +54,5 @@ def test_bench_gui_json_has_the_stall_and_the_seek_rows(qapp, capsys):
     stall, seek = rows
     assert stall["stall_max_ms"] >= stall["stall_p95_ms"] >= 0 and stall["thread_nice"] == "0:0"
     assert "event-stream" in seek["task"] and seek["seek_max_ms"] >= seek["seek_median_ms"] > 0
-    assert seek["seeks"] == 12 and seek["seek_points_from"] == "reading"
+    assert seek["seeks"] == 12 and seek["seek_points_from"] == "reading" and seek["seek_cpu_max_ms"] > 0
     assert main(["bench", "gui", "--seek-format", "tiff", "--seconds", "0.1"]) == 2
