@@ -44,6 +44,8 @@ class RepresentationStage(ObjectStage):
     """Base: ``process`` stores :meth:`compute` of the sample under ``features[key or name]``."""
 
     params: ClassVar[tuple[str, ...]] = ()
+    #: every representation is a pure function of the sample (subclasses that keep state must set False)
+    warm_up_sample: ClassVar[bool] = True
 
     def compute(self, sample: ObjectSample):  # pragma: no cover - each subclass defines it
         raise NotImplementedError

@@ -49,6 +49,7 @@ class ContrastWindow(ObjectStage):
     name = "cbw"
     summary = "Contrast-based windowing: pick the window of length T with the most ON/OFF-contrasted events."
     Config = CbwConfig
+    warm_up_sample = True  # keeps nothing between samples
 
     def process(self, sample: ObjectSample) -> ObjectSample:
         c = self.config
@@ -76,6 +77,7 @@ class RandomWindow(ObjectStage):
     name = "random_window"
     summary = "Random window of length T inside the fully-visible span (the CBW paper's baseline), seeded."
     Config = RandomWindowConfig
+    warm_up_sample = True  # keeps nothing between samples
 
     def process(self, sample: ObjectSample) -> ObjectSample:
         rng = np.random.default_rng([int(self.config.seed), int(sample.object_id) & 0xFFFFFFFF])
@@ -90,6 +92,7 @@ class FullWindow(ObjectStage):
 
     name = "full_window"
     summary = "Window = the sample's whole fully-visible span."
+    warm_up_sample = True
 
     def process(self, sample: ObjectSample) -> ObjectSample:
         record_window(sample, full_window(sample), {"kind": "full"})

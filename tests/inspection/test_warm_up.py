@@ -159,3 +159,21 @@ def test_the_synthetic_sample_is_a_disc_in_the_middle_of_the_roi():
     assert np.all(np.hypot(ev.x.astype(int) - 30, ev.y.astype(int) - 30) <= 15 + 1.5) and np.all(np.diff(ev.t) >= 0)
     assert ev.t[0] >= 1000 and ev.t[-1] < 21000 and set(np.unique(ev.p)) == {-1, 1}
     assert s.track[0, 1:3].tolist() == [173.0, 130.0]
+
+
+def test_the_built_in_windows_and_representations_opt_in_and_reach_the_classifier():
+    """A built-in window + representation + classifier chain: the sample passes through every stage of it."""
+    from evsort.inspection.pipeline import Pipeline
+    from evsort.inspection.stages import StageKind
+    from evsort.plugins.representations.stages import RepresentationStage
+    from evsort.plugins.windows.stages import ContrastWindow, FullWindow, RandomWindow
+
+    assert ContrastWindow.warm_up_sample and RandomWindow.warm_up_sample and FullWindow.warm_up_sample
+    assert RepresentationStage.warm_up_sample
+    pipe = Pipeline.load("freefall")
+    steps = pipe.enabled_steps()
+    kinds = [s.kind for s in steps]
+    objects = [s.id for s in steps[kinds.index(StageKind.TRACKER) + 1:] if s.kind is StageKind.OBJECT]
+    done = warm_up_object_stages(steps, (346, 260))
+    assert not set(objects) & set(done.not_opted_in)
+    assert set(objects) <= set(done.called)
