@@ -96,6 +96,17 @@ def _demo(scratch: Path) -> list[list[str]]:
     return [["demo", "--out-dir", str(scratch / "demo")]]
 
 
+def _gui(scratch: Path) -> list[list[str]]:
+    """The desktop program's frame kernels (events, time surface, recency): headless screenshots of the demo."""
+    try:
+        import PySide6  # noqa: F401  (the gui extra; without it there is no desktop program to warm)
+    except ImportError:
+        return []
+    os.environ["QT_QPA_PLATFORM"] = "offscreen"  # no window, whatever display the user has
+    return [["gui", str(FREEFALL), "--screenshot", str(scratch / f"gui_{view}.png"), "--at-ms", "150", "--view", view,
+             "--size", "640x480"] for view in ("events", "time_surface", "recency")]
+
+
 @dataclass(frozen=True)
 class Task:
     """The command lines one worker runs, in order, on files it makes in its scratch folder."""
@@ -115,6 +126,8 @@ TASKS: dict[str, Task] = {
     "convert": Task(_convert, "evsort convert to every writable format, and info on each", after=("info",)),
     "calibrate": Task(_calibrate, "evsort calibrate hot-pixels", after=("info",)),
     "demo": Task(_demo, "evsort demo: filters, tracker, HATS + SVM, sorter on both scenes", after=("filter", "track")),
+    "gui": Task(_gui, "evsort gui: the frame kernels of the desktop program (when it is installed)",
+                after=("filter",)),
 }
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -20,6 +21,9 @@ def test_every_task_runs_commands_of_the_cli_on_files_that_exist(tmp_path):
     for name, task in warmup.TASKS.items():
         assert set(task.after) <= set(warmup.TASKS) - {name}, name
         runs = task.commands(tmp_path)
+        if name == "gui" and importlib.util.find_spec("PySide6") is None:
+            assert runs == []  # no desktop program installed: nothing to warm
+            continue
         assert runs, name
         for argv in runs:
             # a command that runs kernels (info starts numba itself, for the files it reads the compiled way)
