@@ -352,6 +352,8 @@ SHARED = 0.5
 NEAR_PX = 15.0
 #: Fewest events an object needs from its own components to be re-measured from them.
 MIN_OWN = 20
+#: Columns of a proposed merged measurement: centre x, y, half sides x, y, mean age.
+UNION = 5
 
 
 @numba.njit(cache=True, nogil=True)
@@ -411,7 +413,7 @@ def _object_boxes(meas, halves, preds, pred_half, near_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def partition_touching(ev, t_end, measured, preds, pred_half, pct):
+def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px):
     """Re-measure, in place, every object whose box touches a neighbour's from its own outline components.
 
     Objects of one kind on one background moving together make events of one
@@ -427,12 +429,21 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
     :class:`~._layout.Measurements` of the packet's events ``ev``
     (:class:`~._layout.EventColumns`); ``preds``/``pred_half`` the tracks'
     predictions (NaN rows: dead slots) and largest extents so far.
+
+    Members that look like one object's two halves are proposed for a merge
+    (:func:`_merge_halves`; ``object_px`` > 0). Returns ``(merged, union)``:
+    per measurement, the measurement it would be merged into (-1: none) and
+    the merged measurement (:data:`UNION` columns); the measurements
+    themselves keep their own values (the tracks decide,
+    :func:`~._table._resolve_merged`).
     """
     x, y, t, p = ev
     meas, ages, halves = measured
     m = meas.shape[0]
+    merged = np.full(m, -1, np.int64)
+    union = np.zeros((m, UNION))
     if m < 2:
-        return
+        return merged, union
     bc, bh = _object_boxes(meas, halves, preds, pred_half, NEAR_PX)
     root = _touching_groups(bc, bh, 2.0 * TOUCH_PAD)
     members = np.empty(m, np.int64)
@@ -500,6 +511,9 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
         hx = np.zeros((nm, nx), np.int64)
         hy = np.zeros((nm, ny), np.int64)
         ha = np.zeros(nm)
+        n_on = np.zeros(nm, np.int64)
+        # over the group: sums of the ON and OFF events' coordinates (row 0 ON, row 1 OFF: x, y, count)
+        pol_sums = np.zeros((2, 3))
         for i in range(x.shape[0]):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
@@ -521,9 +535,106 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
             hx[q, xi - x0] += 1
             hy[q, yi - y0] += 1
             ha[q] += t_end - t[i]
+            j = 0 if p[i] > 0 else 1
+            n_on[q] += 1 - j
+            pol_sums[j, 0] += xi
+            pol_sums[j, 1] += yi
+            pol_sums[j, 2] += 1.0
         for q in range(nm):
             tot = hx[q].sum()
             if tot < MIN_OWN:
                 continue
             s = members[q]
             ages[s] = _measure(hx[q], hy[q], ha[q], x0, y0, pct, meas[s], halves[s])
+        if object_px > 0.0 and pol_sums[0, 2] > 0.0 and pol_sums[1, 2] > 0.0:
+            lead_x = pol_sums[0, 0] / pol_sums[0, 2] - pol_sums[1, 0] / pol_sums[1, 2]
+            lead_y = pol_sums[0, 1] / pol_sums[0, 2] - pol_sums[1, 1] / pol_sums[1, 2]
+            _merge_halves(
+                members[:nm], (hx, hy, ha, n_on), (lead_x, lead_y), (x0, y0, pct, object_px), measured, merged, union
+            )
+    return merged, union
+
+
+
+#: Two members are one object's front and back halves only when the one ahead holds at least this
+#: larger share of ON events than the one behind (a leading ON arc and a trailing OFF arc).
+HALVES_POLARITY = 0.4
+#: ... and when the line between their centres is at most this steep against the motion.
+HALVES_ACROSS = 0.5
+
+
+@numba.njit(cache=True, nogil=True)
+def _merge_halves(members, own, lead, box, measured, merged, union):
+    """Propose merging the members of one touching group that look like the two halves of one object.
+
+    A track born on the visible part of an entering object, or on one arc of
+    an object beside a neighbour, may come to own only that object's leading
+    (ON) arc while a second track owns its trailing (OFF) arc; each keeps its
+    arc from then on. Two members are merged when their measured boxes together
+    and the robust extent of their events together still fit ``object_px`` on
+    both axes, the line between
+    their centres runs along the motion (``lead``: the group's mean ON position
+    minus its mean OFF position; at most :data:`HALVES_ACROSS` across it), and
+    the one ahead holds the larger share of ON events by at least
+    :data:`HALVES_POLARITY`. ``merged`` then names for the second member the
+    first, and ``union`` holds, in the second's row, the centre, half sides and
+    age of their events together. A member takes part in one merge at most.
+    ``own`` are the members' own event histograms ``hx``/``hy`` (from
+    ``box[0]``, ``box[1]``), summed ages ``ha`` and ON counts ``n_on``;
+    ``box`` is ``(x0, y0, pct, object_px)``.
+    """
+    hx, hy, ha, n_on = own
+    meas, ages, halves = measured
+    x0, y0, pct, object_px = box
+    lx, ly = lead
+    norm = math.hypot(lx, ly)
+    if norm == 0.0:
+        return
+    lx /= norm
+    ly /= norm
+    nm = members.shape[0]
+    tots = np.zeros(nm)
+    for q in range(nm):
+        tots[q] = hx[q].sum()
+    taken = np.zeros(nm, np.bool_)
+    cen = np.empty(2)
+    half = np.empty(2)
+    for a in range(nm):
+        if tots[a] < MIN_OWN or taken[a]:
+            continue
+        for b in range(a + 1, nm):
+            sa = members[a]
+            sb = members[b]
+            if tots[b] < MIN_OWN or taken[b] or taken[a]:
+                continue
+            dx = meas[sa, 0] - meas[sb, 0]
+            dy = meas[sa, 1] - meas[sb, 1]
+            along = dx * lx + dy * ly
+            across = abs(dx * ly - dy * lx)
+            if across > HALVES_ACROSS * abs(along):
+                continue
+            front_on = n_on[a] / tots[a]
+            back_on = n_on[b] / tots[b]
+            if along < 0.0:
+                front_on, back_on = back_on, front_on
+            if front_on - back_on < HALVES_POLARITY:
+                continue
+            # the two measured boxes together must fit one object (the union's robust extent alone
+            # would drop a member cut off from the other by a gap)
+            if max(meas[sa, 0] + halves[sa, 0], meas[sb, 0] + halves[sb, 0]) - min(
+                meas[sa, 0] - halves[sa, 0], meas[sb, 0] - halves[sb, 0]
+            ) > object_px or max(meas[sa, 1] + halves[sa, 1], meas[sb, 1] + halves[sb, 1]) - min(
+                meas[sa, 1] - halves[sa, 1], meas[sb, 1] - halves[sb, 1]
+            ) > object_px:
+                continue
+            age = _measure(hx[a] + hx[b], hy[a] + hy[b], ha[a] + ha[b], x0, y0, pct, cen, half)
+            if 2.0 * half[0] > object_px or 2.0 * half[1] > object_px:
+                continue
+            union[sb, 0] = cen[0]
+            union[sb, 1] = cen[1]
+            union[sb, 2] = half[0]
+            union[sb, 3] = half[1]
+            union[sb, 4] = age
+            merged[sb] = sa
+            taken[a] = True
+            taken[b] = True

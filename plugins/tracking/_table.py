@@ -320,8 +320,67 @@ def _check_handoff(T, k, t_end, P, ended, n_end):
     return n_end
 
 
+#: A proposed merge may end a track only this young (µs since its first measurement) or still tentative:
+#: two established tracks side by side are two objects (at the sensor's edge a coasting track that
+#: left takes the front of the object behind it).
+MERGE_YOUNG_US = 5000.0
+
+
 @numba.njit(cache=True, nogil=True)
-def step_tracks(state, hi, preds, measured, t_start, t_end, P, hist, hn):
+def _resolve_merged(T, assignment, merges, measured, t_end, ended):
+    """Settle the proposed merges (``merged[m] = j``, the merged measurement ``union[m]``); return ``n_end``.
+
+    ``assignment`` is ``(track_meas, meas_used)`` after the nearest-pair
+    assignment, changed in place. When tracks took both measurements, the
+    older one (earlier ``t_first``) takes the merged measurement and the
+    younger ends without a sample (:data:`DROPPED`) — only if the younger is
+    tentative or younger than :data:`MERGE_YOUNG_US`; otherwise nothing is
+    merged. When one track took either, it takes the merged measurement; when
+    none did, only the merged one may start a track. An accepted merge writes
+    ``union[m]`` into measurement ``j``. Ended tracks are reported in
+    ``ended`` from row 0.
+    """
+    track_meas, meas_used = assignment
+    merged, union = merges
+    meas, ages, halves = measured
+    n_end = 0
+    M = merged.shape[0]
+    if M == 0:
+        return n_end
+    owner = np.full(M, -1, np.int64)
+    for k in range(track_meas.shape[0]):
+        if track_meas[k] >= 0:
+            owner[track_meas[k]] = k
+    for m in range(M):
+        j = merged[m]
+        if j < 0:
+            continue
+        km = owner[m]
+        kj = owner[j]
+        keep = km if km >= 0 else kj
+        lose = -1
+        if km >= 0 and kj >= 0:
+            keep, lose = (kj, km) if T[kj, T_FIRST] <= T[km, T_FIRST] else (km, kj)
+            if T[lose, OID] > 0 and t_end - T[lose, T_FIRST] > MERGE_YOUNG_US:
+                continue  # two established objects
+        meas[j, 0] = union[m, 0]
+        meas[j, 1] = union[m, 1]
+        halves[j, 0] = union[m, 2]
+        halves[j, 1] = union[m, 3]
+        ages[j] = union[m, 4]
+        meas_used[m] = True
+        if keep >= 0:
+            track_meas[keep] = j
+            meas_used[j] = True
+        if lose >= 0:
+            track_meas[lose] = -1
+            T[lose, ALIVE] = 0.0
+            n_end = _report(T, lose, GONE if T[lose, HANDOFF] != 0.0 else DROPPED, ended, n_end)
+    return n_end
+
+
+@numba.njit(cache=True, nogil=True)
+def step_tracks(state, hi, preds, measured, merges, t_start, t_end, P, hist, hn):
     """Advance every track of ``state`` (:class:`~._layout.TrackTables`) by one packet with its ``measured``
     :class:`~._layout.Measurements`.
 
@@ -333,7 +392,10 @@ def step_tracks(state, hi, preds, measured, t_start, t_end, P, hist, hn):
     its fully-visible span ends (:func:`_check_handoff`) and lives on without
     logging history or events. Assignment is greedy by distance within ``gate`` —
     nearest pairs first, which is optimal whenever objects are further apart
-    than the gate.
+    than the gate. ``merges`` are the proposed merges of
+    :func:`~._split.partition_touching` (``merged[m] = j``: measurements ``m``
+    and ``j`` may be one object's two halves, ``union[m]`` that object), settled
+    by :func:`_resolve_merged` after the assignment.
     """
     T, ids, ended = state
     meas, ages, halves = measured
@@ -376,7 +438,7 @@ def step_tracks(state, hi, preds, measured, t_start, t_end, P, hist, hn):
         if track_meas[k] < 0 and not meas_used[m]:
             track_meas[k] = m
             meas_used[m] = True
-    n_end = 0
+    n_end = _resolve_merged(T, (track_meas, meas_used), merges, measured, t_end, ended)
     for k in range(C):
         if T[k, ALIVE] == 0:
             continue
@@ -680,10 +742,15 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
         if P[PSPLIT] != 0.0 and P[POBJPX] > 0.0 and P[PEXT] > 0.0:
             measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT])
         if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
-            partition_touching(ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT])
+            merges = partition_touching(
+                ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT], P[POBJPX]
+            )
+        else:
+            merges = (np.full(measured[0].shape[0], -1, np.int64), np.zeros((measured[0].shape[0], _split.UNION)))
     else:
         measured = Measurements(np.empty((0, 2)), np.empty(0), np.empty((0, 2)))
-    hn, n_end, hi = step_tracks(state, hi, preds, measured, float(t_start), float(t_end), P, hist, hn)
+        merges = (np.empty(0, np.int64), np.zeros((0, _split.UNION)))
+    hn, n_end, hi = step_tracks(state, hi, preds, measured, merges, float(t_start), float(t_end), P, hist, hn)
     if x.shape[0]:
         ln = gather_into(ev, T[:hi], P[PHALF] + P[PMARGIN], hist, log, ln)
     live = 0

@@ -74,7 +74,7 @@ def _moving_outline(cx, cy, r, n=720):
 
 def _partition(parts, cen, half, preds, pred_half):
     measured = Measurements(np.array(cen, float), np.zeros(len(cen)), np.array(half, float))
-    S.partition_touching(_events(parts), 1000, measured, np.array(preds, float), np.array(pred_half, float), 3.0)
+    S.partition_touching(_events(parts), 1000, measured, np.array(preds, float), np.array(pred_half, float), 3.0, 60.0)
     return measured
 
 
