@@ -413,7 +413,7 @@ def _object_boxes(meas, halves, preds, pred_half, near_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px):
+def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, motion):
     """Re-measure, in place, every object whose box touches a neighbour's from its own outline components.
 
     Objects of one kind on one background moving together make events of one
@@ -431,7 +431,8 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px):
     predictions (NaN rows: dead slots) and largest extents so far.
 
     Members that look like one object's two halves are proposed for a merge
-    (:func:`_merge_halves`; ``object_px`` > 0). Returns ``(merged, union)``:
+    (:func:`_merge_halves`; ``object_px`` > 0; ``motion`` is the tracks' mean
+    velocity, zero when unknown). Returns ``(merged, union)``:
     per measurement, the measurement it would be merged into (-1: none) and
     the merged measurement (:data:`UNION` columns); the measurements
     themselves keep their own values (the tracks decide,
@@ -549,6 +550,12 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px):
         if object_px > 0.0 and pol_sums[0, 2] > 0.0 and pol_sums[1, 2] > 0.0:
             lead_x = pol_sums[0, 0] / pol_sums[0, 2] - pol_sums[1, 0] / pol_sums[1, 2]
             lead_y = pol_sums[0, 1] / pol_sums[0, 2] - pol_sums[1, 1] / pol_sums[1, 2]
+            # along the tracks' motion when known (the ON minus OFF mean of a few halves points anywhere),
+            # the side the ON events lead on from the events
+            along = lead_x * motion[0] + lead_y * motion[1]
+            if along != 0.0:
+                lead_x = motion[0] if along > 0.0 else -motion[0]
+                lead_y = motion[1] if along > 0.0 else -motion[1]
             _merge_halves(
                 members[:nm], (hx, hy, ha, n_on), (lead_x, lead_y), (x0, y0, pct, object_px), measured, merged, union
             )
@@ -573,8 +580,9 @@ def _merge_halves(members, own, lead, box, measured, merged, union):
     arc from then on. Two members are merged when their measured boxes together
     and the robust extent of their events together still fit ``object_px`` on
     both axes, the line between
-    their centres runs along the motion (``lead``: the group's mean ON position
-    minus its mean OFF position; at most :data:`HALVES_ACROSS` across it), and
+    their centres runs along the motion (``lead``: the direction of motion,
+    pointing to the side the ON events lead on; at most
+    :data:`HALVES_ACROSS` across it), and
     the one ahead holds the larger share of ON events by at least
     :data:`HALVES_POLARITY`. ``merged`` then names for the second member the
     first, and ``union`` holds, in the second's row, the centre, half sides and

@@ -718,6 +718,21 @@ def _live_bound(T, hi):
 
 
 @numba.njit(cache=True, nogil=True)
+def _mean_motion(T, hi):
+    """Mean velocity (vx, vy) of the confirmed tracks among the first ``hi`` slots (zero without any)."""
+    out = np.zeros(2)
+    n = 0
+    for k in range(hi):
+        if T[k, ALIVE] != 0 and T[k, OID] > 0:
+            out[0] += T[k, STATE + 1]
+            out[1] += T[k, STATE + 4]
+            n += 1
+    if n:
+        out /= n
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
     """One packet through the whole mean-shift tracker in a single call.
 
@@ -743,7 +758,7 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
             measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT])
         if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
             merges = partition_touching(
-                ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT], P[POBJPX]
+                ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT], P[POBJPX], _mean_motion(T, hi)
             )
         else:
             merges = (np.full(measured[0].shape[0], -1, np.int64), np.zeros((measured[0].shape[0], _split.UNION)))

@@ -1,6 +1,7 @@
 """Known-answer tests of the cluster split (plugins/tracking/_split.py): touching outlines become two objects."""
 
 import numpy as np
+import pytest
 
 from evsort.plugins.tracking import _split as S
 from evsort.plugins.tracking._layout import EventColumns, Measurements
@@ -72,10 +73,13 @@ def _moving_outline(cx, cy, r, n=720):
     return x, y, np.where(np.cos(phi) > 0, 1, -1).astype(np.int8)
 
 
-def _partition(parts, cen, half, preds, pred_half):
+def _partition(parts, cen, half, preds, pred_half, with_merges=False, motion=(4.4, 0.0)):
     measured = Measurements(np.array(cen, float), np.zeros(len(cen)), np.array(half, float))
-    S.partition_touching(_events(parts), 1000, measured, np.array(preds, float), np.array(pred_half, float), 3.0, 60.0)
-    return measured
+    merges = S.partition_touching(
+        _events(parts), 1000, measured, np.array(preds, float), np.array(pred_half, float), 3.0, 60.0,
+        np.array(motion, float),
+    )
+    return (measured, merges) if with_merges else measured
 
 
 def test_two_discs_in_contact_are_measured_from_their_own_outlines():
@@ -111,3 +115,42 @@ def test_one_cluster_over_two_discs_in_contact_is_split_at_their_centres():
     order = np.argsort(cen[:, 0])
     assert np.allclose(cen[order], [[100, 100], [140, 100]], atol=1.0)
     assert np.allclose(half, [[20, 20], [20, 20]], atol=1.5)
+
+
+@pytest.mark.parametrize("motion", [(4.4, 0.0), (0.0, 0.0)])  # the tracks' motion, or none known yet
+def test_a_discs_front_and_back_measured_apart_are_proposed_as_one_object(motion):
+    # one r = 20 disc moving along +x measured as two objects: its leading (ON) arc and its trailing
+    # (OFF) arc, each with its own box, as two tracks that each kept one arc give them
+    parts = [_moving_outline(100, 100, 20)]
+    got, (merged, union) = _partition(
+        parts, [(112, 100), (88, 100)], [(8, 19), (8, 19)], np.empty((0, 2)), np.empty((0, 2)), True, motion
+    )
+    assert merged.tolist() == [-1, 0]
+    assert np.allclose(union[1, :4], [100, 100, 20, 20], atol=1.0)
+    assert np.isclose(union[1, 4], 100.0)
+    # the measurements themselves keep their own values (the tracks settle the merge)
+    assert np.allclose(got.centres, [[112, 100], [88, 100]], atol=1.0)
+
+
+def test_two_small_discs_in_a_row_each_with_both_arcs_are_not_merged():
+    # two r = 12 discs touching along the motion: together they fit one object's box, but each
+    # holds its own ON and OFF arc, so neither is another's half
+    parts = [_moving_outline(100, 100, 12), _moving_outline(124, 100, 12)]
+    got, (merged, _) = _partition(
+        parts, [(100, 100), (124, 100)], [(12, 12), (12, 12)], np.empty((0, 2)), np.empty((0, 2)), with_merges=True
+    )
+    assert merged.tolist() == [-1, -1]
+    assert np.allclose(got.centres, [[100, 100], [124, 100]], atol=1.0)
+
+
+def test_halves_side_by_side_across_the_motion_are_not_merged():
+    # an ON arc above an OFF arc (two objects' edges beside each other across the belt): the line between
+    # them runs across the motion
+    on = _moving_outline(100, 100, 20)
+    top = (on[0][on[2] > 0], on[1][on[2] > 0] - 20, on[2][on[2] > 0])
+    bottom = (on[0][on[2] < 0] + 16, on[1][on[2] < 0] + 20, on[2][on[2] < 0])
+    _, (merged, _) = _partition(
+        [top, bottom], [(112, 80), (104, 120)], [(8, 19), (8, 19)], np.empty((0, 2)), np.empty((0, 2)),
+        with_merges=True,
+    )
+    assert merged.tolist() == [-1, -1]

@@ -236,3 +236,46 @@ def test_layouts_name_every_column_once():
     bad = {"A": 0, "B": 2}
     with pytest.raises(RuntimeError, match="constant B"):
         Layout("x", ("a", "b")).verify(bad)
+
+
+def _two_tracks(first_young, oid_young):
+    """A table with an older confirmed track (slot 0) and a younger one (slot 1), each holding a measurement."""
+    T = np.zeros((4, TB.NCOL))
+    for k, (first, oid) in enumerate([(0.0, 1.0), (first_young, oid_young)]):
+        T[k, TB.ALIVE] = 1.0
+        T[k, TB.UID] = 10.0 + k
+        T[k, TB.OID] = oid
+        T[k, TB.T_FIRST] = first
+    centres = np.array([[112.0, 100.0], [88.0, 100.0]])
+    measured = (centres, np.array([50.0, 60.0]), np.full((2, 2), 8.0))
+    merges = (np.array([-1, 0]), np.array([[0.0] * 5, [100.0, 101.0, 20.0, 19.0, 55.0]]))
+    assignment = (np.array([0, 1, -1, -1]), np.ones(2, np.bool_))
+    return T, measured, merges, assignment
+
+
+def test_a_young_track_on_one_half_of_an_older_ones_object_ends_and_the_older_takes_the_whole():
+    T, measured, merges, assignment = _two_tracks(first_young=8000.0, oid_young=0.0)
+    ended = np.zeros((4, TB.EVENT.size))
+    n_end = TB._resolve_merged(T, assignment, merges, measured, 10000.0, ended)
+    assert n_end == 1 and ended[0, TB.E_UID] == 11.0 and ended[0, TB.E_KIND] == TB.DROPPED
+    assert T[1, TB.ALIVE] == 0.0 and T[0, TB.ALIVE] == 1.0
+    track_meas, meas_used = assignment
+    assert track_meas.tolist() == [0, -1, -1, -1] and meas_used.all()
+    assert measured[0][0].tolist() == [100.0, 101.0] and measured[2][0].tolist() == [20.0, 19.0]
+    assert measured[1][0] == 55.0
+
+
+def test_two_established_tracks_are_never_merged():
+    T, measured, merges, assignment = _two_tracks(first_young=1000.0, oid_young=2.0)
+    ended = np.zeros((4, TB.EVENT.size))
+    assert TB._resolve_merged(T, assignment, merges, measured, 10000.0, ended) == 0
+    assert T[1, TB.ALIVE] == 1.0 and assignment[0].tolist() == [0, 1, -1, -1]
+    assert measured[0].tolist() == [[112.0, 100.0], [88.0, 100.0]]
+
+
+def test_a_merge_without_tracks_lets_only_the_whole_object_start_one():
+    T, measured, merges, _ = _two_tracks(first_young=8000.0, oid_young=0.0)
+    assignment = (np.full(4, -1), np.zeros(2, np.bool_))
+    assert TB._resolve_merged(T, assignment, merges, measured, 10000.0, np.zeros((4, TB.EVENT.size))) == 0
+    assert assignment[1].tolist() == [False, True]  # measurement 1 (the half) is used up, 0 may start a track
+    assert measured[0][0].tolist() == [100.0, 101.0]
