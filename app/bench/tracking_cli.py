@@ -102,6 +102,21 @@ def track_packets(scene: str, packets, truth, overrides: dict | None = None):
     return out, time.perf_counter() - t0, time.process_time() - c0
 
 
+def failures(score, truth: dict, object_ids: list[int], worst_px: float = 1.5) -> dict:
+    """Which objects a score fails on: truth ids never matched, tracked objects matched to no truth object, and
+    matched truth ids whose centre RMS exceeds ``worst_px`` (worst first, with their RMS)."""
+    from evsort.inspection.track_eval import truth_objects
+
+    matched_truth = {p["truth_id"] for p in score.per_object}
+    matched_tracks = {p["object_id"] for p in score.per_object}
+    over = sorted((p for p in score.per_object if not p["rms_px"] <= worst_px), key=lambda p: -p["rms_px"])
+    return {
+        "missed_truth_ids": sorted(o["id"] for o in truth_objects(truth) if o["id"] not in matched_truth),
+        "false_object_ids": sorted(i for i in object_ids if i not in matched_tracks),
+        f"over_{worst_px:g}px": [[p["truth_id"], round(p["rms_px"], 2)] for p in over],
+    }
+
+
 def register(app: typer.Typer) -> None:
     from ..cli.main import bench_app
 
@@ -166,6 +181,8 @@ def register(app: typer.Typer) -> None:
                         "mev_per_cpu_s": n / best_cpu / 1e6 if best_cpu > 0 else float("nan"),
                         # recording time over tracker time: how many times faster than the camera
                         "realtime_factor": truth["duration_us"] / 1e6 / best,
+                        # the per-object view: what to look at when recall, precision or RMS fall short
+                        **failures(score, truth, [o.object_id for o in out]),
                     },
                 )
             )

@@ -562,12 +562,17 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
     return merged, union
 
 
-
 #: Two members are one object's front and back halves only when the one ahead holds at least this
 #: larger share of ON events than the one behind (a leading ON arc and a trailing OFF arc).
 HALVES_POLARITY = 0.4
 #: ... and when the line between their centres is at most this steep against the motion.
 HALVES_ACROSS = 0.5
+
+
+@numba.njit(cache=True, nogil=True)
+def _boxes_fit(centre, half, a, b, size):
+    """Whether the intervals ``centre ± half`` of entries ``a`` and ``b`` together span at most ``size``."""
+    return max(centre[a] + half[a], centre[b] + half[b]) - min(centre[a] - half[a], centre[b] - half[b]) <= size
 
 
 @numba.njit(cache=True, nogil=True)
@@ -629,11 +634,10 @@ def _merge_halves(members, own, lead, box, measured, merged, union):
                 continue
             # the two measured boxes together must fit one object (the union's robust extent alone
             # would drop a member cut off from the other by a gap)
-            if max(meas[sa, 0] + halves[sa, 0], meas[sb, 0] + halves[sb, 0]) - min(
-                meas[sa, 0] - halves[sa, 0], meas[sb, 0] - halves[sb, 0]
-            ) > object_px or max(meas[sa, 1] + halves[sa, 1], meas[sb, 1] + halves[sb, 1]) - min(
-                meas[sa, 1] - halves[sa, 1], meas[sb, 1] - halves[sb, 1]
-            ) > object_px:
+            if not (
+                _boxes_fit(meas[:, 0], halves[:, 0], sa, sb, object_px)
+                and _boxes_fit(meas[:, 1], halves[:, 1], sa, sb, object_px)
+            ):
                 continue
             age = _measure(hx[a] + hx[b], hy[a] + hy[b], ha[a] + ha[b], x0, y0, pct, cen, half)
             if 2.0 * half[0] > object_px or 2.0 * half[1] > object_px:

@@ -76,7 +76,13 @@ def _moving_outline(cx, cy, r, n=720):
 def _partition(parts, cen, half, preds, pred_half, with_merges=False, motion=(4.4, 0.0)):
     measured = Measurements(np.array(cen, float), np.zeros(len(cen)), np.array(half, float))
     merges = S.partition_touching(
-        _events(parts), 1000, measured, np.array(preds, float), np.array(pred_half, float), 3.0, 60.0,
+        _events(parts),
+        1000,
+        measured,
+        np.array(preds, float),
+        np.array(pred_half, float),
+        3.0,
+        60.0,
         np.array(motion, float),
     )
     return (measured, merges) if with_merges else measured
@@ -150,7 +156,11 @@ def test_halves_side_by_side_across_the_motion_are_not_merged():
     top = (on[0][on[2] > 0], on[1][on[2] > 0] - 20, on[2][on[2] > 0])
     bottom = (on[0][on[2] < 0] + 16, on[1][on[2] < 0] + 20, on[2][on[2] < 0])
     _, (merged, _) = _partition(
-        [top, bottom], [(112, 80), (104, 120)], [(8, 19), (8, 19)], np.empty((0, 2)), np.empty((0, 2)),
+        [top, bottom],
+        [(112, 80), (104, 120)],
+        [(8, 19), (8, 19)],
+        np.empty((0, 2)),
+        np.empty((0, 2)),
         with_merges=True,
     )
     assert merged.tolist() == [-1, -1]

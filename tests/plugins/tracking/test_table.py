@@ -238,7 +238,7 @@ def test_layouts_name_every_column_once():
         Layout("x", ("a", "b")).verify(bad)
 
 
-def _two_tracks(first_young, oid_young):
+def _halves_tracks(first_young, oid_young):
     """A table with an older confirmed track (slot 0) and a younger one (slot 1), each holding a measurement."""
     T = np.zeros((4, TB.NCOL))
     for k, (first, oid) in enumerate([(0.0, 1.0), (first_young, oid_young)]):
@@ -254,7 +254,7 @@ def _two_tracks(first_young, oid_young):
 
 
 def test_a_young_track_on_one_half_of_an_older_ones_object_ends_and_the_older_takes_the_whole():
-    T, measured, merges, assignment = _two_tracks(first_young=8000.0, oid_young=0.0)
+    T, measured, merges, assignment = _halves_tracks(first_young=8000.0, oid_young=0.0)
     ended = np.zeros((4, TB.EVENT.size))
     n_end = TB._resolve_merged(T, assignment, merges, measured, 10000.0, ended)
     assert n_end == 1 and ended[0, TB.E_UID] == 11.0 and ended[0, TB.E_KIND] == TB.DROPPED
@@ -266,7 +266,7 @@ def test_a_young_track_on_one_half_of_an_older_ones_object_ends_and_the_older_ta
 
 
 def test_two_established_tracks_are_never_merged():
-    T, measured, merges, assignment = _two_tracks(first_young=1000.0, oid_young=2.0)
+    T, measured, merges, assignment = _halves_tracks(first_young=1000.0, oid_young=2.0)
     ended = np.zeros((4, TB.EVENT.size))
     assert TB._resolve_merged(T, assignment, merges, measured, 10000.0, ended) == 0
     assert T[1, TB.ALIVE] == 1.0 and assignment[0].tolist() == [0, 1, -1, -1]
@@ -274,7 +274,7 @@ def test_two_established_tracks_are_never_merged():
 
 
 def test_a_merge_without_tracks_lets_only_the_whole_object_start_one():
-    T, measured, merges, _ = _two_tracks(first_young=8000.0, oid_young=0.0)
+    T, measured, merges, _ = _halves_tracks(first_young=8000.0, oid_young=0.0)
     assignment = (np.full(4, -1), np.zeros(2, np.bool_))
     assert TB._resolve_merged(T, assignment, merges, measured, 10000.0, np.zeros((4, TB.EVENT.size))) == 0
     assert assignment[1].tolist() == [False, True]  # measurement 1 (the half) is used up, 0 may start a track
