@@ -485,6 +485,11 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
         # votes: events of each component inside each member's box (TOUCH_PAD more on each side)
         votes = np.zeros((nc, nm), np.int64)
         total = np.zeros(nc, np.int64)
+        # per component its coordinate sums and polarity (1 ON); over the group the ON and OFF
+        # events' coordinate sums (row 0 ON, row 1 OFF: x, y, count)
+        comp_sums = np.zeros((nc, 2))
+        comp_on = np.zeros(nc, np.int64)
+        pol_sums = np.zeros((2, 3))
         for i in range(x.shape[0]):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
@@ -492,10 +497,19 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
                 continue
             c = label[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)]
             total[c] += 1
+            comp_sums[c, 0] += xi
+            comp_sums[c, 1] += yi
+            j = 0 if p[i] > 0 else 1
+            comp_on[c] = 1 - j
+            pol_sums[j, 0] += xi
+            pol_sums[j, 1] += yi
+            pol_sums[j, 2] += 1.0
             for q in range(nm):
                 s = members[q]
                 if abs(xi - bc[s, 0]) <= bh[s, 0] + TOUCH_PAD and abs(yi - bc[s, 1]) <= bh[s, 1] + TOUCH_PAD:
                     votes[c, q] += 1
+        lead = _lead(pol_sums, motion)
+        _keep_sides(votes, total, comp_sums, comp_on, lead, members[:nm], (bc, bh))
         owner = np.full(nc, -1, np.int64)  # member index, -1: no box holds it, -2: shared (per event)
         for c in range(nc):
             best = 0
@@ -513,8 +527,6 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
         hy = np.zeros((nm, ny), np.int64)
         ha = np.zeros(nm)
         n_on = np.zeros(nm, np.int64)
-        # over the group: sums of the ON and OFF events' coordinates (row 0 ON, row 1 OFF: x, y, count)
-        pol_sums = np.zeros((2, 3))
         for i in range(x.shape[0]):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
@@ -536,30 +548,74 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
             hx[q, xi - x0] += 1
             hy[q, yi - y0] += 1
             ha[q] += t_end - t[i]
-            j = 0 if p[i] > 0 else 1
-            n_on[q] += 1 - j
-            pol_sums[j, 0] += xi
-            pol_sums[j, 1] += yi
-            pol_sums[j, 2] += 1.0
+            n_on[q] += 1 if p[i] > 0 else 0
         for q in range(nm):
             tot = hx[q].sum()
             if tot < MIN_OWN:
                 continue
             s = members[q]
             ages[s] = _measure(hx[q], hy[q], ha[q], x0, y0, pct, meas[s], halves[s])
-        if object_px > 0.0 and pol_sums[0, 2] > 0.0 and pol_sums[1, 2] > 0.0:
-            lead_x = pol_sums[0, 0] / pol_sums[0, 2] - pol_sums[1, 0] / pol_sums[1, 2]
-            lead_y = pol_sums[0, 1] / pol_sums[0, 2] - pol_sums[1, 1] / pol_sums[1, 2]
-            # along the tracks' motion when known (the ON minus OFF mean of a few halves points anywhere),
-            # the side the ON events lead on from the events
-            along = lead_x * motion[0] + lead_y * motion[1]
-            if along != 0.0:
-                lead_x = motion[0] if along > 0.0 else -motion[0]
-                lead_y = motion[1] if along > 0.0 else -motion[1]
+        if object_px > 0.0 and (lead[0] != 0.0 or lead[1] != 0.0):
             _merge_halves(
-                members[:nm], (hx, hy, ha, n_on), (lead_x, lead_y), (x0, y0, pct, object_px), measured, merged, union
+                members[:nm], (hx, hy, ha, n_on), (lead[0], lead[1]), (x0, y0, pct, object_px), measured, merged, union
             )
     return merged, union
+
+
+@numba.njit(cache=True, nogil=True)
+def _lead(pol_sums, motion):
+    """Unit direction from a group's trailing to its leading edges: along the tracks' ``motion`` when known (the ON
+    minus OFF mean of a few arcs points anywhere), toward the side the ON events lead on (``pol_sums``: rows ON,
+    OFF of x sum, y sum, count); zero when either polarity is missing."""
+    out = np.zeros(2)
+    if pol_sums[0, 2] == 0.0 or pol_sums[1, 2] == 0.0:
+        return out
+    out[0] = pol_sums[0, 0] / pol_sums[0, 2] - pol_sums[1, 0] / pol_sums[1, 2]
+    out[1] = pol_sums[0, 1] / pol_sums[0, 2] - pol_sums[1, 1] / pol_sums[1, 2]
+    along = out[0] * motion[0] + out[1] * motion[1]
+    if along != 0.0:
+        out[0] = motion[0] if along > 0.0 else -motion[0]
+        out[1] = motion[1] if along > 0.0 else -motion[1]
+    norm = math.hypot(out[0], out[1])
+    if norm > 0.0:
+        out /= norm
+    return out
+
+
+#: A leading-edge (ON) component may go to an object only if its centre lies no further behind the
+#: object's box centre than this share of the box's half side along the motion (a trailing one
+#: likewise ahead): one object's leading arc is ahead of its centre, its trailing arc behind.
+SIDE_SLACK = 0.25
+
+
+@numba.njit(cache=True, nogil=True)
+def _keep_sides(votes, total, comp_sums, comp_on, lead, members, boxes):
+    """Withdraw each component's votes for the objects it lies on the wrong side of, in place.
+
+    Where a bean's trailing (OFF) arc touches the leading (ON) arc of the bean
+    behind it, the box of the one in front also holds the other's leading arc:
+    an ON component that lies behind a box's centre along the motion ``lead``
+    (by more than :data:`SIDE_SLACK` of its half side) is another object's
+    leading edge, and an OFF component ahead of it another's trailing edge.
+    ``boxes`` are the members' box centres and half sides; no-op without a lead.
+    """
+    bc, bh = boxes
+    if lead[0] == 0.0 and lead[1] == 0.0:
+        return
+    for c in range(votes.shape[0]):
+        if total[c] == 0:
+            continue
+        mx = comp_sums[c, 0] / total[c]
+        my = comp_sums[c, 1] / total[c]
+        sign = 1.0 if comp_on[c] == 1 else -1.0
+        for q in range(members.shape[0]):
+            if votes[c, q] == 0:
+                continue
+            s = members[q]
+            ahead = (mx - bc[s, 0]) * lead[0] + (my - bc[s, 1]) * lead[1]
+            reach = abs(lead[0]) * bh[s, 0] + abs(lead[1]) * bh[s, 1]
+            if sign * ahead < -SIDE_SLACK * reach:
+                votes[c, q] = 0
 
 
 #: Two members are one object's front and back halves only when the one ahead holds at least this
@@ -600,11 +656,6 @@ def _merge_halves(members, own, lead, box, measured, merged, union):
     meas, ages, halves = measured
     x0, y0, pct, object_px = box
     lx, ly = lead
-    norm = math.hypot(lx, ly)
-    if norm == 0.0:
-        return
-    lx /= norm
-    ly /= norm
     nm = members.shape[0]
     tots = np.zeros(nm)
     for q in range(nm):
