@@ -423,8 +423,9 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
     of the ON and of the OFF events, taken apart, do not run across the
     contact. Each component goes whole to the object whose box (the track's
     prediction and largest extent, :func:`_object_boxes`) holds most of its
-    events; each object's centre and half sides are then the midpoint and half
-    sides of the robust extent (percentile ``pct``) of its own components'
+    events, among the objects it lies on the right side of
+    (:func:`_keep_sides`); each object's centre and half sides are then the
+    midpoint and half sides of the robust extent (percentile ``pct``) of its own components'
     events, and its age their mean age before ``t_end``. ``measured`` are the
     :class:`~._layout.Measurements` of the packet's events ``ev``
     (:class:`~._layout.EventColumns`); ``preds``/``pred_half`` the tracks'
