@@ -352,6 +352,8 @@ SHARED = 0.5
 NEAR_PX = 15.0
 #: Fewest events an object needs from its own components to be re-measured from them.
 MIN_OWN = 20
+#: Columns of a proposed merged measurement: centre x, y, half sides x, y, mean age.
+UNION = 5
 
 
 @numba.njit(cache=True, nogil=True)
@@ -411,7 +413,7 @@ def _object_boxes(meas, halves, preds, pred_half, near_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def partition_touching(ev, t_end, measured, preds, pred_half, pct):
+def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, motion):
     """Re-measure, in place, every object whose box touches a neighbour's from its own outline components.
 
     Objects of one kind on one background moving together make events of one
@@ -421,18 +423,29 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
     of the ON and of the OFF events, taken apart, do not run across the
     contact. Each component goes whole to the object whose box (the track's
     prediction and largest extent, :func:`_object_boxes`) holds most of its
-    events; each object's centre and half sides are then the midpoint and half
-    sides of the robust extent (percentile ``pct``) of its own components'
+    events, among the objects it lies on the right side of
+    (:func:`_keep_sides`); each object's centre and half sides are then the
+    midpoint and half sides of the robust extent (percentile ``pct``) of its own components'
     events, and its age their mean age before ``t_end``. ``measured`` are the
     :class:`~._layout.Measurements` of the packet's events ``ev``
     (:class:`~._layout.EventColumns`); ``preds``/``pred_half`` the tracks'
     predictions (NaN rows: dead slots) and largest extents so far.
+
+    Members that look like one object's two halves are proposed for a merge
+    (:func:`_merge_halves`; ``object_px`` > 0; ``motion`` is the tracks' mean
+    velocity, zero when unknown). Returns ``(merged, union)``:
+    per measurement, the measurement it would be merged into (-1: none) and
+    the merged measurement (:data:`UNION` columns); the measurements
+    themselves keep their own values (the tracks decide,
+    :func:`~._table._resolve_merged`).
     """
     x, y, t, p = ev
     meas, ages, halves = measured
     m = meas.shape[0]
+    merged = np.full(m, -1, np.int64)
+    union = np.zeros((m, UNION))
     if m < 2:
-        return
+        return merged, union
     bc, bh = _object_boxes(meas, halves, preds, pred_half, NEAR_PX)
     root = _touching_groups(bc, bh, 2.0 * TOUCH_PAD)
     members = np.empty(m, np.int64)
@@ -473,6 +486,11 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
         # votes: events of each component inside each member's box (TOUCH_PAD more on each side)
         votes = np.zeros((nc, nm), np.int64)
         total = np.zeros(nc, np.int64)
+        # per component its coordinate sums and polarity (1 ON); over the group the ON and OFF
+        # events' coordinate sums (row 0 ON, row 1 OFF: x, y, count)
+        comp_sums = np.zeros((nc, 2))
+        comp_on = np.zeros(nc, np.int64)
+        pol_sums = np.zeros((2, 3))
         for i in range(x.shape[0]):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
@@ -480,10 +498,19 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
                 continue
             c = label[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)]
             total[c] += 1
+            comp_sums[c, 0] += xi
+            comp_sums[c, 1] += yi
+            j = 0 if p[i] > 0 else 1
+            comp_on[c] = 1 - j
+            pol_sums[j, 0] += xi
+            pol_sums[j, 1] += yi
+            pol_sums[j, 2] += 1.0
             for q in range(nm):
                 s = members[q]
                 if abs(xi - bc[s, 0]) <= bh[s, 0] + TOUCH_PAD and abs(yi - bc[s, 1]) <= bh[s, 1] + TOUCH_PAD:
                     votes[c, q] += 1
+        lead = _lead(pol_sums, motion)
+        _keep_sides(votes, total, comp_sums, comp_on, lead, members[:nm], (bc, bh))
         owner = np.full(nc, -1, np.int64)  # member index, -1: no box holds it, -2: shared (per event)
         for c in range(nc):
             best = 0
@@ -500,6 +527,7 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
         hx = np.zeros((nm, nx), np.int64)
         hy = np.zeros((nm, ny), np.int64)
         ha = np.zeros(nm)
+        n_on = np.zeros(nm, np.int64)
         for i in range(x.shape[0]):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
@@ -521,9 +549,156 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct):
             hx[q, xi - x0] += 1
             hy[q, yi - y0] += 1
             ha[q] += t_end - t[i]
+            n_on[q] += 1 if p[i] > 0 else 0
         for q in range(nm):
             tot = hx[q].sum()
             if tot < MIN_OWN:
                 continue
             s = members[q]
             ages[s] = _measure(hx[q], hy[q], ha[q], x0, y0, pct, meas[s], halves[s])
+        if object_px > 0.0 and (lead[0] != 0.0 or lead[1] != 0.0):
+            _merge_halves(
+                members[:nm], (hx, hy, ha, n_on), (lead[0], lead[1]), (x0, y0, pct, object_px), measured, merged, union
+            )
+    return merged, union
+
+
+@numba.njit(cache=True, nogil=True)
+def _lead(pol_sums, motion):
+    """Unit direction from a group's trailing to its leading edges: along the tracks' ``motion`` when known (the ON
+    minus OFF mean of a few arcs points anywhere), toward the side the ON events lead on (``pol_sums``: rows ON,
+    OFF of x sum, y sum, count); zero when either polarity is missing."""
+    out = np.zeros(2)
+    if pol_sums[0, 2] == 0.0 or pol_sums[1, 2] == 0.0:
+        return out
+    out[0] = pol_sums[0, 0] / pol_sums[0, 2] - pol_sums[1, 0] / pol_sums[1, 2]
+    out[1] = pol_sums[0, 1] / pol_sums[0, 2] - pol_sums[1, 1] / pol_sums[1, 2]
+    along = out[0] * motion[0] + out[1] * motion[1]
+    if along != 0.0:
+        out[0] = motion[0] if along > 0.0 else -motion[0]
+        out[1] = motion[1] if along > 0.0 else -motion[1]
+    norm = math.hypot(out[0], out[1])
+    if norm > 0.0:
+        out /= norm
+    return out
+
+
+#: A leading-edge (ON) component may go to an object only if its centre lies no further behind the
+#: object's box centre than this share of the box's half side along the motion (a trailing one
+#: likewise ahead): one object's leading arc is ahead of its centre, its trailing arc behind.
+SIDE_SLACK = 0.25
+
+
+@numba.njit(cache=True, nogil=True)
+def _keep_sides(votes, total, comp_sums, comp_on, lead, members, boxes):
+    """Withdraw each component's votes for the objects it lies on the wrong side of, in place.
+
+    Where a bean's trailing (OFF) arc touches the leading (ON) arc of the bean
+    behind it, the box of the one in front also holds the other's leading arc:
+    an ON component that lies behind a box's centre along the motion ``lead``
+    (by more than :data:`SIDE_SLACK` of its half side) is another object's
+    leading edge, and an OFF component ahead of it another's trailing edge.
+    ``boxes`` are the members' box centres and half sides; no-op without a lead.
+    """
+    bc, bh = boxes
+    if lead[0] == 0.0 and lead[1] == 0.0:
+        return
+    for c in range(votes.shape[0]):
+        if total[c] == 0:
+            continue
+        mx = comp_sums[c, 0] / total[c]
+        my = comp_sums[c, 1] / total[c]
+        sign = 1.0 if comp_on[c] == 1 else -1.0
+        for q in range(members.shape[0]):
+            if votes[c, q] == 0:
+                continue
+            s = members[q]
+            ahead = (mx - bc[s, 0]) * lead[0] + (my - bc[s, 1]) * lead[1]
+            reach = abs(lead[0]) * bh[s, 0] + abs(lead[1]) * bh[s, 1]
+            if sign * ahead < -SIDE_SLACK * reach:
+                votes[c, q] = 0
+
+
+#: Two members are one object's front and back halves only when the one ahead holds at least this
+#: larger share of ON events than the one behind (a leading ON arc and a trailing OFF arc).
+HALVES_POLARITY = 0.4
+#: ... and when the line between their centres is at most this steep against the motion.
+HALVES_ACROSS = 0.5
+
+
+@numba.njit(cache=True, nogil=True)
+def _boxes_fit(centre, half, a, b, size):
+    """Whether the intervals ``centre ± half`` of entries ``a`` and ``b`` together span at most ``size``."""
+    return max(centre[a] + half[a], centre[b] + half[b]) - min(centre[a] - half[a], centre[b] - half[b]) <= size
+
+
+@numba.njit(cache=True, nogil=True)
+def _merge_halves(members, own, lead, box, measured, merged, union):
+    """Propose merging the members of one touching group that look like the two halves of one object.
+
+    A track born on the visible part of an entering object, or on one arc of
+    an object beside a neighbour, may come to own only that object's leading
+    (ON) arc while a second track owns its trailing (OFF) arc; each keeps its
+    arc from then on. Two members are merged when their measured boxes together
+    and the robust extent of their events together still fit ``object_px`` on
+    both axes, the line between
+    their centres runs along the motion (``lead``: the direction of motion,
+    pointing to the side the ON events lead on; at most
+    :data:`HALVES_ACROSS` across it), and
+    the one ahead holds the larger share of ON events by at least
+    :data:`HALVES_POLARITY`. ``merged`` then names for the second member the
+    first, and ``union`` holds, in the second's row, the centre, half sides and
+    age of their events together. A member takes part in one merge at most.
+    ``own`` are the members' own event histograms ``hx``/``hy`` (from
+    ``box[0]``, ``box[1]``), summed ages ``ha`` and ON counts ``n_on``;
+    ``box`` is ``(x0, y0, pct, object_px)``.
+    """
+    hx, hy, ha, n_on = own
+    meas, ages, halves = measured
+    x0, y0, pct, object_px = box
+    lx, ly = lead
+    nm = members.shape[0]
+    tots = np.zeros(nm)
+    for q in range(nm):
+        tots[q] = hx[q].sum()
+    taken = np.zeros(nm, np.bool_)
+    cen = np.empty(2)
+    half = np.empty(2)
+    for a in range(nm):
+        if tots[a] < MIN_OWN or taken[a]:
+            continue
+        for b in range(a + 1, nm):
+            sa = members[a]
+            sb = members[b]
+            if tots[b] < MIN_OWN or taken[b] or taken[a]:
+                continue
+            dx = meas[sa, 0] - meas[sb, 0]
+            dy = meas[sa, 1] - meas[sb, 1]
+            along = dx * lx + dy * ly
+            across = abs(dx * ly - dy * lx)
+            if across > HALVES_ACROSS * abs(along):
+                continue
+            front_on = n_on[a] / tots[a]
+            back_on = n_on[b] / tots[b]
+            if along < 0.0:
+                front_on, back_on = back_on, front_on
+            if front_on - back_on < HALVES_POLARITY:
+                continue
+            # the two measured boxes together must fit one object (the union's robust extent alone
+            # would drop a member cut off from the other by a gap)
+            if not (
+                _boxes_fit(meas[:, 0], halves[:, 0], sa, sb, object_px)
+                and _boxes_fit(meas[:, 1], halves[:, 1], sa, sb, object_px)
+            ):
+                continue
+            age = _measure(hx[a] + hx[b], hy[a] + hy[b], ha[a] + ha[b], x0, y0, pct, cen, half)
+            if 2.0 * half[0] > object_px or 2.0 * half[1] > object_px:
+                continue
+            union[sb, 0] = cen[0]
+            union[sb, 1] = cen[1]
+            union[sb, 2] = half[0]
+            union[sb, 3] = half[1]
+            union[sb, 4] = age
+            merged[sb] = sa
+            taken[a] = True
+            taken[b] = True
