@@ -109,3 +109,49 @@ def test_gui_with_model_opens_with_it_and_the_screenshot_shows_its_decisions(qap
     assert seen["config"] == "freefall" and seen["keys"] == classes
     # at 205 ms an object on screen carries the model's class, its confidence and the decision
     assert any(any(c in text for c in classes) for text in seen["labels"]), seen["labels"]
+
+
+def test_late_objects_stand_out(window, freefall_demo, balls_model, monkeypatch):
+    """A valve delay longer than the fall: every firing object is told too late — its own colour in the table and on
+    the ROI box and label, and the decision filter finds them."""
+    from PySide6.QtCore import Qt
+    from PySide6.QtGui import QColor
+
+    import evsort.app.gui.main_window as mw
+    from evsort.app.gui.objects_panel import DECISION_COLOURS
+
+    model, _ = balls_model
+    monkeypatch.setattr(mw.QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (model, "")))
+    window._model_dialog()
+    eject = next(s.id for s in window.pipeline_panel.pipeline.enabled_steps() if s.stage.name == "eject")
+    window.pipeline_panel._set(eject, "unsure", "eject")  # every object fires: eject or unsure-eject
+    window.pipeline_panel._set(eject, "valve_delay_us", 5_000_000)
+    path, _ = freefall_demo
+    assert window.open_file(path)
+    assert window.wait_frame(timeout_ms=300_000) is not None, window.last_error
+    window.speed.setValue(10.0)
+    window.play()
+    assert window.wait_frame(lambda vf: vf.ended, timeout_ms=300_000) is not None
+    window.wait_frame(timeout_ms=300)
+    panel = window.objects_panel
+    decided = [o for o in panel.store.objects if o.decision is not None]
+    late = [o for o in decided if o.decision.action == "late"]
+    # a passing object has no valve to time: only firing ones can be late
+    assert late and {o.decision.action for o in decided} <= {"late", "pass"}, [o.decision.action for o in decided]
+    colour = QColor(*DECISION_COLOURS["late"])
+    o = late[0]
+    row = panel.store.objects.index(o)
+    assert panel.model.data(panel.model.index(row, 10)) == "late"
+    assert panel.model.data(panel.model.index(row, 10), Qt.ForegroundRole) == colour
+    panel.decision_filter.setCurrentText("late")
+    assert [r for r in range(len(panel.store)) if not panel.table.isRowHidden(r)] == [
+        panel.store.objects.index(x) for x in late]
+    panel.decision_filter.setCurrentIndex(0)
+    t = o.sample.t_end_us - 2_000
+    window.seek(t)
+    window.wait_frame(lambda vf: vf.t_us is not None and vf.t_us >= t - 1, timeout_ms=60_000)
+    window.wait_frame(timeout_ms=300)
+    view = window.view
+    k = next(i for i, d in enumerate(view.drawn_objects) if d[0] == o.uid)
+    assert view._rects[k].pen().color() == colour
+    assert view._labels[k].toPlainText().endswith("late")
