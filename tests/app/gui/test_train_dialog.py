@@ -81,3 +81,24 @@ def test_a_missing_data_set_is_reported(qtbot):
     qtbot.addWidget(dlg)
     assert not dlg.start()
     assert "no such file" in dlg.status.text()
+
+
+def test_the_dialog_trains_the_model_evsort_train_makes(dialog, qtbot, tmp_path):
+    """Same data set, method, epochs and seed: the dialog's model has the weights `evsort train` writes."""
+    from safetensors.numpy import load_file
+
+    from evsort.app.cli.main import main
+
+    dialog.method_box.setCurrentText("cnn_recency")
+    dialog.epochs.setValue(2)
+    assert dialog.start()
+    qtbot.waitUntil(lambda: not dialog.running(), timeout=300_000)
+    assert dialog.state == "done", dialog.status.text()
+    ours = dialog.save_model(tmp_path / "dialog.safetensors")
+    cli = tmp_path / "cli.safetensors"
+    assert main(["train", dialog.dataset_edit.text(),
+                 "--method", "cnn_recency", "--epochs", "2", "--seed", "0", "--out", str(cli)]) == 0
+    a, b = load_file(ours), load_file(str(cli))
+    assert a.keys() == b.keys() and len(a) > 4
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=0, atol=1e-6, err_msg=k)
