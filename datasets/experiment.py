@@ -172,12 +172,13 @@ def run_experiment(
             pass
     order = [r.key for r in TABLES[table]]
     for row in rows:
+        kept = results["rows"].get(row.key, {}).get("ours", {})  # a run on one data set keeps the other's result
         entry: dict = {
             "label": row.label,
             "method": row.method,
             "classifier": row.classifier,
             "paper": {"balls": row.paper_balls, "beans": row.paper_beans},
-            "ours": {},
+            "ours": {k: v for k, v in kept.items() if k not in datasets},
         }
         for name, path in datasets.items():
             if log:
@@ -217,6 +218,7 @@ def run_experiment(
                 "lr": lr,
                 "max_train": max_train,
                 "model": str(model_path),
+                "dataset": str(path),
                 "png": png.name,
             }
             if name in ood:
@@ -242,7 +244,9 @@ def run_experiment(
 
 def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) -> None:
     (out_dir / f"{table}.json").write_text(json.dumps(results, indent=1, default=str))
-    names = list(datasets)
+    # every data set a row has a result for, this run's or a kept one, in the paper's order
+    shown = set(datasets) | {n for entry in results["rows"].values() for n in entry["ours"]}
+    names = [n for n in ("balls", "beans") if n in shown] + sorted(shown - {"balls", "beans"})
     head = ["method", "classifier"]
     for n in names:
         head += [f"{n}: paper %", f"{n}: ours %"]
@@ -263,7 +267,7 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
     lines += _paired_lines(results, names)
     lines += ["", "Test samples, training time (this machine) and epochs run:", ""]
     for key, entry in results["rows"].items():
-        for n, ours in entry["ours"].items():
+        for n, ours in sorted(entry["ours"].items(), key=lambda kv: names.index(kv[0])):
             lines.append(
                 f"- {entry['label']}, {n}: {ours['samples']} test samples, {ours['train_seconds']:.0f} s, "
                 f"{ours['epochs_run'] if ours['epochs_run'] is not None else '-'} epochs, lr {ours.get('lr', 1e-4):g}"

@@ -316,6 +316,7 @@ class SnnSurrogate(_ImageMethod):
             "num_classes": n_classes,
             "channels": int(options.hyper.get("channels", 16)),
             "beta": float(options.hyper.get("beta", 0.9)),
+            "norm": bool(options.hyper.get("norm", True)),
         }
 
 

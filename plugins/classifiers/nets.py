@@ -195,34 +195,60 @@ class SurrogateSNN(nn.Module):
     """Two convolutional LIF layers and a leaky integrating readout, trained through surrogate gradients.
 
     Input: a spike tensor ``(n, T, h, w)``; each time step drives the network once;
-    the logits are the readout membrane averaged over time.
+    the logits are the readout membrane averaged over time. Each convolution's
+    current goes through a batch norm shared by all time steps (threshold-dependent
+    batch norm, Zheng et al. AAAI 2021): without it the sparse input spikes
+    (~7 % of pixels per step) drive the first layer to threshold at 0.5 % of
+    its neurons and the second at none, so the readout starts silent and only
+    the surrogate's tails carry gradient. ``norm=False`` builds the network
+    without them (models from before the norms were added).
     """
 
-    def __init__(self, in_side: int, num_classes: int, channels: int = 16, beta: float = 0.9, threshold: float = 1.0):
+    def __init__(
+        self,
+        in_side: int,
+        num_classes: int,
+        channels: int = 16,
+        beta: float = 0.9,
+        threshold: float = 1.0,
+        norm: bool = True,
+    ):
         super().__init__()
         self.beta = float(beta)
         self.threshold = float(threshold)
+        # each norm is registered right after its convolution: folded_for_inference() folds the pair
         self.conv1 = nn.Conv2d(1, channels, 5, 2, 2)
+        self.bn1 = nn.BatchNorm2d(channels) if norm else nn.Identity()
         self.conv2 = nn.Conv2d(channels, 2 * channels, 3, 2, 1)
+        self.bn2 = nn.BatchNorm2d(2 * channels) if norm else nn.Identity()
         side = math.ceil(math.ceil(in_side / 2) / 2)
         self.pool = nn.AdaptiveAvgPool2d(min(side, 8))
         self.fc = nn.Linear(2 * channels * min(side, 8) ** 2, num_classes)
 
+    def _lif(self, current: torch.Tensor) -> torch.Tensor:
+        """Spikes ``(n, T, ...)`` of LIF neurons driven by ``current`` (n, T, ...): leak, fire, reset by subtraction."""
+        v = None
+        spikes = []
+        for k in range(current.shape[1]):
+            v = current[:, k] if v is None else self.beta * v + current[:, k]
+            s = _SpikeFn.apply(v - self.threshold)
+            v = v - s * self.threshold
+            spikes.append(s)
+        return torch.stack(spikes, 1)
+
     def forward(self, x):
+        # layer by layer over all time steps (the same as step by step: no layer feeds back), so each convolution
+        # and its norm run once on n * T images, and the norm's statistics are over all steps, not one per step
         n, steps = x.shape[:2]
-        v1 = v2 = None
-        vo = torch.zeros(n, self.fc.out_features)
+        c1 = self.bn1(self.conv1(x.reshape(n * steps, 1, *x.shape[2:])))
+        s1 = self._lif(c1.view(n, steps, *c1.shape[1:]))
+        c2 = self.bn2(self.conv2(s1.flatten(0, 1)))
+        s2 = self._lif(c2.view(n, steps, *c2.shape[1:]))
+        drive = self.fc(torch.flatten(self.pool(s2.flatten(0, 1)), 1)).view(n, steps, -1)
+        vo = torch.zeros_like(drive[:, 0])
         acc = torch.zeros_like(vo)
         for k in range(steps):
-            c1 = self.conv1(x[:, k : k + 1])
-            v1 = c1 if v1 is None else self.beta * v1 + c1
-            s1 = _SpikeFn.apply(v1 - self.threshold)
-            v1 = v1 - s1 * self.threshold
-            c2 = self.conv2(s1)
-            v2 = c2 if v2 is None else self.beta * v2 + c2
-            s2 = _SpikeFn.apply(v2 - self.threshold)
-            v2 = v2 - s2 * self.threshold
-            vo = self.beta * vo + self.fc(torch.flatten(self.pool(s2), 1))
+            vo = self.beta * vo + drive[:, k]
             acc = acc + vo
         return acc / steps
 
@@ -263,7 +289,11 @@ def build_network(kind: str, hyper: dict) -> nn.Module:
         )
     if kind == "snn_surrogate":
         return SurrogateSNN(
-            int(h["in_side"]), int(h["num_classes"]), int(h.get("channels", 16)), float(h.get("beta", 0.9))
+            int(h["in_side"]),
+            int(h["num_classes"]),
+            int(h.get("channels", 16)),
+            float(h.get("beta", 0.9)),
+            norm=bool(h.get("norm", False)),  # models saved before the norms have no "norm" key
         )
     if kind == "cnn_recency":
         return CompactCNN(int(h["in_channels"]), int(h["num_classes"]), int(h.get("width", 16)))

@@ -76,3 +76,19 @@ def test_table1_runs_on_a_tiny_set_and_writes_markdown_json_png(tmp_path, tiny_d
         run_experiment("table3", {"balls": tiny_dataset}, tmp_path)
     with pytest.raises(ConfigError, match="unknown row"):
         run_experiment("table2", {"balls": tiny_dataset}, tmp_path, only=["svm"])
+
+
+def test_a_run_on_one_data_set_keeps_the_other_data_sets_result_of_the_same_row(tmp_path, tiny_dataset):
+    other = write_tiny(tmp_path / "other.h5", per_class=6, seed=3)
+    out = tmp_path / "out"
+    run_experiment("table2", {"balls": tiny_dataset, "beans": other}, out, epochs=1, only=["snn_surrogate"])
+    first = json.loads((out / "table2.json").read_text())["rows"]["snn_surrogate"]["ours"]
+    run_experiment("table2", {"beans": other}, out, epochs=2, only=["snn_surrogate"], command="rerun beans")
+    data = json.loads((out / "table2.json").read_text())
+    ours = data["rows"]["snn_surrogate"]["ours"]
+    assert set(ours) == {"balls", "beans"}
+    assert ours["balls"] == first["balls"]  # untouched
+    assert ours["beans"]["epochs_run"] == 2 and ours["beans"]["dataset"] == str(other)
+    md = (out / "table2.md").read_text()
+    assert "balls: ours %" in md and "beans: ours %" in md and "rerun beans" in md
+    assert md.index("Surrogate-gradient SNN (ours), balls:") < md.index("Surrogate-gradient SNN (ours), beans:")

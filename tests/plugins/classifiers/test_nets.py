@@ -67,6 +67,67 @@ def test_surrogate_snn_passes_gradients_through_spikes():
     assert net.conv1.weight.grad is not None and net.conv1.weight.grad.abs().sum() > 0
 
 
+def _snn_step_by_step(net: SurrogateSNN, x: torch.Tensor) -> tuple[torch.Tensor, float, float]:
+    """The SNN run one time step at a time through both layers (the order a neuromorphic chip runs it), its logits
+    and each layer's firing rate; the norms in evaluation mode act per step as they do over all steps."""
+    from evsort.plugins.classifiers.nets import _SpikeFn
+
+    v1 = v2 = None
+    vo = torch.zeros(x.shape[0], net.fc.out_features)
+    acc = torch.zeros_like(vo)
+    fired1 = fired2 = 0.0
+    for k in range(x.shape[1]):
+        c1 = net.bn1(net.conv1(x[:, k : k + 1]))
+        v1 = c1 if v1 is None else net.beta * v1 + c1
+        s1 = _SpikeFn.apply(v1 - net.threshold)
+        v1 = v1 - s1 * net.threshold
+        c2 = net.bn2(net.conv2(s1))
+        v2 = c2 if v2 is None else net.beta * v2 + c2
+        s2 = _SpikeFn.apply(v2 - net.threshold)
+        v2 = v2 - s2 * net.threshold
+        vo = net.beta * vo + net.fc(torch.flatten(net.pool(s2), 1))
+        acc = acc + vo
+        fired1 += float(s1.mean()) / x.shape[1]
+        fired2 += float(s2.mean()) / x.shape[1]
+    return acc / x.shape[1], fired1, fired2
+
+
+@pytest.mark.parametrize("norm", [True, False])
+def test_surrogate_snn_layer_by_layer_equals_step_by_step(norm):
+    torch.manual_seed(0)
+    net = SurrogateSNN(20, 4, channels=8, norm=norm).eval()
+    x = (torch.rand(3, 6, 20, 20) < 0.07).float()
+    with torch.no_grad():
+        expected, _, _ = _snn_step_by_step(net, x)
+        torch.testing.assert_close(net(x), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_surrogate_snn_norms_make_both_layers_fire_on_sparse_input_spikes():
+    # ~7 % of the pixels spike per step, like the balls' spike tensors: without the norms the second layer stays
+    # silent at initialisation (the readout then sees nothing), with them both layers fire
+    x = (torch.rand(8, 12, 30, 30, generator=torch.Generator().manual_seed(1)) < 0.07).float()
+    rates = {}
+    for norm in (False, True):
+        torch.manual_seed(0)
+        net = SurrogateSNN(30, 4, norm=norm).train()
+        with torch.no_grad():
+            _, r1, r2 = _snn_step_by_step(net, x)
+        rates[norm] = (r1, r2)
+    assert rates[False][1] == 0.0
+    assert rates[True][0] > 0.05 and rates[True][1] > 0.05
+
+
+def test_surrogate_snn_of_an_old_model_file_has_no_norms():
+    from torch import nn
+
+    from evsort.plugins.classifiers.nets import build_network
+
+    old = build_network("snn_surrogate", {"in_side": 16, "num_classes": 2, "channels": 4, "beta": 0.9})
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in old.modules())
+    new = build_network("snn_surrogate", {"in_side": 16, "num_classes": 2, "channels": 4, "norm": True})
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in new.modules()) == 2
+
+
 def test_gabor_bank_is_four_zero_mean_unit_kernels():
     g = gabor_bank()
     assert g.shape == (4, 5, 5)
@@ -96,14 +157,14 @@ def test_c1_fires_where_an_oriented_bar_is_and_spa_learns_two_patterns():
     assert (net.predict_proba(a, 1.0).argmax(1) == y).all()
 
 
-@pytest.mark.parametrize("kind", ["resnet18", "cnn_recency", "matrixlstm"])
+@pytest.mark.parametrize("kind", ["resnet18", "cnn_recency", "matrixlstm", "snn_surrogate"])
 def test_batch_norms_folded_for_inference_give_the_same_outputs(kind):
     from torch import nn
 
     from evsort.plugins.classifiers.nets import build_network, folded_for_inference
 
     torch.manual_seed(0)
-    hyper = {"in_channels": 2, "num_classes": 3, "roi": 16}
+    hyper = {"in_channels": 2, "num_classes": 3, "roi": 16, "in_side": 16, "norm": True}
     net = build_network(kind, hyper)
     for m in net.modules():  # batch norms that do something: trained-like statistics and affine parameters
         if isinstance(m, nn.BatchNorm2d):
@@ -120,6 +181,8 @@ def test_batch_norms_folded_for_inference_give_the_same_outputs(kind):
         n = 300
         x = [Events(np.sort(rng.integers(0, 10_000, n)), rng.integers(0, 16, n), rng.integers(0, 16, n),
                     rng.choice([-1, 1], n), 16, 16)]
+    elif kind == "snn_surrogate":
+        x = (torch.rand(2, 5, 16, 16) < 0.3).float()
     else:
         x = torch.rand(2, 2, 16, 16)
     with torch.inference_mode():
