@@ -173,6 +173,10 @@ BENCH: dict[str, tuple[tuple[str, ...], str]] = {
         ("evsort.app.bench.classifiers_cli",),
         "Per-object inference on one core (window + representation + classifier) of each classifier method.",
     ),
+    "training": (
+        ("evsort.app.bench.training_cli",),
+        "CPU time of one training step of each torch classifier on one core: input, forward, backward + step.",
+    ),
     "pipeline": (
         ("evsort.app.bench.sorting_cli",),
         "Whole-pipeline figures (HATS + SVM): real-time factor, processing latency, eject-time error, memory, Dask.",
