@@ -269,7 +269,8 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
     for key, entry in results["rows"].items():
         for n, ours in sorted(entry["ours"].items(), key=lambda kv: names.index(kv[0])):
             lines.append(
-                f"- {entry['label']}, {n}: {ours['samples']} test samples, {ours['train_seconds']:.0f} s, "
+                f"- {entry['label']}, {n}{' (' + Path(ours['dataset']).name + ')' if ours.get('dataset') else ''}: "
+                f"{ours['samples']} test samples, {ours['train_seconds']:.0f} s, "
                 f"{ours['epochs_run'] if ours['epochs_run'] is not None else '-'} epochs, lr {ours.get('lr', 1e-4):g}"
                 f"{', at most ' + str(ours['max_train']) + ' training samples' if ours.get('max_train') else ''}; "
                 f"confusion: ![{key} {n}]({ours['png']})"

@@ -91,4 +91,6 @@ def test_a_run_on_one_data_set_keeps_the_other_data_sets_result_of_the_same_row(
     assert ours["beans"]["epochs_run"] == 2 and ours["beans"]["dataset"] == str(other)
     md = (out / "table2.md").read_text()
     assert "balls: ours %" in md and "beans: ours %" in md and "rerun beans" in md
-    assert md.index("Surrogate-gradient SNN (ours), balls:") < md.index("Surrogate-gradient SNN (ours), beans:")
+    # each result names its data set file, balls first
+    balls_line = md.index("Surrogate-gradient SNN (ours), balls (tiny.h5):")
+    assert balls_line < md.index("Surrogate-gradient SNN (ours), beans (other.h5):")
