@@ -9,6 +9,14 @@ The paper's protocol (ALGORITHMS.md §7): a stratified 80/20 train/test split,
 1e-4, cross-entropy, early stopping once the validation accuracy has not
 improved for 5 epochs, at most 50 epochs. The best epoch's weights are kept;
 Ctrl-C stops training and keeps them too.
+
+Before each validation the batch norms' statistics are recomputed from
+training batches with the epoch's final weights (:func:`recalibrate_batch_norm`):
+the running averages mix statistics of weights from many steps back, which
+a network that changes fast (ResNet-18 on 432 beans: training loss 0.06 by
+the second epoch) does not have any more. Without it the evaluation-mode
+network swung between 100 % and 58 % validation accuracy from one epoch to
+the next and predicted one class for most of the test set.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ __all__ = [
     "TrainOptions",
     "augment_square",
     "fit_torch",
+    "recalibrate_batch_norm",
 ]
 
 #: ``progress(epoch, epochs, batch, batches, loss, val_accuracy)``; val_accuracy is None until an epoch ends.
@@ -106,6 +115,20 @@ def augment_square(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
+#: training samples from which the batch-norm statistics are recomputed after each epoch (8 batches of 32: forward
+#: passes only, about a fifth of an epoch's cost for ResNet-18 on the 432 training beans)
+CALIBRATION_SAMPLES = 256
+
+
+def _calibration_batches(train_batch, order: np.ndarray, batch_size: int):
+    """The first :data:`CALIBRATION_SAMPLES` of the epoch's order as full batches, without augmentation."""
+    n = min(len(order), CALIBRATION_SAMPLES)
+    for s in range(0, n, batch_size):
+        idx = order[s : min(n, s + batch_size)]
+        if idx.shape[0] >= 2:
+            yield train_batch(idx, None)[0]
+
+
 @dataclass
 class FitResult:
     state: dict
@@ -166,6 +189,7 @@ def fit_torch(
                 total += float(loss.detach()) * idx.shape[0]
                 if options.progress is not None:
                     options.progress(epoch, options.epochs, b + 1, batches, float(loss.detach()), None)
+            recalibrate_batch_norm(net, _calibration_batches(train_batch, order, options.batch_size))
             val_acc = evaluate_torch(net, val_batch, n_val, options.batch_size) if n_val else float("nan")
             history.append({"epoch": epoch, "loss": total / n, "val_accuracy": val_acc})
             if options.progress is not None:
@@ -191,6 +215,37 @@ def fit_torch(
         interrupted,
         time.perf_counter() - t0,
     )
+
+
+def recalibrate_batch_norm(net, batches) -> int:
+    """Set every batch norm's running mean and variance to the average over ``batches`` (inputs, forward in
+    training mode, no gradients); returns how many batches were used (0: the network has no batch norm).
+
+    The average is the plain mean of the per-batch statistics (``momentum=None``); each norm keeps its
+    momentum afterwards. The network is left in evaluation mode.
+    """
+    import torch
+    from torch import nn
+
+    norms = [m for m in net.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm) and m.track_running_stats]
+    if not norms:
+        return 0
+    momenta = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average over the batches below
+    used = 0
+    net.train()
+    try:
+        with torch.no_grad():
+            for x in batches:
+                net(x)
+                used += 1
+    finally:
+        for m, momentum in zip(norms, momenta):
+            m.momentum = momentum
+        net.eval()
+    return used
 
 
 def evaluate_torch(net, batch: Callable[[np.ndarray], tuple], n: int, batch_size: int) -> float:
