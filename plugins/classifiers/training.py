@@ -7,7 +7,8 @@ methods here see a data set only through its ``labels``, ``class_names``,
 The paper's protocol (ALGORITHMS.md §7): a stratified 80/20 train/test split,
 10 % of the training part held out for validation, Adam with learning rate
 1e-4, cross-entropy, early stopping once the validation accuracy has not
-improved for 5 epochs, at most 50 epochs. The best epoch's weights are kept;
+improved for 5 epochs, at most 50 epochs (here an equal accuracy with a lower
+validation loss counts as an improvement: small validation sets saturate). The best epoch's weights are kept;
 Ctrl-C stops training and keeps them too.
 
 Before each validation the batch norms' statistics are recomputed from
@@ -164,7 +165,7 @@ def fit_torch(
     if n == 0:
         raise ConfigError("no training samples (the data set is too small for the split)")
     batches = -(-n // options.batch_size)
-    best = -1.0
+    best: tuple[float, float] = (-float("inf"), 0.0)
     best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
     best_epoch = 0
     history: list[dict] = []
@@ -190,11 +191,17 @@ def fit_torch(
                 if options.progress is not None:
                     options.progress(epoch, options.epochs, b + 1, batches, float(loss.detach()), None)
             recalibrate_batch_norm(net, _calibration_batches(train_batch, order, options.batch_size))
-            val_acc = evaluate_torch(net, val_batch, n_val, options.batch_size) if n_val else float("nan")
-            history.append({"epoch": epoch, "loss": total / n, "val_accuracy": val_acc})
+            val_acc, val_loss = (
+                evaluate_torch(net, val_batch, n_val, options.batch_size, with_loss=True)
+                if n_val
+                else (float("nan"), float("nan"))
+            )
+            history.append({"epoch": epoch, "loss": total / n, "val_accuracy": val_acc, "val_loss": val_loss})
             if options.progress is not None:
                 options.progress(epoch, options.epochs, batches, batches, total / n, val_acc)
-            score = val_acc if n_val else -total / n
+            # the accuracy first, the loss breaks ties: a validation set of 48 beans is 100 % right by the second
+            # epoch, and on accuracy alone that epoch's undertrained weights were kept (96.7 % test)
+            score = (val_acc, -val_loss) if n_val else (-total / n, 0.0)
             if score > best:
                 best, best_epoch, since_best = score, epoch, 0
                 best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
@@ -210,7 +217,7 @@ def fit_torch(
         best_state,
         epoch,
         best_epoch,
-        float(best) if n_val else float("nan"),
+        float(best[0]) if n_val else float("nan"),
         history,
         interrupted,
         time.perf_counter() - t0,
@@ -248,15 +255,21 @@ def recalibrate_batch_norm(net, batches) -> int:
     return used
 
 
-def evaluate_torch(net, batch: Callable[[np.ndarray], tuple], n: int, batch_size: int) -> float:
-    """Accuracy of ``net`` over ``n`` samples served by ``batch(indices)``."""
+def evaluate_torch(net, batch: Callable[[np.ndarray], tuple], n: int, batch_size: int, with_loss: bool = False):
+    """Accuracy of ``net`` over ``n`` samples served by ``batch(indices)``; with ``with_loss``, ``(accuracy, mean
+    cross-entropy)``."""
     import torch
+    from torch.nn import functional as F
 
     net.eval()
     correct = 0
+    loss = 0.0
     with torch.no_grad():
         for s in range(0, n, batch_size):
             idx = np.arange(s, min(n, s + batch_size))
             x, y = batch(idx)
-            correct += int((net(x).argmax(1) == y).sum())
-    return correct / max(1, n)
+            out = net(x)
+            correct += int((out.argmax(1) == y).sum())
+            loss += float(F.cross_entropy(out, y, reduction="sum"))
+    accuracy = correct / max(1, n)
+    return (accuracy, loss / max(1, n)) if with_loss else accuracy

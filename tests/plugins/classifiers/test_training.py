@@ -32,12 +32,33 @@ def test_recalibrated_statistics_are_the_mean_of_the_batch_statistics():
     assert recalibrate_batch_norm(nn.Linear(2, 2), batches) == 0  # nothing to recalibrate
 
 
+def _two_classes(shift: float = 1.0):
+    rng = np.random.default_rng(0)
+    y = np.repeat([0, 1], 32)
+    x = (rng.normal(0, 1, (64, 1, 4, 4)) + np.where(y == 1, shift, -shift)[:, None, None, None]).astype(np.float32)
+    return x, y
+
+
+def test_a_saturated_validation_accuracy_keeps_the_epoch_of_lowest_validation_loss():
+    x, y = _two_classes(3.0)  # so easy that validation is 100 % right from the first epochs
+
+    def batch(idx, rng=None):
+        return torch.from_numpy(x[idx]), torch.from_numpy(y[idx])
+
+    net = _net()
+    res = fit_torch(net, batch, y, batch, 64, TrainOptions("t", epochs=6, lr=1e-2, batch_size=16, augment=False))
+    acc = [h["val_accuracy"] for h in res.history]
+    loss = [h["val_loss"] for h in res.history]
+    first_perfect = acc.index(1.0) + 1
+    best = max(range(len(acc)), key=lambda i: (acc[i], -loss[i])) + 1
+    assert res.best_epoch == best and res.best_val_accuracy == 1.0
+    assert res.best_epoch > first_perfect  # on accuracy alone the first 100 % epoch would have been kept
+
+
 def test_fit_validates_with_statistics_of_the_final_weights():
     # two classes told apart by the sign of the input's mean; the running averages after training mix statistics
     # of early weights, the recalibrated ones are those of the final weights on the training data
-    rng = np.random.default_rng(0)
-    y = np.repeat([0, 1], 32)
-    x = (rng.normal(0, 1, (64, 1, 4, 4)) + np.where(y == 1, 1.0, -1.0)[:, None, None, None]).astype(np.float32)
+    x, y = _two_classes()
     net = _net()
 
     def train_batch(idx, rng):
