@@ -191,6 +191,16 @@ class _SpikeFn(torch.autograd.Function):
         return grad / (_SpikeFn.scale * v.abs() + 1.0) ** 2
 
 
+def _adaptive_pool_matrix(size: int, out: int) -> torch.Tensor:
+    """``(out, size)``: row i averages inputs ``floor(i * size / out)`` to ``ceil((i + 1) * size / out) - 1``, the
+    windows of ``nn.AdaptiveAvgPool1d``."""
+    m = torch.zeros(out, size)
+    for i in range(out):
+        a, b = (i * size) // out, -(-(i + 1) * size // out)
+        m[i, a:b] = 1.0 / (b - a)
+    return m
+
+
 class SurrogateSNN(nn.Module):
     """Two convolutional LIF layers and a leaky integrating readout, trained through surrogate gradients.
 
@@ -221,8 +231,13 @@ class SurrogateSNN(nn.Module):
         self.bn1 = nn.BatchNorm2d(channels) if norm else nn.Identity()
         self.conv2 = nn.Conv2d(channels, 2 * channels, 3, 2, 1)
         self.bn2 = nn.BatchNorm2d(2 * channels) if norm else nn.Identity()
-        side = math.ceil(math.ceil(in_side / 2) / 2)
-        self.pool = nn.AdaptiveAvgPool2d(min(side, 8))
+        self.in_side = int(in_side)
+        self.side1 = math.ceil(in_side / 2)  # after conv1 (stride 2)
+        side = math.ceil(self.side1 / 2)
+        self.side2 = side
+        # the adaptive average pool to at most 8 x 8 as a matrix on each axis (the same numbers as
+        # nn.AdaptiveAvgPool2d, which torch's ONNX exporter cannot size inside this network's time loop)
+        self.register_buffer("pool_rows", _adaptive_pool_matrix(side, min(side, 8)), persistent=False)
         self.fc = nn.Linear(2 * channels * min(side, 8) ** 2, num_classes)
 
     def _lif(self, current: torch.Tensor) -> torch.Tensor:
@@ -239,16 +254,17 @@ class SurrogateSNN(nn.Module):
     def forward(self, x):
         # layer by layer over all time steps (the same as step by step: no layer feeds back), so each convolution
         # and its norm run once on n * T images, and the norm's statistics are over all steps, not one per step
-        n, steps = x.shape[:2]
-        c1 = self.bn1(self.conv1(x.reshape(n * steps, 1, *x.shape[2:])))
-        s1 = self._lif(c1.view(n, steps, *c1.shape[1:]))
-        c2 = self.bn2(self.conv2(s1.flatten(0, 1)))
-        s2 = self._lif(c2.view(n, steps, *c2.shape[1:]))
-        drive = self.fc(torch.flatten(self.pool(s2.flatten(0, 1)), 1)).view(n, steps, -1)
-        vo = torch.zeros_like(drive[:, 0])
-        acc = torch.zeros_like(vo)
+        steps = x.shape[1]
+        c1 = self.bn1(self.conv1(x.reshape(-1, 1, self.in_side, self.in_side)))
+        s1 = self._lif(c1.view(-1, steps, self.conv1.out_channels, self.side1, self.side1))
+        c2 = self.bn2(self.conv2(s1.reshape(-1, self.conv1.out_channels, self.side1, self.side1)))
+        s2 = self._lif(c2.view(-1, steps, self.conv2.out_channels, self.side2, self.side2))
+        pooled = self.pool_rows @ s2 @ self.pool_rows.T  # (n, T, c, 8, 8)
+        drive = self.fc(torch.flatten(pooled, 2))
+        vo = None
+        acc = 0.0
         for k in range(steps):
-            vo = self.beta * vo + drive[:, k]
+            vo = drive[:, k] if vo is None else self.beta * vo + drive[:, k]
             acc = acc + vo
         return acc / steps
 

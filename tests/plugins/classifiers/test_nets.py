@@ -85,18 +85,20 @@ def _snn_step_by_step(net: SurrogateSNN, x: torch.Tensor) -> tuple[torch.Tensor,
         v2 = c2 if v2 is None else net.beta * v2 + c2
         s2 = _SpikeFn.apply(v2 - net.threshold)
         v2 = v2 - s2 * net.threshold
-        vo = net.beta * vo + net.fc(torch.flatten(net.pool(s2), 1))
+        pooled = torch.nn.functional.adaptive_avg_pool2d(s2, net.pool_rows.shape[0])  # torch's own pool
+        vo = net.beta * vo + net.fc(torch.flatten(pooled, 1))
         acc = acc + vo
         fired1 += float(s1.mean()) / x.shape[1]
         fired2 += float(s2.mean()) / x.shape[1]
     return acc / x.shape[1], fired1, fired2
 
 
-@pytest.mark.parametrize("norm", [True, False])
-def test_surrogate_snn_layer_by_layer_equals_step_by_step(norm):
+@pytest.mark.parametrize(("norm", "side"), [(True, 20), (False, 20), (True, 45)])
+def test_surrogate_snn_layer_by_layer_equals_step_by_step(norm, side):
+    # side 45: the second layer is 12 x 12, pooled to 8 x 8 by overlapping windows
     torch.manual_seed(0)
-    net = SurrogateSNN(20, 4, channels=8, norm=norm).eval()
-    x = (torch.rand(3, 6, 20, 20) < 0.07).float()
+    net = SurrogateSNN(side, 4, channels=8, norm=norm).eval()
+    x = (torch.rand(3, 6, side, side) < 0.07).float()
     with torch.no_grad():
         expected, _, _ = _snn_step_by_step(net, x)
         torch.testing.assert_close(net(x), expected, rtol=1e-5, atol=1e-6)
