@@ -297,7 +297,9 @@ def _paired_lines(results: dict, names: list[str]) -> list[str]:
             continue
         for entry in entries[1:]:
             ours = entry["ours"].get(n)
-            d = paired_difference(base["per_sample"], ours["per_sample"]) if ours and "per_sample" in ours else None
+            if not ours or "per_sample" not in ours or ours.get("dataset") != base.get("dataset"):
+                continue  # sample indices pair up only within one data set file
+            d = paired_difference(base["per_sample"], ours["per_sample"])
             if d is None:
                 continue
             lines.append(
