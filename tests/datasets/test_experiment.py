@@ -26,3 +26,15 @@ def test_paired_difference_counts_each_common_sample_once():
     assert d["ci95"] == pytest.approx([0.25 - half, 0.25 + half])
     assert d["only_b_right"] == 2 and d["only_a_right"] == 1
     assert paired_difference(a, {"indices": [], "true": [], "predicted": []}) is None
+
+
+def test_paired_lines_pair_results_of_one_data_set_file_only():
+    from evsort.datasets.experiment import _paired_lines
+
+    per = {"indices": [0, 1, 2], "true": [0, 1, 0], "predicted": [0, 1, 1]}
+    first = {"label": "A", "ours": {"beans": {"per_sample": per, "dataset": "beans600.h5"}}}
+    same = {"label": "B", "ours": {"beans": {"per_sample": per, "dataset": "beans600.h5"}}}
+    other = {"label": "C", "ours": {"beans": {"per_sample": per, "dataset": "beans40.h5"}}}
+    lines = _paired_lines({"rows": {"a": first, "b": same, "c": other}}, ["beans"])
+    assert len([x for x in lines if x.startswith("- beans: B − A")]) == 1
+    assert not any("C − A" in x for x in lines)  # indices 0-2 of another file are other beans
