@@ -191,38 +191,80 @@ class _SpikeFn(torch.autograd.Function):
         return grad / (_SpikeFn.scale * v.abs() + 1.0) ** 2
 
 
+def _adaptive_pool_matrix(size: int, out: int) -> torch.Tensor:
+    """``(out, size)``: row i averages inputs ``floor(i * size / out)`` to ``ceil((i + 1) * size / out) - 1``, the
+    windows of ``nn.AdaptiveAvgPool1d``."""
+    m = torch.zeros(out, size)
+    for i in range(out):
+        a, b = (i * size) // out, -(-(i + 1) * size // out)
+        m[i, a:b] = 1.0 / (b - a)
+    return m
+
+
 class SurrogateSNN(nn.Module):
     """Two convolutional LIF layers and a leaky integrating readout, trained through surrogate gradients.
 
     Input: a spike tensor ``(n, T, h, w)``; each time step drives the network once;
-    the logits are the readout membrane averaged over time.
+    the logits are the readout membrane averaged over time. Each convolution's
+    current goes through a batch norm shared by all time steps (threshold-dependent
+    batch norm, Zheng et al. AAAI 2021): without it the sparse input spikes
+    (~7 % of pixels per step) drive the first layer to threshold at 0.5 % of
+    its neurons and the second at none, so the readout starts silent and only
+    the surrogate's tails carry gradient. ``norm=False`` builds the network
+    without them (models from before the norms were added).
     """
 
-    def __init__(self, in_side: int, num_classes: int, channels: int = 16, beta: float = 0.9, threshold: float = 1.0):
+    def __init__(
+        self,
+        in_side: int,
+        num_classes: int,
+        channels: int = 16,
+        beta: float = 0.9,
+        threshold: float = 1.0,
+        norm: bool = True,
+    ):
         super().__init__()
         self.beta = float(beta)
         self.threshold = float(threshold)
+        # each norm is registered right after its convolution: folded_for_inference() folds the pair
         self.conv1 = nn.Conv2d(1, channels, 5, 2, 2)
+        self.bn1 = nn.BatchNorm2d(channels) if norm else nn.Identity()
         self.conv2 = nn.Conv2d(channels, 2 * channels, 3, 2, 1)
-        side = math.ceil(math.ceil(in_side / 2) / 2)
-        self.pool = nn.AdaptiveAvgPool2d(min(side, 8))
+        self.bn2 = nn.BatchNorm2d(2 * channels) if norm else nn.Identity()
+        self.in_side = int(in_side)
+        self.side1 = math.ceil(in_side / 2)  # after conv1 (stride 2)
+        side = math.ceil(self.side1 / 2)
+        self.side2 = side
+        # the adaptive average pool to at most 8 x 8 as a matrix on each axis (the same numbers as
+        # nn.AdaptiveAvgPool2d, which torch's ONNX exporter cannot size inside this network's time loop)
+        self.register_buffer("pool_rows", _adaptive_pool_matrix(side, min(side, 8)), persistent=False)
         self.fc = nn.Linear(2 * channels * min(side, 8) ** 2, num_classes)
 
+    def _lif(self, current: torch.Tensor) -> torch.Tensor:
+        """Spikes ``(n, T, ...)`` of LIF neurons driven by ``current`` (n, T, ...): leak, fire, reset by subtraction."""
+        v = None
+        spikes = []
+        for k in range(current.shape[1]):
+            v = current[:, k] if v is None else self.beta * v + current[:, k]
+            s = _SpikeFn.apply(v - self.threshold)
+            v = v - s * self.threshold
+            spikes.append(s)
+        return torch.stack(spikes, 1)
+
     def forward(self, x):
-        n, steps = x.shape[:2]
-        v1 = v2 = None
-        vo = torch.zeros(n, self.fc.out_features)
-        acc = torch.zeros_like(vo)
+        # layer by layer over all time steps (the same as step by step: no layer feeds back), so each convolution
+        # and its norm run once on n * T images, and the norm's statistics are over all steps, not one per step
+        steps = x.shape[1]
+        c1 = self.bn1(self.conv1(x.reshape(-1, 1, self.in_side, self.in_side)))
+        s1 = self._lif(c1.view(-1, steps, self.conv1.out_channels, self.side1, self.side1))
+        c2 = self.bn2(self.conv2(s1.reshape(-1, self.conv1.out_channels, self.side1, self.side1)))
+        s2 = self._lif(c2.view(-1, steps, self.conv2.out_channels, self.side2, self.side2))
+        pooled = self.pool_rows @ s2 @ self.pool_rows.T  # (n, T, c, 8, 8)
+        drive = self.fc(torch.flatten(pooled, 2))
+        vo = None
+        acc = 0.0
         for k in range(steps):
-            c1 = self.conv1(x[:, k : k + 1])
-            v1 = c1 if v1 is None else self.beta * v1 + c1
-            s1 = _SpikeFn.apply(v1 - self.threshold)
-            v1 = v1 - s1 * self.threshold
-            c2 = self.conv2(s1)
-            v2 = c2 if v2 is None else self.beta * v2 + c2
-            s2 = _SpikeFn.apply(v2 - self.threshold)
-            v2 = v2 - s2 * self.threshold
-            vo = self.beta * vo + self.fc(torch.flatten(self.pool(s2), 1))
+            vo = drive[:, k] if vo is None else self.beta * vo + drive[:, k]
             acc = acc + vo
         return acc / steps
 
@@ -263,7 +305,11 @@ def build_network(kind: str, hyper: dict) -> nn.Module:
         )
     if kind == "snn_surrogate":
         return SurrogateSNN(
-            int(h["in_side"]), int(h["num_classes"]), int(h.get("channels", 16)), float(h.get("beta", 0.9))
+            int(h["in_side"]),
+            int(h["num_classes"]),
+            int(h.get("channels", 16)),
+            float(h.get("beta", 0.9)),
+            norm=bool(h.get("norm", False)),  # models saved before the norms have no "norm" key
         )
     if kind == "cnn_recency":
         return CompactCNN(int(h["in_channels"]), int(h["num_classes"]), int(h.get("width", 16)))

@@ -7,8 +7,17 @@ methods here see a data set only through its ``labels``, ``class_names``,
 The paper's protocol (ALGORITHMS.md §7): a stratified 80/20 train/test split,
 10 % of the training part held out for validation, Adam with learning rate
 1e-4, cross-entropy, early stopping once the validation accuracy has not
-improved for 5 epochs, at most 50 epochs. The best epoch's weights are kept;
+improved for 5 epochs, at most 50 epochs (here an equal accuracy with a lower
+validation loss counts as an improvement: small validation sets saturate). The best epoch's weights are kept;
 Ctrl-C stops training and keeps them too.
+
+Before each validation the batch norms' statistics are recomputed from
+training batches with the epoch's final weights (:func:`recalibrate_batch_norm`):
+the running averages mix statistics of weights from many steps back, which
+a network that changes fast (ResNet-18 on 432 beans: training loss 0.06 by
+the second epoch) does not have any more. Without it the evaluation-mode
+network swung between 100 % and 58 % validation accuracy from one epoch to
+the next and predicted one class for most of the test set.
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ __all__ = [
     "TrainOptions",
     "augment_square",
     "fit_torch",
+    "recalibrate_batch_norm",
 ]
 
 #: ``progress(epoch, epochs, batch, batches, loss, val_accuracy)``; val_accuracy is None until an epoch ends.
@@ -106,6 +116,20 @@ def augment_square(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
+#: training samples from which the batch-norm statistics are recomputed after each epoch (8 batches of 32: forward
+#: passes only, about a fifth of an epoch's cost for ResNet-18 on the 432 training beans)
+CALIBRATION_SAMPLES = 256
+
+
+def _calibration_batches(train_batch, order: np.ndarray, batch_size: int):
+    """The first :data:`CALIBRATION_SAMPLES` of the epoch's order as full batches, without augmentation."""
+    n = min(len(order), CALIBRATION_SAMPLES)
+    for s in range(0, n, batch_size):
+        idx = order[s : min(n, s + batch_size)]
+        if idx.shape[0] >= 2:
+            yield train_batch(idx, None)[0]
+
+
 @dataclass
 class FitResult:
     state: dict
@@ -141,7 +165,7 @@ def fit_torch(
     if n == 0:
         raise ConfigError("no training samples (the data set is too small for the split)")
     batches = -(-n // options.batch_size)
-    best = -1.0
+    best: tuple[float, float] = (-float("inf"), 0.0)
     best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
     best_epoch = 0
     history: list[dict] = []
@@ -166,11 +190,18 @@ def fit_torch(
                 total += float(loss.detach()) * idx.shape[0]
                 if options.progress is not None:
                     options.progress(epoch, options.epochs, b + 1, batches, float(loss.detach()), None)
-            val_acc = evaluate_torch(net, val_batch, n_val, options.batch_size) if n_val else float("nan")
-            history.append({"epoch": epoch, "loss": total / n, "val_accuracy": val_acc})
+            recalibrate_batch_norm(net, _calibration_batches(train_batch, order, options.batch_size))
+            val_acc, val_loss = (
+                evaluate_torch(net, val_batch, n_val, options.batch_size, with_loss=True)
+                if n_val
+                else (float("nan"), float("nan"))
+            )
+            history.append({"epoch": epoch, "loss": total / n, "val_accuracy": val_acc, "val_loss": val_loss})
             if options.progress is not None:
                 options.progress(epoch, options.epochs, batches, batches, total / n, val_acc)
-            score = val_acc if n_val else -total / n
+            # the accuracy first, the loss breaks ties: a validation set of 48 beans is 100 % right by the second
+            # epoch, and on accuracy alone that epoch's undertrained weights were kept (96.7 % test)
+            score = (val_acc, -val_loss) if n_val else (-total / n, 0.0)
             if score > best:
                 best, best_epoch, since_best = score, epoch, 0
                 best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
@@ -186,22 +217,59 @@ def fit_torch(
         best_state,
         epoch,
         best_epoch,
-        float(best) if n_val else float("nan"),
+        float(best[0]) if n_val else float("nan"),
         history,
         interrupted,
         time.perf_counter() - t0,
     )
 
 
-def evaluate_torch(net, batch: Callable[[np.ndarray], tuple], n: int, batch_size: int) -> float:
-    """Accuracy of ``net`` over ``n`` samples served by ``batch(indices)``."""
+def recalibrate_batch_norm(net, batches) -> int:
+    """Set every batch norm's running mean and variance to the average over ``batches`` (inputs, forward in
+    training mode, no gradients); returns how many batches were used (0: the network has no batch norm).
+
+    The average is the plain mean of the per-batch statistics (``momentum=None``); each norm keeps its
+    momentum afterwards. The network is left in evaluation mode.
+    """
     import torch
+    from torch import nn
+
+    norms = [m for m in net.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm) and m.track_running_stats]
+    if not norms:
+        return 0
+    momenta = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average over the batches below
+    used = 0
+    net.train()
+    try:
+        with torch.no_grad():
+            for x in batches:
+                net(x)
+                used += 1
+    finally:
+        for m, momentum in zip(norms, momenta):
+            m.momentum = momentum
+        net.eval()
+    return used
+
+
+def evaluate_torch(net, batch: Callable[[np.ndarray], tuple], n: int, batch_size: int, with_loss: bool = False):
+    """Accuracy of ``net`` over ``n`` samples served by ``batch(indices)``; with ``with_loss``, ``(accuracy, mean
+    cross-entropy)``."""
+    import torch
+    from torch.nn import functional as F
 
     net.eval()
     correct = 0
+    loss = 0.0
     with torch.no_grad():
         for s in range(0, n, batch_size):
             idx = np.arange(s, min(n, s + batch_size))
             x, y = batch(idx)
-            correct += int((net(x).argmax(1) == y).sum())
-    return correct / max(1, n)
+            out = net(x)
+            correct += int((out.argmax(1) == y).sum())
+            loss += float(F.cross_entropy(out, y, reduction="sum"))
+    accuracy = correct / max(1, n)
+    return (accuracy, loss / max(1, n)) if with_loss else accuracy
