@@ -127,7 +127,7 @@ TASKS: dict[str, Task] = {
     "calibrate": Task(_calibrate, "evsort calibrate hot-pixels", after=("info",)),
     "demo": Task(_demo, "evsort demo: filters, tracker, HATS + SVM, sorter on both scenes", after=("filter", "track")),
     "gui": Task(_gui, "evsort gui: the frame kernels of the desktop program (when it is installed)",
-                after=("filter",)),
+                after=("filter", "track")),
 }
 
 
