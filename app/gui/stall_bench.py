@@ -23,6 +23,7 @@ for a third one. ``stall_sites`` sums the lock waits per such place.
 
 from __future__ import annotations
 
+import gc
 import sys
 import threading
 import time
@@ -106,6 +107,19 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
     delays: list[float] = []
     lock_waits: list[float] = []
     cpu_waits: list[float] = []
+    runs: list[float] = []  # of a late tick's interval, the time the UI thread itself ran
+    gc_pauses: list[float] = []  # Python's collector in the UI thread
+    gc_started = [0.0]
+    ui_thread = threading.get_ident()
+
+    def on_gc(phase, info):
+        if threading.get_ident() != ui_thread:
+            return
+        if phase == "start":
+            gc_started[0] = time.perf_counter()
+        elif gc_started[0]:
+            gc_pauses.append((time.perf_counter() - gc_started[0]) * 1e3)
+            gc_started[0] = 0.0
     sites: dict[str, list[float]] = defaultdict(lambda: [0, 0.0, 0.0])
     clock = QElapsedTimer()
     last = [None]
@@ -124,6 +138,7 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
             if sched is not None and sched_before[0] is not None:
                 ran, waited = (a - b for a, b in zip(sched, sched_before[0]))
                 cpu_waits.append(min(delay, waited))
+                runs.append(min(delay, ran))
                 lock_waits.append(min(delay, max(0.0, interval - ran - waited - TICK_MS)))
                 others = {k: v - cpu_before[0].get(k, v) for k, v in cpu.items()}
                 holder = max(others, key=others.get, default=None)
@@ -145,6 +160,7 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
     timer.setInterval(TICK_MS)
     timer.timeout.connect(tick)
     t_start = first.t_us
+    gc.callbacks.append(on_gc)
     clock.start()
     timer.start()
     window.play()
@@ -154,6 +170,7 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
         time.sleep(0.0005)
     wall = time.perf_counter() - t0
     timer.stop()
+    gc.callbacks.remove(on_gc)
     window.pause()
     vf = window.last_frame
     played_us = (vf.t_us - t_start) if vf is not None and vf.t_us is not None else 0
@@ -173,6 +190,9 @@ def measure_stalls(window, path, *, seconds: float = 3.0, speed: float = 1.0) ->
         "stall_lock_p95_ms": float(np.percentile(lk, 95)),
         "stall_cpu_wait_max_ms": float(cw.max()),
         "stall_cpu_wait_p95_ms": float(np.percentile(cw, 95)),
+        "stall_ui_run_max_ms": float(max(runs, default=0.0)),
+        "ui_gc_max_ms": float(max(gc_pauses, default=0.0)),
+        "ui_gc_count": len(gc_pauses),
         "stall_sites": [f"{v[2]:.1f} ms max, {v[1]:.0f} ms in {int(v[0])}: {k}" for k, v in top],
         "ticks": len(delays),
         "ui_frame_max_ms": float(f.max()),

@@ -53,6 +53,10 @@ def test_bench_gui_json_has_the_stall_and_the_seek_rows(qapp, capsys):
     rows = json.loads(capsys.readouterr().out)
     stall, seek = rows
     assert stall["stall_max_ms"] >= stall["stall_p95_ms"] >= 0 and stall["thread_nice"] == "0:0"
+    # a stall's parts: the UI thread's own running, waits for the lock, waits for a core; its collector pauses
+    for part in ("stall_ui_run_max_ms", "stall_lock_max_ms", "stall_cpu_wait_max_ms"):
+        assert 0 <= stall[part] <= stall["stall_max_ms"], part
+    assert stall["ui_gc_count"] >= 0 and stall["ui_gc_max_ms"] >= 0
     assert "event-stream" in seek["task"] and seek["seek_max_ms"] >= seek["seek_median_ms"] > 0
     assert seek["seeks"] == 12 and seek["seek_points_from"] == "reading" and seek["seek_cpu_max_ms"] > 0
     assert main(["bench", "gui", "--seek-format", "tiff", "--seconds", "0.1"]) == 2
