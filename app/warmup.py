@@ -98,9 +98,9 @@ def _demo(scratch: Path) -> list[list[str]]:
 
 def _gui(scratch: Path) -> list[list[str]]:
     """The desktop program's frame kernels (events, time surface, recency): headless screenshots of the demo."""
-    try:
-        import PySide6  # noqa: F401  (the gui extra; without it there is no desktop program to warm)
-    except ImportError:
+    import importlib.util
+
+    if importlib.util.find_spec("PySide6") is None:  # the gui extra: without it there is no desktop program to warm
         return []
     os.environ["QT_QPA_PLATFORM"] = "offscreen"  # no window, whatever display the user has
     return [["gui", str(FREEFALL), "--screenshot", str(scratch / f"gui_{view}.png"), "--at-ms", "150", "--view", view,
