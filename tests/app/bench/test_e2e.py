@@ -29,15 +29,9 @@ def test_a_failing_process_is_an_error_with_its_message():
 @pytest.mark.slow
 def test_rows_of_both_processes_on_a_small_file(tmp_path):
     pytest.importorskip("dv_processing")
-    rng = np.random.default_rng(5)
-    n = 200_000
     # times start after the window: dv-processing's map starts at t = 0 (docs/filters.md), evsort's at "never"
-    t = np.sort(rng.integers(10_000, 400_000, n)).astype(np.int64)
-    ev = Events(t, rng.integers(0, 64, n).astype(np.uint16), rng.integers(0, 48, n).astype(np.uint16),
-                np.where(rng.random(n) < 0.5, 1, -1).astype(np.int8), 64, 48)
-    src = tmp_path / "in.aedat4"
-    with open_writer(src, 64, 48) as w:
-        w.write(ev)
+    src = _random_recording(tmp_path / "in.aedat4", 200_000, (64, 48), (10_000, 400_000), seed=5)
+    n = 200_000
     rows = e2e.e2e_rows(src, repeat=1)
     assert [r.implementation for r in rows] == [
         "evsort", "dv-processing", "evsort (imports only)", "dv-processing (import only)"
@@ -52,18 +46,24 @@ def test_rows_of_both_processes_on_a_small_file(tmp_path):
     assert rows[1].extra["x_dv"] == 1.0
 
 
+def _random_recording(path, n: int, size: tuple[int, int], t_range: tuple[int, int], seed: int):
+    """``n`` uniformly random events over ``size`` and ``t_range`` (the first at its start), written as AEDAT4."""
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.integers(t_range[0], t_range[1], n)).astype(np.int64)
+    t[0] = t_range[0]
+    w, h = size
+    ev = Events(t, rng.integers(0, w, n).astype(np.uint16), rng.integers(0, h, n).astype(np.uint16),
+                np.where(rng.random(n) < 0.5, 1, -1).astype(np.int8), w, h)
+    with open_writer(path, w, h) as out:
+        out.write(ev)
+    return path
+
+
+@pytest.mark.slow
 def test_kept_counts_agree_after_dv_processings_start_up_window(tmp_path):
     """A stream starting at t = 0: dv-processing keeps more in the first dt (its map starts at 0), the same after."""
     pytest.importorskip("dv_processing")
-    rng = np.random.default_rng(7)
-    n = 60_000
-    t = np.sort(rng.integers(0, 100_000, n)).astype(np.int64)
-    t[0] = 0
-    ev = Events(t, rng.integers(0, 32, n).astype(np.uint16), rng.integers(0, 24, n).astype(np.uint16),
-                np.where(rng.random(n) < 0.5, 1, -1).astype(np.int8), 32, 24)
-    src = tmp_path / "in.aedat4"
-    with open_writer(src, 32, 24) as w:
-        w.write(ev)
+    src = _random_recording(tmp_path / "in.aedat4", 60_000, (32, 24), (0, 100_000), seed=7)
     rows = e2e.e2e_rows(src, repeat=1)
     ours, dv = rows[0].extra, rows[1].extra
     assert dv["events_out"] > ours["events_out"]  # the first 500 µs

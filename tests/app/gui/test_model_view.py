@@ -54,25 +54,33 @@ def test_a_model_from_the_file_dialog_names_the_keys_and_labels_the_objects(wind
 
 
 def check_unsure_objects_stand_out(window, decided):
-    """Unsure objects: their own colour in the table and on the ROI box and label, the decision filter, the firing
-    time column (the bundled model is unsure of some balls of the demo)."""
+    """Unsure objects stand out (:func:`check_action_stands_out`) and show their firing time (the bundled model is
+    unsure of some balls of the demo)."""
+    o = check_action_stands_out(window, decided, "unsure")
+    panel = window.objects_panel
+    fires_ms = (o.decision.actuate_at_us - panel.model.t_first) / 1000
+    assert panel.model.data(panel.model.index(panel.store.objects.index(o), 11)) == f"{fires_ms:.1f}"
+
+
+def check_action_stands_out(window, decided, action: str):
+    """Objects decided ``action``: its colour in the table and on the ROI box and label, and the decision filter
+    shows exactly them. Returns the first such object."""
     from PySide6.QtCore import Qt
     from PySide6.QtGui import QColor
 
     from evsort.app.gui.objects_panel import DECISION_COLOURS
 
     panel = window.objects_panel
-    unsure = [o for o in decided if o.decision.action == "unsure"]
-    assert unsure, [o.decision.action for o in decided]
-    o = unsure[0]
+    picked = [o for o in decided if o.decision.action == action]
+    assert picked, [o.decision.action for o in decided]
+    o = picked[0]
     row = panel.store.objects.index(o)
-    colour = QColor(*DECISION_COLOURS["unsure"])
+    colour = QColor(*DECISION_COLOURS[action])
+    assert panel.model.data(panel.model.index(row, 10)) == action
     assert panel.model.data(panel.model.index(row, 10), Qt.ForegroundRole) == colour
-    fires_ms = (o.decision.actuate_at_us - panel.model.t_first) / 1000
-    assert panel.model.data(panel.model.index(row, 11)) == f"{fires_ms:.1f}"
-    panel.decision_filter.setCurrentText("unsure")
+    panel.decision_filter.setCurrentText(action)
     assert [r for r in range(len(panel.store)) if not panel.table.isRowHidden(r)] == [
-        r for r, x in enumerate(panel.store.objects) if x.decision is not None and x.decision.action == "unsure"]
+        r for r, x in enumerate(panel.store.objects) if x.decision is not None and x.decision.action == action]
     panel.decision_filter.setCurrentIndex(0)
     t = o.sample.t_end_us - 2_000
     window.seek(t)
@@ -81,7 +89,8 @@ def check_unsure_objects_stand_out(window, decided):
     view = window.view
     k = next(i for i, d in enumerate(view.drawn_objects) if d[0] == o.uid)
     assert view._rects[k].pen().color() == colour
-    assert view._labels[k].toPlainText().endswith("unsure")
+    assert view._labels[k].toPlainText().endswith(action)
+    return o
 
 
 def test_gui_with_model_opens_with_it_and_the_screenshot_shows_its_decisions(qapp, tmp_path, freefall_demo,
@@ -114,11 +123,7 @@ def test_gui_with_model_opens_with_it_and_the_screenshot_shows_its_decisions(qap
 def test_late_objects_stand_out(window, freefall_demo, balls_model, monkeypatch):
     """A valve delay longer than the fall: every firing object is told too late — its own colour in the table and on
     the ROI box and label, and the decision filter finds them."""
-    from PySide6.QtCore import Qt
-    from PySide6.QtGui import QColor
-
     import evsort.app.gui.main_window as mw
-    from evsort.app.gui.objects_panel import DECISION_COLOURS
 
     model, _ = balls_model
     monkeypatch.setattr(mw.QFileDialog, "getOpenFileName", staticmethod(lambda *a, **k: (model, "")))
@@ -138,20 +143,4 @@ def test_late_objects_stand_out(window, freefall_demo, balls_model, monkeypatch)
     late = [o for o in decided if o.decision.action == "late"]
     # a passing object has no valve to time: only firing ones can be late
     assert late and {o.decision.action for o in decided} <= {"late", "pass"}, [o.decision.action for o in decided]
-    colour = QColor(*DECISION_COLOURS["late"])
-    o = late[0]
-    row = panel.store.objects.index(o)
-    assert panel.model.data(panel.model.index(row, 10)) == "late"
-    assert panel.model.data(panel.model.index(row, 10), Qt.ForegroundRole) == colour
-    panel.decision_filter.setCurrentText("late")
-    assert [r for r in range(len(panel.store)) if not panel.table.isRowHidden(r)] == [
-        panel.store.objects.index(x) for x in late]
-    panel.decision_filter.setCurrentIndex(0)
-    t = o.sample.t_end_us - 2_000
-    window.seek(t)
-    window.wait_frame(lambda vf: vf.t_us is not None and vf.t_us >= t - 1, timeout_ms=60_000)
-    window.wait_frame(timeout_ms=300)
-    view = window.view
-    k = next(i for i, d in enumerate(view.drawn_objects) if d[0] == o.uid)
-    assert view._rects[k].pen().color() == colour
-    assert view._labels[k].toPlainText().endswith("late")
+    check_action_stands_out(window, decided, "late")
