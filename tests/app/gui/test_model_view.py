@@ -33,15 +33,8 @@ def test_a_model_from_the_file_dialog_names_the_keys_and_labels_the_objects(wind
     steps = window.pipeline_panel.pipeline.enabled_steps()
     assert [s.kind for s in steps if s.kind in (StageKind.CLASSIFIER, StageKind.SORTER)] == [
         StageKind.CLASSIFIER, StageKind.SORTER]  # the sorter is switched on behind the classifier
-    path, _ = freefall_demo
-    assert window.open_file(path)
-    assert window.wait_frame(timeout_ms=300_000) is not None, window.last_error  # numba's first calls
-    window.speed.setValue(10.0)
-    window.play()
-    assert window.wait_frame(lambda vf: vf.ended, timeout_ms=300_000) is not None
-    window.wait_frame(timeout_ms=300)
+    decided = play_to_the_end(window, freefall_demo[0])
     panel = window.objects_panel
-    decided = [o for o in panel.store.objects if o.decision is not None]
     assert len(decided) >= 3
     assert {o.decision.label for o in decided} <= set(classes)
     row = panel.store.objects.index(decided[0])
@@ -51,6 +44,17 @@ def test_a_model_from_the_file_dialog_names_the_keys_and_labels_the_objects(wind
     panel.label_selected(1)
     assert panel.store.objects[row].label == classes[0]
     check_unsure_objects_stand_out(window, decided)
+
+
+def play_to_the_end(window, path) -> list:
+    """Open ``path``, play it to its end at 10x and return the objects with a decision."""
+    assert window.open_file(path)
+    assert window.wait_frame(timeout_ms=300_000) is not None, window.last_error  # numba's first calls
+    window.speed.setValue(10.0)
+    window.play()
+    assert window.wait_frame(lambda vf: vf.ended, timeout_ms=300_000) is not None
+    window.wait_frame(timeout_ms=300)
+    return [o for o in window.objects_panel.store.objects if o.decision is not None]
 
 
 def check_unsure_objects_stand_out(window, decided):
@@ -131,15 +135,7 @@ def test_late_objects_stand_out(window, freefall_demo, balls_model, monkeypatch)
     eject = next(s.id for s in window.pipeline_panel.pipeline.enabled_steps() if s.stage.name == "eject")
     window.pipeline_panel._set(eject, "unsure", "eject")  # every object fires: eject or unsure-eject
     window.pipeline_panel._set(eject, "valve_delay_us", 5_000_000)
-    path, _ = freefall_demo
-    assert window.open_file(path)
-    assert window.wait_frame(timeout_ms=300_000) is not None, window.last_error
-    window.speed.setValue(10.0)
-    window.play()
-    assert window.wait_frame(lambda vf: vf.ended, timeout_ms=300_000) is not None
-    window.wait_frame(timeout_ms=300)
-    panel = window.objects_panel
-    decided = [o for o in panel.store.objects if o.decision is not None]
+    decided = play_to_the_end(window, freefall_demo[0])
     late = [o for o in decided if o.decision.action == "late"]
     # a passing object has no valve to time: only firing ones can be late
     assert late and {o.decision.action for o in decided} <= {"late", "pass"}, [o.decision.action for o in decided]

@@ -45,14 +45,18 @@ def dialog(qtbot, tmp_path):
     dlg.close()
 
 
-def test_train_shows_curves_and_the_confusion_matrix_and_saves(dialog, qtbot, tmp_path):
-    from evsort.inspection.models import load_model
-
+def _train_to_the_end(dialog, qtbot, epochs: int = 2) -> None:
     dialog.method_box.setCurrentText("cnn_recency")
-    dialog.epochs.setValue(2)
+    dialog.epochs.setValue(epochs)
     assert dialog.start()
     qtbot.waitUntil(lambda: not dialog.running(), timeout=300_000)
     assert dialog.state == "done", dialog.status.text()
+
+
+def test_train_shows_curves_and_the_confusion_matrix_and_saves(dialog, qtbot, tmp_path):
+    from evsort.inspection.models import load_model
+
+    _train_to_the_end(dialog, qtbot)
     assert len(dialog._losses) > 0 and len(dialog._epochs) >= 1  # the curves were fed while it trained
     n = dialog.confusion.rowCount()
     assert n == 2 and dialog.confusion.columnCount() == 2
@@ -89,11 +93,7 @@ def test_the_dialog_trains_the_model_evsort_train_makes(dialog, qtbot, tmp_path)
 
     from evsort.app.cli.main import main
 
-    dialog.method_box.setCurrentText("cnn_recency")
-    dialog.epochs.setValue(2)
-    assert dialog.start()
-    qtbot.waitUntil(lambda: not dialog.running(), timeout=300_000)
-    assert dialog.state == "done", dialog.status.text()
+    _train_to_the_end(dialog, qtbot)
     ours = dialog.save_model(tmp_path / "dialog.safetensors")
     cli = tmp_path / "cli.safetensors"
     assert main(["train", dialog.dataset_edit.text(),

@@ -105,10 +105,11 @@ def test_refine_off_keeps_the_first_decision():
 # ---- through the runner: revisions reach the stages after the sorter and PacketResult.revisions -----------------
 
 
-def test_the_runner_hands_revisions_to_the_sinks_and_yields_them(handoff_toys):
+def _run_scripted(handoff_toys, classifier):
+    """The scripted tracker, ``classifier`` and a refining sorter through the runner: decisions, revisions, sink."""
     pipe = Pipeline()
     pipe.append(handoff_toys.ScriptedTracker())
-    pipe.append(handoff_toys.AllBad())
+    pipe.append(classifier)
     pipe.append(EjectSorter({"line": LINE, "eject_classes": ["bad"], "refine_window_us": 5000}), id="eject")
     sink = handoff_toys.Collect()
     pipe.append(sink)
@@ -116,6 +117,11 @@ def test_the_runner_hands_revisions_to_the_sinks_and_yields_them(handoff_toys):
     for res in Runner(pipe).run([handoff_toys.events()]):
         decisions += res.decisions
         revisions += res.revisions
+    return decisions, revisions, sink
+
+
+def test_the_runner_hands_revisions_to_the_sinks_and_yields_them(handoff_toys):
+    decisions, revisions, sink = _run_scripted(handoff_toys, handoff_toys.AllBad())
     assert len(decisions) == 1 and decisions[0].revision == 0
     assert revisions and revisions[-1].cross_t_us == pytest.approx(95_200, abs=1.0)
     # the runner measures the object's half length after the decision (the refinement reads it from the next
@@ -190,16 +196,7 @@ def test_the_runner_yields_a_passing_objects_revision(handoff_toys):
         def process(self, sample):
             return Decision(sample.object_id, "good", 0.9)
 
-    pipe = Pipeline()
-    pipe.append(handoff_toys.ScriptedTracker())
-    pipe.append(AllGood())
-    pipe.append(EjectSorter({"line": LINE, "eject_classes": ["bad"], "refine_window_us": 5000}), id="eject")
-    sink = handoff_toys.Collect()
-    pipe.append(sink)
-    decisions, revisions = [], []
-    for res in Runner(pipe).run([handoff_toys.events()]):
-        decisions += res.decisions
-        revisions += res.revisions
+    decisions, revisions, sink = _run_scripted(handoff_toys, AllGood())
     assert [d.action for d in decisions] == ["pass"] and decisions[0].cross_t_us == pytest.approx(109_000, abs=0.5)
     assert len(revisions) == 1 and revisions[0].cross_t_us == pytest.approx(95_200, abs=1.0)
     assert revisions[0].t_decision_us <= 96_000  # told at the packet its refined crossing comes in
