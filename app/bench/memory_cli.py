@@ -213,8 +213,6 @@ def gui_bytes_per_object(recording: Path, config: str = "freefall") -> float:
     into a store with an event budget of 0 (it holds the newest sample only), and what
     the store allocated and kept is divided by the objects listed.
     """
-    import tracemalloc
-
     from evsort.app.gui.objects_panel import ObjectStore
     from evsort.inspection.io import open_recording
     from evsort.inspection.pipeline import Pipeline
@@ -227,6 +225,16 @@ def gui_bytes_per_object(recording: Path, config: str = "freefall") -> float:
     if not samples:
         return float("nan")
     ObjectStore(max_events=0).add(samples[0])  # thumbnail kernels compiled outside the measurement
+    return store_bytes_per_object(samples)[0]
+
+
+def store_bytes_per_object(samples) -> tuple[float, "ObjectStore"]:  # noqa: F821 (imported when called)
+    """Bytes a fresh objects store with an event budget of 0 allocates and keeps per object of ``samples``
+    (tracemalloc), and the store."""
+    import tracemalloc
+
+    from evsort.app.gui.objects_panel import ObjectStore
+
     store = ObjectStore(max_events=0)
     tracemalloc.start()
     try:
@@ -236,7 +244,7 @@ def gui_bytes_per_object(recording: Path, config: str = "freefall") -> float:
         kept = tracemalloc.get_traced_memory()[0] - before
     finally:
         tracemalloc.stop()
-    return kept / len(store)
+    return kept / len(store), store
 
 
 def memory_rows(folder: Path, objects: int, names=None, config: str = "freefall") -> list:

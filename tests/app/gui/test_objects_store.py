@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import tracemalloc
-
 import numpy as np
 import pytest
 
@@ -34,17 +32,11 @@ def _sample(i: int, *, t0: int | None = None, life_us: int = 120_000, n: int = 2
 
 def _retained_per_object(samples) -> float:
     """Bytes the store allocates and keeps per object (tracemalloc), holding no events (budget 0)."""
-    store = ObjectStore(max_events=0)
-    tracemalloc.start()
-    try:
-        before = tracemalloc.get_traced_memory()[0]
-        for s in samples:
-            store.add(s)
-        after = tracemalloc.get_traced_memory()[0]
-    finally:
-        tracemalloc.stop()
+    from evsort.app.bench.memory_cli import store_bytes_per_object
+
+    per_object, store = store_bytes_per_object(samples)
     assert len(store) == len(samples) and store.held_events == samples[-1].n_events  # only the newest held
-    return (after - before) / len(store)
+    return per_object
 
 
 def test_the_store_keeps_a_few_kb_per_object_on_ten_times_the_objects():
