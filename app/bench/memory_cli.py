@@ -17,10 +17,14 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from evsort.inspection.errors import ConfigError
+
+if TYPE_CHECKING:  # the objects store imports Qt; only the type checker reads it here
+    from evsort.app.gui.objects_panel import ObjectStore
 
 __all__ = ["command_memory", "make_recordings", "memory_rows", "gui_bytes_per_object", "COMMANDS"]
 
@@ -228,7 +232,7 @@ def gui_bytes_per_object(recording: Path, config: str = "freefall") -> float:
     return store_bytes_per_object(samples)[0]
 
 
-def store_bytes_per_object(samples) -> tuple[float, "ObjectStore"]:  # noqa: F821 (imported when called)
+def store_bytes_per_object(samples) -> tuple[float, ObjectStore]:
     """Bytes a fresh objects store with an event budget of 0 allocates and keeps per object of ``samples``
     (tracemalloc), and the store."""
     import tracemalloc

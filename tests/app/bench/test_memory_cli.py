@@ -31,9 +31,13 @@ def recordings(tmp_path_factory):
     return make_recordings(tmp_path_factory.mktemp("mem-objects"), OBJECTS)
 
 
-def _check(name, recordings, slack_mib=2):
+def _check(name, recordings, slack_mib=2, repeats=1):
+    # the allocator's noise only ever adds to a peak, so the least of `repeats` measurements is the estimate;
+    # a command that keeps memory per object rises in every one of them
     small, big = recordings
-    a, b = measure(name, small, big)
+    runs = [measure(name, small, big) for _ in range(repeats)]
+    a = min((r[0] for r in runs), key=lambda m: m["rss_growth"])
+    b = min((r[1] for r in runs), key=lambda m: m["rss_growth"])
     assert b["rss_growth"] <= 1.1 * a["rss_growth"] + (slack_mib << 20), (
         f"{name}: peak rose {a['rss_growth'] / 2**20:.1f} MiB for {OBJECTS} objects, "
         f"{b['rss_growth'] / 2**20:.1f} MiB for {10 * OBJECTS}"
@@ -75,9 +79,10 @@ def test_sorting_commands_memory_does_not_grow_with_objects(recordings, command)
 @pytest.mark.slow
 def test_view_rerun_memory_does_not_grow_with_objects(recordings):
     # events, rates, ROI boxes, tracks and thumbnails logged to an .rrd file; the SDK's own allocator kept the
-    # freed batches resident before `import_rerun` (3 → 30 objects rose ~7 → 11-13 MiB, now ~7 → ~8)
+    # freed batches resident before `import_rerun` (3 → 30 objects rose ~7 → 11-13 MiB, now ~7 → ~8 on a quiet
+    # machine); under CI's load one run rose 6.5 → 10.2 MiB (the SDK's writer thread behind), hence two runs
     pytest.importorskip("rerun")
-    _check("view --rerun", recordings)
+    _check("view --rerun", recordings, repeats=2)
 
 
 def test_bench_memory_row(capsys, monkeypatch, tmp_path):
