@@ -87,6 +87,20 @@ def test_dask_local_cluster_gives_the_local_rows(recordings, reference, tmp_path
     assert not (tmp_path / "r.csv.parts").exists()
 
 
+def test_local_cluster_workers_run_without_the_stack_sampler_and_fast_ticks():
+    pytest.importorskip("dask.distributed")
+    import dask
+    from dask.distributed import Client
+
+    from evsort.inspection.batch import LOCAL_CLUSTER_CONFIG, local_cluster
+
+    keys = sorted(LOCAL_CLUSTER_CONFIG)
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        seen = client.submit(lambda: [dask.config.get(k) for k in keys], pure=False).result()
+    assert seen == [LOCAL_CLUSTER_CONFIG[k] for k in keys]
+    assert dask.config.get("distributed.worker.profile.enabled") is True  # this process's config is left alone
+
+
 _KILLABLE = """
 import sys, time
 from pathlib import Path
