@@ -340,15 +340,13 @@ def dask_speedup(recs: list[Path], config: str, model: Path) -> dict:
     """1 vs 2 local workers on ``recs``: cold (cluster start-up and each worker's first task included) and warm
     (each worker has run a task: imports done, kernels loaded, as on a cluster in use), with the CPU accounting
     that says where the rest of the time goes."""
-    from dask.distributed import LocalCluster
-
-    from evsort.inspection.batch import prepare_pipeline
+    from evsort.inspection.batch import local_cluster, prepare_pipeline
 
     spec = prepare_pipeline(config, (), model).to_spec()
     out: dict = {}
     for n in (1, 2):
         t0 = time.perf_counter()
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        with local_cluster(n) as cl:  # the cluster `evsort classify --engine dask` starts
             started = time.perf_counter() - t0
             cold = _dask_job(recs, spec, recs[0].parent / f"dask{n}.csv", cl, n)
             warm = _dask_job(recs, spec, recs[0].parent / f"dask{n}.csv", cl, n)
