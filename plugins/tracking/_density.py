@@ -148,7 +148,7 @@ def _hist_percentile(h, lo, total, q):
 
 
 @numba.njit(cache=True, nogil=True)
-def extent_centres(x, y, t, t_end, modes, radius_px, pct):
+def extent_centres(x, y, t, t_end, modes, radius_px, pct, chord_axis):
     """Centre of each cluster as the midpoint of its robust extent, its events' mean age, and the extent's half sides.
 
     The ``pct`` and ``100 - pct`` percentiles of the events' x and y within
@@ -157,6 +157,16 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
     events' centroid. Each event counts for the nearest mode only (objects
     side by side), all modes in one pass. Coordinates are whole pixels, so the percentiles come
     from a histogram — one pass, no sorting.
+
+    With ``chord_axis`` 0 (motion mostly along x) or 1 (along y) the centre is
+    instead the centroid of the silhouette, measured from its chords along the
+    motion: a moving object's leading and trailing edges both fire, so on each
+    line of pixels along the motion (row or column) the first and last event
+    bound the silhouette's chord there (clipped to the robust extent). The
+    silhouette's centroid is the chord-length-weighted mean of the chords'
+    midpoints and positions — unlike the extent midpoint, it does not move with
+    a bent or lopsided outline. ``-1`` keeps the extent midpoint. The half sides
+    stay the extent's either way.
     """
     m = modes.shape[0]
     out = modes.copy()
@@ -185,6 +195,10 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
     # the ages are summed per x bin as well, and a cluster's count and age sum are totals over its
     # bins afterwards: a running sum per cluster would chain every event's update through memory
     ha = np.zeros(m * span, np.int64)
+    # the first and last event along the motion on each line across it (row for chord_axis 0,
+    # column for 1), indexed like the histogram of the across coordinate
+    cmin = np.full(m * span if chord_axis >= 0 else 0, np.iinfo(np.int64).max, np.int64)
+    cmax = np.full(m * span if chord_axis >= 0 else 0, np.iinfo(np.int64).min, np.int64)
     # one pass for all clusters: each event goes to the nearest mode within the radius
     for i in range(x.shape[0]):
         xi = np.int64(x[i])
@@ -203,21 +217,61 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct):
         if best < 0:
             continue
         ix = xi - lox[best]
+        iy = yi - loy[best]
         hx[ix] += 1
-        hy[yi - loy[best]] += 1
+        hy[iy] += 1
         ha[ix] += t_end - t[i]
+        if chord_axis == 0:
+            cmin[iy] = min(cmin[iy], xi)
+            cmax[iy] = max(cmax[iy], xi)
+        elif chord_axis == 1:
+            cmin[ix] = min(cmin[ix], yi)
+            cmax[ix] = max(cmax[ix], yi)
     for s in range(m):
         k = hx[s * span : (s + 1) * span].sum()
         if k == 0:
             continue
-        a, b = _robust_bounds(hx[s * span : (s + 1) * span], lox[s] + s * span, k, pct)
-        out[s, 0] = 0.5 * (a + b)
-        half[s, 0] = 0.5 * (b - a)
-        a, b = _robust_bounds(hy[s * span : (s + 1) * span], loy[s] + s * span, k, pct)
-        out[s, 1] = 0.5 * (a + b)
-        half[s, 1] = 0.5 * (b - a)
+        xa, xb = _robust_bounds(hx[s * span : (s + 1) * span], lox[s] + s * span, k, pct)
+        out[s, 0] = 0.5 * (xa + xb)
+        half[s, 0] = 0.5 * (xb - xa)
+        ya, yb = _robust_bounds(hy[s * span : (s + 1) * span], loy[s] + s * span, k, pct)
+        out[s, 1] = 0.5 * (ya + yb)
+        half[s, 1] = 0.5 * (yb - ya)
         age[s] = ha[s * span : (s + 1) * span].sum() / k
+        if chord_axis == 0:
+            _chord_centroid(cmin, cmax, loy[s], ya, yb, xa, xb, out[s], 0)
+        elif chord_axis == 1:
+            _chord_centroid(cmin, cmax, lox[s], xa, xb, ya, yb, out[s], 1)
     return out, age, half
+
+
+@numba.njit(cache=True, nogil=True)
+def _chord_centroid(cmin, cmax, lo, across_a, across_b, along_a, along_b, centre, axis):
+    """Silhouette centroid from its chords along the motion (see :func:`extent_centres`), written into ``centre``
+    (``axis`` 0: chords along x on rows, 1: along y on columns); left as it is when no chord is found.
+
+    ``cmin``/``cmax`` hold each line's first and last event along the motion at index ``line - lo``; only
+    lines within the robust extent across (``across_a`` .. ``across_b``) count, each chord clipped to the
+    robust extent along (``along_a`` .. ``along_b``). A chord of whole pixels ``a .. b`` is ``b - a + 1`` long.
+    """
+    sw = 0.0
+    s_along = 0.0
+    s_across = 0.0
+    for line in range(int(math.ceil(across_a)), int(math.floor(across_b)) + 1):
+        i = line - lo
+        if cmax[i] < cmin[i]:
+            continue
+        a = max(float(cmin[i]), along_a)
+        b = min(float(cmax[i]), along_b)
+        if b < a:
+            continue
+        w = b - a + 1.0
+        sw += w
+        s_along += w * 0.5 * (a + b)
+        s_across += w * line
+    if sw > 0.0:
+        centre[axis] = s_along / sw
+        centre[1 - axis] = s_across / sw
 
 
 @numba.njit(cache=True, nogil=True)
@@ -289,7 +343,7 @@ def _inside_any(px, py, preds, half, n, margin, exclude_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def detect(x, y, t, t_end, tables, preds, pred_half):
+def detect(x, y, t, t_end, tables, preds, pred_half, chord_axis):
     """One packet's measurements: bin, seed (tracks' predictions first, then density peaks), mean-shift, merge, support.
 
     ``t_end`` is the packet's end (whole µs); ``tables`` the tracker's
@@ -299,7 +353,9 @@ def detect(x, y, t, t_end, tables, preds, pred_half):
     before ``t_end``) and the half sides of their extent (0 for centroid
     measurements).
     With ``extent_pct`` > 0 the centre is the midpoint of the cluster's robust
-    extent (see :func:`extent_centres`), else its kernel-weighted centroid.
+    extent (see :func:`extent_centres`), or its silhouette's centroid from the
+    chords along ``chord_axis`` (0: x, 1: y; -1: the extent midpoint), else its
+    kernel-weighted centroid.
 
     ``pred_half`` holds the half sides of each track's last extent. With
     ``split`` (touching objects), a track's prediction is its mode as it
@@ -388,13 +444,13 @@ def detect(x, y, t, t_end, tables, preds, pred_half):
         first = modes[ok].copy()
         if not split:
             centre_on_predictions(first, preds, bandwidth)
-        cen2, age2, half2 = extent_centres(x, y, t, t_end, first, radius_px, extent_pct)
+        cen2, age2, half2 = extent_centres(x, y, t, t_end, first, radius_px, extent_pct, chord_axis)
         moved = 0.0
         for s in range(first.shape[0]):
             moved = max(moved, abs(cen2[s, 0] - first[s, 0]) + abs(cen2[s, 1] - first[s, 1]))
         if moved < 2.0:
             return Measurements(cen2, age2, half2)
-        cen3, age3, half3 = extent_centres(x, y, t, t_end, cen2, radius_px, extent_pct)
+        cen3, age3, half3 = extent_centres(x, y, t, t_end, cen2, radius_px, extent_pct, chord_axis)
         return Measurements(cen3, age3, half3)
     return Measurements(cen[ok].copy(), age[ok].copy(), np.zeros((int(ok.sum()), 2)))
 

@@ -23,7 +23,8 @@ from evsort.inspection.layout import Layout
 #: fully-visible span ends, 0 to emit them when the track ends; ``exclude`` the distance from a
 #: track's prediction within which no new object is seeded (when its extent is unknown); ``split``
 #: is 1 to keep touching objects apart (see ``_density.detect``); ``span`` says which fully-visible
-#: span ends the hand-off: 0 the ROI's, 1 the object's own extent.
+#: span ends the hand-off: 0 the ROI's, 1 the object's own extent; ``chord`` is 1 to measure the
+#: centre as the silhouette's centroid from its chords along the motion (``_density.extent_centres``).
 PARAMS = Layout(
     "tracker parameters",
     (
@@ -56,6 +57,7 @@ PARAMS = Layout(
         "split",
         "span",
         "objpx",
+        "chord",
     ),
 )
 (
@@ -88,6 +90,7 @@ PARAMS = Layout(
     PSPLIT,
     PSPAN,
     POBJPX,
+    PCHORD,
 ) = PARAMS.offsets()
 PARAMS.verify(globals(), "P")
 NPARAM = PARAMS.size

@@ -27,6 +27,7 @@ from evsort.inspection.numba_cache import cached_kernels, drop_stale_cache
 from . import _density, _layout, _split
 from ._density import detect
 from ._layout import (  # the parameter vector (PARAMS) is declared there: detection reads it too
+    PCHORD,
     PCOAST,
     PCONF,
     PEXT,
@@ -733,6 +734,15 @@ def _mean_motion(T, hi):
 
 
 @numba.njit(cache=True, nogil=True)
+def _chord_axis(P, motion):
+    """Axis of the silhouette's chords (``_density.extent_centres``): 0 when the confirmed tracks move mostly
+    along x, 1 along y; -1 (the extent midpoint) when the centre is not the silhouette's or nothing moves yet."""
+    if P[PCHORD] == 0.0 or (motion[0] == 0.0 and motion[1] == 0.0):
+        return -1
+    return 0 if abs(motion[0]) >= abs(motion[1]) else 1
+
+
+@numba.njit(cache=True, nogil=True)
 def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
     """One packet through the whole mean-shift tracker in a single call.
 
@@ -753,12 +763,13 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
     hi = _live_bound(T, T.shape[0])
     preds = predicted_centres(T[:hi], float(t_end))
     if x.shape[0] >= P[PMINEV]:
-        measured = detect(x, y, t, t_end, tables, preds, T[:hi, HALF : HALF + 2])
+        motion = _mean_motion(T, hi)
+        measured = detect(x, y, t, t_end, tables, preds, T[:hi, HALF : HALF + 2], _chord_axis(P, motion))
         if P[PSPLIT] != 0.0 and P[POBJPX] > 0.0 and P[PEXT] > 0.0:
             measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT])
         if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
             merges = partition_touching(
-                ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT], P[POBJPX], _mean_motion(T, hi)
+                ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT], P[POBJPX], motion
             )
         else:
             merges = (np.full(measured[0].shape[0], -1, np.int64), np.zeros((measured[0].shape[0], _split.UNION)))

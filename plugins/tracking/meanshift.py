@@ -135,10 +135,12 @@ class MeanShiftConfig(StageConfig):
     initial_velocity_std: float = Field(
         5.0, gt=0, description="Uncertainty of that guess", json_schema_extra={"unit": "px/ms"}
     )
-    centre: Literal["extent", "centroid"] = Field(
+    centre: Literal["extent", "silhouette", "centroid"] = Field(
         "extent",
         description=(
-            "Object centre: midpoint of the events' robust extent (texture-proof) or their kernel-weighted centroid"
+            "Object centre: midpoint of the events' robust extent (texture-proof), centroid of the silhouette "
+            "from its chords along the tracks' mean motion (texture-proof, and not pulled by a bent or lopsided "
+            "outline; the extent midpoint until a track is confirmed), or the events' kernel-weighted centroid"
         ),
     )
     extent_percentile: float = Field(
@@ -322,7 +324,7 @@ class MeanShiftTracker(TrackerStage):
             radius=self._radius(c.support_radius_px, half),
             minev=c.min_events,
             maxit=c.max_iter,
-            ext=c.extent_percentile if c.centre == "extent" else 0.0,
+            ext=c.extent_percentile if c.centre in ("extent", "silhouette") else 0.0,
             order=2 if c.motion_model == "cv" else 3,
             q=c.process_noise,
             r=c.measurement_px**2,
@@ -339,6 +341,7 @@ class MeanShiftTracker(TrackerStage):
             split=1.0 if c.split_touching else 0.0,
             span=1.0 if c.handoff_span == "object" else 0.0,
             objpx=c.object_px or 0.0,
+            chord=1.0 if c.centre == "silhouette" else 0.0,
         )
 
     # processing --------------------------------------------------------------------

@@ -119,7 +119,7 @@ def test_extent_centres_find_two_discs_side_by_side():
     x, y, t = x[o], y[o], t[o]
     # modes off-centre, as on a ring-shaped object's rim
     modes = np.array([[96.0, 83.0], [143.0, 78.0]])
-    cen, age, half = D.extent_centres(x, y, t, t_end, modes, 20.0, 3.0)
+    cen, age, half = D.extent_centres(x, y, t, t_end, modes, 20.0, 3.0, -1)
     assert np.allclose(cen, [[100, 80], [140, 80]], atol=0.6)
     # mean age of the events given to each mode: those nearer to it within the radius
     d0 = np.hypot(x - 96.0, y - 83.0)
