@@ -238,22 +238,36 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct, chord_axis):
         out[s, 1] = 0.5 * (ya + yb)
         half[s, 1] = 0.5 * (yb - ya)
         age[s] = ha[s * span : (s + 1) * span].sum() / k
-        if chord_axis == 0:
-            _chord_centroid(cmin, cmax, loy[s], ya, yb, xa, xb, out[s], 0)
-        elif chord_axis == 1:
-            _chord_centroid(cmin, cmax, lox[s], xa, xb, ya, yb, out[s], 1)
+        if chord_axis >= 0:
+            # the lines across: every one of the object's own (outliers left out, no percentile cut)
+            if chord_axis == 0:
+                lo = loy[s]
+                across = _robust_bounds(hy[s * span : (s + 1) * span], loy[s] + s * span, k, 0.0)
+            else:
+                lo = lox[s]
+                across = _robust_bounds(hx[s * span : (s + 1) * span], lox[s] + s * span, k, 0.0)
+            chord_centre(cmin, cmax, lo, (xa, xb, ya, yb), across, out[s], half[s], chord_axis)
     return out, age, half
 
 
 @numba.njit(cache=True, nogil=True)
-def _chord_centroid(cmin, cmax, lo, across_a, across_b, along_a, along_b, centre, axis):
+def chord_centre(cmin, cmax, lo, bounds, across, centre, half, axis):
     """Silhouette centroid from its chords along the motion (see :func:`extent_centres`), written into ``centre``
     (``axis`` 0: chords along x on rows, 1: along y on columns); left as it is when no chord is found.
 
-    ``cmin``/``cmax`` hold each line's first and last event along the motion at index ``line - lo``; only
-    lines within the robust extent across (``across_a`` .. ``across_b``) count, each chord clipped to the
-    robust extent along (``along_a`` .. ``along_b``). A chord of whole pixels ``a .. b`` is ``b - a + 1`` long.
+    ``cmin``/``cmax`` hold each line's first and last event along the motion at index ``line - lo``;
+    ``bounds`` is the robust extent ``(x0, x1, y0, y1)``, each chord is clipped to it along the motion;
+    the lines ``across[0] .. across[1]`` count. Those are all of the object's lines, not the percentile's:
+    the flank of an object parallel to the motion fires little but bounds its longest chords, and a
+    percentile would cut them away. A chord of whole pixels ``a .. b`` is ``b - a + 1`` long. ``half`` grows
+    so that the box ``centre ± half`` still covers the whole extent (partition and seeding read that box).
     """
+    xa, xb, ya, yb = bounds
+    across_a, across_b = across
+    if axis == 0:
+        along_a, along_b = xa, xb
+    else:
+        along_a, along_b = ya, yb
     sw = 0.0
     s_along = 0.0
     s_across = 0.0
@@ -272,6 +286,8 @@ def _chord_centroid(cmin, cmax, lo, across_a, across_b, along_a, along_b, centre
     if sw > 0.0:
         centre[axis] = s_along / sw
         centre[1 - axis] = s_across / sw
+    half[0] = max(xb - centre[0], centre[0] - xa)
+    half[1] = max(yb - centre[1], centre[1] - ya)
 
 
 @numba.njit(cache=True, nogil=True)

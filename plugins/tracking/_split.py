@@ -17,7 +17,7 @@ import math
 import numba
 import numpy as np
 
-from ._density import _robust_bounds
+from ._density import _robust_bounds, chord_centre
 from ._layout import Measurements
 
 #: Side of the cells of the component image (px): fine enough that a gap of two pixels between
@@ -413,7 +413,7 @@ def _object_boxes(meas, halves, preds, pred_half, near_px):
 
 
 @numba.njit(cache=True, nogil=True)
-def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, motion):
+def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, motion, chord_axis):
     """Re-measure, in place, every object whose box touches a neighbour's from its own outline components.
 
     Objects of one kind on one background moving together make events of one
@@ -426,7 +426,8 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
     events, among the objects it lies on the right side of
     (:func:`_keep_sides`); each object's centre and half sides are then the
     midpoint and half sides of the robust extent (percentile ``pct``) of its own components'
-    events, and its age their mean age before ``t_end``. ``measured`` are the
+    events — or, with ``chord_axis`` 0 or 1, their silhouette's centroid from its chords
+    (:func:`~._density.chord_centre`) — and its age their mean age before ``t_end``. ``measured`` are the
     :class:`~._layout.Measurements` of the packet's events ``ev``
     (:class:`~._layout.EventColumns`); ``preds``/``pred_half`` the tracks'
     predictions (NaN rows: dead slots) and largest extents so far.
@@ -528,6 +529,10 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
         hy = np.zeros((nm, ny), np.int64)
         ha = np.zeros(nm)
         n_on = np.zeros(nm, np.int64)
+        # each member's first and last event along the motion per line across it (see chord_centre)
+        lines = (ny if chord_axis == 0 else nx) if chord_axis >= 0 else 0
+        cmin = np.full((nm, lines), np.iinfo(np.int64).max, np.int64)
+        cmax = np.full((nm, lines), np.iinfo(np.int64).min, np.int64)
         for i in range(x.shape[0]):
             xi = np.int64(x[i])
             yi = np.int64(y[i])
@@ -550,6 +555,12 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
             hy[q, yi - y0] += 1
             ha[q] += t_end - t[i]
             n_on[q] += 1 if p[i] > 0 else 0
+            if chord_axis == 0:
+                cmin[q, yi - y0] = min(cmin[q, yi - y0], xi)
+                cmax[q, yi - y0] = max(cmax[q, yi - y0], xi)
+            elif chord_axis == 1:
+                cmin[q, xi - x0] = min(cmin[q, xi - x0], yi)
+                cmax[q, xi - x0] = max(cmax[q, xi - x0], yi)
         for q in range(nm):
             tot = hx[q].sum()
             if tot < MIN_OWN:
@@ -560,6 +571,20 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
             _merge_halves(
                 members[:nm], (hx, hy, ha, n_on), (lead[0], lead[1]), (x0, y0, pct, object_px), measured, merged, union
             )
+        if chord_axis >= 0:
+            # after the halves are matched: they compare the members' extents, not their silhouettes
+            for q in range(nm):
+                tot = hx[q].sum()
+                if tot < MIN_OWN:
+                    continue
+                c = meas[members[q]]
+                h = halves[members[q]]
+                if chord_axis == 0:
+                    lo, across = y0, _robust_bounds(hy[q], y0, tot, 0.0)
+                else:
+                    lo, across = x0, _robust_bounds(hx[q], x0, tot, 0.0)
+                extent = (c[0] - h[0], c[0] + h[0], c[1] - h[1], c[1] + h[1])
+                chord_centre(cmin[q], cmax[q], lo, extent, across, c, h, chord_axis)
     return merged, union
 
 

@@ -764,12 +764,13 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
     preds = predicted_centres(T[:hi], float(t_end))
     if x.shape[0] >= P[PMINEV]:
         motion = _mean_motion(T, hi)
-        measured = detect(x, y, t, t_end, tables, preds, T[:hi, HALF : HALF + 2], _chord_axis(P, motion))
+        chord_axis = _chord_axis(P, motion)
+        measured = detect(x, y, t, t_end, tables, preds, T[:hi, HALF : HALF + 2], chord_axis)
         if P[PSPLIT] != 0.0 and P[POBJPX] > 0.0 and P[PEXT] > 0.0:
             measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT])
         if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
             merges = partition_touching(
-                ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT], P[POBJPX], motion
+                ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT], P[POBJPX], motion, chord_axis
             )
         else:
             merges = (np.full(measured[0].shape[0], -1, np.int64), np.zeros((measured[0].shape[0], _split.UNION)))

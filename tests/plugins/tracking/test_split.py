@@ -84,6 +84,7 @@ def _partition(parts, cen, half, preds, pred_half, with_merges=False, motion=(4.
         3.0,
         60.0,
         np.array(motion, float),
+        -1,
     )
     return (measured, merges) if with_merges else measured
 
