@@ -575,7 +575,8 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
             # after the halves are matched: they compare the members' extents, not their silhouettes
             for q in range(nm):
                 tot = hx[q].sum()
-                if tot < MIN_OWN:
+                # chords need both edges: a member that owns only one arc keeps its extent's midpoint
+                if tot < MIN_OWN or not (CHORD_BOTH_EDGES * tot <= n_on[q] <= (1.0 - CHORD_BOTH_EDGES) * tot):
                     continue
                 c = meas[members[q]]
                 h = halves[members[q]]
@@ -643,6 +644,10 @@ def _keep_sides(votes, total, comp_sums, comp_on, lead, members, boxes):
             if sign * ahead < -SIDE_SLACK * reach:
                 votes[c, q] = 0
 
+
+#: A member's centre is its silhouette's centroid (``chord_axis`` >= 0) only when at least this share of its
+#: events is ON and at least this share OFF: its leading and trailing edges both bound its chords.
+CHORD_BOTH_EDGES = 0.25
 
 #: Two members are one object's front and back halves only when the one ahead holds at least this
 #: larger share of ON events than the one behind (a leading ON arc and a trailing OFF arc).
