@@ -8,7 +8,8 @@ identity switches and the worst fully-visible-span boundary errors. ``crowded``
 is the conveyor with beans strewn over the belt (40 per metre, touching
 allowed), tracked with ``split_touching`` and ``object_px`` (oversized clusters are split
 into their ON/OFF components, touching objects re-measured from their own components:
-``plugins/tracking/_split.py``).
+``plugins/tracking/_split.py``). The bean scenes measure each centre as the silhouette's centroid
+(``centre="silhouette"``, from the chords along the motion); the balls' as their extent's midpoint.
 """
 
 from __future__ import annotations
@@ -26,7 +27,11 @@ from .rows import BenchRow, emit
 #: or 250 events confirmed in 5 packets; free fall is better served by constant acceleration).
 SCENE_TRACKERS: dict[str, dict[str, Any]] = {
     "freefall": {"stc_dt_us": 2000, "tracker": {"roi_size": 60, "min_events": 50, "motion_model": "ca"}},
-    "conveyor": {"stc_dt_us": 500, "tracker": {"roi_size": 90, "min_events": 250, "confirmations": 5}},
+    # beans are bent and lopsided: their silhouette's centroid is not their extent's midpoint (balls are round)
+    "conveyor": {
+        "stc_dt_us": 500,
+        "tracker": {"roi_size": 90, "min_events": 250, "confirmations": 5, "centre": "silhouette"},
+    },
     "crowded": {
         "simulate": ("conveyor", {"beans_per_m": 40.0, "contact": True}),
         "stc_dt_us": 500,
