@@ -113,7 +113,7 @@ def _band_events(rng, left, right, rows, shift):
 
 def test_extent_centres_give_a_triangles_centroid_from_its_chords():
     # a right triangle, vertices (100, 80), (140, 80), (100, 110) moving +x: its centroid is (113.3, 90), its
-    # extent's midpoint (120, 95)
+    # extent's midpoint (120, 95); a packet's events on its edges, in random order
     rng = np.random.default_rng(3)
     rows = np.arange(80, 111)
     right = 100 + 40 * (1 - (rows - 80) / 30)
@@ -124,10 +124,11 @@ def test_extent_centres_give_a_triangles_centroid_from_its_chords():
     modes = np.array([[118.0, 94.0]])
     ext, _, half_e = D.extent_centres(x, y, t, 5000, modes, 45.0, 1.0, -1)
     sil, _, half_s = D.extent_centres(x, y, t, 5000, modes, 45.0, 1.0, 0)
-    # chords: the pixels first .. last on each row (2 px of motion widen every chord alike)
     assert abs(ext[0, 0] - 119.0) < 1.0 and abs(ext[0, 1] - 95.0) < 1.0
-    assert abs(sil[0, 1] - 90.3) < 0.6
-    assert abs(sil[0, 0] - 113.3) < 1.2
+    # the packet's 2 px of motion add a 2 × 31 px strip behind the trailing edge to what its chords cover: the
+    # centroid of triangle (area 600) and strip (62) together
+    assert abs(sil[0, 0] - (600 * 113.33 + 62 * 99.0) / 662) < 0.5
+    assert abs(sil[0, 1] - (600 * 90.0 + 62 * 95.0) / 662) < 0.5
     # the box around the centroid still covers the extent
     assert np.all(sil[0] - half_s[0] <= ext[0] - half_e[0] + 1e-9)
     assert np.all(sil[0] + half_s[0] >= ext[0] + half_e[0] - 1e-9)
