@@ -16,25 +16,29 @@ from evsort.plugins.tracking.meanshift import MeanShiftTracker
 from .conftest import chunks
 
 R = 30.0  # radius of the half disc
-CENTROID_V = 4 * R / (3 * math.pi)  # its centroid from the flat edge (12.7 px); its extent's midpoint is at R / 2
 
 
-def _half_disc_rim(rng, n, angle):
+def _centroid_v(r):
+    """A half disc's centroid from its flat edge (4r/3π: 12.7 px for r = 30; its extent's midpoint is at r/2)."""
+    return 4 * r / (3 * math.pi)
+
+
+def _half_disc_rim(rng, n, angle, r):
     """``n`` points on a half disc's outline (flat edge through the origin, the body on +v), its outward normals,
-    rotated by ``angle``; the centroid is at ``(0, CENTROID_V)`` in the body frame."""
-    arc = math.pi * R
-    s = rng.uniform(0, arc + 2 * R, n)
+    rotated by ``angle``; the centroid is at ``(0, _centroid_v(r))`` in the body frame."""
+    arc = math.pi * r
+    s = rng.uniform(0, arc + 2 * r, n)
     on_arc = s < arc
-    phi = s / R
-    u = np.where(on_arc, R * np.cos(phi), s - arc - R)
-    v = np.where(on_arc, R * np.sin(phi), 0.0)
+    phi = s / r
+    u = np.where(on_arc, r * np.cos(phi), s - arc - r)
+    v = np.where(on_arc, r * np.sin(phi), 0.0)
     nu = np.where(on_arc, np.cos(phi), 0.0)
     nv = np.where(on_arc, np.sin(phi), -1.0)
     c, sn = math.cos(angle), math.sin(angle)
     return c * u - sn * v, sn * u + c * v, c * nu - sn * nv, sn * nu + c * nv
 
 
-def half_disc_stream(start, velocity, angle, t1_us, rate_per_ms=1500, seed=0, width=346, height=260):
+def half_disc_stream(start, velocity, angle, t1_us, radius=R, rate_per_ms=1500, seed=0, width=346, height=260):
     """Events of a half disc moving at ``velocity`` (px/µs) from ``start`` (where its centroid is at t = 0).
 
     Each outline point fires in proportion to its speed along its normal (edges parallel to the motion stay
@@ -42,7 +46,7 @@ def half_disc_stream(start, velocity, angle, t1_us, rate_per_ms=1500, seed=0, wi
     """
     rng = np.random.default_rng(seed)
     n = int(3 * rate_per_ms * t1_us / 1000)
-    du, dv, nx, ny = _half_disc_rim(rng, n, angle)
+    du, dv, nx, ny = _half_disc_rim(rng, n, angle, radius)
     speed = math.hypot(*velocity)
     along = (nx * velocity[0] + ny * velocity[1]) / speed
     keep = rng.uniform(0, 1, n) < np.abs(along)
@@ -50,7 +54,7 @@ def half_disc_stream(start, velocity, angle, t1_us, rate_per_ms=1500, seed=0, wi
     t = np.sort(rng.uniform(0, t1_us, du.size))
     c, sn = math.cos(angle), math.sin(angle)
     # the body frame's centroid offset, rotated: the stream's centre path is the centroid's
-    ox, oy = -sn * CENTROID_V, c * CENTROID_V
+    ox, oy = -sn * _centroid_v(radius), c * _centroid_v(radius)
     jit = rng.normal(0, 0.7, du.size)
     x = start[0] + velocity[0] * t - ox + du + jit * nx
     y = start[1] + velocity[1] * t - oy + dv + jit * ny
@@ -97,6 +101,25 @@ def test_the_silhouette_centre_follows_a_half_discs_centroid(name):
     # the extent's midpoint lies R/2 - 4R/(3π) = 2.27 px from the centroid, towards the flat edge
     assert extent > 1.5
     assert silhouette <= 0.5
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_silhouette_centre_holds_for_random_sizes_speeds_poses_and_directions(seed):
+    rng = np.random.default_rng(seed)
+    radius = rng.uniform(22.0, 34.0)
+    speed = rng.uniform(2.5e-3, 6.0e-3)  # px/µs
+    heading = rng.uniform(-0.25, 0.25) + (0.0 if seed != 2 else math.pi / 2)  # along x, or falling along y
+    velocity = (speed * math.cos(heading), speed * math.sin(heading))
+    start = (-40.0, rng.uniform(100.0, 160.0)) if seed != 2 else (rng.uniform(130.0, 210.0), -40.0)
+    angle = rng.uniform(0, 2 * math.pi)
+    t1 = int(((400.0 if seed != 2 else 320.0) + 40.0) / speed)
+    ev = half_disc_stream(start, velocity, angle, t1, radius=radius, seed=seed)
+    extent = _mean_error(ev, start, velocity, "extent")
+    silhouette = _mean_error(ev, start, velocity, "silhouette")
+    # the extent's midpoint is off by 3.7-4.4 px on these three; the silhouette 0.25-0.58 px (the motion up to
+    # 14° off the chord axis and up to 3 px per packet)
+    assert silhouette <= 0.8
+    assert extent > 2.0
 
 
 def _band_events(rng, left, right, rows, shift):
