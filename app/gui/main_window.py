@@ -287,6 +287,7 @@ class MainWindow(QMainWindow):
             self.show_error("Cannot open recording", f"{path}: {type(e).__name__}: {e}")
             return False
         self._start_player(playback, path, Path(path).name)
+        self.timeline.known_duration_s = info.duration_us / 1e6 if info.duration_us else None
         self.objects_panel.read_back_from = (lambda: open_recording(path), lambda: self.pipeline_panel.pipeline)
         self.scanner = ScanThread(lambda: open_for_ui(path), seek_index=playback.seek_index,
                                   busy=lambda: self.playing)
@@ -319,6 +320,7 @@ class MainWindow(QMainWindow):
         self.playback = playback
         self.last_frame = None
         self.timeline.t_first = None
+        self.timeline.known_duration_s = None
         self.objects_panel.clear()
         self.objects_panel.source = path
         self.objects_panel.read_back_from = None
@@ -550,7 +552,7 @@ class MainWindow(QMainWindow):
         t_in = time.perf_counter()
         try:
             self.last_frame = vf
-            self.view.set_image(vf.image, vf.mode)
+            self.view.set_image(vf.image, vf.mode, vf.rgb32)
             if vf.samples:
                 self.objects_panel.add_samples(vf.samples)
             if vf.decisions:
@@ -606,7 +608,7 @@ class MainWindow(QMainWindow):
 
     def _on_scan_progress(self, part: dict) -> None:
         if self.scan is None and part["t_first"] is not None:
-            self.timeline.set_rate(part["t_first"], part["bin_us"], part["counts"])
+            self.timeline.set_rate(part["t_first"], part["bin_us"], part["counts"], partial=True)
             self.statusBar().showMessage(f"{self.path}: reading for the timeline… {part['events']:,} events so far")
 
     def _on_scanned(self, scan: dict) -> None:

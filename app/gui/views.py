@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QRectF, Qt, Signal
+from PySide6.QtCore import QRectF, Qt, QTimer, Signal
 from PySide6.QtGui import QColor, QPen
-from PySide6.QtWidgets import QGraphicsRectItem
+from PySide6.QtWidgets import QGraphicsItem, QGraphicsRectItem
 
+from .frame_image import FrameItem, to_rgb32
 from .objects_panel import DECISION_COLOURS, TrackedObject, centre_at
+from .rate_curve import RateCurve
 
 pg.setConfigOptions(imageAxisOrder="row-major", antialias=False)
 
-__all__ = ["EventView", "Timeline", "OVERLAYS"]
+__all__ = ["EventView", "Timeline", "OVERLAYS", "CURSOR_S"]
 
 #: Overlay switches and their labels.
 OVERLAYS = {
@@ -37,7 +41,7 @@ class EventView(pg.GraphicsLayoutWidget):
         super().__init__(parent)
         self.setBackground((20, 20, 24))
         self.box = self.addViewBox(lockAspect=True, invertY=True, enableMenu=False)
-        self.image = pg.ImageItem()
+        self.image = FrameItem()
         self.box.addItem(self.image)
         # hollow squares of fixed screen size: a single hot pixel stays visible at any zoom
         self.hot = pg.ScatterPlotItem(symbol="s", size=9, pxMode=True, pen=pg.mkPen(255, 40, 40, width=1.5), brush=None)
@@ -66,18 +70,14 @@ class EventView(pg.GraphicsLayoutWidget):
         #: What was drawn last: ``(uid, x, y, fully visible)`` per object (tests read it).
         self.drawn_objects: list[tuple[int, float, float, bool]] = []
 
-    def set_image(self, img: np.ndarray, mode: str) -> None:
-        if img.dtype == np.uint8:
-            levels = (0, 255)
-        else:  # e.g. 10- or 16-bit APS frames: stretch to what the type can hold
-            info = np.iinfo(img.dtype) if np.issubdtype(img.dtype, np.integer) else None
-            levels = (0, float(info.max)) if info is not None else (float(np.nanmin(img)), float(np.nanmax(img)) or 1.0)
-        self.image.setImage(img, autoLevels=False, levels=levels)
-        size = (img.shape[1], img.shape[0])
+    def set_image(self, img: np.ndarray, mode: str, rgb32: np.ndarray | None = None) -> None:
+        """Show a picture of the view ``mode``; ``rgb32``: the same as :func:`to_rgb32` made it (the player does)."""
+        pixels = rgb32 if rgb32 is not None else to_rgb32(img)
+        self.image.set_pixels(pixels)
+        size = (pixels.shape[1], pixels.shape[0])
         if size != self._size:
             self._size = size
             self._geometry_key = None  # fit the ejection line in again
-            self.image.setRect(QRectF(0, 0, size[0], size[1]))
             self.box.setRange(QRectF(0, 0, size[0], size[1]), padding=0.02)
 
     def set_hot_pixels(self, xy: np.ndarray | None) -> None:
@@ -215,8 +215,34 @@ class EventView(pg.GraphicsLayoutWidget):
         return r
 
 
+#: Shortest time between two moves of the timeline's cursor while frames arrive (s). Every move repaints the
+#: timeline, in the same event-loop pass as the event view; at 30 frames/s the timeline's paints were a third
+#: of the UI thread's painting in `evsort bench gui` (7.7 ms each, up to 45 ms, on a 2-core AMD EPYC).
+CURSOR_S = 0.2
+
+
+#: round values of an axis's end (× 10^k): coarse for time (the scan's growing length), finer for the rate
+TIME_STEPS = (1.0, 2.0, 5.0, 10.0)
+RATE_STEPS = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
+
+
+def round_up(v: float, steps: tuple[float, ...] = TIME_STEPS) -> float:
+    """The least of ``steps`` × 10^k at or above ``v`` (1 for ``v <= 0``)."""
+    if v <= 0:
+        return 1.0
+    k = np.floor(np.log10(v))
+    for m in steps:
+        if m * 10.0**k >= v * (1 - 1e-12):
+            return float(m * 10.0**k)
+    return float(10.0 ** (k + 1))
+
+
 class Timeline(pg.PlotWidget):
     """Event rate over the recording, a cursor at the displayed time, and an optional span picker.
+
+    The cursor follows the displayed time at most every :data:`CURSOR_S` (a later time waits for a
+    single-shot timer, so the cursor always ends where the player stopped); the rate curve is drawn
+    from a cached picture and the rate axis is set with the curve, so a cursor move repaints little.
 
     Signals
     -------
@@ -238,7 +264,11 @@ class Timeline(pg.PlotWidget):
         self.setLabel("bottom", "time", units="s")
         self.setLabel("left", "rate", units="ev/s")
         self.getPlotItem().getAxis("left").setWidth(50)
-        self.curve = self.plot([], [], pen=pg.mkPen(120, 200, 255), fillLevel=0, brush=(60, 120, 200, 90))
+        self.curve = RateCurve(pg.mkPen(120, 200, 255), (60, 120, 200, 90))
+        # a cursor move repaints the strip under it: from the cache, not by filling the whole curve again
+        self.curve.setCacheMode(QGraphicsItem.DeviceCoordinateCache)
+        self.addItem(self.curve)
+        self.getPlotItem().vb.disableAutoRange()  # set_rate sets both ranges: no bounds search per cursor move
         self.cursor = pg.InfiniteLine(0, movable=True, pen=pg.mkPen(255, 220, 60, width=2))
         self.cursor.sigDragged.connect(lambda line: self._seek_s(line.value()))
         self.addItem(self.cursor)
@@ -249,10 +279,25 @@ class Timeline(pg.PlotWidget):
         self.addItem(self.region)
         self.t_first: int | None = None
         self.duration_s = 0.0
+        self._ranges: tuple | None = None  # (x range, y range) last set
+        #: the recording's length (s) where its reader knows it before the scan, else None
+        self.known_duration_s: float | None = None
         self.scene().sigMouseClicked.connect(self._clicked)
+        self._cursor_t: int | None = None  # the displayed time the cursor is to show
+        self._cursor_moved_at = float("-inf")
+        self._cursor_timer = QTimer(self)
+        self._cursor_timer.setSingleShot(True)
+        self._cursor_timer.timeout.connect(self._move_cursor)
 
-    def set_rate(self, t_first: int, bin_us: int, counts: np.ndarray) -> None:
-        """Show events per bin as a rate; rebinned to at most 2000 points."""
+    def set_rate(self, t_first: int, bin_us: int, counts: np.ndarray, *, partial: bool = False) -> None:
+        """Show events per bin as a rate; rebinned to at most 2000 points.
+
+        ``partial``: the part of the recording read so far. Its time axis then ends at the
+        recording's length where its header tells it (:attr:`known_duration_s`), else at a round
+        length past the part (:data:`TIME_STEPS`), so the axis is laid out again only now and then
+        while the scan goes on, not on every update; the rate axis always ends at a round value
+        (:data:`RATE_STEPS`).
+        """
         self.t_first = t_first
         counts = np.asarray(counts, np.float64)
         group = max(1, int(np.ceil(len(counts) / 2000)))
@@ -260,16 +305,46 @@ class Timeline(pg.PlotWidget):
             pad = (-len(counts)) % group
             counts = np.concatenate([counts, np.zeros(pad)]).reshape(-1, group).sum(axis=1)
         width_s = bin_us * group / 1e6
-        t = np.arange(len(counts) + 1) * width_s
-        self.curve.setData(t, counts / width_s, stepMode="center")
+        rate = counts / width_s
+        self.curve.set_data(np.arange(len(counts) + 1) * width_s, rate)
         self.duration_s = len(counts) * width_s
-        self.setXRange(0, max(self.duration_s, 1e-3), padding=0.01)
+        x_end = max(self.duration_s, 1e-3)
+        if self.known_duration_s:  # the whole length is known: the axis stays put while the scan fills it
+            x_end = self.known_duration_s
+        elif partial:
+            x_end = round_up(x_end)
+        self._set_range((0, x_end), (0, round_up(float(rate.max(initial=0.0)), RATE_STEPS)))
+        if self._cursor_t is not None:
+            self._move_cursor()
+
+    def _set_range(self, x: tuple[float, float], y: tuple[float, float]) -> None:
+        """Set the view's ranges, only where they change (each change lays out and draws that axis again)."""
+        if (x, y) != self._ranges:
+            self._ranges = (x, y)
+            self.getPlotItem().vb.setRange(xRange=x, yRange=y, padding=0.01)
 
     def set_time(self, t_us: int | None) -> None:
-        if t_us is None or self.t_first is None:
+        """Put the cursor at ``t_us`` now, or within :data:`CURSOR_S` of its last move."""
+        if t_us is None:
             return
+        self._cursor_t = int(t_us)
+        wait_s = self._cursor_moved_at + CURSOR_S - time.perf_counter()
+        if wait_s <= 0:
+            self._move_cursor()
+        elif not self._cursor_timer.isActive():
+            self._cursor_timer.start(int(wait_s * 1000) + 1)
+
+    def cursor_s(self) -> float:
+        """Where the cursor stands: seconds after the first event."""
+        return float(self.cursor.value())
+
+    def _move_cursor(self) -> None:
+        self._cursor_timer.stop()
+        if self._cursor_t is None or self.t_first is None:
+            return
+        self._cursor_moved_at = time.perf_counter()
         self.cursor.blockSignals(True)
-        self.cursor.setValue((t_us - self.t_first) / 1e6)
+        self.cursor.setValue((self._cursor_t - self.t_first) / 1e6)
         self.cursor.blockSignals(False)
 
     def _seek_s(self, s: float) -> None:

@@ -27,6 +27,8 @@ from evsort.inspection.errors import EvsortError
 from evsort.inspection.io import open_recording
 from evsort.inspection.playback import MeterSnapshot, Playback
 
+from .frame_image import to_rgb32
+
 __all__ = ["ViewFrame", "PlayerThread", "ScanThread", "MIN_SPEED", "MAX_SPEED", "UI_CHUNK_EVENTS", "open_for_ui"]
 
 MIN_SPEED = 0.01
@@ -90,6 +92,8 @@ class ViewFrame:
     #: busy to take), ``ended_by`` (None while the stream runs), ``after_close`` (batches dv-processing's
     #: reader still handed on after it said the connection was closed: ending there would have lost them)
     live: dict | None = None
+    #: ``image`` as the view draws it (:func:`~evsort.app.gui.frame_image.to_rgb32`), made in this thread
+    rgb32: np.ndarray | None = None
 
 
 class PlayerThread(QThread):
@@ -203,8 +207,9 @@ class PlayerThread(QThread):
     def _frame(self) -> ViewFrame:
         pb = self.playback
         acc = pb.accumulator
+        image = acc.render(self.mode)
         return ViewFrame(
-            t_us=pb.t_display, t_first=pb.t_first, mode=self.mode, image=acc.render(self.mode),
+            t_us=pb.t_display, t_first=pb.t_first, mode=self.mode, image=image, rgb32=to_rgb32(image),
             events_shown=acc.window_count(),
             events_raw=pb.raw_events_in_window(), playing=self.playing, ended=pb.ended, meters=pb.meters(),
             samples=pb.take_samples(), hot_pixels=pb.hot_pixels(), error=pb.error,
