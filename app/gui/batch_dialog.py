@@ -315,6 +315,8 @@ class BatchDialog(QDialog):
                 elif isinstance(v, float):
                     v = f"{v:.3f}"
                 self.table.setItem(k, c, QTableWidgetItem("" if v is None else str(v)))
+        if res.rows:
+            self.table.resizeColumnToContents(0)  # the recordings' names are what tells the rows apart
 
     def _all_done(self, cancelled: bool) -> None:
         thread = self.thread

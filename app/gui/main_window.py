@@ -7,6 +7,7 @@ theirs the same way without touching the player.
 
 from __future__ import annotations
 
+import gc
 import json
 import time
 from collections import deque
@@ -50,6 +51,26 @@ MAX_RECENT = 10
 MAX_REMEMBERED = 500
 VIEW_LABELS = {"events": "Event frame", "time_surface": "Time surface", "recency": "Recency", "frame": "DAVIS frame"}
 SEEK_STEP_US = 100_000
+
+
+def freeze_heap_once() -> None:
+    """Move every object alive now out of the reach of Python's full collections, the first time only.
+
+    After the first recording is open the program holds ~200 k objects that live as long as
+    it does (modules, functions and classes of numpy, scipy, numba, Qt, pyqtgraph, the stages).
+    A full collection walks all of them — 150-300 ms of CPU on a 2-core AMD EPYC at load ~5,
+    holding the interpreter lock, measured inside a single seek of `evsort bench gui`
+    (574 ms where the others took 39-58) — so it stalled whatever it landed in.
+    Frozen, they are skipped; objects freed by their reference count still go at once, only
+    cycles among these first objects would stay (they are the program's own, alive to the end).
+    """
+    global _HEAP_FROZEN
+    if not _HEAP_FROZEN:
+        _HEAP_FROZEN = True
+        gc.freeze()
+
+
+_HEAP_FROZEN = False
 
 
 def settings_for(path: str | None = None) -> QSettings:
@@ -287,6 +308,7 @@ class MainWindow(QMainWindow):
             self.show_error("Cannot open recording", f"{path}: {type(e).__name__}: {e}")
             return False
         self._start_player(playback, path, Path(path).name)
+        freeze_heap_once()  # the reader's and the stages' modules are imported now
         self.timeline.known_duration_s = info.duration_us / 1e6 if info.duration_us else None
         self.objects_panel.read_back_from = (lambda: open_recording(path), lambda: self.pipeline_panel.pipeline)
         self.scanner = ScanThread(lambda: open_for_ui(path), seek_index=playback.seek_index,

@@ -229,16 +229,39 @@ def measure_seeks(window, path, *, seeks: int = 12, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     targets = sorted(rng.integers(t_first, info_end, seeks - 1).tolist()) + [info_end]
     rng.shuffle(targets)  # forward and backward jumps
-    times, cpu = [], []
-    for target in targets:
-        t0, c0 = time.perf_counter(), time.process_time()
-        window.seek(int(target))
-        vf = window.wait_frame(lambda vf, t=int(target): vf.t_us is not None and (vf.t_us >= t - 1 or vf.ended),
-                              timeout_ms=60_000)
-        times.append((time.perf_counter() - t0) * 1e3)
-        cpu.append((time.process_time() - c0) * 1e3)
-        if vf is None:
-            raise RuntimeError(f"seek to {target} us showed nothing")
+    times, cpu, trace = [], [], []
+    collections = [0]
+
+    def on_gc(phase, info):  # Python's collector, in any thread: a long seek may be a full collection
+        if phase == "start" and info.get("generation") == 2:
+            collections[0] += 1
+
+    gc.callbacks.append(on_gc)
+    try:
+        for target in targets:
+            chunks_before, full_gcs = pb.chunks_read, collections[0]
+            scan_done = window.scan is not None
+            t0, c0 = time.perf_counter(), time.process_time()
+            window.seek(int(target))
+            vf = window.wait_frame(lambda vf, t=int(target): vf.t_us is not None and (vf.t_us >= t - 1 or vf.ended),
+                                  timeout_ms=60_000)
+            times.append((time.perf_counter() - t0) * 1e3)
+            cpu.append((time.process_time() - c0) * 1e3)
+            if vf is None:
+                raise RuntimeError(f"seek to {target} us showed nothing")
+            point = pb.resumed_from
+            trace.append({
+                "target_s": round((target - t_first) / 1e6, 3),
+                # the seek point the player resumed at (None: it read from the start)
+                "point_s": None if point is None else round((int(point[0]) - t_first) / 1e6, 3),
+                "chunks_read": pb.chunks_read - chunks_before,
+                "ms": round(times[-1], 1),
+                "cpu_ms": round(cpu[-1], 1),
+                "scan_done": scan_done,
+                "full_gcs": collections[0] - full_gcs,
+            })
+    finally:
+        gc.callbacks.remove(on_gc)
     a = np.asarray(times)
     return {
         "seek_max_ms": float(a.max()),
@@ -249,4 +272,7 @@ def measure_seeks(window, path, *, seeks: int = 12, seed: int = 0) -> dict:
         "recording_s": (info_end - t_first) / 1e6,
         "seek_points": len(pb.seek_index),
         "seek_points_from": pb.seek_index.source,
+        #: per seek, in the order made: target and resume point (s after the first event), reader chunks
+        #: decoded, wall and CPU ms, whether the timeline scan had finished, full collections inside
+        "seek_log": trace,
     }

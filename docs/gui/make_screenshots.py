@@ -217,23 +217,43 @@ def training_dialog(window, at) -> None:
 
 
 def batch_dialog(window, at) -> None:
-    """The batch dialog after a run over the free-fall demo (twice) into a database, with the bundled ball model."""
+    """The batch dialog after a run over two free-fall recordings into a database, with the bundled ball model.
+
+    The free-fall demo and a second drop simulated like it (another seed), in a temporary folder the
+    picture shows no path of: the recordings, the model and the database are named from there.
+    """
     from PySide6.QtCore import QCoreApplication, QThread
 
     from evsort.app.gui.batch_dialog import BatchDialog
+    from evsort.datasets import demo
+    from evsort.datasets.demo.make_demo import DEMOS
+    from evsort.datasets.synthetic import simulate
 
     tmp = Path(tempfile.mkdtemp(prefix="evsort-shots-"))
-    dlg = BatchDialog(preset="freefall", model=_demo_model("freefall"))
-    dlg.resize(1000, 560)
-    dlg.show()
-    dlg.set_inputs([_demo("freefall"), _demo("freefall")])
-    dlg.db_edit.setText(str(tmp / "results.sqlite"))
-    dlg.start()
-    while dlg.running():
-        QCoreApplication.processEvents()
-        QThread.msleep(20)
-    dlg.grab().save(str(HERE / "batch.png"))
-    dlg.close()
+    first = tmp / demo.path("freefall").name
+    first.symlink_to(demo.path("freefall"))
+    model = tmp / demo.model_path("freefall").name
+    model.symlink_to(demo.model_path("freefall"))
+    simulate(**{**DEMOS["freefall"], "seed": DEMOS["freefall"]["seed"] + 10}).write(tmp / "freefall_drop2.aedat4")
+    cwd = Path.cwd()
+    os.chdir(tmp)
+    try:
+        dlg = BatchDialog(preset="freefall", model=model.name)
+        dlg.resize(1000, 560)
+        dlg.show()
+        dlg.set_inputs([first.name, "freefall_drop2.aedat4"])
+        dlg.db_edit.setText("results.sqlite")
+        dlg.start()
+        while dlg.running():
+            QCoreApplication.processEvents()
+            QThread.msleep(20)
+        if dlg.failed or not dlg.rows:
+            raise RuntimeError(f"the batch gave no rows: {dlg.failed}")
+        dlg.table.scrollToBottom()  # the end of the first recording's rows and the second's
+        dlg.grab().save(str(HERE / "batch.png"))
+        dlg.close()
+    finally:
+        os.chdir(cwd)
 
 
 def objects_cbw(window, at) -> None:
