@@ -59,4 +59,12 @@ def test_bench_gui_json_has_the_stall_and_the_seek_rows(qapp, capsys):
     assert stall["ui_gc_count"] >= 0 and stall["ui_gc_max_ms"] >= 0
     assert "event-stream" in seek["task"] and seek["seek_max_ms"] >= seek["seek_median_ms"] > 0
     assert seek["seeks"] == 12 and seek["seek_points_from"] == "reading" and seek["seek_cpu_max_ms"] > 0
+    # every seek logged: where it went, the point it resumed at (at or before it), what it read and took
+    log = seek["seek_log"]
+    assert len(log) == 12 and max(e["ms"] for e in log) == pytest.approx(seek["seek_max_ms"], abs=0.06)
+    assert max(e["target_s"] for e in log) == pytest.approx(seek["recording_s"], abs=1e-3)  # one at the very end
+    for e in log:
+        assert e["point_s"] is None or 0 <= e["point_s"] <= e["target_s"]
+        assert e["chunks_read"] >= 1 and e["cpu_ms"] >= 0 and e["full_gcs"] >= 0
+        assert e["scan_done"] is True  # a file without a table: the seeks wait for the scan's points
     assert main(["bench", "gui", "--seek-format", "tiff", "--seconds", "0.1"]) == 2
