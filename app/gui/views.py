@@ -65,6 +65,7 @@ class EventView(pg.GraphicsLayoutWidget):
         self.firing.setZValue(13)
         self.box.addItem(self.firing)
         self._geometry_key = None
+        self._hot_xy: np.ndarray | None = None  # the hot pixels drawn now
         #: nozzle indices (per sorter) drawn as firing last (tests read it)
         self.firing_nozzles: list[int] = []
         #: What was drawn last: ``(uid, x, y, fully visible)`` per object (tests read it).
@@ -82,9 +83,14 @@ class EventView(pg.GraphicsLayoutWidget):
 
     def set_hot_pixels(self, xy: np.ndarray | None) -> None:
         if xy is None or len(xy) == 0 or not self.overlays_on["hot_pixels"]:
-            self.hot.setData([], [])
-            return
+            xy = np.zeros((0, 2))
+        xy = np.asarray(xy, np.float64)
+        if self._hot_xy is not None and np.array_equal(xy, self._hot_xy):
+            return  # the same pixels as the last frame: nothing to lay out again
+        self._hot_xy = xy
         self.hot.setData(x=xy[:, 0] + 0.5, y=xy[:, 1] + 0.5)
+        # an empty scatter still costs a paint of its own every frame (~1 ms): hidden, it costs none
+        self.hot.setVisible(len(xy) > 0)
 
     def _pool(self, items: list, n: int, make) -> list:
         while len(items) < n:
@@ -172,7 +178,9 @@ class EventView(pg.GraphicsLayoutWidget):
         self.firing_nozzles = []
         if not on or not sorters:
             self.nozzle_bar.setData([], [])
-            self.firing.setData([], [])
+            self.nozzle_bar.setVisible(False)
+            self._geometry_key = None  # drawn again when a sorter comes back
+            self._show_firing(np.zeros((0, 2)))
             return
         bars, fire = [], []
         for k, g in enumerate(sorters):
@@ -189,9 +197,15 @@ class EventView(pg.GraphicsLayoutWidget):
         if key != self._geometry_key:  # the bar moves only when a sorter is edited
             self._geometry_key = key
             self.nozzle_bar.setData(x=pts[:, 0], y=pts[:, 1])
+            self.nozzle_bar.setVisible(True)
             self._fit_sorters(pts)
-        f = np.asarray(fire).reshape(-1, 2)
-        self.firing.setData(x=f[:, 0], y=f[:, 1])
+        self._show_firing(np.asarray(fire, np.float64).reshape(-1, 2))
+
+    def _show_firing(self, xy: np.ndarray) -> None:
+        """Markers on the nozzles open now; hidden when none is (an empty scatter still costs a paint)."""
+        if len(xy) or self.firing.isVisible():
+            self.firing.setData(x=xy[:, 0], y=xy[:, 1])
+        self.firing.setVisible(len(xy) > 0)
 
     def _fit_sorters(self, pts: np.ndarray) -> None:
         """Show the sensor and the ejection line (it often lies past the edge of the view)."""
