@@ -117,3 +117,31 @@ def test_the_heap_is_frozen_once_after_the_first_recording(window, freefall_demo
     main_window.freeze_heap_once()
     assert gc.get_freeze_count() == frozen
     del garbage
+
+
+def test_empty_scatter_overlays_are_hidden_and_unchanged_hot_pixels_are_not_laid_out_again(qtbot):
+    from evsort.app.gui.views import EventView
+
+    view = EventView()
+    qtbot.addWidget(view)
+    view.set_hot_pixels(None)
+    assert not view.hot.isVisible()
+    xy = np.array([[3, 4], [10, 2]])
+    view.set_hot_pixels(xy)
+    assert view.hot.isVisible() and len(view.hot.data) == 2
+    laid_out = view.hot.data
+    view.set_hot_pixels(xy.copy())
+    assert view.hot.data is laid_out  # the same pixels: the scatter was left alone
+    view.overlays_on["hot_pixels"] = False
+    view.set_hot_pixels(xy)
+    assert not view.hot.isVisible()
+    sorter = {"p0": (0.0, 50.0), "p1": (100.0, 50.0), "nozzles": np.array([[10.0, 50.0], [20.0, 50.0]]),
+              "pulse_us": 1000, "id": "eject"}
+    view.set_sorters([sorter], [(0, (1,))])
+    assert view.nozzle_bar.isVisible() and view.firing.isVisible() and view.firing_nozzles == [1]
+    view.set_sorters([sorter], [])
+    assert not view.firing.isVisible() and view.nozzle_bar.isVisible()
+    view.set_sorters([], [])
+    assert not view.nozzle_bar.isVisible()
+    view.set_sorters([sorter], [])  # back: the bar is drawn again
+    assert view.nozzle_bar.isVisible() and len(view.nozzle_bar.data) == 2
