@@ -261,6 +261,9 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"--seek-format {unknown[0]!r} is not one of {', '.join(SEEK_FORMATS)}")
         for fmt in dict.fromkeys(seek_formats) if seek_hours > 0 else ():
             rows.append(_seek_row(tmp, seek_hours, seek_rate, config, fmt))
+        if not json_out:  # one line per seek does not fit a table cell: --json lists them
+            for r in rows:
+                r.extra.pop("seek_log", None)
         emit(rows, json_out, title="GUI responsiveness")
 
 
