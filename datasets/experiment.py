@@ -76,6 +76,26 @@ TABLES: dict[str, list[Row]] = {
         Row("snn_spa", "SPA", "snn_spa", "SNN", 58.69, 64.47, {}),
         Row("snn_surrogate", "Surrogate-gradient SNN (ours)", "snn_surrogate", "SNN", None, None, {}),
         Row("cnn_recency", "Recency + compact CNN, voting (ours)", "cnn_recency", "CNN", None, None, {}),
+        # the whole span seen as 8 short windows of signed event counts, each classified and voted: a rotating
+        # ball's stripes show in 2.5 ms and smear over a recency frame's quarter span (docs/results/README.md)
+        Row(
+            "cnn_windows",
+            "Event counts in 8 windows + compact CNN, voting (ours)",
+            "cnn_recency",
+            "CNN",
+            None,
+            None,
+            {"repr_params": {"frames": 8, "frame": "histogram", "frame_us": 2500}},
+        ),
+        Row(
+            "snn_surrogate_votes",
+            "Surrogate-gradient SNN, 8 windows voted (ours)",
+            "snn_surrogate",
+            "SNN",
+            None,
+            None,
+            {"repr_params": {"frames": 8}},
+        ),
     ],
 }
 

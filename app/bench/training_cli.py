@@ -36,7 +36,7 @@ def _training_input(name: str, spec: dict, samples: list, labels: np.ndarray):
 
     if name == "cnn_recency":
         k = int(spec["params"]["frames"])
-        return torch.from_numpy(methods._recency_frames(samples, spec)), torch.from_numpy(np.repeat(labels, k))
+        return torch.from_numpy(methods.vote_frames(samples, spec)), torch.from_numpy(np.repeat(labels, k))
     if name == "matrixlstm":
         return methods._event_columns(samples, spec), torch.from_numpy(labels)
     return torch.from_numpy(inputs.make_inputs(samples, spec)), torch.from_numpy(labels)

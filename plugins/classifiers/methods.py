@@ -256,9 +256,12 @@ class _ImageMethod(Method):
         spec = self.spec(options, ds.roi_size)
         tr = split.train[: options.max_train] if options.max_train else split.train
         t0 = time.perf_counter()
-        x_tr = inputs.make_inputs(_samples(ds, tr), spec)
-        x_va = inputs.make_inputs(_samples(ds, split.val), spec)
-        y_tr, y_va = ds.labels[tr], ds.labels[split.val]
+        k = votes(spec)
+        make = vote_frames if k else inputs.make_inputs
+        x_tr = make(_samples(ds, tr), spec)
+        x_va = make(_samples(ds, split.val), spec)
+        # a voting model learns from every frame, each carrying its object's class
+        y_tr, y_va = np.repeat(ds.labels[tr], max(k, 1)), np.repeat(ds.labels[split.val], max(k, 1))
         prep = time.perf_counter() - t0
         shape = tuple(x_tr.shape[1:]) if len(tr) else inputs.input_shape(spec)
         hyper = self.hyper(options, shape, len(ds.class_names), ds.roi_size)
@@ -274,7 +277,7 @@ class _ImageMethod(Method):
         def val_batch(idx):
             return torch.from_numpy(x_va[idx]), torch.from_numpy(y_va[idx])
 
-        res = fit_torch(net, train_batch, y_tr, val_batch, len(split.val), options)
+        res = fit_torch(net, train_batch, y_tr, val_batch, len(y_va), options)
         meta = {"method": self.name, "classes": ds.class_names, "input": {**spec, "shape": list(shape)}, "hyper": hyper}
         clf = self.classifier(ModelFile(meta, {}), net=net)
         return clf, {**_fit_meta(res), "representation_seconds": prep, "train_samples": len(tr)}
@@ -297,7 +300,79 @@ class ResNet18Method(_ImageMethod):
         return {"in_channels": int(shape[0]), "num_classes": n_classes, "stem": options.hyper.get("stem", "imagenet")}
 
 
-class SurrogateClassifier(TorchClassifier):
+# --------------------------------------------------------------------------------------------
+# compact CNN on recency images, sequence-level voting
+
+
+def votes(spec: dict) -> int:
+    """How many frames of each sample a voting model classifies (0: the model sees one input per sample)."""
+    return int(spec.get("params", {}).get("frames", 0))
+
+
+class VotingClassifier(TorchClassifier):
+    """Classifies ``frames`` images spread over the object's visible span (:func:`vote_frames`) and averages their
+    probabilities (the vote); a spec without ``frames`` is one input per sample, as :class:`TorchClassifier`.
+
+    The confidence is the averaged probability of the winner; a stage given
+    ``unsure_below`` rejects objects below it (seed 000's confidence threshold).
+    """
+
+    def frames_of(self, samples) -> np.ndarray:
+        return vote_frames(samples, self.input_spec)
+
+    def batch_input(self, samples) -> np.ndarray:
+        return self.frames_of(samples) if votes(self.input_spec) else super().batch_input(samples)
+
+    def scores(self, samples):
+        k = votes(self.input_spec)
+        s = super().scores(samples)
+        return s.reshape(len(samples), k, -1).mean(axis=1) if k else s
+
+
+class RecencyClassifier(VotingClassifier):
+    network = "cnn_recency"
+
+
+#: the voting parameters of a spec (the others go to each frame's representation)
+VOTE_KEYS = ("frames", "frame", "frame_us")
+
+
+def vote_frames(samples, spec) -> np.ndarray:
+    """``(n * frames, c, h, w)``: each sample's visible span cut into ``frames`` equal parts, one image each.
+
+    Spec parameters: ``frames`` (4); ``frame``, the representation of each part (``"recency"``, the default, with
+    ``ts_us`` half a part unless given; or any of :data:`inputs.REPRESENTATIONS`, e.g. ``"histogram"`` or
+    ``"spikes"``); ``frame_us``, when given, a window of that length at the middle of each part instead of the
+    whole part (a rotating ball's stripes smear over a quarter of its span, but show in 2.5 ms). The other
+    parameters go to the frame's representation.
+    """
+    params = dict(spec["params"])
+    k = int(params.get("frames", 4))
+    kind = str(params.get("frame", "recency"))
+    length = params.get("frame_us")
+    roi = int(spec["roi_size"])
+    frame_params = {key: v for key, v in params.items() if key not in VOTE_KEYS}
+    frame_spec = {"roi_size": roi, "representation": kind, "params": frame_params}
+    shape = inputs.input_shape(frame_spec)
+    out = np.zeros((len(samples) * k, *shape), np.float32)
+    for i, s in enumerate(samples):
+        ev = inputs.window_events(s, {"kind": "full"})
+        if len(ev) == 0:
+            continue
+        edges = np.linspace(int(ev.t[0]), int(ev.t[-1]) + 1, k + 1).astype(np.int64)
+        if kind == "recency":
+            ts = params.get("ts_us") or max(1.0, float(edges[1] - edges[0]) / 2)
+            frame_spec["params"] = {**frame_params, "ts_us": ts}
+        for j in range(k):
+            a, b = int(edges[j]), int(edges[j + 1])
+            if length:
+                mid = (a + b) // 2
+                a, b = mid - int(length) // 2, mid - int(length) // 2 + int(length)
+            out[i * k + j] = inputs.represent(ev.time_slice(a, b), s, frame_spec)
+    return out
+
+
+class SurrogateClassifier(VotingClassifier):
     network = "snn_surrogate"
 
 
@@ -308,7 +383,14 @@ class SnnSurrogate(_ImageMethod):
     classifier = SurrogateClassifier
 
     def spec(self, options, roi):
-        return _spec(options, roi, "spikes", self.window, {"bins": 12, "pool": 2})
+        """One CBW window's spike tensor (12 bins, 2 x 2 pooled); with ``--param frames=K``, K windows spread over the
+        span, each classified and the K voted (:func:`vote_frames`; ``frame_us`` their length, default the window
+        length, 2.5 ms for balls)."""
+        spec = _spec(options, roi, "spikes", self.window, {"bins": 12, "pool": 2})
+        if not votes(spec):
+            return spec
+        params = {"frame": "spikes", "frame_us": int(spec["window"].get("length_us", 2500)), **spec["params"]}
+        return inputs.default_spec(roi, "spikes", "full", params=params)
 
     def hyper(self, options, shape, n_classes, roi):
         return {
@@ -320,48 +402,6 @@ class SnnSurrogate(_ImageMethod):
         }
 
 
-# --------------------------------------------------------------------------------------------
-# compact CNN on recency images, sequence-level voting
-
-
-class RecencyClassifier(TorchClassifier):
-    """Classifies ``frames`` recency images spread over the object's visible span and averages them (the vote).
-
-    The confidence is the averaged probability of the winner; a stage given
-    ``unsure_below`` rejects objects below it (seed 000's confidence threshold).
-    """
-
-    network = "cnn_recency"
-
-    def frames_of(self, samples) -> np.ndarray:
-        return _recency_frames(samples, self.input_spec)
-
-    def batch_input(self, samples) -> np.ndarray:
-        return self.frames_of(samples)
-
-    def scores(self, samples):
-        k = int(self.input_spec["params"].get("frames", 4))
-        return super().scores(samples).reshape(len(samples), k, -1).mean(axis=1)
-
-
-def _recency_frames(samples, spec) -> np.ndarray:
-    """``(n * frames, 1, roi, roi)``: each sample's visible span cut into ``frames`` equal windows, one recency image
-    each."""
-    params = dict(spec["params"])
-    k = int(params.get("frames", 4))
-    roi = int(spec["roi_size"])
-    out = np.zeros((len(samples) * k, 1, roi, roi), np.float32)
-    for i, s in enumerate(samples):
-        ev = inputs.window_events(s, {"kind": "full"})
-        if len(ev) == 0:
-            continue
-        edges = np.linspace(int(ev.t[0]), int(ev.t[-1]) + 1, k + 1).astype(np.int64)
-        ts = params.get("ts_us") or max(1.0, float(edges[1] - edges[0]) / 2)
-        for j in range(k):
-            out[i * k + j] = inputs.recency(ev.time_slice(int(edges[j]), int(edges[j + 1])), roi, {"ts_us": ts}, s)
-    return out
-
-
 class CnnRecency(_ImageMethod):
     name = "cnn_recency"
     representation = "recency"
@@ -370,55 +410,10 @@ class CnnRecency(_ImageMethod):
     classifier = RecencyClassifier
 
     def spec(self, options, roi):
-        spec = inputs.default_spec(roi, "recency", "full", params={"frames": 4, **options.repr_params})
-        return spec
+        return inputs.default_spec(roi, "recency", "full", params={"frames": 4, **options.repr_params})
 
     def hyper(self, options, shape, n_classes, roi):
-        return {"in_channels": 1, "num_classes": n_classes, "width": int(options.hyper.get("width", 16))}
-
-    def train(self, ds, split, options):
-        torch = require_torch()
-
-        from .nets import build_network
-
-        spec = self.spec(options, ds.roi_size)
-        k = int(spec["params"]["frames"])
-        tr = split.train[: options.max_train] if options.max_train else split.train
-        t0 = time.perf_counter()
-        x_tr = _recency_frames(_samples(ds, tr), spec)
-        x_va = _recency_frames(_samples(ds, split.val), spec)
-        y_tr = np.repeat(ds.labels[tr], k)  # every frame carries its object's class
-        y_va = np.repeat(ds.labels[split.val], k)
-        prep = time.perf_counter() - t0
-        hyper = self.hyper(options, x_tr.shape[1:], len(ds.class_names), ds.roi_size)
-        torch.manual_seed(options.seed)  # the initial weights too: the same seed gives the same model
-        net = build_network(self.network, hyper)
-
-        def train_batch(idx, rng):
-            x = x_tr[idx]
-            if rng is not None:
-                x = augment_square(x, rng)
-            return torch.from_numpy(np.ascontiguousarray(x)), torch.from_numpy(y_tr[idx])
-
-        res = fit_torch(
-            net,
-            train_batch,
-            y_tr,
-            lambda idx: (torch.from_numpy(x_va[idx]), torch.from_numpy(y_va[idx])),
-            len(y_va),
-            options,
-        )
-        meta = {
-            "method": self.name,
-            "classes": ds.class_names,
-            "input": {**spec, "shape": [1, ds.roi_size, ds.roi_size]},
-            "hyper": hyper,
-        }
-        return RecencyClassifier(ModelFile(meta, {}), net=net), {
-            **_fit_meta(res),
-            "representation_seconds": prep,
-            "train_samples": len(tr),
-        }
+        return {"in_channels": int(shape[0]), "num_classes": n_classes, "width": int(options.hyper.get("width", 16))}
 
 
 # --------------------------------------------------------------------------------------------
