@@ -96,6 +96,16 @@ TABLES: dict[str, list[Row]] = {
             None,
             {"repr_params": {"frames": 8}},
         ),
+        # the same with OFF and ON spikes as two input channels: a stripe's two edges stay apart (docs/results)
+        Row(
+            "snn_surrogate_polarity",
+            "Surrogate-gradient SNN, ON/OFF spikes, 8 windows voted (ours)",
+            "snn_surrogate",
+            "SNN",
+            None,
+            None,
+            {"repr_params": {"frames": 8, "polarity": True}},
+        ),
     ],
 }
 

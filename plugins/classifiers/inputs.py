@@ -199,22 +199,28 @@ def frames(ev: Events, roi: int, params: dict, sample: ObjectSample) -> np.ndarr
 
 
 def spikes(ev: Events, roi: int, params: dict, sample: ObjectSample) -> np.ndarray:
-    """Binary spike tensor ``(bins, roi', roi')``, polarity-agnostic, the window cut into ``bins`` time steps.
+    """Binary spike tensor, the window cut into ``bins`` time steps: ``(bins, roi', roi')`` polarity-agnostic, or
+    with ``polarity`` true ``(bins * 2, roi', roi')``, each step's OFF then ON spikes (step k: channels 2k, 2k + 1).
 
     ``pool`` (default 1) merges ``pool x pool`` pixels into one input neuron (a spike where any of them fired).
+    Keeping polarity apart keeps a stripe's leading and trailing edges apart (an ON line beside an OFF line),
+    which the polarity-agnostic tensor merges into one band.
     """
     from evsort.plugins import representations as R
 
     bins = int(params.get("bins", 16))
     pool = int(params.get("pool", 1))
+    polarity = bool(params.get("polarity", False))
     side = -(-roi // pool)
+    per_step = 2 if polarity else 1
     if len(ev) == 0:
-        return np.zeros((bins, side, side), np.float32)
-    s = R.spikes(ev, n_bins=bins).max(axis=1)  # bins, h, w
+        return np.zeros((bins * per_step, side, side), np.float32)
+    s = R.spikes(ev, n_bins=bins)  # bins, 2 (OFF, ON), h, w
+    s = s.reshape(bins * 2, *s.shape[2:]) if polarity else s.max(axis=1)
     if pool > 1:
-        padded = np.zeros((bins, side * pool, side * pool), s.dtype)
+        padded = np.zeros((len(s), side * pool, side * pool), s.dtype)
         padded[:, :roi, :roi] = s
-        s = padded.reshape(bins, side, pool, side, pool).max(axis=(2, 4))
+        s = padded.reshape(len(s), side, pool, side, pool).max(axis=(2, 4))
     return s.astype(np.float32)
 
 

@@ -385,7 +385,7 @@ class SnnSurrogate(_ImageMethod):
     def spec(self, options, roi):
         """One CBW window's spike tensor (12 bins, 2 x 2 pooled); with ``--param frames=K``, K windows spread over the
         span, each classified and the K voted (:func:`vote_frames`; ``frame_us`` their length, default the window
-        length, 2.5 ms for balls)."""
+        length, 2.5 ms for balls); with ``--param polarity=true``, OFF and ON spikes as two input channels."""
         spec = _spec(options, roi, "spikes", self.window, {"bins": 12, "pool": 2})
         if not votes(spec):
             return spec
@@ -393,13 +393,16 @@ class SnnSurrogate(_ImageMethod):
         return inputs.default_spec(roi, "spikes", "full", params=params)
 
     def hyper(self, options, shape, n_classes, roi):
-        return {
+        hyper = {
             "in_side": int(shape[-1]),
             "num_classes": n_classes,
             "channels": int(options.hyper.get("channels", 16)),
             "beta": float(options.hyper.get("beta", 0.9)),
             "norm": bool(options.hyper.get("norm", True)),
         }
+        if options.repr_params.get("polarity"):
+            hyper["in_channels"] = 2  # (absent: 1, so default models' files stay as they were)
+        return hyper
 
 
 class CnnRecency(_ImageMethod):

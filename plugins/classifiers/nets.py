@@ -204,7 +204,8 @@ def _adaptive_pool_matrix(size: int, out: int) -> torch.Tensor:
 class SurrogateSNN(nn.Module):
     """Two convolutional LIF layers and a leaky integrating readout, trained through surrogate gradients.
 
-    Input: a spike tensor ``(n, T, h, w)``; each time step drives the network once;
+    Input: a spike tensor ``(n, T * in_channels, h, w)``, each time step's channels together (``in_channels`` 2:
+    OFF and ON spikes, 1: polarity-agnostic, the models before polarity); each time step drives the network once;
     the logits are the readout membrane averaged over time. Each convolution's
     current goes through a batch norm shared by all time steps (threshold-dependent
     batch norm, Zheng et al. AAAI 2021): without it the sparse input spikes
@@ -222,12 +223,14 @@ class SurrogateSNN(nn.Module):
         beta: float = 0.9,
         threshold: float = 1.0,
         norm: bool = True,
+        in_channels: int = 1,
     ):
         super().__init__()
+        self.in_channels = int(in_channels)
         self.beta = float(beta)
         self.threshold = float(threshold)
         # each norm is registered right after its convolution: folded_for_inference() folds the pair
-        self.conv1 = nn.Conv2d(1, channels, 5, 2, 2)
+        self.conv1 = nn.Conv2d(self.in_channels, channels, 5, 2, 2)
         self.bn1 = nn.BatchNorm2d(channels) if norm else nn.Identity()
         self.conv2 = nn.Conv2d(channels, 2 * channels, 3, 2, 1)
         self.bn2 = nn.BatchNorm2d(2 * channels) if norm else nn.Identity()
@@ -254,8 +257,8 @@ class SurrogateSNN(nn.Module):
     def forward(self, x):
         # layer by layer over all time steps (the same as step by step: no layer feeds back), so each convolution
         # and its norm run once on n * T images, and the norm's statistics are over all steps, not one per step
-        steps = x.shape[1]
-        c1 = self.bn1(self.conv1(x.reshape(-1, 1, self.in_side, self.in_side)))
+        steps = x.shape[1] // self.in_channels
+        c1 = self.bn1(self.conv1(x.reshape(-1, self.in_channels, self.in_side, self.in_side)))
         s1 = self._lif(c1.view(-1, steps, self.conv1.out_channels, self.side1, self.side1))
         c2 = self.bn2(self.conv2(s1.reshape(-1, self.conv1.out_channels, self.side1, self.side1)))
         s2 = self._lif(c2.view(-1, steps, self.conv2.out_channels, self.side2, self.side2))
@@ -310,6 +313,7 @@ def build_network(kind: str, hyper: dict) -> nn.Module:
             int(h.get("channels", 16)),
             float(h.get("beta", 0.9)),
             norm=bool(h.get("norm", False)),  # models saved before the norms have no "norm" key
+            in_channels=int(h.get("in_channels", 1)),  # nor those before polarity an "in_channels" key
         )
     if kind == "cnn_recency":
         return CompactCNN(int(h["in_channels"]), int(h["num_classes"]), int(h.get("width", 16)))
