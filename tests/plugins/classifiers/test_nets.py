@@ -76,8 +76,10 @@ def _snn_step_by_step(net: SurrogateSNN, x: torch.Tensor) -> tuple[torch.Tensor,
     vo = torch.zeros(x.shape[0], net.fc.out_features)
     acc = torch.zeros_like(vo)
     fired1 = fired2 = 0.0
-    for k in range(x.shape[1]):
-        c1 = net.bn1(net.conv1(x[:, k : k + 1]))
+    c = net.in_channels  # each step's channels lie together: step k is channels k * c to (k + 1) * c - 1
+    steps = x.shape[1] // c
+    for k in range(steps):
+        c1 = net.bn1(net.conv1(x[:, k * c : (k + 1) * c]))
         v1 = c1 if v1 is None else net.beta * v1 + c1
         s1 = _SpikeFn.apply(v1 - net.threshold)
         v1 = v1 - s1 * net.threshold
@@ -88,17 +90,17 @@ def _snn_step_by_step(net: SurrogateSNN, x: torch.Tensor) -> tuple[torch.Tensor,
         pooled = torch.nn.functional.adaptive_avg_pool2d(s2, net.pool_rows.shape[0])  # torch's own pool
         vo = net.beta * vo + net.fc(torch.flatten(pooled, 1))
         acc = acc + vo
-        fired1 += float(s1.mean()) / x.shape[1]
-        fired2 += float(s2.mean()) / x.shape[1]
-    return acc / x.shape[1], fired1, fired2
+        fired1 += float(s1.mean()) / steps
+        fired2 += float(s2.mean()) / steps
+    return acc / steps, fired1, fired2
 
 
-@pytest.mark.parametrize(("norm", "side"), [(True, 20), (False, 20), (True, 45)])
-def test_surrogate_snn_layer_by_layer_equals_step_by_step(norm, side):
-    # side 45: the second layer is 12 x 12, pooled to 8 x 8 by overlapping windows
+@pytest.mark.parametrize(("norm", "side", "in_channels"), [(True, 20, 1), (False, 20, 1), (True, 45, 1), (True, 20, 2)])
+def test_surrogate_snn_layer_by_layer_equals_step_by_step(norm, side, in_channels):
+    # side 45: the second layer is 12 x 12, pooled to 8 x 8 by overlapping windows; in_channels 2: OFF / ON spikes
     torch.manual_seed(0)
-    net = SurrogateSNN(side, 4, channels=8, norm=norm).eval()
-    x = (torch.rand(3, 6, side, side) < 0.07).float()
+    net = SurrogateSNN(side, 4, channels=8, norm=norm, in_channels=in_channels).eval()
+    x = (torch.rand(3, 6 * in_channels, side, side) < 0.07).float()
     with torch.no_grad():
         expected, _, _ = _snn_step_by_step(net, x)
         torch.testing.assert_close(net(x), expected, rtol=1e-5, atol=1e-6)
@@ -184,7 +186,7 @@ def test_batch_norms_folded_for_inference_give_the_same_outputs(kind):
         x = [Events(np.sort(rng.integers(0, 10_000, n)), rng.integers(0, 16, n), rng.integers(0, 16, n),
                     rng.choice([-1, 1], n), 16, 16)]
     elif kind == "snn_surrogate":
-        x = (torch.rand(2, 5, 16, 16) < 0.3).float()
+        x = (torch.rand(2, 6, 16, 16) < 0.3).float()  # 3 steps of OFF / ON spikes (hyper's in_channels 2)
     else:
         x = torch.rand(2, 2, 16, 16)
     with torch.inference_mode():
