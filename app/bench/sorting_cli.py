@@ -375,7 +375,9 @@ def register(app: typer.Typer) -> None:
             None, "--dense", help="A dense conveyor recording (default: simulate one into --work)."
         ),
         dense_s: float = typer.Option(10.0, "--dense-s", help="Length of the simulated dense recording, s."),
-        work: Path = typer.Option(Path("bench-pipeline-work"), "--work", help="Scratch folder (recordings, results)."),
+        work: Path | None = typer.Option(
+            None, "--work", help="Scratch folder (recordings, results; default: the user cache's bench/pipeline)."
+        ),
         recordings: int = typer.Option(4, "--recordings", help="Recordings in the Dask comparison."),
         skip: list[str] = typer.Option(
             [], "--skip", help="Leave out rows: demo, profile, dense, memory, dask (repeatable)."
@@ -386,6 +388,10 @@ def register(app: typer.Typer) -> None:
         from evsort.datasets import demo
         from evsort.inspection.sorting_sim import load_truth
 
+        if work is None:  # not the current folder: a bench run from a checkout must not leave files in it
+            from evsort.inspection.user_dirs import user_cache_dir
+
+            work = user_cache_dir() / "bench" / "pipeline"
         work.mkdir(parents=True, exist_ok=True)
 
         def model_of(scene):
