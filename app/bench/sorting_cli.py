@@ -30,7 +30,7 @@ model (the bundled demo models unless ``--model-dir`` says otherwise):
   simulated with the belt background on and cached in ``--work``);
 * ``memory-10x``: the conveyor demo and the same repeated 10× end to end; ``peak_ratio``;
 * ``dask-2-vs-1``: ``--recordings`` copies on a LocalCluster of 1 and of 2 workers;
-  ``speedup`` warm (every worker has run a task), ``speedup_cold`` with the cluster's
+  ``speedup`` warm (every worker has run a task; the fastest of 3 jobs), ``speedup_cold`` with the cluster's
   start-up and the workers' first tasks, and per run the CPU of the client process
   (client and in-process scheduler), of the workers and of the tasks.
 """
@@ -336,10 +336,10 @@ def _dask_job(recs: list[Path], spec: dict, out: Path, cluster, n: int) -> dict:
     }
 
 
-def dask_speedup(recs: list[Path], config: str, model: Path) -> dict:
+def dask_speedup(recs: list[Path], config: str, model: Path, repeat: int = 3) -> dict:
     """1 vs 2 local workers on ``recs``: cold (cluster start-up and each worker's first task included) and warm
-    (each worker has run a task: imports done, kernels loaded, as on a cluster in use), with the CPU accounting
-    that says where the rest of the time goes."""
+    (each worker has run a task: imports done, kernels loaded, as on a cluster in use; the fastest of ``repeat``
+    jobs), with the CPU accounting that says where the rest of the time goes."""
     from evsort.inspection.batch import local_cluster, prepare_pipeline
 
     spec = prepare_pipeline(config, (), model).to_spec()
@@ -349,7 +349,12 @@ def dask_speedup(recs: list[Path], config: str, model: Path) -> dict:
         with local_cluster(n) as cl:  # the cluster `evsort classify --engine dask` starts
             started = time.perf_counter() - t0
             cold = _dask_job(recs, spec, recs[0].parent / f"dask{n}.csv", cl, n)
-            warm = _dask_job(recs, spec, recs[0].parent / f"dask{n}.csv", cl, n)
+            # the fastest of `repeat` warm jobs counts, as in the other benches: one job is a few tenths of a
+            # second, so a single scheduling hiccup of ~50 ms would move the ratio by 0.1
+            warm = min(
+                (_dask_job(recs, spec, recs[0].parent / f"dask{n}.csv", cl, n) for _ in range(repeat)),
+                key=lambda d: d["wall_s"],
+            )
         out[f"cold_{n}"] = {"cluster_start_s": started, **cold}
         out[f"warm_{n}"] = warm
     r = lambda d: {k: round(v, 3) for k, v in d.items()}  # noqa: E731
