@@ -48,6 +48,19 @@ def real_file(rel: str) -> Path:
 
 
 @pytest.fixture
+def free_port():
+    """A function that gives a loopback TCP port nobody listens on (for a test's server or a refused connect)."""
+    import socket
+
+    def pick() -> int:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    return pick
+
+
+@pytest.fixture
 def real():
     """Call with a path relative to ../shared/data/real."""
     return real_file

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import time
@@ -25,14 +24,6 @@ os._exit(0)
 """
 
 
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.fixture
 def sorting_pipeline(tmp_path):
     """The conveyor preset with the stand-in classifier (labels from the ground truth) and the sorter on."""
@@ -45,11 +36,11 @@ def sorting_pipeline(tmp_path):
 
 
 @pytest.fixture
-def server():
+def server(free_port):
     procs = []
 
     def start(hold_s: float = 0.0) -> str:
-        port = _free_port()
+        port = free_port()
         procs.append(subprocess.Popen([sys.executable, "-c", _SERVER, str(demo.path("conveyor")), str(port),
                                        str(hold_s)]))
         return f"tcp://127.0.0.1:{port}"
@@ -112,6 +103,6 @@ def test_closing_the_window_ends_a_live_stream_that_still_runs(qtbot, window, so
     assert time.monotonic() - t0 < 10  # not the 600 s the stream would wait for events
 
 
-def test_a_source_nobody_serves_is_reported(qtbot, window):
-    assert not window.open_source(f"tcp://127.0.0.1:{_free_port()}", connect_s=0.2)
+def test_a_source_nobody_serves_is_reported(qtbot, window, free_port):
+    assert not window.open_source(f"tcp://127.0.0.1:{free_port()}", connect_s=0.2)
     assert "cannot connect" in window.last_error

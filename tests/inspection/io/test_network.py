@@ -1,6 +1,5 @@
 """Live input over DV's network protocol on loopback: the same decisions as the file-based run."""
 
-import socket
 import subprocess
 import sys
 
@@ -24,14 +23,6 @@ os._exit(0)
 """
 
 
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _pipeline():
     pipe = Pipeline.load("conveyor")
     pipe.insert(pipe.index("eject"), "truth_label", {"truth": str(demo.truth_path("conveyor"))})
@@ -48,10 +39,10 @@ def _rows(source):
 
 # stall_s leaves room for a slow, shared machine: the server packs events into dv-processing's store one by one
 @pytest.mark.parametrize("hold_s, stall_s, ended_by", [(0.0, 60.0, "closed"), (120.0, 8.0, "stalled")])
-def test_live_stream_gives_the_file_decisions_and_ends_cleanly(hold_s, stall_s, ended_by):
+def test_live_stream_gives_the_file_decisions_and_ends_cleanly(hold_s, stall_s, ended_by, free_port):
     with open_recording(demo.path("conveyor")) as reader:
         expected = _rows(reader)
-    port = _free_port()
+    port = free_port()
     server = subprocess.Popen([sys.executable, "-c", _SERVER, str(demo.path("conveyor")), str(port), str(hold_s)])
     try:
         src = NetworkSource(f"tcp://127.0.0.1:{port}", stall_s=stall_s, connect_s=60)
@@ -65,12 +56,12 @@ def test_live_stream_gives_the_file_decisions_and_ends_cleanly(hold_s, stall_s, 
     assert got == expected
 
 
-def test_bad_urls_and_no_server():
+def test_bad_urls_and_no_server(free_port):
     assert parse_tcp_url("tcp://:7777") == ("127.0.0.1", 7777)
     with pytest.raises(ConfigError, match="expected tcp://HOST:PORT"):
         parse_tcp_url("udp://1.2.3.4:5")
     with pytest.raises(ConfigError, match="cannot connect"):
-        NetworkSource(f"tcp://127.0.0.1:{_free_port()}", connect_s=0.2)
+        NetworkSource(f"tcp://127.0.0.1:{free_port()}", connect_s=0.2)
 
 
 class _LateReader:
