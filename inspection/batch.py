@@ -39,8 +39,11 @@ from .sinks import CsvSink, RunInfo, SinkSet, SqliteSink
 
 __all__ = ["BatchJob", "RecordingResult", "classify_recording", "config_hash", "expand_inputs", "local_cluster"]
 
-#: Seconds between progress reports from inside a recording.
+#: Seconds between progress reports from inside a recording ...
 PROGRESS_EVERY_S = 0.25
+#: ... or, whichever comes first, the fraction of it read since the last report (a short recording read in
+#: less than PROGRESS_EVERY_S still moves a bar through it instead of jumping from 0 to done).
+PROGRESS_STEP = 0.05
 
 
 # A LocalCluster's scheduler and nannies share this process, and so the job's cores: their default 20 ms
@@ -118,7 +121,7 @@ def classify_recording(
         with open_recording(path) as reader:
             dur = reader.info.duration_us
             t_origin = None
-            last = 0.0
+            last, last_fraction = 0.0, 0.0
             at: dict[int, int] = {}  # object id -> its row
             for r in runner.run(reader):
                 raw = r.raw
@@ -128,9 +131,10 @@ def classify_recording(
                         t_origin = raw.t_start
                     if progress is not None and dur:
                         now = time.perf_counter()
-                        if now - last >= PROGRESS_EVERY_S:
-                            last = now
-                            progress(str(path), min(1.0, (raw.t_end - t_origin) / dur))
+                        fraction = min(1.0, (raw.t_end - t_origin) / dur)
+                        if now - last >= PROGRESS_EVERY_S or fraction - last_fraction >= PROGRESS_STEP:
+                            last, last_fraction = now, fraction
+                            progress(str(path), fraction)
                 for d in r.decisions:
                     at[d.object_id] = len(res.rows)
                     res.rows.append(decision_row(d, str(path)))

@@ -155,3 +155,16 @@ def test_folders_expand_to_their_recordings(recordings):
     found = expand_inputs([good[0].parent])
     assert found == sorted([*good, bad])
     assert all(not p.name.endswith(".json") for p in found)
+
+
+def test_progress_moves_through_a_recording_read_faster_than_the_report_interval(recordings, monkeypatch):
+    from evsort.inspection import batch
+
+    monkeypatch.setattr(batch, "PROGRESS_EVERY_S", 3600.0)  # only the fraction step can trigger a report
+    good, _ = recordings
+    seen = []
+    res = classify_recording(str(good[0]), _spec(), progress=lambda _p, f: seen.append(f))
+    assert res.ok and seen[-1] == 1.0
+    inside = [f for f in seen if 0 < f < 1]
+    assert len(inside) >= int(0.8 / batch.PROGRESS_STEP)  # every PROGRESS_STEP of the recording, not 0 then 1
+    assert all(b - a >= batch.PROGRESS_STEP for a, b in zip(inside, inside[1:])) and inside == sorted(inside)
