@@ -34,10 +34,7 @@ from ._layout import (
     Measurements,
 )
 
-#: Columns of the density grid: one row per cell (flat ``cy * gw + cx``), one column per quantity. A cell's
-#: quantities are adjacent, so binning an event touches one cache line, not one per quantity: on a dense
-#: belt the events of a packet spread over the whole grid (226 KB), and the quantity-major layout made
-#: binning the costliest step of detection (measured, docs/tracking.md "Figures").
+#: Rows of the density grid: one row per quantity, one column per cell (flat ``cy * gw + cx``).
 G_N, G_W, G_WX, G_WY, G_WT = range(5)
 GROWS = 5
 
@@ -77,7 +74,7 @@ def bin_packet(x, y, t, t_end, tables, gw, with_age):
     paper's kernel over ``(x, y, w·(t_end − t))`` — read from
     ``tables.time_weights`` (see :func:`time_weight_table`) for ages it covers.
     ``tables.cell_of`` is the :func:`cell_table` of the grid, ``gw`` its width in
-    cells. Per cell, ``tables.grid`` collects the event count (column ``G_N``),
+    cells. Per cell, ``tables.grid`` collects the event count (row ``G_N``),
     weight sum (``G_W``), weighted x/y sums (``G_WX``/``G_WY``) and, with
     ``with_age``, the weighted age sum (``G_WT``, µs before ``t_end``).
     ``tables.touched`` receives the flat index of each cell the packet reached,
@@ -99,15 +96,15 @@ def bin_packet(x, y, t, t_end, tables, gw, with_age):
         age = t_end - t[i]
         dt = float(age)
         wi = lut[age] if 0 <= age < nl else math.exp(-0.5 * (dt * inv) ** 2)
-        if grid[c, G_N] == 0.0:
+        if grid[G_N, c] == 0.0:
             touched[k] = c
             k += 1
-        grid[c, G_N] += 1.0
-        grid[c, G_W] += wi
-        grid[c, G_WX] += wi * xi
-        grid[c, G_WY] += wi * yi
+        grid[G_N, c] += 1.0
+        grid[G_W, c] += wi
+        grid[G_WX, c] += wi * xi
+        grid[G_WY, c] += wi * yi
         if with_age:
-            grid[c, G_WT] += wi * dt
+            grid[G_WT, c] += wi * dt
     return k
 
 
@@ -556,16 +553,16 @@ def occupied_cells(grid, touched, k, gw):
         c = touched[j]
         cy = c // gw
         cx = c - cy * gw
-        w = grid[c, G_W]
-        cn[j] = np.int64(grid[c, G_N])
+        w = grid[G_W, c]
+        cn[j] = np.int64(grid[G_N, c])
         cw[j] = w
-        cpx[j] = grid[c, G_WX] / w if w > 0 else cx
-        cpy[j] = grid[c, G_WY] / w if w > 0 else cy
-        cwt[j] = grid[c, G_WT]
+        cpx[j] = grid[G_WX, c] / w if w > 0 else cx
+        cpy[j] = grid[G_WY, c] / w if w > 0 else cy
+        cwt[j] = grid[G_WT, c]
         ccx[j] = cx
         ccy[j] = cy
         for r in range(GROWS):
-            grid[c, r] = 0.0
+            grid[r, c] = 0.0
     return cn, cw, cpx, cpy, cwt, ccx, ccy
 
 

@@ -115,7 +115,7 @@ class PacketTables(NamedTuple):
     params: np.ndarray  # the PARAMS vector
     time_weights: np.ndarray  # _density.time_weight_table
     cell_of: np.ndarray  # _density.cell_table
-    grid: np.ndarray  # density grid (cells × _density.GROWS), zero between packets
+    grid: np.ndarray  # density grid (_density.GROWS × cells), zero between packets
     touched: np.ndarray  # cells a packet touched
 
     def describe(self) -> dict[str, object]:

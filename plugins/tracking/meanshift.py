@@ -260,7 +260,7 @@ class MeanShiftTracker(TrackerStage):
             self._params(),
             lut,
             _density.cell_table(w, h, c.cell_px),
-            np.zeros((gw * gh, _density.GROWS)),
+            np.zeros((_density.GROWS, gw * gh)),
             np.zeros(gw * gh, np.int64),
         )
         self._kernel_args = tuple(self._kernel)

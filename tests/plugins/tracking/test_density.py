@@ -33,7 +33,7 @@ def test_binning_matches_a_numpy_reference_and_leaves_the_grid_zero(cell):
     width, height, tau, t_end = 50, 30, 300.0, 10_500
     x, y, t = _packet(rng, width=width, height=height, t_end=t_end)
     gw, gh = -(-width // cell), -(-height // cell)
-    grid = np.zeros((gw * gh, D.GROWS))
+    grid = np.zeros((D.GROWS, gw * gh))
     touched = np.zeros(gw * gh, np.int64)
     # a table shorter than the packet: the older events take the exp fallback
     lut = D.time_weight_table(tau, 200)
