@@ -10,10 +10,17 @@ allowed), tracked with ``split_touching`` and ``object_px`` (oversized clusters 
 into their ON/OFF components, touching objects re-measured from their own components:
 ``plugins/tracking/_split.py``). The bean scenes measure each centre as the silhouette's centroid
 (``centre="silhouette"``, from the chords along the motion); the balls' as their extent's midpoint.
+
+Each evsort row also splits the tracker's CPU time per packet into the sample building at hand-off and
+the rest (the packet kernel and its Python call). With ``--peer`` a row of dv-processing's
+``features.MeanShiftTracker`` follows on the same filtered packets (a keypoint tracker on a time
+surface: no Kalman filter, no ROI samples, so a speed reference only), and the evsort row gets
+``x_peer``, its CPU throughput over the peer's.
 """
 
 from __future__ import annotations
 
+import datetime
 import json
 import time
 from pathlib import Path
@@ -92,19 +99,53 @@ def simulated(scene: str, objects: int, seed: int, cache: Path | None):
     return packets, truth, raw
 
 
-def track_packets(scene: str, packets, truth, overrides: dict | None = None):
+def track_packets(scene: str, packets, truth, overrides: dict | None = None, build_cpu: list | None = None):
+    """Track ``packets``; return (samples, wall s, CPU s). With ``build_cpu`` (a list), the CPU seconds spent
+    building samples at hand-off are appended to it (timed per sample: this run's totals are not the fastest)."""
     from evsort.inspection.stages import StreamContext
     from evsort.plugins.tracking.meanshift import MeanShiftTracker
 
     params = dict(SCENE_TRACKERS[scene]["tracker"], **(overrides or {}))
     tr = MeanShiftTracker(**params)
     tr.setup(StreamContext(*truth["sensor"]))
+    if build_cpu is not None:
+        build = tr._build
+
+        def timed_build(*args):
+            c = time.thread_time()
+            sample = build(*args)
+            build_cpu.append(time.thread_time() - c)
+            return sample
+
+        tr._build = timed_build
     out = []
     t0, c0 = time.perf_counter(), time.process_time()
     for p in packets:
         out += tr.process(p)
     out += tr.finish()
     return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+def dv_peer(packets, sensor, bandwidth_px: int, repeat: int) -> tuple[float, float] | None:
+    """Best wall and CPU seconds of dv-processing's ``features.MeanShiftTracker`` over ``packets`` (one ``accept`` and
+    ``runTracking`` per packet; the conversion into its event stores is not timed), or None without it."""
+    try:
+        import dv_processing as dv
+    except ImportError:
+        return None
+    from .filters_cli import _dv_store
+
+    stores = [_dv_store(p.events) for p in packets]
+    best = best_cpu = float("inf")
+    for _ in range(repeat):
+        tracker = dv.features.MeanShiftTracker(tuple(sensor), bandwidth_px, datetime.timedelta(microseconds=1000))
+        t, c = time.perf_counter(), time.process_time()
+        for st in stores:
+            tracker.accept(st)
+            tracker.runTracking()
+        best = min(best, time.perf_counter() - t)
+        best_cpu = min(best_cpu, time.process_time() - c)
+    return best, best_cpu
 
 
 def failures(score, truth: dict, object_ids: list[int], worst_px: float = 1.5) -> dict:
@@ -133,6 +174,7 @@ def register(app: typer.Typer) -> None:
         set_: list[str] = typer.Option([], "--set", help="Tracker parameter override field=value (repeatable)."),
         cache: Optional[Path] = typer.Option(None, "--cache", help="Keep simulated recordings here and reuse them."),
         repeat: int = typer.Option(3, "--repeat", min=1, help="Timed runs; the best counts."),
+        peer: bool = typer.Option(False, "--peer", help="Add a row of dv-processing's MeanShiftTracker (speed)."),
         as_json: bool = typer.Option(False, "--json", help="Rows as a JSON list."),
     ):
         """Tracker throughput and quality (recall, precision, centre RMS, identity switches) on simulated scenes."""
@@ -162,6 +204,9 @@ def register(app: typer.Typer) -> None:
                 out, dt, cpu = track_packets(sc, packets, truth, overrides)
                 best = min(best, dt)
                 best_cpu = min(best_cpu, cpu)
+            build_cpu: list[float] = []
+            track_packets(sc, packets, truth, overrides, build_cpu)
+            per_packet_us = best_cpu / len(packets) * 1e6 if packets else float("nan")
             score = score_tracking(out, truth)
             per_rms = [o["rms_px"] for o in score.per_object]
             rows.append(
@@ -184,6 +229,10 @@ def register(app: typer.Typer) -> None:
                         # CPU time of this process: on a shared machine wall time includes waiting for a core
                         "cpu_s": best_cpu,
                         "mev_per_cpu_s": n / best_cpu / 1e6 if best_cpu > 0 else float("nan"),
+                        # where the time goes: 20 Mev/s at these packets' sizes is n / 20e6 / packets per packet
+                        "packets": len(packets),
+                        "cpu_us_per_packet": per_packet_us,
+                        "sample_build_cpu_us_per_packet": sum(build_cpu) / len(packets) * 1e6 if packets else 0.0,
                         # recording time over tracker time: how many times faster than the camera
                         "realtime_factor": truth["duration_us"] / 1e6 / best,
                         # the per-object view: what to look at when recall, precision or RMS fall short
@@ -191,4 +240,17 @@ def register(app: typer.Typer) -> None:
                     },
                 )
             )
+            timing = dv_peer(packets, truth["sensor"], 30, repeat) if peer else None
+            if timing is not None:
+                wall, cpu = timing
+                rows.append(
+                    BenchRow(
+                        f"track {sc}",
+                        "dv-processing MeanShiftTracker",
+                        n,
+                        wall,
+                        extra={"scene": sc, "cpu_s": cpu, "mev_per_cpu_s": n / cpu / 1e6 if cpu > 0 else float("nan")},
+                    )
+                )
+                rows[-2].extra["x_peer"] = cpu / best_cpu
         emit(rows, as_json, title="tracking (after the background-activity filter)")
