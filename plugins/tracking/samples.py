@@ -37,6 +37,83 @@ def _corner(ti, tj, cj, vj, half):
     return np.int64(math.ceil(cj + (ti - tj) * vj - half))
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _has_corner(t, k, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+    """Whether event ``k`` has the ROI corner ``(left, upper)`` (centre ``c·j + (t - tj)·v``, time clamped)."""
+    tk = min(max(float(t[k]), t_first), t_last)
+    return _corner(tk, tj, cxj, vx, half) == left and _corner(tk, tj, cyj, vy, half) == upper
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _end_of_corner(t, a, e, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+    """One past the last event of ``[a, e)`` with event ``a``'s corner ``(left, upper)``.
+
+    Within a node interval each corner coordinate is monotonic in time, so the
+    events sharing ``a``'s corner are a prefix of ``[a, e)``: gallop from ``a``,
+    then halve.
+    """
+    if _has_corner(t, e - 1, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+        return e
+    lo = a + 1  # event lo - 1 has the corner
+    hi = e - 1  # event hi has not
+    step = 1
+    while a + step < hi and _has_corner(t, a + step, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+        lo = a + step + 1
+        step *= 2
+    if a + step < hi:
+        hi = a + step
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if _has_corner(t, mid, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _append_run(t, x, y, p, a, b, left, upper, roi, ot, ou, ov, op, q):
+    """Append events ``[a, b)``, all with ROI corner ``(left, upper)``, that lie inside the ROI at ``q``; new ``q``.
+
+    Unsigned indices: numba adds no negative-index wraparound to them. A run that
+    lies wholly inside (the usual case: the log holds the events near the track)
+    is copied column by column, loops LLVM vectorises; otherwise each event is
+    written and kept or overwritten, without a branch.
+    """
+    n = np.uint64(b - a)
+    ua = np.uint64(a)
+    uq = np.uint64(q)
+    xlo = xhi = x[ua]
+    ylo = yhi = y[ua]
+    for k in range(np.uint64(1), n):
+        xlo = min(xlo, x[ua + k])
+        xhi = max(xhi, x[ua + k])
+        ylo = min(ylo, y[ua + k])
+        yhi = max(yhi, y[ua + k])
+    if np.int64(xlo) >= left and np.int64(xhi) - left < roi and np.int64(ylo) >= upper and np.int64(yhi) - upper < roi:
+        lx = np.uint16(left)
+        ly = np.uint16(upper)
+        for k in range(n):
+            ot[uq + k] = t[ua + k]
+        for k in range(n):
+            ou[uq + k] = x[ua + k] - lx
+        for k in range(n):
+            ov[uq + k] = y[ua + k] - ly
+        for k in range(n):
+            op[uq + k] = p[ua + k]
+        return q + np.int64(n)
+    r = np.uint64(roi)
+    for k in range(n):
+        u = np.int64(x[ua + k]) - left
+        v = np.int64(y[ua + k]) - upper
+        ot[uq] = t[ua + k]
+        ou[uq] = np.uint16(u)
+        ov[uq] = np.uint16(v)
+        op[uq] = p[ua + k]
+        uq += np.uint64((np.uint64(u) < r) & (np.uint64(v) < r))  # negative u, v wrap to large: outside
+    return np.int64(uq)
+
+
 @numba.njit(cache=True, nogil=True)
 def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     """The events of the given segments that fall inside the ROI moving with the track, with their ROI pixel.
@@ -48,11 +125,12 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     ``ceil(cx - roi/2)`` (see :data:`CORNER_EPS`). Returns ``t, x, y, p`` of the
     events inside, ``x/y`` relative to the ROI.
 
-    Between two nodes the centre moves linearly, so the corner is a monotonic
-    step function of time: when a run of events has the same corner at its
-    first and its last event, all of them have it. Runs are halved until that
-    holds (an object moves a pixel every few hundred µs), and most events are
-    then placed by a subtraction instead of an interpolation each.
+    Each event's corner is ``ceil(cx[j] + (t - tt[j])·vx - roi/2 - eps)`` with ``j``
+    its node interval and ``vx`` the interval's slope. Between two nodes that is
+    a monotonic step function of time, so the events are cut into runs of one
+    corner (an object moves a pixel every few hundred µs: a few hundred runs per
+    sample), each run's end found by a search, and each run placed by one
+    subtraction per column (:func:`_append_run`).
     """
     total = 0
     for s in range(counts.shape[0]):
@@ -65,62 +143,38 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     half = roi / 2.0 + CORNER_EPS
     t_first = tt[0]
     t_last = tt[m - 1]
-    stack = np.empty((64, 2), np.int64)  # runs still to place, halves of halves: depth < 64
     j = 0
     q = 0
     for s in range(counts.shape[0]):
         i = starts[s]
         end = starts[s] + counts[s]
         while i < end:
-            # the node interval of event i, and the run of events within it
+            # the node interval of event i, and the run [i, e) of events within it
             ti = min(max(float(t[i]), t_first), t_last)
-            while ti > tt[j + 1] and j < m - 2:
+            while j < m - 2 and ti > tt[j + 1]:
                 j += 1
             tj = tt[j]
             t_next = tt[j + 1] if m > 1 else t_last
             d = t_next - tj
             vx = (cx[j + 1] - cx[j]) / d if d > 0 else 0.0
             vy = (cy[j + 1] - cy[j]) / d if d > 0 else 0.0
-            e = i + 1
-            if j < m - 2:
-                while e < end and float(t[e]) <= t_next:
-                    e += 1
-            else:
-                e = end
-            top = 0
-            stack[0, 0] = i
-            stack[0, 1] = e
-            while top >= 0:
-                a = stack[top, 0]
-                b = stack[top, 1]
-                top -= 1
+            e = end
+            if j < m - 2:  # the events with float(t) <= t_next: a prefix of [i, end), found by halving
+                lo = i + 1
+                while lo < e:
+                    mid = (lo + e) >> 1
+                    if float(t[mid]) <= t_next:
+                        lo = mid + 1
+                    else:
+                        e = mid
+            a = i
+            while a < e:
                 ta = min(max(float(t[a]), t_first), t_last)
-                tb = min(max(float(t[b - 1]), t_first), t_last)
                 left = _corner(ta, tj, cx[j], vx, half)
                 upper = _corner(ta, tj, cy[j], vy, half)
-                if b - a > 8 and (
-                    left != _corner(tb, tj, cx[j], vx, half) or upper != _corner(tb, tj, cy[j], vy, half)
-                ):
-                    mid = (a + b) // 2
-                    stack[top + 1, 0] = mid  # the later half waits, so the output stays in time order
-                    stack[top + 1, 1] = b
-                    stack[top + 2, 0] = a
-                    stack[top + 2, 1] = mid
-                    top += 2
-                    continue
-                for k in range(a, b):
-                    if b - a <= 8:  # a short run straddling a pixel step: each event on its own
-                        tk = min(max(float(t[k]), t_first), t_last)
-                        left = _corner(tk, tj, cx[j], vx, half)
-                        upper = _corner(tk, tj, cy[j], vy, half)
-                    u = np.int64(x[k]) - left
-                    v = np.int64(y[k]) - upper
-                    if 0 <= u < roi and 0 <= v < roi:
-                        ot[q] = t[k]
-                        ou[q] = u
-                        ov[q] = v
-                        op[q] = p[k]
-                        q += 1
+                b = _end_of_corner(t, a, e, t_first, t_last, tj, cx[j], cy[j], vx, vy, half, left, upper)
+                q = _append_run(t, x, y, p, a, b, left, upper, roi, ot, ou, ov, op, q)
+                a = b
             i = e
     return ot[:q], ou[:q], ov[:q], op[:q]
 
