@@ -200,6 +200,99 @@ def roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, roi):
 drop_stale_cache([roi_events_from_log], [_table.__file__])
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _slopes(tt, cx, cy, j):
+    """The centre's slopes ``(Δcx/Δt, Δcy/Δt)`` over node interval ``j`` (0 for a single node)."""
+    if j + 1 >= tt.shape[0]:
+        return 0.0, 0.0
+    d = tt[j + 1] - tt[j]
+    return (cx[j + 1] - cx[j]) / d, (cy[j + 1] - cy[j]) / d
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _interp(f, tt, c, j):
+    """``numpy.interp(f, tt, c)`` bit for bit (``tt`` increasing), searching from node ``j``.
+
+    Returns the value and the node interval ``j`` (``tt[j] <= f``), to resume
+    from at the next, later ``f``. NumPy's formula: the end values outside
+    ``tt``, ``c[j]`` at a node, else ``slope·(f - tt[j]) + c[j]`` with
+    ``slope = (c[j+1] - c[j]) / (tt[j+1] - tt[j])``.
+    """
+    m = tt.shape[0]
+    if f < tt[0]:
+        return c[0], 0
+    if f >= tt[m - 1]:
+        return c[m - 1], m - 1
+    while j < m - 1 and tt[j + 1] <= f:
+        j += 1
+    while j > 0 and tt[j] > f:
+        j -= 1
+    if j >= m - 1 or tt[j] == f:
+        return c[j], j
+    slope = (c[j + 1] - c[j]) / (tt[j + 1] - tt[j])
+    return slope * (f - tt[j]) + c[j], j
+
+
+@numba.njit(cache=True, nogil=True)
+def track_nodes(ts, states):
+    """The smoothed track's nodes with strictly increasing time, and the track sampled every ms.
+
+    ``ts``/``states`` as :func:`build_sample` takes them. Returns ``tt, cx, cy``
+    (contiguous) and the dense track (rows ``t_us, x, y, vx, vy`` on the
+    whole-ms grid from ``ceil(tt[0])``, ending with ``floor(tt[-1])``; the
+    columns as :func:`numpy.interp` of the nodes' position and velocity).
+    """
+    n = ts.shape[0]
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        if i == 0 or ts[i] - ts[i - 1] > 0:
+            keep[m] = i
+            m += 1
+    tt = np.empty(m)
+    cols = np.empty((4, m))
+    for r in range(m):
+        i = keep[r]
+        tt[r] = ts[i]
+        cols[0, r] = states[i, 0, 0]
+        cols[1, r] = states[i, 1, 0]
+        cols[2, r] = states[i, 0, 1]
+        cols[3, r] = states[i, 1, 1]
+    t0 = math.ceil(tt[0])
+    t1 = math.floor(tt[m - 1])
+    g = max(0, (t1 - t0) // 1000 + 1)  # np.arange(t0, t1 + 1, 1000)
+    extra = 1 if g == 0 or t0 + (g - 1) * 1000 < t1 else 0
+    dense = np.empty((g + extra, 5))
+    for k in range(g):
+        dense[k, 0] = float(t0 + k * 1000)
+    if extra:
+        dense[g, 0] = float(t1)
+    for a in range(4):
+        j = 0
+        for k in range(g + extra):
+            v, j = _interp(dense[k, 0], tt, cols[a], j)
+            dense[k, a + 1] = v
+    return tt, cols[0].copy(), cols[1].copy(), dense
+
+
+@numba.njit(cache=True, nogil=True)
+def frame_corners(ft, tt, cx, cy, roi):
+    """ROI corners (left column, top row) at the frame times ``ft``; -2**62 for a frame outside the track's time.
+
+    The centre as :func:`numpy.interp` gives it, the corner as :func:`roi_corner`.
+    """
+    out = np.full((ft.shape[0], 2), -(2**62), np.int64)
+    for k in range(ft.shape[0]):
+        f = float(ft[k])
+        if f < tt[0] or f > tt[-1]:
+            continue
+        x, j = _interp(f, tt, cx, 0)
+        y, j = _interp(f, tt, cy, 0)
+        out[k, 0] = np.int64(math.ceil(x - roi / 2.0 - CORNER_EPS))
+        out[k, 1] = np.int64(math.ceil(y - roi / 2.0 - CORNER_EPS))
+    return out
+
+
 @numba.njit(cache=True, nogil=True)
 def _longest_visible_run(tt, cx, cy, roi, width, height, step):
     """First and last index ``k`` of the longest run of grid times ``tt[0] + k·step`` with the ROI inside the sensor.
@@ -214,17 +307,19 @@ def _longest_visible_run(tt, cx, cy, roi, width, height, step):
     best0 = best1 = -1
     run0 = -1
     j = 0
+    sx, sy = _slopes(tt, cx, cy, 0)
     for k in range(n):
         f = tt[0] + k * step
-        while j < m - 2 and tt[j + 1] <= f:
-            j += 1
+        if j < m - 2 and tt[j + 1] <= f:
+            while j < m - 2 and tt[j + 1] <= f:
+                j += 1
+            sx, sy = _slopes(tt, cx, cy, j)  # once per node interval: the same quotients as per grid time
         if f >= tt[m - 1]:
             x = cx[m - 1]
             y = cy[m - 1]
         else:
-            d = tt[j + 1] - tt[j]
-            x = (cx[j + 1] - cx[j]) / d * (f - tt[j]) + cx[j]
-            y = (cy[j + 1] - cy[j]) / d * (f - tt[j]) + cy[j]
+            x = sx * (f - tt[j]) + cx[j]
+            y = sy * (f - tt[j]) + cy[j]
         left = math.ceil(x - half)
         top = math.ceil(y - half)
         if left >= 0 and left + roi <= width and top >= 0 and top + roi <= height:
@@ -256,24 +351,22 @@ def crop_frames(frames: list[tuple[int, np.ndarray]], tt, cx, cy, roi: int) -> F
     """Crop each (t, image) to the ROI at that time, padding with zeros outside the sensor."""
     if not frames:
         return None
-    out = []
-    ts = []
-    for t, img in frames:
-        if t < tt[0] or t > tt[-1]:
-            continue
-        x = int(roi_corner(float(np.interp(t, tt, cx)), roi))
-        y = int(roi_corner(float(np.interp(t, tt, cy)), roi))
-        crop = np.zeros((roi, roi) + img.shape[2:], dtype=img.dtype)
+    ft = np.array([t for t, _ in frames], np.int64)
+    corners = frame_corners(ft, tt, cx, cy, roi)
+    inside = np.flatnonzero(corners[:, 0] != -(2**62))
+    if not inside.size:
+        return None
+    first = frames[inside[0]][1]
+    out = np.zeros((inside.size, roi, roi) + first.shape[2:], dtype=first.dtype)
+    for n, k in enumerate(inside.tolist()):
+        img = frames[k][1]
+        x, y = int(corners[k, 0]), int(corners[k, 1])
         H, W = img.shape[:2]
         x0, y0 = max(0, x), max(0, y)
         x1, y1 = min(W, x + roi), min(H, y + roi)
         if x1 > x0 and y1 > y0:
-            crop[y0 - y : y1 - y, x0 - x : x1 - x] = img[y0:y1, x0:x1]
-        out.append(crop)
-        ts.append(t)
-    if not out:
-        return None
-    return Frames(np.array(ts, np.int64), np.stack(out))
+            out[n, y0 - y : y1 - y, x0 - x : x1 - x] = img[y0:y1, x0:x1]
+    return Frames(ft[inside], out)
 
 
 class ObjectBuilder:
@@ -304,17 +397,6 @@ class ObjectBuilder:
         return build_sample(self.object_id, self.roi_size, self.sensor, ts, states, ev, self._frames, source)
 
 
-def dense_track(ts: np.ndarray, states: np.ndarray) -> np.ndarray:
-    """Track sampled every ms: rows (t_us, x, y, vx px/ms, vy px/ms)."""
-    t0, t1 = int(np.ceil(ts[0])), int(np.floor(ts[-1]))
-    grid = np.arange(t0, t1 + 1, 1000, dtype=np.int64)
-    if grid.size == 0 or grid[-1] < t1:
-        grid = np.append(grid, t1)
-    grid = grid.astype(np.float64)
-    cols = [grid] + [np.interp(grid, ts, states[:, a, k]) for a, k in ((0, 0), (1, 0), (0, 1), (1, 1))]
-    return np.stack(cols, axis=1)
-
-
 def build_sample(
     object_id: int,
     roi_size: int,
@@ -333,10 +415,7 @@ def build_sample(
     ``frames`` (t, image) pairs.
     """
     w, h = sensor
-    keep = np.concatenate([[True], np.diff(ts) > 0])
-    ts, states = ts[keep], states[keep]
-    cx = np.ascontiguousarray(states[:, 0, 0])
-    cy = np.ascontiguousarray(states[:, 1, 0])
+    ts, cx, cy, track = track_nodes(np.ascontiguousarray(ts, np.float64), np.ascontiguousarray(states, np.float64))
     if callable(ev):
         rel = Events(*ev(ts, cx, cy), roi_size, roi_size)
     else:
@@ -350,7 +429,7 @@ def build_sample(
         events=rel,
         t_start_us=int(rel.t[0]) if len(rel) else int(ts[0]),
         t_end_us=int(rel.t[-1]) if len(rel) else int(ts[-1]),
-        track=dense_track(ts, states),
+        track=track,
         fully_visible_us=fully_visible_span(ts, cx, cy, roi_size, w, h),
         frames=crop_frames(frames, ts, cx, cy, roi_size),
         source=source,
