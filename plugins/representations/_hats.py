@@ -104,37 +104,43 @@ def hats_kernel(t, x, y, p, settings, hist, counts):
         ci = cy * gw + cx
         qx = xi - cx * cell  # the event's place in its cell (2-D indexing: a row view would be reference-counted)
         qy = yi - cy * cell
-        h0 = (ci * 2 + pol) * s * s  # flat hist index of (dy, dx) = (-rho, -rho)
-        c0 = pol * plane + yi * pw + xi  # padded sums index of (xi - rho, yi - rho)
+        # flat indices as unsigned: numba adds negative-index wraparound code to every signed one (~1.2x the time)
+        h0 = np.uint64((ci * 2 + pol) * s * s)  # flat hist index of (dy, dx) = (-rho, -rho)
+        c0 = np.uint64(pol * plane + yi * pw + xi)  # padded sums index of (xi - rho, yi - rho)
+        uqx = np.uint64(qx)
+        uqy = np.uint64(qy)
+        us = np.uint64(s)
+        upw = np.uint64(pw)
         dt_i = np.float64(ti - base)
         e_i = 1.0
         if linear:
-            for dy in range(s):
-                row = c0 + dy * pw
-                hrow = h0 + dy * s
-                for dx in range(s):
+            for dy in range(us):
+                row = c0 + dy * upw
+                hrow = h0 + dy * us
+                for dx in range(us):
                     m = sums[row + dx]
-                    flat[hrow + dx] += (m - (m * dt_i - sum_t[row + dx]) * inv_3tau) * (inside[qy, dy] * inside[qx, dx])
+                    w = inside[uqy, dy] * inside[uqx, dx]
+                    flat[hrow + dx] += (m - (m * dt_i - sum_t[row + dx]) * inv_3tau) * w
         else:
             e_i = math.exp(dt_i * inv_tau)
             inv_e = 1.0 / e_i
             if s == 3:  # the paper's rho = 1: constant trip counts, unrolled
-                for dy in range(3):
-                    wy = inside[qy, dy] * inv_e
-                    row = c0 + dy * pw
-                    hrow = h0 + dy * 3
-                    for dx in range(3):
-                        flat[hrow + dx] += sums[row + dx] * (wy * inside[qx, dx])
+                for dy in range(np.uint64(3)):
+                    wy = inside[uqy, dy] * inv_e
+                    row = c0 + dy * upw
+                    hrow = h0 + dy * np.uint64(3)
+                    for dx in range(np.uint64(3)):
+                        flat[hrow + dx] += sums[row + dx] * (wy * inside[uqx, dx])
             else:
-                for dy in range(s):
-                    wy = inside[qy, dy] * inv_e
-                    row = c0 + dy * pw
-                    hrow = h0 + dy * s
-                    for dx in range(s):
-                        flat[hrow + dx] += sums[row + dx] * (wy * inside[qx, dx])
-        flat[h0 + rho * s + rho] += 1.0
-        counts[ci, pol] += 1
-        c = c0 + rho * pw + rho
+                for dy in range(us):
+                    wy = inside[uqy, dy] * inv_e
+                    row = c0 + dy * upw
+                    hrow = h0 + dy * us
+                    for dx in range(us):
+                        flat[hrow + dx] += sums[row + dx] * (wy * inside[uqx, dx])
+        flat[h0 + np.uint64(rho * s + rho)] += 1.0
+        counts[np.uint64(ci), np.uint64(pol)] += 1
+        c = c0 + np.uint64(rho * pw + rho)
         if linear:
             sums[c] += 1.0
             sum_t[c] += dt_i
