@@ -37,6 +37,83 @@ def _corner(ti, tj, cj, vj, half):
     return np.int64(math.ceil(cj + (ti - tj) * vj - half))
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _has_corner(t, k, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+    """Whether event ``k`` has the ROI corner ``(left, upper)`` (centre ``c·j + (t - tj)·v``, time clamped)."""
+    tk = min(max(float(t[k]), t_first), t_last)
+    return _corner(tk, tj, cxj, vx, half) == left and _corner(tk, tj, cyj, vy, half) == upper
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _end_of_corner(t, a, e, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+    """One past the last event of ``[a, e)`` with event ``a``'s corner ``(left, upper)``.
+
+    Within a node interval each corner coordinate is monotonic in time, so the
+    events sharing ``a``'s corner are a prefix of ``[a, e)``: gallop from ``a``,
+    then halve.
+    """
+    if _has_corner(t, e - 1, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+        return e
+    lo = a + 1  # event lo - 1 has the corner
+    hi = e - 1  # event hi has not
+    step = 1
+    while a + step < hi and _has_corner(t, a + step, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+        lo = a + step + 1
+        step *= 2
+    if a + step < hi:
+        hi = a + step
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if _has_corner(t, mid, t_first, t_last, tj, cxj, cyj, vx, vy, half, left, upper):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _append_run(t, x, y, p, a, b, left, upper, roi, ot, ou, ov, op, q):
+    """Append events ``[a, b)``, all with ROI corner ``(left, upper)``, that lie inside the ROI at ``q``; new ``q``.
+
+    Unsigned indices: numba adds no negative-index wraparound to them. A run that
+    lies wholly inside (the usual case: the log holds the events near the track)
+    is copied column by column, loops LLVM vectorises; otherwise each event is
+    written and kept or overwritten, without a branch.
+    """
+    n = np.uint64(b - a)
+    ua = np.uint64(a)
+    uq = np.uint64(q)
+    xlo = xhi = x[ua]
+    ylo = yhi = y[ua]
+    for k in range(np.uint64(1), n):
+        xlo = min(xlo, x[ua + k])
+        xhi = max(xhi, x[ua + k])
+        ylo = min(ylo, y[ua + k])
+        yhi = max(yhi, y[ua + k])
+    if np.int64(xlo) >= left and np.int64(xhi) - left < roi and np.int64(ylo) >= upper and np.int64(yhi) - upper < roi:
+        lx = np.uint16(left)
+        ly = np.uint16(upper)
+        for k in range(n):
+            ot[uq + k] = t[ua + k]
+        for k in range(n):
+            ou[uq + k] = x[ua + k] - lx
+        for k in range(n):
+            ov[uq + k] = y[ua + k] - ly
+        for k in range(n):
+            op[uq + k] = p[ua + k]
+        return q + np.int64(n)
+    r = np.uint64(roi)
+    for k in range(n):
+        u = np.int64(x[ua + k]) - left
+        v = np.int64(y[ua + k]) - upper
+        ot[uq] = t[ua + k]
+        ou[uq] = np.uint16(u)
+        ov[uq] = np.uint16(v)
+        op[uq] = p[ua + k]
+        uq += np.uint64((np.uint64(u) < r) & (np.uint64(v) < r))  # negative u, v wrap to large: outside
+    return np.int64(uq)
+
+
 @numba.njit(cache=True, nogil=True)
 def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     """The events of the given segments that fall inside the ROI moving with the track, with their ROI pixel.
@@ -48,11 +125,12 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     ``ceil(cx - roi/2)`` (see :data:`CORNER_EPS`). Returns ``t, x, y, p`` of the
     events inside, ``x/y`` relative to the ROI.
 
-    Between two nodes the centre moves linearly, so the corner is a monotonic
-    step function of time: when a run of events has the same corner at its
-    first and its last event, all of them have it. Runs are halved until that
-    holds (an object moves a pixel every few hundred µs), and most events are
-    then placed by a subtraction instead of an interpolation each.
+    Each event's corner is ``ceil(cx[j] + (t - tt[j])·vx - roi/2 - eps)`` with ``j``
+    its node interval and ``vx`` the interval's slope. Between two nodes that is
+    a monotonic step function of time, so the events are cut into runs of one
+    corner (an object moves a pixel every few hundred µs: a few hundred runs per
+    sample), each run's end found by a search, and each run placed by one
+    subtraction per column (:func:`_append_run`).
     """
     total = 0
     for s in range(counts.shape[0]):
@@ -65,62 +143,38 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     half = roi / 2.0 + CORNER_EPS
     t_first = tt[0]
     t_last = tt[m - 1]
-    stack = np.empty((64, 2), np.int64)  # runs still to place, halves of halves: depth < 64
     j = 0
     q = 0
     for s in range(counts.shape[0]):
         i = starts[s]
         end = starts[s] + counts[s]
         while i < end:
-            # the node interval of event i, and the run of events within it
+            # the node interval of event i, and the run [i, e) of events within it
             ti = min(max(float(t[i]), t_first), t_last)
-            while ti > tt[j + 1] and j < m - 2:
+            while j < m - 2 and ti > tt[j + 1]:
                 j += 1
             tj = tt[j]
             t_next = tt[j + 1] if m > 1 else t_last
             d = t_next - tj
             vx = (cx[j + 1] - cx[j]) / d if d > 0 else 0.0
             vy = (cy[j + 1] - cy[j]) / d if d > 0 else 0.0
-            e = i + 1
-            if j < m - 2:
-                while e < end and float(t[e]) <= t_next:
-                    e += 1
-            else:
-                e = end
-            top = 0
-            stack[0, 0] = i
-            stack[0, 1] = e
-            while top >= 0:
-                a = stack[top, 0]
-                b = stack[top, 1]
-                top -= 1
+            e = end
+            if j < m - 2:  # the events with float(t) <= t_next: a prefix of [i, end), found by halving
+                lo = i + 1
+                while lo < e:
+                    mid = (lo + e) >> 1
+                    if float(t[mid]) <= t_next:
+                        lo = mid + 1
+                    else:
+                        e = mid
+            a = i
+            while a < e:
                 ta = min(max(float(t[a]), t_first), t_last)
-                tb = min(max(float(t[b - 1]), t_first), t_last)
                 left = _corner(ta, tj, cx[j], vx, half)
                 upper = _corner(ta, tj, cy[j], vy, half)
-                if b - a > 8 and (
-                    left != _corner(tb, tj, cx[j], vx, half) or upper != _corner(tb, tj, cy[j], vy, half)
-                ):
-                    mid = (a + b) // 2
-                    stack[top + 1, 0] = mid  # the later half waits, so the output stays in time order
-                    stack[top + 1, 1] = b
-                    stack[top + 2, 0] = a
-                    stack[top + 2, 1] = mid
-                    top += 2
-                    continue
-                for k in range(a, b):
-                    if b - a <= 8:  # a short run straddling a pixel step: each event on its own
-                        tk = min(max(float(t[k]), t_first), t_last)
-                        left = _corner(tk, tj, cx[j], vx, half)
-                        upper = _corner(tk, tj, cy[j], vy, half)
-                    u = np.int64(x[k]) - left
-                    v = np.int64(y[k]) - upper
-                    if 0 <= u < roi and 0 <= v < roi:
-                        ot[q] = t[k]
-                        ou[q] = u
-                        ov[q] = v
-                        op[q] = p[k]
-                        q += 1
+                b = _end_of_corner(t, a, e, t_first, t_last, tj, cx[j], cy[j], vx, vy, half, left, upper)
+                q = _append_run(t, x, y, p, a, b, left, upper, roi, ot, ou, ov, op, q)
+                a = b
             i = e
     return ot[:q], ou[:q], ov[:q], op[:q]
 
@@ -146,6 +200,99 @@ def roi_events_from_log(hist, rows, lt, lx, ly, lp, tt, cx, cy, roi):
 drop_stale_cache([roi_events_from_log], [_table.__file__])
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _slopes(tt, cx, cy, j):
+    """The centre's slopes ``(Δcx/Δt, Δcy/Δt)`` over node interval ``j`` (0 for a single node)."""
+    if j + 1 >= tt.shape[0]:
+        return 0.0, 0.0
+    d = tt[j + 1] - tt[j]
+    return (cx[j + 1] - cx[j]) / d, (cy[j + 1] - cy[j]) / d
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _interp(f, tt, c, j):
+    """``numpy.interp(f, tt, c)`` bit for bit (``tt`` increasing), searching from node ``j``.
+
+    Returns the value and the node interval ``j`` (``tt[j] <= f``), to resume
+    from at the next, later ``f``. NumPy's formula: the end values outside
+    ``tt``, ``c[j]`` at a node, else ``slope·(f - tt[j]) + c[j]`` with
+    ``slope = (c[j+1] - c[j]) / (tt[j+1] - tt[j])``.
+    """
+    m = tt.shape[0]
+    if f < tt[0]:
+        return c[0], 0
+    if f >= tt[m - 1]:
+        return c[m - 1], m - 1
+    while j < m - 1 and tt[j + 1] <= f:
+        j += 1
+    while j > 0 and tt[j] > f:
+        j -= 1
+    if j >= m - 1 or tt[j] == f:
+        return c[j], j
+    slope = (c[j + 1] - c[j]) / (tt[j + 1] - tt[j])
+    return slope * (f - tt[j]) + c[j], j
+
+
+@numba.njit(cache=True, nogil=True)
+def track_nodes(ts, states):
+    """The smoothed track's nodes with strictly increasing time, and the track sampled every ms.
+
+    ``ts``/``states`` as :func:`build_sample` takes them. Returns ``tt, cx, cy``
+    (contiguous) and the dense track (rows ``t_us, x, y, vx, vy`` on the
+    whole-ms grid from ``ceil(tt[0])``, ending with ``floor(tt[-1])``; the
+    columns as :func:`numpy.interp` of the nodes' position and velocity).
+    """
+    n = ts.shape[0]
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        if i == 0 or ts[i] - ts[i - 1] > 0:
+            keep[m] = i
+            m += 1
+    tt = np.empty(m)
+    cols = np.empty((4, m))
+    for r in range(m):
+        i = keep[r]
+        tt[r] = ts[i]
+        cols[0, r] = states[i, 0, 0]
+        cols[1, r] = states[i, 1, 0]
+        cols[2, r] = states[i, 0, 1]
+        cols[3, r] = states[i, 1, 1]
+    t0 = math.ceil(tt[0])
+    t1 = math.floor(tt[m - 1])
+    g = max(0, (t1 - t0) // 1000 + 1)  # np.arange(t0, t1 + 1, 1000)
+    extra = 1 if g == 0 or t0 + (g - 1) * 1000 < t1 else 0
+    dense = np.empty((g + extra, 5))
+    for k in range(g):
+        dense[k, 0] = float(t0 + k * 1000)
+    if extra:
+        dense[g, 0] = float(t1)
+    for a in range(4):
+        j = 0
+        for k in range(g + extra):
+            v, j = _interp(dense[k, 0], tt, cols[a], j)
+            dense[k, a + 1] = v
+    return tt, cols[0].copy(), cols[1].copy(), dense
+
+
+@numba.njit(cache=True, nogil=True)
+def frame_corners(ft, tt, cx, cy, roi):
+    """ROI corners (left column, top row) at the frame times ``ft``; -2**62 for a frame outside the track's time.
+
+    The centre as :func:`numpy.interp` gives it, the corner as :func:`roi_corner`.
+    """
+    out = np.full((ft.shape[0], 2), -(2**62), np.int64)
+    for k in range(ft.shape[0]):
+        f = float(ft[k])
+        if f < tt[0] or f > tt[-1]:
+            continue
+        x, j = _interp(f, tt, cx, 0)
+        y, j = _interp(f, tt, cy, 0)
+        out[k, 0] = np.int64(math.ceil(x - roi / 2.0 - CORNER_EPS))
+        out[k, 1] = np.int64(math.ceil(y - roi / 2.0 - CORNER_EPS))
+    return out
+
+
 @numba.njit(cache=True, nogil=True)
 def _longest_visible_run(tt, cx, cy, roi, width, height, step):
     """First and last index ``k`` of the longest run of grid times ``tt[0] + k·step`` with the ROI inside the sensor.
@@ -160,17 +307,19 @@ def _longest_visible_run(tt, cx, cy, roi, width, height, step):
     best0 = best1 = -1
     run0 = -1
     j = 0
+    sx, sy = _slopes(tt, cx, cy, 0)
     for k in range(n):
         f = tt[0] + k * step
-        while j < m - 2 and tt[j + 1] <= f:
-            j += 1
+        if j < m - 2 and tt[j + 1] <= f:
+            while j < m - 2 and tt[j + 1] <= f:
+                j += 1
+            sx, sy = _slopes(tt, cx, cy, j)  # once per node interval: the same quotients as per grid time
         if f >= tt[m - 1]:
             x = cx[m - 1]
             y = cy[m - 1]
         else:
-            d = tt[j + 1] - tt[j]
-            x = (cx[j + 1] - cx[j]) / d * (f - tt[j]) + cx[j]
-            y = (cy[j + 1] - cy[j]) / d * (f - tt[j]) + cy[j]
+            x = sx * (f - tt[j]) + cx[j]
+            y = sy * (f - tt[j]) + cy[j]
         left = math.ceil(x - half)
         top = math.ceil(y - half)
         if left >= 0 and left + roi <= width and top >= 0 and top + roi <= height:
@@ -202,24 +351,22 @@ def crop_frames(frames: list[tuple[int, np.ndarray]], tt, cx, cy, roi: int) -> F
     """Crop each (t, image) to the ROI at that time, padding with zeros outside the sensor."""
     if not frames:
         return None
-    out = []
-    ts = []
-    for t, img in frames:
-        if t < tt[0] or t > tt[-1]:
-            continue
-        x = int(roi_corner(float(np.interp(t, tt, cx)), roi))
-        y = int(roi_corner(float(np.interp(t, tt, cy)), roi))
-        crop = np.zeros((roi, roi) + img.shape[2:], dtype=img.dtype)
+    ft = np.array([t for t, _ in frames], np.int64)
+    corners = frame_corners(ft, tt, cx, cy, roi)
+    inside = np.flatnonzero(corners[:, 0] != -(2**62))
+    if not inside.size:
+        return None
+    first = frames[inside[0]][1]
+    out = np.zeros((inside.size, roi, roi) + first.shape[2:], dtype=first.dtype)
+    for n, k in enumerate(inside.tolist()):
+        img = frames[k][1]
+        x, y = int(corners[k, 0]), int(corners[k, 1])
         H, W = img.shape[:2]
         x0, y0 = max(0, x), max(0, y)
         x1, y1 = min(W, x + roi), min(H, y + roi)
         if x1 > x0 and y1 > y0:
-            crop[y0 - y : y1 - y, x0 - x : x1 - x] = img[y0:y1, x0:x1]
-        out.append(crop)
-        ts.append(t)
-    if not out:
-        return None
-    return Frames(np.array(ts, np.int64), np.stack(out))
+            out[n, y0 - y : y1 - y, x0 - x : x1 - x] = img[y0:y1, x0:x1]
+    return Frames(ft[inside], out)
 
 
 class ObjectBuilder:
@@ -250,17 +397,6 @@ class ObjectBuilder:
         return build_sample(self.object_id, self.roi_size, self.sensor, ts, states, ev, self._frames, source)
 
 
-def dense_track(ts: np.ndarray, states: np.ndarray) -> np.ndarray:
-    """Track sampled every ms: rows (t_us, x, y, vx px/ms, vy px/ms)."""
-    t0, t1 = int(np.ceil(ts[0])), int(np.floor(ts[-1]))
-    grid = np.arange(t0, t1 + 1, 1000, dtype=np.int64)
-    if grid.size == 0 or grid[-1] < t1:
-        grid = np.append(grid, t1)
-    grid = grid.astype(np.float64)
-    cols = [grid] + [np.interp(grid, ts, states[:, a, k]) for a, k in ((0, 0), (1, 0), (0, 1), (1, 1))]
-    return np.stack(cols, axis=1)
-
-
 def build_sample(
     object_id: int,
     roi_size: int,
@@ -279,10 +415,7 @@ def build_sample(
     ``frames`` (t, image) pairs.
     """
     w, h = sensor
-    keep = np.concatenate([[True], np.diff(ts) > 0])
-    ts, states = ts[keep], states[keep]
-    cx = np.ascontiguousarray(states[:, 0, 0])
-    cy = np.ascontiguousarray(states[:, 1, 0])
+    ts, cx, cy, track = track_nodes(np.ascontiguousarray(ts, np.float64), np.ascontiguousarray(states, np.float64))
     if callable(ev):
         rel = Events(*ev(ts, cx, cy), roi_size, roi_size)
     else:
@@ -296,7 +429,7 @@ def build_sample(
         events=rel,
         t_start_us=int(rel.t[0]) if len(rel) else int(ts[0]),
         t_end_us=int(rel.t[-1]) if len(rel) else int(ts[-1]),
-        track=dense_track(ts, states),
+        track=track,
         fully_visible_us=fully_visible_span(ts, cx, cy, roi_size, w, h),
         frames=crop_frames(frames, ts, cx, cy, roi_size),
         source=source,
