@@ -618,13 +618,13 @@ def track_rows(hist, hn, uid):
 
 
 @numba.njit(cache=True, nogil=True)
-def _solve_into(A, B, d, X):
+def _solve_into(A, B, d, X, M):
     """``X = B A⁻¹`` for the leading ``d``×``d`` blocks (``A`` invertible), by Gauss–Jordan with partial pivoting.
 
-    Solves ``Aᵀ Xᵀ = Bᵀ`` on copies; the smoother's matrices are at most 3×3, so
-    this replaces the general ``inv`` and matrix products (and their temporaries).
+    Solves ``Aᵀ Xᵀ = Bᵀ`` on copies in the 3×6 scratch ``M`` (the caller's, so a
+    smoothing pass allocates it once, not per step); the smoother's matrices are
+    at most 3×3, so this replaces the general ``inv`` and matrix products.
     """
-    M = np.empty((3, 6))
     for i in range(d):
         for j in range(d):
             M[i, j] = A[j, i]  # Aᵀ
@@ -675,6 +675,7 @@ def smooth_rows(hist, rows, order, q):
     Pp = np.zeros((3, 3))
     G = np.zeros((3, 3))
     sp = np.zeros(3)
+    M = np.empty((3, 6))
     for k in range(n - 2, -1, -1):
         dt = (ts[k + 1] - ts[k]) / 1000.0
         _fq(order, dt, q, F, Q)
@@ -701,7 +702,7 @@ def smooth_rows(hist, rows, order, q):
                     for m in range(d):
                         acc += F[i, m] * PF[m, j]
                     Pp[i, j] = acc + Q[i, j]
-            _solve_into(Pp, PF, d, G)  # gain G = P_k Fᵀ Pp⁻¹
+            _solve_into(Pp, PF, d, G, M)  # gain G = P_k Fᵀ Pp⁻¹
             for i in range(d):
                 acc = 0.0
                 for j in range(d):
