@@ -24,7 +24,8 @@ from evsort.inspection.layout import Layout
 #: track's prediction within which no new object is seeded (when its extent is unknown); ``split``
 #: is 1 to keep touching objects apart (see ``_density.detect``); ``span`` says which fully-visible
 #: span ends the hand-off: 0 the ROI's, 1 the object's own extent; ``chord`` is 1 to measure the
-#: centre as the silhouette's centroid from its chords along the motion (``_density.extent_centres``).
+#: centre as the silhouette's centroid from its chords along the motion (``_density.extent_centres``); ``outline`` is 1 to give a touching
+#: group's events to the objects by their tracks' outline ellipses instead of their boxes (``_split.partition_touching``).
 PARAMS = Layout(
     "tracker parameters",
     (
@@ -58,6 +59,7 @@ PARAMS = Layout(
         "span",
         "objpx",
         "chord",
+        "outline",
     ),
 )
 (
@@ -91,6 +93,7 @@ PARAMS = Layout(
     PSPAN,
     POBJPX,
     PCHORD,
+    POUTLINE,
 ) = PARAMS.offsets()
 PARAMS.verify(globals(), "P")
 NPARAM = PARAMS.size

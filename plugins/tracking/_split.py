@@ -389,10 +389,13 @@ def _object_boxes(meas, halves, preds, pred_half, near_px):
 
     A measurement of an object beside a neighbour is pulled toward it; the
     track's prediction and its extent from the packets before are not.
+    Returns ``(centres, half sides, track)``: per measurement the slot of the
+    track whose box it took (-1: none).
     """
     m = meas.shape[0]
     bc = meas.copy()
     bh = halves.copy()
+    track = np.full(m, -1, np.int64)
     lim = near_px * near_px
     for s in range(m):
         best = -1
@@ -409,11 +412,140 @@ def _object_boxes(meas, halves, preds, pred_half, near_px):
             bc[s, 1] = preds[best, 1]
             bh[s, 0] = pred_half[best, 0]
             bh[s, 1] = pred_half[best, 1]
-    return bc, bh
+            track[s] = best
+    return bc, bh, track
+
+
+#: Pixels, plus this share of the outline's radius in the event's direction, by which an event
+#: outside an object's outline ellipse may lie off it and still be that object's
+#: (:func:`_outline_gap`; inside the ellipse every event may be).
+OUTLINE_TOL_PX = 3.0
+OUTLINE_TOL_SHARE = 0.3
+#: Weight of one packet's outline in a track's running outline (the rest is the packets' before).
+OUTLINE_WEIGHT = 0.3
 
 
 @numba.njit(cache=True, nogil=True)
-def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, motion, chord_axis):
+def _outline_gap(shape, cx, cy, px, py):
+    """Distance of ``(px, py)`` from the outline ellipse ``{v: vᵀ S⁻¹ v = 1}`` centred on ``(cx, cy)``, measured
+    along the ray from the centre (``shape`` = xx, xy, yy of ``S``); negative inside, ``inf`` when ``S`` is not
+    positive definite or the event lies further out than :data:`OUTLINE_TOL_PX` and :data:`OUTLINE_TOL_SHARE`
+    allow."""
+    det = shape[0] * shape[2] - shape[1] * shape[1]
+    if det <= 0.0 or shape[0] <= 0.0:
+        return math.inf
+    vx = px - cx
+    vy = py - cy
+    m2 = (shape[2] * vx * vx - 2.0 * shape[1] * vx * vy + shape[0] * vy * vy) / det
+    if m2 <= 0.0:
+        return -math.sqrt(min(shape[0], shape[2]))
+    r = math.hypot(vx, vy)
+    rb = r / math.sqrt(m2)  # the outline's radius in the event's direction
+    gap = r - rb
+    if gap > OUTLINE_TOL_PX + OUTLINE_TOL_SHARE * rb:
+        return math.inf
+    return gap
+
+
+@numba.njit(cache=True, nogil=True)
+def _nearest_outline(shapes, bc, members, px, py):
+    """Index into ``members`` of the object whose outline ellipse (``shapes`` rows, centres ``bc``) lies nearest
+    to ``(px, py)`` — inside counting by how far the outline is — or -1 when the event is off every outline."""
+    best = -1
+    bd = math.inf
+    for q in range(members.shape[0]):
+        s = members[q]
+        g = abs(_outline_gap(shapes[s], bc[s, 0], bc[s, 1], px, py))
+        if g < bd:
+            bd = g
+            best = q
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _outline_of(moments, centre):
+    """The outline ellipse (xx, xy, yy) of events with raw moments ``moments`` (n, Σx, Σy, Σxx, Σxy, Σyy) about
+    ``centre``: twice their second moments about it (the rim of an ellipse of semi-axes a, b has second moments
+    a²/2, b²/2 along them)."""
+    out = np.zeros(3)
+    n = moments[0]
+    if n <= 0.0:
+        return out
+    mx = moments[1] / n
+    my = moments[2] / n
+    cx = centre[0]
+    cy = centre[1]
+    out[0] = 2.0 * (moments[3] / n - 2.0 * cx * mx + cx * cx)
+    out[1] = 2.0 * (moments[4] / n - cx * my - cy * mx + cx * cy)
+    out[2] = 2.0 * (moments[5] / n - 2.0 * cy * my + cy * cy)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _keep_outline(track_shape, k, shape):
+    """Blend one packet's outline ``shape`` into the running outline of track slot ``k`` (in place)."""
+    if shape[0] <= 0.0 or shape[2] <= 0.0 or shape[0] * shape[2] <= shape[1] * shape[1]:
+        return
+    w = OUTLINE_WEIGHT if track_shape[k, 0] > 0.0 else 1.0
+    for a in range(3):
+        track_shape[k, a] = (1.0 - w) * track_shape[k, a] + w * shape[a]
+
+
+@numba.njit(cache=True, nogil=True)
+def _outlines(bc, bh, track, track_shape, outline):
+    """Each measurement's outline ellipse (rows xx, xy, yy): its track's running outline when it has one (and
+    ``outline``), else the ellipse through the corners of its box (``bc`` ± ``bh``)."""
+    m = bc.shape[0]
+    out = np.zeros((m, 3))
+    for s in range(m):
+        k = track[s]
+        if outline and k >= 0 and track_shape[k, 0] > 0.0:
+            out[s] = track_shape[k]
+        else:
+            out[s, 0] = 2.0 * bh[s, 0] * bh[s, 0]
+            out[s, 2] = 2.0 * bh[s, 1] * bh[s, 1]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _learn_lone_outlines(ev, meas, boxes, track, track_shape, grouped):
+    """Update the running outline of every tracked measurement that touches no neighbour (``grouped`` false)
+    from the events in its box (``boxes``: centres, half sides; :data:`TOUCH_PAD` more on each side), so that
+    it is known when a neighbour comes close."""
+    x, y, _, p = ev
+    bc, bh = boxes
+    m = meas.shape[0]
+    mom = np.zeros((m, 6))
+    n_on = np.zeros(m)
+    for i in range(x.shape[0]):
+        xi = float(x[i])
+        yi = float(y[i])
+        for s in range(m):
+            if grouped[s] or track[s] < 0:
+                continue
+            if abs(xi - bc[s, 0]) <= bh[s, 0] + TOUCH_PAD and abs(yi - bc[s, 1]) <= bh[s, 1] + TOUCH_PAD:
+                _add_moments(mom[s], xi, yi)
+                n_on[s] += 1.0 if p[i] > 0 else 0.0
+                break
+    for s in range(m):
+        tot = mom[s, 0]
+        if tot >= MIN_OWN and CHORD_BOTH_EDGES * tot <= n_on[s] <= (1.0 - CHORD_BOTH_EDGES) * tot:
+            _keep_outline(track_shape, track[s], _outline_of(mom[s], meas[s]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _add_moments(mom, xi, yi):
+    """Add one event to raw moments (n, Σx, Σy, Σxx, Σxy, Σyy), in place."""
+    mom[0] += 1.0
+    mom[1] += xi
+    mom[2] += yi
+    mom[3] += xi * xi
+    mom[4] += xi * yi
+    mom[5] += yi * yi
+
+
+@numba.njit(cache=True, nogil=True)
+def partition_touching(ev, t_end, measured, tracks, pct, object_px, motion, chord_axis, outline):
     """Re-measure, in place, every object whose box touches a neighbour's from its own outline components.
 
     Objects of one kind on one background moving together make events of one
@@ -424,13 +556,21 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
     contact. Each component goes whole to the object whose box (the track's
     prediction and largest extent, :func:`_object_boxes`) holds most of its
     events, among the objects it lies on the right side of
-    (:func:`_keep_sides`); each object's centre and half sides are then the
+    (:func:`_keep_sides`) — with ``outline``, whose outline ellipse lies nearest
+    to most of its events instead (:func:`_nearest_outline`: the ellipse each
+    track learnt from the events it owned in the packets before, moved to its
+    prediction; a track without one, or a measurement without a track, has the
+    ellipse through its box's corners), so that objects whose boxes overlap
+    keep their own arcs; each object's centre and half sides are then the
     midpoint and half sides of the robust extent (percentile ``pct``) of its own components'
     events — or, with ``chord_axis`` 0 or 1, their silhouette's centroid from its chords
     (:func:`~._density.chord_centre`) — and its age their mean age before ``t_end``. ``measured`` are the
     :class:`~._layout.Measurements` of the packet's events ``ev``
-    (:class:`~._layout.EventColumns`); ``preds``/``pred_half`` the tracks'
-    predictions (NaN rows: dead slots) and largest extents so far.
+    (:class:`~._layout.EventColumns`); ``tracks`` is ``(preds, pred_half,
+    track_shape)``: the tracks' predictions (NaN rows: dead slots), largest
+    extents so far and running outlines (rows xx, xy, yy; 0: none), the last
+    updated in place with ``outline`` (:func:`_outline_of` of each tracked
+    object's own events, also of objects without a neighbour).
 
     Members that look like one object's two halves are proposed for a merge
     (:func:`_merge_halves`; ``object_px`` > 0; ``motion`` is the tracks' mean
@@ -442,13 +582,24 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
     """
     x, y, t, p = ev
     meas, ages, halves = measured
+    preds, pred_half, track_shape = tracks
     m = meas.shape[0]
     merged = np.full(m, -1, np.int64)
     union = np.zeros((m, UNION))
+    if m == 0:
+        return merged, union
+    bc, bh, track = _object_boxes(meas, halves, preds, pred_half, NEAR_PX)
+    root = _touching_groups(bc, bh, 2.0 * TOUCH_PAD)
+    grouped = np.zeros(m, np.bool_)
+    for s in range(m):
+        if root[s] != s:
+            grouped[s] = True
+            grouped[root[s]] = True
+    if outline:
+        _learn_lone_outlines(ev, meas, (bc, bh), track, track_shape, grouped)
     if m < 2:
         return merged, union
-    bc, bh = _object_boxes(meas, halves, preds, pred_half, NEAR_PX)
-    root = _touching_groups(bc, bh, 2.0 * TOUCH_PAD)
+    shapes = _outlines(bc, bh, track, track_shape, outline)
     members = np.empty(m, np.int64)
     for r in range(m):
         nm = 0
@@ -506,6 +657,11 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
             pol_sums[j, 0] += xi
             pol_sums[j, 1] += yi
             pol_sums[j, 2] += 1.0
+            if outline:
+                q = _nearest_outline(shapes, bc, members[:nm], float(xi), float(yi))
+                if q >= 0:
+                    votes[c, q] += 1
+                continue
             for q in range(nm):
                 s = members[q]
                 if abs(xi - bc[s, 0]) <= bh[s, 0] + TOUCH_PAD and abs(yi - bc[s, 1]) <= bh[s, 1] + TOUCH_PAD:
@@ -529,6 +685,7 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
         hy = np.zeros((nm, ny), np.int64)
         ha = np.zeros(nm)
         n_on = np.zeros(nm, np.int64)
+        mom = np.zeros((nm, 6))  # each member's own events' raw moments (for its outline)
         # each member's first and last event along the motion per line across it (see chord_centre)
         lines = (ny if chord_axis == 0 else nx) if chord_axis >= 0 else 0
         cmin = np.full((nm, lines), np.iinfo(np.int64).max, np.int64)
@@ -540,7 +697,9 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
                 continue
             c = label[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)]
             q = owner[c]
-            if q == -2:  # the nearest member whose box holds the event
+            if q == -2 and outline:
+                q = _nearest_outline(shapes, bc, members[:nm], float(xi), float(yi))
+            elif q == -2:  # the nearest member whose box holds the event
                 bd = math.inf
                 for j in range(nm):
                     s = members[j]
@@ -555,6 +714,7 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
             hy[q, yi - y0] += 1
             ha[q] += t_end - t[i]
             n_on[q] += 1 if p[i] > 0 else 0
+            _add_moments(mom[q], float(xi), float(yi))
             if chord_axis == 0:
                 cmin[q, yi - y0] = min(cmin[q, yi - y0], xi)
                 cmax[q, yi - y0] = max(cmax[q, yi - y0], xi)
@@ -567,6 +727,9 @@ def partition_touching(ev, t_end, measured, preds, pred_half, pct, object_px, mo
                 continue
             s = members[q]
             ages[s] = _measure(hx[q], hy[q], ha[q], x0, y0, pct, meas[s], halves[s])
+            # an outline needs both edges (one arc alone gives a thin ellipse beside the object's centre)
+            if outline and track[s] >= 0 and CHORD_BOTH_EDGES * tot <= n_on[q] <= (1.0 - CHORD_BOTH_EDGES) * tot:
+                _keep_outline(track_shape, track[s], _outline_of(mom[q], meas[s]))
         if object_px > 0.0 and (lead[0] != 0.0 or lead[1] != 0.0):
             _merge_halves(
                 members[:nm], (hx, hy, ha, n_on), (lead[0], lead[1]), (x0, y0, pct, object_px), measured, merged, union

@@ -39,6 +39,7 @@ from ._layout import (  # the parameter vector (PARAMS) is declared there: detec
     PMINEV,
     PMINLIFE,
     POBJPX,
+    POUTLINE,
     PORDER,
     PQ,
     PR,
@@ -60,7 +61,8 @@ from ._split import partition_touching, split_clusters
 #: the ROI was wholly on the sensor; ``handoff`` the time the sample was handed on (0: not yet);
 #: ``half`` the half sides (x, y) of the object's last measured extent (0: none), ``half_max`` the
 #: largest it measured so far (at most half of ``object_px`` when that is set): a neighbour that
-#: takes part of the object in one packet must not shrink the box it is looked for in next.
+#: takes part of the object in one packet must not shrink the box it is looked for in next; ``shape`` the
+#: object's outline ellipse (xx, xy, yy of its matrix, 0: none; ``_split.partition_touching`` keeps it).
 TRACK = Layout(
     "track table",
     (
@@ -81,6 +83,7 @@ TRACK = Layout(
         "handoff",
         ("half", 2),
         ("half_max", 2),
+        ("shape", 3),
     ),
 )
 (
@@ -101,6 +104,7 @@ TRACK = Layout(
     HANDOFF,
     HALF,
     HALF_MAX,
+    SHAPE,
 ) = TRACK.offsets()
 TRACK.verify(globals())
 NCOL = TRACK.size
@@ -770,7 +774,15 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
             measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT])
         if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
             merges = partition_touching(
-                ev, t_end, measured, preds, T[:hi, HALF_MAX : HALF_MAX + 2], P[PEXT], P[POBJPX], motion, chord_axis
+                ev,
+                t_end,
+                measured,
+                (preds, T[:hi, HALF_MAX : HALF_MAX + 2], T[:hi, SHAPE : SHAPE + 3]),
+                P[PEXT],
+                P[POBJPX],
+                motion,
+                chord_axis,
+                P[POUTLINE] != 0.0,
             )
         else:
             merges = (np.full(measured[0].shape[0], -1, np.int64), np.zeros((measured[0].shape[0], _split.UNION)))

@@ -86,6 +86,15 @@ class MeanShiftConfig(StageConfig):
             "object's last extent reaches (crowded belts)"
         ),
     )
+    touching_partition: Literal["box", "outline"] = Field(
+        "box",
+        description=(
+            "With split_touching, how the events of objects that touch a neighbour are shared out: by the box of "
+            "each track (its prediction and largest extent), or by each track's own outline ellipse (learnt from "
+            "the events it owned in the packets before, moved by its predicted motion), so that objects whose "
+            "boxes overlap keep their own arcs"
+        ),
+    )
     object_px: float | None = Field(
         None,
         gt=0,
@@ -342,6 +351,7 @@ class MeanShiftTracker(TrackerStage):
             span=1.0 if c.handoff_span == "object" else 0.0,
             objpx=c.object_px or 0.0,
             chord=1.0 if c.centre == "silhouette" else 0.0,
+            outline=1.0 if c.touching_partition == "outline" else 0.0,
         )
 
     # processing --------------------------------------------------------------------

@@ -73,18 +73,19 @@ def _moving_outline(cx, cy, r, n=720):
     return x, y, np.where(np.cos(phi) > 0, 1, -1).astype(np.int8)
 
 
-def _partition(parts, cen, half, preds, pred_half, with_merges=False, motion=(4.4, 0.0)):
+def _partition(parts, cen, half, preds, pred_half, with_merges=False, motion=(4.4, 0.0), outline=False):
     measured = Measurements(np.array(cen, float), np.zeros(len(cen)), np.array(half, float))
+    preds = np.array(preds, float).reshape(-1, 2)
     merges = S.partition_touching(
         _events(parts),
         1000,
         measured,
-        np.array(preds, float),
-        np.array(pred_half, float),
+        (preds, np.array(pred_half, float).reshape(-1, 2), np.zeros((len(preds), 3))),
         3.0,
         60.0,
         np.array(motion, float),
         -1,
+        outline,
     )
     return (measured, merges) if with_merges else measured
 
