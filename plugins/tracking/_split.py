@@ -422,7 +422,7 @@ def _object_boxes(meas, halves, preds, pred_half, near_px):
 OUTLINE_TOL_PX = 3.0
 OUTLINE_TOL_SHARE = 0.3
 #: Weight of one packet's outline in a track's running outline (the rest is the packets' before).
-OUTLINE_WEIGHT = 0.3
+OUTLINE_WEIGHT = 0.15
 
 
 @numba.njit(cache=True, nogil=True)
@@ -482,13 +482,21 @@ def _outline_of(moments, centre):
 
 
 @numba.njit(cache=True, nogil=True)
-def _keep_outline(track_shape, k, shape):
-    """Blend one packet's outline ``shape`` into the running outline of track slot ``k`` (in place)."""
+def _keep_outline(track_shape, k, shape, box_half):
+    """Blend one packet's outline ``shape`` into the running outline of track slot ``k`` (in place), shrunk where
+    it would reach beyond the ellipse through the corners of the track's box (half sides ``box_half``): a
+    neighbour's arc taken in one packet must not widen the outline that takes the next packet's arcs."""
     if shape[0] <= 0.0 or shape[2] <= 0.0 or shape[0] * shape[2] <= shape[1] * shape[1]:
         return
     w = OUTLINE_WEIGHT if track_shape[k, 0] > 0.0 else 1.0
     for a in range(3):
         track_shape[k, a] = (1.0 - w) * track_shape[k, a] + w * shape[a]
+    for a in range(2):
+        cap = 2.0 * box_half[a] * box_half[a]
+        if cap > 0.0 and track_shape[k, 2 * a] > cap:
+            scale = cap / track_shape[k, 2 * a]
+            for b in range(3):
+                track_shape[k, b] *= scale
 
 
 @numba.njit(cache=True, nogil=True)
@@ -530,7 +538,7 @@ def _learn_lone_outlines(ev, meas, boxes, track, track_shape, grouped):
     for s in range(m):
         tot = mom[s, 0]
         if tot >= MIN_OWN and CHORD_BOTH_EDGES * tot <= n_on[s] <= (1.0 - CHORD_BOTH_EDGES) * tot:
-            _keep_outline(track_shape, track[s], _outline_of(mom[s], meas[s]))
+            _keep_outline(track_shape, track[s], _outline_of(mom[s], meas[s]), bh[s])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -729,7 +737,7 @@ def partition_touching(ev, t_end, measured, tracks, pct, object_px, motion, chor
             ages[s] = _measure(hx[q], hy[q], ha[q], x0, y0, pct, meas[s], halves[s])
             # an outline needs both edges (one arc alone gives a thin ellipse beside the object's centre)
             if outline and track[s] >= 0 and CHORD_BOTH_EDGES * tot <= n_on[q] <= (1.0 - CHORD_BOTH_EDGES) * tot:
-                _keep_outline(track_shape, track[s], _outline_of(mom[q], meas[s]))
+                _keep_outline(track_shape, track[s], _outline_of(mom[q], meas[s]), bh[s])
         if object_px > 0.0 and (lead[0] != 0.0 or lead[1] != 0.0):
             _merge_halves(
                 members[:nm], (hx, hy, ha, n_on), (lead[0], lead[1]), (x0, y0, pct, object_px), measured, merged, union

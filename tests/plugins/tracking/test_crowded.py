@@ -1,4 +1,5 @@
-"""Known-answer streams for the crowded-belt settings: discs that enter the view together stay two objects."""
+"""Known-answer streams for the crowded-belt settings: discs that enter the view together stay two objects, and
+ellipses whose boxes overlap or that touch across the motion keep their identities and centres."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 from evsort.app.bench.tracking_cli import SCENE_TRACKERS
-from evsort.inspection.events import RecordingChunk
+from evsort.inspection.events import Events, RecordingChunk
 from evsort.inspection.packets import packetize
 from evsort.inspection.stages import StreamContext
 from evsort.plugins.tracking.meanshift import MeanShiftTracker
@@ -14,8 +15,8 @@ from evsort.plugins.tracking.meanshift import MeanShiftTracker
 V = 4.4 / 1000  # px per µs: the conveyor belt
 
 
-def _track(ev, chunk_events=50_000):
-    tr = MeanShiftTracker(**SCENE_TRACKERS["crowded"]["tracker"])
+def _track(ev, chunk_events=50_000, **overrides):
+    tr = MeanShiftTracker(**dict(SCENE_TRACKERS["crowded"]["tracker"], **overrides))
     tr.setup(StreamContext(346, 260))
     out = []
     reads = (RecordingChunk(ev[i : i + chunk_events]) for i in range(0, len(ev), chunk_events))
@@ -49,11 +50,12 @@ PAIRS = {
 }
 
 
+@pytest.mark.parametrize("partition", ["box", "outline"])
 @pytest.mark.parametrize("name", PAIRS)
-def test_two_discs_entering_together_are_two_objects_at_their_centres(name, disc_stream):
+def test_two_discs_entering_together_are_two_objects_at_their_centres(name, partition, disc_stream):
     radius, starts, limit = PAIRS[name]
     paths = [(0, 100_000, lambda t, x0=x0, y0=y0: (x0 + V * t, y0 + 0 * t)) for x0, y0 in starts]
-    objs = _track(disc_stream(paths, radius=radius, rate_per_ms=1200))
+    objs = _track(disc_stream(paths, radius=radius, rate_per_ms=1200), touching_partition=partition)
     errs = _errors(objs, paths)
     assert len(objs) == 2 and len({e[1] for e in errs}) == 2
     assert max(e[0] for e in errs) <= limit
@@ -69,3 +71,141 @@ def test_the_crowded_settings_do_not_depend_on_how_the_stream_is_read(disc_strea
     for oa, ob in zip(a, b):
         assert np.array_equal(np.asarray(oa.track), np.asarray(ob.track))
         assert oa.fully_visible_us == ob.fully_visible_us
+
+
+def moving_ellipses(objects, width=346, height=260, rate_per_ms=1200, seed=0):
+    """Events on the outlines of ellipses ``(t0, t1, centre(t), (a, b), angle, (vx, vy))`` (semi-axes in px, the
+    major axis at ``angle`` rad, velocity in px/µs).
+
+    As on a camera, an outline point fires at a rate proportional to the speed of its edge along its normal (the
+    flanks parallel to the motion stay silent), ON where the edge leads, OFF where it trails.
+    """
+    rng = np.random.default_rng(seed)
+    ts, xs, ys, ps = [], [], [], []
+    for t0, t1, f, (a, b), angle, (vx, vy) in objects:
+        n = int(4 * rate_per_ms * (t1 - t0) / 1000)
+        phi = rng.uniform(0, 2 * np.pi, n)
+        ca, sa = np.cos(angle), np.sin(angle)
+        # outward normal and arc length of the outline at phi (in the ellipse's own axes, then rotated)
+        nx, ny = np.cos(phi) / a, np.sin(phi) / b
+        norm = np.hypot(nx, ny)
+        nx, ny = (ca * nx - sa * ny) / norm, (sa * nx + ca * ny) / norm
+        along = (nx * vx + ny * vy) / np.hypot(vx, vy)
+        weight = np.abs(along) * np.hypot(a * np.sin(phi), b * np.cos(phi))
+        keep = rng.uniform(0, weight.max(), n) < weight
+        keep &= np.cumsum(keep) <= rate_per_ms * (t1 - t0) / 1000
+        phi, along, nx, ny = phi[keep], along[keep], nx[keep], ny[keep]
+        t = np.sort(rng.uniform(t0, t1, phi.size))
+        cx, cy = f(t)
+        ex, ey = a * np.cos(phi), b * np.sin(phi)
+        jitter = rng.normal(0, 0.7, phi.size)
+        ts.append(t)
+        xs.append(cx + ca * ex - sa * ey + jitter * nx)
+        ys.append(cy + sa * ex + ca * ey + jitter * ny)
+        ps.append(np.where(along > 0, 1, -1))
+    t, x, y, p = (np.concatenate(v) for v in (ts, xs, ys, ps))
+    keep = (x >= 0) & (y >= 0) & (x < width) & (y < height)
+    o = np.argsort(t[keep], kind="stable")
+    t, x, y, p = (v[keep][o] for v in (t, x, y, p))
+    return Events(t.astype(np.int64), x.astype(np.uint16), y.astype(np.uint16), p.astype(np.int8), width, height)
+
+
+def _ellipse_gap(c1, ax1, ang1, c2, ax2, ang2, n=720):
+    """Smallest distance between two ellipse outlines (centres, semi-axes, angles), sampled."""
+    phi = np.linspace(0, 2 * np.pi, n, endpoint=False)
+
+    def pts(c, ax, ang):
+        ex, ey = ax[0] * np.cos(phi), ax[1] * np.sin(phi)
+        return np.stack([c[0] + np.cos(ang) * ex - np.sin(ang) * ey, c[1] + np.sin(ang) * ex + np.cos(ang) * ey], 1)
+
+    p, q = pts(c1, ax1, ang1), pts(c2, ax2, ang2)
+    return float(np.sqrt(((p[:, None] - q[None]) ** 2).sum(-1)).min())
+
+
+def _passing_pair(rng):
+    """Two beans (random size, pose, heading within 35° of +x, speed 3-6 px/ms) side by side across their motion,
+    the second 15-25 % faster, so that it draws level with the first in the middle of the view and passes it;
+    their boxes overlap, and their outlines come within 2-5 px of each other (never closer)."""
+    heading = rng.uniform(-0.6, 0.6)
+    speed = rng.uniform(3.0, 6.0) / 1000
+    axes = [(rng.uniform(24, 32), rng.uniform(13, 17)) for _ in range(2)]
+    angles = rng.uniform(0, np.pi, 2) + heading
+    u = np.array([np.cos(heading), np.sin(heading)])
+    w = np.array([-u[1], u[0]])
+    want = rng.uniform(2.0, 5.0)
+
+    def closest(d):  # smallest outline gap while one passes the other at d px across the motion
+        return min(_ellipse_gap((0, 0), axes[0], angles[0], s * u + d * w, axes[1], angles[1]) for s in range(-60, 61, 6))
+
+    lo, hi = 0.0, 80.0
+    for _ in range(25):
+        d = 0.5 * (lo + hi)
+        lo, hi = (d, hi) if closest(d) < want else (lo, d)
+    duration = 420.0 / speed
+    mid = np.array([173.0, 130.0])
+    objs = []
+    for i, (v, side) in enumerate(((u * speed, -0.5 * hi), (u * speed * rng.uniform(1.15, 1.25), 0.5 * hi))):
+        start = mid - 0.5 * duration * v + side * w
+
+        def f(t, start=start, v=v):
+            return start[0] + v[0] * t, start[1] + v[1] * t
+
+        objs.append((0.0, duration, f, axes[i], angles[i], tuple(v)))
+    return objs
+
+
+def _path_errors(objs, tracked):
+    """Per ellipse: (mean centre error over the tracked object's fully-visible span, its object id, the share of
+    that span during which the object lies within 10 px of the ellipse)."""
+    paths = [(t0, t1, f) for t0, t1, f, *_ in objs]
+    return _errors(tracked, paths)
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_beans_passing_side_by_side_keep_their_identities_and_centres(trial):
+    rng = np.random.default_rng(100 + trial)
+    objs = _passing_pair(rng)
+    ev = moving_ellipses(objs, seed=trial)
+    tracked = _track(ev, touching_partition="outline")
+    errs = _path_errors(objs, tracked)
+    assert len(tracked) == 2 and len({e[1] for e in errs}) == 2
+    assert max(e[0] for e in errs) <= 1.5
+
+
+def _across_pair(rng):
+    """A bean lying across its motion (random size, heading within 35° of +x, tilt within 20° of across, speed 3-6
+    px/ms) and a second bean of random pose beside it across the motion, both on one belt, their outlines 1-3 px
+    apart: the contact's normal runs across the motion, so it gives almost no events of its own."""
+    heading = rng.uniform(-0.6, 0.6)
+    speed = rng.uniform(3.0, 6.0) / 1000
+    axes = [(rng.uniform(26, 32), rng.uniform(13, 16)), (rng.uniform(22, 32), rng.uniform(13, 17))]
+    angles = np.array([heading + 0.5 * np.pi + rng.uniform(-0.35, 0.35), heading + rng.uniform(0, np.pi)])
+    u = np.array([np.cos(heading), np.sin(heading)])
+    w = np.array([-u[1], u[0]])
+    want = rng.uniform(1.0, 3.0)
+    lo, hi = 0.0, 80.0
+    for _ in range(25):
+        d = 0.5 * (lo + hi)
+        lo, hi = (d, hi) if _ellipse_gap((0, 0), axes[0], angles[0], d * w, axes[1], angles[1]) < want else (lo, d)
+    duration = 420.0 / speed
+    v = u * speed
+    objs = []
+    for i, side in enumerate((-0.5 * hi, 0.5 * hi)):
+        start = np.array([173.0, 130.0]) - 0.5 * duration * v + side * w
+
+        def f(t, start=start):
+            return start[0] + v[0] * t, start[1] + v[1] * t
+
+        objs.append((0.0, duration, f, axes[i], angles[i], tuple(v)))
+    return objs
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_a_bean_across_the_motion_touching_one_beside_it_keeps_its_centre(trial):
+    rng = np.random.default_rng(200 + trial)
+    objs = _across_pair(rng)
+    ev = moving_ellipses(objs, seed=trial)
+    tracked = _track(ev, touching_partition="outline")
+    errs = _path_errors(objs, tracked)
+    assert len(tracked) == 2 and len({e[1] for e in errs}) == 2
+    assert max(e[0] for e in errs) <= 1.5
