@@ -416,11 +416,6 @@ def _object_boxes(meas, halves, preds, pred_half, near_px):
     return bc, bh, track
 
 
-#: Pixels, plus this share of the outline's radius in the event's direction, by which an event
-#: outside an object's outline ellipse may lie off it and still be that object's
-#: (:func:`_outline_gap`; inside the ellipse every event may be).
-OUTLINE_TOL_PX = 3.0
-OUTLINE_TOL_SHARE = 0.3
 #: Weight of one packet's outline in a track's running outline (the rest is the packets' before).
 OUTLINE_WEIGHT = 0.15
 
@@ -428,9 +423,7 @@ OUTLINE_WEIGHT = 0.15
 @numba.njit(cache=True, nogil=True)
 def _outline_gap(shape, cx, cy, px, py):
     """Distance of ``(px, py)`` from the outline ellipse ``{v: vᵀ S⁻¹ v = 1}`` centred on ``(cx, cy)``, measured
-    along the ray from the centre (``shape`` = xx, xy, yy of ``S``); negative inside, ``inf`` when ``S`` is not
-    positive definite or the event lies further out than :data:`OUTLINE_TOL_PX` and :data:`OUTLINE_TOL_SHARE`
-    allow."""
+    along the ray from the centre (``shape`` = xx, xy, yy of ``S``); ``inf`` when ``S`` is not positive definite."""
     det = shape[0] * shape[2] - shape[1] * shape[1]
     if det <= 0.0 or shape[0] <= 0.0:
         return math.inf
@@ -438,25 +431,26 @@ def _outline_gap(shape, cx, cy, px, py):
     vy = py - cy
     m2 = (shape[2] * vx * vx - 2.0 * shape[1] * vx * vy + shape[0] * vy * vy) / det
     if m2 <= 0.0:
-        return -math.sqrt(min(shape[0], shape[2]))
+        return math.sqrt(min(shape[0], shape[2]))
     r = math.hypot(vx, vy)
-    rb = r / math.sqrt(m2)  # the outline's radius in the event's direction
-    gap = r - rb
-    if gap > OUTLINE_TOL_PX + OUTLINE_TOL_SHARE * rb:
-        return math.inf
-    return gap
+    return abs(r - r / math.sqrt(m2))  # r / sqrt(m2): the outline's radius in the event's direction
 
 
 @numba.njit(cache=True, nogil=True)
-def _nearest_outline(shapes, bc, members, px, py):
-    """Index into ``members`` of the object whose outline ellipse (``shapes`` rows, centres ``bc``) lies nearest
-    to ``(px, py)`` — inside counting by how far the outline is — or -1 when the event is off every outline."""
+def _nearest_outline(shapes, boxes, members, px, py):
+    """Index into ``members`` of the object, among those whose box (``boxes``: centres, half sides;
+    :data:`TOUCH_PAD` more on each side) holds ``(px, py)``, whose outline ellipse (``shapes`` rows, centred on
+    the box) lies nearest to it; -1 when no box holds it. Boxes say where an object may be (its largest extent
+    around its prediction), outlines which of several overlapping boxes' objects an event belongs to."""
+    bc, bh = boxes
     best = -1
     bd = math.inf
     for q in range(members.shape[0]):
         s = members[q]
-        g = abs(_outline_gap(shapes[s], bc[s, 0], bc[s, 1], px, py))
-        if g < bd:
+        if abs(px - bc[s, 0]) > bh[s, 0] + TOUCH_PAD or abs(py - bc[s, 1]) > bh[s, 1] + TOUCH_PAD:
+            continue
+        g = _outline_gap(shapes[s], bc[s, 0], bc[s, 1], px, py)
+        if best < 0 or g < bd:
             bd = g
             best = q
     return best
@@ -666,7 +660,7 @@ def partition_touching(ev, t_end, measured, tracks, pct, object_px, motion, chor
             pol_sums[j, 1] += yi
             pol_sums[j, 2] += 1.0
             if outline:
-                q = _nearest_outline(shapes, bc, members[:nm], float(xi), float(yi))
+                q = _nearest_outline(shapes, (bc, bh), members[:nm], float(xi), float(yi))
                 if q >= 0:
                     votes[c, q] += 1
                 continue
@@ -706,7 +700,7 @@ def partition_touching(ev, t_end, measured, tracks, pct, object_px, motion, chor
             c = label[yi - y0, xi - x0 + (0 if p[i] > 0 else nx + 1)]
             q = owner[c]
             if q == -2 and outline:
-                q = _nearest_outline(shapes, bc, members[:nm], float(xi), float(yi))
+                q = _nearest_outline(shapes, (bc, bh), members[:nm], float(xi), float(yi))
             elif q == -2:  # the nearest member whose box holds the event
                 bd = math.inf
                 for j in range(nm):
