@@ -40,6 +40,10 @@ SCENE_TRACKERS: dict[str, dict[str, Any]] = {
             "min_events": 250,
             "confirmations": 5,
             "split_touching": True,
+            # each track's own outline shares out its neighbours' events: then the silhouette's chords are the
+            # bean's own (with boxes a neighbour's arc stretched some of them)
+            "touching_partition": "outline",
+            "centre": "silhouette",
             "bandwidth_px": 15.0,
             "merge_px": 30.0,
             # the longest bean (17 mm, 68 px) measures under this at any pose; side-by-side pairs exceed it
