@@ -50,12 +50,18 @@ PAIRS = {
 }
 
 
-@pytest.mark.parametrize("partition", ["box", "outline"])
+#: The crowded scene's settings (each track's outline shares out the events, the silhouette's centroid is the
+#: centre) and the ones before them (boxes, the extent's midpoint; with boxes the silhouette failed "in a row":
+#: 2.97 px, a neighbour's arc stretched some of the back disc's chords).
+SETTINGS = {"scene": {}, "boxes": {"touching_partition": "box", "centre": "extent"}}
+
+
+@pytest.mark.parametrize("settings", SETTINGS)
 @pytest.mark.parametrize("name", PAIRS)
-def test_two_discs_entering_together_are_two_objects_at_their_centres(name, partition, disc_stream):
+def test_two_discs_entering_together_are_two_objects_at_their_centres(name, settings, disc_stream):
     radius, starts, limit = PAIRS[name]
     paths = [(0, 100_000, lambda t, x0=x0, y0=y0: (x0 + V * t, y0 + 0 * t)) for x0, y0 in starts]
-    objs = _track(disc_stream(paths, radius=radius, rate_per_ms=1200), touching_partition=partition)
+    objs = _track(disc_stream(paths, radius=radius, rate_per_ms=1200), **SETTINGS[settings])
     errs = _errors(objs, paths)
     assert len(objs) == 2 and len({e[1] for e in errs}) == 2
     assert max(e[0] for e in errs) <= limit
@@ -155,8 +161,8 @@ def _passing_pair(rng):
 
 
 def _path_errors(objs, tracked):
-    """Per ellipse: (mean centre error over the tracked object's fully-visible span, its object id, the share of
-    that span during which the object lies within 10 px of the ellipse)."""
+    """Per ellipse: (mean centre error over the fully-visible span of the tracked object that follows it, its
+    object id)."""
     paths = [(t0, t1, f) for t0, t1, f, *_ in objs]
     return _errors(tracked, paths)
 
@@ -166,7 +172,7 @@ def test_beans_passing_side_by_side_keep_their_identities_and_centres(trial):
     rng = np.random.default_rng(100 + trial)
     objs = _passing_pair(rng)
     ev = moving_ellipses(objs, seed=trial)
-    tracked = _track(ev, touching_partition="outline")
+    tracked = _track(ev)
     errs = _path_errors(objs, tracked)
     assert len(tracked) == 2 and len({e[1] for e in errs}) == 2
     assert max(e[0] for e in errs) <= 1.5
@@ -205,7 +211,7 @@ def test_a_bean_across_the_motion_touching_one_beside_it_keeps_its_centre(trial)
     rng = np.random.default_rng(200 + trial)
     objs = _across_pair(rng)
     ev = moving_ellipses(objs, seed=trial)
-    tracked = _track(ev, touching_partition="outline")
+    tracked = _track(ev)
     errs = _path_errors(objs, tracked)
     assert len(tracked) == 2 and len({e[1] for e in errs}) == 2
     assert max(e[0] for e in errs) <= 1.5

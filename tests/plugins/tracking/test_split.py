@@ -73,14 +73,15 @@ def _moving_outline(cx, cy, r, n=720):
     return x, y, np.where(np.cos(phi) > 0, 1, -1).astype(np.int8)
 
 
-def _partition(parts, cen, half, preds, pred_half, with_merges=False, motion=(4.4, 0.0), outline=False):
+def _partition(parts, cen, half, preds, pred_half, with_merges=False, motion=(4.4, 0.0), outline=False, shapes=None):
     measured = Measurements(np.array(cen, float), np.zeros(len(cen)), np.array(half, float))
     preds = np.array(preds, float).reshape(-1, 2)
+    shapes = np.zeros((len(preds), 3)) if shapes is None else shapes
     merges = S.partition_touching(
         _events(parts),
         1000,
         measured,
-        (preds, np.array(pred_half, float).reshape(-1, 2), np.zeros((len(preds), 3))),
+        (preds, np.array(pred_half, float).reshape(-1, 2), shapes),
         3.0,
         60.0,
         np.array(motion, float),
@@ -166,3 +167,55 @@ def test_halves_side_by_side_across_the_motion_are_not_merged():
         with_merges=True,
     )
     assert merged.tolist() == [-1, -1]
+
+
+def _tilted_outline(cx, cy, a, b, angle, n=900):
+    """Events of an ellipse (half axes a, b, the first at ``angle``) moving along +x: leading edge ON, trailing
+    OFF, the flanks parallel to the motion silent."""
+    phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    ca, sa = np.cos(angle), np.sin(angle)
+    normal_x = ca * np.cos(phi) / a - sa * np.sin(phi) / b  # x part of the outward normal (unnormalised)
+    norm = np.hypot(np.cos(phi) / a, np.sin(phi) / b)
+    keep = np.abs(normal_x / norm) > 0.2
+    ex, ey = a * np.cos(phi[keep]), b * np.sin(phi[keep])
+    x = np.rint(cx + ca * ex - sa * ey).astype(np.uint16)
+    y = np.rint(cy + sa * ex + ca * ey).astype(np.uint16)
+    return x, y, np.where(normal_x[keep] > 0, 1, -1).astype(np.int8)
+
+
+def _outline_matrix(a, b, angle):
+    """The outline ellipse's matrix (xx, xy, yy) of half axes a, b with the first at ``angle``."""
+    r = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    m = r @ np.diag([a * a, b * b]) @ r.T
+    return np.array([m[0, 0], m[0, 1], m[1, 1]])
+
+
+@pytest.mark.parametrize("angle", [np.pi / 4, 3 * np.pi / 4, 0.6])
+def test_beans_whose_boxes_overlap_keep_their_own_arcs_by_their_outlines(angle):
+    # two 60 x 20 px beans lying diagonally side by side, their outlines 3 px apart: each one's box holds much of
+    # the other (the boxes overlap by ~30 px on both axes); the tracks know where they are and their outlines
+    a, b = 30.0, 10.0
+    across = np.array([-np.sin(angle), np.cos(angle)]) * (2 * b + 3)
+    centres = np.array([[150.0, 120.0], [150.0, 120.0] + across])
+    parts = [_tilted_outline(cx, cy, a, b, angle) for cx, cy in centres]
+    box = np.hypot(a * np.cos(angle), b * np.sin(angle)), np.hypot(a * np.sin(angle), b * np.cos(angle))
+    shapes = np.array([_outline_matrix(a, b, angle)] * 2)
+    pulled = centres + 0.3 * (centres[::-1] - centres)  # measured pulled toward each other
+    args = (parts, pulled, [box] * 2, centres, [box] * 2)
+    by_outline = _partition(*args, outline=True, shapes=shapes.copy())
+    by_box = _partition(*args)
+    assert np.abs(by_outline.centres - centres).max() <= 1.0
+    assert np.abs(by_box.centres - centres).max() > 2.0  # the boxes mix the two beans' arcs
+
+
+def test_the_outline_partition_learns_each_tracks_outline_from_its_own_events():
+    # a lone tilted bean (no neighbour) teaches its track its outline: twice the second moments of its events
+    a, b, angle = 30.0, 12.0, 0.5
+    parts = [_tilted_outline(150, 120, a, b, angle, n=3000)]
+    shapes = np.zeros((1, 3))
+    box = (np.hypot(a * np.cos(angle), b * np.sin(angle)), np.hypot(a * np.sin(angle), b * np.cos(angle)))
+    _partition(parts, [(150, 120)], [box], [(150, 120)], [box], outline=True, shapes=shapes)
+    xx, xy, yy = shapes[0]
+    lam, vec = np.linalg.eigh(np.array([[xx, xy], [xy, yy]]))
+    assert np.degrees(abs(np.arctan2(vec[1, 1], vec[0, 1]) % np.pi - angle)) <= 3.0  # the long axis
+    assert lam[1] > 3 * lam[0]
