@@ -24,8 +24,9 @@ from evsort.inspection.layout import Layout
 #: track's prediction within which no new object is seeded (when its extent is unknown); ``split``
 #: is 1 to keep touching objects apart (see ``_density.detect``); ``span`` says which fully-visible
 #: span ends the hand-off: 0 the ROI's, 1 the object's own extent; ``chord`` is 1 to measure the
-#: centre as the silhouette's centroid from its chords along the motion (``_density.extent_centres``); ``outline`` is 1 to give a touching
-#: group's events to the objects by their tracks' outline ellipses instead of their boxes (``_split.partition_touching``).
+#: centre as the silhouette's centroid from its chords along the motion (``_density.extent_centres``);
+#: ``outline`` is 1 to share out a touching group's events by the tracks' outline ellipses, not only their
+#: boxes (``_split.partition_touching``).
 PARAMS = Layout(
     "tracker parameters",
     (

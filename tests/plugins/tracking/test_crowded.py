@@ -141,7 +141,8 @@ def _passing_pair(rng):
     want = rng.uniform(2.0, 5.0)
 
     def closest(d):  # smallest outline gap while one passes the other at d px across the motion
-        return min(_ellipse_gap((0, 0), axes[0], angles[0], s * u + d * w, axes[1], angles[1]) for s in range(-60, 61, 6))
+        gaps = (_ellipse_gap((0, 0), axes[0], angles[0], s * u + d * w, axes[1], angles[1]) for s in range(-60, 61, 6))
+        return min(gaps)
 
     lo, hi = 0.0, 80.0
     for _ in range(25):
