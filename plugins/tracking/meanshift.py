@@ -90,9 +90,9 @@ class MeanShiftConfig(StageConfig):
         "box",
         description=(
             "With split_touching, how the events of objects that touch a neighbour are shared out: by the box of "
-            "each track (its prediction and largest extent), or by each track's own outline ellipse (learnt from "
-            "the events it owned in the packets before, moved by its predicted motion), so that objects whose "
-            "boxes overlap keep their own arcs"
+            "each track (its prediction and largest extent), or, among the tracks whose boxes hold an event, by "
+            "the nearest of their own outline ellipses (learnt from the events each owned in the packets before, "
+            "moved by its predicted motion), so that objects whose boxes overlap keep their own arcs"
         ),
     )
     object_px: float | None = Field(
