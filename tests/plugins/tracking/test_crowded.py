@@ -128,6 +128,18 @@ def _ellipse_gap(c1, ax1, ang1, c2, ax2, ang2, n=720):
     return float(np.sqrt(((p[:, None] - q[None]) ** 2).sum(-1)).min())
 
 
+def apart(axes, angles, direction, gap, shifts=(0.0,)):
+    """How far (px) the second of two ellipses (half axes ``axes``, angles ``angles``) lies from the first along
+    the unit vector ``direction`` when their outlines come within ``gap`` px of each other at the closest of the
+    further ``shifts`` (offset vectors) — found by bisection."""
+    lo, hi = 0.0, 80.0
+    for _ in range(25):
+        d = 0.5 * (lo + hi)
+        closest = min(_ellipse_gap((0, 0), axes[0], angles[0], d * direction + s, axes[1], angles[1]) for s in shifts)
+        lo, hi = (d, hi) if closest < gap else (lo, d)
+    return hi
+
+
 def _passing_pair(rng):
     """Two beans (random size, pose, heading within 35° of +x, speed 3-6 px/ms) side by side across their motion,
     the second 15-25 % faster, so that it draws level with the first in the middle of the view and passes it;
@@ -138,16 +150,7 @@ def _passing_pair(rng):
     angles = rng.uniform(0, np.pi, 2) + heading
     u = np.array([np.cos(heading), np.sin(heading)])
     w = np.array([-u[1], u[0]])
-    want = rng.uniform(2.0, 5.0)
-
-    def closest(d):  # smallest outline gap while one passes the other at d px across the motion
-        gaps = (_ellipse_gap((0, 0), axes[0], angles[0], s * u + d * w, axes[1], angles[1]) for s in range(-60, 61, 6))
-        return min(gaps)
-
-    lo, hi = 0.0, 80.0
-    for _ in range(25):
-        d = 0.5 * (lo + hi)
-        lo, hi = (d, hi) if closest(d) < want else (lo, d)
+    hi = apart(axes, angles, w, rng.uniform(2.0, 5.0), [s * u for s in range(-60, 61, 6)])
     duration = 420.0 / speed
     mid = np.array([173.0, 130.0])
     objs = []
@@ -168,15 +171,18 @@ def _path_errors(objs, tracked):
     return _errors(tracked, paths)
 
 
-@pytest.mark.parametrize("trial", range(3))
-def test_beans_passing_side_by_side_keep_their_identities_and_centres(trial):
-    rng = np.random.default_rng(100 + trial)
-    objs = _passing_pair(rng)
-    ev = moving_ellipses(objs, seed=trial)
-    tracked = _track(ev)
+def _assert_both_kept(objs, seed, limit=1.5):
+    """Tracked at the crowded scene's settings, the two ellipses are two objects, each followed by its own, whose
+    mean centre error over its fully-visible span is at most ``limit`` px."""
+    tracked = _track(moving_ellipses(objs, seed=seed))
     errs = _path_errors(objs, tracked)
     assert len(tracked) == 2 and len({e[1] for e in errs}) == 2
-    assert max(e[0] for e in errs) <= 1.5
+    assert max(e[0] for e in errs) <= limit
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_beans_passing_side_by_side_keep_their_identities_and_centres(trial):
+    _assert_both_kept(_passing_pair(np.random.default_rng(100 + trial)), trial)
 
 
 def _across_pair(rng):
@@ -189,11 +195,7 @@ def _across_pair(rng):
     angles = np.array([heading + 0.5 * np.pi + rng.uniform(-0.35, 0.35), heading + rng.uniform(0, np.pi)])
     u = np.array([np.cos(heading), np.sin(heading)])
     w = np.array([-u[1], u[0]])
-    want = rng.uniform(1.0, 3.0)
-    lo, hi = 0.0, 80.0
-    for _ in range(25):
-        d = 0.5 * (lo + hi)
-        lo, hi = (d, hi) if _ellipse_gap((0, 0), axes[0], angles[0], d * w, axes[1], angles[1]) < want else (lo, d)
+    hi = apart(axes, angles, w, rng.uniform(1.0, 3.0))
     duration = 420.0 / speed
     v = u * speed
     objs = []
@@ -209,10 +211,4 @@ def _across_pair(rng):
 
 @pytest.mark.parametrize("trial", range(3))
 def test_a_bean_across_the_motion_touching_one_beside_it_keeps_its_centre(trial):
-    rng = np.random.default_rng(200 + trial)
-    objs = _across_pair(rng)
-    ev = moving_ellipses(objs, seed=trial)
-    tracked = _track(ev)
-    errs = _path_errors(objs, tracked)
-    assert len(tracked) == 2 and len({e[1] for e in errs}) == 2
-    assert max(e[0] for e in errs) <= 1.5
+    _assert_both_kept(_across_pair(np.random.default_rng(200 + trial)), trial)

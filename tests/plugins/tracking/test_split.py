@@ -6,7 +6,7 @@ import pytest
 from evsort.plugins.tracking import _split as S
 from evsort.plugins.tracking._layout import EventColumns, Measurements
 
-from .test_crowded import _ellipse_gap
+from .test_crowded import apart
 
 
 def _ring(cx, cy, a, b, n=600, arcs=False):
@@ -198,11 +198,7 @@ def test_beans_whose_boxes_overlap_are_measured_from_their_own_arcs_with_outline
     # holds much of the other; measured pulled toward each other; the tracks know where they are and their outlines
     a, b = 30.0, 10.0
     across = np.array([-np.sin(angles[0]), np.cos(angles[0])])
-    lo, hi = 0.0, 80.0
-    for _ in range(25):
-        d = 0.5 * (lo + hi)
-        lo, hi = (d, hi) if _ellipse_gap((0, 0), (a, b), angles[0], d * across, (a, b), angles[1]) < 3.0 else (lo, d)
-    centres = np.array([[150.0, 120.0], [150.0, 120.0] + hi * across])
+    centres = np.array([[150.0, 120.0], [150.0, 120.0] + apart([(a, b)] * 2, angles, across, 3.0) * across])
     parts = [_tilted_outline(cx, cy, a, b, g) for (cx, cy), g in zip(centres, angles)]
     boxes = [(np.hypot(a * np.cos(g), b * np.sin(g)), np.hypot(a * np.sin(g), b * np.cos(g))) for g in angles]
     shapes = np.array([_outline_matrix(a, b, g) for g in angles])
