@@ -169,7 +169,8 @@ def evaluate(
         Also report recall and false-acceptance rate at this confidence threshold.
     per_sample : bool
         Also return ``per_sample``: the data-set indices evaluated, their true and predicted
-        class indices (for paired comparisons of two models on the same samples).
+        class indices and the winning score (for paired comparisons of two models on the same
+        samples, and for looking at the errors).
     """
     ds = dataset if isinstance(dataset, ObjectDataset) else ObjectDataset(dataset)
     clf = model if isinstance(model, Classifier) else load_model(model)
@@ -207,5 +208,6 @@ def evaluate(
             "indices": evaluated[keep].tolist(),
             "true": labels[keep].tolist(),
             "predicted": scores[keep].argmax(axis=1).tolist() if keep.any() else [],
+            "confidence": scores[keep].max(axis=1).tolist() if keep.any() else [],
         }
     return out

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from evsort.inspection.errors import ConfigError
-from evsort.plugins.classifiers.evaluation import draw_confusion
+from evsort.plugins.classifiers.evaluation import draw_confusion, wilson_interval
 from evsort.plugins.classifiers.training import TrainOptions
 
 from .classify import evaluate, train
@@ -112,16 +112,6 @@ TABLES: dict[str, list[Row]] = {
 
 def _pct(v: float | None) -> str:
     return "–" if v is None else f"{v:.2f}"
-
-
-def wilson_interval(correct: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The Wilson score interval of an accuracy ``correct / n`` (95 % for ``z = 1.96``), as fractions."""
-    if n <= 0:
-        return 0.0, 1.0
-    p = correct / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def paired_difference(a: dict, b: dict, z: float = 1.96) -> dict | None:

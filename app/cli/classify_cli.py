@@ -95,7 +95,12 @@ def _print_result(res: dict) -> None:
     from rich.table import Table
 
     console = Console()
-    console.print(f"accuracy {100 * res['accuracy']:.2f} % on {res['samples']} samples ({res.get('split', '')} split)")
+    lo, hi = res["ci95"]
+    console.print(
+        f"accuracy {100 * res['accuracy']:.2f} % (95 % Wilson interval {100 * lo:.2f}-{100 * hi:.2f} %) "
+        f"on {res['samples']} samples ({res.get('split', '')} split)",
+        soft_wrap=True,
+    )
     t = Table("class", "precision", "recall", "support")
     for c, v in res["per_class"].items():
         t.add_row(c, f"{100 * v['precision']:.2f} %", f"{100 * v['recall']:.2f} %", str(v["support"]))
@@ -104,6 +109,12 @@ def _print_result(res: dict) -> None:
     for c, row in zip(res["classes"], res["confusion"]):
         m.add_row(c, *(str(v) for v in row))
     console.print(m)
+    wrong = res.get("misclassified")
+    if wrong is not None:
+        console.print(f"{len(wrong)} misclassified" + (":" if wrong else ""))
+        for w in wrong:
+            conf = f" (score {w['confidence']:.3f})" if "confidence" in w else ""
+            console.print(f"  sample {w['index']}: {w['true']} called {w['predicted']}{conf}", soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:
@@ -193,16 +204,24 @@ def register(app: typer.Typer) -> None:
         ),
         threads: Optional[int] = typer.Option(None, "--threads", min=1, help="torch threads."),
         as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+        errors: bool = typer.Option(
+            False,
+            "--errors",
+            help="Also list the misclassified samples (data-set index, true and predicted class, score) and keep "
+            "every sample's prediction (per_sample) in the JSON.",
+        ),
     ):
         """Accuracy, per-class precision/recall and the confusion matrix of a model on a data set."""
         from evsort.datasets.classify import evaluate
-        from evsort.plugins.classifiers.evaluation import draw_confusion
+        from evsort.plugins.classifiers.evaluation import draw_confusion, misclassified
 
         if threads:
             import torch
 
             torch.set_num_threads(threads)
-        res = evaluate(dataset, model, split=split, threshold=threshold)
+        res = evaluate(dataset, model, split=split, threshold=threshold, per_sample=errors)
+        if errors:
+            res["misclassified"] = misclassified(res["per_sample"], res["classes"])
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
             (out / "confusion.json").write_text(json.dumps(res, indent=1))

@@ -4,12 +4,13 @@ Confusion matrices come as JSON and as a PNG drawn like the paper's Figures 11-1
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["confusion_matrix", "draw_confusion", "far_recall", "summary"]
+__all__ = ["confusion_matrix", "draw_confusion", "far_recall", "misclassified", "summary", "wilson_interval"]
 
 
 def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> np.ndarray:
@@ -20,8 +21,19 @@ def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> 
     return m
 
 
+def wilson_interval(correct: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of an accuracy ``correct / n`` (95 % for ``z = 1.96``), as fractions."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = correct / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def summary(confusion: np.ndarray, classes: Sequence[str]) -> dict:
-    """Accuracy (from the confusion matrix, as the paper reports it), per-class precision/recall, counts."""
+    """Accuracy (from the confusion matrix, as the paper reports it) with its 95 % Wilson interval (``ci95``, as
+    fractions), per-class precision/recall, counts."""
     m = np.asarray(confusion)
     total = int(m.sum())
     diag = np.diag(m)
@@ -37,11 +49,26 @@ def summary(confusion: np.ndarray, classes: Sequence[str]) -> dict:
     }
     return {
         "accuracy": float(diag.sum() / total) if total else 0.0,
+        "ci95": list(wilson_interval(int(diag.sum()), total)),
         "classes": list(classes),
         "confusion": m.tolist(),
         "samples": total,
         "per_class": per_class,
     }
+
+
+def misclassified(per_sample: dict, classes: Sequence[str]) -> list[dict]:
+    """The wrongly classified samples of an evaluation's ``per_sample`` record: data-set index, true and predicted
+    class name, and the winning score when the record has ``confidence``; in data-set order."""
+    conf = per_sample.get("confidence")
+    out = []
+    for k, (i, t, p) in enumerate(zip(per_sample["indices"], per_sample["true"], per_sample["predicted"])):
+        if t != p:
+            row = {"index": int(i), "true": classes[t], "predicted": classes[p]}
+            if conf is not None:
+                row["confidence"] = float(conf[k])
+            out.append(row)
+    return sorted(out, key=lambda r: r["index"])
 
 
 def far_recall(y_true: np.ndarray, scores: np.ndarray, threshold: float) -> dict:

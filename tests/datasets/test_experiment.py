@@ -1,20 +1,11 @@
-"""The Table 1 statistics: accuracy intervals and the paired window comparison, with known answers."""
+"""The Table 1 statistics: the paired window comparison, with known answers (the accuracy interval is tested with
+the other evaluation figures, tests/plugins/classifiers/test_experiment.py)."""
 
 from __future__ import annotations
 
 import pytest
 
-from evsort.datasets.experiment import paired_difference, wilson_interval
-
-
-def test_wilson_interval_known_answers():
-    lo, hi = wilson_interval(5, 10)
-    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
-    lo, hi = wilson_interval(0, 10)
-    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
-    assert wilson_interval(0, 0) == (0.0, 1.0)
-    # narrower with more samples at the same accuracy
-    assert wilson_interval(500, 1000)[1] - wilson_interval(500, 1000)[0] < hi - lo
+from evsort.datasets.experiment import paired_difference
 
 
 def test_paired_difference_counts_each_common_sample_once():

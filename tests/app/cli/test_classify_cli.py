@@ -46,6 +46,50 @@ def test_train_then_evaluate_json_and_png(tiny, tmp_path, capsys):
     assert "train" in read_model_file(model, tensors=False).metadata["training"]["command"]
 
 
+def _mislabelled(path, wrong: set[int], n: int = 20):
+    """Tiny objects (other draws than the training set's) whose labels at ``wrong`` name the other class."""
+    import dataclasses
+
+    import numpy as np
+    from conftest import CLASSES, ROI, make_object
+
+    from evsort.datasets.objects_h5 import ObjectDatasetWriter
+
+    rng = np.random.default_rng(5)
+    with ObjectDatasetWriter(path, ROI, (64, 64), class_names=CLASSES, generator={"builder": "tests", "seed": 5}) as w:
+        for i in range(n):
+            drawn = CLASSES[i % 2]
+            label = CLASSES[(i + 1) % 2] if i in wrong else drawn
+            w.append(dataclasses.replace(make_object(rng, i, drawn), label=label))
+    return path
+
+
+def test_evaluate_on_a_whole_set_lists_its_errors_and_the_interval(tiny, tmp_path, capsys):
+    model = tmp_path / "m.safetensors"
+    assert main(["train", str(tiny), "--method", "hats_svm", "--window-us", "5000", "--out", str(model), "--json"]) == 0
+    capsys.readouterr()
+    other = _mislabelled(tmp_path / "other.h5", {3, 8})
+    assert main(["evaluate", str(other), "--model", str(model), "--split", "all", "--errors", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    # a set the model was not trained on: every sample, and exactly the two mislabelled ones wrong
+    assert res["split"] == "all" and res["samples"] == 20 and res["accuracy"] == 0.9
+    assert res["ci95"] == pytest.approx([0.6990, 0.9721], abs=1e-4)  # Wilson, 18 / 20
+    assert [(w["index"], w["true"], w["predicted"]) for w in res["misclassified"]] == [
+        (3, "blob", "ring"),
+        (8, "ring", "blob"),
+    ]
+    assert all(0.5 <= w["confidence"] <= 1.0 for w in res["misclassified"])
+    assert res["per_sample"]["indices"] == list(range(20))
+    # the same in words
+    assert main(["evaluate", str(other), "--model", str(model), "--split", "all", "--errors"]) == 0
+    out = capsys.readouterr().out
+    assert "accuracy 90.00 % (95 % Wilson interval 69.90-97.21 %) on 20 samples (all split)" in out
+    assert "2 misclassified:" in out and "sample 3: blob called ring" in out and "sample 8: ring called blob" in out
+    # without --errors nothing per sample
+    assert main(["evaluate", str(other), "--model", str(model), "--split", "all", "--json"]) == 0
+    assert "misclassified" not in json.loads(capsys.readouterr().out)
+
+
 def test_train_of_a_torch_method_prints_one_line(tiny, tmp_path, capsys):
     model = tmp_path / "r.safetensors"
     args = ["train", str(tiny), "-m", "cnn_recency", "--epochs", "1", "--out", str(model)]

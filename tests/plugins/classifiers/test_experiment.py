@@ -14,7 +14,9 @@ from evsort.plugins.classifiers.evaluation import (
     confusion_matrix,
     draw_confusion,
     far_recall,
+    misclassified,
     summary,
+    wilson_interval,
 )
 
 from .conftest import write_tiny
@@ -29,8 +31,34 @@ def test_confusion_and_summary_known_answer():
     assert s["accuracy"] == pytest.approx(4 / 6) and s["samples"] == 6
     assert s["per_class"]["a"] == {"precision": 1.0, "recall": pytest.approx(2 / 3), "support": 3}
     assert s["per_class"]["b"]["precision"] == 0.5 and s["per_class"]["c"]["precision"] == 0.5
+    lo, hi = s["ci95"]
+    assert (lo, hi) == wilson_interval(4, 6) and lo < 4 / 6 < hi
     # unsure predictions (-1) are not counted
     assert confusion_matrix(np.array([0, 1]), np.array([-1, 1]), 2).tolist() == [[0, 0], [0, 1]]
+
+
+def test_wilson_interval_known_answers():
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    # narrower with more samples at the same accuracy
+    assert wilson_interval(500, 1000)[1] - wilson_interval(500, 1000)[0] < hi - lo
+    # all right still leaves room below: 120 / 120 reaches down to 96.9 %, 1000 / 1000 to 99.62 %
+    assert wilson_interval(120, 120) == (pytest.approx(0.9690, abs=1e-4), 1.0)
+    assert wilson_interval(1000, 1000)[0] == pytest.approx(0.99617, abs=1e-5)
+
+
+def test_misclassified_lists_the_wrong_samples_in_dataset_order():
+    record = {"indices": [7, 2, 5, 9], "true": [0, 1, 1, 0], "predicted": [1, 1, 0, 0]}
+    record["confidence"] = [0.6, 0.9, 0.7, 1.0]
+    assert misclassified(record, ["white", "borlotti"]) == [
+        {"index": 5, "true": "borlotti", "predicted": "white", "confidence": 0.7},
+        {"index": 7, "true": "white", "predicted": "borlotti", "confidence": 0.6},
+    ]
+    del record["confidence"]
+    assert misclassified(record, ["white", "borlotti"])[0] == {"index": 5, "true": "borlotti", "predicted": "white"}
 
 
 def test_far_and_recall_at_a_threshold():
