@@ -8,6 +8,10 @@
   reconstruction;
 - ``look_windows.png``: per row one sample (2 per class): the 8 signed-count windows of the ``cnn_windows`` row,
   then the 8 spike tensors of ``snn_surrogate_votes`` (summed over their 12 bins).
+
+``python docs/results/look.py beans.h5 OUT 12 345 ...`` draws the given samples instead (data-set indices, e.g. the
+misclassified ones that ``evsort evaluate --errors`` lists), one row each in that order, into
+``look_samples_representations.png`` and ``look_samples_windows.png``.
 """
 
 from __future__ import annotations
@@ -71,11 +75,15 @@ def windows_row(s, roi: int) -> np.ndarray:
     return _row(tiles)
 
 
-def main(dataset: str, out_dir: str) -> None:
+def main(dataset: str, out_dir: str, indices: list[int] | None = None) -> None:
     ds = ObjectDataset(dataset)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     roi = ds.roi_size
+    if indices:
+        _save([representations_row(ds[i], roi) for i in indices], out / "look_samples_representations.png")
+        _save([windows_row(ds[i], roi) for i in indices], out / "look_samples_windows.png")
+        return
     per_class = [np.flatnonzero(ds.labels == c) for c in range(len(ds.class_names))]
     rows = [representations_row(ds[int(i)], roi) for idx in per_class for i in idx[:3]]
     _save(rows, out / "look_representations.png")
@@ -83,4 +91,4 @@ def main(dataset: str, out_dir: str) -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:3])
+    main(sys.argv[1], sys.argv[2], [int(a) for a in sys.argv[3:]])
