@@ -39,7 +39,7 @@ def table(eval_dir: Path, names: list[str]) -> str:
         lo, hi = res["ci95"]
         right = round(res["accuracy"] * res["samples"])
         lines.append(
-            f"| `{name}` | {res['method']} | {100 * res['accuracy']:.2f} ({100 * lo:.1f}–{100 * hi:.1f}) "
+            f"| `{name}` | {res['method']} | {100 * res['accuracy']:.2f} ({100 * lo:.2f}–{100 * hi:.2f}) "
             f"| {right} / {res['samples']} | {errors_by_class(res)} |"
         )
     first_name, first = rows[0]
