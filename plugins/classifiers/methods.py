@@ -93,8 +93,16 @@ class SvmClassifier(Classifier):
             raise ValueError(
                 f"SVM weights {self.coef.shape} / {self.intercept.shape} do not match {len(self.classes)} classes"
             )
+        from ._hats_svm import HatsSvmPath
+
+        #: one object at a time (a sorter's call) on buffers set up once; None: the spec is not CBW + HATS
+        self.one_object = HatsSvmPath.for_spec(self.input_spec, self.coef, self.intercept)
 
     def margins(self, samples: Sequence[ObjectSample]) -> np.ndarray:
+        if len(samples) == 1 and self.one_object is not None:
+            m = self.one_object.sample_margins(samples[0])
+            if m is not None:
+                return m
         x = inputs.make_inputs(samples, self.input_spec).reshape(len(samples), -1).astype(np.float64)
         if x.shape[1] != self.coef.shape[1]:
             raise ConfigError(
