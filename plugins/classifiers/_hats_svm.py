@@ -23,7 +23,6 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from evsort.inspection.errors import ConfigError
 from evsort.inspection.objects import ObjectSample
 from evsort.plugins.representations._hats import HatsSettings, hats_kernel
 from evsort.plugins.representations.hats import hats_grid
@@ -32,7 +31,7 @@ from evsort.plugins.windows._contrast import Grid, contrast_curve_kernel, scratc
 from evsort.plugins.windows.functional import sample_span
 from evsort.plugins.windows.stages import WINDOW_SPEC_KEY
 
-from .inputs import _cbw_params, input_shape
+from .inputs import _cbw_params
 
 __all__ = ["HatsSvmPath", "hats_features_kernel"]
 
@@ -94,10 +93,11 @@ class HatsSvmPath:
             return None
         if _cbw_params(window)["n_intervals"] != 1 or set(params) - {"cell_size", "rho", "tau_us"}:
             return None
-        try:
-            features = int(np.prod(input_shape(spec)))
-        except ConfigError:  # an invalid spec: the general path raises its error at the first object
+        cell, rho = int(params.get("cell_size", 3)), int(params.get("rho", 1))
+        if rho < 0 or 2 * rho + 1 > cell or not float(params.get("tau_us", 1000.0)) > 0:  # an invalid spec: the general path reports it
             return None
+        cells_across, cells_down = hats_grid(int(spec["roi_size"]), int(spec["roi_size"]), cell)
+        features = 2 * cells_across * cells_down * (2 * rho + 1) ** 2
         return cls(spec, coef, intercept) if features == coef.shape[1] else None
 
     def _window(self, sample: ObjectSample) -> tuple[int, int] | None:
