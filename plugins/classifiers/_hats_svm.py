@@ -94,7 +94,8 @@ class HatsSvmPath:
         if _cbw_params(window)["n_intervals"] != 1 or set(params) - {"cell_size", "rho", "tau_us"}:
             return None
         cell, rho = int(params.get("cell_size", 3)), int(params.get("rho", 1))
-        if rho < 0 or 2 * rho + 1 > cell or not float(params.get("tau_us", 1000.0)) > 0:  # an invalid spec: the general path reports it
+        # an invalid spec: the general path reports it at the first object
+        if rho < 0 or 2 * rho + 1 > cell or not float(params.get("tau_us", 1000.0)) > 0:
             return None
         cells_across, cells_down = hats_grid(int(spec["roi_size"]), int(spec["roi_size"]), cell)
         features = 2 * cells_across * cells_down * (2 * rho + 1) ** 2
