@@ -41,7 +41,8 @@ def hats_features_kernel(hist, counts, cells_across, cells_down, out):
     """``out`` (float64, flat ``(2, cells_down*S, cells_across*S)``): ``float32(hist / max(1, counts))`` per cell
     and polarity at the cell's place in the image (:func:`~evsort.plugins.representations.hats_image`'s layout).
 
-    The product is rounded to float32 first, as the HATS representation stores it, then widened.
+    The product is rounded to float32 first, as the HATS representation stores it, then widened. ``hist`` and
+    ``counts`` are left zeroed for the next object (two ``fill`` calls cost ~10 µs more).
     """
     s = hist.shape[2]
     row = cells_across * s
@@ -51,10 +52,12 @@ def hats_features_kernel(hist, counts, cells_across, cells_down, out):
             c = cy * cells_across + cx
             for q in range(2):
                 inv = 1.0 / max(1, counts[c, q])
+                counts[c, q] = 0
                 for a in range(s):
                     at = q * plane + (cy * s + a) * row + cx * s
                     for b in range(s):
                         out[at + b] = np.float64(np.float32(hist[c, q, a, b] * inv))
+                        hist[c, q, a, b] = 0.0
 
 
 class HatsSvmPath:
@@ -75,8 +78,10 @@ class HatsSvmPath:
         self.settings = HatsSettings(
             self.roi, self.roi, cell, int(params.get("rho", 1)), float(params.get("tau_us", 1000.0)), -1, False
         )
+        # HATS sums and counts: zero, and left zeroed by hats_features_kernel after each object
         self.acc = np.zeros((n_cells, 2, surface, surface), np.float64)
         self.counts = np.zeros((n_cells, 2), np.int64)
+        self.window = np.zeros(2, np.int64)  # the chosen window (t0, t1): searched in the events as one array
         self.x = np.zeros((1, 2 * n_cells * surface * surface), np.float64)
         self.coef_t = coef.T
         self.intercept = intercept
@@ -102,7 +107,8 @@ class HatsSvmPath:
         return cls(spec, coef, intercept) if features == coef.shape[1] else None
 
     def _window(self, sample: ObjectSample) -> tuple[int, int] | None:
-        """CBW's best window in the sample's span (:func:`~evsort.plugins.windows.cbw`'s ``.best``, N = 1)."""
+        """CBW's best window in the sample's span (:func:`~evsort.plugins.windows.cbw`'s ``.best``, N = 1), also left
+        in :attr:`window`."""
         a, b = sample_span(sample)
         if b <= a:
             return None
@@ -113,7 +119,8 @@ class HatsSvmPath:
         counts = self.curve[:positions]
         grid = Grid(self.roi, self.roi, self.rho, self.window_us, a, self.step_us, positions)
         contrast_curve_kernel(ev.t, ev.x, ev.y, ev.p, grid, scratch_for(len(ev), grid), counts)
-        t0 = a + self.step_us * int(np.argmax(counts))
+        t0 = a + self.step_us * int(counts.argmax())
+        self.window[0], self.window[1] = t0, t0 + self.window_us
         return t0, t0 + self.window_us
 
     def sample_margins(self, sample: ObjectSample) -> np.ndarray | None:
@@ -125,12 +132,9 @@ class HatsSvmPath:
             return None
         if features and (WINDOW_SPEC_KEY in features or MADE_BY_KEY in features):
             return None
-        span = self._window(sample)
-        if span is None:
+        if self._window(sample) is None:
             return None
-        i0, i1 = np.searchsorted(ev.t, span)
-        self.acc.fill(0.0)
-        self.counts.fill(0)
+        i0, i1 = ev.t.searchsorted(self.window)  # an int64 array: ~4x faster than from a tuple
         hats_kernel(ev.t[i0:i1], ev.x[i0:i1], ev.y[i0:i1], ev.p[i0:i1], self.settings, self.acc, self.counts)
         hats_features_kernel(self.acc, self.counts, self.cells_across, self.cells_down, self.x[0])
         np.matmul(self.x, self.coef_t, out=self.margins)
