@@ -6,6 +6,7 @@ whole process, which the test process must not inherit.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -13,9 +14,10 @@ import textwrap
 import pytest
 
 
-def _run(code: str) -> str:
+def _run(code: str, env: dict | None = None) -> str:
     out = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)], check=False, capture_output=True, text=True, timeout=300
+        [sys.executable, "-c", textwrap.dedent(code)], check=False, capture_output=True, text=True, timeout=300,
+        env=env,
     )
     assert out.returncode == 0, out.stderr
     return out.stdout.strip()
@@ -55,8 +57,11 @@ def test_cached_kernels_and_fresh_compilations_after_quick_start(tmp_path):
         import scipy.linalg
         print(scipy.linalg.det(a))
     """
-    first = _run(code).splitlines()
-    second = _run(code).splitlines()
+    # a kernel cache of this test's own: the user's cache may hold an index for the same path from an earlier run
+    # in the same base folder (pytest reuses its numbered folders), which turned the first run into a cache hit
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    first = _run(code, env).splitlines()
+    second = _run(code, env).splitlines()
     assert first[0] == "True 45 0"  # compiled (a cache miss)
     assert second[0] == "True 45 1"  # loaded from the cache by the replaced loader
     assert first[1] == second[1] == "[[2.0, 3.0], [6.0, 11.0]]"
