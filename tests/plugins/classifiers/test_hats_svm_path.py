@@ -129,8 +129,6 @@ def test_the_demo_recordings_decide_the_same_on_both_paths(monkeypatch):
         return out
 
     for scene in demo.names():
-        if not demo.path(scene).exists():
-            pytest.skip(f"demo recording {scene} not here")
         assert load_model(demo.model_path(scene)).one_object is not None  # the demo models take the path
         one_object = decisions(scene)
         with monkeypatch.context() as m:

@@ -196,8 +196,6 @@ def test_demo_samples_hold_their_events_and_frames_as_defined(scene, monkeypatch
     from evsort.inspection.runner import Runner
     from evsort.plugins.tracking import meanshift
 
-    if not demo.path(scene).exists():
-        pytest.skip("demo recording not bundled")
     placed, cropped = [], []
     crop_frames = S.crop_frames
 
