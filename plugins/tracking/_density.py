@@ -65,7 +65,7 @@ def cell_table(width: int, height: int, cell: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def bin_packet(x, y, t, t_end, tables, gw, with_age, event_cells):
+def bin_packet(x, y, t, t_end, tables, gw, with_age):
     """Accumulate a packet onto the (zeroed) cell grid of ``tables``; return how many cells it touched.
 
     ``tables`` is the tracker's :class:`~._layout.PacketTables`; its parameter
@@ -79,8 +79,6 @@ def bin_packet(x, y, t, t_end, tables, gw, with_age, event_cells):
     ``with_age``, the weighted age sum (``G_WT``, µs before ``t_end``).
     ``tables.touched`` receives the flat index of each cell the packet reached,
     so that only those are read and zeroed afterwards (:func:`occupied_cells`).
-    ``event_cells[i]`` receives event ``i``'s flat cell (-1 off the sensor), so that later
-    passes can pick the events of chosen cells (:func:`events_near`).
     """
     P, lut, cell_of, grid, touched = tables
     width = int(P[PW])
@@ -93,10 +91,8 @@ def bin_packet(x, y, t, t_end, tables, gw, with_age, event_cells):
         xi = np.int64(x[i])
         yi = np.int64(y[i])
         if xi >= width or yi >= height:
-            event_cells[i] = -1
             continue
         c = cell_of[width + yi] * gw + cell_of[xi]
-        event_cells[i] = c
         age = t_end - t[i]
         dt = float(age)
         wi = lut[age] if 0 <= age < nl else math.exp(-0.5 * (dt * inv) ** 2)
@@ -406,8 +402,7 @@ def detect(x, y, t, t_end, tables, preds, pred_half, chord_axis):
     gh = (height + cell - 1) // cell
     # the weighted age of the cells serves the centroid measurement only (the extent one times
     # its events itself)
-    event_cells = np.empty(x.shape[0], np.int64)
-    k = bin_packet(x, y, t, t_end, tables, gw, extent_pct <= 0, event_cells)
+    k = bin_packet(x, y, t, t_end, tables, gw, extent_pct <= 0)
     cn, cw, cpx, cpy, cwt, ccx, ccy = occupied_cells(grid, touched, k, gw)
     dens = density_seeds(cn, ccx, ccy, gw, gh, block, seed_min)
     # the tracks in view, in slot order
@@ -465,79 +460,15 @@ def detect(x, y, t, t_end, tables, preds, pred_half, chord_axis):
         first = modes[ok].copy()
         if not split:
             centre_on_predictions(first, preds, bandwidth)
-        # both passes visit only the events of the cells within reach of the clusters (the same result as
-        # a pass over every event: the others are no cluster's); the second reuses the first's events
-        # unless a centre moved further than the slack they were picked with
-        cells = (event_cells, cn, ccx, ccy, touched[:k])
-        reach = radius_px + NEAR_SLACK_PX
-        ex, ey, et = events_near(x, y, t, cells, gw * gh, cell, first, reach)
-        cen2, age2, half2 = extent_centres(ex, ey, et, t_end, first, radius_px, extent_pct, chord_axis)
+        cen2, age2, half2 = extent_centres(x, y, t, t_end, first, radius_px, extent_pct, chord_axis)
         moved = 0.0
-        far = 0.0
         for s in range(first.shape[0]):
             moved = max(moved, abs(cen2[s, 0] - first[s, 0]) + abs(cen2[s, 1] - first[s, 1]))
-            far = max(far, math.hypot(cen2[s, 0] - first[s, 0], cen2[s, 1] - first[s, 1]))
         if moved < 2.0:
             return Measurements(cen2, age2, half2)
-        if far > NEAR_SLACK_PX:
-            ex, ey, et = events_near(x, y, t, cells, gw * gh, cell, cen2, reach)
-        cen3, age3, half3 = extent_centres(ex, ey, et, t_end, cen2, radius_px, extent_pct, chord_axis)
+        cen3, age3, half3 = extent_centres(x, y, t, t_end, cen2, radius_px, extent_pct, chord_axis)
         return Measurements(cen3, age3, half3)
     return Measurements(cen[ok].copy(), age[ok].copy(), np.zeros((int(ok.sum()), 2)))
-
-
-#: Slack (px) beyond the support radius of the events :func:`events_near` picks for the extent passes: the
-#: second pass reuses the first's events when no centre moved further than this.
-NEAR_SLACK_PX = 4.0
-#: Share of a packet's events near the clusters above which the extent passes read the packet itself:
-#: picking costs about a fifth of a pass, so a copy pays only where many events are no cluster's (a belt's
-#: background: 40-45 % of a dense conveyor packet; the bench scenes' 0.2-2 %).
-NEAR_SHARE = 0.8
-
-
-@numba.njit(cache=True, nogil=True)
-def events_near(x, y, t, cells, n_cells, cell, modes, reach_px):
-    """The events (x, y, t) an extent pass around ``modes`` can use: those in occupied cells with a pixel within
-    ``reach_px`` of a mode, and those off the grid, in packet order — or the whole packet when that is most of it
-    (:data:`NEAR_SHARE`).
-
-    ``cells`` is ``(event_cells, cn, ccx, ccy, touched)``: each event's flat cell (:func:`bin_packet`), and
-    the count, column, row and flat index of each occupied cell (:func:`occupied_cells`); ``n_cells`` is the
-    grid's size, ``cell`` its cell side. An event within ``reach_px`` of a mode lies in such a cell (the
-    cell's nearest pixel is no further), so a pass over the picked events counts exactly what a pass over
-    the packet counts, if its radius is at most ``reach_px``.
-    """
-    event_cells, cn, ccx, ccy, touched = cells
-    n = x.shape[0]
-    m = modes.shape[0]
-    r2 = reach_px * reach_px
-    near = np.zeros(n_cells, np.bool_)
-    held = 0
-    for j in range(touched.shape[0]):
-        x0 = ccx[j] * cell
-        y0 = ccy[j] * cell
-        x1 = x0 + cell - 1
-        y1 = y0 + cell - 1
-        for s in range(m):
-            dx = max(x0 - modes[s, 0], 0.0, modes[s, 0] - x1)
-            dy = max(y0 - modes[s, 1], 0.0, modes[s, 1] - y1)
-            if dx * dx + dy * dy <= r2:
-                near[touched[j]] = True
-                held += cn[j]
-                break
-    if held >= NEAR_SHARE * n:
-        return x[:n], y[:n], t[:n]
-    ox = np.empty(n, x.dtype)
-    oy = np.empty(n, y.dtype)
-    ot = np.empty(n, t.dtype)
-    k = 0
-    for i in range(n):  # every event written, kept if picked: no branch on interleaved objects
-        c = event_cells[i]
-        ox[k] = x[i]
-        oy[k] = y[i]
-        ot[k] = t[i]
-        k += (c < 0) | near[max(c, 0)]
-    return ox[:k], oy[:k], ot[:k]
 
 
 @numba.njit(cache=True, nogil=True)

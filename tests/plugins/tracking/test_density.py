@@ -40,15 +40,13 @@ def test_binning_matches_a_numpy_reference_and_leaves_the_grid_zero(cell):
     params = np.zeros(PARAMS.size)
     params[PARAMS.offset("w")], params[PARAMS.offset("h")], params[PARAMS.offset("tscale")] = width, height, tau
     tables = PacketTables(params, lut, D.cell_table(width, height, cell), grid, touched)
-    event_cells = np.empty(len(x), np.int64)
-    k = D.bin_packet(x, y, t, t_end, tables, gw, True, event_cells)
+    k = D.bin_packet(x, y, t, t_end, tables, gw, True)
     cn, cw, cpx, cpy, cwt, ccx, ccy = D.occupied_cells(grid, touched, k, gw)
     assert not grid.any()
 
     age = (t_end - t).astype(float)
     w = np.exp(-0.5 * (age / tau) ** 2)
     flat = (y // cell).astype(int) * gw + (x // cell).astype(int)
-    np.testing.assert_array_equal(event_cells, flat)
     cells = np.unique(flat)
     assert k == len(cells) and sorted(ccy.astype(int) * gw + ccx.astype(int)) == cells.tolist()
     order = np.argsort(ccy * gw + ccx)
@@ -161,69 +159,3 @@ def test_robust_midpoint_keeps_an_object_split_in_halves_and_a_sparse_one():
     for values in (halves, sparse):
         h = np.bincount(values - 90, minlength=80)
         assert D._robust_midpoint(h, 90, len(values), 3.0) == _midpoint_reference(values)
-
-
-def _binned(x, y, t, t_end, width, height, cell):
-    """Bin a packet as detection does: (event cells, occupied-cell columns for ``events_near``, grid size)."""
-    gw, gh = -(-width // cell), -(-height // cell)
-    grid = np.zeros((D.GROWS, gw * gh))
-    touched = np.zeros(gw * gh, np.int64)
-    params = np.zeros(PARAMS.size)
-    params[PARAMS.offset("w")], params[PARAMS.offset("h")], params[PARAMS.offset("tscale")] = width, height, 1000.0
-    tables = PacketTables(params, D.time_weight_table(1000.0, 1024), D.cell_table(width, height, cell), grid, touched)
-    event_cells = np.empty(len(x), np.int64)
-    k = D.bin_packet(x, y, t, t_end, tables, gw, False, event_cells)
-    cn, _, _, _, _, ccx, ccy = D.occupied_cells(grid, touched, k, gw)
-    return (event_cells, cn, ccx, ccy, touched[:k].copy()), gw * gh
-
-
-def test_events_near_keeps_every_event_within_reach_and_the_extent_pass_is_unchanged():
-    rng = np.random.default_rng(5)
-    width, height, t_end, cell = 346, 260, 5000, 4
-    obj = _disc(rng, 100.0, 80.0, 15.0, 800, t_end)
-    # a belt's background over the whole sensor: most of the packet is no cluster's
-    bg = (
-        rng.integers(0, width, 2000).astype(np.uint16),
-        rng.integers(0, height, 2000).astype(np.uint16),
-        rng.integers(t_end - 500, t_end, 2000).astype(np.int64),
-    )
-    x, y, t = (np.concatenate(c) for c in zip(obj, bg))
-    o = np.argsort(t, kind="stable")
-    x, y, t = x[o], y[o], t[o]
-    cells, n_cells = _binned(x, y, t, t_end, width, height, cell)
-    modes = np.array([[97.0, 82.0]])
-    reach = 20.0 + D.NEAR_SLACK_PX
-    ex, ey, et = D.events_near(x, y, t, cells, n_cells, cell, modes, reach)
-    d = np.hypot(x - 97.0, y - 82.0)
-    # all events within reach, in packet order, and nothing from cells wholly beyond it
-    within = d <= reach
-    assert len(ex) < len(x) * D.NEAR_SHARE
-    kept = np.isin(np.arange(len(x)), np.flatnonzero(within))
-    picked = np.zeros(len(x), bool)
-    j = 0
-    for i in range(len(x)):  # the picked events are a subsequence of the packet
-        if j < len(ex) and (x[i], y[i], t[i]) == (ex[j], ey[j], et[j]):
-            picked[i] = True
-            j += 1
-    assert j == len(ex)
-    assert picked[kept].all()
-    assert d[picked].max() <= reach + cell * math.sqrt(2)
-    # the extent pass over the picked events gives what it gives over the whole packet
-    for axis in (-1, 0, 1):
-        full = D.extent_centres(x, y, t, t_end, modes, 20.0, 3.0, axis)
-        near = D.extent_centres(ex, ey, et, t_end, modes, 20.0, 3.0, axis)
-        for a, b in zip(full, near):
-            np.testing.assert_array_equal(a, b)
-
-
-def test_events_near_hands_back_the_packet_when_most_events_are_near():
-    rng = np.random.default_rng(6)
-    t_end = 5000
-    x, y, t = _disc(rng, 100.0, 80.0, 15.0, 800, t_end)
-    cells, n_cells = _binned(x, y, t, t_end, 346, 260, 4)
-    ex, ey, et = D.events_near(x, y, t, cells, n_cells, 4, np.array([[100.0, 80.0]]), 24.0)
-    assert len(ex) == len(x)
-    np.testing.assert_array_equal(ex, x)
-    # no mode: nothing is near
-    none = D.events_near(x, y, t, cells, n_cells, 4, np.empty((0, 2)), 24.0)
-    assert len(none[0]) == 0
