@@ -800,7 +800,52 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
     return hn, n_end, ln, live
 
 
+@numba.njit(cache=True, nogil=True)
+def track_packet_flat(
+    x,
+    y,
+    t,
+    p,
+    t_start,
+    t_end,
+    hn,
+    ln,
+    params,
+    time_weights,
+    cell_of,
+    grid,
+    touched,
+    table,
+    ids,
+    ended,
+    hist,
+    lx,
+    ly,
+    lt,
+    lp,
+):
+    """:func:`track_packet` with every array a separate argument: the packet's columns, then the two times and the
+    rows in use, then the fixed arrays in the field order of :class:`~._layout.PacketTables`,
+    :class:`~._layout.TrackTables`, the history and the event log's columns (:class:`~._layout.EventColumns`).
+
+    The same kernel, for the per-packet call from Python: numba's dispatcher types a flat argument list
+    about 1 µs faster than the same arrays in tuples (17 arrays: 2.8 against 3.8 µs a call, measured on
+    the 2-core EPYC), and ``MeanShiftTracker.process`` makes this call once per packet.
+    """
+    return track_packet(
+        (x, y, t, p),
+        t_start,
+        t_end,
+        (params, time_weights, cell_of, grid, touched),
+        (table, ids, ended),
+        hist,
+        hn,
+        (lx, ly, lt, lp),
+        ln,
+    )
+
+
 # the kernels here read the parameter constants of _layout.py, and track_packet embeds the
 # detection kernels of _density.py (see drop_stale_cache)
 drop_stale_cache(cached_kernels(globals()), [_layout.__file__])
-drop_stale_cache([track_packet], [_density.__file__, _layout.__file__, _split.__file__])
+drop_stale_cache([track_packet, track_packet_flat], [_density.__file__, _layout.__file__, _split.__file__])

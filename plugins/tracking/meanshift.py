@@ -30,6 +30,8 @@ from . import _density, _layout, _table
 from ._layout import EventColumns, PacketTables, TrackTables
 from .samples import build_sample, roi_events_from_log
 
+_track_packet_flat = _table.track_packet_flat  # looked up once: process() calls it on every packet
+
 
 class MeanShiftConfig(StageConfig):
     roi_size: int = Field(
@@ -262,6 +264,7 @@ class MeanShiftTracker(TrackerStage):
         if old is not None:
             self._kernel = old._replace(time_weights=lut)
             self._kernel_args = tuple(self._kernel)
+            self._fixed = None
             return self._kernel
         gw = -(-w // c.cell_px)
         gh = -(-h // c.cell_px)
@@ -273,6 +276,7 @@ class MeanShiftTracker(TrackerStage):
             np.zeros(gw * gh, np.int64),
         )
         self._kernel_args = tuple(self._kernel)
+        self._fixed = None
         return self._kernel
 
     @property
@@ -284,6 +288,7 @@ class MeanShiftTracker(TrackerStage):
     def _log(self, log: EventColumns) -> None:
         self._event_log = log
         self._log_args = tuple(log)
+        self._fixed = None  # the packet kernel's fixed arguments, rebuilt on the next packet
 
     def _reserve(self, n_events: int) -> None:
         """Make room in the logs for one more packet (compacting first, growing when that is not enough)."""
@@ -298,6 +303,7 @@ class MeanShiftTracker(TrackerStage):
             grown = np.zeros((max(2 * need_h, 2 * self._hist.shape[0]), _table.HCOL))
             grown[: self._hn] = self._hist[: self._hn]
             self._hist = grown
+            self._fixed = None
         need_e = self._ln + n_events * (self._live + 1)
         if need_e > self._log[0].shape[0] // 2:
             self._grow_log(need_e)
@@ -368,15 +374,18 @@ class MeanShiftTracker(TrackerStage):
             kernel = self._prepare(t_end - t_start)
         if (
             self._hn + self._T.shape[0] >= self._hist.shape[0]
-            or self._ln + n * (self._live + 1) > self._log[0].shape[0]
+            or self._ln + n * (self._live + 1) > self._log_args[0].shape[0]
         ):
             self._reserve(n)
-        columns = (ev.x, ev.y, ev.t, ev.p)  # EventColumns, as a plain tuple
+        fixed = self._fixed
+        if fixed is None:  # the tables, track state, history and log: one flat argument list (track_packet_flat)
+            fixed = self._fixed = (*self._kernel_args, *self._tracks, self._hist, *self._log_args)
         ln0 = self._ln
-        self._hn, n_end, ln, self._live = _table.track_packet(
-            columns, t_start, t_end, self._kernel_args, self._tracks, self._hist, self._hn, self._log_args, ln0
+        self._hn, n_end, ln, self._live = _track_packet_flat(
+            ev.x, ev.y, ev.t, ev.p, t_start, t_end, self._hn, ln0, *fixed
         )
         while ln < 0:  # more events near tracks than the log had room for: grow it, hand them out again
+            columns = (ev.x, ev.y, ev.t, ev.p)  # EventColumns, as a plain tuple
             self._grow_log(ln0 + n * (self._live + 1))
             P = kernel.params
             half = P[_layout.PHALF] + P[_layout.PMARGIN]
