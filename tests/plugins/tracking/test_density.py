@@ -159,3 +159,34 @@ def test_robust_midpoint_keeps_an_object_split_in_halves_and_a_sparse_one():
     for values in (halves, sparse):
         h = np.bincount(values - 90, minlength=80)
         assert D._robust_midpoint(h, 90, len(values), 3.0) == _midpoint_reference(values)
+
+
+@pytest.mark.parametrize("n_modes", [1, 2, 3])
+@pytest.mark.parametrize("chord_axis", [-1, 0])
+def test_extent_centres_give_each_event_to_the_nearest_mode_ties_to_the_later(n_modes, chord_axis):
+    # one pass per number of modes (1, 2, the general loop): each must count the events as the rule says
+    rng = np.random.default_rng(20 + n_modes)
+    t_end = 5000
+    centres = [(100.0, 80.0), (130.0, 80.0), (115.0, 110.0)][:n_modes]
+    parts = [_disc(rng, cx, cy, 12.0, 1500, t_end) for cx, cy in centres]
+    # events exactly halfway between the first two modes, and stray ones beyond every radius
+    mid = (np.full(40, 115, np.uint16), np.arange(60, 100, dtype=np.uint16), np.arange(4000, 4040, dtype=np.int64))
+    far = (np.full(30, 300, np.uint16), np.full(30, 200, np.uint16), np.full(30, 4100, np.int64))
+    x, y, t = (np.concatenate(c) for c in zip(*parts, mid, far))
+    o = np.argsort(t, kind="stable")
+    x, y, t = x[o], y[o], t[o]
+    modes = np.array(centres) + [0.0, 0.25]  # the first two modes exactly 15 px either side of x = 115
+    radius = 20.0
+    _, age, _ = D.extent_centres(x, y, t, t_end, modes, radius, 3.0, chord_axis)
+    d = np.hypot(x[:, None] - modes[None, :, 0], y[:, None] - modes[None, :, 1])
+    d2 = (x[:, None] - modes[None, :, 0]) ** 2 + (y[:, None] - modes[None, :, 1]) ** 2
+    # the nearest within the radius; of equal distances the later mode
+    best = n_modes - 1 - np.argmin(d2[:, ::-1], axis=1)
+    ok = d2[np.arange(len(x)), best] <= radius**2
+    for s in range(n_modes):
+        mine = ok & (best == s)
+        assert mine.sum() > 1000
+        assert age[s] == float(np.sum(t_end - t[mine])) / mine.sum()
+    if n_modes >= 2:  # the halfway events nearest to the first two went to the second
+        halfway = (x == 115) & (d[:, 0] <= radius) & (d[:, 0] == d[:, 1]) & (d[:, 0] == d.min(axis=1))
+        assert halfway.any() and (best[halfway] == 1).all()
