@@ -234,6 +234,7 @@ class MeanShiftTracker(TrackerStage):
         if self._T.shape[0] != self.config.max_tracks:
             self.reset()
         self._kernel = None
+        self._fixed = None
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
@@ -288,7 +289,8 @@ class MeanShiftTracker(TrackerStage):
     def _log(self, log: EventColumns) -> None:
         self._event_log = log
         self._log_args = tuple(log)
-        self._fixed = None  # the packet kernel's fixed arguments, rebuilt on the next packet
+        self._log_len = log[0].shape[0]
+        self._fixed = None  # the packet kernel's fixed arguments, rebuilt on the next packet (_make_room)
 
     def _reserve(self, n_events: int) -> None:
         """Make room in the logs for one more packet (compacting first, growing when that is not enough)."""
@@ -367,19 +369,15 @@ class MeanShiftTracker(TrackerStage):
         if self._live == 0 and n < self.config.min_events:
             return []
         t_start, t_end = int(packet.t_start), int(packet.t_end)
-        kernel = self._kernel
-        if kernel is None or t_end - t_start >= kernel.time_weights.shape[0]:
-            if self.context is None:
-                self.setup(StreamContext(ev.width, ev.height))
-            kernel = self._prepare(t_end - t_start)
-        if (
-            self._hn + self._T.shape[0] >= self._hist.shape[0]
-            or self._ln + n * (self._live + 1) > self._log_args[0].shape[0]
-        ):
-            self._reserve(n)
         fixed = self._fixed
-        if fixed is None:  # the tables, track state, history and log: one flat argument list (track_packet_flat)
-            fixed = self._fixed = (*self._kernel_args, *self._tracks, self._hist, *self._log_args)
+        # one test on the usual path (the sizes are those of the arrays in ``fixed``)
+        if (
+            fixed is None
+            or t_end - t_start >= self._lut_len
+            or self._hn + self._slots >= self._hist_len
+            or self._ln + n * (self._live + 1) > self._log_len
+        ):
+            fixed = self._make_room(packet, n)
         ln0 = self._ln
         self._hn, n_end, ln, self._live = _track_packet_flat(
             ev.x, ev.y, ev.t, ev.p, t_start, t_end, self._hn, ln0, *fixed
@@ -387,13 +385,13 @@ class MeanShiftTracker(TrackerStage):
         while ln < 0:  # more events near tracks than the log had room for: grow it, hand them out again
             columns = (ev.x, ev.y, ev.t, ev.p)  # EventColumns, as a plain tuple
             self._grow_log(ln0 + n * (self._live + 1))
-            P = kernel.params
+            P = self._kernel.params
             half = P[_layout.PHALF] + P[_layout.PMARGIN]
             ln = _table.gather_into(columns, self._T, half, self._hist, self._log_args, ln0)
         self._ln = ln
         self._t_end = t_end
-        T = self._T
         if packet.frames is not None and len(packet.frames):
+            T = self._T
             for uid in T[(T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] == 0), _table.UID].astype(np.int64):
                 self._frames.setdefault(int(uid), []).extend(zip(packet.frames.t.tolist(), packet.frames.images))
         updates = self.context.updates if self.context is not None and self.context.updates.wanted else None
@@ -417,6 +415,27 @@ class MeanShiftTracker(TrackerStage):
                 state = self._state(row, _table.E_OID, _table.E_T, _table.E_STATE, _table.E_COV)
                 done.append(self._build(uid, state, self._frames.pop(uid, []), t_end))
         return done
+
+    def _make_room(self, packet: Packet, n: int) -> tuple:
+        """Before a packet of ``n`` events: the kernel's tables for its span, room in the logs, and the packet
+        kernel's fixed arguments (:func:`._table.track_packet_flat`: the tables, the track state, the history and
+        the event log, flat), with the array sizes :meth:`process` checks."""
+        t_start, t_end = int(packet.t_start), int(packet.t_end)
+        kernel = self._kernel
+        if kernel is None or t_end - t_start >= kernel.time_weights.shape[0]:
+            if self.context is None:
+                ev = packet.events
+                self.setup(StreamContext(ev.width, ev.height))
+            self._prepare(t_end - t_start)
+        if self._hn + self._T.shape[0] >= self._hist.shape[0] or self._ln + n * (self._live + 1) > self._log_len:
+            self._reserve(n)
+        fixed = self._fixed
+        if fixed is None:
+            fixed = self._fixed = (*self._kernel_args, *self._tracks, self._hist, *self._log_args)
+            self._lut_len = self._kernel.time_weights.shape[0]
+            self._slots = self._T.shape[0]
+            self._hist_len = self._hist.shape[0]
+        return fixed
 
     def _state(
         self,
