@@ -199,9 +199,9 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct, chord_axis):
     # column for 1), indexed like the histogram of the across coordinate
     cmin = np.full(m * span if chord_axis >= 0 else 0, np.iinfo(np.int64).max, np.int64)
     cmax = np.full(m * span if chord_axis >= 0 else 0, np.iinfo(np.int64).min, np.int64)
-    # one pass for all clusters: each event goes to the nearest mode within the radius. One and two
-    # clusters (nine packets in ten) have passes of their own, with the modes in registers: the same
-    # counts as the loop over the modes, a third less time (measured)
+    # one pass for all clusters: each event goes to the nearest mode within the radius. One cluster
+    # has a pass of its own and two their own test, with the modes in registers (nine packets in ten):
+    # the same counts as the loop over the modes, a third less time per pass (measured)
     if m == 1:
         mx0 = mx[0]
         my0 = my[0]
@@ -211,7 +211,7 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct, chord_axis):
             # within the radius implies within the box around it
             if (float(xi) - mx0) ** 2 + (float(yi) - my0) ** 2 <= r2:
                 _count_event(xi, yi, t[i], lox[0], loy[0], hx, hy, ha, cmin, cmax, chord_axis)
-    elif m == 2:
+    else:
         mx0 = mx[0]
         my0 = my[0]
         mx1 = mx[1]
@@ -223,27 +223,19 @@ def extent_centres(x, y, t, t_end, modes, radius_px, pct, chord_axis):
             fy = float(yi)
             if fx < bx0 or fx > bx1 or fy < by0 or fy > by1:
                 continue
-            d0 = (fx - mx0) ** 2 + (fy - my0) ** 2
-            d1 = (fx - mx1) ** 2 + (fy - my1) ** 2
-            # a tie goes to the later mode, as in the loop over the modes below
-            best = 1 if d1 <= min(d0, r2) else (0 if d0 <= r2 else -1)
-            if best >= 0:
-                _count_event(xi, yi, t[i], lox[best], loy[best], hx, hy, ha, cmin, cmax, chord_axis)
-    else:
-        for i in range(x.shape[0]):
-            xi = np.int64(x[i])
-            yi = np.int64(y[i])
-            fx = float(xi)
-            fy = float(yi)
-            if fx < bx0 or fx > bx1 or fy < by0 or fy > by1:
-                continue
-            best = -1
-            bd = r2
-            for s in range(m):
-                d2 = (fx - mx[s]) ** 2 + (fy - my[s]) ** 2
-                if d2 <= bd:
-                    bd = d2
-                    best = s
+            if m == 2:
+                d0 = (fx - mx0) ** 2 + (fy - my0) ** 2
+                d1 = (fx - mx1) ** 2 + (fy - my1) ** 2
+                # a tie goes to the later mode, as in the loop over the modes
+                best = 1 if d1 <= min(d0, r2) else (0 if d0 <= r2 else -1)
+            else:
+                best = -1
+                bd = r2
+                for s in range(m):
+                    d2 = (fx - mx[s]) ** 2 + (fy - my[s]) ** 2
+                    if d2 <= bd:
+                        bd = d2
+                        best = s
             if best >= 0:
                 _count_event(xi, yi, t[i], lox[best], loy[best], hx, hy, ha, cmin, cmax, chord_axis)
     for s in range(m):
