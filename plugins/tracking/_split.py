@@ -27,6 +27,8 @@ SPLIT_CELL = 1
 BOX_PAD = 4
 #: Most objects one cluster is split into.
 MAX_PARTS = 4
+#: Once the objects move, clusters longer than this share of ``object_px`` are examined too (see split_clusters).
+SPLIT_FROM = 0.5
 
 
 @numba.njit(cache=True, nogil=True)
@@ -87,15 +89,20 @@ def _nearest(cen, px, py):
 
 
 @numba.njit(cache=True, nogil=True)
-def _leads(gsx, gsy, gcn, csx, csy, cn, cpol, lead):
+def _leads(gsx, gsy, gcn, csx, csy, cn, cpol, lead, slack):
     """Whether a component (coordinate sums ``csx``/``csy`` of ``cn`` events, ``cpol`` 1 ON / 0 OFF) may join a
     group (sums and counts per polarity: ON at 0, OFF at 1) without its OFF part leading its ON part.
 
     Objects moving together with one contrast all have their ON edge on the
-    same side (``lead``: the cluster's mean ON position minus its mean OFF
-    position). A leading arc of one object and the trailing arc of the one in
-    front of it, touching, would form a group whose OFF part lies ahead of
-    its ON part: refused.
+    same side (``lead``: unit vector from the trailing to the leading edges).
+    A leading arc of one object and the trailing arc of the one in front of
+    it, touching, would form a group whose OFF part lies ahead of its ON
+    part: refused. So is an ON component that lies behind the group's OFF
+    part by more than ``slack`` px along ``lead`` (an OFF component ahead of
+    its ON part likewise): a convex object's leading arc lies ahead of its
+    trailing arc, so that is the leading arc of an object behind, entering
+    while it touches this one (the means of the joined arcs alone would let
+    it in when the group's own leading arc holds more events).
     """
     if lead[0] == 0.0 and lead[1] == 0.0:
         return True
@@ -105,6 +112,13 @@ def _leads(gsx, gsy, gcn, csx, csy, cn, cpol, lead):
     off_x = gsx[1]
     off_y = gsy[1]
     off_n = gcn[1]
+    if cn > 0:
+        mx = csx / cn
+        my = csy / cn
+        if cpol == 1 and off_n > 0 and (mx - off_x / off_n) * lead[0] + (my - off_y / off_n) * lead[1] < -slack:
+            return False
+        if cpol == 0 and on_n > 0 and (mx - on_x / on_n) * lead[0] + (my - on_y / on_n) * lead[1] > slack:
+            return False
     if cpol == 1:
         on_x += csx
         on_y += csy
@@ -121,12 +135,17 @@ def _leads(gsx, gsy, gcn, csx, csy, cn, cpol, lead):
 
 
 @numba.njit(cache=True, nogil=True)
-def split_clusters(ev, t_end, measured, object_px, min_part, pct):
+def split_clusters(ev, t_end, measured, object_px, min_part, pct, motion):
     """The :class:`~._layout.Measurements` ``measured`` with every oversized cluster split into its objects.
 
     A cluster whose extent (``2 * half``) exceeds ``object_px`` on either axis is
     split when at least two groups of components, each fitting one object and
     holding ``min_part`` events or more, are found; otherwise it stays as it is.
+    Once the tracks' mean velocity ``motion`` is known (non-zero), so is a
+    cluster longer than :data:`SPLIT_FROM` of ``object_px`` on either axis: an
+    object entering the view behind a tracked one it touches is cut by the
+    sensor's edge, the two together still fit ``object_px``, and its leading arc
+    lies behind the other's trailing arc (:func:`_leads`).
     Only events nearer to this cluster's centre than to any other count for it.
     ``ev`` are the packet's :class:`~._layout.EventColumns`, ``pct`` the
     extent percentile of :func:`~._density.extent_centres`.
@@ -139,8 +158,14 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
     oh = np.empty((m * MAX_PARTS, 2))
     k = 0
     C = SPLIT_CELL
+    moving = motion[0] != 0.0 or motion[1] != 0.0
+    # an ON arc may lie this far behind a group's OFF part and still be the same object's (its ends beside
+    # the widest points across the motion fire little and break off)
+    slack = SIDE_SLACK * 0.5 * object_px / C
+    pol_sums = np.zeros((2, 3))
     for s in range(m):
-        if 2.0 * half[s, 0] <= object_px and 2.0 * half[s, 1] <= object_px:
+        size = 2.0 * max(half[s, 0], half[s, 1])
+        if size <= (SPLIT_FROM * object_px if moving else object_px):
             oc[k] = cen[s]
             oa[k] = age[s]
             oh[k] = half[s]
@@ -199,17 +224,19 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
                     bb[c, 3] = max(bb[c, 3], cy)
         # the largest components first found the groups; each further one joins the group it still
         # fits one object with (the arcs of one outline) whose box grows least, else it founds its own
-        if n_on > 0 and n_off > 0:
-            mx_off = 0.0
-            my_off = 0.0
-            for c in range(nc):
-                if pol[c] == 0:
-                    mx_off += sx[c]
-                    my_off += sy[c]
-            lead[0] = lead[0] / n_on - mx_off / n_off
-            lead[1] = lead[1] / n_on - my_off / n_off
-        else:
-            lead[:] = 0.0
+        mx_off = 0.0
+        my_off = 0.0
+        for c in range(nc):
+            if pol[c] == 0:
+                mx_off += sx[c]
+                my_off += sy[c]
+        pol_sums[0, 0] = lead[0]
+        pol_sums[0, 1] = lead[1]
+        pol_sums[0, 2] = n_on
+        pol_sums[1, 0] = mx_off
+        pol_sums[1, 1] = my_off
+        pol_sums[1, 2] = n_off
+        lead = _lead(pol_sums, motion)
         # per group: coordinate sums and counts of its ON (column 0) and OFF (column 1) events
         gsx = np.zeros((nc, 2))
         gsy = np.zeros((nc, 2))
@@ -243,7 +270,7 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
                 arc_x = np.array([sx[a], 0.0])
                 arc_y = np.array([sy[a], 0.0])
                 arc_n = np.array([float(count[a]), 0.0])
-                if not _leads(arc_x, arc_y, arc_n, sx[b], sy[b], count[b], 0, lead):
+                if not _leads(arc_x, arc_y, arc_n, sx[b], sy[b], count[b], 0, lead, slack):
                     continue
                 pa[npair] = a
                 pb[npair] = b
@@ -280,7 +307,7 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
                 ux = max(gb[g, 1], bb[c, 1]) - min(gb[g, 0], bb[c, 0]) + 1
                 uy = max(gb[g, 3], bb[c, 3]) - min(gb[g, 2], bb[c, 2]) + 1
                 more = ux * uy - (gb[g, 1] - gb[g, 0] + 1) * (gb[g, 3] - gb[g, 2] + 1)
-                if not _leads(gsx[g], gsy[g], gcn[g], sx[c], sy[c], count[c], pol[c], lead):
+                if not _leads(gsx[g], gsy[g], gcn[g], sx[c], sy[c], count[c], pol[c], lead, slack):
                     continue
                 if ux <= lim and uy <= lim and (best < 0 or more < grow):
                     best = g
@@ -346,7 +373,10 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct):
 TOUCH_PAD = 4
 #: A component goes whole to the object whose box holds most of its events, unless it sticks out of
 #: that box and another box holds at least this share as many of its events (a component that runs
-#: across a contact): then each of its events goes to the nearest object whose box holds it.
+#: across a contact): then each of its events goes to the nearest object whose box holds it. With
+#: outline votes (each event votes for one member only) a second member with :data:`MIN_OWN` votes
+#: shares it too: two objects' arcs of one polarity joined at a contact (a bean's trailing arc and the
+#: end of one lying across the belt beside it) made one component, and the smaller share was lost.
 SHARED = 0.5
 #: A measurement within this distance of a track's prediction is that track's object.
 NEAR_PX = 15.0
@@ -681,7 +711,7 @@ def partition_touching(ev, t_end, measured, tracks, pct, object_px, motion, chor
             owner[c] = best
             if votes[c, best] < total[c]:
                 for q in range(nm):
-                    if q != best and votes[c, q] >= SHARED * votes[c, best]:
+                    if q != best and (votes[c, q] >= SHARED * votes[c, best] or (outline and votes[c, q] >= MIN_OWN)):
                         owner[c] = -2
         hx = np.zeros((nm, nx), np.int64)
         hy = np.zeros((nm, ny), np.int64)
