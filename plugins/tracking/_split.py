@@ -135,6 +135,31 @@ def _leads(gsx, gsy, gcn, csx, csy, cn, cpol, lead, slack):
 
 
 @numba.njit(cache=True, nogil=True)
+def _entering_behind(gsx, gsy, gcn, gn, ng, min_part, lead):
+    """Whether the big groups (``gn`` >= ``min_part``) of a cluster that fits one object are one whole object and,
+    behind it along ``lead``, only leading arcs (at least 1 - :data:`CHORD_BOTH_EDGES` of their events ON): objects
+    entering the view behind it, cut by the sensor's edge. Groups: coordinate sums ``gsx``/``gsy`` and counts
+    ``gcn`` per polarity (ON at 0). Any other split of a cluster that small (a bean lying across the belt, its
+    two arcs apart) is one object's."""
+    main = -1
+    for g in range(ng):
+        if gn[g] >= min_part and (main < 0 or gn[g] > gn[main]):
+            main = g
+    n_main = gcn[main, 0] + gcn[main, 1]
+    mx = (gsx[main, 0] + gsx[main, 1]) / n_main
+    my = (gsy[main, 0] + gsy[main, 1]) / n_main
+    for g in range(ng):
+        if g == main or gn[g] < min_part:
+            continue
+        n = gcn[g, 0] + gcn[g, 1]
+        if gcn[g, 0] < (1.0 - CHORD_BOTH_EDGES) * n:
+            return False
+        if ((gsx[g, 0] + gsx[g, 1]) / n - mx) * lead[0] + ((gsy[g, 0] + gsy[g, 1]) / n - my) * lead[1] >= 0.0:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def split_clusters(ev, t_end, measured, object_px, min_part, pct, motion):
     """The :class:`~._layout.Measurements` ``measured`` with every oversized cluster split into its objects.
 
@@ -145,7 +170,9 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct, motion):
     cluster longer than :data:`SPLIT_FROM` of ``object_px`` on either axis: an
     object entering the view behind a tracked one it touches is cut by the
     sensor's edge, the two together still fit ``object_px``, and its leading arc
-    lies behind the other's trailing arc (:func:`_leads`).
+    lies behind the other's trailing arc (:func:`_leads`); such a cluster is
+    split only into one whole object and leading arcs behind it
+    (:func:`_entering_behind`).
     Only events nearer to this cluster's centre than to any other count for it.
     ``ev`` are the packet's :class:`~._layout.EventColumns`, ``pct`` the
     extent percentile of :func:`~._density.extent_centres`.
@@ -334,7 +361,7 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct, motion):
         for g in range(ng):
             if gn[g] >= min_part:
                 big += 1
-        if big < 2:
+        if big < 2 or (size <= object_px and not _entering_behind(gsx, gsy, gcn, gn, ng, min_part, lead)):
             oc[k] = cen[s]
             oa[k] = age[s]
             oh[k] = half[s]

@@ -80,29 +80,35 @@ def test_the_crowded_settings_do_not_depend_on_how_the_stream_is_read(disc_strea
 
 
 def moving_ellipses(objects, width=346, height=260, rate_per_ms=1200, seed=0):
-    """Events on the outlines of ellipses ``(t0, t1, centre(t), (a, b), angle, (vx, vy))`` (semi-axes in px, the
-    major axis at ``angle`` rad, velocity in px/µs).
+    """Events on the outlines of ellipses ``(t0, t1, centre(t), (a, b), angle, (vx, vy)[, spin])`` (semi-axes in px,
+    the major axis at ``angle`` rad at ``t0``, velocity in px/µs, turning at ``spin`` rad/µs).
 
     As on a camera, an outline point fires at a rate proportional to the speed of its edge along its normal (the
     flanks parallel to the motion stay silent), ON where the edge leads, OFF where it trails.
     """
     rng = np.random.default_rng(seed)
     ts, xs, ys, ps = [], [], [], []
-    for t0, t1, f, (a, b), angle, (vx, vy) in objects:
+    for t0, t1, f, (a, b), angle, (vx, vy), *spin in objects:
         n = int(4 * rate_per_ms * (t1 - t0) / 1000)
         phi = rng.uniform(0, 2 * np.pi, n)
         ca, sa = np.cos(angle), np.sin(angle)
         # outward normal and arc length of the outline at phi (in the ellipse's own axes, then rotated)
-        nx, ny = np.cos(phi) / a, np.sin(phi) / b
-        norm = np.hypot(nx, ny)
-        nx, ny = (ca * nx - sa * ny) / norm, (sa * nx + ca * ny) / norm
+        ux, uy = np.cos(phi) / a, np.sin(phi) / b
+        norm = np.hypot(ux, uy)
+        nx, ny = (ca * ux - sa * uy) / norm, (sa * ux + ca * uy) / norm
         along = (nx * vx + ny * vy) / np.hypot(vx, vy)
         weight = np.abs(along) * np.hypot(a * np.sin(phi), b * np.cos(phi))
         keep = rng.uniform(0, weight.max(), n) < weight
         keep &= np.cumsum(keep) <= rate_per_ms * (t1 - t0) / 1000
         phi, along, nx, ny = phi[keep], along[keep], nx[keep], ny[keep]
+        ux, uy, norm = ux[keep], uy[keep], norm[keep]
         t = np.sort(rng.uniform(t0, t1, phi.size))
         cx, cy = f(t)
+        if spin:
+            # turning at spin[0] rad/µs; which edge fires, and as what, is taken at the start pose (beans turn a
+            # few degrees while in view)
+            ca, sa = np.cos(angle + spin[0] * (t - t0)), np.sin(angle + spin[0] * (t - t0))
+            nx, ny = (ca * ux - sa * uy) / norm, (sa * ux + ca * uy) / norm
         ex, ey = a * np.cos(phi), b * np.sin(phi)
         jitter = rng.normal(0, 0.7, phi.size)
         ts.append(t)
@@ -212,3 +218,75 @@ def _across_pair(rng):
 @pytest.mark.parametrize("trial", range(3))
 def test_a_bean_across_the_motion_touching_one_beside_it_keeps_its_centre(trial):
     _assert_both_kept(_across_pair(np.random.default_rng(200 + trial)), trial)
+
+
+#: Fastest turn of the hand-made beans (rad/µs): 15°/s, a few degrees while in view (the simulator's beans turn
+#: up to ~30°/s).
+SPIN = np.radians(15.0) / 1e6
+
+
+def _min_gap(objs, times):
+    """Smallest distance between the two ellipses' outlines at ``times`` (µs)."""
+    (_, _, f1, ax1, an1, _, s1), (_, _, f2, ax2, an2, _, s2) = objs
+    return min(_ellipse_gap(f1(t), ax1, an1 + s1 * t, f2(t), ax2, an2 + s2 * t) for t in times)
+
+
+def _belt_pair(rng, offset):
+    """Two beans on one belt (random heading within 35° of +x, speed 3-6 px/ms, sizes, turning up to :data:`SPIN`):
+    their poses and where the second lies from the first come from ``offset(rng, u, w, axes)`` -> (the first's angle,
+    the second's, the second's centre from the first's), with ``u`` the unit heading and ``w`` across it."""
+    heading = rng.uniform(-0.6, 0.6)
+    speed = rng.uniform(3.0, 6.0) / 1000
+    axes = [(rng.uniform(24, 32), rng.uniform(13, 17)) for _ in range(2)]
+    u = np.array([np.cos(heading), np.sin(heading)])
+    w = np.array([-u[1], u[0]])
+    first, second, shift = offset(rng, u, w, axes)
+    spins = rng.uniform(-SPIN, SPIN, 2)
+    duration = 420.0 / speed
+    v = u * speed
+    start = np.array([173.0, 130.0]) - 0.5 * duration * v - 0.5 * shift
+    objs = []
+    for i, (c0, angle) in enumerate(((start, first), (start + shift, second))):
+
+        def f(t, c0=c0):
+            return c0[0] + v[0] * t, c0[1] + v[1] * t
+
+        objs.append((0.0, duration, f, axes[i], angle, tuple(v), spins[i]))
+    return objs
+
+
+def _behind(rng, u, w, axes):
+    """Two beans of random pose, the second right behind the first along the belt, their outlines 2.5-4 px apart."""
+    first, second = rng.uniform(0, np.pi, 2)
+    return first, second, apart(axes, (first, second), -u, rng.uniform(2.5, 4.0)) * -u
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_a_bean_entering_right_behind_another_is_its_own_object(trial):
+    # the two together fit object_px while the one behind is cut by the sensor's edge, and its leading arc touched
+    # the trailing arc of the one in front: it was one cluster, measured as the front bean (crowded seed 1 beans 6,
+    # 12: 8 px off at the start of their span)
+    objs = _belt_pair(np.random.default_rng(300 + trial), _behind)
+    assert _min_gap(objs, np.linspace(0, objs[0][1], 9)) > 0.5
+    _assert_both_kept(objs, trial)
+
+
+def _end_beside(rng, u, w, axes):
+    """The first bean lying along the belt (within 17°), the second across it (within 17°) beside it, shifted back
+    along the belt by 55-85 % of the first's half length: the second's end comes within 1.5-3 px of the first's
+    rear, where both beans' trailing arcs run into each other."""
+    heading = np.arctan2(u[1], u[0])
+    first = heading + rng.uniform(-0.3, 0.3)
+    second = heading + 0.5 * np.pi + rng.uniform(-0.3, 0.3)
+    back = -rng.uniform(0.55, 0.85) * axes[0][0] * u
+    side = apart(axes, (first, second), w, rng.uniform(1.5, 3.0), [back])
+    return first, second, back + side * w
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_a_bean_whose_end_touches_the_rear_of_another_keeps_both_centres(trial):
+    # the trailing arcs of both made one component, which went whole to the bean across the belt: the other was
+    # followed half its length ahead (crowded seed 2 bean 8, 11 px)
+    objs = _belt_pair(np.random.default_rng(400 + trial), _end_beside)
+    assert _min_gap(objs, np.linspace(0, objs[0][1], 9)) > 0.5
+    _assert_both_kept(objs, trial)
