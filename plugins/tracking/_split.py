@@ -506,8 +506,13 @@ def _nearest_outline(shapes, boxes, members, px, py):
         s = members[q]
         if abs(px - bc[s, 0]) > bh[s, 0] + TOUCH_PAD or abs(py - bc[s, 1]) > bh[s, 1] + TOUCH_PAD:
             continue
+        if best < 0:  # the gap is only needed once a second box holds the event (most events lie in one)
+            best = q
+            continue
+        if bd == math.inf:
+            bd = _outline_gap(shapes[members[best]], bc[members[best], 0], bc[members[best], 1], px, py)
         g = _outline_gap(shapes[s], bc[s, 0], bc[s, 1], px, py)
-        if best < 0 or g < bd:
+        if g < bd:
             bd = g
             best = q
     return best
@@ -574,14 +579,21 @@ def _learn_lone_outlines(ev, meas, boxes, track, track_shape, grouped):
     x, y, _, p = ev
     bc, bh = boxes
     m = meas.shape[0]
+    lone = np.empty(m, np.int64)
+    n_lone = 0
+    for s in range(m):
+        if not grouped[s] and track[s] >= 0:
+            lone[n_lone] = s
+            n_lone += 1
+    if n_lone == 0:
+        return
     mom = np.zeros((m, 6))
     n_on = np.zeros(m)
     for i in range(x.shape[0]):
         xi = float(x[i])
         yi = float(y[i])
-        for s in range(m):
-            if grouped[s] or track[s] < 0:
-                continue
+        for j in range(n_lone):
+            s = lone[j]
             if abs(xi - bc[s, 0]) <= bh[s, 0] + TOUCH_PAD and abs(yi - bc[s, 1]) <= bh[s, 1] + TOUCH_PAD:
                 _add_moments(mom[s], xi, yi)
                 n_on[s] += 1.0 if p[i] > 0 else 0.0
