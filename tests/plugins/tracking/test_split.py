@@ -27,9 +27,9 @@ def _events(parts):
     return EventColumns(x, y, t, pol)
 
 
-def _split(parts, centre, half, object_px=60.0):
+def _split(parts, centre, half, object_px=60.0, motion=(0.0, 0.0)):
     measured = Measurements(np.array([centre], float), np.zeros(1), np.array([half], float))
-    return S.split_clusters(_events(parts), 1000, measured, object_px, 100.0, 3.0)
+    return S.split_clusters(_events(parts), 1000, measured, object_px, 100.0, 3.0, np.array(motion))
 
 
 def test_two_touching_outlines_side_by_side_become_two_objects_at_their_centres():
@@ -48,6 +48,34 @@ def test_a_cluster_that_fits_one_object_is_left_alone():
     one = _ring(100, 80, 25, 15)
     cen, _, half = _split([one], (100.0, 80.0), (25.0, 15.0))
     assert cen.tolist() == [[100.0, 80.0]] and half.tolist() == [[25.0, 15.0]]
+
+
+def _polar_ring(cx, cy, a, b, front_only=False):
+    """A ring's events with the polarity of an outline moving along +x: ON on its front half, OFF on its back;
+    ``front_only``: its front arc alone (the rest still off the sensor)."""
+    phi = np.linspace(0.0, 2.0 * np.pi, 600, endpoint=False)
+    if front_only:
+        phi = phi[np.cos(phi) > 0.5]
+    x = np.rint(cx + a * np.cos(phi)).astype(np.uint16)
+    y = np.rint(cy + b * np.sin(phi)).astype(np.uint16)
+    return x, y, np.where(np.cos(phi) > 0, 1, -1).astype(np.int8)
+
+
+@pytest.mark.parametrize("moving", [True, False])
+def test_a_leading_arc_entering_right_behind_an_object_is_split_off_once_objects_move(moving):
+    # a 50 x 30 px bean and, 3 px behind it, the front arc of one entering the view: together 65 px, under
+    # object_px, so only the arc behind the bean's trailing arc says that they are two
+    bean = _polar_ring(100, 80, 25, 15)
+    entering = _polar_ring(47, 82, 25, 15, front_only=True)
+    motion = (4.4, 0.0) if moving else (0.0, 0.0)
+    cen, _, half = _split([bean, entering], (92.0, 80.0), (33.0, 15.0), object_px=72.0, motion=motion)
+    if not moving:  # nothing says which side leads: left as measured
+        assert cen.tolist() == [[92.0, 80.0]]
+        return
+    assert cen.shape == (2, 2)
+    got = cen[np.argsort(cen[:, 0])]
+    assert np.allclose(got[1], [100, 80], atol=1.0) and np.allclose(half[np.argsort(cen[:, 0])][1], [25, 15], atol=2.0)
+    assert 59 <= got[0, 0] <= 72 and abs(got[0, 1] - 82) <= 1.0  # the arc's own extent
 
 
 def test_the_front_and_back_arcs_of_one_oversized_outline_stay_one_object():
