@@ -27,7 +27,8 @@ SPLIT_CELL = 1
 BOX_PAD = 4
 #: Most objects one cluster is split into.
 MAX_PARTS = 4
-#: Once the objects move, clusters longer than this share of ``object_px`` are examined too (see split_clusters).
+#: Once the objects move, clusters longer than this share of ``object_px`` and as near the sensor's edge are
+#: examined too (see split_clusters).
 SPLIT_FROM = 0.5
 
 
@@ -160,14 +161,15 @@ def _entering_behind(gsx, gsy, gcn, gn, ng, min_part, lead):
 
 
 @numba.njit(cache=True, nogil=True)
-def split_clusters(ev, t_end, measured, object_px, min_part, pct, motion):
+def split_clusters(ev, t_end, measured, object_px, min_part, pct, motion, sensor):
     """The :class:`~._layout.Measurements` ``measured`` with every oversized cluster split into its objects.
 
     A cluster whose extent (``2 * half``) exceeds ``object_px`` on either axis is
     split when at least two groups of components, each fitting one object and
     holding ``min_part`` events or more, are found; otherwise it stays as it is.
     Once the tracks' mean velocity ``motion`` is known (non-zero), so is a
-    cluster longer than :data:`SPLIT_FROM` of ``object_px`` on either axis: an
+    cluster longer than :data:`SPLIT_FROM` of ``object_px`` on either axis whose
+    box comes that close to an edge of the ``sensor`` (width, height): an
     object entering the view behind a tracked one it touches is cut by the
     sensor's edge, the two together still fit ``object_px``, and its leading arc
     lies behind the other's trailing arc (:func:`_leads`); such a cluster is
@@ -192,7 +194,13 @@ def split_clusters(ev, t_end, measured, object_px, min_part, pct, motion):
     pol_sums = np.zeros((2, 3))
     for s in range(m):
         size = 2.0 * max(half[s, 0], half[s, 1])
-        if size <= (SPLIT_FROM * object_px if moving else object_px):
+        reach = SPLIT_FROM * object_px + BOX_PAD  # how near the sensor's edge a cluster cut by it lies
+        at_edge = (
+            min(cen[s, 0] - half[s, 0], cen[s, 1] - half[s, 1]) < reach
+            or cen[s, 0] + half[s, 0] > sensor[0] - 1 - reach
+            or cen[s, 1] + half[s, 1] > sensor[1] - 1 - reach
+        )
+        if size <= (SPLIT_FROM * object_px if moving and at_edge else object_px):
             oc[k] = cen[s]
             oa[k] = age[s]
             oh[k] = half[s]

@@ -772,7 +772,7 @@ def track_packet(ev, t_start, t_end, tables, state, hist, hn, log, ln):
         chord_axis = _chord_axis(P, motion)
         measured = detect(x, y, t, t_end, tables, preds, T[:hi, HALF : HALF + 2], chord_axis)
         if P[PSPLIT] != 0.0 and P[POBJPX] > 0.0 and P[PEXT] > 0.0:
-            measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT], motion)
+            measured = split_clusters(ev, t_end, measured, P[POBJPX], 0.5 * P[PMINEV], P[PEXT], motion, (P[PW], P[PH]))
         if P[PSPLIT] != 0.0 and P[PEXT] > 0.0:
             merges = partition_touching(
                 ev,

@@ -29,7 +29,7 @@ def _events(parts):
 
 def _split(parts, centre, half, object_px=60.0, motion=(0.0, 0.0)):
     measured = Measurements(np.array([centre], float), np.zeros(1), np.array([half], float))
-    return S.split_clusters(_events(parts), 1000, measured, object_px, 100.0, 3.0, np.array(motion))
+    return S.split_clusters(_events(parts), 1000, measured, object_px, 100.0, 3.0, np.array(motion), (346.0, 260.0))
 
 
 def test_two_touching_outlines_side_by_side_become_two_objects_at_their_centres():
@@ -63,19 +63,28 @@ def _polar_ring(cx, cy, a, b, front_only=False):
 
 @pytest.mark.parametrize("moving", [True, False])
 def test_a_leading_arc_entering_right_behind_an_object_is_split_off_once_objects_move(moving):
-    # a 50 x 30 px bean and, 3 px behind it, the front arc of one entering the view: together 65 px, under
-    # object_px, so only the arc behind the bean's trailing arc says that they are two
-    bean = _polar_ring(100, 80, 25, 15)
-    entering = _polar_ring(47, 82, 25, 15, front_only=True)
+    # a 50 x 30 px bean and, 3 px behind it, the front arc of one entering the view at x = 0: together 65 px,
+    # under object_px, so only the arc behind the bean's trailing arc says that they are two
+    bean = _polar_ring(60, 80, 25, 15)
+    entering = _polar_ring(7, 82, 25, 15, front_only=True)
     motion = (4.4, 0.0) if moving else (0.0, 0.0)
-    cen, _, half = _split([bean, entering], (92.0, 80.0), (33.0, 15.0), object_px=72.0, motion=motion)
+    cen, _, half = _split([bean, entering], (52.0, 80.0), (33.0, 15.0), object_px=72.0, motion=motion)
     if not moving:  # nothing says which side leads: left as measured
-        assert cen.tolist() == [[92.0, 80.0]]
+        assert cen.tolist() == [[52.0, 80.0]]
         return
     assert cen.shape == (2, 2)
     got = cen[np.argsort(cen[:, 0])]
-    assert np.allclose(got[1], [100, 80], atol=1.0) and np.allclose(half[np.argsort(cen[:, 0])][1], [25, 15], atol=2.0)
-    assert 59 <= got[0, 0] <= 72 and abs(got[0, 1] - 82) <= 1.0  # the arc's own extent
+    assert np.allclose(got[1], [60, 80], atol=1.0) and np.allclose(half[np.argsort(cen[:, 0])][1], [25, 15], atol=2.0)
+    assert 19 <= got[0, 0] <= 32 and abs(got[0, 1] - 82) <= 1.0  # the arc's own extent
+
+
+def test_a_small_cluster_away_from_the_sensors_edge_is_left_alone():
+    # the same pair in the middle of the view: nothing enters there, so it is not examined (two whole objects
+    # that touch are larger than object_px and split as before)
+    bean = _polar_ring(160, 80, 25, 15)
+    entering = _polar_ring(107, 82, 25, 15, front_only=True)
+    cen, _, _ = _split([bean, entering], (152.0, 80.0), (33.0, 15.0), object_px=72.0, motion=(4.4, 0.0))
+    assert cen.tolist() == [[152.0, 80.0]]
 
 
 def test_the_front_and_back_arcs_of_one_oversized_outline_stay_one_object():
