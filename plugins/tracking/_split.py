@@ -7,7 +7,10 @@ can be (``object_px``), its events are binned on a fine grid inside the extent
 box and the occupied cells are grouped into 8-connected components. Components
 whose union still fits one object (the leading and trailing arcs of one moving
 outline) are joined again; each remaining group with enough events becomes a
-measurement of its own, centred on the midpoint of its robust extent.
+measurement of its own, centred on the midpoint of its robust extent. Near the
+sensor's edge a moving cluster that fits one object is examined as well: an
+object entering right behind a tracked one is cut by the edge, and only its
+leading arc lying behind the other's trailing arc tells them apart.
 """
 
 from __future__ import annotations
