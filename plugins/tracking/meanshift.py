@@ -25,9 +25,12 @@ from pydantic import Field
 from evsort.inspection.objects import ObjectSample, ObjectUpdate, TrackState
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
+from evsort.plugins.windows.functional import sample_span
+from evsort.plugins.windows.incremental import CONTRAST_CURVE_KEY, CurveBuilder
 
 from . import _density, _layout, _table
 from ._layout import EventColumns, PacketTables, TrackTables
+from .lagged import LaggedTrack
 from .samples import build_sample, roi_events_from_log
 
 
@@ -181,6 +184,45 @@ class MeanShiftConfig(StageConfig):
             "centre = extent)"
         ),
     )
+    placement: Literal["smoothed", "lagged"] = Field(
+        "smoothed",
+        description=(
+            "How each event is placed in its ROI: at hand-off, from the track smoothed over its whole history "
+            "(RTS), or while the track lives, once its time is placement_lag_us old, from a fixed-lag smoother "
+            "(the state of each track node fixed at that age), so that little is left for the hand-off packet"
+        ),
+    )
+    placement_lag_us: int = Field(
+        3000,
+        ge=0,
+        le=1_000_000,
+        description="With placement = lagged: how old a track node is when its state is fixed",
+        json_schema_extra={"unit": "us"},
+    )
+    placement_every_us: int = Field(
+        2000,
+        ge=1,
+        le=1_000_000,
+        description=(
+            "With placement = lagged: how often the live tracks' nodes are fixed and their events placed (not in "
+            "a packet that hands a sample on: then in the next one)"
+        ),
+        json_schema_extra={"unit": "us"},
+    )
+    curve_window_us: int | None = Field(
+        None,
+        ge=1,
+        le=1_000_000,
+        description=(
+            "With placement = lagged: also count the CBW contrast curve of windows this long as the events are "
+            "placed, so the classifier's CBW is only its argmax (set it to the model's window; default: none)"
+        ),
+        json_schema_extra={"unit": "us"},
+    )
+    curve_rho: int = Field(1, ge=0, le=16, description="The contrast curve's neighbourhood radius (CBW's rho)")
+    curve_step_us: int = Field(
+        50, ge=1, le=100_000, description="The contrast curve's slide step", json_schema_extra={"unit": "us"}
+    )
     handoff: Literal["visible_end", "track_end"] = Field(
         "visible_end",
         description=(
@@ -227,6 +269,8 @@ class MeanShiftTracker(TrackerStage):
         self._live = 0
         self._kernel: PacketTables | None = None  # built on the first packet
         self._kernel_args: tuple = ()  # the same, as a plain tuple
+        self._lagged: dict[int, LaggedTrack] = {}  # placement = lagged: per live track (uid)
+        self._next_advance = -(2**62)
 
     def on_config_changed(self) -> None:
         if self._T.shape[0] != self.config.max_tracks:
@@ -391,10 +435,14 @@ class MeanShiftTracker(TrackerStage):
         if updates is not None:
             self._publish_updates(updates, t_end)
         if not n_end:
+            if self.config.placement == "lagged" and t_end >= self._next_advance:
+                self._advance_lagged(t_end)
             return []
         done = []
         for row in self._ended[:n_end]:
             uid, kind = int(row[_table.E_UID]), row[_table.E_KIND]
+            if kind != _table.EMIT and kind != _table.HANDOFF_NOW:
+                self._lagged.pop(uid, None)
             if kind == _table.DROPPED:
                 self._frames.pop(uid, None)
             elif kind == _table.GONE:
@@ -438,6 +486,31 @@ class MeanShiftTracker(TrackerStage):
         ):
             updates.publish(ObjectUpdate(self._state(T[k])))
 
+    def _advance_lagged(self, t_end: int) -> None:
+        """placement = lagged: fix the live tracks' nodes that are old enough and place their events."""
+        c = self.config
+        self._next_advance = t_end + c.placement_every_us
+        T = self._T
+        live = T[(T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] == 0), _table.UID].astype(np.int64).tolist()
+        for uid in set(self._lagged) - set(live):  # a track that ended unreported (reset slots)
+            del self._lagged[uid]
+        lg = self._log
+        log = (lg.t, lg.x, lg.y, lg.p)
+        for uid in live:
+            lagged = self._lagged.get(uid)
+            if lagged is None:
+                lagged = self._lagged[uid] = self._new_lagged(uid)
+            lagged.advance(self._hist, self._hn, log, t_end)
+
+    def _new_lagged(self, uid: int) -> LaggedTrack:
+        c = self.config
+        curve = None
+        if c.curve_window_us is not None:
+            curve = CurveBuilder(c.roi_size, c.curve_window_us, c.curve_rho, c.curve_step_us)
+        order = 2 if c.motion_model == "cv" else 3
+        sensor = (self.context.width, self.context.height)
+        return LaggedTrack(uid, c.roi_size, sensor, c.placement_lag_us, order, c.process_noise, curve)
+
     def _radius(self, value, default):
         return float(value) if value is not None else default
 
@@ -447,11 +520,19 @@ class MeanShiftTracker(TrackerStage):
         hist = self._hist
         rows = _table.track_rows(hist, self._hn, float(uid))
         order = 2 if c.motion_model == "cv" else 3
-        ts, states = _table.smooth_rows(hist, rows, order, c.process_noise)
         lg = self._log
+        lagged = None
+        if c.placement == "lagged":
+            lagged = self._lagged.pop(uid, None) or self._new_lagged(uid)
+            ts, states = lagged.finish(hist, rows, (lg.t, lg.x, lg.y, lg.p))
 
-        def roi_events(tt, cx, cy):
-            return roi_events_from_log(hist, rows, lg.t, lg.x, lg.y, lg.p, tt, cx, cy, c.roi_size)
+            def roi_events(tt, cx, cy):
+                return lagged.placed()  # placed with these nodes (lagged.py)
+        else:
+            ts, states = _table.smooth_rows(hist, rows, order, c.process_noise)
+
+            def roi_events(tt, cx, cy):
+                return roi_events_from_log(hist, rows, lg.t, lg.x, lg.y, lg.p, tt, cx, cy, c.roi_size)
 
         sample = build_sample(
             state.object_id,
@@ -466,6 +547,9 @@ class MeanShiftTracker(TrackerStage):
         sample.handoff_us = int(handoff_us)
         sample.handoff_state = state
         sample.features["motion_model"] = c.motion_model  # the sorter extrapolates with the same model
+        if lagged is not None and lagged.curve is not None:
+            ev = sample.events
+            sample.features[CONTRAST_CURVE_KEY] = lagged.curve.curve(ev.t, ev.x, ev.y, ev.p, sample_span(sample))
         return sample
 
     def finish(self) -> list[ObjectSample]:

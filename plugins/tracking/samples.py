@@ -139,12 +139,24 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
     ou = np.empty(total, np.uint16)
     ov = np.empty(total, np.uint16)
     op = np.empty(total, np.int8)
+    q = place_into(t, x, y, p, starts, counts, tt, cx, cy, roi, ot, ou, ov, op, 0)
+    return ot[:q], ou[:q], ov[:q], op[:q]
+
+
+@numba.njit(cache=True, nogil=True)
+def place_into(t, x, y, p, starts, counts, tt, cx, cy, roi, ot, ou, ov, op, q):
+    """:func:`place_in_roi` writing into ``ot, ou, ov, op`` from index ``q`` (room for every event of the
+    segments); returns the new end.
+
+    An event's place depends only on its own time and the track's node interval
+    around it, so events placed in several calls, each with the nodes known so
+    far covering its events' times, equal one call with all the nodes.
+    """
     m = tt.shape[0]
     half = roi / 2.0 + CORNER_EPS
     t_first = tt[0]
     t_last = tt[m - 1]
     j = 0
-    q = 0
     for s in range(counts.shape[0]):
         i = starts[s]
         end = starts[s] + counts[s]
@@ -176,7 +188,7 @@ def place_in_roi(t, x, y, p, starts, counts, tt, cx, cy, roi):
                 q = _append_run(t, x, y, p, a, b, left, upper, roi, ot, ou, ov, op, q)
                 a = b
             i = e
-    return ot[:q], ou[:q], ov[:q], op[:q]
+    return q
 
 
 @numba.njit(cache=True, nogil=True)
