@@ -6,7 +6,9 @@ around the two kernels: building the CBW result and its window list, an ``Events
 slice, the HATS buffers, the image reshuffle, the float64 copy, imports and spec
 look-ups (profiled in the hand-off packet: docs/classifiers.md § Speed). Here the
 spec is read once, the buffers are allocated once, CBW's best window is taken
-from the contrast curve directly, and one kernel normalises the HATS surfaces
+from the contrast curve directly (or from the curve the tracker counted while the
+track lived, when the sample carries one for its span and the spec's window:
+:mod:`evsort.plugins.windows.incremental`), and one kernel normalises the HATS surfaces
 straight into the float64 feature vector in the image layout the model was trained on.
 
 Every number is computed by the same operations as on the general path (the same
@@ -29,6 +31,7 @@ from evsort.plugins.representations.hats import hats_grid
 from evsort.plugins.representations.stages import MADE_BY_KEY
 from evsort.plugins.windows._contrast import Grid, contrast_curve_kernel, scratch_for
 from evsort.plugins.windows.functional import sample_span
+from evsort.plugins.windows.incremental import CONTRAST_CURVE_KEY
 from evsort.plugins.windows.stages import WINDOW_SPEC_KEY
 
 from .inputs import _cbw_params
@@ -112,6 +115,13 @@ class HatsSvmPath:
         a, b = sample_span(sample)
         if b <= a:
             return None
+        carried = sample.features.get(CONTRAST_CURVE_KEY)  # counted while the track lived (lagged placement)
+        if carried is not None:
+            counts = carried.positions_for((a, b), self.window_us, self.rho, self.step_us)
+            if counts is not None:
+                t0 = a + self.step_us * int(counts.argmax())
+                self.window[0], self.window[1] = t0, t0 + self.window_us
+                return t0, t0 + self.window_us
         ev = sample.events
         positions = max(1, (b - a - self.window_us) // self.step_us + 1)
         if self.curve.shape[0] < positions:

@@ -135,3 +135,29 @@ def test_the_demo_recordings_decide_the_same_on_both_paths(monkeypatch):
             m.setattr(_hats_svm.HatsSvmPath, "for_spec", classmethod(lambda cls, *args: None))
             general = decisions(scene)
         assert one_object and repr(one_object) == repr(general)
+
+
+def test_a_carried_contrast_curve_gives_the_same_margins_and_is_what_chooses_the_window():
+    from evsort.plugins.windows import contrast_curve, sample_span
+    from evsort.plugins.windows.incremental import CONTRAST_CURVE_KEY, ContrastCurve
+
+    rng = np.random.default_rng(12)
+    spec = inputs.default_spec(ROI, "hats", "cbw", length_us=1500)
+    clf = _classifier(rng, spec)
+    for k in range(30):
+        s = _sample(rng, int(rng.integers(100, 3000)), duration=int(rng.integers(2000, 12_000)), oid=k)
+        want = clf.margins([s])
+        span = sample_span(s)
+        _, counts = contrast_curve(s.events, span, window_us=1500, rho=1, step_us=50)
+        s.features[CONTRAST_CURVE_KEY] = ContrastCurve(span[0], 1500, 1, 50, counts)
+        assert clf.margins([s]).tobytes() == want.tobytes()
+        # a curve whose best window lies elsewhere moves the window there: the path reads the carried curve
+        planted = np.zeros_like(counts)
+        planted[-1] = 1
+        s.features[CONTRAST_CURVE_KEY] = ContrastCurve(span[0], 1500, 1, 50, planted)
+        t0 = span[0] + 50 * (len(counts) - 1)
+        assert clf.one_object._window(s) == (t0, t0 + 1500)
+        # a curve of another span or window length is not used
+        for other in (ContrastCurve(span[0] + 50, 1500, 1, 50, planted), ContrastCurve(span[0], 2500, 1, 50, planted)):
+            s.features[CONTRAST_CURVE_KEY] = other
+            assert clf.one_object._window(s) == inputs.window_span(s, spec["window"])
