@@ -24,25 +24,112 @@ both against numpy definitions).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
+from evsort.inspection.numba_cache import drop_stale_cache
 from evsort.plugins.windows.incremental import CurveBuilder
 
-from . import _table
+from . import _table, samples
 from ._table import H_CNT, H_OFF, H_T
-from .samples import fully_visible_span, place_into
+from .samples import SPAN_RESOLUTION_US, _longest_visible_run, place_into
 
-__all__ = ["LaggedTrack"]
+__all__ = ["LaggedTrack", "advance_kernel"]
 
-_ROW_ADVANCE = 2  # growth factor of the buffers
+#: Status of :func:`advance_kernel`: done, or the node or event buffers are too small (the size needed in ``c[C_NEED]``).
+DONE, NODES_FULL, EVENTS_FULL = 0, 1, 2
+#: The counters of :func:`advance_kernel` (``c``): fixed rows, placement nodes, rows placed, events placed, the size
+#: a full buffer needs, the time before which every event is placed, whether the fixed track has a fully-visible
+#: span and where it starts.
+C_FIXED, C_KEPT, C_ROWS, C_EVENTS, C_NEED, C_PLACED_TO, C_HAS_SPAN, C_SPAN_START = range(8)
+#: ``c[C_PLACED_TO]`` when every logged event segment is placed.
+ALL_PLACED = 2**62
 
 
-def _grown(a: np.ndarray, need: int, keep: int) -> np.ndarray:
-    """``a`` with room for ``need`` entries (at least doubled), its first ``keep`` kept."""
-    if a.shape[0] >= need:
-        return a
-    out = np.empty((max(need, _ROW_ADVANCE * a.shape[0]),) + a.shape[1:], a.dtype)
-    out[:keep] = a[:keep]
+@numba.njit(cache=True, nogil=True)
+def advance_kernel(hist, hn, uid, lt, lx, ly, lp, t_fix, everything, order, q, roi, width, height, ts, states, nodes,
+                   ot, ou, ov, op, c):
+    """Fix track ``uid``'s history rows up to time ``t_fix`` and place the event segments they cover.
+
+    The rows after the last fixed one (``c[C_FIXED]``) up to ``t_fix`` get their RTS state smoothed back from the
+    newest row (:func:`._table.smooth_rows` of those rows onwards) into ``ts``/``states``; those with a strictly
+    later time than the row before also become placement nodes (``nodes``: rows tt, cx, cy; as
+    :func:`.samples.track_nodes` keeps them). Then the event segments from ``c[C_ROWS]`` on whose events all lie
+    within the nodes (all of them with ``everything``) are placed in the ROI into ``ot, ou, ov, op`` from
+    ``c[C_EVENTS]`` (:func:`.samples.place_into`). Returns :data:`DONE`, or :data:`NODES_FULL` / :data:`EVENTS_FULL`
+    with the size needed in ``c[C_NEED]`` (what was done before stays done: grow that buffer and call again).
+    """
+    rows = _table.track_rows(hist, hn, uid)
+    nr = rows.shape[0]
+    fixed = c[C_FIXED]
+    k1 = fixed
+    while k1 < nr and hist[rows[k1], H_T] <= t_fix:
+        k1 += 1
+    if k1 > ts.shape[0]:
+        c[C_NEED] = k1
+        return NODES_FULL
+    kept = c[C_KEPT]
+    if k1 > fixed:
+        sts, sst = _table.smooth_rows(hist, rows[fixed:], order, q)
+        for i in range(k1 - fixed):
+            r = fixed + i
+            ts[r] = sts[i]
+            for a in range(2):
+                for j in range(3):
+                    states[r, a, j] = sst[i, a, j]
+            if r == 0 or ts[r] - ts[r - 1] > 0:
+                nodes[0, kept] = ts[r]
+                nodes[1, kept] = states[r, 0, 0]
+                nodes[2, kept] = states[r, 1, 0]
+                kept += 1
+        c[C_FIXED] = k1
+        c[C_KEPT] = kept
+    c[C_PLACED_TO] = ALL_PLACED
+    if kept == 0:
+        return DONE
+    tt, cx, cy = nodes[0, :kept], nodes[1, :kept], nodes[2, :kept]
+    # the segments whose last event lies within the nodes (segments are in time order)
+    first = c[C_ROWS]
+    upto = first
+    need = c[C_EVENTS]
+    while upto < nr:
+        cnt = np.int64(hist[rows[upto], H_CNT])
+        if cnt:
+            off = np.int64(hist[rows[upto], H_OFF])
+            if not everything and float(lt[off + cnt - 1]) > tt[kept - 1]:
+                c[C_PLACED_TO] = lt[off]
+                break
+            need += cnt
+        upto += 1
+    if need > ot.shape[0]:
+        c[C_NEED] = need
+        return EVENTS_FULL
+    m = upto - first
+    starts = np.empty(m, np.int64)
+    counts = np.empty(m, np.int64)
+    for k in range(m):
+        starts[k] = np.int64(hist[rows[first + k], H_OFF])
+        counts[k] = np.int64(hist[rows[first + k], H_CNT])
+    c[C_EVENTS] = place_into(lt, lx, ly, lp, starts, counts, tt, cx, cy, roi, ot, ou, ov, op, c[C_EVENTS])
+    c[C_ROWS] = upto
+    k0, _ = _longest_visible_run(tt, cx, cy, roi, width, height, float(SPAN_RESOLUTION_US))
+    c[C_HAS_SPAN] = 1 if k0 >= 0 else 0
+    c[C_SPAN_START] = np.int64(round(tt[0] + k0 * SPAN_RESOLUTION_US)) if k0 >= 0 else 0
+    return DONE
+
+
+# advance_kernel reads the history layout of _table.py and embeds samples.py's kernels
+drop_stale_cache([advance_kernel], [_table.__file__, samples.__file__])
+
+
+def _grown(a: np.ndarray, need: int, keep: int, axis: int = 0) -> np.ndarray:
+    """``a`` with room for ``need`` entries along ``axis`` (at least doubled), its first ``keep`` kept."""
+    size = max(int(need), 2 * a.shape[axis])
+    shape = list(a.shape)
+    shape[axis] = size
+    out = np.empty(tuple(shape), a.dtype)
+    cut = (slice(None),) * axis + (slice(0, keep),)
+    out[cut] = a[cut]
     return out
 
 
@@ -70,98 +157,65 @@ class LaggedTrack:
         self.uid, self.roi, self.sensor = int(uid), int(roi), (int(sensor[0]), int(sensor[1]))
         self.lag_us, self.order, self.q = float(lag_us), int(order), float(q)
         self.curve = curve
-        self.fixed = 0  # history rows whose state is fixed
-        self.ts = np.empty(64)
-        self.states = np.empty((64, 2, 3))
-        self.kept = 0  # fixed nodes with strictly increasing time: the placement's nodes
-        self.nodes = np.empty((3, 64))  # tt, cx, cy
-        self.placed_rows = 0  # history rows whose event segments are placed
-        self.n = 0  # events placed
-        self.events = (np.empty(0, np.int64), np.empty(0, np.uint16), np.empty(0, np.uint16), np.empty(0, np.int8))
+        self.c = np.zeros(8, np.int64)
+        self.ts = np.empty(128)
+        self.states = np.empty((128, 2, 3))
+        self.nodes = np.empty((3, 128))  # tt, cx, cy of the fixed nodes with strictly increasing time
+        self.events = (np.empty(4096, np.int64), np.empty(4096, np.uint16), np.empty(4096, np.uint16),
+                       np.empty(4096, np.int8))
 
-    def _fix(self, ts: np.ndarray, states: np.ndarray) -> None:
-        """Append fixed node states (time order) and their placement nodes."""
-        m = ts.shape[0]
-        f = self.fixed
-        self.ts = _grown(self.ts, f + m, f)
-        self.states = _grown(self.states, f + m, f)
-        self.ts[f : f + m] = ts
-        self.states[f : f + m] = states
-        prev = self.ts[f - 1] if f else -np.inf
-        keep = np.diff(ts, prepend=prev) > 0  # as track_nodes: a node whose time does not rise is dropped
-        if f == 0:
-            keep[0] = True
-        k = int(keep.sum())
-        if self.nodes.shape[1] < self.kept + k:
-            grown = np.empty((3, max(self.kept + k, 2 * self.nodes.shape[1])))
-            grown[:, : self.kept] = self.nodes[:, : self.kept]
-            self.nodes = grown
-        at = slice(self.kept, self.kept + k)
-        self.nodes[0, at] = ts[keep]
-        self.nodes[1, at] = states[keep, 0, 0]
-        self.nodes[2, at] = states[keep, 1, 0]
-        self.kept += k
-        self.fixed = f + m
+    @property
+    def fixed(self) -> int:
+        """History rows whose state is fixed."""
+        return int(self.c[C_FIXED])
 
-    def _place(self, hist, rows, log, tt, cx, cy, upto: int) -> None:
-        """Place the event segments of rows ``placed_rows … upto - 1`` with the nodes ``tt, cx, cy``."""
-        if upto <= self.placed_rows:
-            return
-        part = rows[self.placed_rows : upto]
-        starts = hist[part, H_OFF].astype(np.int64)
-        counts = hist[part, H_CNT].astype(np.int64)
-        need = self.n + int(counts.sum())
-        if self.events[0].shape[0] < need:
-            self.events = tuple(_grown(a, need, self.n) for a in self.events)
-        lt, lx, ly, lp = log
-        self.n = int(place_into(lt, lx, ly, lp, starts, counts, tt, cx, cy, self.roi, *self.events, self.n))
-        self.placed_rows = upto
+    @property
+    def kept(self) -> int:
+        """Fixed nodes that are placement nodes."""
+        return int(self.c[C_KEPT])
+
+    @property
+    def n(self) -> int:
+        """Events placed."""
+        return int(self.c[C_EVENTS])
+
+    def _run(self, hist, hn, log, t_fix: float, everything: bool) -> None:
+        c = self.c
+        while True:
+            status = advance_kernel(hist, hn, float(self.uid), *log, float(t_fix), everything, self.order, self.q,
+                                    self.roi, *self.sensor, self.ts, self.states, self.nodes, *self.events, c)
+            if status == DONE:
+                return
+            need = int(c[C_NEED])
+            if status == NODES_FULL:
+                f = self.fixed
+                self.ts = _grown(self.ts, need, f)
+                self.states = _grown(self.states, need, f)
+                self.nodes = _grown(self.nodes, need, self.kept, axis=1)
+            else:
+                self.events = tuple(_grown(a, need, self.n) for a in self.events)
 
     def placed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The events placed so far (``t, x, y, p``; x/y in the ROI)."""
-        return tuple(a[: self.n] for a in self.events)
+        n = self.n
+        return tuple(a[:n] for a in self.events)
 
     def advance(self, hist: np.ndarray, hn: int, log, t_now: int) -> None:
         """Fix the nodes at least ``lag_us`` old at ``t_now``, place the segments they cover, extend the curve.
 
         ``log`` is the tracker's event log (``t, x, y, p`` columns).
         """
-        rows = _table.track_rows(hist, hn, float(self.uid))
-        if rows.shape[0] <= self.fixed:
-            return
-        times = hist[rows, H_T]
-        k1 = int(np.searchsorted(times, t_now - self.lag_us, side="right"))
-        if k1 > self.fixed:
-            ts, states = _table.smooth_rows(hist, rows[self.fixed :], self.order, self.q)
-            self._fix(ts[: k1 - self.fixed], states[: k1 - self.fixed])
-        if self.kept == 0:
-            return
-        tt, cx, cy = self.nodes[:, : self.kept]
-        # segments whose last event lies within the fixed nodes (segments are in time order)
-        lt = log[0]
-        upto = self.placed_rows
-        t_placed = t_now  # every event of the track before this is placed (later packets: at or after t_now)
-        while upto < rows.shape[0]:
-            c = int(hist[rows[upto], H_CNT])
-            if c:
-                off = int(hist[rows[upto], H_OFF])
-                if float(lt[off + c - 1]) > tt[-1]:
-                    t_placed = int(lt[off])
-                    break
-            upto += 1
-        self._place(hist, rows, log, tt, cx, cy, upto)
-        if self.curve is not None:
-            span = fully_visible_span(tt, cx, cy, self.roi, *self.sensor)
-            self.curve.extend(*self.placed(), None if span is None else span[0], t_placed)
+        self._run(hist, hn, log, t_now - self.lag_us, False)
+        c = self.c
+        if self.curve is not None and self.kept:
+            # every event before the first one not placed is placed (later packets' events are at or after t_now)
+            placed_to = min(int(c[C_PLACED_TO]), int(t_now))
+            self.curve.extend(*self.placed(), int(c[C_SPAN_START]) if c[C_HAS_SPAN] else None, placed_to)
 
     def finish(self, hist: np.ndarray, rows: np.ndarray, log) -> tuple[np.ndarray, np.ndarray]:
         """The track's lagged node states (fixed, then the rest smoothed back from the newest row) with every
-        event segment of ``rows`` placed; returns ``(ts, states)``. ``rows`` are all the track's history rows."""
-        if rows.shape[0] > self.fixed:
-            ts, states = _table.smooth_rows(hist, rows[self.fixed :], self.order, self.q)
-            self._fix(ts, states)
-        ts, states = self.ts[: self.fixed], self.states[: self.fixed]
-        if self.kept:
-            tt, cx, cy = self.nodes[:, : self.kept]
-            self._place(hist, rows, log, tt, cx, cy, rows.shape[0])
-        return ts, states
+        event segment placed; returns ``(ts, states)``. ``rows`` are all the track's history rows (their count)."""
+        hn = int(rows[-1]) + 1 if rows.shape[0] else 0
+        self._run(hist, hn, log, float("inf"), True)
+        f = self.fixed
+        return self.ts[:f], self.states[:f]

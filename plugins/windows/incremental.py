@@ -67,14 +67,18 @@ class CurveBuilder:
 
         ``t, x, y, p`` are all the events placed so far (time order); every event
         before ``complete_until_us`` must be among them. A new origin starts the
-        curve again; None (no span yet) leaves it empty.
+        curve again; None (no span yet) leaves it empty. The windows are counted
+        once at least a window length of new positions is complete: a stretch
+        re-reads the window length of events before it, so shorter stretches
+        would read the events many times over.
         """
         if origin_us != self.origin_us:
             self.origin_us, self.done = origin_us, 0
         if origin_us is None:
             return
         n = (int(complete_until_us) - origin_us - self.window_us) // self.step_us + 1
-        self.compute_to(t, x, y, p, n)
+        if (n - self.done) * self.step_us >= self.window_us:
+            self.compute_to(t, x, y, p, n)
 
     def compute_to(self, t, x, y, p, n: int) -> None:
         """Compute windows ``done … n - 1`` from the events ``t, x, y, p`` (which must hold all of theirs)."""

@@ -133,15 +133,14 @@ def test_the_curve_built_while_the_track_lives_is_the_whole_samples_curve():
 
 @pytest.mark.parametrize("scene", ["freefall", "conveyor"])
 def test_demo_tracks_placed_lagged_carry_their_whole_curve(scene):
-    """On the bundled recordings the lagged tracker's samples carry the contrast curve CBW would count over them;
-    the default placement is unchanged."""
+    """On the bundled recordings the presets' lagged tracker's samples carry the contrast curve CBW would count over
+    them; the smoothed placement's do not."""
     from evsort.app.cli.track_cli import track_file
     from evsort.datasets import demo
 
-    window = 2500 if scene == "freefall" else 1500
-    sets = ["meanshift.placement=lagged", f"meanshift.curve_window_us={window}"]
-    lagged, _ = track_file(demo.path(scene), scene, sets)
-    smoothed, _ = track_file(demo.path(scene), scene, [])
+    window = 2500 if scene == "freefall" else 1500  # the presets count the curve of the demo models' window
+    lagged, _ = track_file(demo.path(scene), scene, [])
+    smoothed, _ = track_file(demo.path(scene), scene, ["meanshift.placement=smoothed"])
     assert len(lagged) == len(smoothed) >= 5
     for s, ref in zip(lagged, smoothed):
         assert CONTRAST_CURVE_KEY not in ref.features

@@ -189,7 +189,8 @@ def test_frames_are_cropped_to_the_roi_at_their_time():
 
 @pytest.mark.parametrize("scene", ["freefall", "conveyor"])
 def test_demo_samples_hold_their_events_and_frames_as_defined(scene, monkeypatch):
-    """On the bundled demo recordings every hand-off sample's events and frame crops equal their definitions."""
+    """On the bundled demo recordings every hand-off sample's events and frame crops equal their definitions (the
+    smoothed placement; the presets' lagged one: tests/plugins/tracking/test_lagged.py)."""
     from evsort.datasets import demo
     from evsort.inspection.batch import prepare_pipeline
     from evsort.inspection.io import open_recording
@@ -220,7 +221,7 @@ def test_demo_samples_hold_their_events_and_frames_as_defined(scene, monkeypatch
 
     monkeypatch.setattr(meanshift, "roi_events_from_log", roi_events)
     monkeypatch.setattr(S, "crop_frames", crop)
-    pipe = prepare_pipeline(scene, (), demo.model_path(scene))
+    pipe = prepare_pipeline(scene, ["meanshift.placement=smoothed"], demo.model_path(scene))
     with open_recording(demo.path(scene)) as r:
         Runner(pipe).run_all(r)
     assert len(placed) >= 5 and len(cropped) == len(placed)

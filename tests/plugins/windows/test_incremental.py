@@ -35,6 +35,8 @@ def test_windows_are_counted_only_once_complete_and_a_new_origin_starts_again():
     ev = Events([0, 100, 2000, 2100], [1, 2, 1, 2], [1, 2, 1, 2], [1, -1, 1, -1], 8, 8)
     builder = CurveBuilder(8, 200, 1, 100)
     builder.extend(ev.t[:2], ev.x[:2], ev.y[:2], ev.p[:2], 0, 250)  # only [0, 200) has all its events
+    assert builder.done == 0  # fewer new positions than a window length: left for later
+    builder.compute_to(ev.t[:2], ev.x[:2], ev.y[:2], ev.p[:2], 1)
     assert builder.done == 1 and builder.counts[0] == 2
     builder.extend(ev.t, ev.x, ev.y, ev.p, 0, 2150)  # windows ending by 2150: starts 0 … 1900
     assert builder.done == 20 and builder.counts[:20].tolist() == [2] + [0] * 19  # [1900, 2100) holds one event
