@@ -36,7 +36,7 @@ from .samples import SPAN_RESOLUTION_US, _longest_visible_run, place_into
 
 __all__ = ["LaggedTrack", "advance_kernel"]
 
-#: Status of :func:`advance_kernel`: done, or the node or event buffers are too small (the size needed in ``c[C_NEED]``).
+#: Status of :func:`advance_kernel`: done, or the node or event buffers too small (the size needed: ``c[C_NEED]``).
 DONE, NODES_FULL, EVENTS_FULL = 0, 1, 2
 #: The counters of :func:`advance_kernel` (``c``): fixed rows, placement nodes, rows placed, events placed, the size
 #: a full buffer needs, the time before which every event is placed, whether the fixed track has a fully-visible
