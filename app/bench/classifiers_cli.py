@@ -113,6 +113,31 @@ def _fed_by_stages(clf, samples) -> list | None:
     return out
 
 
+def _carrying_curve(clf, samples) -> list | None:
+    """The samples carrying the contrast curve of their span for the model's CBW window, as a tracker with
+    ``placement = "lagged"`` and ``curve_window_us`` hands them on (it counts the curve while the track lives), or
+    None when the model does not take a one-interval CBW window."""
+    import copy
+
+    from evsort.plugins.classifiers import inputs
+    from evsort.plugins.windows import contrast_curve, sample_span
+    from evsort.plugins.windows.incremental import CONTRAST_CURVE_KEY, ContrastCurve
+
+    window = clf.input_spec.get("window", {})
+    if window.get("kind") != "cbw" or inputs._cbw_params(window)["n_intervals"] != 1:
+        return None
+    w = inputs._cbw_params(window)
+    out = []
+    for s in samples:
+        span = sample_span(s)
+        _, counts = contrast_curve(s.events, span, window_us=w["window_us"], rho=w["rho"], step_us=w["step_us"])
+        s = copy.copy(s)
+        s.features = {**s.features, CONTRAST_CURVE_KEY: ContrastCurve(span[0], w["window_us"], w["rho"],
+                                                                      w["step_us"], counts)}
+        out.append(s)
+    return out
+
+
 def bench_classifiers(
     samples: list, methods: list[str], models: dict[str, Path], repeat: int = 3, runtimes: Sequence[str] = ("auto",)
 ) -> list[dict]:
@@ -120,7 +145,8 @@ def bench_classifiers(
 
     The runtimes of one method take turns on each object (:func:`_best_of`). Models on HATS after CBW (HATS + SVM,
     ResNet-18's default) also give the classifier step alone when ``cbw`` + ``hats`` stages fed the sample (the
-    pipeline's reuse path).
+    pipeline's reuse path); models with a CBW window the whole step on samples that carry their contrast curve (the
+    lagged tracker's, ``with_carried_curve_*``: only the argmax of CBW is left).
     """
     import torch
 
@@ -152,8 +178,10 @@ def bench_classifiers(
             some = next(iter(classifiers.values()))[0]
             fns["prep"] = _prep(some)
             fed = _fed_by_stages(some, samples)
+            carrying = _carrying_curve(some, samples)
             times = _best_of(fns, samples, repeat)
             after = _best_of({k: fns[k] for k in classifiers}, fed, repeat) if fed else None
+            curve = _best_of({k: fns[k] for k in classifiers}, carrying, repeat) if carrying else None
             spec = some.input_spec
             for name, (_, prepare_s) in classifiers.items():
                 total, rep = times[name], times["prep"]
@@ -175,6 +203,9 @@ def bench_classifiers(
                 if after is not None:
                     row["classifier_after_stages_ms"] = 1e3 * after[name][0]
                     row["classifier_after_stages_cpu_ms"] = 1e3 * after[name][1]
+                if curve is not None:  # CBW's curve counted before the decision (lagged placement): the rest
+                    row["with_carried_curve_ms"] = 1e3 * curve[name][0]
+                    row["with_carried_curve_cpu_ms"] = 1e3 * curve[name][1]
                 rows.append(row)
     finally:
         if previous is None:
@@ -216,6 +247,8 @@ def register(app: typer.Typer) -> None:
             target = f" (target {r['target_ms']} ms)" if r["target_ms"] is not None else ""
             after = r.get("classifier_after_stages_ms")
             fed = f", after cbw + hats stages {after:.3f} ms" if after is not None else ""
+            if r.get("with_carried_curve_cpu_ms") is not None:
+                fed += f", with the tracker's curve {r['with_carried_curve_cpu_ms']:.3f} CPU ms"
             print(
                 f"{r['method']:14s} {r['runtime']:11s} {r['representation']:10s} {r['window']:6s} ROI {r['roi']}: "
                 f"{r['ms_per_object']:8.2f} ms/object ({r['cpu_ms_per_object']:.2f} CPU){target}, "
