@@ -116,17 +116,16 @@ def _fed_by_stages(clf, samples) -> list | None:
 def _carrying_curve(clf, samples) -> list | None:
     """The samples carrying the contrast curve of their span for the model's CBW window, as a tracker with
     ``placement = "lagged"`` and ``curve_window_us`` hands them on (it counts the curve while the track lives), or
-    None when the model does not take a one-interval CBW window."""
+    None for a model that does not read it (only the one-object HATS + SVM path does: one-interval CBW + HATS)."""
     import copy
 
     from evsort.plugins.classifiers import inputs
     from evsort.plugins.windows import contrast_curve, sample_span
     from evsort.plugins.windows.incremental import CONTRAST_CURVE_KEY, ContrastCurve
 
-    window = clf.input_spec.get("window", {})
-    if window.get("kind") != "cbw" or inputs._cbw_params(window)["n_intervals"] != 1:
+    if getattr(clf, "one_object", None) is None:
         return None
-    w = inputs._cbw_params(window)
+    w = inputs._cbw_params(clf.input_spec["window"])
     out = []
     for s in samples:
         span = sample_span(s)
@@ -145,8 +144,8 @@ def bench_classifiers(
 
     The runtimes of one method take turns on each object (:func:`_best_of`). Models on HATS after CBW (HATS + SVM,
     ResNet-18's default) also give the classifier step alone when ``cbw`` + ``hats`` stages fed the sample (the
-    pipeline's reuse path); models with a CBW window the whole step on samples that carry their contrast curve (the
-    lagged tracker's, ``with_carried_curve_*``: only the argmax of CBW is left).
+    pipeline's reuse path); HATS + SVM also the whole step on samples that carry their contrast curve (the
+    lagged tracker's, ``with_carried_curve_*``, HATS + SVM: only the argmax of CBW is left).
     """
     import torch
 

@@ -193,14 +193,14 @@ class MeanShiftConfig(StageConfig):
         ),
     )
     placement_lag_us: int = Field(
-        3000,
+        2000,
         ge=0,
         le=1_000_000,
         description="With placement = lagged: how old a track node is when its state is fixed",
         json_schema_extra={"unit": "us"},
     )
     placement_every_us: int = Field(
-        2000,
+        4000,
         ge=1,
         le=1_000_000,
         description=(

@@ -145,7 +145,7 @@ def test_bench_classifiers_json(tiny, capsys):
     assert [r["runtime"] for r in rows] == ["numpy", "numpy"]
     # HATS + SVM also times the classifier step on samples that cbw + hats stages fed (the reuse path)
     assert 0 < rows[0]["classifier_after_stages_ms"] and "classifier_after_stages_ms" not in rows[1]
-    # and on samples carrying their CBW contrast curve (the lagged tracker's): snn_spa takes no CBW window
+    # and on samples carrying their CBW contrast curve (the lagged tracker's): only the HATS + SVM path reads it
     assert 0 < rows[0]["with_carried_curve_cpu_ms"] and "with_carried_curve_ms" not in rows[1]
 
 

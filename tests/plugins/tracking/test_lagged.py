@@ -149,3 +149,27 @@ def test_demo_tracks_placed_lagged_carry_their_whole_curve(scene):
         _, want = contrast_curve(s.events, span, window_us=window, rho=1, step_us=50)
         assert curve.origin_us == span[0] and np.array_equal(curve.counts, want)
         assert abs(len(s.events) - len(ref.events)) < 0.01 * len(ref.events)  # the same track, placed a little apart
+
+
+def test_the_demo_pipelines_decisions_are_the_same_run_after_run():
+    """The lagged placement's updates follow the stream's clock (packet ends), never the wall clock: every decision
+    field but the wall-clock latency is the same in two runs of the whole pipeline (bundled model included)."""
+    import dataclasses
+
+    from evsort.datasets import demo
+    from evsort.inspection.batch import prepare_pipeline
+    from evsort.inspection.io import open_recording
+    from evsort.inspection.runner import Runner
+
+    for scene in demo.names():
+        runs = []
+        for _ in range(2):
+            rows = []
+            with open_recording(demo.path(scene)) as r:
+                for res in Runner(prepare_pipeline(scene, (), demo.model_path(scene))).run(r):
+                    for d in [*res.decisions, *res.revisions]:
+                        row = dataclasses.asdict(d)
+                        row.pop("processing_latency_us")
+                        rows.append(row)
+            runs.append(repr(rows))
+        assert runs[0] == runs[1] and runs[0].count("'label'") >= 6
