@@ -276,6 +276,7 @@ class MeanShiftTracker(TrackerStage):
         if self._T.shape[0] != self.config.max_tracks:
             self.reset()
         self._kernel = None
+        self._lagged.clear()  # placed with the old settings: a live track starts its lagged placement again
 
     def setup(self, context: StreamContext) -> None:
         super().setup(context)
