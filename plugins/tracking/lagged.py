@@ -32,7 +32,7 @@ from evsort.plugins.windows.incremental import CurveBuilder
 
 from . import _table, samples
 from ._table import H_CNT, H_OFF, H_T
-from .samples import SPAN_RESOLUTION_US, _longest_visible_run, place_into
+from .samples import SPAN_RESOLUTION_US, _longest_visible_run, crop_frames, place_into
 
 __all__ = ["LaggedTrack", "advance_kernel"]
 
@@ -163,6 +163,8 @@ class LaggedTrack:
         self.nodes = np.empty((3, 128))  # tt, cx, cy of the fixed nodes with strictly increasing time
         self.events = (np.empty(4096, np.int64), np.empty(4096, np.uint16), np.empty(4096, np.uint16),
                        np.empty(4096, np.int8))
+        self.frames_seen = 0  # frames of the track's list cropped so far
+        self.crops: list = []  # their crops (Frames), in order
 
     @property
     def fixed(self) -> int:
@@ -211,6 +213,26 @@ class LaggedTrack:
             # every event before the first one not placed is placed (later packets' events are at or after t_now)
             placed_to = min(int(c[C_PLACED_TO]), int(t_now))
             self.curve.extend(*self.placed(), int(c[C_SPAN_START]) if c[C_HAS_SPAN] else None, placed_to)
+
+    def crop(self, frames: list) -> None:
+        """Crop the frames of the track's list (``(t, image)`` in time order) that lie within the fixed nodes.
+
+        A frame's corner depends only on the nodes around its time (:func:`.samples.crop_frames`), so these crops
+        equal the sample's crops of the same frames.
+        """
+        kept = self.kept
+        if not kept or self.frames_seen >= len(frames):
+            return
+        t_fixed = self.nodes[0, kept - 1]
+        upto = self.frames_seen
+        while upto < len(frames) and frames[upto][0] <= t_fixed:
+            upto += 1
+        if upto > self.frames_seen:
+            tt, cx, cy = self.nodes[:, :kept]
+            got = crop_frames(frames[self.frames_seen : upto], tt, cx, cy, self.roi)
+            if got is not None:
+                self.crops.append(got)
+            self.frames_seen = upto
 
     def finish(self, hist: np.ndarray, rows: np.ndarray, log) -> tuple[np.ndarray, np.ndarray]:
         """The track's lagged node states (fixed, then the rest smoothed back from the newest row) with every

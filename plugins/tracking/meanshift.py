@@ -22,6 +22,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from evsort.inspection.events import Frames
 from evsort.inspection.objects import ObjectSample, ObjectUpdate, TrackState
 from evsort.inspection.packets import Packet
 from evsort.inspection.stages import StageConfig, StreamContext, TrackerStage
@@ -502,6 +503,8 @@ class MeanShiftTracker(TrackerStage):
             if lagged is None:
                 lagged = self._lagged[uid] = self._new_lagged(uid)
             lagged.advance(self._hist, self._hn, log, t_end)
+            if uid in self._frames:
+                lagged.crop(self._frames[uid])
 
     def _new_lagged(self, uid: int) -> LaggedTrack:
         c = self.config
@@ -529,6 +532,8 @@ class MeanShiftTracker(TrackerStage):
 
             def roi_events(tt, cx, cy):
                 return lagged.placed()  # placed with these nodes (lagged.py)
+
+            frames = frames[lagged.frames_seen :]  # the others are cropped
         else:
             ts, states = _table.smooth_rows(hist, rows, order, c.process_noise)
 
@@ -545,6 +550,8 @@ class MeanShiftTracker(TrackerStage):
             frames,
             self.context.source if self.context else None,
         )
+        if lagged is not None and lagged.crops:
+            sample.frames = Frames.concatenate([*lagged.crops, sample.frames])
         sample.handoff_us = int(handoff_us)
         sample.handoff_state = state
         sample.features["motion_model"] = c.motion_model  # the sorter extrapolates with the same model

@@ -132,14 +132,38 @@ def test_the_curve_built_while_the_track_lives_is_the_whole_samples_curve():
 
 
 @pytest.mark.parametrize("scene", ["freefall", "conveyor"])
-def test_demo_tracks_placed_lagged_carry_their_whole_curve(scene):
+def test_demo_tracks_placed_lagged_carry_their_whole_curve(scene, monkeypatch):
     """On the bundled recordings the presets' lagged tracker's samples carry the contrast curve CBW would count over
-    them; the smoothed placement's do not."""
+    them, and their frames (cropped while the track lived) are the crops of all the track's frames with its lagged
+    nodes; the smoothed placement's samples carry no curve."""
     from evsort.app.cli.track_cli import track_file
     from evsort.datasets import demo
+    from evsort.plugins.tracking import meanshift
+
+    frames_of, nodes_of = {}, {}
+    build, build_sample = meanshift.MeanShiftTracker._build, meanshift.build_sample
+
+    def keep_frames(self, uid, state, frames, handoff_us):
+        s = build(self, uid, state, frames, handoff_us)
+        frames_of[s.object_id] = list(frames)
+        return s
+
+    def keep_nodes(object_id, roi_size, sensor, ts, states, *rest):
+        nodes_of[object_id] = S.track_nodes(np.ascontiguousarray(ts), np.ascontiguousarray(states))[:3]
+        return build_sample(object_id, roi_size, sensor, ts, states, *rest)
 
     window = 2500 if scene == "freefall" else 1500  # the presets count the curve of the demo models' window
-    lagged, _ = track_file(demo.path(scene), scene, [])
+    with monkeypatch.context() as m:
+        m.setattr(meanshift.MeanShiftTracker, "_build", keep_frames)
+        m.setattr(meanshift, "build_sample", keep_nodes)
+        lagged, _ = track_file(demo.path(scene), scene, [])
+    cropped_before = 0
+    for s in lagged:
+        want = S.crop_frames(frames_of[s.object_id], *nodes_of[s.object_id], s.roi_size)
+        assert want is not None and s.frames.t.tolist() == want.t.tolist()
+        assert np.array_equal(s.frames.images, want.images)
+        cropped_before += sum(t <= nodes_of[s.object_id][0][-1] - 10_000 for t in want.t)
+    assert cropped_before >= len(lagged)  # frames well before the hand-off: cropped while the track lived
     smoothed, _ = track_file(demo.path(scene), scene, ["meanshift.placement=smoothed"])
     assert len(lagged) == len(smoothed) >= 5
     for s, ref in zip(lagged, smoothed):
