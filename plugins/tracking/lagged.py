@@ -10,11 +10,12 @@ the rows not fixed yet (a fixed-lag smoother whose lag is between ``lag_us`` and
 ``lag_us`` plus the update period), and the node keeps that state for good. The
 event segments whose events all lie within the fixed nodes are then placed in the
 ROI (the same :func:`.samples.place_into` the smoothed placement uses), on events
-the log received a few milliseconds before (still in cache), and the CBW contrast
+the log received a few milliseconds before (still in cache), the CBW contrast
 curve is extended over the windows whose events are all placed
-(:class:`~evsort.plugins.windows.incremental.CurveBuilder`). At hand-off only the
-last ``lag_us`` or so remain: the nodes after the fixed ones are smoothed back
-from the hand-off state, their events placed, and the curve's last windows counted.
+(:class:`~evsort.plugins.windows.incremental.CurveBuilder`), and the frames within
+the fixed nodes are cropped. At hand-off only the last ``lag_us`` or so remain:
+the nodes after the fixed ones are smoothed back from the hand-off state, their
+events placed, the last frames cropped and the curve's last windows counted.
 
 The sample equals :func:`.samples.build_sample` given the lagged nodes (fixed then
 tail) and all the track's events in one call: an event's place depends only on its
