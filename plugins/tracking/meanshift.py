@@ -551,7 +551,8 @@ class MeanShiftTracker(TrackerStage):
             self.context.source if self.context else None,
         )
         if lagged is not None and lagged.crops:
-            sample.frames = Frames.concatenate([*lagged.crops, sample.frames])
+            last = [sample.frames] if sample.frames is not None else []
+            sample.frames = Frames.concatenate([*lagged.crops, *last])
         sample.handoff_us = int(handoff_us)
         sample.handoff_state = state
         sample.features["motion_model"] = c.motion_model  # the sorter extrapolates with the same model
