@@ -7,10 +7,10 @@ data set. Runs were made in separate folders because two trainings at once canno
 
 Only results whose data set is known are kept: the run recorded the data-set file, or the source is given as
 ``SOURCE=NAME``, which files all of its results under the column NAME (e.g. ``balls_gc600``) with the paper's figure
-of the scene the name starts with. The first session's runs on 200 balls / 40 beans recorded no file and drop out.
-Commands are kept when they name only kept data-set files (or come from a ``=NAME`` source). A missing 95 % Wilson
-interval (older runs) is computed from the accuracy and the number of test samples. A confusion PNG of a source
-outside OUT_DIR is copied into it.
+of the scene the name starts with. The first session's runs on 200 balls / 40 beans recorded no file and drop out;
+a row left with no result stays, its cells "–". Commands are kept when they name only kept data-set files (or come
+from a ``=NAME`` source). A missing 95 % Wilson interval (older runs) is computed from the accuracy and the number
+of test samples. A confusion PNG of a source outside OUT_DIR is copied into it.
 """
 
 from __future__ import annotations
@@ -63,7 +63,6 @@ def assemble(out_dir: Path, table: str, sources: list[str], note: str = "") -> d
                     res = {**res, "ci95": list(wilson_interval(right, res["samples"]))}
                 row["ours"][set_name] = res
         candidate_commands += [(c, bool(name)) for c in run.get("commands", []) if c]
-    merged["rows"] = {k: v for k, v in merged["rows"].items() if v["ours"]}
     files = {res["dataset"] for entry in merged["rows"].values() for res in entry["ours"].values()}
     for command, named in candidate_commands:
         if (named or _named_files(command) <= files) and command not in merged["commands"]:
