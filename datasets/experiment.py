@@ -110,6 +110,13 @@ TABLES: dict[str, list[Row]] = {
 }
 
 
+def _epochs_and_lr(ours: dict) -> str:
+    """``"N epochs, lr X"``; a method without epochs (the SVM) has no learning rate either: ``"- epochs"``."""
+    if ours.get("epochs_run") is None:
+        return "- epochs"
+    return f"{ours['epochs_run']} epochs, lr {ours.get('lr', 1e-4):g}"
+
+
 def _pct(v: float | None) -> str:
     return "–" if v is None else f"{v:.2f}"
 
@@ -291,7 +298,7 @@ def _write(out_dir: Path, table: str, results: dict, datasets: dict, ood: dict) 
             lines.append(
                 f"- {entry['label']}, {n}{' (' + Path(ours['dataset']).name + ')' if ours.get('dataset') else ''}: "
                 f"{ours['samples']} test samples, {ours['train_seconds']:.0f} s, "
-                f"{ours['epochs_run'] if ours['epochs_run'] is not None else '-'} epochs, lr {ours.get('lr', 1e-4):g}"
+                f"{_epochs_and_lr(ours)}"
                 f"{', at most ' + str(ours['max_train']) + ' training samples' if ours.get('max_train') else ''}; "
                 f"confusion: ![{key} {n}]({ours['png']})"
             )

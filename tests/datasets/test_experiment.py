@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from evsort.datasets.experiment import paired_difference
+from evsort.datasets.experiment import _epochs_and_lr, paired_difference
 
 
 def test_paired_difference_counts_each_common_sample_once():
@@ -29,3 +29,8 @@ def test_paired_lines_pair_results_of_one_data_set_file_only():
     lines = _paired_lines({"rows": {"a": first, "b": same, "c": other}}, ["beans"])
     assert len([x for x in lines if x.startswith("- beans: B − A")]) == 1
     assert not any("C − A" in x for x in lines)  # indices 0-2 of another file are other beans
+
+
+def test_a_method_without_epochs_gets_no_learning_rate_in_the_table_lines():
+    assert _epochs_and_lr({"epochs_run": None, "lr": 1e-4}) == "- epochs"  # the SVM
+    assert _epochs_and_lr({"epochs_run": 7, "lr": 1e-3}) == "7 epochs, lr 0.001"
