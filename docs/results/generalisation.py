@@ -14,6 +14,7 @@ from pathlib import Path
 
 from evsort.datasets.classify import evaluate
 from evsort.inspection.models import read_model_file
+from evsort.plugins.classifiers.evaluation import wilson_interval
 
 HERE = Path(__file__).resolve().parent
 
@@ -52,7 +53,10 @@ def main() -> None:
         "# Out-of-range generalisation",
         "",
         "Each model of the tables, trained on the wide-randomised synthetic set, tested on every sample of a set",
-        "generated with parameters outside the training ranges (see README.md).",
+        "generated with parameters outside the training ranges (see README.md). Sets: "
+        + ", ".join(f"{scene} `{path.name}`" for scene, path in sets.items())
+        + "; models from "
+        + f"`{args.models}`. Out of range: accuracy with its 95 % Wilson interval (samples).",
         "",
         "| scene | model | method | representation | held-out test % (in range) | out of range % |",
         "|---|---|---|---|---|---|",
@@ -61,9 +65,15 @@ def main() -> None:
         inr = "–" if r["in_range"] is None else f"{100 * r['in_range']:.2f} ({r['in_range_samples']})"
         lines.append(
             f"| {r['scene']} | {r['row']} | {r['method']} | {r['representation']} | {inr} | "
-            f"{100 * r['out_of_range']:.2f} ({r['out_of_range_samples']}) |"
+            f"{100 * r['out_of_range']:.2f} {_interval(r)} ({r['out_of_range_samples']}) |"
         )
     (HERE / "generalisation.md").write_text("\n".join(lines) + "\n")
+
+
+def _interval(r: dict) -> str:
+    n = int(r["out_of_range_samples"])
+    lo, hi = wilson_interval(round(r["out_of_range"] * n), n)
+    return f"({100 * lo:.1f}–{100 * hi:.1f})"
 
 
 if __name__ == "__main__":
