@@ -218,15 +218,17 @@ class ObjectSummary:
         :attr:`half_extent_px` to be measured later (:meth:`measure_extent`): the
         runner does so after the decision, which does not need it.
         """
-        from .track_fit import fit_state
+        from .track_fit import fit_state, rows_in_span
 
         tr = sample.track
         model = model or sample.features.get("motion_model") or "cv"
         fv = sample.fully_visible_us
         if fv is not None:
-            inside = tr[(tr[:, 0] >= fv[0]) & (tr[:, 0] <= fv[1])]
-            if inside.shape[0] >= 3:
-                tr = inside
+            i0, i1, together = rows_in_span(tr[:, 0], fv[0], fv[1])
+            if i1 - i0 >= 3 or not together:
+                inside = tr[i0:i1] if together else tr[(tr[:, 0] >= fv[0]) & (tr[:, 0] <= fv[1])]
+                if inside.shape[0] >= 3:
+                    tr = inside
         deg = 2 if model == "ca" else 1
         oid = int(sample.object_id)
         if tr.shape[0] == 0:

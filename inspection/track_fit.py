@@ -20,7 +20,7 @@ import numpy as np
 
 from .objects import TrackState
 
-__all__ = ["fit_state"]
+__all__ = ["fit_state", "rows_in_span"]
 
 
 def _state_and_cov(coef: np.ndarray, s2: float, inv: np.ndarray, deg: int) -> tuple[np.ndarray, np.ndarray]:
@@ -60,13 +60,18 @@ def _fit_axes(tm: np.ndarray, values: np.ndarray, deg: int) -> list[tuple[np.nda
 
 
 @numba.njit(cache=True, nogil=True)
-def _fit_kernel(t, x, y, deg, states, covs):
-    """Least squares of ``x`` and ``y`` on 1, τ, τ² (τ ms before the last ``t``) into ``states`` (2, 3), ``covs``
-    (2, 3, 3), as :func:`_fit_axes` computes them; False (nothing written) when the design is singular.
+def _fit_kernel(rows, deg, states, covs):
+    """Least squares of ``x`` and ``y`` (``rows`` columns 1, 2) on 1, τ, τ² (τ ms before the last row's ``t``, column
+    0) into ``states`` (2, 3), ``covs`` (2, 3, 3), as :func:`_fit_axes` computes them; False (nothing written) when
+    the design is singular.
 
     One pass sums the normal equations of both axes, a Gauss–Jordan inverse (at most 3 × 3) solves them, a second
-    pass sums the residuals: the fit sits on the decision's path (numpy's per-call costs were ~0.3 ms of it).
+    pass sums the residuals: the fit sits on the decision's path (numpy's per-call costs were ~0.3 ms of it). The
+    rows are read in place (column copies cost as much as the fit).
     """
+    t = rows[:, 0]
+    x = rows[:, 1]
+    y = rows[:, 2]
     n = t.shape[0]
     d = deg + 1
     t_ref = t[n - 1]
@@ -145,13 +150,33 @@ def fit_state(rows: np.ndarray, deg: int, object_id: int) -> TrackState:
         return TrackState(oid, float(last[0]), float(last[1]), float(last[2]), vx, vy)
     t_ref = float(rows[-1, 0])
     states, covs = np.empty((2, 3)), np.empty((2, 3, 3))
-    if _fit_kernel(np.ascontiguousarray(rows[:, 0]), np.ascontiguousarray(rows[:, 1]),
-                   np.ascontiguousarray(rows[:, 2]), int(deg), states, covs):
-        (sx, sy), (cx, cy) = states, covs
-    else:  # a singular design: the minimum-norm fit
+    if not _fit_kernel(rows, int(deg), states, covs):  # a singular design: the minimum-norm fit
         tm = (rows[:, 0] - t_ref) / 1000.0
         (sx, cx), (sy, cy) = _fit_axes(tm, rows[:, 1:3], deg)
-    return TrackState(
-        oid, t_ref, float(sx[0]), float(sy[0]), float(sx[1]), float(sy[1]), float(sx[2]), float(sy[2]),
-        np.stack([cx, cy]),
-    )
+        states, covs = np.stack([sx, sy]), np.stack([cx, cy])
+    # one tolist() rather than six float(a[i]) (each a numpy scalar made and converted): the same doubles
+    (px, vx, ax), (py, vy, ay) = states.tolist()
+    return TrackState(oid, t_ref, px, py, vx, vy, ax, ay, covs)
+
+
+@numba.njit(cache=True, nogil=True)
+def rows_in_span(t, lo, hi):
+    """``(i0, i1, together)``: the first and one past the last index with ``lo <= t <= hi``, and whether every index
+    between them is inside too (then ``rows[i0:i1]`` is ``rows[(t >= lo) & (t <= hi)]``; ``i0 == i1`` when none).
+
+    One pass instead of three numpy calls and a boolean gather on the decision's path
+    (:meth:`~evsort.inspection.objects.ObjectSummary.from_sample`); track rows come in time order, so they are
+    together except in unusual input, where the caller falls back to the mask.
+    """
+    i0 = -1
+    i1 = 0
+    count = 0
+    for i in range(t.shape[0]):
+        if t[i] >= lo and t[i] <= hi:
+            if i0 < 0:
+                i0 = i
+            i1 = i + 1
+            count += 1
+    if i0 < 0:
+        return 0, 0, True
+    return i0, i1, count == i1 - i0

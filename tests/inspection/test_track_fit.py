@@ -61,3 +61,28 @@ def test_the_summarys_percentiles_equal_numpys():
         for a in (rng.normal(0, 9, n), rng.integers(-30, 30, n).astype(np.float64)):
             want = np.percentile(a, (2.0, 98.0))
             assert _percentiles(a, 2.0, 98.0) == (float(want[0]), float(want[1]))
+
+
+def test_rows_in_span_matches_the_boolean_mask():
+    from evsort.inspection.track_fit import rows_in_span
+
+    t = np.array([0.0, 10.0, 20.0, 30.0, 40.0])
+    assert rows_in_span(t, 10, 30) == (1, 4, True)  # both ends inclusive, as the mask t >= lo & t <= hi
+    assert rows_in_span(t, 41, 50) == (0, 0, True)  # none inside
+    assert rows_in_span(t, -5, 100) == (0, 5, True)
+    # out of time order: the inside rows are not together and the caller must take the mask
+    assert rows_in_span(np.array([10.0, 50.0, 20.0]), 0, 30) == (0, 3, False)
+
+
+def test_summary_of_a_track_out_of_time_order_uses_the_rows_inside_the_span():
+    from evsort.inspection.events import Events
+    from evsort.inspection.objects import ObjectSample, ObjectSummary
+
+    t = np.array([0.0, 1000.0, 2000.0, 9000.0, 3000.0, 4000.0])
+    track = np.column_stack([t, 2.0 * t / 1000.0, 5.0 + 0 * t, 2.0 + 0 * t, 0 * t])
+    sample = ObjectSample(1, 32, Events.empty(32, 32), 0, 9000, track, fully_visible_us=(1000, 4000))
+    s = ObjectSummary.from_sample(sample, extent=False)
+    # the rows at 1000, 2000, 3000, 4000 µs (the 9000 µs row between them is left out): x = 2 px/ms · t
+    np.testing.assert_array_equal(s.fit_rows[:, 0], [1000.0, 2000.0, 3000.0, 4000.0])
+    assert s.state.t_us == 4000.0
+    assert abs(s.state.vx_px_per_ms - 2.0) < 1e-12 and abs(s.state.x_px - 8.0) < 1e-12
