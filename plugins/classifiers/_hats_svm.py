@@ -36,7 +36,7 @@ from evsort.plugins.windows.stages import WINDOW_SPEC_KEY
 
 from .inputs import _cbw_params
 
-__all__ = ["HatsSvmPath", "hats_features_kernel"]
+__all__ = ["HatsSvmPath", "best_window_kernel", "hats_features_kernel"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -45,22 +45,49 @@ def hats_features_kernel(hist, counts, cells_across, cells_down, out):
     and polarity at the cell's place in the image (:func:`~evsort.plugins.representations.hats_image`'s layout).
 
     The product is rounded to float32 first, as the HATS representation stores it, then widened. ``hist`` and
-    ``counts`` are left zeroed for the next object (two ``fill`` calls cost ~10 µs more).
+    ``counts`` are left zeroed for the next object (two ``fill`` calls cost ~10 µs more). A cell and polarity
+    without events (most of them: 70–85 % on the balls) has all-zero surfaces (only its own events add to them),
+    so its place is written 0.0 without reading or clearing ``hist``; ``hist`` is read flat (~1.4x less CPU than
+    with four indices).
     """
     s = hist.shape[2]
+    ss = s * s
     row = cells_across * s
     plane = cells_down * s * row
+    flat = hist.reshape(-1)
     for cy in range(cells_down):
         for cx in range(cells_across):
             c = cy * cells_across + cx
             for q in range(2):
-                inv = 1.0 / max(1, counts[c, q])
+                n = counts[c, q]
+                at0 = q * plane + cy * s * row + cx * s
+                if n == 0:  # float32(0.0 * 1.0) widened: +0.0, what the division would give
+                    for a in range(s):
+                        for b in range(s):
+                            out[at0 + a * row + b] = 0.0
+                    continue
                 counts[c, q] = 0
+                inv = 1.0 / n
+                src = (c * 2 + q) * ss
                 for a in range(s):
-                    at = q * plane + (cy * s + a) * row + cx * s
                     for b in range(s):
-                        out[at + b] = np.float64(np.float32(hist[c, q, a, b] * inv))
-                        hist[c, q, a, b] = 0.0
+                        out[at0 + a * row + b] = np.float64(np.float32(flat[src + a * s + b] * inv))
+                        flat[src + a * s + b] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def best_window_kernel(counts, n, origin_us, step_us, window_us, window):
+    """Start of CBW's best window: ``origin_us + step_us * argmax(counts[:n])`` (the first of equal maxima, as
+    :func:`numpy.argmax`), also left in ``window`` as ``(t0, t0 + window_us)``: one call for the slice, the argmax
+    and the two stores."""
+    k = 0
+    for i in range(1, n):
+        if counts[i] > counts[k]:
+            k = i
+    t0 = origin_us + step_us * k
+    window[0] = t0
+    window[1] = t0 + window_us
+    return t0
 
 
 class HatsSvmPath:
@@ -119,8 +146,7 @@ class HatsSvmPath:
         if carried is not None:
             counts = carried.positions_for((a, b), self.window_us, self.rho, self.step_us)
             if counts is not None:
-                t0 = a + self.step_us * int(counts.argmax())
-                self.window[0], self.window[1] = t0, t0 + self.window_us
+                t0 = best_window_kernel(counts, counts.shape[0], a, self.step_us, self.window_us, self.window)
                 return t0, t0 + self.window_us
         ev = sample.events
         positions = max(1, (b - a - self.window_us) // self.step_us + 1)
@@ -129,8 +155,7 @@ class HatsSvmPath:
         counts = self.curve[:positions]
         grid = Grid(self.roi, self.roi, self.rho, self.window_us, a, self.step_us, positions)
         contrast_curve_kernel(ev.t, ev.x, ev.y, ev.p, grid, scratch_for(len(ev), grid), counts)
-        t0 = a + self.step_us * int(counts.argmax())
-        self.window[0], self.window[1] = t0, t0 + self.window_us
+        t0 = best_window_kernel(counts, positions, a, self.step_us, self.window_us, self.window)
         return t0, t0 + self.window_us
 
     def sample_margins(self, sample: ObjectSample) -> np.ndarray | None:

@@ -161,3 +161,32 @@ def test_a_carried_contrast_curve_gives_the_same_margins_and_is_what_chooses_the
         for other in (ContrastCurve(span[0] + 50, 1500, 1, 50, planted), ContrastCurve(span[0], 2500, 1, 50, planted)):
             s.features[CONTRAST_CURVE_KEY] = other
             assert clf.one_object._window(s) == inputs.window_span(s, spec["window"])
+
+
+def test_the_best_window_is_numpys_argmax_with_ties_to_the_first():
+    from evsort.plugins.classifiers._hats_svm import best_window_kernel
+
+    window = np.zeros(2, np.int64)
+    counts = np.array([3, 7, 7, 1, 9, 9, 0], np.int64)
+    for n in (1, 3, 7):
+        t0 = best_window_kernel(counts, n, 1000, 250, 1500, window)
+        assert t0 == 1000 + 250 * int(counts[:n].argmax())
+        assert tuple(window) == (t0, t0 + 1500)
+    assert best_window_kernel(counts, 7, 1000, 250, 1500, window) == 2000  # the first of the two 9s
+
+
+def test_features_of_empty_and_filled_cells_are_the_normalised_surfaces_and_leave_the_buffers_zeroed():
+    from evsort.plugins.classifiers._hats_svm import hats_features_kernel
+
+    rng = np.random.default_rng(0)
+    cells_across, cells_down, s = 3, 2, 3
+    hist = rng.random((cells_across * cells_down, 2, s, s)) * 10
+    counts = rng.integers(0, 4, (cells_across * cells_down, 2)).astype(np.int64)
+    hist[counts == 0] = 0.0  # a cell and polarity without events has no surface
+    expected = (hist / np.maximum(1, counts)[:, :, None, None]).astype(np.float32).astype(np.float64)
+    # the image layout: (polarity, cell row · S + a, cell column · S + b)
+    image = expected.reshape(cells_down, cells_across, 2, s, s).transpose(2, 0, 3, 1, 4).reshape(-1)
+    out = np.full(image.shape[0], 5.0)
+    hats_features_kernel(hist, counts, cells_across, cells_down, out)
+    assert out.tobytes() == image.tobytes()
+    assert not hist.any() and not counts.any()
