@@ -32,10 +32,10 @@ from evsort.inspection.numba_cache import drop_stale_cache
 from evsort.plugins.windows.incremental import CurveBuilder
 
 from . import _table, samples
-from ._table import H_CNT, H_OFF, H_T
+from ._table import ALIVE, H_CNT, H_OFF, H_T, HANDOFF, UID
 from .samples import SPAN_RESOLUTION_US, _longest_visible_run, crop_frames, place_into
 
-__all__ = ["LaggedTrack", "advance_kernel"]
+__all__ = ["LaggedTrack", "advance_kernel", "live_uids"]
 
 #: Status of :func:`advance_kernel`: done, or the node or event buffers too small (the size needed: ``c[C_NEED]``).
 DONE, NODES_FULL, EVENTS_FULL = 0, 1, 2
@@ -119,13 +119,27 @@ def advance_kernel(hist, hn, uid, lt, lx, ly, lp, t_fix, everything, order, q, r
     return DONE
 
 
-# advance_kernel reads the history layout of _table.py and embeds samples.py's kernels
-drop_stale_cache([advance_kernel], [_table.__file__, samples.__file__])
+@numba.njit(cache=True, nogil=True)
+def live_uids(T):
+    """The uids of the track table's live tracks not handed off yet (slot order): one call instead of the half
+    dozen numpy steps of the mask, which cost ~40 µs an update on the shared host."""
+    out = np.empty(T.shape[0], np.int64)
+    n = 0
+    for k in range(T.shape[0]):
+        if T[k, ALIVE] != 0 and T[k, HANDOFF] == 0:
+            out[n] = np.int64(T[k, UID])
+            n += 1
+    return out[:n]
 
 
-def _grown(a: np.ndarray, need: int, keep: int, axis: int = 0) -> np.ndarray:
-    """``a`` with room for ``need`` entries along ``axis`` (at least doubled), its first ``keep`` kept."""
-    size = max(int(need), 2 * a.shape[axis])
+# advance_kernel reads the history layout of _table.py and embeds samples.py's kernels; live_uids its track table
+drop_stale_cache([advance_kernel, live_uids], [_table.__file__, samples.__file__])
+
+
+def _grown(a: np.ndarray, need: int, keep: int, axis: int = 0, factor: int = 2) -> np.ndarray:
+    """``a`` with room for ``need`` entries along ``axis`` (at least ``factor`` times as long), its first ``keep``
+    kept."""
+    size = max(int(need), factor * a.shape[axis])
     shape = list(a.shape)
     shape[axis] = size
     out = np.empty(tuple(shape), a.dtype)
@@ -159,11 +173,13 @@ class LaggedTrack:
         self.lag_us, self.order, self.q = float(lag_us), int(order), float(q)
         self.curve = curve
         self.c = np.zeros(8, np.int64)
-        self.ts = np.empty(128)
-        self.states = np.empty((128, 2, 3))
-        self.nodes = np.empty((3, 128))  # tt, cx, cy of the fixed nodes with strictly increasing time
-        self.events = (np.empty(4096, np.int64), np.empty(4096, np.uint16), np.empty(4096, np.uint16),
-                       np.empty(4096, np.int8))
+        self.ts = np.empty(1024)  # a demo track has 300-700 history rows: one growth at most
+        self.states = np.empty((1024, 2, 3))
+        self.nodes = np.empty((3, 1024))  # tt, cx, cy of the fixed nodes with strictly increasing time
+        # a demo object has 10k-60k events: start at 16384 so that most tracks grow their buffers once or twice
+        # (each growth is a copy and a second kernel call)
+        self.events = (np.empty(16384, np.int64), np.empty(16384, np.uint16), np.empty(16384, np.uint16),
+                       np.empty(16384, np.int8))
         self.frames_seen = 0  # frames of the track's list cropped so far
         self.crops: list = []  # their crops (Frames), in order
 
@@ -196,7 +212,9 @@ class LaggedTrack:
                 self.states = _grown(self.states, need, f)
                 self.nodes = _grown(self.nodes, need, self.kept, axis=1)
             else:
-                self.events = tuple(_grown(a, need, self.n) for a in self.events)
+                # 4x: an object's events grow with its time in view, so doubling meant a copy and a repeated
+                # kernel call every few updates
+                self.events = tuple(_grown(a, need, self.n, factor=4) for a in self.events)
 
     def placed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The events placed so far (``t, x, y, p``; x/y in the ROI)."""
@@ -210,10 +228,12 @@ class LaggedTrack:
         """
         self._run(hist, hn, log, t_now - self.lag_us, False)
         c = self.c
-        if self.curve is not None and self.kept:
+        if self.curve is not None and c[C_KEPT]:
             # every event before the first one not placed is placed (later packets' events are at or after t_now)
             placed_to = min(int(c[C_PLACED_TO]), int(t_now))
-            self.curve.extend(*self.placed(), int(c[C_SPAN_START]) if c[C_HAS_SPAN] else None, placed_to)
+            origin = int(c[C_SPAN_START]) if c[C_HAS_SPAN] else None
+            if self.curve.would_count(origin, placed_to):  # most updates count no window: no slices made for them
+                self.curve.extend(*self.placed(), origin, placed_to)
 
     def crop(self, frames: list) -> None:
         """Crop the frames of the track's list (``(t, image)`` in time order) that lie within the fixed nodes.

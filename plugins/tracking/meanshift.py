@@ -31,7 +31,7 @@ from evsort.plugins.windows.incremental import CONTRAST_CURVE_KEY, CurveBuilder
 
 from . import _density, _layout, _table
 from ._layout import EventColumns, PacketTables, TrackTables
-from .lagged import LaggedTrack
+from .lagged import LaggedTrack, live_uids
 from .samples import build_sample, roi_events_from_log
 
 _track_packet_flat = _table.track_packet_flat  # looked up once: process() calls it on every packet
@@ -520,8 +520,7 @@ class MeanShiftTracker(TrackerStage):
         """placement = lagged: fix the live tracks' nodes that are old enough and place their events."""
         c = self.config
         self._next_advance = t_end + c.placement_every_us
-        T = self._T
-        live = T[(T[:, _table.ALIVE] != 0) & (T[:, _table.HANDOFF] == 0), _table.UID].astype(np.int64).tolist()
+        live = live_uids(self._T).tolist()
         for uid in set(self._lagged) - set(live):  # a track that ended unreported (reset slots)
             del self._lagged[uid]
         lg = self._log

@@ -74,11 +74,21 @@ class CurveBuilder:
         """
         if origin_us != self.origin_us:
             self.origin_us, self.done = origin_us, 0
+        if self.would_count(origin_us, complete_until_us):
+            self.compute_to(t, x, y, p, self._complete(origin_us, complete_until_us))
+
+    def _complete(self, origin_us: int, complete_until_us: int) -> int:
+        """Windows from ``origin_us`` that end by ``complete_until_us``."""
+        return (int(complete_until_us) - origin_us - self.window_us) // self.step_us + 1
+
+    def would_count(self, origin_us: int | None, complete_until_us: int) -> bool:
+        """Whether :meth:`extend` with this origin and time counts windows, so that a caller can skip gathering the
+        events when it does not. Windows depend only on their events, so a curve kept across a skipped change of
+        origin and back is still the curve of that origin."""
         if origin_us is None:
-            return
-        n = (int(complete_until_us) - origin_us - self.window_us) // self.step_us + 1
-        if (n - self.done) * self.step_us >= self.window_us:
-            self.compute_to(t, x, y, p, n)
+            return False
+        done = self.done if origin_us == self.origin_us else 0
+        return (self._complete(origin_us, complete_until_us) - done) * self.step_us >= self.window_us
 
     def compute_to(self, t, x, y, p, n: int) -> None:
         """Compute windows ``done … n - 1`` from the events ``t, x, y, p`` (which must hold all of theirs)."""
