@@ -173,13 +173,13 @@ class LaggedTrack:
         self.lag_us, self.order, self.q = float(lag_us), int(order), float(q)
         self.curve = curve
         self.c = np.zeros(8, np.int64)
-        self.ts = np.empty(1024)  # a demo track has 300-700 history rows: one growth at most
-        self.states = np.empty((1024, 2, 3))
-        self.nodes = np.empty((3, 1024))  # tt, cx, cy of the fixed nodes with strictly increasing time
-        # a demo object has 10k-60k events: start at 16384 so that most tracks grow their buffers once or twice
-        # (each growth is a copy and a second kernel call)
-        self.events = (np.empty(16384, np.int64), np.empty(16384, np.uint16), np.empty(16384, np.uint16),
-                       np.empty(16384, np.int8))
+        self.ts = np.empty(512)  # a demo track has up to ~200 history rows: no growth
+        self.states = np.empty((512, 2, 3))
+        self.nodes = np.empty((3, 512))  # tt, cx, cy of the fixed nodes with strictly increasing time
+        # a demo object has up to ~170k events (0.85 MB of buffers at 64k): most tracks grow them once at most (a
+        # growth is a copy and a second kernel call)
+        self.events = (np.empty(65536, np.int64), np.empty(65536, np.uint16), np.empty(65536, np.uint16),
+                       np.empty(65536, np.int8))
         self.frames_seen = 0  # frames of the track's list cropped so far
         self.crops: list = []  # their crops (Frames), in order
 
