@@ -388,7 +388,7 @@ class MeanShiftTracker(TrackerStage):
             minev=c.min_events,
             maxit=c.max_iter,
             ext=c.extent_percentile if c.centre in ("extent", "silhouette") else 0.0,
-            order=2 if c.motion_model == "cv" else 3,
+            order=self._order,
             q=c.process_noise,
             r=c.measurement_px**2,
             gate=self._radius(c.gate_px, half),
@@ -538,9 +538,13 @@ class MeanShiftTracker(TrackerStage):
         curve = None
         if c.curve_window_us is not None:
             curve = CurveBuilder(c.roi_size, c.curve_window_us, c.curve_rho, c.curve_step_us)
-        order = 2 if c.motion_model == "cv" else 3
         sensor = (self.context.width, self.context.height)
-        return LaggedTrack(uid, c.roi_size, sensor, c.placement_lag_us, order, c.process_noise, curve)
+        return LaggedTrack(uid, c.roi_size, sensor, c.placement_lag_us, self._order, c.process_noise, curve)
+
+    @property
+    def _order(self) -> int:
+        """Entries per axis of the Kalman state: position, velocity (and acceleration for ``ca``)."""
+        return 2 if self.config.motion_model == "cv" else 3
 
     def _radius(self, value, default):
         return float(value) if value is not None else default
@@ -550,7 +554,7 @@ class MeanShiftTracker(TrackerStage):
         c = self.config
         hist = self._hist
         rows = _table.track_rows(hist, self._hn, float(uid))
-        order = 2 if c.motion_model == "cv" else 3
+        order = self._order
         lg = self._log
         lagged = None
         if c.placement == "lagged":
